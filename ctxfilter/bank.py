@@ -1,0 +1,350 @@
+"""The model bank: an ordered, immutable collection of models, grouped by policy.
+
+A bank holds either continuous :class:`~ctxfilter.LinearPhaseModel` s of one dimension
+``d`` or :class:`~ctxfilter.MarkovModel` s over one alphabet of ``S`` symbols.  Index
+``k`` is model ``k`` everywhere (``mu[k]``, context sets, saved files).  The bank packs
+itself once into the arrays the kernels read.
+
+File format (``save`` / ``load``)
+---------------------------------
+A NumPy ``.npz`` archive (a zip of ``.npy`` arrays) read with ``allow_pickle=False``:
+
+* ``__meta__`` — UTF-8 JSON as a ``uint8`` array: ``{"format": "ctxfilter.ModelBank",
+  "version": 1, "n_models": n, "models": [per-model metadata: kind, policy, label, noise
+  and domain kinds], "arrays": [names], "sha256": digest}``;
+* ``priors`` — ``(n,)`` float64;
+* ``m{k}.{name}`` — model ``k``'s parameter arrays (``A``, ``b``, ``noise.cov``, ...).
+
+The digest covers every array's name, dtype, shape and bytes, so a truncated or edited
+file is refused.  A file of a newer ``version`` is refused with a message saying so.
+Saves go to a temporary file in the same folder, are flushed to disk, then renamed
+over the target, so a crash never leaves a half-written file under the target name.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+import zipfile
+from functools import cached_property
+from typing import NamedTuple
+
+import numpy as np
+
+from . import _kernels as K
+from . import _validate as V
+from ._packing import PackedLinear, pack_linear
+from .errors import FileFormatError, ParameterTypeError, ValidationError
+from .models import LinearPhaseModel, MarkovModel, model_from_state
+
+__all__ = ["ModelBank", "FORMAT_VERSION"]
+
+FORMAT_NAME = "ctxfilter.ModelBank"
+FORMAT_VERSION = 1
+
+
+class PackedBank(NamedTuple):
+    """Everything the filter kernels read (private)."""
+
+    kind: int
+    P: np.ndarray          # (R, n) continuous parameters, or (0, n)
+    d: int
+    m: int
+    flags: np.ndarray      # (N_FLAGS,) int64
+    logT: np.ndarray       # (S, S, n) log transition matrices (-inf = impossible), or (1, 1, n)
+    dom: np.ndarray        # (S, n) symbol domains, or (1, n)
+    log_prior: np.ndarray  # (n,) log of the priors (-inf for zero priors)
+    pmasks: np.ndarray     # (n_policies, n) bool: models of each policy
+
+
+class ModelBank:
+    """Ordered, immutable collection of models; index ``k`` is model ``k``.
+
+    Parameters
+    ----------
+    models : sequence of LinearPhaseModel or of MarkovModel
+        All of one kind; continuous models of one dimension, symbol models over one
+        alphabet.
+    priors : array_like, shape (n,), optional
+        Non-negative weights (e.g. how many trials produced each model); default 1 each.
+        They are normalised within the models a reset admits.  A model with prior 0 is
+        possible in no context: it never enters a context set.  Each policy needs a
+        positive total prior.
+
+    Attributes
+    ----------
+    models : tuple
+    priors : ndarray, shape (n,)
+    kind : ``"linear"`` or ``"markov"``
+    dim : int
+        ``d`` for continuous banks, ``None`` for symbol banks.
+    n_symbols : int
+        ``S`` for symbol banks, ``None`` for continuous banks.
+    policies : tuple of int
+        The policies present, sorted.
+    """
+
+    def __init__(self, models, priors=None):
+        owner = "ModelBank"
+        if isinstance(models, (LinearPhaseModel, MarkovModel)):
+            raise ParameterTypeError("The 'models' parameter of ModelBank must be a sequence of models; got a single model "
+                                     "(wrap it in a list).")
+        try:
+            models = tuple(models)
+        except TypeError:
+            raise ParameterTypeError(f"The 'models' parameter of ModelBank must be a sequence of models; "
+                                     f"got {type(models).__name__}.") from None
+        if not models:
+            raise ValidationError("The 'models' parameter of ModelBank must hold at least one model; got an empty sequence.")
+        for k, mdl in enumerate(models):
+            if not isinstance(mdl, (LinearPhaseModel, MarkovModel)):
+                raise ParameterTypeError(f"The 'models' parameter of ModelBank must hold LinearPhaseModel or MarkovModel "
+                                         f"objects; item {k} is {type(mdl).__name__}.")
+        kinds = {type(mdl) for mdl in models}
+        if len(kinds) > 1:
+            raise ValidationError("The 'models' parameter of ModelBank must hold models of one kind; got both "
+                                  "LinearPhaseModel and MarkovModel.")
+        self.models = models
+        self.kind = models[0].kind
+        if self.kind == "linear":
+            dims = [mdl.dim for mdl in models]
+            if len(set(dims)) > 1:
+                k = next(i for i, x in enumerate(dims) if x != dims[0])
+                raise ValidationError(f"The 'models' parameter of ModelBank must hold models of one dimension; model 0 has "
+                                      f"d={dims[0]} but model {k} has d={dims[k]}.")
+            self.dim, self.n_symbols = dims[0], None
+        else:
+            sizes = [mdl.n_symbols for mdl in models]
+            if len(set(sizes)) > 1:
+                k = next(i for i, x in enumerate(sizes) if x != sizes[0])
+                raise ValidationError(f"The 'models' parameter of ModelBank must hold models over one alphabet; model 0 has "
+                                      f"{sizes[0]} symbols but model {k} has {sizes[k]}.")
+            self.dim, self.n_symbols = None, sizes[0]
+        n = len(models)
+        if priors is None:
+            pri = np.ones(n)
+            pri.setflags(write=False)
+        else:
+            pri = V.float_array(priors, "priors", owner, shape=(n,))
+            if np.any(pri < 0):
+                raise ValidationError(f"The 'priors' parameter of ModelBank must be non-negative; got {V._fmt(pri)}.")
+        self.priors = pri
+        pol = np.array([mdl.policy for mdl in models], dtype=np.int64)
+        pol.setflags(write=False)
+        self.policy_of = pol
+        self.policies = tuple(int(p) for p in np.unique(pol))
+        for p in self.policies:
+            if not pri[pol == p].sum() > 0:
+                raise ValidationError(f"The 'priors' parameter of ModelBank gives policy {p} a total prior of 0: "
+                                      "no context could ever hold one of its models.")
+        self._policy_row = {p: i for i, p in enumerate(self.policies)}
+
+    # ----------------------------------------------------------------- collection
+    def __len__(self) -> int:
+        return len(self.models)
+
+    def __getitem__(self, k):
+        return self.models[k]
+
+    def __iter__(self):
+        return iter(self.models)
+
+    @property
+    def labels(self) -> tuple[str, ...]:
+        """Display names: each model's label, or ``"M{k}"``."""
+        return tuple(mdl.label if mdl.label is not None else f"M{k}" for k, mdl in enumerate(self.models))
+
+    def indices(self, policy: int) -> np.ndarray:
+        """Indices of the models of ``policy``."""
+        return np.flatnonzero(self.policy_of == self.check_policy(policy))
+
+    def check_policy(self, policy, owner: str = "ModelBank") -> int:
+        if isinstance(policy, bool) or not isinstance(policy, (int, np.integer)):
+            raise ParameterTypeError(f"The 'policy' parameter of {owner} must be an integer; got {policy!r}.")
+        if int(policy) not in self._policy_row:
+            raise ValidationError(f"The 'policy' parameter of {owner} must be one of the bank's policies "
+                                  f"{list(self.policies)}; got {policy!r}.")
+        return int(policy)
+
+    def policy_row(self, policy: int) -> int:
+        return self._policy_row[policy]
+
+    def permuted(self, order) -> "ModelBank":
+        """A bank with the models (and priors) in the given order."""
+        order = np.asarray(order, dtype=np.int64)
+        if sorted(order.tolist()) != list(range(len(self))):
+            raise ValidationError(f"The 'order' parameter of ModelBank.permuted must be a permutation of 0..{len(self) - 1}.")
+        return ModelBank([self.models[k] for k in order], self.priors[order])
+
+    def format_set(self, ctx) -> str:
+        """A context set as text, e.g. ``{A, B}``."""
+        labels = self.labels
+        return "{" + ", ".join(labels[k] for k in sorted(ctx)) + "}"
+
+    def __repr__(self):
+        what = f"d={self.dim}" if self.kind == "linear" else f"S={self.n_symbols}"
+        per = ", ".join(f"policy {p}: {int(np.sum(self.policy_of == p))}" for p in self.policies)
+        return f"ModelBank({len(self)} {self.kind} models, {what}; {per})"
+
+    # ----------------------------------------------------------------- packing
+    @cached_property
+    def packed(self) -> PackedBank:
+        """The kernels' arrays, built once."""
+        n = len(self)
+        with np.errstate(divide="ignore"):
+            log_prior = np.log(self.priors)
+        pmasks = np.zeros((len(self.policies), n), dtype=np.bool_)
+        for p, row in self._policy_row.items():
+            pmasks[row] = self.policy_of == p
+        if self.kind == "linear":
+            pk: PackedLinear = pack_linear([mdl._entry() for mdl in self.models], self.dim)
+            P, d, m, flags = pk
+            logT = np.zeros((1, 1, n))
+            dom = np.zeros((1, n), dtype=np.bool_)
+            kind = K.KIND_LINEAR
+        else:
+            S = self.n_symbols
+            P = np.zeros((0, n))
+            d, m = 1, 0
+            flags = np.zeros(K.N_FLAGS, dtype=np.int64)
+            logT = np.ascontiguousarray(np.stack([mdl.logP for mdl in self.models], axis=-1))
+            dom = np.ascontiguousarray(np.stack([mdl.domain_mask for mdl in self.models], axis=-1))
+            kind = K.KIND_MARKOV
+        for a in (log_prior, pmasks, logT, dom):
+            a.setflags(write=False)
+        return PackedBank(kind, P, d, m, flags, logT, dom, log_prior, pmasks)
+
+    # ----------------------------------------------------------------- stage 1, public
+    def transition_loglik(self, observations) -> np.ndarray:
+        """Per-model log-density of each transition of a trajectory: shape ``(T - 1, n)``.
+
+        ``-inf`` marks a model that cannot have produced the transition (a point outside
+        its domain, or zero noise density).  Missing observations are not allowed here.
+        """
+        from .filter import _observations
+
+        Z, S, missing = _observations(self, observations, "ModelBank.transition_loglik", "observations")
+        if missing.any():
+            raise ValidationError("The 'observations' parameter of ModelBank.transition_loglik must have no missing "
+                                  "values; got NaN/None at steps " + str(np.flatnonzero(missing)[:10].tolist()) + ".")
+        pk = self.packed
+        T = missing.shape[0]
+        out = np.empty((max(T - 1, 0), len(self)))
+        if self.kind == "linear":
+            K.linear_loglik_pairs(pk.P, pk.d, pk.m, pk.flags, Z[:-1], Z[1:], out)
+        else:
+            K.markov_loglik_pairs(pk.logT, S[:-1], S[1:], out)
+            # the domain of the first symbol too, as in MarkovModel.logpdf
+            for t in range(T - 1):
+                out[t, ~pk.dom[S[t]]] = -np.inf
+        return out
+
+    def domain_membership(self, observations) -> np.ndarray:
+        """``(T, n)`` booleans: does model ``k``'s domain hold observation ``t``."""
+        from .filter import _observations
+
+        Z, S, missing = _observations(self, observations, "ModelBank.domain_membership", "observations")
+        pk = self.packed
+        T = missing.shape[0]
+        out = np.zeros((T, len(self)), dtype=np.bool_)
+        if self.kind == "linear":
+            K.domain_contains(pk.P, pk.d, pk.m, pk.flags, np.where(missing[:, None], 0.0, Z), out)
+        else:
+            out[:] = pk.dom[np.where(missing, 0, S)]
+        out[missing] = False
+        return out
+
+    # ----------------------------------------------------------------- files
+    def save(self, path) -> None:
+        """Write the bank to ``path`` (see the module docstring for the format); atomic."""
+        arrays = {"priors": np.asarray(self.priors, dtype=np.float64)}
+        metas = []
+        for k, mdl in enumerate(self.models):
+            meta, arrs = mdl._state()
+            metas.append(meta)
+            for name, arr in arrs.items():
+                arrays[f"m{k}.{name}"] = np.ascontiguousarray(arr)
+        names = sorted(arrays)
+        meta = {"format": FORMAT_NAME, "version": FORMAT_VERSION, "n_models": len(self), "models": metas,
+                "arrays": names, "sha256": _digest(arrays, names)}
+        arrays["__meta__"] = np.frombuffer(json.dumps(meta, sort_keys=True).encode("utf-8"), dtype=np.uint8)
+        atomic_savez(path, arrays)
+
+    @classmethod
+    def load(cls, path) -> "ModelBank":
+        """Read a bank written by :meth:`save`; damaged, edited or newer files raise ``FileFormatError``."""
+        arrays, meta = load_npz(path, FORMAT_NAME, FORMAT_VERSION)
+        try:
+            n = int(meta["n_models"])
+            models = []
+            for k in range(n):
+                prefix = f"m{k}."
+                arrs = {name[len(prefix):]: arrays[name] for name in arrays if name.startswith(prefix)}
+                models.append(model_from_state(meta["models"][k], arrs))
+            return cls(models, arrays["priors"])
+        except (KeyError, IndexError, TypeError, ValueError) as exc:
+            raise FileFormatError(f"{path}: the file's contents do not describe a valid model bank ({exc}).") from exc
+
+
+def _digest(arrays: dict, names) -> str:
+    h = hashlib.sha256()
+    for name in names:
+        a = np.ascontiguousarray(arrays[name])
+        h.update(name.encode())
+        h.update(str(a.dtype.str).encode())
+        h.update(str(a.shape).encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def atomic_savez(path, arrays: dict) -> None:
+    """``np.savez_compressed`` to a temporary file beside ``path``, fsync, then rename over it."""
+    path = os.fspath(path)
+    folder = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".npz", dir=folder)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            np.savez_compressed(fh, **arrays)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def load_npz(path, format_name: str, version: int) -> tuple[dict, dict]:
+    """Read and check an archive written with :func:`atomic_savez` + metadata; no pickle."""
+    path = os.fspath(path)
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            arrays = {name: npz[name] for name in npz.files}
+    except FileNotFoundError:
+        raise
+    except (zipfile.BadZipFile, ValueError, OSError, EOFError, KeyError) as exc:
+        raise FileFormatError(f"{path}: not a readable ctxfilter file (damaged or truncated?): {exc}") from exc
+    if "__meta__" not in arrays:
+        raise FileFormatError(f"{path}: no '__meta__' entry; not a ctxfilter file.")
+    try:
+        meta = json.loads(arrays.pop("__meta__").tobytes().decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise FileFormatError(f"{path}: the metadata is damaged: {exc}") from exc
+    if not isinstance(meta, dict) or meta.get("format") != format_name:
+        raise FileFormatError(f"{path}: expected a {format_name!r} file; got format {meta.get('format') if isinstance(meta, dict) else None!r}.")
+    ver = meta.get("version")
+    if not isinstance(ver, int):
+        raise FileFormatError(f"{path}: the format version is missing or not an integer.")
+    if ver > version:
+        raise FileFormatError(f"{path}: written in format version {ver}, newer than this ctxfilter reads ({version}); "
+                              "upgrade ctxfilter.")
+    names = meta.get("arrays")
+    if not isinstance(names, list) or sorted(arrays) != sorted(names):
+        raise FileFormatError(f"{path}: the archive's arrays do not match its metadata (edited or damaged).")
+    if _digest(arrays, sorted(names)) != meta.get("sha256"):
+        raise FileFormatError(f"{path}: checksum mismatch: the file was edited or damaged.")
+    return arrays, meta

@@ -1,0 +1,343 @@
+"""Domains: the regions of phase space where a model applies.
+
+A domain is an immutable value with ``contains(y)``, a readable ``__str__`` and
+``sample(size, rng)``.  Membership is *closed* (boundary points belong to the domain)
+and evaluated by the same jitted kernel the filter uses, so a model's own
+``contains`` and the filter never disagree, not even on the boundary.
+
+Domains for symbol models are sets of allowed symbols and live inside
+:class:`ctxfilter.MarkovModel`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import linprog
+
+from . import _validate as V
+from .errors import ValidationError
+
+__all__ = ["Domain", "Box", "Polytope", "Ellipsoid"]
+
+
+class Domain:
+    """Base class of continuous domains (``Box``, ``Polytope``, ``Ellipsoid``)."""
+
+    kind: str = ""
+    dim: int
+
+    # -- packing: every domain describes itself as box ∩ polytope ∩ ellipsoid parts
+    def _pack(self) -> dict:
+        raise NotImplementedError
+
+    def _state(self) -> tuple[dict, dict]:
+        raise NotImplementedError
+
+    def contains(self, y) -> bool | np.ndarray:
+        """Whether ``y`` (shape ``(d,)``, or ``(N, d)`` for many points) lies in the domain."""
+        from .models import _domain_contains  # late import: models packs domains
+
+        return _domain_contains(self, y)
+
+    def __contains__(self, y) -> bool:
+        return bool(self.contains(y))
+
+    def bounding_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """Smallest axis-aligned box ``(lo, hi)`` that holds the domain."""
+        raise NotImplementedError
+
+    def sample(self, size=None, rng=None) -> np.ndarray:
+        """Points drawn uniformly from the domain; shape ``size + (d,)``.
+
+        ``rng``: a ``numpy.random.Generator`` or an integer seed.
+        """
+        rng = V.rng_from(rng, owner=f"{type(self).__name__}.sample")
+        shape = V.size_tuple(size, f"{type(self).__name__}.sample")
+        count = int(np.prod(shape)) if shape else 1
+        pts = self._sample(count, rng)
+        return pts.reshape(shape + (self.dim,)) if shape else pts[0]
+
+    def _rejection(self, count: int, rng: np.random.Generator) -> np.ndarray:
+        lo, hi = self.bounding_box()
+        if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+            raise ValidationError(f"Cannot sample uniformly from the unbounded domain {self}.")
+        out = np.empty((0, self.dim))
+        tries = 0
+        while out.shape[0] < count:
+            batch = max(64, 2 * (count - out.shape[0]))
+            cand = rng.uniform(lo, hi, size=(batch, self.dim))
+            out = np.vstack([out, cand[self.contains(cand)]])
+            tries += 1
+            if tries > 1000 and out.shape[0] == 0:
+                raise ValidationError(f"The domain {self} has (numerically) zero volume; cannot sample it.")
+        return out[:count]
+
+    def __eq__(self, other):
+        if type(self) is not type(other):
+            return NotImplemented
+        a, b = self._state()[1], other._state()[1]
+        return a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
+
+    def __hash__(self):
+        return hash((type(self).__name__,) + tuple(v.tobytes() for v in self._state()[1].values()))
+
+
+def _vec(v) -> str:
+    return "(" + ", ".join(f"{x:.4g}" for x in np.asarray(v, dtype=float)) + ")"
+
+
+class Box(Domain):
+    """Axis-aligned box ``lo <= y <= hi`` (inclusive; ``±inf`` bounds allowed).
+
+    Parameters
+    ----------
+    lo, hi : array_like, shape (d,)
+        Lower and upper corners, ``lo <= hi`` element-wise.
+    """
+
+    kind = "box"
+
+    def __init__(self, lo, hi):
+        owner = "Box"
+        lo_arr = V.float_array(lo, "lo", owner, ndim=1, finite=False)
+        hi_arr = V.float_array(hi, "hi", owner, ndim=1, finite=False)
+        for name, arr in (("lo", lo_arr), ("hi", hi_arr)):
+            if np.isnan(arr).any():
+                raise ValidationError(f"The {name!r} parameter of Box must not contain NaN; got {arr}.")
+            if arr.size == 0:
+                raise ValidationError(f"The {name!r} parameter of Box must have at least one coordinate.")
+        if lo_arr.shape != hi_arr.shape:
+            raise ValidationError(f"The 'lo' and 'hi' parameters of Box must have the same shape; "
+                                  f"got {lo_arr.shape} and {hi_arr.shape}.")
+        if np.any(lo_arr > hi_arr):
+            raise ValidationError(f"The 'lo' parameter of Box must be <= 'hi' element-wise; got lo={lo_arr}, hi={hi_arr}.")
+        if np.any(lo_arr == np.inf) or np.any(hi_arr == -np.inf):
+            raise ValidationError("The bounds of Box must leave a non-empty set; got an infinite bound on the wrong side.")
+        self.lo, self.hi, self.dim = lo_arr, hi_arr, lo_arr.size
+
+    def _pack(self):
+        return {"lo": self.lo, "hi": self.hi}
+
+    def _state(self):
+        return {"kind": self.kind}, {"lo": self.lo, "hi": self.hi}
+
+    def bounding_box(self):
+        return self.lo.copy(), self.hi.copy()
+
+    def _sample(self, count, rng):
+        if not (np.all(np.isfinite(self.lo)) and np.all(np.isfinite(self.hi))):
+            raise ValidationError(f"Cannot sample uniformly from the unbounded domain {self}.")
+        return rng.uniform(self.lo, self.hi, size=(count, self.dim))
+
+    def __str__(self):
+        return " × ".join(f"[{a:.4g}, {b:.4g}]" for a, b in zip(self.lo, self.hi))
+
+    def __repr__(self):
+        return f"Box(lo={self.lo.tolist()}, hi={self.hi.tolist()})"
+
+
+class Polytope(Domain):
+    """Convex polytope ``{y : H y <= h}`` (closed).
+
+    Parameters
+    ----------
+    H : array_like, shape (m, d)
+        Facet normals (rows need not be unit length).
+    h : array_like, shape (m,)
+        Offsets.
+
+    Use :meth:`from_points` for the convex hull of a trial's points.
+    """
+
+    kind = "polytope"
+
+    def __init__(self, H, h, *, _vertices=None):
+        owner = "Polytope"
+        H_arr = V.float_array(H, "H", owner, ndim=2)
+        h_arr = V.float_array(h, "h", owner, ndim=1)
+        if H_arr.shape[0] == 0 or H_arr.shape[1] == 0:
+            raise ValidationError(f"The 'H' parameter of Polytope must have at least one row and column; got shape {H_arr.shape}.")
+        if h_arr.shape[0] != H_arr.shape[0]:
+            raise ValidationError(f"The 'h' parameter of Polytope must have one entry per row of 'H' "
+                                  f"({H_arr.shape[0]}); got {h_arr.shape[0]}.")
+        if np.any(np.all(H_arr == 0, axis=1)):
+            raise ValidationError("The 'H' parameter of Polytope must not have all-zero rows.")
+        self.H, self.h, self.dim = H_arr, h_arr, H_arr.shape[1]
+        self._bbox = None
+        self._vertices = _vertices
+        if _vertices is None:
+            # a polytope must be non-empty: one LP (Chebyshev centre) tells
+            res = self._chebyshev()
+            if res is None:
+                raise ValidationError("The polytope H y <= h given to Polytope is empty.")
+
+    @property
+    def n_facets(self) -> int:
+        return self.H.shape[0]
+
+    @classmethod
+    def from_points(cls, points, inflate: float = 0.0) -> "Polytope":
+        """Convex hull of ``points`` (shape ``(N, d)``), each facet pushed out by ``inflate``.
+
+        With ``inflate > 0`` every point within Euclidean distance ``inflate`` of the hull
+        lies inside.  Points that span less than ``d`` dimensions (e.g. collinear points
+        in the plane) need ``inflate > 0``: the hull is then taken of the points moved
+        by ``±inflate`` along every axis, so that it has volume.
+        """
+        from scipy.spatial import ConvexHull, QhullError
+
+        owner = "Polytope.from_points"
+        pts = V.float_array(points, "points", owner, ndim=2)
+        inflate = V.positive_float(inflate, "inflate", owner, allow_zero=True)
+        n, d = pts.shape
+        if n == 0 or d == 0:
+            raise ValidationError(f"The 'points' parameter of {owner} must be a non-empty (N, d) array; got shape {pts.shape}.")
+        if d == 1:
+            lo, hi = pts.min() - inflate, pts.max() + inflate
+            if lo == hi:
+                raise ValidationError(f"The points given to {owner} are all equal; use inflate > 0.")
+            return cls([[1.0], [-1.0]], [hi, -lo])
+        span = np.linalg.matrix_rank(pts - pts.mean(axis=0), tol=1e-12 * max(1.0, np.abs(pts).max())) if n > 1 else 0
+        work = pts
+        if span < d:
+            if inflate == 0:
+                raise ValidationError(
+                    f"The points given to {owner} span only {span} of {d} dimensions, so their hull has no "
+                    "volume; pass inflate > 0.")
+            cross = np.vstack([np.eye(d), -np.eye(d)]) * inflate
+            work = (pts[:, None, :] + cross[None, :, :]).reshape(-1, d)
+        try:
+            hull = ConvexHull(work)
+        except QhullError as exc:
+            raise ValidationError(f"The convex hull of the points given to {owner} failed: {exc}") from exc
+        normals = hull.equations[:, :d]
+        offsets = -hull.equations[:, d]
+        norms = np.linalg.norm(normals, axis=1)
+        H = normals / norms[:, None]
+        h = offsets / norms + inflate
+        # qhull may split a facet into coplanar pieces: keep one row per distinct facet
+        key = np.round(np.hstack([H, h[:, None]]), 12)
+        _, idx = np.unique(key, axis=0, return_index=True)
+        idx = np.sort(idx)
+        verts = work[hull.vertices]
+        poly = cls(H[idx], h[idx], _vertices=verts)
+        return poly
+
+    def _chebyshev(self):
+        norms = np.linalg.norm(self.H, axis=1)
+        c = np.zeros(self.dim + 1)
+        c[-1] = -1.0
+        A = np.hstack([self.H, norms[:, None]])
+        res = linprog(c, A_ub=A, b_ub=self.h, bounds=[(None, None)] * self.dim + [(0, None)], method="highs")
+        if res.status == 3:   # unbounded radius: the polytope is unbounded but non-empty
+            return np.zeros(self.dim)
+        if not res.success:
+            return None
+        return res.x[:-1]
+
+    def _pack(self):
+        return {"H": self.H, "h": self.h}
+
+    def _state(self):
+        return {"kind": self.kind}, {"H": self.H, "h": self.h}
+
+    def bounding_box(self):
+        if self._bbox is None:
+            lo = np.empty(self.dim)
+            hi = np.empty(self.dim)
+            for i in range(self.dim):
+                for sign, out in ((1.0, lo), (-1.0, hi)):
+                    c = np.zeros(self.dim)
+                    c[i] = sign
+                    res = linprog(c, A_ub=self.H, b_ub=self.h, bounds=[(None, None)] * self.dim, method="highs")
+                    out[i] = res.x[i] if res.status == 0 else sign * -np.inf
+            self._bbox = (lo, hi)
+        return self._bbox[0].copy(), self._bbox[1].copy()
+
+    def _sample(self, count, rng):
+        return self._rejection(count, rng)
+
+    def __str__(self):
+        rows = []
+        for a, b in zip(self.H[:4], self.h[:4]):
+            terms = " ".join(f"{c:+.3g}·y{i}" for i, c in enumerate(a))
+            rows.append(f"{terms} ≤ {b:.4g}")
+        more = f" (+{self.n_facets - 4} more)" if self.n_facets > 4 else ""
+        return f"polytope with {self.n_facets} facets: " + "; ".join(rows) + more
+
+    def __repr__(self):
+        return f"Polytope(H={self.H.tolist()}, h={self.h.tolist()})"
+
+
+class Ellipsoid(Domain):
+    """Closed ellipsoid ``{y : (y - center)ᵀ shape⁻¹ (y - center) <= 1}``.
+
+    Parameters
+    ----------
+    center : array_like, shape (d,)
+    shape : array_like, shape (d, d)
+        Symmetric positive definite; the semi-axes are the square roots of its
+        eigenvalues (``shape = r² I`` is a ball of radius ``r``).
+    """
+
+    kind = "ellipsoid"
+
+    def __init__(self, center, shape):
+        owner = "Ellipsoid"
+        c = V.float_array(center, "center", owner, ndim=1)
+        if c.size == 0:
+            raise ValidationError("The 'center' parameter of Ellipsoid must have at least one coordinate.")
+        S, L = V.spd_matrix(shape, "shape", owner, d=c.size)
+        self.center, self.shape, self.dim = c, S, c.size
+        Linv = np.linalg.inv(L)
+        Linv = np.tril(Linv)
+        Linv.setflags(write=False)
+        self._chol = L
+        self._Linv = Linv
+
+    @classmethod
+    def ball(cls, center, radius: float) -> "Ellipsoid":
+        """The ball of the given radius."""
+        c = V.float_array(center, "center", "Ellipsoid.ball", ndim=1)
+        r = V.positive_float(radius, "radius", "Ellipsoid.ball")
+        return cls(c, np.eye(c.size) * r * r)
+
+    def _pack(self):
+        return {"ec": self.center, "eL": self._Linv}
+
+    def _state(self):
+        return {"kind": self.kind}, {"center": self.center, "shape": self.shape}
+
+    def bounding_box(self):
+        half = np.sqrt(np.diag(self.shape))
+        return self.center - half, self.center + half
+
+    def _sample(self, count, rng):
+        d = self.dim
+        g = rng.standard_normal((count, d))
+        g /= np.linalg.norm(g, axis=1, keepdims=True)
+        r = rng.uniform(size=(count, 1)) ** (1.0 / d)
+        pts = self.center + (g * r) @ self._chol.T
+        # keep exactly inside under the filter's own arithmetic (rounding at the rim)
+        bad = ~self.contains(pts)
+        if bad.any():
+            pts[bad] = self.center
+        return pts
+
+    def __str__(self):
+        axes = np.sqrt(np.linalg.eigvalsh(self.shape))
+        return f"ellipsoid centred at {_vec(self.center)} with semi-axes {_vec(axes)}"
+
+    def __repr__(self):
+        return f"Ellipsoid(center={self.center.tolist()}, shape={self.shape.tolist()})"
+
+
+def domain_from_state(meta: dict, arrays: dict) -> Domain:
+    kind = meta.get("kind")
+    if kind == "box":
+        return Box(arrays["lo"], arrays["hi"])
+    if kind == "polytope":
+        return Polytope(arrays["H"], arrays["h"])
+    if kind == "ellipsoid":
+        return Ellipsoid(arrays["center"], arrays["shape"])
+    raise ValidationError(f"Unknown domain kind {kind!r}.")

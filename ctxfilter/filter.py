@@ -1,0 +1,565 @@
+"""The context filter: set membership plus Bayes belief over a model bank.
+
+State after the observations ``z_0 … z_t`` since the last reset with policy ``p``:
+
+* the **context set** ``K_t`` — the models of ``p`` whose domain held ``z_0`` and that
+  gave every later transition a non-zero density (domain and bounded noise);
+* the **belief** ``mu_t[k] ∝ prior_k ∏_s p_k(z_s | z_{s-1})`` on ``K_t``, exactly 0 outside.
+
+Beliefs are kept as normalised log values, so a million steps neither underflow nor
+drift; ``K_t`` is exactly the set of finite log beliefs.
+
+Conventions
+-----------
+* **Missing observations** (``None``, or NaN anywhere in an observation): nothing
+  changes — neither ``K`` nor ``mu`` — and the next transition is scored from the last
+  observation seen (one step of the model, even across the gap).  A missing reset
+  observation keeps every model of the policy; the first real observation then plays
+  the part of the reset observation (domain check only).
+* **Empty context** (``on_empty``): ``"reset"`` restarts from the policy's models whose
+  domain holds the current observation — if none does the set stays empty and the
+  restart is retried at each later observation; ``"keep"`` keeps the empty set as a
+  state (``mu`` all zeros) until the next explicit reset; ``"raise"`` raises
+  :class:`~ctxfilter.EmptyContextError` and leaves the filter as it was before the
+  offending observation.
+* **Log-likelihood** of an observation: ``log Σ_k mu_{t-1}[k] p_k(z_t | z_{t-1})``; 0 for
+  the reset observation (models carry no initial density) and for missing ones;
+  ``-inf`` when the observation emptied the set (even if a restart followed) or arrived
+  while the set was empty.
+"""
+
+from __future__ import annotations
+
+import numbers
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import _kernels as K
+from . import _validate as V
+from .bank import ModelBank
+from .errors import EmptyContextError, ParameterTypeError, ValidationError
+
+__all__ = ["ContextFilter", "FilterResult", "ContextRegistry", "filter_batch", "Prediction"]
+
+_ON_EMPTY = {"reset": K.EMPTY_RESET, "keep": K.EMPTY_KEEP, "raise": K.EMPTY_RAISE}
+
+
+# ----------------------------------------------------------------------------- helpers
+
+def _observations(bank: ModelBank, zs, owner: str, name: str):
+    """Validate a trajectory; return (Z (T, d) float, S (T,) int64, missing (T,) bool).
+
+    The array not used by the bank's kind is a 1-element dummy.
+    """
+    if isinstance(zs, (str, bytes)):
+        raise ParameterTypeError(f"The {name!r} parameter of {owner} must be an array of observations; got a string.")
+    if bank.kind == "linear":
+        d = bank.dim
+        if isinstance(zs, (list, tuple)) and any(z is None for z in zs):
+            rows = [np.full(d, np.nan) if z is None else z for z in zs]
+        else:
+            rows = zs
+        try:
+            Z = np.array(rows, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise ParameterTypeError(f"The {name!r} parameter of {owner} must be a (T, {d}) array of real numbers; "
+                                     f"got {type(zs).__name__} that does not convert ({exc}).") from None
+        if d == 1 and Z.ndim == 1:
+            Z = Z[:, None]
+        if Z.ndim != 2 or Z.shape[1] != d:
+            raise ValidationError(f"The {name!r} parameter of {owner} must have shape (T, {d}) for this bank; "
+                                  f"got shape {Z.shape}.")
+        if Z.shape[0] == 0:
+            raise ValidationError(f"The {name!r} parameter of {owner} must hold at least one observation.")
+        if np.isinf(Z).any():
+            t = int(np.flatnonzero(np.isinf(Z).any(axis=1))[0])
+            raise ValidationError(f"The {name!r} parameter of {owner} must be finite or NaN (missing); "
+                                  f"observation {t} is {Z[t].tolist()}.")
+        missing = np.isnan(Z).any(axis=1)
+        Z = np.ascontiguousarray(np.where(missing[:, None], 0.0, Z))
+        return Z, np.zeros(1, dtype=np.int64), missing
+    S_ = bank.n_symbols
+    if isinstance(zs, (list, tuple)):
+        vals = [np.nan if z is None else z for z in zs]
+    else:
+        vals = zs
+    arr = np.asarray(vals)
+    if arr.ndim != 1:
+        raise ValidationError(f"The {name!r} parameter of {owner} must be a 1-D sequence of symbols for this bank; "
+                              f"got shape {arr.shape}.")
+    if arr.shape[0] == 0:
+        raise ValidationError(f"The {name!r} parameter of {owner} must hold at least one observation.")
+    if arr.dtype == object or arr.dtype == bool or not (np.issubdtype(arr.dtype, np.integer)
+                                                        or np.issubdtype(arr.dtype, np.floating)):
+        raise ParameterTypeError(f"The {name!r} parameter of {owner} must hold integer symbols (None/NaN for missing); "
+                                 f"got dtype {arr.dtype}.")
+    if np.issubdtype(arr.dtype, np.floating):
+        missing = np.isnan(arr)
+        good = arr[~missing]
+        if np.isinf(good).any() or np.any(good != np.round(good)):
+            raise ValidationError(f"The {name!r} parameter of {owner} must hold integer symbols; got {V._fmt(arr)}.")
+        S = np.where(missing, 0, arr).astype(np.int64)
+    else:
+        missing = np.zeros(arr.shape[0], dtype=bool)
+        S = arr.astype(np.int64)
+    bad = (~missing) & ((S < 0) | (S >= S_))
+    if bad.any():
+        t = int(np.flatnonzero(bad)[0])
+        raise ValidationError(f"The {name!r} parameter of {owner} must hold symbols in [0, {S_}); "
+                              f"observation {t} is {S[t]}.")
+    return np.zeros((1, 1)), np.ascontiguousarray(S), missing
+
+
+def _on_empty_code(on_empty, owner):
+    if on_empty not in _ON_EMPTY:
+        raise ValidationError(f"The 'on_empty' parameter of {owner} must be one of {sorted(_ON_EMPTY)}; got {on_empty!r}.")
+    return _ON_EMPTY[on_empty]
+
+
+def _unpack_mask(words: np.ndarray, n: int) -> frozenset:
+    bits = np.unpackbits(words.astype("<u8").view(np.uint8), bitorder="little")[:n]
+    return frozenset(int(k) for k in np.flatnonzero(bits))
+
+
+class ContextRegistry:
+    """Gives each distinct (policy, context set) a small integer id, in order of first appearance.
+
+    One registry can be shared by many filters and runs so that ids agree across them.
+    ``registry[id]`` gives ``(policy, frozenset)``; ``registry.id(policy, ctx)`` the id.
+    """
+
+    def __init__(self):
+        self._ids: dict[tuple[int, frozenset], int] = {}
+        self._items: list[tuple[int, frozenset]] = []
+
+    def id(self, policy: int, ctx) -> int:
+        key = (int(policy), frozenset(ctx))
+        i = self._ids.get(key)
+        if i is None:
+            i = len(self._items)
+            self._ids[key] = i
+            self._items.append(key)
+        return i
+
+    def __getitem__(self, i: int) -> tuple[int, frozenset]:
+        return self._items[i]
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    def __iter__(self):
+        return iter(self._items)
+
+    def __contains__(self, key) -> bool:
+        return (int(key[0]), frozenset(key[1])) in self._ids
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """Belief-weighted mixture prediction of the next observation."""
+
+    mean: np.ndarray   # (d,) for continuous banks; (S,) probabilities for symbol banks
+    cov: np.ndarray | None  # (d, d); None for symbol banks
+
+
+@dataclass(frozen=True)
+class FilterResult:
+    """Result of filtering one trajectory.
+
+    Attributes
+    ----------
+    policy : int
+    context_ids : ndarray (T,) int64 — registry id of the context set after each observation.
+    context_sets : dict id -> frozenset of model indices (the sets this run visited).
+    mu : ndarray (T, n) or None — beliefs after each observation.
+    change_points : ndarray int64 — steps ``t >= 1`` whose observation changed the context set.
+    restarts : ndarray int64 — steps at which an on-empty restart happened.
+    log_likelihoods : ndarray (T,) — per-observation log-likelihood (see module notes).
+    log_likelihood : float — their sum.
+    """
+
+    policy: int
+    context_ids: np.ndarray
+    context_sets: dict
+    mu: np.ndarray | None
+    change_points: np.ndarray
+    restarts: np.ndarray
+    log_likelihoods: np.ndarray
+    log_likelihood: float
+    registry: ContextRegistry = field(repr=False, compare=False, default=None)
+
+    def __len__(self) -> int:
+        return self.context_ids.shape[0]
+
+    def contexts(self) -> list[frozenset]:
+        """The context set after each observation."""
+        return [self.context_sets[i] for i in self.context_ids.tolist()]
+
+    def segments(self) -> list[tuple[int, int, frozenset]]:
+        """Maximal runs of one context: ``(start, stop, set)`` with ``stop`` exclusive."""
+        ids = self.context_ids
+        bounds = np.concatenate([[0], np.flatnonzero(ids[1:] != ids[:-1]) + 1, [ids.shape[0]]])
+        return [(int(a), int(b), self.context_sets[int(ids[a])]) for a, b in zip(bounds[:-1], bounds[1:])]
+
+
+def _build_result(bank, registry, policy, seg, masks, nseg, ll, restarts, mu) -> FilterResult:
+    n = len(bank)
+    sets = [_unpack_mask(masks[j], n) for j in range(nseg)]
+    seg_ids = np.array([registry.id(policy, s) for s in sets], dtype=np.int64)
+    ids = seg_ids[seg]
+    ids.setflags(write=False)
+    changes = np.flatnonzero(seg[1:] != seg[:-1]) + 1
+    return FilterResult(
+        policy=int(policy), context_ids=ids,
+        context_sets={int(i): s for i, s in zip(seg_ids, sets)},
+        mu=mu, change_points=changes.astype(np.int64), restarts=np.flatnonzero(restarts).astype(np.int64),
+        log_likelihoods=ll, log_likelihood=float(np.sum(ll)), registry=registry)
+
+
+# ----------------------------------------------------------------------------- the filter
+
+class ContextFilter:
+    """Set-membership and Bayes-belief filter over a :class:`ModelBank` (filterpy-style).
+
+    Parameters
+    ----------
+    bank : ModelBank
+    on_empty : {"reset", "keep", "raise"}
+        What happens when every model is ruled out (see the module notes).
+    registry : ContextRegistry, optional
+        Where context ids come from; share one to compare ids across filters.
+
+    Attributes
+    ----------
+    context : frozenset — indices of the models in the context set.
+    context_id : int — the registry id of ``(policy, context)``.
+    changed : bool — did the last ``update`` (or ``reset``) change the context set.
+    mu : ndarray (n,) — model probabilities, exactly 0 outside the context set.
+    log_likelihood, likelihood : float — of the last observation.
+    policy : int or None — the policy of the last reset.
+
+    Examples
+    --------
+    >>> from ctxfilter.systems import figure1
+    >>> system = figure1()
+    >>> f = ContextFilter(system.bank)
+    >>> trial = system.sample_trial(policy=0, rng=1)
+    >>> f.reset(0, trial.observations[0])
+    >>> for z in trial.observations[1:]:
+    ...     f.update(z)
+    >>> sorted(f.context) == [trial.annotations["model"]]
+    True
+    """
+
+    def __init__(self, bank: ModelBank, on_empty: str = "reset", registry: ContextRegistry | None = None):
+        if not isinstance(bank, ModelBank):
+            raise ParameterTypeError(f"The 'bank' parameter of ContextFilter must be a ModelBank; got {type(bank).__name__}.")
+        self.bank = bank
+        self.on_empty = on_empty
+        self._on_empty = _on_empty_code(on_empty, "ContextFilter")
+        if registry is not None and not isinstance(registry, ContextRegistry):
+            raise ParameterTypeError("The 'registry' parameter of ContextFilter must be a ContextRegistry or None.")
+        self.registry = registry if registry is not None else ContextRegistry()
+        n = len(bank)
+        pk = bank.packed
+        self._pk = pk
+        self._log_b = np.full(n, -np.inf)
+        d = pk.d
+        self._zprev = np.zeros(max(d, 1))
+        self._sprev = np.zeros(1, dtype=np.int64)
+        self._has_prev = False
+        self._w = np.empty((max(d, 1), n))
+        self._acc = np.empty(n)
+        self._viol = np.empty(n)
+        self._ll = np.empty(n)
+        self._dom_ok = np.empty(n, dtype=np.bool_)
+        self._words = np.zeros((n + 63) // 64, dtype=np.uint64)
+        self.policy: int | None = None
+        self.changed = False
+        self.restarted = False
+        self.log_likelihood = 0.0
+        self._context: frozenset | None = None
+
+    # ------------------------------------------------------------------ observation checks
+    def _one(self, z, owner):
+        """Validate one observation; returns (missing, z array (d,), symbol)."""
+        bank = self.bank
+        if z is None:
+            return True, None, 0
+        if bank.kind == "linear":
+            d = bank.dim
+            try:
+                arr = np.asarray(z, dtype=np.float64)
+            except (TypeError, ValueError):
+                raise ParameterTypeError(f"The 'z' parameter of {owner} must be a length-{d} vector of real numbers or "
+                                         f"None; got {z!r}.") from None
+            if arr.ndim == 0 and d == 1:
+                arr = arr.reshape(1)
+            if arr.shape != (d,):
+                raise ValidationError(f"The 'z' parameter of {owner} must have shape ({d},); got shape {arr.shape}.")
+            if np.isnan(arr).any():
+                return True, None, 0
+            if np.isinf(arr).any():
+                raise ValidationError(f"The 'z' parameter of {owner} must be finite (or None/NaN for missing); got {arr.tolist()}.")
+            return False, np.ascontiguousarray(arr), 0
+        if isinstance(z, (float, np.floating)) and np.isnan(z):
+            return True, None, 0
+        if isinstance(z, bool) or not isinstance(z, (numbers.Integral, np.integer)):
+            if isinstance(z, (numbers.Real, np.floating)) and float(z).is_integer():
+                z = int(z)
+            else:
+                raise ParameterTypeError(f"The 'z' parameter of {owner} must be an integer symbol or None; got {z!r}.")
+        s = int(z)
+        if not 0 <= s < bank.n_symbols:
+            raise ValidationError(f"The 'z' parameter of {owner} must be a symbol in [0, {bank.n_symbols}); got {s}.")
+        return False, self._zprev, s
+
+    # ------------------------------------------------------------------ state
+    @property
+    def context(self) -> frozenset:
+        if self._context is None:
+            self._context = frozenset(int(k) for k in np.flatnonzero(np.isfinite(self._log_b)))
+        return self._context
+
+    @property
+    def context_id(self) -> int:
+        if self.policy is None:
+            raise ValidationError("The filter has no context yet: call reset(policy, z) first.")
+        return self.registry.id(self.policy, self.context)
+
+    @property
+    def mu(self) -> np.ndarray:
+        out = np.exp(self._log_b)
+        out.setflags(write=False)
+        return out
+
+    @property
+    def log_mu(self) -> np.ndarray:
+        """Log beliefs (``-inf`` outside the context set)."""
+        out = self._log_b.copy()
+        out.setflags(write=False)
+        return out
+
+    @property
+    def likelihood(self) -> float:
+        return float(np.exp(self.log_likelihood))
+
+    def _need_reset(self, owner):
+        if self.policy is None:
+            raise ValidationError(f"{owner} needs a context: call reset(policy, z) first.")
+
+    # ------------------------------------------------------------------ API
+    def reset(self, policy: int, z=None) -> None:
+        """Start over with ``policy``: the context set becomes its models whose domain holds ``z``."""
+        owner = "ContextFilter.reset"
+        policy = self.bank.check_policy(policy, owner)
+        missing, zarr, s = self._one(z, owner)
+        pk = self._pk
+        log_b = np.empty_like(self._log_b)
+        zbuf = self._zprev.copy()
+        sbuf = self._sprev.copy()
+        alive, has_prev = K.start(pk.kind, pk.P, pk.d, pk.m, pk.flags, pk.dom, pk.log_prior,
+                                  pk.pmasks[self.bank.policy_row(policy)], log_b, zbuf, sbuf, missing,
+                                  zarr if zarr is not None else self._zprev, s, self._dom_ok, self._viol, self._acc,
+                                  self._ll)
+        if alive == 0 and self._on_empty == K.EMPTY_RAISE:
+            raise EmptyContextError(f"No model of policy {policy} has a domain that holds the observation {z!r}.")
+        first = self.policy is None
+        self._log_b, self._zprev, self._sprev, self._has_prev = log_b, zbuf, sbuf, has_prev
+        self.policy = policy
+        self._context = None
+        self.changed = bool(K.mask_words(self._log_b, self._words)) or first
+        self.restarted = False
+        self.log_likelihood = 0.0 if alive > 0 else -np.inf
+
+    def update(self, z) -> None:
+        """Incorporate observation ``z`` (``None`` or NaN: missing, nothing changes)."""
+        owner = "ContextFilter.update"
+        self._need_reset(owner)
+        missing, zarr, s = self._one(z, owner)
+        if missing:
+            self.changed = False
+            self.log_likelihood = 0.0
+            return
+        pk = self._pk
+        before = self._log_b.copy() if self._on_empty == K.EMPTY_RAISE else None
+        zprev_before = self._zprev.copy() if before is not None else None
+        st, lik, restarted = K.step(pk.kind, pk.P, pk.d, pk.m, pk.flags, pk.logT, pk.dom, pk.log_prior,
+                                    pk.pmasks[self.bank.policy_row(self.policy)], self._on_empty,
+                                    self._log_b, self._zprev, self._sprev, self._has_prev, zarr, s,
+                                    self._ll, self._w, self._acc, self._viol, self._dom_ok)
+        if st == K.STATUS_EMPTY:
+            self._log_b[:] = before
+            self._zprev[:] = zprev_before
+            raise EmptyContextError(f"The observation {z!r} ruled out every model of the context set "
+                                    f"{self.bank.format_set(self.context)}.")
+        self._has_prev = True
+        self.changed = bool(K.mask_words(self._log_b, self._words))
+        if self.changed:
+            self._context = None
+        self.log_likelihood = float(lik)
+        self.restarted = bool(restarted)
+
+    def predict(self) -> Prediction:
+        """Mixture prediction of the next observation from the current belief.
+
+        Continuous banks: mean ``Σ mu_k (A_k y + b_k)`` and covariance
+        ``Σ mu_k (C_k + m_k m_kᵀ) − m mᵀ`` with ``C_k`` the exact covariance of model
+        ``k``'s truncated noise.  Symbol banks: the probability of each next symbol.
+        """
+        self._need_reset("ContextFilter.predict")
+        ctx = sorted(self.context)
+        if not ctx:
+            raise EmptyContextError("predict() needs a non-empty context set; every model has been ruled out.")
+        if not self._has_prev:
+            raise ValidationError("predict() needs an observation: the reset observation was missing and none has "
+                                  "arrived since.")
+        mu = np.exp(self._log_b[ctx])
+        mu = mu / mu.sum()
+        if self.bank.kind == "markov":
+            probs = np.zeros(self.bank.n_symbols)
+            for wk, k in zip(mu, ctx):
+                probs += wk * self.bank.models[k].P[int(self._sprev[0])]
+            return Prediction(probs, None)
+        y = self._zprev
+        means = np.array([self.bank.models[k].A @ y + self.bank.models[k].b for k in ctx])
+        mean = mu @ means
+        cov = np.zeros((self.bank.dim, self.bank.dim))
+        for wk, k, mk in zip(mu, ctx, means):
+            dm = mk - mean
+            cov += wk * (self.bank.models[k].noise.cov + np.outer(dm, dm))
+        return Prediction(mean, 0.5 * (cov + cov.T))
+
+    def run(self, zs, policy: int, *, return_mu: bool = True) -> FilterResult:
+        """Filter a whole trajectory in one jitted call.
+
+        Same semantics as ``reset(policy, zs[0])`` followed by ``update(z)`` for the
+        rest; the filter is left in the final state (``update`` can continue).
+        """
+        owner = "ContextFilter.run"
+        policy = self.bank.check_policy(policy, owner)
+        Z, S, missing = _observations(self.bank, zs, owner, "zs")
+        T = missing.shape[0]
+        n = len(self.bank)
+        pk = self._pk
+        log_b = np.empty(n)
+        zprev = np.zeros_like(self._zprev)
+        sprev = np.zeros(1, dtype=np.int64)
+        nw = (n + 63) // 64
+        mu = np.empty((T, n)) if return_mu else np.empty((0, n))
+        seg = np.empty(T, dtype=np.int64)
+        masks = np.empty((T, nw), dtype=np.uint64)
+        ll = np.empty(T)
+        rs = np.empty(T, dtype=np.bool_)
+        st, at, nseg, has_prev = K.run_one(pk.kind, pk.P, pk.d, pk.m, pk.flags, pk.logT, pk.dom, pk.log_prior,
+                                           pk.pmasks[self.bank.policy_row(policy)], self._on_empty, Z, S, missing,
+                                           log_b, zprev, sprev, bool(return_mu), mu, seg, masks, ll, rs)
+        if st == K.STATUS_EMPTY:
+            raise EmptyContextError(f"Observation {at} of the trajectory ruled out every model (on_empty='raise').",
+                                    step=int(at))
+        res = _build_result(self.bank, self.registry, policy, seg, masks, nseg, ll, rs, mu if return_mu else None)
+        # leave the filter in the final state
+        self._log_b, self._zprev, self._sprev, self._has_prev = log_b, zprev, sprev, bool(has_prev)
+        self.policy = policy
+        self._context = None
+        K.mask_words(self._log_b, self._words)
+        self.changed = bool(T == 1 or seg[-1] != seg[-2])
+        self.restarted = bool(rs[-1])
+        self.log_likelihood = float(ll[-1])
+        return res
+
+    def __repr__(self):
+        if self.policy is None:
+            return f"ContextFilter({self.bank!r}, on_empty={self.on_empty!r}; not reset)"
+        return (f"ContextFilter(policy={self.policy}, context={self.bank.format_set(self.context)}, "
+                f"on_empty={self.on_empty!r})")
+
+
+def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "reset", return_mu: bool = True,
+                 registry: ContextRegistry | None = None, n_threads: int | None = None) -> list[FilterResult]:
+    """Filter many trajectories of different lengths at once, in parallel over trajectories.
+
+    Parameters
+    ----------
+    bank : ModelBank
+    trajectories : sequence of arrays
+        Each as accepted by :meth:`ContextFilter.run`.
+    policies : int or sequence of int
+        One policy for all, or one per trajectory.
+    on_empty, return_mu : as for :class:`ContextFilter`.
+    registry : ContextRegistry, optional
+        Shared id space (a new one by default, shared by all results).
+    n_threads : int, optional
+        numba threads to use (default: numba's current setting).
+
+    Returns
+    -------
+    list of FilterResult — the same as ``ContextFilter(bank).run(z, p)`` on each.
+    """
+    import numba
+
+    owner = "filter_batch"
+    if not isinstance(bank, ModelBank):
+        raise ParameterTypeError(f"The 'bank' parameter of {owner} must be a ModelBank; got {type(bank).__name__}.")
+    code = _on_empty_code(on_empty, owner)
+    if isinstance(trajectories, np.ndarray) and trajectories.dtype != object and bank.kind == "linear" \
+            and trajectories.ndim == 3:
+        trajectories = list(trajectories)
+    trajectories = list(trajectories)
+    N = len(trajectories)
+    if N == 0:
+        return []
+    if isinstance(policies, (numbers.Integral, np.integer)) and not isinstance(policies, bool):
+        policies = [policies] * N
+    policies = list(policies)
+    if len(policies) != N:
+        raise ValidationError(f"The 'policies' parameter of {owner} must be one policy or one per trajectory ({N}); "
+                              f"got {len(policies)}.")
+    policies = [bank.check_policy(p, owner) for p in policies]
+    registry = registry if registry is not None else ContextRegistry()
+    parts = [_observations(bank, z, owner, f"trajectories[{i}]") for i, z in enumerate(trajectories)]
+    lengths = np.array([p[2].shape[0] for p in parts], dtype=np.int64)
+    offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+    Ttot = int(offsets[-1])
+    pk = bank.packed
+    n = len(bank)
+    if bank.kind == "linear":
+        Z = np.ascontiguousarray(np.concatenate([p[0] for p in parts]))
+        S = np.zeros(1, dtype=np.int64)
+    else:
+        Z = np.zeros((1, 1))
+        S = np.ascontiguousarray(np.concatenate([p[1] for p in parts]))
+    missing = np.concatenate([p[2] for p in parts])
+    traj_policy = np.array([bank.policy_row(p) for p in policies], dtype=np.int64)
+    nw = (n + 63) // 64
+    log_b = np.empty((N, n))
+    zprev = np.zeros((N, max(pk.d, 1)))
+    sprev = np.zeros((N, 1), dtype=np.int64)
+    mu = np.empty((Ttot, n)) if return_mu else np.empty((0, n))
+    seg = np.empty(Ttot, dtype=np.int64)
+    masks = np.empty((Ttot, nw), dtype=np.uint64)
+    ll = np.empty(Ttot)
+    rs = np.empty(Ttot, dtype=np.bool_)
+    status = np.zeros((N, 4), dtype=np.int64)
+    old_threads = numba.get_num_threads()
+    if n_threads is not None:
+        n_threads = V.integer(n_threads, "n_threads", owner, minimum=1)
+        numba.set_num_threads(min(n_threads, numba.config.NUMBA_NUM_THREADS))
+    try:
+        K.run_batch(pk.kind, pk.P, pk.d, pk.m, pk.flags, pk.logT, pk.dom, pk.log_prior, pk.pmasks, code,
+                    Z, S, missing, offsets, traj_policy, log_b, zprev, sprev, bool(return_mu),
+                    mu, seg, masks, ll, rs, status)
+    finally:
+        numba.set_num_threads(old_threads)
+    bad = np.flatnonzero(status[:, 0] != K.STATUS_OK)
+    if bad.size:
+        i = int(bad[0])
+        raise EmptyContextError(f"Observation {int(status[i, 1])} of trajectory {i} ruled out every model "
+                                "(on_empty='raise').", step=int(status[i, 1]))
+    out = []
+    for i in range(N):
+        a, b = int(offsets[i]), int(offsets[i + 1])
+        out.append(_build_result(bank, registry, policies[i], seg[a:b], masks[a:b], int(status[i, 2]), ll[a:b],
+                                 rs[a:b], mu[a:b] if return_mu else None))
+    return out

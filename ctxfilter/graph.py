@@ -1,0 +1,230 @@
+"""The context graph: the finite-state diagram that a bank and its controllers induce.
+
+Nodes are the distinct ``(policy, context set)`` pairs seen in filter results, edges the
+observed transitions between consecutive contexts of one run (with counts), and
+attractors the nodes of terminal strongly connected components — the sets with no way
+out (within one controller's run, sets only shrink, so these are usually single
+models, as in the paper's Figure 1).
+"""
+
+from __future__ import annotations
+
+from collections import Counter, defaultdict
+
+from .errors import ParameterTypeError
+
+__all__ = ["ContextGraph"]
+
+Node = tuple  # (policy, frozenset)
+
+
+class ContextGraph:
+    """Finite-state diagram of context sets, built from :class:`~ctxfilter.FilterResult` s.
+
+    Parameters
+    ----------
+    results : iterable of FilterResult, optional
+    bank : ModelBank, optional
+        Used for labels (``{A, B}``); without it sets print as model indices.
+    """
+
+    def __init__(self, results=(), bank=None):
+        self.bank = bank
+        self.visits: Counter = Counter()      # node -> number of steps spent in it
+        self.starts: Counter = Counter()      # node -> runs that started in it
+        self.ends: Counter = Counter()        # node -> runs that ended in it
+        self.edges: Counter = Counter()       # (u, v) -> transitions observed
+        self.restart_edges: Counter = Counter()
+        self.n_runs = 0
+        for r in results:
+            self.add(r)
+
+    @classmethod
+    def from_results(cls, results, bank=None) -> "ContextGraph":
+        return cls(results, bank)
+
+    def add(self, result) -> None:
+        """Add one filter result's path."""
+        from .filter import FilterResult
+
+        if not isinstance(result, FilterResult):
+            raise ParameterTypeError(f"ContextGraph.add expects a FilterResult; got {type(result).__name__}.")
+        segs = result.segments()
+        p = result.policy
+        restarts = set(result.restarts.tolist())
+        prev = None
+        for a, b, ctx in segs:
+            node = (p, ctx)
+            self.visits[node] += b - a
+            if prev is None:
+                self.starts[node] += 1
+            else:
+                self.edges[(prev, node)] += 1
+                if a in restarts:
+                    self.restart_edges[(prev, node)] += 1
+            prev = node
+        if prev is not None:
+            self.ends[prev] += 1
+        self.n_runs += 1
+
+    # ------------------------------------------------------------------ queries
+    def nodes(self, policy: int | None = None) -> list[Node]:
+        """Nodes sorted by policy, then by decreasing set size, then by members."""
+        out = [nd for nd in self.visits if policy is None or nd[0] == policy]
+        return sorted(out, key=lambda nd: (nd[0], -len(nd[1]), sorted(nd[1])))
+
+    def n_contexts(self, policy: int | None = None) -> int:
+        """Number of distinct context sets (for one policy, or all)."""
+        return len(self.nodes(policy))
+
+    @property
+    def policies(self) -> list[int]:
+        return sorted({nd[0] for nd in self.visits})
+
+    def successors(self, node: Node) -> dict:
+        return {v: c for (u, v), c in self.edges.items() if u == node}
+
+    def attractors(self, policy: int | None = None) -> list[Node]:
+        """Nodes in terminal strongly connected components (no observed way out)."""
+        nodes = self.nodes(policy)
+        adj = defaultdict(list)
+        for (u, v) in self.edges:
+            if u != v:
+                adj[u].append(v)
+        comp = _tarjan(nodes, adj)
+        terminal = []
+        for members in comp:
+            mset = set(members)
+            if all(v in mset for u in members for v in adj[u]):
+                terminal.extend(members)
+        keep = set(terminal)
+        return [nd for nd in nodes if nd in keep]
+
+    def label(self, node: Node) -> str:
+        ctx = node[1]
+        if self.bank is not None:
+            return self.bank.format_set(ctx)
+        return "{" + ", ".join(str(k) for k in sorted(ctx)) + "}"
+
+    def summary(self) -> str:
+        """A text rendering: per policy, each context with its successors."""
+        lines = []
+        for p in self.policies:
+            att = set(self.attractors(p))
+            lines.append(f"policy {p}: {self.n_contexts(p)} context sets, {len(att)} attractors")
+            for nd in self.nodes(p):
+                succ = self.successors(nd)
+                arrow = ", ".join(f"{self.label(v)} ×{c}" for v, c in sorted(succ.items(), key=lambda x: -x[1]))
+                mark = "  (attractor)" if nd in att else ""
+                lines.append(f"  {self.label(nd):<22} -> {arrow or '—'}{mark}")
+        return "\n".join(lines)
+
+    # ------------------------------------------------------------------ export
+    def to_dot(self) -> str:
+        """Graphviz DOT text; attractors are double circles, one cluster per policy."""
+        ids = {nd: f"n{i}" for i, nd in enumerate(self.nodes())}
+        out = ["digraph contexts {", "  rankdir=TB;", '  node [shape=ellipse, fontname="Helvetica"];']
+        for p in self.policies:
+            att = set(self.attractors(p))
+            out.append(f"  subgraph cluster_{p} {{")
+            out.append(f'    label="policy {p}";')
+            for nd in self.nodes(p):
+                shape = ", shape=doublecircle" if nd in att else ""
+                text = self.label(nd).replace('"', r"\"")
+                out.append(f'    {ids[nd]} [label="{text}"{shape}];')
+            out.append("  }")
+        for (u, v), c in sorted(self.edges.items(), key=lambda e: (ids[e[0][0]], ids[e[0][1]])):
+            style = ", style=dashed" if self.restart_edges.get((u, v)) else ""
+            out.append(f'  {ids[u]} -> {ids[v]} [label="{c}"{style}];')
+        out.append("}")
+        return "\n".join(out) + "\n"
+
+    def layout(self, policy: int) -> dict:
+        """Positions for plotting: layers by set size (largest on top), spread evenly."""
+        nodes = self.nodes(policy)
+        sizes = sorted({len(nd[1]) for nd in nodes}, reverse=True)
+        pos = {}
+        for row, s in enumerate(sizes):
+            layer = [nd for nd in nodes if len(nd[1]) == s]
+            for i, nd in enumerate(layer):
+                pos[nd] = ((i + 1) / (len(layer) + 1), -row)
+        return pos
+
+    def plot(self, policy: int | None = None, ax=None):
+        """Draw the diagram of one policy (or all, side by side) with matplotlib; returns the axes."""
+        import matplotlib.pyplot as plt
+
+        pols = self.policies if policy is None else [policy]
+        if ax is None:
+            fig, axes = plt.subplots(1, len(pols), figsize=(5.5 * len(pols), 4.5), squeeze=False)
+            axes = list(axes[0])
+        else:
+            axes = [ax] if len(pols) == 1 else list(ax)
+        for a, p in zip(axes, pols):
+            pos = self.layout(p)
+            att = set(self.attractors(p))
+            for (u, v), c in self.edges.items():
+                if u[0] != p or u not in pos or v not in pos or u == v:
+                    continue
+                (x0, y0), (x1, y1) = pos[u], pos[v]
+                dashed = bool(self.restart_edges.get((u, v)))
+                a.annotate("", xy=(x1, y1), xytext=(x0, y0),
+                           arrowprops=dict(arrowstyle="-|>", color="0.45", lw=0.6 + 0.4 * min(c, 10) ** 0.5,
+                                           ls="--" if dashed else "-", shrinkA=14, shrinkB=14))
+            for nd, (x, y) in pos.items():
+                a.text(x, y, self.label(nd), ha="center", va="center", fontsize=8,
+                       bbox=dict(boxstyle="round,pad=0.35", fc="#fff7d6" if nd in att else "white",
+                                 ec="black", lw=2.0 if nd in att else 0.8))
+            ys = [y for _, y in pos.values()] or [0]
+            a.set_xlim(0, 1)
+            a.set_ylim(min(ys) - 0.6, 0.6)
+            a.set_axis_off()
+            a.set_title(f"policy {p}: {self.n_contexts(p)} context sets")
+        return axes[0] if len(axes) == 1 else axes
+
+    def __repr__(self):
+        per = ", ".join(f"policy {p}: {self.n_contexts(p)}" for p in self.policies)
+        return f"ContextGraph({self.n_runs} runs; contexts {per or 'none'})"
+
+
+def _tarjan(nodes, adj):
+    """Strongly connected components (iterative Tarjan)."""
+    index, low, on, stack, comps = {}, {}, set(), [], []
+    counter = 0
+    for root in nodes:
+        if root in index:
+            continue
+        work = [(root, 0)]
+        while work:
+            v, i = work.pop()
+            if i == 0:
+                index[v] = low[v] = counter
+                counter += 1
+                stack.append(v)
+                on.add(v)
+            succ = adj.get(v, [])
+            recurse = False
+            for j in range(i, len(succ)):
+                w = succ[j]
+                if w not in index:
+                    work.append((v, j + 1))
+                    work.append((w, 0))
+                    recurse = True
+                    break
+                if w in on:
+                    low[v] = min(low[v], index[w])
+            if recurse:
+                continue
+            if low[v] == index[v]:
+                comp = []
+                while True:
+                    w = stack.pop()
+                    on.discard(w)
+                    comp.append(w)
+                    if w == v:
+                        break
+                comps.append(comp)
+            if work:
+                u = work[-1][0]
+                low[u] = min(low[u], low[v])
+    return comps

@@ -1,0 +1,296 @@
+r"""Bounded noise distributions for the phase-space models.
+
+Each class is an immutable value with ``logpdf(w)`` (``-inf`` outside the support),
+``contains(w)``, ``sample(size, rng)``, and the exact ``mean`` and ``cov`` of the
+truncated distribution.  Supports are closed.  Normalising constants are computed once,
+in log space, at construction.
+
+* :class:`TruncatedGaussian` — ``N(0, cov)`` restricted to the ellipsoid
+  ``wᵀ cov⁻¹ w <= radius²``; its mass is the chi-square CDF ``F_d(radius²)``:
+
+  .. math:: \log p(w) = -\tfrac12 wᵀΣ^{-1}w - \tfrac d2\log 2π - \tfrac12\log|Σ| - \log F_d(r^2)
+
+* :class:`BoxTruncatedGaussian` — independent ``N(0, std_i²)`` truncated to
+  ``|w_i| <= half_width_i``.
+* :class:`UniformNoise` — uniform on the box ``|w_i| <= half_width_i``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import special, stats
+
+from . import _validate as V
+from .errors import ValidationError
+
+__all__ = ["Noise", "TruncatedGaussian", "BoxTruncatedGaussian", "UniformNoise"]
+
+_LOG2PI = float(np.log(2.0 * np.pi))
+
+
+def _log_chi2_cdf(x: float, d: int) -> float:
+    """log F_d(x) for the chi-square distribution, accurate in both tails."""
+    p = special.gammainc(d / 2.0, x / 2.0)
+    if p < 0.5:
+        return float(np.log(p)) if p > 0 else float(stats.chi2.logcdf(x, d))
+    return float(np.log1p(-special.gammaincc(d / 2.0, x / 2.0)))
+
+
+def _log_sym_mass(a: np.ndarray) -> np.ndarray:
+    """log(Φ(a) − Φ(−a)) for a > 0, accurate for small and large a."""
+    a = np.asarray(a, dtype=float)
+    small = a < 1.0
+    out = np.empty_like(a)
+    out[small] = np.log(special.erf(a[small] / np.sqrt(2.0)))
+    out[~small] = np.log1p(-special.erfc(a[~small] / np.sqrt(2.0)))
+    return out
+
+
+class Noise:
+    """Base class of bounded noise distributions."""
+
+    kind: str = ""
+    dim: int
+
+    def _pack(self) -> dict:
+        raise NotImplementedError
+
+    def _state(self) -> tuple[dict, dict]:
+        raise NotImplementedError
+
+    @property
+    def mean(self) -> np.ndarray:
+        """Mean of the noise (zero: every support here is symmetric)."""
+        return np.zeros(self.dim)
+
+    @property
+    def cov(self) -> np.ndarray:
+        """Covariance of the truncated distribution (exact)."""
+        raise NotImplementedError
+
+    def _packed(self):
+        if getattr(self, "_packed_cache", None) is None:
+            from ._packing import pack_linear
+
+            d = self.dim
+            object.__setattr__(self, "_packed_cache",
+                               pack_linear([(np.zeros((d, d)), np.zeros(d), self, None)], d))
+        return self._packed_cache
+
+    def logpdf(self, w) -> float | np.ndarray:
+        """Log-density at ``w`` (shape ``(d,)`` or ``(N, d)``); ``-inf`` outside the support."""
+        from . import _kernels as K
+
+        W, single = _points(w, self.dim, f"{type(self).__name__}.logpdf", "w")
+        pk = self._packed()
+        out = np.empty((W.shape[0], 1))
+        K.linear_loglik_pairs(pk.P, pk.d, pk.m, pk.flags, np.zeros_like(W), W, out)
+        return float(out[0, 0]) if single else out[:, 0]
+
+    def contains(self, w) -> bool | np.ndarray:
+        """Whether ``w`` lies in the (closed) support."""
+        lp = self.logpdf(w)
+        return bool(np.isfinite(lp)) if np.ndim(lp) == 0 else np.isfinite(lp)
+
+    def sample(self, size=None, rng=None) -> np.ndarray:
+        """Draw noise vectors; shape ``size + (d,)``.  ``rng``: Generator or int seed."""
+        rng = V.rng_from(rng, owner=f"{type(self).__name__}.sample")
+        shape = V.size_tuple(size, f"{type(self).__name__}.sample")
+        count = int(np.prod(shape)) if shape else 1
+        out = self._sample(count, rng)
+        # samples land in the support under the kernel's own arithmetic
+        bad = ~np.isfinite(self.logpdf(out))
+        if bad.any():
+            out[bad] = 0.0
+        return out.reshape(shape + (self.dim,)) if shape else out[0]
+
+    def __eq__(self, other):
+        if type(self) is not type(other):
+            return NotImplemented
+        a, b = self._state()[1], other._state()[1]
+        return all(np.array_equal(a[k], b[k]) for k in a)
+
+    def __hash__(self):
+        return hash((type(self).__name__,) + tuple(v.tobytes() for v in self._state()[1].values()))
+
+
+def _points(w, d: int, owner: str, name: str):
+    arr = V.float_array(w, name, owner)
+    if arr.ndim == 1 and arr.shape[0] == d:
+        return arr[None, :], True
+    if arr.ndim == 2 and arr.shape[1] == d:
+        return arr, False
+    if d == 1 and arr.ndim == 0:
+        return arr.reshape(1, 1), True
+    raise ValidationError(f"The {name!r} parameter of {owner} must have shape ({d},) or (N, {d}); got shape {arr.shape}.")
+
+
+class TruncatedGaussian(Noise):
+    """Gaussian ``N(0, cov)`` truncated to the ellipsoid ``wᵀ cov⁻¹ w <= radius²``.
+
+    Parameters
+    ----------
+    cov : array_like, shape (d, d)
+        Symmetric positive definite covariance of the untruncated Gaussian.
+    radius : float
+        Mahalanobis radius of the support (``> 0``; ``inf`` gives the plain Gaussian,
+        which is unbounded and then never rules a model out by itself).
+    """
+
+    kind = "ellipsoid"
+
+    def __init__(self, cov, radius):
+        owner = "TruncatedGaussian"
+        cov_arr, L = V.spd_matrix(np.atleast_2d(cov) if np.ndim(cov) == 0 else cov, "cov", owner)
+        r = V.positive_float(radius, "radius", owner, allow_inf=True)
+        self.cov_matrix, self.radius, self.dim = cov_arr, r, cov_arr.shape[0]
+        Linv = np.tril(np.linalg.inv(L))
+        Linv.setflags(write=False)
+        self._L, self._Linv = L, Linv
+        d = self.dim
+        self.log_mass = 0.0 if np.isinf(r) else _log_chi2_cdf(r * r, d)
+        if not np.isfinite(self.log_mass):
+            raise ValidationError(f"The 'radius' parameter of TruncatedGaussian is too small: the truncated mass "
+                                  f"underflows (radius={r!r}, d={d}).")
+        self.log_norm = -0.5 * d * _LOG2PI - float(np.sum(np.log(np.diag(L)))) - self.log_mass
+
+    @property
+    def cov(self):
+        d, r = self.dim, self.radius
+        if np.isinf(r):
+            return self.cov_matrix.copy()
+        # E[R² | R² <= r²] / d with R² ~ chi²_d:  F_{d+2}(r²) / F_d(r²)
+        ratio = np.exp(_log_chi2_cdf(r * r, d + 2) - self.log_mass)
+        return self.cov_matrix * ratio
+
+    def _pack(self):
+        d = self.dim
+        return {"Linv": self._Linv, "r2": self.radius ** 2, "nh": np.full(d, np.inf), "logc": self.log_norm}
+
+    def _state(self):
+        return {"kind": self.kind}, {"cov": self.cov_matrix, "radius": np.array(self.radius)}
+
+    def _sample(self, count, rng):
+        d, r = self.dim, self.radius
+        g = rng.standard_normal((count, d))
+        if not np.isinf(r):
+            # exact: direction uniform, squared radius from chi²_d truncated at r²
+            g /= np.linalg.norm(g, axis=1, keepdims=True)
+            top = special.gammainc(d / 2.0, r * r / 2.0)
+            u = rng.uniform(0.0, top, size=count)
+            r2 = 2.0 * special.gammaincinv(d / 2.0, u)
+            g *= np.sqrt(np.minimum(r2, r * r))[:, None]
+        return g @ self._L.T
+
+    def __repr__(self):
+        return f"TruncatedGaussian(cov={self.cov_matrix.tolist()}, radius={self.radius!r})"
+
+    def __str__(self):
+        return f"N(0, Σ) truncated to Mahalanobis radius {self.radius:.4g} (d={self.dim})"
+
+
+class BoxTruncatedGaussian(Noise):
+    """Independent ``N(0, std_i²)`` coordinates, each truncated to ``[-half_width_i, half_width_i]``.
+
+    Parameters
+    ----------
+    std : array_like, shape (d,)
+        Standard deviations (``> 0``).
+    half_width : array_like, shape (d,)
+        Half-widths of the box support (``> 0``).
+    """
+
+    kind = "box_gaussian"
+
+    def __init__(self, std, half_width):
+        owner = "BoxTruncatedGaussian"
+        s = V.float_array(np.atleast_1d(std), "std", owner, ndim=1)
+        h = V.float_array(np.atleast_1d(half_width), "half_width", owner, ndim=1)
+        if s.size == 0 or s.shape != h.shape:
+            raise ValidationError(f"The 'std' and 'half_width' parameters of {owner} must be non-empty and of the same "
+                                  f"shape; got {s.shape} and {h.shape}.")
+        if np.any(s <= 0):
+            raise ValidationError(f"The 'std' parameter of {owner} must be positive; got {s}.")
+        if np.any(h <= 0):
+            raise ValidationError(f"The 'half_width' parameter of {owner} must be positive; got {h}.")
+        self.std, self.half_width, self.dim = s, h, s.size
+        a = h / s
+        self._log_masses = _log_sym_mass(a)
+        if not np.all(np.isfinite(self._log_masses)):
+            raise ValidationError(f"The 'half_width' parameter of {owner} is too small relative to 'std': "
+                                  "the truncated mass underflows.")
+        self.log_norm = float(np.sum(-0.5 * _LOG2PI - np.log(s) - self._log_masses))
+
+    @property
+    def cov(self):
+        a = self.half_width / self.std
+        phi = np.exp(-0.5 * a * a) / np.sqrt(2 * np.pi)
+        var = self.std ** 2 * (1.0 - 2.0 * a * phi / np.exp(self._log_masses))
+        return np.diag(var)
+
+    def _pack(self):
+        return {"Linv": np.diag(1.0 / self.std), "r2": np.inf, "nh": self.half_width, "logc": self.log_norm}
+
+    def _state(self):
+        return {"kind": self.kind}, {"std": self.std, "half_width": self.half_width}
+
+    def _sample(self, count, rng):
+        a = self.half_width / self.std
+        z = stats.truncnorm.rvs(-a, a, size=(count, self.dim), random_state=rng)
+        return z * self.std
+
+    def __repr__(self):
+        return f"BoxTruncatedGaussian(std={self.std.tolist()}, half_width={self.half_width.tolist()})"
+
+    def __str__(self):
+        return f"N(0, diag(std²)) truncated to |w_i| ≤ {np.array2string(self.half_width, precision=4)}"
+
+
+class UniformNoise(Noise):
+    """Uniform noise on the box ``|w_i| <= half_width_i``.
+
+    Parameters
+    ----------
+    half_width : array_like, shape (d,)
+    """
+
+    kind = "uniform"
+
+    def __init__(self, half_width):
+        owner = "UniformNoise"
+        h = V.float_array(np.atleast_1d(half_width), "half_width", owner, ndim=1)
+        if h.size == 0 or np.any(h <= 0):
+            raise ValidationError(f"The 'half_width' parameter of {owner} must be non-empty and positive; got {h}.")
+        self.half_width, self.dim = h, h.size
+        self.log_norm = -float(np.sum(np.log(2.0 * h)))
+
+    @property
+    def cov(self):
+        return np.diag(self.half_width ** 2 / 3.0)
+
+    def _pack(self):
+        d = self.dim
+        return {"Linv": np.zeros((d, d)), "r2": np.inf, "nh": self.half_width, "logc": self.log_norm}
+
+    def _state(self):
+        return {"kind": self.kind}, {"half_width": self.half_width}
+
+    def _sample(self, count, rng):
+        return rng.uniform(-self.half_width, self.half_width, size=(count, self.dim))
+
+    def __repr__(self):
+        return f"UniformNoise(half_width={self.half_width.tolist()})"
+
+    def __str__(self):
+        return f"uniform on |w_i| ≤ {np.array2string(self.half_width, precision=4)}"
+
+
+def noise_from_state(meta: dict, arrays: dict) -> Noise:
+    kind = meta.get("kind")
+    if kind == "ellipsoid":
+        return TruncatedGaussian(arrays["cov"], float(arrays["radius"]))
+    if kind == "box_gaussian":
+        return BoxTruncatedGaussian(arrays["std"], arrays["half_width"])
+    if kind == "uniform":
+        return UniformNoise(arrays["half_width"])
+    raise ValidationError(f"Unknown noise kind {kind!r}.")
