@@ -37,7 +37,7 @@ def float_array(value, name: str, owner: str, *, ndim: int | None = None,
             f"The {name!r} parameter of {owner} must be {ndim}-dimensional; got shape {arr.shape}.")
     if shape is not None:
         if arr.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, arr.shape)):
-            want = "(" + ", ".join("any" if s is None else str(s) for s in shape) + ")"
+            want = "(" + ", ".join("any" if s is None else str(s) for s in shape) + ("," if len(shape) == 1 else "") + ")"
             raise ValidationError(
                 f"The {name!r} parameter of {owner} must have shape {want}; got shape {arr.shape}.")
     if finite:

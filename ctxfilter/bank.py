@@ -265,7 +265,7 @@ class ModelBank:
             meta, arrs = mdl._state()
             metas.append(meta)
             for name, arr in arrs.items():
-                arrays[f"m{k}.{name}"] = np.ascontiguousarray(arr)
+                arrays[f"m{k}.{name}"] = np.array(arr, order="C")
         names = sorted(arrays)
         meta = {"format": FORMAT_NAME, "version": FORMAT_VERSION, "n_models": len(self), "models": metas,
                 "arrays": names, "sha256": _digest(arrays, names)}
@@ -291,7 +291,7 @@ class ModelBank:
 def _digest(arrays: dict, names) -> str:
     h = hashlib.sha256()
     for name in names:
-        a = np.ascontiguousarray(arrays[name])
+        a = np.array(arrays[name], order="C")
         h.update(name.encode())
         h.update(str(a.dtype.str).encode())
         h.update(str(a.shape).encode())
@@ -322,8 +322,12 @@ def load_npz(path, format_name: str, version: int) -> tuple[dict, dict]:
     """Read and check an archive written with :func:`atomic_savez` + metadata; no pickle."""
     path = os.fspath(path)
     try:
-        with np.load(path, allow_pickle=False) as npz:
-            arrays = {name: npz[name] for name in npz.files}
+        with open(path, "rb") as fh:
+            npz = np.load(fh, allow_pickle=False)
+            if not isinstance(npz, np.lib.npyio.NpzFile):
+                raise ValueError("a single array, not an archive")
+            with npz:
+                arrays = {name: npz[name] for name in npz.files}
     except FileNotFoundError:
         raise
     except (zipfile.BadZipFile, ValueError, OSError, EOFError, KeyError) as exc:

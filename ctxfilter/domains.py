@@ -214,7 +214,13 @@ class Polytope(Domain):
         offsets = -hull.equations[:, d]
         norms = np.linalg.norm(normals, axis=1)
         H = normals / norms[:, None]
-        h = offsets / norms + inflate
+        h = offsets / norms
+        # the hull must hold its own points under the filter's arithmetic (H y summed in
+        # coordinate order, no fused multiply-add): lift each offset to the largest H·p
+        acc = np.zeros((work.shape[0], H.shape[0]))
+        for i in range(d):
+            acc = acc + work[:, i:i + 1] * H[None, :, i]
+        h = np.maximum(h, acc.max(axis=0)) + inflate
         # qhull may split a facet into coplanar pieces: keep one row per distinct facet
         key = np.round(np.hstack([H, h[:, None]]), 12)
         _, idx = np.unique(key, axis=0, return_index=True)

@@ -288,7 +288,7 @@ class UniformNoise(Noise):
 def noise_from_state(meta: dict, arrays: dict) -> Noise:
     kind = meta.get("kind")
     if kind == "ellipsoid":
-        return TruncatedGaussian(arrays["cov"], float(arrays["radius"]))
+        return TruncatedGaussian(arrays["cov"], float(np.asarray(arrays["radius"]).reshape(())))
     if kind == "box_gaussian":
         return BoxTruncatedGaussian(arrays["std"], arrays["half_width"])
     if kind == "uniform":

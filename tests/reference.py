@@ -1,0 +1,185 @@
+"""Plain NumPy/SciPy reference twins of the jitted kernels (slow and obvious).
+
+Everything here is written from the models' public attributes, not from the packed
+arrays, and the normalising constants come from scipy.stats, so a packing or kernel bug
+shows up as a disagreement.  Membership tests are written with the same order of
+floating-point operations as the kernels, so boundary cases agree bit for bit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import stats
+from scipy.special import logsumexp
+
+import ctxfilter as cf
+
+
+def _dot(row, v):
+    acc = 0.0
+    for a, x in zip(row, v):
+        acc = acc + float(a) * float(x)
+    return acc
+
+
+def domain_contains(dom, y) -> bool:
+    y = [float(v) for v in y]
+    if isinstance(dom, cf.Box):
+        return all(lo <= v <= hi for lo, hi, v in zip(dom.lo, dom.hi, y))
+    if isinstance(dom, cf.Polytope):
+        return all(_dot(Hr, y) <= hr for Hr, hr in zip(dom.H, dom.h))
+    if isinstance(dom, cf.Ellipsoid):
+        diff = [v - c for v, c in zip(y, dom.center)]
+        q = 0.0
+        for row in dom._Linv:
+            z = _dot(row, diff)
+            q = q + z * z
+        return q <= 1.0
+    raise TypeError(dom)
+
+
+def noise_logpdf(noise, w) -> float:
+    w = [float(v) for v in w]
+    d = len(w)
+    if isinstance(noise, cf.TruncatedGaussian):
+        q = 0.0
+        for row in noise._Linv:
+            z = _dot(row, w)
+            q = q + z * z
+        if not q <= noise.radius ** 2:
+            return -np.inf
+        lp = stats.multivariate_normal(np.zeros(d), noise.cov_matrix).logpdf(np.array(w))
+        if np.isfinite(noise.radius):
+            lp -= stats.chi2.logcdf(noise.radius ** 2, d)
+        return float(lp)
+    if isinstance(noise, cf.BoxTruncatedGaussian):
+        if not all(abs(v) <= h for v, h in zip(w, noise.half_width)):
+            return -np.inf
+        a = noise.half_width / noise.std
+        return float(np.sum(stats.truncnorm.logpdf(np.array(w) / noise.std, -a, a) - np.log(noise.std)))
+    if isinstance(noise, cf.UniformNoise):
+        if not all(abs(v) <= h for v, h in zip(w, noise.half_width)):
+            return -np.inf
+        return float(np.sum(stats.uniform.logpdf(np.array(w), -noise.half_width, 2 * noise.half_width)))
+    raise TypeError(noise)
+
+
+def linear_residual(model, y0, y1):
+    w = []
+    for i in range(model.dim):
+        acc = float(model.b[i])
+        for j in range(model.dim):
+            acc = acc + float(model.A[i, j]) * float(y0[j])
+        w.append(float(y1[i]) - acc)
+    return w
+
+
+def transition_logpdf(model, y0, y1) -> float:
+    """log p(y1 | y0) under one model, checking the domain of y1 only (as the filter does)."""
+    if isinstance(model, cf.MarkovModel):
+        s0, s1 = int(y0), int(y1)
+        if not (model.domain_mask[s1] and model.P[s0, s1] > 0):
+            return -np.inf
+        return float(np.log(model.P[s0, s1]))
+    if not domain_contains(model.domain, y1):
+        return -np.inf
+    return noise_logpdf(model.noise, linear_residual(model, y0, y1))
+
+
+def in_domain(model, y) -> bool:
+    if isinstance(model, cf.MarkovModel):
+        return bool(model.domain_mask[int(y)])
+    return domain_contains(model.domain, y)
+
+
+def is_missing(z) -> bool:
+    return z is None or bool(np.any(np.isnan(np.asarray(z, dtype=float))))
+
+
+class ReferenceFilter:
+    """The filter's semantics written out plainly (see ctxfilter.filter's module notes)."""
+
+    def __init__(self, bank, on_empty="reset"):
+        self.models = list(bank.models)
+        self.priors = np.asarray(bank.priors, dtype=float)
+        self.on_empty = on_empty
+
+    def _restart(self, z):
+        lb = np.full(len(self.models), -np.inf)
+        for k, mdl in enumerate(self.models):
+            if mdl.policy == self.policy and self.priors[k] > 0 and (z is None or in_domain(mdl, z)):
+                lb[k] = np.log(self.priors[k])
+        return self._norm(lb)
+
+    @staticmethod
+    def _norm(lb):
+        if np.isfinite(lb).any():
+            return lb - logsumexp(lb[np.isfinite(lb)])
+        return np.full_like(lb, -np.inf)
+
+    def reset(self, policy, z):
+        self.policy = policy
+        if is_missing(z):
+            self.prev = None
+            self.lb = self._restart(None)
+        else:
+            self.prev = z
+            self.lb = self._restart(z)
+        if not np.isfinite(self.lb).any() and self.on_empty == "raise":
+            raise cf.EmptyContextError("empty at reset")
+        self.restarted = False
+        return 0.0 if np.isfinite(self.lb).any() else -np.inf
+
+    def update(self, z):
+        self.restarted = False
+        if is_missing(z):
+            return 0.0
+        alive = np.isfinite(self.lb)
+        if not alive.any():
+            if self.on_empty == "reset":
+                self.lb = self._restart(z)
+                self.restarted = True
+            self.prev = z
+            return -np.inf
+        ll = np.full(len(self.models), -np.inf)
+        for k in np.flatnonzero(alive):
+            if self.prev is None:
+                ll[k] = 0.0 if in_domain(self.models[k], z) else -np.inf
+            else:
+                ll[k] = transition_logpdf(self.models[k], self.prev, z)
+        new = self.lb + ll
+        if np.isfinite(new).any():
+            lik = logsumexp(new[np.isfinite(new)])
+            if self.prev is None:
+                lik = 0.0
+            self.lb = self._norm(new)
+        else:
+            lik = -np.inf
+            if self.on_empty == "reset":
+                self.lb = self._restart(z)
+                self.restarted = True
+            elif self.on_empty == "raise":
+                raise cf.EmptyContextError("empty")
+            else:
+                self.lb = np.full_like(self.lb, -np.inf)
+        self.prev = z
+        return lik
+
+    @property
+    def context(self):
+        return frozenset(int(k) for k in np.flatnonzero(np.isfinite(self.lb)))
+
+    @property
+    def mu(self):
+        return np.exp(self.lb)
+
+    def run(self, zs, policy):
+        """Returns (list of context sets, (T, n) mu, (T,) log-likelihoods, restart flags)."""
+        sets, mus, lls, rs = [], [], [], []
+        for t, z in enumerate(zs):
+            lik = self.reset(policy, z) if t == 0 else self.update(z)
+            sets.append(self.context)
+            mus.append(self.mu)
+            lls.append(lik)
+            rs.append(self.restarted)
+        return sets, np.array(mus), np.array(lls), np.array(rs)

@@ -1,0 +1,118 @@
+"""Bounded noise: densities against scipy.stats to 1e-12, supports, sampling, moments."""
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from scipy import stats
+
+import ctxfilter as cf
+
+
+@pytest.mark.parametrize("d", [1, 2, 3, 5])
+@pytest.mark.parametrize("radius", [0.3, 1.0, 2.5, 6.0, 12.0])
+def test_truncated_gaussian_matches_scipy(d, radius):
+    rng = np.random.default_rng(d * 100 + int(radius * 10))
+    M = rng.normal(size=(d, d))
+    cov = M @ M.T + 0.5 * np.eye(d)
+    noise = cf.TruncatedGaussian(cov, radius)
+    w = noise.sample(200, rng)
+    want = stats.multivariate_normal(np.zeros(d), cov).logpdf(w) - stats.chi2.logcdf(radius ** 2, d)
+    np.testing.assert_allclose(noise.logpdf(w), np.atleast_1d(want), rtol=1e-12, atol=1e-12)
+    # the normalising mass is exactly the chi-square CDF
+    assert noise.log_mass == pytest.approx(stats.chi2.logcdf(radius ** 2, d), rel=1e-12, abs=1e-14)
+
+
+def test_truncated_gaussian_1d_is_truncnorm():
+    noise = cf.TruncatedGaussian([[0.25]], 1.7)
+    w = np.linspace(-0.5 * 1.7, 0.5 * 1.7, 41)[:, None]
+    want = stats.truncnorm.logpdf(w[:, 0] / 0.5, -1.7, 1.7) - np.log(0.5)
+    np.testing.assert_allclose(noise.logpdf(w), want, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("a", [0.05, 0.5, 1.0, 3.0, 9.0, 40.0])
+def test_box_truncated_gaussian_matches_truncnorm(a):
+    std = np.array([0.3, 1.2])
+    noise = cf.BoxTruncatedGaussian(std, a * std)
+    rng = np.random.default_rng(7)
+    w = noise.sample(300, rng)
+    want = np.sum(stats.truncnorm.logpdf(w / std, -a, a) - np.log(std), axis=1)
+    np.testing.assert_allclose(noise.logpdf(w), want, rtol=1e-12, atol=1e-12)
+
+
+def test_uniform_matches_scipy():
+    h = np.array([0.2, 1.5, 3.0])
+    noise = cf.UniformNoise(h)
+    w = np.random.default_rng(1).uniform(-h, h, size=(50, 3))
+    want = np.sum(stats.uniform.logpdf(w, -h, 2 * h), axis=1)
+    np.testing.assert_allclose(noise.logpdf(w), want, rtol=1e-12, atol=1e-12)
+
+
+def test_supports_are_closed_and_exact():
+    u = cf.UniformNoise([0.5, 0.25])
+    assert np.isfinite(u.logpdf([0.5, -0.25]))
+    assert u.logpdf([np.nextafter(0.5, 1), 0.0]) == -np.inf
+    b = cf.BoxTruncatedGaussian([1.0], [0.75])
+    assert np.isfinite(b.logpdf([0.75])) and b.logpdf([np.nextafter(0.75, 1)]) == -np.inf
+    g = cf.TruncatedGaussian(np.eye(2), 2.0)
+    assert np.isfinite(g.logpdf([2.0, 0.0]))
+    assert g.logpdf([np.nextafter(2.0, 3), 0.0]) == -np.inf
+    assert g.contains([0.0, 2.0]) and not g.contains([1.5, 1.5])
+
+
+@pytest.mark.parametrize("noise", [
+    cf.TruncatedGaussian([[1.0, 0.3], [0.3, 0.5]], 1.5),
+    cf.BoxTruncatedGaussian([0.5, 1.0], [0.4, 2.0]),
+    cf.UniformNoise([0.1, 2.0]),
+], ids=["ellipsoid", "box", "uniform"])
+def test_samples_lie_in_support_and_match_moments(noise):
+    rng = np.random.default_rng(3)
+    w = noise.sample(40000, rng)
+    assert w.shape == (40000, 2)
+    assert np.all(noise.contains(w))
+    np.testing.assert_allclose(w.mean(axis=0), 0.0, atol=0.02)
+    np.testing.assert_allclose(np.cov(w.T), noise.cov, rtol=0.05, atol=0.003)
+
+
+def test_truncated_gaussian_radius_distribution():
+    noise = cf.TruncatedGaussian(np.diag([4.0, 1.0, 0.25]), 2.0)
+    w = noise.sample(5000, np.random.default_rng(11))
+    q = np.sum((w / np.sqrt([4.0, 1.0, 0.25])) ** 2, axis=1)
+    # q ~ chi2_3 truncated at 4
+    F = stats.chi2(3).cdf
+    res = stats.kstest(q, lambda x: F(x) / F(4.0))
+    assert res.pvalue > 1e-3
+
+
+def test_same_seed_same_samples():
+    noise = cf.TruncatedGaussian(np.eye(2), 1.0)
+    np.testing.assert_array_equal(noise.sample(10, 5), noise.sample(10, np.random.default_rng(5)))
+
+
+@given(r=st.floats(0.05, 30.0), d=st.integers(1, 6))
+def test_log_mass_accurate_in_both_tails(r, d):
+    noise = cf.TruncatedGaussian(np.eye(d), r)
+    assert noise.log_mass == pytest.approx(stats.chi2.logcdf(r * r, d), rel=1e-10, abs=1e-14)
+
+
+def test_noise_bad_input():
+    with pytest.raises(cf.ValidationError, match="'cov' parameter of TruncatedGaussian must be symmetric positive definite"):
+        cf.TruncatedGaussian([[1.0, 2.0], [2.0, 1.0]], 1.0)
+    with pytest.raises(cf.ValidationError, match="'cov'.*symmetric"):
+        cf.TruncatedGaussian([[1.0, 0.5], [0.0, 1.0]], 1.0)
+    with pytest.raises(cf.ValidationError, match="'radius'"):
+        cf.TruncatedGaussian(np.eye(2), -1.0)
+    with pytest.raises(cf.ParameterTypeError, match="'cov'"):
+        cf.TruncatedGaussian("abc", 1.0)
+    with pytest.raises(cf.ValidationError, match="'cov'.*finite"):
+        cf.TruncatedGaussian([[np.nan, 0], [0, 1]], 1.0)
+    with pytest.raises(cf.ValidationError, match="'std'"):
+        cf.BoxTruncatedGaussian([0.0, 1.0], [1.0, 1.0])
+    with pytest.raises(cf.ValidationError, match="same shape"):
+        cf.BoxTruncatedGaussian([1.0, 1.0], [1.0])
+    with pytest.raises(cf.ValidationError, match="'half_width'"):
+        cf.UniformNoise([0.0])
+    with pytest.raises(cf.ValidationError, match=r"shape \(2,\) or \(N, 2\)"):
+        cf.UniformNoise([1.0, 1.0]).logpdf([1.0, 2.0, 3.0])
+    with pytest.raises(cf.ParameterTypeError, match="Generator"):
+        cf.UniformNoise([1.0]).sample(3, rng="seed")
