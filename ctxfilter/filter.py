@@ -60,6 +60,10 @@ def _observations(bank: ModelBank, zs, owner: str, name: str):
             rows = [np.full(d, np.nan) if z is None else z for z in zs]
         else:
             rows = zs
+        raw = np.asarray(rows) if not isinstance(rows, np.ndarray) else rows
+        if raw.dtype.kind not in "iuf" and raw.dtype != object:
+            raise ParameterTypeError(f"The {name!r} parameter of {owner} must be a (T, {d}) array of real numbers; "
+                                     f"got dtype {raw.dtype}.")
         try:
             Z = np.array(rows, dtype=np.float64)
         except (TypeError, ValueError) as exc:
@@ -289,6 +293,10 @@ class ContextFilter:
             return True, None, 0
         if bank.kind == "linear":
             d = bank.dim
+            raw = np.asarray(z) if not isinstance(z, (str, bytes)) else None
+            if raw is None or raw.dtype.kind not in "iuf":
+                raise ParameterTypeError(f"The 'z' parameter of {owner} must be a length-{d} vector of real numbers or "
+                                         f"None; got {z!r}.")
             try:
                 arr = np.asarray(z, dtype=np.float64)
             except (TypeError, ValueError):

@@ -1,0 +1,97 @@
+"""Bad input to the filter: clear exceptions naming the parameter, never a numba typing error."""
+
+import numpy as np
+import pytest
+
+import ctxfilter as cf
+from ctxfilter.systems import figure1
+
+
+@pytest.fixture(scope="module")
+def bank():
+    return figure1().bank
+
+
+@pytest.fixture(scope="module")
+def mbank():
+    return cf.ModelBank([cf.MarkovModel([[0.5, 0.5], [1.0, 0.0]], [0, 1])])
+
+
+def test_run_bad_trajectories(bank):
+    f = cf.ContextFilter(bank)
+    with pytest.raises(cf.ValidationError, match=r"'zs' parameter of ContextFilter.run must have shape \(T, 2\)"):
+        f.run(np.zeros((5, 3)), 0)
+    with pytest.raises(cf.ValidationError, match="at least one observation"):
+        f.run(np.zeros((0, 2)), 0)
+    with pytest.raises(cf.ValidationError, match="finite or NaN.*observation 1"):
+        f.run([[0.5, 0.0], [np.inf, 0.0]], 0)
+    with pytest.raises(cf.ParameterTypeError, match="'zs'"):
+        f.run([["a", "b"]], 0)
+    with pytest.raises(cf.ParameterTypeError, match="'zs'"):
+        f.run("zs", 0)
+    with pytest.raises(cf.ValidationError, match=r"policies \[0, 1\]; got 7"):
+        f.run(np.zeros((3, 2)), 7)
+    with pytest.raises(cf.ParameterTypeError, match="'policy'"):
+        f.run(np.zeros((3, 2)), "left")
+
+
+def test_update_bad_observations(bank):
+    f = cf.ContextFilter(bank)
+    with pytest.raises(cf.ValidationError, match="call reset"):
+        f.update([0.5, 0.0])
+    f.reset(0, [0.8, 0.0])
+    with pytest.raises(cf.ValidationError, match=r"'z' parameter of ContextFilter.update must have shape \(2,\)"):
+        f.update([0.5])
+    with pytest.raises(cf.ValidationError, match="must be finite"):
+        f.update([np.inf, 0.0])
+    with pytest.raises(cf.ParameterTypeError, match="'z'"):
+        f.update("0.5")
+    with pytest.raises(cf.ParameterTypeError, match="'z'"):
+        f.update({"a": 1})
+
+
+def test_symbol_inputs(mbank):
+    f = cf.ContextFilter(mbank)
+    with pytest.raises(cf.ValidationError, match=r"symbol in \[0, 2\); got 2"):
+        f.reset(0, 2)
+    f.reset(0, 0)
+    with pytest.raises(cf.ParameterTypeError, match="integer symbol"):
+        f.update(0.5)
+    with pytest.raises(cf.ParameterTypeError, match="integer symbol"):
+        f.update("1")
+    with pytest.raises(cf.ValidationError, match=r"symbols in \[0, 2\); observation 1 is 5"):
+        f.run([0, 5], 0)
+    with pytest.raises(cf.ValidationError, match="1-D sequence"):
+        f.run([[0, 1]], 0)
+    with pytest.raises(cf.ValidationError, match="integer symbols"):
+        f.run([0.0, 0.5], 0)
+    r = f.run([0, None, 1.0, np.nan], 0)        # None / NaN are missing
+    assert r.log_likelihoods[1] == 0.0 and r.log_likelihoods[3] == 0.0
+
+
+def test_filter_batch_bad_input(bank):
+    with pytest.raises(cf.ValidationError, match="one per trajectory"):
+        cf.filter_batch(bank, [np.zeros((2, 2))] * 3, [0, 1])
+    with pytest.raises(cf.ValidationError, match=r"'trajectories\[1\]' parameter of filter_batch"):
+        cf.filter_batch(bank, [np.zeros((2, 2)), np.zeros((2, 5))], 0)
+    with pytest.raises(cf.ParameterTypeError, match="'bank'"):
+        cf.filter_batch([1, 2], [np.zeros((2, 2))], 0)
+    with pytest.raises(cf.ValidationError, match="'n_threads'"):
+        cf.filter_batch(bank, [np.zeros((2, 2))], 0, n_threads=0)
+    assert cf.filter_batch(bank, [], 0) == []
+
+
+def test_constructor_bad_input(bank):
+    with pytest.raises(cf.ParameterTypeError, match="'bank' parameter of ContextFilter must be a ModelBank"):
+        cf.ContextFilter([1, 2, 3])
+    with pytest.raises(cf.ParameterTypeError, match="'registry'"):
+        cf.ContextFilter(bank, registry={})
+
+
+def test_errors_are_builtin_subclasses():
+    assert issubclass(cf.ValidationError, ValueError)
+    assert issubclass(cf.ParameterTypeError, TypeError)
+    assert issubclass(cf.FileFormatError, ValueError)
+    assert issubclass(cf.EmptyContextError, RuntimeError)
+    for e in (cf.ValidationError, cf.ParameterTypeError, cf.FileFormatError, cf.EmptyContextError):
+        assert issubclass(e, cf.CtxfilterError)
