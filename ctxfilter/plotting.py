@@ -288,6 +288,8 @@ def plot_domains(bank: ModelBank, policy: int, ax=None, *, clip=None, alpha: flo
         clip = _view_box([bank.models[k].domain for k in idx], [])
     colors = model_colors(bank, policy)
     labels_ = bank.labels
+    span = np.maximum(np.asarray(clip[1], dtype=float) - np.asarray(clip[0], dtype=float), 1e-300)
+    placed: list = []     # label anchors so far, in view fractions, with their stack height
     for k in idx:
         mdl = bank.models[k]
         c = colors[k]
@@ -298,7 +300,12 @@ def plot_domains(bank: ModelBank, policy: int, ax=None, *, clip=None, alpha: flo
             y, fixed = _label_anchor(mdl, clip)
             if fixed:
                 ax.plot(*y, marker="x", ms=6, mew=1.8, color=c, zorder=5, ls="none")
-            ax.annotate(labels_[k], y, xytext=(4, 4), textcoords="offset points", fontsize=10, fontweight="bold",
+            # labels whose anchors (nearly) coincide are stacked upwards instead of overprinted
+            frac = (np.asarray(y, dtype=float) - np.asarray(clip[0], dtype=float)) / span
+            level = sum(1 for q in placed if np.all(np.abs(q - frac) < (0.06, 0.04)))
+            placed.append(frac)
+            ax.annotate(labels_[k], y, xytext=(4, 4 + 13 * level), textcoords="offset points", fontsize=10,
+                        fontweight="bold",
                         color=c, zorder=6,
                         bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.75))
     ax.set_xlim(clip[0][0], clip[1][0])

@@ -141,7 +141,7 @@ def _first_order_mode(label, eps_star, a, eps_max, start_min, h, std):
     hi = np.array([eps_max, h[0] + h[1]])
     model = LinearPhaseModel(A, b, BoxTruncatedGaussian(std, h), Box(lo, hi), policy=0, label=label)
     return _Mode(model, np.array([eps_star, 0.0]), np.array([start_min, 0.0]), np.array([eps_max, 0.0]),
-                 tol=2.0 * h[0] / (1.0 - a))
+                 tol=3.0 * float(np.asarray(std, dtype=float)[0]) / np.sqrt(1.0 - a * a))
 
 
 def _second_order_mode(label, eps_star, kappa, c, sigma, radius, size):
@@ -171,7 +171,7 @@ def figure1(max_steps: int = 60) -> PhaseSystem:
     (ellipse domains, ellipsoidal noise).  Deterministic: no randomness is used to
     build it.
     """
-    h, std = (0.012, 0.012), (0.006, 0.006)
+    h, std = (0.03, 0.03), (0.015, 0.015)
     p0 = [
         _first_order_mode("A", 0.05, 0.80, 1.00, 0.55, h, std),
         _first_order_mode("B", 0.20, 0.65, 1.00, 0.55, h, std),
@@ -179,7 +179,7 @@ def figure1(max_steps: int = 60) -> PhaseSystem:
         _first_order_mode("D", 0.35, 0.85, 0.90, 0.60, h, std),
         _first_order_mode("E", 0.50, 0.72, 1.00, 0.70, h, std),
     ]
-    sig, r = (0.008, 0.008), 3.0
+    sig, r = (0.02, 0.02), 3.0
     p1 = [
         _second_order_mode("I", 0.15, 0.30, 0.55, sig, r, 0.16),
         _second_order_mode("II", 0.38, 0.45, 0.40, sig, r, 0.17),

@@ -53,7 +53,7 @@ import numpy as np
 
 import ctxfilter
 from ctxfilter import (Box, BoxTruncatedGaussian, ContextFilter, ContextGraph, Ellipsoid, LinearPhaseModel,
-                       ModelBank, Polytope, TruncatedGaussian, UniformNoise, filter_batch)
+                       ModelBank, Polytope, Trial, TruncatedGaussian, UniformNoise, filter_batch)
 from ctxfilter.plotting import plot_beliefs, plot_phase_portrait, plot_phase_portraits
 from ctxfilter.systems import figure1
 
@@ -171,7 +171,9 @@ for start, stop, ctx in res.segments():
 print("total log-likelihood:", round(res.log_likelihood, 2))
 
 fig, axes = plt.subplots(1, 2, figsize=(12, 3.8), layout="constrained")
-plot_phase_portrait(bank, 0, trials=[traj], ax=axes[0], title="hand-built bank: domains and the trajectory")
+# wrapped in a Trial that records the true model, the trajectory is drawn in its colour
+plot_phase_portrait(bank, 0, trials=[Trial(traj, policy=0, annotations={"model": 0})], ax=axes[0],
+                    title="hand-built bank: domains and a trajectory of slow")
 plot_beliefs(res, bank, ax=axes[1]);
 
 # %% [markdown]

@@ -1,0 +1,108 @@
+"""The command line: ``python -m ctxfilter demo`` and ``main(argv)``."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+
+import pytest
+
+from ctxfilter.__main__ import main
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    """One small demo run shared by the tests: (exit code, stdout, out dir)."""
+    out = tmp_path_factory.mktemp("demo")
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        code = main(["demo", "--trials", "30", "--out", out])
+    return code, buf.getvalue(), out
+
+
+def test_demo_exit_code(demo):
+    code, _, _ = demo
+    assert code == 0
+
+
+def test_demo_writes_figures_and_dot(demo):
+    _, text, out = demo
+    for name in ("phase_portrait.png", "context_graph.png", "context_graph.dot"):
+        path = out / name
+        assert path.is_file(), f"{name} was not written"
+        assert path.stat().st_size > 0, f"{name} is empty"
+        assert str(path.resolve()) in text, f"the path of {name} is not printed"
+    for name in ("phase_portrait.png", "context_graph.png"):
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", f"{name} is not a PNG"
+    dot = (out / "context_graph.dot").read_text(encoding="utf-8")
+    assert dot.startswith("digraph") and "cluster_0" in dot and "cluster_1" in dot
+
+
+def test_demo_prints_context_sets_of_both_policies(demo):
+    _, text, _ = demo
+    for p in (0, 1):
+        # the diagram (ContextGraph.summary) and the per-policy count line
+        assert re.search(rf"^policy {p}: \d+ context sets, \d+ attractors$", text, re.M), text
+        m = re.search(rf"^policy {p} \(.*?\): (\d+) context sets over (\d+) models; final context set == "
+                      rf"\{{true model\}} in (\d+)/(\d+) trials", text, re.M)
+        assert m, f"no summary line for policy {p}:\n{text}"
+        n_sets, n_models, exact, n = map(int, m.groups())
+        assert n == 30
+        assert n_sets >= 1 and n_models >= 1 and 0 <= exact <= n
+    # context sets are printed with the bank's labels, e.g. "{A, B}" and "{I}"
+    assert re.search(r"\{[A-E](, [A-E])*\}", text)
+    assert re.search(r"\{I{1,3}V?(, I{1,3}V?)*\}|\{IV\}", text)
+
+
+def test_demo_is_reproducible(tmp_path, capsys):
+    assert main(["demo", "--trials", "5", "--seed", "3", "--out", tmp_path / "a"]) == 0
+    first = capsys.readouterr().out
+    assert main(["demo", "--trials", "5", "--seed", "3", "--out", tmp_path / "b"]) == 0
+    second = capsys.readouterr().out
+
+    def strip(s):   # paths and timings differ
+        return [ln for ln in s.splitlines() if not ln.startswith(("wrote ", "done in "))]
+
+    assert strip(first) == strip(second)
+    assert (tmp_path / "a" / "context_graph.dot").read_text() == (tmp_path / "b" / "context_graph.dot").read_text()
+
+
+def test_usage_errors_return_2(capsys, tmp_path):
+    assert main([]) == 2
+    assert main(["demo", "--trials", "0", "--out", tmp_path]) == 2
+    assert main(["demo", "--trials", "many"]) == 2
+    assert main(["no-such-command"]) == 2
+    err = capsys.readouterr().err
+    assert "positive integer" in err and "invalid choice" in err
+    assert not list(tmp_path.iterdir()), "a usage error must not write files"
+
+
+def test_help_returns_0(capsys):
+    assert main(["--help"]) == 0
+    assert "demo" in capsys.readouterr().out
+    assert main(["demo", "--help"]) == 0
+    assert "--trials" in capsys.readouterr().out
+
+
+def test_python_dash_m(tmp_path):
+    """``python -m ctxfilter demo`` works as a program (own process, headless)."""
+    proc = subprocess.run([sys.executable, "-W", "error", "-m", "ctxfilter", "demo", "--trials", "10",
+                           "--out", str(tmp_path)], capture_output=True, text=True, timeout=120,
+                          env={**_clean_env(), "MPLBACKEND": ""})
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr == "", proc.stderr
+    assert "policy 0" in proc.stdout and "policy 1" in proc.stdout
+    assert (tmp_path / "phase_portrait.png").stat().st_size > 0
+
+
+def _clean_env():
+    import os
+
+    env = dict(os.environ)
+    env.pop("DISPLAY", None)
+    env.pop("WAYLAND_DISPLAY", None)
+    return env
