@@ -12,7 +12,6 @@ Domains for symbol models are sets of allowed symbols and live inside
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import linprog
 
 from . import _validate as V
 from .errors import ValidationError
@@ -230,6 +229,8 @@ class Polytope(Domain):
         return poly
 
     def _chebyshev(self):
+        from scipy.optimize import linprog
+
         norms = np.linalg.norm(self.H, axis=1)
         c = np.zeros(self.dim + 1)
         c[-1] = -1.0
@@ -249,6 +250,8 @@ class Polytope(Domain):
 
     def bounding_box(self):
         if self._bbox is None:
+            from scipy.optimize import linprog
+
             lo = np.empty(self.dim)
             hi = np.empty(self.dim)
             for i in range(self.dim):

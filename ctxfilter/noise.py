@@ -18,7 +18,7 @@ in log space, at construction.
 from __future__ import annotations
 
 import numpy as np
-from scipy import special, stats
+from scipy import special
 
 from . import _validate as V
 from .errors import ValidationError
@@ -32,7 +32,11 @@ def _log_chi2_cdf(x: float, d: int) -> float:
     """log F_d(x) for the chi-square distribution, accurate in both tails."""
     p = special.gammainc(d / 2.0, x / 2.0)
     if p < 0.5:
-        return float(np.log(p)) if p > 0 else float(stats.chi2.logcdf(x, d))
+        if p > 0:
+            return float(np.log(p))
+        from scipy import stats
+
+        return float(stats.chi2.logcdf(x, d))
     return float(np.log1p(-special.gammaincc(d / 2.0, x / 2.0)))
 
 
@@ -235,6 +239,8 @@ class BoxTruncatedGaussian(Noise):
         return {"kind": self.kind}, {"std": self.std, "half_width": self.half_width}
 
     def _sample(self, count, rng):
+        from scipy import stats
+
         a = self.half_width / self.std
         z = stats.truncnorm.rvs(-a, a, size=(count, self.dim), random_state=rng)
         return z * self.std
