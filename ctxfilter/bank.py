@@ -84,9 +84,11 @@ class ModelBank:
         ``S`` for symbol banks, ``None`` for continuous banks.
     policies : tuple of int
         The policies present, sorted.
+    sources : tuple of tuple of int, or None
+        For fitted banks: the indices of the trials behind each model.
     """
 
-    def __init__(self, models, priors=None):
+    def __init__(self, models, priors=None, *, sources=None):
         owner = "ModelBank"
         if isinstance(models, (LinearPhaseModel, MarkovModel)):
             raise ParameterTypeError("The 'models' parameter of ModelBank must be a sequence of models; got a single model "
@@ -140,6 +142,16 @@ class ModelBank:
                 raise ValidationError(f"The 'priors' parameter of ModelBank gives policy {p} a total prior of 0: "
                                       "no context could ever hold one of its models.")
         self._policy_row = {p: i for i, p in enumerate(self.policies)}
+        if sources is not None:
+            try:
+                sources = tuple(tuple(int(i) for i in src) for src in sources)
+            except TypeError:
+                raise ParameterTypeError("The 'sources' parameter of ModelBank must be a sequence of sequences of "
+                                         "trial indices, one per model.") from None
+            if len(sources) != n:
+                raise ValidationError(f"The 'sources' parameter of ModelBank must have one entry per model ({n}); "
+                                      f"got {len(sources)}.")
+        self.sources = sources
 
     # ----------------------------------------------------------------- collection
     def __len__(self) -> int:
@@ -176,7 +188,8 @@ class ModelBank:
         order = np.asarray(order, dtype=np.int64)
         if sorted(order.tolist()) != list(range(len(self))):
             raise ValidationError(f"The 'order' parameter of ModelBank.permuted must be a permutation of 0..{len(self) - 1}.")
-        return ModelBank([self.models[k] for k in order], self.priors[order])
+        src = None if self.sources is None else [self.sources[k] for k in order]
+        return ModelBank([self.models[k] for k in order], self.priors[order], sources=src)
 
     def format_set(self, ctx) -> str:
         """A context set as text, e.g. ``{A, B}``."""
@@ -268,6 +281,7 @@ class ModelBank:
                 arrays[f"m{k}.{name}"] = np.array(arr, order="C")
         names = sorted(arrays)
         meta = {"format": FORMAT_NAME, "version": FORMAT_VERSION, "n_models": len(self), "models": metas,
+                "sources": None if self.sources is None else [list(s) for s in self.sources],
                 "arrays": names, "sha256": _digest(arrays, names)}
         arrays["__meta__"] = np.frombuffer(json.dumps(meta, sort_keys=True).encode("utf-8"), dtype=np.uint8)
         atomic_savez(path, arrays)
@@ -283,7 +297,7 @@ class ModelBank:
                 prefix = f"m{k}."
                 arrs = {name[len(prefix):]: arrays[name] for name in arrays if name.startswith(prefix)}
                 models.append(model_from_state(meta["models"][k], arrs))
-            return cls(models, arrays["priors"])
+            return cls(models, arrays["priors"], sources=meta.get("sources"))
         except (KeyError, IndexError, TypeError, ValueError) as exc:
             raise FileFormatError(f"{path}: the file's contents do not describe a valid model bank ({exc}).") from exc
 

@@ -203,8 +203,11 @@ class MarkovModel:
     ----------
     P : array_like, shape (S, S)
         ``P[i, j]`` = probability of symbol ``j`` after symbol ``i``.  Rows of symbols in
-        the domain must sum to 1 and give zero probability to symbols outside it; rows
-        of symbols outside the domain are never used (they must be non-negative).
+        the domain must sum to 1 and give zero probability to symbols outside it — or
+        be all zero: a *terminal* symbol, from which the model knows no transition (a
+        fitted trial that visited a symbol only at its end); leaving it rules the model
+        out.  Rows of symbols outside the domain are never used (they must be
+        non-negative).
     domain : iterable of int or boolean mask of length S
         The symbols the model can produce or start from.
     policy : int
@@ -229,11 +232,13 @@ class MarkovModel:
         mask = self._domain_mask(domain, S, owner)
         rows = P_arr[mask]
         sums = rows.sum(axis=1)
-        bad = np.flatnonzero(np.abs(sums - 1.0) > 1e-9)
+        bad = np.flatnonzero((np.abs(sums - 1.0) > 1e-9) & (sums != 0))
         if bad.size:
             i = np.flatnonzero(mask)[bad[0]]
-            raise ValidationError(f"The rows of the 'P' parameter of {owner} must sum to 1 for every symbol in the "
-                                  f"domain; row {i} sums to {sums[bad[0]]!r}.")
+            raise ValidationError(f"The rows of the 'P' parameter of {owner} must sum to 1 (or be all zero: a terminal "
+                                  f"symbol) for every symbol in the domain; row {i} sums to {sums[bad[0]]!r}.")
+        if np.all(sums == 0):
+            raise ValidationError(f"The 'P' parameter of {owner} has no transition at all from the symbols of its domain.")
         leak = rows[:, ~mask]
         if leak.size and np.any(leak > 0):
             i, j = np.argwhere(leak > 0)[0]
@@ -304,7 +309,7 @@ class MarkovModel:
         return self.logP[s0, s1]
 
     def sample(self, y0, n_steps: int, rng=None) -> np.ndarray:
-        """Simulate a symbol sequence of ``n_steps`` transitions from ``y0``; ``(n_steps + 1,)`` int64."""
+        """Simulate up to ``n_steps`` transitions from ``y0``; ``(n_steps + 1,)`` int64 (shorter if a terminal symbol is reached)."""
         owner = "MarkovModel.sample"
         rng = V.rng_from(rng, owner=owner)
         n_steps = V.integer(n_steps, "n_steps", owner, minimum=0)
@@ -317,6 +322,8 @@ class MarkovModel:
         u = rng.uniform(size=n_steps)
         for t in range(n_steps):
             row = cdf[s]
+            if row[-1] == 0:            # terminal symbol: the chain stops here
+                return out[: t + 1]
             nxt = int(np.searchsorted(row, u[t] * row[-1], side="right"))
             nxt = min(nxt, self.n_symbols - 1)
             while self.P[s, nxt] == 0:      # rounding at the top of the CDF: step back to a real symbol

@@ -169,14 +169,15 @@ def _view_box(domains, point_sets, margin: float = 0.06):
             if good.size:
                 los.append(good.min(axis=0))
                 his.append(good.max(axis=0))
-    if not los:
-        return np.array([-1.0, -1.0]), np.array([1.0, 1.0])
-    lo = np.nanmin(np.vstack(los + his), axis=0)
-    hi = np.nanmax(np.vstack(los + his), axis=0)
-    lo = np.where(np.isfinite(lo), lo, -1.0)
-    hi = np.where(np.isfinite(hi), hi, 1.0)
+    vals = np.vstack(los + his) if los else np.full((1, 2), np.nan)
+    lo, hi = np.empty(2), np.empty(2)
+    for i in range(2):
+        col = vals[:, i]
+        col = col[np.isfinite(col)]
+        lo[i], hi[i] = (col.min(), col.max()) if col.size else (-1.0, 1.0)
     span = np.where(hi > lo, hi - lo, 1.0)
-    return lo - margin * span, hi + margin * span
+    lo, hi = lo - margin * span, hi + margin * span
+    return lo, hi
 
 
 def domain_patch(domain: Domain, clip=None, **kwargs):
@@ -331,7 +332,7 @@ def plot_trajectories(trials, bank: ModelBank, policy: int, ax=None, *, max_tria
     ax = _new_ax(ax, (5.5, 4.5))
     colors = model_colors(bank, policy)
     for P, k in _trial_arrays(_select(trials, policy, max_trials)):
-        c = colors.get(int(k), "0.35") if k is not None else "0.35"
+        c = colors.get(int(k), "0.35") if isinstance(k, (int, np.integer)) and not isinstance(k, bool) else "0.35"
         ax.plot(P[:, 0], P[:, 1], "-", color=c, lw=lw, alpha=alpha, zorder=3)
         ax.plot(P[:, 0], P[:, 1], ".", color=c, ms=3, alpha=alpha, zorder=3)
         ax.plot(P[0, 0], P[0, 1], "o", mfc="white", mec=c, ms=5, mew=1.2, zorder=4)
@@ -380,7 +381,7 @@ def plot_phase_portrait(bank: ModelBank, policy: int, trials=None, ax=None, *, m
     if title is None:
         title = f"policy {policy}: domains of its {len(idx)} models"
         if items:
-            title += f", {len(items)} trials"
+            title += f", {len(items)} trial{'s' if len(items) != 1 else ''}"
     ax.set_title(title, fontsize=10)
     return ax
 

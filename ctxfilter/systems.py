@@ -24,8 +24,8 @@ leave, enlarged to a chosen size so that neighbouring modes overlap.
 
 Each trial follows one mode (the hidden context, e.g. which object is grasped), chosen
 with the mode's prevalence, which is also its prior in the ground-truth bank.  A trial
-ends when the error has converged (within the noise floor of the mode for three
-steps), or after ``max_steps``.
+ends when the error has converged (within one stationary noise standard deviation of
+``ε*`` for three steps), or after ``max_steps``.
 """
 
 from __future__ import annotations
@@ -141,7 +141,7 @@ def _first_order_mode(label, eps_star, a, eps_max, start_min, h, std):
     hi = np.array([eps_max, h[0] + h[1]])
     model = LinearPhaseModel(A, b, BoxTruncatedGaussian(std, h), Box(lo, hi), policy=0, label=label)
     return _Mode(model, np.array([eps_star, 0.0]), np.array([start_min, 0.0]), np.array([eps_max, 0.0]),
-                 tol=3.0 * float(np.asarray(std, dtype=float)[0]) / np.sqrt(1.0 - a * a))
+                 tol=float(np.asarray(std, dtype=float)[0]) / np.sqrt(1.0 - a * a))
 
 
 def _second_order_mode(label, eps_star, kappa, c, sigma, radius, size):
@@ -161,7 +161,7 @@ def _second_order_mode(label, eps_star, kappa, c, sigma, radius, size):
     domain = Ellipsoid(e, np.linalg.inv(Q) * level)
     model = LinearPhaseModel(A, b, noise, domain, policy=1, label=label)
     blo, bhi = domain.bounding_box()
-    return _Mode(model, e, blo, bhi, tol=3.0 * sigma[0])
+    return _Mode(model, e, blo, bhi, tol=float(sigma[0]))
 
 
 def figure1(max_steps: int = 60) -> PhaseSystem:

@@ -9,7 +9,7 @@ import numpy as np
 from . import _validate as V
 from .errors import ParameterTypeError, ValidationError
 
-__all__ = ["Trial"]
+__all__ = ["Trial", "TrialSet"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -52,3 +52,170 @@ class Trial:
 
     def __repr__(self):
         return f"Trial(T={len(self)}, policy={self.policy}, annotations={self.annotations!r})"
+
+
+def _jsonable(value, where: str):
+    """Annotations must survive a JSON round trip (the file format has no pickle)."""
+    import json
+
+    def conv(v):
+        if isinstance(v, (np.bool_,)):
+            return bool(v)
+        if isinstance(v, np.integer):
+            return int(v)
+        if isinstance(v, np.floating):
+            return float(v)
+        if isinstance(v, np.ndarray):
+            return v.tolist()
+        if isinstance(v, dict):
+            return {str(k): conv(x) for k, x in v.items()}
+        if isinstance(v, (list, tuple)):
+            return [conv(x) for x in v]
+        return v
+
+    out = conv(value)
+    try:
+        json.dumps(out, allow_nan=True)
+    except TypeError as exc:
+        raise ParameterTypeError(f"The annotations of {where} must be JSON-serialisable (numbers, strings, lists, "
+                                 f"dicts) to be saved; {exc}.") from None
+    return out
+
+
+TRIALSET_FORMAT = "ctxfilter.TrialSet"
+TRIALSET_VERSION = 1
+
+
+class TrialSet:
+    """An ordered, immutable collection of trials of different lengths.
+
+    Supports ``len``, indexing (an int gives a :class:`Trial`, a slice or index array a
+    ``TrialSet``), iteration, ``+`` (concatenation), :meth:`by_policy`,
+    :meth:`split`, and :meth:`save` / :meth:`load` (``.npz`` + JSON, no pickle, atomic).
+    All trials share one kind: continuous ``(T, d)`` of one ``d``, or symbols.
+    """
+
+    def __init__(self, trials=()):
+        trials = tuple(trials)
+        for i, t in enumerate(trials):
+            if not isinstance(t, Trial):
+                raise ParameterTypeError(f"The 'trials' parameter of TrialSet must hold Trial objects; item {i} is "
+                                         f"{type(t).__name__}.")
+        if trials:
+            kinds = {(t.observations.ndim, t.observations.shape[1] if t.observations.ndim == 2 else None,
+                      t.observations.dtype.kind) for t in trials}
+            if len(kinds) > 1:
+                raise ValidationError("The 'trials' parameter of TrialSet must hold trials of one kind (all (T, d) "
+                                      f"floats of one d, or all (T,) integer symbols); got {sorted(map(str, kinds))}.")
+        self.trials = trials
+
+    def __len__(self):
+        return len(self.trials)
+
+    def __iter__(self):
+        return iter(self.trials)
+
+    def __getitem__(self, key):
+        if isinstance(key, (int, np.integer)):
+            return self.trials[key]
+        if isinstance(key, slice):
+            return TrialSet(self.trials[key])
+        idx = np.asarray(key)
+        if idx.dtype == bool:
+            idx = np.flatnonzero(idx)
+        return TrialSet(self.trials[int(i)] for i in idx)
+
+    def __add__(self, other):
+        if isinstance(other, Trial):
+            other = TrialSet([other])
+        if not isinstance(other, TrialSet):
+            return NotImplemented
+        return TrialSet(self.trials + other.trials)
+
+    def __eq__(self, other):
+        if not isinstance(other, TrialSet) or len(self) != len(other):
+            return NotImplemented if not isinstance(other, TrialSet) else False
+        return all(a.policy == b.policy and np.array_equal(a.observations, b.observations, equal_nan=True)
+                   and a.annotations == b.annotations for a, b in zip(self, other))
+
+    __hash__ = None
+
+    @property
+    def policies(self) -> tuple[int, ...]:
+        return tuple(sorted({t.policy for t in self.trials}))
+
+    @property
+    def lengths(self) -> np.ndarray:
+        return np.array([len(t) for t in self.trials], dtype=np.int64)
+
+    def by_policy(self, policy: int) -> "TrialSet":
+        """The trials of one controller."""
+        return TrialSet(t for t in self.trials if t.policy == policy)
+
+    def split(self, fraction: float = 0.5, rng=None, *, stratify: bool = True) -> tuple["TrialSet", "TrialSet"]:
+        """Random split into (first, second) with ``fraction`` of the trials in the first.
+
+        With ``stratify`` the fraction holds within each policy.  ``rng`` = seed or
+        Generator (``None`` keeps the order: the first trials go first).
+        """
+        fraction = float(fraction)
+        if not 0.0 <= fraction <= 1.0:
+            raise ValidationError(f"The 'fraction' parameter of TrialSet.split must be in [0, 1]; got {fraction}.")
+        groups = [np.array([i for i, t in enumerate(self.trials) if t.policy == p]) for p in self.policies] \
+            if stratify else [np.arange(len(self))]
+        gen = None if rng is None else V.rng_from(rng, owner="TrialSet.split")
+        first = []
+        for g in groups:
+            if gen is not None:
+                g = gen.permutation(g)
+            first.extend(g[: int(round(fraction * len(g)))].tolist())
+        mask = np.zeros(len(self), dtype=bool)
+        mask[first] = True
+        return self[mask], self[~mask]
+
+    def annotation(self, key, default=None) -> list:
+        """One annotation of every trial."""
+        return [t.annotations.get(key, default) for t in self.trials]
+
+    def __repr__(self):
+        per = ", ".join(f"policy {p}: {sum(t.policy == p for t in self.trials)}" for p in self.policies)
+        return f"TrialSet({len(self)} trials; {per or 'empty'})"
+
+    # ------------------------------------------------------------------ files
+    def save(self, path) -> None:
+        """Write to ``path``: ``.npz`` with the observations concatenated, offsets, policies,
+        and the annotations as JSON; atomic, no pickle."""
+        import json
+
+        from .bank import _digest, atomic_savez
+
+        if self.trials:
+            obs = np.concatenate([t.observations for t in self.trials])
+        else:
+            obs = np.zeros((0,))
+        arrays = {
+            "observations": obs,
+            "offsets": np.concatenate([[0], np.cumsum(self.lengths)]).astype(np.int64),
+            "policies": np.array([t.policy for t in self.trials], dtype=np.int64),
+        }
+        ann = [_jsonable(t.annotations, f"trial {i}") for i, t in enumerate(self.trials)]
+        names = sorted(arrays)
+        meta = {"format": TRIALSET_FORMAT, "version": TRIALSET_VERSION, "annotations": ann, "arrays": names,
+                "sha256": _digest(arrays, names)}
+        arrays["__meta__"] = np.frombuffer(json.dumps(meta, sort_keys=True).encode("utf-8"), dtype=np.uint8)
+        atomic_savez(path, arrays)
+
+    @classmethod
+    def load(cls, path) -> "TrialSet":
+        """Read a file written by :meth:`save` (damaged, edited or newer files raise ``FileFormatError``)."""
+        from .bank import load_npz
+        from .errors import FileFormatError
+
+        arrays, meta = load_npz(path, TRIALSET_FORMAT, TRIALSET_VERSION)
+        try:
+            obs, off, pol = arrays["observations"], arrays["offsets"], arrays["policies"]
+            ann = meta["annotations"]
+            trials = [Trial(obs[off[i]:off[i + 1]], int(pol[i]), ann[i]) for i in range(pol.shape[0])]
+        except (KeyError, IndexError, TypeError, ValueError) as exc:
+            raise FileFormatError(f"{path}: the file's contents do not describe a valid trial set ({exc}).") from exc
+        return cls(trials)
