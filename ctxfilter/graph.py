@@ -140,46 +140,69 @@ class ContextGraph:
         return "\n".join(out) + "\n"
 
     def layout(self, policy: int) -> dict:
-        """Positions for plotting: layers by set size (largest on top), spread evenly."""
+        """Positions for plotting: layers by set size (largest on top); within a layer,
+        nodes ordered by the mean position of their predecessors (fewer crossings)."""
         nodes = self.nodes(policy)
         sizes = sorted({len(nd[1]) for nd in nodes}, reverse=True)
+        layers = [[nd for nd in nodes if len(nd[1]) == s] for s in sizes]
+        preds = defaultdict(list)
+        for (u, v) in self.edges:
+            if u != v and u[0] == policy:
+                preds[v].append(u)
         pos = {}
-        for row, s in enumerate(sizes):
-            layer = [nd for nd in nodes if len(nd[1]) == s]
+        for row, layer in enumerate(layers):
+            if row > 0:
+                def bary(nd):
+                    xs = [pos[u][0] for u in preds[nd] if u in pos]
+                    return (sum(xs) / len(xs) if xs else 0.5, sorted(nd[1]))
+                layer = sorted(layer, key=bary)
             for i, nd in enumerate(layer):
-                pos[nd] = ((i + 1) / (len(layer) + 1), -row)
+                x = (i + 1) / (len(layer) + 1)
+                if len(layer) == 1 and 0 < row < len(layers) - 1:
+                    x += 0.12 if row % 2 else -0.12   # keep long straight edges off lone nodes
+                pos[nd] = (x, -row)
         return pos
 
-    def plot(self, policy: int | None = None, ax=None):
-        """Draw the diagram of one policy (or all, side by side) with matplotlib; returns the axes."""
-        import matplotlib.pyplot as plt
+    def plot(self, policy: int | None = None, ax=None, *, counts: bool = True):
+        """Draw the diagram of one policy (or all, side by side) with matplotlib; returns the axes.
 
+        Attractors have a thick border and a tinted face; dashed edges are on-empty
+        restarts; numbers are transition counts.
+        """
         pols = self.policies if policy is None else [policy]
         if ax is None:
-            fig, axes = plt.subplots(1, len(pols), figsize=(5.5 * len(pols), 4.5), squeeze=False)
-            axes = list(axes[0])
+            from .plotting import _pyplot
+
+            fig, grid = _pyplot().subplots(1, len(pols), figsize=(5.5 * len(pols), 4.8), squeeze=False,
+                                           layout="constrained")
+            axes = list(grid[0])
         else:
             axes = [ax] if len(pols) == 1 else list(ax)
         for a, p in zip(axes, pols):
             pos = self.layout(p)
             att = set(self.attractors(p))
-            for (u, v), c in self.edges.items():
+            for (u, v), c in sorted(self.edges.items(), key=lambda e: -e[1]):
                 if u[0] != p or u not in pos or v not in pos or u == v:
                     continue
                 (x0, y0), (x1, y1) = pos[u], pos[v]
                 dashed = bool(self.restart_edges.get((u, v)))
                 a.annotate("", xy=(x1, y1), xytext=(x0, y0),
-                           arrowprops=dict(arrowstyle="-|>", color="0.45", lw=0.6 + 0.4 * min(c, 10) ** 0.5,
-                                           ls="--" if dashed else "-", shrinkA=14, shrinkB=14))
+                           arrowprops=dict(arrowstyle="-|>", color="0.45", lw=0.6 + 0.35 * min(c, 25) ** 0.5,
+                                           ls="--" if dashed else "-", shrinkA=11, shrinkB=11))
+                if counts:
+                    f = 0.62   # nearer the target: labels of one busy source spread out
+                    a.text(x0 + f * (x1 - x0), y0 + f * (y1 - y0), str(c), fontsize=6.5, color="0.2",
+                           ha="center", va="center", zorder=4,
+                           bbox=dict(boxstyle="round,pad=0.12", fc="white", ec="none", alpha=0.9))
             for nd, (x, y) in pos.items():
-                a.text(x, y, self.label(nd), ha="center", va="center", fontsize=8,
-                       bbox=dict(boxstyle="round,pad=0.35", fc="#fff7d6" if nd in att else "white",
+                a.text(x, y, self.label(nd), ha="center", va="center", fontsize=8, zorder=5,
+                       bbox=dict(boxstyle="round,pad=0.35", fc="#fff2c2" if nd in att else "white",
                                  ec="black", lw=2.0 if nd in att else 0.8))
             ys = [y for _, y in pos.values()] or [0]
             a.set_xlim(0, 1)
-            a.set_ylim(min(ys) - 0.6, 0.6)
+            a.set_ylim(min(ys) - 0.5, 0.5)
             a.set_axis_off()
-            a.set_title(f"policy {p}: {self.n_contexts(p)} context sets")
+            a.set_title(f"policy {p}: {self.n_contexts(p)} context sets, {len(att)} attractors")
         return axes[0] if len(axes) == 1 else axes
 
     def __repr__(self):

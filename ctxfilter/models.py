@@ -192,8 +192,9 @@ class LinearPhaseModel:
 
     def __str__(self):
         name = self.label or "model"
-        return f"{name} (policy {self.policy}): y' = A y + b + w, A={self.A.tolist()}, b={self.b.tolist()}; " \
-               f"noise {self.noise}; domain {self.domain}"
+        fmt = lambda a: np.array2string(np.asarray(a), precision=4, suppress_small=True, separator=", ")
+        return (f"{name} (policy {self.policy}): y' = A y + b + w, A={' '.join(fmt(self.A).split())}, "
+                f"b={fmt(self.b)}; noise {self.noise}; domain {self.domain}")
 
 
 class MarkovModel:
