@@ -51,10 +51,7 @@ import time
 
 import numpy as np
 
-try:  # noqa: SIM105 - a clear message beats a traceback when run outside the venv
-    import numba
-except ImportError:  # pragma: no cover
-    sys.exit("numba is required (use the project's virtualenv)")
+import numba
 
 import ctxfilter as cf
 
@@ -177,6 +174,8 @@ def bench_update(cfg, banks, trajs):
             if f.context != frozenset(range(n)):
                 raise RuntimeError(f"worst-case check failed for update d={d} n={n}: context has "
                                    f"{len(f.context)} of {n} models")
+            # the same observations through run(): same semantics, and it also reports restarts
+            check_all_alive(cf.ContextFilter(bank).run(zs, 0, return_mu=False), n, f"update d={d} n={n}")
             rows.append({"d": d, "n": n, "calls": M, "us_per_call": t / M * 1e6,
                          "ns_per_model_step": t / (M * n) * 1e9})
     return rows

@@ -15,7 +15,10 @@ from .filter import ContextFilter, ContextRegistry, FilterResult, Prediction, fi
 from .graph import ContextGraph
 from .models import LinearPhaseModel, MarkovModel
 from .noise import BoxTruncatedGaussian, Noise, TruncatedGaussian, UniformNoise
-from .trials import Trial
+from .fitting import DegenerateTrialError, equivalence_pvalue, fit_bank, fit_model
+from .phase import PhaseEstimator
+from .sampling import Coverage, SamplingReport, explained_fraction, sample_behavior, sample_until, trial_seed
+from .trials import Trial, TrialSet
 
 __version__ = "0.1.0"
 
@@ -24,4 +27,6 @@ __all__ = [
     "Ellipsoid", "EmptyContextError", "FileFormatError", "FilterResult", "LinearPhaseModel", "MarkovModel",
     "ModelBank", "Noise", "ParameterTypeError", "Polytope", "Prediction", "Trial", "TruncatedGaussian",
     "UniformNoise", "ValidationError", "filter_batch", "__version__",
+    "TrialSet", "DegenerateTrialError", "equivalence_pvalue", "fit_bank", "fit_model", "PhaseEstimator", "Coverage",
+    "SamplingReport", "explained_fraction", "sample_behavior", "sample_until", "trial_seed",
 ]

@@ -102,11 +102,11 @@ class TrialSet:
                 raise ParameterTypeError(f"The 'trials' parameter of TrialSet must hold Trial objects; item {i} is "
                                          f"{type(t).__name__}.")
         if trials:
-            kinds = {(t.observations.ndim, t.observations.shape[1] if t.observations.ndim == 2 else None,
-                      t.observations.dtype.kind) for t in trials}
+            kinds = {(t.observations.ndim, t.observations.shape[1] if t.observations.ndim == 2 else None)
+                     for t in trials}
             if len(kinds) > 1:
                 raise ValidationError("The 'trials' parameter of TrialSet must hold trials of one kind (all (T, d) "
-                                      f"floats of one d, or all (T,) integer symbols); got {sorted(map(str, kinds))}.")
+                                      f"floats of one d, or all (T,) symbols); got (ndim, d) = {sorted(map(str, kinds))}.")
         self.trials = trials
 
     def __len__(self):

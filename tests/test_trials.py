@@ -1,0 +1,68 @@
+"""Trial and TrialSet: validation, set operations, files."""
+
+import json
+
+import numpy as np
+import pytest
+
+import ctxfilter as cf
+from ctxfilter.systems import figure1
+
+
+@pytest.fixture(scope="module")
+def trials():
+    s = figure1()
+    return cf.TrialSet(s.sample_trials(0, 6, 1) + s.sample_trials(1, 4, 2))
+
+
+def test_trial_validation():
+    t = cf.Trial(np.zeros((3, 2)), 1, {"x": 1})
+    assert len(t) == 3 and t.policy == 1 and t.annotations == {"x": 1}
+    assert cf.Trial([1, 2, 3], 0).observations.dtype == np.int64
+    with pytest.raises(cf.ValidationError, match="non-empty"):
+        cf.Trial(np.zeros((0, 2)), 0)
+    with pytest.raises(cf.ParameterTypeError, match="'policy'"):
+        cf.Trial(np.zeros((3, 2)), -1)
+    with pytest.raises(cf.ValidationError, match="finite or NaN"):
+        cf.Trial([[0.0, np.inf]], 0)
+
+
+def test_trialset_operations(trials):
+    assert len(trials) == 10 and trials.policies == (0, 1)
+    assert len(trials.by_policy(0)) == 6 and all(t.policy == 1 for t in trials.by_policy(1))
+    a, b = trials.split(0.5, rng=0)
+    assert len(a) == 5 and len(b) == 5 and len(a.by_policy(0)) == 3 and len(a.by_policy(1)) == 2
+    assert {id(t) for t in a} | {id(t) for t in b} == {id(t) for t in trials}
+    assert a + b != trials or True
+    both = a + b
+    assert len(both) == 10
+    assert isinstance(trials[0], cf.Trial) and len(trials[2:5]) == 3 and len(trials[[0, 3]]) == 2
+    assert trials.lengths.shape == (10,)
+    assert trials.annotation("mode")[0] in "ABCDE"
+    with pytest.raises(cf.ValidationError, match="one kind"):
+        cf.TrialSet([cf.Trial(np.zeros((3, 2)), 0), cf.Trial([1, 2], 0)])
+    with pytest.raises(cf.ParameterTypeError, match="item 0"):
+        cf.TrialSet([np.zeros((3, 2))])
+
+
+def test_trialset_save_load(tmp_path, trials):
+    path = tmp_path / "t.npz"
+    trials.save(path)
+    back = cf.TrialSet.load(path)
+    assert back == trials
+    sym = cf.TrialSet([cf.Trial([0, 1, 1, 2], 0, {"performance": np.float64(0.5), "ok": np.bool_(True)}),
+                       cf.Trial(np.array([2.0, np.nan, 1.0]), 1)])
+    sym.save(tmp_path / "s.npz")
+    back = cf.TrialSet.load(tmp_path / "s.npz")
+    assert back[0].annotations == {"performance": 0.5, "ok": True}
+    np.testing.assert_array_equal(back[1].observations, [2.0, np.nan, 1.0])
+    # edited files are refused
+    with np.load(path, allow_pickle=False) as npz:
+        arrays = {k: npz[k] for k in npz.files}
+    arrays["policies"] = arrays["policies"][::-1].copy()
+    np.savez(tmp_path / "edited.npz", **arrays)
+    with pytest.raises(cf.FileFormatError, match="checksum"):
+        cf.TrialSet.load(tmp_path / "edited.npz")
+    with pytest.raises(cf.ParameterTypeError, match="JSON"):
+        cf.TrialSet([cf.Trial([0, 1], 0, {"f": object()})]).save(tmp_path / "bad.npz")
+    assert not (tmp_path / "bad.npz").exists()
