@@ -233,8 +233,13 @@ class ForagingParams:
 
     @classmethod
     def dynamic(cls, **changes) -> "ForagingParams":
-        """The dynamic world: beetles, flies, crickets (2 each); ``Discrete(108)``."""
-        return dataclasses.replace(cls(world="dynamic", prey=_dynamic_prey(), observe_type=True), **changes)
+        """The dynamic world: beetles, flies, crickets (2 each); ``Discrete(108)``.
+
+        ``energy_per_value`` is halved (0.075) so that the pond holds the same total food
+        energy as the static one (12 value units x 0.075 = 6 x 0.15 = 0.9 stores).
+        """
+        return dataclasses.replace(cls(world="dynamic", prey=_dynamic_prey(), observe_type=True,
+                                       energy_per_value=0.075), **changes)
 
     @classmethod
     def for_world(cls, world) -> "ForagingParams":
