@@ -3,9 +3,11 @@
 Commands
 --------
 demo
-    Sample trials of both controllers of the synthetic Figure-1 system, filter them
-    with the ground-truth bank, print the context diagram of each controller and how
-    often the final context set is exactly the true model, and write a phase portrait
+    Sample trials of both controllers of the synthetic Figure-1 system, fit a bank
+    from them (one model per trial, equivalent models merged), filter held-out trials
+    with the fitted bank, print how many models and context sets it found, the context
+    diagram of each controller and how often the final context set is exactly the model
+    of the true mode, and write a phase portrait
     (``phase_portrait.png``) and the context graph (``context_graph.png``,
     ``context_graph.dot``) to ``--out``.
 
@@ -27,7 +29,7 @@ __all__ = ["main", "build_parser", "COMMANDS"]
 # ----------------------------------------------------------------------------- demo
 
 def _demo_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--seed", type=int, default=0, help="seed of numpy.random.default_rng (default: 0)")
+    p.add_argument("--seed", type=int, default=0, help="root seed of the behavior sampling (default: 0)")
     p.add_argument("--trials", type=_positive_int, default=200, metavar="N",
                    help="trials per controller (default: 200)")
     p.add_argument("--out", type=Path, default=Path("ctxfilter-demo"), metavar="DIR",
@@ -37,10 +39,15 @@ def _demo_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _run_demo(args, out=None) -> int:
+    from collections import Counter
+
     import numpy as np
 
+    from .bank import ModelBank
     from .filter import filter_batch
+    from .fitting import fit_bank
     from .graph import ContextGraph
+    from .sampling import explained_fraction, sample_behavior
     from .systems import figure1
 
     out = out or sys.stdout
@@ -50,27 +57,51 @@ def _run_demo(args, out=None) -> int:
 
     t0 = time.perf_counter()
     system = figure1()
-    bank = system.bank
-    rng = np.random.default_rng(args.seed)
+    truth = system.bank
     say(f"ctxfilter demo: synthetic Figure-1 system, seed {args.seed}, {args.trials} trials per controller")
-    say(f"bank: {bank!r}")
-    trials = []
-    for p in system.policies:
-        trials.extend(system.sample_trials(p, args.trials, rng))
+    say(f"ground truth: {truth!r}")
+
+    # 1. behavior sampling and 2. model derivation: the bank comes from the trials, not the truth
+    train = sample_behavior(system, None, args.trials, seed=args.seed, progress=True)
+    fitted = fit_bank(train, on_degenerate="skip")
+    used = sum(len(s) for s in fitted.sources)
+    # name each fitted model after the true mode most of its trials came from (evaluation only)
+    names, lines = [], []
+    for k, src in enumerate(fitted.sources):
+        modes = Counter(train[i].annotations["mode"] for i in src)
+        mode, n = modes.most_common(1)[0]
+        names.append(f"{mode}'")
+        lines.append(f"  model {k} (policy {fitted.models[k].policy}): {len(src)} trials, {n} of mode {mode}"
+                     + ("" if n == len(src) else f" (others: {dict(modes - Counter({mode: n}))})"))
+    bank = ModelBank([m.with_policy(m.policy, names[k]) for k, m in enumerate(fitted.models)], fitted.priors,
+                     sources=fitted.sources)
+    say(f"fitted from {len(train)} sampled trials ({len(train) - used} too short to fit alone, left out): "
+        f"{len(bank)} models — " + ", ".join(f"policy {p}: {len(bank.indices(p))} (truth {len(truth.indices(p))})"
+                                             for p in system.policies))
+    for line in lines:
+        say(line)
+
+    # 3. state inference on held-out trials with the fitted bank
+    test = sample_behavior(system, None, args.trials, seed=args.seed, first_trial=args.trials, progress=False)
+    trials = list(test)
     results = filter_batch(bank, [t.observations for t in trials], [t.policy for t in trials])
+    cov = explained_fraction(bank, test)
     graph = ContextGraph(results, bank)
     say()
+    say(f"held-out trials explained by the fitted bank: {cov.trials:.1%} of trials, {cov.observations:.1%} of "
+        "observations")
     say("context diagram per controller (context set -> successors ×count):")
     say(graph.summary())
     say()
     for p in system.policies:
         name = system.names.get(p, f"policy {p}")
         pairs = [(t, r) for t, r in zip(trials, results) if t.policy == p]
-        exact = sum(r.context_sets[int(r.context_ids[-1])] == frozenset({t.annotations["model"]}) for t, r in pairs)
+        exact = sum(r.context_sets[int(r.context_ids[-1])] == frozenset(
+            k for k in bank.indices(p) if bank.labels[k] == t.annotations["mode"] + "'") for t, r in pairs)
         steps = np.mean([len(t) for t, _ in pairs]) if pairs else 0.0
         say(f"policy {p} ({name}): {graph.n_contexts(p)} context sets over {len(bank.indices(p))} models; "
-            f"final context set == {{true model}} in {exact}/{len(pairs)} trials ({exact / max(len(pairs), 1):.1%}); "
-            f"mean trial length {steps:.1f} observations")
+            f"final context set == {{model of the true mode}} in {exact}/{len(pairs)} trials "
+            f"({exact / max(len(pairs), 1):.1%}); mean trial length {steps:.1f} observations")
 
     paths = _write_demo_files(args.out, bank, trials, graph, args.show_trials, system)
     say()

@@ -48,14 +48,18 @@ def test_demo_prints_context_sets_of_both_policies(demo):
         # the diagram (ContextGraph.summary) and the per-policy count line
         assert re.search(rf"^policy {p}: \d+ context sets, \d+ attractors$", text, re.M), text
         m = re.search(rf"^policy {p} \(.*?\): (\d+) context sets over (\d+) models; final context set == "
-                      rf"\{{true model\}} in (\d+)/(\d+) trials", text, re.M)
+                      rf"\{{model of the true mode\}} in (\d+)/(\d+) trials", text, re.M)
         assert m, f"no summary line for policy {p}:\n{text}"
         n_sets, n_models, exact, n = map(int, m.groups())
         assert n == 30
         assert n_sets >= 1 and n_models >= 1 and 0 <= exact <= n
-    # context sets are printed with the bank's labels, e.g. "{A, B}" and "{I}"
-    assert re.search(r"\{[A-E](, [A-E])*\}", text)
-    assert re.search(r"\{I{1,3}V?(, I{1,3}V?)*\}|\{IV\}", text)
+    # the demo fits its bank from sampled trials and says how many models it found
+    m = re.search(r"fitted from (\d+) sampled trials .*: (\d+) models", text)
+    assert m and int(m.group(1)) == 60 and int(m.group(2)) >= 2, text
+    assert "held-out trials explained by the fitted bank" in text
+    # fitted models are named after the true mode of their trials, e.g. "{A', B'}" and "{I'}"
+    assert re.search(r"\{[A-E]'(, [A-E]')*\}", text)
+    assert re.search(r"\{(I{1,3}|IV)'(, (I{1,3}|IV)')*\}", text)
 
 
 def test_demo_is_reproducible(tmp_path, capsys):
