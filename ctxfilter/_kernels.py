@@ -4,18 +4,18 @@ Two stages, as in the design notes of the package:
 
 * **stage 1** turns a bank and an observation pair into per-model transition
   log-densities, ``-inf`` meaning "this model cannot have produced the transition"
-  (outside the domain or outside the bounded noise);
-* **stage 2** is generic set membership + Bayes in log space over those numbers.
+  (outside the domain or outside the bounded noise): :func:`linear_loglik`,
+  :func:`domain_all`;
+* **stage 2** is set membership + Bayes in log space over those numbers:
+  :func:`step`'s update pass, :func:`finish` (normalise), :func:`restart`.
 
-The kernels see packed arrays only (see :mod:`ctxfilter.bank` for the layout).  They are
-deterministic, allocate nothing that depends on the data except their scratch, and
-write into arrays given by the caller.  All sums run in the written order and
-``fastmath`` is off, so a membership test gives the same answer, bit for bit, as the
-NumPy twins in the tests.
+Dead models are skipped: once the context narrows, a step costs only what the
+survivors cost.  The kernels see
+packed arrays only (layout in :func:`layout`), are deterministic and write into arrays
+given by the caller.  All sums run in the written order and ``fastmath`` is off, so a
+membership test gives the same answer, bit for bit, as the NumPy twins in the tests.
 
-Continuous parameter matrix ``P`` has shape ``(R, n)``: one column per model, one row
-per scalar parameter (structure of arrays, so the loops over models vectorise).  Row
-offsets are given by :func:`layout`.
+Continuous parameters: ``P`` of shape ``(n, R)``, one row of ``R`` scalars per model.
 """
 
 from __future__ import annotations
@@ -45,9 +45,20 @@ F_DOM_BOX = 2     # some model has a box domain
 F_DOM_ELL = 3     # some model has an ellipsoid domain
 N_FLAGS = 4
 
+# cfg indices (the small integers every step needs, in one array: fewer arguments to unbox)
+C_KIND = 0
+C_D = 1
+C_M = 2
+C_ON_EMPTY = 3
+N_CFG = 4
+
+# below this, exp() is exactly 0.0 in double precision (exp(-745.14) rounds to 0):
+# skipping the call changes no bit and avoids libm's slow path for tiny results
+EXP_CUTOFF = -746.0
+
 
 def layout(d: int, m: int) -> dict:
-    """Row offsets of the continuous parameter matrix for dimension ``d`` and ``m`` facets."""
+    """Column offsets of the continuous parameter matrix for dimension ``d`` and ``m`` facets."""
     off = {}
     pos = 0
     for name, size in (("A", d * d), ("b", d), ("Linv", d * d), ("r2", 1), ("nh", d), ("logc", 1),
@@ -58,7 +69,7 @@ def layout(d: int, m: int) -> dict:
     return off
 
 
-@njit
+@njit(inline="always")
 def _offsets(d, m):
     oA = 0
     ob = oA + d * d
@@ -75,122 +86,135 @@ def _offsets(d, m):
     return oA, ob, oL, orr, onh, oc, olo, ohi, oec, oeL, oH, oh
 
 
-@njit
-def domain_violation(P, d, m, flags, y, viol, acc, acc2):
-    """Write into ``viol[k]`` a number that is ``<= 0`` iff ``y`` lies in the domain of model k.
+# ----------------------------------------------------------------------------- stage 1
+#
+# The per-model code sits inside the loop over models (not in a helper called per
+# model): a numba call with array arguments costs atomic reference counting, which
+# would dominate the few flops a model needs.
 
-    NaN never passes (callers test ``viol <= 0``).  ``acc``, ``acc2`` are ``(n,)`` scratch.
-    """
-    n = P.shape[1]
+@njit
+def domain_all(P, d, m, flags, y, out):
+    """``out[k]`` = does model k's (closed) domain hold ``y``?  NaN never does."""
+    n = P.shape[0]
     oA, ob, oL, orr, onh, oc, olo, ohi, oec, oeL, oH, oh = _offsets(d, m)
+    box = flags[F_DOM_BOX] != 0
+    ell = flags[F_DOM_ELL] != 0
     for k in range(n):
-        viol[k] = -1.0
-    if flags[F_DOM_BOX]:
+        ok = True
+        if box:
+            for i in range(d):
+                if not (P[k, olo + i] <= y[i] and y[i] <= P[k, ohi + i]):
+                    ok = False
+                    break
+        if ok:
+            for r in range(m):
+                acc = 0.0
+                for i in range(d):
+                    acc = acc + P[k, oH + r * d + i] * y[i]
+                if not (acc <= P[k, oh + r]):
+                    ok = False
+                    break
+        if ok and ell:
+            q = 0.0
+            for i in range(d):
+                z = 0.0
+                for j in range(i + 1):            # eL is lower triangular
+                    z = z + P[k, oeL + i * d + j] * (y[j] - P[k, oec + j])
+                q = q + z * z
+            ok = q <= 1.0
+        out[k] = ok
+
+
+@njit
+def linear_loglik(P, d, m, flags, y0, y1, log_b, out, w):
+    """Stage 1, continuous: ``out[k] = log p_k(y1 | y0)`` for the models alive in ``log_b``.
+
+    ``-inf`` when ``y1`` is outside model k's domain or the residual
+    ``w = y1 - A_k y0 - b_k`` outside its noise support, and for models already ruled
+    out (``log_b[k] = -inf``).  ``y0``'s own domain is not checked (the filter checked it
+    when it arrived).  ``w`` is ``(d,)`` scratch.
+    """
+    n = P.shape[0]
+    oA, ob, oL, orr, onh, oc, olo, ohi, oec, oeL, oH, oh = _offsets(d, m)
+    box = flags[F_DOM_BOX] != 0
+    ell = flags[F_DOM_ELL] != 0
+    nbox = flags[F_NOISE_BOX] != 0
+    nell = flags[F_NOISE_ELL] != 0
+    for k in range(n):
+        out[k] = -np.inf
+        if log_b[k] == -np.inf:
+            continue
+        # domain of y1
+        ok = True
+        if box:
+            for i in range(d):
+                if not (P[k, olo + i] <= y1[i] and y1[i] <= P[k, ohi + i]):
+                    ok = False
+                    break
+        if ok:
+            for r in range(m):
+                acc = 0.0
+                for i in range(d):
+                    acc = acc + P[k, oH + r * d + i] * y1[i]
+                if not (acc <= P[k, oh + r]):
+                    ok = False
+                    break
+        if ok and ell:
+            q = 0.0
+            for i in range(d):
+                z = 0.0
+                for j in range(i + 1):
+                    z = z + P[k, oeL + i * d + j] * (y1[j] - P[k, oec + j])
+                q = q + z * z
+            ok = q <= 1.0
+        if not ok:
+            continue
+        # residual w_i = y1_i - (b_i + sum_j A_ij y0_j)
         for i in range(d):
-            yi = y[i]
-            for k in range(n):
-                v = max(P[olo + i, k] - yi, yi - P[ohi + i, k])
-                viol[k] = max(viol[k], v)
-    for r in range(m):
-        for k in range(n):
-            acc[k] = 0.0
-        for i in range(d):
-            yi = y[i]
-            for k in range(n):
-                acc[k] = acc[k] + P[oH + r * d + i, k] * yi
-        for k in range(n):
-            viol[k] = max(viol[k], acc[k] - P[oh + r, k])
-    if flags[F_DOM_ELL]:
-        # q = |eL (y - c)|^2, inside iff q <= 1
-        for k in range(n):
-            acc[k] = 0.0
-        for i in range(d):
-            # z_i = sum_j eL[i, j] (y_j - c_j)
-            for k in range(n):
-                acc2[k] = 0.0
+            acc = P[k, ob + i]
             for j in range(d):
-                yj = y[j]
-                for k in range(n):
-                    acc2[k] = acc2[k] + P[oeL + i * d + j, k] * (yj - P[oec + j, k])
-            for k in range(n):
-                acc[k] = acc[k] + acc2[k] * acc2[k]
-        for k in range(n):
-            viol[k] = max(viol[k], acc[k] - 1.0)
-
-
-@njit
-def linear_loglik(P, d, m, flags, y0, y1, out, w, acc, viol):
-    """Stage 1, continuous: ``out[k] = log p_k(y1 | y0)`` for every model (``-inf`` if impossible).
-
-    Checks ``y1`` against the domain (``y0`` is assumed to have been checked when it
-    was observed).  Scratch: ``w`` ``(d, n)``, ``acc`` and ``viol`` ``(n,)``.
-    """
-    n = P.shape[1]
-    oA, ob, oL, orr, onh, oc, olo, ohi, oec, oeL, oH, oh = _offsets(d, m)
-    # residual w_i = y1_i - (b_i + sum_j A_ij y0_j)
-    for i in range(d):
-        for k in range(n):
-            acc[k] = P[ob + i, k]
-        for j in range(d):
-            y0j = y0[j]
-            for k in range(n):
-                acc[k] = acc[k] + P[oA + i * d + j, k] * y0j
-        y1i = y1[i]
-        for k in range(n):
-            w[i, k] = y1i - acc[k]
-    domain_violation(P, d, m, flags, y1, viol, acc, out)
-    # quadratic form q = |Linv w|^2 (Linv = 0 for uniform noise)
-    for k in range(n):
-        out[k] = 0.0
-    for i in range(d):
-        for k in range(n):
-            acc[k] = 0.0
-        for j in range(d):
-            for k in range(n):
-                acc[k] = acc[k] + P[oL + i * d + j, k] * w[j, k]
-        for k in range(n):
-            out[k] = out[k] + acc[k] * acc[k]
-    if flags[F_NOISE_ELL]:
-        for k in range(n):
-            viol[k] = max(viol[k], out[k] - P[orr, k])
-    if flags[F_NOISE_BOX]:
+                acc = acc + P[k, oA + i * d + j] * y0[j]
+            w[i] = y1[i] - acc
+        if nbox:
+            for i in range(d):
+                if not (abs(w[i]) <= P[k, onh + i]):
+                    ok = False
+                    break
+            if not ok:
+                continue
+        # q = |Linv w|^2 (Linv lower triangular; zero for uniform noise)
+        q = 0.0
         for i in range(d):
-            for k in range(n):
-                viol[k] = max(viol[k], abs(w[i, k]) - P[onh + i, k])
-    for k in range(n):
-        if viol[k] <= 0.0:
-            out[k] = P[oc, k] - 0.5 * out[k]
-        else:
-            out[k] = -np.inf
+            z = 0.0
+            for j in range(i + 1):
+                z = z + P[k, oL + i * d + j] * w[j]
+            q = q + z * z
+        if nell and not (q <= P[k, orr]):
+            continue
+        v = P[k, oc] - 0.5 * q
+        if v > -np.inf:            # NaN from absurd inputs counts as impossible
+            out[k] = v
 
 
 @njit
 def linear_loglik_pairs(P, d, m, flags, Y0, Y1, out):
     """Stage 1 over many pairs: ``out[t, k] = log p_k(Y1[t] | Y0[t])``; also checks ``Y0[t]``'s domain."""
-    n = P.shape[1]
-    w = np.empty((d, n))
-    acc = np.empty(n)
-    viol = np.empty(n)
-    v0 = np.empty(n)
+    n = P.shape[0]
+    w = np.empty(max(d, 1))
+    alive = np.zeros(n)
+    dom0 = np.empty(n, dtype=np.bool_)
     for t in range(Y0.shape[0]):
-        linear_loglik(P, d, m, flags, Y0[t], Y1[t], out[t], w, acc, viol)
-        domain_violation(P, d, m, flags, Y0[t], v0, acc, viol)
+        domain_all(P, d, m, flags, Y0[t], dom0)
         for k in range(n):
-            if not (v0[k] <= 0.0):
-                out[t, k] = -np.inf
+            alive[k] = 0.0 if dom0[k] else -np.inf
+        linear_loglik(P, d, m, flags, Y0[t], Y1[t], alive, out[t], w)
 
 
 @njit
 def domain_contains(P, d, m, flags, Y, out):
     """``out[t, k]`` = does model k's domain contain ``Y[t]``."""
-    n = P.shape[1]
-    acc = np.empty(n)
-    acc2 = np.empty(n)
-    viol = np.empty(n)
     for t in range(Y.shape[0]):
-        domain_violation(P, d, m, flags, Y[t], viol, acc, acc2)
-        for k in range(n):
-            out[t, k] = viol[k] <= 0.0
+        domain_all(P, d, m, flags, Y[t], out[t])
 
 
 @njit
@@ -205,16 +229,30 @@ def markov_loglik_pairs(logT, S0, S1, out):
 # ----------------------------------------------------------------------------- stage 2
 
 @njit
+def finish(log_b, mx):
+    """Normalise ``log_b`` in place given its largest finite entry ``mx``; return the log normaliser."""
+    n = log_b.shape[0]
+    s = 0.0
+    for k in range(n):
+        v = log_b[k] - mx
+        if v >= EXP_CUTOFF:
+            s += np.exp(v)
+    lse = mx + np.log(s)
+    for k in range(n):
+        if log_b[k] > -np.inf:
+            log_b[k] = log_b[k] - lse
+    return lse
+
+
+@njit
 def normalise(log_b):
     """Shift ``log_b`` so that ``sum(exp(log_b)) == 1``; return (count alive, log normaliser).
 
-    ``-inf`` entries stay ``-inf``.  With nothing alive returns ``(0, -inf)`` and leaves
-    the array as it is.
+    ``-inf`` entries stay ``-inf``.  With nothing alive returns ``(0, -inf)``.
     """
-    n = log_b.shape[0]
     mx = -np.inf
     alive = 0
-    for k in range(n):
+    for k in range(log_b.shape[0]):
         v = log_b[k]
         if v > -np.inf:
             alive += 1
@@ -222,41 +260,7 @@ def normalise(log_b):
                 mx = v
     if alive == 0:
         return 0, -np.inf
-    s = 0.0
-    for k in range(n):
-        v = log_b[k]
-        if v > -np.inf:
-            s += np.exp(v - mx)
-    lse = mx + np.log(s)
-    for k in range(n):
-        if log_b[k] > -np.inf:
-            log_b[k] = log_b[k] - lse
-    return alive, lse
-
-
-@njit
-def bayes_step(log_b, ll):
-    """Stage 2: ``log_b <- normalise(log_b + ll)``; models with ``ll = -inf`` leave for good.
-
-    ``log_b`` must be normalised on entry.  Returns (alive before, alive after, log
-    predictive likelihood ``log sum_k b_k p_k``).  When every model is ruled out,
-    ``log_b`` becomes all ``-inf`` and the likelihood is ``-inf``.
-    """
-    n = log_b.shape[0]
-    before = 0
-    for k in range(n):
-        if log_b[k] > -np.inf:
-            before += 1
-            v = log_b[k] + ll[k]
-            # ll is never +inf or NaN for a valid bank; guard anyway so that NaN rules out
-            if not (v > -np.inf):
-                v = -np.inf
-            log_b[k] = v
-    after, lse = normalise(log_b)
-    if after == 0:
-        for k in range(n):
-            log_b[k] = -np.inf
-    return before, after, lse
+    return alive, finish(log_b, mx)
 
 
 @njit
@@ -292,136 +296,147 @@ def mask_words(log_b, words):
     return differs
 
 
-# ----------------------------------------------------------------------------- one step
-
 @njit
-def step(kind, P, d, m, flags, logT, dom, log_prior, pmask, on_empty,
-         log_b, zprev, sprev, has_prev, z, s, ll, w, acc, viol, dom_ok):
-    """Advance the filter by one (non-missing) observation.
-
-    Continuous banks use ``z`` (shape ``(d,)``) and ``zprev``; symbol banks use ``s`` and
-    ``sprev[0]``.  Mutates ``log_b`` and the previous-observation buffers.
-
-    Returns (status, log likelihood, restarted) where status is STATUS_EMPTY only when
-    the set emptied under ``on_empty = EMPTY_RAISE`` (state then left ruled-out, the
-    caller restores it).
-    """
-    n = log_b.shape[0]
-    alive_before = 0
-    for k in range(n):
-        if log_b[k] > -np.inf:
-            alive_before += 1
-    restarted = False
-    # domain membership of the new observation (needed for first observations and restarts)
-    if kind == KIND_LINEAR:
-        if has_prev:
-            linear_loglik(P, d, m, flags, zprev, z, ll, w, acc, viol)
-        else:
-            domain_violation(P, d, m, flags, z, viol, acc, ll)
-            for k in range(n):
-                ll[k] = 0.0 if viol[k] <= 0.0 else -np.inf
-    else:
-        if has_prev:
-            for k in range(n):
-                ll[k] = logT[sprev[0], s, k]
-        else:
-            for k in range(n):
-                ll[k] = 0.0 if dom[s, k] else -np.inf
-    status = STATUS_OK
-    if alive_before == 0:
-        # empty context: "keep" stays empty; "reset" retries a restart at each observation
-        lik = -np.inf
-        if on_empty == EMPTY_RESET:
-            _fill_dom_ok(kind, P, d, m, flags, dom, z, s, dom_ok, viol, acc, ll)
-            restart(log_b, log_prior, pmask, dom_ok)
-            restarted = True
-    else:
-        before, after, lik = bayes_step(log_b, ll)
-        if not has_prev and after > 0:
-            lik = 0.0   # a first observation carries no transition density
-        if after == 0:
-            if on_empty == EMPTY_RESET:
-                _fill_dom_ok(kind, P, d, m, flags, dom, z, s, dom_ok, viol, acc, ll)
-                restart(log_b, log_prior, pmask, dom_ok)
-                restarted = True
-            elif on_empty == EMPTY_RAISE:
-                status = STATUS_EMPTY
-    if kind == KIND_LINEAR:
-        for i in range(d):
-            zprev[i] = z[i]
-    else:
-        sprev[0] = s
-    return status, lik, restarted
-
-
-@njit
-def _fill_dom_ok(kind, P, d, m, flags, dom, z, s, dom_ok, viol, acc, acc2):
+def _fill_dom_ok(cfg, P, flags, dom, z, s, dom_ok):
     n = dom_ok.shape[0]
-    if kind == KIND_LINEAR:
-        domain_violation(P, d, m, flags, z, viol, acc, acc2)
-        for k in range(n):
-            dom_ok[k] = viol[k] <= 0.0
+    if cfg[C_KIND] == KIND_LINEAR:
+        domain_all(P, cfg[C_D], cfg[C_M], flags, z, dom_ok)
     else:
         for k in range(n):
             dom_ok[k] = dom[s, k]
 
 
-@njit
-def start(kind, P, d, m, flags, dom, log_prior, pmask, log_b, zprev, sprev, missing0, z, s, dom_ok, viol, acc, acc2):
-    """Reset: context = models of the policy whose domain holds the observation.
+# ----------------------------------------------------------------------------- one step
 
-    With a missing first observation every model of the policy stays (nothing rules any
-    out); the first real observation then acts as the reset observation.  Returns
-    (count alive, has_prev).
+@njit
+def step(cfg, P, flags, logT, dom, log_prior, pmask, log_b, zprev, sprev, has_prev, z, s, w, ll, dom_ok, words):
+    """Advance the filter by one (non-missing) observation, in one pass over the live models.
+
+    Continuous banks use ``z`` (``(d,)``) and ``zprev``; symbol banks ``s`` and
+    ``sprev[0]``.  Mutates ``log_b``, the previous-observation buffers and ``words``
+    (the bit mask of the context set); ``w`` ``(d,)``, ``ll`` ``(n,)`` and ``dom_ok``
+    ``(n,)`` are scratch.
+
+    Returns (status, log likelihood, restarted, changed); status is STATUS_EMPTY only
+    when the set emptied under EMPTY_RAISE (``log_b`` is then all ``-inf``: the caller
+    restores its copy).
     """
     n = log_b.shape[0]
-    if missing0:
-        for k in range(n):
-            dom_ok[k] = True
-        return restart(log_b, log_prior, pmask, dom_ok), False
-    _fill_dom_ok(kind, P, d, m, flags, dom, z, s, dom_ok, viol, acc, acc2)
-    alive = restart(log_b, log_prior, pmask, dom_ok)
+    kind = cfg[C_KIND]
+    d = cfg[C_D]
+    m = cfg[C_M]
+    on_empty = cfg[C_ON_EMPTY]
+    if kind == KIND_LINEAR:
+        if has_prev:
+            linear_loglik(P, d, m, flags, zprev, z, log_b, ll, w)
+        else:
+            domain_all(P, d, m, flags, z, dom_ok)
+            for k in range(n):
+                ll[k] = 0.0 if dom_ok[k] else -np.inf
+    before = 0
+    after = 0
+    mx = -np.inf
+    for k in range(n):
+        lb = log_b[k]
+        if lb == -np.inf:
+            continue
+        before += 1
+        if kind == KIND_LINEAR:
+            v = lb + ll[k]
+        elif has_prev:
+            v = lb + logT[sprev[0], s, k]
+        else:
+            v = lb if dom[s, k] else -np.inf
+        if v > -np.inf:
+            after += 1
+            if v > mx:
+                mx = v
+        else:
+            v = -np.inf
+        log_b[k] = v
+    status = STATUS_OK
+    restarted = False
+    lik = -np.inf
+    if after > 0:
+        lik = finish(log_b, mx)
+        if not has_prev:
+            lik = 0.0   # a first observation carries no transition density
+    elif on_empty == EMPTY_RESET:      # emptied now, or empty already: (re)try a restart
+        _fill_dom_ok(cfg, P, flags, dom, z, s, dom_ok)
+        restart(log_b, log_prior, pmask, dom_ok)
+        restarted = True
+    elif before > 0 and on_empty == EMPTY_RAISE:
+        status = STATUS_EMPTY
     if kind == KIND_LINEAR:
         for i in range(d):
             zprev[i] = z[i]
     else:
         sprev[0] = s
-    return alive, True
+    changed = False
+    if after != before or restarted:
+        changed = mask_words(log_b, words)
+    return status, lik, restarted, changed
+
+
+@njit
+def start(cfg, P, flags, dom, log_prior, pmask, log_b, zprev, sprev, missing0, z, s, dom_ok, words):
+    """Reset: context = models of the policy whose domain holds the observation.
+
+    With a missing first observation every model of the policy stays (nothing rules any
+    out); the first real observation then acts as the reset observation.  Returns
+    (count alive, has_prev, changed).
+    """
+    n = log_b.shape[0]
+    if missing0:
+        for k in range(n):
+            dom_ok[k] = True
+        alive = restart(log_b, log_prior, pmask, dom_ok)
+        return alive, False, mask_words(log_b, words)
+    _fill_dom_ok(cfg, P, flags, dom, z, s, dom_ok)
+    alive = restart(log_b, log_prior, pmask, dom_ok)
+    if cfg[C_KIND] == KIND_LINEAR:
+        for i in range(cfg[C_D]):
+            zprev[i] = z[i]
+    else:
+        sprev[0] = s
+    return alive, True, mask_words(log_b, words)
 
 
 # ----------------------------------------------------------------------------- whole runs
 
 @njit
-def run_one(kind, P, d, m, flags, logT, dom, log_prior, pmask, on_empty,
-            Z, Sy, missing, log_b, zprev, sprev, record_mu,
-            mu_out, seg_out, masks_out, ll_out, restart_out):
+def _record_mu(log_b, row):
+    for k in range(log_b.shape[0]):
+        v = log_b[k]
+        row[k] = np.exp(v) if v >= EXP_CUTOFF else 0.0
+
+
+@njit
+def run_one(cfg, P, flags, logT, dom, log_prior, pmask, Z, Sy, missing, log_b, zprev, sprev, words,
+            record_mu, mu_out, seg_out, masks_out, ll_out, restart_out):
     """Filter one trajectory: reset with observation 0, then update with the rest.
 
     Outputs (length T = len(missing)): ``seg_out[t]`` = index of the context segment
     (a new segment starts whenever the set changes), ``masks_out[j]`` = bit mask of
     segment j, ``ll_out[t]`` = log likelihood of observation t (0 for missing ones and
     for the reset observation), ``restart_out[t]`` = an on-empty restart happened,
-    ``mu_out[t]`` = beliefs (when ``record_mu``).
+    ``mu_out[t]`` = beliefs (when ``record_mu``).  ``Z`` is a (1, 1) dummy for symbol
+    banks, ``Sy`` a (1,) dummy for continuous ones.
 
     Returns (status, step where the status arose or -1, number of segments, has_prev).
     """
     T = missing.shape[0]
     n = log_b.shape[0]
-    w = np.empty((max(d, 1), n))
-    acc = np.empty(n)
-    viol = np.empty(n)
+    nw = masks_out.shape[1]
+    w = np.empty(max(cfg[C_D], 1))
     ll = np.empty(n)
     dom_ok = np.empty(n, dtype=np.bool_)
-    nw = masks_out.shape[1]
-    words = np.zeros(nw, dtype=np.uint64)
-    # Z is a (1, 1) dummy for symbol banks, Sy a (1,) dummy for continuous ones
-    s0 = Sy[0] if kind == KIND_MARKOV else 0
-    z0 = Z[0]
-    alive, has_prev = start(kind, P, d, m, flags, dom, log_prior, pmask, log_b, zprev, sprev,
-                            missing[0], z0, s0, dom_ok, viol, acc, ll)
-    if alive == 0 and on_empty == EMPTY_RAISE:
+    linear = cfg[C_KIND] == KIND_LINEAR
+    s0 = 0 if linear else Sy[0]
+    alive, has_prev, ch = start(cfg, P, flags, dom, log_prior, pmask, log_b, zprev, sprev, missing[0], Z[0], s0,
+                                dom_ok, words)
+    if alive == 0 and cfg[C_ON_EMPTY] == EMPTY_RAISE:
         return STATUS_EMPTY, 0, 0, has_prev
-    mask_words(log_b, words)
     for wi in range(nw):
         masks_out[0, wi] = words[wi]
     nseg = 1
@@ -429,60 +444,57 @@ def run_one(kind, P, d, m, flags, logT, dom, log_prior, pmask, on_empty,
     ll_out[0] = 0.0 if alive > 0 else -np.inf
     restart_out[0] = False
     if record_mu:
-        for k in range(n):
-            mu_out[0, k] = np.exp(log_b[k])
+        _record_mu(log_b, mu_out[0])
     for t in range(1, T):
         restart_out[t] = False
         if missing[t]:
             ll_out[t] = 0.0
         else:
-            st = 0
-            if kind == KIND_LINEAR:
-                st, lik, rs = step(kind, P, d, m, flags, logT, dom, log_prior, pmask, on_empty,
-                                   log_b, zprev, sprev, has_prev, Z[t], 0, ll, w, acc, viol, dom_ok)
+            if linear:
+                st, lik, rs, ch = step(cfg, P, flags, logT, dom, log_prior, pmask, log_b, zprev, sprev, has_prev,
+                                       Z[t], 0, w, ll, dom_ok, words)
             else:
-                st, lik, rs = step(kind, P, d, m, flags, logT, dom, log_prior, pmask, on_empty,
-                                   log_b, zprev, sprev, has_prev, z0, Sy[t], ll, w, acc, viol, dom_ok)
+                st, lik, rs, ch = step(cfg, P, flags, logT, dom, log_prior, pmask, log_b, zprev, sprev, has_prev,
+                                       Z[0], Sy[t], w, ll, dom_ok, words)
             has_prev = True
             if st != STATUS_OK:
                 return st, t, nseg, has_prev
             ll_out[t] = lik
             restart_out[t] = rs
-            if mask_words(log_b, words):
+            if ch:
                 for wi in range(nw):
                     masks_out[nseg, wi] = words[wi]
                 nseg += 1
         seg_out[t] = nseg - 1
         if record_mu:
-            for k in range(n):
-                mu_out[t, k] = np.exp(log_b[k])
+            _record_mu(log_b, mu_out[t])
     return STATUS_OK, -1, nseg, has_prev
 
 
 @njit(parallel=True)
-def run_batch(kind, P, d, m, flags, logT, dom, log_prior, pmasks, on_empty,
-              Z, Sy, missing, offsets, traj_policy, log_b, zprev, sprev, record_mu,
-              mu_out, seg_out, masks_out, ll_out, restart_out, status_out):
+def run_batch(cfg, P, flags, logT, dom, log_prior, pmasks, Z, Sy, missing, offsets, traj_policy,
+              log_b, zprev, sprev, words, record_mu, mu_out, seg_out, masks_out, ll_out, restart_out, status_out):
     """``run_one`` on every trajectory ``i`` (rows ``offsets[i]:offsets[i+1]``), in parallel.
 
-    ``log_b`` ``(N, n)``, ``zprev`` ``(N, d)``, ``sprev`` ``(N, 1)`` hold each trajectory's
-    state; ``status_out`` ``(N, 4)`` receives (status, step, segments, has_prev).
+    ``log_b`` ``(N, n)``, ``zprev`` ``(N, d)``, ``sprev`` ``(N, 1)``, ``words`` ``(N, nw)``
+    hold each trajectory's state; ``status_out`` ``(N, 4)`` receives (status, step,
+    segments, has_prev).
     """
     N = offsets.shape[0] - 1
+    linear = cfg[C_KIND] == KIND_LINEAR
     for i in prange(N):
         a = offsets[i]
         b = offsets[i + 1]
-        if kind == KIND_LINEAR:
+        if linear:
             Zi = Z[a:b]
             Si = Sy[0:1]
         else:
             Zi = Z[0:1]
             Si = Sy[a:b]
         mu_i = mu_out[a:b] if record_mu else mu_out[0:0]
-        st, at, nseg, hp = run_one(kind, P, d, m, flags, logT, dom, log_prior, pmasks[traj_policy[i]],
-                                   on_empty, Zi, Si, missing[a:b], log_b[i], zprev[i], sprev[i],
-                                   record_mu, mu_i, seg_out[a:b], masks_out[a:b], ll_out[a:b],
-                                   restart_out[a:b])
+        st, at, nseg, hp = run_one(cfg, P, flags, logT, dom, log_prior, pmasks[traj_policy[i]], Zi, Si,
+                                   missing[a:b], log_b[i], zprev[i], sprev[i], words[i], record_mu, mu_i,
+                                   seg_out[a:b], masks_out[a:b], ll_out[a:b], restart_out[a:b])
         status_out[i, 0] = st
         status_out[i, 1] = at
         status_out[i, 2] = nseg

@@ -49,7 +49,7 @@ class PackedBank(NamedTuple):
     """Everything the filter kernels read (private)."""
 
     kind: int
-    P: np.ndarray          # (R, n) continuous parameters, or (0, n)
+    P: np.ndarray          # (n, R) continuous parameters (one row per model), or (n, 0)
     d: int
     m: int
     flags: np.ndarray      # (N_FLAGS,) int64
@@ -219,7 +219,7 @@ class ModelBank:
             kind = K.KIND_LINEAR
         else:
             S = self.n_symbols
-            P = np.zeros((0, n))
+            P = np.zeros((n, 0))
             d, m = 1, 0
             flags = np.zeros(K.N_FLAGS, dtype=np.int64)
             logT = np.ascontiguousarray(np.stack([mdl.logP for mdl in self.models], axis=-1))

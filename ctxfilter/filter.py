@@ -30,6 +30,7 @@ Conventions
 
 from __future__ import annotations
 
+import math
 import numbers
 from dataclasses import dataclass, field
 
@@ -268,17 +269,17 @@ class ContextFilter:
         n = len(bank)
         pk = bank.packed
         self._pk = pk
+        self._cfg = np.array([pk.kind, pk.d, pk.m, self._on_empty], dtype=np.int64)
         self._log_b = np.full(n, -np.inf)
         d = pk.d
         self._zprev = np.zeros(max(d, 1))
         self._sprev = np.zeros(1, dtype=np.int64)
         self._has_prev = False
-        self._w = np.empty((max(d, 1), n))
-        self._acc = np.empty(n)
-        self._viol = np.empty(n)
+        self._w = np.empty(max(d, 1))
         self._ll = np.empty(n)
         self._dom_ok = np.empty(n, dtype=np.bool_)
         self._words = np.zeros((n + 63) // 64, dtype=np.uint64)
+        self._pmask = None
         self.policy: int | None = None
         self.changed = False
         self.restarted = False
@@ -293,24 +294,26 @@ class ContextFilter:
             return True, None, 0
         if bank.kind == "linear":
             d = bank.dim
-            raw = np.asarray(z) if not isinstance(z, (str, bytes)) else None
-            if raw is None or raw.dtype.kind not in "iuf":
-                raise ParameterTypeError(f"The 'z' parameter of {owner} must be a length-{d} vector of real numbers or "
-                                         f"None; got {z!r}.")
-            try:
-                arr = np.asarray(z, dtype=np.float64)
-            except (TypeError, ValueError):
-                raise ParameterTypeError(f"The 'z' parameter of {owner} must be a length-{d} vector of real numbers or "
-                                         f"None; got {z!r}.") from None
-            if arr.ndim == 0 and d == 1:
-                arr = arr.reshape(1)
-            if arr.shape != (d,):
-                raise ValidationError(f"The 'z' parameter of {owner} must have shape ({d},); got shape {arr.shape}.")
-            if np.isnan(arr).any():
-                return True, None, 0
-            if np.isinf(arr).any():
-                raise ValidationError(f"The 'z' parameter of {owner} must be finite (or None/NaN for missing); got {arr.tolist()}.")
-            return False, np.ascontiguousarray(arr), 0
+            if isinstance(z, np.ndarray) and z.dtype == np.float64 and z.shape == (d,):
+                arr = z                                   # the common case, checked cheaply
+            else:
+                raw = np.asarray(z) if not isinstance(z, (str, bytes)) else None
+                if raw is None or raw.dtype.kind not in "iuf":
+                    raise ParameterTypeError(f"The 'z' parameter of {owner} must be a length-{d} vector of real "
+                                             f"numbers or None; got {z!r}.")
+                arr = raw.astype(np.float64)
+                if arr.ndim == 0 and d == 1:
+                    arr = arr.reshape(1)
+                if arr.shape != (d,):
+                    raise ValidationError(f"The 'z' parameter of {owner} must have shape ({d},); got shape "
+                                          f"{arr.shape}.")
+            vals = arr.tolist()
+            if not all(map(math.isfinite, vals)):
+                if any(map(math.isnan, vals)):
+                    return True, None, 0
+                raise ValidationError(f"The 'z' parameter of {owner} must be finite (or None/NaN for missing); "
+                                      f"got {vals}.")
+            return False, arr if arr.flags.c_contiguous else np.ascontiguousarray(arr), 0
         if isinstance(z, (float, np.floating)) and np.isnan(z):
             return True, None, 0
         if isinstance(z, bool) or not isinstance(z, (numbers.Integral, np.integer)):
@@ -367,17 +370,18 @@ class ContextFilter:
         log_b = np.empty_like(self._log_b)
         zbuf = self._zprev.copy()
         sbuf = self._sprev.copy()
-        alive, has_prev = K.start(pk.kind, pk.P, pk.d, pk.m, pk.flags, pk.dom, pk.log_prior,
-                                  pk.pmasks[self.bank.policy_row(policy)], log_b, zbuf, sbuf, missing,
-                                  zarr if zarr is not None else self._zprev, s, self._dom_ok, self._viol, self._acc,
-                                  self._ll)
+        words = self._words.copy()
+        pmask = pk.pmasks[self.bank.policy_row(policy)]
+        alive, has_prev, changed = K.start(self._cfg, pk.P, pk.flags, pk.dom, pk.log_prior, pmask, log_b, zbuf, sbuf,
+                                           missing, zarr if zarr is not None else self._zprev, s, self._dom_ok, words)
         if alive == 0 and self._on_empty == K.EMPTY_RAISE:
             raise EmptyContextError(f"No model of policy {policy} has a domain that holds the observation {z!r}.")
         first = self.policy is None
-        self._log_b, self._zprev, self._sprev, self._has_prev = log_b, zbuf, sbuf, has_prev
+        self._log_b, self._zprev, self._sprev, self._has_prev, self._words = log_b, zbuf, sbuf, has_prev, words
         self.policy = policy
+        self._pmask = pmask
         self._context = None
-        self.changed = bool(K.mask_words(self._log_b, self._words)) or first
+        self.changed = bool(changed) or first
         self.restarted = False
         self.log_likelihood = 0.0 if alive > 0 else -np.inf
 
@@ -391,23 +395,22 @@ class ContextFilter:
             self.log_likelihood = 0.0
             return
         pk = self._pk
-        before = self._log_b.copy() if self._on_empty == K.EMPTY_RAISE else None
-        zprev_before = self._zprev.copy() if before is not None else None
-        st, lik, restarted = K.step(pk.kind, pk.P, pk.d, pk.m, pk.flags, pk.logT, pk.dom, pk.log_prior,
-                                    pk.pmasks[self.bank.policy_row(self.policy)], self._on_empty,
-                                    self._log_b, self._zprev, self._sprev, self._has_prev, zarr, s,
-                                    self._ll, self._w, self._acc, self._viol, self._dom_ok)
+        raising = self._on_empty == K.EMPTY_RAISE
+        if raising:
+            saved = (self._log_b.copy(), self._zprev.copy(), self._sprev.copy(), self._words.copy())
+        st, lik, restarted, changed = K.step(self._cfg, pk.P, pk.flags, pk.logT, pk.dom, pk.log_prior, self._pmask,
+                                             self._log_b, self._zprev, self._sprev, self._has_prev, zarr, s,
+                                             self._w, self._ll, self._dom_ok, self._words)
         if st == K.STATUS_EMPTY:
-            self._log_b[:] = before
-            self._zprev[:] = zprev_before
+            self._log_b, self._zprev, self._sprev, self._words = saved
             raise EmptyContextError(f"The observation {z!r} ruled out every model of the context set "
                                     f"{self.bank.format_set(self.context)}.")
         self._has_prev = True
-        self.changed = bool(K.mask_words(self._log_b, self._words))
-        if self.changed:
+        self.changed = bool(changed)
+        if changed:
             self._context = None
-        self.log_likelihood = float(lik)
-        self.restarted = bool(restarted)
+        self.log_likelihood = lik
+        self.restarted = restarted
 
     def predict(self) -> Prediction:
         """Mixture prediction of the next observation from the current belief.
@@ -455,23 +458,26 @@ class ContextFilter:
         zprev = np.zeros_like(self._zprev)
         sprev = np.zeros(1, dtype=np.int64)
         nw = (n + 63) // 64
+        words = np.zeros(nw, dtype=np.uint64)
         mu = np.empty((T, n)) if return_mu else np.empty((0, n))
         seg = np.empty(T, dtype=np.int64)
         masks = np.empty((T, nw), dtype=np.uint64)
         ll = np.empty(T)
         rs = np.empty(T, dtype=np.bool_)
-        st, at, nseg, has_prev = K.run_one(pk.kind, pk.P, pk.d, pk.m, pk.flags, pk.logT, pk.dom, pk.log_prior,
-                                           pk.pmasks[self.bank.policy_row(policy)], self._on_empty, Z, S, missing,
-                                           log_b, zprev, sprev, bool(return_mu), mu, seg, masks, ll, rs)
+        pmask = pk.pmasks[self.bank.policy_row(policy)]
+        st, at, nseg, has_prev = K.run_one(self._cfg, pk.P, pk.flags, pk.logT, pk.dom, pk.log_prior, pmask, Z, S,
+                                           missing, log_b, zprev, sprev, words, bool(return_mu), mu, seg, masks, ll,
+                                           rs)
         if st == K.STATUS_EMPTY:
             raise EmptyContextError(f"Observation {at} of the trajectory ruled out every model (on_empty='raise').",
                                     step=int(at))
         res = _build_result(self.bank, self.registry, policy, seg, masks, nseg, ll, rs, mu if return_mu else None)
         # leave the filter in the final state
         self._log_b, self._zprev, self._sprev, self._has_prev = log_b, zprev, sprev, bool(has_prev)
+        self._words = words
         self.policy = policy
+        self._pmask = pmask
         self._context = None
-        K.mask_words(self._log_b, self._words)
         self.changed = bool(T == 1 or seg[-1] != seg[-2])
         self.restarted = bool(rs[-1])
         self.log_likelihood = float(ll[-1])
@@ -550,14 +556,15 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
     ll = np.empty(Ttot)
     rs = np.empty(Ttot, dtype=np.bool_)
     status = np.zeros((N, 4), dtype=np.int64)
+    words = np.zeros((N, nw), dtype=np.uint64)
+    cfg = np.array([pk.kind, pk.d, pk.m, code], dtype=np.int64)
     old_threads = numba.get_num_threads()
     if n_threads is not None:
         n_threads = V.integer(n_threads, "n_threads", owner, minimum=1)
         numba.set_num_threads(min(n_threads, numba.config.NUMBA_NUM_THREADS))
     try:
-        K.run_batch(pk.kind, pk.P, pk.d, pk.m, pk.flags, pk.logT, pk.dom, pk.log_prior, pk.pmasks, code,
-                    Z, S, missing, offsets, traj_policy, log_b, zprev, sprev, bool(return_mu),
-                    mu, seg, masks, ll, rs, status)
+        K.run_batch(cfg, pk.P, pk.flags, pk.logT, pk.dom, pk.log_prior, pk.pmasks, Z, S, missing, offsets,
+                    traj_policy, log_b, zprev, sprev, words, bool(return_mu), mu, seg, masks, ll, rs, status)
     finally:
         numba.set_num_threads(old_threads)
     bad = np.flatnonzero(status[:, 0] != K.STATUS_OK)
