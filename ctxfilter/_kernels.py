@@ -140,6 +140,9 @@ def linear_loglik(P, d, m, flags, y0, y1, log_b, out, w):
     ell = flags[F_DOM_ELL] != 0
     nbox = flags[F_NOISE_BOX] != 0
     nell = flags[F_NOISE_ELL] != 0
+    if d == 2:
+        _linear_loglik_2d(P, m, box, ell, nbox, nell, y0, y1, log_b, out)
+        return
     for k in range(n):
         out[k] = -np.inf
         if log_b[k] == -np.inf:
@@ -193,6 +196,62 @@ def linear_loglik(P, d, m, flags, y0, y1, log_b, out, w):
             continue
         v = P[k, oc] - 0.5 * q
         if v > -np.inf:            # NaN from absurd inputs counts as impossible
+            out[k] = v
+
+
+@njit
+def _linear_loglik_2d(P, m, box, ell, nbox, nell, y0, y1, log_b, out):
+    """:func:`linear_loglik` written out for the phase plane (d = 2), the common case.
+
+    Same operations in the same order as the generic loops (bit-identical results),
+    with the loops over coordinates unrolled by hand so that the compiler keeps every
+    value in registers.
+    """
+    n = P.shape[0]
+    oA, ob, oL, orr, onh, oc, olo, ohi, oec, oeL, oH, oh = _offsets(2, m)
+    y00 = y0[0]
+    y01 = y0[1]
+    y10 = y1[0]
+    y11 = y1[1]
+    for k in range(n):
+        out[k] = -np.inf
+        if log_b[k] == -np.inf:
+            continue
+        if box:
+            if not (P[k, olo] <= y10 and y10 <= P[k, ohi] and P[k, olo + 1] <= y11 and y11 <= P[k, ohi + 1]):
+                continue
+        ok = True
+        for r in range(m):
+            acc = 0.0
+            acc = acc + P[k, oH + 2 * r] * y10
+            acc = acc + P[k, oH + 2 * r + 1] * y11
+            if not (acc <= P[k, oh + r]):
+                ok = False
+                break
+        if not ok:
+            continue
+        if ell:
+            e0 = y10 - P[k, oec]
+            e1 = y11 - P[k, oec + 1]
+            z0 = 0.0 + P[k, oeL] * e0
+            z1 = (0.0 + P[k, oeL + 2] * e0) + P[k, oeL + 3] * e1
+            q = (0.0 + z0 * z0) + z1 * z1
+            if not (q <= 1.0):
+                continue
+        a0 = (P[k, ob] + P[k, oA] * y00) + P[k, oA + 1] * y01
+        a1 = (P[k, ob + 1] + P[k, oA + 2] * y00) + P[k, oA + 3] * y01
+        w0 = y10 - a0
+        w1 = y11 - a1
+        if nbox:
+            if not (abs(w0) <= P[k, onh] and abs(w1) <= P[k, onh + 1]):
+                continue
+        z0 = 0.0 + P[k, oL] * w0
+        z1 = (0.0 + P[k, oL + 2] * w0) + P[k, oL + 3] * w1
+        q = (0.0 + z0 * z0) + z1 * z1
+        if nell and not (q <= P[k, orr]):
+            continue
+        v = P[k, oc] - 0.5 * q
+        if v > -np.inf:
             out[k] = v
 
 
@@ -308,7 +367,7 @@ def _fill_dom_ok(cfg, P, flags, dom, z, s, dom_ok):
 
 # ----------------------------------------------------------------------------- one step
 
-@njit
+@njit(inline="always")
 def step(cfg, P, flags, logT, dom, log_prior, pmask, log_b, zprev, sprev, has_prev, z, s, w, ll, dom_ok, words):
     """Advance the filter by one (non-missing) observation, in one pass over the live models.
 
@@ -327,7 +386,12 @@ def step(cfg, P, flags, logT, dom, log_prior, pmask, log_b, zprev, sprev, has_pr
     m = cfg[C_M]
     on_empty = cfg[C_ON_EMPTY]
     if kind == KIND_LINEAR:
-        if has_prev:
+        if has_prev and d == 2:
+            # called directly (not through linear_loglik) so that the compiler inlines
+            # it: a non-inlined call with array arguments costs more than the models
+            _linear_loglik_2d(P, m, flags[F_DOM_BOX] != 0, flags[F_DOM_ELL] != 0, flags[F_NOISE_BOX] != 0,
+                              flags[F_NOISE_ELL] != 0, zprev, z, log_b, ll)
+        elif has_prev:
             linear_loglik(P, d, m, flags, zprev, z, log_b, ll, w)
         else:
             domain_all(P, d, m, flags, z, dom_ok)
