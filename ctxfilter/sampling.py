@@ -225,10 +225,21 @@ def sample_behavior(system, controllers=None, n_trials: int = 10, *, seed: int, 
     return TrialSet(t for chunk in results for t in chunk)
 
 
-def _progress(total, enabled, desc):
-    from tqdm.auto import tqdm
+class _NoBar:
+    def update(self, n=1):
+        pass
 
-    return tqdm(total=total, desc=desc, disable=not (enabled and sys.stderr.isatty()), leave=False)
+    def close(self):
+        pass
+
+
+def _progress(total, enabled, desc):
+    """A tqdm bar on a terminal when asked; otherwise nothing (tqdm is not even imported)."""
+    if not (enabled and sys.stderr.isatty()):
+        return _NoBar()
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, leave=False)
 
 
 # ----------------------------------------------------------------------------- coverage

@@ -48,7 +48,6 @@
 
 # %%
 import multiprocessing
-import warnings
 from collections import Counter
 from concurrent.futures import ProcessPoolExecutor
 
@@ -56,7 +55,6 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
-from tqdm import TqdmWarning
 
 import ctxfilter
 from ctxfilter import (ContextGraph, LinearPhaseModel, ModelBank, PhaseEstimator, TrialSet, equivalence_pvalue,
@@ -65,9 +63,6 @@ from ctxfilter.plotting import domain_patch, model_colors, plot_phase_portraits,
 from ctxfilter.systems import figure1
 
 np.set_printoptions(precision=3, suppress=True)
-# sampling uses tqdm.auto for its progress bar (off here: progress=False); in a notebook
-# without ipywidgets tqdm warns once that it cannot draw widgets — irrelevant here
-warnings.filterwarnings("ignore", message="IProgress not found", category=TqdmWarning)
 print("ctxfilter", ctxfilter.__version__)
 
 # %% [markdown]
