@@ -1,0 +1,254 @@
+"""Gymnasium adapters: a context filter beside any environment, and controllers as options.
+
+:class:`ContextWrapper` runs a :class:`~ctxfilter.ContextFilter` alongside an
+environment driven by primitive actions and adds the context (id and set) to what the
+agent observes.
+
+:class:`OptionsWrapper` turns a set of controllers into the actions of a semi-Markov
+decision problem: one step runs the chosen controller until the next *choice point* and
+returns the accumulated discounted reward and the duration (``info["duration"]``, so an
+SMDP learner discounts by ``γ^τ``).  Choice points (SPEC §1, step 4):
+
+* ``"tick"`` — every primitive step;
+* ``"context"`` — whenever the context set changes (the paper's proposal);
+* ``"termination"`` — when the controller terminates (its ``terminated(obs)`` method
+  says so) or the episode ends.
+
+Switching controller resets the filter to the new controller's models at the current
+observation (the controller is part of the state); continuing with the same controller
+does not.  The agent's state is the context alone (``state="context"``) or the raw
+observation together with the context (``state="observation+context"``, the paper's
+"observations + context information"), or the raw observation alone
+(``state="observation"``, the ablation without context).
+
+Context ids come from a :class:`~ctxfilter.ContextRegistry`; they are dense integers in
+order of first appearance, bounded by ``max_contexts`` (the size of the observation
+space; exceeding it raises a clear error).  ``info["context_set"]`` holds the frozenset
+and ``info["policy"]`` the controller the filter follows.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from .bank import ModelBank
+from .errors import ParameterTypeError, ValidationError
+from .filter import ContextFilter, ContextRegistry
+
+__all__ = ["ContextWrapper", "OptionsWrapper", "CHOICE_POINTS", "STATES"]
+
+CHOICE_POINTS = ("tick", "context", "termination")
+STATES = ("context", "observation+context", "observation")
+
+
+def _identity(obs):
+    return obs
+
+
+class _ContextTracker:
+    """The filter plus the registry bound, shared by both wrappers."""
+
+    def __init__(self, bank, on_empty, registry, max_contexts, phase):
+        if not isinstance(bank, ModelBank):
+            raise ParameterTypeError(f"The 'bank' parameter must be a ModelBank; got {type(bank).__name__}.")
+        if isinstance(max_contexts, bool) or not isinstance(max_contexts, (int, np.integer)) or max_contexts < 1:
+            raise ValidationError(f"The 'max_contexts' parameter must be a positive integer; got {max_contexts!r}.")
+        self.bank = bank
+        self.registry = registry if registry is not None else ContextRegistry()
+        self.filter = ContextFilter(bank, on_empty=on_empty, registry=self.registry)
+        self.max_contexts = int(max_contexts)
+        self.phase = phase or _identity
+
+    def reset(self, policy, obs):
+        self.filter.reset(policy, self.phase(obs))
+        return self._id()
+
+    def update(self, obs):
+        self.filter.update(self.phase(obs))
+        return self._id()
+
+    def _id(self):
+        cid = self.filter.context_id
+        if cid >= self.max_contexts:
+            raise ValidationError(f"More distinct context sets ({cid + 1}) than max_contexts={self.max_contexts}; "
+                                  "pass a larger max_contexts.")
+        return cid
+
+    def info(self):
+        return {"context_id": self.filter.context_id, "context_set": self.filter.context,
+                "policy": self.filter.policy, "context_changed": self.filter.changed,
+                "restarted": self.filter.restarted}
+
+
+class ContextWrapper(gym.Wrapper):
+    """Adds the context of a :class:`ContextFilter` to the observations of ``env``.
+
+    Parameters
+    ----------
+    env : gymnasium.Env
+    bank : ModelBank
+    policy : int
+        The controller whose models the filter follows (change it with
+        :meth:`set_policy`, which resets the filter).
+    phase : callable, optional
+        Observation -> the filter's observation (a phase point or symbol).
+    include_observation : bool
+        Observations become ``(obs, context_id)`` tuples (default) or the context id alone.
+    max_contexts : int
+        Size of the context part of the observation space.
+    on_empty, registry : as for :class:`ContextFilter`.
+    """
+
+    def __init__(self, env, bank, policy: int, *, phase=None, include_observation: bool = True,
+                 max_contexts: int = 4096, on_empty: str = "reset", registry: ContextRegistry | None = None):
+        super().__init__(env)
+        self.tracker = _ContextTracker(bank, on_empty, registry, max_contexts, phase)
+        self.policy = bank.check_policy(policy, "ContextWrapper")
+        self.include_observation = bool(include_observation)
+        ctx_space = spaces.Discrete(self.tracker.max_contexts)
+        self.observation_space = spaces.Tuple((env.observation_space, ctx_space)) if include_observation else ctx_space
+        self._last_obs = None
+
+    def _out(self, obs, cid):
+        return (obs, cid) if self.include_observation else cid
+
+    def set_policy(self, policy: int):
+        """Follow another controller's models from now on (resets the filter at the last observation)."""
+        self.policy = self.tracker.bank.check_policy(policy, "ContextWrapper.set_policy")
+        if self._last_obs is not None:
+            self.tracker.reset(self.policy, self._last_obs)
+
+    def reset(self, *, seed=None, options=None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._last_obs = obs
+        cid = self.tracker.reset(self.policy, obs)
+        info = dict(info)
+        info.update(self.tracker.info())
+        return self._out(obs, cid), info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self._last_obs = obs
+        cid = self.tracker.update(obs)
+        info = dict(info)
+        info.update(self.tracker.info())
+        return self._out(obs, cid), reward, terminated, truncated, info
+
+
+class OptionsWrapper(gym.Wrapper):
+    """Controllers as options of a semi-Markov decision problem over context states.
+
+    Parameters
+    ----------
+    env : gymnasium.Env
+        Driven by primitive actions.
+    controllers : sequence of callables ``obs -> primitive action``
+        Controller ``i`` is the bank's policy ``i``.  A controller may have a
+        ``terminated(obs) -> bool`` method (used by ``choice="termination"``).
+    bank : ModelBank
+        Models of every controller (policy ids ``0 … len(controllers) - 1``).
+    choice : {"tick", "context", "termination"}
+        When the agent may choose again.
+    state : {"context", "observation+context", "observation"}
+        What the agent observes.
+    gamma : float
+        Discount of the accumulated reward inside an option.
+    max_option_steps : int, optional
+        Safety cap on one option's duration (the choice point is then forced).
+    phase : callable, optional
+        Observation -> the filter's observation.
+    max_contexts, on_empty, registry : see :class:`ContextWrapper`.
+
+    ``step(a)`` returns ``(state, R, terminated, truncated, info)`` with ``R`` the
+    discounted reward ``Σ_{i<τ} γ^i r_i`` over the ``τ = info["duration"]`` primitive
+    steps and ``info["discount"] = γ^τ``.
+    """
+
+    def __init__(self, env, controllers, bank, *, choice: str = "context", state: str = "context",
+                 gamma: float = 0.99, max_option_steps: int | None = None, phase=None, max_contexts: int = 4096,
+                 on_empty: str = "reset", registry: ContextRegistry | None = None):
+        super().__init__(env)
+        if choice not in CHOICE_POINTS:
+            raise ValidationError(f"The 'choice' parameter of OptionsWrapper must be one of {CHOICE_POINTS}; "
+                                  f"got {choice!r}.")
+        if state not in STATES:
+            raise ValidationError(f"The 'state' parameter of OptionsWrapper must be one of {STATES}; got {state!r}.")
+        controllers = list(controllers)
+        if not controllers or not all(callable(c) for c in controllers):
+            raise ParameterTypeError("The 'controllers' parameter of OptionsWrapper must be a non-empty sequence of "
+                                     "callables obs -> action.")
+        for i in range(len(controllers)):
+            bank.check_policy(i, "OptionsWrapper")
+        if not 0.0 < float(gamma) <= 1.0:
+            raise ValidationError(f"The 'gamma' parameter of OptionsWrapper must be in (0, 1]; got {gamma!r}.")
+        self.controllers = controllers
+        self.tracker = _ContextTracker(bank, on_empty, registry, max_contexts, phase)
+        self.choice, self.state_kind, self.gamma = choice, state, float(gamma)
+        self.max_option_steps = max_option_steps
+        self.action_space = spaces.Discrete(len(controllers))
+        ctx = spaces.Discrete(self.tracker.max_contexts)
+        if state == "context":
+            self.observation_space = ctx
+        elif state == "observation":
+            self.observation_space = env.observation_space
+        else:
+            self.observation_space = spaces.Tuple((env.observation_space, ctx))
+        self.current = None      # controller running (None before the first choice)
+        self._obs = None
+        self._cid = None
+
+    def _state(self):
+        if self.state_kind == "context":
+            return self._cid
+        if self.state_kind == "observation":
+            return self._obs
+        return (self._obs, self._cid)
+
+    def reset(self, *, seed=None, options=None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._obs = obs
+        self.current = None
+        # before the first choice the context is that of controller 0's models (a
+        # convention: the first choice immediately resets to the chosen controller)
+        self._cid = self.tracker.reset(0, obs)
+        info = dict(info)
+        info.update(self.tracker.info())
+        return self._state(), info
+
+    def step(self, action):
+        a = int(action)
+        if not self.action_space.contains(a):
+            raise ValidationError(f"OptionsWrapper.step expects a controller index in [0, {self.action_space.n}); "
+                                  f"got {action!r}.")
+        if a != self.current:
+            self._cid = self.tracker.reset(a, self._obs)    # switching controller resets inference
+            self.current = a
+        ctrl = self.controllers[a]
+        total, disc, tau = 0.0, 1.0, 0
+        terminated = truncated = False
+        info = {}
+        while True:
+            obs, r, terminated, truncated, info = self.env.step(ctrl(self._obs))
+            total += disc * float(r)
+            disc *= self.gamma
+            tau += 1
+            self._obs = obs
+            self._cid = self.tracker.update(obs)
+            if terminated or truncated:
+                break
+            if self.choice == "tick":
+                break
+            if self.choice == "context" and self.tracker.filter.changed:
+                break
+            if self.choice == "termination":
+                term = getattr(ctrl, "terminated", None)
+                if callable(term) and term(obs):
+                    break
+            if self.max_option_steps is not None and tau >= self.max_option_steps:
+                break
+        info = dict(info)
+        info.update(self.tracker.info())
+        info.update({"duration": tau, "discount": disc, "controller": a})
+        return self._state(), total, terminated, truncated, info
