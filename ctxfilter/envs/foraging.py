@@ -55,8 +55,8 @@ __all__ = [
     "PreyType", "ForagingParams", "ForagingState", "Percept", "PerformanceSummary",
     "ForagingEnv", "initial_state", "make_state", "observe", "step", "encode_observation",
     "decode_observation", "performance_index", "summarize_performance", "episode_seeds",
-    "rollout_greedy", "rollout_table", "render_frame", "record_trial", "save_trial_png",
-    "save_frame_png",
+    "rollout_greedy", "rollout_table", "RolloutResult", "greedy_table", "render_frame", "record_trial",
+    "save_trial_png", "save_frame_png", "N_ACTIONS", "STATUS", "EVENTS",
 ]
 
 # ----------------------------------------------------------------------------- constants
@@ -161,6 +161,9 @@ def _dynamic_prey() -> tuple[PreyType, ...]:
     )
 
 
+_DEFAULT_PARAMS: dict = {}
+
+
 @dataclass(frozen=True)
 class ForagingParams:
     """All parameters of a foraging world (lengths in frog hops, energy in stores).
@@ -246,10 +249,10 @@ class ForagingParams:
         """``world`` as ``"static"`` / ``"dynamic"`` or an existing ``ForagingParams``."""
         if isinstance(world, ForagingParams):
             return world
-        if world == "static":
-            return cls.static()
-        if world == "dynamic":
-            return cls.dynamic()
+        if isinstance(world, str) and world in WORLDS:
+            if world not in _DEFAULT_PARAMS:      # built once: the packed arrays are cached on it
+                _DEFAULT_PARAMS[world] = cls.static() if world == "static" else cls.dynamic()
+            return _DEFAULT_PARAMS[world]
         raise ValidationError(f"The 'world' parameter of ForagingEnv must be 'static', 'dynamic' or a "
                               f"ForagingParams; got {world!r}.")
 
@@ -333,8 +336,13 @@ def _wrap(v, L):
 
 @njit
 def _mi(d, L):
-    """Minimum-image difference on a torus of side L."""
-    return d - L * math.floor(d / L + 0.5)
+    """Minimum-image difference on a torus of side L, for ``d`` = the difference of two
+    coordinates in [0, L) (so |d| < L)."""
+    if d > 0.5 * L:
+        return d - L
+    if d < -0.5 * L:
+        return d + L
+    return d
 
 
 @njit
@@ -345,12 +353,22 @@ def _heading_angle(par, frog):
 @njit
 def _polar(par, frog, px, py):
     """Distance and |bearing| (rad, in [0, pi]) of a point seen from the frog."""
-    L = par[P_ARENA]
+    th = _heading_angle(par, frog)
+    return _polar_cs(par[P_ARENA], frog, math.cos(th), math.sin(th), px, py)
+
+
+@njit
+def _distance(L, frog, px, py):
     dx = _mi(px - frog[F_X], L)
     dy = _mi(py - frog[F_Y], L)
-    th = _heading_angle(par, frog)
-    c = math.cos(th)
-    s = math.sin(th)
+    return math.sqrt(dx * dx + dy * dy)
+
+
+@njit
+def _polar_cs(L, frog, c, s, px, py):
+    """:func:`_polar` with the heading's cosine and sine given (hoisted out of loops)."""
+    dx = _mi(px - frog[F_X], L)
+    dy = _mi(py - frog[F_Y], L)
     fx = dx * c + dy * s           # along the heading
     fy = -dx * s + dy * c          # to the left of it
     return math.sqrt(dx * dx + dy * dy), math.atan2(abs(fy), fx)
@@ -360,25 +378,25 @@ def _polar(par, frog, px, py):
 def observe_kernel(par, types, frog, prey):
     """The observation symbol of a state (see the module docstring for the layout)."""
     R = par[P_RANGE]
+    L = par[P_ARENA]
     best = -1
     best_d = np.inf
-    best_b = 0.0
     n_in = 0
     for i in range(prey.shape[0]):
         if prey[i, Q_ALIVE] == 0.0:
             continue
-        d, b = _polar(par, frog, prey[i, Q_X], prey[i, Q_Y])
+        d = _distance(L, frog, prey[i, Q_X], prey[i, Q_Y])
         if d <= R:
             n_in += 1
             if d < best_d:
                 best = i
                 best_d = d
-                best_b = b
     e = frog[F_E]
     elev = 0 if e < par[P_E_LOW] else (1 if e < par[P_E_HIGH] else 2)
     if best < 0:
         dist, zone, second, ptype = 2, 1, 0, 0
     else:
+        _, best_b = _polar(par, frog, prey[best, Q_X], prey[best, Q_Y])
         dist = 0 if best_d <= par[P_NEAR] else (1 if best_d <= par[P_MID] else 2)
         zone = 0 if best_b <= par[P_HALF] else 1
         second = 1 if n_in >= 2 else 0
@@ -453,10 +471,13 @@ def step_kernel(par, types, rng, frog, prey, action):
         frog[F_E] -= par[P_C_STRIKE]
         target = -1
         td = np.inf
+        th = _heading_angle(par, frog)
+        c = math.cos(th)
+        s = math.sin(th)
         for i in range(prey.shape[0]):
             if prey[i, Q_ALIVE] == 0.0:
                 continue
-            d, b = _polar(par, frog, prey[i, Q_X], prey[i, Q_Y])
+            d, b = _polar_cs(L, frog, c, s, prey[i, Q_X], prey[i, Q_Y])
             if d <= par[P_NEAR] and b <= par[P_HALF] and d < td:
                 target = i
                 td = d
@@ -686,19 +707,25 @@ def make_state(world, *, frog_xy, heading: int = 0, energy=None, prey_xy, prey_t
         raise ValidationError(f"The 'prey_alive' parameter of {owner} must have shape ({p.n_prey},); "
                               f"got {alive.shape}.")
     L = p.arena
-    st.frog[F_X], st.frog[F_Y] = np.mod(xy, L)
+    st.frog[F_X], st.frog[F_Y] = _wrap_array(xy, L)
     st.frog[F_H] = h
     st.frog[F_E] = e
     st.frog[F_T] = V.integer(steps, "steps", owner, minimum=0)
     st.frog[F_EATEN] = V.positive_float(eaten_value, "eaten_value", owner, allow_zero=True)
     st.frog[F_TOTAL] = p.total_value
     st.frog[F_ATE] = -1.0
-    st.prey[:, Q_X] = np.mod(pxy[:, 0], L)
-    st.prey[:, Q_Y] = np.mod(pxy[:, 1], L)
+    st.prey[:, Q_X] = _wrap_array(pxy[:, 0], L)
+    st.prey[:, Q_Y] = _wrap_array(pxy[:, 1], L)
     st.prey[:, Q_TYPE] = types
     st.prey[:, Q_ALIVE] = alive
     st.rng[0] = _u64(rng_seed, "rng_seed", owner)
     return st
+
+
+def _wrap_array(x, L) -> np.ndarray:
+    """``x mod L`` in [0, L) (``np.mod`` of a tiny negative number rounds to ``L``)."""
+    v = np.mod(x, L)
+    return np.where(v >= L, v - L, v)
 
 
 def observe(world, state: ForagingState) -> int:
@@ -736,7 +763,7 @@ def _action(action, owner) -> int:
 
 
 # ----------------------------------------------------------------------------- performance
-def performance_index(eaten_value, total_value) -> float:
+def performance_index(eaten_value, total_value=None) -> float:
     """A trial's performance: the fraction of the prey value present at the start that was eaten.
 
     Accepts numbers, or an ``info`` dict / :class:`ForagingState` as the first argument
@@ -1013,7 +1040,7 @@ def save_trial_png(path, world, states, *, title: str | None = None, frames: int
 
     L = p.arena
     rows = 2 if frames else 1
-    fig = Figure(figsize=(10, 4.6 * rows if frames else 4.6), dpi=dpi)
+    fig = Figure(figsize=(10, 7.6 if frames else 4.6), dpi=dpi)
     FigureCanvasAgg(fig)
     gs = fig.add_gridspec(rows, max(frames, 2), height_ratios=[1.3, 1][:rows])
     ax = fig.add_subplot(gs[0, : max(frames, 2) // 2])

@@ -1,0 +1,775 @@
+r"""Tabular Q-learning and Watkins's Q(λ), SMDP form, and frozen greedy policies.
+
+The learners work over any discrete state and action sets: give a count ``n`` (labels
+``0 … n-1``), a sequence of hashable labels, or ``states=None`` to let the state set
+grow as new states are seen (context sets are discovered on line, so their number is
+not known in advance).  Labels are mapped to rows / columns of a NumPy Q-table.
+
+Update (one decision that lasted ``τ`` primitive steps)::
+
+    δ = R + γ^τ · max_a' Q(s', a') − Q(s, a)        (R: the reward already discounted
+                                                      and summed over those τ steps;
+                                                      the max term is 0 if s' is terminal)
+
+* :class:`QLearning` — one-step:  ``Q(s, a) += α δ``.
+* :class:`WatkinsQLambda` — with eligibility traces ``e``: ``e(s, ·) = 0, e(s, a) = 1``
+  (replacing, default) or ``e(s, a) += 1`` (accumulating); ``Q += α δ e``; then
+  ``e *= γ^τ λ`` (λ weights decisions, not primitive steps); ``e = 0`` at a terminal
+  state, at :meth:`~WatkinsQLambda.end_episode`, and whenever :meth:`act` takes an
+  exploratory action — one that is not greedy — so that no return is credited through
+  a non-greedy choice (Watkins 1989; Sutton & Barto 1998, §7.6).
+
+Exploration is ε-greedy: with probability ε a uniformly random action (it counts as
+exploratory only if it is not a greedy one), otherwise a greedy action with ties broken
+uniformly at random.  All randomness comes from a ``numpy.random.Generator``.
+
+The update rules are ``@njit`` kernels (:func:`q_update`, :func:`qlambda_update`) shared
+by the Python classes and by the jitted training loop :func:`train_foraging`, which
+trains on the raw observations of :class:`~ctxfilter.envs.ForagingEnv` in seconds.
+
+Frozen policies (:class:`GreedyPolicy`) save to ``.npz`` + JSON metadata (no pickle),
+atomically (temporary file, fsync, ``os.replace``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import numbers
+import os
+import zlib
+from typing import NamedTuple
+
+import numpy as np
+
+from . import _validate as V
+from ._jit import njit
+from .bank import _digest, atomic_savez, load_npz
+from .envs.foraging import (F_EATEN, F_STATUS, F_T, F_TOTAL, N_ACTIONS, S_CLEARED, S_RUNNING, S_STARVED,
+                            ForagingParams, _empty_state, observe_kernel, reset_kernel, step_kernel, uniform01)
+from .errors import FileFormatError, ParameterTypeError, ValidationError
+
+__all__ = [
+    "QLearning", "WatkinsQLambda", "GreedyPolicy", "TrainingResult", "q_update", "qlambda_update",
+    "train_foraging", "foraging_component_policies", "POLICY_FORMAT_VERSION",
+]
+
+POLICY_FORMAT_NAME = "ctxfilter.GreedyPolicy"
+POLICY_FORMAT_VERSION = 1
+
+
+# ----------------------------------------------------------------------------- kernels
+@njit
+def _row_max(Q, s):
+    m = Q[s, 0]
+    for j in range(1, Q.shape[1]):
+        if Q[s, j] > m:
+            m = Q[s, j]
+    return m
+
+
+@njit
+def q_update(Q, s, a, reward, discount, s_next, done, alpha):
+    """One-step (SMDP) Q-learning update in place; returns δ.
+
+    ``discount`` is ``γ^τ``; ``reward`` the discounted reward summed over the τ steps.
+    """
+    target = reward
+    if not done:
+        target += discount * _row_max(Q, s_next)
+    delta = target - Q[s, a]
+    Q[s, a] += alpha * delta
+    return delta
+
+
+@njit
+def qlambda_update(Q, E, s, a, reward, discount, s_next, done, alpha, lam, replacing):
+    """Watkins Q(λ) update in place (traces ``E``, same shape as ``Q``); returns δ.
+
+    δ is computed before any change; the trace of ``(s, a)`` is set (replacing: the
+    other actions of ``s`` are cleared) or incremented (accumulating); every entry
+    moves by ``α δ e``; traces then decay by ``discount · λ`` (cleared if ``done``).
+    """
+    target = reward
+    if not done:
+        target += discount * _row_max(Q, s_next)
+    delta = target - Q[s, a]
+    if replacing:
+        for j in range(E.shape[1]):
+            E[s, j] = 0.0
+        E[s, a] = 1.0
+    else:
+        E[s, a] += 1.0
+    decay = 0.0 if done else discount * lam
+    step = alpha * delta
+    for i in range(Q.shape[0]):
+        for j in range(Q.shape[1]):
+            e = E[i, j]
+            if e != 0.0:
+                Q[i, j] += step * e
+                E[i, j] = e * decay
+    return delta
+
+
+# ----------------------------------------------------------------------------- labels
+class _Labels:
+    """Hashable labels <-> contiguous indices: ``range(n)``, a fixed list, or a growing list."""
+
+    def __init__(self, spec, what: str, owner: str, growable: bool):
+        self.what = what
+        self.owner = owner
+        self.identity = 0
+        self.labels: list = []
+        self.index: dict = {}
+        self.growing = False
+        if spec is None:
+            if not growable:
+                raise ParameterTypeError(f"The {what!r} parameter of {owner} must be a count or a sequence of labels; "
+                                         "got None.")
+            self.growing = True
+        elif isinstance(spec, (numbers.Integral, np.integer)) and not isinstance(spec, (bool, np.bool_)):
+            self.identity = V.integer(int(spec), what, owner, minimum=1)
+        elif isinstance(spec, (str, bytes)) or not hasattr(spec, "__iter__"):
+            raise ParameterTypeError(f"The {what!r} parameter of {owner} must be a count, a sequence of hashable "
+                                     f"labels{' or None' if growable else ''}; got {spec!r}.")
+        else:
+            for lab in spec:
+                lab = _plain(lab)
+                try:
+                    if lab in self.index:
+                        raise ValidationError(f"The {what!r} parameter of {owner} has a duplicate label {lab!r}.")
+                except TypeError:
+                    raise ParameterTypeError(f"The {what!r} parameter of {owner} must hold hashable labels; "
+                                             f"got {lab!r} ({type(lab).__name__}).") from None
+                self.index[lab] = len(self.labels)
+                self.labels.append(lab)
+            if not self.labels:
+                raise ValidationError(f"The {what!r} parameter of {owner} must not be empty.")
+
+    def __len__(self):
+        return self.identity if self.identity else len(self.labels)
+
+    def tuple(self) -> tuple:
+        return tuple(range(self.identity)) if self.identity else tuple(self.labels)
+
+    def find(self, lab, add: bool = False) -> int:
+        if self.identity:
+            if isinstance(lab, (int, np.integer)) and not isinstance(lab, (bool, np.bool_)) and 0 <= lab < self.identity:
+                return int(lab)
+            raise ValidationError(f"Unknown {self.what[:-1]} {lab!r} in {self.owner}: labels are 0..{self.identity - 1}.")
+        try:
+            return self.index[lab]
+        except KeyError:
+            pass
+        except TypeError:
+            raise ParameterTypeError(f"{self.owner}: {self.what[:-1]} labels must be hashable; got {lab!r} "
+                                     f"({type(lab).__name__}).") from None
+        if add and self.growing:
+            lab = _plain(lab)
+            self.index[lab] = len(self.labels)
+            self.labels.append(lab)
+            return len(self.labels) - 1
+        raise ValidationError(f"Unknown {self.what[:-1]} {lab!r} in {self.owner}.")
+
+
+def _plain(lab):
+    """NumPy scalars -> Python scalars, so labels compare, hash and serialise as users expect."""
+    if isinstance(lab, np.generic):
+        return lab.item()
+    return lab
+
+
+# ----------------------------------------------------------------------------- learners
+class _TabularQ:
+    _owner = "QLearning"
+    _traces = False
+
+    def __init__(self, states, actions, *, alpha: float = 0.1, gamma: float = 0.95, epsilon: float = 0.1,
+                 initial_q: float = 0.0, seed=None):
+        owner = self._owner
+        self._states = _Labels(states, "states", owner, growable=True)
+        self._actions = _Labels(actions, "actions", owner, growable=False)
+        self.alpha = alpha
+        self.gamma = gamma
+        self.epsilon = epsilon
+        self.initial_q = float(V.float_array(initial_q, "initial_q", owner, ndim=0))
+        self.rng = V.rng_from(seed, "seed", owner)
+        cap = max(len(self._states), 16)
+        self._Q = np.full((cap, len(self._actions)), self.initial_q)
+        self._E = np.zeros_like(self._Q) if self._traces else None
+        self.n_updates = 0
+
+    # ------------------------------------------------------------------ hyper-parameters
+    @property
+    def alpha(self) -> float:
+        """Step size α in (0, 1]."""
+        return self._alpha
+
+    @alpha.setter
+    def alpha(self, v):
+        v = V.positive_float(v, "alpha", self._owner)
+        if v > 1:
+            raise ValidationError(f"The 'alpha' parameter of {self._owner} must be in (0, 1]; got {v!r}.")
+        self._alpha = v
+
+    @property
+    def gamma(self) -> float:
+        """Discount per primitive step γ in [0, 1]."""
+        return self._gamma
+
+    @gamma.setter
+    def gamma(self, v):
+        v = V.positive_float(v, "gamma", self._owner, allow_zero=True)
+        if v > 1:
+            raise ValidationError(f"The 'gamma' parameter of {self._owner} must be in [0, 1]; got {v!r}.")
+        self._gamma = v
+
+    @property
+    def epsilon(self) -> float:
+        """Exploration probability ε in [0, 1]."""
+        return self._epsilon
+
+    @epsilon.setter
+    def epsilon(self, v):
+        v = V.positive_float(v, "epsilon", self._owner, allow_zero=True)
+        if v > 1:
+            raise ValidationError(f"The 'epsilon' parameter of {self._owner} must be in [0, 1]; got {v!r}.")
+        self._epsilon = v
+
+    # ------------------------------------------------------------------ tables
+    @property
+    def states(self) -> tuple:
+        """State labels in row order (grows if the learner was built with ``states=None``)."""
+        return self._states.tuple()
+
+    @property
+    def actions(self) -> tuple:
+        return self._actions.tuple()
+
+    @property
+    def n_states(self) -> int:
+        return len(self._states)
+
+    @property
+    def q_table(self) -> np.ndarray:
+        """A copy of the ``(n_states, n_actions)`` Q-table."""
+        return self._Q[: self.n_states].copy()
+
+    def set_q_table(self, q) -> None:
+        """Overwrite the Q-table (e.g. to warm-start); shape ``(n_states, n_actions)``."""
+        arr = V.float_array(q, "q", f"{self._owner}.set_q_table", shape=(self.n_states, len(self._actions)))
+        self._Q[: self.n_states] = arr
+
+    def _row(self, s, add: bool = True) -> int:
+        i = self._states.find(s, add=add)
+        if i >= self._Q.shape[0]:
+            cap = max(2 * self._Q.shape[0], i + 1)
+            Q = np.full((cap, self._Q.shape[1]), self.initial_q)
+            Q[: self._Q.shape[0]] = self._Q
+            self._Q = Q
+            if self._E is not None:
+                E = np.zeros_like(Q)
+                E[: self._E.shape[0]] = self._E
+                self._E = E
+        return i
+
+    def q_values(self, s) -> np.ndarray:
+        """Q-values of state ``s`` (a copy; an unseen state of a growing learner reads ``initial_q``)."""
+        if self._states.growing and not self._known(s):
+            return np.full(len(self._actions), self.initial_q)
+        return self._Q[self._row(s, add=False)].copy()
+
+    def value(self, s) -> float:
+        return float(np.max(self.q_values(s)))
+
+    def _known(self, s) -> bool:
+        try:
+            self._states.find(s)
+            return True
+        except ValidationError:
+            return False
+
+    # ------------------------------------------------------------------ acting
+    def greedy_action(self, s):
+        """The greedy action of ``s`` (ties: the first action in label order)."""
+        return self._actions.tuple()[int(np.argmax(self.q_values(s)))]
+
+    def act(self, s, *, greedy: bool = False):
+        """ε-greedy action for ``s`` (``greedy=True``: no exploration, random tie-breaking).
+
+        A non-greedy action taken while exploring cuts the eligibility traces (Q(λ)).
+        """
+        i = self._row(s)
+        row = self._Q[i]
+        n = row.shape[0]
+        best = np.flatnonzero(row == row.max())
+        if not greedy and self.rng.random() < self._epsilon:
+            a = int(self.rng.integers(n))
+            if row[a] < row[best[0]]:
+                self.cut_traces()
+        else:
+            a = int(best[0] if best.size == 1 else best[self.rng.integers(best.size)])
+        return self._actions.tuple()[a] if not self._actions.identity else a
+
+    def cut_traces(self) -> None:
+        """Clear the eligibility traces (no-op for one-step Q-learning)."""
+        if self._E is not None:
+            self._E[:] = 0.0
+
+    def end_episode(self) -> None:
+        """Call at the end of every episode (clears traces; needed after a truncation)."""
+        self.cut_traces()
+
+    # ------------------------------------------------------------------ learning
+    def _check_update(self, s, a, reward, tau, s_next, done):
+        owner = f"{self._owner}.update"
+        r = V.float_array(reward, "reward", owner, ndim=0)
+        if isinstance(tau, (bool, np.bool_)) or not isinstance(tau, (numbers.Real, np.number)) or \
+                not (tau >= 1 or math.isclose(tau, 1.0)) or not math.isfinite(tau):
+            raise ValidationError(f"The 'tau' parameter of {owner} must be a number of primitive steps >= 1; "
+                                  f"got {tau!r}.")
+        if not isinstance(done, (bool, np.bool_)):
+            raise ParameterTypeError(f"The 'done' parameter of {owner} must be a bool; got {done!r}.")
+        if s_next is None and not done:
+            raise ValidationError(f"The 's_next' parameter of {owner} may be None only when done=True.")
+        i = self._row(s)
+        j = self._actions.find(_plain(a))
+        k = i if s_next is None else self._row(s_next)
+        return i, j, float(r), float(self._gamma ** float(tau)), k, bool(done)
+
+    def update(self, s, a, reward, tau=1, s_next=None, done: bool = False) -> float:
+        """Learn from one decision; returns the TD error δ.
+
+        Parameters
+        ----------
+        s, a : the state and the action (or controller) chosen in it
+        reward : float
+            The reward accumulated over the decision, already discounted within it:
+            ``r_1 + γ r_2 + … + γ^(τ-1) r_τ``.
+        tau : number >= 1
+            How many primitive steps the decision lasted; the bootstrap is discounted by
+            ``γ^τ``.
+        s_next : the state at the next choice point (ignored and may be None if ``done``)
+        done : bool
+            True only if ``s_next`` is terminal (no bootstrap).  For a time-limit
+            truncation pass ``done=False`` and then call :meth:`end_episode`.
+        """
+        i, j, r, disc, k, d = self._check_update(s, a, reward, tau, s_next, done)
+        self.n_updates += 1
+        return float(self._kernel_update(i, j, r, disc, k, d))
+
+    def _kernel_update(self, i, j, r, disc, k, d):
+        n = self.n_states
+        return q_update(self._Q[:n], i, j, r, disc, k, d, self._alpha)
+
+    # ------------------------------------------------------------------ freezing
+    def freeze(self, default=None) -> "GreedyPolicy":
+        """A frozen greedy policy (obs -> action) with a copy of the current Q-table."""
+        meta = {"learner": type(self).__name__, "alpha": self._alpha, "gamma": self._gamma,
+                "epsilon": self._epsilon, "n_updates": self.n_updates}
+        if self._traces:
+            meta.update(lam=self._lam, traces=self._trace_kind)
+        return GreedyPolicy(self.q_table, self.states, self.actions, default=default, meta=meta)
+
+    def __repr__(self):
+        return (f"{type(self).__name__}(n_states={self.n_states}{'+' if self._states.growing else ''}, "
+                f"n_actions={len(self._actions)}, alpha={self._alpha}, gamma={self._gamma}, epsilon={self._epsilon})")
+
+
+class QLearning(_TabularQ):
+    """Tabular one-step Q-learning (Watkins 1989) in SMDP form.
+
+    Parameters
+    ----------
+    states : int, sequence of hashables, or None
+        ``n`` for labels ``0 … n-1``; a sequence of labels; or ``None`` to grow the
+        table as new states are seen (unseen states start at ``initial_q``).
+    actions : int or sequence of hashables
+    alpha, gamma, epsilon : float
+        Step size, discount per primitive step, exploration probability (all may be
+        changed between episodes, e.g. for a schedule).
+    initial_q : float
+    seed : None, int or numpy.random.Generator
+    """
+
+    _owner = "QLearning"
+
+
+class WatkinsQLambda(_TabularQ):
+    """Watkins's Q(λ) with eligibility traces cut on exploratory actions, SMDP form.
+
+    Parameters as :class:`QLearning`, plus ``lam`` (λ in [0, 1]) and ``traces``
+    (``"replacing"``, the default, or ``"accumulating"``).  ``lam=0`` is one-step
+    Q-learning.
+    """
+
+    _owner = "WatkinsQLambda"
+    _traces = True
+
+    def __init__(self, states, actions, *, lam: float = 0.9, traces: str = "replacing", **kwargs):
+        lam = V.positive_float(lam, "lam", self._owner, allow_zero=True)
+        if lam > 1:
+            raise ValidationError(f"The 'lam' parameter of {self._owner} must be in [0, 1]; got {lam!r}.")
+        if traces not in ("replacing", "accumulating"):
+            raise ValidationError(f"The 'traces' parameter of {self._owner} must be 'replacing' or 'accumulating'; "
+                                  f"got {traces!r}.")
+        self._lam = lam
+        self._trace_kind = traces
+        super().__init__(states, actions, **kwargs)
+
+    @property
+    def lam(self) -> float:
+        return self._lam
+
+    @property
+    def traces(self) -> np.ndarray:
+        """A copy of the eligibility traces."""
+        return self._E[: self.n_states].copy()
+
+    def _kernel_update(self, i, j, r, disc, k, d):
+        n = self.n_states
+        return qlambda_update(self._Q[:n], self._E[:n], i, j, r, disc, k, d, self._alpha, self._lam,
+                              self._trace_kind == "replacing")
+
+    def __repr__(self):
+        return super().__repr__()[:-1] + f", lam={self._lam}, traces={self._trace_kind!r})"
+
+
+# ----------------------------------------------------------------------------- frozen policy
+def _encode_label(x):
+    x = _plain(x)
+    if x is None or isinstance(x, (bool, str)):
+        return x
+    if isinstance(x, int):
+        return x
+    if isinstance(x, float):
+        if not math.isfinite(x):
+            raise ParameterTypeError(f"GreedyPolicy.save: the label {x!r} is not a finite number.")
+        return x
+    if isinstance(x, tuple):
+        return {"tuple": [_encode_label(v) for v in x]}
+    if isinstance(x, frozenset):
+        items = [_encode_label(v) for v in x]
+        return {"frozenset": sorted(items, key=lambda v: json.dumps(v, sort_keys=True))}
+    raise ParameterTypeError(f"GreedyPolicy.save can store labels that are None, bool, int, float, str, or "
+                             f"tuples / frozensets of those; got {x!r} ({type(x).__name__}).")
+
+
+def _decode_label(x):
+    if isinstance(x, dict):
+        if set(x) == {"tuple"}:
+            return tuple(_decode_label(v) for v in x["tuple"])
+        if set(x) == {"frozenset"}:
+            return frozenset(_decode_label(v) for v in x["frozenset"])
+        raise ValueError(f"unknown label encoding {x!r}")
+    if isinstance(x, list):
+        raise ValueError("a bare list is not a label")
+    return x
+
+
+class GreedyPolicy:
+    """A frozen greedy policy: ``policy(obs) -> action``, ``argmax_a Q(obs, a)``.
+
+    Ties go to the first action in label order, so the policy is deterministic.  States
+    absent from the table map to ``default`` (an action label), or raise
+    :class:`~ctxfilter.ValidationError` if ``default`` is None.
+
+    Parameters
+    ----------
+    q_table : (n_states, n_actions) array
+    states, actions : sequences of hashable labels (or counts)
+    default : action label or None
+    meta : dict, optional
+        JSON-serialisable notes kept with the policy (e.g. how it was trained).
+    """
+
+    def __init__(self, q_table, states, actions, *, default=None, meta: dict | None = None):
+        owner = "GreedyPolicy"
+        self._states = _Labels(states, "states", owner, growable=False)
+        self._actions = _Labels(actions, "actions", owner, growable=False)
+        self._q = V.float_array(q_table, "q_table", owner, shape=(len(self._states), len(self._actions)))
+        self._greedy = np.argmax(self._q, axis=1).astype(np.int64)
+        self._greedy.setflags(write=False)
+        acts = self._actions.tuple()
+        self._greedy_labels = [acts[k] for k in self._greedy]
+        if default is not None:
+            self._actions.find(_plain(default))
+        self.default = _plain(default)
+        self.meta = dict(meta or {})
+        try:
+            json.dumps(self.meta)
+        except (TypeError, ValueError) as exc:
+            raise ParameterTypeError(f"The 'meta' parameter of {owner} must be JSON-serialisable; {exc}.") from None
+
+    @property
+    def q_table(self) -> np.ndarray:
+        """The frozen Q-table (read-only)."""
+        return self._q
+
+    @property
+    def states(self) -> tuple:
+        return self._states.tuple()
+
+    @property
+    def actions(self) -> tuple:
+        return self._actions.tuple()
+
+    def __call__(self, obs):
+        try:
+            return self._greedy_labels[self._states.find(_plain(obs))]
+        except ValidationError:
+            if self.default is None:
+                raise ValidationError(f"GreedyPolicy: unknown state {obs!r} (give 'default' to act there).") from None
+            return self.default
+
+    def action_table(self, n_states: int) -> np.ndarray:
+        """Greedy action *indices* for integer states ``0 … n_states-1`` (for jitted rollouts)."""
+        n = V.integer(n_states, "n_states", "GreedyPolicy.action_table", minimum=1)
+        out = np.empty(n, np.int64)
+        d = None if self.default is None else self._actions.find(self.default)
+        for s in range(n):
+            try:
+                out[s] = self._greedy[self._states.find(s)]
+            except ValidationError:
+                if d is None:
+                    raise ValidationError(f"GreedyPolicy.action_table: state {s} is not in the policy and no "
+                                          f"'default' action was given.") from None
+                out[s] = d
+        return out
+
+    def __eq__(self, other):
+        if not isinstance(other, GreedyPolicy):
+            return NotImplemented
+        return (self.states == other.states and self.actions == other.actions and self.default == other.default
+                and np.array_equal(self._q, other._q))
+
+    __hash__ = None
+
+    def __repr__(self):
+        return f"GreedyPolicy(n_states={len(self._states)}, actions={self.actions!r})"
+
+    # ------------------------------------------------------------------ files
+    def save(self, path) -> None:
+        """Write to ``path`` (``.npz``; atomic).  Arrays ``q`` and ``greedy``; labels in JSON."""
+        arrays = {"q": np.array(self._q, np.float64, order="C"), "greedy": np.array(self._greedy)}
+        names = sorted(arrays)
+        meta = {"format": POLICY_FORMAT_NAME, "version": POLICY_FORMAT_VERSION,
+                "states": [_encode_label(s) for s in self.states],
+                "actions": [_encode_label(a) for a in self.actions],
+                "default": None if self.default is None else {"action": _encode_label(self.default)},
+                "meta": self.meta, "arrays": names, "sha256": _digest(arrays, names)}
+        arrays["__meta__"] = np.frombuffer(json.dumps(meta, sort_keys=True).encode("utf-8"), dtype=np.uint8)
+        atomic_savez(path, arrays)
+
+    @classmethod
+    def load(cls, path) -> "GreedyPolicy":
+        """Read a policy written by :meth:`save` (no pickle; damaged or edited files raise FileFormatError)."""
+        try:
+            arrays, meta = load_npz(path, POLICY_FORMAT_NAME, POLICY_FORMAT_VERSION)
+        except zlib.error as exc:     # a damaged compressed member (load_npz lets this through)
+            raise FileFormatError(f"{os.fspath(path)}: not a readable ctxfilter file (damaged?): {exc}") from exc
+        try:
+            states = [_decode_label(s) for s in meta["states"]]
+            actions = [_decode_label(a) for a in meta["actions"]]
+            default = None if meta["default"] is None else _decode_label(meta["default"]["action"])
+            pol = cls(arrays["q"], states, actions, default=default, meta=meta["meta"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise FileFormatError(f"{os.fspath(path)}: the contents do not describe a valid greedy policy "
+                                  f"({exc}).") from exc
+        if not np.array_equal(pol._greedy, arrays["greedy"]):
+            raise FileFormatError(f"{os.fspath(path)}: the stored greedy actions do not match the Q-table.")
+        return pol
+
+
+# ----------------------------------------------------------------------------- foraging training
+@njit
+def _eps_greedy(Q, s, epsilon, rng):
+    """(action, exploratory) with the same rule as the Python learners, on the core's splitmix64."""
+    n = Q.shape[1]
+    m = _row_max(Q, s)
+    if uniform01(rng) < epsilon:
+        a = min(int(uniform01(rng) * n), n - 1)
+        return a, Q[s, a] < m
+    ties = 0
+    for j in range(n):
+        if Q[s, j] == m:
+            ties += 1
+    k = 0 if ties == 1 else min(int(uniform01(rng) * ties), ties - 1)
+    for j in range(n):
+        if Q[s, j] == m:
+            if k == 0:
+                return j, False
+            k -= 1
+    return n - 1, False
+
+
+@njit
+def _train_kernel(par, types, rng, frog, prey, Q, E, n_episodes, alpha, gamma, epsilon, lam, use_traces,
+                  replacing, out_perf, out_len):
+    """``n_episodes`` learning episodes on the foraging core (one decision per primitive step)."""
+    for ep in range(n_episodes):
+        reset_kernel(par, types, rng, frog, prey)
+        if use_traces:
+            E[:, :] = 0.0
+        s = observe_kernel(par, types, frog, prey)
+        a, expl = _eps_greedy(Q, s, epsilon, rng)
+        while True:
+            r = step_kernel(par, types, rng, frog, prey, a)
+            s2 = observe_kernel(par, types, frog, prey)
+            status = frog[F_STATUS]
+            done = status == S_STARVED or status == S_CLEARED
+            if use_traces:
+                qlambda_update(Q, E, s, a, r, gamma, s2, done, alpha, lam, replacing)
+            else:
+                q_update(Q, s, a, r, gamma, s2, done, alpha)
+            if status != S_RUNNING:
+                break
+            a2, expl = _eps_greedy(Q, s2, epsilon, rng)
+            if use_traces and expl:
+                E[:, :] = 0.0
+            s = s2
+            a = a2
+        out_perf[ep] = frog[F_EATEN] / frog[F_TOTAL]
+        out_len[ep] = int(frog[F_T])
+
+
+class TrainingResult(NamedTuple):
+    """What :func:`train_foraging` returns."""
+
+    learner: object            # the QLearning / WatkinsQLambda learner, states 0..n_obs-1, actions 0..4
+    policy: GreedyPolicy       # its frozen greedy policy
+    performance: np.ndarray    # (n_episodes,) performance of each training episode (with exploration)
+    length: np.ndarray         # (n_episodes,) primitive steps of each training episode
+    world: str
+
+
+def _schedule(value, name, owner, hi=1.0, allow_zero=True):
+    """A constant or a linear ``(start, end)`` schedule -> ``(start, end)``."""
+    pair = tuple(value) if isinstance(value, (tuple, list)) else (value, value)
+    if len(pair) != 2:
+        raise ValidationError(f"The {name!r} parameter of {owner} must be a number or a (start, end) pair; "
+                              f"got {value!r}.")
+    out = []
+    for v in pair:
+        v = V.positive_float(v, name, owner, allow_zero=allow_zero)
+        if v > hi:
+            raise ValidationError(f"The {name!r} parameter of {owner} must be in {'[0' if allow_zero else '(0'}, "
+                                  f"{hi:g}]; got {value!r}.")
+        out.append(v)
+    return out[0], out[1]
+
+
+def train_foraging(world="static", *, algorithm: str = "qlambda", n_episodes: int = 50000,
+                   alpha=(0.1, 0.01), epsilon=(0.2, 0.0), gamma: float = 0.95, lam: float = 0.9,
+                   traces: str = "replacing", seed=0, progress: bool | None = None) -> TrainingResult:
+    """Train a tabular learner on the raw observations of the foraging world (jitted loop).
+
+    One decision = one primitive step (τ = 1).  Exploration, Watkins trace cutting and
+    the updates are exactly those of :class:`QLearning` / :class:`WatkinsQLambda`
+    (same kernels); the world's and the agent's random draws come from the world core's
+    splitmix64 generator, started from ``numpy.random.default_rng(seed)``.
+
+    Parameters
+    ----------
+    world : "static", "dynamic" or ForagingParams
+    algorithm : "q" (one-step Q-learning) or "qlambda" (Watkins Q(λ))
+    n_episodes : int
+    alpha, epsilon : float or (start, end)
+        Constant, or decayed linearly over the episodes (piecewise constant in at least
+        100 pieces).  The defaults decay both so that each run settles on one policy
+        instead of chattering between greedy policies (docs/foraging.md).
+    gamma, lam, traces : discount per step, λ and trace kind (Q(λ) only)
+    seed : None, int, SeedSequence or Generator
+    progress : bool or None
+        tqdm progress bar on stderr; ``None`` shows it only when stderr is a terminal.
+
+    Returns
+    -------
+    TrainingResult
+        The learner (left with the schedules' final α and ε), its frozen greedy policy,
+        and per-episode performance and length of the training episodes.
+    """
+    p = ForagingParams.for_world(world)
+    owner = "train_foraging"
+    if algorithm not in ("q", "qlambda"):
+        raise ValidationError(f"The 'algorithm' parameter of {owner} must be 'q' or 'qlambda'; got {algorithm!r}.")
+    n_episodes = V.integer(n_episodes, "n_episodes", owner, minimum=1)
+    a0, a1 = _schedule(alpha, "alpha", owner, allow_zero=False)
+    e0, e1 = _schedule(epsilon, "epsilon", owner)
+    if progress is not None and not isinstance(progress, (bool, np.bool_)):
+        raise ParameterTypeError(f"The 'progress' parameter of {owner} must be True, False or None; got {progress!r}.")
+    rng = V.rng_from(seed, "seed", owner)
+    kw = dict(alpha=a0, gamma=gamma, epsilon=e0, seed=rng)
+    learner = (QLearning(p.n_observations, N_ACTIONS, **kw) if algorithm == "q" else
+               WatkinsQLambda(p.n_observations, N_ACTIONS, lam=lam, traces=traces, **kw))
+    use_traces = algorithm == "qlambda"
+    st = _empty_state(p)
+    st.rng[0] = np.uint64(rng.integers(0, 2 ** 63, dtype=np.int64))
+    par, types = p.packed
+    n = p.n_observations
+    Q = learner._Q[:n]
+    E = learner._E[:n] if use_traces else np.zeros((1, 1))
+    perf = np.empty(n_episodes)
+    length = np.empty(n_episodes, np.int64)
+    from tqdm.auto import tqdm
+
+    chunk = max(1, -(-n_episodes // 100))
+    bar = tqdm(total=n_episodes, desc=f"{algorithm} on {p.world}", unit="ep",
+               disable=None if progress is None else not progress, leave=False)
+    try:
+        done = 0
+        while done < n_episodes:
+            m = min(chunk, n_episodes - done)
+            f = (done + 0.5 * m) / n_episodes
+            al = a0 + (a1 - a0) * f
+            ep = e0 + (e1 - e0) * f
+            _train_kernel(par, types, st.rng, st.frog, st.prey, Q, E, m, al, learner.gamma, ep,
+                          lam if use_traces else 0.0, use_traces, traces == "replacing", perf[done:done + m],
+                          length[done:done + m])
+            done += m
+            bar.update(m)
+            if not bar.disable:
+                bar.set_postfix(perf=f"{perf[max(0, done - 5 * chunk):done].mean():.3f}", eps=f"{ep:.3f}")
+    finally:
+        bar.close()
+    learner.alpha = a1
+    learner.epsilon = e1
+    learner.n_updates += int(length.sum())
+    learner.cut_traces()
+    policy = learner.freeze()
+    policy.meta.update(world=p.world, algorithm=algorithm, n_episodes=n_episodes, alpha=[a0, a1],
+                       epsilon=[e0, e1])
+    return TrainingResult(learner, policy, perf, length, p.world)
+
+
+# Settings of the paper's component policies (docs/foraging.md gives the reasons).
+COMPONENT_SETTINGS = {
+    "P1": dict(world="static", algorithm="q"),
+    "P2": dict(world="static", algorithm="qlambda"),
+    "P3": dict(world="dynamic", algorithm="qlambda"),
+    "P4": dict(world="dynamic", algorithm="qlambda"),
+}
+
+
+def foraging_component_policies(*, seed=0, n_episodes: int = 50000, progress: bool | None = None,
+                                **settings) -> dict[str, TrainingResult]:
+    """Train the paper's component policies: P1 (Q-learning) and P2 (Q(λ)) in the static
+    world, P3 and P4 (Q(λ), different seeds) in the dynamic world.
+
+    Each run gets its own child of ``numpy.random.SeedSequence(seed)`` (spawned in the
+    order P1, P2, P3, P4); no run is selected or discarded.  Extra keyword arguments
+    (``alpha``, ``gamma``, ``epsilon``, ``lam``, ``traces``) go to every
+    :func:`train_foraging` call.
+    """
+    if isinstance(seed, np.random.SeedSequence):
+        ss = seed
+    else:
+        ss = np.random.SeedSequence(V.integer(seed, "seed", "foraging_component_policies", minimum=0))
+    children = ss.spawn(len(COMPONENT_SETTINGS))
+    out = {}
+    for child, (name, cfg) in zip(children, COMPONENT_SETTINGS.items()):
+        res = train_foraging(cfg["world"], algorithm=cfg["algorithm"], n_episodes=n_episodes,
+                             seed=np.random.default_rng(child), progress=progress, **settings)
+        res.policy.meta.update(name=name)
+        out[name] = res
+    return out
