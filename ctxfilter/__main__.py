@@ -164,9 +164,69 @@ def _nonneg_int(text: str) -> int:
 
 
 #: name -> (help, add_arguments(parser), run(args) -> exit code)
+# ----------------------------------------------------------------------------- reproduce
+
+def _reproduce_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("experiment", choices=["foraging"], help="which experiment of the paper")
+    p.add_argument("--world", choices=["static", "dynamic"], default="static",
+                   help="foraging world (default: static)")
+    p.add_argument("--seed", type=_nonneg_int, default=0, help="root seed (default: 0)")
+    p.add_argument("--out", type=Path, default=Path("ctxfilter-reproduce"), metavar="DIR",
+                   help="folder for the figures (default: ./ctxfilter-reproduce)")
+    p.add_argument("--json", type=Path, default=None, metavar="PATH", help="also write the results as JSON")
+    p.add_argument("--full", action="store_true",
+                   help="paper scale: more learning trials, several seeds, and the spread across seeds")
+    p.add_argument("--seeds", type=_positive_int, default=5, metavar="K", help="seeds with --full (default: 5)")
+    p.add_argument("--n-test", type=_positive_int, default=1000, metavar="N",
+                   help="test trials per policy (default: 1000)")
+    p.add_argument("--n-learning", type=_positive_int, default=None, metavar="N",
+                   help="learning trials of each composite (default: 3000; 10000 with --full)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
+def _run_reproduce(args, out=None) -> int:
+    from .reproduce import reproduce_foraging, spread, table, write_foraging_figures, write_json
+
+    out = out or sys.stdout
+
+    def say(text=""):
+        print(text, file=out, flush=True)
+
+    n_learning = args.n_learning or (10000 if args.full else 3000)
+    seeds = [args.seed + i for i in range(args.seeds)] if args.full else [args.seed]
+    results = []
+    for s in seeds:
+        say(f"reproducing the foraging experiment, {args.world} world, seed {s} "
+            f"({n_learning} learning trials per composite, {args.n_test} test trials per policy)")
+        res = reproduce_foraging(args.world, seed=s, n_test=args.n_test, n_learning=n_learning,
+                                 eval_every=max(n_learning // 6, 1), progress=not args.no_progress, log=say)
+        results.append(res)
+        say(table(res))
+        for path in write_foraging_figures(res, Path(args.out) / f"seed{s}" if args.full else args.out):
+            say(f"wrote {Path(path).resolve()}")
+        say()
+    payload = dict(results[0]) if not args.full else {"world": args.world, "runs": results, **{
+        k: results[0][k] for k in ("components", "composite")}}
+    if args.full:
+        sp = spread(results)
+        payload["spread"] = sp
+        # the headline entries of the first seed stay at the top level for tools that read one run
+        payload["policies"] = results[0]["policies"]
+        payload["gain"] = results[0]["gain"]
+        say(f"across {len(results)} seeds: " + "; ".join(
+            f"{n} {v['mean_of_means']:.3f} ± {v['std_of_means']:.3f}" for n, v in sp.items() if n != "gain")
+            + f"; gain {100 * sp['gain']['mean']:+.1f}% ± {100 * sp['gain']['std']:.1f}%")
+    if args.json is not None:
+        write_json(payload, args.json)
+        say(f"wrote {Path(args.json).resolve()}")
+    return 0
+
+
 COMMANDS = {
     "demo": ("filter trials of the synthetic Figure-1 system and draw its context graph", _demo_arguments,
              _run_demo),
+    "reproduce": ("reproduce an experiment of the paper (foraging, §4.1-4.2)", _reproduce_arguments,
+                  _run_reproduce),
 }
 
 

@@ -28,6 +28,7 @@ import json
 import os
 import tempfile
 import zipfile
+import zlib
 from functools import cached_property
 from typing import NamedTuple
 
@@ -344,7 +345,7 @@ def load_npz(path, format_name: str, version: int) -> tuple[dict, dict]:
                 arrays = {name: npz[name] for name in npz.files}
     except FileNotFoundError:
         raise
-    except (zipfile.BadZipFile, ValueError, OSError, EOFError, KeyError) as exc:
+    except (zipfile.BadZipFile, zlib.error, ValueError, OSError, EOFError, KeyError) as exc:
         raise FileFormatError(f"{path}: not a readable ctxfilter file (damaged or truncated?): {exc}") from exc
     if "__meta__" not in arrays:
         raise FileFormatError(f"{path}: no '__meta__' entry; not a ctxfilter file.")

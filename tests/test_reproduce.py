@@ -1,0 +1,70 @@
+"""A small end-to-end foraging reproduction (the paper-scale run is `--full`, see README)."""
+
+import json
+
+import numpy as np
+import pytest
+
+from ctxfilter.__main__ import main
+from ctxfilter.reproduce import reproduce_foraging, spread, summarize, table
+
+
+def test_summarize():
+    s = summarize([0.0, 1.0, 0.5, 0.5])
+    assert s["mean"] == 0.5 and s["n_trials"] == 4
+    half = 1.96 * np.std([0.0, 1.0, 0.5, 0.5], ddof=1) / 2
+    assert s["ci95"] == pytest.approx([0.5 - half, 0.5 + half])
+
+
+@pytest.fixture(scope="module")
+def small():
+    return reproduce_foraging("static", seed=1, n_test=60, n_learning=60, eval_every=30, n_eval=20,
+                              component_episodes=3000, progress=False)
+
+
+def test_small_reproduction_structure(small):
+    r = small
+    assert r["world"] == "static" and r["components"] == ["P1", "P2"] and r["composite"] == "M2"
+    names = {"P1", "P2", "M2", "M2-tick", "M2-termination", "M2-no-context"}
+    assert set(r["policies"]) == names
+    for name, p in r["policies"].items():
+        assert p["n_trials"] == 60 and len(p["performance"]) == 60
+        assert 0.0 <= p["mean"] <= 1.0 and p["ci95"][0] <= p["mean"] <= p["ci95"][1]
+        assert all(0.0 <= x <= 1.0 for x in p["performance"])
+    best = max(r["components"], key=lambda n: r["policies"][n]["mean"])
+    assert r["gain"] == pytest.approx(r["policies"]["M2"]["mean"] / r["policies"][best]["mean"] - 1)
+    # learning curves: evaluated before learning and after each block
+    assert [row["learning_trials"] for row in r["learning_curves"]["M2"]] == [0, 30, 60]
+    assert r["bank"]["n_models"] == 8
+    text = table(r)
+    assert "M2-no-context" in text and "gain of M2" in text
+    json.dumps(r)   # JSON-ready
+
+
+def test_same_seed_same_result(small):
+    again = reproduce_foraging("static", seed=1, n_test=60, n_learning=60, eval_every=30, n_eval=20,
+                               component_episodes=3000, progress=False)
+    assert again["policies"]["M2"]["performance"] == small["policies"]["M2"]["performance"]
+    assert again["gain"] == small["gain"]
+
+
+def test_spread(small):
+    sp = spread([small, small])
+    assert sp["M2"]["std_of_means"] == 0.0 and sp["gain"]["mean"] == pytest.approx(small["gain"])
+
+
+def test_cli_writes_json_and_figures(tmp_path, capsys):
+    out = tmp_path / "rep"
+    js = tmp_path / "r.json"
+    code = main(["reproduce", "foraging", "--world", "dynamic", "--seed", "2", "--out", str(out), "--json", str(js),
+                 "--n-test", "40", "--n-learning", "30", "--no-progress"])
+    assert code == 0
+    data = json.loads(js.read_text())
+    assert data["world"] == "dynamic" and data["composite"] == "M4" and data["components"] == ["P3", "P4"]
+    for name in ("P3", "P4", "M4", "M4-tick", "M4-termination", "M4-no-context"):
+        p = data["policies"][name]
+        assert set(p) >= {"mean", "ci95", "std", "n_trials"}
+    assert "gain" in data
+    assert (out / "foraging_dynamic_learning_curve.png").stat().st_size > 1000
+    assert (out / "foraging_dynamic_histograms.png").stat().st_size > 1000
+    assert "gain of M4 over the best component" in capsys.readouterr().out
