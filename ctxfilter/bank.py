@@ -17,18 +17,11 @@ A NumPy ``.npz`` archive (a zip of ``.npy`` arrays) read with ``allow_pickle=Fal
 
 The digest covers every array's name, dtype, shape and bytes, so a truncated or edited
 file is refused.  A file of a newer ``version`` is refused with a message saying so.
-Saves go to a temporary file in the same folder, are flushed to disk, then renamed
-over the target, so a crash never leaves a half-written file under the target name.
+Saves are atomic (see :mod:`ctxfilter._files`).
 """
 
 from __future__ import annotations
 
-import hashlib
-import json
-import os
-import tempfile
-import zipfile
-import zlib
 from functools import cached_property
 from typing import NamedTuple
 
@@ -36,6 +29,7 @@ import numpy as np
 
 from . import _kernels as K
 from . import _validate as V
+from ._files import load_archive, save_archive
 from ._packing import PackedLinear, pack_linear
 from .errors import FileFormatError, ParameterTypeError, ValidationError
 from .models import LinearPhaseModel, MarkovModel, model_from_state
@@ -219,7 +213,6 @@ class ModelBank:
             dom = np.zeros((1, n), dtype=np.bool_)
             kind = K.KIND_LINEAR
         else:
-            S = self.n_symbols
             P = np.zeros((n, 0))
             d, m = 1, 0
             flags = np.zeros(K.N_FLAGS, dtype=np.int64)
@@ -280,17 +273,13 @@ class ModelBank:
             metas.append(meta)
             for name, arr in arrs.items():
                 arrays[f"m{k}.{name}"] = np.array(arr, order="C")
-        names = sorted(arrays)
-        meta = {"format": FORMAT_NAME, "version": FORMAT_VERSION, "n_models": len(self), "models": metas,
-                "sources": None if self.sources is None else [list(s) for s in self.sources],
-                "arrays": names, "sha256": _digest(arrays, names)}
-        arrays["__meta__"] = np.frombuffer(json.dumps(meta, sort_keys=True).encode("utf-8"), dtype=np.uint8)
-        atomic_savez(path, arrays)
+        save_archive(path, FORMAT_NAME, FORMAT_VERSION, arrays, n_models=len(self), models=metas,
+                     sources=None if self.sources is None else [list(s) for s in self.sources])
 
     @classmethod
     def load(cls, path) -> "ModelBank":
         """Read a bank written by :meth:`save`; damaged, edited or newer files raise ``FileFormatError``."""
-        arrays, meta = load_npz(path, FORMAT_NAME, FORMAT_VERSION)
+        arrays, meta = load_archive(path, FORMAT_NAME, FORMAT_VERSION)
         try:
             n = int(meta["n_models"])
             models = []
@@ -301,69 +290,3 @@ class ModelBank:
             return cls(models, arrays["priors"], sources=meta.get("sources"))
         except (KeyError, IndexError, TypeError, ValueError) as exc:
             raise FileFormatError(f"{path}: the file's contents do not describe a valid model bank ({exc}).") from exc
-
-
-def _digest(arrays: dict, names) -> str:
-    h = hashlib.sha256()
-    for name in names:
-        a = np.array(arrays[name], order="C")
-        h.update(name.encode())
-        h.update(str(a.dtype.str).encode())
-        h.update(str(a.shape).encode())
-        h.update(a.tobytes())
-    return h.hexdigest()
-
-
-def atomic_savez(path, arrays: dict) -> None:
-    """``np.savez_compressed`` to a temporary file beside ``path``, fsync, then rename over it."""
-    path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".npz", dir=folder)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            np.savez_compressed(fh, **arrays)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-
-
-def load_npz(path, format_name: str, version: int) -> tuple[dict, dict]:
-    """Read and check an archive written with :func:`atomic_savez` + metadata; no pickle."""
-    path = os.fspath(path)
-    try:
-        with open(path, "rb") as fh:
-            npz = np.load(fh, allow_pickle=False)
-            if not isinstance(npz, np.lib.npyio.NpzFile):
-                raise ValueError("a single array, not an archive")
-            with npz:
-                arrays = {name: npz[name] for name in npz.files}
-    except FileNotFoundError:
-        raise
-    except (zipfile.BadZipFile, zlib.error, ValueError, OSError, EOFError, KeyError) as exc:
-        raise FileFormatError(f"{path}: not a readable ctxfilter file (damaged or truncated?): {exc}") from exc
-    if "__meta__" not in arrays:
-        raise FileFormatError(f"{path}: no '__meta__' entry; not a ctxfilter file.")
-    try:
-        meta = json.loads(arrays.pop("__meta__").tobytes().decode("utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise FileFormatError(f"{path}: the metadata is damaged: {exc}") from exc
-    if not isinstance(meta, dict) or meta.get("format") != format_name:
-        raise FileFormatError(f"{path}: expected a {format_name!r} file; got format {meta.get('format') if isinstance(meta, dict) else None!r}.")
-    ver = meta.get("version")
-    if not isinstance(ver, int):
-        raise FileFormatError(f"{path}: the format version is missing or not an integer.")
-    if ver > version:
-        raise FileFormatError(f"{path}: written in format version {ver}, newer than this ctxfilter reads ({version}); "
-                              "upgrade ctxfilter.")
-    names = meta.get("arrays")
-    if not isinstance(names, list) or sorted(arrays) != sorted(names):
-        raise FileFormatError(f"{path}: the archive's arrays do not match its metadata (edited or damaged).")
-    if _digest(arrays, sorted(names)) != meta.get("sha256"):
-        raise FileFormatError(f"{path}: checksum mismatch: the file was edited or damaged.")
-    return arrays, meta

@@ -37,14 +37,13 @@ import json
 import math
 import numbers
 import os
-import zlib
 from typing import NamedTuple
 
 import numpy as np
 
 from . import _validate as V
 from ._jit import njit
-from .bank import _digest, atomic_savez, load_npz
+from ._files import load_archive, save_archive
 from .envs.foraging import (F_EATEN, F_STATUS, F_T, F_TOTAL, N_ACTIONS, S_CLEARED, S_RUNNING, S_STARVED,
                             ForagingParams, _empty_state, observe_kernel, reset_kernel, step_kernel, uniform01)
 from .errors import FileFormatError, ParameterTypeError, ValidationError
@@ -552,22 +551,16 @@ class GreedyPolicy:
     def save(self, path) -> None:
         """Write to ``path`` (``.npz``; atomic).  Arrays ``q`` and ``greedy``; labels in JSON."""
         arrays = {"q": np.array(self._q, np.float64, order="C"), "greedy": np.array(self._greedy)}
-        names = sorted(arrays)
-        meta = {"format": POLICY_FORMAT_NAME, "version": POLICY_FORMAT_VERSION,
-                "states": [_encode_label(s) for s in self.states],
-                "actions": [_encode_label(a) for a in self.actions],
-                "default": None if self.default is None else {"action": _encode_label(self.default)},
-                "meta": self.meta, "arrays": names, "sha256": _digest(arrays, names)}
-        arrays["__meta__"] = np.frombuffer(json.dumps(meta, sort_keys=True).encode("utf-8"), dtype=np.uint8)
-        atomic_savez(path, arrays)
+        save_archive(path, POLICY_FORMAT_NAME, POLICY_FORMAT_VERSION, arrays,
+                     states=[_encode_label(s) for s in self.states],
+                     actions=[_encode_label(a) for a in self.actions],
+                     default=None if self.default is None else {"action": _encode_label(self.default)},
+                     meta=self.meta)
 
     @classmethod
     def load(cls, path) -> "GreedyPolicy":
         """Read a policy written by :meth:`save` (no pickle; damaged or edited files raise FileFormatError)."""
-        try:
-            arrays, meta = load_npz(path, POLICY_FORMAT_NAME, POLICY_FORMAT_VERSION)
-        except zlib.error as exc:     # a damaged compressed member (load_npz lets this through)
-            raise FileFormatError(f"{os.fspath(path)}: not a readable ctxfilter file (damaged?): {exc}") from exc
+        arrays, meta = load_archive(path, POLICY_FORMAT_NAME, POLICY_FORMAT_VERSION)
         try:
             states = [_decode_label(s) for s in meta["states"]]
             actions = [_decode_label(a) for a in meta["actions"]]

@@ -30,7 +30,6 @@ Whatever comes out is reported as measured.
 from __future__ import annotations
 
 import functools
-import json
 import math
 import os
 import time
@@ -38,9 +37,10 @@ import time
 import numpy as np
 
 from . import _validate as V
+from ._files import write_json
 from .errors import ValidationError
 
-__all__ = ["reproduce_foraging", "summarize", "write_foraging_figures"]
+__all__ = ["reproduce_foraging", "summarize", "table", "spread", "write_foraging_figures", "write_json"]
 
 COMPONENTS = {"static": ("P1", "P2"), "dynamic": ("P3", "P4")}
 COMPOSITE = {"static": "M2", "dynamic": "M4"}
@@ -290,23 +290,3 @@ def spread(results: list[dict]) -> dict:
     out["gain"] = {"mean": float(gains.mean()), "std": float(gains.std(ddof=1)) if len(gains) > 1 else 0.0,
                    "values": gains.tolist()}
     return out
-
-
-def write_json(obj, path) -> None:
-    """Atomic JSON write (temporary file + rename)."""
-    import tempfile
-
-    path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".json", dir=folder)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            json.dump(obj, fh, indent=1)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise

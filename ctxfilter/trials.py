@@ -185,9 +185,7 @@ class TrialSet:
     def save(self, path) -> None:
         """Write to ``path``: ``.npz`` with the observations concatenated, offsets, policies,
         and the annotations as JSON; atomic, no pickle."""
-        import json
-
-        from .bank import _digest, atomic_savez
+        from ._files import save_archive
 
         if self.trials:
             obs = np.concatenate([t.observations for t in self.trials])
@@ -199,19 +197,15 @@ class TrialSet:
             "policies": np.array([t.policy for t in self.trials], dtype=np.int64),
         }
         ann = [_jsonable(t.annotations, f"trial {i}") for i, t in enumerate(self.trials)]
-        names = sorted(arrays)
-        meta = {"format": TRIALSET_FORMAT, "version": TRIALSET_VERSION, "annotations": ann, "arrays": names,
-                "sha256": _digest(arrays, names)}
-        arrays["__meta__"] = np.frombuffer(json.dumps(meta, sort_keys=True).encode("utf-8"), dtype=np.uint8)
-        atomic_savez(path, arrays)
+        save_archive(path, TRIALSET_FORMAT, TRIALSET_VERSION, arrays, annotations=ann)
 
     @classmethod
     def load(cls, path) -> "TrialSet":
         """Read a file written by :meth:`save` (damaged, edited or newer files raise ``FileFormatError``)."""
-        from .bank import load_npz
+        from ._files import load_archive
         from .errors import FileFormatError
 
-        arrays, meta = load_npz(path, TRIALSET_FORMAT, TRIALSET_VERSION)
+        arrays, meta = load_archive(path, TRIALSET_FORMAT, TRIALSET_VERSION)
         try:
             obs, off, pol = arrays["observations"], arrays["offsets"], arrays["policies"]
             ann = meta["annotations"]

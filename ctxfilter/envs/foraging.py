@@ -37,7 +37,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import numbers
-import os
 from dataclasses import dataclass
 from functools import cached_property
 from typing import NamedTuple
@@ -963,21 +962,9 @@ def render_frame(world, state: ForagingState, size: int = 384) -> np.ndarray:
 
 
 def _atomic_png(path, write) -> None:
-    import tempfile
+    from .._files import atomic_write
 
-    path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".png", dir=folder)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    atomic_write(path, write, ".png")
 
 
 def save_frame_png(path, world, state: ForagingState, size: int = 384) -> None:
