@@ -85,11 +85,15 @@ class ContextGraph:
         return {v: c for (u, v), c in self.edges.items() if u == node}
 
     def attractors(self, policy: int | None = None) -> list[Node]:
-        """Nodes in terminal strongly connected components (no observed way out)."""
+        """Nodes in terminal strongly connected components (no observed way out).
+
+        Edges seen only as on-empty restarts do not count as ways out.
+        """
         nodes = self.nodes(policy)
         adj = defaultdict(list)
-        for (u, v) in self.edges:
-            if u != v:
+        for (u, v), c in self.edges.items():
+            # on-empty restarts are resets, not dynamics: they do not lead out of an attractor
+            if u != v and c > self.restart_edges.get((u, v), 0):
                 adj[u].append(v)
         comp = _tarjan(nodes, adj)
         terminal = []

@@ -37,6 +37,7 @@ import json
 import math
 import numbers
 import os
+import sys
 from typing import NamedTuple
 
 import numpy as np
@@ -704,11 +705,15 @@ def train_foraging(world="static", *, algorithm: str = "qlambda", n_episodes: in
     E = learner._E[:n] if use_traces else np.zeros((1, 1))
     perf = np.empty(n_episodes)
     length = np.empty(n_episodes, np.int64)
-    from tqdm.auto import tqdm
-
     chunk = max(1, -(-n_episodes // 100))
-    bar = tqdm(total=n_episodes, desc=f"{algorithm} on {p.world}", unit="ep",
-               disable=None if progress is None else not progress, leave=False)
+    if (sys.stderr.isatty() if progress is None else bool(progress)):
+        from tqdm import tqdm
+
+        bar = tqdm(total=n_episodes, desc=f"{algorithm} on {p.world}", unit="ep", leave=False)
+    else:
+        from .sampling import _NoBar
+
+        bar = _NoBar()
     try:
         done = 0
         while done < n_episodes:

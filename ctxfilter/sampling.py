@@ -226,7 +226,14 @@ def sample_behavior(system, controllers=None, n_trials: int = 10, *, seed: int, 
 
 
 class _NoBar:
+    """Stands in for a tqdm bar that is off (so tqdm is not even imported)."""
+
+    disable = True
+
     def update(self, n=1):
+        pass
+
+    def set_postfix(self, **kw):
         pass
 
     def close(self):

@@ -109,3 +109,16 @@ def test_graph_plot(results, system, tmp_path):
     assert (tmp_path / "g.png").stat().st_size > 1000
     with pytest.raises(cf.ParameterTypeError):
         g.add("not a result")
+
+
+def test_restart_edges_do_not_lead_out_of_attractors():
+    noise = cf.UniformNoise([0.1])
+    m0 = cf.LinearPhaseModel([[1.0]], [0.0], noise, cf.Box([-1.0], [1.0]))
+    m1 = cf.LinearPhaseModel([[1.0]], [0.5], noise, cf.Box([-1.0], [1.0]))
+    bank = cf.ModelBank([m0, m1])
+    r = cf.ContextFilter(bank, on_empty="reset").run(np.array([[0.0], [0.0], [0.9], [0.9], [5.0], [0.2]]), 0)
+    assert r.restarts.tolist() == [2, 4, 5]
+    g = cf.ContextGraph([r], bank)
+    assert g.restart_edges[((0, frozenset({0})), (0, frozenset({0, 1})))] == 1
+    assert g.attractors(0) == [(0, frozenset({0})), (0, frozenset())]
+    assert "style=dashed" in g.to_dot()
