@@ -121,3 +121,24 @@ def size_tuple(size, owner: str) -> tuple[int, ...]:
         return tuple(integer(s, "size", owner, minimum=0) for s in size)
     except TypeError:
         raise ParameterTypeError(f"The 'size' parameter of {owner} must be an int or tuple of ints; got {size!r}.")
+
+
+class ArrayValue:
+    """Mixin: equality and hashing from ``_state()``'s arrays (immutable parameter objects)."""
+
+    __slots__ = ()
+
+    def _state(self) -> tuple[dict, dict]:
+        raise NotImplementedError
+
+    def _pack(self) -> dict:
+        raise NotImplementedError
+
+    def __eq__(self, other):
+        if type(self) is not type(other):
+            return NotImplemented
+        a, b = self._state()[1], other._state()[1]
+        return a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
+
+    def __hash__(self):
+        return hash((type(self).__name__,) + tuple(np.asarray(v).tobytes() for v in self._state()[1].values()))

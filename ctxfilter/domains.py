@@ -19,18 +19,13 @@ from .errors import ValidationError
 __all__ = ["Domain", "Box", "Polytope", "Ellipsoid"]
 
 
-class Domain:
+class Domain(V.ArrayValue):
     """Base class of continuous domains (``Box``, ``Polytope``, ``Ellipsoid``)."""
 
     kind: str = ""
     dim: int
 
-    # -- packing: every domain describes itself as box ∩ polytope ∩ ellipsoid parts
-    def _pack(self) -> dict:
-        raise NotImplementedError
-
-    def _state(self) -> tuple[dict, dict]:
-        raise NotImplementedError
+    # packing (_pack): every domain describes itself as box ∩ polytope ∩ ellipsoid parts
 
     def contains(self, y) -> bool | np.ndarray:
         """Whether ``y`` (shape ``(d,)``, or ``(N, d)`` for many points) lies in the domain."""
@@ -71,14 +66,6 @@ class Domain:
                 raise ValidationError(f"The domain {self} has (numerically) zero volume; cannot sample it.")
         return out[:count]
 
-    def __eq__(self, other):
-        if type(self) is not type(other):
-            return NotImplemented
-        a, b = self._state()[1], other._state()[1]
-        return a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
-
-    def __hash__(self):
-        return hash((type(self).__name__,) + tuple(v.tobytes() for v in self._state()[1].values()))
 
 
 def _vec(v) -> str:

@@ -50,17 +50,11 @@ def _log_sym_mass(a: np.ndarray) -> np.ndarray:
     return out
 
 
-class Noise:
+class Noise(V.ArrayValue):
     """Base class of bounded noise distributions."""
 
     kind: str = ""
     dim: int
-
-    def _pack(self) -> dict:
-        raise NotImplementedError
-
-    def _state(self) -> tuple[dict, dict]:
-        raise NotImplementedError
 
     @property
     def mean(self) -> np.ndarray:
@@ -108,14 +102,6 @@ class Noise:
             out[bad] = 0.0
         return out.reshape(shape + (self.dim,)) if shape else out[0]
 
-    def __eq__(self, other):
-        if type(self) is not type(other):
-            return NotImplemented
-        a, b = self._state()[1], other._state()[1]
-        return all(np.array_equal(a[k], b[k]) for k in a)
-
-    def __hash__(self):
-        return hash((type(self).__name__,) + tuple(v.tobytes() for v in self._state()[1].values()))
 
 
 def _points(w, d: int, owner: str, name: str):
