@@ -750,12 +750,14 @@ COMPONENT_SETTINGS = {
 
 
 def foraging_component_policies(*, seed=0, n_episodes: int = 50000, progress: bool | None = None,
-                                **settings) -> dict[str, TrainingResult]:
+                                names=None, **settings) -> dict[str, TrainingResult]:
     """Train the paper's component policies: P1 (Q-learning) and P2 (Q(λ)) in the static
     world, P3 and P4 (Q(λ), different seeds) in the dynamic world.
 
     Each run gets its own child of ``numpy.random.SeedSequence(seed)`` (spawned in the
-    order P1, P2, P3, P4); no run is selected or discarded.  Extra keyword arguments
+    order P1, P2, P3, P4, whichever are trained: ``names`` picks a subset, e.g.
+    ``("P1", "P2")``, and each gets the same policy as in the full set); no run is
+    selected or discarded.  Extra keyword arguments
     (``alpha``, ``gamma``, ``epsilon``, ``lam``, ``traces``) go to every
     :func:`train_foraging` call.
     """
@@ -764,8 +766,15 @@ def foraging_component_policies(*, seed=0, n_episodes: int = 50000, progress: bo
     else:
         ss = np.random.SeedSequence(V.integer(seed, "seed", "foraging_component_policies", minimum=0))
     children = ss.spawn(len(COMPONENT_SETTINGS))
+    if names is not None:
+        unknown = [n for n in names if n not in COMPONENT_SETTINGS]
+        if unknown:
+            raise ValidationError(f"The 'names' parameter of foraging_component_policies must hold names of "
+                                  f"{list(COMPONENT_SETTINGS)}; got {unknown}.")
     out = {}
     for child, (name, cfg) in zip(children, COMPONENT_SETTINGS.items()):
+        if names is not None and name not in names:
+            continue
         res = train_foraging(cfg["world"], algorithm=cfg["algorithm"], n_episodes=n_episodes,
                              seed=np.random.default_rng(child), progress=progress, **settings)
         res.policy.meta.update(name=name)

@@ -150,9 +150,9 @@ def reproduce_foraging(world: str = "static", *, seed: int = 0, n_test: int = 10
     ss = np.random.SeedSequence(seed)
     s_comp, s_model, s_learn, s_eval, s_test = (int(c.generate_state(1)[0] % (2 ** 31)) for c in ss.spawn(5))
 
-    # 1. component policies (all four are trained from one seed; this world uses two)
-    comps = foraging_component_policies(seed=s_comp, n_episodes=component_episodes, progress=progress)
+    # 1. component policies (the two of this world, as the full set of four would train them)
     names = COMPONENTS[world]
+    comps = foraging_component_policies(seed=s_comp, n_episodes=component_episodes, progress=progress, names=names)
     controllers = [comps[n].policy for n in names]
     say(f"[{time.perf_counter() - t0:6.1f} s] component policies {', '.join(names)} trained")
 

@@ -372,3 +372,15 @@ def test_component_policies_structure():
     assert isinstance(pols["P1"].learner, L.QLearning) and isinstance(pols["P2"].learner, L.WatkinsQLambda)
     assert pols["P3"].learner.q_table.shape == (108, 5)
     assert not np.array_equal(pols["P3"].learner.q_table, pols["P4"].learner.q_table)
+
+
+def test_component_subset_matches_the_full_set():
+    from ctxfilter.learners import foraging_component_policies
+
+    full = foraging_component_policies(seed=3, n_episodes=1500, progress=False)
+    some = foraging_component_policies(seed=3, n_episodes=1500, progress=False, names=("P2", "P4"))
+    assert list(some) == ["P2", "P4"]
+    for name in some:
+        assert np.array_equal(full[name].policy.q_table, some[name].policy.q_table)
+    with pytest.raises(cf.ValidationError, match="'names'"):
+        foraging_component_policies(seed=3, n_episodes=10, names=("P9",))

@@ -57,7 +57,7 @@ def test_cli_writes_json_and_figures(tmp_path, capsys):
     out = tmp_path / "rep"
     js = tmp_path / "r.json"
     code = main(["reproduce", "foraging", "--world", "dynamic", "--seed", "2", "--out", str(out), "--json", str(js),
-                 "--n-test", "40", "--n-learning", "30", "--no-progress"])
+                 "--n-test", "40", "--n-learning", "30", "--component-episodes", "3000", "--no-progress"])
     assert code == 0
     data = json.loads(js.read_text())
     assert data["world"] == "dynamic" and data["composite"] == "M4" and data["components"] == ["P3", "P4"]
@@ -68,3 +68,17 @@ def test_cli_writes_json_and_figures(tmp_path, capsys):
     assert (out / "foraging_dynamic_learning_curve.png").stat().st_size > 1000
     assert (out / "foraging_dynamic_histograms.png").stat().st_size > 1000
     assert "gain of M4 over the best component" in capsys.readouterr().out
+
+
+def test_cli_full_reports_the_spread_across_seeds(tmp_path, capsys):
+    js = tmp_path / "full.json"
+    code = main(["reproduce", "foraging", "--full", "--seeds", "2", "--out", str(tmp_path / "f"), "--json", str(js),
+                 "--n-test", "30", "--n-learning", "20", "--component-episodes", "2000", "--no-progress"])
+    assert code == 0
+    data = json.loads(js.read_text())
+    assert len(data["runs"]) == 2 and [r["seed"] for r in data["runs"]] == [0, 1]
+    assert set(data["spread"]) >= {"P1", "P2", "M2", "gain"}
+    assert len(data["spread"]["M2"]["means"]) == 2
+    assert data["policies"] == data["runs"][0]["policies"] and "gain" in data
+    assert (tmp_path / "f" / "seed1" / "foraging_static_histograms.png").exists()
+    assert "across 2 seeds" in capsys.readouterr().out
