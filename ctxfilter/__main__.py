@@ -146,6 +146,13 @@ def _write_demo_files(folder: Path, bank, trials, graph, show_trials, system):
 
 # ----------------------------------------------------------------------------- plumbing
 
+def _at_least_two(text: str) -> int:
+    value = _positive_int(text)
+    if value < 2:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 2, got {text!r}")
+    return value
+
+
 def _positive_int(text: str) -> int:
     v = _nonneg_int(text)
     if v < 1:
@@ -177,8 +184,8 @@ def _reproduce_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--full", action="store_true",
                    help="paper scale: more learning trials, several seeds, and the spread across seeds")
     p.add_argument("--seeds", type=_positive_int, default=5, metavar="K", help="seeds with --full (default: 5)")
-    p.add_argument("--n-test", type=_positive_int, default=1000, metavar="N",
-                   help="test trials per policy (default: 1000)")
+    p.add_argument("--n-test", type=_at_least_two, default=1000, metavar="N",
+                   help="test trials per policy, at least 2 (default: 1000)")
     p.add_argument("--n-learning", type=_positive_int, default=None, metavar="N",
                    help="learning trials of each composite (default: 3000; 10000 with --full)")
     p.add_argument("--component-episodes", type=_positive_int, default=50000, metavar="N",

@@ -2,8 +2,8 @@
 
 An archive is a NumPy ``.npz`` (a zip of ``.npy`` arrays) read with ``allow_pickle=False``,
 plus a ``__meta__`` entry: UTF-8 JSON as a ``uint8`` array holding the format name and
-version, the list of arrays and a SHA-256 digest over every array's name, dtype, shape
-and bytes.  A truncated, edited, foreign or newer-format file raises
+version, the list of arrays and a SHA-256 digest over the metadata itself (canonical
+JSON) and every array's name, dtype, shape and bytes.  A truncated, edited, foreign or newer-format file raises
 :class:`~ctxfilter.FileFormatError`.  Every write goes to a temporary file in the target's
 folder, is flushed to disk and renamed over the target, so a crash never leaves a
 half-written file under the target name.
@@ -31,6 +31,9 @@ def atomic_write(path, write, suffix: str = "") -> None:
     folder = os.path.dirname(os.path.abspath(path))
     fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=suffix, dir=folder)
     os.close(fd)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)     # mkstemp makes 0600; a saved file gets the usual mode
     try:
         write(tmp)
         with open(tmp, "rb+") as fh:
@@ -44,8 +47,11 @@ def atomic_write(path, write, suffix: str = "") -> None:
         raise
 
 
-def _digest(arrays: dict, names) -> str:
+def _digest(arrays: dict, names, meta: dict | None = None) -> str:
+    """SHA-256 over every array's name, dtype, shape and bytes, and the metadata's canonical JSON."""
     h = hashlib.sha256()
+    if meta is not None:
+        h.update(json.dumps({k: v for k, v in meta.items() if k != "sha256"}, sort_keys=True).encode("utf-8"))
     for name in names:
         a = np.array(arrays[name], order="C")
         h.update(name.encode())
@@ -59,7 +65,8 @@ def save_archive(path, format_name: str, version: int, arrays: dict, **meta) -> 
     """Write ``arrays`` and the JSON-serialisable ``meta`` as a checked archive (atomic)."""
     arrays = {k: np.array(v, order="C") for k, v in arrays.items()}
     names = sorted(arrays)
-    head = {"format": format_name, "version": version, **meta, "arrays": names, "sha256": _digest(arrays, names)}
+    head = {"format": format_name, "version": version, **meta, "arrays": names}
+    head["sha256"] = _digest(arrays, names, head)
     arrays["__meta__"] = np.frombuffer(json.dumps(head, sort_keys=True).encode("utf-8"), dtype=np.uint8)
 
     def write(tmp):
@@ -101,7 +108,7 @@ def load_archive(path, format_name: str, version: int) -> tuple[dict, dict]:
     names = meta.get("arrays")
     if not isinstance(names, list) or sorted(arrays) != sorted(names):
         raise FileFormatError(f"{path}: the archive's arrays do not match its metadata (edited or damaged).")
-    if _digest(arrays, sorted(names)) != meta.get("sha256"):
+    if _digest(arrays, sorted(names), meta) != meta.get("sha256"):
         raise FileFormatError(f"{path}: checksum mismatch: the file was edited or damaged.")
     return arrays, meta
 

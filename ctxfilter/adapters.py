@@ -85,6 +85,10 @@ class _ContextTracker:
 class ContextWrapper(gym.Wrapper):
     """Adds the context of a :class:`ContextFilter` to the observations of ``env``.
 
+    Observations become a ``Dict`` with ``"observation"`` (the env's own, unless
+    ``include_observation=False``), ``"context_id"`` (``Discrete(max_contexts)``) and
+    ``"context_set"`` (``MultiBinary(n)``: 1 for the models in the context set).
+
     Parameters
     ----------
     env : gymnasium.Env
@@ -95,7 +99,7 @@ class ContextWrapper(gym.Wrapper):
     phase : callable, optional
         Observation -> the filter's observation (a phase point or symbol).
     include_observation : bool
-        Observations become ``(obs, context_id)`` tuples (default) or the context id alone.
+        Keep the env's own observation in the ``Dict`` (default).
     max_contexts : int
         Size of the context part of the observation space.
     on_empty, registry : as for :class:`ContextFilter`.
@@ -107,12 +111,20 @@ class ContextWrapper(gym.Wrapper):
         self.tracker = _ContextTracker(bank, on_empty, registry, max_contexts, phase)
         self.policy = bank.check_policy(policy, "ContextWrapper")
         self.include_observation = bool(include_observation)
-        ctx_space = spaces.Discrete(self.tracker.max_contexts)
-        self.observation_space = spaces.Tuple((env.observation_space, ctx_space)) if include_observation else ctx_space
+        parts = {"context_id": spaces.Discrete(self.tracker.max_contexts),
+                 "context_set": spaces.MultiBinary(len(bank))}
+        if include_observation:
+            parts["observation"] = env.observation_space
+        self.observation_space = spaces.Dict(parts)
         self._last_obs = None
 
     def _out(self, obs, cid):
-        return (obs, cid) if self.include_observation else cid
+        mask = np.zeros(len(self.tracker.bank), dtype=np.int8)
+        mask[list(self.tracker.filter.context)] = 1
+        out = {"context_id": cid, "context_set": mask}
+        if self.include_observation:
+            out["observation"] = obs
+        return out
 
     def set_policy(self, policy: int):
         """Follow another controller's models from now on (resets the filter at the last observation)."""
@@ -170,6 +182,9 @@ class OptionsWrapper(gym.Wrapper):
                  gamma: float = 0.99, max_option_steps: int | None = None, phase=None, max_contexts: int = 4096,
                  on_empty: str = "reset", registry: ContextRegistry | None = None):
         super().__init__(env)
+        if not isinstance(bank, ModelBank):
+            raise ParameterTypeError(f"The 'bank' parameter of OptionsWrapper must be a ModelBank; got "
+                                     f"{type(bank).__name__}.")
         if choice not in CHOICE_POINTS:
             raise ValidationError(f"The 'choice' parameter of OptionsWrapper must be one of {CHOICE_POINTS}; "
                                   f"got {choice!r}.")
@@ -181,8 +196,13 @@ class OptionsWrapper(gym.Wrapper):
                                      "callables obs -> action.")
         for i in range(len(controllers)):
             bank.check_policy(i, "OptionsWrapper")
-        if not 0.0 < float(gamma) <= 1.0:
-            raise ValidationError(f"The 'gamma' parameter of OptionsWrapper must be in (0, 1]; got {gamma!r}.")
+        if isinstance(gamma, bool) or not isinstance(gamma, (int, float, np.integer, np.floating)) \
+                or not 0.0 < float(gamma) <= 1.0:
+            raise ValidationError(f"The 'gamma' parameter of OptionsWrapper must be a number in (0, 1]; got {gamma!r}.")
+        if max_option_steps is not None and (isinstance(max_option_steps, bool) or not isinstance(
+                max_option_steps, (int, np.integer)) or max_option_steps < 1):
+            raise ValidationError(f"The 'max_option_steps' parameter of OptionsWrapper must be a positive integer or "
+                                  f"None; got {max_option_steps!r}.")
         self.controllers = controllers
         self.tracker = _ContextTracker(bank, on_empty, registry, max_contexts, phase)
         self.choice, self.state_kind, self.gamma = choice, state, float(gamma)

@@ -15,8 +15,8 @@ A NumPy ``.npz`` archive (a zip of ``.npy`` arrays) read with ``allow_pickle=Fal
 * ``priors`` — ``(n,)`` float64;
 * ``m{k}.{name}`` — model ``k``'s parameter arrays (``A``, ``b``, ``noise.cov``, ...).
 
-The digest covers every array's name, dtype, shape and bytes, so a truncated or edited
-file is refused.  A file of a newer ``version`` is refused with a message saying so.
+The digest covers the metadata and every array's name, dtype, shape and bytes, so a
+truncated or edited file is refused.  A file of a newer ``version`` is refused with a message saying so.
 Saves are atomic (see :mod:`ctxfilter._files`).
 """
 

@@ -61,7 +61,11 @@ def _observations(bank: ModelBank, zs, owner: str, name: str):
             rows = [np.full(d, np.nan) if z is None else z for z in zs]
         else:
             rows = zs
-        raw = np.asarray(rows) if not isinstance(rows, np.ndarray) else rows
+        try:
+            raw = np.asarray(rows) if not isinstance(rows, np.ndarray) else rows
+        except ValueError as exc:
+            raise ValidationError(f"The {name!r} parameter of {owner} must be a (T, {d}) array: every observation "
+                                  f"with {d} values; got a ragged sequence ({exc}).") from None
         if raw.dtype.kind not in "iuf" and raw.dtype != object:
             raise ParameterTypeError(f"The {name!r} parameter of {owner} must be a (T, {d}) array of real numbers; "
                                      f"got dtype {raw.dtype}.")
@@ -89,7 +93,11 @@ def _observations(bank: ModelBank, zs, owner: str, name: str):
         vals = [np.nan if z is None else z for z in zs]
     else:
         vals = zs
-    arr = np.asarray(vals)
+    try:
+        arr = np.asarray(vals)
+    except ValueError as exc:
+        raise ValidationError(f"The {name!r} parameter of {owner} must be a 1-D sequence of symbols; got a ragged "
+                              f"sequence ({exc}).") from None
     if arr.ndim != 1:
         raise ValidationError(f"The {name!r} parameter of {owner} must be a 1-D sequence of symbols for this bank; "
                               f"got shape {arr.shape}.")
@@ -104,6 +112,11 @@ def _observations(bank: ModelBank, zs, owner: str, name: str):
         good = arr[~missing]
         if np.isinf(good).any() or np.any(good != np.round(good)):
             raise ValidationError(f"The {name!r} parameter of {owner} must hold integer symbols; got {V._fmt(arr)}.")
+        out_of_range = (~missing) & ((np.where(missing, 0, arr) < 0) | (np.where(missing, 0, arr) >= S_))
+        if out_of_range.any():
+            t = int(np.flatnonzero(out_of_range)[0])
+            raise ValidationError(f"The {name!r} parameter of {owner} must hold symbols in [0, {S_}); "
+                                  f"observation {t} is {arr[t]!r}.")
         S = np.where(missing, 0, arr).astype(np.int64)
     else:
         missing = np.zeros(arr.shape[0], dtype=bool)
@@ -526,6 +539,9 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
         return []
     if isinstance(policies, (numbers.Integral, np.integer)) and not isinstance(policies, bool):
         policies = [policies] * N
+    if isinstance(policies, (bool, str, bytes)) or not hasattr(policies, "__iter__"):
+        raise ParameterTypeError(f"The 'policies' parameter of {owner} must be a policy id or a sequence of them; "
+                                 f"got {policies!r}.")
     policies = list(policies)
     if len(policies) != N:
         raise ValidationError(f"The 'policies' parameter of {owner} must be one policy or one per trajectory ({N}); "

@@ -17,6 +17,10 @@ squares — the maximum-likelihood ``A, b`` under Gaussian noise — and takes
   box (``"box"``), pushed out by ``inflate`` × the diagonal of the points' bounding box
   (default 0.05).
 
+Missing observations (NaN) are skipped: the transition from the last observation seen
+to the next one counts as one step, exactly as the filter scores it, so a trial with
+gaps never rules out its own model.
+
 Symbol trials
 -------------
 The ML Markov chain: ``P[i, j] = n_ij / n_i`` from the transition counts; the domain is
@@ -91,27 +95,31 @@ class _Data:
 
 def _trial_data(trial: Trial, n_symbols: int | None) -> _Data:
     obs = trial.observations
+    # missing observations are skipped and the transition bridges the gap, exactly as the
+    # filter scores it (one model step from the last observation seen)
     if obs.ndim == 2:
         ok = ~np.isnan(obs).any(axis=1)
-        pairs = ok[:-1] & ok[1:]
-        Y0, Y1 = obs[:-1][pairs], obs[1:][pairs]
+        seen = obs[ok]
+        Y0, Y1 = seen[:-1], seen[1:]
         X = np.hstack([Y0, np.ones((Y0.shape[0], 1))])
-        return _Data(trial.policy, "linear", X, Y1, obs[ok])
+        return _Data(trial.policy, "linear", X, Y1, seen)
     if np.issubdtype(obs.dtype, np.floating):
         ok = ~np.isnan(obs)
         if np.any(obs[ok] != np.round(obs[ok])):
             raise ValidationError("A symbol trial must hold integer symbols (NaN for missing).")
     else:
         ok = np.ones(obs.shape[0], dtype=bool)
-    sym = np.where(ok, obs, 0).astype(np.int64)
-    S = n_symbols if n_symbols is not None else int(sym[ok].max()) + 1
-    if np.any(sym[ok] < 0) or np.any(sym[ok] >= S):
-        raise ValidationError(f"A symbol trial holds symbols outside [0, {S}).")
+    if not ok.any():
+        raise DegenerateTrialError("A symbol trial has no observed symbol (all missing).")
+    seen = obs[ok]
+    if np.any(seen < 0) or (n_symbols is not None and np.any(seen >= n_symbols)):
+        raise ValidationError(f"A symbol trial holds symbols outside [0, {n_symbols}).")
+    sym = seen.astype(np.int64)
+    S = n_symbols if n_symbols is not None else int(sym.max()) + 1
     counts = np.zeros((S, S))
-    pairs = ok[:-1] & ok[1:]
-    np.add.at(counts, (sym[:-1][pairs], sym[1:][pairs]), 1.0)
+    np.add.at(counts, (sym[:-1], sym[1:]), 1.0)
     visited = np.zeros(S, dtype=bool)
-    visited[sym[ok]] = True
+    visited[sym] = True
     return _Data(trial.policy, "markov", counts=counts, visited=visited)
 
 
@@ -225,6 +233,12 @@ def fit_model(trial: Trial, *, domain: str = "hull", inflate: float = 0.05, nois
                               f"itself); got {radius_margin}.")
     min_std = V.positive_float(min_std, "min_std", "fit_model", allow_zero=True)
     smoothing = V.positive_float(smoothing, "smoothing", "fit_model", allow_zero=True)
+    if n_symbols is not None:
+        n_symbols = V.integer(n_symbols, "n_symbols", "fit_model", minimum=1)
+    if domain not in ("hull", "box"):
+        raise ValidationError(f"The 'domain' parameter of fit_model must be 'hull' or 'box'; got {domain!r}.")
+    if noise not in ("ellipsoid", "box"):
+        raise ValidationError(f"The 'noise' parameter of fit_model must be 'ellipsoid' or 'box'; got {noise!r}.")
     return _fit_data(_trial_data(trial, n_symbols), domain=domain, inflate=inflate, noise=noise,
                      radius_margin=radius_margin, min_std=min_std, smoothing=smoothing, label=label)
 
@@ -325,19 +339,31 @@ def fit_bank(trials, *, merge: bool = True, alpha: float = 1e-3, on_degenerate: 
                                      f"{type(t).__name__}.")
     if on_degenerate not in ("raise", "skip"):
         raise ValidationError(f"The 'on_degenerate' parameter of {owner} must be 'raise' or 'skip'; got {on_degenerate!r}.")
+    if isinstance(alpha, bool) or not isinstance(alpha, (int, float, np.floating, np.integer)):
+        raise ParameterTypeError(f"The 'alpha' parameter of {owner} must be a number in (0, 1); got {alpha!r}.")
     alpha = float(alpha)
     if not 0.0 < alpha < 1.0:
         raise ValidationError(f"The 'alpha' parameter of {owner} must be in (0, 1); got {alpha}.")
     kinds = {t.observations.ndim for t in trials}
     if len(kinds) > 1:
         raise ValidationError(f"The 'trials' parameter of {owner} mixes continuous and symbol trials.")
+    if n_symbols is not None:
+        n_symbols = V.integer(n_symbols, "n_symbols", owner, minimum=1)
     if kinds == {1} and n_symbols is None:
-        n_symbols = int(max(np.nanmax(t.observations) for t in trials)) + 1
+        seen = [t.observations[~np.isnan(t.observations.astype(float))] for t in trials]
+        seen = [x for x in seen if x.size]
+        if not seen:
+            raise DegenerateTrialError(f"{owner}: every symbol trial is entirely missing.")
+        n_symbols = int(max(x.max() for x in seen)) + 1
     fit_opts = dict(domain=fit_kwargs.pop("domain", "hull"), inflate=fit_kwargs.pop("inflate", 0.05),
                     noise=fit_kwargs.pop("noise", "ellipsoid"), radius_margin=fit_kwargs.pop("radius_margin", 1.5),
                     min_std=fit_kwargs.pop("min_std", 0.0), smoothing=fit_kwargs.pop("smoothing", 0.0))
     if fit_kwargs:
         raise ParameterTypeError(f"{owner} got unexpected keyword arguments {sorted(fit_kwargs)}.")
+    if fit_opts["domain"] not in ("hull", "box"):
+        raise ValidationError(f"The 'domain' parameter of {owner} must be 'hull' or 'box'; got {fit_opts['domain']!r}.")
+    if fit_opts["noise"] not in ("ellipsoid", "box"):
+        raise ValidationError(f"The 'noise' parameter of {owner} must be 'ellipsoid' or 'box'; got {fit_opts['noise']!r}.")
     order = sorted(range(len(trials)), key=lambda i: _canonical_key(trials[i]))
     data = {}
     for i in order:

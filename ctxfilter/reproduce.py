@@ -18,7 +18,9 @@
    and, as the ablation, on the observation alone without any context (choice every
    tick) — so the table shows whether the context, not only the composition, helps.
 4. **Evaluation** — every policy on the same ``n_test`` test trials (same reset seeds)
-   without exploration: mean performance, its 95% confidence interval (normal
+   without exploration (composites: the frozen greedy policy; a state never met while
+   learning runs controller 0); every composite variant learns on the same learning
+   trials with the same learner seed: mean performance, its 95% confidence interval (normal
    approximation, ``mean ± 1.96 s/√n``), the standard deviation, and the composite's
    gain over the best component; the learning curve (test performance vs learning
    trials, with 95% intervals, on a separate set of evaluation trials) and the
@@ -63,14 +65,27 @@ def _bar(total, desc, enabled):
     return _progress(total, enabled, desc)
 
 
+def _frozen(learner):
+    """The learner's greedy policy, frozen: deterministic ties (first controller), and a state
+    never met while learning runs controller 0.  Evaluating it neither draws random numbers
+    nor changes the learner."""
+    if learner.n_states == 0:
+        return lambda state: 0
+    return learner.freeze(default=0)
+
+
 def _run_options(env, learner, seeds, *, learn: bool):
-    """Episodes of an OptionsWrapper with an SMDP learner; returns per-episode performance."""
+    """Episodes of an OptionsWrapper with an SMDP learner; returns per-episode performance.
+
+    ``learn=False`` evaluates the frozen greedy policy (no exploration, no randomness).
+    """
     out = np.empty(len(seeds))
+    policy = None if learn else _frozen(learner)
     for i, s in enumerate(seeds):
         state, info = env.reset(seed=int(s))
         done = False
         while not done:
-            a = learner.act(state, greedy=not learn)
+            a = learner.act(state) if learn else policy(state)
             nxt, R, term, trunc, info = env.step(a)
             done = term or trunc
             if learn:
@@ -185,16 +200,16 @@ def reproduce_foraging(world: str = "static", *, seed: int = 0, n_test: int = 10
                                                           "choice at every tick"),
     ]
     contexts_seen = {}
-    for i, (name, choice, state, what) in enumerate(runs):
+    for name, choice, state, what in runs:
         learner, env, curve = _composite(world, controllers, bank, choice=choice, state=state,
-                                         seed=s_learn + i, n_learning=n_learning, eval_every=eval_every,
+                                         seed=s_learn, n_learning=n_learning, eval_every=eval_every,
                                          eval_seeds=eval_seeds, gamma=gamma, alpha=alpha, epsilon=epsilon,
                                          progress=progress, label=name)
+        contexts_seen[name] = len(env.tracker.registry)     # learning (and learning-curve) trials only
         perf = _run_options(env, learner, test_seeds, learn=False)
         policies[name] = {**summarize(perf), "performance": perf.tolist()}
         curves[name] = curve
         variants[name] = what
-        contexts_seen[name] = len(env.tracker.registry)
         say(f"[{time.perf_counter() - t0:6.1f} s] {name}: mean {policies[name]['mean']:.3f}")
 
     best = max(names, key=lambda n: policies[n]["mean"])

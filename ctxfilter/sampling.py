@@ -11,9 +11,10 @@ It works with
   an observation-to-phase-space function ``phase`` (default: the observation itself).
 
 Seeds are derived per trial from ``seed`` with ``numpy.random.SeedSequence`` (spawn key
-``(controller position, trial number)``), so the same seed gives the same
+``(policy id, trial number)``), so the same seed gives the same
 :class:`~ctxfilter.TrialSet` in process, on a ``ProcessPoolExecutor`` or on a Dask
-cluster (``distributed.Client(...).get_executor()``).
+cluster (``distributed.Client(...).get_executor()``), and the same trials of a
+controller whichever other controllers are sampled with it.
 
 :func:`explained_fraction` and :func:`sample_until` implement the paper's indirect
 measures of how complete a bank is: the fraction of held-out trials (and of their
@@ -38,9 +39,13 @@ from .trials import Trial, TrialSet
 __all__ = ["sample_behavior", "explained_fraction", "Coverage", "sample_until", "SamplingReport", "trial_seed"]
 
 
-def trial_seed(seed: int, controller_pos: int, trial_no: int) -> np.random.SeedSequence:
-    """The seed sequence of one trial: independent of executor, chunking and order."""
-    return np.random.SeedSequence(entropy=int(seed), spawn_key=(int(controller_pos), int(trial_no)))
+def trial_seed(seed: int, policy: int, trial_no: int) -> np.random.SeedSequence:
+    """The seed sequence of trial ``trial_no`` of controller ``policy``.
+
+    Independent of the executor, of chunking, and of which other controllers are sampled
+    in the same call or in what order.
+    """
+    return np.random.SeedSequence(entropy=int(seed), spawn_key=(int(policy), int(trial_no)))
 
 
 # ----------------------------------------------------------------------------- one trial
@@ -105,17 +110,17 @@ def _run_chunk(system, controllers, specs, max_steps, phase, annotate, seed):
 
     out = []
     for pos, no in specs:
-        ss = trial_seed(seed, pos, no)
         ctrl = controllers[pos]
+        policy = ctrl if isinstance(system, PhaseSystem) else ctrl[0]
+        ss = trial_seed(seed, policy, no)
         if isinstance(system, PhaseSystem):
             tr = system.sample_trial(ctrl, np.random.default_rng(ss), max_steps=max_steps)
             ann = dict(tr.annotations)
-            ann["seed"] = [int(seed), int(pos), int(no)]
+            ann["seed"] = [int(seed), int(policy), int(no)]
             tr = Trial(tr.observations, tr.policy, ann)
         else:
-            policy, fn = ctrl
-            tr = _run_gym(system, fn, policy, ss, max_steps, phase, annotate)
-            tr.annotations["seed"] = [int(seed), int(pos), int(no)]
+            tr = _run_gym(system, ctrl[1], policy, ss, max_steps, phase, annotate)
+            tr.annotations["seed"] = [int(seed), int(policy), int(no)]
         out.append(tr)
     return out
 
@@ -141,8 +146,7 @@ def sample_behavior(system, controllers=None, n_trials: int = 10, *, seed: int, 
     n_trials : int
         Trials per controller.
     seed : int
-        Root seed; trial ``(i, j)`` (controller position ``i``, trial ``j``) uses
-        :func:`trial_seed` ``(seed, i, j)``.
+        Root seed; trial ``j`` of policy ``p`` uses :func:`trial_seed` ``(seed, p, j)``.
     executor : concurrent.futures.Executor, optional
         Runs chunks of trials in parallel (``ProcessPoolExecutor``, Dask's
         ``client.get_executor()``, ...).  ``None`` runs in process.
@@ -181,6 +185,8 @@ def sample_behavior(system, controllers=None, n_trials: int = 10, *, seed: int, 
         ctrls = list(system.policies if controllers is None else controllers)
         for c in ctrls:
             system.bank.check_policy(c, owner)
+        if len(set(ctrls)) != len(ctrls):
+            raise ValidationError(f"The 'controllers' parameter of {owner} must not repeat a policy; got {ctrls}.")
     else:
         if controllers is None:
             raise ValidationError(f"The 'controllers' parameter of {owner} is required for environments.")
@@ -190,6 +196,8 @@ def sample_behavior(system, controllers=None, n_trials: int = 10, *, seed: int, 
                 raise ParameterTypeError(f"The controllers of {owner} must be callables obs -> action; controller "
                                          f"{p!r} is {type(fn).__name__}.")
         ctrls = [(int(p), fn) for p, fn in items]
+        if len({p for p, _ in ctrls}) != len(ctrls):
+            raise ValidationError(f"The controllers of {owner} must have distinct policy ids; got {[p for p, _ in ctrls]}.")
         if not (_is_env(system) or isinstance(system, str) or callable(system)):
             raise ParameterTypeError(f"The 'system' parameter of {owner} must be a PhaseSystem, a gymnasium.Env, an "
                                      f"env factory or an env id; got {type(system).__name__}.")
@@ -350,10 +358,12 @@ def sample_until(system, controllers=None, *, target: float = 0.95, batch_size: 
         if len(trials) + len(new) > max_trials and bank is not None:
             break
         cov = explained_fraction(bank, new) if bank is not None else None
-        before = 0 if bank is None else len(bank)
+        n_old = len(trials)
         trials = trials + new
         bank = fit_bank(trials, **fit_kwargs)
-        report.add(batch=batch, n_trials=len(trials), n_models=len(bank), new_models=len(bank) - before,
+        # new (unmerged) models: those fitted from this batch's trials alone
+        fresh = sum(1 for src in bank.sources if src and min(src) >= n_old)
+        report.add(batch=batch, n_trials=len(trials), n_models=len(bank), new_models=fresh,
                    explained_trials=None if cov is None else cov.trials,
                    explained_observations=None if cov is None else cov.observations)
         batch += 1

@@ -41,6 +41,12 @@ class Trial:
             arr.setflags(write=False)
         else:
             arr = V.float_array(obs, "observations", "Trial", allow_nan=True)
+            if arr.ndim == 1:
+                seen = arr[~np.isnan(arr)]
+                if np.any(seen != np.round(seen)) or np.any(seen < 0):
+                    raise ValidationError("The 'observations' parameter of Trial: a (T,) sequence holds symbols "
+                                          "(non-negative integers, NaN for missing); got non-integer values. "
+                                          "One-dimensional phase points go in a (T, 1) array.")
         object.__setattr__(self, "observations", arr)
         if isinstance(self.policy, bool) or not isinstance(self.policy, (int, np.integer)) or self.policy < 0:
             raise ParameterTypeError(f"The 'policy' parameter of Trial must be a non-negative integer; got {self.policy!r}.")

@@ -58,16 +58,17 @@ def bank():
 def test_context_wrapper(bank):
     env = ContextWrapper(Line(), bank, policy=1)
     check_env(env, skip_render_check=True)
-    (obs, cid), info = env.reset(seed=3)
+    o, info = env.reset(seed=3)
     assert info["context_set"] == env.tracker.filter.context and info["policy"] == 1
-    assert env.tracker.registry[cid] == (1, info["context_set"])
-    (obs2, cid2), r, term, trunc, info = env.step(1)
-    assert obs2 == obs + 1
+    assert env.tracker.registry[o["context_id"]] == (1, info["context_set"])
+    assert set(np.flatnonzero(o["context_set"])) == set(info["context_set"])   # the set is observed too
+    o2, r, term, trunc, info = env.step(1)
+    assert o2["observation"] == o["observation"] + 1
     env.set_policy(0)
     assert env.tracker.filter.policy == 0
     only = ContextWrapper(Line(), bank, policy=0, include_observation=False)
     c, _ = only.reset(seed=1)
-    assert isinstance(c, int) and only.observation_space.contains(c)
+    assert set(c) == {"context_id", "context_set"} and only.observation_space.contains(c)
 
 
 @WRAPPED
@@ -101,15 +102,21 @@ def test_smdp_bookkeeping(bank):
 
 def test_switching_resets_the_filter(bank):
     env = OptionsWrapper(Line(), [left, right], bank, choice="tick", state="context", gamma=0.9)
+    start, _ = OptionsWrapper(Line(), [left, right], bank, state="observation").reset(seed=2)
     env.reset(seed=2)
+    calls = []
+    original = env.tracker.reset
+    env.tracker.reset = lambda policy, obs: calls.append((policy, obs)) or original(policy, obs)
     env.step(1)
+    assert calls == [(1, start)]                  # the first choice resets at the current observation
     f = env.tracker.filter
     assert f.policy == 1
     before = f.context
     env.step(1)                                   # same controller: no reset, the set can only shrink
-    assert f.context <= before
-    env.step(0)                                   # switch: reset to controller 0's models
-    assert f.policy == 0
+    assert f.context <= before and len(calls) == 1
+    here = env.unwrapped.pos
+    env.step(0)                                   # switch: reset to controller 0's models, here
+    assert f.policy == 0 and calls[-1] == (0, here)
     assert all(bank.models[k].policy == 0 for k in f.context)
 
 
@@ -131,6 +138,12 @@ def test_bad_arguments(bank):
         OptionsWrapper(Line(), [left, right], bank, state="everything")
     with pytest.raises(cf.ValidationError, match="policies"):
         OptionsWrapper(Line(), [left, right, left], bank)
+    with pytest.raises(cf.ParameterTypeError, match="'bank'"):
+        OptionsWrapper(Line(), [left, right], [1, 2])
+    with pytest.raises(cf.ValidationError, match="'gamma'"):
+        OptionsWrapper(Line(), [left, right], bank, gamma=None)
+    with pytest.raises(cf.ValidationError, match="'max_option_steps'"):
+        OptionsWrapper(Line(), [left, right], bank, max_option_steps=-3)
     env = OptionsWrapper(Line(), [left, right], bank)
     env.reset(seed=0)
     with pytest.raises(cf.ValidationError, match="controller index"):

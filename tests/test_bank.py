@@ -67,6 +67,9 @@ def test_save_load_round_trip_exact(tmp_path):
     with np.load(path, allow_pickle=False) as npz:
         assert "__meta__" in npz.files
     assert [p.name for p in tmp_path.iterdir()] == ["bank.npz"]   # no temp file left
+    umask = os.umask(0)
+    os.umask(umask)
+    assert path.stat().st_mode & 0o777 == 0o666 & ~umask        # the usual mode, not mkstemp's 0600
 
 
 def test_save_load_markov(tmp_path):
@@ -107,6 +110,12 @@ def test_edited_file_refused(tmp_path):
     _rewrite(path, tmp_path / "edited.npz", change_value)
     with pytest.raises(cf.FileFormatError, match="checksum mismatch"):
         cf.ModelBank.load(tmp_path / "edited.npz")
+
+    def relabel(arrays, meta):
+        meta["models"][0]["label"] = "EDITED"
+    _rewrite(path, tmp_path / "relabel.npz", relabel)
+    with pytest.raises(cf.FileFormatError, match="checksum mismatch"):
+        cf.ModelBank.load(tmp_path / "relabel.npz")
 
     def newer(arrays, meta):
         meta["version"] = 99

@@ -154,6 +154,13 @@ def test_on_empty_modes():
     with pytest.raises(cf.EmptyContextError, match="ruled out every model"):
         f.update([0.9])
     assert np.array_equal(f.mu, before) and f.context == {0}    # state as before
+    # ... all of it, the previous observation included: the next update is as if 0.9 never came
+    fresh = cf.ContextFilter(bank, on_empty="raise")
+    fresh.reset(0, [0.0])
+    fresh.update([0.0])
+    f.update([0.05])
+    fresh.update([0.05])
+    assert np.array_equal(f.mu, fresh.mu) and f.log_likelihood == fresh.log_likelihood
     with pytest.raises(cf.EmptyContextError, match="No model of policy 0"):
         f.reset(0, [7.0])
     with pytest.raises(cf.ValidationError, match="'on_empty'"):
@@ -185,14 +192,15 @@ def test_update_loop_equals_run_and_filter_continues():
     system = figure1()
     rng = np.random.default_rng(8)
     tr = system.sample_trial(1, rng)
-    f = cf.ContextFilter(system.bank)
+    reg = cf.ContextRegistry()
+    f = cf.ContextFilter(system.bank, registry=reg)
     res = f.run(tr.observations[:5], 1)
-    g = cf.ContextFilter(system.bank)
+    g = cf.ContextFilter(system.bank, registry=reg)
     g.reset(1, tr.observations[0])
     for z in tr.observations[1:5]:
         g.update(z)
     np.testing.assert_array_equal(f.mu, g.mu)
-    assert f.context_id == g.context_id or f.registry is not g.registry
+    assert f.context_id == g.context_id and f.changed == g.changed
     assert f.context == res.context_sets[int(res.context_ids[-1])]
     for z in tr.observations[5:]:
         f.update(z)

@@ -84,6 +84,7 @@ def test_filter_batch_matches_run(bank, seed, n_traj, on_empty, return_mu):
         assert got.context_sets == want.context_sets
         np.testing.assert_array_equal(got.log_likelihoods, want.log_likelihoods)
         np.testing.assert_array_equal(got.change_points, want.change_points)
+        np.testing.assert_array_equal(got.restarts, want.restarts)
         if return_mu:
             np.testing.assert_array_equal(got.mu, want.mu)
         else:
@@ -108,3 +109,23 @@ def test_transition_loglik_matches_reference(bank, seed, T):
                 assert got[t, k] == -np.inf
             # the model object agrees with the bank exactly
             assert mdl.logpdf(y0, y1) == got[t, k]
+
+
+@given(bank=banks(), seed=st.integers(0, 2 ** 32 - 1), n_traj=st.integers(1, 5))
+def test_filter_batch_raises_like_run(bank, seed, n_traj):
+    rng = np.random.default_rng(seed)
+    pols = [int(rng.choice(bank.policies)) for _ in range(n_traj)]
+    trajs = [trajectory(bank, rng, int(rng.integers(1, 25)), policy=p) for p in pols]
+    expected = None
+    for i, (z, p) in enumerate(zip(trajs, pols)):
+        try:
+            cf.ContextFilter(bank, on_empty="raise").run(z, p)
+        except cf.EmptyContextError as exc:
+            expected = (i, exc.step)
+            break
+    if expected is None:
+        assert len(cf.filter_batch(bank, trajs, pols, on_empty="raise")) == n_traj
+    else:
+        with pytest.raises(cf.EmptyContextError, match=f"trajectory {expected[0]} ") as info:
+            cf.filter_batch(bank, trajs, pols, on_empty="raise")
+        assert info.value.step == expected[1]

@@ -4,7 +4,7 @@ from collections import Counter
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 import ctxfilter as cf
@@ -125,10 +125,17 @@ def _known_model(seed):
        noise=st.sampled_from(["ellipsoid", "box"]))
 def test_a_fitted_trial_never_rules_its_own_model_out(seed, T, domain, noise):
     true = _known_model(seed)
-    obs = true.sample(np.random.default_rng(seed).uniform(-1, 1, size=2), T, seed)
+    obs = true.sample(np.random.default_rng(seed).uniform(-1, 1, size=2), T, seed).copy()
+    gaps = np.random.default_rng(seed + 1).uniform(size=len(obs)) < 0.1
+    gaps[0] = False
+    obs[gaps] = np.nan                          # missing observations: the filter bridges them
     trial = cf.Trial(obs, 0)
-    model = cf.fit_model(trial, domain=domain, noise=noise)
-    assert np.all(np.isfinite(model.logpdf(obs[:-1], obs[1:])))
+    try:
+        model = cf.fit_model(trial, domain=domain, noise=noise)
+    except cf.DegenerateTrialError:
+        assume(False)
+    seen = obs[~np.isnan(obs).any(axis=1)]
+    assert np.all(np.isfinite(model.logpdf(seen[:-1], seen[1:])))
     res = cf.ContextFilter(cf.ModelBank([model]), on_empty="keep").run(obs, 0)
     assert all(s == {0} for s in res.contexts())
 
@@ -188,6 +195,15 @@ def test_markov_fit_keeps_the_zero_structure():
     assert r.contexts()[2] == {0} and r.contexts()[3] == set()   # leaving a terminal symbol rules out
     with pytest.raises(cf.DegenerateTrialError, match="no transition"):
         cf.fit_model(cf.Trial([2], 0), n_symbols=3)
+    # a gap is bridged, as the filter bridges it: the trial explains itself
+    gappy = cf.Trial(np.array([0, 1, 2, np.nan, 1, 2, 0, 1, 2, 0.0]), 0)
+    g = cf.fit_model(gappy, n_symbols=3)
+    assert g.P[2, 1] > 0
+    assert cf.explained_fraction(cf.ModelBank([g]), [gappy]).trials == 1.0
+    with pytest.raises(cf.DegenerateTrialError, match="all missing"):
+        cf.fit_model(cf.Trial(np.array([np.nan, np.nan]), 0), n_symbols=3)
+    with pytest.raises(cf.ValidationError, match="'domain'"):
+        cf.fit_model(gappy, n_symbols=3, domain="sphere")
 
 
 def test_markov_merge_test():

@@ -36,4 +36,5 @@ def test_million_steps_stay_exact():
 
     total = bank.transition_loglik(zs).sum(axis=0)
     want = total - logsumexp(total)
-    np.testing.assert_allclose(f.log_mu, want, rtol=1e-9, atol=1e-6)
+    # (to 1e-13 of the accumulated log-likelihood: the rounding of a million additions)
+    np.testing.assert_allclose(f.log_mu, want, rtol=1e-9, atol=1e-13 * np.abs(total).max())

@@ -25,6 +25,11 @@ def test_same_seed_same_trials_in_process_and_on_pools(system):
     assert a == b == c
     assert a != cf.sample_behavior(system, None, 12, seed=5, progress=False)
     # batches with first_trial give exactly the trials of one big call
+    # a controller's trials do not depend on which other controllers are sampled with it
+    assert cf.sample_behavior(system, [1], 12, seed=4, progress=False) == a.by_policy(1)
+    assert cf.sample_behavior(system, [1, 0], 12, seed=4, progress=False).by_policy(0) == a.by_policy(0)
+    with pytest.raises(cf.ValidationError, match="repeat"):
+        cf.sample_behavior(system, [0, 0], 2, seed=4, progress=False)
     first = cf.sample_behavior(system, [0], 6, seed=4, progress=False)
     second = cf.sample_behavior(system, [0], 6, seed=4, progress=False, first_trial=6)
     assert first + second == a.by_policy(0)
@@ -106,7 +111,10 @@ def test_sample_until_reports_and_improves(system):
     assert rows[0]["explained_trials"] is None and rows[0]["new_models"] == rows[0]["n_models"]
     assert len(trials) == rows[-1]["n_trials"] <= 80
     assert rows[-1]["explained_observations"] > rows[1]["explained_observations"]
-    assert sum(r["new_models"] for r in rows) == len(bank)
+    assert all(0 <= r["new_models"] <= r["n_models"] for r in rows)
+    # the last batch's new models are exactly those fitted from its trials alone
+    first_new = rows[-1]["n_trials"] - 16
+    assert rows[-1]["new_models"] == sum(1 for src in bank.sources if min(src) >= first_new)
     assert "explained trials" in report.table()
 
 
