@@ -1,6 +1,5 @@
 """Trial and TrialSet: validation, set operations, files."""
 
-import json
 
 import numpy as np
 import pytest
