@@ -64,6 +64,15 @@ def positive_float(value, name: str, owner: str, *, allow_zero: bool = False, al
     return v
 
 
+def unit_interval(value, name: str, owner: str, *, allow_zero: bool = False) -> float:
+    """A number in (0, 1] (or [0, 1] with ``allow_zero``)."""
+    v = positive_float(value, name, owner, allow_zero=allow_zero)
+    if v > 1:
+        interval = "[0, 1]" if allow_zero else "(0, 1]"
+        raise ValidationError(f"The {name!r} parameter of {owner} must be in {interval}; got {value!r}.")
+    return v
+
+
 def integer(value, name: str, owner: str, *, minimum: int | None = None) -> int:
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
         raise ParameterTypeError(

@@ -207,10 +207,7 @@ class _TabularQ:
 
     @alpha.setter
     def alpha(self, v):
-        v = V.positive_float(v, "alpha", self._owner)
-        if v > 1:
-            raise ValidationError(f"The 'alpha' parameter of {self._owner} must be in (0, 1]; got {v!r}.")
-        self._alpha = v
+        self._alpha = V.unit_interval(v, "alpha", self._owner)
 
     @property
     def gamma(self) -> float:
@@ -219,10 +216,7 @@ class _TabularQ:
 
     @gamma.setter
     def gamma(self, v):
-        v = V.positive_float(v, "gamma", self._owner, allow_zero=True)
-        if v > 1:
-            raise ValidationError(f"The 'gamma' parameter of {self._owner} must be in [0, 1]; got {v!r}.")
-        self._gamma = v
+        self._gamma = V.unit_interval(v, "gamma", self._owner, allow_zero=True)
 
     @property
     def epsilon(self) -> float:
@@ -231,10 +225,7 @@ class _TabularQ:
 
     @epsilon.setter
     def epsilon(self, v):
-        v = V.positive_float(v, "epsilon", self._owner, allow_zero=True)
-        if v > 1:
-            raise ValidationError(f"The 'epsilon' parameter of {self._owner} must be in [0, 1]; got {v!r}.")
-        self._epsilon = v
+        self._epsilon = V.unit_interval(v, "epsilon", self._owner, allow_zero=True)
 
     # ------------------------------------------------------------------ tables
     @property
