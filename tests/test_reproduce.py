@@ -82,3 +82,33 @@ def test_cli_full_reports_the_spread_across_seeds(tmp_path, capsys):
     assert data["policies"] == data["runs"][0]["policies"] and "gain" in data
     assert (tmp_path / "f" / "seed1" / "foraging_static_histograms.png").exists()
     assert "across 2 seeds" in capsys.readouterr().out
+
+
+def test_components_and_composites_are_scored_on_the_same_worlds():
+    """An options env that always runs controller 0 replays rollout_greedy's trials exactly."""
+    import functools
+
+    import ctxfilter as cf
+    from ctxfilter.adapters import OptionsWrapper
+    from ctxfilter.envs import ForagingEnv
+    from ctxfilter.envs.foraging import episode_seeds, rollout_greedy
+    from ctxfilter.learners import foraging_component_policies
+    from ctxfilter.reproduce import _run_options
+
+    comps = foraging_component_policies(seed=5, n_episodes=2000, progress=False, names=("P1", "P2"))
+    ctrls = [comps["P1"].policy, comps["P2"].policy]
+    trials = cf.sample_behavior(functools.partial(ForagingEnv, "static"), dict(enumerate(ctrls)), 2, seed=0,
+                                progress=False)
+    bank = cf.fit_bank(trials, merge=False, n_symbols=36)
+    seeds = episode_seeds(9, 25)
+    want = rollout_greedy(ctrls[0].q_table, "static", seeds=seeds).performance
+
+    class AlwaysFirst:
+        n_states = 1
+
+        def freeze(self, default=None):
+            return lambda state: 0
+
+    env = OptionsWrapper(ForagingEnv("static"), ctrls, bank, choice="termination", state="observation")
+    got = _run_options(env, AlwaysFirst(), seeds, learn=False)
+    np.testing.assert_array_equal(got, want)
