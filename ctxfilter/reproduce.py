@@ -20,8 +20,8 @@
 4. **Evaluation** — every policy on the same ``n_test`` test trials (same reset seeds)
    without exploration (composites: the frozen greedy policy; a state never met while
    learning runs controller 0); every composite variant learns on the same learning
-   trials with the same learner seed: mean performance, its 95% confidence interval (normal
-   approximation, ``mean ± 1.96 s/√n``), the standard deviation, and the composite's
+   trials with the same learner seed: mean performance, its 95% confidence interval (Student t,
+   ``mean ± t s/√n``), the standard deviation, and the composite's
    gain over the best component; the learning curve (test performance vs learning
    trials, with 95% intervals, on a separate set of evaluation trials) and the
    performance histograms.
@@ -50,13 +50,18 @@ MODEL_TRIALS = {"static": 4, "dynamic": 3}
 
 
 def summarize(perf) -> dict:
-    """Mean, 95% CI (normal approximation), standard deviation and count of performances."""
+    """Mean, 95% CI (``mean ± t·s/√n``, Student t), standard deviation and count of performances.
+
+    The same statistic as :func:`ctxfilter.envs.foraging.summarize_performance`, as a dict.
+    """
+    from .envs.foraging import summarize_performance
+
     x = np.asarray(perf, dtype=float)
-    n = x.size
-    mean = float(x.mean())
-    std = float(x.std(ddof=1)) if n > 1 else 0.0
-    half = 1.96 * std / math.sqrt(n) if n > 1 else 0.0
-    return {"mean": mean, "ci95": [mean - half, mean + half], "std": std, "n_trials": int(n)}
+    if x.size < 2:
+        mean = float(x.mean()) if x.size else float("nan")
+        return {"mean": mean, "ci95": [mean, mean], "std": 0.0, "n_trials": int(x.size)}
+    s = summarize_performance(x, 0.95)
+    return {"mean": s.mean, "ci95": [s.ci_low, s.ci_high], "std": s.std, "n_trials": s.n}
 
 
 def _bar(total, desc, enabled):

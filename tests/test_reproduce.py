@@ -10,9 +10,11 @@ from ctxfilter.reproduce import reproduce_foraging, spread, summarize, table
 
 
 def test_summarize():
+    from scipy import stats
+
     s = summarize([0.0, 1.0, 0.5, 0.5])
     assert s["mean"] == 0.5 and s["n_trials"] == 4
-    half = 1.96 * np.std([0.0, 1.0, 0.5, 0.5], ddof=1) / 2
+    half = stats.t.ppf(0.975, 3) * np.std([0.0, 1.0, 0.5, 0.5], ddof=1) / 2
     assert s["ci95"] == pytest.approx([0.5 - half, 0.5 + half])
 
 
