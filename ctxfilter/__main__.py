@@ -188,6 +188,8 @@ def _reproduce_arguments(p: argparse.ArgumentParser) -> None:
                    help="test trials per policy, at least 2 (default: 1000)")
     p.add_argument("--n-learning", type=_positive_int, default=None, metavar="N",
                    help="learning trials of each composite (default: 3000; 10000 with --full)")
+    p.add_argument("--model-trials", type=_positive_int, default=None, metavar="N",
+                   help="trials per controller behind the bank (default: the paper's 4 static / 3 dynamic)")
     p.add_argument("--component-episodes", type=_positive_int, default=50000, metavar="N",
                    help="training episodes of each component policy (default: 50000)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
@@ -209,6 +211,7 @@ def _run_reproduce(args, out=None) -> int:
             f"({n_learning} learning trials per composite, {args.n_test} test trials per policy)")
         res = reproduce_foraging(args.world, seed=s, n_test=args.n_test, n_learning=n_learning,
                                  eval_every=max(n_learning // 6, 1), component_episodes=args.component_episodes,
+                                 n_model_trials=args.model_trials,
                                  progress=not args.no_progress, log=say)
         results.append(res)
         say(table(res))

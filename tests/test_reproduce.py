@@ -59,7 +59,8 @@ def test_cli_writes_json_and_figures(tmp_path, capsys):
     out = tmp_path / "rep"
     js = tmp_path / "r.json"
     code = main(["reproduce", "foraging", "--world", "dynamic", "--seed", "2", "--out", str(out), "--json", str(js),
-                 "--n-test", "40", "--n-learning", "30", "--component-episodes", "3000", "--no-progress"])
+                 "--n-test", "40", "--n-learning", "30", "--component-episodes", "3000", "--model-trials", "2",
+                 "--no-progress"])
     assert code == 0
     data = json.loads(js.read_text())
     assert data["world"] == "dynamic" and data["composite"] == "M4" and data["components"] == ["P3", "P4"]
@@ -67,6 +68,7 @@ def test_cli_writes_json_and_figures(tmp_path, capsys):
         p = data["policies"][name]
         assert set(p) >= {"mean", "ci95", "std", "n_trials"}
     assert "gain" in data
+    assert data["bank"]["trials_per_controller"] == 2 and data["bank"]["n_models"] == 4
     assert (out / "foraging_dynamic_learning_curve.png").stat().st_size > 1000
     assert (out / "foraging_dynamic_histograms.png").stat().st_size > 1000
     assert "gain of M4 over the best component" in capsys.readouterr().out
