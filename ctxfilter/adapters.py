@@ -67,17 +67,19 @@ class _ContextTracker:
 
     def update(self, obs):
         self.filter.update(self.phase(obs))
-        return self._id()
+        # an unchanged set keeps its id: no registry lookup on the hot path
+        return self._id() if self.filter.changed else self.cid
 
     def _id(self):
         cid = self.filter.context_id
         if cid >= self.max_contexts:
             raise ValidationError(f"More distinct context sets ({cid + 1}) than max_contexts={self.max_contexts}; "
                                   "pass a larger max_contexts.")
+        self.cid = cid
         return cid
 
     def info(self):
-        return {"context_id": self.filter.context_id, "context_set": self.filter.context,
+        return {"context_id": self.cid, "context_set": self.filter.context,
                 "policy": self.filter.policy, "context_changed": self.filter.changed,
                 "restarted": self.filter.restarted}
 

@@ -244,8 +244,7 @@ class ModelBank:
         else:
             K.markov_loglik_pairs(pk.logT, S[:-1], S[1:], out)
             # the domain of the first symbol too, as in MarkovModel.logpdf
-            for t in range(T - 1):
-                out[t, ~pk.dom[S[t]]] = -np.inf
+            out[~pk.dom[S[:-1]]] = -np.inf
         return out
 
     def domain_membership(self, observations) -> np.ndarray:

@@ -112,20 +112,16 @@ def _observations(bank: ModelBank, zs, owner: str, name: str):
         good = arr[~missing]
         if np.isinf(good).any() or np.any(good != np.round(good)):
             raise ValidationError(f"The {name!r} parameter of {owner} must hold integer symbols; got {V._fmt(arr)}.")
-        out_of_range = (~missing) & ((np.where(missing, 0, arr) < 0) | (np.where(missing, 0, arr) >= S_))
-        if out_of_range.any():
-            t = int(np.flatnonzero(out_of_range)[0])
-            raise ValidationError(f"The {name!r} parameter of {owner} must hold symbols in [0, {S_}); "
-                                  f"observation {t} is {arr[t]!r}.")
-        S = np.where(missing, 0, arr).astype(np.int64)
     else:
         missing = np.zeros(arr.shape[0], dtype=bool)
-        S = arr.astype(np.int64)
-    bad = (~missing) & ((S < 0) | (S >= S_))
+    vals = np.where(missing, 0, arr)
+    # range check on the values themselves, before any integer conversion can wrap them
+    bad = (~missing) & ((vals < 0) | (vals >= S_))
     if bad.any():
         t = int(np.flatnonzero(bad)[0])
         raise ValidationError(f"The {name!r} parameter of {owner} must hold symbols in [0, {S_}); "
-                              f"observation {t} is {S[t]}.")
+                              f"observation {t} is {vals[t]:g}.")
+    S = vals.astype(np.int64)
     return np.zeros((1, 1)), np.ascontiguousarray(S), missing
 
 

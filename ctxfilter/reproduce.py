@@ -32,7 +32,6 @@ Whatever comes out is reported as measured.
 from __future__ import annotations
 
 import functools
-import math
 import os
 import time
 
@@ -62,12 +61,6 @@ def summarize(perf) -> dict:
         return {"mean": mean, "ci95": [mean, mean], "std": 0.0, "n_trials": int(x.size)}
     s = summarize_performance(x, 0.95)
     return {"mean": s.mean, "ci95": [s.ci_low, s.ci_high], "std": s.std, "n_trials": s.n}
-
-
-def _bar(total, desc, enabled):
-    from .sampling import _progress
-
-    return _progress(total, enabled, desc)
 
 
 def _frozen(learner):
@@ -109,6 +102,7 @@ def _composite(world, controllers, bank, *, choice, state, seed, n_learning, eva
     from .envs import ForagingEnv
     from .envs.foraging import episode_seeds
     from .learners import QLearning
+    from .sampling import _progress
 
     env = OptionsWrapper(ForagingEnv(world), controllers, bank, choice=choice, state=state, gamma=gamma,
                          max_contexts=1 << 20, max_option_steps=None)
@@ -116,7 +110,7 @@ def _composite(world, controllers, bank, *, choice, state, seed, n_learning, eva
                         seed=seed)
     train_seeds = episode_seeds(seed, n_learning)
     curve = []
-    bar = _bar(n_learning, f"learning {label}", progress)
+    bar = _progress(n_learning, progress, f"learning {label}")
     done = 0
     try:
         while True:

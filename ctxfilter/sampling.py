@@ -209,8 +209,12 @@ def sample_behavior(system, controllers=None, n_trials: int = 10, *, seed: int, 
     specs = [(pos, no) for pos in range(len(ctrls)) for no in range(first_trial, first_trial + n_trials)]
     if not specs:
         return TrialSet()
-    workers = getattr(executor, "_max_workers", None) or 2
-    size = chunk_size or max(1, len(specs) // (4 * workers)) if executor is not None else (chunk_size or 16)
+    if chunk_size is not None:
+        size = V.integer(chunk_size, "chunk_size", owner, minimum=1)
+    elif executor is not None:       # about 4 tasks per worker
+        size = max(1, len(specs) // (4 * (getattr(executor, "_max_workers", None) or 2)))
+    else:
+        size = 16
     chunks = [specs[i:i + size] for i in range(0, len(specs), size)]
     bar = _progress(len(specs), progress, "sampling trials")
     results: list[list[Trial] | None] = [None] * len(chunks)
