@@ -9,13 +9,18 @@ Two stages, as in the design notes of the package:
 * **stage 2** is set membership + Bayes in log space over those numbers:
   :func:`step`'s update pass, :func:`finish` (normalise), :func:`restart`.
 
-Dead models are skipped: once the context narrows, a step costs only what the
-survivors cost.  The kernels see
-packed arrays only (layout in :func:`layout`), are deterministic and write into arrays
-given by the caller.  All sums run in the written order and ``fastmath`` is off, so a
-membership test gives the same answer, bit for bit, as the NumPy twins in the tests.
+Every model is evaluated at every step, dead ones too: the loops over models have no
+branch in their body, so LLVM compiles them to SIMD code, and a select costs less than a
+mispredicted skip.  Membership is decided by the per-model checks alone, in the order
+of floating-point operations of the NumPy twins in the tests, so it agrees with them bit
+for bit; ``fastmath`` is off.  The Bayes normalisation uses a branch-free ``exp`` of its
+own (:func:`_exp_parts`, within an ulp or two of libm's) and sums with four running
+partial sums in a fixed order — deterministic on any machine, within 1e-15 of the
+in-order sum.  The kernels see packed arrays only (layout in :func:`layout`) and write
+into arrays given by the caller.
 
-Continuous parameters: ``P`` of shape ``(n, R)``, one row of ``R`` scalars per model.
+Continuous parameters: ``P`` of shape ``(R, n)``, one row per scalar parameter
+(:func:`layout`), one column per model — so a parameter of all models is contiguous.
 """
 
 from __future__ import annotations
@@ -23,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 from numba import prange
 
-from ._jit import njit
+from ._jit import bits_of, float_of, njit
 
 # kinds of bank
 KIND_LINEAR = 0
@@ -88,185 +93,183 @@ def _offsets(d, m):
 
 # ----------------------------------------------------------------------------- stage 1
 #
-# The per-model code sits inside the loop over models (not in a helper called per
-# model): a numba call with array arguments costs atomic reference counting, which
-# would dominate the few flops a model needs.
+# Parameter-major layout: ``P[row, k]``, so each loop below walks over the models with
+# unit stride and no branch in its body; LLVM turns it into SIMD code.  A failed check
+# is a select to ``-inf`` (or ``False``), never an early exit.  The order of the
+# floating-point operations of each model is the order of the NumPy twins (membership
+# is decided bit for bit alike); only the loop over models is vectorised.
 
-@njit
-def domain_all(P, d, m, flags, y, out):
-    """``out[k]`` = does model k's (closed) domain hold ``y``?  NaN never does."""
-    n = P.shape[0]
+@njit(inline="always")
+def _domain_into(P, d, m, flags, y, ok):
+    """``ok[k] &=`` does model k's (closed) domain hold ``y``?  NaN never does."""
+    n = ok.shape[0]
     oA, ob, oL, orr, onh, oc, olo, ohi, oec, oeL, oH, oh = _offsets(d, m)
-    box = flags[F_DOM_BOX] != 0
-    ell = flags[F_DOM_ELL] != 0
-    for k in range(n):
-        ok = True
-        if box:
+    if flags[F_DOM_BOX] != 0:
+        for i in range(d):
+            yi = y[i]
+            for k in range(n):
+                ok[k] = ok[k] & (P[olo + i, k] <= yi) & (yi <= P[ohi + i, k])
+    _domain_extra(P, d, m, flags, y, ok)
+
+
+@njit(inline="always")
+def _domain_extra(P, d, m, flags, y, ok):
+    """The polytope and ellipsoid part of :func:`_domain_into`."""
+    n = ok.shape[0]
+    oA, ob, oL, orr, onh, oc, olo, ohi, oec, oeL, oH, oh = _offsets(d, m)
+    for r in range(m):
+        for k in range(n):
+            acc = 0.0
             for i in range(d):
-                if not (P[k, olo + i] <= y[i] and y[i] <= P[k, ohi + i]):
-                    ok = False
-                    break
-        if ok:
-            for r in range(m):
-                acc = 0.0
-                for i in range(d):
-                    acc = acc + P[k, oH + r * d + i] * y[i]
-                if not (acc <= P[k, oh + r]):
-                    ok = False
-                    break
-        if ok and ell:
+                acc = acc + P[oH + r * d + i, k] * y[i]
+            ok[k] = ok[k] & (acc <= P[oh + r, k])
+    if flags[F_DOM_ELL] != 0:
+        for k in range(n):
             q = 0.0
             for i in range(d):
                 z = 0.0
                 for j in range(i + 1):            # eL is lower triangular
-                    z = z + P[k, oeL + i * d + j] * (y[j] - P[k, oec + j])
+                    z = z + P[oeL + i * d + j, k] * (y[j] - P[oec + j, k])
                 q = q + z * z
-            ok = q <= 1.0
-        out[k] = ok
+            ok[k] = ok[k] & (q <= 1.0)
 
 
 @njit
-def linear_loglik(P, d, m, flags, y0, y1, log_b, out, w):
-    """Stage 1, continuous: ``out[k] = log p_k(y1 | y0)`` for the models alive in ``log_b``.
+def domain_all(P, d, m, flags, y, out):
+    """``out[k]`` = does model k's (closed) domain hold ``y``?  NaN never does."""
+    for k in range(out.shape[0]):
+        out[k] = True
+    _domain_into(P, d, m, flags, y, out)
 
-    ``-inf`` when ``y1`` is outside model k's domain or the residual
-    ``w = y1 - A_k y0 - b_k`` outside its noise support, and for models already ruled
-    out (``log_b[k] = -inf``).  ``y0``'s own domain is not checked (the filter checked it
-    when it arrived).  ``w`` is ``(d,)`` scratch.
+
+@njit(inline="always")
+def _combine(log_b, ll):
+    """Stage 2's pass: ``log_b += ll`` (``ll`` never NaN); return (alive before, alive after)."""
+    before = 0
+    after = 0
+    for k in range(log_b.shape[0]):
+        lb = log_b[k]
+        v = lb + ll[k]                          # -inf (ruled out, or dead already) stays -inf
+        before += 1 if lb > -np.inf else 0
+        after += 1 if v > -np.inf else 0
+        log_b[k] = v
+    return before, after
+
+
+@njit(inline="always")
+def _worse(a, b):
+    return a if a > b else b
+
+
+@njit(inline="always")
+def _linear_update_2d(P, m, flags, y0, y1, log_b, ok):
+    """Stages 1 and 2 in one pass for the phase plane (d = 2), the common case.
+
+    ``log_b[k] += log p_k(y1 | y0)``, the density exactly as :func:`linear_loglik`
+    computes it; returns the number of models alive after.  Box domains and noise
+    bounds are tested for every model (the packing gives the models without them
+    infinite bounds) as one "largest excess" ``max(lo - y, y - hi, |w| - h, q - r²) <= 0``
+    — the sign of a difference of doubles is exact, so this is the same test as the
+    comparisons, with fewer instructions; polytope and ellipsoid domains, rarer, in
+    passes of their own after.  (``fma`` would not help: on this machine's cores fused
+    multiply-adds share the two multiply pipes, the bottleneck.)
     """
-    n = P.shape[0]
-    oA, ob, oL, orr, onh, oc, olo, ohi, oec, oeL, oH, oh = _offsets(d, m)
-    box = flags[F_DOM_BOX] != 0
-    ell = flags[F_DOM_ELL] != 0
-    nbox = flags[F_NOISE_BOX] != 0
-    nell = flags[F_NOISE_ELL] != 0
-    if d == 2:
-        _linear_loglik_2d(P, m, box, ell, nbox, nell, y0, y1, log_b, out)
-        return
-    for k in range(n):
-        out[k] = -np.inf
-        if log_b[k] == -np.inf:
-            continue
-        # domain of y1
-        ok = True
-        if box:
-            for i in range(d):
-                if not (P[k, olo + i] <= y1[i] and y1[i] <= P[k, ohi + i]):
-                    ok = False
-                    break
-        if ok:
-            for r in range(m):
-                acc = 0.0
-                for i in range(d):
-                    acc = acc + P[k, oH + r * d + i] * y1[i]
-                if not (acc <= P[k, oh + r]):
-                    ok = False
-                    break
-        if ok and ell:
-            q = 0.0
-            for i in range(d):
-                z = 0.0
-                for j in range(i + 1):
-                    z = z + P[k, oeL + i * d + j] * (y1[j] - P[k, oec + j])
-                q = q + z * z
-            ok = q <= 1.0
-        if not ok:
-            continue
-        # residual w_i = y1_i - (b_i + sum_j A_ij y0_j)
-        for i in range(d):
-            acc = P[k, ob + i]
-            for j in range(d):
-                acc = acc + P[k, oA + i * d + j] * y0[j]
-            w[i] = y1[i] - acc
-        if nbox:
-            for i in range(d):
-                if not (abs(w[i]) <= P[k, onh + i]):
-                    ok = False
-                    break
-            if not ok:
-                continue
-        # q = |Linv w|^2 (Linv lower triangular; zero for uniform noise)
-        q = 0.0
-        for i in range(d):
-            z = 0.0
-            for j in range(i + 1):
-                z = z + P[k, oL + i * d + j] * w[j]
-            q = q + z * z
-        if nell and not (q <= P[k, orr]):
-            continue
-        v = P[k, oc] - 0.5 * q
-        if v > -np.inf:            # NaN from absurd inputs counts as impossible
-            out[k] = v
-
-
-@njit
-def _linear_loglik_2d(P, m, box, ell, nbox, nell, y0, y1, log_b, out):
-    """:func:`linear_loglik` written out for the phase plane (d = 2), the common case.
-
-    Same operations in the same order as the generic loops (bit-identical results),
-    with the loops over coordinates unrolled by hand so that the compiler keeps every
-    value in registers.
-    """
-    n = P.shape[0]
+    n = log_b.shape[0]
     oA, ob, oL, orr, onh, oc, olo, ohi, oec, oeL, oH, oh = _offsets(2, m)
     y00 = y0[0]
     y01 = y0[1]
     y10 = y1[0]
     y11 = y1[1]
+    after = 0
     for k in range(n):
-        out[k] = -np.inf
-        if log_b[k] == -np.inf:
-            continue
-        if box:
-            if not (P[k, olo] <= y10 and y10 <= P[k, ohi] and P[k, olo + 1] <= y11 and y11 <= P[k, ohi + 1]):
-                continue
-        ok = True
-        for r in range(m):
-            acc = 0.0
-            acc = acc + P[k, oH + 2 * r] * y10
-            acc = acc + P[k, oH + 2 * r + 1] * y11
-            if not (acc <= P[k, oh + r]):
-                ok = False
-                break
-        if not ok:
-            continue
-        if ell:
-            e0 = y10 - P[k, oec]
-            e1 = y11 - P[k, oec + 1]
-            z0 = 0.0 + P[k, oeL] * e0
-            z1 = (0.0 + P[k, oeL + 2] * e0) + P[k, oeL + 3] * e1
-            q = (0.0 + z0 * z0) + z1 * z1
-            if not (q <= 1.0):
-                continue
-        a0 = (P[k, ob] + P[k, oA] * y00) + P[k, oA + 1] * y01
-        a1 = (P[k, ob + 1] + P[k, oA + 2] * y00) + P[k, oA + 3] * y01
-        w0 = y10 - a0
-        w1 = y11 - a1
-        if nbox:
-            if not (abs(w0) <= P[k, onh] and abs(w1) <= P[k, onh + 1]):
-                continue
-        z0 = 0.0 + P[k, oL] * w0
-        z1 = (0.0 + P[k, oL + 2] * w0) + P[k, oL + 3] * w1
+        w0 = y10 - ((P[ob, k] + P[oA, k] * y00) + P[oA + 1, k] * y01)
+        w1 = y11 - ((P[ob + 1, k] + P[oA + 2, k] * y00) + P[oA + 3, k] * y01)
+        z0 = 0.0 + P[oL, k] * w0
+        z1 = (0.0 + P[oL + 2, k] * w0) + P[oL + 3, k] * w1
         q = (0.0 + z0 * z0) + z1 * z1
-        if nell and not (q <= P[k, orr]):
-            continue
-        v = P[k, oc] - 0.5 * q
-        if v > -np.inf:
-            out[k] = v
+        e = _worse(_worse(_worse(P[olo, k] - y10, y10 - P[ohi, k]), _worse(P[olo + 1, k] - y11, y11 - P[ohi + 1, k])),
+                   _worse(_worse(abs(w0) - P[onh, k], abs(w1) - P[onh + 1, k]), q - P[orr, k]))
+        # q = inf gives -inf by itself; NaN cannot arise from finite observations
+        v = log_b[k] + (P[oc, k] - 0.5 * q) if e <= 0.0 else -np.inf
+        after += 1 if v > -np.inf else 0
+        log_b[k] = v
+    if m > 0 or flags[F_DOM_ELL] != 0:
+        # polytope / ellipsoid domains: a pass of their own, after (rare; keeps the loop above branch-free)
+        for k in range(n):
+            ok[k] = True
+        _domain_extra(P, 2, m, flags, y1, ok)
+        after = 0
+        for k in range(n):
+            v = log_b[k] if ok[k] else -np.inf
+            after += 1 if v > -np.inf else 0
+            log_b[k] = v
+    return after
+
+
+@njit(inline="always")
+def linear_loglik(P, d, m, flags, y0, y1, out, work, ok):
+    """Stage 1, continuous: ``out[k] = log p_k(y1 | y0)`` for every model k.
+
+    ``-inf`` when ``y1`` is outside model k's domain or the residual
+    ``w = y1 - A_k y0 - b_k`` outside its noise support (NaN from absurd inputs counts
+    as impossible).  ``y0``'s own domain is not checked (the filter checked it when it
+    arrived).  ``work`` is :func:`work_shape` float scratch, ``ok`` ``(n,)`` bool scratch.
+    Arrays are indexed in two dimensions, never sliced into rows: a row view costs
+    reference counting, more than a small bank's arithmetic.
+    """
+    n = out.shape[0]
+    oA, ob, oL, orr, onh, oc, olo, ohi, oec, oeL, oH, oh = _offsets(d, m)
+    nbox = flags[F_NOISE_BOX] != 0
+    nell = flags[F_NOISE_ELL] != 0
+    for k in range(n):
+        ok[k] = True
+    _domain_into(P, d, m, flags, y1, ok)
+    # residual w_i = y1_i - (b_i + sum_j A_ij y0_j), one coordinate at a time
+    for i in range(d):
+        for k in range(n):
+            work[i, k] = P[ob + i, k]
+        for j in range(d):
+            yj = y0[j]
+            for k in range(n):
+                work[i, k] = work[i, k] + P[oA + i * d + j, k] * yj
+        yi = y1[i]
+        for k in range(n):
+            work[i, k] = yi - work[i, k]
+    # q = |Linv w|^2 (Linv lower triangular; zero for uniform noise) in row d
+    for k in range(n):
+        work[d, k] = 0.0
+    for i in range(d):
+        for k in range(n):
+            work[d + 1, k] = 0.0
+        for j in range(i + 1):
+            for k in range(n):
+                work[d + 1, k] = work[d + 1, k] + P[oL + i * d + j, k] * work[j, k]
+        for k in range(n):
+            work[d, k] = work[d, k] + work[d + 1, k] * work[d + 1, k]
+    for k in range(n):
+        q = work[d, k]
+        v = P[oc, k] - 0.5 * q
+        good = ok[k] & (v > -np.inf) & ((not nell) | (q <= P[orr, k]))
+        out[k] = v if good else -np.inf
+    if nbox:
+        for i in range(d):
+            for k in range(n):
+                out[k] = out[k] if abs(work[i, k]) <= P[onh + i, k] else -np.inf
 
 
 @njit
 def linear_loglik_pairs(P, d, m, flags, Y0, Y1, out):
     """Stage 1 over many pairs: ``out[t, k] = log p_k(Y1[t] | Y0[t])``; also checks ``Y0[t]``'s domain."""
-    n = P.shape[0]
-    w = np.empty(max(d, 1))
-    alive = np.zeros(n)
+    n = out.shape[1]
+    work = np.empty((d + 2, n))
+    ok = np.empty(n, dtype=np.bool_)
     dom0 = np.empty(n, dtype=np.bool_)
     for t in range(Y0.shape[0]):
         domain_all(P, d, m, flags, Y0[t], dom0)
+        row = out[t]
+        linear_loglik(P, d, m, flags, Y0[t], Y1[t], row, work, ok)
         for k in range(n):
-            alive[k] = 0.0 if dom0[k] else -np.inf
-        linear_loglik(P, d, m, flags, Y0[t], Y1[t], alive, out[t], w)
+            row[k] = row[k] if dom0[k] else -np.inf
 
 
 @njit
@@ -274,6 +277,7 @@ def domain_contains(P, d, m, flags, Y, out):
     """``out[t, k]`` = does model k's domain contain ``Y[t]``."""
     for t in range(Y.shape[0]):
         domain_all(P, d, m, flags, Y[t], out[t])
+
 
 
 @njit
@@ -284,55 +288,181 @@ def markov_loglik_pairs(logT, S0, S1, out):
         for k in range(n):
             out[t, k] = logT[S0[t], S1[t], k]
 
+# ----------------------------------------------------------------------------- exp
+
+def _exp_table():
+    """``2**(i/64)`` for i < 64, correctly rounded (from 60-digit decimals), and ln(2)/64 split."""
+    from decimal import Decimal, localcontext
+    with localcontext() as ctx:
+        ctx.prec = 60
+        tab = np.array([float(Decimal(2) ** (Decimal(i) / 64)) for i in range(64)])
+        step = Decimal(2).ln() / 64
+        hi = np.float64(float(step))
+        hi = (hi.view(np.int64) & ~np.int64((1 << 21) - 1)).view(np.float64)   # 32 significant bits
+        lo = float(step - Decimal(float(hi)))
+        inv = float(64 / Decimal(2).ln())
+    return tab.view(np.int64).copy(), float(hi), lo, inv
+
+
+# exp(x) = 2**(j/64) * e**r with j = round(64 x / ln 2) and |r| <= ln(2)/128 (Tang's
+# method): 2**(j/64) from a 64-entry table and the exponent field, e**r by its Taylor
+# polynomial of degree 5 (truncation < 4e-17, under half an ulp).  Results are within
+# two ulps of the correctly rounded value.  Branch-free, so the loops over models
+# vectorise; libm's scalar exp costs several times more here and no vector maths
+# library is available to numba.
+_EXP2_TABLE_BITS, _LN2_64_HI, _LN2_64_LO, _INV_LN2_64 = _exp_table()
+_SHIFTER = 6755399441055744.0            # 1.5 * 2**52: adding it rounds to an integer
+_SHIFTER_BITS = 0x4338000000000000       # its bit pattern: bits(t) - this = the integer
+EXP_FAST_MIN = -708.0                    # below, exp() is subnormal or 0: libm's job
+
+
+@njit(fastmath={"contract"})
+def _exp_parts(x):
+    """For ``x`` in [-708, 709]: ``(t, q)`` with ``exp(x) = s + s q``, ``s = 2**(j/64)``, ``j`` in ``t``'s low bits.
+
+    Compiled with fused multiply-adds allowed (they only make it more accurate); with
+    the only place where ``fastmath`` flags are on, and it decides no
+    membership.  A scalar function: LLVM inlines it into the loops and vectorises them.
+    """
+    t = x * _INV_LN2_64 + _SHIFTER
+    jf = t - _SHIFTER
+    r = (x - jf * _LN2_64_HI) - jf * _LN2_64_LO
+    r2 = r * r
+    return t, r + r2 * ((0.5 + r * 0.16666666666666666) + r2 * (0.041666666666666664 + r * 0.008333333333333333))
+
+
+@njit(inline="always")
+def _exp_value(t, q):
+    """``exp`` from its parts (:func:`_exp_prepare`): ``s + s q`` with ``s = 2**(j/64)`` built in the bits."""
+    j = bits_of(t) - _SHIFTER_BITS
+    sc = float_of(_EXP2_TABLE_BITS[j & 63] + ((j >> 6) << 52))     # table entry, exponent added
+    return sc + sc * q
+
+
+@njit(inline="always")
+def _exp_prepare(x, shift, work, qrow, trow):
+    """Parts of ``exp(x[k] - shift)`` (arguments <= 709) into ``work[trow]`` and ``work[qrow]``.
+
+    One vectorised pass; :func:`_exp_value` finishes each number (a table lookup, which
+    does not vectorise on AVX2).  Arguments below -708 (a subnormal or zero result) get
+    ``q = -1``, so they come out exactly 0 — :func:`_exp_fixup` hands them to libm where
+    that matters; in a sum whose largest term is 1 they are below its rounding.
+    """
+    for k in range(x.shape[0]):
+        v = x[k] - shift
+        t, q = _exp_parts(max(v, EXP_FAST_MIN))
+        work[trow, k] = t
+        work[qrow, k] = q if v >= EXP_FAST_MIN else -1.0
+
+
+@njit(inline="always")
+def _exp_fixup(x, shift, out, orow):
+    """``out[orow, k] = exp(x[k] - shift)`` by libm where the result is subnormal (0 below EXP_CUTOFF)."""
+    for k in range(x.shape[0]):
+        v = x[k] - shift
+        if v < EXP_FAST_MIN and v >= EXP_CUTOFF:
+            out[orow, k] = np.exp(v)
+
+
+@njit(inline="always")
+def _sum_exp(work, qrow, trow, n):
+    """Sum of the prepared exponentials with four running partial sums, in a fixed order on any machine."""
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    s3 = 0.0
+    for i in range(n >> 2):
+        k = 4 * i
+        s0 += _exp_value(work[trow, k], work[qrow, k])
+        s1 += _exp_value(work[trow, k + 1], work[qrow, k + 1])
+        s2 += _exp_value(work[trow, k + 2], work[qrow, k + 2])
+        s3 += _exp_value(work[trow, k + 3], work[qrow, k + 3])
+    for k in range(n & ~3, n):
+        s0 += _exp_value(work[trow, k], work[qrow, k])
+    return (s0 + s1) + (s2 + s3)
+
+
+@njit(inline="always")
+def _max4(v):
+    """Largest entry of ``v`` (``-inf`` for none; no NaN may occur), with four running maxima.
+
+    A floating-point max reduction does not vectorise without fastmath flags; four
+    independent lanes run at the speed of the loads.
+    """
+    n = v.shape[0]
+    m0 = -np.inf
+    m1 = -np.inf
+    m2 = -np.inf
+    m3 = -np.inf
+    for i in range(n >> 2):
+        k = 4 * i
+        a = v[k]
+        b = v[k + 1]
+        c = v[k + 2]
+        e = v[k + 3]
+        m0 = a if a > m0 else m0
+        m1 = b if b > m1 else m1
+        m2 = c if c > m2 else m2
+        m3 = e if e > m3 else m3
+    for k in range(n & ~3, n):
+        a = v[k]
+        m0 = a if a > m0 else m0
+    m0 = m1 if m1 > m0 else m0
+    m2 = m3 if m3 > m2 else m2
+    return m2 if m2 > m0 else m0
+
 
 # ----------------------------------------------------------------------------- stage 2
 
-@njit
-def finish(log_b, mx):
-    """Normalise ``log_b`` in place given its largest finite entry ``mx``; return the log normaliser."""
+@njit(inline="always")
+def finish(log_b, mx, work):
+    """Normalise ``log_b`` in place given its largest entry ``mx`` (finite); return the log normaliser.
+
+    ``work`` is :func:`work_shape` float scratch.
+    """
     n = log_b.shape[0]
-    s = 0.0
+    _exp_prepare(log_b, mx, work, 0, 1)
+    lse = mx + np.log(_sum_exp(work, 0, 1, n))
     for k in range(n):
-        v = log_b[k] - mx
-        if v >= EXP_CUTOFF:
-            s += np.exp(v)
-    lse = mx + np.log(s)
-    for k in range(n):
-        if log_b[k] > -np.inf:
-            log_b[k] = log_b[k] - lse
+        log_b[k] = log_b[k] - lse           # -inf stays -inf
     return lse
 
 
 @njit
-def normalise(log_b):
+def normalise(log_b, work):
     """Shift ``log_b`` so that ``sum(exp(log_b)) == 1``; return (count alive, log normaliser).
 
     ``-inf`` entries stay ``-inf``.  With nothing alive returns ``(0, -inf)``.
     """
-    mx = -np.inf
     alive = 0
     for k in range(log_b.shape[0]):
-        v = log_b[k]
-        if v > -np.inf:
-            alive += 1
-            if v > mx:
-                mx = v
+        alive += 1 if log_b[k] > -np.inf else 0
     if alive == 0:
         return 0, -np.inf
-    return alive, finish(log_b, mx)
+    return alive, finish(log_b, _max4(log_b), work)
 
 
 @njit
-def restart(log_b, log_prior, pmask, dom_ok):
+def restart(log_b, log_prior, pmask, dom_ok, work):
     """``log_b`` <- priors of the models with ``pmask & dom_ok``, normalised. Returns count."""
     n = log_b.shape[0]
     for k in range(n):
-        if pmask[k] and dom_ok[k]:
-            log_b[k] = log_prior[k]
-        else:
-            log_b[k] = -np.inf
-    alive, lse = normalise(log_b)
+        log_b[k] = log_prior[k] if pmask[k] and dom_ok[k] else -np.inf
+    alive, lse = normalise(log_b, work)
     return alive
+
+
+@njit(inline="always")
+def _count_words(words):
+    """Number of set bits (models alive) in the context set's bit mask."""
+    total = 0
+    for wi in range(words.shape[0]):
+        x = words[wi]
+        x = x - ((x >> np.uint64(1)) & np.uint64(0x5555555555555555))
+        x = (x & np.uint64(0x3333333333333333)) + ((x >> np.uint64(2)) & np.uint64(0x3333333333333333))
+        x = (x + (x >> np.uint64(4))) & np.uint64(0x0F0F0F0F0F0F0F0F)
+        total += int((x * np.uint64(0x0101010101010101)) >> np.uint64(56))
+    return total
 
 
 @njit
@@ -365,16 +495,21 @@ def _fill_dom_ok(cfg, P, flags, dom, z, s, dom_ok):
             dom_ok[k] = dom[s, k]
 
 
+def work_shape(d: int, n: int) -> tuple:
+    """Shape of the float scratch array that :func:`step` and friends need."""
+    return (max(d, 1) + 2, n)
+
+
 # ----------------------------------------------------------------------------- one step
 
-@njit(inline="always")
-def step(cfg, P, flags, logT, dom, log_prior, pmask, log_b, zprev, sprev, has_prev, z, s, w, ll, dom_ok, words):
-    """Advance the filter by one (non-missing) observation, in one pass over the live models.
+@njit
+def step(cfg, P, flags, logT, dom, log_prior, pmask, log_b, zprev, sprev, has_prev, z, s, work, ll, dom_ok, words):
+    """Advance the filter by one (non-missing) observation.
 
     Continuous banks use ``z`` (``(d,)``) and ``zprev``; symbol banks ``s`` and
     ``sprev[0]``.  Mutates ``log_b``, the previous-observation buffers and ``words``
-    (the bit mask of the context set); ``w`` ``(d,)``, ``ll`` ``(n,)`` and ``dom_ok``
-    ``(n,)`` are scratch.
+    (the bit mask of the context set); ``work`` (:func:`work_shape`), ``ll`` ``(n,)``
+    and ``dom_ok`` ``(n,)`` are scratch.
 
     Returns (status, log likelihood, restarted, changed); status is STATUS_EMPTY only
     when the set emptied under EMPTY_RAISE (``log_b`` is then all ``-inf``: the caller
@@ -385,57 +520,60 @@ def step(cfg, P, flags, logT, dom, log_prior, pmask, log_b, zprev, sprev, has_pr
     d = cfg[C_D]
     m = cfg[C_M]
     on_empty = cfg[C_ON_EMPTY]
+    # stage 1: every model's log density of the transition (dead models too: no branch);
+    # stage 2: membership and Bayes — fused into one pass on the phase plane
     if kind == KIND_LINEAR:
-        if has_prev and d == 2:
-            # called directly (not through linear_loglik) so that the compiler inlines
-            # it: a non-inlined call with array arguments costs more than the models
-            _linear_loglik_2d(P, m, flags[F_DOM_BOX] != 0, flags[F_DOM_ELL] != 0, flags[F_NOISE_BOX] != 0,
-                              flags[F_NOISE_ELL] != 0, zprev, z, log_b, ll)
-        elif has_prev:
-            linear_loglik(P, d, m, flags, zprev, z, log_b, ll, w)
+        if has_prev:
+            linear_loglik(P, d, m, flags, zprev, z, ll, work, dom_ok)
         else:
             domain_all(P, d, m, flags, z, dom_ok)
             for k in range(n):
                 ll[k] = 0.0 if dom_ok[k] else -np.inf
-    before = 0
-    after = 0
-    mx = -np.inf
-    for k in range(n):
-        lb = log_b[k]
-        if lb == -np.inf:
-            continue
-        before += 1
-        if kind == KIND_LINEAR:
-            v = lb + ll[k]
-        elif has_prev:
-            v = lb + logT[sprev[0], s, k]
-        else:
-            v = lb if dom[s, k] else -np.inf
-        if v > -np.inf:
-            after += 1
-            if v > mx:
-                mx = v
-        else:
-            v = -np.inf
-        log_b[k] = v
-    status = STATUS_OK
-    restarted = False
-    lik = -np.inf
-    if after > 0:
-        lik = finish(log_b, mx)
-        if not has_prev:
-            lik = 0.0   # a first observation carries no transition density
-    elif on_empty == EMPTY_RESET:      # emptied now, or empty already: (re)try a restart
-        _fill_dom_ok(cfg, P, flags, dom, z, s, dom_ok)
-        restart(log_b, log_prior, pmask, dom_ok)
-        restarted = True
-    elif before > 0 and on_empty == EMPTY_RAISE:
-        status = STATUS_EMPTY
+    elif has_prev:
+        s0 = sprev[0]
+        for k in range(n):
+            ll[k] = logT[s0, s, k]
+    else:
+        for k in range(n):
+            ll[k] = 0.0 if dom[s, k] else -np.inf
+    before, after = _combine(log_b, ll)
+    status, lik, restarted, changed = _settle_body(cfg, P, flags, dom, log_prior, pmask, log_b, has_prev, z, s,
+                                                   before, after, work, dom_ok, words)
     if kind == KIND_LINEAR:
         for i in range(d):
             zprev[i] = z[i]
     else:
         sprev[0] = s
+    return status, lik, restarted, changed
+
+
+@njit
+def settle(cfg, P, flags, dom, log_prior, pmask, log_b, has_prev, z, s, before, after, work, dom_ok, words):
+    """:func:`_settle_body` as a function of its own (for the rare paths of :func:`run_one`)."""
+    return _settle_body(cfg, P, flags, dom, log_prior, pmask, log_b, has_prev, z, s, before, after, work, dom_ok,
+                        words)
+
+
+@njit(inline="always")
+def _settle_body(cfg, P, flags, dom, log_prior, pmask, log_b, has_prev, z, s, before, after, work, dom_ok, words):
+    """The end of a step, once ``log_b`` holds prior + log density: normalise, or act on an empty set.
+
+    ``before`` / ``after``: models alive before and after.  Returns (status, log
+    likelihood, restarted, changed) as :func:`step` does.
+    """
+    status = STATUS_OK
+    restarted = False
+    lik = -np.inf
+    if after > 0:
+        lik = finish(log_b, _max4(log_b), work)
+        if not has_prev:
+            lik = 0.0   # a first observation carries no transition density
+    elif cfg[C_ON_EMPTY] == EMPTY_RESET:      # emptied now, or empty already: (re)try a restart
+        _fill_dom_ok(cfg, P, flags, dom, z, s, dom_ok)
+        restart(log_b, log_prior, pmask, dom_ok, work)
+        restarted = True
+    elif before > 0 and cfg[C_ON_EMPTY] == EMPTY_RAISE:
+        status = STATUS_EMPTY
     changed = False
     if after != before or restarted:
         changed = mask_words(log_b, words)
@@ -443,7 +581,7 @@ def step(cfg, P, flags, logT, dom, log_prior, pmask, log_b, zprev, sprev, has_pr
 
 
 @njit
-def start(cfg, P, flags, dom, log_prior, pmask, log_b, zprev, sprev, missing0, z, s, dom_ok, words):
+def start(cfg, P, flags, dom, log_prior, pmask, log_b, zprev, sprev, missing0, z, s, dom_ok, words, work):
     """Reset: context = models of the policy whose domain holds the observation.
 
     With a missing first observation every model of the policy stays (nothing rules any
@@ -454,10 +592,10 @@ def start(cfg, P, flags, dom, log_prior, pmask, log_b, zprev, sprev, missing0, z
     if missing0:
         for k in range(n):
             dom_ok[k] = True
-        alive = restart(log_b, log_prior, pmask, dom_ok)
+        alive = restart(log_b, log_prior, pmask, dom_ok, work)
         return alive, False, mask_words(log_b, words)
     _fill_dom_ok(cfg, P, flags, dom, z, s, dom_ok)
-    alive = restart(log_b, log_prior, pmask, dom_ok)
+    alive = restart(log_b, log_prior, pmask, dom_ok, work)
     if cfg[C_KIND] == KIND_LINEAR:
         for i in range(cfg[C_D]):
             zprev[i] = z[i]
@@ -468,11 +606,18 @@ def start(cfg, P, flags, dom, log_prior, pmask, log_b, zprev, sprev, missing0, z
 
 # ----------------------------------------------------------------------------- whole runs
 
-@njit
-def _record_mu(log_b, row):
+@njit(inline="always")
+def _record_mu(log_b, mu_out, t, work):
+    _exp_prepare(log_b, 0.0, work, 0, 1)
     for k in range(log_b.shape[0]):
-        v = log_b[k]
-        row[k] = np.exp(v) if v >= EXP_CUTOFF else 0.0
+        mu_out[t, k] = _exp_value(work[1, k], work[0, k])
+    _exp_fixup(log_b, 0.0, mu_out, t)
+
+
+@njit
+def beliefs(log_b, out):
+    """``out[0] = exp(log_b)``, exactly as :func:`run_one` records it (0 where ``log_b`` is -inf)."""
+    _record_mu(log_b, out, 0, np.empty((2, log_b.shape[0])))
 
 
 @njit
@@ -492,13 +637,13 @@ def run_one(cfg, P, flags, logT, dom, log_prior, pmask, Z, Sy, missing, log_b, z
     T = missing.shape[0]
     n = log_b.shape[0]
     nw = masks_out.shape[1]
-    w = np.empty(max(cfg[C_D], 1))
+    work = np.empty((max(cfg[C_D], 1) + 2, n))
     ll = np.empty(n)
     dom_ok = np.empty(n, dtype=np.bool_)
     linear = cfg[C_KIND] == KIND_LINEAR
     s0 = 0 if linear else Sy[0]
     alive, has_prev, ch = start(cfg, P, flags, dom, log_prior, pmask, log_b, zprev, sprev, missing[0], Z[0], s0,
-                                dom_ok, words)
+                                dom_ok, words, work)
     if alive == 0 and cfg[C_ON_EMPTY] == EMPTY_RAISE:
         return STATUS_EMPTY, 0, 0, has_prev
     for wi in range(nw):
@@ -508,30 +653,56 @@ def run_one(cfg, P, flags, logT, dom, log_prior, pmask, Z, Sy, missing, log_b, z
     ll_out[0] = 0.0 if alive > 0 else -np.inf
     restart_out[0] = False
     if record_mu:
-        _record_mu(log_b, mu_out[0])
-    for t in range(1, T):
+        _record_mu(log_b, mu_out, 0, work)
+    fast = linear and cfg[C_D] == 2
+    m = cfg[C_M]
+    t = 1
+    while t < T:
         restart_out[t] = False
-        if missing[t]:
-            ll_out[t] = 0.0
+        if fast and has_prev and not missing[t]:
+            # the phase plane's hot loop: fused update + normalise while the set stays as it is,
+            # kept apart from the rare paths (they make the compiler's job harder)
+            alive = _count_words(words)
+            while True:
+                after = _linear_update_2d(P, m, flags, zprev, Z[t], log_b, dom_ok)
+                if after != alive:
+                    break
+                ll_out[t] = finish(log_b, _max4(log_b), work)
+                zprev[0] = Z[t, 0]
+                zprev[1] = Z[t, 1]
+                seg_out[t] = nseg - 1
+                if record_mu:
+                    _record_mu(log_b, mu_out, t, work)
+                t += 1
+                if t == T or missing[t]:
+                    break
+                restart_out[t] = False
+            if after == alive:      # reached the end or a missing observation
+                continue
+            # the set changed at t: finish that step the general way
+            st, lik, rs, ch = settle(cfg, P, flags, dom, log_prior, pmask, log_b, True, Z[t], 0, alive, after,
+                                     work, dom_ok, words)
+            zprev[0] = Z[t, 0]
+            zprev[1] = Z[t, 1]
+        elif missing[t]:
+            st, lik, rs, ch = STATUS_OK, 0.0, False, False
         else:
-            if linear:
-                st, lik, rs, ch = step(cfg, P, flags, logT, dom, log_prior, pmask, log_b, zprev, sprev, has_prev,
-                                       Z[t], 0, w, ll, dom_ok, words)
-            else:
-                st, lik, rs, ch = step(cfg, P, flags, logT, dom, log_prior, pmask, log_b, zprev, sprev, has_prev,
-                                       Z[0], Sy[t], w, ll, dom_ok, words)
+            st, lik, rs, ch = step(cfg, P, flags, logT, dom, log_prior, pmask, log_b, zprev, sprev, has_prev,
+                                   Z[t if linear else 0], 0 if linear else Sy[t], work, ll, dom_ok, words)
+        if not missing[t]:
             has_prev = True
-            if st != STATUS_OK:
-                return st, t, nseg, has_prev
-            ll_out[t] = lik
-            restart_out[t] = rs
-            if ch:
-                for wi in range(nw):
-                    masks_out[nseg, wi] = words[wi]
-                nseg += 1
+        if st != STATUS_OK:
+            return st, t, nseg, has_prev
+        ll_out[t] = lik
+        restart_out[t] = rs
+        if ch:
+            for wi in range(nw):
+                masks_out[nseg, wi] = words[wi]
+            nseg += 1
         seg_out[t] = nseg - 1
         if record_mu:
-            _record_mu(log_b, mu_out[t])
+            _record_mu(log_b, mu_out, t, work)
+        t += 1
     return STATUS_OK, -1, nseg, has_prev
 
 

@@ -10,7 +10,7 @@ from . import _kernels as K
 
 
 class PackedLinear(NamedTuple):
-    P: np.ndarray        # (n, R) float64: one row of parameters per model
+    P: np.ndarray        # (R, n) float64: one row per parameter, one column per model
     d: int
     m: int               # max facets over the polytope domains
     flags: np.ndarray    # (N_FLAGS,) int64
@@ -24,12 +24,12 @@ def pack_linear(entries, d: int) -> PackedLinear:
         if dom is not None and dom.kind == "polytope":
             m = max(m, dom.n_facets)
     lay = K.layout(d, m)
-    P = np.zeros((n, lay["_rows"]))
+    P = np.zeros((lay["_rows"], n))
     flags = np.zeros(K.N_FLAGS, dtype=np.int64)
 
     def put(name, k, values):
         start, size = lay[name]
-        P[k, start:start + size] = np.ravel(values)
+        P[start:start + size, k] = np.ravel(values)
 
     for k, (A, b, noise, dom) in enumerate(entries):
         put("A", k, A)

@@ -284,7 +284,7 @@ class ContextFilter:
         self._zprev = np.zeros(max(d, 1))
         self._sprev = np.zeros(1, dtype=np.int64)
         self._has_prev = False
-        self._w = np.empty(max(d, 1))
+        self._work = np.empty(K.work_shape(d, n))
         self._ll = np.empty(n)
         self._dom_ok = np.empty(n, dtype=np.bool_)
         self._words = np.zeros((n + 63) // 64, dtype=np.uint64)
@@ -350,7 +350,9 @@ class ContextFilter:
 
     @property
     def mu(self) -> np.ndarray:
-        out = np.exp(self._log_b)
+        out = np.empty((1, self._log_b.shape[0]))
+        K.beliefs(self._log_b, out)      # the exp that run() records, bit for bit
+        out = out[0]
         out.setflags(write=False)
         return out
 
@@ -382,7 +384,8 @@ class ContextFilter:
         words = self._words.copy()
         pmask = pk.pmasks[self.bank.policy_row(policy)]
         alive, has_prev, changed = K.start(self._cfg, pk.P, pk.flags, pk.dom, pk.log_prior, pmask, log_b, zbuf, sbuf,
-                                           missing, zarr if zarr is not None else self._zprev, s, self._dom_ok, words)
+                                           missing, zarr if zarr is not None else self._zprev, s, self._dom_ok, words,
+                                           self._work)
         if alive == 0 and self._on_empty == K.EMPTY_RAISE:
             raise EmptyContextError(f"No model of policy {policy} has a domain that holds the observation {z!r}.")
         first = self.policy is None
@@ -409,7 +412,7 @@ class ContextFilter:
             saved = (self._log_b.copy(), self._zprev.copy(), self._sprev.copy(), self._words.copy())
         st, lik, restarted, changed = K.step(self._cfg, pk.P, pk.flags, pk.logT, pk.dom, pk.log_prior, self._pmask,
                                              self._log_b, self._zprev, self._sprev, self._has_prev, zarr, s,
-                                             self._w, self._ll, self._dom_ok, self._words)
+                                             self._work, self._ll, self._dom_ok, self._words)
         if st == K.STATUS_EMPTY:
             self._log_b, self._zprev, self._sprev, self._words = saved
             raise EmptyContextError(f"The observation {z!r} ruled out every model of the context set "
