@@ -1,0 +1,52 @@
+"""The kernels' own exp (used for beliefs and the Bayes normaliser) against libm."""
+
+import math
+
+import numpy as np
+from hypothesis import given
+from hypothesis import strategies as st
+
+from ctxfilter import _kernels as K
+
+
+def _beliefs(x):
+    out = np.empty((1, len(x)))
+    K.beliefs(np.asarray(x, dtype=float), out)
+    return out[0]
+
+
+@given(st.lists(st.one_of(st.floats(-760.0, 709.0), st.just(-np.inf), st.floats(-746.0, -700.0)),
+                min_size=1, max_size=70))
+def test_exp_within_one_ulp_of_libm(xs):
+    got = _beliefs(xs)
+    want = np.array([math.exp(v) if v > -np.inf else 0.0 for v in xs])
+    assert np.array_equal(got == 0.0, want == 0.0)          # exact zeros agree
+    nz = want > 0
+    ulps = np.abs(got[nz] - want[nz]) / np.spacing(want[nz])
+    assert np.all(ulps <= 1.0), (np.asarray(xs)[nz][ulps > 1.0], ulps.max())
+
+
+def test_exp_dense_grid_and_special_points():
+    x = np.concatenate([-np.linspace(0.0, 745.2, 200001), np.linspace(0.0, 709.0, 20001),
+                        [-0.0, -1e-300, -708.0, np.nextafter(-708.0, 0), np.nextafter(-708.0, -1), -745.13, -746.0]])
+    got = _beliefs(x)
+    want = np.array([math.exp(v) for v in x])
+    nz = want > 0
+    assert np.array_equal(got == 0.0, want == 0.0)
+    assert np.max(np.abs(got[nz] - want[nz]) / np.spacing(want[nz])) <= 1.0
+    assert _beliefs([0.0])[0] == 1.0
+
+
+def test_normaliser_sums_in_fixed_lanes():
+    rng = np.random.default_rng(3)
+    for n in (1, 3, 4, 5, 17, 64, 257):
+        lb = rng.uniform(-30, 0, n)
+        lb[rng.random(n) < 0.2] = -np.inf
+        lb[0] = 0.0
+        work = np.empty(K.work_shape(2, n))
+        a = lb.copy()
+        lse = K.normalise(a, work)[1]
+        want = math.log(math.fsum(math.exp(v) for v in lb if v > -np.inf))
+        assert abs(lse - want) <= 4 * np.spacing(max(abs(want), 1.0))
+        assert np.array_equal(np.isfinite(a), np.isfinite(lb))
+        assert abs(math.fsum(math.exp(v) for v in a if v > -np.inf) - 1.0) < 1e-14
