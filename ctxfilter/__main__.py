@@ -192,6 +192,9 @@ def _reproduce_arguments(p: argparse.ArgumentParser) -> None:
                    help="trials per controller behind the bank (default: the paper's 4 static / 3 dynamic)")
     p.add_argument("--component-episodes", type=_positive_int, default=50000, metavar="N",
                    help="training episodes of each component policy (default: 50000)")
+    p.add_argument("--diagnose", action="store_true",
+                   help="also learn the hidden-state selector (an upper reference for the composite) and measure "
+                        "the information the context carries about the hidden state")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
@@ -211,7 +214,7 @@ def _run_reproduce(args, out=None) -> int:
             f"({n_learning} learning trials per composite, {args.n_test} test trials per policy)")
         res = reproduce_foraging(args.world, seed=s, n_test=args.n_test, n_learning=n_learning,
                                  eval_every=max(n_learning // 6, 1), component_episodes=args.component_episodes,
-                                 n_model_trials=args.model_trials,
+                                 n_model_trials=args.model_trials, diagnose=args.diagnose,
                                  progress=not args.no_progress, log=say)
         results.append(res)
         say(table(res))

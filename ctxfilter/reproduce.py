@@ -134,7 +134,7 @@ def _composite(world, controllers, bank, *, choice, state, seed, n_learning, eva
 def reproduce_foraging(world: str = "static", *, seed: int = 0, n_test: int = 1000, n_learning: int = 3000,
                        eval_every: int = 500, n_eval: int = 200, n_model_trials: int | None = None,
                        component_episodes: int = 50000, gamma: float = 0.95, alpha=(0.1, 0.01),
-                       epsilon=(0.2, 0.0), progress: bool = True, log=None) -> dict:
+                       epsilon=(0.2, 0.0), diagnose: bool = False, progress: bool = True, log=None) -> dict:
     """Run the foraging reproduction for one world and seed; returns the results (JSON-ready).
 
     The result holds ``world``, ``seed``, ``policies`` (name -> ``mean``, ``ci95``,
@@ -142,6 +142,13 @@ def reproduce_foraging(world: str = "static", *, seed: int = 0, n_test: int = 10
     ``composite``, ``gain`` (composite mean / best component mean − 1), ``variants``
     (policy name -> how it was built), ``learning_curves`` (name -> rows), ``bank``
     (models and distinct context sets) and ``settings``.
+
+    ``diagnose=True`` adds the diagnostics of :mod:`ctxfilter.diagnose`: a policy entry
+    ``"<composite>-hidden-state"`` — the same learner choosing between the components
+    every tick from the observation *and the hidden state* (an upper reference for any
+    context-based selector of these components, not a policy the frog could run) — and
+    ``"context_information"``: per component, the bits per step the context adds about
+    the hidden state beyond the observation, on the test trials.
     """
     from .envs import ForagingEnv
     from .envs.foraging import episode_seeds, rollout_greedy
@@ -211,6 +218,23 @@ def reproduce_foraging(world: str = "static", *, seed: int = 0, n_test: int = 10
         variants[name] = what
         say(f"[{time.perf_counter() - t0:6.1f} s] {name}: mean {policies[name]['mean']:.3f}")
 
+    diagnostics = None
+    if diagnose:
+        from .diagnose import context_information, selector_ceiling
+
+        name = f"{comp_name}-hidden-state"
+        perf = selector_ceiling(world, controllers, bank, n_learning=n_learning, test_seeds=test_seeds, seed=s_learn,
+                                gamma=gamma, alpha=alpha, epsilon=epsilon, progress=progress)
+        policies[name] = {**summarize(perf), "performance": perf.tolist()}
+        variants[name] = ("diagnostic, not a policy the frog can run: same learner, choice every tick, state = "
+                          "observation + hidden state (prey in range? ahead / left / right)")
+        say(f"[{time.perf_counter() - t0:6.1f} s] {name}: mean {policies[name]['mean']:.3f}")
+        diagnostics = {}
+        for i, cname in enumerate(names):
+            diagnostics[cname] = context_information(world, controllers[i], bank, i, test_seeds)
+            say(f"[{time.perf_counter() - t0:6.1f} s] context information following {cname}: "
+                f"{diagnostics[cname]['info_bits']:+.3f} bits/step")
+
     best = max(names, key=lambda n: policies[n]["mean"])
     gain = policies[comp_name]["mean"] / policies[best]["mean"] - 1.0 if policies[best]["mean"] > 0 else None
     return {
@@ -218,7 +242,7 @@ def reproduce_foraging(world: str = "static", *, seed: int = 0, n_test: int = 10
         "policies": policies, "components": list(names), "composite": comp_name, "best_component": best,
         "gain": gain,
         "gain_ci_above": bool(policies[comp_name]["ci95"][0] > policies[best]["ci95"][1]),
-        "variants": variants, "learning_curves": curves,
+        "variants": variants, "learning_curves": curves, "context_information": diagnostics,
         "bank": {"n_models": len(bank), "models_per_controller": {str(p): int(len(bank.indices(p)))
                                                                   for p in bank.policies},
                  "trials_per_controller": n_model_trials, "contexts_seen_while_learning": contexts_seen},
@@ -246,6 +270,11 @@ def table(result: dict) -> str:
     rows.append(f"bank: {b['n_models']} per-trial Markov models ({b['trials_per_controller']} trials per "
                 f"controller); distinct context sets met while learning: "
                 + ", ".join(f"{k} {v}" for k, v in b["contexts_seen_while_learning"].items()))
+    ci = result.get("context_information")
+    if ci:
+        rows.append("context information about the hidden state (held-out trials, bits per step): " + "; ".join(
+            f"following {k}: H(h|obs) {v['H_h_given_obs']:.3f} -> H(h|obs,context) {v['H_h_given_obs_context']:.3f} "
+            f"({v['info_bits']:+.3f}, {v['contexts']} contexts)" for k, v in ci.items()))
     return "\n".join(rows)
 
 

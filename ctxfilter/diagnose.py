@@ -1,0 +1,194 @@
+"""Diagnostics of the foraging reproduction: where could a composite policy gain?
+
+The composite of the paper chooses, per context, which of two component controllers to
+run.  Two things bound what it can win:
+
+* **the components** — however well it knows the world, a selector can only switch
+  between what the two controllers would do.  :func:`selector_ceiling` learns the same
+  SMDP Q-learner as the composite, with a choice at every tick, on the observation
+  *plus the hidden state the frog cannot see* (:func:`hidden_feature`: is a prey in
+  range, is it ahead, to the left or to the right).  That is an upper reference for any
+  context-based selector of these components: the context can at best recover this
+  information.
+* **the context** — how much it tells about that hidden state beyond the observation.
+  :func:`context_information` follows one controller with its context filter over many
+  trials and measures, on held-out trials, the cross-entropy of the hidden feature given
+  the observation and given the observation and context: the difference is the
+  information (bits per step) the context adds.
+
+Both read the full world state from ``info["state"]``, for evaluation only — nothing
+here feeds the world state to the composite itself.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import _validate as V
+from .errors import ValidationError
+
+__all__ = ["HIDDEN_NAMES", "hidden_feature", "selector_ceiling", "context_information"]
+
+HIDDEN_NAMES = ("no prey in range", "closest prey ahead", "closest prey to the left", "closest prey to the right")
+
+
+def hidden_feature(env, state=None) -> int:
+    """What the frog's observation hides, as one of four values (see :data:`HIDDEN_NAMES`).
+
+    0: no living prey within range (the observation reads "far, off-centre" either way);
+    1: the closest prey in range is in the centre zone; 2 / 3: it is off-centre to the
+    frog's left / right (the observation gives only |bearing|).  ``env`` is a
+    :class:`~ctxfilter.envs.ForagingEnv` (for its parameters); ``state`` a
+    :class:`~ctxfilter.envs.foraging.ForagingState` (default: the env's current state).
+    """
+    from .envs.foraging import F_H, F_X, F_Y, Q_ALIVE, Q_X, Q_Y
+
+    p = env.params
+    st = env.state if state is None else state
+    frog, prey = st.frog, st.prey
+    L = p.arena
+    best, best_d = -1, math.inf
+    for i in range(prey.shape[0]):
+        if prey[i, Q_ALIVE] == 0.0:
+            continue
+        dx = (prey[i, Q_X] - frog[F_X] + 0.5 * L) % L - 0.5 * L
+        dy = (prey[i, Q_Y] - frog[F_Y] + 0.5 * L) % L - 0.5 * L
+        d = math.hypot(dx, dy)
+        if d <= p.perception and d < best_d:
+            best, best_d, bdx, bdy = i, d, dx, dy
+    if best < 0:
+        return 0
+    th = 2.0 * math.pi * frog[F_H] / p.n_headings
+    c, s = math.cos(th), math.sin(th)
+    ahead = bdx * c + bdy * s
+    left = -bdx * s + bdy * c
+    if math.atan2(abs(left), ahead) <= p.centre_half_angle:
+        return 1
+    return 2 if left > 0 else 3
+
+
+def _check_world(world, owner):
+    if world not in ("static", "dynamic"):
+        raise ValidationError(f"The 'world' parameter of {owner} must be 'static' or 'dynamic'; got {world!r}.")
+
+
+def selector_ceiling(world, controllers, bank, *, n_learning: int = 3000, test_seeds, seed: int = 0,
+                     gamma: float = 0.95, alpha=(0.1, 0.01), epsilon=(0.2, 0.0), progress: bool = False) -> np.ndarray:
+    """Per-test-trial performance of a selector of ``controllers`` that sees the hidden state.
+
+    The same SMDP Q-learner and schedules as the composite of :func:`ctxfilter.reproduce.reproduce_foraging`,
+    a choice at every tick, state = (observation, :func:`hidden_feature`).  Evaluated
+    greedily (unseen states run controller 0) on ``test_seeds``.
+    """
+    from .adapters import OptionsWrapper
+    from .envs import ForagingEnv
+    from .envs.foraging import episode_seeds
+    from .learners import QLearning
+    from .sampling import _progress
+
+    owner = "selector_ceiling"
+    _check_world(world, owner)
+    n_learning = V.integer(n_learning, "n_learning", owner, minimum=0)
+    seed = V.integer(seed, "seed", owner, minimum=0)
+    base = ForagingEnv(world)
+    env = OptionsWrapper(base, controllers, bank, choice="tick", state="observation", gamma=gamma,
+                         max_contexts=1 << 20)
+    learner = QLearning(None, len(controllers), alpha=alpha[0], gamma=gamma, epsilon=epsilon[0], seed=seed)
+
+    def run(s, learn, policy=None):
+        obs, info = env.reset(seed=int(s))
+        state = (obs, hidden_feature(base, info["state"]))
+        done = False
+        while not done:
+            a = learner.act(state) if learn else policy(state)
+            obs, R, term, trunc, info = env.step(a)
+            nxt = (obs, hidden_feature(base, info["state"]))
+            done = term or trunc
+            if learn:
+                learner.update(state, a, R, info["duration"], nxt, term)
+            state = nxt
+        if learn:
+            learner.end_episode()
+        return info["performance"]
+
+    bar = _progress(n_learning, progress, f"learning the hidden-state selector ({world})")
+    try:
+        for j, s in enumerate(episode_seeds(seed, n_learning)):
+            frac = j / max(n_learning - 1, 1)
+            learner.alpha = alpha[0] + (alpha[1] - alpha[0]) * frac
+            learner.epsilon = epsilon[0] + (epsilon[1] - epsilon[0]) * frac
+            run(s, True)
+            bar.update(1)
+    finally:
+        bar.close()
+    policy = learner.freeze(default=0) if learner.n_states else (lambda state: 0)
+    return np.array([run(s, False, policy) for s in test_seeds])
+
+
+def _cross_entropy(train, test, n_h, prior_weight=1.0):
+    """Held-out cross-entropy (bits) of h given a key, from (key, h) pairs; additive smoothing
+    towards the key-free distribution so that unseen keys fall back to it."""
+    from collections import Counter, defaultdict
+
+    marg = np.bincount([h for _, h in train], minlength=n_h).astype(float) + 1.0
+    marg /= marg.sum()
+    counts = defaultdict(Counter)
+    for k, h in train:
+        counts[k][h] += 1
+    total = 0.0
+    for k, h in test:
+        c = counts.get(k)
+        n = sum(c.values()) if c else 0
+        p = ((c[h] if c else 0) + prior_weight * marg[h]) / (n + prior_weight)
+        total -= math.log2(p)
+    return total / max(len(test), 1)
+
+
+def context_information(world, controller, bank, policy: int, seeds, *, holdout: float = 0.5) -> dict:
+    """How much the context tells about the hidden state beyond the observation.
+
+    Runs ``controller`` (the bank's policy ``policy``) on the trials of ``seeds`` with a
+    :class:`~ctxfilter.ContextFilter` beside it (``on_empty="reset"``, as in the
+    reproduction), records at every step the observation ``o``, the context id ``c``
+    and :func:`hidden_feature` ``h``, and returns the held-out cross-entropies (bits per
+    step) ``H(h)``, ``H(h | o)``, ``H(h | o, c)`` — fitted on the first trials, measured
+    on the last ``holdout`` share — together with ``info_bits = H(h | o) - H(h | o, c)``,
+    the number of steps and of distinct contexts.  Cross-entropy on held-out trials is
+    used instead of plug-in entropies, which would credit every rare context with
+    information it does not have.
+    """
+    from .adapters import ContextWrapper
+    from .envs import ForagingEnv
+
+    owner = "context_information"
+    _check_world(world, owner)
+    seeds = list(seeds)
+    if len(seeds) < 2:
+        raise ValidationError(f"The 'seeds' parameter of {owner} must hold at least 2 trial seeds; got {len(seeds)}.")
+    if not 0.0 < float(holdout) < 1.0:
+        raise ValidationError(f"The 'holdout' parameter of {owner} must be in (0, 1); got {holdout!r}.")
+    base = ForagingEnv(world)
+    env = ContextWrapper(base, bank, policy, max_contexts=1 << 20)
+    per_trial = []
+    for s in seeds:
+        out, info = env.reset(seed=int(s))
+        rows = []
+        done = False
+        while not done:
+            obs = int(out["observation"])
+            rows.append((obs, int(out["context_id"]), hidden_feature(base, info["state"])))
+            out, _, term, trunc, info = env.step(controller(obs))
+            done = term or trunc
+        per_trial.append(rows)
+    n_train = max(1, min(len(seeds) - 1, int(round(len(seeds) * (1.0 - holdout)))))
+    train = [r for rows in per_trial[:n_train] for r in rows]
+    test = [r for rows in per_trial[n_train:] for r in rows]
+    n_h = len(HIDDEN_NAMES)
+    h_none = _cross_entropy([(0, h) for _, _, h in train], [(0, h) for _, _, h in test], n_h)
+    h_obs = _cross_entropy([(o, h) for o, _, h in train], [(o, h) for o, _, h in test], n_h)
+    h_ctx = _cross_entropy([((o, c), h) for o, c, h in train], [((o, c), h) for o, c, h in test], n_h)
+    return {"H_h": h_none, "H_h_given_obs": h_obs, "H_h_given_obs_context": h_ctx, "info_bits": h_obs - h_ctx,
+            "steps_train": len(train), "steps_test": len(test),
+            "contexts": len({c for rows in per_trial for _, c, _ in rows})}

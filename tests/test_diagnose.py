@@ -1,0 +1,99 @@
+"""Diagnostics of the foraging reproduction: the hidden feature, the context information, the ceiling."""
+
+import functools
+import math
+
+import numpy as np
+import pytest
+
+import ctxfilter as cf
+from ctxfilter import diagnose as D
+from ctxfilter.envs import ForagingEnv, ForagingParams
+from ctxfilter.envs import foraging as F
+from ctxfilter.envs.foraging import episode_seeds
+
+from test_foraging_env import CENTRE, lone_prey_state
+
+STATIC = ForagingParams.static()
+
+
+@pytest.mark.parametrize("heading", range(STATIC.n_headings))
+def test_hidden_feature_reads_what_the_observation_hides(heading):
+    env = ForagingEnv("static")
+    empty = F.make_state(STATIC, frog_xy=CENTRE, heading=heading, prey_xy=np.full((STATIC.n_prey, 2), 0.0),
+                         prey_alive=[False] * STATIC.n_prey)
+    ahead = lone_prey_state(STATIC, dist=3.0, bearing=0.1, heading=heading)
+    left = lone_prey_state(STATIC, dist=3.0, bearing=1.2, heading=heading)
+    right = lone_prey_state(STATIC, dist=3.0, bearing=-1.2, heading=heading)
+    far_left = lone_prey_state(STATIC, dist=5.5, bearing=2.0, heading=heading)
+    assert [D.hidden_feature(env, s) for s in (empty, ahead, left, right, far_left)] == [0, 1, 2, 3, 2]
+    # mirror images look the same to the frog and differ only in the hidden feature
+    env.set_state(left)
+    o_left = env.observe()
+    env.set_state(right)
+    assert env.observe() == o_left
+    # "nothing in range" and "far prey to the side" alias in the observation, not in the feature
+    env.set_state(empty)
+    o_empty = env.observe()
+    env.set_state(far_left)
+    assert env.observe() == o_empty
+
+
+def test_hidden_feature_defaults_to_the_current_state():
+    env = ForagingEnv("dynamic")
+    env.reset(seed=4)
+    assert D.hidden_feature(env) == D.hidden_feature(env, env.state)
+
+
+@pytest.fixture(scope="module")
+def small_setup():
+    from ctxfilter.fitting import fit_bank
+    from ctxfilter.learners import foraging_component_policies
+    from ctxfilter.sampling import sample_behavior
+
+    comps = foraging_component_policies(seed=1, n_episodes=3000, progress=False, names=("P1", "P2"))
+    ctrls = [comps[n].policy for n in ("P1", "P2")]
+    trials = sample_behavior(functools.partial(ForagingEnv, "static"), dict(enumerate(ctrls)), 4, seed=3,
+                             progress=False)
+    return ctrls, fit_bank(trials, merge=False, n_symbols=36)
+
+
+def test_context_information_is_a_held_out_comparison(small_setup):
+    ctrls, bank = small_setup
+    r = D.context_information("static", ctrls[0], bank, 0, episode_seeds(5, 30))
+    assert set(r) >= {"H_h", "H_h_given_obs", "H_h_given_obs_context", "info_bits", "steps_train", "steps_test",
+                      "contexts"}
+    assert 0.0 < r["H_h_given_obs"] < r["H_h"] <= 2.0 + 1e-9      # the observation tells a lot, not all
+    assert r["info_bits"] == pytest.approx(r["H_h_given_obs"] - r["H_h_given_obs_context"])
+    assert r["steps_train"] > 0 and r["steps_test"] > 0 and r["contexts"] >= 1
+    again = D.context_information("static", ctrls[0], bank, 0, episode_seeds(5, 30))
+    assert again == r
+    with pytest.raises(cf.ValidationError, match="seeds"):
+        D.context_information("static", ctrls[0], bank, 0, [1])
+    with pytest.raises(cf.ValidationError, match="world"):
+        D.context_information("pond", ctrls[0], bank, 0, [1, 2])
+
+
+def test_selector_ceiling_runs_and_is_reproducible(small_setup):
+    ctrls, bank = small_setup
+    seeds = episode_seeds(7, 8)
+    a = D.selector_ceiling("static", ctrls, bank, n_learning=30, test_seeds=seeds, seed=2)
+    b = D.selector_ceiling("static", ctrls, bank, n_learning=30, test_seeds=seeds, seed=2)
+    assert a.shape == (8,) and np.all((a >= 0) & (a <= 1))
+    np.testing.assert_array_equal(a, b)
+
+
+def test_cross_entropy_credits_only_held_out_information():
+    # h equals the key: perfectly predictable from the key, 1 bit without it
+    train = [(k % 2, k % 2) for k in range(200)]
+    test = [(k % 2, k % 2) for k in range(200)]
+    with_key = D._cross_entropy(train, test, 2)
+    without = D._cross_entropy([(0, h) for _, h in train], [(0, h) for _, h in test], 2)
+    assert without == pytest.approx(1.0, abs=1e-3)
+    assert with_key < 0.02
+    # a key seen only in training, with random labels, carries nothing on held-out data
+    rng = np.random.default_rng(0)
+    noise_train = [(int(k), int(rng.integers(2))) for k in rng.integers(0, 1000, 400)]
+    noise_test = [(int(k), int(rng.integers(2))) for k in rng.integers(1000, 2000, 400)]
+    assert D._cross_entropy(noise_train, noise_test, 2) == pytest.approx(1.0, abs=0.05)
+    assert math.isfinite(D._cross_entropy(noise_train, noise_test, 2))
