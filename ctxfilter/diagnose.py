@@ -127,23 +127,26 @@ def selector_ceiling(world, controllers, bank, *, n_learning: int = 3000, test_s
     return np.array([run(s, False, policy) for s in test_seeds])
 
 
-def _cross_entropy(train, test, n_h, prior_weight=1.0):
-    """Held-out cross-entropy (bits) of h given a key, from (key, h) pairs; additive smoothing
-    towards the key-free distribution so that unseen keys fall back to it."""
-    from collections import Counter, defaultdict
+def _fit(pairs, n_h, backoff, weight):
+    """``key -> p(h | key)``: counts smoothed towards ``backoff(key)`` (a distribution) with ``weight`` pseudo-counts."""
+    from collections import defaultdict
 
-    marg = np.bincount([h for _, h in train], minlength=n_h).astype(float) + 1.0
-    marg /= marg.sum()
-    counts = defaultdict(Counter)
-    for k, h in train:
-        counts[k][h] += 1
-    total = 0.0
-    for k, h in test:
-        c = counts.get(k)
-        n = sum(c.values()) if c else 0
-        p = ((c[h] if c else 0) + prior_weight * marg[h]) / (n + prior_weight)
-        total -= math.log2(p)
-    return total / max(len(test), 1)
+    counts = defaultdict(lambda: np.zeros(n_h))
+    for k, h in pairs:
+        counts[k][h] += 1.0
+
+    def prob(key):
+        c = counts.get(key)
+        base = backoff(key)
+        if c is None:
+            return base
+        return (c + weight * base) / (c.sum() + weight)
+    return prob
+
+
+def _cross_entropy(prob, test):
+    """Mean of ``-log2 prob(key)[h]`` over the held-out ``(key, h)`` pairs."""
+    return float(-np.mean([math.log2(prob(k)[h]) for k, h in test])) if test else float("nan")
 
 
 def context_information(world, controller, bank, policy: int, seeds, *, holdout: float = 0.5) -> dict:
@@ -155,9 +158,13 @@ def context_information(world, controller, bank, policy: int, seeds, *, holdout:
     and :func:`hidden_feature` ``h``, and returns the held-out cross-entropies (bits per
     step) ``H(h)``, ``H(h | o)``, ``H(h | o, c)`` — fitted on the first trials, measured
     on the last ``holdout`` share — together with ``info_bits = H(h | o) - H(h | o, c)``,
-    the number of steps and of distinct contexts.  Cross-entropy on held-out trials is
+    the number of steps and of distinct contexts.  For comparison, ``info_bits_previous_obs``
+    is what the previous observation alone (one step of memory) adds, measured the same
+    way.  Cross-entropy on held-out trials is
     used instead of plug-in entropies, which would credit every rare context with
-    information it does not have.
+    information it does not have; each estimate is smoothed towards the coarser one
+    (context -> observation -> marginal, one pseudo-count), so a context met rarely in
+    training costs little against the observation alone.
     """
     from .adapters import ContextWrapper
     from .envs import ForagingEnv
@@ -176,9 +183,11 @@ def context_information(world, controller, bank, policy: int, seeds, *, holdout:
         out, info = env.reset(seed=int(s))
         rows = []
         done = False
+        prev = -1
         while not done:
             obs = int(out["observation"])
-            rows.append((obs, int(out["context_id"]), hidden_feature(base, info["state"])))
+            rows.append((obs, int(out["context_id"]), hidden_feature(base, info["state"]), prev))
+            prev = obs
             out, _, term, trunc, info = env.step(controller(obs))
             done = term or trunc
         per_trial.append(rows)
@@ -186,9 +195,17 @@ def context_information(world, controller, bank, policy: int, seeds, *, holdout:
     train = [r for rows in per_trial[:n_train] for r in rows]
     test = [r for rows in per_trial[n_train:] for r in rows]
     n_h = len(HIDDEN_NAMES)
-    h_none = _cross_entropy([(0, h) for _, _, h in train], [(0, h) for _, _, h in test], n_h)
-    h_obs = _cross_entropy([(o, h) for o, _, h in train], [(o, h) for o, _, h in test], n_h)
-    h_ctx = _cross_entropy([((o, c), h) for o, c, h in train], [((o, c), h) for o, c, h in test], n_h)
+    # each level backs off to the one below it (context -> observation -> nothing -> uniform),
+    # so that a context met rarely or never in training costs nothing against the observation alone
+    marg = _fit([(0, h) for _, _, h, _ in train], n_h, lambda k: np.full(n_h, 1.0 / n_h), 1.0)
+    p_obs = _fit([(o, h) for o, _, h, _ in train], n_h, lambda k: marg(0), 1.0)
+    p_ctx = _fit([((o, c), h) for o, c, h, _ in train], n_h, lambda k: p_obs(k[0]), 1.0)
+    p_prev = _fit([((o, q), h) for o, _, h, q in train], n_h, lambda k: p_obs(k[0]), 1.0)
+    h_none = _cross_entropy(lambda k: marg(0), [(0, h) for _, _, h, _ in test])
+    h_obs = _cross_entropy(p_obs, [(o, h) for o, _, h, _ in test])
+    h_ctx = _cross_entropy(p_ctx, [((o, c), h) for o, c, h, _ in test])
+    h_prev = _cross_entropy(p_prev, [((o, q), h) for o, _, h, q in test])
     return {"H_h": h_none, "H_h_given_obs": h_obs, "H_h_given_obs_context": h_ctx, "info_bits": h_obs - h_ctx,
+            "H_h_given_obs_previous_obs": h_prev, "info_bits_previous_obs": h_obs - h_prev,
             "steps_train": len(train), "steps_test": len(test),
-            "contexts": len({c for rows in per_trial for _, c, _ in rows})}
+            "contexts": len({c for rows in per_trial for _, c, _, _ in rows})}

@@ -62,6 +62,7 @@ def test_context_information_is_a_held_out_comparison(small_setup):
     ctrls, bank = small_setup
     r = D.context_information("static", ctrls[0], bank, 0, episode_seeds(5, 30))
     assert set(r) >= {"H_h", "H_h_given_obs", "H_h_given_obs_context", "info_bits", "steps_train", "steps_test",
+                      "info_bits_previous_obs",
                       "contexts"}
     assert 0.0 < r["H_h_given_obs"] < r["H_h"] <= 2.0 + 1e-9      # the observation tells a lot, not all
     assert r["info_bits"] == pytest.approx(r["H_h_given_obs"] - r["H_h_given_obs_context"])
@@ -84,16 +85,18 @@ def test_selector_ceiling_runs_and_is_reproducible(small_setup):
 
 
 def test_cross_entropy_credits_only_held_out_information():
+    uniform = lambda k: np.full(2, 0.5)
     # h equals the key: perfectly predictable from the key, 1 bit without it
-    train = [(k % 2, k % 2) for k in range(200)]
-    test = [(k % 2, k % 2) for k in range(200)]
-    with_key = D._cross_entropy(train, test, 2)
-    without = D._cross_entropy([(0, h) for _, h in train], [(0, h) for _, h in test], 2)
+    pairs = [(k % 2, k % 2) for k in range(200)]
+    with_key = D._cross_entropy(D._fit(pairs, 2, uniform, 1.0), pairs)
+    without = D._cross_entropy(D._fit([(0, h) for _, h in pairs], 2, uniform, 1.0), [(0, h) for _, h in pairs])
     assert without == pytest.approx(1.0, abs=1e-3)
     assert with_key < 0.02
-    # a key seen only in training, with random labels, carries nothing on held-out data
+    # keys never seen in training fall back to the coarser estimate: no information, and no penalty
     rng = np.random.default_rng(0)
     noise_train = [(int(k), int(rng.integers(2))) for k in rng.integers(0, 1000, 400)]
     noise_test = [(int(k), int(rng.integers(2))) for k in rng.integers(1000, 2000, 400)]
-    assert D._cross_entropy(noise_train, noise_test, 2) == pytest.approx(1.0, abs=0.05)
-    assert math.isfinite(D._cross_entropy(noise_train, noise_test, 2))
+    assert D._cross_entropy(D._fit(noise_train, 2, uniform, 1.0), noise_test) == pytest.approx(1.0)
+    # seen keys with random labels cost a little on held-out data (information cannot be faked)
+    noise_test2 = [(k, int(rng.integers(2))) for k, _ in noise_train]
+    assert D._cross_entropy(D._fit(noise_train, 2, uniform, 1.0), noise_test2) > 1.0
