@@ -75,12 +75,16 @@ def _check_world(world, owner):
 
 
 def selector_ceiling(world, controllers, bank, *, n_learning: int = 3000, test_seeds, seed: int = 0,
-                     gamma: float = 0.95, alpha=(0.1, 0.01), epsilon=(0.2, 0.0), progress: bool = False) -> np.ndarray:
-    """Per-test-trial performance of a selector of ``controllers`` that sees the hidden state.
+                     gamma: float = 0.95, alpha=(0.1, 0.01), epsilon=(0.2, 0.0), extra: str = "hidden",
+                     progress: bool = False) -> np.ndarray:
+    """Per-test-trial performance of a selector of ``controllers`` that sees more than the observation.
 
     The same SMDP Q-learner and schedules as the composite of :func:`ctxfilter.reproduce.reproduce_foraging`,
-    a choice at every tick, state = (observation, :func:`hidden_feature`).  Evaluated
-    greedily (unseen states run controller 0) on ``test_seeds``.
+    a choice at every tick, state = (observation, extra) with ``extra="hidden"`` the
+    :func:`hidden_feature` (an upper reference: no history-based state can know more)
+    or ``extra="previous"`` the previous observation (one step of memory, no filter — a
+    reference for what a little history buys).  Evaluated greedily (unseen states run
+    controller 0) on ``test_seeds``.
     """
     from .adapters import OptionsWrapper
     from .envs import ForagingEnv
@@ -92,19 +96,25 @@ def selector_ceiling(world, controllers, bank, *, n_learning: int = 3000, test_s
     _check_world(world, owner)
     n_learning = V.integer(n_learning, "n_learning", owner, minimum=0)
     seed = V.integer(seed, "seed", owner, minimum=0)
+    if extra not in ("hidden", "previous"):
+        raise ValidationError(f"The 'extra' parameter of {owner} must be 'hidden' or 'previous'; got {extra!r}.")
     base = ForagingEnv(world)
     env = OptionsWrapper(base, controllers, bank, choice="tick", state="observation", gamma=gamma,
                          max_contexts=1 << 20)
     learner = QLearning(None, len(controllers), alpha=alpha[0], gamma=gamma, epsilon=epsilon[0], seed=seed)
 
+    def feature(obs, info, prev):
+        return hidden_feature(base, info["state"]) if extra == "hidden" else prev
+
     def run(s, learn, policy=None):
         obs, info = env.reset(seed=int(s))
-        state = (obs, hidden_feature(base, info["state"]))
+        state = (obs, feature(obs, info, -1))
         done = False
         while not done:
             a = learner.act(state) if learn else policy(state)
+            prev = obs
             obs, R, term, trunc, info = env.step(a)
-            nxt = (obs, hidden_feature(base, info["state"]))
+            nxt = (obs, feature(obs, info, prev))
             done = term or trunc
             if learn:
                 learner.update(state, a, R, info["duration"], nxt, term)
@@ -113,7 +123,7 @@ def selector_ceiling(world, controllers, bank, *, n_learning: int = 3000, test_s
             learner.end_episode()
         return info["performance"]
 
-    bar = _progress(n_learning, progress, f"learning the hidden-state selector ({world})")
+    bar = _progress(n_learning, progress, f"learning the {extra}-observation selector ({world})")
     try:
         for j, s in enumerate(episode_seeds(seed, n_learning)):
             frac = j / max(n_learning - 1, 1)

@@ -143,10 +143,11 @@ def reproduce_foraging(world: str = "static", *, seed: int = 0, n_test: int = 10
     (policy name -> how it was built), ``learning_curves`` (name -> rows), ``bank``
     (models and distinct context sets) and ``settings``.
 
-    ``diagnose=True`` adds the diagnostics of :mod:`ctxfilter.diagnose`: a policy entry
+    ``diagnose=True`` adds the diagnostics of :mod:`ctxfilter.diagnose`: policy entries
     ``"<composite>-hidden-state"`` — the same learner choosing between the components
     every tick from the observation *and the hidden state* (an upper reference for any
     context-based selector of these components, not a policy the frog could run) — and
+    ``"<composite>-previous-observation"`` (observation + previous observation), and
     ``"context_information"``: per component, the bits per step the context adds about
     the hidden state beyond the observation, on the test trials.
     """
@@ -222,13 +223,17 @@ def reproduce_foraging(world: str = "static", *, seed: int = 0, n_test: int = 10
     if diagnose:
         from .diagnose import context_information, selector_ceiling
 
-        name = f"{comp_name}-hidden-state"
-        perf = selector_ceiling(world, controllers, bank, n_learning=n_learning, test_seeds=test_seeds, seed=s_learn,
-                                gamma=gamma, alpha=alpha, epsilon=epsilon, progress=progress)
-        policies[name] = {**summarize(perf), "performance": perf.tolist()}
-        variants[name] = ("diagnostic, not a policy the frog can run: same learner, choice every tick, state = "
-                          "observation + hidden state (prey in range? ahead / left / right)")
-        say(f"[{time.perf_counter() - t0:6.1f} s] {name}: mean {policies[name]['mean']:.3f}")
+        for extra, name, what in (
+                ("hidden", f"{comp_name}-hidden-state", "diagnostic, not a policy the frog can run: same learner, "
+                 "choice every tick, state = observation + hidden state (prey in range? ahead / left / right)"),
+                ("previous", f"{comp_name}-previous-observation", "diagnostic: same learner, choice every tick, "
+                 "state = observation + previous observation (one step of memory, no filter)")):
+            perf = selector_ceiling(world, controllers, bank, n_learning=n_learning, test_seeds=test_seeds,
+                                    seed=s_learn, gamma=gamma, alpha=alpha, epsilon=epsilon, extra=extra,
+                                    progress=progress)
+            policies[name] = {**summarize(perf), "performance": perf.tolist()}
+            variants[name] = what
+            say(f"[{time.perf_counter() - t0:6.1f} s] {name}: mean {policies[name]['mean']:.3f}")
         diagnostics = {}
         for i, cname in enumerate(names):
             diagnostics[cname] = context_information(world, controllers[i], bank, i, test_seeds)

@@ -82,6 +82,10 @@ def test_selector_ceiling_runs_and_is_reproducible(small_setup):
     b = D.selector_ceiling("static", ctrls, bank, n_learning=30, test_seeds=seeds, seed=2)
     assert a.shape == (8,) and np.all((a >= 0) & (a <= 1))
     np.testing.assert_array_equal(a, b)
+    c = D.selector_ceiling("static", ctrls, bank, n_learning=30, test_seeds=seeds, seed=2, extra="previous")
+    assert c.shape == (8,)
+    with pytest.raises(cf.ValidationError, match="extra"):
+        D.selector_ceiling("static", ctrls, bank, n_learning=1, test_seeds=seeds, extra="future")
 
 
 def test_cross_entropy_credits_only_held_out_information():
