@@ -659,10 +659,11 @@ def run_one(cfg, P, flags, logT, dom, log_prior, pmask, Z, Sy, missing, log_b, z
     t = 1
     while t < T:
         restart_out[t] = False
-        if fast and has_prev and not missing[t]:
-            # the phase plane's hot loop: fused update + normalise while the set stays as it is,
-            # kept apart from the rare paths (they make the compiler's job harder)
-            alive = _count_words(words)
+        alive = _count_words(words) if fast else 0
+        if alive > 0 and has_prev and not missing[t]:
+            # the phase plane's hot loop: fused update + normalise while the (non-empty) set
+            # stays as it is, kept apart from the rare paths (they make the compiler's job harder);
+            # an empty set goes the general way, which retries the restart
             while True:
                 after = _linear_update_2d(P, m, flags, zprev, Z[t], log_b, dom_ok)
                 if after != alive:

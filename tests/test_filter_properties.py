@@ -239,3 +239,32 @@ def test_context_ids_are_shared_through_a_registry():
             ids.setdefault(s, i)
             assert ids[s] == i
     assert len(reg) == len(ids)
+
+
+@pytest.mark.parametrize("d", [2, 3])
+def test_empty_set_retries_the_restart_in_run(d):
+    # regression: run()'s phase-plane fast path must not treat an empty set as "unchanged"
+    from reference import ReferenceFilter
+
+    model = cf.LinearPhaseModel(0.5 * np.eye(d), np.zeros(d), cf.TruncatedGaussian(0.01 * np.eye(d), 3.0),
+                                cf.Box(-np.ones(d), np.ones(d)))
+    bank = cf.ModelBank([model])
+    zs = np.zeros((8, d))
+    zs[1, 0] = 0.01      # explained
+    zs[2, 0] = 0.9       # inside the domain, far outside the noise: ruled out, restart succeeds
+    zs[3, 0] = 5.0       # outside the domain: ruled out, restart fails, set stays empty
+    zs[4, 0] = 6.0       # still outside: restart retried, fails
+    zs[5, 0] = 0.2       # back inside: the retried restart succeeds
+    zs[6, 0] = 0.1
+    zs[7, 0] = 0.05
+    res = cf.ContextFilter(bank, on_empty="reset").run(zs, 0)
+    sets, mus, lls, rs = ReferenceFilter(bank, "reset").run(list(zs), 0)
+    assert res.contexts() == sets
+    assert [len(s) for s in sets] == [1, 1, 1, 0, 0, 1, 1, 1]
+    np.testing.assert_array_equal(np.flatnonzero(rs), res.restarts)
+    np.testing.assert_allclose(res.mu, mus, rtol=1e-12, atol=0)
+    step = cf.ContextFilter(bank, on_empty="reset")
+    step.reset(0, zs[0])
+    for t in range(1, 8):
+        step.update(zs[t])
+        assert step.context == sets[t]

@@ -74,6 +74,24 @@ def test_cli_writes_json_and_figures(tmp_path, capsys):
     assert "gain of M4 over the best component" in capsys.readouterr().out
 
 
+def test_cli_diagnose_adds_the_references_and_the_information(tmp_path, capsys):
+    js = tmp_path / "d.json"
+    code = main(["reproduce", "foraging", "--world", "static", "--seed", "3", "--out", str(tmp_path / "d"),
+                 "--json", str(js), "--n-test", "30", "--n-learning", "20", "--component-episodes", "2000",
+                 "--diagnose", "--no-progress"])
+    assert code == 0
+    data = json.loads(js.read_text())
+    for name in ("M2-hidden-state", "M2-previous-observation"):
+        assert data["policies"][name]["n_trials"] == 30 and "diagnostic" in data["variants"][name]
+    ci = data["context_information"]
+    assert set(ci) == {"P1", "P2"}
+    for v in ci.values():
+        assert v["H_h_given_obs"] < v["H_h"] and v["info_bits"] == pytest.approx(v["H_h_given_obs"]
+                                                                                 - v["H_h_given_obs_context"])
+    out = capsys.readouterr().out
+    assert "context information about the hidden state" in out and "M2-hidden-state" in out
+
+
 def test_cli_full_reports_the_spread_across_seeds(tmp_path, capsys):
     js = tmp_path / "full.json"
     code = main(["reproduce", "foraging", "--full", "--seeds", "2", "--out", str(tmp_path / "f"), "--json", str(js),
