@@ -169,8 +169,9 @@ def context_information(world, controller, bank, policy: int, seeds, *, holdout:
     step) ``H(h)``, ``H(h | o)``, ``H(h | o, c)`` — fitted on the first trials, measured
     on the last ``holdout`` share — together with ``info_bits = H(h | o) - H(h | o, c)``,
     the number of steps and of distinct contexts.  For comparison, ``info_bits_previous_obs``
-    is what the previous observation alone (one step of memory) adds, measured the same
-    way.  Cross-entropy on held-out trials is
+    and ``info_bits_last_three_obs`` are what one and two remembered observations add,
+    measured the same way (the controllers are deterministic, so the observations are the
+    whole history).  Cross-entropy on held-out trials is
     used instead of plug-in entropies, which would credit every rare context with
     information it does not have; each estimate is smoothed towards the coarser one
     (context -> observation -> marginal, one pseudo-count), so a context met rarely in
@@ -193,11 +194,11 @@ def context_information(world, controller, bank, policy: int, seeds, *, holdout:
         out, info = env.reset(seed=int(s))
         rows = []
         done = False
-        prev = -1
+        prev = (-1, -1)            # the two observations before this one
         while not done:
             obs = int(out["observation"])
             rows.append((obs, int(out["context_id"]), hidden_feature(base, info["state"]), prev))
-            prev = obs
+            prev = (obs, prev[0])
             out, _, term, trunc, info = env.step(controller(obs))
             done = term or trunc
         per_trial.append(rows)
@@ -210,12 +211,15 @@ def context_information(world, controller, bank, policy: int, seeds, *, holdout:
     marg = _fit([(0, h) for _, _, h, _ in train], n_h, lambda k: np.full(n_h, 1.0 / n_h), 1.0)
     p_obs = _fit([(o, h) for o, _, h, _ in train], n_h, lambda k: marg(0), 1.0)
     p_ctx = _fit([((o, c), h) for o, c, h, _ in train], n_h, lambda k: p_obs(k[0]), 1.0)
-    p_prev = _fit([((o, q), h) for o, _, h, q in train], n_h, lambda k: p_obs(k[0]), 1.0)
+    p_prev = _fit([((o, q[0]), h) for o, _, h, q in train], n_h, lambda k: p_obs(k[0]), 1.0)
+    p_hist = _fit([((o, q), h) for o, _, h, q in train], n_h, lambda k: p_prev((k[0], k[1][0])), 1.0)
     h_none = _cross_entropy(lambda k: marg(0), [(0, h) for _, _, h, _ in test])
     h_obs = _cross_entropy(p_obs, [(o, h) for o, _, h, _ in test])
     h_ctx = _cross_entropy(p_ctx, [((o, c), h) for o, c, h, _ in test])
-    h_prev = _cross_entropy(p_prev, [((o, q), h) for o, _, h, q in test])
+    h_prev = _cross_entropy(p_prev, [((o, q[0]), h) for o, _, h, q in test])
+    h_hist = _cross_entropy(p_hist, [((o, q), h) for o, _, h, q in test])
     return {"H_h": h_none, "H_h_given_obs": h_obs, "H_h_given_obs_context": h_ctx, "info_bits": h_obs - h_ctx,
             "H_h_given_obs_previous_obs": h_prev, "info_bits_previous_obs": h_obs - h_prev,
+            "H_h_given_last_three_obs": h_hist, "info_bits_last_three_obs": h_obs - h_hist,
             "steps_train": len(train), "steps_test": len(test),
             "contexts": len({c for rows in per_trial for _, c, _, _ in rows})}

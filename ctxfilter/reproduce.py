@@ -280,7 +280,8 @@ def table(result: dict) -> str:
         rows.append("context information about the hidden state (held-out trials, bits per step): " + "; ".join(
             f"following {k}: H(h|obs) {v['H_h_given_obs']:.3f} -> H(h|obs,context) {v['H_h_given_obs_context']:.3f} "
             f"({v['info_bits']:+.3f}, {v['contexts']} contexts; the previous observation alone: "
-            f"{v['info_bits_previous_obs']:+.3f})" for k, v in ci.items()))
+            f"{v['info_bits_previous_obs']:+.3f}, the last three: {v['info_bits_last_three_obs']:+.3f})"
+            for k, v in ci.items()))
     return "\n".join(rows)
 
 

@@ -62,7 +62,7 @@ def test_context_information_is_a_held_out_comparison(small_setup):
     ctrls, bank = small_setup
     r = D.context_information("static", ctrls[0], bank, 0, episode_seeds(5, 30))
     assert set(r) >= {"H_h", "H_h_given_obs", "H_h_given_obs_context", "info_bits", "steps_train", "steps_test",
-                      "info_bits_previous_obs",
+                      "info_bits_previous_obs", "info_bits_last_three_obs",
                       "contexts"}
     assert 0.0 < r["H_h_given_obs"] < r["H_h"] <= 2.0 + 1e-9      # the observation tells a lot, not all
     assert r["info_bits"] == pytest.approx(r["H_h_given_obs"] - r["H_h_given_obs_context"])
