@@ -205,7 +205,6 @@ def bench_run(cfg, banks, trajs):
                 for r in res_box:
                     check_all_alive(r, n, f"run d={d} n={n} return_mu={mu}")
                 out[mu] = (t, underflow_share(f))
-                del res_box
             rows.append({"d": d, "n": n, "T": T,
                          "seconds": out[False][0], "model_steps_per_s": n * T / out[False][0],
                          "seconds_mu": out[True][0], "model_steps_per_s_mu": n * T / out[True][0],

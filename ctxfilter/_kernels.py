@@ -14,7 +14,7 @@ branch in their body, so LLVM compiles them to SIMD code, and a select costs les
 mispredicted skip.  Membership is decided by the per-model checks alone, in the order
 of floating-point operations of the NumPy twins in the tests, so it agrees with them bit
 for bit; ``fastmath`` is off.  The Bayes normalisation uses a branch-free ``exp`` of its
-own (:func:`_exp_parts`, within an ulp or two of libm's) and sums with four running
+own (:func:`_exp_parts`, within one ulp of libm's) and sums with four running
 partial sums in a fixed order — deterministic on any machine, within 1e-15 of the
 in-order sum.  The kernels see packed arrays only (layout in :func:`layout`) and write
 into arrays given by the caller.
@@ -63,7 +63,7 @@ EXP_CUTOFF = -746.0
 
 
 def layout(d: int, m: int) -> dict:
-    """Column offsets of the continuous parameter matrix for dimension ``d`` and ``m`` facets."""
+    """Row offsets of the continuous parameter matrix for dimension ``d`` and ``m`` facets."""
     off = {}
     pos = 0
     for name, size in (("A", d * d), ("b", d), ("Linv", d * d), ("r2", 1), ("nh", d), ("logc", 1),
@@ -519,9 +519,8 @@ def step(cfg, P, flags, logT, dom, log_prior, pmask, log_b, zprev, sprev, has_pr
     kind = cfg[C_KIND]
     d = cfg[C_D]
     m = cfg[C_M]
-    on_empty = cfg[C_ON_EMPTY]
     # stage 1: every model's log density of the transition (dead models too: no branch);
-    # stage 2: membership and Bayes — fused into one pass on the phase plane
+    # stage 2: membership and Bayes (run_one fuses the two on the phase plane)
     if kind == KIND_LINEAR:
         if has_prev:
             linear_loglik(P, d, m, flags, zprev, z, ll, work, dom_ok)

@@ -1,7 +1,6 @@
 """Diagnostics of the foraging reproduction: the hidden feature, the context information, the ceiling."""
 
 import functools
-import math
 
 import numpy as np
 import pytest
