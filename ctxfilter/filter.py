@@ -404,6 +404,7 @@ class ContextFilter:
         missing, zarr, s = self._one(z, owner)
         if missing:
             self.changed = False
+            self.restarted = False
             self.log_likelihood = 0.0
             return
         pk = self._pk
@@ -458,7 +459,9 @@ class ContextFilter:
         """Filter a whole trajectory in one jitted call.
 
         Same semantics as ``reset(policy, zs[0])`` followed by ``update(z)`` for the
-        rest; the filter is left in the final state (``update`` can continue).
+        rest; the filter is left in the final state (``update`` can continue).  Under
+        ``on_empty="raise"`` an emptying observation raises :class:`EmptyContextError`
+        (with ``.step``) and the filter stays as it was before the call.
         """
         owner = "ContextFilter.run"
         policy = self.bank.check_policy(policy, owner)
@@ -484,13 +487,15 @@ class ContextFilter:
             raise EmptyContextError(f"Observation {at} of the trajectory ruled out every model (on_empty='raise').",
                                     step=int(at))
         res = _build_result(self.bank, self.registry, policy, seg, masks, nseg, ll, rs, mu if return_mu else None)
-        # leave the filter in the final state
+        # leave the filter in the final state; with one observation run() is a reset, and
+        # "changed" means what reset() means by it (first context, or a different set)
+        first_changed = self.policy is None or not np.array_equal(words, self._words)
         self._log_b, self._zprev, self._sprev, self._has_prev = log_b, zprev, sprev, bool(has_prev)
         self._words = words
         self.policy = policy
         self._pmask = pmask
         self._context = None
-        self.changed = bool(T == 1 or seg[-1] != seg[-2])
+        self.changed = bool(first_changed) if T == 1 else bool(seg[-1] != seg[-2])
         self.restarted = bool(rs[-1])
         self.log_likelihood = float(ll[-1])
         return res

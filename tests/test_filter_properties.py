@@ -268,3 +268,33 @@ def test_empty_set_retries_the_restart_in_run(d):
     for t in range(1, 8):
         step.update(zs[t])
         assert step.context == sets[t]
+
+
+def test_flags_after_missing_observations_and_one_step_runs():
+    # regressions found in review: `restarted` must fall back to False on a missing
+    # observation, and run() on one observation reports `changed` as reset() does
+    from reference import ReferenceFilter
+
+    bank = cf.ModelBank([cf.LinearPhaseModel(np.eye(1), [0.0], cf.UniformNoise([0.1]), cf.Box([-1.0], [1.0]))])
+    f = cf.ContextFilter(bank)
+    ref = ReferenceFilter(bank, "reset")
+    f.reset(0, [0.0])
+    ref.reset(0, [0.0])
+    f.update([0.9])
+    ref.update([0.9])
+    assert f.restarted and ref.restarted
+    f.update(None)
+    ref.update(None)
+    assert f.restarted is False and ref.restarted is False and f.changed is False
+    g = cf.ContextFilter(bank)
+    g.run([[0.0], [0.9], [np.nan]], 0)
+    assert g.restarted is False
+    h = cf.ContextFilter(bank)
+    h.run([[0.0]], 0)
+    assert h.changed                       # first context
+    h.run([[0.5]], 0)
+    assert not h.changed                   # the same set again, as reset() would say
+    r = cf.ContextFilter(bank)
+    r.reset(0, [0.0])
+    r.reset(0, [0.5])
+    assert r.changed == h.changed
