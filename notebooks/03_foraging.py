@@ -512,3 +512,50 @@ for world, r in repro.items():
 for r in repro.values():
     for path in write_foraging_figures(r, FIGURES):
         display(Image(filename=path))
+
+# %% [markdown]
+# ## 7. Where could a composite gain?  Diagnostics
+#
+# `ctxfilter.diagnose` asks two questions of the components and the bank of §3.
+#
+# * **What would a selector of these two components reach if it could see the hidden
+#   state?**  `selector_ceiling` trains the same SMDP Q-learner as §5, choosing every
+#   tick, on the observation plus `hidden_feature` — is a prey in range, and is the
+#   closest one ahead, to the left or to the right (what the observation aliases).  This
+#   is an upper reference, not a policy the frog could run.  With `extra="previous"` the
+#   learner sees the previous observation instead: one step of memory, no filter.
+# * **How much does the context tell about that hidden state?**  `context_information`
+#   follows one component with its filter and measures, on held-out trials, the
+#   cross-entropy of the hidden feature given the observation and given the observation
+#   and the context (in bits per step; the difference is the information the context
+#   adds), with one and two remembered observations for comparison.
+
+# %%
+from ctxfilter.diagnose import HIDDEN_NAMES, context_information, selector_ceiling
+
+ceilings = {extra: selector_ceiling("static", controllers, bank, n_learning=N_LEARN, test_seeds=test_seeds, seed=5,
+                                    extra=extra) for extra in ("previous", "hidden")}
+show("selector, obs + previous obs", ceilings["previous"])
+show("selector, obs + hidden state", ceilings["hidden"])
+info = context_information("static", controllers[0], bank, 0, episode_seeds(30, 200))
+print(f"hidden feature: {', '.join(f'{i} = {n}' for i, n in enumerate(HIDDEN_NAMES))}")
+print(f"following P1, bits per step on held-out trials: H(h) {info['H_h']:.3f}, H(h | obs) {info['H_h_given_obs']:.3f}, "
+      f"H(h | obs, context) {info['H_h_given_obs_context']:.3f} ({info['contexts']} contexts)")
+print(f"information added about h — by the context: {info['info_bits']:+.3f}, by the previous observation: "
+      f"{info['info_bits_previous_obs']:+.3f}, by the last three observations: {info['info_bits_last_three_obs']:+.3f}")
+
+# %% [markdown]
+# The comparison, computed from the numbers above: how much of the room that the hidden
+# state would open does the composite of §5 take?  At this notebook's scale (600
+# learning trials) the selectors are far from converged — the "room" can even come out
+# negative; `python -m ctxfilter reproduce foraging --world static --diagnose` runs the
+# same diagnostics at the default scale, and the README reports them over 5 seeds.
+
+# %%
+best_mean = max(component_scores[n]["mean"] for n in ("P1", "P2"))
+room = ceilings["hidden"].mean() - best_mean
+taken = composite_perf.mean() - best_mean
+print(f"best component {best_mean:.3f}; hidden-state selector {ceilings['hidden'].mean():.3f} "
+      f"(room {room:+.3f}); composite {composite_perf.mean():.3f} (taken {taken:+.3f}); "
+      f"the context removes {100 * info['info_bits'] / info['H_h_given_obs']:.0f} % of the uncertainty about h "
+      f"that the observation leaves.")
