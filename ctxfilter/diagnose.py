@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 
+import gymnasium as gym
 import numpy as np
 
 from . import _validate as V
@@ -90,6 +91,7 @@ def selector_ceiling(world, controllers, bank, *, n_learning: int = 3000, test_s
     from .envs import ForagingEnv
     from .envs.foraging import episode_seeds
     from .learners import QLearning
+    from .reproduce import _run_options, _schedule
     from .sampling import _progress
 
     owner = "selector_ceiling"
@@ -98,43 +100,43 @@ def selector_ceiling(world, controllers, bank, *, n_learning: int = 3000, test_s
     seed = V.integer(seed, "seed", owner, minimum=0)
     if extra not in ("hidden", "previous"):
         raise ValidationError(f"The 'extra' parameter of {owner} must be 'hidden' or 'previous'; got {extra!r}.")
-    base = ForagingEnv(world)
-    env = OptionsWrapper(base, controllers, bank, choice="tick", state="observation", gamma=gamma,
-                         max_contexts=1 << 20)
+    env = _WithExtra(OptionsWrapper(ForagingEnv(world), controllers, bank, choice="tick", state="observation",
+                                    gamma=gamma, max_contexts=1 << 20), extra)
     learner = QLearning(None, len(controllers), alpha=alpha[0], gamma=gamma, epsilon=epsilon[0], seed=seed)
-
-    def feature(obs, info, prev):
-        return hidden_feature(base, info["state"]) if extra == "hidden" else prev
-
-    def run(s, learn, policy=None):
-        obs, info = env.reset(seed=int(s))
-        state = (obs, feature(obs, info, -1))
-        done = False
-        while not done:
-            a = learner.act(state) if learn else policy(state)
-            prev = obs
-            obs, R, term, trunc, info = env.step(a)
-            nxt = (obs, feature(obs, info, prev))
-            done = term or trunc
-            if learn:
-                learner.update(state, a, R, info["duration"], nxt, term)
-            state = nxt
-        if learn:
-            learner.end_episode()
-        return info["performance"]
-
     bar = _progress(n_learning, progress, f"learning the {extra}-observation selector ({world})")
     try:
         for j, s in enumerate(episode_seeds(seed, n_learning)):
-            frac = j / max(n_learning - 1, 1)
-            learner.alpha = alpha[0] + (alpha[1] - alpha[0]) * frac
-            learner.epsilon = epsilon[0] + (epsilon[1] - epsilon[0]) * frac
-            run(s, True)
+            _schedule(learner, alpha, epsilon, j, n_learning)
+            _run_options(env, learner, [s], learn=True)
             bar.update(1)
     finally:
         bar.close()
-    policy = learner.freeze(default=0) if learner.n_states else (lambda state: 0)
-    return np.array([run(s, False, policy) for s in test_seeds])
+    return _run_options(env, learner, test_seeds, learn=False)
+
+
+class _WithExtra(gym.Wrapper):
+    """An :class:`~ctxfilter.adapters.OptionsWrapper` (state = observation) whose state becomes
+    ``(observation, extra)``: the :func:`hidden_feature` of the world state, or the previous
+    observation (-1 at the start)."""
+
+    def __init__(self, env, extra):
+        super().__init__(env)
+        self.extra = extra
+        self._obs = None
+
+    def _state(self, obs, info, prev):
+        return obs, (hidden_feature(self.env.unwrapped, info["state"]) if self.extra == "hidden" else prev)
+
+    def reset(self, *, seed=None, options=None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._obs = obs
+        return self._state(obs, info, -1), info
+
+    def step(self, action):
+        prev = self._obs
+        obs, R, term, trunc, info = self.env.step(action)
+        self._obs = obs
+        return self._state(obs, info, prev), R, term, trunc, info
 
 
 def _fit(pairs, n_h, backoff, weight):

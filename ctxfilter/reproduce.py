@@ -95,6 +95,13 @@ def _run_options(env, learner, seeds, *, learn: bool):
     return out
 
 
+def _schedule(learner, alpha, epsilon, trial, n_learning):
+    """Set α and ε for learning trial ``trial`` of ``n_learning``: linear from the first value to the second."""
+    frac = trial / max(n_learning - 1, 1)
+    learner.alpha = alpha[0] + (alpha[1] - alpha[0]) * frac
+    learner.epsilon = epsilon[0] + (epsilon[1] - epsilon[0]) * frac
+
+
 def _composite(world, controllers, bank, *, choice, state, seed, n_learning, eval_every, eval_seeds, gamma,
                alpha, epsilon, progress, label):
     """Learn one composite; returns (learner, learning curve rows)."""
@@ -120,9 +127,7 @@ def _composite(world, controllers, bank, *, choice, state, seed, n_learning, eva
                 break
             batch = min(eval_every, n_learning - done)
             for j in range(batch):
-                frac = (done + j) / max(n_learning - 1, 1)
-                learner.alpha = alpha[0] + (alpha[1] - alpha[0]) * frac
-                learner.epsilon = epsilon[0] + (epsilon[1] - epsilon[0]) * frac
+                _schedule(learner, alpha, epsilon, done + j, n_learning)
                 _run_options(env, learner, train_seeds[done + j:done + j + 1], learn=True)
             done += batch
             bar.update(batch)
