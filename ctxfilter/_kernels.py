@@ -495,8 +495,9 @@ def _fill_dom_ok(cfg, P, flags, dom, z, s, dom_ok):
             dom_ok[k] = dom[s, k]
 
 
-def work_shape(d: int, n: int) -> tuple:
-    """Shape of the float scratch array that :func:`step` and friends need."""
+@njit
+def work_shape(d, n):
+    """Shape of the float scratch array that :func:`step` and friends need (callable from Python too)."""
     return (max(d, 1) + 2, n)
 
 
@@ -636,7 +637,7 @@ def run_one(cfg, P, flags, logT, dom, log_prior, pmask, Z, Sy, missing, log_b, z
     T = missing.shape[0]
     n = log_b.shape[0]
     nw = masks_out.shape[1]
-    work = np.empty((max(cfg[C_D], 1) + 2, n))
+    work = np.empty(work_shape(cfg[C_D], n))
     ll = np.empty(n)
     dom_ok = np.empty(n, dtype=np.bool_)
     linear = cfg[C_KIND] == KIND_LINEAR
