@@ -162,11 +162,12 @@ def _worse(a, b):
 
 
 @njit(inline="always")
-def _linear_update_2d(P, m, flags, y0, y1, log_b, ok):
+def _linear_update_2d(P, m, flags, y0, Y, t, log_b, ok):
     """Stages 1 and 2 in one pass for the phase plane (d = 2), the common case.
 
-    ``log_b[k] += log p_k(y1 | y0)``, the density exactly as :func:`linear_loglik`
-    computes it; returns the number of models alive after.  Box domains and noise
+    ``log_b[k] += log p_k(Y[t] | y0)``, the density exactly as :func:`linear_loglik`
+    computes it; returns the number of models alive after.  (``Y[t]`` is read by
+    element: a row view would cost two atomic reference-count updates per step.)  Box domains and noise
     bounds are tested for every model (the packing gives the models without them
     infinite bounds) as one "largest excess" ``max(lo - y, y - hi, |w| - h, q - r²) <= 0``
     — the sign of a difference of doubles is exact, so this is the same test as the
@@ -178,26 +179,30 @@ def _linear_update_2d(P, m, flags, y0, y1, log_b, ok):
     oA, ob, oL, orr, onh, oc, olo, ohi, oec, oeL, oH, oh = _offsets(2, m)
     y00 = y0[0]
     y01 = y0[1]
-    y10 = y1[0]
-    y11 = y1[1]
+    y10 = Y[t, 0]
+    y11 = Y[t, 1]
     after = 0
     for k in range(n):
         w0 = y10 - ((P[ob, k] + P[oA, k] * y00) + P[oA + 1, k] * y01)
         w1 = y11 - ((P[ob + 1, k] + P[oA + 2, k] * y00) + P[oA + 3, k] * y01)
-        z0 = 0.0 + P[oL, k] * w0
-        z1 = (0.0 + P[oL + 2, k] * w0) + P[oL + 3, k] * w1
-        q = (0.0 + z0 * z0) + z1 * z1
+        # linear_loglik's sums start from 0.0; leaving the "0.0 +" out changes no bit of q
+        # (it only turns a -0.0 into +0.0, and squares are +0.0 either way)
+        z0 = P[oL, k] * w0
+        z1 = P[oL + 2, k] * w0 + P[oL + 3, k] * w1
+        q = z0 * z0 + z1 * z1
         e = _worse(_worse(_worse(P[olo, k] - y10, y10 - P[ohi, k]), _worse(P[olo + 1, k] - y11, y11 - P[ohi + 1, k])),
                    _worse(_worse(abs(w0) - P[onh, k], abs(w1) - P[onh + 1, k]), q - P[orr, k]))
-        # q = inf gives -inf by itself; NaN cannot arise from finite observations
-        v = log_b[k] + (P[oc, k] - 0.5 * q) if e <= 0.0 else -np.inf
+        # every load unconditional (a conditional one compiles to a slow masked load);
+        # a NaN q (from overflowing inputs) fails "e <= 0" like any other failed check
+        v = log_b[k] + (P[oc, k] - 0.5 * q)
+        v = v if e <= 0.0 else -np.inf
         after += 1 if v > -np.inf else 0
         log_b[k] = v
     if m > 0 or flags[F_DOM_ELL] != 0:
         # polytope / ellipsoid domains: a pass of their own, after (rare; keeps the loop above branch-free)
         for k in range(n):
             ok[k] = True
-        _domain_extra(P, 2, m, flags, y1, ok)
+        _domain_extra(P, 2, m, flags, Y[t], ok)
         after = 0
         for k in range(n):
             v = log_b[k] if ok[k] else -np.inf
@@ -614,6 +619,17 @@ def _record_mu(log_b, mu_out, t, work):
     _exp_fixup(log_b, 0.0, mu_out, t)
 
 
+@njit(inline="always")
+def _add_compensated(s, c, x):
+    """Neumaier's compensated sum: ``(s, c) + x``, the total being ``s + c``."""
+    u = s + x
+    if abs(s) >= abs(x):
+        c = c + ((s - u) + x)
+    else:
+        c = c + ((x - u) + s)
+    return u, c
+
+
 @njit
 def beliefs(log_b, out):
     """``out[0] = exp(log_b)``, exactly as :func:`run_one` records it (0 where ``log_b`` is -inf)."""
@@ -655,6 +671,7 @@ def run_one(cfg, P, flags, logT, dom, log_prior, pmask, Z, Sy, missing, log_b, z
     if record_mu:
         _record_mu(log_b, mu_out, 0, work)
     fast = linear and cfg[C_D] == 2
+    lazy = not record_mu
     m = cfg[C_M]
     t = 1
     while t < T:
@@ -663,12 +680,33 @@ def run_one(cfg, P, flags, logT, dom, log_prior, pmask, Z, Sy, missing, log_b, z
         if alive > 0 and has_prev and not missing[t]:
             # the phase plane's hot loop: fused update + normalise while the (non-empty) set
             # stays as it is, kept apart from the rare paths (they make the compiler's job harder);
-            # an empty set goes the general way, which retries the restart
+            # an empty set goes the general way, which retries the restart.
+            # Without beliefs to record (``lazy``) a step only shifts ``log_b`` by its largest
+            # entry and the normalisation waits until the loop ends: the log-normalisers
+            # telescope, so the block's log likelihood is the sum of the shifts plus the
+            # log-normaliser at its end, written at the block's last step (``ll_out`` of the
+            # steps before it is 0; only the sum is reported).  The last observation of the
+            # trajectory always gets its own normalisation (the filter reports its likelihood).
+            acc = 0.0        # the block's log likelihood so far, compensated sum (acc + cmp)
+            cmp = 0.0
+            t_last = -1      # last step of the pending block
             while True:
-                after = _linear_update_2d(P, m, flags, zprev, Z[t], log_b, dom_ok)
+                if t_last >= 0 and t == T - 1:
+                    acc, cmp = _add_compensated(acc, cmp, finish(log_b, 0.0, work))
+                    ll_out[t_last] = acc + cmp
+                    t_last = -1
+                after = _linear_update_2d(P, m, flags, zprev, Z, t, log_b, dom_ok)
                 if after != alive:
                     break
-                ll_out[t] = finish(log_b, _max4(log_b), work)
+                if lazy and t < T - 1:
+                    mx = _max4(log_b)
+                    for k in range(n):
+                        log_b[k] = log_b[k] - mx
+                    acc, cmp = _add_compensated(acc, cmp, mx)
+                    ll_out[t] = 0.0
+                    t_last = t
+                else:
+                    ll_out[t] = finish(log_b, _max4(log_b), work)
                 zprev[0] = Z[t, 0]
                 zprev[1] = Z[t, 1]
                 seg_out[t] = nseg - 1
@@ -678,6 +716,11 @@ def run_one(cfg, P, flags, logT, dom, log_prior, pmask, Z, Sy, missing, log_b, z
                 if t == T or missing[t]:
                     break
                 restart_out[t] = False
+            if t_last >= 0:
+                if after == alive:      # normalise now
+                    acc, cmp = _add_compensated(acc, cmp, finish(log_b, 0.0, work))
+                # else: the set changed at t, and that step's normaliser (settle) includes the block's
+                ll_out[t_last] = acc + cmp
             if after == alive:      # reached the end or a missing observation
                 continue
             # the set changed at t: finish that step the general way

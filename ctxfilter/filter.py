@@ -189,8 +189,12 @@ class FilterResult:
     mu : ndarray (T, n) or None — beliefs after each observation.
     change_points : ndarray int64 — steps ``t >= 1`` whose observation changed the context set.
     restarts : ndarray int64 — steps at which an on-empty restart happened.
-    log_likelihoods : ndarray (T,) — per-observation log-likelihood (see module notes).
-    log_likelihood : float — their sum.
+    log_likelihoods : ndarray (T,) or None — per-observation log-likelihood (see module
+        notes); None with ``return_mu=False``, whose kernel normalises the beliefs only
+        when it must and so never forms the per-step values.
+    log_likelihood : float — the total, ``log p(z_1 … z_T | z_0)`` over the trajectory
+        (the sum of the per-step values; with ``return_mu=False`` computed from
+        telescoping log-normalisers, the same number to rounding).
     """
 
     policy: int
@@ -199,7 +203,7 @@ class FilterResult:
     mu: np.ndarray | None
     change_points: np.ndarray
     restarts: np.ndarray
-    log_likelihoods: np.ndarray
+    log_likelihoods: np.ndarray | None
     log_likelihood: float
     registry: ContextRegistry = field(repr=False, compare=False, default=None)
 
@@ -228,7 +232,7 @@ def _build_result(bank, registry, policy, seg, masks, nseg, ll, restarts, mu) ->
         policy=int(policy), context_ids=ids,
         context_sets={int(i): s for i, s in zip(seg_ids, sets)},
         mu=mu, change_points=changes.astype(np.int64), restarts=np.flatnonzero(restarts).astype(np.int64),
-        log_likelihoods=ll, log_likelihood=float(np.sum(ll)), registry=registry)
+        log_likelihoods=ll if mu is not None else None, log_likelihood=float(np.sum(ll)), registry=registry)
 
 
 # ----------------------------------------------------------------------------- the filter
@@ -462,6 +466,12 @@ class ContextFilter:
         rest; the filter is left in the final state (``update`` can continue).  Under
         ``on_empty="raise"`` an emptying observation raises :class:`EmptyContextError`
         (with ``.step``) and the filter stays as it was before the call.
+
+        ``return_mu=False`` is the fast path for context sets: no beliefs per step
+        (``result.mu`` and ``result.log_likelihoods`` are None), and the kernel skips the
+        per-step normalisation wherever the context set stays the same.  The final state,
+        ``result.log_likelihood`` and ``self.log_likelihood`` (of the last observation)
+        are those of the ``True`` path to rounding (within 1e-12 relative).
         """
         owner = "ContextFilter.run"
         policy = self.bank.check_policy(policy, owner)

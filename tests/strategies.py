@@ -63,7 +63,7 @@ def random_markov_model(rng, S, policy):
 
 
 @st.composite
-def banks(draw, kind=None, max_models=6):
+def banks(draw, kind=None, max_models=6, dim=None):
     seed = draw(st.integers(0, 2 ** 32 - 1))
     rng = np.random.default_rng(seed)
     kind = kind or draw(st.sampled_from(["linear", "markov"]))
@@ -72,7 +72,7 @@ def banks(draw, kind=None, max_models=6):
     policies = [int(rng.integers(n_pol)) for _ in range(n)]
     policies[0] = 0
     if kind == "linear":
-        d = draw(st.integers(1, 3))
+        d = dim or draw(st.integers(1, 3))
         models = [random_linear_model(rng, d, p) for p in policies]
     else:
         S = draw(st.integers(2, 6))

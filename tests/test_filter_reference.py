@@ -27,6 +27,22 @@ def _compare(bank, zs, policy, on_empty):
     fin = np.isfinite(lls)
     np.testing.assert_allclose(res.log_likelihoods[fin], lls[fin], rtol=1e-9, atol=1e-9)
     np.testing.assert_array_equal(np.flatnonzero(rs), res.restarts)
+    # the fast path (no beliefs per step, lazy normalisation): same sets, total and final state
+    fast_flt = cf.ContextFilter(bank, on_empty=on_empty)
+    fast = fast_flt.run(zs, policy, return_mu=False)
+    assert fast.mu is None and fast.log_likelihoods is None
+    assert fast.contexts() == sets
+    np.testing.assert_array_equal(fast.restarts, res.restarts)
+    total = float(np.sum(lls))
+    if np.isfinite(total):
+        assert fast.log_likelihood == pytest.approx(total, rel=1e-9, abs=1e-9)
+    else:
+        assert fast.log_likelihood == total
+    assert np.array_equal(fast_flt.mu == 0, mus[-1] == 0)
+    np.testing.assert_allclose(fast_flt.mu, mus[-1], rtol=1e-9, atol=1e-300)
+    assert fast_flt.log_likelihood == pytest.approx(flt.log_likelihood, rel=1e-9, abs=1e-9) \
+        or fast_flt.log_likelihood == flt.log_likelihood == -np.inf
+    assert (fast_flt.changed, fast_flt.restarted) == (flt.changed, flt.restarted)
     return res
 
 
@@ -37,6 +53,35 @@ def test_run_matches_reference(bank, seed, T, on_empty):
     policy = int(rng.choice(bank.policies))
     zs = trajectory(bank, rng, T, policy=policy)
     _compare(bank, zs, policy, on_empty)
+
+
+@given(bank=banks(kind="linear", dim=2, max_models=12), seed=st.integers(0, 2 ** 32 - 1), T=st.integers(1, 300),
+       p_missing=st.sampled_from([0.0, 0.02, 0.2]), p_jump=st.sampled_from([0.0, 0.01, 0.1]),
+       on_empty=st.sampled_from(["reset", "keep", "raise"]))
+def test_fast_path_matches_per_step_path(bank, seed, T, p_missing, p_jump, on_empty):
+    """Phase-plane runs long enough for the lazily normalised blocks of run(return_mu=False)."""
+    rng = np.random.default_rng(seed)
+    policy = int(rng.choice(bank.policies))
+    zs = trajectory(bank, rng, T, p_missing=p_missing, p_jump=p_jump, policy=policy)
+    slow_f = cf.ContextFilter(bank, on_empty=on_empty)
+    fast_f = cf.ContextFilter(bank, on_empty=on_empty)
+    try:
+        slow = slow_f.run(zs, policy, return_mu=True)
+    except cf.EmptyContextError as e:
+        with pytest.raises(cf.EmptyContextError) as got:
+            fast_f.run(zs, policy, return_mu=False)
+        assert got.value.step == e.step
+        return
+    fast = fast_f.run(zs, policy, return_mu=False)
+    np.testing.assert_array_equal(fast.context_ids, slow.context_ids)
+    np.testing.assert_array_equal(fast.restarts, slow.restarts)
+    assert fast.log_likelihood == pytest.approx(slow.log_likelihood, rel=1e-12, abs=1e-12) \
+        or fast.log_likelihood == slow.log_likelihood == -np.inf
+    assert fast_f.log_likelihood == pytest.approx(slow_f.log_likelihood, rel=1e-12, abs=1e-12) \
+        or fast_f.log_likelihood == slow_f.log_likelihood == -np.inf
+    assert np.array_equal(fast_f.mu == 0, slow_f.mu == 0)
+    np.testing.assert_allclose(fast_f.mu, slow_f.mu, rtol=1e-12, atol=1e-300)
+    assert (fast_f.changed, fast_f.restarted, fast_f.context) == (slow_f.changed, slow_f.restarted, slow_f.context)
 
 
 @given(bank=banks(), seed=st.integers(0, 2 ** 32 - 1), T=st.integers(1, 25),
@@ -82,7 +127,11 @@ def test_filter_batch_matches_run(bank, seed, n_traj, on_empty, return_mu):
         want = flt.run(z, p, return_mu=return_mu)
         np.testing.assert_array_equal(got.context_ids, want.context_ids)
         assert got.context_sets == want.context_sets
-        np.testing.assert_array_equal(got.log_likelihoods, want.log_likelihoods)
+        if return_mu:
+            np.testing.assert_array_equal(got.log_likelihoods, want.log_likelihoods)
+        else:
+            assert got.log_likelihoods is None and want.log_likelihoods is None
+        assert got.log_likelihood == want.log_likelihood or np.isnan(want.log_likelihood)
         np.testing.assert_array_equal(got.change_points, want.change_points)
         np.testing.assert_array_equal(got.restarts, want.restarts)
         if return_mu:

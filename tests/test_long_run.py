@@ -20,8 +20,16 @@ def test_million_steps_stay_exact():
     zs = np.column_stack([lfilter([1.0], [1.0, -a_true], w[:, i]) for i in range(2)])
     f = cf.ContextFilter(bank)
     res = f.run(zs, 0, return_mu=False)
-    assert np.all(np.isfinite(res.log_likelihoods))
     assert np.isfinite(res.log_likelihood)
+    # the fast path sums telescoping log-normalisers; the per-step path sums a million
+    # per-step values: the same total, and the same final beliefs, to rounding
+    g = cf.ContextFilter(bank)
+    slow = g.run(zs, 0, return_mu=True)
+    assert np.all(np.isfinite(slow.log_likelihoods))
+    assert res.log_likelihood == pytest.approx(slow.log_likelihood, rel=1e-12)
+    assert f.log_likelihood == pytest.approx(slow.log_likelihoods[-1], rel=1e-12, abs=1e-12)
+    np.testing.assert_allclose(f.log_mu, g.log_mu, rtol=1e-12)
+    np.testing.assert_allclose(slow.mu.sum(axis=1), 1.0, atol=1e-12)
     assert res.context_sets[int(res.context_ids[-1])] == {0, 1, 2}
     mu = f.mu
     assert not np.isnan(mu).any()
