@@ -11,7 +11,10 @@ Two stages, as in the design notes of the package:
 
 Every model is evaluated at every step, dead ones too: the loops over models have no
 branch in their body, so LLVM compiles them to SIMD code, and a select costs less than a
-mispredicted skip.  Membership is decided by the per-model checks alone, in the order
+mispredicted skip.  Every load and store in those loops is unconditional (``v = a[k]``,
+then ``v if ok else -inf``; never ``a[k] = a[k] if ok else -inf``, which LLVM turns into
+a conditional store): conditional ones compile to masked vector loads and stores, which
+on this machine cost a fifth of the phase-plane loop's time.  Membership is decided by the per-model checks alone, in the order
 of floating-point operations of the NumPy twins in the tests, so it agrees with them bit
 for bit; ``fastmath`` is off.  The Bayes normalisation uses a branch-free ``exp`` of its
 own (:func:`_exp_parts`, within one ulp of libm's) and sums with four running
@@ -205,7 +208,8 @@ def _linear_update_2d(P, m, flags, y0, Y, t, log_b, ok):
         _domain_extra(P, 2, m, flags, Y[t], ok)
         after = 0
         for k in range(n):
-            v = log_b[k] if ok[k] else -np.inf
+            v = log_b[k]
+            v = v if ok[k] else -np.inf
             after += 1 if v > -np.inf else 0
             log_b[k] = v
     return after
@@ -251,15 +255,15 @@ def linear_loglik(P, d, m, flags, y0, y1, out, work, ok):
                 work[d + 1, k] = work[d + 1, k] + P[oL + i * d + j, k] * work[j, k]
         for k in range(n):
             work[d, k] = work[d, k] + work[d + 1, k] * work[d + 1, k]
+    if nbox:
+        for i in range(d):
+            for k in range(n):
+                ok[k] = ok[k] & (abs(work[i, k]) <= P[onh + i, k])
     for k in range(n):
         q = work[d, k]
         v = P[oc, k] - 0.5 * q
         good = ok[k] & (v > -np.inf) & ((not nell) | (q <= P[orr, k]))
         out[k] = v if good else -np.inf
-    if nbox:
-        for i in range(d):
-            for k in range(n):
-                out[k] = out[k] if abs(work[i, k]) <= P[onh + i, k] else -np.inf
 
 
 @njit
@@ -274,7 +278,7 @@ def linear_loglik_pairs(P, d, m, flags, Y0, Y1, out):
         row = out[t]
         linear_loglik(P, d, m, flags, Y0[t], Y1[t], row, work, ok)
         for k in range(n):
-            row[k] = row[k] if dom0[k] else -np.inf
+            row[k] = row[k] + (0.0 if dom0[k] else -np.inf)      # (a select here compiles to a masked store)
 
 
 @njit
@@ -452,7 +456,8 @@ def restart(log_b, log_prior, pmask, dom_ok, work):
     """``log_b`` <- priors of the models with ``pmask & dom_ok``, normalised. Returns count."""
     n = log_b.shape[0]
     for k in range(n):
-        log_b[k] = log_prior[k] if pmask[k] and dom_ok[k] else -np.inf
+        v = log_prior[k]
+        log_b[k] = v if pmask[k] & dom_ok[k] else -np.inf
     alive, lse = normalise(log_b, work)
     return alive
 
