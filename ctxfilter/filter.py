@@ -81,6 +81,8 @@ def _observations(bank: ModelBank, zs, owner: str, name: str):
                                   f"got shape {Z.shape}.")
         if Z.shape[0] == 0:
             raise ValidationError(f"The {name!r} parameter of {owner} must hold at least one observation.")
+        if np.isfinite(Z).all():            # the common case: one pass, no copy
+            return np.ascontiguousarray(Z), np.zeros(1, dtype=np.int64), np.zeros(Z.shape[0], dtype=np.bool_)
         if np.isinf(Z).any():
             t = int(np.flatnonzero(np.isinf(Z).any(axis=1))[0])
             raise ValidationError(f"The {name!r} parameter of {owner} must be finite or NaN (missing); "
@@ -133,7 +135,7 @@ def _on_empty_code(on_empty, owner):
 
 def _unpack_mask(words: np.ndarray, n: int) -> frozenset:
     bits = np.unpackbits(words.astype("<u8").view(np.uint8), bitorder="little")[:n]
-    return frozenset(int(k) for k in np.flatnonzero(bits))
+    return frozenset(np.flatnonzero(bits).tolist())
 
 
 class ContextRegistry:
@@ -221,13 +223,25 @@ class FilterResult:
         return [(int(a), int(b), self.context_sets[int(ids[a])]) for a, b in zip(bounds[:-1], bounds[1:])]
 
 
-def _build_result(bank, registry, policy, seg, masks, nseg, ll, restarts, mu) -> FilterResult:
+def _build_result(bank, registry, policy, seg, masks, nseg, ll, restarts, mu, sets_cache=None) -> FilterResult:
+    """``sets_cache`` (mask bytes -> frozenset) lets a batch unpack each distinct set once."""
     n = len(bank)
-    sets = [_unpack_mask(masks[j], n) for j in range(nseg)]
+    cache = {} if sets_cache is None else sets_cache
+    sets = []
+    for j in range(nseg):
+        key = masks[j].tobytes()
+        s = cache.get(key)
+        if s is None:
+            s = cache[key] = _unpack_mask(masks[j], n)
+        sets.append(s)
     seg_ids = np.array([registry.id(policy, s) for s in sets], dtype=np.int64)
-    ids = seg_ids[seg]
+    if nseg == 1:       # one context set throughout (common in batches): no gather, no change point
+        ids = np.full(seg.shape[0], seg_ids[0], dtype=np.int64)
+        changes = np.empty(0, dtype=np.int64)
+    else:
+        ids = seg_ids[seg]
+        changes = np.flatnonzero(seg[1:] != seg[:-1]) + 1
     ids.setflags(write=False)
-    changes = np.flatnonzero(seg[1:] != seg[:-1]) + 1
     return FilterResult(
         policy=int(policy), context_ids=ids,
         context_sets={int(i): s for i, s in zip(seg_ids, sets)},
@@ -603,8 +617,9 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
         raise EmptyContextError(f"Observation {int(status[i, 1])} of trajectory {i} ruled out every model "
                                 "(on_empty='raise').", step=int(status[i, 1]))
     out = []
+    cache = {}
     for i in range(N):
         a, b = int(offsets[i]), int(offsets[i + 1])
         out.append(_build_result(bank, registry, policies[i], seg[a:b], masks[a:b], int(status[i, 2]), ll[a:b],
-                                 rs[a:b], mu[a:b] if return_mu else None))
+                                 rs[a:b], mu[a:b] if return_mu else None, cache))
     return out
