@@ -7,7 +7,8 @@ State after the observations ``z_0 … z_t`` since the last reset with policy ``
 * the **belief** ``mu_t[k] ∝ prior_k ∏_s p_k(z_s | z_{s-1})`` on ``K_t``, exactly 0 outside.
 
 Beliefs are kept as normalised log values, so a million steps neither underflow nor
-drift; ``K_t`` is exactly the set of finite log beliefs.
+drift; ``K_t`` is exactly the set of finite log beliefs.  (``run(return_mu=False)``
+normalises lazily inside a trajectory — see docs/design.md — and leaves them normalised.)
 
 Conventions
 -----------
