@@ -174,7 +174,8 @@ def _nonneg_int(text: str) -> int:
 # ----------------------------------------------------------------------------- reproduce
 
 def _reproduce_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("experiment", choices=["foraging"], help="which experiment of the paper")
+    p.add_argument("experiment", choices=["foraging", "grasp"],
+                   help="which experiment of the paper: foraging (§4.1-4.2) or grasp (§4.3)")
     p.add_argument("--world", choices=["static", "dynamic"], default="static",
                    help="foraging world (default: static)")
     p.add_argument("--seed", type=_nonneg_int, default=0, help="root seed (default: 0)")
@@ -184,12 +185,15 @@ def _reproduce_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--full", action="store_true",
                    help="paper scale: more learning trials, several seeds, and the spread across seeds")
     p.add_argument("--seeds", type=_positive_int, default=5, metavar="K", help="seeds with --full (default: 5)")
-    p.add_argument("--n-test", type=_at_least_two, default=1000, metavar="N",
-                   help="test trials per policy, at least 2 (default: 1000)")
+    p.add_argument("--n-test", type=_at_least_two, default=None, metavar="N",
+                   help="test trials per policy, at least 2 (default: 1000 foraging, 150 grasp)")
+    p.add_argument("--n-calibration", type=_positive_int, default=150, metavar="N",
+                   help="grasp: trials per controller that map final contexts to objects (default: 150)")
     p.add_argument("--n-learning", type=_positive_int, default=None, metavar="N",
                    help="learning trials of each composite (default: 3000; 10000 with --full)")
     p.add_argument("--model-trials", type=_positive_int, default=None, metavar="N",
-                   help="trials per controller behind the bank (default: the paper's 4 static / 3 dynamic)")
+                   help="trials per controller behind the bank (default: the paper's 4 static / 3 dynamic; "
+                        "grasp: 20)")
     p.add_argument("--component-episodes", type=_positive_int, default=50000, metavar="N",
                    help="training episodes of each component policy (default: 50000)")
     p.add_argument("--diagnose", action="store_true",
@@ -205,6 +209,10 @@ def _run_reproduce(args, out=None) -> int:
 
     def say(text=""):
         print(text, file=out, flush=True)
+
+    if args.experiment == "grasp":
+        return _run_reproduce_grasp(args, say)
+    args.n_test = args.n_test or 1000
 
     n_learning = args.n_learning or (10000 if args.full else 3000)
     seeds = [args.seed + i for i in range(args.seeds)] if args.full else [args.seed]
@@ -238,10 +246,39 @@ def _run_reproduce(args, out=None) -> int:
     return 0
 
 
+def _run_reproduce_grasp(args, say) -> int:
+    from .reproduce_grasp import grasp_spread, grasp_table, reproduce_grasp, write_grasp_figures, write_json
+
+    seeds = [args.seed + i for i in range(args.seeds)] if args.full else [args.seed]
+    n_model = args.model_trials or 20
+    n_test = args.n_test or 150
+    results = []
+    for s in seeds:
+        say(f"reproducing the grasp experiment, seed {s} ({n_model} model trials, {args.n_calibration} calibration "
+            f"and {n_test} test trials per controller)")
+        res = reproduce_grasp(seed=s, n_model_trials=n_model, n_calibration=args.n_calibration, n_test=n_test,
+                              progress=not args.no_progress, log=say)
+        results.append(res)
+        say(grasp_table(res))
+        for path in write_grasp_figures(res, Path(args.out) / f"seed{s}" if args.full else args.out):
+            say(f"wrote {Path(path).resolve()}")
+        say()
+    public = [{k: v for k, v in r.items() if not k.startswith("_")} for r in results]
+    payload = public[0] if not args.full else {"experiment": "grasp", "runs": public, "spread": grasp_spread(results)}
+    if args.full:
+        for name, v in payload["spread"].items():
+            say(f"across {len(results)} seeds, {name}: " + "; ".join(
+                f"{k} {x['mean']:.3f} ± {x['std']:.3f}" for k, x in v.items()))
+    if args.json is not None:
+        write_json(payload, args.json)
+        say(f"wrote {Path(args.json).resolve()}")
+    return 0
+
+
 COMMANDS = {
     "demo": ("filter trials of the synthetic Figure-1 system and draw its context graph", _demo_arguments,
              _run_demo),
-    "reproduce": ("reproduce an experiment of the paper (foraging, §4.1-4.2)", _reproduce_arguments,
+    "reproduce": ("reproduce an experiment of the paper (foraging §4.1-4.2, grasp §4.3)", _reproduce_arguments,
                   _run_reproduce),
 }
 

@@ -3,6 +3,9 @@
 * :class:`ForagingEnv` — the frog foraging world of Coelho & Grupen (1998, §4), static
   (``Discrete(36)``) and dynamic (``Discrete(108)``).  Also registered with Gymnasium as
   ``"ctxfilter/Foraging-v0"`` (``gymnasium.make("ctxfilter/Foraging-v0", world="dynamic")``).
+* :class:`GraspEnv` — the planar tactile grasp world (§4.3) on pymunk: 2- and 3-contact
+  grasp controllers on a square, a disc and a triangle, observations ``(eps, d eps)`` of
+  both finger sets.  Registered as ``"ctxfilter/Grasp-v0"``.
 """
 
 from __future__ import annotations
@@ -10,8 +13,9 @@ from __future__ import annotations
 import gymnasium as _gym
 
 from .foraging import ForagingEnv, ForagingParams, ForagingState, PreyType
+from .grasp import GraspEnv, GraspParams
 
-__all__ = ["ForagingEnv", "ForagingParams", "ForagingState", "PreyType"]
+__all__ = ["ForagingEnv", "ForagingParams", "ForagingState", "PreyType", "GraspEnv", "GraspParams"]
 
 FORAGING_ID = "ctxfilter/Foraging-v0"
 
@@ -20,3 +24,9 @@ if FORAGING_ID not in _gym.registry:
     # truncation by the env itself), so no TimeLimit wrapper is added.
     _gym.register(id=FORAGING_ID, entry_point="ctxfilter.envs.foraging:ForagingEnv",
                   kwargs={"world": "static"})
+
+GRASP_ID = "ctxfilter/Grasp-v0"
+
+if GRASP_ID not in _gym.registry:
+    # likewise: the probe cap is GraspParams.max_probes, reported as truncation by the env
+    _gym.register(id=GRASP_ID, entry_point="ctxfilter.envs.grasp:GraspEnv")

@@ -1,0 +1,469 @@
+r"""The tactile grasp world of Coelho & Grupen (1998, §4.3), in the plane, on pymunk.
+
+Three fingers touch a planar object — a **square**, a **disc** or an equilateral
+**triangle** (the 2-D cube, cylinder and prism) — and a *grasp controller* moves a subset
+of them over the surface, one **probe** per step, down the gradient of the grasp error:
+
+* finger ``i`` touches the surface at ``p_i`` with outward unit normal ``n_i`` and pushes
+  with a unit normal force ``u_i = -n_i``;
+* the **grasp error** of a set ``S`` of fingers is the squared norm of the residual
+  wrench, force and moment (about the object's centroid ``c``, in units of the object's
+  size ``L``), per finger::
+
+      eps_S = ( |sum_i u_i|^2 + (sum_i (p_i - c) x u_i / L)^2 ) / |S|^2
+
+  0 exactly when unit normal forces at the contacts are in equilibrium;
+* controller 0 moves fingers {0, 1} (the **2-contact** controller), controller 1 all
+  three (the **3-contact** controller); each probe estimates ``d eps / d s_i`` for every
+  finger it moves by central differences along the surface (arc length ``s``) and
+  slides the finger by ``-eta * grad`` (at most ``max_step``), times a random factor
+  ``1 + probe_noise * xi`` (``xi`` standard normal): probes are imprecise.
+
+The surface geometry is pymunk's: fingers live at a small stand-off outside the object
+and every contact point and normal is a ``point_query`` of the object's pymunk shape.
+At a vertex of a polygon the normal therefore turns continuously through the vertex's
+normal fan (a finger slides round a corner instead of jumping), as it would for a
+slightly rounded object.
+
+The **observation** is what the hand feels, ``(eps_2, d eps_2, eps_3, d eps_3)``: the
+errors of both finger sets and their change over the last probe (0 at reset) —
+the phase space ``(eps, d eps)`` of each controller (``phase_of(k)`` picks controller
+``k``'s).  The **action** ``Discrete(2)`` says which controller makes the next probe.
+
+A trial ends (``terminated``) when the probing controller has converged — every finger
+it moves moved less than ``step_tol`` — and is truncated after ``max_probes`` probes.
+Its **performance** in [0, 1] rewards few probes and a good final grasp::
+
+    performance = 0.5 * (1 - probes / max_probes) + 0.5 * quality,
+    quality     = max(0, 1 - mu_min / mu_max),
+
+where ``mu_min`` is the smallest friction coefficient with which the final contacts of
+the last controller can hold the object in equilibrium (a linear feasibility problem,
+bisected; ``inf`` when no friction suffices).  Rewards add up to the performance:
+``-0.5 / max_probes`` per probe, ``0.5 + 0.5 * quality`` on the last one.
+Every choice and its reason is in ``docs/grasp.md``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from .. import _validate as V
+from ..errors import ParameterTypeError, ValidationError
+
+__all__ = ["OBJECTS", "CONTROLLERS", "GraspParams", "GraspEnv", "grasp_error", "min_friction",
+           "grasp_controllers", "phase_of"]
+
+OBJECTS = ("square", "disc", "triangle")
+CONTROLLERS = ((0, 1), (0, 1, 2))        # finger sets of controller 0 (2 contacts) and 1 (3 contacts)
+N_FINGERS = 3
+EPS_MAX = 4.0          # bound of the grasp error (see GraspEnv.__init__)
+
+
+@dataclass(frozen=True)
+class GraspParams:
+    """Parameters of the grasp world (immutable, validated; ``replace(**changes)`` for variants).
+
+    objects : names from :data:`OBJECTS` a trial draws from (uniformly)
+    size : object size ``L`` (square half-side; disc radius and triangle circumradius
+        are scaled to about the same perimeter, see ``docs/grasp.md``)
+    standoff : finger stand-off outside the surface, in units of ``size``
+    eta : gradient step (arc length per unit of error gradient), in units of ``size``
+    max_step : largest slide per probe, in units of ``size``
+    fd_step : central-difference step of the gradient estimate, in units of ``size``
+    probe_noise : standard deviation of the multiplicative probe noise
+    step_tol : a finger that moved less than this (units of ``size``) has converged
+    max_probes : probes per trial before truncation
+    mu_max : friction coefficient counted as quality 0 (and above as unstable)
+    """
+
+    objects: tuple = OBJECTS
+    size: float = 1.0
+    standoff: float = 0.02
+    eta: float = 0.3
+    max_step: float = 0.1
+    fd_step: float = 1e-3
+    probe_noise: float = 0.2
+    step_tol: float = 2e-3
+    max_probes: int = 100
+    mu_max: float = 1.0
+
+    def __post_init__(self):
+        owner = "GraspParams"
+        objs = self.objects
+        if isinstance(objs, str):
+            objs = (objs,)
+        try:
+            objs = tuple(objs)
+        except TypeError:
+            raise ParameterTypeError(f"The 'objects' parameter of {owner} must be a sequence of names from "
+                                     f"{OBJECTS}; got {self.objects!r}.") from None
+        if not objs or any(o not in OBJECTS for o in objs) or len(set(objs)) != len(objs):
+            raise ValidationError(f"The 'objects' parameter of {owner} must be distinct names from {OBJECTS}; "
+                                  f"got {self.objects!r}.")
+        object.__setattr__(self, "objects", objs)
+        for name in ("size", "eta", "max_step", "fd_step", "step_tol", "mu_max"):
+            object.__setattr__(self, name, V.positive_float(getattr(self, name), name, owner))
+        for name in ("standoff", "probe_noise"):
+            object.__setattr__(self, name, V.positive_float(getattr(self, name), name, owner, allow_zero=True))
+        if self.standoff == 0.0:
+            raise ValidationError(f"The 'standoff' parameter of {owner} must be > 0 (normals at vertices need it); "
+                                  f"got 0.")
+        if self.fd_step >= self.max_step:
+            raise ValidationError(f"The 'fd_step' parameter of {owner} must be smaller than max_step "
+                                  f"({self.max_step}); got {self.fd_step}.")
+        object.__setattr__(self, "max_probes", V.integer(self.max_probes, "max_probes", owner, minimum=1))
+
+    def replace(self, **changes) -> "GraspParams":
+        return dataclasses.replace(self, **changes)
+
+
+# ----------------------------------------------------------------------------- geometry
+
+def _vertices(name: str, size: float, angle: float):
+    """Polygon vertices (counter-clockwise) of ``name`` rotated by ``angle``; None for the disc."""
+    if name == "square":
+        base = [(1, 1), (-1, 1), (-1, -1), (1, -1)]
+        pts = np.array(base, dtype=float) * size
+    elif name == "triangle":
+        r = size * 8.0 / (3.0 * math.sqrt(3.0))          # perimeter 8 L, like the square
+        a = np.pi / 2 + 2 * np.pi * np.arange(3) / 3
+        pts = r * np.column_stack([np.cos(a), np.sin(a)])
+    else:
+        return None
+    c, s = math.cos(angle), math.sin(angle)
+    rot = np.array([[c, -s], [s, c]])
+    return pts @ rot.T
+
+
+def _disc_radius(size: float) -> float:
+    return size * 4.0 / math.pi                         # perimeter 8 L, like the square
+
+
+def make_shape(name: str, size: float = 1.0, angle: float = 0.0):
+    """The pymunk shape of object ``name`` (on a static body of its own space), centroid at the origin."""
+    import pymunk
+
+    if name not in OBJECTS:
+        raise ValidationError(f"The 'name' parameter of make_shape must be one of {OBJECTS}; got {name!r}.")
+    space = pymunk.Space()
+    body = space.static_body
+    verts = _vertices(name, size, angle)
+    if verts is None:
+        shape = pymunk.Circle(body, _disc_radius(size))
+    else:
+        shape = pymunk.Poly(body, [tuple(v) for v in verts], radius=0.0)
+    space.add(shape)
+    return shape
+
+
+class _Surface:
+    """Contact geometry on one pymunk shape: projection of fingers, contact points, normals."""
+
+    def __init__(self, shape, standoff: float):
+        self.shape = shape
+        self.standoff = float(standoff)
+
+    def contact(self, f):
+        """(contact point, outward unit normal) of a finger at ``f`` (outside the object)."""
+        q = self.shape.point_query((float(f[0]), float(f[1])))
+        p = np.array([q.point.x, q.point.y])
+        n = np.array([q.gradient.x, q.gradient.y])
+        if q.distance < 0:            # inside (cannot happen for fingers kept outside): push out
+            n = -n if np.dot(n, p) < 0 else n
+        return p, n / math.hypot(n[0], n[1])
+
+    def place(self, f):
+        """Put a finger near ``f`` at the stand-off from the surface; returns (finger, point, normal)."""
+        p, n = self.contact(f)
+        return p + self.standoff * n, p, n
+
+    def slide(self, f, n, ds):
+        """The finger at ``f`` (normal ``n``) slid by arc length ``ds`` (counter-clockwise positive)."""
+        t = np.array([-n[1], n[0]])
+        return self.place(f + ds * t)
+
+
+def grasp_error(points, normals, size: float = 1.0) -> float:
+    """``eps`` of contacts at ``points`` (k, 2) with outward unit ``normals`` (k, 2), centroid at the origin."""
+    fx = fy = m = 0.0
+    k = 0
+    for (px, py), (nx, ny) in zip(points, normals):      # plain floats: k <= 3, numpy would cost more
+        fx -= nx
+        fy -= ny
+        m -= px * ny - py * nx
+        k += 1
+    m /= size
+    return (fx * fx + fy * fy + m * m) / (k * k)
+
+
+def _equilibrium_system(points, normals, size):
+    """``A x = b`` for ``x = (c_1..c_k, a_1..a_k)``: zero net force and moment, ``sum c = 1``."""
+    P = np.asarray(points, dtype=float)
+    N = np.asarray(normals, dtype=float)
+    k = P.shape[0]
+    u = -N
+    t = np.column_stack([-N[:, 1], N[:, 0]])
+    A = np.zeros((4, 2 * k))
+    A[0, :k], A[0, k:] = u[:, 0], t[:, 0]
+    A[1, :k], A[1, k:] = u[:, 1], t[:, 1]
+    A[2, :k] = (P[:, 0] * u[:, 1] - P[:, 1] * u[:, 0]) / size
+    A[2, k:] = (P[:, 0] * t[:, 1] - P[:, 1] * t[:, 0]) / size
+    A[3, :k] = 1.0
+    return A, np.array([0.0, 0.0, 0.0, 1.0]), k
+
+
+def _friction_rows(x0, Nul, k, mu):
+    """``G y <= h`` on the null-space coordinates ``y``: ``c_i >= 0`` and ``|a_i| <= mu c_i``."""
+    c0, a0 = x0[:k], x0[k:]
+    Cn, An = Nul[:k], Nul[k:]
+    G = np.vstack([-Cn, An - mu * Cn, -An - mu * Cn])
+    h = np.concatenate([c0, mu * c0 - a0, mu * c0 + a0])
+    return G, h
+
+
+def _feasible_low_dim(x0, Nul, k, mu, slack):
+    """Is ``{y : G y <= h}`` non-empty?  Exact for null spaces of dimension 0, 1 and 2."""
+    m = Nul.shape[1]
+    G, h = _friction_rows(x0, Nul, k, mu)
+    if m == 0:
+        return bool(np.all(h >= -slack))
+    if m == 1:
+        g = G[:, 0]
+        pos, neg, zero = g > 1e-12, g < -1e-12, np.abs(g) <= 1e-12
+        if np.any(h[zero] < -slack):
+            return False
+        hi = np.min(h[pos] / g[pos]) if pos.any() else np.inf
+        lo = np.max(h[neg] / g[neg]) if neg.any() else -np.inf
+        return bool(lo <= hi + slack)
+    # m == 2: the region is bounded (sum c = 1, |a_i| <= mu c_i), so if it is not empty one of
+    # the intersections of two constraint lines lies in it
+    i, j = np.triu_indices(G.shape[0], 1)
+    det = G[i, 0] * G[j, 1] - G[i, 1] * G[j, 0]
+    ok = np.abs(det) > 1e-12
+    i, j, det = i[ok], j[ok], det[ok]
+    y0 = (h[i] * G[j, 1] - G[i, 1] * h[j]) / det
+    y1 = (G[i, 0] * h[j] - h[i] * G[j, 0]) / det
+    viol = G @ np.vstack([y0, y1]) - h[:, None]
+    return bool(np.any(np.all(viol <= slack, axis=0)))
+
+
+def min_friction(points, normals, size: float = 1.0, *, mu_max: float = 1.0, tol: float = 1e-4) -> float:
+    """Smallest Coulomb friction coefficient with which the contacts can hold the object.
+
+    The least ``mu`` (to ``tol``) for which contact forces ``f_i = c_i u_i + a_i t_i``
+    (``u_i = -n_i`` inward, ``t_i`` the tangent) exist with ``c_i >= 0``, ``sum c_i = 1``,
+    ``|a_i| <= mu c_i`` and zero net force and moment; ``inf`` when even ``mu_max`` does
+    not suffice.  For each ``mu`` this is a linear feasibility problem on the solutions of
+    the four equilibrium equations; on their null space (dimension ``2k - 4`` for ``k``
+    contacts in general position) it is solved exactly for dimensions up to 2 (vertex
+    enumeration), by linear programming (HiGHS) above; ``mu`` is bisected.
+    """
+    A, b, k = _equilibrium_system(points, normals, size)
+    slack = 1e-10
+    x0, *_ = np.linalg.lstsq(A, b, rcond=None)
+    if np.max(np.abs(A @ x0 - b)) > 1e-9:
+        return math.inf                       # no equilibrium of any contact forces
+    U, sv, Vt = np.linalg.svd(A)
+    rank = int(np.sum(sv > 1e-10 * max(sv[0], 1.0)))
+    Nul = Vt[rank:].T
+    if Nul.shape[1] <= 2:
+        def feasible(mu):
+            return _feasible_low_dim(x0, Nul, k, mu, slack)
+    else:
+        from scipy.optimize import linprog
+
+        bounds = [(0.0, None)] * k + [(None, None)] * k
+        eye = np.eye(k)
+
+        def feasible(mu):
+            A_ub = np.block([[-mu * eye, eye], [-mu * eye, -eye]])
+            res = linprog(np.zeros(2 * k), A_ub=A_ub, b_ub=np.zeros(2 * k), A_eq=A, b_eq=b, bounds=bounds,
+                          method="highs")
+            return res.status == 0
+
+    if not feasible(mu_max):
+        return math.inf
+    if feasible(0.0):
+        return 0.0
+    lo, hi = 0.0, mu_max
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        if feasible(mid):
+            hi = mid
+        else:
+            lo = mid
+    return hi
+
+
+# ----------------------------------------------------------------------------- the env
+
+class GraspEnv(gym.Env):
+    """The grasp world as a ``gymnasium.Env`` (see the module notes).
+
+    Parameters
+    ----------
+    params : GraspParams, optional
+    **changes
+        Shortcuts for ``params.replace(...)`` (e.g. ``GraspEnv(objects=("disc",))``).
+
+    ``reset(seed=..., options={"object": name, "angle": a, "fingers": (3, 2) array})``
+    draws the object (uniformly from ``params.objects``), its orientation and the three
+    fingers' positions (each the surface point nearest a random far point) unless the
+    options fix them.  ``info`` holds ``object``, ``probes``, ``epsilon`` (both finger
+    sets), and at the end of a trial ``mu_min``, ``quality`` and ``performance``.
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, params: GraspParams | None = None, **changes):
+        if params is None:
+            params = GraspParams(**changes)
+        elif not isinstance(params, GraspParams):
+            raise ParameterTypeError(f"The 'params' parameter of GraspEnv must be a GraspParams; got "
+                                     f"{type(params).__name__}.")
+        elif changes:
+            params = params.replace(**changes)
+        self.params = params
+        # eps <= 1 + (largest |p| / L)^2 < 4 (the triangle's circumradius is 1.54 L)
+        self.observation_space = spaces.Box(low=np.array([0.0, -EPS_MAX, 0.0, -EPS_MAX]),
+                                            high=np.full(4, EPS_MAX), dtype=np.float64)
+        self.action_space = spaces.Discrete(len(CONTROLLERS))
+        self._surface = None
+        self.object = None
+        self.angle = 0.0
+        self.fingers = np.zeros((N_FINGERS, 2))
+        self.points = np.zeros((N_FINGERS, 2))
+        self.normals = np.zeros((N_FINGERS, 2))
+        self.probes = 0
+        self._eps = np.zeros(2)
+        self._done = True
+
+    # --- state
+    def errors(self) -> np.ndarray:
+        """``(eps_2, eps_3)`` of the current contacts."""
+        L = self.params.size
+        return np.array([grasp_error(self.points[list(S)], self.normals[list(S)], L) for S in CONTROLLERS])
+
+    def _obs(self, prev):
+        e = self._eps
+        return np.array([e[0], e[0] - prev[0], e[1], e[1] - prev[1]], dtype=np.float64)
+
+    def _info(self):
+        return {"object": self.object, "probes": self.probes, "epsilon": self._eps.copy()}
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        p = self.params
+        options = dict(options or {})
+        unknown = set(options) - {"object", "angle", "fingers"}
+        if unknown:
+            raise ValidationError(f"The 'options' parameter of GraspEnv.reset takes 'object', 'angle' and 'fingers'; "
+                                  f"got {sorted(unknown)}.")
+        rng = self.np_random
+        obj = options.get("object")
+        if obj is None:
+            obj = p.objects[int(rng.integers(len(p.objects)))]
+        elif obj not in OBJECTS:
+            raise ValidationError(f"options['object'] of GraspEnv.reset must be one of {OBJECTS}; got {obj!r}.")
+        angle = options.get("angle")
+        angle = float(rng.uniform(0.0, 2 * np.pi)) if angle is None else float(angle)
+        self.object, self.angle = obj, angle
+        self._surface = _Surface(make_shape(obj, p.size, angle), p.standoff * p.size)
+        fingers = options.get("fingers")
+        if fingers is None:
+            phi = rng.uniform(0.0, 2 * np.pi, size=N_FINGERS)
+            far = 4.0 * p.size * np.column_stack([np.cos(phi), np.sin(phi)])
+        else:
+            far = V.float_array(fingers, "options['fingers']", "GraspEnv.reset", ndim=2)
+            if far.shape != (N_FINGERS, 2):
+                raise ValidationError(f"options['fingers'] of GraspEnv.reset must have shape ({N_FINGERS}, 2); "
+                                      f"got {far.shape}.")
+        for i in range(N_FINGERS):
+            self.fingers[i], self.points[i], self.normals[i] = self._surface.place(far[i])
+        self.probes = 0
+        self._eps = self.errors()
+        self._done = False
+        return self._obs(self._eps), self._info()
+
+    def step(self, action):
+        if self._done:
+            raise ValidationError("GraspEnv.step was called after the trial ended; call reset() first.")
+        if not self.action_space.contains(action):
+            a = np.asarray(action)
+            if not (a.shape == () and np.issubdtype(a.dtype, np.integer) and 0 <= int(a) < len(CONTROLLERS)):
+                raise ValidationError(f"The 'action' parameter of GraspEnv.step must be a controller index in "
+                                      f"[0, {len(CONTROLLERS)}); got {action!r}.")
+        ctrl = int(action)
+        p = self.params
+        L = p.size
+        S = CONTROLLERS[ctrl]
+        surf = self._surface
+        h = p.fd_step * L
+        moves = np.zeros(len(S))
+        for j, i in enumerate(S):
+            grads = []
+            for sign in (1.0, -1.0):
+                _, pi, ni = surf.slide(self.fingers[i], self.normals[i], sign * h)
+                P = self.points[list(S)].copy()
+                Nn = self.normals[list(S)].copy()
+                P[j], Nn[j] = pi, ni
+                grads.append(grasp_error(P, Nn, L))
+            g = (grads[0] - grads[1]) / (2 * h)
+            ds = float(np.clip(-p.eta * L * g, -p.max_step * L, p.max_step * L))
+            moves[j] = ds * (1.0 + p.probe_noise * float(self.np_random.standard_normal()))
+        # all fingers of the set move at once, each along its own gradient estimate
+        for j, i in enumerate(S):
+            self.fingers[i], self.points[i], self.normals[i] = surf.slide(self.fingers[i], self.normals[i], moves[j])
+        prev = self._eps
+        self._eps = self.errors()
+        self.probes += 1
+        terminated = bool(np.max(np.abs(moves)) < p.step_tol * L)
+        truncated = (not terminated) and self.probes >= p.max_probes
+        info = self._info()
+        reward = -0.5 / p.max_probes
+        if terminated or truncated:
+            mu = min_friction(self.points[list(S)], self.normals[list(S)], L, mu_max=p.mu_max)
+            quality = max(0.0, 1.0 - mu / p.mu_max) if math.isfinite(mu) else 0.0
+            perf = 0.5 * (1.0 - self.probes / p.max_probes) + 0.5 * quality
+            reward += 0.5 + 0.5 * quality
+            info.update(mu_min=mu, quality=quality, performance=perf, controller=ctrl)
+            self._done = True
+        return self._obs(prev), float(reward), terminated, truncated, info
+
+
+def phase_of(controller: int):
+    """The observation -> phase point ``(eps, d eps)`` map of ``controller`` (0: 2 contacts, 1: 3)."""
+    c = int(controller)
+    if c not in (0, 1):
+        raise ValidationError(f"The 'controller' parameter of phase_of must be 0 or 1; got {controller!r}.")
+
+    def phase(obs):
+        return np.asarray(obs, dtype=float)[2 * c:2 * c + 2]
+
+    phase.__name__ = f"phase_of_{c}"
+    return phase
+
+
+class _Fixed:
+    """A controller that always makes its probes itself (a picklable callable)."""
+
+    def __init__(self, k: int):
+        self.k = int(k)
+
+    def __call__(self, obs):
+        return self.k
+
+    def __repr__(self):
+        return f"grasp controller {self.k} ({len(CONTROLLERS[self.k])} contacts)"
+
+
+def grasp_controllers() -> dict:
+    """``{0: 2-contact controller, 1: 3-contact controller}`` as callables ``obs -> action`` for sampling."""
+    return {k: _Fixed(k) for k in range(len(CONTROLLERS))}

@@ -1,0 +1,280 @@
+"""Reproduction of the paper's grasp experiment (Coelho & Grupen 1998, §4.3), in the plane.
+
+:func:`reproduce_grasp` runs the method on :class:`~ctxfilter.envs.GraspEnv`:
+
+1. **Behavior sampling** — ``n_model_trials`` trials of each grasp controller (2 and 3
+   contacts) on objects drawn at random (square, disc, triangle; random orientation and
+   finger placement), recorded in each controller's phase space ``(eps, d eps)``.
+2. **Models** — one locally linear model per trial (:func:`~ctxfilter.fit_bank`:
+   least squares, hull domain, truncated-Gaussian noise), equivalent models merged; the
+   paper reports "a few dozen models" giving "tens of context sets per controller".
+3. **Context sets** — every trial of two further, disjoint sets (*calibration* and
+   *test*) is filtered with the bank (:func:`~ctxfilter.filter_batch`); the table counts
+   the distinct context sets per controller, the attractors of the context graph, and
+   the share of trials the bank explains (the set never empties).
+4. **Object identity** — the paper expected the object to correlate with the context.
+   Measured on the test trials: the accuracy of naming the object from the *final*
+   context set (the majority object of that set among the calibration trials), with a
+   95% Wilson interval, next to two references under the same protocol — the majority
+   object (chance) and the 5 nearest calibration trials in the final phase point
+   ``(eps, d eps)`` (what the error alone tells).
+
+The paper leaves learning which controller to use per context for future work; so does
+this reproduction.  Whatever comes out is reported as measured.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import os
+import time
+from collections import Counter
+
+import numpy as np
+
+from . import _validate as V
+from ._files import write_json
+from .errors import ValidationError
+
+__all__ = ["reproduce_grasp", "grasp_table", "grasp_spread", "write_grasp_figures", "wilson_interval", "write_json"]
+
+CONTROLLER_NAMES = {0: "2-contact", 1: "3-contact"}
+
+
+def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> list:
+    """95% Wilson score interval of a proportion ``successes / n``."""
+    if n <= 0:
+        return [float("nan"), float("nan")]
+    p = successes / n
+    den = 1 + z * z / n
+    mid = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return [max(0.0, mid - half), min(1.0, mid + half)]
+
+
+def _annotate(info) -> dict:
+    return {"object": info["object"], "mu_min": float(info["mu_min"]), "quality": float(info["quality"])}
+
+
+def _sample(params, controllers, policy, n, seed, first_trial, progress):
+    from .envs.grasp import GraspEnv, phase_of
+    from .sampling import sample_behavior
+
+    return sample_behavior(functools.partial(GraspEnv, params), {policy: controllers[policy]}, n, seed=seed,
+                           phase=phase_of(policy), annotate=_annotate, progress=progress,
+                           first_trial=first_trial)
+
+
+def _final_point(trial):
+    return np.asarray(trial.observations[-1], dtype=float)
+
+
+def _identify(calib, calib_res, test, test_res, objects, k_nn=5):
+    """Object naming accuracy on ``test`` from the final context (and the references)."""
+    by_ctx = {}
+    for t, r in zip(calib, calib_res):
+        by_ctx.setdefault(r.contexts()[-1], Counter())[t.annotations["object"]] += 1
+    overall = Counter(t.annotations["object"] for t in calib)
+    majority = max(objects, key=lambda o: (overall[o], -objects.index(o)))
+    X = np.array([_final_point(t) for t in calib])
+    y = [t.annotations["object"] for t in calib]
+    hits = {"context": 0, "majority": 0, "final_point_knn": 0}
+    unseen = 0
+    for t, r in zip(test, test_res):
+        truth = t.annotations["object"]
+        c = by_ctx.get(r.contexts()[-1])
+        if c is None:
+            unseen += 1
+            guess = majority
+        else:
+            guess = max(objects, key=lambda o: (c[o], overall[o], -objects.index(o)))
+        hits["context"] += guess == truth
+        hits["majority"] += majority == truth
+        d = np.linalg.norm(X - _final_point(t), axis=1)
+        near = np.argsort(d, kind="stable")[:k_nn]
+        votes = Counter(y[i] for i in near)
+        guess_nn = max(objects, key=lambda o: (votes[o], overall[o], -objects.index(o)))
+        hits["final_point_knn"] += guess_nn == truth
+    n = len(test)
+    out = {name: {"accuracy": h / n if n else float("nan"), "ci95": wilson_interval(h, n), "n_trials": n}
+           for name, h in hits.items()}
+    out["context"]["unseen_final_contexts"] = unseen
+    out["context"]["final_contexts_in_calibration"] = len(by_ctx)
+    return out
+
+
+def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: int = 150, n_test: int = 150,
+                    params=None, min_std: float = 1e-3, progress: bool = True, log=None) -> dict:
+    """Run the grasp experiment; returns a JSON-ready dict (see the module notes).
+
+    Parameters
+    ----------
+    seed : int
+        Root seed; the model, calibration and test trials are disjoint trial numbers of it.
+    n_model_trials : int
+        Trials per controller behind the bank.
+    n_calibration, n_test : int
+        Trials per controller for the context-to-object map and for its evaluation.
+    params : GraspParams, optional
+        The world (default: :class:`~ctxfilter.envs.grasp.GraspParams` ()).
+    min_std : float
+        Noise floor of the fitted models (:func:`~ctxfilter.fit_model`): ``d eps`` is a
+        difference of errors, so a trial's one-step residuals span one direction only
+        and the truncated Gaussian needs a floor to be full rank.
+    progress : bool
+        Progress bars (on a terminal).
+    log : callable, optional
+        ``log(text)`` for progress lines.
+    """
+    from .envs.grasp import GraspParams, grasp_controllers
+    from .filter import filter_batch
+    from .fitting import fit_bank
+    from .graph import ContextGraph
+    from .reproduce import summarize
+    from .sampling import explained_fraction
+
+    owner = "reproduce_grasp"
+    seed = V.integer(seed, "seed", owner, minimum=0)
+    n_model_trials = V.integer(n_model_trials, "n_model_trials", owner, minimum=2)
+    n_calibration = V.integer(n_calibration, "n_calibration", owner, minimum=1)
+    n_test = V.integer(n_test, "n_test", owner, minimum=1)
+    if params is None:
+        params = GraspParams()
+    elif not isinstance(params, GraspParams):
+        raise ValidationError(f"The 'params' parameter of {owner} must be a GraspParams; got {type(params).__name__}.")
+    say = log or (lambda text: None)
+    t0 = time.perf_counter()
+    ctrls = grasp_controllers()
+    objects = list(params.objects)
+
+    sets = {}
+    for name, n, first in (("model", n_model_trials, 0), ("calibration", n_calibration, n_model_trials),
+                           ("test", n_test, n_model_trials + n_calibration)):
+        parts = [_sample(params, ctrls, p, n, seed, first, progress) for p in ctrls]
+        sets[name] = parts[0] + parts[1]
+        say(f"sampled {len(sets[name])} {name} trials ({n} per controller) [{time.perf_counter() - t0:.1f} s]")
+
+    min_std = V.positive_float(min_std, "min_std", owner)
+    bank = fit_bank(sets["model"], on_degenerate="skip", min_std=min_std)
+    say(f"fitted {len(bank)} models from {len(sets['model'])} trials [{time.perf_counter() - t0:.1f} s]")
+
+    res = {}
+    for name in ("calibration", "test"):
+        trials = list(sets[name])
+        res[name] = filter_batch(bank, [t.observations for t in trials], [t.policy for t in trials])
+    graph = ContextGraph.from_results(res["calibration"] + res["test"], bank)
+
+    controllers = {}
+    for p, cname in CONTROLLER_NAMES.items():
+        model_tr = sets["model"].by_policy(p)
+        calib = [t for t in sets["calibration"] if t.policy == p]
+        calib_res = [r for t, r in zip(sets["calibration"], res["calibration"]) if t.policy == p]
+        test = [t for t in sets["test"] if t.policy == p]
+        test_res = [r for t, r in zip(sets["test"], res["test"]) if t.policy == p]
+        cov = explained_fraction(bank, test)
+        perf = [t.annotations["performance"] for t in test]
+        per_object = {o: summarize([t.annotations["performance"] for t in test if t.annotations["object"] == o])
+                      for o in objects}
+        controllers[cname] = {
+            "policy": p,
+            "models": len(bank.indices(p)),
+            "model_trials": len(model_tr),
+            "trials_fitted": int(sum(len(bank.sources[k]) for k in bank.indices(p))),
+            "context_sets": graph.n_contexts(p),
+            "attractors": len(graph.attractors(p)),
+            "explained_trials": cov.trials,
+            "explained_observations": cov.observations,
+            "mean_probes": float(np.mean([t.annotations["steps"] for t in test])),
+            "performance": summarize(perf),
+            "performance_per_object": per_object,
+            "object_identity": _identify(calib, calib_res, test, test_res, objects),
+        }
+        say(f"{cname}: {controllers[cname]['models']} models, {controllers[cname]['context_sets']} context sets")
+    return {
+        "experiment": "grasp",
+        "seed": seed,
+        "settings": {"n_model_trials": n_model_trials, "n_calibration": n_calibration, "n_test": n_test,
+                     "min_std": min_std,
+                     "params": {k: (list(v) if isinstance(v, tuple) else v)
+                                for k, v in params.__dict__.items()}},
+        "n_models": len(bank),
+        "controllers": controllers,
+        "seconds": time.perf_counter() - t0,
+        "_bank": bank, "_graph": graph, "_trials": sets,
+    }
+
+
+def grasp_table(result: dict) -> str:
+    """The table of one grasp result."""
+    s = result["settings"]
+    rows = [f"grasp (seed {result['seed']}): bank from {s['n_model_trials']} trials per controller "
+            f"({result['n_models']} models in all); {s['n_calibration']} calibration and {s['n_test']} test "
+            f"trials per controller",
+            f"{'controller':<10} {'models':>6} {'contexts':>8} {'explained':>9} {'probes':>6} "
+            f"{'performance (95% CI)':>22}   object from final context | chance | final (eps, d eps), 5-NN"]
+    for name, c in result["controllers"].items():
+        p = c["performance"]
+        oi = c["object_identity"]
+
+        def acc(key):
+            a = oi[key]
+            return f"{a['accuracy']:.2f} [{a['ci95'][0]:.2f}, {a['ci95'][1]:.2f}]"
+
+        rows.append(f"{name:<10} {c['models']:>6} {c['context_sets']:>8} {c['explained_trials']:>9.2f} "
+                    f"{c['mean_probes']:>6.1f} {p['mean']:>6.3f} [{p['ci95'][0]:.3f}, {p['ci95'][1]:.3f}]   "
+                    f"{acc('context')} | {acc('majority')} | {acc('final_point_knn')}")
+    rows.append("performance per object: " + "; ".join(
+        f"{name} " + ", ".join(f"{o} {v['mean']:.2f}" for o, v in c["performance_per_object"].items())
+        for name, c in result["controllers"].items()))
+    return "\n".join(rows)
+
+
+def write_grasp_figures(result: dict, folder) -> list:
+    """Phase portraits of both controllers' banks and the context graph, as PNG (and the graph as DOT)."""
+    from matplotlib.figure import Figure
+
+    from .plotting import plot_phase_portraits
+
+    folder = os.fspath(folder)
+    os.makedirs(folder, exist_ok=True)
+    bank, graph = result["_bank"], result["_graph"]
+    trials = result["_trials"]["test"]
+    pols = list(bank.policies)
+    fig = Figure(figsize=(5.6 * len(pols), 4.8), layout="constrained")
+    axes = fig.subplots(1, len(pols), squeeze=False)[0]
+    plot_phase_portraits(bank, trials, pols, axes=list(axes), max_trials=12)
+    for a, p in zip(axes, pols):
+        a.set_title(f"{CONTROLLER_NAMES[p]} controller: {len(bank.indices(p))} models", fontsize=10)
+        a.set_xlabel("eps")
+        a.set_ylabel("d eps")
+    p1 = os.path.join(folder, "grasp_phase_portraits.png")
+    fig.savefig(p1, dpi=120)
+    fig = Figure(figsize=(6.0 * len(pols), 5.0), layout="constrained")
+    axes = fig.subplots(1, len(pols), squeeze=False)[0]
+    graph.plot(ax=axes[0] if len(pols) == 1 else list(axes))
+    fig.suptitle("grasp: context graphs (attractors highlighted)", fontsize=11)
+    p2 = os.path.join(folder, "grasp_context_graph.png")
+    fig.savefig(p2, dpi=120)
+    p3 = os.path.join(folder, "grasp_context_graph.dot")
+    with open(p3, "w", encoding="utf-8") as fh:
+        fh.write(graph.to_dot())
+    return [p1, p2, p3]
+
+
+def grasp_spread(results: list[dict]) -> dict:
+    """Across seeds, per controller: mean and standard deviation of the headline numbers."""
+    out = {}
+    for name in results[0]["controllers"]:
+        vals = {
+            "models": [r["controllers"][name]["models"] for r in results],
+            "context_sets": [r["controllers"][name]["context_sets"] for r in results],
+            "performance": [r["controllers"][name]["performance"]["mean"] for r in results],
+            "object_from_context": [r["controllers"][name]["object_identity"]["context"]["accuracy"] for r in results],
+            "object_by_chance": [r["controllers"][name]["object_identity"]["majority"]["accuracy"] for r in results],
+            "object_from_final_point": [r["controllers"][name]["object_identity"]["final_point_knn"]["accuracy"]
+                                        for r in results],
+        }
+        out[name] = {k: {"mean": float(np.mean(v)), "std": float(np.std(v, ddof=1)) if len(v) > 1 else 0.0,
+                         "values": [float(x) for x in v]} for k, v in vals.items()}
+    return out
