@@ -17,7 +17,10 @@ of them over the surface, one **probe** per step, down the gradient of the grasp
   three (the **3-contact** controller); each probe estimates ``d eps / d s_i`` for every
   finger it moves by central differences along the surface (arc length ``s``) and
   slides the finger by ``-eta * grad`` (at most ``max_step``), times a random factor
-  ``1 + probe_noise * xi`` (``xi`` standard normal): probes are imprecise.
+  ``1 + probe_noise * xi`` (``xi`` standard normal): probes are imprecise.  A probe that
+  made the error of its own finger set larger is retracted (the fingers go back) and the
+  controller probes half as far next time; a successful probe doubles the reach again,
+  up to 1 — without it, descent oscillates round the sharp corners of the polygons.
 
 The surface geometry is pymunk's: fingers live at a small stand-off outside the object
 and every contact point and normal is a ``point_query`` of the object's pymunk shape.
@@ -342,6 +345,7 @@ class GraspEnv(gym.Env):
         self.points = np.zeros((N_FINGERS, 2))
         self.normals = np.zeros((N_FINGERS, 2))
         self.probes = 0
+        self._scale = [1.0] * len(CONTROLLERS)
         self._eps = np.zeros(2)
         self._done = True
 
@@ -388,6 +392,7 @@ class GraspEnv(gym.Env):
         for i in range(N_FINGERS):
             self.fingers[i], self.points[i], self.normals[i] = self._surface.place(far[i])
         self.probes = 0
+        self._scale = [1.0] * len(CONTROLLERS)
         self._eps = self.errors()
         self._done = False
         return self._obs(self._eps), self._info()
@@ -417,12 +422,22 @@ class GraspEnv(gym.Env):
                 grads.append(grasp_error(P, Nn, L))
             g = (grads[0] - grads[1]) / (2 * h)
             ds = float(np.clip(-p.eta * L * g, -p.max_step * L, p.max_step * L))
-            moves[j] = ds * (1.0 + p.probe_noise * float(self.np_random.standard_normal()))
+            moves[j] = self._scale[ctrl] * ds * (1.0 + p.probe_noise * float(self.np_random.standard_normal()))
         # all fingers of the set move at once, each along its own gradient estimate
+        idx = list(S)
+        saved = (self.fingers[idx].copy(), self.points[idx].copy(), self.normals[idx].copy())
         for j, i in enumerate(S):
             self.fingers[i], self.points[i], self.normals[i] = surf.slide(self.fingers[i], self.normals[i], moves[j])
         prev = self._eps
-        self._eps = self.errors()
+        new = self.errors()
+        if new[ctrl] > prev[ctrl]:
+            # the probe made this set's grasp worse: retract, and probe half as far next time
+            self.fingers[idx], self.points[idx], self.normals[idx] = saved
+            self._scale[ctrl] *= 0.5
+            new = prev.copy()
+        else:
+            self._scale[ctrl] = min(1.0, 2.0 * self._scale[ctrl])
+        self._eps = new
         self.probes += 1
         terminated = bool(np.max(np.abs(moves)) < p.step_tol * L)
         truncated = (not terminated) and self.probes >= p.max_probes

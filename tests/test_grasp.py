@@ -1,0 +1,277 @@
+"""The grasp world (§4.3): geometry, the friction quality against linear programming, the env, the reproduction."""
+
+import json
+import math
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from scipy.optimize import linprog
+
+import ctxfilter as cf
+from ctxfilter.envs import GraspEnv, GraspParams
+from ctxfilter.envs import grasp as G
+
+
+def lp_min_friction(points, normals, size=1.0, mu_max=1.0, tol=1e-4):
+    """Reference twin: the same bisection with every feasibility question answered by HiGHS."""
+    A, b, k = G._equilibrium_system(points, normals, size)
+    bounds = [(0.0, None)] * k + [(None, None)] * k
+    eye = np.eye(k)
+
+    def feasible(mu):
+        A_ub = np.block([[-mu * eye, eye], [-mu * eye, -eye]])
+        return linprog(np.zeros(2 * k), A_ub=A_ub, b_ub=np.zeros(2 * k), A_eq=A, b_eq=b, bounds=bounds,
+                       method="highs").status == 0
+
+    if not feasible(mu_max):
+        return math.inf
+    if feasible(0.0):
+        return 0.0
+    lo, hi = 0.0, mu_max
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if feasible(mid) else (mid, hi)
+    return hi
+
+
+def contacts(env, fingers):
+    return env.points[list(fingers)].copy(), env.normals[list(fingers)].copy()
+
+
+# ----------------------------------------------------------------------------- geometry
+
+def test_grasp_error_of_known_grasps():
+    R = 4 / np.pi
+    assert G.grasp_error([[R, 0], [-R, 0]], [[1, 0], [-1, 0]]) == 0.0              # antipodal on the disc
+    assert G.grasp_error([[1, 0.3], [0.2, 1]], [[1, 0], [0, 1]]) == pytest.approx(0.5 + (0.3 - 0.2) ** 2 / 4)
+    assert G.grasp_error([[1, 0.5], [1, -0.5]], [[1, 0], [1, 0]]) == pytest.approx(1.0)   # same face
+    # three normals 120 degrees apart on the disc: no net force, no moment
+    a = np.pi / 2 + 2 * np.pi * np.arange(3) / 3
+    n = np.column_stack([np.cos(a), np.sin(a)])
+    assert G.grasp_error(R * n, n) == pytest.approx(0.0, abs=1e-15)
+
+
+@given(seed=st.integers(0, 2 ** 32 - 1), angle=st.floats(0, 2 * np.pi))
+def test_grasp_error_is_invariant_under_rotation(seed, angle):
+    rng = np.random.default_rng(seed)
+    k = int(rng.integers(2, 4))
+    P = rng.uniform(-1.5, 1.5, size=(k, 2))
+    phi = rng.uniform(0, 2 * np.pi, size=k)
+    N = np.column_stack([np.cos(phi), np.sin(phi)])
+    c, s = np.cos(angle), np.sin(angle)
+    rot = np.array([[c, -s], [s, c]])
+    assert G.grasp_error(P @ rot.T, N @ rot.T) == pytest.approx(G.grasp_error(P, N), abs=1e-12)
+
+
+def test_fingers_sit_on_the_surface_with_unit_normals():
+    env = GraspEnv()
+    for obj in G.OBJECTS:
+        env.reset(seed=1, options={"object": obj})
+        for _ in range(5):
+            env.step(1)
+        shape = env._surface.shape
+        for f, p, n in zip(env.fingers, env.points, env.normals):
+            assert shape.point_query(tuple(p)).distance == pytest.approx(0.0, abs=1e-9)
+            assert np.linalg.norm(n) == pytest.approx(1.0, abs=1e-12)
+            np.testing.assert_allclose(f, p + env.params.standoff * env.params.size * n, atol=1e-12)
+
+
+# ----------------------------------------------------------------------------- friction
+
+def test_min_friction_of_known_grasps():
+    R = 4 / np.pi
+    assert G.min_friction([[R, 0], [-R, 0]], [[1, 0], [-1, 0]]) == 0.0
+    # contacts on adjacent faces of the square, 45 degrees off both normals: mu = 1
+    assert G.min_friction([[1, 0.5], [0.5, 1]], [[1, 0], [0, 1]], mu_max=2.0) == pytest.approx(1.0, abs=2e-4)
+    assert G.min_friction([[1, 0.5], [0.5, 1]], [[1, 0], [0, 1]], mu_max=0.9) == math.inf
+    # both on one face: no friction can hold it
+    assert G.min_friction([[1, 0.5], [1, -0.5]], [[1, 0], [1, 0]], mu_max=10.0) == math.inf
+
+
+@given(seed=st.integers(0, 2 ** 32 - 1), obj=st.sampled_from(G.OBJECTS), probes=st.integers(0, 12),
+       ctrl=st.sampled_from([0, 1]), mu_max=st.sampled_from([0.5, 1.0, 2.0]))
+def test_min_friction_matches_linear_programming(seed, obj, probes, ctrl, mu_max):
+    env = GraspEnv()
+    env.reset(seed=seed, options={"object": obj})
+    for _ in range(probes):
+        _, _, te, tr, _ = env.step(ctrl)
+        if te or tr:
+            break
+    for S in G.CONTROLLERS:
+        P, N = contacts(env, S)
+        got = G.min_friction(P, N, mu_max=mu_max)
+        want = lp_min_friction(P, N, mu_max=mu_max)
+        assert (math.isinf(got) and math.isinf(want)) or abs(got - want) <= 2e-4, (got, want)
+
+
+# ----------------------------------------------------------------------------- the env
+
+def test_passes_gymnasium_env_checker():
+    from gymnasium.utils.env_checker import check_env
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(gym.make("ctxfilter/Grasp-v0").unwrapped)
+        check_env(gym.make("ctxfilter/Grasp-v0", objects=("triangle",), probe_noise=0.0).unwrapped)
+
+
+def run_trial(env, ctrl, seed, options=None):
+    obs, info = env.reset(seed=seed, options=options)
+    rows, total, done = [obs], 0.0, False
+    while not done:
+        obs, r, te, tr, info = env.step(ctrl)
+        rows.append(obs)
+        total += r
+        done = te or tr
+    return np.array(rows), total, te, info
+
+
+def test_same_seed_same_trial_and_seeds_differ():
+    a = run_trial(GraspEnv(), 1, seed=7)
+    b = run_trial(GraspEnv(), 1, seed=7)
+    c = run_trial(GraspEnv(), 1, seed=8)
+    np.testing.assert_array_equal(a[0], b[0])
+    assert a[3]["object"] == b[3]["object"] and a[1] == b[1]
+    assert a[0].shape != c[0].shape or not np.array_equal(a[0], c[0])
+
+
+def test_observation_is_both_errors_and_their_change():
+    env = GraspEnv()
+    obs, info = env.reset(seed=3)
+    np.testing.assert_array_equal(obs[[1, 3]], 0.0)
+    np.testing.assert_allclose(obs[[0, 2]], env.errors())
+    prev = obs
+    obs, *_ = env.step(0)
+    np.testing.assert_allclose(obs[[0, 2]], env.errors())
+    np.testing.assert_allclose(obs[[1, 3]], obs[[0, 2]] - prev[[0, 2]])
+    np.testing.assert_array_equal(G.phase_of(0)(obs), obs[:2])
+    np.testing.assert_array_equal(G.phase_of(1)(obs), obs[2:])
+
+
+def test_rewards_add_up_to_the_performance():
+    env = GraspEnv()
+    for seed in range(6):
+        rows, total, terminated, info = run_trial(env, seed % 2, seed)
+        assert 0.0 <= info["performance"] <= 1.0
+        assert total == pytest.approx(info["performance"], abs=1e-12)
+        assert info["probes"] == len(rows) - 1 <= env.params.max_probes
+        assert terminated or info["probes"] == env.params.max_probes
+    with pytest.raises(cf.ValidationError, match="after the trial ended"):
+        env.step(0)
+
+
+def test_descent_never_makes_the_probing_sets_grasp_worse():
+    env = GraspEnv()
+    for seed in range(12):
+        ctrl = seed % 2
+        rows, _, terminated, info = run_trial(env, ctrl, seed, {"object": G.OBJECTS[seed % 3]})
+        eps = rows[:, 2 * ctrl]
+        assert np.all(np.diff(eps) <= 0.0)               # a worse probe is retracted
+        np.testing.assert_array_equal(rows[1:, 2 * ctrl + 1], np.diff(eps))
+
+
+def test_noise_free_descent_on_a_disc_ends_antipodal():
+    env = GraspEnv(probe_noise=0.0, max_probes=300)
+    for seed in range(6):
+        rows, _, terminated, info = run_trial(env, 0, seed, {"object": "disc"})
+        assert terminated and rows[-1, 0] < 1e-4            # on a disc every 2-finger optimum is antipodal
+        assert info["mu_min"] <= 0.01
+        p = env.points[:2]
+        cos = np.dot(p[0], p[1]) / (np.linalg.norm(p[0]) * np.linalg.norm(p[1]))
+        assert cos < np.cos(np.radians(178.0))              # within 2 degrees of antipodal
+
+
+def test_bad_parameters_and_actions_are_refused():
+    with pytest.raises(cf.ValidationError, match="objects"):
+        GraspParams(objects=("cube",))
+    with pytest.raises(cf.ValidationError, match="eta"):
+        GraspParams(eta=-1.0)
+    with pytest.raises(cf.ValidationError, match="standoff"):
+        GraspParams(standoff=0.0)
+    with pytest.raises(cf.ValidationError, match="fd_step"):
+        GraspParams(fd_step=0.5)
+    with pytest.raises(cf.ValidationError, match="max_probes"):
+        GraspParams(max_probes=0)
+    with pytest.raises(cf.ParameterTypeError, match="params"):
+        GraspEnv(params={"eta": 1})
+    env = GraspEnv(objects="disc")
+    obs, info = env.reset(seed=0)
+    assert info["object"] == "disc"
+    for bad in (2, -1, 0.5, "0"):
+        with pytest.raises(cf.ValidationError, match="action"):
+            env.step(bad)
+    with pytest.raises(cf.ValidationError, match="options"):
+        env.reset(seed=0, options={"colour": "red"})
+    with pytest.raises(cf.ValidationError, match="fingers"):
+        env.reset(seed=0, options={"fingers": np.zeros((2, 2))})
+    with pytest.raises(cf.ValidationError, match="controller"):
+        G.phase_of(2)
+
+
+def test_sampling_records_each_controllers_phase_space():
+    tr = cf.sample_behavior(GraspEnv, {1: G.grasp_controllers()[1]}, 3, seed=5, phase=G.phase_of(1),
+                            annotate=lambda info: {"object": info["object"]}, progress=False)
+    assert len(tr) == 3 and all(t.policy == 1 and t.observations.shape[1] == 2 for t in tr)
+    assert all(t.annotations["object"] in G.OBJECTS for t in tr)
+
+
+# ----------------------------------------------------------------------------- the reproduction
+
+@pytest.fixture(scope="module")
+def small():
+    from ctxfilter.reproduce_grasp import reproduce_grasp
+
+    return reproduce_grasp(seed=1, n_model_trials=6, n_calibration=20, n_test=20, progress=False)
+
+
+def test_reproduction_reports_models_contexts_and_object_identity(small):
+    from ctxfilter.reproduce_grasp import grasp_table
+
+    assert small["n_models"] == sum(c["models"] for c in small["controllers"].values())
+    for name, c in small["controllers"].items():
+        assert 1 <= c["models"] <= 6 and c["context_sets"] >= 1 and c["attractors"] >= 1
+        assert 0.0 <= c["explained_trials"] <= 1.0
+        for key in ("context", "majority", "final_point_knn"):
+            a = c["object_identity"][key]
+            assert a["n_trials"] == 20 and a["ci95"][0] <= a["accuracy"] <= a["ci95"][1]
+        p = c["performance"]
+        assert p["n_trials"] == 20 and p["ci95"][0] <= p["mean"] <= p["ci95"][1]
+    text = grasp_table(small)
+    assert "2-contact" in text and "3-contact" in text and "object from final context" in text
+
+
+def test_reproduction_is_reproducible(small):
+    from ctxfilter.reproduce_grasp import reproduce_grasp
+
+    again = reproduce_grasp(seed=1, n_model_trials=6, n_calibration=20, n_test=20, progress=False)
+    for name in small["controllers"]:
+        a, b = small["controllers"][name], again["controllers"][name]
+        assert a["models"] == b["models"] and a["context_sets"] == b["context_sets"]
+        assert a["object_identity"] == b["object_identity"] and a["performance"] == b["performance"]
+
+
+def test_wilson_interval():
+    from ctxfilter.reproduce_grasp import wilson_interval
+
+    lo, hi = wilson_interval(50, 100)
+    assert lo == pytest.approx(0.4038, abs=1e-4) and hi == pytest.approx(0.5962, abs=1e-4)
+    assert wilson_interval(0, 10)[0] == pytest.approx(0.0, abs=1e-12)
+    assert wilson_interval(10, 10)[1] == pytest.approx(1.0, abs=1e-12)
+
+
+def test_cli_reproduce_grasp_writes_json_and_figures(tmp_path, capsys):
+    from ctxfilter.__main__ import main
+
+    out = tmp_path / "fig"
+    js = tmp_path / "g.json"
+    assert main(["reproduce", "grasp", "--model-trials", "4", "--n-calibration", "8", "--n-test", "8",
+                 "--out", out, "--json", js, "--no-progress"]) == 0
+    data = json.loads(js.read_text())
+    assert data["experiment"] == "grasp" and set(data["controllers"]) == {"2-contact", "3-contact"}
+    assert (out / "grasp_phase_portraits.png").stat().st_size > 0
+    assert (out / "grasp_context_graph.dot").read_text().startswith("digraph")
+    assert "object from final context" in capsys.readouterr().out
