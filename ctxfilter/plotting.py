@@ -28,6 +28,7 @@ from .domains import Box, Domain, Ellipsoid, Polytope
 from .errors import ParameterTypeError, ValidationError
 
 __all__ = [
+    "plot_grasp",
     "model_colors",
     "polytope_vertices",
     "domain_patch",
@@ -484,4 +485,50 @@ def plot_beliefs(result, bank: ModelBank, ax=None, *, kind: str = "stack", show_
         title = (f"policy {result.policy}: K = {first} at reset → {last} at t = {T - 1} "
                  f"({nch} change{'s' if nch != 1 else ''})")
     ax.set_title(title, fontsize=10)
+    return ax
+
+
+# ----------------------------------------------------------------------------- the grasp world
+
+def plot_grasp(env, ax=None, *, fingers=None, title: bool = True, figsize=(3.6, 3.6)):
+    """Draw a :class:`~ctxfilter.envs.GraspEnv`'s object and fingers (after ``reset``).
+
+    Each finger of ``fingers`` (default: all three) is a dot at its contact point with an
+    arrow for its unit inward push ``u_i = -n_i``; the title gives both finger sets'
+    errors.  Returns the axes.
+    """
+    from matplotlib.patches import Circle, Polygon
+
+    from .envs.grasp import CONTROLLERS, GraspEnv, _disc_radius, _vertices
+
+    if not isinstance(env, GraspEnv):
+        raise ParameterTypeError(f"The 'env' parameter of plot_grasp must be a GraspEnv; got {type(env).__name__}.")
+    if env.object is None:
+        raise ValidationError("plot_grasp needs a GraspEnv that has been reset.")
+    idx = list(range(3)) if fingers is None else [int(i) for i in fingers]
+    if any(i not in (0, 1, 2) for i in idx):
+        raise ValidationError(f"The 'fingers' parameter of plot_grasp must hold finger indices 0-2; got {fingers!r}.")
+    ax = _new_ax(ax, figsize)
+    L = env.params.size
+    verts = _vertices(env.object, L, env.angle)
+    if verts is None:
+        ax.add_patch(Circle((0, 0), _disc_radius(L), fc="#dde6f0", ec="#4c72b0", lw=1.5))
+    else:
+        ax.add_patch(Polygon(verts, closed=True, fc="#dde6f0", ec="#4c72b0", lw=1.5))
+    colors = ("#c44e52", "#55a868", "#8172b2")
+    for i in idx:
+        p, n = env.points[i], env.normals[i]
+        ax.plot(*p, "o", color=colors[i], ms=6, zorder=3)
+        ax.annotate("", xy=p, xytext=p + 0.45 * L * n, arrowprops={"arrowstyle": "->", "color": colors[i], "lw": 1.5})
+        ax.text(*(p + 0.62 * L * n), str(i), color=colors[i], ha="center", va="center", fontsize=9)
+    r = 2.0 * L
+    ax.set_xlim(-r, r)
+    ax.set_ylim(-r, r)
+    ax.set_aspect("equal")
+    ax.set_xticks([])
+    ax.set_yticks([])
+    if title:
+        e = env.errors()
+        ax.set_title(f"{env.object}: " + ", ".join(f"eps{len(S)} {v:.3f}" for S, v in zip(CONTROLLERS, e)),
+                     fontsize=9)
     return ax

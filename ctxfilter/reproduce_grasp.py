@@ -17,7 +17,9 @@
    context set (the majority object of that set among the calibration trials), with a
    95% Wilson interval, next to two references under the same protocol — the majority
    object (chance) and the 5 nearest calibration trials in the final phase point
-   ``(eps, d eps)`` (what the error alone tells).
+   ``(eps, d eps)`` (what the error alone tells) — and the 5 nearest in the final
+   point among the calibration trials that ended in the *same* context: whether the
+   context adds anything to the final error.
 
 The paper leaves learning which controller to use per context for future work; so does
 this reproduction.  Whatever comes out is reported as measured.
@@ -73,13 +75,22 @@ def _final_point(trial):
 def _identify(calib, calib_res, test, test_res, objects, k_nn=5):
     """Object naming accuracy on ``test`` from the final context (and the references)."""
     by_ctx = {}
-    for t, r in zip(calib, calib_res):
+    rows_of = {}
+    for j, (t, r) in enumerate(zip(calib, calib_res)):
         by_ctx.setdefault(r.contexts()[-1], Counter())[t.annotations["object"]] += 1
+        rows_of.setdefault(r.contexts()[-1], []).append(j)
     overall = Counter(t.annotations["object"] for t in calib)
     majority = max(objects, key=lambda o: (overall[o], -objects.index(o)))
     X = np.array([_final_point(t) for t in calib])
     y = [t.annotations["object"] for t in calib]
-    hits = {"context": 0, "majority": 0, "final_point_knn": 0}
+    hits = {"context": 0, "majority": 0, "final_point_knn": 0, "context_and_final_point": 0}
+
+    def knn(rows, point):
+        d = np.linalg.norm(X[rows] - point, axis=1)
+        near = np.asarray(rows)[np.argsort(d, kind="stable")[:k_nn]]
+        votes = Counter(y[i] for i in near)
+        return max(objects, key=lambda o: (votes[o], overall[o], -objects.index(o)))
+
     unseen = 0
     for t, r in zip(test, test_res):
         truth = t.annotations["object"]
@@ -91,11 +102,10 @@ def _identify(calib, calib_res, test, test_res, objects, k_nn=5):
             guess = max(objects, key=lambda o: (c[o], overall[o], -objects.index(o)))
         hits["context"] += guess == truth
         hits["majority"] += majority == truth
-        d = np.linalg.norm(X - _final_point(t), axis=1)
-        near = np.argsort(d, kind="stable")[:k_nn]
-        votes = Counter(y[i] for i in near)
-        guess_nn = max(objects, key=lambda o: (votes[o], overall[o], -objects.index(o)))
-        hits["final_point_knn"] += guess_nn == truth
+        point = _final_point(t)
+        hits["final_point_knn"] += knn(list(range(len(y))), point) == truth
+        # the nearest calibration trials *that ended in the same context* (all of them if unseen)
+        hits["context_and_final_point"] += knn(rows_of.get(r.contexts()[-1], list(range(len(y)))), point) == truth
     n = len(test)
     out = {name: {"accuracy": h / n if n else float("nan"), "ci95": wilson_interval(h, n), "n_trials": n}
            for name, h in hits.items()}
@@ -212,7 +222,8 @@ def grasp_table(result: dict) -> str:
             f"({result['n_models']} models in all); {s['n_calibration']} calibration and {s['n_test']} test "
             f"trials per controller",
             f"{'controller':<10} {'models':>6} {'contexts':>8} {'explained':>9} {'probes':>6} "
-            f"{'performance (95% CI)':>22}   object from final context | chance | final (eps, d eps), 5-NN"]
+            f"{'performance (95% CI)':>22}   object from: final context | chance | final (eps, d eps) 5-NN | "
+            f"both"]
     for name, c in result["controllers"].items():
         p = c["performance"]
         oi = c["object_identity"]
@@ -223,7 +234,8 @@ def grasp_table(result: dict) -> str:
 
         rows.append(f"{name:<10} {c['models']:>6} {c['context_sets']:>8} {c['explained_trials']:>9.2f} "
                     f"{c['mean_probes']:>6.1f} {p['mean']:>6.3f} [{p['ci95'][0]:.3f}, {p['ci95'][1]:.3f}]   "
-                    f"{acc('context')} | {acc('majority')} | {acc('final_point_knn')}")
+                    f"{acc('context')} | {acc('majority')} | {acc('final_point_knn')} | "
+                    f"{acc('context_and_final_point')}")
     rows.append("performance per object: " + "; ".join(
         f"{name} " + ", ".join(f"{o} {v['mean']:.2f}" for o, v in c["performance_per_object"].items())
         for name, c in result["controllers"].items()))
@@ -274,6 +286,8 @@ def grasp_spread(results: list[dict]) -> dict:
             "object_by_chance": [r["controllers"][name]["object_identity"]["majority"]["accuracy"] for r in results],
             "object_from_final_point": [r["controllers"][name]["object_identity"]["final_point_knn"]["accuracy"]
                                         for r in results],
+            "object_from_both": [r["controllers"][name]["object_identity"]["context_and_final_point"]["accuracy"]
+                                 for r in results],
         }
         out[name] = {k: {"mean": float(np.mean(v)), "std": float(np.std(v, ddof=1)) if len(v) > 1 else 0.0,
                          "values": [float(x) for x in v]} for k, v in vals.items()}

@@ -235,13 +235,13 @@ def test_reproduction_reports_models_contexts_and_object_identity(small):
     for name, c in small["controllers"].items():
         assert 1 <= c["models"] <= 6 and c["context_sets"] >= 1 and c["attractors"] >= 1
         assert 0.0 <= c["explained_trials"] <= 1.0
-        for key in ("context", "majority", "final_point_knn"):
+        for key in ("context", "majority", "final_point_knn", "context_and_final_point"):
             a = c["object_identity"][key]
             assert a["n_trials"] == 20 and a["ci95"][0] <= a["accuracy"] <= a["ci95"][1]
         p = c["performance"]
         assert p["n_trials"] == 20 and p["ci95"][0] <= p["mean"] <= p["ci95"][1]
     text = grasp_table(small)
-    assert "2-contact" in text and "3-contact" in text and "object from final context" in text
+    assert "2-contact" in text and "3-contact" in text and "object from: final context" in text
 
 
 def test_reproduction_is_reproducible(small):
@@ -274,4 +274,4 @@ def test_cli_reproduce_grasp_writes_json_and_figures(tmp_path, capsys):
     assert data["experiment"] == "grasp" and set(data["controllers"]) == {"2-contact", "3-contact"}
     assert (out / "grasp_phase_portraits.png").stat().st_size > 0
     assert (out / "grasp_context_graph.dot").read_text().startswith("digraph")
-    assert "object from final context" in capsys.readouterr().out
+    assert "object from: final context" in capsys.readouterr().out
