@@ -189,6 +189,8 @@ def _reproduce_arguments(p: argparse.ArgumentParser) -> None:
                    help="test trials per policy, at least 2 (default: 1000 foraging, 150 grasp)")
     p.add_argument("--n-calibration", type=_positive_int, default=150, metavar="N",
                    help="grasp: trials per controller that map final contexts to objects (default: 150)")
+    p.add_argument("--composite", action="store_true",
+                   help="grasp: also learn which controller to run per context (the paper's future work)")
     p.add_argument("--n-learning", type=_positive_int, default=None, metavar="N",
                    help="learning trials of each composite (default: 3000; 10000 with --full)")
     p.add_argument("--model-trials", type=_positive_int, default=None, metavar="N",
@@ -257,6 +259,7 @@ def _run_reproduce_grasp(args, say) -> int:
         say(f"reproducing the grasp experiment, seed {s} ({n_model} model trials, {args.n_calibration} calibration "
             f"and {n_test} test trials per controller)")
         res = reproduce_grasp(seed=s, n_model_trials=n_model, n_calibration=args.n_calibration, n_test=n_test,
+                              composite=args.composite, n_learning=args.n_learning or 1500,
                               progress=not args.no_progress, log=say)
         results.append(res)
         say(grasp_table(res))

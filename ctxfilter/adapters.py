@@ -59,14 +59,30 @@ class _ContextTracker:
         self.registry = registry if registry is not None else ContextRegistry()
         self.filter = ContextFilter(bank, on_empty=on_empty, registry=self.registry)
         self.max_contexts = int(max_contexts)
-        self.phase = phase or _identity
+        if isinstance(phase, dict):
+            # one observation -> phase map per controller (controllers with different phase spaces)
+            for k, f in phase.items():
+                bank.check_policy(k, "phase")
+                if not callable(f):
+                    raise ParameterTypeError(f"The 'phase' parameter must map policies to callables obs -> phase "
+                                             f"point; got {type(f).__name__} for policy {k!r}.")
+            missing = [p for p in bank.policies if p not in phase]
+            if missing:
+                raise ValidationError(f"The 'phase' parameter has no map for the bank's policies {missing}.")
+            self._phases = {int(k): f for k, f in phase.items()}
+        elif phase is None or callable(phase):
+            f = phase or _identity
+            self._phases = {p: f for p in bank.policies}
+        else:
+            raise ParameterTypeError(f"The 'phase' parameter must be a callable obs -> phase point or a dict "
+                                     f"{{policy: callable}}; got {type(phase).__name__}.")
 
     def reset(self, policy, obs):
-        self.filter.reset(policy, self.phase(obs))
+        self.filter.reset(policy, self._phases[policy](obs))
         return self._id()
 
     def update(self, obs):
-        self.filter.update(self.phase(obs))
+        self.filter.update(self._phases[self.filter.policy](obs))
         # an unchanged set keeps its id: no registry lookup on the hot path
         return self._id() if self.filter.changed else self.cid
 
@@ -98,8 +114,9 @@ class ContextWrapper(gym.Wrapper):
     policy : int
         The controller whose models the filter follows (change it with
         :meth:`set_policy`, which resets the filter).
-    phase : callable, optional
-        Observation -> the filter's observation (a phase point or symbol).
+    phase : callable or dict, optional
+        Observation -> the filter's observation (a phase point or symbol); a dict
+        ``{policy: callable}`` when the controllers have phase spaces of their own.
     include_observation : bool
         Keep the env's own observation in the ``Dict`` (default).
     max_contexts : int
@@ -171,8 +188,10 @@ class OptionsWrapper(gym.Wrapper):
         Discount of the accumulated reward inside an option.
     max_option_steps : int, optional
         Safety cap on one option's duration (the choice point is then forced).
-    phase : callable, optional
-        Observation -> the filter's observation.
+    phase : callable or dict, optional
+        Observation -> the filter's observation; a dict ``{policy: callable}`` when the
+        controllers have phase spaces of their own (the filter follows the running
+        controller's).
     max_contexts, on_empty, registry : see :class:`ContextWrapper`.
 
     ``step(a)`` returns ``(state, R, terminated, truncated, info)`` with ``R`` the

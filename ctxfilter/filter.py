@@ -486,7 +486,8 @@ class ContextFilter:
         (``result.mu`` and ``result.log_likelihoods`` are None), and the kernel skips the
         per-step normalisation wherever the context set stays the same.  The final state,
         ``result.log_likelihood`` and ``self.log_likelihood`` (of the last observation)
-        are those of the ``True`` path to rounding (within 1e-12 relative).
+        are those of the ``True`` path to rounding: the two round in different orders, so
+        log beliefs agree to about ``1e-16 × Σ|log-density|`` (see docs/design.md).
         """
         owner = "ContextFilter.run"
         policy = self.bank.check_policy(policy, owner)

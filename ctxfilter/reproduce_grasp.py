@@ -21,8 +21,15 @@
    point among the calibration trials that ended in the *same* context: whether the
    context adds anything to the final error.
 
-The paper leaves learning which controller to use per context for future work; so does
-this reproduction.  Whatever comes out is reported as measured.
+The paper leaves learning which controller to use per context for future work.  As an
+extension, ``composite=True`` learns it: SMDP Q-learning
+(:class:`~ctxfilter.learners.QLearning`) through
+:class:`~ctxfilter.adapters.OptionsWrapper` chooses the controller that makes the next
+probes from the context alone (``state="context"``), again at every context change
+(``choice="context"``); switching controllers resets the filter to the new controller's
+models.  It is compared, on the same evaluation trials (same objects, poses and finger
+placements), with each controller alone and with a reference that *knows the object*
+and runs the controller that does best on it.  Whatever comes out is reported as measured.
 """
 
 from __future__ import annotations
@@ -39,7 +46,7 @@ from . import _validate as V
 from ._files import write_json
 from .errors import ValidationError
 
-__all__ = ["reproduce_grasp", "grasp_table", "grasp_spread", "write_grasp_figures", "wilson_interval", "write_json"]
+__all__ = ["reproduce_grasp", "grasp_composite", "grasp_table", "grasp_spread", "write_grasp_figures", "wilson_interval", "write_json"]
 
 CONTROLLER_NAMES = {0: "2-contact", 1: "3-contact"}
 
@@ -114,8 +121,98 @@ def _identify(calib, calib_res, test, test_res, objects, k_nn=5):
     return out
 
 
+def _episode_seeds(seed: int, tag: int, n: int) -> np.ndarray:
+    return np.random.SeedSequence([seed, tag]).generate_state(n, dtype=np.uint32).astype(np.int64)
+
+
+def _fixed_runs(params, seeds):
+    """Performance and object of each controller alone on ``seeds``: ``{controller: (perf array, objects)}``."""
+    from .envs.grasp import GraspEnv
+
+    env = GraspEnv(params)
+    out = {}
+    for k in range(2):
+        perf, objs = np.empty(len(seeds)), []
+        for i, s in enumerate(seeds):
+            obs, info = env.reset(seed=int(s))
+            done = False
+            while not done:
+                obs, r, te, tr, info = env.step(k)
+                done = te or tr
+            perf[i] = info["performance"]
+            objs.append(info["object"])
+        out[k] = (perf, objs)
+    return out
+
+
+def grasp_composite(bank, params=None, *, seed: int = 0, n_learning: int = 1500, n_eval: int = 300,
+                    choice: str = "context", gamma: float = 0.99, alpha=(0.2, 0.02), epsilon=(0.2, 0.0),
+                    progress: bool = True) -> dict:
+    """Learn which grasp controller to run per context (the paper's future work); see the module notes.
+
+    Returns per policy (``"2-contact"``, ``"3-contact"``, ``"composite"``,
+    ``"object-oracle"``) the summary of its performance on ``n_eval`` evaluation trials,
+    the composite's gain over the best controller, how often it switched, and the
+    number of context states it met while learning.
+    """
+    from .adapters import OptionsWrapper
+    from .envs.grasp import GraspEnv, GraspParams, grasp_controllers, phase_of
+    from .learners import QLearning
+    from .reproduce import _run_options, _schedule, summarize
+    from .sampling import _progress
+
+    params = params or GraspParams()
+    ctrls = grasp_controllers()
+    env = OptionsWrapper(GraspEnv(params), [ctrls[0], ctrls[1]], bank, choice=choice, state="context", gamma=gamma,
+                         phase={0: phase_of(0), 1: phase_of(1)}, max_contexts=1 << 20)
+    learner = QLearning(None, 2, alpha=alpha[0], gamma=gamma, epsilon=epsilon[0], seed=seed)
+    train = _episode_seeds(seed, 1, n_learning)
+    bar = _progress(n_learning, progress, "learning the grasp composite")
+    try:
+        for j in range(n_learning):
+            _schedule(learner, alpha, epsilon, j, n_learning)
+            _run_options(env, learner, train[j:j + 1], learn=True)
+            bar.update(1)
+    finally:
+        bar.close()
+    contexts_learning = len(env.tracker.registry)
+    evals = _episode_seeds(seed, 2, n_eval)
+    comp = _run_options(env, learner, evals, learn=False)
+    switches = 0
+    policy = learner.freeze(default=0) if learner.n_states else (lambda state: 0)
+    for s in evals[: min(100, n_eval)]:            # how the frozen composite behaves
+        state, info = env.reset(seed=int(s))
+        done, last = False, None
+        while not done:
+            a = policy(state)
+            switches += last is not None and a != last
+            last = a
+            state, R, te, tr, info = env.step(a)
+            done = te or tr
+    fixed = _fixed_runs(params, evals)
+    objs = fixed[0][1]
+    best_for = {o: max((0, 1), key=lambda k: (np.mean([fixed[k][0][i] for i in range(n_eval) if objs[i] == o]), -k))
+                for o in set(objs)}
+    oracle = np.array([fixed[best_for[o]][0][i] for i, o in enumerate(objs)])
+    pol = {CONTROLLER_NAMES[k]: summarize(fixed[k][0]) for k in (0, 1)}
+    pol["composite"] = summarize(comp)
+    pol["object-oracle"] = summarize(oracle)
+    best = max((CONTROLLER_NAMES[0], CONTROLLER_NAMES[1]), key=lambda n: pol[n]["mean"])
+    return {
+        "policies": pol, "best_controller": best,
+        "gain": pol["composite"]["mean"] / pol[best]["mean"] - 1.0,
+        "gain_ci_above": bool(pol["composite"]["ci95"][0] > pol[best]["ci95"][1]),
+        "oracle_controller_per_object": {o: CONTROLLER_NAMES[k] for o, k in sorted(best_for.items())},
+        "switches_per_trial": switches / min(100, n_eval),
+        "contexts_seen_while_learning": contexts_learning,
+        "settings": {"n_learning": n_learning, "n_eval": n_eval, "choice": choice, "gamma": gamma,
+                     "alpha": list(alpha), "epsilon": list(epsilon)},
+    }
+
+
 def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: int = 150, n_test: int = 150,
-                    params=None, min_std: float = 1e-3, progress: bool = True, log=None) -> dict:
+                    params=None, min_std: float = 1e-3, composite: bool = False, n_learning: int = 1500,
+                    progress: bool = True, log=None) -> dict:
     """Run the grasp experiment; returns a JSON-ready dict (see the module notes).
 
     Parameters
@@ -132,6 +229,9 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
         Noise floor of the fitted models (:func:`~ctxfilter.fit_model`): ``d eps`` is a
         difference of errors, so a trial's one-step residuals span one direction only
         and the truncated Gaussian needs a floor to be full rank.
+    composite : bool
+        Also learn which controller to run per context (:func:`grasp_composite`, the
+        extension), with ``n_learning`` learning trials; adds ``"composite"``.
     progress : bool
         Progress bars (on a terminal).
     log : callable, optional
@@ -201,6 +301,12 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
             "object_identity": _identify(calib, calib_res, test, test_res, objects),
         }
         say(f"{cname}: {controllers[cname]['models']} models, {controllers[cname]['context_sets']} context sets")
+    comp = None
+    if composite:
+        n_learning = V.integer(n_learning, "n_learning", owner, minimum=1)
+        comp = grasp_composite(bank, params, seed=seed, n_learning=n_learning, progress=progress)
+        say(f"composite: {comp['policies']['composite']['mean']:.3f} (best controller {comp['best_controller']} "
+            f"{comp['policies'][comp['best_controller']]['mean']:.3f}) [{time.perf_counter() - t0:.1f} s]")
     return {
         "experiment": "grasp",
         "seed": seed,
@@ -210,6 +316,7 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
                                 for k, v in params.__dict__.items()}},
         "n_models": len(bank),
         "controllers": controllers,
+        "composite": comp,
         "seconds": time.perf_counter() - t0,
         "_bank": bank, "_graph": graph, "_trials": sets,
     }
@@ -236,6 +343,15 @@ def grasp_table(result: dict) -> str:
                     f"{c['mean_probes']:>6.1f} {p['mean']:>6.3f} [{p['ci95'][0]:.3f}, {p['ci95'][1]:.3f}]   "
                     f"{acc('context')} | {acc('majority')} | {acc('final_point_knn')} | "
                     f"{acc('context_and_final_point')}")
+    comp = result.get("composite")
+    if comp:
+        pol = comp["policies"]
+        rows.append(f"extension — which controller per context ({comp['settings']['n_learning']} learning trials, "
+                    f"{comp['settings']['n_eval']} evaluation trials): " + "; ".join(
+                        f"{n} {v['mean']:.3f} [{v['ci95'][0]:.3f}, {v['ci95'][1]:.3f}]" for n, v in pol.items())
+                    + f"; gain over {comp['best_controller']} {100 * comp['gain']:+.1f}%"
+                    + ("" if comp["gain_ci_above"] else " (interval not above it)")
+                    + f"; {comp['switches_per_trial']:.2f} switches per trial")
     rows.append("performance per object: " + "; ".join(
         f"{name} " + ", ".join(f"{o} {v['mean']:.2f}" for o, v in c["performance_per_object"].items())
         for name, c in result["controllers"].items()))
@@ -289,6 +405,13 @@ def grasp_spread(results: list[dict]) -> dict:
             "object_from_both": [r["controllers"][name]["object_identity"]["context_and_final_point"]["accuracy"]
                                  for r in results],
         }
+        if results[0].get("composite"):
+            vals["extension_performance"] = [r["composite"]["policies"][name]["mean"] for r in results]
         out[name] = {k: {"mean": float(np.mean(v)), "std": float(np.std(v, ddof=1)) if len(v) > 1 else 0.0,
                          "values": [float(x) for x in v]} for k, v in vals.items()}
+    if results[0].get("composite"):
+        vals = {k: [r["composite"]["policies"][k]["mean"] for r in results] for k in ("composite", "object-oracle")}
+        vals["gain"] = [r["composite"]["gain"] for r in results]
+        out["extension"] = {k: {"mean": float(np.mean(v)), "std": float(np.std(v, ddof=1)) if len(v) > 1 else 0.0,
+                                "values": [float(x) for x in v]} for k, v in vals.items()}
     return out

@@ -10,6 +10,15 @@ from reference import ReferenceFilter, transition_logpdf
 from strategies import banks, trajectory
 
 
+def _zeros_agree(flt, want_zero, edge=1e-6):
+    """Is ``flt.mu`` 0 exactly where ``want_zero`` says?  A belief within ``edge`` of the
+    underflow threshold of exp (log ≈ -745.13) is not judged: two paths that round
+    differently may put it on either side (docs/design.md)."""
+    lm = np.asarray(flt.log_mu)
+    near = np.abs(lm - np.log(np.nextafter(0.0, 1.0))) < edge
+    return np.array_equal((flt.mu == 0)[~near], np.asarray(want_zero)[~near])
+
+
 def _compare(bank, zs, policy, on_empty):
     ref = ReferenceFilter(bank, on_empty)
     flt = cf.ContextFilter(bank, on_empty=on_empty)
@@ -38,7 +47,7 @@ def _compare(bank, zs, policy, on_empty):
         assert fast.log_likelihood == pytest.approx(total, rel=1e-9, abs=1e-9)
     else:
         assert fast.log_likelihood == total
-    assert np.array_equal(fast_flt.mu == 0, mus[-1] == 0)
+    assert _zeros_agree(fast_flt, mus[-1] == 0)
     np.testing.assert_allclose(fast_flt.mu, mus[-1], rtol=1e-9, atol=1e-300)
     assert fast_flt.log_likelihood == pytest.approx(flt.log_likelihood, rel=1e-9, abs=1e-9) \
         or fast_flt.log_likelihood == flt.log_likelihood == -np.inf
@@ -79,7 +88,7 @@ def test_fast_path_matches_per_step_path(bank, seed, T, p_missing, p_jump, on_em
         or fast.log_likelihood == slow.log_likelihood == -np.inf
     assert fast_f.log_likelihood == pytest.approx(slow_f.log_likelihood, rel=1e-12, abs=1e-12) \
         or fast_f.log_likelihood == slow_f.log_likelihood == -np.inf
-    assert np.array_equal(fast_f.mu == 0, slow_f.mu == 0)
+    assert _zeros_agree(fast_f, slow_f.mu == 0)
     np.testing.assert_allclose(fast_f.mu, slow_f.mu, rtol=1e-12, atol=1e-300)
     assert (fast_f.changed, fast_f.restarted, fast_f.context) == (slow_f.changed, slow_f.restarted, slow_f.context)
 

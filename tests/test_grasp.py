@@ -275,3 +275,40 @@ def test_cli_reproduce_grasp_writes_json_and_figures(tmp_path, capsys):
     assert (out / "grasp_phase_portraits.png").stat().st_size > 0
     assert (out / "grasp_context_graph.dot").read_text().startswith("digraph")
     assert "object from: final context" in capsys.readouterr().out
+
+
+def test_wrappers_follow_the_running_controllers_phase_space(small):
+    from ctxfilter.adapters import ContextWrapper, OptionsWrapper
+
+    bank = small["_bank"]
+    phases = {0: G.phase_of(0), 1: G.phase_of(1)}
+    env = ContextWrapper(GraspEnv(), bank, 1, phase=phases)
+    obs, info = env.reset(seed=11)
+    raw = [obs["observation"]]
+    ctx = [info["context_set"]]
+    done = False
+    while not done:
+        obs, r, te, tr, info = env.step(1)
+        raw.append(obs["observation"])
+        ctx.append(info["context_set"])
+        done = te or tr
+    want = cf.ContextFilter(bank).run(np.array([phases[1](o) for o in raw]), 1)
+    assert want.contexts() == ctx
+    with pytest.raises(cf.ValidationError, match="phase"):
+        OptionsWrapper(GraspEnv(), list(G.grasp_controllers().values()), bank, phase={0: phases[0]})
+    with pytest.raises(cf.ParameterTypeError, match="phase"):
+        OptionsWrapper(GraspEnv(), list(G.grasp_controllers().values()), bank, phase={0: phases[0], 1: "x"})
+
+
+def test_grasp_composite_learns_and_reports(small):
+    from ctxfilter.reproduce_grasp import grasp_composite
+
+    a = grasp_composite(small["_bank"], seed=3, n_learning=15, n_eval=12, progress=False)
+    b = grasp_composite(small["_bank"], seed=3, n_learning=15, n_eval=12, progress=False)
+    assert a == b
+    assert set(a["policies"]) == {"2-contact", "3-contact", "composite", "object-oracle"}
+    pol = a["policies"]
+    # per object the oracle runs the better controller, so it is at least as good as either overall
+    assert pol["object-oracle"]["mean"] >= max(pol["2-contact"]["mean"], pol["3-contact"]["mean"]) - 1e-12
+    assert a["gain"] == pytest.approx(pol["composite"]["mean"] / pol[a["best_controller"]]["mean"] - 1)
+    assert a["contexts_seen_while_learning"] >= 1 and a["switches_per_trial"] >= 0
