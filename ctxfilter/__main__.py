@@ -204,6 +204,19 @@ def _reproduce_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
+def _each_seed(args, seeds, run, table, write_figures, say) -> list:
+    """``run(seed)`` for every seed, printing its table and writing its figures (a folder per seed with --full)."""
+    results = []
+    for s in seeds:
+        res = run(s)
+        results.append(res)
+        say(table(res))
+        for path in write_figures(res, Path(args.out) / f"seed{s}" if args.full else args.out):
+            say(f"wrote {Path(path).resolve()}")
+        say()
+    return results
+
+
 def _run_reproduce(args, out=None) -> int:
     from .reproduce import reproduce_foraging, spread, table, write_foraging_figures, write_json
 
@@ -218,19 +231,16 @@ def _run_reproduce(args, out=None) -> int:
 
     n_learning = args.n_learning or (10000 if args.full else 3000)
     seeds = [args.seed + i for i in range(args.seeds)] if args.full else [args.seed]
-    results = []
-    for s in seeds:
+
+    def one(s):
         say(f"reproducing the foraging experiment, {args.world} world, seed {s} "
             f"({n_learning} learning trials per composite, {args.n_test} test trials per policy)")
-        res = reproduce_foraging(args.world, seed=s, n_test=args.n_test, n_learning=n_learning,
-                                 eval_every=max(n_learning // 6, 1), component_episodes=args.component_episodes,
-                                 n_model_trials=args.model_trials, diagnose=args.diagnose,
-                                 progress=not args.no_progress, log=say)
-        results.append(res)
-        say(table(res))
-        for path in write_foraging_figures(res, Path(args.out) / f"seed{s}" if args.full else args.out):
-            say(f"wrote {Path(path).resolve()}")
-        say()
+        return reproduce_foraging(args.world, seed=s, n_test=args.n_test, n_learning=n_learning,
+                                  eval_every=max(n_learning // 6, 1), component_episodes=args.component_episodes,
+                                  n_model_trials=args.model_trials, diagnose=args.diagnose,
+                                  progress=not args.no_progress, log=say)
+
+    results = _each_seed(args, seeds, one, table, write_foraging_figures, say)
     payload = dict(results[0]) if not args.full else {"world": args.world, "runs": results, **{
         k: results[0][k] for k in ("components", "composite")}}
     if args.full:
@@ -254,18 +264,15 @@ def _run_reproduce_grasp(args, say) -> int:
     seeds = [args.seed + i for i in range(args.seeds)] if args.full else [args.seed]
     n_model = args.model_trials or 20
     n_test = args.n_test or 150
-    results = []
-    for s in seeds:
+
+    def one(s):
         say(f"reproducing the grasp experiment, seed {s} ({n_model} model trials, {args.n_calibration} calibration "
             f"and {n_test} test trials per controller)")
-        res = reproduce_grasp(seed=s, n_model_trials=n_model, n_calibration=args.n_calibration, n_test=n_test,
-                              composite=args.composite, n_learning=args.n_learning or 1500,
-                              progress=not args.no_progress, log=say)
-        results.append(res)
-        say(grasp_table(res))
-        for path in write_grasp_figures(res, Path(args.out) / f"seed{s}" if args.full else args.out):
-            say(f"wrote {Path(path).resolve()}")
-        say()
+        return reproduce_grasp(seed=s, n_model_trials=n_model, n_calibration=args.n_calibration, n_test=n_test,
+                               composite=args.composite, n_learning=args.n_learning or 1500,
+                               progress=not args.no_progress, log=say)
+
+    results = _each_seed(args, seeds, one, grasp_table, write_grasp_figures, say)
     public = [{k: v for k, v in r.items() if not k.startswith("_")} for r in results]
     payload = public[0] if not args.full else {"experiment": "grasp", "runs": public, "spread": grasp_spread(results)}
     if args.full:
