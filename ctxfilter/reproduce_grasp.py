@@ -210,6 +210,32 @@ def grasp_composite(bank, params=None, *, seed: int = 0, n_learning: int = 1500,
     }
 
 
+EARLY_PROBES = (0, 1, 2, 4, 8)
+
+
+def _identify_early(calib, calib_res, test, test_res, objects, probes=EARLY_PROBES) -> dict:
+    """Accuracy of naming the object from the context after ``t`` probes (the final one if the trial is shorter)."""
+    overall = Counter(t.annotations["object"] for t in calib)
+    majority = max(objects, key=lambda o: (overall[o], -objects.index(o)))
+
+    def context_at(r, t_probe):
+        return r.context_sets[int(r.context_ids[min(t_probe, len(r) - 1)])]
+
+    out = {}
+    for t_probe in probes:
+        by_ctx = {}
+        for tr, r in zip(calib, calib_res):
+            by_ctx.setdefault(context_at(r, t_probe), Counter())[tr.annotations["object"]] += 1
+        hits = 0
+        for tr, r in zip(test, test_res):
+            c = by_ctx.get(context_at(r, t_probe))
+            guess = majority if c is None else max(objects, key=lambda o: (c[o], overall[o], -objects.index(o)))
+            hits += guess == tr.annotations["object"]
+        out[str(t_probe)] = {"accuracy": hits / len(test) if test else float("nan"),
+                             "ci95": wilson_interval(hits, len(test))}
+    return out
+
+
 def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: int = 150, n_test: int = 150,
                     params=None, min_std: float = 1e-3, composite: bool = False, n_learning: int = 1500,
                     progress: bool = True, log=None) -> dict:
@@ -238,7 +264,7 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
         ``log(text)`` for progress lines.
     """
     from .envs.grasp import GraspParams, grasp_controllers
-    from .filter import filter_batch
+    from .filter import ContextRegistry, filter_batch
     from .fitting import fit_bank
     from .graph import ContextGraph
     from .reproduce import summarize
@@ -270,9 +296,11 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
     say(f"fitted {len(bank)} models from {len(sets['model'])} trials [{time.perf_counter() - t0:.1f} s]")
 
     res = {}
+    registry = ContextRegistry()            # one id space for both sets
     for name in ("calibration", "test"):
         trials = list(sets[name])
-        res[name] = filter_batch(bank, [t.observations for t in trials], [t.policy for t in trials])
+        res[name] = filter_batch(bank, [t.observations for t in trials], [t.policy for t in trials],
+                                 registry=registry)
     graph = ContextGraph.from_results(res["calibration"] + res["test"], bank)
 
     controllers = {}
@@ -299,6 +327,7 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
             "performance": summarize(perf),
             "performance_per_object": per_object,
             "object_identity": _identify(calib, calib_res, test, test_res, objects),
+            "object_from_context_after_probes": _identify_early(calib, calib_res, test, test_res, objects),
         }
         say(f"{cname}: {controllers[cname]['models']} models, {controllers[cname]['context_sets']} context sets")
     comp = None
@@ -343,6 +372,9 @@ def grasp_table(result: dict) -> str:
                     f"{c['mean_probes']:>6.1f} {p['mean']:>6.3f} [{p['ci95'][0]:.3f}, {p['ci95'][1]:.3f}]   "
                     f"{acc('context')} | {acc('majority')} | {acc('final_point_knn')} | "
                     f"{acc('context_and_final_point')}")
+    rows.append("object from the context after 0/1/2/4/8 probes: " + "; ".join(
+        f"{name} " + " / ".join(f"{v['accuracy']:.2f}" for v in c["object_from_context_after_probes"].values())
+        for name, c in result["controllers"].items()))
     comp = result.get("composite")
     if comp:
         pol = comp["policies"]
@@ -405,6 +437,9 @@ def grasp_spread(results: list[dict]) -> dict:
             "object_from_both": [r["controllers"][name]["object_identity"]["context_and_final_point"]["accuracy"]
                                  for r in results],
         }
+        for t_probe in EARLY_PROBES:
+            vals[f"object_from_context_after_{t_probe}_probes"] = [
+                r["controllers"][name]["object_from_context_after_probes"][str(t_probe)]["accuracy"] for r in results]
         if results[0].get("composite"):
             vals["extension_performance"] = [r["composite"]["policies"][name]["mean"] for r in results]
         out[name] = {k: {"mean": float(np.mean(v)), "std": float(np.std(v, ddof=1)) if len(v) > 1 else 0.0,

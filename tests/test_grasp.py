@@ -240,6 +240,8 @@ def test_reproduction_reports_models_contexts_and_object_identity(small):
             assert a["n_trials"] == 20 and a["ci95"][0] <= a["accuracy"] <= a["ci95"][1]
         p = c["performance"]
         assert p["n_trials"] == 20 and p["ci95"][0] <= p["mean"] <= p["ci95"][1]
+        early = c["object_from_context_after_probes"]
+        assert list(early) == ["0", "1", "2", "4", "8"] and all(0 <= v["accuracy"] <= 1 for v in early.values())
     text = grasp_table(small)
     assert "2-contact" in text and "3-contact" in text and "object from: final context" in text
 
