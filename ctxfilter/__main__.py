@@ -192,7 +192,7 @@ def _reproduce_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--composite", action="store_true",
                    help="grasp: also learn which controller to run per context (the paper's future work)")
     p.add_argument("--n-learning", type=_positive_int, default=None, metavar="N",
-                   help="learning trials of each composite (default: 3000; 10000 with --full)")
+                   help="learning trials of each composite (foraging: 3000, 10000 with --full; grasp --composite: 1500)")
     p.add_argument("--model-trials", type=_positive_int, default=None, metavar="N",
                    help="trials per controller behind the bank (default: the paper's 4 static / 3 dynamic; "
                         "grasp: 20)")
@@ -227,6 +227,8 @@ def _run_reproduce(args, out=None) -> int:
 
     if args.experiment == "grasp":
         return _run_reproduce_grasp(args, say)
+    if args.composite or args.n_calibration != 150:
+        say("note: --composite and --n-calibration apply to the grasp experiment only; ignored")
     args.n_test = args.n_test or 1000
 
     n_learning = args.n_learning or (10000 if args.full else 3000)
@@ -263,6 +265,14 @@ def _run_reproduce_grasp(args, say) -> int:
 
     seeds = [args.seed + i for i in range(args.seeds)] if args.full else [args.seed]
     n_model = args.model_trials or 20
+    if n_model < 2:
+        print("ctxfilter reproduce grasp: error: --model-trials must be at least 2 (a bank needs trials to merge "
+              f"and fit); got {n_model}", file=sys.stderr)
+        return 2
+    ignored = [flag for flag, used in (("--world", args.world != "static"), ("--diagnose", args.diagnose),
+                                       ("--component-episodes", args.component_episodes != 50000)) if used]
+    if ignored:
+        say(f"note: {', '.join(ignored)} apply to the foraging experiment only; ignored")
     n_test = args.n_test or 150
 
     def one(s):

@@ -62,7 +62,9 @@ class _ContextTracker:
         if isinstance(phase, dict):
             # one observation -> phase map per controller (controllers with different phase spaces)
             for k, f in phase.items():
-                bank.check_policy(k, "phase")
+                if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or int(k) not in bank.policies:
+                    raise ValidationError(f"The 'phase' parameter maps policy {k!r}, which is not a policy of the bank "
+                                          f"(policies {list(bank.policies)}).")
                 if not callable(f):
                     raise ParameterTypeError(f"The 'phase' parameter must map policies to callables obs -> phase "
                                              f"point; got {type(f).__name__} for policy {k!r}.")

@@ -501,13 +501,18 @@ def plot_grasp(env, ax=None, *, fingers=None, title: bool = True, figsize=(3.6, 
 
     from .envs.grasp import CONTROLLERS, GraspEnv, _disc_radius, _vertices
 
-    if not isinstance(env, GraspEnv):
-        raise ParameterTypeError(f"The 'env' parameter of plot_grasp must be a GraspEnv; got {type(env).__name__}.")
+    base = getattr(env, "unwrapped", env)         # gymnasium.make(...) wraps the env
+    if not isinstance(base, GraspEnv):
+        raise ParameterTypeError(f"The 'env' parameter of plot_grasp must be a GraspEnv (or a wrapper of one); got "
+                                 f"{type(env).__name__}.")
+    env = base
     if env.object is None:
         raise ValidationError("plot_grasp needs a GraspEnv that has been reset.")
-    idx = list(range(3)) if fingers is None else [int(i) for i in fingers]
-    if any(i not in (0, 1, 2) for i in idx):
+    idx = [0, 1, 2] if fingers is None else list(fingers)
+    if not idx or any(isinstance(i, (bool, np.bool_)) or not isinstance(i, (int, np.integer)) or i not in (0, 1, 2)
+                      for i in idx):
         raise ValidationError(f"The 'fingers' parameter of plot_grasp must hold finger indices 0-2; got {fingers!r}.")
+    idx = [int(i) for i in idx]
     ax = _new_ax(ax, figsize)
     L = env.params.size
     verts = _vertices(env.object, L, env.angle)
@@ -521,7 +526,7 @@ def plot_grasp(env, ax=None, *, fingers=None, title: bool = True, figsize=(3.6, 
         ax.plot(*p, "o", color=colors[i], ms=6, zorder=3)
         ax.annotate("", xy=p, xytext=p + 0.45 * L * n, arrowprops={"arrowstyle": "->", "color": colors[i], "lw": 1.5})
         ax.text(*(p + 0.62 * L * n), str(i), color=colors[i], ha="center", va="center", fontsize=9)
-    r = 2.0 * L
+    r = 2.3 * L            # room for the labels beyond the triangle's vertices (1.54 L from the centre)
     ax.set_xlim(-r, r)
     ax.set_ylim(-r, r)
     ax.set_aspect("equal")

@@ -29,7 +29,8 @@ probes from the context alone (``state="context"``), again at every context chan
 (``choice="context"``); switching controllers resets the filter to the new controller's
 models.  It is compared, on the same evaluation trials (same objects, poses and finger
 placements), with each controller alone and with a reference that *knows the object*
-and runs the controller that does best on it.  Whatever comes out is reported as measured.
+and runs the controller that does best on it (chosen on trials of its own).  The gain's
+interval is that of the paired per-trial difference.  Whatever comes out is reported as measured.
 """
 
 from __future__ import annotations
@@ -53,7 +54,9 @@ CONTROLLER_NAMES = {0: "2-contact", 1: "3-contact"}
 
 def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> list:
     """95% Wilson score interval of a proportion ``successes / n``."""
-    if n <= 0:
+    if isinstance(n, bool) or isinstance(successes, bool) or not 0 <= successes <= n:
+        raise ValidationError(f"wilson_interval needs 0 <= successes <= n; got successes={successes!r}, n={n!r}.")
+    if n == 0:
         return [float("nan"), float("nan")]
     p = successes / n
     den = 1 + z * z / n
@@ -161,7 +164,20 @@ def grasp_composite(bank, params=None, *, seed: int = 0, n_learning: int = 1500,
     from .reproduce import _run_options, _schedule, summarize
     from .sampling import _progress
 
-    params = params or GraspParams()
+    owner = "grasp_composite"
+    from .bank import ModelBank
+
+    if not isinstance(bank, ModelBank) or set(bank.policies) != {0, 1}:
+        raise ValidationError(f"The 'bank' parameter of {owner} must be a ModelBank with the models of both grasp "
+                              f"controllers (policies 0 and 1).")
+    params = params if params is not None else GraspParams()
+    if not isinstance(params, GraspParams):
+        raise ValidationError(f"The 'params' parameter of {owner} must be a GraspParams; got {type(params).__name__}.")
+    seed = V.integer(seed, "seed", owner, minimum=0)
+    n_learning = V.integer(n_learning, "n_learning", owner, minimum=1)
+    n_eval = V.integer(n_eval, "n_eval", owner, minimum=2)
+    alpha = _pair(alpha, "alpha", owner)
+    epsilon = _pair(epsilon, "epsilon", owner)
     ctrls = grasp_controllers()
     env = OptionsWrapper(GraspEnv(params), [ctrls[0], ctrls[1]], bank, choice=choice, state="context", gamma=gamma,
                          phase={0: phase_of(0), 1: phase_of(1)}, max_contexts=1 << 20)
@@ -191,17 +207,25 @@ def grasp_composite(bank, params=None, *, seed: int = 0, n_learning: int = 1500,
             done = te or tr
     fixed = _fixed_runs(params, evals)
     objs = fixed[0][1]
-    best_for = {o: max((0, 1), key=lambda k: (np.mean([fixed[k][0][i] for i in range(n_eval) if objs[i] == o]), -k))
-                for o in set(objs)}
+    # the oracle's controller per object is chosen on trials of its own, not on the evaluation trials
+    pick = _fixed_runs(params, _episode_seeds(seed, 3, n_eval))
+    best_for = {}
+    for o in params.objects:
+        rows = [i for i, x in enumerate(pick[0][1]) if x == o]
+        means = [float(np.mean(pick[k][0][rows])) if rows else 0.0 for k in (0, 1)]
+        best_for[o] = 0 if means[0] >= means[1] else 1
     oracle = np.array([fixed[best_for[o]][0][i] for i, o in enumerate(objs)])
     pol = {CONTROLLER_NAMES[k]: summarize(fixed[k][0]) for k in (0, 1)}
     pol["composite"] = summarize(comp)
     pol["object-oracle"] = summarize(oracle)
-    best = max((CONTROLLER_NAMES[0], CONTROLLER_NAMES[1]), key=lambda n: pol[n]["mean"])
+    best_k = max((0, 1), key=lambda k: (pol[CONTROLLER_NAMES[k]]["mean"], -k))
+    best = CONTROLLER_NAMES[best_k]
+    paired = summarize(comp - fixed[best_k][0])      # every policy ran the same trials: a paired comparison
     return {
         "policies": pol, "best_controller": best,
         "gain": pol["composite"]["mean"] / pol[best]["mean"] - 1.0,
-        "gain_ci_above": bool(pol["composite"]["ci95"][0] > pol[best]["ci95"][1]),
+        "paired_difference": paired,
+        "gain_ci_above": bool(paired["ci95"][0] > 0.0),
         "oracle_controller_per_object": {o: CONTROLLER_NAMES[k] for o, k in sorted(best_for.items())},
         "switches_per_trial": switches / min(100, n_eval),
         "contexts_seen_while_learning": contexts_learning,
@@ -211,6 +235,17 @@ def grasp_composite(bank, params=None, *, seed: int = 0, n_learning: int = 1500,
 
 
 EARLY_PROBES = (0, 1, 2, 4, 8)
+
+
+def _pair(value, name, owner):
+    try:
+        a, b = (float(v) for v in value)
+    except (TypeError, ValueError):
+        raise ValidationError(f"The {name!r} parameter of {owner} must be a pair (first, last) of numbers; "
+                              f"got {value!r}.") from None
+    if not (0.0 <= a <= 1.0 and 0.0 <= b <= 1.0):
+        raise ValidationError(f"The {name!r} parameter of {owner} must hold values in [0, 1]; got {value!r}.")
+    return (a, b)
 
 
 def _identify_early(calib, calib_res, test, test_res, objects, probes=EARLY_PROBES) -> dict:
@@ -279,6 +314,9 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
         params = GraspParams()
     elif not isinstance(params, GraspParams):
         raise ValidationError(f"The 'params' parameter of {owner} must be a GraspParams; got {type(params).__name__}.")
+    min_std = V.positive_float(min_std, "min_std", owner)
+    if composite:
+        n_learning = V.integer(n_learning, "n_learning", owner, minimum=1)
     say = log or (lambda text: None)
     t0 = time.perf_counter()
     ctrls = grasp_controllers()
@@ -291,7 +329,6 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
         sets[name] = parts[0] + parts[1]
         say(f"sampled {len(sets[name])} {name} trials ({n} per controller) [{time.perf_counter() - t0:.1f} s]")
 
-    min_std = V.positive_float(min_std, "min_std", owner)
     bank = fit_bank(sets["model"], on_degenerate="skip", min_std=min_std)
     say(f"fitted {len(bank)} models from {len(sets['model'])} trials [{time.perf_counter() - t0:.1f} s]")
 
@@ -332,7 +369,6 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
         say(f"{cname}: {controllers[cname]['models']} models, {controllers[cname]['context_sets']} context sets")
     comp = None
     if composite:
-        n_learning = V.integer(n_learning, "n_learning", owner, minimum=1)
         comp = grasp_composite(bank, params, seed=seed, n_learning=n_learning, progress=progress)
         say(f"composite: {comp['policies']['composite']['mean']:.3f} (best controller {comp['best_controller']} "
             f"{comp['policies'][comp['best_controller']]['mean']:.3f}) [{time.perf_counter() - t0:.1f} s]")
@@ -382,7 +418,8 @@ def grasp_table(result: dict) -> str:
                     f"{comp['settings']['n_eval']} evaluation trials): " + "; ".join(
                         f"{n} {v['mean']:.3f} [{v['ci95'][0]:.3f}, {v['ci95'][1]:.3f}]" for n, v in pol.items())
                     + f"; gain over {comp['best_controller']} {100 * comp['gain']:+.1f}%"
-                    + ("" if comp["gain_ci_above"] else " (interval not above it)")
+                    + (" (paired 95% interval above 0)" if comp["gain_ci_above"] else
+                       " (paired 95% interval not above 0)")
                     + f"; {comp['switches_per_trial']:.2f} switches per trial")
     rows.append("performance per object: " + "; ".join(
         f"{name} " + ", ".join(f"{o} {v['mean']:.2f}" for o, v in c["performance_per_object"].items())

@@ -300,6 +300,8 @@ def test_wrappers_follow_the_running_controllers_phase_space(small):
         OptionsWrapper(GraspEnv(), list(G.grasp_controllers().values()), bank, phase={0: phases[0]})
     with pytest.raises(cf.ParameterTypeError, match="phase"):
         OptionsWrapper(GraspEnv(), list(G.grasp_controllers().values()), bank, phase={0: phases[0], 1: "x"})
+    with pytest.raises(cf.ValidationError, match="not a policy of the bank"):
+        OptionsWrapper(GraspEnv(), list(G.grasp_controllers().values()), bank, phase={**phases, 7: phases[0]})
 
 
 def test_grasp_composite_learns_and_reports(small):
@@ -313,4 +315,85 @@ def test_grasp_composite_learns_and_reports(small):
     # per object the oracle runs the better controller, so it is at least as good as either overall
     assert pol["object-oracle"]["mean"] >= max(pol["2-contact"]["mean"], pol["3-contact"]["mean"]) - 1e-12
     assert a["gain"] == pytest.approx(pol["composite"]["mean"] / pol[a["best_controller"]]["mean"] - 1)
+    diff = a["paired_difference"]
+    assert diff["mean"] == pytest.approx(pol["composite"]["mean"] - pol[a["best_controller"]]["mean"], abs=1e-12)
+    assert a["gain_ci_above"] == (diff["ci95"][0] > 0)
+    with pytest.raises(cf.ValidationError, match="n_eval"):
+        grasp_composite(small["_bank"], n_eval=0, progress=False)
+    with pytest.raises(cf.ValidationError, match="alpha"):
+        grasp_composite(small["_bank"], alpha=0.1, progress=False)
     assert a["contexts_seen_while_learning"] >= 1 and a["switches_per_trial"] >= 0
+
+
+def test_the_world_scales_with_its_size():
+    """Every length is in units of ``size`` (eta too): a scaled world runs the same trial."""
+    runs = []
+    for size in (1.0, 2.5):
+        env = GraspEnv(size=size)
+        rows, total, terminated, info = run_trial(env, 1, seed=4, options={"object": "triangle", "angle": 0.3})
+        runs.append((rows, info))
+    (a, ia), (b, ib) = runs
+    assert ia["probes"] == ib["probes"]
+    np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-9)
+    assert ia["performance"] == pytest.approx(ib["performance"], abs=1e-6)
+
+
+def test_helpers_refuse_bad_input():
+    import pickle
+
+    P, N = [[1, 0], [-1, 0]], [[1, 0], [-1, 0]]
+    for kwargs, word in (({"tol": 0.0}, "tol"), ({"tol": -1.0}, "tol"), ({"mu_max": 0.0}, "mu_max")):
+        with pytest.raises(cf.ValidationError, match=word):
+            G.min_friction(P, N, **kwargs)
+    for fn in (G.grasp_error, G.min_friction):
+        with pytest.raises(cf.ValidationError, match="normals"):
+            fn([[1, 0], [2, 0], [3, 0.5]], [[1, 0], [-1, 0]])
+        with pytest.raises(cf.ValidationError, match="unit"):
+            fn(P, [[2, 0], [-1, 0]])
+        with pytest.raises(cf.ValidationError, match="finite"):
+            fn([[np.nan, 0], [-1, 0]], N)
+    ph = pickle.loads(pickle.dumps(G.phase_of(1)))        # process executors need it
+    np.testing.assert_array_equal(ph(np.arange(4.0)), [2.0, 3.0])
+    for bad in (True, 1.5, "1", 2):
+        with pytest.raises(cf.ValidationError, match="controller"):
+            G.phase_of(bad)
+    with pytest.raises(cf.ValidationError, match="shape"):
+        G.phase_of(0)(np.zeros(2))
+    with pytest.raises(cf.ValidationError, match="step_tol"):
+        GraspParams(step_tol=0.2)
+    env = GraspEnv()
+    with pytest.raises(cf.ValidationError, match="angle"):
+        env.reset(seed=0, options={"angle": np.nan})
+    env.reset(seed=0)
+    with pytest.raises(cf.ValidationError, match="action"):
+        env.step(True)
+    env.step(np.int64(1))
+    from ctxfilter.reproduce_grasp import wilson_interval
+
+    with pytest.raises(cf.ValidationError, match="successes"):
+        wilson_interval(5, 3)
+
+
+def test_plot_grasp_takes_wrapped_envs_and_checks_fingers():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from ctxfilter.plotting import plot_grasp
+
+    env = gym.make("ctxfilter/Grasp-v0")
+    env.reset(seed=1)
+    ax = plot_grasp(env, fingers=[0, 2])
+    assert "eps2" in ax.get_title()
+    with pytest.raises(cf.ValidationError, match="fingers"):
+        plot_grasp(env, fingers=[1.5])
+    with pytest.raises(cf.ValidationError, match="reset"):
+        plot_grasp(GraspEnv())
+    with pytest.raises(cf.ParameterTypeError, match="GraspEnv"):
+        plot_grasp(object())
+
+
+def test_cli_grasp_usage_errors(capsys, tmp_path):
+    from ctxfilter.__main__ import main
+
+    assert main(["reproduce", "grasp", "--model-trials", "1", "--out", tmp_path]) == 2
+    assert "at least 2" in capsys.readouterr().err

@@ -16,7 +16,7 @@ of them over the surface, one **probe** per step, down the gradient of the grasp
 * controller 0 moves fingers {0, 1} (the **2-contact** controller), controller 1 all
   three (the **3-contact** controller); each probe estimates ``d eps / d s_i`` for every
   finger it moves by central differences along the surface (arc length ``s``) and
-  slides the finger by ``-eta * grad`` (at most ``max_step``), times a random factor
+  slides the finger by ``-eta L^2 grad`` (at most ``max_step L``), times a random factor
   ``1 + probe_noise * xi`` (``xi`` standard normal): probes are imprecise.  A probe that
   made the error of its own finger set larger is retracted (the fingers go back) and the
   controller probes half as far next time; a successful probe doubles the reach again,
@@ -77,7 +77,7 @@ class GraspParams:
     size : object size ``L`` (square half-side; disc radius and triangle circumradius
         are scaled to about the same perimeter, see ``docs/grasp.md``)
     standoff : finger stand-off outside the surface, in units of ``size``
-    eta : gradient step (arc length per unit of error gradient), in units of ``size``
+    eta : gradient step: a probe slides ``-eta * size**2 * d eps / ds`` (dimensionless)
     max_step : largest slide per probe, in units of ``size``
     fd_step : central-difference step of the gradient estimate, in units of ``size``
     probe_noise : standard deviation of the multiplicative probe noise
@@ -121,6 +121,9 @@ class GraspParams:
         if self.fd_step >= self.max_step:
             raise ValidationError(f"The 'fd_step' parameter of {owner} must be smaller than max_step "
                                   f"({self.max_step}); got {self.fd_step}.")
+        if self.step_tol >= self.max_step:
+            raise ValidationError(f"The 'step_tol' parameter of {owner} must be smaller than max_step "
+                                  f"({self.max_step}): otherwise every trial ends after one probe; got {self.step_tol}.")
         object.__setattr__(self, "max_probes", V.integer(self.max_probes, "max_probes", owner, minimum=1))
 
     def replace(self, **changes) -> "GraspParams":
@@ -193,8 +196,29 @@ class _Surface:
         return self.place(f + ds * t)
 
 
+def _contacts(points, normals, owner):
+    P = V.float_array(points, "points", owner, ndim=2)
+    N = V.float_array(normals, "normals", owner, ndim=2)
+    if P.shape[1] != 2 or P.shape[0] < 1:
+        raise ValidationError(f"The 'points' parameter of {owner} must have shape (k, 2) with k >= 1; got {P.shape}.")
+    if N.shape != P.shape:
+        raise ValidationError(f"The 'normals' parameter of {owner} must have the shape of 'points' {P.shape}; "
+                              f"got {N.shape}.")
+    if not (np.all(np.isfinite(P)) and np.all(np.isfinite(N))):
+        raise ValidationError(f"The 'points' and 'normals' parameters of {owner} must be finite.")
+    if np.any(np.abs(np.hypot(N[:, 0], N[:, 1]) - 1.0) > 1e-6):
+        raise ValidationError(f"The 'normals' parameter of {owner} must hold unit vectors; got norms "
+                              f"{np.round(np.hypot(N[:, 0], N[:, 1]), 6).tolist()}.")
+    return P, N
+
+
 def grasp_error(points, normals, size: float = 1.0) -> float:
     """``eps`` of contacts at ``points`` (k, 2) with outward unit ``normals`` (k, 2), centroid at the origin."""
+    P, N = _contacts(points, normals, "grasp_error")
+    return _grasp_error(P, N, V.positive_float(size, "size", "grasp_error"))
+
+
+def _grasp_error(points, normals, size):
     fx = fy = m = 0.0
     k = 0
     for (px, py), (nx, ny) in zip(points, normals):      # plain floats: k <= 3, numpy would cost more
@@ -268,6 +292,11 @@ def min_friction(points, normals, size: float = 1.0, *, mu_max: float = 1.0, tol
     contacts in general position) it is solved exactly for dimensions up to 2 (vertex
     enumeration), by linear programming (HiGHS) above; ``mu`` is bisected.
     """
+    owner = "min_friction"
+    points, normals = _contacts(points, normals, owner)
+    size = V.positive_float(size, "size", owner)
+    mu_max = V.positive_float(mu_max, "mu_max", owner)
+    tol = V.positive_float(tol, "tol", owner)
     A, b, k = _equilibrium_system(points, normals, size)
     slack = 1e-10
     x0, *_ = np.linalg.lstsq(A, b, rcond=None)
@@ -298,6 +327,8 @@ def min_friction(points, normals, size: float = 1.0, *, mu_max: float = 1.0, tol
     lo, hi = 0.0, mu_max
     while hi - lo > tol:
         mid = 0.5 * (lo + hi)
+        if not lo < mid < hi:            # adjacent doubles: nothing left to bisect
+            break
         if feasible(mid):
             hi = mid
         else:
@@ -320,7 +351,8 @@ class GraspEnv(gym.Env):
     draws the object (uniformly from ``params.objects``), its orientation and the three
     fingers' positions (each the surface point nearest a random far point) unless the
     options fix them.  ``info`` holds ``object``, ``probes``, ``epsilon`` (both finger
-    sets), and at the end of a trial ``mu_min``, ``quality`` and ``performance``.
+    sets), and at the end of a trial ``mu_min``, ``quality``, ``performance`` and
+    ``controller`` (the one whose final grasp was scored).
     """
 
     metadata = {"render_modes": []}
@@ -353,7 +385,7 @@ class GraspEnv(gym.Env):
     def errors(self) -> np.ndarray:
         """``(eps_2, eps_3)`` of the current contacts."""
         L = self.params.size
-        return np.array([grasp_error(self.points[list(S)], self.normals[list(S)], L) for S in CONTROLLERS])
+        return np.array([_grasp_error(self.points[list(S)], self.normals[list(S)], L) for S in CONTROLLERS])
 
     def _obs(self, prev):
         e = self._eps
@@ -377,7 +409,14 @@ class GraspEnv(gym.Env):
         elif obj not in OBJECTS:
             raise ValidationError(f"options['object'] of GraspEnv.reset must be one of {OBJECTS}; got {obj!r}.")
         angle = options.get("angle")
-        angle = float(rng.uniform(0.0, 2 * np.pi)) if angle is None else float(angle)
+        if angle is None:
+            angle = float(rng.uniform(0.0, 2 * np.pi))
+        else:
+            if isinstance(angle, (bool, np.bool_)) or not isinstance(angle, (int, float, np.integer, np.floating)) \
+                    or not math.isfinite(float(angle)):
+                raise ValidationError(f"options['angle'] of GraspEnv.reset must be a finite number (radians); "
+                                      f"got {angle!r}.")
+            angle = float(angle)
         self.object, self.angle = obj, angle
         self._surface = _Surface(make_shape(obj, p.size, angle), p.standoff * p.size)
         fingers = options.get("fingers")
@@ -400,9 +439,10 @@ class GraspEnv(gym.Env):
     def step(self, action):
         if self._done:
             raise ValidationError("GraspEnv.step was called after the trial ended; call reset() first.")
-        if not self.action_space.contains(action):
+        if isinstance(action, (bool, np.bool_)) or not self.action_space.contains(action):
             a = np.asarray(action)
-            if not (a.shape == () and np.issubdtype(a.dtype, np.integer) and 0 <= int(a) < len(CONTROLLERS)):
+            if isinstance(action, (bool, np.bool_)) or not (
+                    a.shape == () and np.issubdtype(a.dtype, np.integer) and 0 <= int(a) < len(CONTROLLERS)):
                 raise ValidationError(f"The 'action' parameter of GraspEnv.step must be a controller index in "
                                       f"[0, {len(CONTROLLERS)}); got {action!r}.")
         ctrl = int(action)
@@ -419,9 +459,10 @@ class GraspEnv(gym.Env):
                 P = self.points[list(S)].copy()
                 Nn = self.normals[list(S)].copy()
                 P[j], Nn[j] = pi, ni
-                grads.append(grasp_error(P, Nn, L))
+                grads.append(_grasp_error(P, Nn, L))
             g = (grads[0] - grads[1]) / (2 * h)
-            ds = float(np.clip(-p.eta * L * g, -p.max_step * L, p.max_step * L))
+            # eta is dimensionless: g = d eps / ds scales as 1/L, so the step is eta L^2 g
+            ds = float(np.clip(-p.eta * L * L * g, -p.max_step * L, p.max_step * L))
             moves[j] = self._scale[ctrl] * ds * (1.0 + p.probe_noise * float(self.np_random.standard_normal()))
         # all fingers of the set move at once, each along its own gradient estimate
         idx = list(S)
@@ -453,17 +494,29 @@ class GraspEnv(gym.Env):
         return self._obs(prev), float(reward), terminated, truncated, info
 
 
+class _Phase:
+    """Observation -> ``(eps, d eps)`` of one controller (a picklable callable, for process executors)."""
+
+    def __init__(self, k: int):
+        self.k = k
+
+    def __call__(self, obs):
+        o = np.asarray(obs, dtype=float)
+        if o.shape != (4,):
+            raise ValidationError(f"phase_of({self.k}) expects a GraspEnv observation of shape (4,); got shape "
+                                  f"{o.shape}.")
+        return o[2 * self.k:2 * self.k + 2]
+
+    def __repr__(self):
+        return f"phase_of({self.k})"
+
+
 def phase_of(controller: int):
     """The observation -> phase point ``(eps, d eps)`` map of ``controller`` (0: 2 contacts, 1: 3)."""
-    c = int(controller)
-    if c not in (0, 1):
+    if isinstance(controller, (bool, np.bool_)) or not isinstance(controller, (int, np.integer)) \
+            or controller not in (0, 1):
         raise ValidationError(f"The 'controller' parameter of phase_of must be 0 or 1; got {controller!r}.")
-
-    def phase(obs):
-        return np.asarray(obs, dtype=float)[2 * c:2 * c + 2]
-
-    phase.__name__ = f"phase_of_{c}"
-    return phase
+    return _Phase(int(controller))
 
 
 class _Fixed:
