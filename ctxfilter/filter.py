@@ -58,6 +58,10 @@ def _observations(bank: ModelBank, zs, owner: str, name: str):
         raise ParameterTypeError(f"The {name!r} parameter of {owner} must be an array of observations; got a string.")
     if bank.kind == "linear":
         d = bank.dim
+        if isinstance(zs, np.ndarray) and zs.dtype == np.float64 and zs.ndim == 2 and zs.shape[1] == d \
+                and zs.shape[0] > 0 and np.isfinite(zs).all():
+            # the common case (a float trajectory, nothing missing): no conversion, no copy
+            return np.ascontiguousarray(zs), np.zeros(1, dtype=np.int64), np.zeros(zs.shape[0], dtype=np.bool_)
         if isinstance(zs, (list, tuple)) and any(z is None for z in zs):
             rows = [np.full(d, np.nan) if z is None else z for z in zs]
         else:
@@ -224,30 +228,61 @@ class FilterResult:
         return [(int(a), int(b), self.context_sets[int(ids[a])]) for a, b in zip(bounds[:-1], bounds[1:])]
 
 
-def _build_result(bank, registry, policy, seg, masks, nseg, ll, restarts, mu, sets_cache=None) -> FilterResult:
-    """``sets_cache`` (mask bytes -> frozenset) lets a batch unpack each distinct set once."""
+def _build_results(bank, registry, policies, offsets, nsegs, seg, masks, ll, restarts, mu) -> list:
+    """The :class:`FilterResult` of every trajectory of a kernel run, built with whole-batch array operations.
+
+    Trajectory ``i`` has rows ``offsets[i]:offsets[i+1]`` of the kernel outputs and
+    ``nsegs[i]`` context segments, whose bit masks are the first ``nsegs[i]`` of its rows
+    of ``masks``.  Each distinct (policy, set) is unpacked and registered once.
+    ``run`` builds its one result through here too, so both give the same numbers.
+    """
     n = len(bank)
-    cache = {} if sets_cache is None else sets_cache
-    sets = []
-    for j in range(nseg):
-        key = masks[j].tobytes()
-        s = cache.get(key)
-        if s is None:
-            s = cache[key] = _unpack_mask(masks[j], n)
-        sets.append(s)
-    seg_ids = np.array([registry.id(policy, s) for s in sets], dtype=np.int64)
-    if nseg == 1:       # one context set throughout (common in batches): no gather, no change point
-        ids = np.full(seg.shape[0], seg_ids[0], dtype=np.int64)
-        changes = np.empty(0, dtype=np.int64)
-    else:
-        ids = seg_ids[seg]
-        changes = np.flatnonzero(seg[1:] != seg[:-1]) + 1
-    ids.setflags(write=False)
-    return FilterResult(
-        policy=int(policy), context_ids=ids,
-        context_sets={int(i): s for i, s in zip(seg_ids, sets)},
-        mu=mu, change_points=changes.astype(np.int64), restarts=np.flatnonzero(restarts).astype(np.int64),
-        log_likelihoods=ll if mu is not None else None, log_likelihood=float(np.sum(ll)), registry=registry)
+    N = len(policies)
+    offsets = np.asarray(offsets, dtype=np.int64)
+    starts = offsets[:-1]
+    lengths = np.diff(offsets)
+    nsegs = np.asarray(nsegs, dtype=np.int64)
+    seg_base = np.concatenate([[0], np.cumsum(nsegs)[:-1]]).astype(np.int64)   # first segment of each trajectory
+    traj_of_seg = np.repeat(np.arange(N), nsegs)
+    seg_rows = starts[traj_of_seg] + (np.arange(int(nsegs.sum())) - seg_base[traj_of_seg])
+    pol = np.asarray(policies, dtype=np.int64)
+    keys = np.column_stack([pol[traj_of_seg].astype(np.uint64), masks[seg_rows]])
+    keys = np.ascontiguousarray(keys).view(np.dtype((np.void, keys.shape[1] * 8))).ravel()
+    uniq, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+    uid_ids = np.empty(len(uniq), dtype=np.int64)
+    uid_set = {}
+    for u in np.argsort(first, kind="stable"):          # in order of first appearance: ids stay as before
+        f = first[u]
+        ctx = _unpack_mask(masks[seg_rows[f]], n)
+        uid_ids[u] = registry.id(int(pol[traj_of_seg[f]]), ctx)
+        uid_set[int(uid_ids[u])] = ctx
+    seg_id = uid_ids[inverse.ravel()]
+    traj_of_row = np.repeat(np.arange(N), lengths)
+    ids_all = seg_id[seg_base[traj_of_row] + seg]
+    ids_all.setflags(write=False)
+    chg = np.zeros(seg.shape[0], dtype=bool)
+    chg[1:] = seg[1:] != seg[:-1]
+    chg[starts] = False
+    chg_pos = np.flatnonzero(chg)
+    chg_cut = np.searchsorted(chg_pos, offsets)
+    rs_pos = np.flatnonzero(restarts)
+    rs_cut = np.searchsorted(rs_pos, offsets)
+    totals = (np.add.reduceat(ll, starts) if N else np.zeros(0)).tolist()
+    # Python lists from here on: indexing them is cheaper than indexing arrays, per trajectory
+    off, sbase, nss, pols = offsets.tolist(), seg_base.tolist(), nsegs.tolist(), pol.tolist()
+    cc, rc, seg_ids = chg_cut.tolist(), rs_cut.tolist(), seg_id.tolist()
+    out = []
+    for i in range(N):
+        a, b = off[i], off[i + 1]
+        sb = sbase[i]
+        sets = {k: uid_set[k] for k in seg_ids[sb:sb + nss[i]]}
+        out.append(FilterResult(
+            policy=pols[i], context_ids=ids_all[a:b], context_sets=sets,
+            mu=None if mu is None else mu[a:b],
+            change_points=chg_pos[cc[i]:cc[i + 1]] - a,
+            restarts=rs_pos[rc[i]:rc[i + 1]] - a,
+            log_likelihoods=None if mu is None else ll[a:b], log_likelihood=totals[i], registry=registry))
+    return out
 
 
 # ----------------------------------------------------------------------------- the filter
@@ -512,7 +547,8 @@ class ContextFilter:
         if st == K.STATUS_EMPTY:
             raise EmptyContextError(f"Observation {at} of the trajectory ruled out every model (on_empty='raise').",
                                     step=int(at))
-        res = _build_result(self.bank, self.registry, policy, seg, masks, nseg, ll, rs, mu if return_mu else None)
+        res = _build_results(self.bank, self.registry, [policy], [0, T], [nseg], seg, masks, ll, rs,
+                             mu if return_mu else None)[0]
         # leave the filter in the final state; with one observation run() is a reset, and
         # "changed" means what reset() means by it (first context, or a different set)
         first_changed = self.policy is None or not np.array_equal(words, self._words)
@@ -618,10 +654,6 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
         i = int(bad[0])
         raise EmptyContextError(f"Observation {int(status[i, 1])} of trajectory {i} ruled out every model "
                                 "(on_empty='raise').", step=int(status[i, 1]))
-    out = []
-    cache = {}
-    for i in range(N):
-        a, b = int(offsets[i]), int(offsets[i + 1])
-        out.append(_build_result(bank, registry, policies[i], seg[a:b], masks[a:b], int(status[i, 2]), ll[a:b],
-                                 rs[a:b], mu[a:b] if return_mu else None, cache))
+    out = _build_results(bank, registry, policies, offsets, status[:, 2], seg, masks, ll, rs,
+                         mu if return_mu else None)
     return out
