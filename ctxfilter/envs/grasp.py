@@ -215,7 +215,7 @@ def _contacts(points, normals, owner):
 def grasp_error(points, normals, size: float = 1.0) -> float:
     """``eps`` of contacts at ``points`` (k, 2) with outward unit ``normals`` (k, 2), centroid at the origin."""
     P, N = _contacts(points, normals, "grasp_error")
-    return _grasp_error(P, N, V.positive_float(size, "size", "grasp_error"))
+    return _grasp_error(P.tolist(), N.tolist(), V.positive_float(size, "size", "grasp_error"))
 
 
 def _grasp_error(points, normals, size):
@@ -385,7 +385,8 @@ class GraspEnv(gym.Env):
     def errors(self) -> np.ndarray:
         """``(eps_2, eps_3)`` of the current contacts."""
         L = self.params.size
-        return np.array([_grasp_error(self.points[list(S)], self.normals[list(S)], L) for S in CONTROLLERS])
+        P, N = self.points.tolist(), self.normals.tolist()
+        return np.array([_grasp_error([P[i] for i in S], [N[i] for i in S], L) for S in CONTROLLERS])
 
     def _obs(self, prev):
         e = self._eps
@@ -452,17 +453,19 @@ class GraspEnv(gym.Env):
         surf = self._surface
         h = p.fd_step * L
         moves = np.zeros(len(S))
+        base_P = self.points[list(S)].tolist()           # Python floats: the same IEEE arithmetic, faster
+        base_N = self.normals[list(S)].tolist()
         for j, i in enumerate(S):
             grads = []
             for sign in (1.0, -1.0):
                 _, pi, ni = surf.slide(self.fingers[i], self.normals[i], sign * h)
-                P = self.points[list(S)].copy()
-                Nn = self.normals[list(S)].copy()
-                P[j], Nn[j] = pi, ni
+                P = list(base_P)
+                Nn = list(base_N)
+                P[j], Nn[j] = pi.tolist(), ni.tolist()
                 grads.append(_grasp_error(P, Nn, L))
             g = (grads[0] - grads[1]) / (2 * h)
             # eta is dimensionless: g = d eps / ds scales as 1/L, so the step is eta L^2 g
-            ds = float(np.clip(-p.eta * L * L * g, -p.max_step * L, p.max_step * L))
+            ds = min(max(-p.eta * L * L * g, -p.max_step * L), p.max_step * L)
             moves[j] = self._scale[ctrl] * ds * (1.0 + p.probe_noise * float(self.np_random.standard_normal()))
         # all fingers of the set move at once, each along its own gradient estimate
         idx = list(S)
