@@ -82,45 +82,61 @@ def _final_point(trial):
     return np.asarray(trial.observations[-1], dtype=float)
 
 
+def _vote(counts, overall, objects):
+    """The object with the most ``counts``; ties go to the more frequent one overall, then to the first listed."""
+    return max(objects, key=lambda o: (counts[o], overall[o], -objects.index(o)))
+
+
+def _context_at(result, t):
+    """The context set after observation ``t`` (the last one if the trial is shorter; ``-1``: the final set)."""
+    ids = result.context_ids
+    return result.context_sets[int(ids[-1 if t < 0 else min(t, len(ids) - 1)])]
+
+
+def _name_by_context(calib, calib_res, test_res, objects, overall, t):
+    """Per test trial, the majority object of the calibration trials in the same context after ``t``
+    (None where no calibration trial had that context); and the number of contexts seen."""
+    by_ctx = {}
+    for tr, r in zip(calib, calib_res):
+        by_ctx.setdefault(_context_at(r, t), Counter())[tr.annotations["object"]] += 1
+    guesses = []
+    for r in test_res:
+        c = by_ctx.get(_context_at(r, t))
+        guesses.append(None if c is None else _vote(c, overall, objects))
+    return guesses, len(by_ctx)
+
+
 def _identify(calib, calib_res, test, test_res, objects, k_nn=5):
     """Object naming accuracy on ``test`` from the final context (and the references)."""
-    by_ctx = {}
-    rows_of = {}
-    for j, (t, r) in enumerate(zip(calib, calib_res)):
-        by_ctx.setdefault(r.contexts()[-1], Counter())[t.annotations["object"]] += 1
-        rows_of.setdefault(r.contexts()[-1], []).append(j)
     overall = Counter(t.annotations["object"] for t in calib)
-    majority = max(objects, key=lambda o: (overall[o], -objects.index(o)))
+    majority = _vote(overall, overall, objects)
+    by_context, n_contexts = _name_by_context(calib, calib_res, test_res, objects, overall, -1)
+    rows_of = {}
+    for j, r in enumerate(calib_res):
+        rows_of.setdefault(_context_at(r, -1), []).append(j)
     X = np.array([_final_point(t) for t in calib])
     y = [t.annotations["object"] for t in calib]
+    everyone = list(range(len(y)))
     hits = {"context": 0, "majority": 0, "final_point_knn": 0, "context_and_final_point": 0}
 
     def knn(rows, point):
         d = np.linalg.norm(X[rows] - point, axis=1)
         near = np.asarray(rows)[np.argsort(d, kind="stable")[:k_nn]]
-        votes = Counter(y[i] for i in near)
-        return max(objects, key=lambda o: (votes[o], overall[o], -objects.index(o)))
+        return _vote(Counter(y[i] for i in near), overall, objects)
 
-    unseen = 0
-    for t, r in zip(test, test_res):
+    for t, r, guess in zip(test, test_res, by_context):
         truth = t.annotations["object"]
-        c = by_ctx.get(r.contexts()[-1])
-        if c is None:
-            unseen += 1
-            guess = majority
-        else:
-            guess = max(objects, key=lambda o: (c[o], overall[o], -objects.index(o)))
-        hits["context"] += guess == truth
+        hits["context"] += (majority if guess is None else guess) == truth
         hits["majority"] += majority == truth
         point = _final_point(t)
-        hits["final_point_knn"] += knn(list(range(len(y))), point) == truth
+        hits["final_point_knn"] += knn(everyone, point) == truth
         # the nearest calibration trials *that ended in the same context* (all of them if unseen)
-        hits["context_and_final_point"] += knn(rows_of.get(r.contexts()[-1], list(range(len(y)))), point) == truth
+        hits["context_and_final_point"] += knn(rows_of.get(_context_at(r, -1), everyone), point) == truth
     n = len(test)
     out = {name: {"accuracy": h / n if n else float("nan"), "ci95": wilson_interval(h, n), "n_trials": n}
            for name, h in hits.items()}
-    out["context"]["unseen_final_contexts"] = unseen
-    out["context"]["final_contexts_in_calibration"] = len(by_ctx)
+    out["context"]["unseen_final_contexts"] = by_context.count(None)
+    out["context"]["final_contexts_in_calibration"] = n_contexts
     return out
 
 
@@ -251,21 +267,11 @@ def _pair(value, name, owner):
 def _identify_early(calib, calib_res, test, test_res, objects, probes=EARLY_PROBES) -> dict:
     """Accuracy of naming the object from the context after ``t`` probes (the final one if the trial is shorter)."""
     overall = Counter(t.annotations["object"] for t in calib)
-    majority = max(objects, key=lambda o: (overall[o], -objects.index(o)))
-
-    def context_at(r, t_probe):
-        return r.context_sets[int(r.context_ids[min(t_probe, len(r) - 1)])]
-
+    majority = _vote(overall, overall, objects)
     out = {}
     for t_probe in probes:
-        by_ctx = {}
-        for tr, r in zip(calib, calib_res):
-            by_ctx.setdefault(context_at(r, t_probe), Counter())[tr.annotations["object"]] += 1
-        hits = 0
-        for tr, r in zip(test, test_res):
-            c = by_ctx.get(context_at(r, t_probe))
-            guess = majority if c is None else max(objects, key=lambda o: (c[o], overall[o], -objects.index(o)))
-            hits += guess == tr.annotations["object"]
+        guesses, _ = _name_by_context(calib, calib_res, test_res, objects, overall, t_probe)
+        hits = sum((majority if g is None else g) == tr.annotations["object"] for tr, g in zip(test, guesses))
         out[str(t_probe)] = {"accuracy": hits / len(test) if test else float("nan"),
                              "ci95": wilson_interval(hits, len(test))}
     return out
