@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
-from scipy.optimize import linprog
 
 import ctxfilter as cf
 from ctxfilter.envs import GraspEnv, GraspParams
@@ -19,23 +18,7 @@ from ctxfilter.envs import grasp as G
 def lp_min_friction(points, normals, size=1.0, mu_max=1.0, tol=1e-4):
     """Reference twin: the same bisection with every feasibility question answered by HiGHS."""
     A, b, k = G._equilibrium_system(points, normals, size)
-    bounds = [(0.0, None)] * k + [(None, None)] * k
-    eye = np.eye(k)
-
-    def feasible(mu):
-        A_ub = np.block([[-mu * eye, eye], [-mu * eye, -eye]])
-        return linprog(np.zeros(2 * k), A_ub=A_ub, b_ub=np.zeros(2 * k), A_eq=A, b_eq=b, bounds=bounds,
-                       method="highs").status == 0
-
-    if not feasible(mu_max):
-        return math.inf
-    if feasible(0.0):
-        return 0.0
-    lo, hi = 0.0, mu_max
-    while hi - lo > tol:
-        mid = 0.5 * (lo + hi)
-        lo, hi = (lo, mid) if feasible(mid) else (mid, hi)
-    return hi
+    return G._least_mu(G._lp_feasibility(A, b, k), mu_max, tol)
 
 
 def contacts(env, fingers):

@@ -309,17 +309,28 @@ def min_friction(points, normals, size: float = 1.0, *, mu_max: float = 1.0, tol
         def feasible(mu):
             return _feasible_low_dim(x0, Nul, k, mu, slack)
     else:
-        from scipy.optimize import linprog
+        feasible = _lp_feasibility(A, b, k)
+    return _least_mu(feasible, mu_max, tol)
 
-        bounds = [(0.0, None)] * k + [(None, None)] * k
-        eye = np.eye(k)
 
-        def feasible(mu):
-            A_ub = np.block([[-mu * eye, eye], [-mu * eye, -eye]])
-            res = linprog(np.zeros(2 * k), A_ub=A_ub, b_ub=np.zeros(2 * k), A_eq=A, b_eq=b, bounds=bounds,
-                          method="highs")
-            return res.status == 0
+def _lp_feasibility(A, b, k):
+    """``feasible(mu)`` answered by HiGHS: do contact forces within friction ``mu`` solve ``A x = b``?"""
+    from scipy.optimize import linprog
 
+    bounds = [(0.0, None)] * k + [(None, None)] * k
+    eye = np.eye(k)
+
+    def feasible(mu):
+        A_ub = np.block([[-mu * eye, eye], [-mu * eye, -eye]])       # a_i - mu c_i <= 0, -a_i - mu c_i <= 0
+        res = linprog(np.zeros(2 * k), A_ub=A_ub, b_ub=np.zeros(2 * k), A_eq=A, b_eq=b, bounds=bounds,
+                      method="highs")
+        return res.status == 0
+
+    return feasible
+
+
+def _least_mu(feasible, mu_max, tol):
+    """The least ``mu`` in ``[0, mu_max]`` (to ``tol``) with ``feasible(mu)``, bisected; ``inf`` if none."""
     if not feasible(mu_max):
         return math.inf
     if feasible(0.0):
