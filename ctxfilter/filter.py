@@ -58,10 +58,6 @@ def _observations(bank: ModelBank, zs, owner: str, name: str):
         raise ParameterTypeError(f"The {name!r} parameter of {owner} must be an array of observations; got a string.")
     if bank.kind == "linear":
         d = bank.dim
-        if isinstance(zs, np.ndarray) and zs.dtype == np.float64 and zs.ndim == 2 and zs.shape[1] == d \
-                and zs.shape[0] > 0 and np.isfinite(zs).all():
-            # the common case (a float trajectory, nothing missing): no conversion, no copy
-            return np.ascontiguousarray(zs), np.zeros(1, dtype=np.int64), np.zeros(zs.shape[0], dtype=np.bool_)
         if isinstance(zs, (list, tuple)) and any(z is None for z in zs):
             rows = [np.full(d, np.nan) if z is None else z for z in zs]
         else:
@@ -75,7 +71,7 @@ def _observations(bank: ModelBank, zs, owner: str, name: str):
             raise ParameterTypeError(f"The {name!r} parameter of {owner} must be a (T, {d}) array of real numbers; "
                                      f"got dtype {raw.dtype}.")
         try:
-            Z = np.array(rows, dtype=np.float64)
+            Z = np.asarray(rows, dtype=np.float64)      # no copy of a float array: the kernels only read it
         except (TypeError, ValueError) as exc:
             raise ParameterTypeError(f"The {name!r} parameter of {owner} must be a (T, {d}) array of real numbers; "
                                      f"got {type(zs).__name__} that does not convert ({exc}).") from None
@@ -86,8 +82,13 @@ def _observations(bank: ModelBank, zs, owner: str, name: str):
                                   f"got shape {Z.shape}.")
         if Z.shape[0] == 0:
             raise ValidationError(f"The {name!r} parameter of {owner} must hold at least one observation.")
-        if np.isfinite(Z).all():            # the common case: one pass, no copy
-            return np.ascontiguousarray(Z), np.zeros(1, dtype=np.int64), np.zeros(Z.shape[0], dtype=np.bool_)
+        if np.isfinite(Z).all():            # the common case: nothing missing, one pass
+            Z = np.ascontiguousarray(Z)
+            if not Z.flags.writeable:
+                # a read-only array is another type to numba: copied, so that every caller shares
+                # one compiled specialisation of the kernels (no second ~15 s compilation)
+                Z = Z.copy()
+            return Z, np.zeros(1, dtype=np.int64), np.zeros(Z.shape[0], dtype=np.bool_)
         if np.isinf(Z).any():
             t = int(np.flatnonzero(np.isinf(Z).any(axis=1))[0])
             raise ValidationError(f"The {name!r} parameter of {owner} must be finite or NaN (missing); "
@@ -654,6 +655,5 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
         i = int(bad[0])
         raise EmptyContextError(f"Observation {int(status[i, 1])} of trajectory {i} ruled out every model "
                                 "(on_empty='raise').", step=int(status[i, 1]))
-    out = _build_results(bank, registry, policies, offsets, status[:, 2], seg, masks, ll, rs,
-                         mu if return_mu else None)
-    return out
+    return _build_results(bank, registry, policies, offsets, status[:, 2], seg, masks, ll, rs,
+                          mu if return_mu else None)
