@@ -288,7 +288,6 @@ def domain_contains(P, d, m, flags, Y, out):
         domain_all(P, d, m, flags, Y[t], out[t])
 
 
-
 @njit
 def markov_loglik_pairs(logT, S0, S1, out):
     """Stage 1, symbols: ``out[t, k] = log P_k[S0[t], S1[t]]`` (``-inf`` outside the domain)."""
@@ -296,6 +295,7 @@ def markov_loglik_pairs(logT, S0, S1, out):
     for t in range(S0.shape[0]):
         for k in range(n):
             out[t, k] = logT[S0[t], S1[t], k]
+
 
 # ----------------------------------------------------------------------------- exp
 
@@ -635,6 +635,13 @@ def _add_compensated(s, c, x):
     return u, c
 
 
+@njit(inline="always")
+def _close_block(log_b, work, acc, cmp):
+    """Normalise a lazily shifted ``log_b`` (largest entry exactly 0) and return the block's log likelihood."""
+    acc, cmp = _add_compensated(acc, cmp, finish(log_b, 0.0, work))
+    return acc + cmp
+
+
 @njit
 def beliefs(log_b, out):
     """``out[0] = exp(log_b)``, exactly as :func:`run_one` records it (0 where ``log_b`` is -inf)."""
@@ -697,8 +704,7 @@ def run_one(cfg, P, flags, logT, dom, log_prior, pmask, Z, Sy, missing, log_b, z
             t_last = -1      # last step of the pending block
             while True:
                 if t_last >= 0 and t == T - 1:
-                    acc, cmp = _add_compensated(acc, cmp, finish(log_b, 0.0, work))
-                    ll_out[t_last] = acc + cmp
+                    ll_out[t_last] = _close_block(log_b, work, acc, cmp)
                     t_last = -1
                 after = _linear_update_2d(P, m, flags, zprev, Z, t, log_b, dom_ok)
                 if after != alive:
@@ -722,10 +728,8 @@ def run_one(cfg, P, flags, logT, dom, log_prior, pmask, Z, Sy, missing, log_b, z
                     break
                 restart_out[t] = False
             if t_last >= 0:
-                if after == alive:      # normalise now
-                    acc, cmp = _add_compensated(acc, cmp, finish(log_b, 0.0, work))
-                # else: the set changed at t, and that step's normaliser (settle) includes the block's
-                ll_out[t_last] = acc + cmp
+                # if the set changed at t, that step's normaliser (settle) includes the block's
+                ll_out[t_last] = _close_block(log_b, work, acc, cmp) if after == alive else acc + cmp
             if after == alive:      # reached the end or a missing observation
                 continue
             # the set changed at t: finish that step the general way
