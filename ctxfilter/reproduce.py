@@ -72,18 +72,23 @@ def _frozen(learner):
     return learner.freeze(default=0)
 
 
-def _run_options(env, learner, seeds, *, learn: bool):
+def _run_options(env, learner, seeds, *, learn: bool, actions: list | None = None):
     """Episodes of an OptionsWrapper with an SMDP learner; returns per-episode performance.
 
     ``learn=False`` evaluates the frozen greedy policy (no exploration, no randomness).
+    ``actions``, if given, receives each episode's list of chosen controllers.
     """
     out = np.empty(len(seeds))
     policy = None if learn else _frozen(learner)
     for i, s in enumerate(seeds):
         state, info = env.reset(seed=int(s))
         done = False
+        if actions is not None:
+            actions.append([])
         while not done:
             a = learner.act(state) if learn else policy(state)
+            if actions is not None:
+                actions[-1].append(a)
             nxt, R, term, trunc, info = env.step(a)
             done = term or trunc
             if learn:

@@ -209,18 +209,10 @@ def grasp_composite(bank, params=None, *, seed: int = 0, n_learning: int = 1500,
         bar.close()
     contexts_learning = len(env.tracker.registry)
     evals = _episode_seeds(seed, 2, n_eval)
-    comp = _run_options(env, learner, evals, learn=False)
-    switches = 0
-    policy = learner.freeze(default=0) if learner.n_states else (lambda state: 0)
-    for s in evals[: min(100, n_eval)]:            # how the frozen composite behaves
-        state, info = env.reset(seed=int(s))
-        done, last = False, None
-        while not done:
-            a = policy(state)
-            switches += last is not None and a != last
-            last = a
-            state, R, te, tr, info = env.step(a)
-            done = te or tr
+    chosen = []
+    comp = _run_options(env, learner, evals, learn=False, actions=chosen)
+    watched = min(100, n_eval)          # switches are counted on the first 100 evaluation trials
+    switches = sum(sum(a != b for a, b in zip(ep, ep[1:])) for ep in chosen[:watched])
     fixed = _fixed_runs(params, evals)
     objs = fixed[0][1]
     # the oracle's controller per object is chosen on trials of its own, not on the evaluation trials
@@ -243,7 +235,7 @@ def grasp_composite(bank, params=None, *, seed: int = 0, n_learning: int = 1500,
         "paired_difference": paired,
         "gain_ci_above": bool(paired["ci95"][0] > 0.0),
         "oracle_controller_per_object": {o: CONTROLLER_NAMES[k] for o, k in sorted(best_for.items())},
-        "switches_per_trial": switches / min(100, n_eval),
+        "switches_per_trial": switches / watched,
         "contexts_seen_while_learning": contexts_learning,
         "settings": {"n_learning": n_learning, "n_eval": n_eval, "choice": choice, "gamma": gamma,
                      "alpha": list(alpha), "epsilon": list(epsilon)},

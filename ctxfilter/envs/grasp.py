@@ -177,12 +177,16 @@ class _Surface:
         self.standoff = float(standoff)
 
     def contact(self, f):
-        """(contact point, outward unit normal) of a finger at ``f`` (outside the object)."""
+        """(contact point, outward unit normal) of a finger at ``f``.
+
+        pymunk's gradient points out of the object also for a point inside it (a starting
+        point given in ``reset`` options); after placement fingers stay outside: the
+        object is convex, and a finger at the stand-off sliding along its tangent stays
+        beyond the supporting line.
+        """
         q = self.shape.point_query((float(f[0]), float(f[1])))
         p = np.array([q.point.x, q.point.y])
         n = np.array([q.gradient.x, q.gradient.y])
-        if q.distance < 0:            # inside (cannot happen for fingers kept outside): push out
-            n = -n if np.dot(n, p) < 0 else n
         return p, n / math.hypot(n[0], n[1])
 
     def place(self, f):
