@@ -21,7 +21,20 @@ import argparse
 import os
 import sys
 import time
+from collections import Counter
 from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .bank import ModelBank
+from .filter import filter_batch
+from .fitting import fit_bank
+from ._optional import require
+from .graph import ContextGraph
+from .plotting import plot_phase_portraits
+from .sampling import explained_fraction, sample_behavior
+from .systems import figure1
 
 __all__ = ["main", "build_parser", "COMMANDS"]
 
@@ -39,17 +52,6 @@ def _demo_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _run_demo(args, out=None) -> int:
-    from collections import Counter
-
-    import numpy as np
-
-    from .bank import ModelBank
-    from .filter import filter_batch
-    from .fitting import fit_bank
-    from .graph import ContextGraph
-    from .sampling import explained_fraction, sample_behavior
-    from .systems import figure1
-
     out = out or sys.stdout
 
     def say(text=""):
@@ -112,9 +114,7 @@ def _run_demo(args, out=None) -> int:
 
 
 def _write_demo_files(folder: Path, bank, trials, graph, show_trials, system):
-    from matplotlib.figure import Figure
-
-    from .plotting import plot_phase_portraits
+    Figure = require("matplotlib.figure", "the demo's figures").Figure
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -218,7 +218,7 @@ def _each_seed(args, seeds, run, table, write_figures, say) -> list:
 
 
 def _run_reproduce(args, out=None) -> int:
-    from .reproduce import reproduce_foraging, spread, table, write_foraging_figures, write_json
+    from .experiments.foraging import reproduce_foraging, spread, table, write_foraging_figures, write_json
 
     out = out or sys.stdout
 
@@ -261,7 +261,7 @@ def _run_reproduce(args, out=None) -> int:
 
 
 def _run_reproduce_grasp(args, say) -> int:
-    from .reproduce_grasp import grasp_spread, grasp_table, reproduce_grasp, write_grasp_figures, write_json
+    from .experiments.grasp import grasp_spread, grasp_table, reproduce_grasp, write_grasp_figures, write_json
 
     seeds = [args.seed + i for i in range(args.seeds)] if args.full else [args.seed]
     n_model = args.model_trials or 20
@@ -304,8 +304,6 @@ COMMANDS = {
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import __version__
-
     parser = argparse.ArgumentParser(
         prog="ctxfilter",
         description="Context sets from dynamic control models (Coelho & Grupen, 1998).")

@@ -28,6 +28,8 @@ Continuous parameters: ``P`` of shape ``(R, n)``, one row per scalar parameter
 
 from __future__ import annotations
 
+from decimal import Decimal, localcontext
+
 import numpy as np
 from numba import prange
 
@@ -301,7 +303,6 @@ def markov_loglik_pairs(logT, S0, S1, out):
 
 def _exp_table():
     """``2**(i/64)`` for i < 64, correctly rounded (from 60-digit decimals), and ln(2)/64 split."""
-    from decimal import Decimal, localcontext
     with localcontext() as ctx:
         ctx.prec = 60
         tab = np.array([float(Decimal(2) ** (Decimal(i) / 64)) for i in range(64)])

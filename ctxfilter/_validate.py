@@ -1,7 +1,13 @@
-"""Input validation shared by the public classes (validate once, at the entry)."""
+"""Input validation shared by the public classes (validate once, at the entry).
+
+The one home of the checks of points, symbols and trajectories: every public entry
+point (models, noise, domains, banks, the filter) calls these, so the same input gets
+the same message wherever it is given.
+"""
 
 from __future__ import annotations
 
+import math
 import numbers
 
 import numpy as np
@@ -9,7 +15,8 @@ import numpy as np
 from .errors import ParameterTypeError, ValidationError
 
 
-def _fmt(value, limit: int = 80) -> str:
+def fmt(value, limit: int = 80) -> str:
+    """A short, one-line rendering of a value for an error message."""
     text = np.array2string(value, threshold=8, edgeitems=2) if isinstance(value, np.ndarray) else repr(value)
     text = " ".join(text.split())
     return text if len(text) <= limit else text[: limit - 3] + "..."
@@ -28,7 +35,7 @@ def float_array(value, name: str, owner: str, *, ndim: int | None = None,
         arr = np.array(value, dtype=np.float64, copy=True, order="C")
     except (TypeError, ValueError) as exc:
         raise ParameterTypeError(
-            f"The {name!r} parameter of {owner} must be an array of real numbers; got {_fmt(value)} "
+            f"The {name!r} parameter of {owner} must be an array of real numbers; got {fmt(value)} "
             f"({type(value).__name__}).") from exc
     if np.iscomplexobj(np.asarray(value)):
         raise ParameterTypeError(f"The {name!r} parameter of {owner} must be real; got complex values.")
@@ -45,7 +52,7 @@ def float_array(value, name: str, owner: str, *, ndim: int | None = None,
         if bad.any():
             what = "finite" if not allow_nan else "finite or NaN (missing)"
             raise ValidationError(
-                f"The {name!r} parameter of {owner} must be {what}; got {_fmt(arr)}.")
+                f"The {name!r} parameter of {owner} must be {what}; got {fmt(arr)}.")
     arr.setflags(write=False)
     return arr
 
@@ -93,7 +100,7 @@ def spd_matrix(value, name: str, owner: str, d: int | None = None) -> tuple[np.n
         raise ValidationError(f"The {name!r} parameter of {owner} must be {d}x{d}; got shape {arr.shape}.")
     scale = max(1.0, float(np.max(np.abs(arr))))
     if not np.allclose(arr, arr.T, rtol=1e-10, atol=1e-12 * scale):
-        raise ValidationError(f"The {name!r} parameter of {owner} must be symmetric; got {_fmt(arr)}.")
+        raise ValidationError(f"The {name!r} parameter of {owner} must be symmetric; got {fmt(arr)}.")
     sym = 0.5 * (arr + arr.T)
     try:
         chol = np.linalg.cholesky(sym)
@@ -102,7 +109,7 @@ def spd_matrix(value, name: str, owner: str, d: int | None = None) -> tuple[np.n
     if chol is None or not np.all(np.diag(chol) > 0) or not np.all(np.isfinite(chol)):
         eig = np.linalg.eigvalsh(sym)
         raise ValidationError(
-            f"The {name!r} parameter of {owner} must be symmetric positive definite; got eigenvalues {_fmt(eig)}.")
+            f"The {name!r} parameter of {owner} must be symmetric positive definite; got eigenvalues {fmt(eig)}.")
     sym.setflags(write=False)
     chol.setflags(write=False)
     return sym, chol
@@ -151,3 +158,176 @@ class ArrayValue:
 
     def __hash__(self):
         return hash((type(self).__name__,) + tuple(np.asarray(v).tobytes() for v in self._state()[1].values()))
+
+
+# ----------------------------------------------------------------------------- points and symbols
+def points(w, d: int, owner: str, name: str) -> tuple[np.ndarray, bool]:
+    """One point ``(d,)`` or many ``(N, d)`` -> ``((N, d) float array, single)``."""
+    arr = float_array(w, name, owner)
+    if arr.ndim == 1 and arr.shape[0] == d:
+        return arr[None, :], True
+    if arr.ndim == 2 and arr.shape[1] == d:
+        return arr, False
+    if d == 1 and arr.ndim == 0:
+        return arr.reshape(1, 1), True
+    raise ValidationError(f"The {name!r} parameter of {owner} must have shape ({d},) or (N, {d}); got shape {arr.shape}.")
+
+
+def symbol(s, n_symbols: int, owner: str, name: str) -> int:
+    """One integer symbol in ``[0, n_symbols)`` (an integral float is accepted; a bool is not)."""
+    if isinstance(s, (bool, np.bool_)) or not isinstance(s, (numbers.Integral, np.integer)):
+        if isinstance(s, (numbers.Real, np.floating)) and not isinstance(s, (bool, np.bool_)) \
+                and math.isfinite(float(s)) and float(s).is_integer():
+            s = int(s)
+        else:
+            raise ParameterTypeError(f"The {name!r} parameter of {owner} must be an integer symbol; got {s!r}.")
+    s = int(s)
+    if not 0 <= s < n_symbols:
+        raise ValidationError(f"The {name!r} parameter of {owner} must be a symbol in [0, {n_symbols}); got {s}.")
+    return s
+
+
+def symbols(s, n_symbols: int, owner: str, name: str) -> np.ndarray:
+    """An array of integer symbols in ``[0, n_symbols)`` -> int64 array (same shape)."""
+    arr = np.asarray(s)
+    if arr.dtype == bool or not (np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)):
+        raise ParameterTypeError(f"The {name!r} parameter of {owner} must hold integer symbols; got dtype {arr.dtype}.")
+    if np.issubdtype(arr.dtype, np.floating):
+        if not np.all(np.isfinite(arr)) or np.any(arr != np.round(arr)):
+            raise ValidationError(f"The {name!r} parameter of {owner} must hold integer symbols; got {fmt(arr)}.")
+    # range check on the values themselves, before any integer conversion can wrap them
+    if np.any((arr < 0) | (arr >= n_symbols)):
+        raise ValidationError(f"The {name!r} parameter of {owner} must hold symbols in [0, {n_symbols}); got {fmt(arr)}.")
+    return arr.astype(np.int64)
+
+
+# ----------------------------------------------------------------------------- observations
+def observation(z, owner: str, *, dim: int | None, n_symbols: int | None, name: str = "z"):
+    """One observation for a filter step -> ``(missing, point, symbol)``.
+
+    ``None`` (or NaN) is a missing observation.  For a phase-space bank (``dim`` given)
+    ``point`` is a C-contiguous float64 ``(dim,)`` array and ``symbol`` 0; for a symbol
+    bank (``n_symbols`` given) ``point`` is ``None`` and ``symbol`` the integer symbol.
+    """
+    if z is None:
+        return True, None, 0
+    if dim is not None:
+        d = dim
+        if isinstance(z, np.ndarray) and z.dtype == np.float64 and z.shape == (d,):
+            arr = z                                   # the common case, checked cheaply
+        else:
+            raw = np.asarray(z) if not isinstance(z, (str, bytes)) else None
+            if raw is None or raw.dtype.kind not in "iuf":
+                raise ParameterTypeError(f"The {name!r} parameter of {owner} must be a length-{d} vector of real "
+                                         f"numbers or None; got {z!r}.")
+            arr = raw.astype(np.float64)
+            if arr.ndim == 0 and d == 1:
+                arr = arr.reshape(1)
+            if arr.shape != (d,):
+                raise ValidationError(f"The {name!r} parameter of {owner} must have shape ({d},); got shape "
+                                      f"{arr.shape}.")
+        vals = arr.tolist()
+        if not all(map(math.isfinite, vals)):
+            if any(map(math.isnan, vals)):
+                return True, None, 0
+            raise ValidationError(f"The {name!r} parameter of {owner} must be finite (or None/NaN for missing); "
+                                  f"got {vals}.")
+        return False, arr if arr.flags.c_contiguous else np.ascontiguousarray(arr), 0
+    if isinstance(z, (float, np.floating)) and np.isnan(z):
+        return True, None, 0
+    try:
+        return False, None, symbol(z, n_symbols, owner, name)
+    except ParameterTypeError:
+        raise ParameterTypeError(f"The {name!r} parameter of {owner} must be an integer symbol or None; "
+                                 f"got {z!r}.") from None
+
+
+def observations(zs, owner: str, name: str, *, dim: int | None, n_symbols: int | None):
+    """Validate a trajectory; return ``(Z (T, d) float, S (T,) int64, missing (T,) bool)``.
+
+    Give ``dim`` for a phase-space trajectory, ``n_symbols`` for a symbol one; the array
+    not used by that kind is a 1-element dummy.  ``None`` / NaN entries are missing.
+    """
+    if isinstance(zs, (str, bytes)):
+        raise ParameterTypeError(f"The {name!r} parameter of {owner} must be an array of observations; got a string.")
+    if dim is not None:
+        d = dim
+        if isinstance(zs, (list, tuple)) and any(z is None for z in zs):
+            rows = [np.full(d, np.nan) if z is None else z for z in zs]
+        else:
+            rows = zs
+        try:
+            raw = np.asarray(rows) if not isinstance(rows, np.ndarray) else rows
+        except ValueError as exc:
+            raise ValidationError(f"The {name!r} parameter of {owner} must be a (T, {d}) array: every observation "
+                                  f"with {d} values; got a ragged sequence ({exc}).") from None
+        if raw.dtype.kind not in "iuf" and raw.dtype != object:
+            raise ParameterTypeError(f"The {name!r} parameter of {owner} must be a (T, {d}) array of real numbers; "
+                                     f"got dtype {raw.dtype}.")
+        try:
+            Z = np.asarray(rows, dtype=np.float64)      # no copy of a float array: the kernels only read it
+        except (TypeError, ValueError) as exc:
+            raise ParameterTypeError(f"The {name!r} parameter of {owner} must be a (T, {d}) array of real numbers; "
+                                     f"got {type(zs).__name__} that does not convert ({exc}).") from None
+        if d == 1 and Z.ndim == 1:
+            Z = Z[:, None]
+        if Z.ndim != 2 or Z.shape[1] != d:
+            raise ValidationError(f"The {name!r} parameter of {owner} must have shape (T, {d}) for this bank; "
+                                  f"got shape {Z.shape}.")
+        if Z.shape[0] == 0:
+            raise ValidationError(f"The {name!r} parameter of {owner} must hold at least one observation.")
+        if np.isfinite(Z).all():            # the common case: nothing missing, one pass
+            Z = np.ascontiguousarray(Z)
+            if not Z.flags.writeable:
+                # a read-only array is another type to numba: copied, so that every caller shares
+                # one compiled specialisation of the kernels (no second ~15 s compilation)
+                Z = Z.copy()
+            return Z, np.zeros(1, dtype=np.int64), np.zeros(Z.shape[0], dtype=np.bool_)
+        if np.isinf(Z).any():
+            t = int(np.flatnonzero(np.isinf(Z).any(axis=1))[0])
+            raise ValidationError(f"The {name!r} parameter of {owner} must be finite or NaN (missing); "
+                                  f"observation {t} is {Z[t].tolist()}.")
+        missing = np.isnan(Z).any(axis=1)
+        Z = np.ascontiguousarray(np.where(missing[:, None], 0.0, Z))
+        return Z, np.zeros(1, dtype=np.int64), missing
+    S_ = n_symbols
+    if isinstance(zs, (list, tuple)):
+        vals = [np.nan if z is None else z for z in zs]
+    else:
+        vals = zs
+    try:
+        arr = np.asarray(vals)
+    except ValueError as exc:
+        raise ValidationError(f"The {name!r} parameter of {owner} must be a 1-D sequence of symbols; got a ragged "
+                              f"sequence ({exc}).") from None
+    if arr.ndim != 1:
+        raise ValidationError(f"The {name!r} parameter of {owner} must be a 1-D sequence of symbols for this bank; "
+                              f"got shape {arr.shape}.")
+    if arr.shape[0] == 0:
+        raise ValidationError(f"The {name!r} parameter of {owner} must hold at least one observation.")
+    if arr.dtype == object or arr.dtype == bool or not (np.issubdtype(arr.dtype, np.integer)
+                                                        or np.issubdtype(arr.dtype, np.floating)):
+        raise ParameterTypeError(f"The {name!r} parameter of {owner} must hold integer symbols (None/NaN for missing); "
+                                 f"got dtype {arr.dtype}.")
+    if np.issubdtype(arr.dtype, np.floating):
+        missing = np.isnan(arr)
+        good = arr[~missing]
+        if np.isinf(good).any() or np.any(good != np.round(good)):
+            raise ValidationError(f"The {name!r} parameter of {owner} must hold integer symbols; got {fmt(arr)}.")
+    else:
+        missing = np.zeros(arr.shape[0], dtype=bool)
+    vals = np.where(missing, 0, arr)
+    # range check on the values themselves, before any integer conversion can wrap them
+    bad = (~missing) & ((vals < 0) | (vals >= S_))
+    if bad.any():
+        t = int(np.flatnonzero(bad)[0])
+        raise ValidationError(f"The {name!r} parameter of {owner} must hold symbols in [0, {S_}); "
+                              f"observation {t} is {vals[t]:g}.")
+    return np.zeros((1, 1)), np.ascontiguousarray(vals.astype(np.int64)), missing
+
+
+def bank_observations(bank, zs, owner: str, name: str):
+    """:func:`observations` for a ``ModelBank`` (its kind picks the phase-space or symbol check)."""
+    if bank.kind == "linear":
+        return observations(zs, owner, name, dim=bank.dim, n_symbols=None)
+    return observations(zs, owner, name, dim=None, n_symbols=bank.n_symbols)

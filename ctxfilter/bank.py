@@ -126,7 +126,7 @@ class ModelBank:
         else:
             pri = V.float_array(priors, "priors", owner, shape=(n,))
             if np.any(pri < 0):
-                raise ValidationError(f"The 'priors' parameter of ModelBank must be non-negative; got {V._fmt(pri)}.")
+                raise ValidationError(f"The 'priors' parameter of ModelBank must be non-negative; got {V.fmt(pri)}.")
         self.priors = pri
         pol = np.array([mdl.policy for mdl in models], dtype=np.int64)
         pol.setflags(write=False)
@@ -230,9 +230,7 @@ class ModelBank:
         ``-inf`` marks a model that cannot have produced the transition (a point outside
         its domain, or zero noise density).  Missing observations are not allowed here.
         """
-        from .filter import _observations
-
-        Z, S, missing = _observations(self, observations, "ModelBank.transition_loglik", "observations")
+        Z, S, missing = V.bank_observations(self, observations, "ModelBank.transition_loglik", "observations")
         if missing.any():
             raise ValidationError("The 'observations' parameter of ModelBank.transition_loglik must have no missing "
                                   "values; got NaN/None at steps " + str(np.flatnonzero(missing)[:10].tolist()) + ".")
@@ -249,9 +247,7 @@ class ModelBank:
 
     def domain_membership(self, observations) -> np.ndarray:
         """``(T, n)`` booleans: does model ``k``'s domain hold observation ``t``."""
-        from .filter import _observations
-
-        Z, S, missing = _observations(self, observations, "ModelBank.domain_membership", "observations")
+        Z, S, missing = V.bank_observations(self, observations, "ModelBank.domain_membership", "observations")
         pk = self.packed
         T = missing.shape[0]
         out = np.zeros((T, len(self)), dtype=np.bool_)

@@ -13,8 +13,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import _kernels as K
 from . import _validate as V
+from ._packing import pack_linear
 from .errors import ValidationError
+from .noise import UniformNoise
 
 __all__ = ["Domain", "Box", "Polytope", "Ellipsoid"]
 
@@ -29,9 +32,15 @@ class Domain(V.ArrayValue):
 
     def contains(self, y) -> bool | np.ndarray:
         """Whether ``y`` (shape ``(d,)``, or ``(N, d)`` for many points) lies in the domain."""
-        from .models import _domain_contains  # late import: models packs domains
-
-        return _domain_contains(self, y)
+        Y, single = V.points(y, self.dim, f"{type(self).__name__}.contains", "y")
+        cache = getattr(self, "_packed_cache", None)
+        if cache is None:
+            d = self.dim
+            cache = pack_linear([(np.zeros((d, d)), np.zeros(d), UniformNoise(np.ones(d)), self)], d)
+            object.__setattr__(self, "_packed_cache", cache)
+        out = np.empty((Y.shape[0], 1), dtype=np.bool_)
+        K.domain_contains(cache.P, cache.d, cache.m, cache.flags, Y, out)
+        return bool(out[0, 0]) if single else out[:, 0]
 
     def __contains__(self, y) -> bool:
         return bool(self.contains(y))

@@ -14,6 +14,7 @@ __all__ = [
     "ParameterTypeError",
     "FileFormatError",
     "EmptyContextError",
+    "MissingDependencyError",
 ]
 
 
@@ -46,3 +47,11 @@ class EmptyContextError(CtxfilterError, RuntimeError):
     def __init__(self, message: str, step: int | None = None):
         super().__init__(message)
         self.step = step
+
+
+class MissingDependencyError(CtxfilterError, ImportError):
+    """An optional part of ctxfilter was used without its extra installed.
+
+    The message names the extra: ``pip install "ctxfilter[envs]"`` (gymnasium, pymunk),
+    ``"ctxfilter[plot]"`` (matplotlib), ``"ctxfilter[dask]"`` or ``"ctxfilter[all]"``.
+    """

@@ -31,10 +31,10 @@ Conventions
 
 from __future__ import annotations
 
-import math
 import numbers
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 from . import _kernels as K
@@ -48,90 +48,6 @@ _ON_EMPTY = {"reset": K.EMPTY_RESET, "keep": K.EMPTY_KEEP, "raise": K.EMPTY_RAIS
 
 
 # ----------------------------------------------------------------------------- helpers
-
-def _observations(bank: ModelBank, zs, owner: str, name: str):
-    """Validate a trajectory; return (Z (T, d) float, S (T,) int64, missing (T,) bool).
-
-    The array not used by the bank's kind is a 1-element dummy.
-    """
-    if isinstance(zs, (str, bytes)):
-        raise ParameterTypeError(f"The {name!r} parameter of {owner} must be an array of observations; got a string.")
-    if bank.kind == "linear":
-        d = bank.dim
-        if isinstance(zs, (list, tuple)) and any(z is None for z in zs):
-            rows = [np.full(d, np.nan) if z is None else z for z in zs]
-        else:
-            rows = zs
-        try:
-            raw = np.asarray(rows) if not isinstance(rows, np.ndarray) else rows
-        except ValueError as exc:
-            raise ValidationError(f"The {name!r} parameter of {owner} must be a (T, {d}) array: every observation "
-                                  f"with {d} values; got a ragged sequence ({exc}).") from None
-        if raw.dtype.kind not in "iuf" and raw.dtype != object:
-            raise ParameterTypeError(f"The {name!r} parameter of {owner} must be a (T, {d}) array of real numbers; "
-                                     f"got dtype {raw.dtype}.")
-        try:
-            Z = np.asarray(rows, dtype=np.float64)      # no copy of a float array: the kernels only read it
-        except (TypeError, ValueError) as exc:
-            raise ParameterTypeError(f"The {name!r} parameter of {owner} must be a (T, {d}) array of real numbers; "
-                                     f"got {type(zs).__name__} that does not convert ({exc}).") from None
-        if d == 1 and Z.ndim == 1:
-            Z = Z[:, None]
-        if Z.ndim != 2 or Z.shape[1] != d:
-            raise ValidationError(f"The {name!r} parameter of {owner} must have shape (T, {d}) for this bank; "
-                                  f"got shape {Z.shape}.")
-        if Z.shape[0] == 0:
-            raise ValidationError(f"The {name!r} parameter of {owner} must hold at least one observation.")
-        if np.isfinite(Z).all():            # the common case: nothing missing, one pass
-            Z = np.ascontiguousarray(Z)
-            if not Z.flags.writeable:
-                # a read-only array is another type to numba: copied, so that every caller shares
-                # one compiled specialisation of the kernels (no second ~15 s compilation)
-                Z = Z.copy()
-            return Z, np.zeros(1, dtype=np.int64), np.zeros(Z.shape[0], dtype=np.bool_)
-        if np.isinf(Z).any():
-            t = int(np.flatnonzero(np.isinf(Z).any(axis=1))[0])
-            raise ValidationError(f"The {name!r} parameter of {owner} must be finite or NaN (missing); "
-                                  f"observation {t} is {Z[t].tolist()}.")
-        missing = np.isnan(Z).any(axis=1)
-        Z = np.ascontiguousarray(np.where(missing[:, None], 0.0, Z))
-        return Z, np.zeros(1, dtype=np.int64), missing
-    S_ = bank.n_symbols
-    if isinstance(zs, (list, tuple)):
-        vals = [np.nan if z is None else z for z in zs]
-    else:
-        vals = zs
-    try:
-        arr = np.asarray(vals)
-    except ValueError as exc:
-        raise ValidationError(f"The {name!r} parameter of {owner} must be a 1-D sequence of symbols; got a ragged "
-                              f"sequence ({exc}).") from None
-    if arr.ndim != 1:
-        raise ValidationError(f"The {name!r} parameter of {owner} must be a 1-D sequence of symbols for this bank; "
-                              f"got shape {arr.shape}.")
-    if arr.shape[0] == 0:
-        raise ValidationError(f"The {name!r} parameter of {owner} must hold at least one observation.")
-    if arr.dtype == object or arr.dtype == bool or not (np.issubdtype(arr.dtype, np.integer)
-                                                        or np.issubdtype(arr.dtype, np.floating)):
-        raise ParameterTypeError(f"The {name!r} parameter of {owner} must hold integer symbols (None/NaN for missing); "
-                                 f"got dtype {arr.dtype}.")
-    if np.issubdtype(arr.dtype, np.floating):
-        missing = np.isnan(arr)
-        good = arr[~missing]
-        if np.isinf(good).any() or np.any(good != np.round(good)):
-            raise ValidationError(f"The {name!r} parameter of {owner} must hold integer symbols; got {V._fmt(arr)}.")
-    else:
-        missing = np.zeros(arr.shape[0], dtype=bool)
-    vals = np.where(missing, 0, arr)
-    # range check on the values themselves, before any integer conversion can wrap them
-    bad = (~missing) & ((vals < 0) | (vals >= S_))
-    if bad.any():
-        t = int(np.flatnonzero(bad)[0])
-        raise ValidationError(f"The {name!r} parameter of {owner} must hold symbols in [0, {S_}); "
-                              f"observation {t} is {vals[t]:g}.")
-    S = vals.astype(np.int64)
-    return np.zeros((1, 1)), np.ascontiguousarray(S), missing
-
 
 def _on_empty_code(on_empty, owner):
     if on_empty not in _ON_EMPTY:
@@ -354,41 +270,10 @@ class ContextFilter:
     def _one(self, z, owner):
         """Validate one observation; returns (missing, z array (d,), symbol)."""
         bank = self.bank
-        if z is None:
-            return True, None, 0
-        if bank.kind == "linear":
-            d = bank.dim
-            if isinstance(z, np.ndarray) and z.dtype == np.float64 and z.shape == (d,):
-                arr = z                                   # the common case, checked cheaply
-            else:
-                raw = np.asarray(z) if not isinstance(z, (str, bytes)) else None
-                if raw is None or raw.dtype.kind not in "iuf":
-                    raise ParameterTypeError(f"The 'z' parameter of {owner} must be a length-{d} vector of real "
-                                             f"numbers or None; got {z!r}.")
-                arr = raw.astype(np.float64)
-                if arr.ndim == 0 and d == 1:
-                    arr = arr.reshape(1)
-                if arr.shape != (d,):
-                    raise ValidationError(f"The 'z' parameter of {owner} must have shape ({d},); got shape "
-                                          f"{arr.shape}.")
-            vals = arr.tolist()
-            if not all(map(math.isfinite, vals)):
-                if any(map(math.isnan, vals)):
-                    return True, None, 0
-                raise ValidationError(f"The 'z' parameter of {owner} must be finite (or None/NaN for missing); "
-                                      f"got {vals}.")
-            return False, arr if arr.flags.c_contiguous else np.ascontiguousarray(arr), 0
-        if isinstance(z, (float, np.floating)) and np.isnan(z):
-            return True, None, 0
-        if isinstance(z, bool) or not isinstance(z, (numbers.Integral, np.integer)):
-            if isinstance(z, (numbers.Real, np.floating)) and float(z).is_integer():
-                z = int(z)
-            else:
-                raise ParameterTypeError(f"The 'z' parameter of {owner} must be an integer symbol or None; got {z!r}.")
-        s = int(z)
-        if not 0 <= s < bank.n_symbols:
-            raise ValidationError(f"The 'z' parameter of {owner} must be a symbol in [0, {bank.n_symbols}); got {s}.")
-        return False, self._zprev, s
+        missing, arr, sym = V.observation(z, owner, dim=bank.dim, n_symbols=bank.n_symbols)
+        if bank.kind != "linear" and not missing:
+            arr = self._zprev
+        return missing, arr, sym
 
     # ------------------------------------------------------------------ state
     @property
@@ -527,7 +412,7 @@ class ContextFilter:
         """
         owner = "ContextFilter.run"
         policy = self.bank.check_policy(policy, owner)
-        Z, S, missing = _observations(self.bank, zs, owner, "zs")
+        Z, S, missing = V.bank_observations(self.bank, zs, owner, "zs")
         T = missing.shape[0]
         n = len(self.bank)
         pk = self._pk
@@ -591,8 +476,6 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
     -------
     list of FilterResult — the same as ``ContextFilter(bank).run(z, p)`` on each.
     """
-    import numba
-
     owner = "filter_batch"
     if not isinstance(bank, ModelBank):
         raise ParameterTypeError(f"The 'bank' parameter of {owner} must be a ModelBank; got {type(bank).__name__}.")
@@ -615,7 +498,7 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
                               f"got {len(policies)}.")
     policies = [bank.check_policy(p, owner) for p in policies]
     registry = registry if registry is not None else ContextRegistry()
-    parts = [_observations(bank, z, owner, f"trajectories[{i}]") for i, z in enumerate(trajectories)]
+    parts = [V.bank_observations(bank, z, owner, f"trajectories[{i}]") for i, z in enumerate(trajectories)]
     lengths = np.array([p[2].shape[0] for p in parts], dtype=np.int64)
     offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
     Ttot = int(offsets[-1])

@@ -11,7 +11,9 @@ from __future__ import annotations
 
 from collections import Counter, defaultdict
 
+from ._mpl import pyplot
 from .errors import ParameterTypeError
+from .filter import FilterResult
 
 __all__ = ["ContextGraph"]
 
@@ -45,8 +47,6 @@ class ContextGraph:
 
     def add(self, result) -> None:
         """Add one filter result's path."""
-        from .filter import FilterResult
-
         if not isinstance(result, FilterResult):
             raise ParameterTypeError(f"ContextGraph.add expects a FilterResult; got {type(result).__name__}.")
         segs = result.segments()
@@ -175,9 +175,7 @@ class ContextGraph:
         """
         pols = self.policies if policy is None else [policy]
         if ax is None:
-            from .plotting import _pyplot
-
-            fig, grid = _pyplot().subplots(1, len(pols), figsize=(5.5 * len(pols), 4.8), squeeze=False,
+            fig, grid = pyplot("ContextGraph.plot").subplots(1, len(pols), figsize=(5.5 * len(pols), 4.8), squeeze=False,
                                            layout="constrained")
             axes = list(grid[0])
         else:

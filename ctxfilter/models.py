@@ -22,26 +22,11 @@ import numpy as np
 from . import _kernels as K
 from . import _validate as V
 from ._packing import pack_linear
-from .domains import Domain
+from .domains import Domain, domain_from_state
 from .errors import ParameterTypeError, ValidationError
-from .noise import Noise, UniformNoise
+from .noise import Noise, noise_from_state
 
 __all__ = ["LinearPhaseModel", "MarkovModel"]
-
-
-def _domain_contains(domain: Domain, y):
-    """Shared implementation of ``Domain.contains`` (the filter's own kernel)."""
-    from .noise import _points
-
-    Y, single = _points(y, domain.dim, f"{type(domain).__name__}.contains", "y")
-    cache = getattr(domain, "_packed_cache", None)
-    if cache is None:
-        d = domain.dim
-        cache = pack_linear([(np.zeros((d, d)), np.zeros(d), UniformNoise(np.ones(d)), domain)], d)
-        object.__setattr__(domain, "_packed_cache", cache)
-    out = np.empty((Y.shape[0], 1), dtype=np.bool_)
-    K.domain_contains(cache.P, cache.d, cache.m, cache.flags, Y, out)
-    return bool(out[0, 0]) if single else out[:, 0]
 
 
 def _check_policy(policy, owner):
@@ -124,18 +109,14 @@ class LinearPhaseModel:
 
     def mean_next(self, y) -> np.ndarray:
         """``A y + b`` — the mean of the next observation (the noise has zero mean)."""
-        from .noise import _points
-
-        Y, single = _points(y, self.dim, "LinearPhaseModel.mean_next", "y")
+        Y, single = V.points(y, self.dim, "LinearPhaseModel.mean_next", "y")
         out = Y @ self.A.T + self.b
         return out[0] if single else out
 
     def logpdf(self, y, y_next):
         """Transition log-density; ``y`` and ``y_next`` of shape ``(d,)`` or ``(N, d)``."""
-        from .noise import _points
-
-        Y0, s0 = _points(y, self.dim, "LinearPhaseModel.logpdf", "y")
-        Y1, s1 = _points(y_next, self.dim, "LinearPhaseModel.logpdf", "y_next")
+        Y0, s0 = V.points(y, self.dim, "LinearPhaseModel.logpdf", "y")
+        Y1, s1 = V.points(y_next, self.dim, "LinearPhaseModel.logpdf", "y_next")
         if Y0.shape != Y1.shape:
             raise ValidationError(f"The 'y' and 'y_next' parameters of LinearPhaseModel.logpdf must have the same "
                                   f"shape; got {Y0.shape} and {Y1.shape}.")
@@ -229,7 +210,7 @@ class MarkovModel:
         if S == 0 or P_arr.shape[1] != S:
             raise ValidationError(f"The 'P' parameter of {owner} must be a non-empty square matrix; got shape {P_arr.shape}.")
         if np.any(P_arr < 0):
-            raise ValidationError(f"The 'P' parameter of {owner} must be non-negative; got {V._fmt(P_arr)}.")
+            raise ValidationError(f"The 'P' parameter of {owner} must be non-negative; got {V.fmt(P_arr)}.")
         mask = self._domain_mask(domain, S, owner)
         rows = P_arr[mask]
         sums = rows.sum(axis=1)
@@ -281,21 +262,13 @@ class MarkovModel:
         return mask
 
     def _symbol(self, s, name, owner):
-        if isinstance(s, bool) or not isinstance(s, (numbers.Integral, np.integer)):
-            if isinstance(s, numbers.Real) and float(s).is_integer():
-                s = int(s)
-            else:
-                raise ParameterTypeError(f"The {name!r} parameter of {owner} must be an integer symbol; got {s!r}.")
-        s = int(s)
-        if not 0 <= s < self.n_symbols:
-            raise ValidationError(f"The {name!r} parameter of {owner} must be a symbol in [0, {self.n_symbols}); got {s}.")
-        return s
+        return V.symbol(s, self.n_symbols, owner, name)
 
     def contains(self, s):
         """Whether symbol ``s`` (or each of an array of symbols) is in the domain."""
         if np.ndim(s) == 0:
             return bool(self.domain_mask[self._symbol(s, "s", "MarkovModel.contains")])
-        arr = _symbols(s, self.n_symbols, "MarkovModel.contains", "s")
+        arr = V.symbols(s, self.n_symbols, "MarkovModel.contains", "s")
         return self.domain_mask[arr]
 
     def logpdf(self, y, y_next):
@@ -303,8 +276,8 @@ class MarkovModel:
         owner = "MarkovModel.logpdf"
         if np.ndim(y) == 0 and np.ndim(y_next) == 0:
             return float(self.logP[self._symbol(y, "y", owner), self._symbol(y_next, "y_next", owner)])
-        s0 = _symbols(y, self.n_symbols, owner, "y")
-        s1 = _symbols(y_next, self.n_symbols, owner, "y_next")
+        s0 = V.symbols(y, self.n_symbols, owner, "y")
+        s1 = V.symbols(y_next, self.n_symbols, owner, "y_next")
         if s0.shape != s1.shape:
             raise ValidationError(f"The 'y' and 'y_next' parameters of {owner} must have the same shape; got {s0.shape} and {s1.shape}.")
         return self.logP[s0, s1]
@@ -356,23 +329,7 @@ class MarkovModel:
         return f"{self.label or 'model'} (policy {self.policy}): Markov chain on {len(self.domain)} of {self.n_symbols} symbols"
 
 
-def _symbols(s, S: int, owner: str, name: str) -> np.ndarray:
-    arr = np.asarray(s)
-    if arr.dtype == bool or not (np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)):
-        raise ParameterTypeError(f"The {name!r} parameter of {owner} must hold integer symbols; got dtype {arr.dtype}.")
-    if np.issubdtype(arr.dtype, np.floating):
-        if not np.all(np.isfinite(arr)) or np.any(arr != np.round(arr)):
-            raise ValidationError(f"The {name!r} parameter of {owner} must hold integer symbols; got {V._fmt(arr)}.")
-    arr = arr.astype(np.int64)
-    if np.any((arr < 0) | (arr >= S)):
-        raise ValidationError(f"The {name!r} parameter of {owner} must hold symbols in [0, {S}); got {V._fmt(arr)}.")
-    return arr
-
-
 def model_from_state(meta: dict, arrays: dict):
-    from .domains import domain_from_state
-    from .noise import noise_from_state
-
     kind = meta.get("kind")
     if kind == "linear":
         noise = noise_from_state(meta["noise"], {k[6:]: v for k, v in arrays.items() if k.startswith("noise.")})

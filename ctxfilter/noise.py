@@ -20,7 +20,9 @@ from __future__ import annotations
 import numpy as np
 from scipy import special
 
+from . import _kernels as K
 from . import _validate as V
+from ._packing import pack_linear
 from .errors import ValidationError
 
 __all__ = ["Noise", "TruncatedGaussian", "BoxTruncatedGaussian", "UniformNoise"]
@@ -68,8 +70,6 @@ class Noise(V.ArrayValue):
 
     def _packed(self):
         if getattr(self, "_packed_cache", None) is None:
-            from ._packing import pack_linear
-
             d = self.dim
             object.__setattr__(self, "_packed_cache",
                                pack_linear([(np.zeros((d, d)), np.zeros(d), self, None)], d))
@@ -77,9 +77,7 @@ class Noise(V.ArrayValue):
 
     def logpdf(self, w) -> float | np.ndarray:
         """Log-density at ``w`` (shape ``(d,)`` or ``(N, d)``); ``-inf`` outside the support."""
-        from . import _kernels as K
-
-        W, single = _points(w, self.dim, f"{type(self).__name__}.logpdf", "w")
+        W, single = V.points(w, self.dim, f"{type(self).__name__}.logpdf", "w")
         pk = self._packed()
         out = np.empty((W.shape[0], 1))
         K.linear_loglik_pairs(pk.P, pk.d, pk.m, pk.flags, np.zeros_like(W), W, out)
@@ -102,17 +100,6 @@ class Noise(V.ArrayValue):
             out[bad] = 0.0
         return out.reshape(shape + (self.dim,)) if shape else out[0]
 
-
-
-def _points(w, d: int, owner: str, name: str):
-    arr = V.float_array(w, name, owner)
-    if arr.ndim == 1 and arr.shape[0] == d:
-        return arr[None, :], True
-    if arr.ndim == 2 and arr.shape[1] == d:
-        return arr, False
-    if d == 1 and arr.ndim == 0:
-        return arr.reshape(1, 1), True
-    raise ValidationError(f"The {name!r} parameter of {owner} must have shape ({d},) or (N, {d}); got shape {arr.shape}.")
 
 
 class TruncatedGaussian(Noise):

@@ -4,8 +4,8 @@ Only two-dimensional phase spaces (the paper's ``(ε, ε̇)`` plane) can be draw
 portraits; other dimensions raise :class:`~ctxfilter.ValidationError` (a
 ``ValueError``).
 
-matplotlib is imported lazily, inside the functions, so ``import ctxfilter`` never
-needs it.  When no display is available (Linux without ``DISPLAY`` /
+matplotlib (the ``[plot]`` extra) is imported on first use, so ``import ctxfilter``
+never needs it.  When no display is available (Linux without ``DISPLAY`` /
 ``WAYLAND_DISPLAY``), no backend was chosen (``MPLBACKEND`` unset) and pyplot is not
 yet imported, the first helper that needs pyplot selects the non-interactive ``"Agg"``
 backend.  Every helper takes an optional ``ax``; pass one to draw into your own figure
@@ -18,17 +18,20 @@ Colours are consistent across helpers: model ``k`` of a policy gets the same col
 
 from __future__ import annotations
 
-import os
-import sys
+import importlib
+import warnings
 
 import numpy as np
 
+from ._mpl import matplotlib, new_axes, pyplot
+from ._optional import require
 from .bank import ModelBank
 from .domains import Box, Domain, Ellipsoid, Polytope
 from .errors import ParameterTypeError, ValidationError
+from .filter import FilterResult
+from .trials import Trial
 
 __all__ = [
-    "plot_grasp",
     "model_colors",
     "polytope_vertices",
     "domain_patch",
@@ -45,31 +48,6 @@ EPS_DOT_LABEL = r"$\dot{\varepsilon}$"
 
 # ----------------------------------------------------------------------------- plumbing
 
-def _headless() -> bool:
-    if not sys.platform.startswith("linux"):
-        return False
-    return not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
-
-
-def _pyplot():
-    """``matplotlib.pyplot``, with the Agg backend chosen first when there is no display."""
-    import matplotlib
-
-    if "matplotlib.pyplot" not in sys.modules and not os.environ.get("MPLBACKEND") and _headless():
-        matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _new_ax(ax, figsize):
-    if ax is not None:
-        return ax
-    plt = _pyplot()
-    _, ax = plt.subplots(figsize=figsize, layout="constrained")
-    return ax
-
-
 def _check_bank(bank, owner: str, *, planar: bool = True) -> ModelBank:
     if not isinstance(bank, ModelBank):
         raise ParameterTypeError(f"The 'bank' parameter of {owner} must be a ModelBank; got {type(bank).__name__}.")
@@ -84,10 +62,8 @@ def model_colors(bank: ModelBank, policy: int | None = None) -> dict:
 
     With ``policy`` given, only that policy's models.
     """
-    import matplotlib
-
     bank = _check_bank(bank, "model_colors", planar=False)
-    cmap = matplotlib.colormaps["tab10"]
+    cmap = matplotlib("model_colors").colormaps["tab10"]
     out = {}
     for p in bank.policies if policy is None else [bank.check_policy(policy, "model_colors")]:
         for j, k in enumerate(bank.indices(p).tolist()):
@@ -187,7 +163,8 @@ def domain_patch(domain: Domain, clip=None, **kwargs):
     ``clip = (lo, hi)`` bounds infinite box sides and unbounded polytopes (required for
     those).  Keyword arguments go to the patch.
     """
-    from matplotlib.patches import Ellipse, Polygon, Rectangle
+    patches = require("matplotlib.patches", "domain_patch")
+    Ellipse, Polygon, Rectangle = patches.Ellipse, patches.Polygon, patches.Rectangle
 
     if not isinstance(domain, Domain):
         raise ParameterTypeError(f"domain_patch expects a Box, Polytope or Ellipsoid; got {type(domain).__name__}.")
@@ -237,8 +214,6 @@ def _select(trials, policy, max_trials=None):
     With ``max_trials``, trials are taken round-robin over their true modes
     (``annotations["model"]``, in order of first appearance) so that every mode shows.
     """
-    from .trials import Trial
-
     mine = [tr for tr in trials if not (isinstance(tr, Trial) and tr.policy != policy)]
     if max_trials is None or len(mine) <= max_trials:
         return mine
@@ -258,8 +233,6 @@ def _select(trials, policy, max_trials=None):
 
 def _trial_arrays(trials):
     """``[(points (T, 2), true model or None)]`` for selected trials."""
-    from .trials import Trial
-
     out = []
     for tr in trials:
         if isinstance(tr, Trial):
@@ -284,7 +257,7 @@ def plot_domains(bank: ModelBank, policy: int, ax=None, *, clip=None, alpha: flo
     owner = "plot_domains"
     bank = _check_bank(bank, owner)
     policy = bank.check_policy(policy, owner)
-    ax = _new_ax(ax, (5.5, 4.5))
+    ax = new_axes(ax, (5.5, 4.5))
     idx = bank.indices(policy).tolist()
     if clip is None:
         clip = _view_box([bank.models[k].domain for k in idx], [])
@@ -330,7 +303,7 @@ def plot_trajectories(trials, bank: ModelBank, policy: int, ax=None, *, max_tria
     owner = "plot_trajectories"
     bank = _check_bank(bank, owner)
     policy = bank.check_policy(policy, owner)
-    ax = _new_ax(ax, (5.5, 4.5))
+    ax = new_axes(ax, (5.5, 4.5))
     colors = model_colors(bank, policy)
     for P, k in _trial_arrays(_select(trials, policy, max_trials)):
         c = colors.get(int(k), "0.35") if isinstance(k, (int, np.integer)) and not isinstance(k, bool) else "0.35"
@@ -368,7 +341,7 @@ def plot_phase_portrait(bank: ModelBank, policy: int, trials=None, ax=None, *, m
     owner = "plot_phase_portrait"
     bank = _check_bank(bank, owner)
     policy = bank.check_policy(policy, owner)
-    ax = _new_ax(ax, (5.5, 4.5))
+    ax = new_axes(ax, (5.5, 4.5))
     idx = bank.indices(policy).tolist()
     chosen = _select(trials, policy, max_trials) if trials is not None else []
     items = _trial_arrays(chosen)
@@ -397,7 +370,7 @@ def plot_phase_portraits(bank: ModelBank, trials=None, policies=None, *, axes=No
     bank = _check_bank(bank, owner)
     pols = list(bank.policies) if policies is None else [bank.check_policy(p, owner) for p in policies]
     if axes is None:
-        plt = _pyplot()
+        plt = pyplot()
         figsize = figsize or (5.5 * len(pols), 4.6)
         _, axes = plt.subplots(1, len(pols), figsize=figsize, squeeze=False, layout="constrained")
         axes = list(axes[0])
@@ -437,8 +410,6 @@ def plot_beliefs(result, bank: ModelBank, ax=None, *, kind: str = "stack", show_
     -------
     The axes.
     """
-    from .filter import FilterResult
-
     owner = "plot_beliefs"
     if not isinstance(result, FilterResult):
         raise ParameterTypeError(f"The 'result' parameter of {owner} must be a FilterResult; got {type(result).__name__}.")
@@ -449,7 +420,7 @@ def plot_beliefs(result, bank: ModelBank, ax=None, *, kind: str = "stack", show_
         raise ValidationError(f"The result holds beliefs over {result.mu.shape[1]} models but the bank has {len(bank)}.")
     if kind not in ("stack", "line"):
         raise ValidationError(f"The 'kind' parameter of {owner} must be 'stack' or 'line'; got {kind!r}.")
-    ax = _new_ax(ax, (7.0, 3.2))
+    ax = new_axes(ax, (7.0, 3.2))
     idx = bank.indices(result.policy).tolist()
     colors = model_colors(bank, result.policy)
     labels = bank.labels
@@ -488,52 +459,10 @@ def plot_beliefs(result, bank: ModelBank, ax=None, *, kind: str = "stack", show_
     return ax
 
 
-# ----------------------------------------------------------------------------- the grasp world
-
-def plot_grasp(env, ax=None, *, fingers=None, title: bool = True, figsize=(3.6, 3.6)):
-    """Draw a :class:`~ctxfilter.envs.GraspEnv`'s object and fingers (after ``reset``).
-
-    Each finger of ``fingers`` (default: all three) is a dot at its contact point with an
-    arrow for its unit inward push ``u_i = -n_i``; the title gives both finger sets'
-    errors.  Returns the axes.
-    """
-    from matplotlib.patches import Circle, Polygon
-
-    from .envs.grasp import CONTROLLERS, GraspEnv, _disc_radius, _vertices
-
-    base = getattr(env, "unwrapped", env)         # gymnasium.make(...) wraps the env
-    if not isinstance(base, GraspEnv):
-        raise ParameterTypeError(f"The 'env' parameter of plot_grasp must be a GraspEnv (or a wrapper of one); got "
-                                 f"{type(env).__name__}.")
-    env = base
-    if env.object is None:
-        raise ValidationError("plot_grasp needs a GraspEnv that has been reset.")
-    idx = [0, 1, 2] if fingers is None else list(fingers)
-    if not idx or any(isinstance(i, (bool, np.bool_)) or not isinstance(i, (int, np.integer)) or i not in (0, 1, 2)
-                      for i in idx):
-        raise ValidationError(f"The 'fingers' parameter of plot_grasp must hold finger indices 0-2; got {fingers!r}.")
-    idx = [int(i) for i in idx]
-    ax = _new_ax(ax, figsize)
-    L = env.params.size
-    verts = _vertices(env.object, L, env.angle)
-    if verts is None:
-        ax.add_patch(Circle((0, 0), _disc_radius(L), fc="#dde6f0", ec="#4c72b0", lw=1.5))
-    else:
-        ax.add_patch(Polygon(verts, closed=True, fc="#dde6f0", ec="#4c72b0", lw=1.5))
-    colors = ("#c44e52", "#55a868", "#8172b2")
-    for i in idx:
-        p, n = env.points[i], env.normals[i]
-        ax.plot(*p, "o", color=colors[i], ms=6, zorder=3)
-        ax.annotate("", xy=p, xytext=p + 0.45 * L * n, arrowprops={"arrowstyle": "->", "color": colors[i], "lw": 1.5})
-        ax.text(*(p + 0.62 * L * n), str(i), color=colors[i], ha="center", va="center", fontsize=9)
-    r = 2.3 * L            # room for the labels beyond the triangle's vertices (1.54 L from the centre)
-    ax.set_xlim(-r, r)
-    ax.set_ylim(-r, r)
-    ax.set_aspect("equal")
-    ax.set_xticks([])
-    ax.set_yticks([])
-    if title:
-        e = env.errors()
-        ax.set_title(f"{env.object}: " + ", ".join(f"eps{len(S)} {v:.3f}" for S, v in zip(CONTROLLERS, e)),
-                     fontsize=9)
-    return ax
+def __getattr__(name):
+    # deprecated location of plot_grasp (moved to ctxfilter.envs.grasp, beside what it draws)
+    if name == "plot_grasp":
+        warnings.warn("ctxfilter.plotting.plot_grasp is deprecated and will be removed after 0.2; "
+                      "use ctxfilter.envs.grasp.plot_grasp.", DeprecationWarning, stacklevel=2)
+        return importlib.import_module("ctxfilter.envs.grasp").plot_grasp
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -26,14 +26,18 @@ from __future__ import annotations
 
 import numbers
 import sys
-from concurrent.futures import Executor
+from concurrent.futures import Executor, as_completed
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from . import _validate as V
+from ._progress import progress_bar
 from .bank import ModelBank
+from .filter import filter_batch
+from .fitting import fit_bank
 from .errors import ParameterTypeError, ValidationError
+from .systems import PhaseSystem
 from .trials import Trial, TrialSet
 
 __all__ = ["sample_behavior", "explained_fraction", "Coverage", "sample_until", "SamplingReport", "trial_seed"]
@@ -87,11 +91,8 @@ def _run_gym(system, controller, policy, ss: np.random.SeedSequence, max_steps, 
 
 
 def _is_env(system) -> bool:
-    try:
-        import gymnasium as gym
-    except ImportError:  # pragma: no cover
-        return False
-    return isinstance(system, gym.Env)
+    gym = sys.modules.get("gymnasium")     # an Env exists only if gymnasium was imported
+    return gym is not None and isinstance(system, gym.Env)
 
 
 def _make_env(system):
@@ -106,8 +107,6 @@ def _make_env(system):
 
 def _run_chunk(system, controllers, specs, max_steps, phase, annotate, seed):
     """Run trials ``specs = [(controller position, trial number), ...]`` (picklable entry point)."""
-    from .systems import PhaseSystem
-
     out = []
     for pos, no in specs:
         ctrl = controllers[pos]
@@ -170,8 +169,6 @@ def sample_behavior(system, controllers=None, n_trials: int = 10, *, seed: int, 
     -------
     TrialSet — ordered by controller, then trial number, whatever the executor.
     """
-    from .systems import PhaseSystem
-
     owner = "sample_behavior"
     n_trials = V.integer(n_trials, "n_trials", owner, minimum=0)
     if isinstance(seed, bool) or not isinstance(seed, (numbers.Integral, np.integer)) or seed < 0:
@@ -216,7 +213,7 @@ def sample_behavior(system, controllers=None, n_trials: int = 10, *, seed: int, 
     else:
         size = 16
     chunks = [specs[i:i + size] for i in range(0, len(specs), size)]
-    bar = _progress(len(specs), progress, "sampling trials")
+    bar = progress_bar(len(specs), progress, "sampling trials")
     results: list[list[Trial] | None] = [None] * len(chunks)
     try:
         if executor is None:
@@ -224,8 +221,6 @@ def sample_behavior(system, controllers=None, n_trials: int = 10, *, seed: int, 
                 results[i] = _run_chunk(system, ctrls, ch, max_steps, phase, annotate, int(seed))
                 bar.update(len(ch))
         else:
-            from concurrent.futures import as_completed
-
             futs = {executor.submit(_run_chunk, system, ctrls, ch, max_steps, phase, annotate, int(seed)): i
                     for i, ch in enumerate(chunks)}
             for fut in as_completed(futs):
@@ -235,30 +230,6 @@ def sample_behavior(system, controllers=None, n_trials: int = 10, *, seed: int, 
     finally:
         bar.close()
     return TrialSet(t for chunk in results for t in chunk)
-
-
-class _NoBar:
-    """Stands in for a tqdm bar that is off (so tqdm is not even imported)."""
-
-    disable = True
-
-    def update(self, n=1):
-        pass
-
-    def set_postfix(self, **kw):
-        pass
-
-    def close(self):
-        pass
-
-
-def _progress(total, enabled, desc):
-    """A tqdm bar on a terminal when asked; otherwise nothing (tqdm is not even imported)."""
-    if not (enabled and sys.stderr.isatty()):
-        return _NoBar()
-    from tqdm import tqdm
-
-    return tqdm(total=total, desc=desc, leave=False)
 
 
 # ----------------------------------------------------------------------------- coverage
@@ -281,8 +252,6 @@ def explained_fraction(bank: ModelBank, trials, *, n_threads: int | None = None)
     first one that emptied the set.  Trials of a controller the bank has no model of
     explain nothing.
     """
-    from .filter import filter_batch
-
     if not isinstance(bank, ModelBank):
         raise ParameterTypeError(f"The 'bank' parameter of explained_fraction must be a ModelBank; got "
                                  f"{type(bank).__name__}.")
@@ -343,8 +312,6 @@ def sample_until(system, controllers=None, *, target: float = 0.95, batch_size: 
 
     Returns ``(bank, trials, report)``.
     """
-    from .fitting import fit_bank
-
     owner = "sample_until"
     target = float(target)
     if not 0.0 < target <= 1.0:

@@ -38,6 +38,7 @@ from scipy.linalg import solve_discrete_lyapunov
 from . import _validate as V
 from .bank import ModelBank
 from .domains import Box, Ellipsoid
+from .errors import ValidationError
 from .models import LinearPhaseModel
 from .noise import BoxTruncatedGaussian, TruncatedGaussian
 from .trials import Trial
@@ -95,8 +96,6 @@ class PhaseSystem:
         else:
             k = V.integer(mode, "mode", owner, minimum=0)
             if k not in idx:
-                from .errors import ValidationError
-
                 raise ValidationError(f"The 'mode' parameter of {owner} must be a model of policy {policy} "
                                       f"({idx.tolist()}); got {k}.")
         md = self._modes[k]

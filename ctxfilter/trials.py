@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from . import _validate as V
-from .errors import ParameterTypeError, ValidationError
+from ._files import load_archive, save_archive
+from .errors import FileFormatError, ParameterTypeError, ValidationError
 
 __all__ = ["Trial", "TrialSet"]
 
@@ -62,8 +64,6 @@ class Trial:
 
 def _jsonable(value, where: str):
     """Annotations must survive a JSON round trip (the file format has no pickle)."""
-    import json
-
     def conv(v):
         if isinstance(v, (np.bool_,)):
             return bool(v)
@@ -191,8 +191,6 @@ class TrialSet:
     def save(self, path) -> None:
         """Write to ``path``: ``.npz`` with the observations concatenated, offsets, policies,
         and the annotations as JSON; atomic, no pickle."""
-        from ._files import save_archive
-
         if self.trials:
             obs = np.concatenate([t.observations for t in self.trials])
         else:
@@ -208,9 +206,6 @@ class TrialSet:
     @classmethod
     def load(cls, path) -> "TrialSet":
         """Read a file written by :meth:`save` (damaged, edited or newer files raise ``FileFormatError``)."""
-        from ._files import load_archive
-        from .errors import FileFormatError
-
         arrays, meta = load_archive(path, TRIALSET_FORMAT, TRIALSET_VERSION)
         try:
             obs, off, pol = arrays["observations"], arrays["offsets"], arrays["policies"]

@@ -62,13 +62,14 @@ from IPython.display import Image, display
 
 import ctxfilter
 from ctxfilter import ContextFilter, ContextGraph, explained_fraction, filter_batch, fit_bank, sample_behavior
-from ctxfilter.adapters import OptionsWrapper
 from ctxfilter.envs import ForagingEnv
 from ctxfilter.envs.foraging import (ACTIONS, HOP, STATUS, STRIKE, TURN_LEFT, decode_observation, encode_observation,
                                      episode_seeds, record_trial, rollout_greedy, rollout_table, save_trial_png)
-from ctxfilter.learners import QLearning, foraging_component_policies
+from ctxfilter.experiments import summarize
+from ctxfilter.experiments.foraging import reproduce_foraging, table, write_foraging_figures
 from ctxfilter.plotting import plot_beliefs
-from ctxfilter.reproduce import reproduce_foraging, summarize, table, write_foraging_figures
+from ctxfilter.rl import OptionsWrapper, QLearning, apply_schedule, run_options
+from ctxfilter.rl.foraging import foraging_component_policies
 
 np.set_printoptions(precision=3, suppress=True)
 print("ctxfilter", ctxfilter.__version__)
@@ -376,6 +377,12 @@ print(f"restarts per held-out trial: mean {n_restarts.mean():.1f}, max {n_restar
 # `info["duration"]`.  Like the components, its step size (0.1 → 0.01) and exploration
 # (0.2 → 0) decay linearly over the learning trials; every 100 learning trials the
 # greedy policy (no exploration) is evaluated on 100 separate evaluation trials.
+#
+# `ctxfilter.rl.run_options` is the loop: it runs episodes of an options env with a
+# learner — learning (ε-greedy, an SMDP update after every decision) or evaluating the
+# frozen greedy policy — and can record each decision's controller and duration;
+# `apply_schedule` sets α and ε for one learning trial.  The reproductions run their
+# composites through the same function.
 
 # %%
 GAMMA = 0.95
@@ -389,38 +396,19 @@ for a in (0, 0, 1):
           f"context {bank.format_set(info['context_set'])}")
 
 
-def run_episodes(env, learner, seeds, *, learn):
-    """Episodes of the options env: per-episode performance, and (controller, duration) of every choice."""
-    perf, choices = np.empty(len(seeds)), []
-    for i, s in enumerate(seeds):
-        state, info = env.reset(seed=int(s))
-        done = False
-        while not done:
-            a = learner.act(state, greedy=not learn)
-            nxt, R, term, trunc, info = env.step(a)
-            done = term or trunc
-            if learn:
-                learner.update(state, a, R, info["duration"], nxt, term)
-            choices.append((a, info["duration"]))
-            state = nxt
-        if learn:
-            learner.end_episode()
-        perf[i] = info["performance"]
-    return perf, np.array(choices)
-
-
 N_LEARN, EVAL_EVERY = 600, 100
 learner = QLearning(None, len(controllers), alpha=0.1, gamma=GAMMA, epsilon=0.2, seed=5)
 learn_seeds, eval_seeds = episode_seeds(6, N_LEARN), episode_seeds(7, 100)
 curve = []
 for i, s in enumerate(learn_seeds):
     if i % EVAL_EVERY == 0:
-        curve.append((i, summarize(run_episodes(opt_env, learner, eval_seeds, learn=False)[0])))
-    f = i / (N_LEARN - 1)
-    learner.alpha, learner.epsilon = 0.1 + (0.01 - 0.1) * f, 0.2 * (1 - f)
-    run_episodes(opt_env, learner, [s], learn=True)
-curve.append((N_LEARN, summarize(run_episodes(opt_env, learner, eval_seeds, learn=False)[0])))
-composite_perf, choices = run_episodes(opt_env, learner, test_seeds, learn=False)
+        curve.append((i, summarize(run_options(opt_env, learner, eval_seeds, learn=False))))
+    apply_schedule(learner, (0.1, 0.01), (0.2, 0.0), i, N_LEARN)
+    run_options(opt_env, learner, [s], learn=True)
+curve.append((N_LEARN, summarize(run_options(opt_env, learner, eval_seeds, learn=False))))
+acts, durs = [], []
+composite_perf = run_options(opt_env, learner, test_seeds, learn=False, actions=acts, durations=durs)
+choices = np.array([(a, d) for ea, ed in zip(acts, durs) for a, d in zip(ea, ed)])
 print(f"learned over {N_LEARN} trials: {learner.n_states} states (observation, context) seen, "
       f"{len(opt_env.tracker.registry)} distinct context sets met")
 dur = choices[:, 1]
@@ -516,7 +504,7 @@ for r in repro.values():
 # %% [markdown]
 # ## 7. Where could a composite gain?  Diagnostics
 #
-# `ctxfilter.diagnose` asks two questions of the components and the bank of §3.
+# `ctxfilter.experiments.diagnostics` asks two questions of the components and the bank of §3.
 #
 # * **What would a selector of these two components reach if it could see the hidden
 #   state?**  `selector_ceiling` trains the same SMDP Q-learner as §5, choosing every
@@ -531,7 +519,7 @@ for r in repro.values():
 #   adds), with one and two remembered observations for comparison.
 
 # %%
-from ctxfilter.diagnose import HIDDEN_NAMES, context_information, selector_ceiling
+from ctxfilter.experiments.diagnostics import HIDDEN_NAMES, context_information, selector_ceiling
 
 ceilings = {extra: selector_ceiling("static", controllers, bank, n_learning=N_LEARN, test_seeds=test_seeds, seed=5,
                                     extra=extra) for extra in ("previous", "hidden")}

@@ -37,7 +37,8 @@ import numpy as np
 from ctxfilter import ContextFilter, ContextGraph, filter_batch, fit_bank, sample_behavior
 from ctxfilter.envs import GraspEnv
 from ctxfilter.envs.grasp import OBJECTS, grasp_controllers, phase_of
-from ctxfilter.plotting import plot_grasp, plot_phase_portraits
+from ctxfilter.envs.grasp import plot_grasp
+from ctxfilter.plotting import plot_phase_portraits
 
 # %% [markdown]
 # ## 1. The world
@@ -162,7 +163,7 @@ for (p, ctx), objs in sorted(final.items(), key=lambda kv: -len(kv[1])):
 # the default scale (the README reports those numbers).
 
 # %%
-from ctxfilter.reproduce_grasp import grasp_table, reproduce_grasp
+from ctxfilter.experiments.grasp import grasp_table, reproduce_grasp
 
 res = reproduce_grasp(seed=0, n_model_trials=12, n_calibration=60, n_test=60, progress=False)
 print(grasp_table(res))

@@ -7,7 +7,7 @@ from gymnasium import spaces
 from gymnasium.utils.env_checker import check_env
 
 import ctxfilter as cf
-from ctxfilter.adapters import ContextWrapper, OptionsWrapper
+from ctxfilter.rl import ContextWrapper, OptionsWrapper
 
 # check_env on a wrapper warns that it is not the raw env; checking the wrapper is the point here
 WRAPPED = pytest.mark.filterwarnings("ignore:.*is different from the unwrapped version:UserWarning")

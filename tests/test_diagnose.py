@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import ctxfilter as cf
-from ctxfilter import diagnose as D
+from ctxfilter.experiments import diagnostics as D
 from ctxfilter.envs import ForagingEnv, ForagingParams
 from ctxfilter.envs import foraging as F
 from ctxfilter.envs.foraging import episode_seeds
@@ -47,8 +47,8 @@ def test_hidden_feature_defaults_to_the_current_state():
 @pytest.fixture(scope="module")
 def small_setup():
     from ctxfilter.fitting import fit_bank
-    from ctxfilter.learners import foraging_component_policies
-    from ctxfilter.sampling import sample_behavior
+    from ctxfilter.rl.foraging import foraging_component_policies
+    from ctxfilter import sample_behavior
 
     comps = foraging_component_policies(seed=1, n_episodes=3000, progress=False, names=("P1", "P2"))
     ctrls = [comps[n].policy for n in ("P1", "P2")]

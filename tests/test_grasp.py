@@ -206,13 +206,13 @@ def test_sampling_records_each_controllers_phase_space():
 
 @pytest.fixture(scope="module")
 def small():
-    from ctxfilter.reproduce_grasp import reproduce_grasp
+    from ctxfilter.experiments.grasp import reproduce_grasp
 
     return reproduce_grasp(seed=1, n_model_trials=6, n_calibration=20, n_test=20, progress=False)
 
 
 def test_reproduction_reports_models_contexts_and_object_identity(small):
-    from ctxfilter.reproduce_grasp import grasp_table
+    from ctxfilter.experiments.grasp import grasp_table
 
     assert small["n_models"] == sum(c["models"] for c in small["controllers"].values())
     for name, c in small["controllers"].items():
@@ -230,7 +230,7 @@ def test_reproduction_reports_models_contexts_and_object_identity(small):
 
 
 def test_reproduction_is_reproducible(small):
-    from ctxfilter.reproduce_grasp import reproduce_grasp
+    from ctxfilter.experiments.grasp import reproduce_grasp
 
     again = reproduce_grasp(seed=1, n_model_trials=6, n_calibration=20, n_test=20, progress=False)
     for name in small["controllers"]:
@@ -240,7 +240,7 @@ def test_reproduction_is_reproducible(small):
 
 
 def test_wilson_interval():
-    from ctxfilter.reproduce_grasp import wilson_interval
+    from ctxfilter.experiments.grasp import wilson_interval
 
     lo, hi = wilson_interval(50, 100)
     assert lo == pytest.approx(0.4038, abs=1e-4) and hi == pytest.approx(0.5962, abs=1e-4)
@@ -263,7 +263,7 @@ def test_cli_reproduce_grasp_writes_json_and_figures(tmp_path, capsys):
 
 
 def test_wrappers_follow_the_running_controllers_phase_space(small):
-    from ctxfilter.adapters import ContextWrapper, OptionsWrapper
+    from ctxfilter.rl import ContextWrapper, OptionsWrapper
 
     bank = small["_bank"]
     phases = {0: G.phase_of(0), 1: G.phase_of(1)}
@@ -288,7 +288,7 @@ def test_wrappers_follow_the_running_controllers_phase_space(small):
 
 
 def test_grasp_composite_learns_and_reports(small):
-    from ctxfilter.reproduce_grasp import grasp_composite
+    from ctxfilter.experiments.grasp import grasp_composite
 
     a = grasp_composite(small["_bank"], seed=3, n_learning=15, n_eval=12, progress=False)
     b = grasp_composite(small["_bank"], seed=3, n_learning=15, n_eval=12, progress=False)
@@ -351,7 +351,7 @@ def test_helpers_refuse_bad_input():
     with pytest.raises(cf.ValidationError, match="action"):
         env.step(True)
     env.step(np.int64(1))
-    from ctxfilter.reproduce_grasp import wilson_interval
+    from ctxfilter.experiments.grasp import wilson_interval
 
     with pytest.raises(cf.ValidationError, match="successes"):
         wilson_interval(5, 3)
@@ -361,7 +361,7 @@ def test_plot_grasp_takes_wrapped_envs_and_checks_fingers():
     import matplotlib
 
     matplotlib.use("Agg")
-    from ctxfilter.plotting import plot_grasp
+    from ctxfilter.envs.grasp import plot_grasp
 
     env = gym.make("ctxfilter/Grasp-v0")
     env.reset(seed=1)

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 import ctxfilter as cf
-from ctxfilter import learners as L
+from ctxfilter.rl import foraging as RF
+from ctxfilter.rl import learners as L
 from ctxfilter.envs import ForagingParams
 from ctxfilter.envs import foraging as F
 
@@ -303,18 +304,18 @@ def test_jitted_trainer_equals_python_learner_twin(algorithm, world):
     kw = dict(alpha=0.2, gamma=0.95, epsilon=0.3)
     n_ep = 60
     # jitted
-    st = F._empty_state(p)
+    st = F.empty_state(p)
     st.rng[0] = np.uint64(123)
     Q = np.zeros((p.n_observations, 5))
     E = np.zeros_like(Q)
     perf = np.empty(n_ep)
     length = np.empty(n_ep, np.int64)
-    L._train_kernel(par, types, st.rng, st.frog, st.prey, Q, E, n_ep, kw["alpha"], kw["gamma"], kw["epsilon"],
+    RF._train_kernel(par, types, st.rng, st.frog, st.prey, Q, E, n_ep, kw["alpha"], kw["gamma"], kw["epsilon"],
                     0.8, algorithm == "qlambda", True, perf, length)
     # Python twin
     learner = (L.QLearning(p.n_observations, 5, **kw) if algorithm == "q" else
                L.WatkinsQLambda(p.n_observations, 5, lam=0.8, **kw))
-    tw = F._empty_state(p)
+    tw = F.empty_state(p)
     tw.rng[0] = np.uint64(123)
     for ep in range(n_ep):
         F.reset_kernel(par, types, tw.rng, tw.frog, tw.prey)
@@ -341,9 +342,9 @@ def test_jitted_trainer_equals_python_learner_twin(algorithm, world):
 
 
 def test_train_foraging_is_seeded_and_quiet(capsys):
-    a = L.train_foraging("static", algorithm="q", n_episodes=300, seed=5, progress=False)
-    b = L.train_foraging("static", algorithm="q", n_episodes=300, seed=5, progress=False)
-    c = L.train_foraging("static", algorithm="q", n_episodes=300, seed=6, progress=False)
+    a = RF.train_foraging("static", algorithm="q", n_episodes=300, seed=5, progress=False)
+    b = RF.train_foraging("static", algorithm="q", n_episodes=300, seed=5, progress=False)
+    c = RF.train_foraging("static", algorithm="q", n_episodes=300, seed=6, progress=False)
     np.testing.assert_array_equal(a.learner.q_table, b.learner.q_table)
     assert not np.array_equal(a.learner.q_table, c.learner.q_table)
     assert a.performance.shape == (300,) and ((a.performance >= 0) & (a.performance <= 1)).all()
@@ -351,13 +352,13 @@ def test_train_foraging_is_seeded_and_quiet(capsys):
     assert a.learner.epsilon == 0.0 and a.learner.alpha == 0.01
     assert capsys.readouterr().err == ""
     with pytest.raises(cf.ValidationError, match="'algorithm' parameter of train_foraging"):
-        L.train_foraging("static", algorithm="sarsa")
+        RF.train_foraging("static", algorithm="sarsa")
     with pytest.raises(cf.ValidationError, match="'epsilon' parameter of train_foraging must be in"):
-        L.train_foraging("static", epsilon=(0.2, 1.5))
+        RF.train_foraging("static", epsilon=(0.2, 1.5))
 
 
 def test_training_beats_a_random_table_and_evaluates_fast():
-    res = L.train_foraging("static", algorithm="qlambda", n_episodes=3000, seed=1, progress=False)
+    res = RF.train_foraging("static", algorithm="qlambda", n_episodes=3000, seed=1, progress=False)
     learned = F.rollout_greedy(res.policy, "static", 1000, seed=77).summary()
     random_table = np.random.default_rng(0).integers(0, 5, 36)
     rand = F.rollout_table(random_table, "static", 1000, seed=77).summary()
@@ -365,7 +366,7 @@ def test_training_beats_a_random_table_and_evaluates_fast():
 
 
 def test_component_policies_structure():
-    pols = L.foraging_component_policies(seed=0, n_episodes=200, progress=False)
+    pols = RF.foraging_component_policies(seed=0, n_episodes=200, progress=False)
     assert list(pols) == ["P1", "P2", "P3", "P4"]
     assert [r.world for r in pols.values()] == ["static", "static", "dynamic", "dynamic"]
     assert [r.policy.meta["algorithm"] for r in pols.values()] == ["q", "qlambda", "qlambda", "qlambda"]
@@ -375,7 +376,7 @@ def test_component_policies_structure():
 
 
 def test_component_subset_matches_the_full_set():
-    from ctxfilter.learners import foraging_component_policies
+    from ctxfilter.rl.foraging import foraging_component_policies
 
     full = foraging_component_policies(seed=3, n_episodes=1500, progress=False)
     some = foraging_component_policies(seed=3, n_episodes=1500, progress=False, names=("P2", "P4"))

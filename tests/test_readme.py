@@ -11,7 +11,7 @@ def test_quick_start_commands_and_ci_agree():
     blocks = re.findall(r"```bash\n(.*?)```", README, re.S)
     assert len(blocks) >= 2
     install_and_run, tests = blocks[0].strip(), blocks[1].strip()
-    assert "pip install -e ." in install_and_run
+    assert 'pip install -e ".[envs,plot]"' in install_and_run      # the wings the reproduction needs
     assert install_and_run.endswith("python -m ctxfilter reproduce foraging --world static")
     assert "python -m ctxfilter demo" in README
     test_command = tests.split("&&")[-1].strip()

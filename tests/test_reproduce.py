@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from ctxfilter.__main__ import main
-from ctxfilter.reproduce import reproduce_foraging, spread, summarize, table
+from ctxfilter.experiments import summarize
+from ctxfilter.experiments.foraging import reproduce_foraging, spread, table
 
 
 def test_summarize():
@@ -111,11 +112,11 @@ def test_components_and_composites_are_scored_on_the_same_worlds():
     import functools
 
     import ctxfilter as cf
-    from ctxfilter.adapters import OptionsWrapper
+    from ctxfilter.rl import OptionsWrapper
     from ctxfilter.envs import ForagingEnv
     from ctxfilter.envs.foraging import episode_seeds, rollout_greedy
-    from ctxfilter.learners import foraging_component_policies
-    from ctxfilter.reproduce import _run_options
+    from ctxfilter.rl.foraging import foraging_component_policies
+    from ctxfilter.rl import run_options
 
     comps = foraging_component_policies(seed=5, n_episodes=2000, progress=False, names=("P1", "P2"))
     ctrls = [comps["P1"].policy, comps["P2"].policy]
@@ -132,5 +133,5 @@ def test_components_and_composites_are_scored_on_the_same_worlds():
             return lambda state: 0
 
     env = OptionsWrapper(ForagingEnv("static"), ctrls, bank, choice="termination", state="observation")
-    got = _run_options(env, AlwaysFirst(), seeds, learn=False)
+    got = run_options(env, AlwaysFirst(), seeds, learn=False)
     np.testing.assert_array_equal(got, want)

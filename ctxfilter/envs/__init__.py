@@ -6,11 +6,16 @@
 * :class:`GraspEnv` — the planar tactile grasp world (§4.3) on pymunk: 2- and 3-contact
   grasp controllers on a square, a disc and a triangle, observations ``(eps, d eps)`` of
   both finger sets.  Registered as ``"ctxfilter/Grasp-v0"``.
+
+Both need the ``[envs]`` extra (gymnasium; pymunk for the grasp world):
+``pip install "ctxfilter[envs]"``.
 """
 
 from __future__ import annotations
 
-import gymnasium as _gym
+from .._optional import require
+
+_gym = require("gymnasium", "ctxfilter.envs")
 
 from .foraging import ForagingEnv, ForagingParams, ForagingState, PreyType
 from .grasp import GraspEnv, GraspParams

@@ -44,9 +44,12 @@ from typing import NamedTuple
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.utils import seeding
 
 from .. import _validate as V
+from .._files import atomic_write
 from .._jit import njit
+from .._optional import require
 from ..errors import ParameterTypeError, ValidationError
 
 __all__ = [
@@ -651,7 +654,7 @@ def _params(world) -> ForagingParams:
     return ForagingParams.for_world(world)
 
 
-def _empty_state(p: ForagingParams) -> ForagingState:
+def empty_state(p: ForagingParams) -> ForagingState:
     return ForagingState(np.zeros(N_FROG), np.zeros((p.n_prey, N_PREY_COLS)), np.zeros(1, dtype=np.uint64))
 
 
@@ -665,7 +668,7 @@ def _u64(seed, name, owner) -> np.uint64:
 def initial_state(world, rng_seed: int) -> ForagingState:
     """A fresh trial drawn by the core's generator started at ``rng_seed`` (an int < 2**64)."""
     p = _params(world)
-    st = _empty_state(p)
+    st = empty_state(p)
     st.rng[0] = _u64(rng_seed, "rng_seed", "initial_state")
     par, types = p.packed
     reset_kernel(par, types, st.rng, st.frog, st.prey)
@@ -683,7 +686,7 @@ def make_state(world, *, frog_xy, heading: int = 0, energy=None, prey_xy, prey_t
     """
     p = _params(world)
     owner = "make_state"
-    st = _empty_state(p)
+    st = empty_state(p)
     xy = V.float_array(frog_xy, "frog_xy", owner, shape=(2,))
     pxy = V.float_array(prey_xy, "prey_xy", owner, shape=(p.n_prey, 2))
     h = V.integer(heading, "heading", owner, minimum=0)
@@ -828,8 +831,6 @@ def _core_seed(np_random: np.random.Generator) -> np.uint64:
 
 
 def _core_seeds_for(reset_seeds) -> np.ndarray:
-    from gymnasium.utils import seeding
-
     out = np.empty(len(reset_seeds), dtype=np.uint64)
     for i, s in enumerate(reset_seeds):
         out[i] = _core_seed(seeding.np_random(int(s))[0])
@@ -871,7 +872,7 @@ def rollout_table(action_table, world, n_episodes: int | None = None, seed=0, *,
     seeds = np.asarray(seeds, dtype=np.int64)
     core = _core_seeds_for(seeds)
     n = seeds.size
-    st = _empty_state(p)
+    st = empty_state(p)
     par, types = p.packed
     perf = np.empty(n)
     length = np.empty(n, np.int64)
@@ -891,7 +892,7 @@ def rollout_greedy(q_table, world, n_episodes: int | None = None, seed=0, *, see
     """Evaluate the greedy policy of ``q_table`` (no exploration) over many trials.
 
     ``q_table`` is an ``(n_observations, 5)`` array, or any object with an
-    ``action_table(n_states)`` method (e.g. :class:`ctxfilter.learners.GreedyPolicy`).
+    ``action_table(n_states)`` method (e.g. :class:`ctxfilter.rl.GreedyPolicy`).
     """
     p = _params(world)
     if hasattr(q_table, "action_table"):
@@ -962,8 +963,6 @@ def render_frame(world, state: ForagingState, size: int = 384) -> np.ndarray:
 
 
 def _atomic_png(path, write) -> None:
-    from .._files import atomic_write
-
     atomic_write(path, write, ".png")
 
 
@@ -972,9 +971,7 @@ def save_frame_png(path, world, state: ForagingState, size: int = 384) -> None:
     img = render_frame(world, state, size)
 
     def write(tmp):
-        from matplotlib.image import imsave
-
-        imsave(tmp, img, format="png")
+        require("matplotlib.image", "save_frame_png").imsave(tmp, img, format="png")
     _atomic_png(path, write)
 
 
@@ -1022,8 +1019,8 @@ def save_trial_png(path, world, states, *, title: str | None = None, frames: int
         raise ParameterTypeError("The 'states' parameter of save_trial_png must be a non-empty list of "
                                  "ForagingState (e.g. from record_trial).")
     frames = V.integer(frames, "frames", "save_trial_png", minimum=0)
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+    FigureCanvasAgg = require("matplotlib.backends.backend_agg", "save_trial_png").FigureCanvasAgg
+    Figure = require("matplotlib.figure", "save_trial_png").Figure
 
     L = p.arena
     rows = 2 if frames else 1
@@ -1117,7 +1114,7 @@ class ForagingEnv(gym.Env):
         self._par, self._types = self.params.packed
         self._e_low = float(self._par[P_E_LOW])
         self._e_high = float(self._par[P_E_HIGH])
-        self._state = _empty_state(self.params)
+        self._state = empty_state(self.params)
         self._running = False
 
     # ------------------------------------------------------------ gym API

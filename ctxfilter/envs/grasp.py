@@ -58,10 +58,12 @@ import numpy as np
 from gymnasium import spaces
 
 from .. import _validate as V
+from .._mpl import new_axes
+from .._optional import require
 from ..errors import ParameterTypeError, ValidationError
 
 __all__ = ["OBJECTS", "CONTROLLERS", "GraspParams", "GraspEnv", "grasp_error", "min_friction",
-           "grasp_controllers", "phase_of"]
+           "grasp_controllers", "phase_of", "plot_grasp"]
 
 OBJECTS = ("square", "disc", "triangle")
 CONTROLLERS = ((0, 1), (0, 1, 2))        # finger sets of controller 0 (2 contacts) and 1 (3 contacts)
@@ -154,8 +156,7 @@ def _disc_radius(size: float) -> float:
 
 def make_shape(name: str, size: float = 1.0, angle: float = 0.0):
     """The pymunk shape of object ``name`` (on a static body of its own space), centroid at the origin."""
-    import pymunk
-
+    pymunk = require("pymunk", "GraspEnv")
     if name not in OBJECTS:
         raise ValidationError(f"The 'name' parameter of make_shape must be one of {OBJECTS}; got {name!r}.")
     space = pymunk.Space()
@@ -553,3 +554,51 @@ class _Fixed:
 def grasp_controllers() -> dict:
     """``{0: 2-contact controller, 1: 3-contact controller}`` as callables ``obs -> action`` for sampling."""
     return {k: _Fixed(k) for k in range(len(CONTROLLERS))}
+
+
+# ----------------------------------------------------------------------------- picture
+def plot_grasp(env, ax=None, *, fingers=None, title: bool = True, figsize=(3.6, 3.6)):
+    """Draw a :class:`~ctxfilter.envs.GraspEnv`'s object and fingers (after ``reset``).
+
+    Each finger of ``fingers`` (default: all three) is a dot at its contact point with an
+    arrow for its unit inward push ``u_i = -n_i``; the title gives both finger sets'
+    errors.  Returns the axes.
+    """
+    patches = require("matplotlib.patches", "plot_grasp")
+    Circle, Polygon = patches.Circle, patches.Polygon
+    base = getattr(env, "unwrapped", env)         # gymnasium.make(...) wraps the env
+    if not isinstance(base, GraspEnv):
+        raise ParameterTypeError(f"The 'env' parameter of plot_grasp must be a GraspEnv (or a wrapper of one); got "
+                                 f"{type(env).__name__}.")
+    env = base
+    if env.object is None:
+        raise ValidationError("plot_grasp needs a GraspEnv that has been reset.")
+    idx = [0, 1, 2] if fingers is None else list(fingers)
+    if not idx or any(isinstance(i, (bool, np.bool_)) or not isinstance(i, (int, np.integer)) or i not in (0, 1, 2)
+                      for i in idx):
+        raise ValidationError(f"The 'fingers' parameter of plot_grasp must hold finger indices 0-2; got {fingers!r}.")
+    idx = [int(i) for i in idx]
+    ax = new_axes(ax, figsize, "plot_grasp")
+    L = env.params.size
+    verts = _vertices(env.object, L, env.angle)
+    if verts is None:
+        ax.add_patch(Circle((0, 0), _disc_radius(L), fc="#dde6f0", ec="#4c72b0", lw=1.5))
+    else:
+        ax.add_patch(Polygon(verts, closed=True, fc="#dde6f0", ec="#4c72b0", lw=1.5))
+    colors = ("#c44e52", "#55a868", "#8172b2")
+    for i in idx:
+        p, n = env.points[i], env.normals[i]
+        ax.plot(*p, "o", color=colors[i], ms=6, zorder=3)
+        ax.annotate("", xy=p, xytext=p + 0.45 * L * n, arrowprops={"arrowstyle": "->", "color": colors[i], "lw": 1.5})
+        ax.text(*(p + 0.62 * L * n), str(i), color=colors[i], ha="center", va="center", fontsize=9)
+    r = 2.3 * L            # room for the labels beyond the triangle's vertices (1.54 L from the centre)
+    ax.set_xlim(-r, r)
+    ax.set_ylim(-r, r)
+    ax.set_aspect("equal")
+    ax.set_xticks([])
+    ax.set_yticks([])
+    if title:
+        e = env.errors()
+        ax.set_title(f"{env.object}: " + ", ".join(f"eps{len(S)} {v:.3f}" for S, v in zip(CONTROLLERS, e)),
+                     fontsize=9)
+    return ax

@@ -4,13 +4,13 @@
 
 1. **Component policies** — P1 (Q-learning) and P2 (Q(λ)) in the static world, P3 and
    P4 (Q(λ), other seeds) in the dynamic world, learned on raw observations and frozen
-   (:func:`ctxfilter.learners.foraging_component_policies`).
+   (:func:`ctxfilter.rl.foraging.foraging_component_policies`).
 2. **Behavior sampling and models** — a few trials of each component (4 per controller
    in the static world, 3 in the dynamic one: the paper's "data of only 4 (3) trials";
    we read the numbers per controller), one Markov model per trial (no merging), the
    symbol case of the core library.
 3. **Composite policy** — SMDP Q-learning whose actions are the components, run through
-   :class:`~ctxfilter.adapters.OptionsWrapper` with state = observation + context (the
+   :class:`~ctxfilter.rl.OptionsWrapper` with state = observation + context (the
    paper's "observations + context information") and choice points at context changes
    (the paper's proposal): M2 (static) / M4 (dynamic).  The same learner is also run
    with choice points at every tick and at controller termination (a component
@@ -37,9 +37,21 @@ import time
 
 import numpy as np
 
-from . import _validate as V
-from ._files import write_json
-from .errors import ValidationError
+from .. import _validate as V
+from .._files import write_json
+from .._optional import require
+from .._progress import progress_bar
+from ..envs import ForagingEnv
+from ..envs.foraging import episode_seeds, rollout_greedy
+from ..errors import ValidationError
+from ..fitting import fit_bank
+from ..rl.adapters import OptionsWrapper
+from ..rl.foraging import foraging_component_policies
+from ..rl.learners import QLearning
+from ..rl.options import apply_schedule, run_options
+from ..sampling import sample_behavior
+from ._stats import summarize
+from .diagnostics import context_information, selector_ceiling
 
 __all__ = ["reproduce_foraging", "summarize", "table", "spread", "write_foraging_figures", "write_json"]
 
@@ -48,92 +60,27 @@ COMPOSITE = {"static": "M2", "dynamic": "M4"}
 MODEL_TRIALS = {"static": 4, "dynamic": 3}
 
 
-def summarize(perf) -> dict:
-    """Mean, 95% CI (``mean ± t·s/√n``, Student t), standard deviation and count of performances.
-
-    The same statistic as :func:`ctxfilter.envs.foraging.summarize_performance`, as a dict.
-    """
-    from .envs.foraging import summarize_performance
-
-    x = np.asarray(perf, dtype=float)
-    if x.size < 2:
-        mean = float(x.mean()) if x.size else float("nan")
-        return {"mean": mean, "ci95": [mean, mean], "std": 0.0, "n_trials": int(x.size)}
-    s = summarize_performance(x, 0.95)
-    return {"mean": s.mean, "ci95": [s.ci_low, s.ci_high], "std": s.std, "n_trials": s.n}
-
-
-def _frozen(learner):
-    """The learner's greedy policy, frozen: deterministic ties (first controller), and a state
-    never met while learning runs controller 0.  Evaluating it neither draws random numbers
-    nor changes the learner."""
-    if learner.n_states == 0:
-        return lambda state: 0
-    return learner.freeze(default=0)
-
-
-def _run_options(env, learner, seeds, *, learn: bool, actions: list | None = None):
-    """Episodes of an OptionsWrapper with an SMDP learner; returns per-episode performance.
-
-    ``learn=False`` evaluates the frozen greedy policy (no exploration, no randomness).
-    ``actions``, if given, receives each episode's list of chosen controllers.
-    """
-    out = np.empty(len(seeds))
-    policy = None if learn else _frozen(learner)
-    for i, s in enumerate(seeds):
-        state, info = env.reset(seed=int(s))
-        done = False
-        if actions is not None:
-            actions.append([])
-        while not done:
-            a = learner.act(state) if learn else policy(state)
-            if actions is not None:
-                actions[-1].append(a)
-            nxt, R, term, trunc, info = env.step(a)
-            done = term or trunc
-            if learn:
-                learner.update(state, a, R, info["duration"], nxt, term)
-            state = nxt
-        if learn:
-            learner.end_episode()
-        out[i] = info["performance"]
-    return out
-
-
-def _schedule(learner, alpha, epsilon, trial, n_learning):
-    """Set α and ε for learning trial ``trial`` of ``n_learning``: linear from the first value to the second."""
-    frac = trial / max(n_learning - 1, 1)
-    learner.alpha = alpha[0] + (alpha[1] - alpha[0]) * frac
-    learner.epsilon = epsilon[0] + (epsilon[1] - epsilon[0]) * frac
-
-
 def _composite(world, controllers, bank, *, choice, state, seed, n_learning, eval_every, eval_seeds, gamma,
                alpha, epsilon, progress, label):
     """Learn one composite; returns (learner, learning curve rows)."""
-    from .adapters import OptionsWrapper
-    from .envs import ForagingEnv
-    from .envs.foraging import episode_seeds
-    from .learners import QLearning
-    from .sampling import _progress
-
     env = OptionsWrapper(ForagingEnv(world), controllers, bank, choice=choice, state=state, gamma=gamma,
                          max_contexts=1 << 20, max_option_steps=None)
     learner = QLearning(None, len(controllers), alpha=alpha[0], gamma=gamma, epsilon=epsilon[0],
                         seed=seed)
     train_seeds = episode_seeds(seed, n_learning)
     curve = []
-    bar = _progress(n_learning, progress, f"learning {label}")
+    bar = progress_bar(n_learning, progress, f"learning {label}")
     done = 0
     try:
         while True:
-            perf = _run_options(env, learner, eval_seeds, learn=False)
+            perf = run_options(env, learner, eval_seeds, learn=False)
             curve.append({"learning_trials": done, **summarize(perf)})
             if done >= n_learning:
                 break
             batch = min(eval_every, n_learning - done)
             for j in range(batch):
-                _schedule(learner, alpha, epsilon, done + j, n_learning)
-                _run_options(env, learner, train_seeds[done + j:done + j + 1], learn=True)
+                apply_schedule(learner, alpha, epsilon, done + j, n_learning)
+                run_options(env, learner, train_seeds[done + j:done + j + 1], learn=True)
             done += batch
             bar.update(batch)
     finally:
@@ -153,7 +100,7 @@ def reproduce_foraging(world: str = "static", *, seed: int = 0, n_test: int = 10
     (policy name -> how it was built), ``learning_curves`` (name -> rows), ``bank``
     (models and distinct context sets) and ``settings``.
 
-    ``diagnose=True`` adds the diagnostics of :mod:`ctxfilter.diagnose`: policy entries
+    ``diagnose=True`` adds the diagnostics of :mod:`ctxfilter.experiments.diagnostics`: policy entries
     ``"<composite>-hidden-state"`` — the same learner choosing between the components
     every tick from the observation *and the hidden state* (an upper reference for any
     context-based selector of these components, not a policy the frog could run) — and
@@ -161,12 +108,6 @@ def reproduce_foraging(world: str = "static", *, seed: int = 0, n_test: int = 10
     ``"context_information"``: per component, the bits per step the context adds about
     the hidden state beyond the observation, on the test trials.
     """
-    from .envs import ForagingEnv
-    from .envs.foraging import episode_seeds, rollout_greedy
-    from .fitting import fit_bank
-    from .learners import foraging_component_policies
-    from .sampling import sample_behavior
-
     owner = "reproduce_foraging"
     if world not in COMPONENTS:
         raise ValidationError(f"The 'world' parameter of {owner} must be 'static' or 'dynamic'; got {world!r}.")
@@ -223,7 +164,7 @@ def reproduce_foraging(world: str = "static", *, seed: int = 0, n_test: int = 10
                                          eval_seeds=eval_seeds, gamma=gamma, alpha=alpha, epsilon=epsilon,
                                          progress=progress, label=name)
         contexts_seen[name] = len(env.tracker.registry)     # learning (and learning-curve) trials only
-        perf = _run_options(env, learner, test_seeds, learn=False)
+        perf = run_options(env, learner, test_seeds, learn=False)
         policies[name] = {**summarize(perf), "performance": perf.tolist()}
         curves[name] = curve
         variants[name] = what
@@ -231,8 +172,6 @@ def reproduce_foraging(world: str = "static", *, seed: int = 0, n_test: int = 10
 
     diagnostics = None
     if diagnose:
-        from .diagnose import context_information, selector_ceiling
-
         for extra, name, what in (
                 ("hidden", f"{comp_name}-hidden-state", "diagnostic, not a policy the frog can run: same learner, "
                  "choice every tick, state = observation + hidden state (prey in range? ahead / left / right)"),
@@ -297,7 +236,7 @@ def table(result: dict) -> str:
 
 def write_foraging_figures(result: dict, folder) -> list:
     """Learning curves (Figures 4/6) and performance histograms (Figures 3/5) as PNG."""
-    from matplotlib.figure import Figure
+    Figure = require("matplotlib.figure", "write_foraging_figures").Figure
 
     folder = os.fspath(folder)
     os.makedirs(folder, exist_ok=True)

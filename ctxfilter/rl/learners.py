@@ -24,8 +24,9 @@ exploratory only if it is not a greedy one), otherwise a greedy action with ties
 uniformly at random.  All randomness comes from a ``numpy.random.Generator``.
 
 The update rules are ``@njit`` kernels (:func:`q_update`, :func:`qlambda_update`) shared
-by the Python classes and by the jitted training loop :func:`train_foraging`, which
-trains on the raw observations of :class:`~ctxfilter.envs.ForagingEnv` in seconds.
+by the Python classes and by the jitted training loop
+:func:`ctxfilter.rl.foraging.train_foraging`, which trains on the raw observations of
+:class:`~ctxfilter.envs.ForagingEnv` in seconds.
 
 Frozen policies (:class:`GreedyPolicy`) save to ``.npz`` + JSON metadata (no pickle),
 atomically (temporary file, fsync, ``os.replace``).
@@ -37,78 +38,18 @@ import json
 import math
 import numbers
 import os
-import sys
-from typing import NamedTuple
 
 import numpy as np
 
-from . import _validate as V
-from ._jit import njit
-from ._files import load_archive, save_archive
-from .envs.foraging import (F_EATEN, F_STATUS, F_T, F_TOTAL, N_ACTIONS, S_CLEARED, S_RUNNING, S_STARVED,
-                            ForagingParams, _empty_state, observe_kernel, reset_kernel, step_kernel, uniform01)
-from .errors import FileFormatError, ParameterTypeError, ValidationError
+from .. import _validate as V
+from .._files import load_archive, save_archive
+from ..errors import FileFormatError, ParameterTypeError, ValidationError
+from ._tabular import q_update, qlambda_update
 
-__all__ = [
-    "QLearning", "WatkinsQLambda", "GreedyPolicy", "TrainingResult", "q_update", "qlambda_update",
-    "train_foraging", "foraging_component_policies", "POLICY_FORMAT_VERSION",
-]
+__all__ = ["QLearning", "WatkinsQLambda", "GreedyPolicy", "q_update", "qlambda_update", "POLICY_FORMAT_VERSION"]
 
 POLICY_FORMAT_NAME = "ctxfilter.GreedyPolicy"
 POLICY_FORMAT_VERSION = 1
-
-
-# ----------------------------------------------------------------------------- kernels
-@njit
-def _row_max(Q, s):
-    m = Q[s, 0]
-    for j in range(1, Q.shape[1]):
-        if Q[s, j] > m:
-            m = Q[s, j]
-    return m
-
-
-@njit
-def q_update(Q, s, a, reward, discount, s_next, done, alpha):
-    """One-step (SMDP) Q-learning update in place; returns δ.
-
-    ``discount`` is ``γ^τ``; ``reward`` the discounted reward summed over the τ steps.
-    """
-    target = reward
-    if not done:
-        target += discount * _row_max(Q, s_next)
-    delta = target - Q[s, a]
-    Q[s, a] += alpha * delta
-    return delta
-
-
-@njit
-def qlambda_update(Q, E, s, a, reward, discount, s_next, done, alpha, lam, replacing):
-    """Watkins Q(λ) update in place (traces ``E``, same shape as ``Q``); returns δ.
-
-    δ is computed before any change; the trace of ``(s, a)`` is set (replacing: the
-    other actions of ``s`` are cleared) or incremented (accumulating); every entry
-    moves by ``α δ e``; traces then decay by ``discount · λ`` (cleared if ``done``).
-    """
-    target = reward
-    if not done:
-        target += discount * _row_max(Q, s_next)
-    delta = target - Q[s, a]
-    if replacing:
-        for j in range(E.shape[1]):
-            E[s, j] = 0.0
-        E[s, a] = 1.0
-    else:
-        E[s, a] += 1.0
-    decay = 0.0 if done else discount * lam
-    step = alpha * delta
-    for i in range(Q.shape[0]):
-        for j in range(Q.shape[1]):
-            e = E[i, j]
-            if e != 0.0:
-                Q[i, j] += step * e
-                E[i, j] = e * decay
-    return delta
 
 
 # ----------------------------------------------------------------------------- labels
@@ -564,210 +505,3 @@ class GreedyPolicy:
         if not np.array_equal(pol._greedy, arrays["greedy"]):
             raise FileFormatError(f"{os.fspath(path)}: the stored greedy actions do not match the Q-table.")
         return pol
-
-
-# ----------------------------------------------------------------------------- foraging training
-@njit
-def _eps_greedy(Q, s, epsilon, rng):
-    """(action, exploratory) with the same rule as the Python learners, on the core's splitmix64."""
-    n = Q.shape[1]
-    m = _row_max(Q, s)
-    if uniform01(rng) < epsilon:
-        a = min(int(uniform01(rng) * n), n - 1)
-        return a, Q[s, a] < m
-    ties = 0
-    for j in range(n):
-        if Q[s, j] == m:
-            ties += 1
-    k = 0 if ties == 1 else min(int(uniform01(rng) * ties), ties - 1)
-    for j in range(n):
-        if Q[s, j] == m:
-            if k == 0:
-                return j, False
-            k -= 1
-    return n - 1, False
-
-
-@njit
-def _train_kernel(par, types, rng, frog, prey, Q, E, n_episodes, alpha, gamma, epsilon, lam, use_traces,
-                  replacing, out_perf, out_len):
-    """``n_episodes`` learning episodes on the foraging core (one decision per primitive step)."""
-    for ep in range(n_episodes):
-        reset_kernel(par, types, rng, frog, prey)
-        if use_traces:
-            E[:, :] = 0.0
-        s = observe_kernel(par, types, frog, prey)
-        a, expl = _eps_greedy(Q, s, epsilon, rng)
-        while True:
-            r = step_kernel(par, types, rng, frog, prey, a)
-            s2 = observe_kernel(par, types, frog, prey)
-            status = frog[F_STATUS]
-            done = status == S_STARVED or status == S_CLEARED
-            if use_traces:
-                qlambda_update(Q, E, s, a, r, gamma, s2, done, alpha, lam, replacing)
-            else:
-                q_update(Q, s, a, r, gamma, s2, done, alpha)
-            if status != S_RUNNING:
-                break
-            a2, expl = _eps_greedy(Q, s2, epsilon, rng)
-            if use_traces and expl:
-                E[:, :] = 0.0
-            s = s2
-            a = a2
-        out_perf[ep] = frog[F_EATEN] / frog[F_TOTAL]
-        out_len[ep] = int(frog[F_T])
-
-
-class TrainingResult(NamedTuple):
-    """What :func:`train_foraging` returns."""
-
-    learner: object            # the QLearning / WatkinsQLambda learner, states 0..n_obs-1, actions 0..4
-    policy: GreedyPolicy       # its frozen greedy policy
-    performance: np.ndarray    # (n_episodes,) performance of each training episode (with exploration)
-    length: np.ndarray         # (n_episodes,) primitive steps of each training episode
-    world: str
-
-
-def _schedule(value, name, owner, hi=1.0, allow_zero=True):
-    """A constant or a linear ``(start, end)`` schedule -> ``(start, end)``."""
-    pair = tuple(value) if isinstance(value, (tuple, list)) else (value, value)
-    if len(pair) != 2:
-        raise ValidationError(f"The {name!r} parameter of {owner} must be a number or a (start, end) pair; "
-                              f"got {value!r}.")
-    out = []
-    for v in pair:
-        v = V.positive_float(v, name, owner, allow_zero=allow_zero)
-        if v > hi:
-            raise ValidationError(f"The {name!r} parameter of {owner} must be in {'[0' if allow_zero else '(0'}, "
-                                  f"{hi:g}]; got {value!r}.")
-        out.append(v)
-    return out[0], out[1]
-
-
-def train_foraging(world="static", *, algorithm: str = "qlambda", n_episodes: int = 50000,
-                   alpha=(0.1, 0.01), epsilon=(0.2, 0.0), gamma: float = 0.95, lam: float = 0.9,
-                   traces: str = "replacing", seed=0, progress: bool | None = None) -> TrainingResult:
-    """Train a tabular learner on the raw observations of the foraging world (jitted loop).
-
-    One decision = one primitive step (τ = 1).  Exploration, Watkins trace cutting and
-    the updates are exactly those of :class:`QLearning` / :class:`WatkinsQLambda`
-    (same kernels); the world's and the agent's random draws come from the world core's
-    splitmix64 generator, started from ``numpy.random.default_rng(seed)``.
-
-    Parameters
-    ----------
-    world : "static", "dynamic" or ForagingParams
-    algorithm : "q" (one-step Q-learning) or "qlambda" (Watkins Q(λ))
-    n_episodes : int
-    alpha, epsilon : float or (start, end)
-        Constant, or decayed linearly over the episodes (piecewise constant in at least
-        100 pieces).  The defaults decay both so that each run settles on one policy
-        instead of chattering between greedy policies (docs/foraging.md).
-    gamma, lam, traces : discount per step, λ and trace kind (Q(λ) only)
-    seed : None, int, SeedSequence or Generator
-    progress : bool or None
-        tqdm progress bar on stderr; ``None`` shows it only when stderr is a terminal.
-
-    Returns
-    -------
-    TrainingResult
-        The learner (left with the schedules' final α and ε), its frozen greedy policy,
-        and per-episode performance and length of the training episodes.
-    """
-    p = ForagingParams.for_world(world)
-    owner = "train_foraging"
-    if algorithm not in ("q", "qlambda"):
-        raise ValidationError(f"The 'algorithm' parameter of {owner} must be 'q' or 'qlambda'; got {algorithm!r}.")
-    n_episodes = V.integer(n_episodes, "n_episodes", owner, minimum=1)
-    a0, a1 = _schedule(alpha, "alpha", owner, allow_zero=False)
-    e0, e1 = _schedule(epsilon, "epsilon", owner)
-    if progress is not None and not isinstance(progress, (bool, np.bool_)):
-        raise ParameterTypeError(f"The 'progress' parameter of {owner} must be True, False or None; got {progress!r}.")
-    rng = V.rng_from(seed, "seed", owner)
-    kw = dict(alpha=a0, gamma=gamma, epsilon=e0, seed=rng)
-    learner = (QLearning(p.n_observations, N_ACTIONS, **kw) if algorithm == "q" else
-               WatkinsQLambda(p.n_observations, N_ACTIONS, lam=lam, traces=traces, **kw))
-    use_traces = algorithm == "qlambda"
-    st = _empty_state(p)
-    st.rng[0] = np.uint64(rng.integers(0, 2 ** 63, dtype=np.int64))
-    par, types = p.packed
-    n = p.n_observations
-    Q = learner._Q[:n]
-    E = learner._E[:n] if use_traces else np.zeros((1, 1))
-    perf = np.empty(n_episodes)
-    length = np.empty(n_episodes, np.int64)
-    chunk = max(1, -(-n_episodes // 100))
-    if (sys.stderr.isatty() if progress is None else bool(progress)):
-        from tqdm import tqdm
-
-        bar = tqdm(total=n_episodes, desc=f"{algorithm} on {p.world}", unit="ep", leave=False)
-    else:
-        from .sampling import _NoBar
-
-        bar = _NoBar()
-    try:
-        done = 0
-        while done < n_episodes:
-            m = min(chunk, n_episodes - done)
-            f = (done + 0.5 * m) / n_episodes
-            al = a0 + (a1 - a0) * f
-            ep = e0 + (e1 - e0) * f
-            _train_kernel(par, types, st.rng, st.frog, st.prey, Q, E, m, al, learner.gamma, ep,
-                          lam if use_traces else 0.0, use_traces, traces == "replacing", perf[done:done + m],
-                          length[done:done + m])
-            done += m
-            bar.update(m)
-            if not bar.disable:
-                bar.set_postfix(perf=f"{perf[max(0, done - 5 * chunk):done].mean():.3f}", eps=f"{ep:.3f}")
-    finally:
-        bar.close()
-    learner.alpha = a1
-    learner.epsilon = e1
-    learner.n_updates += int(length.sum())
-    learner.cut_traces()
-    policy = learner.freeze()
-    policy.meta.update(world=p.world, algorithm=algorithm, n_episodes=n_episodes, alpha=[a0, a1],
-                       epsilon=[e0, e1])
-    return TrainingResult(learner, policy, perf, length, p.world)
-
-
-# Settings of the paper's component policies (docs/foraging.md gives the reasons).
-COMPONENT_SETTINGS = {
-    "P1": dict(world="static", algorithm="q"),
-    "P2": dict(world="static", algorithm="qlambda"),
-    "P3": dict(world="dynamic", algorithm="qlambda"),
-    "P4": dict(world="dynamic", algorithm="qlambda"),
-}
-
-
-def foraging_component_policies(*, seed=0, n_episodes: int = 50000, progress: bool | None = None,
-                                names=None, **settings) -> dict[str, TrainingResult]:
-    """Train the paper's component policies: P1 (Q-learning) and P2 (Q(λ)) in the static
-    world, P3 and P4 (Q(λ), different seeds) in the dynamic world.
-
-    Each run gets its own child of ``numpy.random.SeedSequence(seed)`` (spawned in the
-    order P1, P2, P3, P4, whichever are trained: ``names`` picks a subset, e.g.
-    ``("P1", "P2")``, and each gets the same policy as in the full set); no run is
-    selected or discarded.  Extra keyword arguments
-    (``alpha``, ``gamma``, ``epsilon``, ``lam``, ``traces``) go to every
-    :func:`train_foraging` call.
-    """
-    if isinstance(seed, np.random.SeedSequence):
-        ss = seed
-    else:
-        ss = np.random.SeedSequence(V.integer(seed, "seed", "foraging_component_policies", minimum=0))
-    children = ss.spawn(len(COMPONENT_SETTINGS))
-    if names is not None:
-        unknown = [n for n in names if n not in COMPONENT_SETTINGS]
-        if unknown:
-            raise ValidationError(f"The 'names' parameter of foraging_component_policies must hold names of "
-                                  f"{list(COMPONENT_SETTINGS)}; got {unknown}.")
-    out = {}
-    for child, (name, cfg) in zip(children, COMPONENT_SETTINGS.items()):
-        if names is not None and name not in names:
-            continue
-        res = train_foraging(cfg["world"], algorithm=cfg["algorithm"], n_episodes=n_episodes,
-                             seed=np.random.default_rng(child), progress=progress, **settings)
-        res.policy.meta.update(name=name)
-        out[name] = res
-    return out

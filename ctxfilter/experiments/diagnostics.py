@@ -23,16 +23,26 @@ here feeds the world state to the composite itself.
 from __future__ import annotations
 
 import math
+from collections import defaultdict
 
-import gymnasium as gym
 import numpy as np
 
-from . import _validate as V
-from .errors import ValidationError
+from .. import _validate as V
+from .._optional import require
+from .._progress import progress_bar
+from ..envs import ForagingEnv
+from ..envs.foraging import F_H, F_X, F_Y, Q_ALIVE, Q_X, Q_Y, episode_seeds
+from ..errors import ValidationError
+from ..rl.adapters import ContextWrapper, OptionsWrapper
+from ..rl.learners import QLearning
+from ..rl.options import apply_schedule, run_options
 
 __all__ = ["HIDDEN_NAMES", "hidden_feature", "selector_ceiling", "context_information"]
 
 HIDDEN_NAMES = ("no prey in range", "closest prey ahead", "closest prey to the left", "closest prey to the right")
+
+gym = require("gymnasium", "ctxfilter.experiments")
+
 
 
 def hidden_feature(env, state=None) -> int:
@@ -44,8 +54,6 @@ def hidden_feature(env, state=None) -> int:
     :class:`~ctxfilter.envs.ForagingEnv` (for its parameters); ``state`` a
     :class:`~ctxfilter.envs.foraging.ForagingState` (default: the env's current state).
     """
-    from .envs.foraging import F_H, F_X, F_Y, Q_ALIVE, Q_X, Q_Y
-
     p = env.params
     st = env.state if state is None else state
     frog, prey = st.frog, st.prey
@@ -80,20 +88,13 @@ def selector_ceiling(world, controllers, bank, *, n_learning: int = 3000, test_s
                      progress: bool = False) -> np.ndarray:
     """Per-test-trial performance of a selector of ``controllers`` that sees more than the observation.
 
-    The same SMDP Q-learner and schedules as the composite of :func:`ctxfilter.reproduce.reproduce_foraging`,
+    The same SMDP Q-learner and schedules as the composite of :func:`ctxfilter.experiments.foraging.reproduce_foraging`,
     a choice at every tick, state = (observation, extra) with ``extra="hidden"`` the
     :func:`hidden_feature` (an upper reference: no history-based state can know more)
     or ``extra="previous"`` the previous observation (one step of memory, no filter — a
     reference for what a little history buys).  Evaluated greedily (unseen states run
     controller 0) on ``test_seeds``.
     """
-    from .adapters import OptionsWrapper
-    from .envs import ForagingEnv
-    from .envs.foraging import episode_seeds
-    from .learners import QLearning
-    from .reproduce import _run_options, _schedule
-    from .sampling import _progress
-
     owner = "selector_ceiling"
     _check_world(world, owner)
     n_learning = V.integer(n_learning, "n_learning", owner, minimum=0)
@@ -103,19 +104,19 @@ def selector_ceiling(world, controllers, bank, *, n_learning: int = 3000, test_s
     env = _WithExtra(OptionsWrapper(ForagingEnv(world), controllers, bank, choice="tick", state="observation",
                                     gamma=gamma, max_contexts=1 << 20), extra)
     learner = QLearning(None, len(controllers), alpha=alpha[0], gamma=gamma, epsilon=epsilon[0], seed=seed)
-    bar = _progress(n_learning, progress, f"learning the {extra}-observation selector ({world})")
+    bar = progress_bar(n_learning, progress, f"learning the {extra}-observation selector ({world})")
     try:
         for j, s in enumerate(episode_seeds(seed, n_learning)):
-            _schedule(learner, alpha, epsilon, j, n_learning)
-            _run_options(env, learner, [s], learn=True)
+            apply_schedule(learner, alpha, epsilon, j, n_learning)
+            run_options(env, learner, [s], learn=True)
             bar.update(1)
     finally:
         bar.close()
-    return _run_options(env, learner, test_seeds, learn=False)
+    return run_options(env, learner, test_seeds, learn=False)
 
 
 class _WithExtra(gym.Wrapper):
-    """An :class:`~ctxfilter.adapters.OptionsWrapper` (state = observation) whose state becomes
+    """An :class:`~ctxfilter.rl.OptionsWrapper` (state = observation) whose state becomes
     ``(observation, extra)``: the :func:`hidden_feature` of the world state, or the previous
     observation (-1 at the start)."""
 
@@ -141,8 +142,6 @@ class _WithExtra(gym.Wrapper):
 
 def _fit(pairs, n_h, backoff, weight):
     """``key -> p(h | key)``: counts smoothed towards ``backoff(key)`` (a distribution) with ``weight`` pseudo-counts."""
-    from collections import defaultdict
-
     counts = defaultdict(lambda: np.zeros(n_h))
     for k, h in pairs:
         counts[k][h] += 1.0
@@ -179,9 +178,6 @@ def context_information(world, controller, bank, policy: int, seeds, *, holdout:
     (context -> observation -> marginal, one pseudo-count), so a context met rarely in
     training costs little against the observation alone.
     """
-    from .adapters import ContextWrapper
-    from .envs import ForagingEnv
-
     owner = "context_information"
     _check_world(world, owner)
     seeds = list(seeds)

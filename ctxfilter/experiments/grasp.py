@@ -23,8 +23,8 @@
 
 The paper leaves learning which controller to use per context for future work.  As an
 extension, ``composite=True`` learns it: SMDP Q-learning
-(:class:`~ctxfilter.learners.QLearning`) through
-:class:`~ctxfilter.adapters.OptionsWrapper` chooses the controller that makes the next
+(:class:`~ctxfilter.rl.QLearning`) through
+:class:`~ctxfilter.rl.OptionsWrapper` chooses the controller that makes the next
 probes from the context alone (``state="context"``), again at every context change
 (``choice="context"``); switching controllers resets the filter to the new controller's
 models.  It is compared, on the same evaluation trials (same objects, poses and finger
@@ -36,33 +36,32 @@ interval is that of the paired per-trial difference.  Whatever comes out is repo
 from __future__ import annotations
 
 import functools
-import math
 import os
 import time
 from collections import Counter
 
 import numpy as np
 
-from . import _validate as V
-from ._files import write_json
-from .errors import ValidationError
+from .. import _validate as V
+from .._files import write_json
+from .._optional import require
+from .._progress import progress_bar
+from ..bank import ModelBank
+from ..envs.grasp import GraspEnv, GraspParams, grasp_controllers, phase_of
+from ..errors import ValidationError
+from ..filter import ContextRegistry, filter_batch
+from ..fitting import fit_bank
+from ..graph import ContextGraph
+from ..plotting import plot_phase_portraits
+from ..rl.adapters import OptionsWrapper
+from ..rl.learners import QLearning
+from ..rl.options import apply_schedule, run_options
+from ..sampling import explained_fraction, sample_behavior
+from ._stats import summarize, wilson_interval
 
 __all__ = ["reproduce_grasp", "grasp_composite", "grasp_table", "grasp_spread", "write_grasp_figures", "wilson_interval", "write_json"]
 
 CONTROLLER_NAMES = {0: "2-contact", 1: "3-contact"}
-
-
-def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> list:
-    """95% Wilson score interval of a proportion ``successes / n``."""
-    if isinstance(n, bool) or isinstance(successes, bool) or not 0 <= successes <= n:
-        raise ValidationError(f"wilson_interval needs 0 <= successes <= n; got successes={successes!r}, n={n!r}.")
-    if n == 0:
-        return [float("nan"), float("nan")]
-    p = successes / n
-    den = 1 + z * z / n
-    mid = (p + z * z / (2 * n)) / den
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return [max(0.0, mid - half), min(1.0, mid + half)]
 
 
 def _annotate(info) -> dict:
@@ -70,8 +69,6 @@ def _annotate(info) -> dict:
 
 
 def _sample(params, controllers, policy, n, seed, first_trial, progress):
-    from .envs.grasp import GraspEnv, phase_of
-    from .sampling import sample_behavior
 
     return sample_behavior(functools.partial(GraspEnv, params), {policy: controllers[policy]}, n, seed=seed,
                            phase=phase_of(policy), annotate=_annotate, progress=progress,
@@ -146,7 +143,6 @@ def _episode_seeds(seed: int, tag: int, n: int) -> np.ndarray:
 
 def _fixed_runs(params, seeds):
     """Performance and object of each controller alone on ``seeds``: ``{controller: (perf array, objects)}``."""
-    from .envs.grasp import GraspEnv
 
     env = GraspEnv(params)
     out = {}
@@ -174,14 +170,7 @@ def grasp_composite(bank, params=None, *, seed: int = 0, n_learning: int = 1500,
     the composite's gain over the best controller, how often it switched, and the
     number of context states it met while learning.
     """
-    from .adapters import OptionsWrapper
-    from .envs.grasp import GraspEnv, GraspParams, grasp_controllers, phase_of
-    from .learners import QLearning
-    from .reproduce import _run_options, _schedule, summarize
-    from .sampling import _progress
-
     owner = "grasp_composite"
-    from .bank import ModelBank
 
     if not isinstance(bank, ModelBank) or set(bank.policies) != {0, 1}:
         raise ValidationError(f"The 'bank' parameter of {owner} must be a ModelBank with the models of both grasp "
@@ -199,18 +188,18 @@ def grasp_composite(bank, params=None, *, seed: int = 0, n_learning: int = 1500,
                          phase={0: phase_of(0), 1: phase_of(1)}, max_contexts=1 << 20)
     learner = QLearning(None, 2, alpha=alpha[0], gamma=gamma, epsilon=epsilon[0], seed=seed)
     train = _episode_seeds(seed, 1, n_learning)
-    bar = _progress(n_learning, progress, "learning the grasp composite")
+    bar = progress_bar(n_learning, progress, "learning the grasp composite")
     try:
         for j in range(n_learning):
-            _schedule(learner, alpha, epsilon, j, n_learning)
-            _run_options(env, learner, train[j:j + 1], learn=True)
+            apply_schedule(learner, alpha, epsilon, j, n_learning)
+            run_options(env, learner, train[j:j + 1], learn=True)
             bar.update(1)
     finally:
         bar.close()
     contexts_learning = len(env.tracker.registry)
     evals = _episode_seeds(seed, 2, n_eval)
     chosen = []
-    comp = _run_options(env, learner, evals, learn=False, actions=chosen)
+    comp = run_options(env, learner, evals, learn=False, actions=chosen)
     watched = min(100, n_eval)          # switches are counted on the first 100 evaluation trials
     switches = sum(sum(a != b for a, b in zip(ep, ep[1:])) for ep in chosen[:watched])
     fixed = _fixed_runs(params, evals)
@@ -296,13 +285,6 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
     log : callable, optional
         ``log(text)`` for progress lines.
     """
-    from .envs.grasp import GraspParams, grasp_controllers
-    from .filter import ContextRegistry, filter_batch
-    from .fitting import fit_bank
-    from .graph import ContextGraph
-    from .reproduce import summarize
-    from .sampling import explained_fraction
-
     owner = "reproduce_grasp"
     seed = V.integer(seed, "seed", owner, minimum=0)
     n_model_trials = V.integer(n_model_trials, "n_model_trials", owner, minimum=2)
@@ -427,9 +409,8 @@ def grasp_table(result: dict) -> str:
 
 def write_grasp_figures(result: dict, folder) -> list:
     """Phase portraits of both controllers' banks and the context graph, as PNG (and the graph as DOT)."""
-    from matplotlib.figure import Figure
+    Figure = require("matplotlib.figure", "write_grasp_figures").Figure
 
-    from .plotting import plot_phase_portraits
 
     folder = os.fspath(folder)
     os.makedirs(folder, exist_ok=True)

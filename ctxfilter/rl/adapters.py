@@ -29,18 +29,21 @@ and ``info["policy"]`` the controller the filter follows.
 
 from __future__ import annotations
 
-import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
 
-from .bank import ModelBank
-from .errors import ParameterTypeError, ValidationError
-from .filter import ContextFilter, ContextRegistry
+from .._optional import require
+from ..bank import ModelBank
+from ..errors import ParameterTypeError, ValidationError
+from ..filter import ContextFilter, ContextRegistry
 
 __all__ = ["ContextWrapper", "OptionsWrapper", "CHOICE_POINTS", "STATES"]
 
 CHOICE_POINTS = ("tick", "context", "termination")
 STATES = ("context", "observation+context", "observation")
+
+gym = require("gymnasium", "the Gymnasium adapters (ctxfilter.rl)")
+spaces = require("gymnasium.spaces", "the Gymnasium adapters (ctxfilter.rl)")
+
 
 
 def _identity(obs):

@@ -1,0 +1,61 @@
+"""Jitted tabular update kernels (SMDP form), shared by the Python learners and the jitted
+foraging training loop."""
+
+from __future__ import annotations
+
+from .._jit import njit
+
+__all__ = ["row_max", "q_update", "qlambda_update"]
+
+
+# ----------------------------------------------------------------------------- kernels
+@njit
+def row_max(Q, s):
+    m = Q[s, 0]
+    for j in range(1, Q.shape[1]):
+        if Q[s, j] > m:
+            m = Q[s, j]
+    return m
+
+
+@njit
+def q_update(Q, s, a, reward, discount, s_next, done, alpha):
+    """One-step (SMDP) Q-learning update in place; returns δ.
+
+    ``discount`` is ``γ^τ``; ``reward`` the discounted reward summed over the τ steps.
+    """
+    target = reward
+    if not done:
+        target += discount * row_max(Q, s_next)
+    delta = target - Q[s, a]
+    Q[s, a] += alpha * delta
+    return delta
+
+
+@njit
+def qlambda_update(Q, E, s, a, reward, discount, s_next, done, alpha, lam, replacing):
+    """Watkins Q(λ) update in place (traces ``E``, same shape as ``Q``); returns δ.
+
+    δ is computed before any change; the trace of ``(s, a)`` is set (replacing: the
+    other actions of ``s`` are cleared) or incremented (accumulating); every entry
+    moves by ``α δ e``; traces then decay by ``discount · λ`` (cleared if ``done``).
+    """
+    target = reward
+    if not done:
+        target += discount * row_max(Q, s_next)
+    delta = target - Q[s, a]
+    if replacing:
+        for j in range(E.shape[1]):
+            E[s, j] = 0.0
+        E[s, a] = 1.0
+    else:
+        E[s, a] += 1.0
+    decay = 0.0 if done else discount * lam
+    step = alpha * delta
+    for i in range(Q.shape[0]):
+        for j in range(Q.shape[1]):
+            e = E[i, j]
+            if e != 0.0:
+                Q[i, j] += step * e
+                E[i, j] = e * decay
+    return delta

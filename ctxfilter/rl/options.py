@@ -1,0 +1,106 @@
+"""The SMDP options loop: run episodes of an options environment with a tabular learner.
+
+Every part of ctxfilter that learns or evaluates a composite policy — the foraging and
+grasp reproductions, their diagnostics, the tutorials — runs its episodes through
+:func:`run_options`, so "one decision", "its duration" and "its reward" mean the same
+everywhere.  An *options environment* is any env whose ``step(action)`` runs one
+decision (one controller until the next choice point) and reports ``info["duration"]``
+(primitive steps, the SMDP τ) and, at the end of an episode, ``info["performance"]``;
+:class:`~ctxfilter.rl.OptionsWrapper` is one.
+
+Schedules: :func:`schedule_pair` validates a constant or linear ``(start, end)`` value;
+:func:`apply_schedule` sets a learner's α and ε for one trial of a run.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .. import _validate as V
+from ..errors import ValidationError
+
+__all__ = ["run_options", "frozen_policy", "apply_schedule", "schedule_pair"]
+
+
+def frozen_policy(learner):
+    """The learner's greedy policy, frozen: deterministic ties (first controller), and a state
+    never met while learning runs controller 0.  Evaluating it neither draws random numbers
+    nor changes the learner."""
+    if learner.n_states == 0:
+        return lambda state: 0
+    return learner.freeze(default=0)
+
+
+def run_options(env, learner, seeds, *, learn: bool, actions: list | None = None,
+                durations: list | None = None) -> np.ndarray:
+    """Episodes of an options environment with an SMDP learner; returns per-episode performance.
+
+    Parameters
+    ----------
+    env : gymnasium.Env
+        An options environment (e.g. :class:`~ctxfilter.rl.OptionsWrapper`): ``step``
+        returns ``info["duration"]`` and, at the end, ``info["performance"]``.
+    learner : QLearning or WatkinsQLambda
+        ``learn=True``: ε-greedy actions and an SMDP update after every decision, then
+        ``end_episode()``.  ``learn=False``: the frozen greedy policy
+        (:func:`frozen_policy`; no exploration, no randomness, the learner unchanged).
+    seeds : sequence of int
+        One reset seed per episode.
+    actions : list, optional
+        If given, receives each episode's list of chosen actions.
+    durations : list, optional
+        If given, receives each episode's list of decision durations (primitive steps).
+
+    Returns
+    -------
+    ndarray, shape (len(seeds),)
+        ``info["performance"]`` at the end of each episode.
+    """
+    out = np.empty(len(seeds))
+    policy = None if learn else frozen_policy(learner)
+    for i, s in enumerate(seeds):
+        state, info = env.reset(seed=int(s))
+        done = False
+        if actions is not None:
+            actions.append([])
+        if durations is not None:
+            durations.append([])
+        while not done:
+            a = learner.act(state) if learn else policy(state)
+            if actions is not None:
+                actions[-1].append(a)
+            nxt, R, term, trunc, info = env.step(a)
+            done = term or trunc
+            if durations is not None:
+                durations[-1].append(int(info["duration"]))
+            if learn:
+                learner.update(state, a, R, info["duration"], nxt, term)
+            state = nxt
+        if learn:
+            learner.end_episode()
+        out[i] = info["performance"]
+    return out
+
+
+def apply_schedule(learner, alpha, epsilon, trial: int, n_trials: int) -> None:
+    """Set α and ε for learning trial ``trial`` of ``n_trials``: linear from each pair's first value to its second."""
+    frac = trial / max(n_trials - 1, 1)
+    learner.alpha = alpha[0] + (alpha[1] - alpha[0]) * frac
+    learner.epsilon = epsilon[0] + (epsilon[1] - epsilon[0]) * frac
+
+
+def schedule_pair(value, name, owner, hi=1.0, allow_zero=True):
+    """Validate a constant or a linear ``(start, end)`` schedule -> ``(start, end)``, each in [0, hi]
+    (in (0, hi] without ``allow_zero``)."""
+    pair = tuple(value) if isinstance(value, (tuple, list)) else (value, value)
+    if len(pair) != 2:
+        raise ValidationError(f"The {name!r} parameter of {owner} must be a number or a (start, end) pair; "
+                              f"got {value!r}.")
+    out = []
+    for v in pair:
+        v = V.positive_float(v, name, owner, allow_zero=allow_zero)
+        if v > hi:
+            raise ValidationError(f"The {name!r} parameter of {owner} must be in {'[0' if allow_zero else '(0'}, "
+                                  f"{hi:g}]; got {value!r}.")
+        out.append(v)
+    return out[0], out[1]
