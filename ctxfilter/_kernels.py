@@ -43,6 +43,7 @@ KIND_MARKOV = 1
 EMPTY_RESET = 0
 EMPTY_KEEP = 1
 EMPTY_RAISE = 2
+EMPTY_SKIP = 3    # outliers: see step_skip (its own kernels; the three above never reach them)
 
 # status codes returned by the kernels
 STATUS_OK = 0
@@ -784,6 +785,186 @@ def run_batch(cfg, P, flags, logT, dom, log_prior, pmasks, Z, Sy, missing, offse
         st, at, nseg, hp = run_one(cfg, P, flags, logT, dom, log_prior, pmasks[traj_policy[i]], Zi, Si,
                                    missing[a:b], log_b[i], zprev[i], sprev[i], words[i], record_mu, mu_i,
                                    seg_out[a:b], masks_out[a:b], ll_out[a:b], restart_out[a:b])
+        status_out[i, 0] = st
+        status_out[i, 1] = at
+        status_out[i, 2] = nseg
+        status_out[i, 3] = 1 if hp else 0
+
+
+# ----------------------------------------------------------------------------- outliers (on_empty="skip")
+#
+# Kept apart from the kernels above: the "reset" / "keep" / "raise" paths never enter
+# this section, so their results are bit for bit what they were.  ``step`` and
+# ``settle`` run unchanged with cfg[C_ON_EMPTY] == EMPTY_SKIP, which they treat as
+# "keep" (an emptied set stays empty); ``step_skip`` then undoes or restarts.
+
+# skip-state indices (a small int64 array the filter keeps between steps)
+S_RUN = 0      # observations skipped in a row since the last accepted one
+S_MAX = 1      # max_skips: a run longer than this restarts the filter
+N_SSTATE = 2
+
+
+@njit
+def restart_carry(log_b, saved, log_prior, pmask, dom_ok, work, carry):
+    """A restart whose prior mixes the priors with the beliefs before the restart; returns count.
+
+    ``mu_0[k] ∝ [pmask & dom_ok][k] · ((1 - carry) π_k / Σ_policy π + carry · exp(saved[k]))``
+    with ``saved`` normalised log beliefs (all ``-inf`` when there were none: then the
+    plain priors).  ``carry == 0`` is :func:`restart`.
+    """
+    if carry == 0.0:
+        return restart(log_b, log_prior, pmask, dom_ok, work)
+    n = log_b.shape[0]
+    tot = 0.0
+    anyb = False
+    for k in range(n):
+        if pmask[k]:
+            tot += np.exp(log_prior[k])
+        anyb = anyb or saved[k] > -np.inf
+    lp = np.log1p(-carry) - np.log(tot) if anyb else -np.log(tot)
+    lc = np.log(carry)
+    for k in range(n):
+        a = log_prior[k] + lp
+        b = saved[k] + lc if anyb else -np.inf
+        hi = a if a > b else b
+        lo = b if a > b else a
+        v = hi + np.log1p(np.exp(lo - hi)) if lo > -np.inf else hi
+        log_b[k] = v if pmask[k] & dom_ok[k] else -np.inf
+    alive, lse = normalise(log_b, work)
+    return alive
+
+
+@njit
+def step_skip(cfg, Pk, flags, logTk, dom, log_prior, pmask, log_b, zprev, sprev, has_prev, z, s, work, ll, dom_ok,
+              words, saved, saved_words, saved_z, sstate, carry):
+    """:func:`step` with outliers: an observation that would empty the set is skipped.
+
+    ``Pk[j]`` / ``logTk[j]`` hold the ``(j + 1)``-step models (effective bank), so the
+    transition from the last accepted observation across ``j`` skipped ones is scored
+    with the model iterated ``j + 1`` steps.  A skipped observation leaves ``log_b``,
+    ``words`` and the previous observation as they were; after ``sstate[S_MAX]``
+    skipped in a row, the next emptying one restarts the filter from the policy's models
+    whose domain holds it (:func:`restart_carry`).  A set that is empty already (no
+    domain held the restart's observation) retries the restart, as ``"reset"`` does.
+    ``saved``, ``saved_words``, ``saved_z`` are scratch of the shapes of ``log_b``,
+    ``words``, ``zprev``.
+
+    Returns (status, log likelihood, restarted, changed, skipped).
+    """
+    n = log_b.shape[0]
+    run = sstate[S_RUN]
+    before = 0
+    for k in range(n):
+        v = log_b[k]
+        saved[k] = v
+        before += 1 if v > -np.inf else 0
+    for wi in range(words.shape[0]):
+        saved_words[wi] = words[wi]
+    for i in range(saved_z.shape[0]):
+        saved_z[i] = zprev[i]
+    s_prev = sprev[0]
+    st, lik, rs, ch = step(cfg, Pk[run], flags, logTk[run], dom, log_prior, pmask, log_b, zprev, sprev, has_prev,
+                           z, s, work, ll, dom_ok, words)
+    after = 0
+    for k in range(n):
+        after += 1 if log_b[k] > -np.inf else 0
+    if after > 0:
+        sstate[S_RUN] = 0
+        return st, lik, False, ch, False
+    if before > 0 and run < sstate[S_MAX]:
+        for k in range(n):
+            log_b[k] = saved[k]
+        for wi in range(words.shape[0]):
+            words[wi] = saved_words[wi]
+        for i in range(saved_z.shape[0]):
+            zprev[i] = saved_z[i]
+        sprev[0] = s_prev
+        sstate[S_RUN] = run + 1
+        return STATUS_OK, -np.inf, False, False, True
+    for wi in range(words.shape[0]):
+        words[wi] = saved_words[wi]
+    _fill_dom_ok(cfg, Pk[0], flags, dom, z, s, dom_ok)
+    restart_carry(log_b, saved, log_prior, pmask, dom_ok, work, carry)
+    sstate[S_RUN] = 0
+    return STATUS_OK, -np.inf, True, mask_words(log_b, words), False
+
+
+@njit
+def run_skip(cfg, Pk, flags, logTk, dom, log_prior, pmask, Z, Sy, missing, log_b, zprev, sprev, words, sstate,
+             carry, record_mu, mu_out, seg_out, masks_out, ll_out, restart_out, skip_out):
+    """:func:`run_one` with :func:`step_skip` (no fused phase-plane loop); ``skip_out[t]``: observation t was skipped.
+
+    Returns (status, -1, number of segments, has_prev).
+    """
+    T = missing.shape[0]
+    n = log_b.shape[0]
+    nw = masks_out.shape[1]
+    work = np.empty(work_shape(cfg[C_D], n))
+    ll = np.empty(n)
+    dom_ok = np.empty(n, dtype=np.bool_)
+    saved = np.empty(n)
+    saved_words = np.empty(nw, dtype=np.uint64)
+    saved_z = np.empty(zprev.shape[0])
+    linear = cfg[C_KIND] == KIND_LINEAR
+    s0 = 0 if linear else Sy[0]
+    sstate[S_RUN] = 0
+    alive, has_prev, ch = start(cfg, Pk[0], flags, dom, log_prior, pmask, log_b, zprev, sprev, missing[0], Z[0], s0,
+                                dom_ok, words, work)
+    for wi in range(nw):
+        masks_out[0, wi] = words[wi]
+    nseg = 1
+    seg_out[0] = 0
+    ll_out[0] = 0.0 if alive > 0 else -np.inf
+    restart_out[0] = False
+    skip_out[0] = False
+    if record_mu:
+        _record_mu(log_b, mu_out, 0, work)
+    for t in range(1, T):
+        rs = False
+        sk = False
+        ch = False
+        lik = 0.0
+        if not missing[t]:
+            st, lik, rs, ch, sk = step_skip(cfg, Pk, flags, logTk, dom, log_prior, pmask, log_b, zprev, sprev,
+                                            has_prev, Z[t if linear else 0], 0 if linear else Sy[t], work, ll, dom_ok,
+                                            words, saved, saved_words, saved_z, sstate, carry)
+            if not sk:
+                has_prev = True
+        ll_out[t] = lik
+        restart_out[t] = rs
+        skip_out[t] = sk
+        if ch:
+            for wi in range(nw):
+                masks_out[nseg, wi] = words[wi]
+            nseg += 1
+        seg_out[t] = nseg - 1
+        if record_mu:
+            _record_mu(log_b, mu_out, t, work)
+    return STATUS_OK, -1, nseg, has_prev
+
+
+@njit(parallel=True)
+def run_batch_skip(cfg, Pk, flags, logTk, dom, log_prior, pmasks, Z, Sy, missing, offsets, traj_policy, log_b, zprev,
+                   sprev, words, carry, max_skips, record_mu, mu_out, seg_out, masks_out, ll_out, restart_out,
+                   skip_out, status_out):
+    """:func:`run_skip` on every trajectory, in parallel (as :func:`run_batch`)."""
+    N = offsets.shape[0] - 1
+    linear = cfg[C_KIND] == KIND_LINEAR
+    for i in prange(N):
+        a = offsets[i]
+        b = offsets[i + 1]
+        if linear:
+            Zi = Z[a:b]
+            Si = Sy[0:1]
+        else:
+            Zi = Z[0:1]
+            Si = Sy[a:b]
+        mu_i = mu_out[a:b] if record_mu else mu_out[0:0]
+        sstate = np.zeros(N_SSTATE, dtype=np.int64)
+        sstate[S_MAX] = max_skips
+        st, at, nseg, hp = run_skip(cfg, Pk, flags, logTk, dom, log_prior, pmasks[traj_policy[i]], Zi, Si,
+                                    missing[a:b], log_b[i], zprev[i], sprev[i], words[i], sstate, carry, record_mu,
+                                    mu_i, seg_out[a:b], masks_out[a:b], ll_out[a:b], restart_out[a:b], skip_out[a:b])
         status_out[i, 0] = st
         status_out[i, 1] = at
         status_out[i, 2] = nseg

@@ -22,7 +22,19 @@ Conventions
   restart is retried at each later observation; ``"keep"`` keeps the empty set as a
   state (``mu`` all zeros) until the next explicit reset; ``"raise"`` raises
   :class:`~ctxfilter.EmptyContextError` and leaves the filter as it was before the
-  offending observation.
+  offending observation.  ``"skip"`` treats an observation that would empty a non-empty
+  set as an **outlier**: the set, the beliefs and the previous observation stay as they
+  were and the step is reported (``FilterResult.skipped``, ``ContextFilter.skipped``);
+  the next transition is scored from the last accepted observation with the model
+  iterated once per step in between (``A^k``, ``b_k`` and the ``k``-step noise bound of
+  :mod:`ctxfilter.effective`).  After ``max_skips`` skipped in a row the next emptying
+  observation restarts the filter as ``"reset"`` does.  ``carry`` (``"reset"`` and
+  ``"skip"``) makes a restart keep evidence: its prior is ``(1 - carry) ×`` the priors
+  plus ``carry ×`` the beliefs just before the restart (see docs/design.md).
+* **Observation noise** (``obs_noise``): observations are ``z = y + v`` with ``v`` from
+  a bounded noise object; the filter runs on the effective bank of
+  :func:`ctxfilter.effective.effective_bank` (noise bounds enlarged by the propagated
+  observation noise, domains by the observation bound).
 * **Log-likelihood** of an observation: ``log Σ_k mu_{t-1}[k] p_k(z_t | z_{t-1})``; 0 for
   the reset observation (models carry no initial density) and for missing ones;
   ``-inf`` when the observation emptied the set (even if a restart followed) or arrived
@@ -40,11 +52,14 @@ import numpy as np
 from . import _kernels as K
 from . import _validate as V
 from .bank import ModelBank
+from .effective import check_obs_noise, effective_bank, markov_steps_logT
 from .errors import EmptyContextError, ParameterTypeError, ValidationError
 
 __all__ = ["ContextFilter", "FilterResult", "ContextRegistry", "filter_batch", "Prediction"]
 
-_ON_EMPTY = {"reset": K.EMPTY_RESET, "keep": K.EMPTY_KEEP, "raise": K.EMPTY_RAISE}
+_ON_EMPTY = {"reset": K.EMPTY_RESET, "keep": K.EMPTY_KEEP, "raise": K.EMPTY_RAISE, "skip": K.EMPTY_SKIP}
+_NO_SKIPS = np.zeros(0, dtype=np.int64)
+_NO_SKIPS.setflags(write=False)
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -53,6 +68,45 @@ def _on_empty_code(on_empty, owner):
     if on_empty not in _ON_EMPTY:
         raise ValidationError(f"The 'on_empty' parameter of {owner} must be one of {sorted(_ON_EMPTY)}; got {on_empty!r}.")
     return _ON_EMPTY[on_empty]
+
+
+def _skip_options(bank, on_empty, obs_noise, max_skips, carry, owner):
+    """Validate the outlier and observation-noise options; returns (obs_noise, max_skips, carry, skipping)."""
+    obs_noise = check_obs_noise(obs_noise, bank.dim, owner)
+    max_skips = V.integer(max_skips, "max_skips", owner, minimum=0)
+    if isinstance(carry, bool) or not isinstance(carry, (int, float, np.integer, np.floating)):
+        raise ParameterTypeError(f"The 'carry' parameter of {owner} must be a number in [0, 1); got {carry!r}.")
+    carry = float(carry)
+    if not 0.0 <= carry < 1.0:
+        raise ValidationError(f"The 'carry' parameter of {owner} must be in [0, 1); got {carry!r}.")
+    if carry > 0 and on_empty not in ("reset", "skip"):
+        raise ValidationError(f"The 'carry' parameter of {owner} applies to on-empty restarts (on_empty 'reset' or "
+                              f"'skip'); got carry={carry!r} with on_empty={on_empty!r}.")
+    skipping = on_empty == "skip" or carry > 0
+    if on_empty != "skip":
+        max_skips = 0
+    return obs_noise, max_skips, carry, skipping
+
+
+def _step_banks(bank, obs_noise, max_skips):
+    """The effective banks of 1 … max_skips + 1 steps and their stacked kernel arrays (Pk, logTk, flags)."""
+    steps = max_skips + 1
+    pk = effective_bank(bank, obs_noise).packed
+    if bank.kind == "linear":
+        banks = [effective_bank(bank, obs_noise, k) for k in range(1, steps + 1)]
+        Pk = np.ascontiguousarray(np.stack([b.packed.P for b in banks]))
+        flags = np.array(np.bitwise_or.reduce(np.stack([b.packed.flags for b in banks]), axis=0), dtype=np.int64)
+        logTk = np.ascontiguousarray(np.stack([pk.logT] * steps))
+    else:
+        banks = [bank] * steps
+        Pk = np.ascontiguousarray(np.stack([pk.P] * steps))
+        flags = np.array(pk.flags, dtype=np.int64)
+        logTk = np.ascontiguousarray(np.stack(
+            [pk.logT] + [np.stack([markov_steps_logT(m, k) for m in bank.models], axis=-1)
+                         for k in range(2, steps + 1)]))
+    for a in (Pk, flags, logTk):
+        a.setflags(write=False)
+    return banks, Pk, logTk, flags
 
 
 def _unpack_mask(words: np.ndarray, n: int) -> frozenset:
@@ -113,6 +167,8 @@ class FilterResult:
     mu : ndarray (T, n) or None — beliefs after each observation.
     change_points : ndarray int64 — steps ``t >= 1`` whose observation changed the context set.
     restarts : ndarray int64 — steps at which an on-empty restart happened.
+    skipped : ndarray int64 — steps whose observation was skipped as an outlier
+        (``on_empty="skip"``; empty otherwise).
     log_likelihoods : ndarray (T,) or None — per-observation log-likelihood (see module
         notes); None with ``return_mu=False``, whose kernel normalises the beliefs only
         when it must and so never forms the per-step values.
@@ -130,6 +186,7 @@ class FilterResult:
     log_likelihoods: np.ndarray | None
     log_likelihood: float
     registry: ContextRegistry = field(repr=False, compare=False, default=None)
+    skipped: np.ndarray = field(default_factory=lambda: _NO_SKIPS)
 
     def __len__(self) -> int:
         return self.context_ids.shape[0]
@@ -145,7 +202,7 @@ class FilterResult:
         return [(int(a), int(b), self.context_sets[int(ids[a])]) for a, b in zip(bounds[:-1], bounds[1:])]
 
 
-def _build_results(bank, registry, policies, offsets, nsegs, seg, masks, ll, restarts, mu) -> list:
+def _build_results(bank, registry, policies, offsets, nsegs, seg, masks, ll, restarts, mu, skipped=None) -> list:
     """The :class:`FilterResult` of every trajectory of a kernel run, built with whole-batch array operations.
 
     Trajectory ``i`` has rows ``offsets[i]:offsets[i+1]`` of the kernel outputs and
@@ -184,6 +241,9 @@ def _build_results(bank, registry, policies, offsets, nsegs, seg, masks, ll, res
     chg_cut = np.searchsorted(chg_pos, offsets)
     rs_pos = np.flatnonzero(restarts)
     rs_cut = np.searchsorted(rs_pos, offsets)
+    if skipped is not None:
+        sk_pos = np.flatnonzero(skipped)
+        sk_cut = np.searchsorted(sk_pos, offsets).tolist()
     totals = (np.add.reduceat(ll, starts) if N else np.zeros(0)).tolist()
     # Python lists from here on: indexing them is cheaper than indexing arrays, per trajectory
     off, sbase, nss, pols = offsets.tolist(), seg_base.tolist(), nsegs.tolist(), pol.tolist()
@@ -198,7 +258,8 @@ def _build_results(bank, registry, policies, offsets, nsegs, seg, masks, ll, res
             mu=None if mu is None else mu[a:b],
             change_points=chg_pos[cc[i]:cc[i + 1]] - a,
             restarts=rs_pos[rc[i]:rc[i + 1]] - a,
-            log_likelihoods=None if mu is None else ll[a:b], log_likelihood=totals[i], registry=registry))
+            log_likelihoods=None if mu is None else ll[a:b], log_likelihood=totals[i], registry=registry,
+            skipped=_NO_SKIPS if skipped is None else sk_pos[sk_cut[i]:sk_cut[i + 1]] - a))
     return out
 
 
@@ -210,16 +271,27 @@ class ContextFilter:
     Parameters
     ----------
     bank : ModelBank
-    on_empty : {"reset", "keep", "raise"}
+    on_empty : {"reset", "keep", "raise", "skip"}
         What happens when every model is ruled out (see the module notes).
     registry : ContextRegistry, optional
         Where context ids come from; share one to compare ids across filters.
+    obs_noise : Noise, optional
+        Bounded observation noise (``z = y + v``); the filter then runs on
+        :func:`~ctxfilter.effective.effective_bank` ``(bank, obs_noise)``.
+    max_skips : int
+        ``on_empty="skip"``: how many emptying observations in a row are skipped as
+        outliers before the filter restarts (default 2).
+    carry : float in [0, 1)
+        ``on_empty`` ``"reset"`` / ``"skip"``: weight of the beliefs before a restart in
+        the restart's prior (default 0: the priors).
 
     Attributes
     ----------
     context : frozenset — indices of the models in the context set.
     context_id : int — the registry id of ``(policy, context)``.
     changed : bool — did the last ``update`` (or ``reset``) change the context set.
+    skipped : bool — was the last observation skipped as an outlier (``on_empty="skip"``).
+    effective_bank : ModelBank — the bank the kernels run on (``bank`` itself without ``obs_noise``).
     mu : ndarray (n,) — model probabilities, exactly 0 outside the context set.
     log_likelihood, likelihood : float — of the last observation.
     policy : int or None — the policy of the last reset.
@@ -237,7 +309,8 @@ class ContextFilter:
     True
     """
 
-    def __init__(self, bank: ModelBank, on_empty: str = "reset", registry: ContextRegistry | None = None):
+    def __init__(self, bank: ModelBank, on_empty: str = "reset", registry: ContextRegistry | None = None, *,
+                 obs_noise=None, max_skips: int = 2, carry: float = 0.0):
         if not isinstance(bank, ModelBank):
             raise ParameterTypeError(f"The 'bank' parameter of ContextFilter must be a ModelBank; got {type(bank).__name__}.")
         self.bank = bank
@@ -246,10 +319,19 @@ class ContextFilter:
         if registry is not None and not isinstance(registry, ContextRegistry):
             raise ParameterTypeError("The 'registry' parameter of ContextFilter must be a ContextRegistry or None.")
         self.registry = registry if registry is not None else ContextRegistry()
+        self.obs_noise, self.max_skips, self.carry, self._skipping = _skip_options(
+            bank, on_empty, obs_noise, max_skips, carry, "ContextFilter")
+        self.effective_bank = effective_bank(bank, self.obs_noise)
         n = len(bank)
-        pk = bank.packed
+        pk = self.effective_bank.packed
         self._pk = pk
-        self._cfg = np.array([pk.kind, pk.d, pk.m, self._on_empty], dtype=np.int64)
+        code = K.EMPTY_SKIP if self._skipping else self._on_empty
+        self._cfg = np.array([pk.kind, pk.d, pk.m, code], dtype=np.int64)
+        self.skipped = False
+        if self._skipping:
+            self._banks, self._Pk, self._logTk, self._flags = _step_banks(bank, self.obs_noise, self.max_skips)
+            self._sstate = np.array([0, self.max_skips], dtype=np.int64)
+            self._saved = (np.empty(n), np.empty((n + 63) // 64, dtype=np.uint64), np.empty(max(pk.d, 1)))
         self._log_b = np.full(n, -np.inf)
         d = pk.d
         self._zprev = np.zeros(max(d, 1))
@@ -335,6 +417,9 @@ class ContextFilter:
         self._context = None
         self.changed = bool(changed) or first
         self.restarted = False
+        self.skipped = False
+        if self._skipping:
+            self._sstate[K.S_RUN] = 0
         self.log_likelihood = 0.0 if alive > 0 else -np.inf
 
     def update(self, z) -> None:
@@ -345,9 +430,23 @@ class ContextFilter:
         if missing:
             self.changed = False
             self.restarted = False
+            self.skipped = False
             self.log_likelihood = 0.0
             return
         pk = self._pk
+        if self._skipping:
+            st, lik, restarted, changed, sk = K.step_skip(
+                self._cfg, self._Pk, self._flags, self._logTk, pk.dom, pk.log_prior, self._pmask, self._log_b,
+                self._zprev, self._sprev, self._has_prev, zarr, s, self._work, self._ll, self._dom_ok, self._words,
+                *self._saved, self._sstate, self.carry)
+            self._has_prev = self._has_prev or not sk
+            self.skipped = bool(sk)
+            self.changed = bool(changed)
+            if changed:
+                self._context = None
+            self.log_likelihood = lik
+            self.restarted = restarted
+            return
         raising = self._on_empty == K.EMPTY_RAISE
         if raising:
             saved = (self._log_b.copy(), self._zprev.copy(), self._sprev.copy(), self._words.copy())
@@ -370,7 +469,9 @@ class ContextFilter:
 
         Continuous banks: mean ``Σ mu_k (A_k y + b_k)`` and covariance
         ``Σ mu_k (C_k + m_k m_kᵀ) − m mᵀ`` with ``C_k`` the exact covariance of model
-        ``k``'s truncated noise.  Symbol banks: the probability of each next symbol.
+        ``k``'s truncated noise — of the effective bank under ``obs_noise``, and of the
+        ``k``-step models after ``k - 1`` skipped outliers.  Symbol banks: the
+        probability of each next symbol.
         """
         self._need_reset("ContextFilter.predict")
         ctx = sorted(self.context)
@@ -381,18 +482,22 @@ class ContextFilter:
                                   "arrived since.")
         mu = np.exp(self._log_b[ctx])
         mu = mu / mu.sum()
+        run = int(self._sstate[K.S_RUN]) if self._skipping else 0
         if self.bank.kind == "markov":
             probs = np.zeros(self.bank.n_symbols)
             for wk, k in zip(mu, ctx):
-                probs += wk * self.bank.models[k].P[int(self._sprev[0])]
+                Pm = self.bank.models[k].P
+                probs += wk * np.linalg.matrix_power(Pm, run + 1)[int(self._sprev[0])]
             return Prediction(probs, None)
+        # the next observation is run + 1 steps after the last accepted one (skipped outliers between)
+        models = (self._banks[run] if self._skipping else self.effective_bank).models
         y = self._zprev
-        means = np.array([self.bank.models[k].A @ y + self.bank.models[k].b for k in ctx])
+        means = np.array([models[k].A @ y + models[k].b for k in ctx])
         mean = mu @ means
         cov = np.zeros((self.bank.dim, self.bank.dim))
         for wk, k, mk in zip(mu, ctx, means):
             dm = mk - mean
-            cov += wk * (self.bank.models[k].noise.cov + np.outer(dm, dm))
+            cov += wk * (models[k].noise.cov + np.outer(dm, dm))
         return Prediction(mean, 0.5 * (cov + cov.T))
 
     def run(self, zs, policy: int, *, return_mu: bool = True) -> FilterResult:
@@ -402,6 +507,10 @@ class ContextFilter:
         rest; the filter is left in the final state (``update`` can continue).  Under
         ``on_empty="raise"`` an emptying observation raises :class:`EmptyContextError`
         (with ``.step``) and the filter stays as it was before the call.
+
+        With ``on_empty="skip"`` (or ``carry > 0``) a kernel of its own runs every step
+        the general way (no fused phase-plane loop, no lazy normalisation), and
+        ``result.skipped`` lists the outliers.
 
         ``return_mu=False`` is the fast path for context sets: no beliefs per step
         (``result.mu`` and ``result.log_likelihoods`` are None), and the kernel skips the
@@ -427,14 +536,23 @@ class ContextFilter:
         ll = np.empty(T)
         rs = np.empty(T, dtype=np.bool_)
         pmask = pk.pmasks[self.bank.policy_row(policy)]
-        st, at, nseg, has_prev = K.run_one(self._cfg, pk.P, pk.flags, pk.logT, pk.dom, pk.log_prior, pmask, Z, S,
-                                           missing, log_b, zprev, sprev, words, bool(return_mu), mu, seg, masks, ll,
-                                           rs)
+        sk = None
+        if self._skipping:
+            sk = np.empty(T, dtype=np.bool_)
+            sstate = np.array([0, self.max_skips], dtype=np.int64)
+            st, at, nseg, has_prev = K.run_skip(self._cfg, self._Pk, self._flags, self._logTk, pk.dom, pk.log_prior,
+                                                pmask, Z, S, missing, log_b, zprev, sprev, words, sstate, self.carry,
+                                                bool(return_mu), mu, seg, masks, ll, rs, sk)
+            self._sstate[:] = sstate
+        else:
+            st, at, nseg, has_prev = K.run_one(self._cfg, pk.P, pk.flags, pk.logT, pk.dom, pk.log_prior, pmask, Z,
+                                               S, missing, log_b, zprev, sprev, words, bool(return_mu), mu, seg,
+                                               masks, ll, rs)
         if st == K.STATUS_EMPTY:
             raise EmptyContextError(f"Observation {at} of the trajectory ruled out every model (on_empty='raise').",
                                     step=int(at))
         res = _build_results(self.bank, self.registry, [policy], [0, T], [nseg], seg, masks, ll, rs,
-                             mu if return_mu else None)[0]
+                             mu if return_mu else None, sk)[0]
         # leave the filter in the final state; with one observation run() is a reset, and
         # "changed" means what reset() means by it (first context, or a different set)
         first_changed = self.policy is None or not np.array_equal(words, self._words)
@@ -445,6 +563,7 @@ class ContextFilter:
         self._context = None
         self.changed = bool(first_changed) if T == 1 else bool(seg[-1] != seg[-2])
         self.restarted = bool(rs[-1])
+        self.skipped = bool(sk[-1]) if sk is not None else False
         self.log_likelihood = float(ll[-1])
         return res
 
@@ -456,7 +575,8 @@ class ContextFilter:
 
 
 def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "reset", return_mu: bool = True,
-                 registry: ContextRegistry | None = None, n_threads: int | None = None) -> list[FilterResult]:
+                 registry: ContextRegistry | None = None, n_threads: int | None = None, obs_noise=None,
+                 max_skips: int = 2, carry: float = 0.0) -> list[FilterResult]:
     """Filter many trajectories of different lengths at once, in parallel over trajectories.
 
     Parameters
@@ -466,7 +586,7 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
         Each as accepted by :meth:`ContextFilter.run`.
     policies : int or sequence of int
         One policy for all, or one per trajectory.
-    on_empty, return_mu : as for :class:`ContextFilter`.
+    on_empty, return_mu, obs_noise, max_skips, carry : as for :class:`ContextFilter`.
     registry : ContextRegistry, optional
         Shared id space (a new one by default, shared by all results).
     n_threads : int, optional
@@ -480,6 +600,7 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
     if not isinstance(bank, ModelBank):
         raise ParameterTypeError(f"The 'bank' parameter of {owner} must be a ModelBank; got {type(bank).__name__}.")
     code = _on_empty_code(on_empty, owner)
+    obs_noise, max_skips, carry, skipping = _skip_options(bank, on_empty, obs_noise, max_skips, carry, owner)
     if isinstance(trajectories, np.ndarray) and trajectories.dtype != object and bank.kind == "linear" \
             and trajectories.ndim == 3:
         trajectories = list(trajectories)
@@ -502,7 +623,7 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
     lengths = np.array([p[2].shape[0] for p in parts], dtype=np.int64)
     offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
     Ttot = int(offsets[-1])
-    pk = bank.packed
+    pk = effective_bank(bank, obs_noise).packed
     n = len(bank)
     if bank.kind == "linear":
         Z = np.ascontiguousarray(np.concatenate([p[0] for p in parts]))
@@ -523,14 +644,21 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
     rs = np.empty(Ttot, dtype=np.bool_)
     status = np.zeros((N, 4), dtype=np.int64)
     words = np.zeros((N, nw), dtype=np.uint64)
-    cfg = np.array([pk.kind, pk.d, pk.m, code], dtype=np.int64)
+    cfg = np.array([pk.kind, pk.d, pk.m, K.EMPTY_SKIP if skipping else code], dtype=np.int64)
+    sk = np.empty(Ttot, dtype=np.bool_) if skipping else None
     old_threads = numba.get_num_threads()
     if n_threads is not None:
         n_threads = V.integer(n_threads, "n_threads", owner, minimum=1)
         numba.set_num_threads(min(n_threads, numba.config.NUMBA_NUM_THREADS))
     try:
-        K.run_batch(cfg, pk.P, pk.flags, pk.logT, pk.dom, pk.log_prior, pk.pmasks, Z, S, missing, offsets,
-                    traj_policy, log_b, zprev, sprev, words, bool(return_mu), mu, seg, masks, ll, rs, status)
+        if skipping:
+            _, Pk, logTk, flags = _step_banks(bank, obs_noise, max_skips)
+            K.run_batch_skip(cfg, Pk, flags, logTk, pk.dom, pk.log_prior, pk.pmasks, Z, S, missing, offsets,
+                             traj_policy, log_b, zprev, sprev, words, carry, max_skips, bool(return_mu), mu, seg,
+                             masks, ll, rs, sk, status)
+        else:
+            K.run_batch(cfg, pk.P, pk.flags, pk.logT, pk.dom, pk.log_prior, pk.pmasks, Z, S, missing, offsets,
+                        traj_policy, log_b, zprev, sprev, words, bool(return_mu), mu, seg, masks, ll, rs, status)
     finally:
         numba.set_num_threads(old_threads)
     bad = np.flatnonzero(status[:, 0] != K.STATUS_OK)
@@ -539,4 +667,4 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
         raise EmptyContextError(f"Observation {int(status[i, 1])} of trajectory {i} ruled out every model "
                                 "(on_empty='raise').", step=int(status[i, 1]))
     return _build_results(bank, registry, policies, offsets, status[:, 2], seg, masks, ll, rs,
-                          mu if return_mu else None)
+                          mu if return_mu else None, sk)

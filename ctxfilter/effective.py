@@ -1,0 +1,241 @@
+r"""Observation noise and multi-step transitions as an *effective* model bank.
+
+Measured data are ``z_t = y_t + v_t``: the model's state ``y`` plus observation noise
+``v`` drawn independently at every step from a bounded noise object ``V``.  A model
+``y' = A y + b + w`` then predicts, for two observations ``k`` steps apart,
+
+.. math:: z_{t+k} - A^k z_t - b_k \;=\; \sum_{j<k} A^j w_{t+k-1-j} \;+\; v_{t+k} \;-\; A^k v_t,
+          \qquad b_k = \sum_{j<k} A^j b,
+
+and an observation lies in the domain ``D`` enlarged by the observation bound,
+``D ⊕ V``.  :func:`effective_model` turns a model into the model of that observed
+transition: ``A^k``, ``b_k``, a noise whose support is an **outer bound** of the
+Minkowski sum on the right and whose density matches its covariance, and the enlarged
+domain.  The filter's kernels then run unchanged on the effective bank
+(:func:`effective_bank`): ``ContextFilter(bank, obs_noise=V)`` and the ``k``-step
+transitions after skipped outliers (``on_empty="skip"``) both go through here.
+
+Bounds (all outer: a transition the true model can produce is never ruled out)
+-----------------------------------------------------------------------------
+The effective noise has the *family* of the model's own noise:
+
+* box family (:class:`BoxTruncatedGaussian`, :class:`UniformNoise`): half-widths
+  ``Σ_i`` (half-widths of the bounding box of term ``i``) — for a box term ``M w`` with
+  ``|w| <= h`` that is ``|M| h``, for an ellipsoid term ``M E(Q)`` ``sqrt(diag(M Q Mᵀ))``.
+  The bounding box of a Minkowski sum is the sum of the bounding boxes, so this is the
+  *tightest* box (exact for boxes: ``h_w + h_v + |A| h_v`` at ``k = 1``);
+* ellipsoid family (:class:`TruncatedGaussian`): each term as an ellipsoid (a box
+  ``|w| <= h`` inside ``E(d · diag(h²))``, ``M E(Q) = E(M Q Mᵀ)``), their sum inside
+  ``E((Σ c_i)(Σ Q_i / c_i))`` with ``c_i = sqrt(tr Q_i)`` (the trace-minimal member of
+  the classical family of outer ellipsoids of a sum), then the smallest ellipsoid of the
+  density's shape that holds it.
+
+Domains: a box grows by the observation bound's bounding box (exact), a polytope's
+offsets by the support function of the bound (``|H_r| h_v`` or ``sqrt(H_r Q H_rᵀ)``:
+exact facet by facet), an ellipsoid by the outer ellipsoid of its sum with the bound.
+Every bound is grown by a relative ``SLACK`` (1e-9) so the rounding of the kernels'
+residual arithmetic cannot push a transition of the true model outside.
+
+Density (an approximation, documented)
+--------------------------------------
+The residual's density is the convolution of the terms' truncated densities, which has
+no closed form.  The effective noise is a Gaussian with the residual's **exact
+covariance** ``Σ_j A^j C_w A^{jᵀ} + C_v + A^k C_v A^{kᵀ}`` (``C`` the exact covariances of
+the truncated noises) truncated to the outer bound above: per coordinate
+(``BoxTruncatedGaussian``, correlations dropped) in the box family, with its full
+covariance in the ellipsoid family.  Successive residuals share an observation noise
+term (``v_t`` appears in two of them); the filter scores them as independent, as an
+IMM/MMAE bank of Kalman filters with ``H = I`` and no observation noise would.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import _validate as V
+from .bank import ModelBank
+from .domains import Box, Domain, Ellipsoid, Polytope
+from .errors import ParameterTypeError, ValidationError
+from .models import LinearPhaseModel, MarkovModel
+from .noise import BoxTruncatedGaussian, Noise, TruncatedGaussian, UniformNoise
+
+__all__ = ["SLACK", "effective_noise", "enlarge_domain", "effective_model", "effective_bank", "check_obs_noise"]
+
+SLACK = 1e-9
+
+
+def check_obs_noise(obs_noise, dim, owner: str):
+    """Validate an observation-noise object for a bank of dimension ``dim`` (``None`` passes)."""
+    if obs_noise is None:
+        return None
+    if not isinstance(obs_noise, Noise):
+        raise ParameterTypeError(f"The 'obs_noise' parameter of {owner} must be a TruncatedGaussian, "
+                                 f"BoxTruncatedGaussian or UniformNoise (or None); got {type(obs_noise).__name__}.")
+    if dim is None:
+        raise ValidationError(f"The 'obs_noise' parameter of {owner} applies to continuous banks only; the bank holds "
+                              "symbol models.")
+    if obs_noise.dim != dim:
+        raise ValidationError(f"The 'obs_noise' parameter of {owner} must have dimension {dim} (that of the bank); "
+                              f"got dimension {obs_noise.dim}.")
+    if isinstance(obs_noise, TruncatedGaussian) and not np.isfinite(obs_noise.radius):
+        raise ValidationError(f"The 'obs_noise' parameter of {owner} must be bounded (a finite radius); got "
+                              f"{obs_noise!r}.")
+    return obs_noise
+
+
+def _support(noise):
+    """``("box", h)`` or ``("ellipsoid", Q)`` (support ``wᵀ Q⁻¹ w <= 1``), or ``None`` if unbounded."""
+    if isinstance(noise, TruncatedGaussian):
+        if not np.isfinite(noise.radius):
+            return None
+        return "ellipsoid", noise.cov_matrix * noise.radius ** 2
+    return "box", np.asarray(noise.half_width, dtype=float)
+
+
+def _box_of(support, M):
+    """Half-widths of the bounding box of ``M S``."""
+    kind, par = support
+    if kind == "box":
+        return np.abs(M) @ par
+    return np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", M, par, M), 0.0))
+
+
+def _ellipsoid_of(support, M):
+    """Shape matrix of an ellipsoid holding ``M S``."""
+    kind, par = support
+    Q = par.shape[0] * np.diag(par ** 2) if kind == "box" else par
+    return M @ Q @ M.T
+
+
+def _sum_ellipsoids(shapes):
+    """An outer ellipsoid of the Minkowski sum of ellipsoids ``E(Q_i)`` (``(Σ c)(Σ Q/c)``, ``c = sqrt(tr Q)``)."""
+    cs = [float(np.sqrt(max(np.trace(Q), 0.0))) for Q in shapes]
+    keep = [(Q, c) for Q, c in zip(shapes, cs) if c > 0]
+    total = sum(c for _, c in keep)
+    out = sum(Q / c for Q, c in keep) * total
+    return 0.5 * (out + out.T)
+
+
+def _terms(noise, A, obs_noise, steps):
+    """The terms of the ``steps``-step observed residual: ``[(support, M, C)]`` (``C`` the covariance)."""
+    d = A.shape[0]
+    terms = []
+    Aj = np.eye(d)
+    for _ in range(steps):
+        terms.append((_support(noise), Aj, noise.cov))
+        Aj = A @ Aj
+    if obs_noise is not None:
+        terms.append((_support(obs_noise), np.eye(d), obs_noise.cov))
+        terms.append((_support(obs_noise), -Aj, obs_noise.cov))
+    return terms, Aj
+
+
+def effective_noise(noise: Noise, A, obs_noise: Noise | None = None, steps: int = 1) -> Noise:
+    """The noise of ``z_{t+k} − A^k z_t − b_k`` (see the module notes); ``noise`` itself for one step, no ``obs_noise``."""
+    owner = "effective_noise"
+    if not isinstance(noise, Noise):
+        raise ParameterTypeError(f"The 'noise' parameter of {owner} must be a Noise; got {type(noise).__name__}.")
+    d = noise.dim
+    A = V.float_array(np.atleast_2d(A), "A", owner, shape=(d, d))
+    obs_noise = check_obs_noise(obs_noise, d, owner)
+    steps = V.integer(steps, "steps", owner, minimum=1)
+    if steps == 1 and obs_noise is None:
+        return noise
+    terms, _ = _terms(noise, A, obs_noise, steps)
+    cov = sum(M @ C @ M.T for _, M, C in terms)
+    cov = 0.5 * (cov + cov.T)
+    if _support(noise) is None:                       # an unbounded model noise stays unbounded
+        return TruncatedGaussian(cov, np.inf)
+    if isinstance(noise, (BoxTruncatedGaussian, UniformNoise)):
+        half = sum(_box_of(s, M) for s, M, _ in terms) * (1.0 + SLACK)
+        return BoxTruncatedGaussian(np.sqrt(np.diag(cov)), half)
+    Q = _sum_ellipsoids([_ellipsoid_of(s, M) for s, M, _ in terms])
+    L = np.linalg.cholesky(cov)
+    Li = np.linalg.inv(L)
+    r2 = float(np.max(np.linalg.eigvalsh(Li @ Q @ Li.T)))
+    return TruncatedGaussian(cov, np.sqrt(r2) * (1.0 + SLACK))
+
+
+def enlarge_domain(domain: Domain, obs_noise: Noise | None) -> Domain:
+    """``domain ⊕ support(obs_noise)``, bounded from outside (see the module notes)."""
+    owner = "enlarge_domain"
+    if not isinstance(domain, Domain):
+        raise ParameterTypeError(f"The 'domain' parameter of {owner} must be a Domain; got {type(domain).__name__}.")
+    obs_noise = check_obs_noise(obs_noise, domain.dim, owner)
+    if obs_noise is None:
+        return domain
+    sup = _support(obs_noise)
+    d = domain.dim
+    if isinstance(domain, Box):
+        e = _box_of(sup, np.eye(d)) * (1.0 + SLACK)
+        return Box(domain.lo - e, domain.hi + e)
+    if isinstance(domain, Polytope):
+        H = domain.H
+        if sup[0] == "box":
+            s = np.abs(H) @ sup[1]
+        else:
+            s = np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", H, sup[1], H), 0.0))
+        h = domain.h + s * (1.0 + SLACK) + SLACK * np.abs(domain.h)
+        return Polytope(H, h)
+    if isinstance(domain, Ellipsoid):
+        Q = _sum_ellipsoids([domain.shape, _ellipsoid_of(sup, np.eye(d))])
+        return Ellipsoid(domain.center, Q * (1.0 + SLACK) ** 2)
+    raise ParameterTypeError(f"Unknown domain type {type(domain).__name__}.")  # pragma: no cover
+
+
+def effective_model(model, obs_noise: Noise | None = None, steps: int = 1):
+    """The model of observations ``steps`` apart under observation noise ``obs_noise`` (see the module notes).
+
+    Continuous models: ``A^k``, ``b_k``, :func:`effective_noise`, :func:`enlarge_domain`.
+    Symbol models (no observation noise): the chain ``P^k`` on the same domain, as
+    ``(logT, domain mask)`` arrays; see :func:`effective_bank`.  One step without
+    observation noise returns ``model`` itself.
+    """
+    owner = "effective_model"
+    steps = V.integer(steps, "steps", owner, minimum=1)
+    if isinstance(model, MarkovModel):
+        if obs_noise is not None:
+            raise ValidationError(f"The 'obs_noise' parameter of {owner} applies to continuous models only.")
+        return model
+    if not isinstance(model, LinearPhaseModel):
+        raise ParameterTypeError(f"The 'model' parameter of {owner} must be a LinearPhaseModel; "
+                                 f"got {type(model).__name__}.")
+    obs_noise = check_obs_noise(obs_noise, model.dim, owner)
+    if steps == 1 and obs_noise is None:
+        return model
+    d = model.dim
+    Ak = np.linalg.matrix_power(model.A, steps)
+    bk = np.zeros(d)
+    Aj = np.eye(d)
+    for _ in range(steps):
+        bk = bk + Aj @ model.b
+        Aj = model.A @ Aj
+    noise = effective_noise(model.noise, model.A, obs_noise, steps)
+    return LinearPhaseModel(Ak, bk, noise, enlarge_domain(model.domain, obs_noise), policy=model.policy,
+                            label=model.label)
+
+
+def markov_steps_logT(model: MarkovModel, steps: int) -> np.ndarray:
+    """``log`` of the ``steps``-step transition matrix ``P^k`` (``-inf`` where zero or outside the domain)."""
+    Pk = np.linalg.matrix_power(model.P * model.domain_mask[:, None], steps)
+    mask = model.domain_mask
+    with np.errstate(divide="ignore"):
+        return np.where(mask[None, :] & mask[:, None] & (Pk > 0), np.log(np.where(Pk > 0, Pk, 1.0)), -np.inf)
+
+
+def effective_bank(bank, obs_noise: Noise | None = None, steps: int = 1):
+    """The bank of :func:`effective_model` s (same order, priors, policies, labels and sources).
+
+    Continuous banks only when ``steps > 1`` or ``obs_noise`` is given; with neither the
+    bank itself is returned.
+    """
+    owner = "effective_bank"
+    if not isinstance(bank, ModelBank):
+        raise ParameterTypeError(f"The 'bank' parameter of {owner} must be a ModelBank; got {type(bank).__name__}.")
+    obs_noise = check_obs_noise(obs_noise, bank.dim, owner)
+    steps = V.integer(steps, "steps", owner, minimum=1)
+    if steps == 1 and obs_noise is None:
+        return bank
+    if bank.kind != "linear":
+        raise ValidationError(f"{owner}: multi-step symbol banks are not ModelBanks (use markov_steps_logT).")
+    return ModelBank([effective_model(m, obs_noise, steps) for m in bank.models], bank.priors, sources=bank.sources)
