@@ -43,7 +43,7 @@ from .models import LinearPhaseModel
 from .noise import BoxTruncatedGaussian, TruncatedGaussian
 from .trials import Trial
 
-__all__ = ["PhaseSystem", "figure1"]
+__all__ = ["PhaseSystem", "figure1", "switched4d"]
 
 
 @dataclass(frozen=True)
@@ -187,3 +187,41 @@ def figure1(max_steps: int = 60) -> PhaseSystem:
     ]
     prevalence = np.array([0.25, 0.2, 0.15, 0.2, 0.2, 0.3, 0.25, 0.25, 0.2])
     return PhaseSystem(p0 + p1, prevalence, {0: "π1", 1: "π2"}, max_steps=max_steps)
+
+
+def _rotation(theta):
+    c, s = np.cos(theta), np.sin(theta)
+    return np.array([[c, -s], [s, c]])
+
+
+def switched4d(max_steps: int = 60) -> PhaseSystem:
+    """A 4-D switched linear system with 8 modes of one controller (policy 0): a hard case for identification.
+
+    Mode ``k`` is ``y' - e_k = A_k (y - e_k) + w`` with ``A_k`` block-diagonal, two damped
+    rotations ``ρ R(θ)`` (so ``‖A_k‖₂ = ρ_k < 1``).  Modes come in pairs that **share a
+    fixed point** ``e_k`` (four fixed points) and have **close gains** (the pair's ``ρ``
+    differ by 0.05, the rotation angles by 0.1 rad).  Noise: independent ``N(0, 0.02²)``
+    per coordinate truncated at 3σ.  Domain: the ball around ``e_k`` that the noisy
+    dynamics never leave from the start region (``e_k ± 1`` per coordinate): radius
+    ``max(2, w_max / (1 - ρ))`` with ``w_max = 3σ√4``, since ``‖A_k‖₂ = ρ``.
+    Prevalences equal.  Deterministic: no randomness is used to build it.
+    """
+    std = np.full(4, 0.02)
+    h = 3.0 * std
+    wmax = float(np.linalg.norm(h))
+    centres = [np.array(c, dtype=float) for c in ([0.0, 0.0, 0.0, 0.0], [0.6, -0.4, 0.3, 0.0],
+                                                  [-0.5, 0.5, 0.0, 0.4], [0.3, 0.3, -0.6, -0.3])]
+    params = [(0.85, 0.30, 0.90, 0.20), (0.80, 0.40, 0.85, 0.30)]   # (ρ1, θ1, ρ2, θ2) of the two modes of a pair
+    modes = []
+    for j, e in enumerate(centres):
+        for q, (r1, t1, r2, t2) in enumerate(params):
+            A = np.zeros((4, 4))
+            A[:2, :2] = r1 * _rotation(t1 + 0.15 * j)
+            A[2:, 2:] = r2 * _rotation(t2 - 0.1 * j)
+            b = e - A @ e
+            rho = max(r1, r2)
+            radius = max(2.0, wmax / (1.0 - rho))
+            model = LinearPhaseModel(A, b, BoxTruncatedGaussian(std, h), Ellipsoid.ball(e, radius), policy=0,
+                                     label=f"{j}{'ab'[q]}")
+            modes.append(_Mode(model, e.copy(), e - 1.0, e + 1.0, tol=float(std[0])))
+    return PhaseSystem(modes, np.ones(len(modes)), {0: "π"}, max_steps=max_steps)
