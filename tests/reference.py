@@ -13,6 +13,7 @@ from scipy import stats
 from scipy.special import logsumexp
 
 import ctxfilter as cf
+from ctxfilter.effective import effective_model
 
 
 def _dot(row, v):
@@ -183,3 +184,101 @@ class ReferenceFilter:
             lls.append(lik)
             rs.append(self.restarted)
         return sets, np.array(mus), np.array(lls), np.array(rs)
+
+
+def k_step_logpdf(model, y0, y1, steps: int) -> float:
+    """log p(y1 | y0) with the model iterated ``steps`` times (the transition across skipped outliers).
+
+    Symbol models: ``P^k`` by matrix power (rows outside the domain ignored).  Continuous
+    models: the effective model of :mod:`ctxfilter.effective` (its bound is checked
+    against brute-force sampling in tests/test_effective.py).
+    """
+    if steps == 1:
+        return transition_logpdf(model, y0, y1)
+    if isinstance(model, cf.MarkovModel):
+        s0, s1 = int(y0), int(y1)
+        Pk = np.linalg.matrix_power(model.P * model.domain_mask[:, None], steps)
+        if not (model.domain_mask[s1] and model.domain_mask[s0] and Pk[s0, s1] > 0):
+            return -np.inf
+        return float(np.log(Pk[s0, s1]))
+    return transition_logpdf(effective_model(model, None, steps), y0, y1)
+
+
+class ReferenceSkipFilter(ReferenceFilter):
+    """``on_empty="skip"`` (outliers) and restarts that carry evidence, written out plainly.
+
+    An observation that would empty a non-empty set is skipped (set, beliefs and the
+    previous observation unchanged) while fewer than ``max_skips`` were skipped in a
+    row; the next transition is scored with the model iterated once per step since the
+    last accepted observation.  Otherwise the filter restarts from the policy's models
+    whose domain holds the observation, with prior ``(1 - carry) π / Σπ + carry μ_before``.
+    ``on_empty="reset"`` with ``carry`` is the same with ``max_skips = 0``.
+    """
+
+    def __init__(self, bank, on_empty="skip", max_skips=2, carry=0.0):
+        super().__init__(bank, "reset")
+        self.max_skips = max_skips if on_empty == "skip" else 0
+        self.carry = carry
+
+    def _restart_carry(self, z, before):
+        if self.carry == 0.0 or not np.isfinite(before).any():
+            return self._restart(z)
+        pol = np.array([m.policy == self.policy for m in self.models])
+        prior = np.where(pol, self.priors, 0.0) / self.priors[pol].sum()
+        w = (1.0 - self.carry) * prior + self.carry * np.exp(before)
+        ok = pol & np.array([in_domain(m, z) for m in self.models]) & (w > 0)
+        with np.errstate(divide="ignore"):
+            lb = np.where(ok, np.log(np.where(ok, w, 1.0)), -np.inf)
+        return self._norm(lb)
+
+    def reset(self, policy, z):
+        self.run_len = 0
+        self.skipped = False
+        return super().reset(policy, z)
+
+    def update(self, z):
+        self.restarted = False
+        self.skipped = False
+        if is_missing(z):
+            return 0.0
+        alive = np.isfinite(self.lb)
+        if not alive.any():
+            self.lb = self._restart(z)
+            self.restarted = True
+            self.prev = z
+            self.run_len = 0
+            return -np.inf
+        ll = np.full(len(self.models), -np.inf)
+        for k in np.flatnonzero(alive):
+            if self.prev is None:
+                ll[k] = 0.0 if in_domain(self.models[k], z) else -np.inf
+            else:
+                ll[k] = k_step_logpdf(self.models[k], self.prev, z, self.run_len + 1)
+        new = self.lb + ll
+        if np.isfinite(new).any():
+            lik = 0.0 if self.prev is None else logsumexp(new[np.isfinite(new)])
+            self.lb = self._norm(new)
+            self.prev = z
+            self.run_len = 0
+            return lik
+        if self.run_len < self.max_skips:
+            self.run_len += 1
+            self.skipped = True
+            return -np.inf
+        self.lb = self._restart_carry(z, self.lb)
+        self.restarted = True
+        self.prev = z
+        self.run_len = 0
+        return -np.inf
+
+    def run(self, zs, policy):
+        """As :meth:`ReferenceFilter.run`, plus the skip flags."""
+        sets, mus, lls, rs, sk = [], [], [], [], []
+        for t, z in enumerate(zs):
+            lik = self.reset(policy, z) if t == 0 else self.update(z)
+            sets.append(self.context)
+            mus.append(self.mu)
+            lls.append(lik)
+            rs.append(self.restarted)
+            sk.append(self.skipped)
+        return sets, np.array(mus), np.array(lls), np.array(rs), np.array(sk)
