@@ -15,7 +15,8 @@ from .filter import ContextFilter, ContextRegistry, FilterResult, Prediction, fi
 from .graph import ContextGraph
 from .models import LinearPhaseModel, MarkovModel
 from .noise import BoxTruncatedGaussian, Noise, TruncatedGaussian, UniformNoise
-from .fitting import DegenerateTrialError, equivalence_pvalue, fit_bank, fit_model
+from .effective import effective_bank
+from .fitting import DegenerateTrialError, FitReport, equivalence_pvalue, fit_bank, fit_model, holdout_coverage
 from .phase import PhaseEstimator
 from .sampling import Coverage, SamplingReport, explained_fraction, sample_behavior, sample_until, trial_seed
 from .trials import Trial, TrialSet
@@ -29,4 +30,5 @@ __all__ = [
     "UniformNoise", "ValidationError", "filter_batch", "__version__",
     "TrialSet", "DegenerateTrialError", "equivalence_pvalue", "fit_bank", "fit_model", "PhaseEstimator", "Coverage",
     "SamplingReport", "explained_fraction", "sample_behavior", "sample_until", "trial_seed",
+    "effective_bank", "FitReport", "holdout_coverage",
 ]

@@ -60,12 +60,15 @@ import numpy as np
 from . import _validate as V
 from .bank import ModelBank
 from .domains import Box, Polytope
+from .effective import check_obs_noise, effective_bank, effective_model, enlarge_domain
 from .errors import ParameterTypeError, ValidationError
+from .filter import ContextFilter
 from .models import LinearPhaseModel, MarkovModel
 from .noise import BoxTruncatedGaussian, TruncatedGaussian
 from .trials import Trial, TrialSet
 
-__all__ = ["DegenerateTrialError", "fit_model", "fit_bank", "equivalence_pvalue"]
+__all__ = ["DegenerateTrialError", "fit_model", "fit_bank", "equivalence_pvalue", "FitReport", "holdout_coverage",
+           "purity", "deflate_for_obs_noise", "jackknife_inflate"]
 
 
 class DegenerateTrialError(ValidationError):
@@ -131,7 +134,7 @@ def _lstsq(X, Y):
 
 
 def _fit_data(data: _Data, *, domain="hull", inflate=0.05, noise="ellipsoid", radius_margin=1.5,
-              min_std=0.0, smoothing=0.0, label=None, where="fit_model") -> LinearPhaseModel | MarkovModel:
+              min_std=0.0, smoothing=0.0, label=None, where="fit_model", obs_noise=None) -> LinearPhaseModel | MarkovModel:
     if data.kind == "markov":
         C = data.counts
         if C.sum() == 0:
@@ -195,7 +198,77 @@ def _fit_data(data: _Data, *, domain="hull", inflate=0.05, noise="ellipsoid", ra
             if np.all(np.isfinite(model.logpdf(X[:, :d], Y))):
                 break
             grow *= 2.0
+    if obs_noise is not None:
+        model = deflate_for_obs_noise(model, X[:, :d], Y, obs_noise, radius_margin)
     return model
+
+
+def deflate_for_obs_noise(model: LinearPhaseModel, Y0, Y1, obs_noise, radius_margin: float = 1.5) -> LinearPhaseModel:
+    """A model fitted on noisy observations, with the observation noise taken back out of its bounds.
+
+    The residuals of a fit on observations ``z = y + v`` are ``w + v' − A v``; the filter
+    with ``obs_noise`` adds the propagated observation noise to a model's noise bound
+    itself (:mod:`ctxfilter.effective`), so the fitted bound is deflated to the process
+    noise alone: covariance ``Σ_R − C_v − A C_v Aᵀ`` (eigenvalues floored at 1 % of
+    ``Σ_R``'s smallest), and the smallest bound (box half-widths, or Mahalanobis radius
+    by bisection) whose *effective* bound holds ``radius_margin ×`` every residual of
+    ``Y0 → Y1``.  Box and polytope domains shrink by the observation bound, never past the
+    centre of the points' box.  ``A`` keeps its least-squares value (noisy regressors bias
+    it towards 0; not corrected).
+    """
+    A, b, nz, dom = model.A, model.b, model.noise, model.domain
+    d = model.dim
+    R = Y1 - (Y0 @ A.T + b)
+    Cv = obs_noise.cov
+    cov_R = nz.cov_matrix if isinstance(nz, TruncatedGaussian) else np.diag(nz.std ** 2)
+    cov_w = cov_R - Cv - A @ Cv @ A.T
+    cov_w = 0.5 * (cov_w + cov_w.T)
+    ev, U = np.linalg.eigh(cov_w)
+    floor = 0.01 * float(np.min(np.linalg.eigvalsh(cov_R)))
+    cov_w = (U * np.maximum(ev, floor)) @ U.T
+    cov_w = 0.5 * (cov_w + cov_w.T)
+    target = R * radius_margin
+
+    def build(scale):
+        if isinstance(nz, TruncatedGaussian):
+            w = TruncatedGaussian(cov_w, scale)
+        else:
+            std = np.sqrt(np.diag(cov_w))
+            w = BoxTruncatedGaussian(std, std * scale)
+        return LinearPhaseModel(A, b, w, _shrink_domain(dom, obs_noise, model), policy=model.policy,
+                                label=model.label)
+
+    def holds(scale):
+        eff = effective_model(build(scale), obs_noise)
+        return bool(np.all(eff.noise.contains(target)))
+
+    lo, hi = 0.5, 1.0
+    while not holds(hi) and hi < 1e4:
+        lo, hi = hi, hi * 2.0
+    if not holds(hi):
+        return build(hi)
+    if holds(lo):
+        return build(lo)
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if holds(mid) else (mid, hi)
+    return build(hi)
+
+
+def _shrink_domain(dom, obs_noise, model):
+    """Box / polytope domain shrunk by the observation bound (never past its points' centre)."""
+    if isinstance(dom, Box):
+        grown = enlarge_domain(dom, obs_noise)
+        e = grown.hi - dom.hi
+        mid = 0.5 * (dom.lo + dom.hi)
+        return Box(np.minimum(dom.lo + e, mid), np.maximum(dom.hi - e, mid))
+    if isinstance(dom, Polytope):
+        grown = enlarge_domain(dom, obs_noise)
+        e = grown.h - dom.h
+        lo, hi = dom.bounding_box()
+        c = 0.5 * (lo + hi)
+        return Polytope(dom.H, np.maximum(dom.h - e, dom.H @ c))
+    return dom
 
 
 def fit_model(trial: Trial, *, domain: str = "hull", inflate: float = 0.05, noise: str = "ellipsoid",
@@ -307,7 +380,8 @@ def _canonical_key(trial: Trial) -> tuple:
 
 
 def fit_bank(trials, *, merge: bool = True, alpha: float = 1e-3, on_degenerate: str = "raise",
-             n_symbols: int | None = None, **fit_kwargs) -> ModelBank:
+             n_symbols: int | None = None, obs_noise=None, greedy: bool = True, report: bool = False,
+             labels=None, folds: int = 5, seed: int = 0, jackknife: bool = False, **fit_kwargs):
     """One model per trial, redundant models merged; returns a :class:`ModelBank`.
 
     Parameters
@@ -322,6 +396,30 @@ def fit_bank(trials, *, merge: bool = True, alpha: float = 1e-3, on_degenerate: 
         they are not in any model's ``sources``).
     n_symbols : int, optional
         Alphabet size for symbol trials (default: largest symbol seen + 1).
+    obs_noise : Noise, optional
+        The trials are noisy observations ``z = y + v`` with ``v`` from this bounded noise:
+        each fitted model's noise bound and domain are deflated by it
+        (:func:`deflate_for_obs_noise`), so a filter run with the same ``obs_noise`` does
+        not enlarge them twice.
+    greedy : bool
+        ``True`` (default): pass 1 assigns each trial to the most compatible group, then
+        pass 2 merges groups.  ``False``: no pass 1 — every trial starts as a group of its
+        own and pass 2 merges the most compatible pair first (agglomerative), so that two
+        close modes are not joined through single short trials, whose tests have little
+        power, before their groups are large enough to tell them apart.
+    jackknife : bool
+        Continuous trials: grow each model's domain by at least the margin its own trials
+        need to cover each other when one is left out (:func:`jackknife_inflate`), so
+        held-out trials of the same mode fall inside; a model of one trial gets the
+        largest such margin among the models of its policy (``inflate`` when there is
+        none).  Default ``False``: ``inflate`` alone.
+    report : bool
+        Also return a :class:`FitReport`: leave-trials-out coverage (:func:`holdout_coverage`
+        over ``folds`` folds, fold assignment from ``seed``) and, with ``labels``, each
+        model's purity.
+    labels : str or sequence, optional
+        Ground-truth labels of the trials for the report: an annotation key (e.g.
+        ``"model"``) or one label per trial.
     **fit_kwargs
         Passed to the model fit (``domain``, ``inflate``, ``noise``, ``radius_margin``,
         ``min_std``, ``smoothing``).
@@ -330,6 +428,12 @@ def fit_bank(trials, *, merge: bool = True, alpha: float = 1e-3, on_degenerate: 
     ``sources[k]`` the indices (into ``trials``) of model ``k``'s trials.
     """
     owner = "fit_bank"
+    if report:
+        opts = dict(merge=merge, alpha=alpha, on_degenerate=on_degenerate, n_symbols=n_symbols, obs_noise=obs_noise,
+                    greedy=greedy, jackknife=jackknife, **fit_kwargs)
+        bank = fit_bank(trials, **opts)
+        rep_ = holdout_coverage(trials, folds=folds, seed=seed, labels=labels, **opts)
+        return bank, rep_.with_purity(purity(bank, trials, labels) if labels is not None else None)
     trials = list(trials.trials if isinstance(trials, TrialSet) else trials)
     if not trials:
         raise ValidationError(f"The 'trials' parameter of {owner} must hold at least one trial.")
@@ -360,6 +464,9 @@ def fit_bank(trials, *, merge: bool = True, alpha: float = 1e-3, on_degenerate: 
                     min_std=fit_kwargs.pop("min_std", 0.0), smoothing=fit_kwargs.pop("smoothing", 0.0))
     if fit_kwargs:
         raise ParameterTypeError(f"{owner} got unexpected keyword arguments {sorted(fit_kwargs)}.")
+    if obs_noise is not None:
+        dims = {t.observations.shape[1] for t in trials if t.observations.ndim == 2}
+        obs_noise = check_obs_noise(obs_noise, dims.pop() if len(dims) == 1 else None, owner)
     if fit_opts["domain"] not in ("hull", "box"):
         raise ValidationError(f"The 'domain' parameter of {owner} must be 'hull' or 'box'; got {fit_opts['domain']!r}.")
     if fit_opts["noise"] not in ("ellipsoid", "box"):
@@ -381,7 +488,7 @@ def fit_bank(trials, *, merge: bool = True, alpha: float = 1e-3, on_degenerate: 
     pooled: list[_Data] = []
     for i in (j for j in order if j in data):
         best, best_p = -1, -1.0
-        if merge:
+        if merge and greedy:
             for g, pd in enumerate(pooled):
                 if pd.policy != data[i].policy:
                     continue
@@ -401,11 +508,15 @@ def fit_bank(trials, *, merge: bool = True, alpha: float = 1e-3, on_degenerate: 
     rank = {i: r for r, i in enumerate(order)}
     order_g = sorted(range(len(groups)), key=lambda g: (pooled[g].policy, min(rank[i] for i in groups[g])))
     count = {}
+    inflates = {g: fit_opts["inflate"] for g in order_g}
+    if jackknife and kinds == {2}:
+        inflates = _jackknife_inflates(groups, pooled, data, fit_opts)
     for g in order_g:
         p = pooled[g].policy
         count[p] = count.get(p, 0) + 1
+        opts_g = dict(fit_opts, inflate=inflates[g])
         models.append(_fit_data(pooled[g], label=f"{p}.{count[p]}", where=f"group of trials {sorted(groups[g])}",
-                                **fit_opts))
+                                obs_noise=obs_noise, **opts_g))
         priors.append(len(groups[g]))
         sources.append(sorted(groups[g]))
     return ModelBank(models, priors, sources=sources)
@@ -432,3 +543,178 @@ def _merge_pass(groups, pooled, alpha):
             if c != a and pooled[c].policy == pooled[a].policy:
                 P[(min(a, c), max(a, c))] = _pvalue(pooled[min(a, c)], pooled[max(a, c)])
     return [groups[g] for g in alive], [pooled[g] for g in alive]
+
+
+# ----------------------------------------------------------------------------- how well a fitted bank generalises
+
+@dataclass(frozen=True)
+class FitReport:
+    """Leave-trials-out coverage of :func:`fit_bank` (and purity of the final bank).
+
+    Attributes
+    ----------
+    folds : int
+    n_heldout : int — held-out trials scored (each trial is held out once).
+    start_coverage : float — share of held-out trials whose first observation lies in the
+        domain of a model of their policy — of their own mode (a model whose majority
+        label is the trial's label) when labels are given.
+    transition_coverage : float — share of held-out transitions that such a model explains
+        (both points in its domain, residual inside its noise bound).
+    trial_coverage : float — share of held-out trials the filter follows without emptying
+        its context set (no on-empty restart; with ``obs_noise`` when given).
+    accuracy : float or None — with labels: share of held-out trials whose final most
+        probable model has the trial's label.
+    n_models : tuple of int — models of each fold's bank.
+    purity : tuple of float or None — per model of the final bank, the share of its trials
+        with its majority label.
+    """
+
+    folds: int
+    n_heldout: int
+    start_coverage: float
+    transition_coverage: float
+    trial_coverage: float
+    accuracy: float | None
+    n_models: tuple
+    purity: tuple | None = None
+
+    def with_purity(self, values) -> "FitReport":
+        return FitReport(self.folds, self.n_heldout, self.start_coverage, self.transition_coverage,
+                         self.trial_coverage, self.accuracy, self.n_models,
+                         None if values is None else tuple(float(v) for v in values))
+
+
+def _labels_of(trials, labels, owner):
+    if labels is None:
+        return None
+    if isinstance(labels, str):
+        try:
+            return [t.annotations[labels] for t in trials]
+        except KeyError:
+            raise ValidationError(f"The 'labels' parameter of {owner} names the annotation {labels!r}, which some "
+                                  "trial lacks.") from None
+    labels = list(labels)
+    if len(labels) != len(trials):
+        raise ValidationError(f"The 'labels' parameter of {owner} must give one label per trial ({len(trials)}); "
+                              f"got {len(labels)}.")
+    return labels
+
+
+def _majority(bank, labels):
+    """Majority label of each model's source trials (labels indexed like the trials the bank was fitted on)."""
+    out = []
+    for src in bank.sources:
+        vals, counts = np.unique(np.array([labels[i] for i in src], dtype=object).astype(str), return_counts=True)
+        out.append(vals[np.argmax(counts)])
+    return out
+
+
+def purity(bank: ModelBank, trials, labels) -> list[float]:
+    """Per model of a fitted ``bank``: the share of its source trials that carry its majority label."""
+    trials = list(trials.trials if isinstance(trials, TrialSet) else trials)
+    if bank.sources is None:
+        raise ValidationError("purity needs a fitted bank (one with sources).")
+    labs = [str(x) for x in _labels_of(trials, labels, "purity")]
+    maj = _majority(bank, labs)
+    return [float(np.mean([labs[i] == m for i in src])) for src, m in zip(bank.sources, maj)]
+
+
+def holdout_coverage(trials, *, folds: int = 5, seed: int = 0, labels=None, obs_noise=None, **fit_bank_kwargs):
+    """Leave-trials-out coverage of :func:`fit_bank`: fit on all folds but one, score the held-out trials.
+
+    The trials of each policy are shuffled (``numpy.random.default_rng(seed)``) and dealt to
+    ``folds`` folds.  Returns a :class:`FitReport` (without purity).
+    """
+    owner = "holdout_coverage"
+    trials = list(trials.trials if isinstance(trials, TrialSet) else trials)
+    folds = V.integer(folds, "folds", owner, minimum=2)
+    labs = _labels_of(trials, labels, owner)
+    labs = None if labs is None else [str(x) for x in labs]
+    rng = np.random.default_rng(seed)
+    fold_of = np.zeros(len(trials), dtype=np.int64)
+    for p in sorted({t.policy for t in trials}):
+        idx = np.array([i for i, t in enumerate(trials) if t.policy == p])
+        fold_of[rng.permutation(idx)] = np.arange(idx.size) % folds
+    starts = trans = trans_ok = covered = right = scored = 0
+    n_models = []
+    for f in range(folds):
+        train = [i for i in range(len(trials)) if fold_of[i] != f]
+        test = [i for i in range(len(trials)) if fold_of[i] == f]
+        if not test or not train:
+            continue
+        bank = fit_bank([trials[i] for i in train], obs_noise=obs_noise, **fit_bank_kwargs)
+        n_models.append(len(bank))
+        eff = effective_bank(bank, obs_noise)
+        maj = _majority(bank, [labs[i] for i in train]) if labs is not None else None
+        flt = ContextFilter(bank, obs_noise=obs_noise)
+        for i in test:
+            tr = trials[i]
+            if tr.policy not in bank.policies:
+                continue
+            z = tr.observations
+            own = bank.policy_of == tr.policy
+            if maj is not None:
+                own = own & (np.array(maj) == labs[i])
+            scored += 1
+            ok = ~np.isnan(np.asarray(z, dtype=float).reshape(z.shape[0], -1)).any(axis=1)
+            seen = z[ok]
+            if seen.shape[0] == 0:
+                continue
+            starts += bool(eff.domain_membership(seen[:1])[0][own].any())
+            if seen.shape[0] > 1:
+                ll = eff.transition_loglik(seen)
+                trans += ll.shape[0]
+                trans_ok += int(np.isfinite(ll[:, own]).any(axis=1).sum())
+            res = flt.run(z, tr.policy)
+            covered += res.restarts.size == 0
+            if maj is not None and res.mu is not None:
+                right += maj[int(np.argmax(res.mu[-1]))] == labs[i]
+    if scored == 0:
+        raise ValidationError(f"{owner}: no held-out trial could be scored.")
+    return FitReport(folds, scored, starts / scored, trans_ok / max(trans, 1), covered / scored,
+                     None if labs is None else right / scored, tuple(n_models))
+
+
+def jackknife_inflate(point_sets, domain: str = "box") -> float | None:
+    """The ``inflate`` (fraction of the bounding-box diagonal of all points) at which every set is covered by the others.
+
+    For each set ``j`` of points (one trial's observations), the domain (``"box"`` or
+    ``"hull"``) of the other sets must be pushed out by ``e_j`` to hold set ``j``; returns
+    ``max_j e_j / diagonal`` (``None`` for fewer than two sets).
+    """
+    sets = [np.asarray(p, dtype=float) for p in point_sets if len(p)]
+    if len(sets) < 2:
+        return None
+    allp = np.vstack(sets)
+    diag = float(np.linalg.norm(allp.max(axis=0) - allp.min(axis=0)))
+    if diag == 0:
+        return None
+    need = 0.0
+    for j in range(len(sets)):
+        rest = np.vstack([sets[i] for i in range(len(sets)) if i != j])
+        pts = sets[j]
+        if domain == "box":
+            lo, hi = rest.min(axis=0), rest.max(axis=0)
+            e = float(np.max(np.maximum(np.maximum(lo - pts, pts - hi), 0.0)))
+        else:
+            try:
+                hull = Polytope.from_points(rest, inflate=0.0)
+            except ValidationError:
+                hull = Polytope.from_points(rest, inflate=1e-9 * diag)
+            e = float(max(np.max(pts @ hull.H.T - hull.h), 0.0))
+        need = max(need, e)
+    return need / diag
+
+
+def _jackknife_inflates(groups, pooled, data, fit_opts):
+    """Per group: max(inflate, its jackknife inflate); single-trial groups get their policy's largest."""
+    base = fit_opts["inflate"]
+    raw = {}
+    for g, members in enumerate(groups):
+        raw[g] = jackknife_inflate([data[i].points for i in members], fit_opts["domain"])
+    out = {}
+    for g in range(len(groups)):
+        same = [raw[h] for h in range(len(groups)) if pooled[h].policy == pooled[g].policy and raw[h] is not None]
+        val = raw[g] if raw[g] is not None else (max(same) if same else None)
+        out[g] = base if val is None else max(base, val)
+    return out

@@ -194,7 +194,7 @@ def _rotation(theta):
     return np.array([[c, -s], [s, c]])
 
 
-def switched4d(max_steps: int = 60) -> PhaseSystem:
+def switched4d(max_steps: int = 40) -> PhaseSystem:
     """A 4-D switched linear system with 8 modes of one controller (policy 0): a hard case for identification.
 
     Mode ``k`` is ``y' - e_k = A_k (y - e_k) + w`` with ``A_k`` block-diagonal, two damped
@@ -204,7 +204,8 @@ def switched4d(max_steps: int = 60) -> PhaseSystem:
     per coordinate truncated at 3σ.  Domain: the ball around ``e_k`` that the noisy
     dynamics never leave from the start region (``e_k ± 1`` per coordinate): radius
     ``max(2, w_max / (1 - ρ))`` with ``w_max = 3σ√4``, since ``‖A_k‖₂ = ρ``.
-    Prevalences equal.  Deterministic: no randomness is used to build it.
+    Prevalences equal.  Trials never stop early: each runs ``max_steps`` (40) steps.
+    Deterministic: no randomness is used to build it.
     """
     std = np.full(4, 0.02)
     h = 3.0 * std
@@ -223,5 +224,5 @@ def switched4d(max_steps: int = 60) -> PhaseSystem:
             radius = max(2.0, wmax / (1.0 - rho))
             model = LinearPhaseModel(A, b, BoxTruncatedGaussian(std, h), Ellipsoid.ball(e, radius), policy=0,
                                      label=f"{j}{'ab'[q]}")
-            modes.append(_Mode(model, e.copy(), e - 1.0, e + 1.0, tol=float(std[0])))
+            modes.append(_Mode(model, e.copy(), e - 1.0, e + 1.0, tol=-1.0))   # tol < 0: no early stop
     return PhaseSystem(modes, np.ones(len(modes)), {0: "π"}, max_steps=max_steps)
