@@ -43,6 +43,7 @@ Conventions
 
 from __future__ import annotations
 
+import functools
 import numbers
 from dataclasses import dataclass, field
 
@@ -88,17 +89,23 @@ def _skip_options(bank, on_empty, obs_noise, max_skips, carry, owner):
     return obs_noise, max_skips, carry, skipping
 
 
+@functools.lru_cache(maxsize=16)
 def _step_banks(bank, obs_noise, max_skips):
-    """The effective banks of 1 … max_skips + 1 steps and their stacked kernel arrays (Pk, logTk, flags)."""
+    """The effective banks of 1 … max_skips + 1 steps and their stacked kernel arrays (Pk, logTk, flags).
+
+    Cached (banks and noise objects are immutable values), so repeated ``filter_batch``
+    calls do not rebuild them.
+    """
     steps = max_skips + 1
-    pk = effective_bank(bank, obs_noise).packed
     if bank.kind == "linear":
         banks = [effective_bank(bank, obs_noise, k) for k in range(1, steps + 1)]
+        pk = banks[0].packed
         Pk = np.ascontiguousarray(np.stack([b.packed.P for b in banks]))
         flags = np.array(np.bitwise_or.reduce(np.stack([b.packed.flags for b in banks]), axis=0), dtype=np.int64)
         logTk = np.ascontiguousarray(np.stack([pk.logT] * steps))
     else:
         banks = [bank] * steps
+        pk = bank.packed
         Pk = np.ascontiguousarray(np.stack([pk.P] * steps))
         flags = np.array(pk.flags, dtype=np.int64)
         logTk = np.ascontiguousarray(np.stack(
@@ -623,7 +630,7 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
     lengths = np.array([p[2].shape[0] for p in parts], dtype=np.int64)
     offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
     Ttot = int(offsets[-1])
-    pk = effective_bank(bank, obs_noise).packed
+    pk = (bank if obs_noise is None else _step_banks(bank, obs_noise, 0)[0][0]).packed
     n = len(bank)
     if bank.kind == "linear":
         Z = np.ascontiguousarray(np.concatenate([p[0] for p in parts]))
