@@ -80,7 +80,6 @@ nitpick_ignore_regex.append((r"py:(attr|meth)", r"(env|observation_space|action_
 # --------------------------------------------------------------------------- HTML
 html_theme = "pydata_sphinx_theme"
 html_title = f"ctxfilter {release}"
-html_static_path = ["_static"]
 html_theme_options = {
     "navigation_with_keys": False,
     "show_toc_level": 2,
