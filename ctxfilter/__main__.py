@@ -30,6 +30,7 @@ from . import __version__
 from .bank import ModelBank
 from .filter import filter_batch
 from .fitting import fit_bank
+from ._files import write_json
 from ._optional import require
 from .graph import ContextGraph
 from .plotting import plot_phase_portraits
@@ -218,7 +219,7 @@ def _each_seed(args, seeds, run, table, write_figures, say) -> list:
 
 
 def _run_reproduce(args, out=None) -> int:
-    from .experiments.foraging import reproduce_foraging, spread, table, write_foraging_figures, write_json
+    from .experiments.foraging import reproduce_foraging, spread, table, write_foraging_figures
 
     out = out or sys.stdout
 
@@ -261,7 +262,7 @@ def _run_reproduce(args, out=None) -> int:
 
 
 def _run_reproduce_grasp(args, say) -> int:
-    from .experiments.grasp import grasp_spread, grasp_table, reproduce_grasp, write_grasp_figures, write_json
+    from .experiments.grasp import grasp_spread, grasp_table, reproduce_grasp, write_grasp_figures
 
     seeds = [args.seed + i for i in range(args.seeds)] if args.full else [args.seed]
     n_model = args.model_trials or 20

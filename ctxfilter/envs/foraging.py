@@ -171,7 +171,7 @@ class ForagingParams:
     """All parameters of a foraging world (lengths in frog hops, energy in stores).
 
     Use :meth:`static` / :meth:`dynamic` (or :meth:`for_world`) for the documented
-    defaults and :meth:`replace` to change some of them.  See ``docs/foraging.md`` for
+    defaults and :meth:`ForagingParams.replace` to change some of them.  See ``docs/foraging.md`` for
     the reason behind every default.
     """
 
@@ -259,6 +259,7 @@ class ForagingParams:
                               f"ForagingParams; got {world!r}.")
 
     def replace(self, **changes) -> "ForagingParams":
+        """A copy with some parameters changed (validated like the constructor)."""
         return dataclasses.replace(self, **changes)
 
     # ------------------------------------------------------------- derived
@@ -1088,10 +1089,12 @@ class ForagingEnv(gym.Env):
         value 2), 2 crickets (flee a hopping frog; value 3), ``Discrete(108)``.
     render_mode : None or "rgb_array"
 
-    Spaces
-    ------
-    action_space : ``Discrete(5)`` — 0 turn left, 1 turn right, 2 hop, 3 strike, 4 rest.
-    observation_space : ``Discrete(36)`` / ``Discrete(108)`` — see the module docstring.
+    Attributes
+    ----------
+    action_space : Discrete(5)
+        0 turn left, 1 turn right, 2 hop, 3 strike, 4 rest.
+    observation_space : Discrete(36) or Discrete(108)
+        See the module docstring.
 
     ``info`` (every step): ``energy``, ``energy_level``, ``steps``, ``event`` ("none",
     "ate", "missed", "dodged"), ``eaten`` (prey type eaten this step, or -1),
@@ -1119,6 +1122,10 @@ class ForagingEnv(gym.Env):
 
     # ------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start a trial in a new random world; returns ``(observation, info)``.
+
+        ``seed`` seeds the env's ``np_random`` (Gymnasium's rule: only when given).
+        """
         super().reset(seed=seed)
         st = self._state
         st.rng[0] = _core_seed(self.np_random)
@@ -1127,6 +1134,7 @@ class ForagingEnv(gym.Env):
         return int(observe_kernel(self._par, self._types, st.frog, st.prey)), self._info()
 
     def step(self, action):
+        """One primitive step of the frog; returns ``(observation, reward, terminated, truncated, info)``."""
         if not self._running:
             raise gym.error.ResetNeeded("ForagingEnv.step was called before reset or after the trial ended; "
                                         "call reset() first.")
@@ -1147,6 +1155,7 @@ class ForagingEnv(gym.Env):
         return obs, reward, terminated, truncated, info
 
     def render(self):
+        """An RGB frame (``render_mode="rgb_array"``), else ``None``."""
         if self.render_mode == "rgb_array":
             return render_frame(self.params, self._state)
         return None

@@ -75,17 +75,29 @@ EPS_MAX = 4.0          # bound of the grasp error (see GraspEnv.__init__)
 class GraspParams:
     """Parameters of the grasp world (immutable, validated; ``replace(**changes)`` for variants).
 
-    objects : names from :data:`OBJECTS` a trial draws from (uniformly)
-    size : object size ``L`` (square half-side; disc radius and triangle circumradius
-        are scaled to about the same perimeter, see ``docs/grasp.md``)
-    standoff : finger stand-off outside the surface, in units of ``size``
-    eta : gradient step: a probe slides ``-eta * size**2 * d eps / ds`` (dimensionless)
-    max_step : largest slide per probe, in units of ``size``
-    fd_step : central-difference step of the gradient estimate, in units of ``size``
-    probe_noise : standard deviation of the multiplicative probe noise
-    step_tol : a finger that moved less than this (units of ``size``) has converged
-    max_probes : probes per trial before truncation
-    mu_max : friction coefficient counted as quality 0 (and above as unstable)
+    Parameters
+    ----------
+    objects : tuple of str
+        Names from :data:`OBJECTS` a trial draws from (uniformly).
+    size : float
+        Object size ``L`` (square half-side; disc radius and triangle circumradius are
+        scaled to about the same perimeter, see ``docs/grasp.md``).
+    standoff : float
+        Finger stand-off outside the surface, in units of ``size``.
+    eta : float
+        Gradient step: a probe slides ``-eta * size**2 * d eps / ds`` (dimensionless).
+    max_step : float
+        Largest slide per probe, in units of ``size``.
+    fd_step : float
+        Central-difference step of the gradient estimate, in units of ``size``.
+    probe_noise : float
+        Standard deviation of the multiplicative probe noise.
+    step_tol : float
+        A finger that moved less than this (units of ``size``) has converged.
+    max_probes : int
+        Probes per trial before truncation.
+    mu_max : float
+        Friction coefficient counted as quality 0 (and above as unstable).
     """
 
     objects: tuple = OBJECTS
@@ -412,6 +424,7 @@ class GraspEnv(gym.Env):
         return {"object": self.object, "probes": self.probes, "epsilon": self._eps.copy()}
 
     def reset(self, *, seed=None, options=None):
+        """Place an object and the fingers at random; returns ``(observation, info)``."""
         super().reset(seed=seed)
         p = self.params
         options = dict(options or {})
@@ -454,6 +467,7 @@ class GraspEnv(gym.Env):
         return self._obs(self._eps), self._info()
 
     def step(self, action):
+        """One probe of controller ``action``; returns ``(observation, reward, terminated, truncated, info)``."""
         if self._done:
             raise ValidationError("GraspEnv.step was called after the trial ended; call reset() first.")
         if isinstance(action, (bool, np.bool_)) or not self.action_space.contains(action):

@@ -50,7 +50,7 @@ def hidden_feature(env, state=None) -> int:
 
     0: no living prey within range (the observation reads "far, off-centre" either way);
     1: the closest prey in range is in the centre zone; 2 / 3: it is off-centre to the
-    frog's left / right (the observation gives only |bearing|).  ``env`` is a
+    frog's left / right (the observation gives only ``|bearing|``).  ``env`` is a
     :class:`~ctxfilter.envs.ForagingEnv` (for its parameters); ``state`` a
     :class:`~ctxfilter.envs.foraging.ForagingState` (default: the env's current state).
     """

@@ -38,7 +38,6 @@ import time
 import numpy as np
 
 from .. import _validate as V
-from .._files import write_json
 from .._optional import require
 from .._progress import progress_bar
 from ..envs import ForagingEnv
@@ -53,7 +52,7 @@ from ..sampling import sample_behavior
 from ._stats import summarize
 from .diagnostics import context_information, selector_ceiling
 
-__all__ = ["reproduce_foraging", "summarize", "table", "spread", "write_foraging_figures", "write_json"]
+__all__ = ["reproduce_foraging", "table", "spread", "write_foraging_figures"]
 
 COMPONENTS = {"static": ("P1", "P2"), "dynamic": ("P3", "P4")}
 COMPOSITE = {"static": "M2", "dynamic": "M4"}

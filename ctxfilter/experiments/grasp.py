@@ -43,7 +43,6 @@ from collections import Counter
 import numpy as np
 
 from .. import _validate as V
-from .._files import write_json
 from .._optional import require
 from .._progress import progress_bar
 from ..bank import ModelBank
@@ -59,7 +58,7 @@ from ..rl.options import apply_schedule, run_options
 from ..sampling import explained_fraction, sample_behavior
 from ._stats import summarize, wilson_interval
 
-__all__ = ["reproduce_grasp", "grasp_composite", "grasp_table", "grasp_spread", "write_grasp_figures", "wilson_interval", "write_json"]
+__all__ = ["reproduce_grasp", "grasp_composite", "grasp_table", "grasp_spread", "write_grasp_figures"]
 
 CONTROLLER_NAMES = {0: "2-contact", 1: "3-contact"}
 

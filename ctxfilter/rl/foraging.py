@@ -22,7 +22,7 @@ from ._tabular import q_update, qlambda_update, row_max
 from .learners import GreedyPolicy, QLearning, WatkinsQLambda
 from .options import schedule_pair
 
-__all__ = ["train_foraging", "foraging_component_policies", "TrainingResult", "COMPONENT_SETTINGS", "eps_greedy"]
+__all__ = ["train_foraging", "foraging_component_policies", "TrainingResult", "COMPONENT_SETTINGS"]
 
 
 @njit

@@ -15,7 +15,7 @@ Update (one decision that lasted ``τ`` primitive steps)::
 * :class:`WatkinsQLambda` — with eligibility traces ``e``: ``e(s, ·) = 0, e(s, a) = 1``
   (replacing, default) or ``e(s, a) += 1`` (accumulating); ``Q += α δ e``; then
   ``e *= γ^τ λ`` (λ weights decisions, not primitive steps); ``e = 0`` at a terminal
-  state, at :meth:`~WatkinsQLambda.end_episode`, and whenever :meth:`act` takes an
+  state, at :meth:`~WatkinsQLambda.end_episode`, and whenever :meth:`WatkinsQLambda.act` takes an
   exploratory action — one that is not greedy — so that no return is credited through
   a non-greedy choice (Watkins 1989; Sutton & Barto 1998, §7.6).
 
@@ -46,7 +46,7 @@ from .._files import load_archive, save_archive
 from ..errors import FileFormatError, ParameterTypeError, ValidationError
 from ._tabular import q_update, qlambda_update
 
-__all__ = ["QLearning", "WatkinsQLambda", "GreedyPolicy", "q_update", "qlambda_update", "POLICY_FORMAT_VERSION"]
+__all__ = ["QLearning", "WatkinsQLambda", "GreedyPolicy", "q_update", "qlambda_update"]
 
 POLICY_FORMAT_NAME = "ctxfilter.GreedyPolicy"
 POLICY_FORMAT_VERSION = 1
