@@ -255,7 +255,8 @@ def _print_table(title, res):
     print("|---" * (len(cols) + 3) + "|")
     for name, m in res.items():
         vals = [f"{m[c]:.3f}" if c != "us_per_model_step" else f"{m[c]:.3g}" for c in cols]
-        print(f"| {name} | " + " | ".join(vals) + f" | {m.get('restarted_trials', '')} | {m.get('skipped_steps', '')} |")
+        tail = f" | {m.get('restarted_trials', '')} | {m.get('skipped_steps', '')} |"
+        print(f"| {name} | " + " | ".join(vals) + tail)
 
 
 def main(argv=None):
@@ -336,8 +337,8 @@ def main(argv=None):
     for sname, per in probe.items():
         for pol, rows in per.items():
             for meth, v in rows.items():
-                print(f"- {sname} {pol} {meth}: {v['before']:.3f} / {v['at_outlier']:.3f} (min {v['min_at_outlier']:.3f})"
-                      f" / {v['next']:.3f} / {v['end']:.3f} (min {v['min_end']:.3f})")
+                print(f"- {sname} {pol} {meth}: {v['before']:.3f} / {v['at_outlier']:.3f} "
+                      f"(min {v['min_at_outlier']:.3f}) / {v['next']:.3f} / {v['end']:.3f} (min {v['min_end']:.3f})")
     # speed on one long trajectory (no per-call overhead): 4-D mode 0, noisy observations, 8 models of the true bank
     system, sigma_w = systems["4d-8mode"]
     obs = _obs_noise(sigma_w[0], 4)

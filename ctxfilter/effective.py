@@ -131,7 +131,10 @@ def _terms(noise, A, obs_noise, steps):
 
 
 def effective_noise(noise: Noise, A, obs_noise: Noise | None = None, steps: int = 1) -> Noise:
-    """The noise of ``z_{t+k} − A^k z_t − b_k`` (see the module notes); ``noise`` itself for one step, no ``obs_noise``."""
+    """The noise of ``z_{t+k} − A^k z_t − b_k`` (see the module notes).
+
+    ``noise`` itself for one step without ``obs_noise``.
+    """
     owner = "effective_noise"
     if not isinstance(noise, Noise):
         raise ParameterTypeError(f"The 'noise' parameter of {owner} must be a Noise; got {type(noise).__name__}.")

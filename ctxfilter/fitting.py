@@ -134,7 +134,8 @@ def _lstsq(X, Y):
 
 
 def _fit_data(data: _Data, *, domain="hull", inflate=0.05, noise="ellipsoid", radius_margin=1.5,
-              min_std=0.0, smoothing=0.0, label=None, where="fit_model", obs_noise=None) -> LinearPhaseModel | MarkovModel:
+              min_std=0.0, smoothing=0.0, label=None, where="fit_model",
+              obs_noise=None) -> LinearPhaseModel | MarkovModel:
     if data.kind == "markov":
         C = data.counts
         if C.sum() == 0:
@@ -217,7 +218,6 @@ def deflate_for_obs_noise(model: LinearPhaseModel, Y0, Y1, obs_noise, radius_mar
     it towards 0; not corrected).
     """
     A, b, nz, dom = model.A, model.b, model.noise, model.domain
-    d = model.dim
     R = Y1 - (Y0 @ A.T + b)
     Cv = obs_noise.cov
     cov_R = nz.cov_matrix if isinstance(nz, TruncatedGaussian) else np.diag(nz.std ** 2)
@@ -676,7 +676,7 @@ def holdout_coverage(trials, *, folds: int = 5, seed: int = 0, labels=None, obs_
 
 
 def jackknife_inflate(point_sets, domain: str = "box") -> float | None:
-    """The ``inflate`` (fraction of the bounding-box diagonal of all points) at which every set is covered by the others.
+    """The ``inflate`` at which every set of points is covered by the others (a fraction of the points' diagonal).
 
     For each set ``j`` of points (one trial's observations), the domain (``"box"`` or
     ``"hull"``) of the other sets must be pushed out by ``e_j`` to hold set ``j``; returns

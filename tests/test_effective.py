@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+from strategies import random_domain, random_noise
 
 import ctxfilter as cf
 from ctxfilter.effective import SLACK, effective_bank, effective_model, effective_noise, enlarge_domain
 from ctxfilter.systems import figure1
-from strategies import random_domain, random_noise
 
 
 def extreme_noise(noise, rng, count):

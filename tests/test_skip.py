@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+from reference import ReferenceSkipFilter
+from strategies import banks, trajectory
 
 import ctxfilter as cf
 from ctxfilter.systems import figure1
-from reference import ReferenceSkipFilter
-from strategies import banks, trajectory
 
 OPTIONS = st.sampled_from([("skip", 0, 0.0), ("skip", 1, 0.0), ("skip", 2, 0.0), ("skip", 3, 0.4),
                            ("skip", 2, 0.9), ("reset", 0, 0.5)])
@@ -105,7 +105,7 @@ def test_skip_zero_is_reset(bank, seed, T):
 
 
 def _outlier_path(system, rng, mode, sigma, obs_noise=None, n_clean=20, n_after=10, size=4.0):
-    """A path of ``mode`` (no early stop) with one observation ``size × sigma`` off in every coordinate at step n_clean."""
+    """A path of ``mode`` (no early stop), observation ``n_clean`` moved ``size × sigma`` in every coordinate."""
     mdl = system.bank.models[mode]
     while True:
         y = mdl.sample(mdl.domain.sample(rng=rng), n_clean + n_after, rng)
@@ -136,7 +136,7 @@ def test_one_outlier_keeps_the_evidence(noisy):
 
 
 def test_restart_after_max_skips_and_carry():
-    """A real switch (not an outlier): after max_skips skipped observations the filter restarts; carry keeps evidence."""
+    """A real switch (not an outlier): after max_skips skips the filter restarts; carry keeps the evidence."""
     system = figure1(max_steps=30)
     rng = np.random.default_rng(3)
     a = system.sample_trial(0, rng, mode=0, max_steps=15).observations
