@@ -231,3 +231,18 @@ def test_a_wing_without_its_extra_names_the_extra(code, extra):
     assert r.returncode != 0
     assert "MissingDependencyError" in r.stderr, r.stderr
     assert f'pip install "ctxfilter[{extra}]"' in r.stderr, r.stderr
+@pytest.mark.parametrize("old, name", [
+    ("ctxfilter.learners", "QLearning"), ("ctxfilter.adapters", "OptionsWrapper"),
+    ("ctxfilter.reproduce", "reproduce_foraging"), ("ctxfilter.reproduce_grasp", "reproduce_grasp"),
+    ("ctxfilter.diagnose", "selector_ceiling"),
+])
+def test_old_paths_warn_and_still_work(old, name):
+    r = subprocess.run([sys.executable, "-W", "error::DeprecationWarning", "-c", f"import {old}"],
+                       capture_output=True, text=True, timeout=600,
+                       env={**os.environ, "PYTHONPATH": str(PKG.parent)})
+    assert r.returncode != 0 and "DeprecationWarning" in r.stderr and "deprecated" in r.stderr
+    r = subprocess.run([sys.executable, "-W", "ignore::DeprecationWarning", "-c",
+                        f"import {old} as m; print(m.{name}.__module__)"],
+                       capture_output=True, text=True, timeout=600, env={**os.environ, "PYTHONPATH": str(PKG.parent)})
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip().startswith(("ctxfilter.rl", "ctxfilter.experiments"))
