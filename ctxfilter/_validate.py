@@ -90,6 +90,21 @@ def integer(value, name: str, owner: str, *, minimum: int | None = None) -> int:
     return v
 
 
+def flag(value, name: str, owner: str, *, allow_none: bool = False):
+    """A real boolean flag (``bool`` or ``numpy.bool_``) -> ``bool``; strings, ints and the like are refused.
+
+    A flag read by truthiness would take ``"no"`` for True and ``0.0`` for False; every public
+    boolean parameter goes through here instead.  With ``allow_none``, ``None`` is passed through.
+    """
+    if value is None and allow_none:
+        return None
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    want = "True, False or None" if allow_none else "True or False"
+    raise ParameterTypeError(f"The {name!r} parameter of {owner} must be a boolean ({want}); "
+                             f"got {fmt(value)} ({type(value).__name__}).")
+
+
 def spd_matrix(value, name: str, owner: str, d: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Validate a symmetric positive-definite matrix; return (matrix, cholesky factor)."""
     arr = float_array(value, name, owner, ndim=2)

@@ -268,13 +268,13 @@ class ModelBank:
             metas.append(meta)
             for name, arr in arrs.items():
                 arrays[f"m{k}.{name}"] = np.array(arr, order="C")
-        save_archive(path, FORMAT_NAME, FORMAT_VERSION, arrays, n_models=len(self), models=metas,
+        save_archive(path, FORMAT_NAME, FORMAT_VERSION, arrays, owner="ModelBank.save", n_models=len(self), models=metas,
                      sources=None if self.sources is None else [list(s) for s in self.sources])
 
     @classmethod
     def load(cls, path) -> "ModelBank":
         """Read a bank written by :meth:`save`; damaged, edited or newer files raise ``FileFormatError``."""
-        arrays, meta = load_archive(path, FORMAT_NAME, FORMAT_VERSION)
+        arrays, meta = load_archive(path, FORMAT_NAME, FORMAT_VERSION, owner="ModelBank.load")
         try:
             n = int(meta["n_models"])
             models = []

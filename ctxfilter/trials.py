@@ -201,12 +201,12 @@ class TrialSet:
             "policies": np.array([t.policy for t in self.trials], dtype=np.int64),
         }
         ann = [_jsonable(t.annotations, f"trial {i}") for i, t in enumerate(self.trials)]
-        save_archive(path, TRIALSET_FORMAT, TRIALSET_VERSION, arrays, annotations=ann)
+        save_archive(path, TRIALSET_FORMAT, TRIALSET_VERSION, arrays, owner="TrialSet.save", annotations=ann)
 
     @classmethod
     def load(cls, path) -> "TrialSet":
         """Read a file written by :meth:`save` (damaged, edited or newer files raise ``FileFormatError``)."""
-        arrays, meta = load_archive(path, TRIALSET_FORMAT, TRIALSET_VERSION)
+        arrays, meta = load_archive(path, TRIALSET_FORMAT, TRIALSET_VERSION, owner="TrialSet.load")
         try:
             obs, off, pol = arrays["observations"], arrays["offsets"], arrays["policies"]
             ann = meta["annotations"]

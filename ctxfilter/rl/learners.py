@@ -484,7 +484,7 @@ class GreedyPolicy:
     def save(self, path) -> None:
         """Write to ``path`` (``.npz``; atomic).  Arrays ``q`` and ``greedy``; labels in JSON."""
         arrays = {"q": np.array(self._q, np.float64, order="C"), "greedy": np.array(self._greedy)}
-        save_archive(path, POLICY_FORMAT_NAME, POLICY_FORMAT_VERSION, arrays,
+        save_archive(path, POLICY_FORMAT_NAME, POLICY_FORMAT_VERSION, arrays, owner="GreedyPolicy.save",
                      states=[_encode_label(s) for s in self.states],
                      actions=[_encode_label(a) for a in self.actions],
                      default=None if self.default is None else {"action": _encode_label(self.default)},
@@ -493,7 +493,7 @@ class GreedyPolicy:
     @classmethod
     def load(cls, path) -> "GreedyPolicy":
         """Read a policy written by :meth:`save` (no pickle; damaged or edited files raise FileFormatError)."""
-        arrays, meta = load_archive(path, POLICY_FORMAT_NAME, POLICY_FORMAT_VERSION)
+        arrays, meta = load_archive(path, POLICY_FORMAT_NAME, POLICY_FORMAT_VERSION, owner="GreedyPolicy.load")
         try:
             states = [_decode_label(s) for s in meta["states"]]
             actions = [_decode_label(a) for a in meta["actions"]]

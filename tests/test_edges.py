@@ -1,0 +1,104 @@
+"""Edge inputs of issue 13: each ends in a CtxfilterError naming the parameter, what was
+expected and what was given (files, flags, symbol alphabets, unclear errors)."""
+
+import os
+import stat
+
+import numpy as np
+import pytest
+
+import ctxfilter as cf
+
+
+def _markov_bank():
+    m0 = cf.MarkovModel([[0.5, 0.5, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]], [0, 1], policy=0, label="a")
+    m1 = cf.MarkovModel([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]], [0, 1, 2], policy=0, label="b")
+    return cf.ModelBank([m0, m1])
+
+
+# ----------------------------------------------------------------------------- files
+def test_load_bit_flips_are_file_format_errors(tmp_path):
+    """Deterministic fuzz: flip single bits of a small saved bank (every 11th bit of the
+    file): each damaged copy either loads to the very same bank (a flip in a zip field
+    nobody reads, e.g. a timestamp) or raises FileFormatError — never RuntimeError
+    ("encrypted"), NotImplementedError ("compression method") or anything else."""
+    bank = _markov_bank()
+    src = tmp_path / "bank.npz"
+    bank.save(src)
+    raw = src.read_bytes()
+    bad = tmp_path / "flipped.npz"
+    refused = loaded = 0
+    for bit in range(0, 8 * len(raw), 11):
+        b = bytearray(raw)
+        b[bit // 8] ^= 1 << (bit % 8)
+        bad.write_bytes(bytes(b))
+        try:
+            back = cf.ModelBank.load(bad)
+        except cf.FileFormatError:
+            refused += 1
+            continue
+        assert list(back.models) == list(bank.models) and np.array_equal(back.priors, bank.priors)
+        loaded += 1
+    assert refused > 100 and loaded > 0
+
+
+@pytest.mark.parametrize("field, bit", [(8, 0x1), (8, 0x40), (10, 0x1), (10, 0x40)])
+def test_load_zip_flag_bits(tmp_path, field, bit):
+    """The flips the issue found: the zip 'encrypted' / 'compressed patched data' / 'strong
+    encryption' flags and the compression method of the first central-directory entry."""
+    src = tmp_path / "bank.npz"
+    _markov_bank().save(src)
+    raw = bytearray(src.read_bytes())
+    cd = raw.find(b"PK\x01\x02")
+    raw[cd + field] ^= bit           # +8: general-purpose flags, +10: compression method
+    (tmp_path / "x.npz").write_bytes(bytes(raw))
+    with pytest.raises(cf.FileFormatError, match="not a readable ctxfilter file"):
+        cf.ModelBank.load(tmp_path / "x.npz")
+
+
+@pytest.mark.parametrize("path", [None, 3, b"", ""])
+def test_load_and_save_need_a_path(path):
+    with pytest.raises(cf.ParameterTypeError, match="'path' parameter of ModelBank.load must be a file path"):
+        cf.ModelBank.load(path)
+    with pytest.raises(cf.ParameterTypeError, match="'path' parameter of ModelBank.save must be a file path"):
+        _markov_bank().save(path)
+
+
+def test_save_into_missing_folder_names_the_target(tmp_path):
+    target = tmp_path / "no" / "such" / "bank.npz"
+    with pytest.raises(cf.ValidationError) as exc:
+        _markov_bank().save(target)
+    msg = str(exc.value)
+    assert str(target) in msg and "does not exist" in msg and ".tmp-" not in msg
+    with pytest.raises(cf.ValidationError, match="must name a file"):
+        _markov_bank().save(tmp_path)
+    assert os.listdir(tmp_path) == []
+
+
+def test_save_through_symlink_keeps_the_link(tmp_path):
+    real = tmp_path / "real.npz"
+    link = tmp_path / "link.npz"
+    bank = _markov_bank()
+    bank.save(real)
+    os.symlink(real, link)
+    one = cf.ModelBank([bank[1]])
+    one.save(link)
+    assert link.is_symlink() and os.readlink(link) == str(real)
+    assert len(cf.ModelBank.load(real)) == 1
+    assert sorted(os.listdir(tmp_path)) == ["link.npz", "real.npz"]     # no temporary file left
+
+
+def test_save_over_read_only_file_is_refused_and_mode_kept(tmp_path):
+    target = tmp_path / "bank.npz"
+    bank = _markov_bank()
+    bank.save(target)
+    os.chmod(target, 0o640)
+    bank.save(target)                                      # a writable file keeps its mode
+    assert stat.S_IMODE(os.stat(target).st_mode) == 0o640
+    os.chmod(target, 0o444)
+    before = target.read_bytes()
+    with pytest.raises(cf.ValidationError, match=r"read-only file .*mode 444.*refusing"):
+        cf.ModelBank([bank[0]]).save(target)
+    assert target.read_bytes() == before and stat.S_IMODE(os.stat(target).st_mode) == 0o444
+    with pytest.raises(cf.ValidationError, match="read-only"):
+        cf.TrialSet([cf.Trial([0, 1], 0)]).save(target)
