@@ -16,8 +16,6 @@ import json
 import os
 import stat
 import tempfile
-import zipfile
-import zlib
 
 import numpy as np
 

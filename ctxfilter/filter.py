@@ -50,7 +50,7 @@ _ON_EMPTY = {"reset": K.EMPTY_RESET, "keep": K.EMPTY_KEEP, "raise": K.EMPTY_RAIS
 # ----------------------------------------------------------------------------- helpers
 
 def _on_empty_code(on_empty, owner):
-    if on_empty not in _ON_EMPTY:
+    if not isinstance(on_empty, str) or on_empty not in _ON_EMPTY:
         raise ValidationError(f"The 'on_empty' parameter of {owner} must be one of {sorted(_ON_EMPTY)}; got {on_empty!r}.")
     return _ON_EMPTY[on_empty]
 
@@ -119,6 +119,11 @@ class FilterResult:
     log_likelihood : float — the total, ``log p(z_1 … z_T | z_0)`` over the trajectory
         (the sum of the per-step values; with ``return_mu=False`` computed from
         telescoping log-normalisers, the same number to rounding).
+    final_log_mu : ndarray (n,) — normalised log beliefs after the last observation,
+        ``-inf`` exactly outside the final context set.  After a long run a model in
+        the context set can have ``mu == 0.0`` by underflow while its log belief is
+        finite: the context set (``isfinite(final_log_mu)``), not ``mu == 0``, is what
+        "ruled out" means.
     """
 
     policy: int
@@ -130,6 +135,7 @@ class FilterResult:
     log_likelihoods: np.ndarray | None
     log_likelihood: float
     registry: ContextRegistry = field(repr=False, compare=False, default=None)
+    final_log_mu: np.ndarray | None = field(repr=False, compare=False, default=None)
 
     def __len__(self) -> int:
         return self.context_ids.shape[0]
@@ -145,7 +151,20 @@ class FilterResult:
         return [(int(a), int(b), self.context_sets[int(ids[a])]) for a, b in zip(bounds[:-1], bounds[1:])]
 
 
-def _build_results(bank, registry, policies, offsets, nsegs, seg, masks, ll, restarts, mu) -> list:
+def _normalised_log(log_b: np.ndarray) -> np.ndarray:
+    """Rows of log beliefs shifted so that each row's exp sums to 1 (``-inf`` stays ``-inf``)."""
+    log_b = np.atleast_2d(log_b)
+    out = np.full(log_b.shape, -np.inf)
+    for i, row in enumerate(log_b):
+        fin = np.isfinite(row)
+        if fin.any():
+            mx = row[fin].max()
+            out[i, fin] = row[fin] - (mx + np.log(np.sum(np.exp(row[fin] - mx))))
+    out.setflags(write=False)
+    return out
+
+
+def _build_results(bank, registry, policies, offsets, nsegs, seg, masks, ll, restarts, mu, log_b) -> list:
     """The :class:`FilterResult` of every trajectory of a kernel run, built with whole-batch array operations.
 
     Trajectory ``i`` has rows ``offsets[i]:offsets[i+1]`` of the kernel outputs and
@@ -188,6 +207,7 @@ def _build_results(bank, registry, policies, offsets, nsegs, seg, masks, ll, res
     # Python lists from here on: indexing them is cheaper than indexing arrays, per trajectory
     off, sbase, nss, pols = offsets.tolist(), seg_base.tolist(), nsegs.tolist(), pol.tolist()
     cc, rc, seg_ids = chg_cut.tolist(), rs_cut.tolist(), seg_id.tolist()
+    final = _normalised_log(log_b) if N else None
     out = []
     for i in range(N):
         a, b = off[i], off[i + 1]
@@ -198,7 +218,8 @@ def _build_results(bank, registry, policies, offsets, nsegs, seg, masks, ll, res
             mu=None if mu is None else mu[a:b],
             change_points=chg_pos[cc[i]:cc[i + 1]] - a,
             restarts=rs_pos[rc[i]:rc[i + 1]] - a,
-            log_likelihoods=None if mu is None else ll[a:b], log_likelihood=totals[i], registry=registry))
+            log_likelihoods=None if mu is None else ll[a:b], log_likelihood=totals[i], registry=registry,
+            final_log_mu=final[i]))
     return out
 
 
@@ -411,6 +432,7 @@ class ContextFilter:
         log beliefs agree to about ``1e-16 × Σ|log-density|`` (see docs/design.md).
         """
         owner = "ContextFilter.run"
+        return_mu = V.flag(return_mu, "return_mu", owner)
         policy = self.bank.check_policy(policy, owner)
         Z, S, missing = V.bank_observations(self.bank, zs, owner, "zs")
         T = missing.shape[0]
@@ -434,7 +456,7 @@ class ContextFilter:
             raise EmptyContextError(f"Observation {at} of the trajectory ruled out every model (on_empty='raise').",
                                     step=int(at))
         res = _build_results(self.bank, self.registry, [policy], [0, T], [nseg], seg, masks, ll, rs,
-                             mu if return_mu else None)[0]
+                             mu if return_mu else None, log_b)[0]
         # leave the filter in the final state; with one observation run() is a reset, and
         # "changed" means what reset() means by it (first context, or a different set)
         first_changed = self.policy is None or not np.array_equal(words, self._words)
@@ -480,6 +502,10 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
     if not isinstance(bank, ModelBank):
         raise ParameterTypeError(f"The 'bank' parameter of {owner} must be a ModelBank; got {type(bank).__name__}.")
     code = _on_empty_code(on_empty, owner)
+    return_mu = V.flag(return_mu, "return_mu", owner)
+    if isinstance(trajectories, (str, bytes)) or not hasattr(trajectories, "__iter__"):
+        raise ParameterTypeError(f"The 'trajectories' parameter of {owner} must be a sequence of trajectories; "
+                                 f"got {V.fmt(trajectories)} ({type(trajectories).__name__}).")
     if isinstance(trajectories, np.ndarray) and trajectories.dtype != object and bank.kind == "linear" \
             and trajectories.ndim == 3:
         trajectories = list(trajectories)
@@ -487,6 +513,15 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
     N = len(trajectories)
     if N == 0:
         return []
+    # one trajectory given where a list of them is expected: its items are points or symbols
+    first = trajectories[0]
+    point_ndim = 0 if bank.kind == "markov" or bank.dim == 1 else 1
+    single = first is None or np.ndim(first) <= point_ndim
+    if single:
+        what = "(T,) sequence of symbols" if bank.kind == "markov" else f"(T, {bank.dim}) array of points"
+        raise ValidationError(f"The 'trajectories' parameter of {owner} must be a sequence of trajectories; got "
+                              f"what looks like one {what} (item 0 is {V.fmt(first)}). Wrap one trajectory in a "
+                              f"list: filter_batch(bank, [z], policy), or use ContextFilter(bank).run(z, policy).")
     if isinstance(policies, (numbers.Integral, np.integer)) and not isinstance(policies, bool):
         policies = [policies] * N
     if isinstance(policies, (bool, str, bytes)) or not hasattr(policies, "__iter__"):
@@ -539,4 +574,4 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
         raise EmptyContextError(f"Observation {int(status[i, 1])} of trajectory {i} ruled out every model "
                                 "(on_empty='raise').", step=int(status[i, 1]))
     return _build_results(bank, registry, policies, offsets, status[:, 2], seg, masks, ll, rs,
-                          mu if return_mu else None)
+                          mu if return_mu else None, log_b)

@@ -337,7 +337,8 @@ def fit_bank(trials, *, merge: bool = True, alpha: float = 1e-3, on_degenerate: 
         if not isinstance(t, Trial):
             raise ParameterTypeError(f"The 'trials' parameter of {owner} must hold Trial objects; item {i} is "
                                      f"{type(t).__name__}.")
-    if on_degenerate not in ("raise", "skip"):
+    merge = V.flag(merge, "merge", owner)
+    if not isinstance(on_degenerate, str) or on_degenerate not in ("raise", "skip"):
         raise ValidationError(f"The 'on_degenerate' parameter of {owner} must be 'raise' or 'skip'; got {on_degenerate!r}.")
     if isinstance(alpha, bool) or not isinstance(alpha, (int, float, np.floating, np.integer)):
         raise ParameterTypeError(f"The 'alpha' parameter of {owner} must be a number in (0, 1); got {alpha!r}.")

@@ -133,6 +133,7 @@ class LinearPhaseModel:
         transition returned has finite ``logpdf``.
         """
         owner = "LinearPhaseModel.sample"
+        stop_outside = V.flag(stop_outside, "stop_outside", owner)
         rng = V.rng_from(rng, owner=owner)
         n_steps = V.integer(n_steps, "n_steps", owner, minimum=0)
         y = V.float_array(np.atleast_1d(y0), "y0", owner, shape=(self.dim,)).copy()

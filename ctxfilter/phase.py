@@ -63,6 +63,8 @@ class PhaseEstimator:
         Returns the filtered (or, with ``smooth``, the smoothed) means, and their
         ``(T, 2, 2)`` covariances when ``return_cov``.
         """
+        smooth = V.flag(smooth, "smooth", "PhaseEstimator.estimate")
+        return_cov = V.flag(return_cov, "return_cov", "PhaseEstimator.estimate")
         z = V.float_array(np.ravel(eps) if np.ndim(eps) <= 1 else eps, "eps", "PhaseEstimator.estimate", ndim=1,
                           allow_nan=True)
         if z.size == 0:

@@ -23,6 +23,7 @@ import warnings
 
 import numpy as np
 
+from . import _validate as V
 from ._mpl import matplotlib, new_axes, pyplot
 from ._optional import require
 from .bank import ModelBank
@@ -255,6 +256,7 @@ def plot_domains(bank: ModelBank, policy: int, ax=None, *, clip=None, alpha: flo
     (``(I - A)⁻¹ b``, marked ×) when that lies in the domain, else at the domain's centre.
     """
     owner = "plot_domains"
+    labels, legend = V.flag(labels, "labels", owner), V.flag(legend, "legend", owner)
     bank = _check_bank(bank, owner)
     policy = bank.check_policy(policy, owner)
     ax = new_axes(ax, (5.5, 4.5))
@@ -339,6 +341,7 @@ def plot_phase_portrait(bank: ModelBank, policy: int, trials=None, ax=None, *, m
     The axes.
     """
     owner = "plot_phase_portrait"
+    labels, legend = V.flag(labels, "labels", owner), V.flag(legend, "legend", owner)
     bank = _check_bank(bank, owner)
     policy = bank.check_policy(policy, owner)
     ax = new_axes(ax, (5.5, 4.5))
@@ -411,6 +414,7 @@ def plot_beliefs(result, bank: ModelBank, ax=None, *, kind: str = "stack", show_
     The axes.
     """
     owner = "plot_beliefs"
+    show_changes = V.flag(show_changes, "show_changes", owner)
     if not isinstance(result, FilterResult):
         raise ParameterTypeError(f"The 'result' parameter of {owner} must be a FilterResult; got {type(result).__name__}.")
     bank = _check_bank(bank, owner, planar=False)

@@ -24,7 +24,6 @@ number of new models each batch of trials adds.
 
 from __future__ import annotations
 
-import numbers
 import sys
 from concurrent.futures import Executor, as_completed
 from dataclasses import dataclass, field
@@ -171,8 +170,8 @@ def sample_behavior(system, controllers=None, n_trials: int = 10, *, seed: int, 
     """
     owner = "sample_behavior"
     n_trials = V.integer(n_trials, "n_trials", owner, minimum=0)
-    if isinstance(seed, bool) or not isinstance(seed, (numbers.Integral, np.integer)) or seed < 0:
-        raise ParameterTypeError(f"The 'seed' parameter of {owner} must be a non-negative integer; got {seed!r}.")
+    seed = V.integer(seed, "seed", owner, minimum=0)        # a bad type: ParameterTypeError; -1: ValidationError
+    progress = V.flag(progress, "progress", owner, allow_none=True)
     if max_steps is not None:
         max_steps = V.integer(max_steps, "max_steps", owner, minimum=1)
     if executor is not None and not isinstance(executor, Executor):
@@ -313,6 +312,7 @@ def sample_until(system, controllers=None, *, target: float = 0.95, batch_size: 
     Returns ``(bank, trials, report)``.
     """
     owner = "sample_until"
+    progress = V.flag(progress, "progress", owner, allow_none=True)
     target = float(target)
     if not 0.0 < target <= 1.0:
         raise ValidationError(f"The 'target' parameter of {owner} must be in (0, 1]; got {target}.")

@@ -164,6 +164,7 @@ class TrialSet:
         With ``stratify`` the fraction holds within each policy.  ``rng`` = seed or
         Generator (``None`` keeps the order: the first trials go first).
         """
+        stratify = V.flag(stratify, "stratify", "TrialSet.split")
         fraction = float(fraction)
         if not 0.0 <= fraction <= 1.0:
             raise ValidationError(f"The 'fraction' parameter of TrialSet.split must be in [0, 1]; got {fraction}.")

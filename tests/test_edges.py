@@ -102,3 +102,82 @@ def test_save_over_read_only_file_is_refused_and_mode_kept(tmp_path):
     assert target.read_bytes() == before and stat.S_IMODE(os.stat(target).st_mode) == 0o444
     with pytest.raises(cf.ValidationError, match="read-only"):
         cf.TrialSet([cf.Trial([0, 1], 0)]).save(target)
+
+
+# ----------------------------------------------------------------------------- flags
+def _linear_bank():
+    m = cf.LinearPhaseModel(np.eye(2) * 0.5, np.zeros(2), cf.UniformNoise(np.ones(2)),
+                            cf.Box(-np.ones(2), np.ones(2)), policy=0)
+    return cf.ModelBank([m])
+
+
+@pytest.mark.parametrize("bad", ["no", "", 0, 1, 1.0, None, [True], np.array([True])])
+def test_flags_take_real_booleans_only(bad):
+    mb = _markov_bank()
+    f = cf.ContextFilter(mb)
+    match = "must be a boolean"
+    with pytest.raises(cf.ParameterTypeError, match=f"'return_mu' parameter of ContextFilter.run {match}"):
+        f.run([0, 1, 0], 0, return_mu=bad)
+    with pytest.raises(cf.ParameterTypeError, match=f"'return_mu' parameter of filter_batch {match}"):
+        cf.filter_batch(mb, [[0, 1, 0]], 0, return_mu=bad)
+    trials = [cf.Trial([0, 1, 0, 1, 0], 0), cf.Trial([0, 1, 0, 1, 1, 0], 0)]
+    with pytest.raises(cf.ParameterTypeError, match=f"'merge' parameter of fit_bank {match}"):
+        cf.fit_bank(trials, merge=bad)
+    with pytest.raises(cf.ParameterTypeError, match=f"'stratify' parameter of TrialSet.split {match}"):
+        cf.TrialSet(trials).split(stratify=bad)
+    with pytest.raises(cf.ParameterTypeError, match=f"'stop_outside' parameter of LinearPhaseModel.sample {match}"):
+        _linear_bank()[0].sample([0.0, 0.0], 3, 0, stop_outside=bad)
+
+
+def test_numpy_bools_are_flags():
+    mb = _markov_bank()
+    r = cf.ContextFilter(mb).run([0, 1, 0], 0, return_mu=np.bool_(False))
+    assert r.mu is None
+    assert len(cf.fit_bank([cf.Trial([0, 1, 0, 1, 0], 0), cf.Trial([0, 1, 0, 1, 0], 0)], merge=np.False_)) == 2
+
+
+def test_markov_update_true_is_not_symbol_one():
+    f = cf.ContextFilter(_markov_bank())
+    f.reset(0, 0)
+    with pytest.raises(cf.ParameterTypeError, match="'z' parameter of ContextFilter.update must be an integer symbol"):
+        f.update(True)
+    with pytest.raises(cf.ParameterTypeError):
+        f.reset(0, np.True_)
+
+
+# ----------------------------------------------------------------------------- unclear errors
+@pytest.mark.parametrize("bad", [["reset"], {"reset": 1}, 3, None])
+def test_on_empty_unhashable_or_odd(bad):
+    with pytest.raises(cf.ValidationError, match=r"'on_empty' parameter of ContextFilter must be one of \['keep', 'raise', 'reset'\]"):
+        cf.ContextFilter(_markov_bank(), on_empty=bad)
+    with pytest.raises(cf.ValidationError, match="'on_empty' parameter of filter_batch"):
+        cf.filter_batch(_markov_bank(), [[0, 1]], 0, on_empty=bad)
+
+
+def test_filter_batch_one_trajectory_hint():
+    with pytest.raises(cf.ValidationError, match=r"one \(T,\) sequence of symbols.*Wrap one trajectory in a list"):
+        cf.filter_batch(_markov_bank(), [0, 1, 0], 0)
+    with pytest.raises(cf.ValidationError, match=r"one \(T, 2\) array of points.*Wrap one trajectory"):
+        cf.filter_batch(_linear_bank(), np.zeros((5, 2)), 0)
+    with pytest.raises(cf.ParameterTypeError, match="'trajectories' parameter of filter_batch must be a sequence"):
+        cf.filter_batch(_markov_bank(), 5, 0)
+    # lists of trajectories still work, for d = 1 too
+    one_d = cf.ModelBank([cf.LinearPhaseModel([[0.5]], [0.0], cf.UniformNoise([1.0]), cf.Box([-1.0], [1.0]))])
+    res = cf.filter_batch(one_d, [[0.1, 0.2, 0.0], [0.3]], 0)
+    assert [len(r) for r in res] == [3, 1]
+
+
+def test_final_log_mu_survives_underflow():
+    """Two models with close log-likelihoods: mu of the weaker underflows to 0.0 after a
+    long run while it stays in the context set; final_log_mu keeps it finite."""
+    m0 = cf.MarkovModel([[0.5, 0.5], [0.5, 0.5]], [0, 1], policy=0)
+    m1 = cf.MarkovModel([[0.4, 0.6], [0.6, 0.4]], [0, 1], policy=0)
+    bank = cf.ModelBank([m0, m1])
+    z = np.zeros(20000, dtype=np.int64)           # 0 -> 0 forever: log 0.5 vs log 0.4 per step
+    for res in (cf.ContextFilter(bank).run(z, 0), cf.ContextFilter(bank).run(z, 0, return_mu=False),
+                cf.filter_batch(bank, [z], 0)[0]):
+        assert res.contexts()[-1] == frozenset({0, 1})
+        assert np.all(np.isfinite(res.final_log_mu))
+        np.testing.assert_allclose(res.final_log_mu[1] - res.final_log_mu[0], 19999 * np.log(0.4 / 0.5), rtol=1e-9)
+        if res.mu is not None:
+            assert res.mu[-1, 1] == 0.0

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import _validate as V
 from .._optional import require
 from ..bank import ModelBank
 from ..errors import ParameterTypeError, ValidationError
@@ -134,7 +135,7 @@ class ContextWrapper(gym.Wrapper):
         super().__init__(env)
         self.tracker = _ContextTracker(bank, on_empty, registry, max_contexts, phase)
         self.policy = bank.check_policy(policy, "ContextWrapper")
-        self.include_observation = bool(include_observation)
+        self.include_observation = V.flag(include_observation, "include_observation", "ContextWrapper")
         parts = {"context_id": spaces.Discrete(self.tracker.max_contexts),
                  "context_set": spaces.MultiBinary(len(bank))}
         if include_observation:

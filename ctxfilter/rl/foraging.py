@@ -17,7 +17,7 @@ from .._jit import njit
 from .._progress import progress_bar
 from ..envs.foraging import (F_EATEN, F_STATUS, F_T, F_TOTAL, N_ACTIONS, S_CLEARED, S_RUNNING, S_STARVED,
                              ForagingParams, empty_state, observe_kernel, reset_kernel, step_kernel, uniform01)
-from ..errors import ParameterTypeError, ValidationError
+from ..errors import ValidationError
 from ._tabular import q_update, qlambda_update, row_max
 from .learners import GreedyPolicy, QLearning, WatkinsQLambda
 from .options import schedule_pair
@@ -123,8 +123,7 @@ def train_foraging(world="static", *, algorithm: str = "qlambda", n_episodes: in
     n_episodes = V.integer(n_episodes, "n_episodes", owner, minimum=1)
     a0, a1 = schedule_pair(alpha, "alpha", owner, allow_zero=False)
     e0, e1 = schedule_pair(epsilon, "epsilon", owner)
-    if progress is not None and not isinstance(progress, (bool, np.bool_)):
-        raise ParameterTypeError(f"The 'progress' parameter of {owner} must be True, False or None; got {progress!r}.")
+    progress = V.flag(progress, "progress", owner, allow_none=True)
     rng = V.rng_from(seed, "seed", owner)
     kw = dict(alpha=a0, gamma=gamma, epsilon=e0, seed=rng)
     learner = (QLearning(p.n_observations, N_ACTIONS, **kw) if algorithm == "q" else

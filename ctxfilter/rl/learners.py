@@ -235,6 +235,8 @@ class _TabularQ:
         row = self._Q[i]
         n = row.shape[0]
         best = np.flatnonzero(row == row.max())
+        if not isinstance(greedy, (bool, np.bool_)):
+            greedy = V.flag(greedy, "greedy", f"{type(self).__name__}.act")
         if not greedy and self.rng.random() < self._epsilon:
             a = int(self.rng.integers(n))
             if row[a] < row[best[0]]:
