@@ -1,4 +1,5 @@
-"""Packing of continuous models into the kernels' parameter matrix (private)."""
+"""Packing of models into the kernels' arrays (private): continuous models into one
+parameter matrix, symbol models into log transition tables over a compact alphabet."""
 
 from __future__ import annotations
 
@@ -66,3 +67,43 @@ def pack_linear(entries, d: int) -> PackedLinear:
     P.setflags(write=False)
     flags.setflags(write=False)
     return PackedLinear(P, d, m, flags)
+
+
+def pack_markov(models, n_symbols: int):
+    """``(logT (U', U', n), dom (U', n), symbols)`` for Markov models over ``n_symbols`` symbols.
+
+    The kernels index dense tables, so the tables cover only the symbols some model's
+    domain holds (``symbols``, sorted), plus — when that is not the whole alphabet — one
+    shared code ``U = len(symbols)`` for every other symbol (in no domain: row, column
+    and domain all impossible, exactly as such a symbol is in the full table).  When the
+    domains cover the alphabet, ``symbols`` is None and the tables are the full ``(S, S,
+    n)`` ones, bit for bit.  Memory: ``8 U'² n`` bytes.
+    """
+    n = len(models)
+    used = np.unique(np.concatenate([m.domain_symbols for m in models]))
+    full = used.size == n_symbols
+    size = n_symbols if full else used.size + 1
+    logT = np.full((size, size, n), -np.inf)
+    dom = np.zeros((size, n), dtype=np.bool_)
+    for k, m in enumerate(models):
+        rows, cols = np.divmod(m._keys, n_symbols)
+        dom[encode_symbols(None if full else used, m.domain_symbols), k] = True
+        ok = np.isin(cols, m.domain_symbols)
+        ci = encode_symbols(None if full else used, rows[ok])
+        cj = encode_symbols(None if full else used, cols[ok])
+        logT[ci, cj, k] = m._logp[ok]
+    return logT, dom, (None if full else used)
+
+
+def encode_symbols(symbols, S: np.ndarray) -> np.ndarray:
+    """Kernel codes of validated symbols ``S``: their index in ``symbols``, ``len(symbols)`` if absent."""
+    if symbols is None:
+        return S
+    S = np.asarray(S, dtype=np.int64)
+    pos = np.minimum(np.searchsorted(symbols, S), symbols.size - 1)
+    return np.where(symbols[pos] == S, pos, symbols.size).astype(np.int64)
+
+
+def decode_symbol(symbols, code: int) -> int:
+    """The symbol of a kernel code (the inverse of :func:`encode_symbols` on the symbols of some domain)."""
+    return int(code) if symbols is None else int(symbols[int(code)])

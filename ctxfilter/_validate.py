@@ -14,6 +14,9 @@ import numpy as np
 
 from .errors import ParameterTypeError, ValidationError
 
+MAX_SYMBOLS = 2 ** 31
+"""Symbols are integers in ``[0, MAX_SYMBOLS)``: an alphabet has at most 2**31 symbols."""
+
 
 def fmt(value, limit: int = 80) -> str:
     """A short, one-line rendering of a value for an error message."""
@@ -80,13 +83,15 @@ def unit_interval(value, name: str, owner: str, *, allow_zero: bool = False) -> 
     return v
 
 
-def integer(value, name: str, owner: str, *, minimum: int | None = None) -> int:
+def integer(value, name: str, owner: str, *, minimum: int | None = None, maximum: int | None = None) -> int:
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
         raise ParameterTypeError(
             f"The {name!r} parameter of {owner} must be an integer; got {value!r} ({type(value).__name__}).")
     v = int(value)
     if minimum is not None and v < minimum:
         raise ValidationError(f"The {name!r} parameter of {owner} must be >= {minimum}; got {v}.")
+    if maximum is not None and v > maximum:
+        raise ValidationError(f"The {name!r} parameter of {owner} must be <= {maximum}; got {v}.")
     return v
 
 

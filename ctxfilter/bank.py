@@ -15,6 +15,12 @@ A NumPy ``.npz`` archive (a zip of ``.npy`` arrays) read with ``allow_pickle=Fal
 * ``priors`` — ``(n,)`` float64;
 * ``m{k}.{name}`` — model ``k``'s parameter arrays (``A``, ``b``, ``noise.cov``, ...).
 
+Symbol models over at most 512 symbols store a dense ``m{k}.P`` and a boolean
+``m{k}.domain``; larger alphabets store sparse rows instead (``m{k}.P.indptr``,
+``P.indices``, ``P.data`` in CSR form, ``m{k}.domain.symbols``; model metadata
+``"storage": "sparse"`` and ``"n_symbols"``), and such a file is written as version 2
+(version 1 files are the dense ones, which every version reads).
+
 The digest covers the metadata and every array's name, dtype, shape and bytes, so a
 truncated or edited file is refused.  A file of a newer ``version`` is refused with a message saying so.
 Saves are atomic (see :mod:`ctxfilter._files`).
@@ -30,14 +36,14 @@ import numpy as np
 from . import _kernels as K
 from . import _validate as V
 from ._files import load_archive, save_archive
-from ._packing import PackedLinear, pack_linear
+from ._packing import PackedLinear, encode_symbols, pack_linear, pack_markov
 from .errors import FileFormatError, ParameterTypeError, ValidationError
 from .models import LinearPhaseModel, MarkovModel, model_from_state
 
 __all__ = ["ModelBank", "FORMAT_VERSION"]
 
 FORMAT_NAME = "ctxfilter.ModelBank"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 
 
 class PackedBank(NamedTuple):
@@ -48,10 +54,15 @@ class PackedBank(NamedTuple):
     d: int
     m: int
     flags: np.ndarray      # (N_FLAGS,) int64
-    logT: np.ndarray       # (S, S, n) log transition matrices (-inf = impossible), or (1, 1, n)
-    dom: np.ndarray        # (S, n) symbol domains, or (1, n)
+    logT: np.ndarray       # (S', S', n) log transition matrices (-inf = impossible), or (1, 1, n)
+    dom: np.ndarray        # (S', n) symbol domains, or (1, n); S' = S or the used symbols + 1
     log_prior: np.ndarray  # (n,) log of the priors (-inf for zero priors)
     pmasks: np.ndarray     # (n_policies, n) bool: models of each policy
+    symbols: np.ndarray | None = None   # symbol banks: the symbols the tables cover (None: all, codes = symbols)
+
+    def encode(self, S: np.ndarray) -> np.ndarray:
+        """Kernel codes of validated symbols (the identity when the tables cover the alphabet)."""
+        return encode_symbols(self.symbols, S)
 
 
 class ModelBank:
@@ -216,12 +227,13 @@ class ModelBank:
             P = np.zeros((n, 0))
             d, m = 1, 0
             flags = np.zeros(K.N_FLAGS, dtype=np.int64)
-            logT = np.ascontiguousarray(np.stack([mdl.logP for mdl in self.models], axis=-1))
-            dom = np.ascontiguousarray(np.stack([mdl.domain_mask for mdl in self.models], axis=-1))
+            logT, dom, symbols = pack_markov(self.models, self.n_symbols)
             kind = K.KIND_MARKOV
-        for a in (log_prior, pmasks, logT, dom):
+        if self.kind == "linear":
+            symbols = None
+        for a in (log_prior, pmasks, logT, dom) + (() if symbols is None else (symbols,)):
             a.setflags(write=False)
-        return PackedBank(kind, P, d, m, flags, logT, dom, log_prior, pmasks)
+        return PackedBank(kind, P, d, m, flags, logT, dom, log_prior, pmasks, symbols)
 
     # ----------------------------------------------------------------- stage 1, public
     def transition_loglik(self, observations) -> np.ndarray:
@@ -240,6 +252,7 @@ class ModelBank:
         if self.kind == "linear":
             K.linear_loglik_pairs(pk.P, pk.d, pk.m, pk.flags, Z[:-1], Z[1:], out)
         else:
+            S = pk.encode(S)
             K.markov_loglik_pairs(pk.logT, S[:-1], S[1:], out)
             # the domain of the first symbol too, as in MarkovModel.logpdf
             out[~pk.dom[S[:-1]]] = -np.inf
@@ -254,7 +267,7 @@ class ModelBank:
         if self.kind == "linear":
             K.domain_contains(pk.P, pk.d, pk.m, pk.flags, np.where(missing[:, None], 0.0, Z), out)
         else:
-            out[:] = pk.dom[np.where(missing, 0, S)]
+            out[:] = pk.dom[pk.encode(np.where(missing, 0, S))]
         out[missing] = False
         return out
 
@@ -268,7 +281,9 @@ class ModelBank:
             metas.append(meta)
             for name, arr in arrs.items():
                 arrays[f"m{k}.{name}"] = np.array(arr, order="C")
-        save_archive(path, FORMAT_NAME, FORMAT_VERSION, arrays, owner="ModelBank.save", n_models=len(self), models=metas,
+        # version 1 readers know dense symbol models only: a file with sparse ones is version 2
+        version = 2 if any(meta.get("storage") == "sparse" for meta in metas) else 1
+        save_archive(path, FORMAT_NAME, version, arrays, owner="ModelBank.save", n_models=len(self), models=metas,
                      sources=None if self.sources is None else [list(s) for s in self.sources])
 
     @classmethod

@@ -39,6 +39,7 @@ import numpy as np
 
 from . import _kernels as K
 from . import _validate as V
+from ._packing import decode_symbol
 from .bank import ModelBank
 from .errors import EmptyContextError, ParameterTypeError, ValidationError
 
@@ -294,6 +295,8 @@ class ContextFilter:
         missing, arr, sym = V.observation(z, owner, dim=bank.dim, n_symbols=bank.n_symbols)
         if bank.kind != "linear" and not missing:
             arr = self._zprev
+            if self._pk.symbols is not None:
+                sym = int(self._pk.encode(np.array([sym]))[0])
         return missing, arr, sym
 
     # ------------------------------------------------------------------ state
@@ -403,9 +406,11 @@ class ContextFilter:
         mu = np.exp(self._log_b[ctx])
         mu = mu / mu.sum()
         if self.bank.kind == "markov":
+            prev = decode_symbol(self._pk.symbols, self._sprev[0])
             probs = np.zeros(self.bank.n_symbols)
             for wk, k in zip(mu, ctx):
-                probs += wk * self.bank.models[k].P[int(self._sprev[0])]
+                nxt, p = self.bank.models[k].row(prev)
+                probs[nxt] += wk * p
             return Prediction(probs, None)
         y = self._zprev
         means = np.array([self.bank.models[k].A @ y + self.bank.models[k].b for k in ctx])
@@ -435,6 +440,7 @@ class ContextFilter:
         return_mu = V.flag(return_mu, "return_mu", owner)
         policy = self.bank.check_policy(policy, owner)
         Z, S, missing = V.bank_observations(self.bank, zs, owner, "zs")
+        S = self._pk.encode(S)
         T = missing.shape[0]
         n = len(self.bank)
         pk = self._pk
@@ -544,7 +550,7 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
         S = np.zeros(1, dtype=np.int64)
     else:
         Z = np.zeros((1, 1))
-        S = np.ascontiguousarray(np.concatenate([p[1] for p in parts]))
+        S = np.ascontiguousarray(pk.encode(np.concatenate([p[1] for p in parts])))
     missing = np.concatenate([p[2] for p in parts])
     traj_policy = np.array([bank.policy_row(p) for p in policies], dtype=np.int64)
     nw = (n + 63) // 64

@@ -56,6 +56,7 @@ import hashlib
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import sparse
 
 from . import _validate as V
 from .bank import ModelBank
@@ -83,17 +84,30 @@ class _Data:
     X: np.ndarray | None = None    # (N, d+1) design [y_t, 1]
     Y: np.ndarray | None = None    # (N, d) targets y_{t+1}
     points: np.ndarray | None = None   # (M, d) every observed point
-    counts: np.ndarray | None = None   # (S, S) transition counts
-    visited: np.ndarray | None = None  # (S,) bool
+    counts: np.ndarray | None = None   # (U, U) transition counts over the symbols of ``alphabet``
+    visited: np.ndarray | None = None  # (U,) bool
+    alphabet: np.ndarray | None = None  # symbol trials: the symbols seen (sorted); None: 0 … S-1 all seen
+    n_symbols: int | None = None        # symbol trials: the alphabet size S
 
     def join(self, other: "_Data") -> "_Data":
         if self.kind == "linear":
             return _Data(self.policy, "linear", np.vstack([self.X, other.X]), np.vstack([self.Y, other.Y]),
                          np.vstack([self.points, other.points]))
-        return _Data(self.policy, "markov", counts=self.counts + other.counts, visited=self.visited | other.visited)
+        return _Data(self.policy, "markov", counts=self.counts + other.counts, visited=self.visited | other.visited,
+                     alphabet=self.alphabet, n_symbols=self.n_symbols)
 
 
-def _trial_data(trial: Trial, n_symbols: int | None) -> _Data:
+def _seen_symbols(trials) -> np.ndarray:
+    """The sorted symbols the symbol trials visit (their observed, non-missing values)."""
+    seen = [np.unique(t.observations[~np.isnan(t.observations)] if t.observations.dtype.kind == "f"
+                      else t.observations) for t in trials]
+    return np.unique(np.concatenate(seen)).astype(np.int64) if seen else np.zeros(0, dtype=np.int64)
+
+
+def _trial_data(trial: Trial, n_symbols: int | None, alphabet: np.ndarray | None = None) -> _Data:
+    """The fit data of one trial; symbol trials are counted over ``alphabet`` (the symbols
+    seen in all trials fitted together) when it is not the whole alphabet, so a stray
+    large symbol costs one row, never a dense ``S × S`` table."""
     obs = trial.observations
     # missing observations are skipped and the transition bridges the gap, exactly as the
     # filter scores it (one model step from the last observation seen)
@@ -113,14 +127,23 @@ def _trial_data(trial: Trial, n_symbols: int | None) -> _Data:
         raise DegenerateTrialError("A symbol trial has no observed symbol (all missing).")
     seen = obs[ok]
     if np.any(seen < 0) or (n_symbols is not None and np.any(seen >= n_symbols)):
-        raise ValidationError(f"A symbol trial holds symbols outside [0, {n_symbols}).")
+        bad = seen[(seen < 0) | (seen >= (n_symbols if n_symbols is not None else np.inf))]
+        raise ValidationError(f"The 'n_symbols' parameter (alphabet size) is {n_symbols}: every symbol must be in "
+                              f"[0, {n_symbols}); a symbol trial holds {V.fmt(bad[:5])}.")
     sym = seen.astype(np.int64)
     S = n_symbols if n_symbols is not None else int(sym.max()) + 1
-    counts = np.zeros((S, S))
+    if alphabet is not None and alphabet.size == S:
+        alphabet = None                 # every symbol seen: the plain full-alphabet count table
+    if alphabet is not None:
+        sym = np.searchsorted(alphabet, sym)
+        U = alphabet.size
+    else:
+        U = S
+    counts = np.zeros((U, U))
     np.add.at(counts, (sym[:-1], sym[1:]), 1.0)
-    visited = np.zeros(S, dtype=bool)
+    visited = np.zeros(U, dtype=bool)
     visited[sym] = True
-    return _Data(trial.policy, "markov", counts=counts, visited=visited)
+    return _Data(trial.policy, "markov", counts=counts, visited=visited, alphabet=alphabet, n_symbols=S)
 
 
 # ----------------------------------------------------------------------------- fitting
@@ -139,7 +162,11 @@ def _fit_data(data: _Data, *, domain="hull", inflate=0.05, noise="ellipsoid", ra
         W = np.where(C > 0, C + smoothing, 0.0)
         rows = W.sum(axis=1, keepdims=True)
         P = np.divide(W, rows, out=np.zeros_like(W), where=rows > 0)
-        # rows summing to 1 up to rounding: renormalise exactly by the largest entry
+        if data.alphabet is not None:       # back from the symbols seen to the whole alphabet, as sparse rows
+            a = data.alphabet
+            i, j = np.nonzero(P)
+            full = sparse.csr_array((P[i, j], (a[i], a[j])), shape=(data.n_symbols, data.n_symbols))
+            return MarkovModel(full, a[data.visited], policy=data.policy, label=label)
         return MarkovModel(P, data.visited, policy=data.policy, label=label)
     X, Y = data.X, data.Y
     N, k = X.shape
@@ -234,12 +261,13 @@ def fit_model(trial: Trial, *, domain: str = "hull", inflate: float = 0.05, nois
     min_std = V.positive_float(min_std, "min_std", "fit_model", allow_zero=True)
     smoothing = V.positive_float(smoothing, "smoothing", "fit_model", allow_zero=True)
     if n_symbols is not None:
-        n_symbols = V.integer(n_symbols, "n_symbols", "fit_model", minimum=1)
+        n_symbols = V.integer(n_symbols, "n_symbols", "fit_model", minimum=1, maximum=V.MAX_SYMBOLS)
     if domain not in ("hull", "box"):
         raise ValidationError(f"The 'domain' parameter of fit_model must be 'hull' or 'box'; got {domain!r}.")
     if noise not in ("ellipsoid", "box"):
         raise ValidationError(f"The 'noise' parameter of fit_model must be 'ellipsoid' or 'box'; got {noise!r}.")
-    return _fit_data(_trial_data(trial, n_symbols), domain=domain, inflate=inflate, noise=noise,
+    alphabet = _seen_symbols([trial]) if trial.observations.ndim == 1 else None
+    return _fit_data(_trial_data(trial, n_symbols, alphabet), domain=domain, inflate=inflate, noise=noise,
                      radius_margin=radius_margin, min_std=min_std, smoothing=smoothing, label=label)
 
 
@@ -293,9 +321,12 @@ def equivalence_pvalue(trial_a: Trial, trial_b: Trial, *, n_symbols: int | None 
     if trial_a.policy != trial_b.policy:
         return 0.0
     S = n_symbols
-    if trial_a.observations.ndim == 1 and S is None:
-        S = int(max(np.nanmax(trial_a.observations), np.nanmax(trial_b.observations))) + 1
-    return _pvalue(_trial_data(trial_a, S), _trial_data(trial_b, S))
+    alphabet = None
+    if trial_a.observations.ndim == 1:
+        alphabet = _seen_symbols([trial_a, trial_b])
+        if S is None:
+            S = int(alphabet.max()) + 1
+    return _pvalue(_trial_data(trial_a, S, alphabet), _trial_data(trial_b, S, alphabet))
 
 
 # ----------------------------------------------------------------------------- banks
@@ -349,13 +380,14 @@ def fit_bank(trials, *, merge: bool = True, alpha: float = 1e-3, on_degenerate: 
     if len(kinds) > 1:
         raise ValidationError(f"The 'trials' parameter of {owner} mixes continuous and symbol trials.")
     if n_symbols is not None:
-        n_symbols = V.integer(n_symbols, "n_symbols", owner, minimum=1)
+        n_symbols = V.integer(n_symbols, "n_symbols", owner, minimum=1, maximum=V.MAX_SYMBOLS)
     if kinds == {1} and n_symbols is None:
         seen = [t.observations[~np.isnan(t.observations.astype(float))] for t in trials]
         seen = [x for x in seen if x.size]
         if not seen:
             raise DegenerateTrialError(f"{owner}: every symbol trial is entirely missing.")
         n_symbols = int(max(x.max() for x in seen)) + 1
+    alphabet = _seen_symbols(trials) if kinds == {1} else None
     fit_opts = dict(domain=fit_kwargs.pop("domain", "hull"), inflate=fit_kwargs.pop("inflate", 0.05),
                     noise=fit_kwargs.pop("noise", "ellipsoid"), radius_margin=fit_kwargs.pop("radius_margin", 1.5),
                     min_std=fit_kwargs.pop("min_std", 0.0), smoothing=fit_kwargs.pop("smoothing", 0.0))
@@ -368,7 +400,7 @@ def fit_bank(trials, *, merge: bool = True, alpha: float = 1e-3, on_degenerate: 
     order = sorted(range(len(trials)), key=lambda i: _canonical_key(trials[i]))
     data = {}
     for i in order:
-        d = _trial_data(trials[i], n_symbols)
+        d = _trial_data(trials[i], n_symbols, alphabet)
         try:
             _fit_data(d, where=f"trial {i}", **fit_opts)
         except DegenerateTrialError:

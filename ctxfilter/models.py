@@ -18,6 +18,7 @@ from __future__ import annotations
 import numbers
 
 import numpy as np
+from scipy import sparse
 
 from . import _kernels as K
 from . import _validate as V
@@ -184,17 +185,30 @@ class MarkovModel:
 
     Parameters
     ----------
-    P : array_like, shape (S, S)
+    P : array_like, shape (S, S), or a scipy.sparse matrix / array
         ``P[i, j]`` = probability of symbol ``j`` after symbol ``i``.  Rows of symbols in
         the domain must sum to 1 and give zero probability to symbols outside it — or
         be all zero: a *terminal* symbol, from which the model knows no transition (a
         fitted trial that visited a symbol only at its end); leaving it rules the model
         out.  Rows of symbols outside the domain are never used (they must be
-        non-negative).
+        non-negative).  A sparse ``P`` serves large alphabets: the model stores its
+        transitions as sparse rows (CSR) whatever it is given, so memory grows with the
+        transitions, not with ``S²``.
     domain : iterable of int or boolean mask of length S
         The symbols the model can produce or start from.
     policy : int
     label : str, optional
+
+    Attributes
+    ----------
+    n_symbols : int — the alphabet size ``S`` (symbols are ``0 … S-1``; at most
+        ``2**31``).
+    domain : frozenset of int; ``domain_symbols`` the same as a sorted int64 array.
+    transitions : scipy.sparse.csr_array (S, S) — the non-zero probabilities.
+    P, logP, domain_mask : dense views (``(S, S)``, ``(S, S)``, ``(S,)``), built on first
+        use; refused with a clear error when the alphabet is too large for a dense
+        matrix (more than ``DENSE_LIMIT`` = 2**24 entries); use :meth:`row`,
+        :meth:`logpdf` and ``transitions`` there.
 
     Notes
     -----
@@ -203,85 +217,186 @@ class MarkovModel:
     """
 
     kind = "markov"
+    DENSE_LIMIT = 2 ** 24        # largest S * S for which P / logP are built as dense matrices
+    SAVE_DENSE_LIMIT = 512       # alphabets up to this are saved as a dense P (format version 1)
 
     def __init__(self, P, domain, policy: int = 0, label: str | None = None):
         owner = "MarkovModel"
-        P_arr = V.float_array(P, "P", owner, ndim=2)
-        S = P_arr.shape[0]
-        if S == 0 or P_arr.shape[1] != S:
-            raise ValidationError(f"The 'P' parameter of {owner} must be a non-empty square matrix; got shape {P_arr.shape}.")
-        if np.any(P_arr < 0):
-            raise ValidationError(f"The 'P' parameter of {owner} must be non-negative; got {V.fmt(P_arr)}.")
-        mask = self._domain_mask(domain, S, owner)
-        rows = P_arr[mask]
-        sums = rows.sum(axis=1)
+        dense = None
+        if sparse.issparse(P):
+            if P.ndim != 2 or P.shape[0] != P.shape[1] or P.shape[0] == 0:
+                raise ValidationError(f"The 'P' parameter of {owner} must be a non-empty square matrix; got shape "
+                                      f"{P.shape}.")
+            S = int(P.shape[0])
+            if S > V.MAX_SYMBOLS:
+                raise ValidationError(f"The 'P' parameter of {owner} must have at most {V.MAX_SYMBOLS} symbols "
+                                      f"(2**31); got {S}.")
+            if np.iscomplexobj(P.data):
+                raise ParameterTypeError(f"The 'P' parameter of {owner} must be real; got complex values.")
+            csr = sparse.csr_array(P, dtype=np.float64, copy=True)
+            if not np.all(np.isfinite(csr.data)):
+                raise ValidationError(f"The 'P' parameter of {owner} must be finite; got {V.fmt(csr.data)}.")
+        else:
+            dense = V.float_array(P, "P", owner, ndim=2)
+            S = dense.shape[0]
+            if S == 0 or dense.shape[1] != S:
+                raise ValidationError(f"The 'P' parameter of {owner} must be a non-empty square matrix; got shape "
+                                      f"{dense.shape}.")
+            csr = sparse.csr_array(dense)
+        csr.sum_duplicates()
+        if np.any(csr.data < 0):
+            raise ValidationError(f"The 'P' parameter of {owner} must be non-negative; got "
+                                  f"{V.fmt(dense if dense is not None else csr.data)}.")
+        csr.eliminate_zeros()
+        csr.sort_indices()
+        dom = self._domain_symbols(domain, S, owner)
+        sub = csr[dom]                          # the rows that are ever used
+        sums = np.asarray(sub.sum(axis=1)).ravel()
         bad = np.flatnonzero((np.abs(sums - 1.0) > 1e-9) & (sums != 0))
         if bad.size:
-            i = np.flatnonzero(mask)[bad[0]]
+            i = dom[bad[0]]
             raise ValidationError(f"The rows of the 'P' parameter of {owner} must sum to 1 (or be all zero: a terminal "
                                   f"symbol) for every symbol in the domain; row {i} sums to {sums[bad[0]]!r}.")
         if np.all(sums == 0):
             raise ValidationError(f"The 'P' parameter of {owner} has no transition at all from the symbols of its domain.")
-        leak = rows[:, ~mask]
-        if leak.size and np.any(leak > 0):
-            i, j = np.argwhere(leak > 0)[0]
+        leak = ~np.isin(sub.indices, dom)
+        if leak.any():
+            at = int(np.flatnonzero(leak)[0])
+            i = dom[int(np.searchsorted(sub.indptr, at, side="right")) - 1]
             raise ValidationError(f"The 'P' parameter of {owner} gives positive probability to the transition "
-                                  f"{np.flatnonzero(mask)[i]} -> {np.flatnonzero(~mask)[j]}, into a symbol outside "
-                                  "the domain.")
-        self.P = P_arr
-        self.domain_mask = mask
-        self.domain = frozenset(int(i) for i in np.flatnonzero(mask))
+                                  f"{i} -> {int(sub.indices[at])}, into a symbol outside the domain.")
+        for a in (csr.data, csr.indices, csr.indptr):
+            a.setflags(write=False)
+        self._csr = csr
+        self._dense = dense
+        self.domain_symbols = dom
+        self.domain = frozenset(dom.tolist())
         self.n_symbols = S
         self.policy = _check_policy(policy, owner)
         self.label = _check_label(label, owner)
-        with np.errstate(divide="ignore"):
-            logT = np.where(mask[None, :] & mask[:, None] & (P_arr > 0), np.log(np.where(P_arr > 0, P_arr, 1.0)), -np.inf)
-        logT.setflags(write=False)
-        self.logP = logT
+        # transitions of the domain rows as sorted keys s * S + s' (int64: S <= 2**31)
+        rows = np.repeat(np.arange(S, dtype=np.int64), np.diff(csr.indptr))
+        ok = np.isin(rows, dom)
+        self._keys = rows[ok] * S + csr.indices[ok].astype(np.int64)
+        self._logp = np.log(csr.data[ok])
+        self._cache = {}
 
     @staticmethod
-    def _domain_mask(domain, S, owner):
-        arr = np.asarray(list(domain) if isinstance(domain, (set, frozenset)) else domain)
+    def _domain_symbols(domain, S, owner):
+        if isinstance(domain, (str, bytes)):
+            raise ParameterTypeError(f"The 'domain' parameter of {owner} must hold integer symbols; got {domain!r}.")
+        try:
+            arr = np.asarray(list(domain) if isinstance(domain, (set, frozenset)) else domain)
+        except ValueError:
+            raise ValidationError(f"The 'domain' parameter of {owner} must be a flat sequence of symbols or a boolean "
+                                  f"mask; got {V.fmt(domain)}.") from None
         if arr.dtype == bool:
             if arr.shape != (S,):
                 raise ValidationError(f"A boolean 'domain' of {owner} must have length {S}; got shape {arr.shape}.")
-            mask = arr.copy()
+            dom = np.flatnonzero(arr).astype(np.int64)
         else:
             if arr.size and not np.issubdtype(arr.dtype, np.integer):
-                if np.issubdtype(arr.dtype, np.floating) and np.all(arr == np.round(arr)):
-                    arr = arr.astype(np.int64)
+                if np.issubdtype(arr.dtype, np.floating) and np.all(np.isfinite(arr)) and np.all(arr == np.round(arr)):
+                    pass
                 else:
                     raise ParameterTypeError(f"The 'domain' parameter of {owner} must hold integer symbols; got {arr!r}.")
-            arr = arr.astype(np.int64).ravel()
+            arr = arr.ravel()
             if np.any((arr < 0) | (arr >= S)):
-                raise ValidationError(f"The 'domain' parameter of {owner} must hold symbols in [0, {S}); got {arr.tolist()}.")
-            mask = np.zeros(S, dtype=bool)
-            mask[arr] = True
-        if not mask.any():
+                raise ValidationError(f"The 'domain' parameter of {owner} must hold symbols in [0, {S}); got "
+                                      f"{V.fmt(arr)}.")
+            dom = np.unique(arr.astype(np.int64))
+        if not dom.size:
             raise ValidationError(f"The 'domain' parameter of {owner} must hold at least one symbol.")
-        mask.setflags(write=False)
-        return mask
+        dom.setflags(write=False)
+        return dom
+
+    # -- storage views
+    @property
+    def transitions(self):
+        """The transition probabilities as a ``scipy.sparse.csr_array`` (S, S) (do not modify)."""
+        return self._csr
+
+    def _dense_ok(self, what):
+        if self.n_symbols * self.n_symbols > self.DENSE_LIMIT:
+            raise ValidationError(f"MarkovModel.{what}: a dense {self.n_symbols} x {self.n_symbols} matrix is too large "
+                                  f"(more than {self.DENSE_LIMIT} entries); use MarkovModel.transitions (sparse), "
+                                  "row(s) or logpdf.")
+
+    @property
+    def P(self) -> np.ndarray:
+        """The dense ``(S, S)`` transition matrix (built on first use for sparse input)."""
+        if self._dense is None:
+            self._dense_ok("P")
+            dense = self._csr.toarray()
+            dense.setflags(write=False)
+            self._dense = dense
+        return self._dense
+
+    @property
+    def logP(self) -> np.ndarray:
+        """Dense ``(S, S)`` log transition matrix, ``-inf`` for impossible transitions and outside the domain."""
+        if "logP" not in self._cache:
+            self._dense_ok("logP")
+            S = self.n_symbols
+            logT = np.full(S * S, -np.inf)
+            logT[self._keys] = self._logp
+            logT = logT.reshape(S, S)
+            logT.setflags(write=False)
+            self._cache["logP"] = logT
+        return self._cache["logP"]
+
+    @property
+    def domain_mask(self) -> np.ndarray:
+        """``(S,)`` booleans: the domain as a mask."""
+        if "mask" not in self._cache:
+            if self.n_symbols > 4 * self.DENSE_LIMIT:
+                raise ValidationError(f"MarkovModel.domain_mask: a mask of {self.n_symbols} symbols is too large; use "
+                                      "MarkovModel.domain_symbols.")
+            mask = np.zeros(self.n_symbols, dtype=bool)
+            mask[self.domain_symbols] = True
+            mask.setflags(write=False)
+            self._cache["mask"] = mask
+        return self._cache["mask"]
+
+    def row(self, s):
+        """``(next symbols, probabilities)`` of the transitions out of symbol ``s`` (sparse row)."""
+        s = self._symbol(s, "s", "MarkovModel.row")
+        a, b = self._csr.indptr[s], self._csr.indptr[s + 1]
+        return self._csr.indices[a:b].astype(np.int64), self._csr.data[a:b]
 
     def _symbol(self, s, name, owner):
         return V.symbol(s, self.n_symbols, owner, name)
 
+    def _in_domain(self, arr):
+        pos = np.minimum(np.searchsorted(self.domain_symbols, arr), self.domain_symbols.size - 1)
+        return self.domain_symbols[pos] == arr
+
+    def _log_pairs(self, s0, s1):
+        q = np.asarray(s0, dtype=np.int64) * self.n_symbols + np.asarray(s1, dtype=np.int64)
+        if not self._keys.size:
+            return np.full(q.shape, -np.inf)
+        pos = np.minimum(np.searchsorted(self._keys, q), self._keys.size - 1)
+        hit = (self._keys[pos] == q) & self._in_domain(s1)
+        return np.where(hit, self._logp[pos], -np.inf)
+
     def contains(self, s):
         """Whether symbol ``s`` (or each of an array of symbols) is in the domain."""
         if np.ndim(s) == 0:
-            return bool(self.domain_mask[self._symbol(s, "s", "MarkovModel.contains")])
+            return self._symbol(s, "s", "MarkovModel.contains") in self.domain
         arr = V.symbols(s, self.n_symbols, "MarkovModel.contains", "s")
-        return self.domain_mask[arr]
+        return self._in_domain(arr)
 
     def logpdf(self, y, y_next):
         """``log P[y, y_next]`` (``-inf`` if impossible); scalars or equal-length arrays of symbols."""
         owner = "MarkovModel.logpdf"
         if np.ndim(y) == 0 and np.ndim(y_next) == 0:
-            return float(self.logP[self._symbol(y, "y", owner), self._symbol(y_next, "y_next", owner)])
+            a, b = self._symbol(y, "y", owner), self._symbol(y_next, "y_next", owner)
+            return float(self._log_pairs(np.array([a]), np.array([b]))[0])
         s0 = V.symbols(y, self.n_symbols, owner, "y")
         s1 = V.symbols(y_next, self.n_symbols, owner, "y_next")
         if s0.shape != s1.shape:
             raise ValidationError(f"The 'y' and 'y_next' parameters of {owner} must have the same shape; got {s0.shape} and {s1.shape}.")
-        return self.logP[s0, s1]
+        return self._log_pairs(s0, s1)
 
     def sample(self, y0, n_steps: int, rng=None) -> np.ndarray:
         """Simulate up to ``n_steps`` transitions from ``y0``; ``(n_steps + 1,)`` int64 (shorter if a terminal symbol is reached)."""
@@ -289,42 +404,54 @@ class MarkovModel:
         rng = V.rng_from(rng, owner=owner)
         n_steps = V.integer(n_steps, "n_steps", owner, minimum=0)
         s = self._symbol(y0, "y0", owner)
-        if not self.domain_mask[s]:
+        if s not in self.domain:
             raise ValidationError(f"The 'y0' parameter of {owner} must be in the model's domain {sorted(self.domain)}; got {s}.")
         out = np.empty(n_steps + 1, dtype=np.int64)
         out[0] = s
-        cdf = np.cumsum(self.P, axis=1)
         u = rng.uniform(size=n_steps)
+        indptr, indices, data = self._csr.indptr, self._csr.indices, self._csr.data
+        cdfs = {}
         for t in range(n_steps):
-            row = cdf[s]
-            if row[-1] == 0:            # terminal symbol: the chain stops here
+            if s not in cdfs:
+                a, b = indptr[s], indptr[s + 1]
+                cdfs[s] = (indices[a:b], np.cumsum(data[a:b]))   # the dense row's cumsum at its non-zeros
+            nxt, cdf = cdfs[s]
+            if cdf.size == 0 or cdf[-1] == 0:            # terminal symbol: the chain stops here
                 return out[: t + 1]
-            nxt = int(np.searchsorted(row, u[t] * row[-1], side="right"))
-            nxt = min(nxt, self.n_symbols - 1)
-            while self.P[s, nxt] == 0:      # rounding at the top of the CDF: step back to a real symbol
-                nxt -= 1
-            s = nxt
+            j = min(int(np.searchsorted(cdf, u[t] * cdf[-1], side="right")), cdf.size - 1)
+            s = int(nxt[j])
             out[t + 1] = s
         return out
 
     def with_policy(self, policy: int, label: str | None = ...) -> "MarkovModel":
-        return MarkovModel(self.P, self.domain_mask, policy, self.label if label is ... else label)
+        return MarkovModel(self._dense if self._dense is not None else self._csr, self.domain_symbols, policy,
+                           self.label if label is ... else label)
 
     def _state(self):
-        return ({"kind": self.kind, "policy": self.policy, "label": self.label},
-                {"P": self.P, "domain": self.domain_mask})
+        meta = {"kind": self.kind, "policy": self.policy, "label": self.label}
+        if self.n_symbols <= self.SAVE_DENSE_LIMIT:
+            return meta, {"P": self.P, "domain": self.domain_mask}
+        meta.update(storage="sparse", n_symbols=self.n_symbols)
+        c = self._csr
+        return meta, {"P.indptr": c.indptr.astype(np.int64), "P.indices": c.indices.astype(np.int64),
+                      "P.data": c.data, "domain.symbols": self.domain_symbols}
+
+    def _key(self):
+        c = self._csr
+        return (self.n_symbols, c.indptr.astype(np.int64).tobytes(), c.indices.astype(np.int64).tobytes(),
+                c.data.tobytes(), self.domain_symbols.tobytes())
 
     def __eq__(self, other):
         if not isinstance(other, MarkovModel):
             return NotImplemented
-        return (self.policy == other.policy and self.label == other.label and np.array_equal(self.P, other.P)
-                and np.array_equal(self.domain_mask, other.domain_mask))
+        return self.policy == other.policy and self.label == other.label and self._key() == other._key()
 
     def __hash__(self):
-        return hash((self.P.tobytes(), self.domain_mask.tobytes(), self.policy, self.label))
+        return hash(self._key() + (self.policy, self.label))
 
     def __repr__(self):
-        return f"MarkovModel(P=<{self.n_symbols}x{self.n_symbols}>, domain={sorted(self.domain)}, policy={self.policy}, label={self.label!r})"
+        dom = sorted(self.domain) if len(self.domain) <= 50 else f"<{len(self.domain)} symbols>"
+        return f"MarkovModel(P=<{self.n_symbols}x{self.n_symbols}>, domain={dom}, policy={self.policy}, label={self.label!r})"
 
     def __str__(self):
         return f"{self.label or 'model'} (policy {self.policy}): Markov chain on {len(self.domain)} of {self.n_symbols} symbols"
@@ -337,6 +464,10 @@ def model_from_state(meta: dict, arrays: dict):
         domain = domain_from_state(meta["domain"], {k[7:]: v for k, v in arrays.items() if k.startswith("domain.")})
         return LinearPhaseModel(arrays["A"], arrays["b"], noise, domain, meta["policy"], meta["label"])
     if kind == "markov":
+        if meta.get("storage") == "sparse":
+            S = int(meta["n_symbols"])
+            P = sparse.csr_array((arrays["P.data"], arrays["P.indices"], arrays["P.indptr"]), shape=(S, S))
+            return MarkovModel(P, arrays["domain.symbols"], meta["policy"], meta["label"])
         return MarkovModel(arrays["P"], arrays["domain"].astype(bool), meta["policy"], meta["label"])
     raise ValidationError(f"Unknown model kind {kind!r}.")
 

@@ -34,26 +34,51 @@ class Trial:
     annotations: dict = field(default_factory=dict)
 
     def __post_init__(self):
-        obs = np.asarray(self.observations)
+        try:
+            obs = np.asarray(self.observations)
+        except ValueError:
+            lens = sorted({len(r) for r in self.observations if hasattr(r, "__len__")}) \
+                if isinstance(self.observations, (list, tuple)) else []
+            raise ValidationError("The 'observations' parameter of Trial must be a (T, d) array (every point with d "
+                                  f"coordinates) or a (T,) sequence of symbols; got a ragged sequence (rows of "
+                                  f"lengths {lens}).") from None
+        if obs.dtype == object:
+            raise ValidationError("The 'observations' parameter of Trial must be a (T, d) array of numbers or a (T,) "
+                                  f"sequence of symbols; got {V.fmt(obs)} (mixed or ragged items).")
         if obs.ndim not in (1, 2) or obs.shape[0] == 0:
             raise ValidationError(f"The 'observations' parameter of Trial must be a non-empty (T, d) or (T,) array; "
                                   f"got shape {obs.shape}.")
+        if obs.dtype == bool:
+            raise ParameterTypeError("The 'observations' parameter of Trial must hold numbers or integer symbols; "
+                                     "got booleans.")
         if np.issubdtype(obs.dtype, np.integer):
+            if obs.ndim == 1:
+                self._check_symbols(obs)
             arr = obs.astype(np.int64)
             arr.setflags(write=False)
         else:
             arr = V.float_array(obs, "observations", "Trial", allow_nan=True)
             if arr.ndim == 1:
                 seen = arr[~np.isnan(arr)]
-                if np.any(seen != np.round(seen)) or np.any(seen < 0):
+                if np.any(seen != np.round(seen)):
                     raise ValidationError("The 'observations' parameter of Trial: a (T,) sequence holds symbols "
                                           "(non-negative integers, NaN for missing); got non-integer values. "
                                           "One-dimensional phase points go in a (T, 1) array.")
+                self._check_symbols(arr)          # NaN (missing) compares False: never flagged
         object.__setattr__(self, "observations", arr)
         if isinstance(self.policy, bool) or not isinstance(self.policy, (int, np.integer)) or self.policy < 0:
             raise ParameterTypeError(f"The 'policy' parameter of Trial must be a non-negative integer; got {self.policy!r}.")
         object.__setattr__(self, "policy", int(self.policy))
         object.__setattr__(self, "annotations", dict(self.annotations or {}))
+
+    @staticmethod
+    def _check_symbols(seen):
+        """Symbols are integers in ``[0, 2**31)``; checked on the values, before any conversion."""
+        bad = (seen < 0) | (seen >= V.MAX_SYMBOLS)
+        if np.any(bad):
+            t = int(np.flatnonzero(bad)[0])
+            raise ValidationError(f"The 'observations' parameter of Trial: a (T,) sequence holds symbols, integers in "
+                                  f"[0, 2**31) (NaN for missing); got {seen[t]:.0f} at step {t}.")
 
     def __len__(self) -> int:
         return self.observations.shape[0]

@@ -181,3 +181,103 @@ def test_final_log_mu_survives_underflow():
         np.testing.assert_allclose(res.final_log_mu[1] - res.final_log_mu[0], 19999 * np.log(0.4 / 0.5), rtol=1e-9)
         if res.mu is not None:
             assert res.mu[-1, 1] == 0.0
+
+
+# ----------------------------------------------------------------------------- symbol alphabets
+@pytest.mark.parametrize("bad", [[0, 1, -1], np.array([0, -3]), [0.0, -1.0, np.nan], [0, 2 ** 31], [0, 2 ** 40]])
+def test_trial_symbols_bounded(bad):
+    with pytest.raises(cf.ValidationError, match=r"'observations' parameter of Trial: .*\[0, 2\*\*31\)"):
+        cf.Trial(bad, 0)
+
+
+def test_trial_ragged_and_bool():
+    with pytest.raises(cf.ValidationError, match=r"ragged sequence \(rows of lengths \[1, 2\]\)"):
+        cf.Trial([[1.0, 2.0], [3.0]], 0)
+    with pytest.raises(cf.ValidationError, match="mixed or ragged"):
+        cf.Trial(np.array([np.zeros(2), np.zeros(3)], dtype=object), 0)
+    with pytest.raises(cf.ParameterTypeError, match="got booleans"):
+        cf.Trial([True, False], 0)
+
+
+@pytest.mark.parametrize("stray", [3000, 2 ** 20, 2 ** 40 - 1])
+def test_stray_symbol_stays_sparse(stray):
+    """One stray large symbol: the fit, the bank, the filter and a save/load cost about the
+    symbols seen, not S × S (2**40 would be 8 EiB dense)."""
+    if stray >= 2 ** 31:
+        with pytest.raises(cf.ValidationError, match=r"2\*\*31"):
+            cf.Trial([0, 1, stray], 0)
+        return
+    trials = [cf.Trial([0, 1, 0, 1, 2, 0], 0), cf.Trial([1, 0, 1, stray, 0, 1], 0)]
+    bank = cf.fit_bank(trials, merge=False)
+    assert bank.n_symbols == stray + 1
+    assert bank.packed.logT.shape == (5, 5, 2)          # symbols {0, 1, 2, stray} + one code for the rest
+    m = bank[1] if stray in bank[1].domain else bank[0]
+    assert m.logpdf(1, stray) == np.log(0.5) and m.logpdf(stray, 0) == 0.0
+    assert m.logpdf(stray, 1) == -np.inf and m.logpdf(5, 5) == -np.inf
+    nxt, p = m.row(1)
+    assert list(nxt) == [0, stray] and np.allclose(p, [0.5, 0.5])
+    f = cf.ContextFilter(bank)
+    res = f.run([1, stray, 0], 0)
+    assert res.contexts()[-1] == {bank.models.index(m)}
+    pred = cf.ContextFilter(bank)
+    pred.reset(0, 1)
+    assert pred.predict().mean[stray] > 0
+    if stray < 2 ** 16:                                  # the plain reference reads the dense views
+        from reference import ReferenceFilter
+        rng = np.random.default_rng(0)
+        zs = rng.choice([0, 1, 2, 7, stray], size=40).tolist()      # 7: in no domain (the shared code)
+        res = f.run(zs, 0)
+        sets, mus, lls, rs = ReferenceFilter(bank, "reset").run(zs, 0)
+        assert res.contexts() == sets
+        np.testing.assert_array_equal(np.flatnonzero(rs), res.restarts)
+        np.testing.assert_allclose(res.mu, mus, rtol=1e-12, atol=0)
+        step = cf.ContextFilter(bank)
+        step.reset(0, zs[0])
+        for t in range(1, len(zs)):
+            step.update(zs[t])
+            assert step.context == sets[t]
+    np.testing.assert_array_equal(bank.transition_loglik([1, stray, 0])[:, bank.models.index(m)],
+                                  [np.log(0.5), 0.0])
+    assert bank.domain_membership([stray, 7]).tolist() == [[mm is m for mm in bank.models], [False, False]]
+
+
+def test_sparse_bank_round_trip_and_dense_views(tmp_path):
+    trials = [cf.Trial([0, 1, 0, 1, 2, 0], 0), cf.Trial([1, 0, 1, 3000, 0, 1], 0)]
+    bank = cf.fit_bank(trials, merge=False)
+    bank.save(tmp_path / "b.npz")
+    back = cf.ModelBank.load(tmp_path / "b.npz")
+    assert list(back.models) == list(bank.models)
+    assert back[0].P.shape == (3001, 3001)               # a dense view is still there when asked for
+    big = cf.fit_bank([cf.Trial([0, 1, 0, 2 ** 20], 0)])
+    with pytest.raises(cf.ValidationError, match="too large.*transitions"):
+        big[0].P
+    assert big[0].domain_mask.sum() == 3
+
+
+def test_sparse_and_dense_models_agree():
+    """A model built from a dense P and from the same P as a scipy.sparse matrix: equal
+    values, equal samples (the sparse sampler walks the dense CDF's non-zeros)."""
+    from scipy import sparse
+    rng = np.random.default_rng(3)
+    P = rng.random((6, 6)) * (rng.random((6, 6)) < 0.5)
+    P[:, 5] = 0.0
+    P[5] = 0.0                                             # 5 outside the domain
+    P[2] = 0.0                                             # terminal
+    P[0, 0] = 1.0
+    P = P / np.maximum(P.sum(axis=1, keepdims=True), 1e-300)
+    dom = [0, 1, 2, 3, 4]
+    a = cf.MarkovModel(P, dom)
+    b = cf.MarkovModel(sparse.csr_array(P), dom)
+    assert a == b and hash(a) == hash(b)
+    np.testing.assert_array_equal(a.logP, b.logP)
+    for s0 in range(5):
+        np.testing.assert_array_equal(a.sample(s0, 50, 7), b.sample(s0, 50, 7))
+    with pytest.raises(cf.ValidationError, match="into a symbol outside the domain"):
+        cf.MarkovModel(sparse.csr_array(([1.0], ([0], [3])), shape=(4, 4)), [0, 1])
+
+
+def test_declared_alphabet_bound():
+    with pytest.raises(cf.ValidationError, match=r"'n_symbols' parameter .* 4: every symbol must be in \[0, 4\)"):
+        cf.fit_bank([cf.Trial([0, 1, 5], 0)], n_symbols=4)
+    with pytest.raises(cf.ValidationError, match=r"'n_symbols' parameter of fit_bank must be <= 2147483648"):
+        cf.fit_bank([cf.Trial([0, 1, 0], 0)], n_symbols=2 ** 40)
