@@ -11,8 +11,12 @@ from __future__ import annotations
 
 from collections import Counter, defaultdict
 
+import numbers
+
+from . import _validate as V
 from ._mpl import pyplot
-from .errors import ParameterTypeError
+from .bank import ModelBank
+from .errors import ParameterTypeError, ValidationError
 from .filter import FilterResult
 
 __all__ = ["ContextGraph"]
@@ -31,6 +35,11 @@ class ContextGraph:
     """
 
     def __init__(self, results=(), bank=None):
+        if bank is not None and not isinstance(bank, ModelBank):
+            raise ParameterTypeError(f"The 'bank' parameter of ContextGraph must be a ModelBank or None; got "
+                                     f"{type(bank).__name__}.")
+        if isinstance(results, FilterResult):
+            results = [results]
         self.bank = bank
         self.visits: Counter = Counter()      # node -> number of steps spent in it
         self.starts: Counter = Counter()      # node -> runs that started in it
@@ -48,7 +57,10 @@ class ContextGraph:
     def add(self, result) -> None:
         """Add one filter result's path."""
         if not isinstance(result, FilterResult):
-            raise ParameterTypeError(f"ContextGraph.add expects a FilterResult; got {type(result).__name__}.")
+            raise ParameterTypeError(f"The 'result' parameter of ContextGraph.add must be a FilterResult; got "
+                                     f"{type(result).__name__}.")
+        if self.bank is not None:
+            self._check_bank(result)
         segs = result.segments()
         p = result.policy
         restarts = set(result.restarts.tolist())
@@ -66,6 +78,18 @@ class ContextGraph:
         if prev is not None:
             self.ends[prev] += 1
         self.n_runs += 1
+
+    def _check_bank(self, result) -> None:
+        """A result of another bank would index models the bank does not have."""
+        bank, n = self.bank, len(self.bank)
+        width = result.final_log_mu.shape[-1] if result.final_log_mu is not None else \
+            (result.mu.shape[1] if result.mu is not None else None)
+        top = max((max(c) for c in result.context_sets.values() if c), default=-1)
+        if (width is not None and width != n) or top >= n or result.policy not in bank.policies:
+            got = f"{width} models" if width is not None else f"model index {top}"
+            raise ValidationError(f"The 'results' of ContextGraph must come from filtering with the graph's bank "
+                                  f"({n} models, policies {list(bank.policies)}); got a result of policy "
+                                  f"{result.policy} over {got}: a result of another bank?")
 
     # ------------------------------------------------------------------ queries
     def nodes(self, policy: int | None = None) -> list[Node]:
@@ -110,15 +134,28 @@ class ContextGraph:
             return self.bank.format_set(ctx)
         return "{" + ", ".join(str(k) for k in sorted(ctx)) + "}"
 
+    def _edge_text(self, u, v, c) -> str:
+        r = self.restart_edges.get((u, v), 0)
+        if not r:
+            return f"{self.label(v)} ×{c}"
+        if r == c:
+            return f"{self.label(v)} ×{c} (on-empty restart)"
+        return f"{self.label(v)} ×{c} ({r} of them on-empty restarts)"
+
     def summary(self) -> str:
-        """A text rendering: per policy, each context with its successors."""
+        """A text rendering: per policy, each context with its successors.
+
+        Edges that were on-empty restarts (every model ruled out, the filter started over:
+        drawn dashed by :meth:`plot`) are marked ``(on-empty restart)``; they are resets,
+        not ways out of an attractor.
+        """
         lines = []
         for p in self.policies:
             att = set(self.attractors(p))
             lines.append(f"policy {p}: {self.n_contexts(p)} context sets, {len(att)} attractors")
             for nd in self.nodes(p):
                 succ = self.successors(nd)
-                arrow = ", ".join(f"{self.label(v)} ×{c}" for v, c in sorted(succ.items(), key=lambda x: -x[1]))
+                arrow = ", ".join(self._edge_text(nd, v, c) for v, c in sorted(succ.items(), key=lambda x: -x[1]))
                 mark = "  (attractor)" if nd in att else ""
                 lines.append(f"  {self.label(nd):<22} -> {arrow or '—'}{mark}")
         return "\n".join(lines)
@@ -173,7 +210,18 @@ class ContextGraph:
         Attractors have a thick border and a tinted face; dashed edges are on-empty
         restarts; numbers are transition counts.
         """
-        pols = self.policies if policy is None else [policy]
+        counts = V.flag(counts, "counts", "ContextGraph.plot")
+        if not self.policies:
+            raise ValidationError("ContextGraph.plot: the graph is empty (no filter result added); build it from "
+                                  "results, e.g. ContextGraph(filter_batch(bank, trajectories, policies), bank).")
+        if policy is not None:
+            if isinstance(policy, bool) or not isinstance(policy, numbers.Integral):
+                raise ParameterTypeError(f"The 'policy' parameter of ContextGraph.plot must be an integer or None; "
+                                         f"got {policy!r}.")
+            if int(policy) not in self.policies:
+                raise ValidationError(f"The 'policy' parameter of ContextGraph.plot must be one of the graph's "
+                                      f"policies {self.policies} (or None for all); got {policy!r}.")
+        pols = self.policies if policy is None else [int(policy)]
         if ax is None:
             fig, grid = pyplot("ContextGraph.plot").subplots(1, len(pols), figsize=(5.5 * len(pols), 4.8), squeeze=False,
                                            layout="constrained")

@@ -34,8 +34,9 @@ def _check_policy(policy, owner):
     if isinstance(policy, bool) or not isinstance(policy, numbers.Integral):
         raise ParameterTypeError(f"The 'policy' parameter of {owner} must be a non-negative integer; "
                                  f"got {policy!r} ({type(policy).__name__}).")
-    if policy < 0:
-        raise ValidationError(f"The 'policy' parameter of {owner} must be a non-negative integer; got {policy}.")
+    if not 0 <= policy < 2 ** 63:
+        raise ValidationError(f"The 'policy' parameter of {owner} must be a non-negative integer below 2**63; "
+                              f"got {policy}.")
     return int(policy)
 
 

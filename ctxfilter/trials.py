@@ -66,8 +66,11 @@ class Trial:
                                           "One-dimensional phase points go in a (T, 1) array.")
                 self._check_symbols(arr)          # NaN (missing) compares False: never flagged
         object.__setattr__(self, "observations", arr)
-        if isinstance(self.policy, bool) or not isinstance(self.policy, (int, np.integer)) or self.policy < 0:
+        if isinstance(self.policy, bool) or not isinstance(self.policy, (int, np.integer)):
             raise ParameterTypeError(f"The 'policy' parameter of Trial must be a non-negative integer; got {self.policy!r}.")
+        if not 0 <= self.policy < 2 ** 63:
+            raise ValidationError(f"The 'policy' parameter of Trial must be a non-negative integer below 2**63; "
+                                  f"got {self.policy!r}.")
         object.__setattr__(self, "policy", int(self.policy))
         object.__setattr__(self, "annotations", dict(self.annotations or {}))
 

@@ -281,3 +281,58 @@ def test_declared_alphabet_bound():
         cf.fit_bank([cf.Trial([0, 1, 5], 0)], n_symbols=4)
     with pytest.raises(cf.ValidationError, match=r"'n_symbols' parameter of fit_bank must be <= 2147483648"):
         cf.fit_bank([cf.Trial([0, 1, 0], 0)], n_symbols=2 ** 40)
+
+
+def test_policy_too_large():
+    with pytest.raises(cf.ValidationError, match=r"'policy' parameter of MarkovModel must be a non-negative integer below 2\*\*63; got 1180591620717411303424"):
+        cf.MarkovModel([[1.0]], [0], policy=2 ** 70)
+    with pytest.raises(cf.ValidationError, match=r"'policy' parameter of Trial .* below 2\*\*63"):
+        cf.Trial([0, 1], 2 ** 70)
+    with pytest.raises(cf.ValidationError, match="must be one of the bank's policies"):
+        cf.ContextFilter(_markov_bank()).reset(2 ** 70, 0)
+
+
+def test_sample_behavior_bad_seed_value_is_a_value_error():
+    from ctxfilter.systems import figure1
+    with pytest.raises(cf.ValidationError, match="'seed' parameter of sample_behavior must be >= 0; got -1"):
+        cf.sample_behavior(figure1(), n_trials=1, seed=-1)
+    with pytest.raises(cf.ParameterTypeError, match="'seed' parameter of sample_behavior must be an integer"):
+        cf.sample_behavior(figure1(), n_trials=1, seed="1")
+
+
+# ----------------------------------------------------------------------------- context graph
+def _graph_results():
+    bank = _markov_bank()
+    return bank, cf.filter_batch(bank, [[0, 1, 0, 1], [0, 1, 2, 0, 0, 0, 1]], 0)
+
+
+def test_graph_of_another_bank():
+    bank, res = _graph_results()
+    other = cf.ModelBank([bank[0]])
+    with pytest.raises(cf.ValidationError, match=r"must come from filtering with the graph's bank \(1 models.*another bank"):
+        cf.ContextGraph(res, other)
+    with pytest.raises(cf.ParameterTypeError, match="'bank' parameter of ContextGraph must be a ModelBank"):
+        cf.ContextGraph(res, "bank")
+
+
+def test_graph_plot_empty_or_unknown_policy():
+    bank, res = _graph_results()
+    with pytest.raises(cf.ValidationError, match="graph is empty"):
+        cf.ContextGraph([], bank).plot()
+    g = cf.ContextGraph(res, bank)
+    with pytest.raises(cf.ValidationError, match=r"'policy' parameter of ContextGraph.plot must be one of the graph's policies \[0\].*got 9"):
+        g.plot(policy=9)
+    with pytest.raises(cf.ParameterTypeError, match="'counts' parameter of ContextGraph.plot must be a boolean"):
+        g.plot(counts="yes")
+
+
+def test_graph_summary_marks_restarts():
+    bank, res = _graph_results()
+    g = cf.ContextGraph(res, bank)
+    assert any(r.restarts.size for r in res)
+    text = g.summary()
+    restart_edges = [(u, v) for (u, v), c in g.edges.items() if g.restart_edges.get((u, v)) == c]
+    assert restart_edges
+    for u, v in restart_edges:
+        assert f"{g.label(v)} ×{g.edges[(u, v)]} (on-empty restart)" in text
+    assert text.count("on-empty restart") == len([e for e in g.edges if g.restart_edges.get(e)])

@@ -20,7 +20,7 @@ def test_trial_validation():
     assert cf.Trial([1, 2, 3], 0).observations.dtype == np.int64
     with pytest.raises(cf.ValidationError, match="non-empty"):
         cf.Trial(np.zeros((0, 2)), 0)
-    with pytest.raises(cf.ParameterTypeError, match="'policy'"):
+    with pytest.raises(cf.ValidationError, match="'policy'"):        # a bad value, not a bad type
         cf.Trial(np.zeros((3, 2)), -1)
     with pytest.raises(cf.ValidationError, match="finite or NaN"):
         cf.Trial([[0.0, np.inf]], 0)
