@@ -15,6 +15,8 @@ __all__ = [
     "FileFormatError",
     "EmptyContextError",
     "MissingDependencyError",
+    "CtxfilterWarning",
+    "OutlierWarning",
 ]
 
 
@@ -55,3 +57,14 @@ class MissingDependencyError(CtxfilterError, ImportError):
     The message names the extra: ``pip install "ctxfilter[envs]"`` (gymnasium, pymunk),
     ``"ctxfilter[plot]"`` (matplotlib), ``"ctxfilter[dask]"`` or ``"ctxfilter[all]"``.
     """
+
+
+class CtxfilterWarning(UserWarning):
+    """Base class of the warnings ctxfilter issues."""
+
+
+class OutlierWarning(CtxfilterWarning):
+    """A fitted trial holds an isolated point far outside the rest (more than 1e6 robust
+    spreads, MAD, from its median and 1e3 times farther out than any other point): the
+    least-squares fit is then dominated by that one point (a 1e12 glitch among unit-scale points fits ``A`` entries of ±3e10).  The fit
+    goes on — drop or repair the observation (NaN marks it missing) if it is a glitch."""

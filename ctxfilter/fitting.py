@@ -53,6 +53,7 @@ groups while the test allows.  Each group is then refitted on all of its transit
 from __future__ import annotations
 
 import hashlib
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -61,7 +62,7 @@ from scipy import sparse
 from . import _validate as V
 from .bank import ModelBank
 from .domains import Box, Polytope
-from .errors import ParameterTypeError, ValidationError
+from .errors import OutlierWarning, ParameterTypeError, ValidationError
 from .models import LinearPhaseModel, MarkovModel
 from .noise import BoxTruncatedGaussian, TruncatedGaussian
 from .trials import Trial, TrialSet
@@ -102,6 +103,39 @@ def _seen_symbols(trials) -> np.ndarray:
     seen = [np.unique(t.observations[~np.isnan(t.observations)] if t.observations.dtype.kind == "f"
                       else t.observations) for t in trials]
     return np.unique(np.concatenate(seen)).astype(np.int64) if seen else np.zeros(0, dtype=np.int64)
+
+
+OUTLIER_SPREADS = 1e6
+
+
+def _warn_outliers(trial: Trial, where: str) -> None:
+    """Warn (OutlierWarning) when a point of a continuous trial lies more than
+    ``OUTLIER_SPREADS`` robust spreads (median absolute deviation, per coordinate) from the
+    trial's median, isolated (1e3 times farther out than every other point): one such
+    point decides the least-squares fit on its own."""
+    obs = trial.observations
+    if obs.ndim != 2:
+        return
+    seen = obs[~np.isnan(obs).any(axis=1)]
+    if seen.shape[0] < 3:
+        return
+    med = np.median(seen, axis=0)
+    dev = np.abs(seen - med)
+    mad = np.median(dev, axis=0)
+    scale = np.maximum(mad, 1e-12 * np.maximum(np.abs(med), 1.0))
+    ratio = dev / scale
+    far = ratio > OUTLIER_SPREADS
+    for j in np.flatnonzero(far.any(axis=0)):
+        # isolated points only: a trajectory that grows steadily over orders of magnitude has no gap
+        rest = dev[~far[:, j], j]
+        if rest.size == 0 or dev[far[:, j], j].min() <= 1e3 * max(rest.max(), scale[j]):
+            continue
+        t = int(np.argmax(ratio[:, j]))
+        warnings.warn(f"{where}: observation {int(t)} has coordinate {int(j)} = {seen[t, j]:.6g}, "
+                      f"{ratio[t, j]:.2g} robust spreads (MAD {mad[j]:.3g}) from the trial's median {med[j]:.6g}; "
+                      "the least-squares fit is dominated by that one point. Drop it or mark it missing (NaN) "
+                      "if it is a glitch.", OutlierWarning, stacklevel=3)
+        return
 
 
 def _trial_data(trial: Trial, n_symbols: int | None, alphabet: np.ndarray | None = None) -> _Data:
@@ -267,6 +301,7 @@ def fit_model(trial: Trial, *, domain: str = "hull", inflate: float = 0.05, nois
     if noise not in ("ellipsoid", "box"):
         raise ValidationError(f"The 'noise' parameter of fit_model must be 'ellipsoid' or 'box'; got {noise!r}.")
     alphabet = _seen_symbols([trial]) if trial.observations.ndim == 1 else None
+    _warn_outliers(trial, "fit_model")
     return _fit_data(_trial_data(trial, n_symbols, alphabet), domain=domain, inflate=inflate, noise=noise,
                      radius_margin=radius_margin, min_std=min_std, smoothing=smoothing, label=label)
 
@@ -393,6 +428,12 @@ def fit_bank(trials, *, merge: bool = True, alpha: float = 1e-3, on_degenerate: 
                     min_std=fit_kwargs.pop("min_std", 0.0), smoothing=fit_kwargs.pop("smoothing", 0.0))
     if fit_kwargs:
         raise ParameterTypeError(f"{owner} got unexpected keyword arguments {sorted(fit_kwargs)}.")
+    for key in ("inflate", "min_std", "smoothing"):
+        fit_opts[key] = V.positive_float(fit_opts[key], key, owner, allow_zero=True)
+    fit_opts["radius_margin"] = V.positive_float(fit_opts["radius_margin"], "radius_margin", owner)
+    if fit_opts["radius_margin"] < 1.0:
+        raise ValidationError(f"The 'radius_margin' parameter of {owner} must be >= 1 (the trial must explain "
+                              f"itself); got {fit_opts['radius_margin']}.")
     if fit_opts["domain"] not in ("hull", "box"):
         raise ValidationError(f"The 'domain' parameter of {owner} must be 'hull' or 'box'; got {fit_opts['domain']!r}.")
     if fit_opts["noise"] not in ("ellipsoid", "box"):
@@ -400,6 +441,7 @@ def fit_bank(trials, *, merge: bool = True, alpha: float = 1e-3, on_degenerate: 
     order = sorted(range(len(trials)), key=lambda i: _canonical_key(trials[i]))
     data = {}
     for i in order:
+        _warn_outliers(trials[i], f"{owner}: trial {i}")
         d = _trial_data(trials[i], n_symbols, alphabet)
         try:
             _fit_data(d, where=f"trial {i}", **fit_opts)

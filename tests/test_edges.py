@@ -336,3 +336,40 @@ def test_graph_summary_marks_restarts():
     for u, v in restart_edges:
         assert f"{g.label(v)} ×{g.edges[(u, v)]} (on-empty restart)" in text
     assert text.count("on-empty restart") == len([e for e in g.edges if g.restart_edges.get(e)])
+
+
+# ----------------------------------------------------------------------------- fitting
+def _trial_2d(seed=0, T=60):
+    rng = np.random.default_rng(seed)
+    y = np.zeros((T, 2))
+    y[0] = [1.0, 0.5]
+    A = np.array([[0.9, 0.1], [-0.1, 0.9]])
+    for t in range(1, T):
+        y[t] = A @ y[t - 1] + 0.01 * rng.standard_normal(2)
+    return y
+
+
+@pytest.mark.parametrize("key, value, want", [("inflate", -1, "non-negative"), ("min_std", -0.5, "non-negative"),
+                                              ("smoothing", float("nan"), "non-negative"),
+                                              ("radius_margin", 0.5, ">= 1"), ("inflate", "big", "real number")])
+def test_fit_bank_options_named(key, value, want):
+    trials = [cf.Trial(_trial_2d(), 0)]
+    err = cf.ParameterTypeError if isinstance(value, str) else cf.ValidationError
+    with pytest.raises(err, match=rf"The '{key}' parameter of fit_bank must be .*{want}.*; got {value!r}"):
+        cf.fit_bank(trials, **{key: value})
+
+
+def test_outlier_warns():
+    from ctxfilter.errors import CtxfilterWarning, OutlierWarning
+    y = _trial_2d()
+    y[30] = [1e12, 0.0]
+    # (this one also leaves a degenerate noise covariance: the warning says why, before the error)
+    with pytest.warns(OutlierWarning, match=r"trial 0: observation 30 has coordinate 0 = 1e\+12"), \
+            pytest.raises(cf.DegenerateTrialError):
+        cf.fit_bank([cf.Trial(y, 0)])
+    with pytest.warns(CtxfilterWarning, match="fit_model: observation 30"):
+        m = cf.fit_model(cf.Trial(y, 0), min_std=1e5)      # a noise floor lets it fit: A is the glitch's
+    assert np.abs(m.A).max() > 1e3
+    cf.fit_bank([cf.Trial(_trial_2d(1), 0)])          # an ordinary trial: no warning (filterwarnings=error)
+    growth = np.column_stack([2.0 ** np.arange(40), 3.0 ** np.arange(40) / 1e9])
+    cf.fit_model(cf.Trial(growth + 1e-3 * np.random.default_rng(0).standard_normal((40, 2)), 0), inflate=0.0)
