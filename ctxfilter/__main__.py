@@ -19,7 +19,9 @@ from __future__ import annotations
 
 import argparse
 import os
+import stat
 import sys
+import tempfile
 import time
 from collections import Counter
 from pathlib import Path
@@ -42,7 +44,7 @@ __all__ = ["main", "build_parser", "COMMANDS"]
 # ----------------------------------------------------------------------------- demo
 
 def _demo_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--seed", type=int, default=0, help="root seed of the behavior sampling (default: 0)")
+    p.add_argument("--seed", type=_nonneg_int, default=0, help="root seed of the behavior sampling (default: 0)")
     p.add_argument("--trials", type=_positive_int, default=200, metavar="N",
                    help="trials per controller (default: 200)")
     p.add_argument("--out", type=Path, default=Path("ctxfilter-demo"), metavar="DIR",
@@ -53,6 +55,8 @@ def _demo_arguments(p: argparse.ArgumentParser) -> None:
 
 def _run_demo(args, out=None) -> int:
     out = out or sys.stdout
+    if not _outputs_writable("demo", folder=args.out):
+        return 2
 
     def say(text=""):
         print(text, file=out)
@@ -146,28 +150,68 @@ def _write_demo_files(folder: Path, bank, trials, graph, show_trials, system):
 
 # ----------------------------------------------------------------------------- plumbing
 
-def _at_least_two(text: str) -> int:
-    value = _positive_int(text)
-    if value < 2:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 2, got {text!r}")
-    return value
+def _probe_folder(folder: Path) -> str | None:
+    """Create ``folder`` if needed and write (then remove) a probe file in it; the reason it failed, or None."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".ctxfilter-probe-", dir=folder)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        return exc.strerror or str(exc)
+    return None
 
 
-def _positive_int(text: str) -> int:
-    v = _nonneg_int(text)
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer; got {text!r}")
-    return v
+def _outputs_writable(command: str, *, folder=None, json_path=None) -> bool:
+    """Check ``--out`` / ``--json`` before any work, so a long run never ends in a lost result.
+
+    Prints a usage error (to stderr) and returns False when one cannot be written.
+    """
+    problems = []
+    if folder is not None:
+        folder = Path(folder)
+        if folder.exists() and not folder.is_dir():
+            problems.append(f"--out {folder}: exists and is not a folder")
+        else:
+            why = _probe_folder(folder)
+            if why:
+                problems.append(f"--out {folder}: cannot write there ({why})")
+    if json_path is not None:
+        path = Path(json_path)
+        if path.is_dir():
+            problems.append(f"--json {path}: is a folder; give a file name")
+        else:
+            why = _probe_folder(path.resolve().parent)
+            if why:
+                problems.append(f"--json {path}: cannot write its folder ({why})")
+            elif path.exists() and not os.stat(path).st_mode & stat.S_IWUSR:
+                problems.append(f"--json {path}: is a read-only file")
+    for text in problems:
+        print(f"ctxfilter {command}: error: {text}", file=sys.stderr)
+    return not problems
 
 
-def _nonneg_int(text: str) -> int:
+def _int_at_least(text: str, least: int, what: str) -> int:
+    """One wording for every integer rule: "must be <what> (an integer >= <least>); got '<text>'"."""
     try:
         v = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer; got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"must be a non-negative integer; got {text!r}")
+        v = None
+    if v is None or v < least:
+        raise argparse.ArgumentTypeError(f"must be {what} (an integer >= {least}); got {text!r}")
     return v
+
+
+def _at_least_two(text: str) -> int:
+    return _int_at_least(text, 2, "at least 2")
+
+
+def _positive_int(text: str) -> int:
+    return _int_at_least(text, 1, "a positive integer")
+
+
+def _nonneg_int(text: str) -> int:
+    return _int_at_least(text, 0, "a non-negative integer")
 
 
 #: name -> (help, add_arguments(parser), run(args) -> exit code)
@@ -176,8 +220,8 @@ def _nonneg_int(text: str) -> int:
 def _reproduce_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("experiment", choices=["foraging", "grasp"],
                    help="which experiment of the paper: foraging (§4.1-4.2) or grasp (§4.3)")
-    p.add_argument("--world", choices=["static", "dynamic"], default="static",
-                   help="foraging world (default: static)")
+    p.add_argument("--world", choices=["static", "dynamic"], default=None,
+                   help="foraging world (default: static); the grasp experiment has one world and refuses it")
     p.add_argument("--seed", type=_nonneg_int, default=0, help="root seed (default: 0)")
     p.add_argument("--out", type=Path, default=Path("ctxfilter-reproduce"), metavar="DIR",
                    help="folder for the figures (default: ./ctxfilter-reproduce)")
@@ -187,7 +231,7 @@ def _reproduce_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seeds", type=_positive_int, default=5, metavar="K", help="seeds with --full (default: 5)")
     p.add_argument("--n-test", type=_at_least_two, default=None, metavar="N",
                    help="test trials per policy, at least 2 (default: 1000 foraging, 150 grasp)")
-    p.add_argument("--n-calibration", type=_positive_int, default=150, metavar="N",
+    p.add_argument("--n-calibration", type=_positive_int, default=None, metavar="N",
                    help="grasp: trials per controller that map final contexts to objects (default: 150)")
     p.add_argument("--composite", action="store_true",
                    help="grasp: also learn which controller to run per context (the paper's future work)")
@@ -196,7 +240,7 @@ def _reproduce_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model-trials", type=_positive_int, default=None, metavar="N",
                    help="trials per controller behind the bank (default: the paper's 4 static / 3 dynamic; "
                         "grasp: 20)")
-    p.add_argument("--component-episodes", type=_positive_int, default=50000, metavar="N",
+    p.add_argument("--component-episodes", type=_positive_int, default=None, metavar="N",
                    help="training episodes of each component policy (default: 50000)")
     p.add_argument("--diagnose", action="store_true",
                    help="also learn the hidden-state selector (an upper reference for the composite) and measure "
@@ -225,10 +269,14 @@ def _run_reproduce(args, out=None) -> int:
     def say(text=""):
         print(text, file=out, flush=True)
 
+    if not _applicable(args):
+        return 2
+    if not _outputs_writable(f"reproduce {args.experiment}", folder=args.out, json_path=args.json):
+        return 2
     if args.experiment == "grasp":
         return _run_reproduce_grasp(args, say)
-    if args.composite or args.n_calibration != 150:
-        say("note: --composite and --n-calibration apply to the grasp experiment only; ignored")
+    args.world = args.world or "static"
+    args.component_episodes = args.component_episodes or 50000
     args.n_test = args.n_test or 1000
 
     n_learning = args.n_learning or (10000 if args.full else 3000)
@@ -260,19 +308,33 @@ def _run_reproduce(args, out=None) -> int:
     return 0
 
 
+def _applicable(args) -> bool:
+    """Options of the other experiment are usage errors (never silently ignored), before any work."""
+    if args.experiment == "grasp":
+        wrong = [flag for flag, given in (("--world", args.world is not None), ("--diagnose", args.diagnose),
+                                          ("--component-episodes", args.component_episodes is not None)) if given]
+        other = "foraging"
+    else:
+        wrong = [flag for flag, given in (("--composite", args.composite),
+                                          ("--n-calibration", args.n_calibration is not None)) if given]
+        other = "grasp"
+    if wrong:
+        print(f"ctxfilter reproduce {args.experiment}: error: {', '.join(wrong)} "
+              f"{'applies' if len(wrong) == 1 else 'apply'} to the {other} experiment only", file=sys.stderr)
+        return False
+    if args.experiment == "grasp" and args.model_trials is not None and args.model_trials < 2:
+        print("ctxfilter reproduce grasp: error: --model-trials must be at least 2 (a bank needs trials to merge "
+              f"and fit); got {args.model_trials}", file=sys.stderr)
+        return False
+    return True
+
+
 def _run_reproduce_grasp(args, say) -> int:
     from .experiments.grasp import grasp_spread, grasp_table, reproduce_grasp, write_grasp_figures, write_json
 
     seeds = [args.seed + i for i in range(args.seeds)] if args.full else [args.seed]
     n_model = args.model_trials or 20
-    if n_model < 2:
-        print("ctxfilter reproduce grasp: error: --model-trials must be at least 2 (a bank needs trials to merge "
-              f"and fit); got {n_model}", file=sys.stderr)
-        return 2
-    ignored = [flag for flag, used in (("--world", args.world != "static"), ("--diagnose", args.diagnose),
-                                       ("--component-episodes", args.component_episodes != 50000)) if used]
-    if ignored:
-        say(f"note: {', '.join(ignored)} apply to the foraging experiment only; ignored")
+    args.n_calibration = args.n_calibration or 150
     n_test = args.n_test or 150
 
     def one(s):

@@ -373,3 +373,57 @@ def test_outlier_warns():
     cf.fit_bank([cf.Trial(_trial_2d(1), 0)])          # an ordinary trial: no warning (filterwarnings=error)
     growth = np.column_stack([2.0 ** np.arange(40), 3.0 ** np.arange(40) / 1e9])
     cf.fit_model(cf.Trial(growth + 1e-3 * np.random.default_rng(0).standard_normal((40, 2)), 0), inflate=0.0)
+
+
+# ----------------------------------------------------------------------------- command line
+def _cli(argv, capsys):
+    import time
+
+    from ctxfilter.__main__ import main
+    t0 = time.perf_counter()
+    code = main([str(a) for a in argv])
+    cap = capsys.readouterr()
+    return code, cap.out, cap.err, time.perf_counter() - t0
+
+
+@pytest.mark.parametrize("argv", [
+    ["demo", "--out", "{file}/sub"],
+    ["reproduce", "foraging", "--out", "{file}/sub"],
+    ["reproduce", "foraging", "--out", "{tmp}/ok", "--json", "{file}/sub/r.json"],
+    ["reproduce", "grasp", "--out", "{tmp}/ok", "--json", "{tmp}"],
+    ["reproduce", "grasp", "--out", "{file}"],
+    ["reproduce", "foraging", "--out", "{tmp}/ok", "--json", "{ro}"],
+])
+def test_cli_checks_outputs_before_any_work(argv, tmp_path, capsys):
+    plain = tmp_path / "plain.txt"
+    plain.write_text("x")
+    ro = tmp_path / "ro.json"
+    ro.write_text("{}")
+    os.chmod(ro, 0o444)
+    argv = [a.format(file=plain, tmp=tmp_path, ro=ro) for a in argv]
+    code, out, err, took = _cli(argv + ["--no-progress"] if argv[0] == "reproduce" else argv, capsys)
+    assert code == 2 and took < 5.0, (code, took)
+    assert "error: --" in err and "Traceback" not in err and out == ""
+    assert plain.read_text() == "x" and ro.read_text() == "{}"
+
+
+def test_cli_integer_rules_one_wording(capsys):
+    for argv, want in ((["demo", "--seed", "-3"], "--seed: must be a non-negative integer (an integer >= 0); got '-3'"),
+                       (["demo", "--trials", "-5"], "--trials: must be a positive integer (an integer >= 1); got '-5'"),
+                       (["demo", "--trials", "0"], "--trials: must be a positive integer (an integer >= 1); got '0'"),
+                       (["reproduce", "grasp", "--n-test", "1"], "--n-test: must be at least 2 (an integer >= 2); got '1'")):
+        code, out, err, _ = _cli(argv, capsys)
+        assert code == 2 and want in err and "Traceback" not in err, err
+
+
+@pytest.mark.parametrize("argv, flag", [(["reproduce", "grasp", "--world", "dynamic"], "--world"),
+                                        (["reproduce", "grasp", "--world", "static"], "--world"),
+                                        (["reproduce", "grasp", "--diagnose"], "--diagnose"),
+                                        (["reproduce", "foraging", "--composite"], "--composite"),
+                                        (["reproduce", "foraging", "--n-calibration", "9"], "--n-calibration")])
+def test_cli_options_of_the_other_experiment_are_usage_errors(argv, flag, tmp_path, capsys):
+    code, out, err, took = _cli(argv + ["--out", tmp_path / "o"], capsys)
+    other = "foraging" if argv[1] == "grasp" else "grasp"
+    assert code == 2 and took < 5.0
+    assert f"error: {flag} applies to the {other} experiment only" in err
+    assert not (tmp_path / "o").exists()
