@@ -64,7 +64,8 @@ class CtxfilterWarning(UserWarning):
 
 
 class OutlierWarning(CtxfilterWarning):
-    """A fitted trial holds an isolated point far outside the rest (more than 1e6 robust
-    spreads, MAD, from its median and 1e3 times farther out than any other point): the
-    least-squares fit is then dominated by that one point (a 1e12 glitch among unit-scale points fits ``A`` entries of ±3e10).  The fit
-    goes on — drop or repair the observation (NaN marks it missing) if it is a glitch."""
+    """A fitted trial holds an isolated point far outside the rest (more than 1e6 times the
+    spread of the other points from the trial's median): the least-squares fit is then
+    dominated by that one point (a 1e12 glitch among unit-scale points fits ``A`` entries
+    of ±3e10).  The fit goes on — drop or repair the observation (NaN marks it missing)
+    if it is a glitch."""

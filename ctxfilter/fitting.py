@@ -110,32 +110,32 @@ OUTLIER_SPREADS = 1e6
 
 def _warn_outliers(trial: Trial, where: str) -> None:
     """Warn (OutlierWarning) when a point of a continuous trial lies more than
-    ``OUTLIER_SPREADS`` robust spreads (median absolute deviation, per coordinate) from the
-    trial's median, isolated (1e3 times farther out than every other point): one such
-    point decides the least-squares fit on its own."""
+    ``OUTLIER_SPREADS`` spreads from the trial's median, the spread being the standard
+    deviation of the rest of the trial (all coordinates pooled, the farthest 1% of the
+    points left out): such a point decides the least-squares fit on its own.  A trial
+    that grows steadily over orders of magnitude has no such gap and gives no warning."""
     obs = trial.observations
     if obs.ndim != 2:
         return
     seen = obs[~np.isnan(obs).any(axis=1)]
     if seen.shape[0] < 3:
         return
-    med = np.median(seen, axis=0)
-    dev = np.abs(seen - med)
-    mad = np.median(dev, axis=0)
-    scale = np.maximum(mad, 1e-12 * np.maximum(np.abs(med), 1.0))
-    ratio = dev / scale
-    far = ratio > OUTLIER_SPREADS
-    for j in np.flatnonzero(far.any(axis=0)):
-        # isolated points only: a trajectory that grows steadily over orders of magnitude has no gap
-        rest = dev[~far[:, j], j]
-        if rest.size == 0 or dev[far[:, j], j].min() <= 1e3 * max(rest.max(), scale[j]):
-            continue
-        t = int(np.argmax(ratio[:, j]))
-        warnings.warn(f"{where}: observation {int(t)} has coordinate {int(j)} = {seen[t, j]:.6g}, "
-                      f"{ratio[t, j]:.2g} robust spreads (MAD {mad[j]:.3g}) from the trial's median {med[j]:.6g}; "
-                      "the least-squares fit is dominated by that one point. Drop it or mark it missing (NaN) "
-                      "if it is a glitch.", OutlierWarning, stacklevel=3)
-        return
+    dev = np.abs(seen - np.median(seen, axis=0))
+    far = np.max(dev, axis=1)
+    m = max(1, seen.shape[0] // 100)
+    top = np.argsort(far)[-m:]
+    rest = np.delete(dev, top, axis=0)
+    spread = float(np.std(rest))
+    if not spread > 0:
+        return                          # (nearly) constant apart from a few points: nothing to compare with
+    for t in top[::-1]:
+        if far[t] > OUTLIER_SPREADS * spread:
+            j = int(np.argmax(dev[t]))
+            warnings.warn(f"{where}: observation {int(t)} has coordinate {j} = {seen[t, j]:.6g}, "
+                          f"{far[t] / spread:.2g} times the spread of the other points ({spread:.3g}) from the "
+                          "trial's median; the least-squares fit is dominated by that one point. Drop it or mark "
+                          "it missing (NaN) if it is a glitch.", OutlierWarning, stacklevel=3)
+            return
 
 
 def _trial_data(trial: Trial, n_symbols: int | None, alphabet: np.ndarray | None = None) -> _Data:

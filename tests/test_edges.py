@@ -373,6 +373,12 @@ def test_outlier_warns():
     cf.fit_bank([cf.Trial(_trial_2d(1), 0)])          # an ordinary trial: no warning (filterwarnings=error)
     growth = np.column_stack([2.0 ** np.arange(40), 3.0 ** np.arange(40) / 1e9])
     cf.fit_model(cf.Trial(growth + 1e-3 * np.random.default_rng(0).standard_normal((40, 2)), 0), inflate=0.0)
+    # a coordinate that is mostly exactly 0 (zero MAD), as a grasp's rate in contact: no warning
+    rng = np.random.default_rng(1)
+    flat = np.column_stack([np.linspace(1.0, 0.0, 50) + 0.01 * rng.standard_normal(50), np.zeros(50)])
+    flat[[6, 20, 33], 1] = [-0.64, 0.3, 0.1]
+    from ctxfilter.fitting import _warn_outliers
+    _warn_outliers(cf.Trial(flat, 0), "test")
 
 
 # ----------------------------------------------------------------------------- command line

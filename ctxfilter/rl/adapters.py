@@ -21,6 +21,19 @@ observation together with the context (``state="observation+context"``, the pape
 "observations + context information"), or the raw observation alone
 (``state="observation"``, the ablation without context).
 
+Every state space is of a kind the common RL libraries take (Stable-Baselines3 among
+them: ``Box``, ``Discrete``, ``MultiDiscrete``, ``MultiBinary`` or a flat ``Dict`` of
+them).  ``"observation+context"`` over a ``Discrete`` (or ``MultiDiscrete``) env is a
+``MultiDiscrete`` whose state is the int64 array ``[observation..., context id]``; the
+tabular learners of :mod:`ctxfilter.rl` key such an array by its tuple of integers, so
+the state they see is the pair ``(observation, context id)`` as before.  Over any other
+env space it is a flat ``Dict`` (``"observation"`` — or the env's own Dict entries —
+and ``"context_id"``).
+
+Both wrappers check at construction that the env's observations (through ``phase``)
+fit the bank: a ``Discrete`` space within a symbol bank's alphabet, points of the bank's
+dimension.
+
 Context ids come from a :class:`~ctxfilter.ContextRegistry`; they are dense integers in
 order of first appearance, bounded by ``max_contexts`` (the size of the observation
 space; exceeding it raises a clear error).  ``info["context_set"]`` holds the frozenset
@@ -28,6 +41,8 @@ and ``info["policy"]`` the controller the filter follows.
 """
 
 from __future__ import annotations
+
+import copy
 
 import numpy as np
 
@@ -51,10 +66,63 @@ def _identity(obs):
     return obs
 
 
+def _probe_values(space):
+    """A few observations of ``space`` to try the phase maps on, without touching its RNG."""
+    if isinstance(space, spaces.Discrete):
+        n = int(space.n)
+        start = int(space.start)
+        if n <= 65536:
+            return [np.int64(start + i) for i in range(n)]
+        return [np.int64(start), np.int64(start + n - 1)]
+    probe = copy.deepcopy(space)
+    probe.seed(0)
+    return [probe.sample()]
+
+
+def _check_fit(env, bank, phases, owner):
+    """The env's observations, through each policy's phase map, must be observations of the bank."""
+    space = env.observation_space
+    identity = all(f is _identity for f in phases.values())
+    if identity:
+        if bank.kind == "markov":
+            if not isinstance(space, spaces.Discrete):
+                raise ValidationError(f"The 'env' of {owner} must have a Discrete observation space for a symbol bank "
+                                      f"(or give 'phase', an observation -> symbol map); got {space}.")
+            lo, hi = int(space.start), int(space.start) + int(space.n) - 1
+            if lo < 0 or hi >= bank.n_symbols:
+                raise ValidationError(f"The 'env' of {owner} has observations {lo}..{hi} ({space}), outside the bank's "
+                                      f"alphabet of {bank.n_symbols} symbols [0, {bank.n_symbols}); a bank fitted on "
+                                      "another env, or give 'phase'.")
+            return
+        shape = getattr(space, "shape", None)
+        if not isinstance(space, spaces.Box) or shape not in ((bank.dim,),) + (((), (1,)) if bank.dim == 1 else ()):
+            raise ValidationError(f"The 'env' of {owner} must have a Box observation space of shape ({bank.dim},) for "
+                                  f"this bank of {bank.dim}-D phase-space models (or give 'phase', an observation -> "
+                                  f"phase point map); got {space}.")
+        return
+    try:
+        samples = _probe_values(space)
+    except Exception:           # noqa: BLE001 - a space we cannot sample: checked at reset instead
+        return
+    for p, f in phases.items():
+        for obs in samples:
+            try:
+                z = f(obs)
+            except Exception:   # noqa: BLE001 - a phase map that needs more than the observation
+                break
+            try:
+                V.observation(z, owner, dim=bank.dim, n_symbols=bank.n_symbols, name="phase(observation)")
+            except (ValidationError, ParameterTypeError) as exc:
+                raise ValidationError(f"The 'phase' map of policy {p} in {owner} turns the env's observation "
+                                      f"{V.fmt(obs)} into {V.fmt(z)}, which is not an observation of the bank "
+                                      f"({bank!r}): {exc}") from None
+
+
 class _ContextTracker:
     """The filter plus the registry bound, shared by both wrappers."""
 
-    def __init__(self, bank, on_empty, registry, max_contexts, phase):
+    def __init__(self, bank, on_empty, registry, max_contexts, phase, owner="ContextWrapper"):
+        self.owner = owner
         if not isinstance(bank, ModelBank):
             raise ParameterTypeError(f"The 'bank' parameter must be a ModelBank; got {type(bank).__name__}.")
         if isinstance(max_contexts, bool) or not isinstance(max_contexts, (int, np.integer)) or max_contexts < 1:
@@ -83,12 +151,23 @@ class _ContextTracker:
             raise ParameterTypeError(f"The 'phase' parameter must be a callable obs -> phase point or a dict "
                                      f"{{policy: callable}}; got {type(phase).__name__}.")
 
+    def _phase(self, policy, obs, owner):
+        z = self._phases[policy](obs)
+        try:
+            return z, V.observation(z, owner, dim=self.bank.dim, n_symbols=self.bank.n_symbols,
+                                    name="phase(observation)")
+        except (ValidationError, ParameterTypeError) as exc:
+            raise ValidationError(f"{owner}: the env's observation {V.fmt(obs)}, mapped by the phase of policy "
+                                  f"{policy}, is {V.fmt(z)}, which does not fit the bank ({self.bank!r}): {exc}") from None
+
     def reset(self, policy, obs):
-        self.filter.reset(policy, self._phases[policy](obs))
+        z, _ = self._phase(policy, obs, self.owner + ".reset")
+        self.filter.reset(policy, z)
         return self._id()
 
     def update(self, obs):
-        self.filter.update(self._phases[self.filter.policy](obs))
+        z, _ = self._phase(self.filter.policy, obs, self.owner + ".step")
+        self.filter.update(z)
         # an unchanged set keeps its id: no registry lookup on the hot path
         return self._id() if self.filter.changed else self.cid
 
@@ -104,6 +183,30 @@ class _ContextTracker:
         return {"context_id": self.cid, "context_set": self.filter.context,
                 "policy": self.filter.policy, "context_changed": self.filter.changed,
                 "restarted": self.filter.restarted}
+
+
+def _joint_space(obs_space, ctx):
+    """The ``observation+context`` space and the function that forms a state in it.
+
+    ``Discrete`` / ``MultiDiscrete`` env spaces: ``MultiDiscrete`` (observation entries then
+    the context id) with int64 array states; anything else: a flat ``Dict``.
+    """
+    if isinstance(obs_space, spaces.Discrete):
+        space = spaces.MultiDiscrete(np.array([obs_space.n, ctx.n], dtype=np.int64),
+                                     start=np.array([obs_space.start, 0], dtype=np.int64))
+        return space, lambda obs, cid: np.array([obs, cid], dtype=np.int64)
+    if isinstance(obs_space, spaces.MultiDiscrete) and obs_space.nvec.ndim == 1:
+        space = spaces.MultiDiscrete(np.append(obs_space.nvec, ctx.n).astype(np.int64),
+                                     start=np.append(obs_space.start, 0).astype(np.int64))
+        return space, lambda obs, cid: np.append(np.asarray(obs, dtype=np.int64), np.int64(cid))
+    if isinstance(obs_space, spaces.Dict):
+        if "context_id" in obs_space.spaces:
+            raise ValidationError("The env's Dict observation space already has a 'context_id' entry; "
+                                  "OptionsWrapper(state='observation+context') adds one.")
+        space = spaces.Dict({**obs_space.spaces, "context_id": ctx})
+        return space, lambda obs, cid: {**obs, "context_id": cid}
+    return spaces.Dict({"observation": obs_space, "context_id": ctx}), \
+        lambda obs, cid: {"observation": obs, "context_id": cid}
 
 
 class ContextWrapper(gym.Wrapper):
@@ -133,8 +236,9 @@ class ContextWrapper(gym.Wrapper):
     def __init__(self, env, bank, policy: int, *, phase=None, include_observation: bool = True,
                  max_contexts: int = 4096, on_empty: str = "reset", registry: ContextRegistry | None = None):
         super().__init__(env)
-        self.tracker = _ContextTracker(bank, on_empty, registry, max_contexts, phase)
+        self.tracker = _ContextTracker(bank, on_empty, registry, max_contexts, phase, "ContextWrapper")
         self.policy = bank.check_policy(policy, "ContextWrapper")
+        _check_fit(env, bank, self.tracker._phases, "ContextWrapper")
         self.include_observation = V.flag(include_observation, "include_observation", "ContextWrapper")
         parts = {"context_id": spaces.Discrete(self.tracker.max_contexts),
                  "context_set": spaces.MultiBinary(len(bank))}
@@ -231,7 +335,8 @@ class OptionsWrapper(gym.Wrapper):
             raise ValidationError(f"The 'max_option_steps' parameter of OptionsWrapper must be a positive integer or "
                                   f"None; got {max_option_steps!r}.")
         self.controllers = controllers
-        self.tracker = _ContextTracker(bank, on_empty, registry, max_contexts, phase)
+        self.tracker = _ContextTracker(bank, on_empty, registry, max_contexts, phase, "OptionsWrapper")
+        _check_fit(env, bank, self.tracker._phases, "OptionsWrapper")
         self.choice, self.state_kind, self.gamma = choice, state, float(gamma)
         self.max_option_steps = max_option_steps
         self.action_space = spaces.Discrete(len(controllers))
@@ -241,7 +346,7 @@ class OptionsWrapper(gym.Wrapper):
         elif state == "observation":
             self.observation_space = env.observation_space
         else:
-            self.observation_space = spaces.Tuple((env.observation_space, ctx))
+            self.observation_space, self._join = _joint_space(env.observation_space, ctx)
         self.current = None      # controller running (None before the first choice)
         self._obs = None
         self._cid = None
@@ -251,7 +356,7 @@ class OptionsWrapper(gym.Wrapper):
             return self._cid
         if self.state_kind == "observation":
             return self._obs
-        return (self._obs, self._cid)
+        return self._join(self._obs, self._cid)
 
     def reset(self, *, seed=None, options=None):
         obs, info = self.env.reset(seed=seed, options=options)

@@ -94,6 +94,8 @@ class _Labels:
         return tuple(range(self.identity)) if self.identity else tuple(self.labels)
 
     def find(self, lab, add: bool = False) -> int:
+        if type(lab) is np.ndarray:
+            lab = _plain(lab)
         if self.identity:
             if isinstance(lab, (int, np.integer)) and not isinstance(lab, (bool, np.bool_)) and 0 <= lab < self.identity:
                 return int(lab)
@@ -114,9 +116,15 @@ class _Labels:
 
 
 def _plain(lab):
-    """NumPy scalars -> Python scalars, so labels compare, hash and serialise as users expect."""
+    """NumPy scalars -> Python scalars, so labels compare, hash and serialise as users expect.
+
+    A 1-D integer array (e.g. a ``MultiDiscrete`` state ``[observation, context id]``) is
+    keyed by its tuple of integers: the learner sees the state's identity, not its container.
+    """
     if isinstance(lab, np.generic):
         return lab.item()
+    if isinstance(lab, np.ndarray) and lab.ndim == 1 and lab.dtype.kind in "iub":
+        return tuple(lab.tolist())
     return lab
 
 
