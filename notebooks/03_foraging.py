@@ -369,7 +369,9 @@ print(f"restarts per held-out trial: mean {n_restarts.mean():.1f}, max {n_restar
 # over those steps, already discounted, $R = \sum_{i<\tau} \gamma^i r_i$, with the
 # duration $\tau$ in `info["duration"]`.  Switching controller resets the filter to the
 # new controller's models.  With `state="observation+context"` the agent's state is the
-# pair (observation, context id): the paper's "observations + context information".
+# pair (observation, context id): the paper's "observations + context information" — an
+# int64 array `[observation, context id]` in a `MultiDiscrete` space (a space RL libraries
+# such as Stable-Baselines3 accept), which the tabular learner keys by its tuple.
 #
 # The learner is SMDP Q-learning over a table that grows as new states appear
 # (`QLearning(None, 2)`):

@@ -72,8 +72,8 @@ def _probe_values(space):
         n = int(space.n)
         start = int(space.start)
         if n <= 65536:
-            return [np.int64(start + i) for i in range(n)]
-        return [np.int64(start), np.int64(start + n - 1)]
+            return list(range(start, start + n))
+        return [start, start + n - 1]
     probe = copy.deepcopy(space)
     probe.seed(0)
     return [probe.sample()]
