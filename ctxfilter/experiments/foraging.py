@@ -61,7 +61,7 @@ MODEL_TRIALS = {"static": 4, "dynamic": 3}
 
 
 def _composite(world, controllers, bank, *, choice, state, seed, n_learning, eval_every, eval_seeds, gamma,
-               alpha, epsilon, progress, label):
+               alpha, epsilon, progress, label, log=None):
     """Learn one composite; returns (learner, learning curve rows)."""
     env = OptionsWrapper(ForagingEnv(world), controllers, bank, choice=choice, state=state, gamma=gamma,
                          max_contexts=1 << 20, max_option_steps=None)
@@ -69,7 +69,7 @@ def _composite(world, controllers, bank, *, choice, state, seed, n_learning, eva
                         seed=seed)
     train_seeds = episode_seeds(seed, n_learning)
     curve = []
-    bar = progress_bar(n_learning, progress, f"learning {label}")
+    bar = progress_bar(n_learning, progress, f"learning {label}", unit="trials", log=log)
     done = 0
     try:
         while True:
@@ -118,6 +118,7 @@ def reproduce_foraging(world: str = "static", *, seed: int = 0, n_test: int = 10
     n_eval = V.integer(n_eval, "n_eval", owner, minimum=2)
     n_model_trials = MODEL_TRIALS[world] if n_model_trials is None else V.integer(
         n_model_trials, "n_model_trials", owner, minimum=1)
+    progress = V.flag(progress, "progress", owner, allow_none=True)
     say = log or (lambda text: None)
     t0 = time.perf_counter()
     ss = np.random.SeedSequence(seed)
@@ -162,7 +163,7 @@ def reproduce_foraging(world: str = "static", *, seed: int = 0, n_test: int = 10
         learner, env, curve = _composite(world, controllers, bank, choice=choice, state=state,
                                          seed=s_learn, n_learning=n_learning, eval_every=eval_every,
                                          eval_seeds=eval_seeds, gamma=gamma, alpha=alpha, epsilon=epsilon,
-                                         progress=progress, label=name)
+                                         progress=progress, label=name, log=log)
         contexts_seen[name] = len(env.tracker.registry)     # learning (and learning-curve) trials only
         perf = run_options(env, learner, test_seeds, learn=False)
         policies[name] = {**summarize(perf), "performance": perf.tolist()}

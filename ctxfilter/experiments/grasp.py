@@ -162,8 +162,11 @@ def _fixed_runs(params, seeds):
 
 def grasp_composite(bank, params=None, *, seed: int = 0, n_learning: int = 1500, n_eval: int = 300,
                     choice: str = "context", gamma: float = 0.99, alpha=(0.2, 0.02), epsilon=(0.2, 0.0),
-                    progress: bool = True) -> dict:
+                    progress: bool = True, log=None) -> dict:
     """Learn which grasp controller to run per context (the paper's future work); see the module notes.
+
+    ``progress``: a bar on a terminal; otherwise, with ``log`` (a ``log(text)`` callback),
+    a few progress lines through it.
 
     Returns per policy (``"2-contact"``, ``"3-contact"``, ``"composite"``,
     ``"object-oracle"``) the summary of its performance on ``n_eval`` evaluation trials,
@@ -188,7 +191,8 @@ def grasp_composite(bank, params=None, *, seed: int = 0, n_learning: int = 1500,
                          phase={0: phase_of(0), 1: phase_of(1)}, max_contexts=1 << 20)
     learner = QLearning(None, 2, alpha=alpha[0], gamma=gamma, epsilon=epsilon[0], seed=seed)
     train = _episode_seeds(seed, 1, n_learning)
-    bar = progress_bar(n_learning, progress, "learning the grasp composite")
+    progress = V.flag(progress, "progress", owner, allow_none=True)
+    bar = progress_bar(n_learning, progress, "learning the grasp composite", unit="trials", log=log)
     try:
         for j in range(n_learning):
             apply_schedule(learner, alpha, epsilon, j, n_learning)
@@ -286,6 +290,7 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
         ``log(text)`` for progress lines.
     """
     owner = "reproduce_grasp"
+    progress = V.flag(progress, "progress", owner, allow_none=True)
     seed = V.integer(seed, "seed", owner, minimum=0)
     n_model_trials = V.integer(n_model_trials, "n_model_trials", owner, minimum=2)
     n_calibration = V.integer(n_calibration, "n_calibration", owner, minimum=1)
@@ -349,7 +354,7 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
         say(f"{cname}: {controllers[cname]['models']} models, {controllers[cname]['context_sets']} context sets")
     comp = None
     if composite:
-        comp = grasp_composite(bank, params, seed=seed, n_learning=n_learning, progress=progress)
+        comp = grasp_composite(bank, params, seed=seed, n_learning=n_learning, progress=progress, log=log)
         say(f"composite: {comp['policies']['composite']['mean']:.3f} (best controller {comp['best_controller']} "
             f"{comp['policies'][comp['best_controller']]['mean']:.3f}) [{time.perf_counter() - t0:.1f} s]")
     return {
