@@ -85,13 +85,11 @@ def pack_markov(models, n_symbols: int):
     size = n_symbols if full else used.size + 1
     logT = np.full((size, size, n), -np.inf)
     dom = np.zeros((size, n), dtype=np.bool_)
+    table = None if full else used
     for k, m in enumerate(models):
-        rows, cols = np.divmod(m._keys, n_symbols)
-        dom[encode_symbols(None if full else used, m.domain_symbols), k] = True
-        ok = np.isin(cols, m.domain_symbols)
-        ci = encode_symbols(None if full else used, rows[ok])
-        cj = encode_symbols(None if full else used, cols[ok])
-        logT[ci, cj, k] = m._logp[ok]
+        rows, cols, logp = m.log_transitions()      # domain rows only; their columns are in the domain
+        dom[encode_symbols(table, m.domain_symbols), k] = True
+        logT[encode_symbols(table, rows), encode_symbols(table, cols), k] = logp
     return logT, dom, (None if full else used)
 
 

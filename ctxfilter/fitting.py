@@ -313,7 +313,9 @@ def _pvalue(a: _Data, b: _Data) -> float:
 
     if a.kind == "markov":
         stat, dof = 0.0, 0
-        for i in range(a.counts.shape[0]):
+        # only source symbols both groups left can contribute (counts are integers: the row sums are exact)
+        shared = np.flatnonzero((a.counts.sum(axis=1) > 0) & (b.counts.sum(axis=1) > 0))
+        for i in shared:
             ra, rb = a.counts[i], b.counts[i]
             na, nb = ra.sum(), rb.sum()
             if na == 0 or nb == 0:

@@ -365,6 +365,12 @@ class MarkovModel:
         a, b = self._csr.indptr[s], self._csr.indptr[s + 1]
         return self._csr.indices[a:b].astype(np.int64), self._csr.data[a:b]
 
+    def log_transitions(self):
+        """Every possible transition: ``(s, s_next, log P[s, s_next])`` int64 / int64 / float64
+        arrays, sorted by ``s`` then ``s_next`` (rows of the domain; the sparse form of ``logP``)."""
+        rows, cols = np.divmod(self._keys, self.n_symbols)
+        return rows, cols, self._logp.copy()
+
     def _symbol(self, s, name, owner):
         return V.symbol(s, self.n_symbols, owner, name)
 

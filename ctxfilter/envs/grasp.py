@@ -564,6 +564,7 @@ def plot_grasp(env, ax=None, *, fingers=None, title: bool = True, figsize=(3.6, 
     arrow for its unit inward push ``u_i = -n_i``; the title gives both finger sets'
     errors.  Returns the axes.
     """
+    title = V.flag(title, "title", "plot_grasp")
     patches = require("matplotlib.patches", "plot_grasp")
     Circle, Polygon = patches.Circle, patches.Polygon
     base = getattr(env, "unwrapped", env)         # gymnasium.make(...) wraps the env

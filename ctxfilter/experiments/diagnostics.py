@@ -104,6 +104,7 @@ def selector_ceiling(world, controllers, bank, *, n_learning: int = 3000, test_s
     env = _WithExtra(OptionsWrapper(ForagingEnv(world), controllers, bank, choice="tick", state="observation",
                                     gamma=gamma, max_contexts=1 << 20), extra)
     learner = QLearning(None, len(controllers), alpha=alpha[0], gamma=gamma, epsilon=epsilon[0], seed=seed)
+    progress = V.flag(progress, "progress", owner, allow_none=True)
     bar = progress_bar(n_learning, progress, f"learning the {extra}-observation selector ({world})")
     try:
         for j, s in enumerate(episode_seeds(seed, n_learning)):

@@ -56,6 +56,7 @@ def run_options(env, learner, seeds, *, learn: bool, actions: list | None = None
     ndarray, shape (len(seeds),)
         ``info["performance"]`` at the end of each episode.
     """
+    learn = V.flag(learn, "learn", "run_options")
     out = np.empty(len(seeds))
     policy = None if learn else frozen_policy(learner)
     for i, s in enumerate(seeds):
