@@ -9,9 +9,8 @@ models, as in the paper's Figure 1).
 
 from __future__ import annotations
 
-from collections import Counter, defaultdict
-
 import numbers
+from collections import Counter, defaultdict
 
 from . import _validate as V
 from ._mpl import pyplot

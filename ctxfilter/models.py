@@ -319,7 +319,8 @@ class MarkovModel:
 
     def _dense_ok(self, what):
         if self.n_symbols * self.n_symbols > self.DENSE_LIMIT:
-            raise ValidationError(f"MarkovModel.{what}: a dense {self.n_symbols} x {self.n_symbols} matrix is too large "
+            S = self.n_symbols
+            raise ValidationError(f"MarkovModel.{what}: a dense {S} x {S} matrix is too large "
                                   f"(more than {self.DENSE_LIMIT} entries); use MarkovModel.transitions (sparse), "
                                   "row(s) or logpdf.")
 
@@ -458,7 +459,8 @@ class MarkovModel:
 
     def __repr__(self):
         dom = sorted(self.domain) if len(self.domain) <= 50 else f"<{len(self.domain)} symbols>"
-        return f"MarkovModel(P=<{self.n_symbols}x{self.n_symbols}>, domain={dom}, policy={self.policy}, label={self.label!r})"
+        S = self.n_symbols
+        return f"MarkovModel(P=<{S}x{S}>, domain={dom}, policy={self.policy}, label={self.label!r})"
 
     def __str__(self):
         return f"{self.label or 'model'} (policy {self.policy}): Markov chain on {len(self.domain)} of {self.n_symbols} symbols"

@@ -2,9 +2,9 @@
 installing SB3), the composite state works with the tabular learners, and a bank that
 does not fit the env is refused at construction."""
 
+import gymnasium as gym
 import numpy as np
 import pytest
-import gymnasium as gym
 from gymnasium import spaces
 from gymnasium.utils.env_checker import check_env
 
@@ -169,7 +169,8 @@ class Wide(Line):
 def test_symbol_bank_of_another_env_refused_at_construction(line_bank):
     for make in (lambda: ContextWrapper(Wide(), line_bank, 0),
                  lambda: OptionsWrapper(Wide(), [left, right], line_bank)):
-        with pytest.raises(cf.ValidationError, match=r"observations 0\.\.39 .*outside the bank's alphabet of 6 symbols"):
+        with pytest.raises(cf.ValidationError,
+                           match=r"observations 0\.\.39 .*outside the bank's alphabet of 6 symbols"):
             make()
     with pytest.raises(cf.ValidationError, match="must have a Discrete observation space for a symbol bank"):
         ContextWrapper(Plane(), line_bank, 0)

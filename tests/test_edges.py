@@ -148,7 +148,8 @@ def test_markov_update_true_is_not_symbol_one():
 # ----------------------------------------------------------------------------- unclear errors
 @pytest.mark.parametrize("bad", [["reset"], {"reset": 1}, 3, None])
 def test_on_empty_unhashable_or_odd(bad):
-    with pytest.raises(cf.ValidationError, match=r"'on_empty' parameter of ContextFilter must be one of \['keep', 'raise', 'reset'\]"):
+    with pytest.raises(cf.ValidationError,
+                       match=r"'on_empty' parameter of ContextFilter must be one of \['keep', 'raise', 'reset'\]"):
         cf.ContextFilter(_markov_bank(), on_empty=bad)
     with pytest.raises(cf.ValidationError, match="'on_empty' parameter of filter_batch"):
         cf.filter_batch(_markov_bank(), [[0, 1]], 0, on_empty=bad)
@@ -250,7 +251,7 @@ def test_sparse_bank_round_trip_and_dense_views(tmp_path):
     assert back[0].P.shape == (3001, 3001)               # a dense view is still there when asked for
     big = cf.fit_bank([cf.Trial([0, 1, 0, 2 ** 20], 0)])
     with pytest.raises(cf.ValidationError, match="too large.*transitions"):
-        big[0].P
+        _ = big[0].P
     assert big[0].domain_mask.sum() == 3
 
 
@@ -284,7 +285,8 @@ def test_declared_alphabet_bound():
 
 
 def test_policy_too_large():
-    with pytest.raises(cf.ValidationError, match=r"'policy' parameter of MarkovModel must be a non-negative integer below 2\*\*63; got 1180591620717411303424"):
+    with pytest.raises(cf.ValidationError, match=r"'policy' parameter of MarkovModel must be a non-negative "
+                                                 r"integer below 2\*\*63; got 1180591620717411303424"):
         cf.MarkovModel([[1.0]], [0], policy=2 ** 70)
     with pytest.raises(cf.ValidationError, match=r"'policy' parameter of Trial .* below 2\*\*63"):
         cf.Trial([0, 1], 2 ** 70)
@@ -309,7 +311,8 @@ def _graph_results():
 def test_graph_of_another_bank():
     bank, res = _graph_results()
     other = cf.ModelBank([bank[0]])
-    with pytest.raises(cf.ValidationError, match=r"must come from filtering with the graph's bank \(1 models.*another bank"):
+    with pytest.raises(cf.ValidationError,
+                       match=r"must come from filtering with the graph's bank \(1 models.*another bank"):
         cf.ContextGraph(res, other)
     with pytest.raises(cf.ParameterTypeError, match="'bank' parameter of ContextGraph must be a ModelBank"):
         cf.ContextGraph(res, "bank")
@@ -320,7 +323,8 @@ def test_graph_plot_empty_or_unknown_policy():
     with pytest.raises(cf.ValidationError, match="graph is empty"):
         cf.ContextGraph([], bank).plot()
     g = cf.ContextGraph(res, bank)
-    with pytest.raises(cf.ValidationError, match=r"'policy' parameter of ContextGraph.plot must be one of the graph's policies \[0\].*got 9"):
+    with pytest.raises(cf.ValidationError, match=r"'policy' parameter of ContextGraph.plot must be one of the "
+                                                 r"graph's policies \[0\].*got 9"):
         g.plot(policy=9)
     with pytest.raises(cf.ParameterTypeError, match="'counts' parameter of ContextGraph.plot must be a boolean"):
         g.plot(counts="yes")
@@ -417,7 +421,8 @@ def test_cli_integer_rules_one_wording(capsys):
     for argv, want in ((["demo", "--seed", "-3"], "--seed: must be a non-negative integer (an integer >= 0); got '-3'"),
                        (["demo", "--trials", "-5"], "--trials: must be a positive integer (an integer >= 1); got '-5'"),
                        (["demo", "--trials", "0"], "--trials: must be a positive integer (an integer >= 1); got '0'"),
-                       (["reproduce", "grasp", "--n-test", "1"], "--n-test: must be at least 2 (an integer >= 2); got '1'")):
+                       (["reproduce", "grasp", "--n-test", "1"],
+                        "--n-test: must be at least 2 (an integer >= 2); got '1'")):
         code, out, err, _ = _cli(argv, capsys)
         assert code == 2 and want in err and "Traceback" not in err, err
 

@@ -50,9 +50,9 @@ def test_long_entry_points_write_nothing_to_a_non_tty_stderr(capfd):
 
 
 def test_composite_phase_logs_progress_lines():
-    from ctxfilter.experiments.grasp import grasp_composite
     from ctxfilter.envs.grasp import GraspParams
     from ctxfilter.experiments import grasp as G
+    from ctxfilter.experiments.grasp import grasp_composite
     params = GraspParams()
     ctrls = G.grasp_controllers()
     trials = G._sample(params, ctrls, 0, 4, 0, 0, False) + G._sample(params, ctrls, 1, 4, 0, 0, False)

@@ -158,7 +158,8 @@ class _ContextTracker:
                                     name="phase(observation)")
         except (ValidationError, ParameterTypeError) as exc:
             raise ValidationError(f"{owner}: the env's observation {V.fmt(obs)}, mapped by the phase of policy "
-                                  f"{policy}, is {V.fmt(z)}, which does not fit the bank ({self.bank!r}): {exc}") from None
+                                  f"{policy}, is {V.fmt(z)}, which does not fit the bank ({self.bank!r}): "
+                                  f"{exc}") from None
 
     def reset(self, policy, obs):
         z, _ = self._phase(policy, obs, self.owner + ".reset")
