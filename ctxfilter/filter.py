@@ -208,7 +208,7 @@ def _build_results(bank, registry, policies, offsets, nsegs, seg, masks, ll, res
     # Python lists from here on: indexing them is cheaper than indexing arrays, per trajectory
     off, sbase, nss, pols = offsets.tolist(), seg_base.tolist(), nsegs.tolist(), pol.tolist()
     cc, rc, seg_ids = chg_cut.tolist(), rs_cut.tolist(), seg_id.tolist()
-    final = _normalised_log(log_b) if N else None
+    final = _normalised_log(log_b)
     out = []
     for i in range(N):
         a, b = off[i], off[i + 1]

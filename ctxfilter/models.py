@@ -280,7 +280,7 @@ class MarkovModel:
         ok = np.isin(rows, dom)
         self._keys = rows[ok] * S + csr.indices[ok].astype(np.int64)
         self._logp = np.log(csr.data[ok])
-        self._cache = {}
+        self._cache: dict[str, np.ndarray] = {}
 
     @staticmethod
     def _domain_symbols(domain, S, owner):
@@ -340,9 +340,9 @@ class MarkovModel:
         if "logP" not in self._cache:
             self._dense_ok("logP")
             S = self.n_symbols
-            logT = np.full(S * S, -np.inf)
-            logT[self._keys] = self._logp
-            logT = logT.reshape(S, S)
+            flat = np.full(S * S, -np.inf)
+            flat[self._keys] = self._logp
+            logT = flat.reshape(S, S)
             logT.setflags(write=False)
             self._cache["logP"] = logT
         return self._cache["logP"]
