@@ -406,6 +406,9 @@ class ContextFilter:
         mu = np.exp(self._log_b[ctx])
         mu = mu / mu.sum()
         if self.bank.kind == "markov":
+            if self.bank.n_symbols > self.bank.models[0].DENSE_LIMIT:
+                raise ValidationError(f"predict() returns a dense vector over the alphabet; {self.bank.n_symbols} "
+                                      "symbols are too many. Use the models' row(s) (sparse) with mu.")
             prev = decode_symbol(self._pk.symbols, self._sprev[0])
             probs = np.zeros(self.bank.n_symbols)
             for wk, k in zip(mu, ctx):

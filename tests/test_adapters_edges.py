@@ -106,7 +106,7 @@ def test_every_adapter_state_space_is_one_sb3_takes(which, line_bank, plane_bank
         assert env.observation_space.contains(state)
 
 
-def test_composite_state_is_multidiscrete_and_learnable(line_bank):
+def test_composite_state_is_multidiscrete_and_learnable(line_bank, tmp_path):
     env = OptionsWrapper(Line(), [left, right], line_bank, state="observation+context")
     assert env.observation_space == spaces.MultiDiscrete([6, 4096])
     state, info = env.reset(seed=3)
@@ -119,6 +119,9 @@ def test_composite_state_is_multidiscrete_and_learnable(line_bank):
     greedy = learner.freeze(default=0)
     s, _ = env.reset(seed=5)
     assert greedy(s) == greedy(tuple(s.tolist()))
+    greedy.save(tmp_path / "policy.npz")                     # tuple labels survive a save / load
+    back = type(greedy).load(tmp_path / "policy.npz")
+    assert back.states == greedy.states and back(s) == greedy(s)
     assert learner.q_values(s).tolist() == learner.q_values(tuple(s.tolist())).tolist()
 
 

@@ -253,6 +253,11 @@ def test_sparse_bank_round_trip_and_dense_views(tmp_path):
     with pytest.raises(cf.ValidationError, match="too large.*transitions"):
         _ = big[0].P
     assert big[0].domain_mask.sum() == 3
+    f = cf.ContextFilter(big)
+    f.reset(0, 0)
+    f.update(1)
+    pred = f.predict().mean                                # (S,) probabilities, from sparse rows
+    assert pred.shape == (2 ** 20 + 1,) and pred[0] == 1.0 and pred.sum() == 1.0
 
 
 def test_sparse_and_dense_models_agree():
