@@ -190,9 +190,9 @@ def effective_model(model, obs_noise: Noise | None = None, steps: int = 1):
     """The model of observations ``steps`` apart under observation noise ``obs_noise`` (see the module notes).
 
     Continuous models: ``A^k``, ``b_k``, :func:`effective_noise`, :func:`enlarge_domain`.
-    Symbol models (no observation noise): the chain ``P^k`` on the same domain, as
-    ``(logT, domain mask)`` arrays; see :func:`effective_bank`.  One step without
-    observation noise returns ``model`` itself.
+    Symbol models take no observation noise and are returned as they are (the filter
+    forms their ``P^k`` in its packed tables).  One step without observation noise
+    returns ``model`` itself.
     """
     owner = "effective_model"
     steps = V.integer(steps, "steps", owner, minimum=1)
@@ -218,14 +218,6 @@ def effective_model(model, obs_noise: Noise | None = None, steps: int = 1):
                             label=model.label)
 
 
-def markov_steps_logT(model: MarkovModel, steps: int) -> np.ndarray:
-    """``log`` of the ``steps``-step transition matrix ``P^k`` (``-inf`` where zero or outside the domain)."""
-    Pk = np.linalg.matrix_power(model.P * model.domain_mask[:, None], steps)
-    mask = model.domain_mask
-    with np.errstate(divide="ignore"):
-        return np.where(mask[None, :] & mask[:, None] & (Pk > 0), np.log(np.where(Pk > 0, Pk, 1.0)), -np.inf)
-
-
 def effective_bank(bank, obs_noise: Noise | None = None, steps: int = 1):
     """The bank of :func:`effective_model` s (same order, priors, policies, labels and sources).
 
@@ -240,5 +232,5 @@ def effective_bank(bank, obs_noise: Noise | None = None, steps: int = 1):
     if steps == 1 and obs_noise is None:
         return bank
     if bank.kind != "linear":
-        raise ValidationError(f"{owner}: multi-step symbol banks are not ModelBanks (use markov_steps_logT).")
+        raise ValidationError(f"{owner}: multi-step symbol banks are not ModelBanks (the filter forms P^k itself).")
     return ModelBank([effective_model(m, obs_noise, steps) for m in bank.models], bank.priors, sources=bank.sources)

@@ -52,8 +52,9 @@ import numpy as np
 
 from . import _kernels as K
 from . import _validate as V
+from ._packing import decode_symbol
 from .bank import ModelBank
-from .effective import check_obs_noise, effective_bank, markov_steps_logT
+from .effective import check_obs_noise, effective_bank
 from .errors import EmptyContextError, ParameterTypeError, ValidationError
 
 __all__ = ["ContextFilter", "FilterResult", "ContextRegistry", "filter_batch", "Prediction"]
@@ -66,7 +67,7 @@ _NO_SKIPS.setflags(write=False)
 # ----------------------------------------------------------------------------- helpers
 
 def _on_empty_code(on_empty, owner):
-    if on_empty not in _ON_EMPTY:
+    if not isinstance(on_empty, str) or on_empty not in _ON_EMPTY:
         raise ValidationError(f"The 'on_empty' parameter of {owner} must be one of {sorted(_ON_EMPTY)}; got {on_empty!r}.")
     return _ON_EMPTY[on_empty]
 
@@ -89,6 +90,16 @@ def _skip_options(bank, on_empty, obs_noise, max_skips, carry, owner):
     return obs_noise, max_skips, carry, skipping
 
 
+def _markov_steps(logT, steps):
+    """``log`` of every model's ``steps``-step transition matrix, in the packed symbol codes of ``logT`` (S', S', n)."""
+    out = np.empty_like(logT)
+    with np.errstate(divide="ignore"):
+        for k in range(logT.shape[2]):
+            Pk = np.linalg.matrix_power(np.exp(logT[:, :, k]), steps)
+            out[:, :, k] = np.where(Pk > 0, np.log(np.where(Pk > 0, Pk, 1.0)), -np.inf)
+    return out
+
+
 @functools.lru_cache(maxsize=16)
 def _step_banks(bank, obs_noise, max_skips):
     """The effective banks of 1 … max_skips + 1 steps and their stacked kernel arrays (Pk, logTk, flags).
@@ -108,9 +119,7 @@ def _step_banks(bank, obs_noise, max_skips):
         pk = bank.packed
         Pk = np.ascontiguousarray(np.stack([pk.P] * steps))
         flags = np.array(pk.flags, dtype=np.int64)
-        logTk = np.ascontiguousarray(np.stack(
-            [pk.logT] + [np.stack([markov_steps_logT(m, k) for m in bank.models], axis=-1)
-                         for k in range(2, steps + 1)]))
+        logTk = np.ascontiguousarray(np.stack([pk.logT] + [_markov_steps(pk.logT, k) for k in range(2, steps + 1)]))
     for a in (Pk, flags, logTk):
         a.setflags(write=False)
     return banks, Pk, logTk, flags
@@ -182,6 +191,11 @@ class FilterResult:
     log_likelihood : float — the total, ``log p(z_1 … z_T | z_0)`` over the trajectory
         (the sum of the per-step values; with ``return_mu=False`` computed from
         telescoping log-normalisers, the same number to rounding).
+    final_log_mu : ndarray (n,) — normalised log beliefs after the last observation,
+        ``-inf`` exactly outside the final context set.  After a long run a model in
+        the context set can have ``mu == 0.0`` by underflow while its log belief is
+        finite: the context set (``isfinite(final_log_mu)``), not ``mu == 0``, is what
+        "ruled out" means.
     """
 
     policy: int
@@ -193,6 +207,7 @@ class FilterResult:
     log_likelihoods: np.ndarray | None
     log_likelihood: float
     registry: ContextRegistry = field(repr=False, compare=False, default=None)
+    final_log_mu: np.ndarray | None = field(repr=False, compare=False, default=None)
     skipped: np.ndarray = field(default_factory=lambda: _NO_SKIPS)
 
     def __len__(self) -> int:
@@ -209,7 +224,20 @@ class FilterResult:
         return [(int(a), int(b), self.context_sets[int(ids[a])]) for a, b in zip(bounds[:-1], bounds[1:])]
 
 
-def _build_results(bank, registry, policies, offsets, nsegs, seg, masks, ll, restarts, mu, skipped=None) -> list:
+def _normalised_log(log_b: np.ndarray) -> np.ndarray:
+    """Rows of log beliefs shifted so that each row's exp sums to 1 (``-inf`` stays ``-inf``)."""
+    log_b = np.atleast_2d(log_b)
+    out = np.full(log_b.shape, -np.inf)
+    for i, row in enumerate(log_b):
+        fin = np.isfinite(row)
+        if fin.any():
+            mx = row[fin].max()
+            out[i, fin] = row[fin] - (mx + np.log(np.sum(np.exp(row[fin] - mx))))
+    out.setflags(write=False)
+    return out
+
+
+def _build_results(bank, registry, policies, offsets, nsegs, seg, masks, ll, restarts, mu, log_b, skipped=None) -> list:
     """The :class:`FilterResult` of every trajectory of a kernel run, built with whole-batch array operations.
 
     Trajectory ``i`` has rows ``offsets[i]:offsets[i+1]`` of the kernel outputs and
@@ -255,6 +283,7 @@ def _build_results(bank, registry, policies, offsets, nsegs, seg, masks, ll, res
     # Python lists from here on: indexing them is cheaper than indexing arrays, per trajectory
     off, sbase, nss, pols = offsets.tolist(), seg_base.tolist(), nsegs.tolist(), pol.tolist()
     cc, rc, seg_ids = chg_cut.tolist(), rs_cut.tolist(), seg_id.tolist()
+    final = _normalised_log(log_b)
     out = []
     for i in range(N):
         a, b = off[i], off[i + 1]
@@ -266,6 +295,7 @@ def _build_results(bank, registry, policies, offsets, nsegs, seg, masks, ll, res
             change_points=chg_pos[cc[i]:cc[i + 1]] - a,
             restarts=rs_pos[rc[i]:rc[i + 1]] - a,
             log_likelihoods=None if mu is None else ll[a:b], log_likelihood=totals[i], registry=registry,
+            final_log_mu=final[i],
             skipped=_NO_SKIPS if skipped is None else sk_pos[sk_cut[i]:sk_cut[i + 1]] - a))
     return out
 
@@ -362,6 +392,8 @@ class ContextFilter:
         missing, arr, sym = V.observation(z, owner, dim=bank.dim, n_symbols=bank.n_symbols)
         if bank.kind != "linear" and not missing:
             arr = self._zprev
+            if self._pk.symbols is not None:
+                sym = int(self._pk.encode(np.array([sym]))[0])
         return missing, arr, sym
 
     # ------------------------------------------------------------------ state
@@ -491,10 +523,17 @@ class ContextFilter:
         mu = mu / mu.sum()
         run = int(self._sstate[K.S_RUN]) if self._skipping else 0
         if self.bank.kind == "markov":
+            if self.bank.n_symbols > self.bank.models[0].DENSE_LIMIT:
+                raise ValidationError(f"predict() returns a dense vector over the alphabet; {self.bank.n_symbols} "
+                                      "symbols are too many. Use the models' row(s) (sparse) with mu.")
+            prev = decode_symbol(self._pk.symbols, self._sprev[0])
             probs = np.zeros(self.bank.n_symbols)
             for wk, k in zip(mu, ctx):
-                Pm = self.bank.models[k].P
-                probs += wk * np.linalg.matrix_power(Pm, run + 1)[int(self._sprev[0])]
+                if run == 0:
+                    nxt, p = self.bank.models[k].row(prev)
+                    probs[nxt] += wk * p
+                else:      # run + 1 steps after the last accepted symbol (skipped outliers between)
+                    probs += wk * np.linalg.matrix_power(self.bank.models[k].P, run + 1)[prev]
             return Prediction(probs, None)
         # the next observation is run + 1 steps after the last accepted one (skipped outliers between)
         models = (self._banks[run] if self._skipping else self.effective_bank).models
@@ -527,8 +566,10 @@ class ContextFilter:
         log beliefs agree to about ``1e-16 × Σ|log-density|`` (see docs/design.md).
         """
         owner = "ContextFilter.run"
+        return_mu = V.flag(return_mu, "return_mu", owner)
         policy = self.bank.check_policy(policy, owner)
         Z, S, missing = V.bank_observations(self.bank, zs, owner, "zs")
+        S = self._pk.encode(S)
         T = missing.shape[0]
         n = len(self.bank)
         pk = self._pk
@@ -559,7 +600,7 @@ class ContextFilter:
             raise EmptyContextError(f"Observation {at} of the trajectory ruled out every model (on_empty='raise').",
                                     step=int(at))
         res = _build_results(self.bank, self.registry, [policy], [0, T], [nseg], seg, masks, ll, rs,
-                             mu if return_mu else None, sk)[0]
+                             mu if return_mu else None, log_b, sk)[0]
         # leave the filter in the final state; with one observation run() is a reset, and
         # "changed" means what reset() means by it (first context, or a different set)
         first_changed = self.policy is None or not np.array_equal(words, self._words)
@@ -607,6 +648,10 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
     if not isinstance(bank, ModelBank):
         raise ParameterTypeError(f"The 'bank' parameter of {owner} must be a ModelBank; got {type(bank).__name__}.")
     code = _on_empty_code(on_empty, owner)
+    return_mu = V.flag(return_mu, "return_mu", owner)
+    if isinstance(trajectories, (str, bytes)) or not hasattr(trajectories, "__iter__"):
+        raise ParameterTypeError(f"The 'trajectories' parameter of {owner} must be a sequence of trajectories; "
+                                 f"got {V.fmt(trajectories)} ({type(trajectories).__name__}).")
     obs_noise, max_skips, carry, skipping = _skip_options(bank, on_empty, obs_noise, max_skips, carry, owner)
     if isinstance(trajectories, np.ndarray) and trajectories.dtype != object and bank.kind == "linear" \
             and trajectories.ndim == 3:
@@ -615,6 +660,15 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
     N = len(trajectories)
     if N == 0:
         return []
+    # one trajectory given where a list of them is expected: its items are points or symbols
+    first = trajectories[0]
+    point_ndim = 0 if bank.kind == "markov" or bank.dim == 1 else 1
+    single = first is None or np.ndim(first) <= point_ndim
+    if single:
+        what = "(T,) sequence of symbols" if bank.kind == "markov" else f"(T, {bank.dim}) array of points"
+        raise ValidationError(f"The 'trajectories' parameter of {owner} must be a sequence of trajectories; got "
+                              f"what looks like one {what} (item 0 is {V.fmt(first)}). Wrap one trajectory in a "
+                              f"list: filter_batch(bank, [z], policy), or use ContextFilter(bank).run(z, policy).")
     if isinstance(policies, (numbers.Integral, np.integer)) and not isinstance(policies, bool):
         policies = [policies] * N
     if isinstance(policies, (bool, str, bytes)) or not hasattr(policies, "__iter__"):
@@ -637,7 +691,7 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
         S = np.zeros(1, dtype=np.int64)
     else:
         Z = np.zeros((1, 1))
-        S = np.ascontiguousarray(np.concatenate([p[1] for p in parts]))
+        S = np.ascontiguousarray(pk.encode(np.concatenate([p[1] for p in parts])))
     missing = np.concatenate([p[2] for p in parts])
     traj_policy = np.array([bank.policy_row(p) for p in policies], dtype=np.int64)
     nw = (n + 63) // 64
@@ -674,4 +728,4 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
         raise EmptyContextError(f"Observation {int(status[i, 1])} of trajectory {i} ruled out every model "
                                 "(on_empty='raise').", step=int(status[i, 1]))
     return _build_results(bank, registry, policies, offsets, status[:, 2], seg, masks, ll, rs,
-                          mu if return_mu else None, sk)
+                          mu if return_mu else None, log_b, sk)

@@ -53,15 +53,17 @@ groups while the test allows.  Each group is then refitted on all of its transit
 from __future__ import annotations
 
 import hashlib
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import sparse
 
 from . import _validate as V
 from .bank import ModelBank
 from .domains import Box, Polytope
 from .effective import check_obs_noise, effective_bank, effective_model, enlarge_domain
-from .errors import ParameterTypeError, ValidationError
+from .errors import OutlierWarning, ParameterTypeError, ValidationError
 from .filter import ContextFilter
 from .models import LinearPhaseModel, MarkovModel
 from .noise import BoxTruncatedGaussian, TruncatedGaussian
@@ -86,17 +88,63 @@ class _Data:
     X: np.ndarray | None = None    # (N, d+1) design [y_t, 1]
     Y: np.ndarray | None = None    # (N, d) targets y_{t+1}
     points: np.ndarray | None = None   # (M, d) every observed point
-    counts: np.ndarray | None = None   # (S, S) transition counts
-    visited: np.ndarray | None = None  # (S,) bool
+    counts: np.ndarray | None = None   # (U, U) transition counts over the symbols of ``alphabet``
+    visited: np.ndarray | None = None  # (U,) bool
+    alphabet: np.ndarray | None = None  # symbol trials: the symbols seen (sorted); None: 0 … S-1 all seen
+    n_symbols: int | None = None        # symbol trials: the alphabet size S
 
     def join(self, other: "_Data") -> "_Data":
         if self.kind == "linear":
             return _Data(self.policy, "linear", np.vstack([self.X, other.X]), np.vstack([self.Y, other.Y]),
                          np.vstack([self.points, other.points]))
-        return _Data(self.policy, "markov", counts=self.counts + other.counts, visited=self.visited | other.visited)
+        return _Data(self.policy, "markov", counts=self.counts + other.counts, visited=self.visited | other.visited,
+                     alphabet=self.alphabet, n_symbols=self.n_symbols)
 
 
-def _trial_data(trial: Trial, n_symbols: int | None) -> _Data:
+def _seen_symbols(trials) -> np.ndarray:
+    """The sorted symbols the symbol trials visit (their observed, non-missing values)."""
+    seen = [np.unique(t.observations[~np.isnan(t.observations)] if t.observations.dtype.kind == "f"
+                      else t.observations) for t in trials]
+    return np.unique(np.concatenate(seen)).astype(np.int64) if seen else np.zeros(0, dtype=np.int64)
+
+
+OUTLIER_SPREADS = 1e6
+
+
+def _warn_outliers(trial: Trial, where: str) -> None:
+    """Warn (OutlierWarning) when a point of a continuous trial lies more than
+    ``OUTLIER_SPREADS`` spreads from the trial's median, the spread being the standard
+    deviation of the rest of the trial (all coordinates pooled, the farthest 1% of the
+    points left out): such a point decides the least-squares fit on its own.  A trial
+    that grows steadily over orders of magnitude has no such gap and gives no warning."""
+    obs = trial.observations
+    if obs.ndim != 2:
+        return
+    seen = obs[~np.isnan(obs).any(axis=1)]
+    if seen.shape[0] < 3:
+        return
+    dev = np.abs(seen - np.median(seen, axis=0))
+    far = np.max(dev, axis=1)
+    m = max(1, seen.shape[0] // 100)
+    top = np.argsort(far)[-m:]
+    rest = np.delete(dev, top, axis=0)
+    spread = float(np.std(rest))
+    if not spread > 0:
+        return                          # (nearly) constant apart from a few points: nothing to compare with
+    for t in top[::-1]:
+        if far[t] > OUTLIER_SPREADS * spread:
+            j = int(np.argmax(dev[t]))
+            warnings.warn(f"{where}: observation {int(t)} has coordinate {j} = {seen[t, j]:.6g}, "
+                          f"{far[t] / spread:.2g} times the spread of the other points ({spread:.3g}) from the "
+                          "trial's median; the least-squares fit is dominated by that one point. Drop it or mark "
+                          "it missing (NaN) if it is a glitch.", OutlierWarning, stacklevel=3)
+            return
+
+
+def _trial_data(trial: Trial, n_symbols: int | None, alphabet: np.ndarray | None = None) -> _Data:
+    """The fit data of one trial; symbol trials are counted over ``alphabet`` (the symbols
+    seen in all trials fitted together) when it is not the whole alphabet, so a stray
+    large symbol costs one row, never a dense ``S × S`` table."""
     obs = trial.observations
     # missing observations are skipped and the transition bridges the gap, exactly as the
     # filter scores it (one model step from the last observation seen)
@@ -116,14 +164,23 @@ def _trial_data(trial: Trial, n_symbols: int | None) -> _Data:
         raise DegenerateTrialError("A symbol trial has no observed symbol (all missing).")
     seen = obs[ok]
     if np.any(seen < 0) or (n_symbols is not None and np.any(seen >= n_symbols)):
-        raise ValidationError(f"A symbol trial holds symbols outside [0, {n_symbols}).")
+        bad = seen[(seen < 0) | (seen >= (n_symbols if n_symbols is not None else np.inf))]
+        raise ValidationError(f"The 'n_symbols' parameter (alphabet size) is {n_symbols}: every symbol must be in "
+                              f"[0, {n_symbols}); a symbol trial holds {V.fmt(bad[:5])}.")
     sym = seen.astype(np.int64)
     S = n_symbols if n_symbols is not None else int(sym.max()) + 1
-    counts = np.zeros((S, S))
+    if alphabet is not None and alphabet.size == S:
+        alphabet = None                 # every symbol seen: the plain full-alphabet count table
+    if alphabet is not None:
+        sym = np.searchsorted(alphabet, sym)
+        U = alphabet.size
+    else:
+        U = S
+    counts = np.zeros((U, U))
     np.add.at(counts, (sym[:-1], sym[1:]), 1.0)
-    visited = np.zeros(S, dtype=bool)
+    visited = np.zeros(U, dtype=bool)
     visited[sym] = True
-    return _Data(trial.policy, "markov", counts=counts, visited=visited)
+    return _Data(trial.policy, "markov", counts=counts, visited=visited, alphabet=alphabet, n_symbols=S)
 
 
 # ----------------------------------------------------------------------------- fitting
@@ -143,7 +200,11 @@ def _fit_data(data: _Data, *, domain="hull", inflate=0.05, noise="ellipsoid", ra
         W = np.where(C > 0, C + smoothing, 0.0)
         rows = W.sum(axis=1, keepdims=True)
         P = np.divide(W, rows, out=np.zeros_like(W), where=rows > 0)
-        # rows summing to 1 up to rounding: renormalise exactly by the largest entry
+        if data.alphabet is not None:       # back from the symbols seen to the whole alphabet, as sparse rows
+            a = data.alphabet
+            i, j = np.nonzero(P)
+            full = sparse.csr_array((P[i, j], (a[i], a[j])), shape=(data.n_symbols, data.n_symbols))
+            return MarkovModel(full, a[data.visited], policy=data.policy, label=label)
         return MarkovModel(P, data.visited, policy=data.policy, label=label)
     X, Y = data.X, data.Y
     N, k = X.shape
@@ -307,12 +368,14 @@ def fit_model(trial: Trial, *, domain: str = "hull", inflate: float = 0.05, nois
     min_std = V.positive_float(min_std, "min_std", "fit_model", allow_zero=True)
     smoothing = V.positive_float(smoothing, "smoothing", "fit_model", allow_zero=True)
     if n_symbols is not None:
-        n_symbols = V.integer(n_symbols, "n_symbols", "fit_model", minimum=1)
+        n_symbols = V.integer(n_symbols, "n_symbols", "fit_model", minimum=1, maximum=V.MAX_SYMBOLS)
     if domain not in ("hull", "box"):
         raise ValidationError(f"The 'domain' parameter of fit_model must be 'hull' or 'box'; got {domain!r}.")
     if noise not in ("ellipsoid", "box"):
         raise ValidationError(f"The 'noise' parameter of fit_model must be 'ellipsoid' or 'box'; got {noise!r}.")
-    return _fit_data(_trial_data(trial, n_symbols), domain=domain, inflate=inflate, noise=noise,
+    alphabet = _seen_symbols([trial]) if trial.observations.ndim == 1 else None
+    _warn_outliers(trial, "fit_model")
+    return _fit_data(_trial_data(trial, n_symbols, alphabet), domain=domain, inflate=inflate, noise=noise,
                      radius_margin=radius_margin, min_std=min_std, smoothing=smoothing, label=label)
 
 
@@ -323,7 +386,9 @@ def _pvalue(a: _Data, b: _Data) -> float:
 
     if a.kind == "markov":
         stat, dof = 0.0, 0
-        for i in range(a.counts.shape[0]):
+        # only source symbols both groups left can contribute (counts are integers: the row sums are exact)
+        shared = np.flatnonzero((a.counts.sum(axis=1) > 0) & (b.counts.sum(axis=1) > 0))
+        for i in shared:
             ra, rb = a.counts[i], b.counts[i]
             na, nb = ra.sum(), rb.sum()
             if na == 0 or nb == 0:
@@ -366,9 +431,12 @@ def equivalence_pvalue(trial_a: Trial, trial_b: Trial, *, n_symbols: int | None 
     if trial_a.policy != trial_b.policy:
         return 0.0
     S = n_symbols
-    if trial_a.observations.ndim == 1 and S is None:
-        S = int(max(np.nanmax(trial_a.observations), np.nanmax(trial_b.observations))) + 1
-    return _pvalue(_trial_data(trial_a, S), _trial_data(trial_b, S))
+    alphabet = None
+    if trial_a.observations.ndim == 1:
+        alphabet = _seen_symbols([trial_a, trial_b])
+        if S is None:
+            S = int(alphabet.max()) + 1
+    return _pvalue(_trial_data(trial_a, S, alphabet), _trial_data(trial_b, S, alphabet))
 
 
 # ----------------------------------------------------------------------------- banks
@@ -441,7 +509,8 @@ def fit_bank(trials, *, merge: bool = True, alpha: float = 1e-3, on_degenerate: 
         if not isinstance(t, Trial):
             raise ParameterTypeError(f"The 'trials' parameter of {owner} must hold Trial objects; item {i} is "
                                      f"{type(t).__name__}.")
-    if on_degenerate not in ("raise", "skip"):
+    merge = V.flag(merge, "merge", owner)
+    if not isinstance(on_degenerate, str) or on_degenerate not in ("raise", "skip"):
         raise ValidationError(f"The 'on_degenerate' parameter of {owner} must be 'raise' or 'skip'; got {on_degenerate!r}.")
     if isinstance(alpha, bool) or not isinstance(alpha, (int, float, np.floating, np.integer)):
         raise ParameterTypeError(f"The 'alpha' parameter of {owner} must be a number in (0, 1); got {alpha!r}.")
@@ -452,18 +521,27 @@ def fit_bank(trials, *, merge: bool = True, alpha: float = 1e-3, on_degenerate: 
     if len(kinds) > 1:
         raise ValidationError(f"The 'trials' parameter of {owner} mixes continuous and symbol trials.")
     if n_symbols is not None:
-        n_symbols = V.integer(n_symbols, "n_symbols", owner, minimum=1)
+        n_symbols = V.integer(n_symbols, "n_symbols", owner, minimum=1, maximum=V.MAX_SYMBOLS)
     if kinds == {1} and n_symbols is None:
         seen = [t.observations[~np.isnan(t.observations.astype(float))] for t in trials]
         seen = [x for x in seen if x.size]
         if not seen:
             raise DegenerateTrialError(f"{owner}: every symbol trial is entirely missing.")
         n_symbols = int(max(x.max() for x in seen)) + 1
+    alphabet = _seen_symbols(trials) if kinds == {1} else None
     fit_opts = dict(domain=fit_kwargs.pop("domain", "hull"), inflate=fit_kwargs.pop("inflate", 0.05),
                     noise=fit_kwargs.pop("noise", "ellipsoid"), radius_margin=fit_kwargs.pop("radius_margin", 1.5),
                     min_std=fit_kwargs.pop("min_std", 0.0), smoothing=fit_kwargs.pop("smoothing", 0.0))
     if fit_kwargs:
         raise ParameterTypeError(f"{owner} got unexpected keyword arguments {sorted(fit_kwargs)}.")
+    for key in ("inflate", "min_std", "smoothing"):
+        fit_opts[key] = V.positive_float(fit_opts[key], key, owner, allow_zero=True)
+    fit_opts["radius_margin"] = V.positive_float(fit_opts["radius_margin"], "radius_margin", owner)
+    if fit_opts["radius_margin"] < 1.0:
+        raise ValidationError(f"The 'radius_margin' parameter of {owner} must be >= 1 (the trial must explain "
+                              f"itself); got {fit_opts['radius_margin']}.")
+    greedy = V.flag(greedy, "greedy", owner)
+    jackknife = V.flag(jackknife, "jackknife", owner)
     if obs_noise is not None:
         dims = {t.observations.shape[1] for t in trials if t.observations.ndim == 2}
         obs_noise = check_obs_noise(obs_noise, dims.pop() if len(dims) == 1 else None, owner)
@@ -474,7 +552,8 @@ def fit_bank(trials, *, merge: bool = True, alpha: float = 1e-3, on_degenerate: 
     order = sorted(range(len(trials)), key=lambda i: _canonical_key(trials[i]))
     data = {}
     for i in order:
-        d = _trial_data(trials[i], n_symbols)
+        _warn_outliers(trials[i], f"{owner}: trial {i}")
+        d = _trial_data(trials[i], n_symbols, alphabet)
         try:
             _fit_data(d, where=f"trial {i}", **fit_opts)
         except DegenerateTrialError:
