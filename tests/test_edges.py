@@ -149,7 +149,7 @@ def test_markov_update_true_is_not_symbol_one():
 @pytest.mark.parametrize("bad", [["reset"], {"reset": 1}, 3, None])
 def test_on_empty_unhashable_or_odd(bad):
     with pytest.raises(cf.ValidationError,
-                       match=r"'on_empty' parameter of ContextFilter must be one of \['keep', 'raise', 'reset'\]"):
+                       match=r"'on_empty' parameter of ContextFilter must be one of \['keep', 'raise', 'reset', 'skip'\]"):
         cf.ContextFilter(_markov_bank(), on_empty=bad)
     with pytest.raises(cf.ValidationError, match="'on_empty' parameter of filter_batch"):
         cf.filter_batch(_markov_bank(), [[0, 1]], 0, on_empty=bad)
