@@ -150,8 +150,8 @@ def domain_all(P, d, m, flags, y, out):
 @njit(inline="always")
 def _combine(log_b, ll):
     """Stage 2's pass: ``log_b += ll`` (``ll`` never NaN); return (alive before, alive after)."""
-    before = 0
-    after = 0
+    before = np.int64(0)      # (np.int64: a literal 0 would type the callers' calls with
+    after = np.int64(0)       # Literal[int](0) first, and compile those specialisations too)
     for k in range(log_b.shape[0]):
         lb = log_b[k]
         v = lb + ll[k]                          # -inf (ruled out, or dead already) stays -inf
@@ -186,7 +186,7 @@ def _linear_update_2d(P, m, flags, y0, Y, t, log_b, ok):
     y01 = y0[1]
     y10 = Y[t, 0]
     y11 = Y[t, 1]
-    after = 0
+    after = np.int64(0)      # (not a literal: see _combine)
     for k in range(n):
         w0 = y10 - ((P[ob, k] + P[oA, k] * y00) + P[oA + 1, k] * y01)
         w1 = y11 - ((P[ob + 1, k] + P[oA + 2, k] * y00) + P[oA + 3, k] * y01)
@@ -208,7 +208,7 @@ def _linear_update_2d(P, m, flags, y0, Y, t, log_b, ok):
         for k in range(n):
             ok[k] = True
         _domain_extra(P, 2, m, flags, Y[t], ok)
-        after = 0
+        after = np.int64(0)
         for k in range(n):
             v = log_b[k]
             v = v if ok[k] else -np.inf
@@ -424,7 +424,7 @@ def _max4(v):
 
 # ----------------------------------------------------------------------------- stage 2
 
-@njit(inline="always")
+@njit
 def finish(log_b, mx, work):
     """Normalise ``log_b`` in place given its largest entry ``mx`` (finite); return the log normaliser.
 
@@ -565,7 +565,7 @@ def settle(cfg, P, flags, dom, log_prior, pmask, log_b, has_prev, z, s, before, 
                         words)
 
 
-@njit(inline="always")
+@njit
 def _settle_body(cfg, P, flags, dom, log_prior, pmask, log_b, has_prev, z, s, before, after, work, dom_ok, words):
     """The end of a step, once ``log_b`` holds prior + log density: normalise, or act on an empty set.
 
@@ -617,7 +617,7 @@ def start(cfg, P, flags, dom, log_prior, pmask, log_b, zprev, sprev, missing0, z
 
 # ----------------------------------------------------------------------------- whole runs
 
-@njit(inline="always")
+@njit
 def _record_mu(log_b, mu_out, t, work):
     _exp_prepare(log_b, 0.0, work, 0, 1)
     for k in range(log_b.shape[0]):
@@ -636,7 +636,7 @@ def _add_compensated(s, c, x):
     return u, c
 
 
-@njit(inline="always")
+@njit
 def _close_block(log_b, work, acc, cmp):
     """Normalise a lazily shifted ``log_b`` (largest entry exactly 0) and return the block's log likelihood."""
     acc, cmp = _add_compensated(acc, cmp, finish(log_b, 0.0, work))
@@ -646,7 +646,8 @@ def _close_block(log_b, work, acc, cmp):
 @njit
 def beliefs(log_b, out):
     """``out[0] = exp(log_b)``, exactly as :func:`run_one` records it (0 where ``log_b`` is -inf)."""
-    _record_mu(log_b, out, 0, np.empty((2, log_b.shape[0])))
+    _record_mu(log_b, out, out.shape[0] - 1, np.empty((2, log_b.shape[0])))    # (row 0: not a literal 0, which
+    #                                                                             would be a compilation of its own)
 
 
 @njit
@@ -681,15 +682,18 @@ def run_one(cfg, P, flags, logT, dom, log_prior, pmask, Z, Sy, missing, log_b, z
     seg_out[0] = 0
     ll_out[0] = 0.0 if alive > 0 else -np.inf
     restart_out[0] = False
+    # t, alive: np.int64 rather than literals, which would first type the calls below with
+    # Literal[int] arguments and compile a specialisation of each callee for them
+    t = np.int64(0)
     if record_mu:
-        _record_mu(log_b, mu_out, 0, work)
+        _record_mu(log_b, mu_out, t, work)
     fast = linear and cfg[C_D] == 2
     lazy = not record_mu
     m = cfg[C_M]
-    t = 1
+    t = np.int64(1)
     while t < T:
         restart_out[t] = False
-        alive = _count_words(words) if fast else 0
+        alive = _count_words(words) if fast else np.int64(0)
         if alive > 0 and has_prev and not missing[t]:
             # the phase plane's hot loop: fused update + normalise while the (non-empty) set
             # stays as it is, kept apart from the rare paths (they make the compiler's job harder);
@@ -734,7 +738,9 @@ def run_one(cfg, P, flags, logT, dom, log_prior, pmask, Z, Sy, missing, log_b, z
             if after == alive:      # reached the end or a missing observation
                 continue
             # the set changed at t: finish that step the general way
-            st, lik, rs, ch = settle(cfg, P, flags, dom, log_prior, pmask, log_b, True, Z[t], 0, alive, after,
+            # (has_prev and s0 rather than the constants True and 0: a literal argument would be
+            # another compiled specialisation of settle)
+            st, lik, rs, ch = settle(cfg, P, flags, dom, log_prior, pmask, log_b, has_prev, Z[t], s0, alive, after,
                                      work, dom_ok, words)
             zprev[0] = Z[t, 0]
             zprev[1] = Z[t, 1]

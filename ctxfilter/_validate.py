@@ -242,12 +242,23 @@ def observation(z, owner: str, *, dim: int | None, n_symbols: int | None, name: 
                                  f"got {z!r}.") from None
 
 
+# the symbol array of a phase-space trajectory: a dummy the kernels never read (nor write);
+# writable, so that it has the type of a real one (one compiled specialisation)
+NO_SYMBOLS = np.zeros(1, dtype=np.int64)
+
+
 def observations(zs, owner: str, name: str, *, dim: int | None, n_symbols: int | None):
     """Validate a trajectory; return ``(Z (T, d) float, S (T,) int64, missing (T,) bool)``.
 
     Give ``dim`` for a phase-space trajectory, ``n_symbols`` for a symbol one; the array
     not used by that kind is a 1-element dummy.  ``None`` / NaN entries are missing.
     """
+    if dim is not None and type(zs) is np.ndarray and zs.dtype == np.float64 and zs.ndim == 2 \
+            and zs.shape[1] == dim and zs.shape[0] > 0 and zs.flags.c_contiguous and zs.flags.writeable \
+            and math.isfinite(np.add.reduce(zs, axis=None)):
+        # the common case, checked in one pass: a finite sum means no NaN and no inf anywhere
+        # (an overflowing sum of finite values only sends the array down the full path below)
+        return zs, NO_SYMBOLS, np.zeros(zs.shape[0], dtype=np.bool_)
     if isinstance(zs, (str, bytes)):
         raise ParameterTypeError(f"The {name!r} parameter of {owner} must be an array of observations; got a string.")
     if dim is not None:
@@ -324,6 +335,30 @@ def observations(zs, owner: str, name: str, *, dim: int | None, n_symbols: int |
         raise ValidationError(f"The {name!r} parameter of {owner} must hold symbols in [0, {S_}); "
                               f"observation {t} is {vals[t]:g}.")
     return np.zeros((1, 1)), np.ascontiguousarray(vals.astype(np.int64)), missing
+
+
+_F64 = np.dtype(np.float64)
+
+
+def stacked_observations(trajectories, dim: int):
+    """Many phase-space trajectories checked at once -> ``(Z stacked (ΣT, dim), lengths)``, or ``None``.
+
+    The common case only: every trajectory a float64 ``(T, dim)`` array with ``T >= 1`` and
+    nothing missing or infinite anywhere (one pass over the stacked data).  ``None`` means
+    "check them one by one" (:func:`observations` gives the messages and the missing data).
+    """
+    lengths = []
+    for z in trajectories:
+        if type(z) is not np.ndarray or z.dtype is not _F64 or z.ndim != 2:
+            return None
+        t, d = z.shape
+        if d != dim or t == 0:
+            return None
+        lengths.append(t)
+    Z = np.concatenate(trajectories) if len(trajectories) > 1 else trajectories[0].copy()
+    if not math.isfinite(np.add.reduce(Z, axis=None)):
+        return None
+    return Z, lengths
 
 
 def bank_observations(bank, zs, owner: str, name: str):

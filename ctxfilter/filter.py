@@ -145,6 +145,51 @@ class FilterResult:
         return [(int(a), int(b), self.context_sets[int(ids[a])]) for a, b in zip(bounds[:-1], bounds[1:])]
 
 
+_ZERO = np.zeros(1, dtype=np.int64)
+_NO_STEPS = np.zeros(0, dtype=np.int64)
+
+
+def _one_result(registry, unpacked, policy, n, nseg, seg, masks, ll, rs, mu) -> FilterResult:
+    """The :class:`FilterResult` of one kernel run: what :func:`_build_results` gives, built without its batch machinery.
+
+    ``unpacked`` caches ``mask bytes -> frozenset`` (a filter's own, so each set is
+    unpacked once per filter); ids are registered in order of first appearance, as there.
+    """
+    sets = {}
+    ids = []
+    for j in range(nseg):
+        row = masks[j]
+        key = row.tobytes()
+        ctx = unpacked.get(key)
+        if ctx is None:
+            ctx = _unpack_mask(row, n)
+            if len(unpacked) < 4096:
+                unpacked[key] = ctx
+        i = registry.id(policy, ctx)
+        ids.append(i)
+        sets[i] = ctx
+    if nseg == 1:
+        change_points = _NO_STEPS.copy()
+        seg.fill(ids[0])                     # seg is the run's own array: it becomes the ids
+        context_ids = seg
+    else:
+        change_points = seg.searchsorted(np.arange(1, nseg))   # seg steps up by one at each change
+        context_ids = np.array(ids, dtype=np.int64)[seg]
+    context_ids.setflags(write=False)
+    return _result(policy, context_ids, sets, mu, change_points, rs.nonzero()[0], None if mu is None else ll,
+                   float(np.add.reduceat(ll, _ZERO)[0]), registry)
+
+
+def _result(policy, context_ids, context_sets, mu, change_points, restarts, log_likelihoods, log_likelihood,
+            registry) -> FilterResult:
+    """A :class:`FilterResult` from its fields, in half the time of the frozen dataclass's ``__init__``."""
+    res = object.__new__(FilterResult)
+    res.__dict__.update(policy=policy, context_ids=context_ids, context_sets=context_sets, mu=mu,
+                        change_points=change_points, restarts=restarts, log_likelihoods=log_likelihoods,
+                        log_likelihood=log_likelihood, registry=registry)
+    return res
+
+
 def _build_results(bank, registry, policies, offsets, nsegs, seg, masks, ll, restarts, mu) -> list:
     """The :class:`FilterResult` of every trajectory of a kernel run, built with whole-batch array operations.
 
@@ -182,8 +227,10 @@ def _build_results(bank, registry, policies, offsets, nsegs, seg, masks, ll, res
     chg[starts] = False
     chg_pos = np.flatnonzero(chg)
     chg_cut = np.searchsorted(chg_pos, offsets)
+    chg_pos -= starts[np.searchsorted(offsets, chg_pos, side="right") - 1]     # steps within their trajectory
     rs_pos = np.flatnonzero(restarts)
     rs_cut = np.searchsorted(rs_pos, offsets)
+    rs_pos -= starts[np.searchsorted(offsets, rs_pos, side="right") - 1]
     totals = (np.add.reduceat(ll, starts) if N else np.zeros(0)).tolist()
     # Python lists from here on: indexing them is cheaper than indexing arrays, per trajectory
     off, sbase, nss, pols = offsets.tolist(), seg_base.tolist(), nsegs.tolist(), pol.tolist()
@@ -193,12 +240,8 @@ def _build_results(bank, registry, policies, offsets, nsegs, seg, masks, ll, res
         a, b = off[i], off[i + 1]
         sb = sbase[i]
         sets = {k: uid_set[k] for k in seg_ids[sb:sb + nss[i]]}
-        out.append(FilterResult(
-            policy=pols[i], context_ids=ids_all[a:b], context_sets=sets,
-            mu=None if mu is None else mu[a:b],
-            change_points=chg_pos[cc[i]:cc[i + 1]] - a,
-            restarts=rs_pos[rc[i]:rc[i + 1]] - a,
-            log_likelihoods=None if mu is None else ll[a:b], log_likelihood=totals[i], registry=registry))
+        out.append(_result(pols[i], ids_all[a:b], sets, None if mu is None else mu[a:b], chg_pos[cc[i]:cc[i + 1]],
+                           rs_pos[rc[i]:rc[i + 1]], None if mu is None else ll[a:b], totals[i], registry))
     return out
 
 
@@ -249,6 +292,7 @@ class ContextFilter:
         n = len(bank)
         pk = bank.packed
         self._pk = pk
+        self._pmask_rows = list(pk.pmasks)     # one view per policy, made once
         self._cfg = np.array([pk.kind, pk.d, pk.m, self._on_empty], dtype=np.int64)
         self._log_b = np.full(n, -np.inf)
         d = pk.d
@@ -260,6 +304,8 @@ class ContextFilter:
         self._dom_ok = np.empty(n, dtype=np.bool_)
         self._words = np.zeros((n + 63) // 64, dtype=np.uint64)
         self._pmask = None
+        self._unpacked: dict = {}       # mask bytes -> frozenset, for run()'s results
+        self._no_mu = np.empty((0, n))  # run(return_mu=False)'s beliefs output: none (the kernel never writes it)
         self.policy: int | None = None
         self.changed = False
         self.restarted = False
@@ -417,35 +463,38 @@ class ContextFilter:
         n = len(self.bank)
         pk = self._pk
         log_b = np.empty(n)
-        zprev = np.zeros_like(self._zprev)
+        zprev = np.zeros(self._zprev.shape[0])
         sprev = np.zeros(1, dtype=np.int64)
         nw = (n + 63) // 64
         words = np.zeros(nw, dtype=np.uint64)
-        mu = np.empty((T, n)) if return_mu else np.empty((0, n))
+        mu = np.empty((T, n)) if return_mu else self._no_mu
         seg = np.empty(T, dtype=np.int64)
         masks = np.empty((T, nw), dtype=np.uint64)
         ll = np.empty(T)
         rs = np.empty(T, dtype=np.bool_)
-        pmask = pk.pmasks[self.bank.policy_row(policy)]
+        pmask = self._pmask_rows[self.bank.policy_row(policy)]
         st, at, nseg, has_prev = K.run_one(self._cfg, pk.P, pk.flags, pk.logT, pk.dom, pk.log_prior, pmask, Z, S,
                                            missing, log_b, zprev, sprev, words, bool(return_mu), mu, seg, masks, ll,
                                            rs)
         if st == K.STATUS_EMPTY:
             raise EmptyContextError(f"Observation {at} of the trajectory ruled out every model (on_empty='raise').",
                                     step=int(at))
-        res = _build_results(self.bank, self.registry, [policy], [0, T], [nseg], seg, masks, ll, rs,
-                             mu if return_mu else None)[0]
         # leave the filter in the final state; with one observation run() is a reset, and
         # "changed" means what reset() means by it (first context, or a different set)
-        first_changed = self.policy is None or not np.array_equal(words, self._words)
+        if T == 1:
+            changed = self.policy is None or words.tobytes() != self._words.tobytes()
+        else:
+            changed = bool(seg[T - 1] != seg[T - 2])
+        res = _one_result(self.registry, self._unpacked, policy, n, int(nseg), seg, masks, ll, rs,
+                          mu if return_mu else None)
         self._log_b, self._zprev, self._sprev, self._has_prev = log_b, zprev, sprev, bool(has_prev)
         self._words = words
         self.policy = policy
         self._pmask = pmask
         self._context = None
-        self.changed = bool(first_changed) if T == 1 else bool(seg[-1] != seg[-2])
-        self.restarted = bool(rs[-1])
-        self.log_likelihood = float(ll[-1])
+        self.changed = changed
+        self.restarted = bool(rs[T - 1])
+        self.log_likelihood = float(ll[T - 1])
         return res
 
     def __repr__(self):
@@ -496,22 +545,35 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
     if len(policies) != N:
         raise ValidationError(f"The 'policies' parameter of {owner} must be one policy or one per trajectory ({N}); "
                               f"got {len(policies)}.")
-    policies = [bank.check_policy(p, owner) for p in policies]
+    if all(type(p) is int for p in policies):
+        for p in set(policies):              # each distinct policy checked once
+            bank.check_policy(p, owner)
+        rows = {p: bank.policy_row(p) for p in set(policies)}
+    else:
+        policies = [bank.check_policy(p, owner) for p in policies]
+        rows = {p: bank.policy_row(p) for p in policies}
     registry = registry if registry is not None else ContextRegistry()
-    parts = [V.bank_observations(bank, z, owner, f"trajectories[{i}]") for i, z in enumerate(trajectories)]
-    lengths = np.array([p[2].shape[0] for p in parts], dtype=np.int64)
+    stacked = V.stacked_observations(trajectories, bank.dim) if bank.kind == "linear" else None
+    if stacked is not None:                  # the common case: every check in one pass over the stacked data
+        Z, lengths = stacked
+        lengths = np.array(lengths, dtype=np.int64)
+        S = np.zeros(1, dtype=np.int64)
+        missing = np.zeros(Z.shape[0], dtype=np.bool_)
+    else:
+        parts = [V.bank_observations(bank, z, owner, f"trajectories[{i}]") for i, z in enumerate(trajectories)]
+        lengths = np.array([p[2].shape[0] for p in parts], dtype=np.int64)
+        if bank.kind == "linear":
+            Z = np.ascontiguousarray(np.concatenate([p[0] for p in parts]))
+            S = np.zeros(1, dtype=np.int64)
+        else:
+            Z = np.zeros((1, 1))
+            S = np.ascontiguousarray(np.concatenate([p[1] for p in parts]))
+        missing = np.concatenate([p[2] for p in parts])
     offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
     Ttot = int(offsets[-1])
     pk = bank.packed
     n = len(bank)
-    if bank.kind == "linear":
-        Z = np.ascontiguousarray(np.concatenate([p[0] for p in parts]))
-        S = np.zeros(1, dtype=np.int64)
-    else:
-        Z = np.zeros((1, 1))
-        S = np.ascontiguousarray(np.concatenate([p[1] for p in parts]))
-    missing = np.concatenate([p[2] for p in parts])
-    traj_policy = np.array([bank.policy_row(p) for p in policies], dtype=np.int64)
+    traj_policy = np.array([rows[p] for p in policies], dtype=np.int64)
     nw = (n + 63) // 64
     log_b = np.empty((N, n))
     zprev = np.zeros((N, max(pk.d, 1)))

@@ -18,7 +18,6 @@ in log space, at construction.
 from __future__ import annotations
 
 import numpy as np
-from scipy import special
 
 from . import _kernels as K
 from . import _validate as V
@@ -32,6 +31,8 @@ _LOG2PI = float(np.log(2.0 * np.pi))
 
 def _log_chi2_cdf(x: float, d: int) -> float:
     """log F_d(x) for the chi-square distribution, accurate in both tails."""
+    from scipy import special      # loaded on first use: it costs more than a third of `import ctxfilter`
+
     p = special.gammainc(d / 2.0, x / 2.0)
     if p < 0.5:
         if p > 0:
@@ -44,6 +45,8 @@ def _log_chi2_cdf(x: float, d: int) -> float:
 
 def _log_sym_mass(a: np.ndarray) -> np.ndarray:
     """log(Φ(a) − Φ(−a)) for a > 0, accurate for small and large a."""
+    from scipy import special
+
     a = np.asarray(a, dtype=float)
     small = a < 1.0
     out = np.empty_like(a)
@@ -152,6 +155,8 @@ class TruncatedGaussian(Noise):
         g = rng.standard_normal((count, d))
         if not np.isinf(r):
             # exact: direction uniform, squared radius from chi²_d truncated at r²
+            from scipy import special
+
             g /= np.linalg.norm(g, axis=1, keepdims=True)
             top = special.gammainc(d / 2.0, r * r / 2.0)
             u = rng.uniform(0.0, top, size=count)

@@ -33,7 +33,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import solve_discrete_lyapunov
 
 from . import _validate as V
 from .bank import ModelBank
@@ -149,6 +148,8 @@ def _second_order_mode(label, eps_star, kappa, c, sigma, radius, size):
     b = e - A @ e
     cov = np.diag(sigma) ** 2
     noise = TruncatedGaussian(cov, radius)
+    from scipy.linalg import solve_discrete_lyapunov     # loaded on first use (import ctxfilter stays light)
+
     Q = solve_discrete_lyapunov(A.T, np.eye(2))          # AᵀQA − Q = −I
     Qi_half = np.linalg.cholesky(np.linalg.inv(Q))
     lam = np.max(np.linalg.eigvalsh(Qi_half.T @ A.T @ Q @ A @ Qi_half))
