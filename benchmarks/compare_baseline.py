@@ -10,8 +10,10 @@ set to that tree and a numba cache directory of its own; the rounds alternate
 (baseline, new, baseline, new, ...) so that load on a shared machine hits both alike.
 Within a child each figure is the best of several repeats (gc paused); across rounds
 the script reports the median of the per-round figures and the ratio of the medians.
-Cold compile and import are measured in fresh processes (an empty numba cache directory
-for the cold compile).  The script never asserts on timings; it exits 0.
+Warm figures are timed by process CPU time by default (``--clock wall`` for the wall
+clock): on a machine shared by several busy processes the wall clock mostly measures the
+scheduler, CPU time what the code costs.  Cold compile and import are measured in fresh
+processes (an empty numba cache directory for the cold compile; CPU and wall time).  The script never asserts on timings; it exits 0.
 
 The child uses only the public API that both trees share (``ContextFilter.run``,
 ``update``, ``filter_batch``), on the worst-case banks of ``filter_throughput.py``
@@ -43,15 +45,17 @@ from filter_throughput import master_models, simulate, check_all_alive
 quick = sys.argv[2] == "1"
 out = {}
 
+clock = time.process_time if sys.argv[3] == "cpu" else time.perf_counter
+
 def best(fn, reps, inner=1):
     b = float("inf")
     gc.disable()
     try:
         for _ in range(reps):
-            t = time.perf_counter()
+            t = clock()
             for _ in range(inner):
                 fn()
-            b = min(b, (time.perf_counter() - t) / inner)
+            b = min(b, (clock() - t) / inner)
     finally:
         gc.enable()
     return b
@@ -101,6 +105,7 @@ print(json.dumps(out))
 
 _COLD = r"""
 import json, sys, time
+c0 = time.process_time()
 t0 = time.perf_counter()
 import numpy as np
 import ctxfilter as cf
@@ -114,6 +119,7 @@ zs = np.cumsum(0.01 * rng.standard_normal((20, 2)), axis=0)
 t2 = time.perf_counter()
 cf.ContextFilter(bank).run(zs, 0)
 t3 = time.perf_counter()
+c3 = time.process_time()
 what = sys.argv[1]
 if what == "all":
     f = cf.ContextFilter(bank)
@@ -124,7 +130,40 @@ if what == "all":
     g = cf.ContextFilter(mb); g.reset(0, 0); g.update(1); g.run([0, 1, 2], 0)
     cf.filter_batch(mb, [[0, 1], [2, 1]], 0)
 t4 = time.perf_counter()
-print(json.dumps({"import_s": t1 - t0, "first_run_s": t3 - t2, "rest_s": t4 - t3}))
+print(json.dumps({"import_s": t1 - t0, "first_run_s": t3 - t2, "rest_s": t4 - t3,
+                  "cpu_to_first_run_s": c3 - c0, "cpu_total_s": time.process_time() - c0}))
+"""
+
+
+_DASK = r"""
+import json, sys, time, warnings
+import numpy as np
+sys.path.insert(0, sys.argv[1])
+import ctxfilter as cf
+import distributed
+from filter_throughput import master_models, simulate
+models = master_models(2)[0]
+bank = cf.ModelBank(models[:16])
+rng = np.random.default_rng(8)
+trajs = [simulate(models[i % 16], 200, rng, start_spread=0.05) for i in range(4000)]
+local = cf.filter_batch(bank, trajs, 0, return_mu=False, n_threads=1)
+t_local = min(_t for _t in [(lambda t0: (cf.filter_batch(bank, trajs, 0, return_mu=False, n_threads=1),
+                                          time.perf_counter() - t0)[1])(time.perf_counter()) for _ in range(3)])
+with warnings.catch_warnings():
+    warnings.simplefilter("ignore")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster, distributed.Client(cluster) as client:
+        ex = client.get_executor()
+        got = cf.filter_batch(bank, trajs, 0, return_mu=False, n_threads=1, executor=ex)   # warm-up (workers compile/load)
+        times = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            got = cf.filter_batch(bank, trajs, 0, return_mu=False, n_threads=1, executor=ex)
+            times.append(time.perf_counter() - t0)
+same = all(np.array_equal(a.context_ids, b.context_ids) and a.context_sets == b.context_sets
+           and a.log_likelihood == b.log_likelihood for a, b in zip(got, local))
+print(json.dumps({"trajectories": len(trajs), "steps": 200, "n": 16, "local_1_thread_s": t_local,
+                  "dask_2_workers_s": min(times), "identical": same}))
 """
 
 
@@ -160,7 +199,11 @@ def main(argv=None):
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--cold-rounds", type=int, default=2)
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--clock", choices=("cpu", "wall"), default="cpu",
+                    help="time warm figures by process CPU time (default: robust on a shared, oversubscribed "
+                         "machine) or by wall clock")
     ap.add_argument("--json")
+    ap.add_argument("--no-dask", action="store_true", help="skip the Dask row")
     args = ap.parse_args(argv)
     trees = {"base": os.path.abspath(args.baseline), "new": os.path.abspath(args.new)}
     tmp = tempfile.mkdtemp(prefix="ctxfilter-compare-")
@@ -176,17 +219,19 @@ def main(argv=None):
         for k in trees:
             cold = os.path.join(tmp, f"cold-{k}-{r}")
             d = _run(_COLD, ["first"], _env(trees[k], cold))
-            add(k, {"cold_first_run_s": d["first_run_s"]})
+            add(k, {"cold_first_run_wall_s": d["first_run_s"], "cold_first_run_cpu_s": d["cpu_to_first_run_s"]})
             cold = os.path.join(tmp, f"coldall-{k}-{r}")
             d = _run(_COLD, ["all"], _env(trees[k], cold))
-            add(k, {"cold_all_entry_points_s": d["first_run_s"] + d["rest_s"]})
-            print(f"cold round {r} {k}: {rec[k]['cold_first_run_s'][-1]:.1f} s first run, "
-                  f"{rec[k]['cold_all_entry_points_s'][-1]:.1f} s all entry points", flush=True)
+            add(k, {"cold_all_entry_points_wall_s": d["first_run_s"] + d["rest_s"],
+                    "cold_all_entry_points_cpu_s": d["cpu_total_s"]})
+            print(f"cold round {r} {k}: first run {rec[k]['cold_first_run_cpu_s'][-1]:.1f} s CPU "
+                  f"({rec[k]['cold_first_run_wall_s'][-1]:.1f} s wall), all entry points "
+                  f"{rec[k]['cold_all_entry_points_cpu_s'][-1]:.1f} s CPU", flush=True)
     for k in trees:                                    # warm the caches once
         _run(_COLD, ["all"], _env(trees[k], caches[k]))
     for r in range(args.rounds):
         for k in (("base", "new") if r % 2 == 0 else ("new", "base")):
-            add(k, _run(_CHILD, [HERE, "1" if args.quick else "0"], _env(trees[k], caches[k])))
+            add(k, _run(_CHILD, [HERE, "1" if args.quick else "0", args.clock], _env(trees[k], caches[k])))
             add(k, {"import_s": _import_time(_env(trees[k], caches[k]))})
         print(f"round {r + 1}/{args.rounds} done ({time.perf_counter() - t0:.0f} s)", flush=True)
     lower_better = lambda name: not name.endswith("Msteps")   # noqa: E731
@@ -199,9 +244,17 @@ def main(argv=None):
         rows.append({"figure": name, "baseline": b, "new": n, "gain": gain,
                      "baseline_all": rec["base"][name], "new_all": rec["new"][name]})
         print(f"{name:<32} {b:12.4g} {n:12.4g} {gain:7.2f}x")
+    dask = None
+    if not args.no_dask:
+        dask = _run(_DASK, [HERE], _env(trees["new"], caches["new"]))
+        print(f"\nfilter_batch on a local Dask cluster (new tree only; wall clock, best of 3): "
+              f"{dask['trajectories']} trajectories x {dask['steps']} steps, n = {dask['n']}: "
+              f"local 1 thread {dask['local_1_thread_s']:.3f} s, 2 Dask workers x 1 thread "
+              f"{dask['dask_2_workers_s']:.3f} s, results identical: {dask['identical']}")
     if args.json:
         with open(args.json, "w") as fh:
-            json.dump({"trees": trees, "rounds": args.rounds, "rows": rows}, fh, indent=2)
+            json.dump({"trees": trees, "rounds": args.rounds, "clock": args.clock, "rows": rows, "dask": dask},
+                      fh, indent=2)
     return 0
 
 

@@ -217,7 +217,7 @@ def _linear_update_2d(P, m, flags, y0, Y, t, log_b, ok):
     return after
 
 
-@njit(inline="always")
+@njit
 def linear_loglik(P, d, m, flags, y0, y1, out, work, ok):
     """Stage 1, continuous: ``out[k] = log p_k(y1 | y0)`` for every model k.
 
@@ -266,6 +266,14 @@ def linear_loglik(P, d, m, flags, y0, y1, out, work, ok):
         v = P[oc, k] - 0.5 * q
         good = ok[k] & (v > -np.inf) & ((not nell) | (q <= P[orr, k]))
         out[k] = v if good else -np.inf
+
+
+@njit(inline="always")
+def _linear_update_nd(P, d, m, flags, y0, y1, log_b, ll, work, ok):
+    """:func:`step`'s stages 1 and 2 for any ``d`` (:func:`linear_loglik`, then :func:`_combine`): models alive after."""
+    linear_loglik(P, d, m, flags, y0, y1, ll, work, ok)
+    before, after = _combine(log_b, ll)
+    return after
 
 
 @njit
@@ -687,7 +695,9 @@ def run_one(cfg, P, flags, logT, dom, log_prior, pmask, Z, Sy, missing, log_b, z
     t = np.int64(0)
     if record_mu:
         _record_mu(log_b, mu_out, t, work)
-    fast = linear and cfg[C_D] == 2
+    fast = linear          # the fused loop below: phase-space banks of every dimension
+    d = cfg[C_D]
+    d2 = d == 2            # the phase plane has a loop of its own (stages 1 and 2 in one pass)
     lazy = not record_mu
     m = cfg[C_M]
     t = np.int64(1)
@@ -695,7 +705,8 @@ def run_one(cfg, P, flags, logT, dom, log_prior, pmask, Z, Sy, missing, log_b, z
         restart_out[t] = False
         alive = _count_words(words) if fast else np.int64(0)
         if alive > 0 and has_prev and not missing[t]:
-            # the phase plane's hot loop: fused update + normalise while the (non-empty) set
+            # the hot loop of phase-space banks (d = 2: stages 1 and 2 in one pass; other d: stage 1,
+            # then 2): update + normalise while the (non-empty) set
             # stays as it is, kept apart from the rare paths (they make the compiler's job harder);
             # an empty set goes the general way, which retries the restart.
             # Without beliefs to record (``lazy``) a step only shifts ``log_b`` by its largest
@@ -711,7 +722,10 @@ def run_one(cfg, P, flags, logT, dom, log_prior, pmask, Z, Sy, missing, log_b, z
                 if t_last >= 0 and t == T - 1:
                     ll_out[t_last] = _close_block(log_b, work, acc, cmp)
                     t_last = -1
-                after = _linear_update_2d(P, m, flags, zprev, Z, t, log_b, dom_ok)
+                if d2:
+                    after = _linear_update_2d(P, m, flags, zprev, Z, t, log_b, dom_ok)
+                else:
+                    after = _linear_update_nd(P, d, m, flags, zprev, Z[t], log_b, ll, work, dom_ok)
                 if after != alive:
                     break
                 if lazy and t < T - 1:
@@ -723,8 +737,8 @@ def run_one(cfg, P, flags, logT, dom, log_prior, pmask, Z, Sy, missing, log_b, z
                     t_last = t
                 else:
                     ll_out[t] = finish(log_b, _max4(log_b), work)
-                zprev[0] = Z[t, 0]
-                zprev[1] = Z[t, 1]
+                for i in range(d):
+                    zprev[i] = Z[t, i]
                 seg_out[t] = nseg - 1
                 if record_mu:
                     _record_mu(log_b, mu_out, t, work)
@@ -742,8 +756,8 @@ def run_one(cfg, P, flags, logT, dom, log_prior, pmask, Z, Sy, missing, log_b, z
             # another compiled specialisation of settle)
             st, lik, rs, ch = settle(cfg, P, flags, dom, log_prior, pmask, log_b, has_prev, Z[t], s0, alive, after,
                                      work, dom_ok, words)
-            zprev[0] = Z[t, 0]
-            zprev[1] = Z[t, 1]
+            for i in range(d):
+                zprev[i] = Z[t, i]
         elif missing[t]:
             st, lik, rs, ch = STATUS_OK, 0.0, False, False
         else:

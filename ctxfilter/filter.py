@@ -31,7 +31,9 @@ Conventions
 
 from __future__ import annotations
 
+import math
 import numbers
+from concurrent.futures import Executor
 from dataclasses import dataclass, field
 
 import numba
@@ -45,6 +47,7 @@ from .errors import EmptyContextError, ParameterTypeError, ValidationError
 __all__ = ["ContextFilter", "FilterResult", "ContextRegistry", "filter_batch", "Prediction"]
 
 _ON_EMPTY = {"reset": K.EMPTY_RESET, "keep": K.EMPTY_KEEP, "raise": K.EMPTY_RAISE}
+_F64 = np.dtype(np.float64)
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -297,6 +300,7 @@ class ContextFilter:
         self._log_b = np.full(n, -np.inf)
         d = pk.d
         self._zprev = np.zeros(max(d, 1))
+        self._zshape = (bank.dim,) if bank.kind == "linear" else None
         self._sprev = np.zeros(1, dtype=np.int64)
         self._has_prev = False
         self._work = np.empty(K.work_shape(d, n))
@@ -387,7 +391,11 @@ class ContextFilter:
         """Incorporate observation ``z`` (``None`` or NaN: missing, nothing changes)."""
         owner = "ContextFilter.update"
         self._need_reset(owner)
-        missing, zarr, s = self._one(z, owner)
+        if type(z) is np.ndarray and z.dtype is _F64 and z.shape == self._zshape and z.flags.c_contiguous \
+                and all(map(math.isfinite, z.tolist())):
+            missing, zarr, s = False, z, 0       # V.observation's common case, checked inline
+        else:
+            missing, zarr, s = self._one(z, owner)
         if missing:
             self.changed = False
             self.restarted = False
@@ -505,7 +513,8 @@ class ContextFilter:
 
 
 def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "reset", return_mu: bool = True,
-                 registry: ContextRegistry | None = None, n_threads: int | None = None) -> list[FilterResult]:
+                 registry: ContextRegistry | None = None, n_threads: int | None = None,
+                 executor: Executor | None = None, chunk_size: int | None = None) -> list[FilterResult]:
     """Filter many trajectories of different lengths at once, in parallel over trajectories.
 
     Parameters
@@ -519,7 +528,18 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
     registry : ContextRegistry, optional
         Shared id space (a new one by default, shared by all results).
     n_threads : int, optional
-        numba threads to use (default: numba's current setting).
+        numba threads to use (default: numba's current setting), in this process or, with
+        an executor, in each task.
+    executor : concurrent.futures.Executor, optional
+        Runs the kernel on chunks of the trajectories elsewhere: any ``concurrent.futures``
+        executor (``ProcessPoolExecutor``, ``ThreadPoolExecutor``, Dask's
+        ``distributed.Client(...).get_executor()``, ...).  The inputs are validated here,
+        and the results are built here from the tasks' raw kernel outputs, so they are
+        the local call's: ids from one registry, in the same order.  On Dask the packed
+        bank is scattered to every worker once (``broadcast=True``); other executors get
+        it with each task, so by default there is one chunk per worker.
+    chunk_size : int, optional
+        Trajectories per task with an executor (default: as many chunks as workers).
 
     Returns
     -------
@@ -574,27 +594,15 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
     pk = bank.packed
     n = len(bank)
     traj_policy = np.array([rows[p] for p in policies], dtype=np.int64)
-    nw = (n + 63) // 64
-    log_b = np.empty((N, n))
-    zprev = np.zeros((N, max(pk.d, 1)))
-    sprev = np.zeros((N, 1), dtype=np.int64)
-    mu = np.empty((Ttot, n)) if return_mu else np.empty((0, n))
-    seg = np.empty(Ttot, dtype=np.int64)
-    masks = np.empty((Ttot, nw), dtype=np.uint64)
-    ll = np.empty(Ttot)
-    rs = np.empty(Ttot, dtype=np.bool_)
-    status = np.zeros((N, 4), dtype=np.int64)
-    words = np.zeros((N, nw), dtype=np.uint64)
     cfg = np.array([pk.kind, pk.d, pk.m, code], dtype=np.int64)
-    old_threads = numba.get_num_threads()
     if n_threads is not None:
         n_threads = V.integer(n_threads, "n_threads", owner, minimum=1)
-        numba.set_num_threads(min(n_threads, numba.config.NUMBA_NUM_THREADS))
-    try:
-        K.run_batch(cfg, pk.P, pk.flags, pk.logT, pk.dom, pk.log_prior, pk.pmasks, Z, S, missing, offsets,
-                    traj_policy, log_b, zprev, sprev, words, bool(return_mu), mu, seg, masks, ll, rs, status)
-    finally:
-        numba.set_num_threads(old_threads)
+    if executor is None:
+        seg, masks, ll, rs, status, mu = _run_chunk(pk, cfg, Z, S, missing, offsets, traj_policy, bool(return_mu),
+                                                    n_threads)
+    else:
+        seg, masks, ll, rs, status, mu = _on_executor(executor, chunk_size, owner, pk, cfg, Z, S, missing, offsets,
+                                                      traj_policy, bool(return_mu), n_threads)
     bad = np.flatnonzero(status[:, 0] != K.STATUS_OK)
     if bad.size:
         i = int(bad[0])
@@ -602,3 +610,76 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
                                 "(on_empty='raise').", step=int(status[i, 1]))
     return _build_results(bank, registry, policies, offsets, status[:, 2], seg, masks, ll, rs,
                           mu if return_mu else None)
+
+
+def _run_chunk(pk, cfg, Z, S, missing, offsets, traj_policy, record_mu, n_threads):
+    """The kernel on the trajectories ``offsets`` delimits; its raw outputs (one task of an executor, or all).
+
+    Returns ``(seg, masks, ll, restarts, status, mu or None)``.  In another process ``pk``
+    arrives unpickled, writable: it is made read-only again, so that the kernels see the
+    types they were compiled for (no second specialisation on the workers).
+    """
+    for a in (pk.P, pk.flags, pk.logT, pk.dom, pk.log_prior, pk.pmasks):
+        if a.flags.writeable:
+            a.setflags(write=False)
+    N = offsets.shape[0] - 1
+    Ttot = int(offsets[-1])
+    n = pk.log_prior.shape[0]
+    nw = (n + 63) // 64
+    log_b = np.empty((N, n))
+    zprev = np.zeros((N, max(pk.d, 1)))
+    sprev = np.zeros((N, 1), dtype=np.int64)
+    mu = np.empty((Ttot, n)) if record_mu else np.empty((0, n))
+    seg = np.empty(Ttot, dtype=np.int64)
+    masks = np.empty((Ttot, nw), dtype=np.uint64)
+    ll = np.empty(Ttot)
+    rs = np.empty(Ttot, dtype=np.bool_)
+    status = np.zeros((N, 4), dtype=np.int64)
+    words = np.zeros((N, nw), dtype=np.uint64)
+    old_threads = numba.get_num_threads()
+    if n_threads is not None:
+        numba.set_num_threads(min(n_threads, numba.config.NUMBA_NUM_THREADS))
+    try:
+        K.run_batch(cfg, pk.P, pk.flags, pk.logT, pk.dom, pk.log_prior, pk.pmasks, Z, S, missing, offsets,
+                    traj_policy, log_b, zprev, sprev, words, record_mu, mu, seg, masks, ll, rs, status)
+    finally:
+        numba.set_num_threads(old_threads)
+    return seg, masks, ll, rs, status, (mu if record_mu else None)
+
+
+def _dask_client(executor):
+    """The ``distributed.Client`` behind a Dask executor (``client.get_executor()``), or None."""
+    client = getattr(executor, "_client", None)
+    return client if type(executor).__module__.startswith("distributed") and hasattr(client, "scatter") else None
+
+
+def _on_executor(executor, chunk_size, owner, pk, cfg, Z, S, missing, offsets, traj_policy, record_mu, n_threads):
+    """:func:`_run_chunk` on chunks of the trajectories, on ``executor``; the outputs put back together in order."""
+    if not isinstance(executor, Executor):
+        raise ParameterTypeError(f"The 'executor' parameter of {owner} must be a concurrent.futures.Executor or None; "
+                                 f"got {type(executor).__name__}.")
+    N = offsets.shape[0] - 1
+    client = _dask_client(executor)
+    if chunk_size is not None:
+        size = V.integer(chunk_size, "chunk_size", owner, minimum=1)
+    else:
+        if client is not None:
+            workers = len(client.scheduler_info().get("workers", ())) or 1
+        else:
+            workers = getattr(executor, "_max_workers", None) or 2
+        size = -(-N // workers)
+    linear = pk.kind == K.KIND_LINEAR
+    # on Dask: the packed bank once per worker, the tasks get a reference to it
+    bank_arg = client.scatter([pk], broadcast=True)[0] if client is not None else pk
+    futures = []
+    for i0 in range(0, N, size):
+        i1 = min(i0 + size, N)
+        a, b = int(offsets[i0]), int(offsets[i1])
+        futures.append(executor.submit(_run_chunk, bank_arg, cfg, Z[a:b] if linear else Z,
+                                       S if linear else S[a:b], missing[a:b], offsets[i0:i1 + 1] - a,
+                                       traj_policy[i0:i1], record_mu, n_threads))
+    parts = [f.result() for f in futures]
+    mu = np.concatenate([p[5] for p in parts]) if record_mu else None
+    return (np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]),
+            np.concatenate([p[2] for p in parts]), np.concatenate([p[3] for p in parts]),
+            np.concatenate([p[4] for p in parts]), mu)
