@@ -41,6 +41,7 @@ import numpy as np
 
 from . import _kernels as K
 from . import _validate as V
+from ._packing import decode_symbol
 from .bank import ModelBank
 from .errors import EmptyContextError, ParameterTypeError, ValidationError
 
@@ -53,7 +54,7 @@ _F64 = np.dtype(np.float64)
 # ----------------------------------------------------------------------------- helpers
 
 def _on_empty_code(on_empty, owner):
-    if on_empty not in _ON_EMPTY:
+    if not isinstance(on_empty, str) or on_empty not in _ON_EMPTY:
         raise ValidationError(f"The 'on_empty' parameter of {owner} must be one of {sorted(_ON_EMPTY)}; got {on_empty!r}.")
     return _ON_EMPTY[on_empty]
 
@@ -122,6 +123,11 @@ class FilterResult:
     log_likelihood : float — the total, ``log p(z_1 … z_T | z_0)`` over the trajectory
         (the sum of the per-step values; with ``return_mu=False`` computed from
         telescoping log-normalisers, the same number to rounding).
+    final_log_mu : ndarray (n,) — normalised log beliefs after the last observation,
+        ``-inf`` exactly outside the final context set.  After a long run a model in
+        the context set can have ``mu == 0.0`` by underflow while its log belief is
+        finite: the context set (``isfinite(final_log_mu)``), not ``mu == 0``, is what
+        "ruled out" means.
     """
 
     policy: int
@@ -133,6 +139,7 @@ class FilterResult:
     log_likelihoods: np.ndarray | None
     log_likelihood: float
     registry: ContextRegistry = field(repr=False, compare=False, default=None)
+    final_log_mu: np.ndarray | None = field(repr=False, compare=False, default=None)
 
     def __len__(self) -> int:
         return self.context_ids.shape[0]
@@ -152,7 +159,7 @@ _ZERO = np.zeros(1, dtype=np.int64)
 _NO_STEPS = np.zeros(0, dtype=np.int64)
 
 
-def _one_result(registry, unpacked, policy, n, nseg, seg, masks, ll, rs, mu) -> FilterResult:
+def _one_result(registry, unpacked, policy, n, nseg, seg, masks, ll, rs, mu, log_b) -> FilterResult:
     """The :class:`FilterResult` of one kernel run: what :func:`_build_results` gives, built without its batch machinery.
 
     ``unpacked`` caches ``mask bytes -> frozenset`` (a filter's own, so each set is
@@ -180,20 +187,53 @@ def _one_result(registry, unpacked, policy, n, nseg, seg, masks, ll, rs, mu) -> 
         context_ids = np.array(ids, dtype=np.int64)[seg]
     context_ids.setflags(write=False)
     return _result(policy, context_ids, sets, mu, change_points, rs.nonzero()[0], None if mu is None else ll,
-                   float(np.add.reduceat(ll, _ZERO)[0]), registry)
+                   float(np.add.reduceat(ll, _ZERO)[0]), registry, _normalised_row(log_b))
 
 
 def _result(policy, context_ids, context_sets, mu, change_points, restarts, log_likelihoods, log_likelihood,
-            registry) -> FilterResult:
+            registry, final_log_mu) -> FilterResult:
     """A :class:`FilterResult` from its fields, in half the time of the frozen dataclass's ``__init__``."""
     res = object.__new__(FilterResult)
     res.__dict__.update(policy=policy, context_ids=context_ids, context_sets=context_sets, mu=mu,
                         change_points=change_points, restarts=restarts, log_likelihoods=log_likelihoods,
-                        log_likelihood=log_likelihood, registry=registry)
+                        log_likelihood=log_likelihood, registry=registry, final_log_mu=final_log_mu)
     return res
 
 
-def _build_results(bank, registry, policies, offsets, nsegs, seg, masks, ll, restarts, mu) -> list:
+def _normalised_log(log_b: np.ndarray) -> np.ndarray:
+    """Rows of log beliefs shifted so that each row's exp sums to 1 (``-inf`` stays ``-inf``).
+
+    Rows with every entry finite are done together (the same operations on each row, so
+    the same bits as one row at a time); the others one by one, on their finite entries.
+    """
+    log_b = np.atleast_2d(log_b)
+    out = np.full(log_b.shape, -np.inf)
+    fin = np.isfinite(log_b)
+    full = fin.all(axis=1)
+    if full.any():
+        rows = log_b[full]
+        mx = rows.max(axis=1)
+        out[full] = rows - (mx + np.log(np.sum(np.exp(rows - mx[:, None]), axis=1)))[:, None]
+    for i in np.flatnonzero(~full).tolist():
+        row, f = log_b[i], fin[i]
+        if f.any():
+            mx = row[f].max()
+            out[i, f] = row[f] - (mx + np.log(np.sum(np.exp(row[f] - mx))))
+    out.setflags(write=False)
+    return out
+
+
+def _normalised_row(row: np.ndarray) -> np.ndarray:
+    """:func:`_normalised_log` of one row (the same bits), with fewer calls when every entry is finite."""
+    if not math.isfinite(np.add.reduce(row)):          # some entry -inf (or a sum that overflows)
+        return _normalised_log(row)[0]
+    mx = row.max()
+    out = row - (mx + np.log(np.sum(np.exp(row - mx))))
+    out.setflags(write=False)
+    return out
+
+
+def _build_results(bank, registry, policies, offsets, nsegs, seg, masks, ll, restarts, mu, log_b) -> list:
     """The :class:`FilterResult` of every trajectory of a kernel run, built with whole-batch array operations.
 
     Trajectory ``i`` has rows ``offsets[i]:offsets[i+1]`` of the kernel outputs and
@@ -238,13 +278,14 @@ def _build_results(bank, registry, policies, offsets, nsegs, seg, masks, ll, res
     # Python lists from here on: indexing them is cheaper than indexing arrays, per trajectory
     off, sbase, nss, pols = offsets.tolist(), seg_base.tolist(), nsegs.tolist(), pol.tolist()
     cc, rc, seg_ids = chg_cut.tolist(), rs_cut.tolist(), seg_id.tolist()
+    final = _normalised_log(log_b)
     out = []
     for i in range(N):
         a, b = off[i], off[i + 1]
         sb = sbase[i]
         sets = {k: uid_set[k] for k in seg_ids[sb:sb + nss[i]]}
         out.append(_result(pols[i], ids_all[a:b], sets, None if mu is None else mu[a:b], chg_pos[cc[i]:cc[i + 1]],
-                           rs_pos[rc[i]:rc[i + 1]], None if mu is None else ll[a:b], totals[i], registry))
+                           rs_pos[rc[i]:rc[i + 1]], None if mu is None else ll[a:b], totals[i], registry, final[i]))
     return out
 
 
@@ -323,6 +364,8 @@ class ContextFilter:
         missing, arr, sym = V.observation(z, owner, dim=bank.dim, n_symbols=bank.n_symbols)
         if bank.kind != "linear" and not missing:
             arr = self._zprev
+            if self._pk.symbols is not None:
+                sym = int(self._pk.encode(np.array([sym]))[0])
         return missing, arr, sym
 
     # ------------------------------------------------------------------ state
@@ -436,9 +479,14 @@ class ContextFilter:
         mu = np.exp(self._log_b[ctx])
         mu = mu / mu.sum()
         if self.bank.kind == "markov":
+            if self.bank.n_symbols > self.bank.models[0].DENSE_LIMIT:
+                raise ValidationError(f"predict() returns a dense vector over the alphabet; {self.bank.n_symbols} "
+                                      "symbols are too many. Use the models' row(s) (sparse) with mu.")
+            prev = decode_symbol(self._pk.symbols, self._sprev[0])
             probs = np.zeros(self.bank.n_symbols)
             for wk, k in zip(mu, ctx):
-                probs += wk * self.bank.models[k].P[int(self._sprev[0])]
+                nxt, p = self.bank.models[k].row(prev)
+                probs[nxt] += wk * p
             return Prediction(probs, None)
         y = self._zprev
         means = np.array([self.bank.models[k].A @ y + self.bank.models[k].b for k in ctx])
@@ -465,8 +513,10 @@ class ContextFilter:
         log beliefs agree to about ``1e-16 × Σ|log-density|`` (see docs/design.md).
         """
         owner = "ContextFilter.run"
+        return_mu = V.flag(return_mu, "return_mu", owner)
         policy = self.bank.check_policy(policy, owner)
         Z, S, missing = V.bank_observations(self.bank, zs, owner, "zs")
+        S = self._pk.encode(S)
         T = missing.shape[0]
         n = len(self.bank)
         pk = self._pk
@@ -494,7 +544,7 @@ class ContextFilter:
         else:
             changed = bool(seg[T - 1] != seg[T - 2])
         res = _one_result(self.registry, self._unpacked, policy, n, int(nseg), seg, masks, ll, rs,
-                          mu if return_mu else None)
+                          mu if return_mu else None, log_b)
         self._log_b, self._zprev, self._sprev, self._has_prev = log_b, zprev, sprev, bool(has_prev)
         self._words = words
         self.policy = policy
@@ -549,6 +599,10 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
     if not isinstance(bank, ModelBank):
         raise ParameterTypeError(f"The 'bank' parameter of {owner} must be a ModelBank; got {type(bank).__name__}.")
     code = _on_empty_code(on_empty, owner)
+    return_mu = V.flag(return_mu, "return_mu", owner)
+    if isinstance(trajectories, (str, bytes)) or not hasattr(trajectories, "__iter__"):
+        raise ParameterTypeError(f"The 'trajectories' parameter of {owner} must be a sequence of trajectories; "
+                                 f"got {V.fmt(trajectories)} ({type(trajectories).__name__}).")
     if isinstance(trajectories, np.ndarray) and trajectories.dtype != object and bank.kind == "linear" \
             and trajectories.ndim == 3:
         trajectories = list(trajectories)
@@ -556,6 +610,15 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
     N = len(trajectories)
     if N == 0:
         return []
+    # one trajectory given where a list of them is expected: its items are points or symbols
+    first = trajectories[0]
+    point_ndim = 0 if bank.kind == "markov" or bank.dim == 1 else 1
+    single = first is None or np.ndim(first) <= point_ndim
+    if single:
+        what = "(T,) sequence of symbols" if bank.kind == "markov" else f"(T, {bank.dim}) array of points"
+        raise ValidationError(f"The 'trajectories' parameter of {owner} must be a sequence of trajectories; got "
+                              f"what looks like one {what} (item 0 is {V.fmt(first)}). Wrap one trajectory in a "
+                              f"list: filter_batch(bank, [z], policy), or use ContextFilter(bank).run(z, policy).")
     if isinstance(policies, (numbers.Integral, np.integer)) and not isinstance(policies, bool):
         policies = [policies] * N
     if isinstance(policies, (bool, str, bytes)) or not hasattr(policies, "__iter__"):
@@ -573,6 +636,7 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
         policies = [bank.check_policy(p, owner) for p in policies]
         rows = {p: bank.policy_row(p) for p in policies}
     registry = registry if registry is not None else ContextRegistry()
+    pk = bank.packed
     stacked = V.stacked_observations(trajectories, bank.dim) if bank.kind == "linear" else None
     if stacked is not None:                  # the common case: every check in one pass over the stacked data
         Z, lengths = stacked
@@ -587,35 +651,32 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
             S = np.zeros(1, dtype=np.int64)
         else:
             Z = np.zeros((1, 1))
-            S = np.ascontiguousarray(np.concatenate([p[1] for p in parts]))
+            S = np.ascontiguousarray(pk.encode(np.concatenate([p[1] for p in parts])))
         missing = np.concatenate([p[2] for p in parts])
     offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
-    Ttot = int(offsets[-1])
-    pk = bank.packed
-    n = len(bank)
     traj_policy = np.array([rows[p] for p in policies], dtype=np.int64)
     cfg = np.array([pk.kind, pk.d, pk.m, code], dtype=np.int64)
     if n_threads is not None:
         n_threads = V.integer(n_threads, "n_threads", owner, minimum=1)
     if executor is None:
-        seg, masks, ll, rs, status, mu = _run_chunk(pk, cfg, Z, S, missing, offsets, traj_policy, bool(return_mu),
-                                                    n_threads)
+        seg, masks, ll, rs, status, mu, log_b = _run_chunk(pk, cfg, Z, S, missing, offsets, traj_policy,
+                                                           bool(return_mu), n_threads)
     else:
-        seg, masks, ll, rs, status, mu = _on_executor(executor, chunk_size, owner, pk, cfg, Z, S, missing, offsets,
-                                                      traj_policy, bool(return_mu), n_threads)
+        seg, masks, ll, rs, status, mu, log_b = _on_executor(executor, chunk_size, owner, pk, cfg, Z, S, missing,
+                                                             offsets, traj_policy, bool(return_mu), n_threads)
     bad = np.flatnonzero(status[:, 0] != K.STATUS_OK)
     if bad.size:
         i = int(bad[0])
         raise EmptyContextError(f"Observation {int(status[i, 1])} of trajectory {i} ruled out every model "
                                 "(on_empty='raise').", step=int(status[i, 1]))
     return _build_results(bank, registry, policies, offsets, status[:, 2], seg, masks, ll, rs,
-                          mu if return_mu else None)
+                          mu if return_mu else None, log_b)
 
 
 def _run_chunk(pk, cfg, Z, S, missing, offsets, traj_policy, record_mu, n_threads):
     """The kernel on the trajectories ``offsets`` delimits; its raw outputs (one task of an executor, or all).
 
-    Returns ``(seg, masks, ll, restarts, status, mu or None)``.  In another process ``pk``
+    Returns ``(seg, masks, ll, restarts, status, mu or None, final log beliefs)``.  In another process ``pk``
     arrives unpickled, writable: it is made read-only again, so that the kernels see the
     types they were compiled for (no second specialisation on the workers).
     """
@@ -644,7 +705,7 @@ def _run_chunk(pk, cfg, Z, S, missing, offsets, traj_policy, record_mu, n_thread
                     traj_policy, log_b, zprev, sprev, words, record_mu, mu, seg, masks, ll, rs, status)
     finally:
         numba.set_num_threads(old_threads)
-    return seg, masks, ll, rs, status, (mu if record_mu else None)
+    return seg, masks, ll, rs, status, (mu if record_mu else None), log_b
 
 
 def _dask_client(executor):
@@ -682,4 +743,4 @@ def _on_executor(executor, chunk_size, owner, pk, cfg, Z, S, missing, offsets, t
     mu = np.concatenate([p[5] for p in parts]) if record_mu else None
     return (np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]),
             np.concatenate([p[2] for p in parts]), np.concatenate([p[3] for p in parts]),
-            np.concatenate([p[4] for p in parts]), mu)
+            np.concatenate([p[4] for p in parts]), mu, np.concatenate([p[6] for p in parts]))

@@ -50,7 +50,7 @@ def hidden_feature(env, state=None) -> int:
 
     0: no living prey within range (the observation reads "far, off-centre" either way);
     1: the closest prey in range is in the centre zone; 2 / 3: it is off-centre to the
-    frog's left / right (the observation gives only |bearing|).  ``env`` is a
+    frog's left / right (the observation gives only ``|bearing|``).  ``env`` is a
     :class:`~ctxfilter.envs.ForagingEnv` (for its parameters); ``state`` a
     :class:`~ctxfilter.envs.foraging.ForagingState` (default: the env's current state).
     """
@@ -104,6 +104,7 @@ def selector_ceiling(world, controllers, bank, *, n_learning: int = 3000, test_s
     env = _WithExtra(OptionsWrapper(ForagingEnv(world), controllers, bank, choice="tick", state="observation",
                                     gamma=gamma, max_contexts=1 << 20), extra)
     learner = QLearning(None, len(controllers), alpha=alpha[0], gamma=gamma, epsilon=epsilon[0], seed=seed)
+    progress = V.flag(progress, "progress", owner, allow_none=True)
     bar = progress_bar(n_learning, progress, f"learning the {extra}-observation selector ({world})")
     try:
         for j, s in enumerate(episode_seeds(seed, n_learning)):
