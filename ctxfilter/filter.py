@@ -228,7 +228,7 @@ def _normalised_row(row: np.ndarray) -> np.ndarray:
     if not math.isfinite(np.add.reduce(row)):          # some entry -inf (or a sum that overflows)
         return _normalised_log(row)[0]
     mx = row.max()
-    out = row - (mx + np.log(np.sum(np.exp(row - mx))))
+    out = row - (mx + np.log(np.add.reduce(np.exp(row - mx))))    # (np.sum is np.add.reduce behind a wrapper)
     out.setflags(write=False)
     return out
 
