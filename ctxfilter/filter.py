@@ -571,7 +571,8 @@ class ContextFilter:
 
 
 def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "reset", return_mu: bool = True,
-                 registry: ContextRegistry | None = None, n_threads: int | None = None) -> list[FilterResult]:
+                 registry: ContextRegistry | None = None, n_threads: int | None = None,
+                 window: int | None = None) -> list[FilterResult]:
     """Filter many trajectories of different lengths at once, in parallel over trajectories.
 
     Parameters
@@ -586,10 +587,32 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
         Shared id space (a new one by default, shared by all results).
     n_threads : int, optional
         numba threads to use (default: numba's current setting).
+    window : int, optional
+        None (default): the paper's context, every model consistent *since the reset*.
+        ``W >= 1``: the **windowed context** instead — see below; ``on_empty`` and
+        ``n_threads`` do not apply.
 
     Returns
     -------
     list of FilterResult — the same as ``ContextFilter(bank).run(z, p)`` on each.
+
+    Windowed context
+    ----------------
+    With ``window=W`` the context after observation ``t`` is the set of the policy's
+    models (prior > 0) that gave each of the last ``j = min(W, t)`` observed transitions
+    a non-zero density (the domain of each transition's first point included) — the
+    models that explain the *recent* behaviour, whatever happened before.  If no model
+    explains all ``j``, the longest shorter window that some model explains is used
+    (down to window 0: the models whose domain holds ``z_t``); such steps are listed in
+    ``restarts``.  The belief is ``mu_t[k] ∝ prior_k ∏ p_k`` over the same window.
+    As a state it is a function of the last ``W + 1`` observations only (a finite
+    memory), where the since-reset set is a function of the whole trial: it can grow
+    again (a model ruled out ``W`` steps ago comes back), so it forgets the transient
+    and keeps what the recent dynamics (e.g. an attractor) tell.  ``window >= T`` on a
+    trajectory no model leaves gives the since-reset context.  Missing observations
+    change nothing (the state is carried over; before the first observation: every
+    model of the policy) and the window counts observed transitions.  ``log_likelihoods``
+    are the one-step predictive values under the previous windowed belief.
     """
     import numba
 
@@ -616,6 +639,9 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
     policies = [bank.check_policy(p, owner) for p in policies]
     registry = registry if registry is not None else ContextRegistry()
     parts = [_observations(bank, z, owner, f"trajectories[{i}]") for i, z in enumerate(trajectories)]
+    if window is not None:
+        window = V.integer(window, "window", owner, minimum=1)
+        return _windowed_batch(bank, parts, policies, window, registry, return_mu)
     lengths = np.array([p[2].shape[0] for p in parts], dtype=np.int64)
     offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
     Ttot = int(offsets[-1])
@@ -657,3 +683,65 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
                                 "(on_empty='raise').", step=int(status[i, 1]))
     return _build_results(bank, registry, policies, offsets, status[:, 2], seg, masks, ll, rs,
                           mu if return_mu else None)
+
+
+def _windowed_batch(bank, parts, policies, window, registry, return_mu):
+    """``filter_batch(..., window=W)``: per-model log-densities, then the window kernel per trajectory."""
+    from ._window import window_run
+
+    pk = bank.packed
+    n = len(bank)
+    nw = (n + 63) // 64
+    lengths = [p[2].shape[0] for p in parts]
+    offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+    Ttot = int(offsets[-1])
+    mu = np.empty((Ttot, n)) if return_mu else None
+    seg = np.empty(Ttot, dtype=np.int64)
+    masks = np.zeros((Ttot, nw), dtype=np.uint64)
+    ll = np.zeros(Ttot)
+    rs = np.zeros(Ttot, dtype=np.bool_)
+    nsegs = np.empty(len(parts), dtype=np.int64)
+    for i, ((Z, S, missing), policy) in enumerate(zip(parts, policies)):
+        pmask = np.ascontiguousarray(pk.pmasks[bank.policy_row(policy)].astype(np.bool_))
+        seen = np.flatnonzero(~missing)
+        T = missing.shape[0]
+        m = seen.shape[0]
+        L = np.empty((max(m - 1, 0), n))
+        D = np.zeros((m, n), dtype=np.bool_)
+        if m:
+            if bank.kind == "linear":
+                Zs = np.ascontiguousarray(Z[seen])
+                K.linear_loglik_pairs(pk.P, pk.d, pk.m, pk.flags, Zs[:-1], Zs[1:], L)
+                K.domain_contains(pk.P, pk.d, pk.m, pk.flags, Zs, D)
+            else:
+                Ss = np.ascontiguousarray(S[seen])
+                K.markov_loglik_pairs(pk.logT, Ss[:-1], Ss[1:], L)
+                L[~pk.dom[Ss[:-1]]] = -np.inf
+                D[:] = pk.dom[Ss]
+        lb = np.empty((m, n))
+        jlen = np.empty(m, dtype=np.int64)
+        lls = np.empty(m)
+        window_run(L, D, np.ascontiguousarray(pk.log_prior), pmask, window, lb, jlen, lls)
+        # every row of the trajectory: the state of the last observed row (before any: all the policy's models)
+        src = np.searchsorted(seen, np.arange(T), side="right") - 1
+        prior_row = np.where(pmask, pk.log_prior, -np.inf)
+        fin = prior_row[np.isfinite(prior_row)]
+        if fin.size:
+            prior_row = prior_row - (fin.max() + np.log(np.sum(np.exp(fin - fin.max()))))
+        rows = np.vstack([prior_row[None, :], lb])[src + 1]
+        a = offsets[i]
+        if return_mu:
+            mu[a:a + T] = np.exp(rows)
+        ll[a + seen] = lls
+        rs[a + seen] = jlen < np.minimum(window, np.arange(m))
+        bits = np.isfinite(rows)
+        change = np.ones(T, dtype=bool)
+        change[1:] = np.any(bits[1:] != bits[:-1], axis=1)
+        seg[a:a + T] = np.cumsum(change) - 1
+        first = np.flatnonzero(change)
+        nsegs[i] = first.size
+        packed = np.zeros((first.size, nw * 8), dtype=np.uint8)
+        pb = np.packbits(bits[first], axis=1, bitorder="little")
+        packed[:, :pb.shape[1]] = pb
+        masks[a:a + first.size] = packed.view("<u8")
+    return _build_results(bank, registry, policies, offsets, nsegs, seg, masks, ll, rs, mu)

@@ -21,6 +21,39 @@ Missing observations (NaN) are skipped: the transition from the last observation
 to the next one counts as one step, exactly as the filter scores it, so a trial with
 gaps never rules out its own model.
 
+Segmented trials (``max_segments > 1``)
+---------------------------------------
+One noise bound per trial assumes one noise scale per trial.  When the noise scales
+with the size of the step (a controller whose steps shrink as it converges, with
+multiplicative actuation noise), the largest residual comes from the first, large steps
+and sets the bound for the whole domain, down to the attractor.  With
+``max_segments=S`` each continuous trial is first cut into at most ``S`` consecutive
+segments of transitions (:func:`segment_trial`): the cut is the change point of largest
+Gaussian likelihood ratio for separate ``(A, b, Σ)`` on both sides,
+
+.. math:: Λ(τ) = n \log|Σ̂| - n_1 \log|Σ̂_1| - n_2 \log|Σ̂_2|
+
+(``Σ̂`` the ML residual covariance plus the ``min_std`` floor), accepted when ``Λ``
+exceeds the χ² quantile ``1 − split_alpha`` with ``k d + d(d+1)/2`` degrees of freedom
+(``k = d + 1``); the cut is applied recursively to the segment with the largest
+accepted ``Λ``.  Every segment keeps at least ``2d + 1`` transitions and a full-rank
+design.  Each segment is then one *unit* of the bank — its own least-squares fit, its
+own noise bound (from its own residuals only) and its own domain (the hull of its own
+points): a large early step bounds the model of the transient, never the model of the
+convergence.  Units merge like trials; a model's ``sources`` are the trials its units
+came from and its prior the number of its units.  ``max_segments=1`` (the default) is the
+one-model-per-trial fit above, kept unchanged for comparison.
+
+Attractor-respecting merges (``fixed_point_tol``)
+-------------------------------------------------
+The equivalence test compares coefficients and residual variances; two transients that
+head for different attractors can pass it.  With ``fixed_point_tol=δ`` two groups of a
+continuous bank merge only when, in addition, their fixed points ``y* = (I − A)⁻¹ b``
+(of each group's own least-squares fit) agree: both exist and ``‖y*_a − y*_b‖ ≤ δ``
+(Euclidean, in phase-space units), or neither exists.  A group has no fixed point when
+``I − A`` is singular (smallest singular value ``<= 1e-9``).  A group with a fixed point
+never merges with one without (:func:`fixed_point`, :func:`fixed_points_agree`).
+
 Symbol trials
 -------------
 The ML Markov chain: ``P[i, j] = n_ij / n_i`` from the transition counts; the domain is
@@ -65,7 +98,8 @@ from .models import LinearPhaseModel, MarkovModel
 from .noise import BoxTruncatedGaussian, TruncatedGaussian
 from .trials import Trial, TrialSet
 
-__all__ = ["DegenerateTrialError", "fit_model", "fit_bank", "equivalence_pvalue"]
+__all__ = ["DegenerateTrialError", "fit_model", "fit_bank", "equivalence_pvalue", "segment_trial", "fixed_point",
+           "fixed_points_agree"]
 
 
 class DegenerateTrialError(ValidationError):
@@ -243,6 +277,141 @@ def fit_model(trial: Trial, *, domain: str = "hull", inflate: float = 0.05, nois
                      radius_margin=radius_margin, min_std=min_std, smoothing=smoothing, label=label)
 
 
+# ----------------------------------------------------------------------------- segments
+
+def _segment_loglik(X, Y, min_std):
+    """``n log|Σ̂|`` of one segment's least-squares fit, or None when it cannot be fitted alone."""
+    N, k = X.shape
+    d = k - 1
+    if N < k + d:
+        return None
+    theta, rank = _lstsq(X, Y)
+    if rank < k:
+        return None
+    R = Y - X @ theta
+    cov = R.T @ R / N + np.eye(d) * min_std ** 2
+    sign, logdet = np.linalg.slogdet(0.5 * (cov + cov.T))
+    if sign <= 0 or not np.isfinite(logdet):
+        return None
+    eig = np.linalg.eigvalsh(0.5 * (cov + cov.T))
+    if not eig.min() > 1e-14 * max(1.0, eig.max()):
+        return None
+    return N * logdet
+
+
+def _best_cut(X, Y, min_std):
+    """(Λ, τ) of the best single cut of transitions ``[0, N)`` into ``[0, τ)`` and ``[τ, N)``; None if none."""
+    N, k = X.shape
+    d = k - 1
+    whole = _segment_loglik(X, Y, min_std)
+    if whole is None:
+        return None
+    best = None
+    for tau in range(k + d, N - (k + d) + 1):
+        a = _segment_loglik(X[:tau], Y[:tau], min_std)
+        if a is None:
+            continue
+        b = _segment_loglik(X[tau:], Y[tau:], min_std)
+        if b is None:
+            continue
+        lam = whole - a - b
+        if best is None or lam > best[0]:
+            best = (lam, tau)
+    return best
+
+
+def _cuts(X, Y, max_segments, split_alpha, min_std):
+    """Segment bounds ``[0, c_1, …, N]`` of one trial's transitions (see the module notes)."""
+    from scipy import stats
+
+    N, k = X.shape
+    d = k - 1
+    threshold = float(stats.chi2.isf(split_alpha, k * d + d * (d + 1) // 2))
+    bounds = [0, N]
+    while len(bounds) - 1 < max_segments:
+        best = None
+        for a, b in zip(bounds[:-1], bounds[1:]):
+            cut = _best_cut(X[a:b], Y[a:b], min_std)
+            if cut is not None and cut[0] > threshold and (best is None or cut[0] > best[0]):
+                best = (cut[0], a + cut[1])
+        if best is None:
+            break
+        bounds = sorted(bounds + [best[1]])
+    return bounds
+
+
+def _split_data(data: _Data, bounds) -> list:
+    out = []
+    d = data.Y.shape[1]
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        X, Y = data.X[a:b], data.Y[a:b]
+        out.append(_Data(data.policy, "linear", X, Y, np.vstack([X[:, :d], Y[-1:]])))
+    return out
+
+
+def segment_trial(trial: Trial, *, max_segments: int = 2, split_alpha: float = 1e-3, min_std: float = 0.0) -> list:
+    """Where a continuous trial is cut into segments with a noise model each (see the module notes).
+
+    Returns the segment bounds ``[0, c_1, …, N]`` in transitions between consecutive
+    *observed* points (missing observations skipped, as the fit does): segment ``j`` holds
+    transitions ``c_j … c_{j+1} − 1``, i.e. observed points ``c_j … c_{j+1}``.
+    ``[0, N]``: no cut.
+    """
+    owner = "segment_trial"
+    if not isinstance(trial, Trial):
+        raise ParameterTypeError(f"The 'trial' parameter of {owner} must be a Trial; got {type(trial).__name__}.")
+    if trial.observations.ndim != 2:
+        raise ValidationError(f"The 'trial' parameter of {owner} must be a continuous trial (2-D observations); "
+                              f"got observations of shape {trial.observations.shape}.")
+    max_segments = V.integer(max_segments, "max_segments", owner, minimum=1)
+    split_alpha = _level(split_alpha, "split_alpha", owner)
+    min_std = V.positive_float(min_std, "min_std", owner, allow_zero=True)
+    data = _trial_data(trial, None)
+    return _cuts(data.X, data.Y, max_segments, split_alpha, min_std)
+
+
+def _level(value, name, owner):
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise ParameterTypeError(f"The {name!r} parameter of {owner} must be a number in (0, 1); got {value!r}.")
+    value = float(value)
+    if not 0.0 < value < 1.0:
+        raise ValidationError(f"The {name!r} parameter of {owner} must be in (0, 1); got {value}.")
+    return value
+
+
+def fixed_point(A, b):
+    """The fixed point ``(I − A)⁻¹ b`` of ``y' = A y + b``, or None when ``I − A`` is singular (σ_min <= 1e-9)."""
+    A = np.atleast_2d(np.asarray(A, dtype=float))
+    b = np.atleast_1d(np.asarray(b, dtype=float))
+    M = np.eye(A.shape[0]) - A
+    if np.linalg.svd(M, compute_uv=False).min() <= 1e-9:
+        return None
+    return np.linalg.solve(M, b)
+
+
+def fixed_points_agree(p, q, tol: float) -> bool:
+    """The merge condition on fixed points: both None, or both present within Euclidean distance ``tol``."""
+    if p is None or q is None:
+        return p is None and q is None
+    return bool(np.linalg.norm(np.asarray(p) - np.asarray(q)) <= tol)
+
+
+def _data_fixed_point(data: _Data):
+    theta, rank = _lstsq(data.X, data.Y)
+    d = data.Y.shape[1]
+    if rank < data.X.shape[1]:
+        return None
+    return fixed_point(theta[:d].T, theta[d])
+
+
+def _group_pvalue(a: _Data, b: _Data, fixed_point_tol) -> float:
+    """The equivalence p-value, 0 when the fixed points disagree (``fixed_point_tol`` given)."""
+    if fixed_point_tol is not None and a.kind == "linear" and \
+            not fixed_points_agree(_data_fixed_point(a), _data_fixed_point(b), fixed_point_tol):
+        return 0.0
+    return _pvalue(a, b)
+
+
 # ----------------------------------------------------------------------------- equivalence tests
 
 def _pvalue(a: _Data, b: _Data) -> float:
@@ -307,7 +476,8 @@ def _canonical_key(trial: Trial) -> tuple:
 
 
 def fit_bank(trials, *, merge: bool = True, alpha: float = 1e-3, on_degenerate: str = "raise",
-             n_symbols: int | None = None, **fit_kwargs) -> ModelBank:
+             n_symbols: int | None = None, max_segments: int = 1, split_alpha: float = 1e-3,
+             fixed_point_tol: float | None = None, **fit_kwargs) -> ModelBank:
     """One model per trial, redundant models merged; returns a :class:`ModelBank`.
 
     Parameters
@@ -322,12 +492,21 @@ def fit_bank(trials, *, merge: bool = True, alpha: float = 1e-3, on_degenerate: 
         they are not in any model's ``sources``).
     n_symbols : int, optional
         Alphabet size for symbol trials (default: largest symbol seen + 1).
+    max_segments : int
+        Continuous trials: cut each trial into at most this many segments with a model
+        each (see the module notes, "Segmented trials"); 1 (default): one model per trial.
+    split_alpha : float
+        Level of the cut test (used with ``max_segments > 1``).
+    fixed_point_tol : float, optional
+        Continuous banks: merge only groups whose fixed points agree within this distance
+        (see the module notes); None (default): the equivalence test alone.
     **fit_kwargs
         Passed to the model fit (``domain``, ``inflate``, ``noise``, ``radius_margin``,
         ``min_std``, ``smoothing``).
 
-    The bank's ``priors`` are the numbers of trials behind each model and
-    ``sources[k]`` the indices (into ``trials``) of model ``k``'s trials.
+    The bank's ``priors`` are the numbers of trials (segments, with ``max_segments > 1``)
+    behind each model and ``sources[k]`` the indices (into ``trials``) of model ``k``'s
+    trials.
     """
     owner = "fit_bank"
     trials = list(trials.trials if isinstance(trials, TrialSet) else trials)
@@ -344,6 +523,10 @@ def fit_bank(trials, *, merge: bool = True, alpha: float = 1e-3, on_degenerate: 
     alpha = float(alpha)
     if not 0.0 < alpha < 1.0:
         raise ValidationError(f"The 'alpha' parameter of {owner} must be in (0, 1); got {alpha}.")
+    max_segments = V.integer(max_segments, "max_segments", owner, minimum=1)
+    split_alpha = _level(split_alpha, "split_alpha", owner)
+    if fixed_point_tol is not None:
+        fixed_point_tol = V.positive_float(fixed_point_tol, "fixed_point_tol", owner, allow_zero=True)
     kinds = {t.observations.ndim for t in trials}
     if len(kinds) > 1:
         raise ValidationError(f"The 'trials' parameter of {owner} mixes continuous and symbol trials.")
@@ -365,7 +548,8 @@ def fit_bank(trials, *, merge: bool = True, alpha: float = 1e-3, on_degenerate: 
     if fit_opts["noise"] not in ("ellipsoid", "box"):
         raise ValidationError(f"The 'noise' parameter of {owner} must be 'ellipsoid' or 'box'; got {fit_opts['noise']!r}.")
     order = sorted(range(len(trials)), key=lambda i: _canonical_key(trials[i]))
-    data = {}
+    # units: the trials, or with max_segments > 1 their segments, in canonical order
+    data, unit_trial = {}, []
     for i in order:
         d = _trial_data(trials[i], n_symbols)
         try:
@@ -374,18 +558,23 @@ def fit_bank(trials, *, merge: bool = True, alpha: float = 1e-3, on_degenerate: 
             if on_degenerate == "raise":
                 raise
             continue
-        data[i] = d
+        parts = [d]
+        if max_segments > 1 and d.kind == "linear":
+            parts = _split_data(d, _cuts(d.X, d.Y, max_segments, split_alpha, fit_opts["min_std"]))
+        for part in parts:
+            data[len(unit_trial)] = part
+            unit_trial.append(i)
     if not data:
         raise DegenerateTrialError(f"{owner}: no trial could be fitted.")
     groups: list[list[int]] = []
     pooled: list[_Data] = []
-    for i in (j for j in order if j in data):
+    for i in range(len(unit_trial)):
         best, best_p = -1, -1.0
         if merge:
             for g, pd in enumerate(pooled):
                 if pd.policy != data[i].policy:
                     continue
-                p = _pvalue(pd, data[i])
+                p = _group_pvalue(pd, data[i], fixed_point_tol)
                 if p > best_p:
                     best, best_p = g, p
         if best >= 0 and best_p > alpha:
@@ -395,23 +584,22 @@ def fit_bank(trials, *, merge: bool = True, alpha: float = 1e-3, on_degenerate: 
             groups.append([i])
             pooled.append(data[i])
     if merge:
-        groups, pooled = _merge_pass(groups, pooled, alpha)
+        groups, pooled = _merge_pass(groups, pooled, alpha, fixed_point_tol)
     models, priors, sources = [], [], []
-    # canonical model order: by policy, then by the canonical position of the first trial
-    rank = {i: r for r, i in enumerate(order)}
-    order_g = sorted(range(len(groups)), key=lambda g: (pooled[g].policy, min(rank[i] for i in groups[g])))
+    # canonical model order: by policy, then by the canonical position of the first unit
+    order_g = sorted(range(len(groups)), key=lambda g: (pooled[g].policy, min(groups[g])))
     count = {}
     for g in order_g:
         p = pooled[g].policy
         count[p] = count.get(p, 0) + 1
-        models.append(_fit_data(pooled[g], label=f"{p}.{count[p]}", where=f"group of trials {sorted(groups[g])}",
-                                **fit_opts))
+        src = sorted({unit_trial[u] for u in groups[g]})
+        models.append(_fit_data(pooled[g], label=f"{p}.{count[p]}", where=f"group of trials {src}", **fit_opts))
         priors.append(len(groups[g]))
-        sources.append(sorted(groups[g]))
+        sources.append(src)
     return ModelBank(models, priors, sources=sources)
 
 
-def _merge_pass(groups, pooled, alpha):
+def _merge_pass(groups, pooled, alpha, fixed_point_tol=None):
     """Merge the most compatible pair of groups while the test allows (cached p-values)."""
     n = len(groups)
     alive = list(range(n))
@@ -419,7 +607,7 @@ def _merge_pass(groups, pooled, alpha):
     for ai, a in enumerate(alive):
         for b in alive[ai + 1:]:
             if pooled[a].policy == pooled[b].policy:
-                P[(a, b)] = _pvalue(pooled[a], pooled[b])
+                P[(a, b)] = _group_pvalue(pooled[a], pooled[b], fixed_point_tol)
     while P:
         (a, b), p = max(P.items(), key=lambda kv: (kv[1], -kv[0][0], -kv[0][1]))
         if p <= alpha:
@@ -430,5 +618,5 @@ def _merge_pass(groups, pooled, alpha):
         P = {k: v for k, v in P.items() if b not in k and a not in k}
         for c in alive:
             if c != a and pooled[c].policy == pooled[a].policy:
-                P[(min(a, c), max(a, c))] = _pvalue(pooled[min(a, c)], pooled[max(a, c)])
+                P[(min(a, c), max(a, c))] = _group_pvalue(pooled[min(a, c)], pooled[max(a, c)], fixed_point_tol)
     return [groups[g] for g in alive], [pooled[g] for g in alive]
