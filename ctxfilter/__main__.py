@@ -192,7 +192,8 @@ def _reproduce_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--composite", action="store_true",
                    help="grasp: also learn which controller to run per context (the paper's future work)")
     p.add_argument("--n-learning", type=_positive_int, default=None, metavar="N",
-                   help="learning trials of each composite (foraging: 3000, 10000 with --full; grasp --composite: 1500)")
+                   help="learning trials of each composite (foraging: 3000, 10000 with --full; grasp --composite: 1500, "
+                        "1500 and 6000 with --full)")
     p.add_argument("--model-trials", type=_positive_int, default=None, metavar="N",
                    help="trials per controller behind the bank (default: the paper's 4 static / 3 dynamic; "
                         "grasp: 20)")
@@ -279,7 +280,8 @@ def _run_reproduce_grasp(args, say) -> int:
         say(f"reproducing the grasp experiment, seed {s} ({n_model} model trials, {args.n_calibration} calibration "
             f"and {n_test} test trials per controller)")
         return reproduce_grasp(seed=s, n_model_trials=n_model, n_calibration=args.n_calibration, n_test=n_test,
-                               composite=args.composite, n_learning=args.n_learning or 1500,
+                               composite=args.composite,
+                               n_learning=args.n_learning or ((1500, 6000) if args.full else 1500),
                                progress=not args.no_progress, log=say)
 
     results = _each_seed(args, seeds, one, grasp_table, write_grasp_figures, say)

@@ -47,7 +47,7 @@ from . import _validate as V
 from ._files import write_json
 from .errors import ValidationError
 
-__all__ = ["reproduce_grasp", "grasp_composite", "grasp_table", "grasp_spread", "write_grasp_figures", "wilson_interval", "write_json"]
+__all__ = ["reproduce_grasp", "grasp_composite", "grasp_composite_by_choice", "grasp_table", "grasp_spread", "write_grasp_figures", "wilson_interval", "write_json"]
 
 CONTROLLER_NAMES = {0: "2-contact", 1: "3-contact"}
 
@@ -144,8 +144,10 @@ def _episode_seeds(seed: int, tag: int, n: int) -> np.ndarray:
     return np.random.SeedSequence([seed, tag]).generate_state(n, dtype=np.uint32).astype(np.int64)
 
 
-def _fixed_runs(params, seeds):
-    """Performance and object of each controller alone on ``seeds``: ``{controller: (perf array, objects)}``."""
+def _fixed_runs(params, seeds, resets=None):
+    """Performance and object of each controller alone on ``seeds``: ``{controller: (perf array, objects)}``.
+
+    ``resets``, if given (a list), receives each trial's reset observation (controller 0's runs)."""
     from .envs.grasp import GraspEnv
 
     env = GraspEnv(params)
@@ -154,6 +156,8 @@ def _fixed_runs(params, seeds):
         perf, objs = np.empty(len(seeds)), []
         for i, s in enumerate(seeds):
             obs, info = env.reset(seed=int(s))
+            if resets is not None and k == 0:
+                resets.append(np.asarray(obs, dtype=float).copy())
             done = False
             while not done:
                 obs, r, te, tr, info = env.step(k)
@@ -162,6 +166,88 @@ def _fixed_runs(params, seeds):
             objs.append(info["object"])
         out[k] = (perf, objs)
     return out
+
+
+def _composite_checks(bank, params, owner):
+    from .bank import ModelBank
+    from .envs.grasp import GraspParams
+
+    if not isinstance(bank, ModelBank) or set(bank.policies) != {0, 1}:
+        raise ValidationError(f"The 'bank' parameter of {owner} must be a ModelBank with the models of both grasp "
+                              f"controllers (policies 0 and 1).")
+    params = params if params is not None else GraspParams()
+    if not isinstance(params, GraspParams):
+        raise ValidationError(f"The 'params' parameter of {owner} must be a GraspParams; got {type(params).__name__}.")
+    return params
+
+
+def _learn_composite(bank, params, seed, n_learning, evals, choice, gamma, alpha, epsilon, progress):
+    """Learn one composite (SMDP Q-learning over the context) and evaluate it frozen on ``evals``.
+
+    Returns (per-trial performance, switches per trial on the first 100, contexts met while learning)."""
+    from .adapters import OptionsWrapper
+    from .envs.grasp import GraspEnv, grasp_controllers, phase_of
+    from .learners import QLearning
+    from .reproduce import _run_options, _schedule
+    from .sampling import _progress
+
+    ctrls = grasp_controllers()
+    env = OptionsWrapper(GraspEnv(params), [ctrls[0], ctrls[1]], bank, choice=choice, state="context", gamma=gamma,
+                         phase={0: phase_of(0), 1: phase_of(1)}, max_contexts=1 << 20)
+    learner = QLearning(None, 2, alpha=alpha[0], gamma=gamma, epsilon=epsilon[0], seed=seed)
+    train = _episode_seeds(seed, 1, n_learning)
+    bar = _progress(n_learning, progress, f"learning the grasp composite (choice={choice})")
+    try:
+        for j in range(n_learning):
+            _schedule(learner, alpha, epsilon, j, n_learning)
+            _run_options(env, learner, train[j:j + 1], learn=True)
+            bar.update(1)
+    finally:
+        bar.close()
+    contexts_learning = len(env.tracker.registry)
+    chosen = []
+    comp = _run_options(env, learner, evals, learn=False, actions=chosen)
+    watched = min(100, len(evals))          # switches are counted on the first 100 evaluation trials
+    switches = sum(sum(a != b for a, b in zip(ep, ep[1:])) for ep in chosen[:watched])
+    return comp, switches / watched, contexts_learning
+
+
+RESET_KNN = 15
+
+
+def _references(params, seed, n_eval, k_nn=RESET_KNN):
+    """The evaluation trials run by each controller alone, the object oracle and the reset-point k-NN rule.
+
+    Both references are chosen on ``n_eval`` trials of their own (tag 3), never on the
+    evaluation trials (tag 2).  The k-NN rule runs, per evaluation trial, the controller
+    with the better mean performance over the ``k_nn`` reference trials nearest in the
+    reset observation (both errors; Euclidean)."""
+    evals = _episode_seeds(seed, 2, n_eval)
+    eval_resets, pick_resets = [], []
+    fixed = _fixed_runs(params, evals, eval_resets)
+    objs = fixed[0][1]
+    pick = _fixed_runs(params, _episode_seeds(seed, 3, n_eval), pick_resets)
+    best_for = {}
+    for o in params.objects:
+        rows = [i for i, x in enumerate(pick[0][1]) if x == o]
+        means = [float(np.mean(pick[k][0][rows])) if rows else 0.0 for k in (0, 1)]
+        best_for[o] = 0 if means[0] >= means[1] else 1
+    oracle = np.array([fixed[best_for[o]][0][i] for i, o in enumerate(objs)])
+    Xp = np.array(pick_resets)[:, [0, 2]]
+    gain_p = pick[1][0] - pick[0][0]
+    knn = np.empty(len(evals))
+    for i, x in enumerate(np.array(eval_resets)[:, [0, 2]]):
+        near = np.argsort(np.linalg.norm(Xp - x, axis=1), kind="stable")[:k_nn]
+        knn[i] = fixed[1 if gain_p[near].mean() > 0 else 0][0][i]
+    return evals, fixed, oracle, best_for, knn
+
+
+def _paired(x, base, base_mean):
+    from .reproduce import summarize
+
+    d = summarize(x - base)
+    return {"gain": float(np.mean(x)) / base_mean - 1.0, "paired_difference": d,
+            "gain_ci_above": bool(d["ci95"][0] > 0.0)}
 
 
 def grasp_composite(bank, params=None, *, seed: int = 0, n_learning: int = 1500, n_eval: int = 300,
@@ -174,55 +260,18 @@ def grasp_composite(bank, params=None, *, seed: int = 0, n_learning: int = 1500,
     the composite's gain over the best controller, how often it switched, and the
     number of context states it met while learning.
     """
-    from .adapters import OptionsWrapper
-    from .envs.grasp import GraspEnv, GraspParams, grasp_controllers, phase_of
-    from .learners import QLearning
-    from .reproduce import _run_options, _schedule, summarize
-    from .sampling import _progress
+    from .reproduce import summarize
 
     owner = "grasp_composite"
-    from .bank import ModelBank
-
-    if not isinstance(bank, ModelBank) or set(bank.policies) != {0, 1}:
-        raise ValidationError(f"The 'bank' parameter of {owner} must be a ModelBank with the models of both grasp "
-                              f"controllers (policies 0 and 1).")
-    params = params if params is not None else GraspParams()
-    if not isinstance(params, GraspParams):
-        raise ValidationError(f"The 'params' parameter of {owner} must be a GraspParams; got {type(params).__name__}.")
+    params = _composite_checks(bank, params, owner)
     seed = V.integer(seed, "seed", owner, minimum=0)
     n_learning = V.integer(n_learning, "n_learning", owner, minimum=1)
     n_eval = V.integer(n_eval, "n_eval", owner, minimum=2)
     alpha = _pair(alpha, "alpha", owner)
     epsilon = _pair(epsilon, "epsilon", owner)
-    ctrls = grasp_controllers()
-    env = OptionsWrapper(GraspEnv(params), [ctrls[0], ctrls[1]], bank, choice=choice, state="context", gamma=gamma,
-                         phase={0: phase_of(0), 1: phase_of(1)}, max_contexts=1 << 20)
-    learner = QLearning(None, 2, alpha=alpha[0], gamma=gamma, epsilon=epsilon[0], seed=seed)
-    train = _episode_seeds(seed, 1, n_learning)
-    bar = _progress(n_learning, progress, "learning the grasp composite")
-    try:
-        for j in range(n_learning):
-            _schedule(learner, alpha, epsilon, j, n_learning)
-            _run_options(env, learner, train[j:j + 1], learn=True)
-            bar.update(1)
-    finally:
-        bar.close()
-    contexts_learning = len(env.tracker.registry)
-    evals = _episode_seeds(seed, 2, n_eval)
-    chosen = []
-    comp = _run_options(env, learner, evals, learn=False, actions=chosen)
-    watched = min(100, n_eval)          # switches are counted on the first 100 evaluation trials
-    switches = sum(sum(a != b for a, b in zip(ep, ep[1:])) for ep in chosen[:watched])
-    fixed = _fixed_runs(params, evals)
-    objs = fixed[0][1]
-    # the oracle's controller per object is chosen on trials of its own, not on the evaluation trials
-    pick = _fixed_runs(params, _episode_seeds(seed, 3, n_eval))
-    best_for = {}
-    for o in params.objects:
-        rows = [i for i, x in enumerate(pick[0][1]) if x == o]
-        means = [float(np.mean(pick[k][0][rows])) if rows else 0.0 for k in (0, 1)]
-        best_for[o] = 0 if means[0] >= means[1] else 1
-    oracle = np.array([fixed[best_for[o]][0][i] for i, o in enumerate(objs)])
+    evals, fixed, oracle, best_for, _ = _references(params, seed, n_eval)
+    comp, switches, contexts_learning = _learn_composite(bank, params, seed, n_learning, evals, choice, gamma, alpha,
+                                                         epsilon, progress)
     pol = {CONTROLLER_NAMES[k]: summarize(fixed[k][0]) for k in (0, 1)}
     pol["composite"] = summarize(comp)
     pol["object-oracle"] = summarize(oracle)
@@ -235,10 +284,59 @@ def grasp_composite(bank, params=None, *, seed: int = 0, n_learning: int = 1500,
         "paired_difference": paired,
         "gain_ci_above": bool(paired["ci95"][0] > 0.0),
         "oracle_controller_per_object": {o: CONTROLLER_NAMES[k] for o, k in sorted(best_for.items())},
-        "switches_per_trial": switches / watched,
+        "switches_per_trial": switches,
         "contexts_seen_while_learning": contexts_learning,
         "settings": {"n_learning": n_learning, "n_eval": n_eval, "choice": choice, "gamma": gamma,
                      "alpha": list(alpha), "epsilon": list(epsilon)},
+    }
+
+
+def grasp_composite_by_choice(bank, params=None, *, seed: int = 0, n_learning: int = 1500, n_eval: int = 300,
+                              choices=("tick", "context", "termination"), gamma: float = 0.99,
+                              alpha=(0.2, 0.02), epsilon=(0.2, 0.0), progress: bool = True) -> dict:
+    """The composite at each choice point of ``choices``, against the same references on the same trials.
+
+    Returns ``policies`` (each controller alone, the object oracle, the reset-point
+    15-NN rule), ``best_controller``, ``references`` (gain and paired difference of the
+    oracle and the 15-NN rule against the best controller) and ``by_choice[rule]`` with
+    the composite's ``performance``, ``gain``, ``paired_difference`` ``{mean, ci95, …}``
+    (per-trial difference against the best controller on the shared evaluation trials),
+    ``gain_ci_above``, ``switches_per_trial`` and ``contexts_seen_while_learning``.
+    """
+    from .adapters import CHOICE_POINTS
+    from .reproduce import summarize
+
+    owner = "grasp_composite_by_choice"
+    params = _composite_checks(bank, params, owner)
+    seed = V.integer(seed, "seed", owner, minimum=0)
+    n_learning = V.integer(n_learning, "n_learning", owner, minimum=1)
+    n_eval = V.integer(n_eval, "n_eval", owner, minimum=2)
+    alpha = _pair(alpha, "alpha", owner)
+    epsilon = _pair(epsilon, "epsilon", owner)
+    if isinstance(choices, str) or not choices or any(c not in CHOICE_POINTS for c in choices) \
+            or len(set(choices)) != len(choices):
+        raise ValidationError(f"The 'choices' parameter of {owner} must be distinct choice points of "
+                              f"{CHOICE_POINTS}; got {choices!r}.")
+    evals, fixed, oracle, best_for, knn = _references(params, seed, n_eval)
+    pol = {CONTROLLER_NAMES[k]: summarize(fixed[k][0]) for k in (0, 1)}
+    pol["object-oracle"] = summarize(oracle)
+    pol[f"reset-{RESET_KNN}nn"] = summarize(knn)
+    best_k = max((0, 1), key=lambda k: (pol[CONTROLLER_NAMES[k]]["mean"], -k))
+    base, base_mean = fixed[best_k][0], pol[CONTROLLER_NAMES[best_k]]["mean"]
+    by_choice = {}
+    for rule in choices:
+        comp, switches, contexts = _learn_composite(bank, params, seed, n_learning, evals, rule, gamma, alpha,
+                                                    epsilon, progress)
+        by_choice[rule] = {"performance": summarize(comp), **_paired(comp, base, base_mean),
+                           "switches_per_trial": switches, "contexts_seen_while_learning": contexts}
+    return {
+        "policies": pol, "best_controller": CONTROLLER_NAMES[best_k],
+        "references": {"object-oracle": _paired(oracle, base, base_mean),
+                       f"reset-{RESET_KNN}nn": _paired(knn, base, base_mean)},
+        "oracle_controller_per_object": {o: CONTROLLER_NAMES[k] for o, k in sorted(best_for.items())},
+        "by_choice": by_choice,
+        "settings": {"n_learning": n_learning, "n_eval": n_eval, "choices": list(choices), "gamma": gamma,
+                     "alpha": list(alpha), "epsilon": list(epsilon), "reset_knn": RESET_KNN},
     }
 
 
@@ -269,9 +367,132 @@ def _identify_early(calib, calib_res, test, test_res, objects, probes=EARLY_PROB
     return out
 
 
+# ----------------------------------------------------------------------------- reading the context
+
+#: The bank configurations and windows the calibration chooses among (docs/grasp.md, §6).
+BANK_GRID = tuple({"max_segments": m, "fixed_point_tol": f} for m in (1, 2, 3) for f in (None, 0.02, 0.05))
+WINDOWS = (1, 2, 3, 5)
+BASELINE = {"max_segments": 1, "fixed_point_tol": None}
+READINGS = ("reset_lookup", "reset_sources", "window_lookup", "window_sources")
+
+
+def _source_fractions(bank, model_trials, objects) -> np.ndarray:
+    """``F[k, o]``: the share of model ``k``'s source trials that probed object ``o``."""
+    F = np.zeros((len(bank), len(objects)))
+    for k, src in enumerate(bank.sources):
+        for i in src:
+            F[k, objects.index(model_trials[i].annotations["object"])] += 1.0
+        F[k] /= max(len(src), 1)
+    return F
+
+
+def _name_by_sources(F, results, objects, overall):
+    """Per trial, the object with the largest belief-weighted share among the final context's models'
+    source trials (``Σ_k mu_k F[k, o]``); None where the final set is empty."""
+    out = []
+    for r in results:
+        mu = r.mu[-1]
+        if not np.any(mu > 0):
+            out.append(None)
+            continue
+        score = mu @ F
+        out.append(max(objects, key=lambda o: (score[objects.index(o)], overall[o], -objects.index(o))))
+    return out
+
+
+def _hits(guesses, trials, fallback):
+    return sum((fallback if g is None else g) == t.annotations["object"] for g, t in zip(guesses, trials))
+
+
+def _lookup_cv(calib, calib_res, objects):
+    """Accuracy of the context-to-object lookup on the calibration trials by two-fold cross-validation."""
+    folds = [list(range(0, len(calib), 2)), list(range(1, len(calib), 2))]
+    hits = 0
+    for a, b in (folds, folds[::-1]):
+        ca = [calib[i] for i in a]
+        overall = Counter(t.annotations["object"] for t in ca)
+        g, _ = _name_by_context(ca, [calib_res[i] for i in a], [calib_res[i] for i in b], objects, overall, -1)
+        hits += _hits(g, [calib[i] for i in b], _vote(overall, overall, objects))
+    return hits / len(calib)
+
+
+def _bound(model) -> float:
+    """The largest extent of a model's noise support (ε units)."""
+    nz = model.noise
+    if hasattr(nz, "radius"):
+        return float(nz.radius * np.sqrt(np.linalg.eigvalsh(nz.cov_matrix).max()))
+    return float(np.max(nz.half_width))
+
+
+def _catch_all(bank, policy, results) -> dict:
+    """How much one model dominates the final context sets of ``results`` (trials of ``policy``)."""
+    finals = [r.context_sets[int(r.context_ids[-1])] for r in results]
+    share = Counter(k for f in finals for k in f)
+    bounds = [_bound(bank.models[k]) for k in bank.indices(policy)]
+    if not share:
+        return {"max_share_of_final_sets": 0.0, "only_member_share": 0.0, "bound_of_that_model": float("nan"),
+                "median_bound": float(np.median(bounds)), "largest_bound": float(np.max(bounds)),
+                "mean_final_set_size": 0.0, "empty_final_sets": 1.0}
+    k, c = max(share.items(), key=lambda kv: (kv[1], -kv[0]))
+    return {"max_share_of_final_sets": c / len(finals),
+            "only_member_share": sum(f == frozenset([k]) for f in finals) / len(finals),
+            "bound_of_that_model": _bound(bank.models[k]), "median_bound": float(np.median(bounds)),
+            "largest_bound": float(np.max(bounds)), "mean_final_set_size": float(np.mean([len(f) for f in finals])),
+            "empty_final_sets": sum(len(f) == 0 for f in finals) / len(finals)}
+
+
+def _index_of(items, x):
+    return next(i for i, y in enumerate(items) if y is x)
+
+
+def _config_key(cfg, window):
+    return {"max_segments": cfg["max_segments"], "fixed_point_tol": cfg["fixed_point_tol"], "window": window}
+
+
+def _calibrate(sets, objects, min_std, say):
+    """Every reading's (bank configuration, window) chosen by its mean calibration accuracy over both controllers.
+
+    Lookup readings are scored by two-fold cross-validation within the calibration trials;
+    source readings need no lookup and are scored on all of them.  Test trials are not used."""
+    from .filter import ContextRegistry, filter_batch
+    from .fitting import fit_bank
+
+    calib_all = list(sets["calibration"])
+    model_trials = list(sets["model"])
+    scores = {r: [] for r in READINGS}
+    banks = []
+    for cfg in BANK_GRID:
+        bank = fit_bank(model_trials, on_degenerate="skip", min_std=min_std, **cfg)
+        F = _source_fractions(bank, model_trials, objects)
+        banks.append(bank)
+        for window in (None,) + WINDOWS:
+            acc = {"lookup": [], "sources": []}
+            for p in CONTROLLER_NAMES:
+                calib = [t for t in calib_all if t.policy == p]
+                res = filter_batch(bank, [t.observations for t in calib], p, registry=ContextRegistry(),
+                                   window=window)
+                overall = Counter(t.annotations["object"] for t in calib)
+                acc["lookup"].append(_lookup_cv(calib, res, objects))
+                g = _name_by_sources(F, res, objects, overall)
+                acc["sources"].append(_hits(g, calib, _vote(overall, overall, objects)) / len(calib))
+            kind = "reset" if window is None else "window"
+            for how in ("lookup", "sources"):
+                scores[f"{kind}_{how}"].append((float(np.mean(acc[how])), len(banks) - 1, window, acc[how]))
+    chosen = {}
+    for r in READINGS:
+        # best mean accuracy; ties to the simpler configuration (earlier in the grid, shorter window)
+        best = max(scores[r], key=lambda v: (v[0], -v[1], -(v[2] or 0)))
+        chosen[r] = {"bank": best[1], "window": best[2], "calibration_accuracy": best[0],
+                     "calibration_accuracy_per_controller": dict(zip(CONTROLLER_NAMES.values(), best[3])),
+                     "config": _config_key(BANK_GRID[best[1]], best[2])}
+        say(f"calibrated {r}: {chosen[r]['config']} (calibration accuracy {best[0]:.3f})")
+    return chosen, banks
+
+
 def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: int = 150, n_test: int = 150,
                     params=None, min_std: float = 1e-3, composite: bool = False, n_learning: int = 1500,
-                    progress: bool = True, log=None) -> dict:
+                    choices=("tick", "context", "termination"), n_eval: int = 300, progress: bool = True,
+                    log=None) -> dict:
     """Run the grasp experiment; returns a JSON-ready dict (see the module notes).
 
     Parameters
@@ -289,8 +510,12 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
         difference of errors, so a trial's one-step residuals span one direction only
         and the truncated Gaussian needs a floor to be full rank.
     composite : bool
-        Also learn which controller to run per context (:func:`grasp_composite`, the
-        extension), with ``n_learning`` learning trials; adds ``"composite"``.
+        Also learn which controller to run per context (:func:`grasp_composite_by_choice`,
+        the extension) at each choice point of ``choices``, with ``n_learning`` learning
+        trials, evaluated on ``n_eval`` trials; adds ``"composite"``
+        (``composite["by_choice"][rule]``).  ``n_learning`` may be a sequence of learning
+        scales: ``"composite_by_learning"`` holds each (by its number, as a string) and
+        ``"composite"`` the last.
     progress : bool
         Progress bars (on a terminal).
     log : callable, optional
@@ -314,7 +539,9 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
         raise ValidationError(f"The 'params' parameter of {owner} must be a GraspParams; got {type(params).__name__}.")
     min_std = V.positive_float(min_std, "min_std", owner)
     if composite:
-        n_learning = V.integer(n_learning, "n_learning", owner, minimum=1)
+        scales = (n_learning,) if isinstance(n_learning, (int, np.integer)) and not isinstance(n_learning, bool) \
+            else tuple(n_learning) if isinstance(n_learning, (tuple, list)) and n_learning else (n_learning,)
+        scales = tuple(V.integer(n, "n_learning", owner, minimum=1) for n in scales)
     say = log or (lambda text: None)
     t0 = time.perf_counter()
     ctrls = grasp_controllers()
@@ -327,16 +554,31 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
         sets[name] = parts[0] + parts[1]
         say(f"sampled {len(sets[name])} {name} trials ({n} per controller) [{time.perf_counter() - t0:.1f} s]")
 
-    bank = fit_bank(sets["model"], on_degenerate="skip", min_std=min_std)
+    chosen, banks = _calibrate(sets, objects, min_std, say)
+    say(f"calibrated the bank and the window on the calibration trials [{time.perf_counter() - t0:.1f} s]")
+    bank = banks[chosen["reset_lookup"]["bank"]]
     say(f"fitted {len(bank)} models from {len(sets['model'])} trials [{time.perf_counter() - t0:.1f} s]")
+    model_trials = list(sets["model"])
 
-    res = {}
-    registry = ContextRegistry()            # one id space for both sets
-    for name in ("calibration", "test"):
-        trials = list(sets[name])
-        res[name] = filter_batch(bank, [t.observations for t in trials], [t.policy for t in trials],
-                                 registry=registry)
+    def filtered(b, window):
+        out = {}
+        registry = ContextRegistry()            # one id space for both sets
+        for name in ("calibration", "test"):
+            trials = list(sets[name])
+            out[name] = filter_batch(b, [t.observations for t in trials], [t.policy for t in trials],
+                                     registry=registry, window=window)
+        return out
+
+    res = filtered(bank, None)
     graph = ContextGraph.from_results(res["calibration"] + res["test"], bank)
+    readings = {"baseline_lookup": (banks[0], None, "lookup"), "baseline_sources": (banks[0], None, "sources")}
+    for r in READINGS:
+        readings[r] = (banks[chosen[r]["bank"]], chosen[r]["window"], r.split("_")[1])
+    runs = {}
+    for name, (b, window, _) in readings.items():
+        key = (id(b), window)
+        if key not in runs:
+            runs[key] = filtered(b, window)
 
     controllers = {}
     for p, cname in CONTROLLER_NAMES.items():
@@ -363,13 +605,39 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
             "performance_per_object": per_object,
             "object_identity": _identify(calib, calib_res, test, test_res, objects),
             "object_from_context_after_probes": _identify_early(calib, calib_res, test, test_res, objects),
+            "object_naming": {},
+            "catch_all": {},
         }
+        overall = Counter(t.annotations["object"] for t in calib)
+        fallback = _vote(overall, overall, objects)
+        for name, (b, window, how) in readings.items():
+            rr = runs[(id(b), window)]
+            c_res = [r for t, r in zip(sets["calibration"], rr["calibration"]) if t.policy == p]
+            t_res = [r for t, r in zip(sets["test"], rr["test"]) if t.policy == p]
+            if how == "lookup":
+                g, _ = _name_by_context(calib, c_res, t_res, objects, overall, -1)
+            else:
+                g = _name_by_sources(_source_fractions(b, model_trials, objects), t_res, objects, overall)
+            h = _hits(g, test, fallback)
+            cfg = BANK_GRID[_index_of(banks, b)]
+            controllers[cname]["object_naming"][name] = {
+                "accuracy": h / len(test), "ci95": wilson_interval(h, len(test)), "n_trials": len(test),
+                "config": _config_key(cfg, window), "models": len(b.indices(p))}
+            if name in ("baseline_lookup", "reset_lookup", "window_lookup"):
+                controllers[cname]["catch_all"][name.split("_")[0]] = {**_catch_all(b, p, t_res),
+                                                                       "config": _config_key(cfg, window)}
         say(f"{cname}: {controllers[cname]['models']} models, {controllers[cname]['context_sets']} context sets")
-    comp = None
+    comp, by_learning = None, None
     if composite:
-        comp = grasp_composite(bank, params, seed=seed, n_learning=n_learning, progress=progress)
-        say(f"composite: {comp['policies']['composite']['mean']:.3f} (best controller {comp['best_controller']} "
-            f"{comp['policies'][comp['best_controller']]['mean']:.3f}) [{time.perf_counter() - t0:.1f} s]")
+        by_learning = {}
+        for n in scales:
+            comp = grasp_composite_by_choice(bank, params, seed=seed, n_learning=n, n_eval=n_eval,
+                                             choices=choices, progress=progress)
+            by_learning[str(n)] = comp
+            for rule, v in comp["by_choice"].items():
+                say(f"composite ({n} learning trials), choice={rule}: {v['performance']['mean']:.3f} (best "
+                    f"controller {comp['best_controller']} {comp['policies'][comp['best_controller']]['mean']:.3f}, "
+                    f"gain {100 * v['gain']:+.1f}%) [{time.perf_counter() - t0:.1f} s]")
     return {
         "experiment": "grasp",
         "seed": seed,
@@ -378,8 +646,11 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
                      "params": {k: (list(v) if isinstance(v, tuple) else v)
                                 for k, v in params.__dict__.items()}},
         "n_models": len(bank),
+        "bank_config": _config_key(BANK_GRID[_index_of(banks, bank)], None),
+        "calibration": {r: {k: v for k, v in c.items() if k != "bank"} for r, c in chosen.items()},
         "controllers": controllers,
         "composite": comp,
+        "composite_by_learning": by_learning,
         "seconds": time.perf_counter() - t0,
         "_bank": bank, "_graph": graph, "_trials": sets,
     }
@@ -409,16 +680,26 @@ def grasp_table(result: dict) -> str:
     rows.append("object from the context after 0/1/2/4/8 probes: " + "; ".join(
         f"{name} " + " / ".join(f"{v['accuracy']:.2f}" for v in c["object_from_context_after_probes"].values())
         for name, c in result["controllers"].items()))
-    comp = result.get("composite")
-    if comp:
+    rows.append("object naming on the test trials (bank and window chosen on calibration trials): " + "; ".join(
+        f"{name} " + ", ".join(f"{r} {v['accuracy']:.2f}" for r, v in c["object_naming"].items())
+        for name, c in result["controllers"].items()))
+    rows.append("largest share of final context sets held by one model (baseline -> since-reset -> windowed): "
+                + "; ".join(f"{name} " + " -> ".join(f"{v['max_share_of_final_sets']:.2f}"
+                                                      for v in c["catch_all"].values())
+                            for name, c in result["controllers"].items()))
+    for n, comp in (result.get("composite_by_learning") or {}).items():
         pol = comp["policies"]
-        rows.append(f"extension — which controller per context ({comp['settings']['n_learning']} learning trials, "
-                    f"{comp['settings']['n_eval']} evaluation trials): " + "; ".join(
-                        f"{n} {v['mean']:.3f} [{v['ci95'][0]:.3f}, {v['ci95'][1]:.3f}]" for n, v in pol.items())
-                    + f"; gain over {comp['best_controller']} {100 * comp['gain']:+.1f}%"
-                    + (" (paired 95% interval above 0)" if comp["gain_ci_above"] else
-                       " (paired 95% interval not above 0)")
-                    + f"; {comp['switches_per_trial']:.2f} switches per trial")
+        best = comp["best_controller"]
+        parts = [f"{name} {v['mean']:.3f}" for name, v in pol.items()]
+        for rule, v in comp["by_choice"].items():
+            d = v["paired_difference"]
+            parts.append(f"choice={rule} {v['performance']['mean']:.3f} ({100 * v['gain']:+.1f}%, paired "
+                         f"[{d['ci95'][0]:+.3f}, {d['ci95'][1]:+.3f}])")
+        for name, v in comp["references"].items():
+            d = v["paired_difference"]
+            parts.append(f"{name} {100 * v['gain']:+.1f}% (paired [{d['ci95'][0]:+.3f}, {d['ci95'][1]:+.3f}])")
+        rows.append(f"extension — which controller per context ({n} learning trials, {comp['settings']['n_eval']} "
+                    f"evaluation trials; gains against {best}): " + "; ".join(parts))
     rows.append("performance per object: " + "; ".join(
         f"{name} " + ", ".join(f"{o} {v['mean']:.2f}" for o, v in c["performance_per_object"].items())
         for name, c in result["controllers"].items()))
@@ -475,13 +756,28 @@ def grasp_spread(results: list[dict]) -> dict:
         for t_probe in EARLY_PROBES:
             vals[f"object_from_context_after_{t_probe}_probes"] = [
                 r["controllers"][name]["object_from_context_after_probes"][str(t_probe)]["accuracy"] for r in results]
+        for reading in results[0]["controllers"][name]["object_naming"]:
+            vals[f"naming_{reading}"] = [r["controllers"][name]["object_naming"][reading]["accuracy"] for r in results]
+        for kind in results[0]["controllers"][name]["catch_all"]:
+            vals[f"catch_all_{kind}"] = [r["controllers"][name]["catch_all"][kind]["max_share_of_final_sets"]
+                                         for r in results]
         if results[0].get("composite"):
             vals["extension_performance"] = [r["composite"]["policies"][name]["mean"] for r in results]
         out[name] = {k: {"mean": float(np.mean(v)), "std": float(np.std(v, ddof=1)) if len(v) > 1 else 0.0,
                          "values": [float(x) for x in v]} for k, v in vals.items()}
-    if results[0].get("composite"):
-        vals = {k: [r["composite"]["policies"][k]["mean"] for r in results] for k in ("composite", "object-oracle")}
-        vals["gain"] = [r["composite"]["gain"] for r in results]
-        out["extension"] = {k: {"mean": float(np.mean(v)), "std": float(np.std(v, ddof=1)) if len(v) > 1 else 0.0,
-                                "values": [float(x) for x in v]} for k, v in vals.items()}
+    for n in (results[0].get("composite_by_learning") or {}):
+        comps = [r["composite_by_learning"][n] for r in results]
+        vals = {}
+        for rule in comps[0]["by_choice"]:
+            vals[f"gain_{rule}"] = [c["by_choice"][rule]["gain"] for c in comps]
+            vals[f"paired_mean_{rule}"] = [c["by_choice"][rule]["paired_difference"]["mean"] for c in comps]
+            vals[f"seeds_paired_interval_above_0_{rule}"] = [float(c["by_choice"][rule]["gain_ci_above"])
+                                                             for c in comps]
+        for ref in comps[0]["references"]:
+            vals[f"gain_{ref}"] = [c["references"][ref]["gain"] for c in comps]
+            vals[f"seeds_paired_interval_above_0_{ref}"] = [float(c["references"][ref]["gain_ci_above"])
+                                                            for c in comps]
+        out[f"extension_{n}"] = {k: {"mean": float(np.mean(v)),
+                                     "std": float(np.std(v, ddof=1)) if len(v) > 1 else 0.0,
+                                     "values": [float(x) for x in v]} for k, v in vals.items()}
     return out
