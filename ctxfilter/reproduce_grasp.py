@@ -441,6 +441,20 @@ def _catch_all(bank, policy, results) -> dict:
             "empty_final_sets": sum(len(f) == 0 for f in finals) / len(finals)}
 
 
+def _units(trials, cfg, min_std) -> int:
+    """How many segments (units of the bank) the fittable ``trials`` are cut into under ``cfg``."""
+    from .fitting import DegenerateTrialError, fit_model, segment_trial
+
+    n = 0
+    for t in trials:
+        try:
+            fit_model(t, min_std=min_std)
+        except DegenerateTrialError:
+            continue
+        n += len(segment_trial(t, max_segments=cfg["max_segments"], min_std=min_std)) - 1
+    return n
+
+
 def _index_of(items, x):
     return next(i for i, y in enumerate(items) if y is x)
 
@@ -594,6 +608,7 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
         controllers[cname] = {
             "policy": p,
             "models": len(bank.indices(p)),
+            "model_segments": _units(model_tr, BANK_GRID[_index_of(banks, bank)], min_std),
             "model_trials": len(model_tr),
             "trials_fitted": int(sum(len(bank.sources[k]) for k in bank.indices(p))),
             "context_sets": graph.n_contexts(p),

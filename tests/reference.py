@@ -183,3 +183,55 @@ class ReferenceFilter:
             lls.append(lik)
             rs.append(self.restarted)
         return sets, np.array(mus), np.array(lls), np.array(rs)
+
+
+def windowed_context(bank, zs, policy, window):
+    """The windowed context of ``filter_batch(..., window=W)`` by brute force: per observation,
+    the longest window ``j <= min(W, t)`` of observed transitions that some model of the policy
+    explains, its models and beliefs.  Returns (list of frozensets, (T, n) log beliefs, the window used
+    per observation: None where it is missing)."""
+    models = list(bank.models)
+    n = len(models)
+    priors = np.asarray(bank.priors, dtype=float)
+    cand = [k for k, m in enumerate(models) if m.policy == policy and priors[k] > 0]
+    seen = []                    # observed points so far
+    sets, logs, jlens = [], [], []
+
+    def key(z):
+        return int(z) if bank.kind == "markov" else np.asarray(z, dtype=float)
+
+    def explains(k, a, b):
+        return in_domain(models[k], a) and np.isfinite(transition_logpdf(models[k], a, b))
+
+    state = (frozenset(cand), None, None)
+    for z in zs:
+        missing = is_missing(z)
+        if not missing:
+            seen.append(key(z))
+            t = len(seen) - 1
+            chosen, used = None, 0
+            for j in range(min(window, t), 0, -1):
+                ks = [k for k in cand if all(explains(k, seen[s - 1], seen[s]) for s in range(t - j + 1, t + 1))]
+                if ks:
+                    chosen, used = ks, j
+                    break
+            if chosen is None:
+                chosen = [k for k in cand if in_domain(models[k], seen[t])]
+            lb = np.full(n, -np.inf)
+            for k in chosen:
+                lb[k] = np.log(priors[k]) + sum(transition_logpdf(models[k], seen[s - 1], seen[s])
+                                                for s in range(t - used + 1, t + 1))
+            if np.isfinite(lb).any():
+                lb = lb - logsumexp(lb[np.isfinite(lb)])
+            state = (frozenset(chosen), lb, used)
+        elif state[1] is None:
+            lb = np.full(n, -np.inf)
+            for k in cand:
+                lb[k] = np.log(priors[k])
+            if cand:
+                lb = lb - logsumexp(lb[cand])
+            state = (state[0], lb, None)
+        sets.append(state[0])
+        logs.append(state[1])
+        jlens.append(None if missing else state[2])
+    return sets, np.array(logs), jlens

@@ -214,9 +214,19 @@ def small():
 def test_reproduction_reports_models_contexts_and_object_identity(small):
     from ctxfilter.reproduce_grasp import grasp_table
 
+    from ctxfilter.reproduce_grasp import READINGS
+
     assert small["n_models"] == sum(c["models"] for c in small["controllers"].values())
+    segments = small["bank_config"]["max_segments"]
     for name, c in small["controllers"].items():
-        assert 1 <= c["models"] <= 6 and c["context_sets"] >= 1 and c["attractors"] >= 1
+        # merging never adds models: at most one per segment, at most max_segments per trial
+        assert 1 <= c["models"] <= c["model_segments"] <= 6 * segments
+        assert c["context_sets"] >= 1 and c["attractors"] >= 1
+        assert set(c["object_naming"]) == {"baseline_lookup", "baseline_sources", *READINGS}
+        for v in c["object_naming"].values():
+            assert v["n_trials"] == 20 and v["ci95"][0] <= v["accuracy"] <= v["ci95"][1]
+        for v in c["catch_all"].values():
+            assert 0.0 <= v["only_member_share"] <= v["max_share_of_final_sets"] <= 1.0
         assert 0.0 <= c["explained_trials"] <= 1.0
         for key in ("context", "majority", "final_point_knn", "context_and_final_point"):
             a = c["object_identity"][key]
@@ -380,3 +390,44 @@ def test_cli_grasp_usage_errors(capsys, tmp_path):
 
     assert main(["reproduce", "grasp", "--model-trials", "1", "--out", tmp_path]) == 2
     assert "at least 2" in capsys.readouterr().err
+
+
+def test_reproduction_chooses_readings_on_calibration_trials_only(small):
+    from ctxfilter.reproduce_grasp import BANK_GRID, WINDOWS
+
+    cal = small["calibration"]
+    assert small["bank_config"] == {**cal["reset_lookup"]["config"], "window": None}
+    for r, c in cal.items():
+        cfg = {k: v for k, v in c["config"].items() if k != "window"}
+        assert cfg in BANK_GRID
+        assert (c["window"] is None) == r.startswith("reset") and (c["window"] is None or c["window"] in WINDOWS)
+        assert c["calibration_accuracy"] == pytest.approx(np.mean(list(c["calibration_accuracy_per_controller"]
+                                                                       .values())))
+        for name, ctrl in small["controllers"].items():
+            assert ctrl["object_naming"][r]["config"] == c["config"]
+
+
+def test_composite_by_choice_json(tmp_path):
+    from ctxfilter.reproduce_grasp import reproduce_grasp, write_json
+
+    r = reproduce_grasp(seed=2, n_model_trials=4, n_calibration=8, n_test=8, composite=True, n_learning=(3, 5),
+                        n_eval=6, progress=False)
+    path = tmp_path / "g.json"
+    write_json({k: v for k, v in r.items() if not k.startswith("_")}, path)
+    data = json.loads(path.read_text())
+    assert list(data["composite_by_learning"]) == ["3", "5"] and data["composite"] == data["composite_by_learning"]["5"]
+    comp = data["composite"]
+    pol = comp["policies"]
+    assert set(pol) == {"2-contact", "3-contact", "object-oracle", "reset-15nn"}
+    best = comp["best_controller"]
+    assert pol[best]["mean"] == max(pol["2-contact"]["mean"], pol["3-contact"]["mean"])
+    assert set(comp["by_choice"]) == {"tick", "context", "termination"}
+    for rule, v in comp["by_choice"].items():
+        d = v["paired_difference"]
+        assert set(d) >= {"mean", "ci95"} and d["n_trials"] == 6 and d["ci95"][0] <= d["mean"] <= d["ci95"][1]
+        assert d["mean"] == pytest.approx(v["performance"]["mean"] - pol[best]["mean"], abs=1e-12)
+        assert v["gain"] == pytest.approx(v["performance"]["mean"] / pol[best]["mean"] - 1.0)
+        assert v["gain_ci_above"] == (d["ci95"][0] > 0)
+    for name, v in comp["references"].items():
+        assert v["paired_difference"]["mean"] == pytest.approx(pol[name]["mean"] - pol[best]["mean"], abs=1e-12)
+    assert comp["settings"]["reset_knn"] == 15
