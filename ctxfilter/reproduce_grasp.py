@@ -5,32 +5,48 @@
 1. **Behavior sampling** — ``n_model_trials`` trials of each grasp controller (2 and 3
    contacts) on objects drawn at random (square, disc, triangle; random orientation and
    finger placement), recorded in each controller's phase space ``(eps, d eps)``.
-2. **Models** — one locally linear model per trial (:func:`~ctxfilter.fit_bank`:
-   least squares, hull domain, truncated-Gaussian noise), equivalent models merged; the
-   paper reports "a few dozen models" giving "tens of context sets per controller".
+2. **Models** — :func:`~ctxfilter.fit_bank` on the model trials (least squares, hull
+   domain, truncated-Gaussian noise, equivalent models merged), in the configuration
+   chosen on the calibration trials (step 5) from ``BANK_GRID``: one model per trial
+   (``max_segments=1``, the paper's fit and the *baseline*) or per segment of a trial
+   cut where its noise scale changes (``max_segments=2, 3``), with or without the
+   fixed-point merge rule (``fixed_point_tol``); the paper reports "a few dozen
+   models" giving "tens of context sets per controller".
 3. **Context sets** — every trial of two further, disjoint sets (*calibration* and
    *test*) is filtered with the bank (:func:`~ctxfilter.filter_batch`); the table counts
    the distinct context sets per controller, the attractors of the context graph, and
    the share of trials the bank explains (the set never empties).
 4. **Object identity** — the paper expected the object to correlate with the context.
    Measured on the test trials: the accuracy of naming the object from the *final*
-   context set (the majority object of that set among the calibration trials), with a
-   95% Wilson interval, next to two references under the same protocol — the majority
-   object (chance) and the 5 nearest calibration trials in the final phase point
-   ``(eps, d eps)`` (what the error alone tells) — and the 5 nearest in the final
-   point among the calibration trials that ended in the *same* context: whether the
-   context adds anything to the final error.
+   context set, with a 95% Wilson interval, in four readings — the since-reset context
+   (the paper's) or the windowed context (``filter_batch(window=W)``: the models
+   consistent with the last ``W`` transitions), each read by a *lookup* (the majority
+   object of the calibration trials that ended in the same set) or by the *sources*
+   (the belief-weighted share of each object among the set's models' own source
+   trials) — next to the baseline bank's readings and two references under the same
+   protocol: the majority object (chance) and the 5 nearest calibration trials in the
+   final phase point ``(eps, d eps)`` (what the error alone tells); also the 5 nearest
+   among the calibration trials that ended in the *same* context.  The *catch-all
+   statistic* (``catch_all``) is the largest share of final context sets that one model
+   is in, with that model's noise bound.
+5. **Calibration** — each reading's bank configuration (and window) is the one with the
+   best mean naming accuracy over both controllers on the calibration trials alone
+   (lookups by two-fold cross-validation within them); the test trials only report.
 
 The paper leaves learning which controller to use per context for future work.  As an
 extension, ``composite=True`` learns it: SMDP Q-learning
 (:class:`~ctxfilter.learners.QLearning`) through
 :class:`~ctxfilter.adapters.OptionsWrapper` chooses the controller that makes the next
-probes from the context alone (``state="context"``), again at every context change
-(``choice="context"``); switching controllers resets the filter to the new controller's
-models.  It is compared, on the same evaluation trials (same objects, poses and finger
-placements), with each controller alone and with a reference that *knows the object*
-and runs the controller that does best on it (chosen on trials of its own).  The gain's
-interval is that of the paired per-trial difference.  Whatever comes out is reported as measured.
+probes from the since-reset context alone (``state="context"``), at each of the three
+choice points (``tick``, ``context`` — at every context change, the paper's proposal —
+and ``termination`` — one choice at the reset, as the controllers never terminate
+early); switching controllers resets the filter to the new controller's models.  It is
+compared, on the same evaluation trials (same objects, poses and finger placements),
+with each controller alone, with a reference that *knows the object* and runs the
+controller that does best on it, and with a rule that picks the controller from the 15
+reference trials nearest in the reset errors (both references chosen on trials of
+their own).  Every gain's interval is that of the paired per-trial difference against
+the best controller.  Whatever comes out is reported as measured.
 """
 
 from __future__ import annotations
@@ -424,17 +440,25 @@ def _bound(model) -> float:
     return float(np.max(nz.half_width))
 
 
+WIDE = 10.0
+
+
 def _catch_all(bank, policy, results) -> dict:
-    """How much one model dominates the final context sets of ``results`` (trials of ``policy``)."""
+    """How much one model dominates the final context sets of ``results`` (trials of ``policy``).
+
+    ``share_with_a_wide_model``: the share of final sets holding a model whose bound is
+    more than ``WIDE`` (10) times the median bound of the policy's models."""
     finals = [r.context_sets[int(r.context_ids[-1])] for r in results]
     share = Counter(k for f in finals for k in f)
     bounds = [_bound(bank.models[k]) for k in bank.indices(policy)]
     if not share:
-        return {"max_share_of_final_sets": 0.0, "only_member_share": 0.0, "bound_of_that_model": float("nan"),
+        return {"max_share_of_final_sets": 0.0, "share_with_a_wide_model": 0.0, "only_member_share": 0.0, "bound_of_that_model": float("nan"),
                 "median_bound": float(np.median(bounds)), "largest_bound": float(np.max(bounds)),
                 "mean_final_set_size": 0.0, "empty_final_sets": 1.0}
     k, c = max(share.items(), key=lambda kv: (kv[1], -kv[0]))
+    wide = {j for j in bank.indices(policy).tolist() if _bound(bank.models[j]) > WIDE * np.median(bounds)}
     return {"max_share_of_final_sets": c / len(finals),
+            "share_with_a_wide_model": sum(bool(f & wide) for f in finals) / len(finals),
             "only_member_share": sum(f == frozenset([k]) for f in finals) / len(finals),
             "bound_of_that_model": _bound(bank.models[k]), "median_bound": float(np.median(bounds)),
             "largest_bound": float(np.max(bounds)), "mean_final_set_size": float(np.mean([len(f) for f in finals])),

@@ -158,6 +158,11 @@ for (p, ctx), objs in sorted(final.items(), key=lambda kv: -len(kv[1])):
 # trials, and measures how well the final context names the object (the majority object
 # of that context among the calibration trials) against chance, against the final phase
 # point `(ε, ε̇)` alone (5 nearest calibration trials), and against both together.
+# It first chooses, on the calibration trials only, how the bank is fitted (one model
+# per trial, or per segment of a trial cut where its noise scale changes —
+# `fit_bank(max_segments=...)` — with or without the fixed-point merge rule) and
+# whether the context is read since the reset or over a recent window
+# (`filter_batch(..., window=W)`).
 # Here at a small scale; `python -m ctxfilter reproduce grasp --full` runs five seeds at
 # the default scale (the README reports those numbers).
 
@@ -174,3 +179,27 @@ for name, c in res["controllers"].items():
     print(f"{name}: the final context names the object in {ctx:.0%} of the test trials "
           f"({'above' if oi['context']['ci95'][0] > oi['majority']['ci95'][1] else 'not clearly above'} "
           f"chance, {chance:.0%}); the final phase point alone in {point:.0%}")
+
+# %% [markdown]
+# ## 5. A segmented bank and the windowed context
+#
+# The probes' noise is multiplicative: the first steps are large, the last ones tiny.
+# One bound per trial is set by its largest (early) step; with `max_segments=2` each
+# trial is cut where the noise scale changes and each part gets a model, a bound and a
+# domain of its own.  The windowed context keeps the models consistent with the last `W`
+# transitions only.
+
+# %%
+seg = fit_bank(model_trials, on_degenerate="skip", min_std=1e-3, max_segments=2, fixed_point_tol=0.05)
+print(f"one model per trial: {len(bank)} models; per segment, fixed points respected: {len(seg)} models")
+for name, b in (("per trial", bank), ("per segment", seg)):
+    ext = [m.noise.radius * np.sqrt(np.linalg.eigvalsh(m.noise.cov_matrix).max()) for m in b.models]
+    print(f"  {name}: noise bound median {np.median(ext):.4f}, largest {max(ext):.3f}")
+since = filter_batch(seg, [t.observations for t in held], [t.policy for t in held])
+recent = filter_batch(seg, [t.observations for t in held], [t.policy for t in held], window=3)
+print("final set sizes, since the reset:", [len(r.contexts()[-1]) for r in since][:12])
+print("final set sizes, last 3 transitions:", [len(r.contexts()[-1]) for r in recent][:12])
+
+# %%
+for name, c in res["controllers"].items():
+    print(name, "; ".join(f"{r} {v['accuracy']:.0%}" for r, v in c["object_naming"].items()))
