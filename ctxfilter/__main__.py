@@ -191,6 +191,8 @@ def _reproduce_arguments(p: argparse.ArgumentParser) -> None:
                    help="grasp: trials per controller that map final contexts to objects (default: 150)")
     p.add_argument("--composite", action="store_true",
                    help="grasp: also learn which controller to run per context (the paper's future work)")
+    p.add_argument("--composite-bank", choices=["calibrated", "baseline"], default="calibrated",
+                   help="grasp --composite: the calibrated bank (default) or the baseline one-model-per-trial bank")
     p.add_argument("--n-learning", type=_positive_int, default=None, metavar="N",
                    help="learning trials of each composite (foraging: 3000, 10000 with --full; grasp --composite: 1500, "
                         "1500 and 6000 with --full)")
@@ -280,7 +282,7 @@ def _run_reproduce_grasp(args, say) -> int:
         say(f"reproducing the grasp experiment, seed {s} ({n_model} model trials, {args.n_calibration} calibration "
             f"and {n_test} test trials per controller)")
         return reproduce_grasp(seed=s, n_model_trials=n_model, n_calibration=args.n_calibration, n_test=n_test,
-                               composite=args.composite,
+                               composite=args.composite, composite_bank=args.composite_bank,
                                n_learning=args.n_learning or ((1500, 6000) if args.full else 1500),
                                progress=not args.no_progress, log=say)
 

@@ -529,8 +529,8 @@ def _calibrate(sets, objects, min_std, say):
 
 def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: int = 150, n_test: int = 150,
                     params=None, min_std: float = 1e-3, composite: bool = False, n_learning: int = 1500,
-                    choices=("tick", "context", "termination"), n_eval: int = 300, progress: bool = True,
-                    log=None) -> dict:
+                    choices=("tick", "context", "termination"), n_eval: int = 300, composite_bank: str = "calibrated",
+                    progress: bool = True, log=None) -> dict:
     """Run the grasp experiment; returns a JSON-ready dict (see the module notes).
 
     Parameters
@@ -553,7 +553,9 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
         trials, evaluated on ``n_eval`` trials; adds ``"composite"``
         (``composite["by_choice"][rule]``).  ``n_learning`` may be a sequence of learning
         scales: ``"composite_by_learning"`` holds each (by its number, as a string) and
-        ``"composite"`` the last.
+        ``"composite"`` the last.  ``composite_bank``: ``"calibrated"`` (default; the bank
+        chosen for the since-reset lookup) or ``"baseline"`` (one model per trial, the
+        equivalence test alone: the paper's fit, for comparison).
     progress : bool
         Progress bars (on a terminal).
     log : callable, optional
@@ -580,6 +582,9 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
         scales = (n_learning,) if isinstance(n_learning, (int, np.integer)) and not isinstance(n_learning, bool) \
             else tuple(n_learning) if isinstance(n_learning, (tuple, list)) and n_learning else (n_learning,)
         scales = tuple(V.integer(n, "n_learning", owner, minimum=1) for n in scales)
+    if composite_bank not in ("calibrated", "baseline"):
+        raise ValidationError(f"The 'composite_bank' parameter of {owner} must be 'calibrated' or 'baseline'; got "
+                              f"{composite_bank!r}.")
     say = log or (lambda text: None)
     t0 = time.perf_counter()
     ctrls = grasp_controllers()
@@ -670,8 +675,10 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
     if composite:
         by_learning = {}
         for n in scales:
-            comp = grasp_composite_by_choice(bank, params, seed=seed, n_learning=n, n_eval=n_eval,
+            comp = grasp_composite_by_choice(bank if composite_bank == "calibrated" else banks[0], params,
+                                             seed=seed, n_learning=n, n_eval=n_eval,
                                              choices=choices, progress=progress)
+            comp["bank"] = composite_bank
             by_learning[str(n)] = comp
             for rule, v in comp["by_choice"].items():
                 say(f"composite ({n} learning trials), choice={rule}: {v['performance']['mean']:.3f} (best "

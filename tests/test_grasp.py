@@ -430,4 +430,10 @@ def test_composite_by_choice_json(tmp_path):
         assert v["gain_ci_above"] == (d["ci95"][0] > 0)
     for name, v in comp["references"].items():
         assert v["paired_difference"]["mean"] == pytest.approx(pol[name]["mean"] - pol[best]["mean"], abs=1e-12)
-    assert comp["settings"]["reset_knn"] == 15
+    assert comp["settings"]["reset_knn"] == 15 and comp["bank"] == "calibrated"
+    base = reproduce_grasp(seed=2, n_model_trials=4, n_calibration=8, n_test=8, composite=True, n_learning=3,
+                           n_eval=6, composite_bank="baseline", progress=False)["composite"]
+    assert base["bank"] == "baseline" and base["policies"] == data["composite_by_learning"]["3"]["policies"]
+    with pytest.raises(cf.CtxfilterError, match="composite_bank"):
+        reproduce_grasp(seed=2, n_model_trials=4, n_calibration=8, n_test=8, composite=True, composite_bank="x",
+                        progress=False)
