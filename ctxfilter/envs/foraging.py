@@ -44,9 +44,12 @@ from typing import NamedTuple
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.utils import seeding
 
 from .. import _validate as V
+from .._files import atomic_write
 from .._jit import njit
+from .._optional import require
 from ..errors import ParameterTypeError, ValidationError
 
 __all__ = [
@@ -168,7 +171,7 @@ class ForagingParams:
     """All parameters of a foraging world (lengths in frog hops, energy in stores).
 
     Use :meth:`static` / :meth:`dynamic` (or :meth:`for_world`) for the documented
-    defaults and :meth:`replace` to change some of them.  See ``docs/foraging.md`` for
+    defaults and :meth:`ForagingParams.replace` to change some of them.  See ``docs/foraging.md`` for
     the reason behind every default.
     """
 
@@ -256,6 +259,7 @@ class ForagingParams:
                               f"ForagingParams; got {world!r}.")
 
     def replace(self, **changes) -> "ForagingParams":
+        """A copy with some parameters changed (validated like the constructor)."""
         return dataclasses.replace(self, **changes)
 
     # ------------------------------------------------------------- derived
@@ -651,7 +655,7 @@ def _params(world) -> ForagingParams:
     return ForagingParams.for_world(world)
 
 
-def _empty_state(p: ForagingParams) -> ForagingState:
+def empty_state(p: ForagingParams) -> ForagingState:
     return ForagingState(np.zeros(N_FROG), np.zeros((p.n_prey, N_PREY_COLS)), np.zeros(1, dtype=np.uint64))
 
 
@@ -665,7 +669,7 @@ def _u64(seed, name, owner) -> np.uint64:
 def initial_state(world, rng_seed: int) -> ForagingState:
     """A fresh trial drawn by the core's generator started at ``rng_seed`` (an int < 2**64)."""
     p = _params(world)
-    st = _empty_state(p)
+    st = empty_state(p)
     st.rng[0] = _u64(rng_seed, "rng_seed", "initial_state")
     par, types = p.packed
     reset_kernel(par, types, st.rng, st.frog, st.prey)
@@ -683,7 +687,7 @@ def make_state(world, *, frog_xy, heading: int = 0, energy=None, prey_xy, prey_t
     """
     p = _params(world)
     owner = "make_state"
-    st = _empty_state(p)
+    st = empty_state(p)
     xy = V.float_array(frog_xy, "frog_xy", owner, shape=(2,))
     pxy = V.float_array(prey_xy, "prey_xy", owner, shape=(p.n_prey, 2))
     h = V.integer(heading, "heading", owner, minimum=0)
@@ -828,8 +832,6 @@ def _core_seed(np_random: np.random.Generator) -> np.uint64:
 
 
 def _core_seeds_for(reset_seeds) -> np.ndarray:
-    from gymnasium.utils import seeding
-
     out = np.empty(len(reset_seeds), dtype=np.uint64)
     for i, s in enumerate(reset_seeds):
         out[i] = _core_seed(seeding.np_random(int(s))[0])
@@ -871,7 +873,7 @@ def rollout_table(action_table, world, n_episodes: int | None = None, seed=0, *,
     seeds = np.asarray(seeds, dtype=np.int64)
     core = _core_seeds_for(seeds)
     n = seeds.size
-    st = _empty_state(p)
+    st = empty_state(p)
     par, types = p.packed
     perf = np.empty(n)
     length = np.empty(n, np.int64)
@@ -891,7 +893,7 @@ def rollout_greedy(q_table, world, n_episodes: int | None = None, seed=0, *, see
     """Evaluate the greedy policy of ``q_table`` (no exploration) over many trials.
 
     ``q_table`` is an ``(n_observations, 5)`` array, or any object with an
-    ``action_table(n_states)`` method (e.g. :class:`ctxfilter.learners.GreedyPolicy`).
+    ``action_table(n_states)`` method (e.g. :class:`ctxfilter.rl.GreedyPolicy`).
     """
     p = _params(world)
     if hasattr(q_table, "action_table"):
@@ -962,8 +964,6 @@ def render_frame(world, state: ForagingState, size: int = 384) -> np.ndarray:
 
 
 def _atomic_png(path, write) -> None:
-    from .._files import atomic_write
-
     atomic_write(path, write, ".png")
 
 
@@ -972,9 +972,7 @@ def save_frame_png(path, world, state: ForagingState, size: int = 384) -> None:
     img = render_frame(world, state, size)
 
     def write(tmp):
-        from matplotlib.image import imsave
-
-        imsave(tmp, img, format="png")
+        require("matplotlib.image", "save_frame_png").imsave(tmp, img, format="png")
     _atomic_png(path, write)
 
 
@@ -1022,8 +1020,8 @@ def save_trial_png(path, world, states, *, title: str | None = None, frames: int
         raise ParameterTypeError("The 'states' parameter of save_trial_png must be a non-empty list of "
                                  "ForagingState (e.g. from record_trial).")
     frames = V.integer(frames, "frames", "save_trial_png", minimum=0)
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+    FigureCanvasAgg = require("matplotlib.backends.backend_agg", "save_trial_png").FigureCanvasAgg
+    Figure = require("matplotlib.figure", "save_trial_png").Figure
 
     L = p.arena
     rows = 2 if frames else 1
@@ -1091,10 +1089,12 @@ class ForagingEnv(gym.Env):
         value 2), 2 crickets (flee a hopping frog; value 3), ``Discrete(108)``.
     render_mode : None or "rgb_array"
 
-    Spaces
-    ------
-    action_space : ``Discrete(5)`` — 0 turn left, 1 turn right, 2 hop, 3 strike, 4 rest.
-    observation_space : ``Discrete(36)`` / ``Discrete(108)`` — see the module docstring.
+    Attributes
+    ----------
+    action_space : Discrete(5)
+        0 turn left, 1 turn right, 2 hop, 3 strike, 4 rest.
+    observation_space : Discrete(36) or Discrete(108)
+        See the module docstring.
 
     ``info`` (every step): ``energy``, ``energy_level``, ``steps``, ``event`` ("none",
     "ate", "missed", "dodged"), ``eaten`` (prey type eaten this step, or -1),
@@ -1117,11 +1117,15 @@ class ForagingEnv(gym.Env):
         self._par, self._types = self.params.packed
         self._e_low = float(self._par[P_E_LOW])
         self._e_high = float(self._par[P_E_HIGH])
-        self._state = _empty_state(self.params)
+        self._state = empty_state(self.params)
         self._running = False
 
     # ------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start a trial in a new random world; returns ``(observation, info)``.
+
+        ``seed`` seeds the env's ``np_random`` (Gymnasium's rule: only when given).
+        """
         super().reset(seed=seed)
         st = self._state
         st.rng[0] = _core_seed(self.np_random)
@@ -1130,6 +1134,7 @@ class ForagingEnv(gym.Env):
         return int(observe_kernel(self._par, self._types, st.frog, st.prey)), self._info()
 
     def step(self, action):
+        """One primitive step of the frog; returns ``(observation, reward, terminated, truncated, info)``."""
         if not self._running:
             raise gym.error.ResetNeeded("ForagingEnv.step was called before reset or after the trial ended; "
                                         "call reset() first.")
@@ -1150,6 +1155,7 @@ class ForagingEnv(gym.Env):
         return obs, reward, terminated, truncated, info
 
     def render(self):
+        """An RGB frame (``render_mode="rgb_array"``), else ``None``."""
         if self.render_mode == "rgb_array":
             return render_frame(self.params, self._state)
         return None

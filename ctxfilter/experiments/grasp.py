@@ -35,8 +35,8 @@
 
 The paper leaves learning which controller to use per context for future work.  As an
 extension, ``composite=True`` learns it: SMDP Q-learning
-(:class:`~ctxfilter.learners.QLearning`) through
-:class:`~ctxfilter.adapters.OptionsWrapper` chooses the controller that makes the next
+(:class:`~ctxfilter.rl.QLearning`) through
+:class:`~ctxfilter.rl.OptionsWrapper` chooses the controller that makes the next
 probes from the since-reset context alone (``state="context"``), at each of the three
 choice points (``tick``, ``context`` — at every context change, the paper's proposal —
 and ``termination`` — one choice at the reset, as the controllers never terminate
@@ -52,33 +52,32 @@ the best controller.  Whatever comes out is reported as measured.
 from __future__ import annotations
 
 import functools
-import math
 import os
 import time
 from collections import Counter
 
 import numpy as np
 
-from . import _validate as V
-from ._files import write_json
-from .errors import ValidationError
+from .. import _validate as V
+from .._optional import require
+from .._progress import progress_bar
+from ..bank import ModelBank
+from ..envs.grasp import GraspEnv, GraspParams, grasp_controllers, phase_of
+from ..errors import ValidationError
+from ..filter import ContextRegistry, filter_batch
+from ..fitting import DegenerateTrialError, fit_bank, fit_model, segment_trial
+from ..graph import ContextGraph
+from ..plotting import plot_phase_portraits
+from ..rl.adapters import CHOICE_POINTS, OptionsWrapper
+from ..rl.learners import QLearning
+from ..rl.options import apply_schedule, run_options
+from ..sampling import explained_fraction, sample_behavior
+from ._stats import summarize, wilson_interval
 
-__all__ = ["reproduce_grasp", "grasp_composite", "grasp_composite_by_choice", "grasp_table", "grasp_spread", "write_grasp_figures", "wilson_interval", "write_json"]
+__all__ = ["reproduce_grasp", "grasp_composite", "grasp_composite_by_choice", "grasp_table", "grasp_spread",
+           "write_grasp_figures"]
 
 CONTROLLER_NAMES = {0: "2-contact", 1: "3-contact"}
-
-
-def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> list:
-    """95% Wilson score interval of a proportion ``successes / n``."""
-    if isinstance(n, bool) or isinstance(successes, bool) or not 0 <= successes <= n:
-        raise ValidationError(f"wilson_interval needs 0 <= successes <= n; got successes={successes!r}, n={n!r}.")
-    if n == 0:
-        return [float("nan"), float("nan")]
-    p = successes / n
-    den = 1 + z * z / n
-    mid = (p + z * z / (2 * n)) / den
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return [max(0.0, mid - half), min(1.0, mid + half)]
 
 
 def _annotate(info) -> dict:
@@ -86,8 +85,6 @@ def _annotate(info) -> dict:
 
 
 def _sample(params, controllers, policy, n, seed, first_trial, progress):
-    from .envs.grasp import GraspEnv, phase_of
-    from .sampling import sample_behavior
 
     return sample_behavior(functools.partial(GraspEnv, params), {policy: controllers[policy]}, n, seed=seed,
                            phase=phase_of(policy), annotate=_annotate, progress=progress,
@@ -164,7 +161,6 @@ def _fixed_runs(params, seeds, resets=None):
     """Performance and object of each controller alone on ``seeds``: ``{controller: (perf array, objects)}``.
 
     ``resets``, if given (a list), receives each trial's reset observation (controller 0's runs)."""
-    from .envs.grasp import GraspEnv
 
     env = GraspEnv(params)
     out = {}
@@ -185,8 +181,6 @@ def _fixed_runs(params, seeds, resets=None):
 
 
 def _composite_checks(bank, params, owner):
-    from .bank import ModelBank
-    from .envs.grasp import GraspParams
 
     if not isinstance(bank, ModelBank) or set(bank.policies) != {0, 1}:
         raise ValidationError(f"The 'bank' parameter of {owner} must be a ModelBank with the models of both grasp "
@@ -201,28 +195,23 @@ def _learn_composite(bank, params, seed, n_learning, evals, choice, gamma, alpha
     """Learn one composite (SMDP Q-learning over the context) and evaluate it frozen on ``evals``.
 
     Returns (per-trial performance, switches per trial on the first 100, contexts met while learning)."""
-    from .adapters import OptionsWrapper
-    from .envs.grasp import GraspEnv, grasp_controllers, phase_of
-    from .learners import QLearning
-    from .reproduce import _run_options, _schedule
-    from .sampling import _progress
 
     ctrls = grasp_controllers()
     env = OptionsWrapper(GraspEnv(params), [ctrls[0], ctrls[1]], bank, choice=choice, state="context", gamma=gamma,
                          phase={0: phase_of(0), 1: phase_of(1)}, max_contexts=1 << 20)
     learner = QLearning(None, 2, alpha=alpha[0], gamma=gamma, epsilon=epsilon[0], seed=seed)
     train = _episode_seeds(seed, 1, n_learning)
-    bar = _progress(n_learning, progress, f"learning the grasp composite (choice={choice})")
+    bar = progress_bar(n_learning, progress, f"learning the grasp composite (choice={choice})")
     try:
         for j in range(n_learning):
-            _schedule(learner, alpha, epsilon, j, n_learning)
-            _run_options(env, learner, train[j:j + 1], learn=True)
+            apply_schedule(learner, alpha, epsilon, j, n_learning)
+            run_options(env, learner, train[j:j + 1], learn=True)
             bar.update(1)
     finally:
         bar.close()
     contexts_learning = len(env.tracker.registry)
     chosen = []
-    comp = _run_options(env, learner, evals, learn=False, actions=chosen)
+    comp = run_options(env, learner, evals, learn=False, actions=chosen)
     watched = min(100, len(evals))          # switches are counted on the first 100 evaluation trials
     switches = sum(sum(a != b for a, b in zip(ep, ep[1:])) for ep in chosen[:watched])
     return comp, switches / watched, contexts_learning
@@ -259,7 +248,6 @@ def _references(params, seed, n_eval, k_nn=RESET_KNN):
 
 
 def _paired(x, base, base_mean):
-    from .reproduce import summarize
 
     d = summarize(x - base)
     return {"gain": float(np.mean(x)) / base_mean - 1.0, "paired_difference": d,
@@ -276,7 +264,6 @@ def grasp_composite(bank, params=None, *, seed: int = 0, n_learning: int = 1500,
     the composite's gain over the best controller, how often it switched, and the
     number of context states it met while learning.
     """
-    from .reproduce import summarize
 
     owner = "grasp_composite"
     params = _composite_checks(bank, params, owner)
@@ -319,8 +306,6 @@ def grasp_composite_by_choice(bank, params=None, *, seed: int = 0, n_learning: i
     (per-trial difference against the best controller on the shared evaluation trials),
     ``gain_ci_above``, ``switches_per_trial`` and ``contexts_seen_while_learning``.
     """
-    from .adapters import CHOICE_POINTS
-    from .reproduce import summarize
 
     owner = "grasp_composite_by_choice"
     params = _composite_checks(bank, params, owner)
@@ -467,7 +452,6 @@ def _catch_all(bank, policy, results) -> dict:
 
 def _units(trials, cfg, min_std) -> int:
     """How many segments (units of the bank) the fittable ``trials`` are cut into under ``cfg``."""
-    from .fitting import DegenerateTrialError, fit_model, segment_trial
 
     n = 0
     for t in trials:
@@ -492,8 +476,6 @@ def _calibrate(sets, objects, min_std, say):
 
     Lookup readings are scored by two-fold cross-validation within the calibration trials;
     source readings need no lookup and are scored on all of them.  Test trials are not used."""
-    from .filter import ContextRegistry, filter_batch
-    from .fitting import fit_bank
 
     calib_all = list(sets["calibration"])
     model_trials = list(sets["model"])
@@ -561,13 +543,6 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
     log : callable, optional
         ``log(text)`` for progress lines.
     """
-    from .envs.grasp import GraspParams, grasp_controllers
-    from .filter import ContextRegistry, filter_batch
-    from .fitting import fit_bank
-    from .graph import ContextGraph
-    from .reproduce import summarize
-    from .sampling import explained_fraction
-
     owner = "reproduce_grasp"
     seed = V.integer(seed, "seed", owner, minimum=0)
     n_model_trials = V.integer(n_model_trials, "n_model_trials", owner, minimum=2)
@@ -754,9 +729,8 @@ def grasp_table(result: dict) -> str:
 
 def write_grasp_figures(result: dict, folder) -> list:
     """Phase portraits of both controllers' banks and the context graph, as PNG (and the graph as DOT)."""
-    from matplotlib.figure import Figure
+    Figure = require("matplotlib.figure", "write_grasp_figures").Figure
 
-    from .plotting import plot_phase_portraits
 
     folder = os.fspath(folder)
     os.makedirs(folder, exist_ok=True)
