@@ -195,8 +195,8 @@ def _reproduce_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--composite-bank", choices=["calibrated", "baseline"], default="calibrated",
                    help="grasp --composite: the calibrated bank (default) or the baseline one-model-per-trial bank")
     p.add_argument("--n-learning", type=_positive_int, default=None, metavar="N",
-                   help="learning trials of each composite (foraging: 3000, 10000 with --full; grasp --composite: 1500, "
-                        "1500 and 6000 with --full)")
+                   help="learning trials of each composite (foraging: 3000, 10000 with --full; grasp "
+                        "--composite: 1500, 1500 and 6000 with --full)")
     p.add_argument("--model-trials", type=_positive_int, default=None, metavar="N",
                    help="trials per controller behind the bank (default: the paper's 4 static / 3 dynamic; "
                         "grasp: 20)")

@@ -212,13 +212,11 @@ def small():
 
 
 def test_reproduction_reports_models_contexts_and_object_identity(small):
-    from ctxfilter.experiments.grasp import grasp_table
-
-    from ctxfilter.experiments.grasp import READINGS
+    from ctxfilter.experiments.grasp import READINGS, grasp_table
 
     assert small["n_models"] == sum(c["models"] for c in small["controllers"].values())
     segments = small["bank_config"]["max_segments"]
-    for name, c in small["controllers"].items():
+    for c in small["controllers"].values():
         # merging never adds models: at most one per segment, at most max_segments per trial
         assert 1 <= c["models"] <= c["model_segments"] <= 6 * segments
         assert c["context_sets"] >= 1 and c["attractors"] >= 1
@@ -403,7 +401,7 @@ def test_reproduction_chooses_readings_on_calibration_trials_only(small):
         assert (c["window"] is None) == r.startswith("reset") and (c["window"] is None or c["window"] in WINDOWS)
         assert c["calibration_accuracy"] == pytest.approx(np.mean(list(c["calibration_accuracy_per_controller"]
                                                                        .values())))
-        for name, ctrl in small["controllers"].items():
+        for ctrl in small["controllers"].values():
             assert ctrl["object_naming"][r]["config"] == c["config"]
 
 
@@ -423,7 +421,7 @@ def test_composite_by_choice_json(tmp_path):
     best = comp["best_controller"]
     assert pol[best]["mean"] == max(pol["2-contact"]["mean"], pol["3-contact"]["mean"])
     assert set(comp["by_choice"]) == {"tick", "context", "termination"}
-    for rule, v in comp["by_choice"].items():
+    for v in comp["by_choice"].values():
         d = v["paired_difference"]
         assert set(d) >= {"mean", "ci95"} and d["n_trials"] == 6 and d["ci95"][0] <= d["mean"] <= d["ci95"][1]
         assert d["mean"] == pytest.approx(v["performance"]["mean"] - pol[best]["mean"], abs=1e-12)

@@ -437,7 +437,8 @@ def _catch_all(bank, policy, results) -> dict:
     share = Counter(k for f in finals for k in f)
     bounds = [_bound(bank.models[k]) for k in bank.indices(policy)]
     if not share:
-        return {"max_share_of_final_sets": 0.0, "share_with_a_wide_model": 0.0, "only_member_share": 0.0, "bound_of_that_model": float("nan"),
+        return {"max_share_of_final_sets": 0.0, "share_with_a_wide_model": 0.0, "only_member_share": 0.0,
+                "bound_of_that_model": float("nan"),
                 "median_bound": float(np.median(bounds)), "largest_bound": float(np.max(bounds)),
                 "mean_final_set_size": 0.0, "empty_final_sets": 1.0}
     k, c = max(share.items(), key=lambda kv: (kv[1], -kv[0]))
@@ -593,7 +594,7 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
     for r in READINGS:
         readings[r] = (banks[chosen[r]["bank"]], chosen[r]["window"], r.split("_")[1])
     runs = {}
-    for name, (b, window, _) in readings.items():
+    for b, window, _ in readings.values():
         key = (id(b), window)
         if key not in runs:
             runs[key] = filtered(b, window)
