@@ -549,7 +549,8 @@ def fit_bank(trials, *, merge: bool = True, alpha: float = 1e-3, on_degenerate: 
         raise ValidationError(f"The 'noise' parameter of {owner} must be 'ellipsoid' or 'box'; got {fit_opts['noise']!r}.")
     order = sorted(range(len(trials)), key=lambda i: _canonical_key(trials[i]))
     # units: the trials, or with max_segments > 1 their segments, in canonical order
-    data, unit_trial = {}, []
+    data: dict[int, _Data] = {}
+    unit_trial: list[int] = []
     for i in order:
         d = _trial_data(trials[i], n_symbols)
         try:

@@ -555,9 +555,8 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
         raise ValidationError(f"The 'params' parameter of {owner} must be a GraspParams; got {type(params).__name__}.")
     min_std = V.positive_float(min_std, "min_std", owner)
     if composite:
-        scales = (n_learning,) if isinstance(n_learning, (int, np.integer)) and not isinstance(n_learning, bool) \
-            else tuple(n_learning) if isinstance(n_learning, (tuple, list)) and n_learning else (n_learning,)
-        scales = tuple(V.integer(n, "n_learning", owner, minimum=1) for n in scales)
+        raw = list(n_learning) if isinstance(n_learning, (tuple, list)) and n_learning else [n_learning]
+        scales: tuple[int, ...] = tuple(V.integer(n, "n_learning", owner, minimum=1) for n in raw)
     if composite_bank not in ("calibrated", "baseline"):
         raise ValidationError(f"The 'composite_bank' parameter of {owner} must be 'calibrated' or 'baseline'; got "
                               f"{composite_bank!r}.")
