@@ -14,6 +14,9 @@ import numpy as np
 
 from .errors import ParameterTypeError, ValidationError
 
+MAX_SYMBOLS = 2 ** 31
+"""Symbols are integers in ``[0, MAX_SYMBOLS)``: an alphabet has at most 2**31 symbols."""
+
 
 def fmt(value, limit: int = 80) -> str:
     """A short, one-line rendering of a value for an error message."""
@@ -80,14 +83,31 @@ def unit_interval(value, name: str, owner: str, *, allow_zero: bool = False) -> 
     return v
 
 
-def integer(value, name: str, owner: str, *, minimum: int | None = None) -> int:
+def integer(value, name: str, owner: str, *, minimum: int | None = None, maximum: int | None = None) -> int:
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
         raise ParameterTypeError(
             f"The {name!r} parameter of {owner} must be an integer; got {value!r} ({type(value).__name__}).")
     v = int(value)
     if minimum is not None and v < minimum:
         raise ValidationError(f"The {name!r} parameter of {owner} must be >= {minimum}; got {v}.")
+    if maximum is not None and v > maximum:
+        raise ValidationError(f"The {name!r} parameter of {owner} must be <= {maximum}; got {v}.")
     return v
+
+
+def flag(value, name: str, owner: str, *, allow_none: bool = False):
+    """A real boolean flag (``bool`` or ``numpy.bool_``) -> ``bool``; strings, ints and the like are refused.
+
+    A flag read by truthiness would take ``"no"`` for True and ``0.0`` for False; every public
+    boolean parameter goes through here instead.  With ``allow_none``, ``None`` is passed through.
+    """
+    if value is None and allow_none:
+        return None
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    want = "True, False or None" if allow_none else "True or False"
+    raise ParameterTypeError(f"The {name!r} parameter of {owner} must be a boolean ({want}); "
+                             f"got {fmt(value)} ({type(value).__name__}).")
 
 
 def spd_matrix(value, name: str, owner: str, d: int | None = None) -> tuple[np.ndarray, np.ndarray]:

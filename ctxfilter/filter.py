@@ -39,6 +39,7 @@ import numpy as np
 
 from . import _kernels as K
 from . import _validate as V
+from ._packing import decode_symbol
 from ._window import window_run
 from .bank import ModelBank
 from .errors import EmptyContextError, ParameterTypeError, ValidationError
@@ -51,7 +52,7 @@ _ON_EMPTY = {"reset": K.EMPTY_RESET, "keep": K.EMPTY_KEEP, "raise": K.EMPTY_RAIS
 # ----------------------------------------------------------------------------- helpers
 
 def _on_empty_code(on_empty, owner):
-    if on_empty not in _ON_EMPTY:
+    if not isinstance(on_empty, str) or on_empty not in _ON_EMPTY:
         raise ValidationError(f"The 'on_empty' parameter of {owner} must be one of {sorted(_ON_EMPTY)}; got {on_empty!r}.")
     return _ON_EMPTY[on_empty]
 
@@ -120,6 +121,11 @@ class FilterResult:
     log_likelihood : float — the total, ``log p(z_1 … z_T | z_0)`` over the trajectory
         (the sum of the per-step values; with ``return_mu=False`` computed from
         telescoping log-normalisers, the same number to rounding).
+    final_log_mu : ndarray (n,) — normalised log beliefs after the last observation,
+        ``-inf`` exactly outside the final context set.  After a long run a model in
+        the context set can have ``mu == 0.0`` by underflow while its log belief is
+        finite: the context set (``isfinite(final_log_mu)``), not ``mu == 0``, is what
+        "ruled out" means.
     """
 
     policy: int
@@ -131,6 +137,7 @@ class FilterResult:
     log_likelihoods: np.ndarray | None
     log_likelihood: float
     registry: ContextRegistry = field(repr=False, compare=False, default=None)
+    final_log_mu: np.ndarray | None = field(repr=False, compare=False, default=None)
 
     def __len__(self) -> int:
         return self.context_ids.shape[0]
@@ -146,7 +153,20 @@ class FilterResult:
         return [(int(a), int(b), self.context_sets[int(ids[a])]) for a, b in zip(bounds[:-1], bounds[1:])]
 
 
-def _build_results(bank, registry, policies, offsets, nsegs, seg, masks, ll, restarts, mu) -> list:
+def _normalised_log(log_b: np.ndarray) -> np.ndarray:
+    """Rows of log beliefs shifted so that each row's exp sums to 1 (``-inf`` stays ``-inf``)."""
+    log_b = np.atleast_2d(log_b)
+    out = np.full(log_b.shape, -np.inf)
+    for i, row in enumerate(log_b):
+        fin = np.isfinite(row)
+        if fin.any():
+            mx = row[fin].max()
+            out[i, fin] = row[fin] - (mx + np.log(np.sum(np.exp(row[fin] - mx))))
+    out.setflags(write=False)
+    return out
+
+
+def _build_results(bank, registry, policies, offsets, nsegs, seg, masks, ll, restarts, mu, log_b) -> list:
     """The :class:`FilterResult` of every trajectory of a kernel run, built with whole-batch array operations.
 
     Trajectory ``i`` has rows ``offsets[i]:offsets[i+1]`` of the kernel outputs and
@@ -189,6 +209,7 @@ def _build_results(bank, registry, policies, offsets, nsegs, seg, masks, ll, res
     # Python lists from here on: indexing them is cheaper than indexing arrays, per trajectory
     off, sbase, nss, pols = offsets.tolist(), seg_base.tolist(), nsegs.tolist(), pol.tolist()
     cc, rc, seg_ids = chg_cut.tolist(), rs_cut.tolist(), seg_id.tolist()
+    final = _normalised_log(log_b)
     out = []
     for i in range(N):
         a, b = off[i], off[i + 1]
@@ -199,7 +220,8 @@ def _build_results(bank, registry, policies, offsets, nsegs, seg, masks, ll, res
             mu=None if mu is None else mu[a:b],
             change_points=chg_pos[cc[i]:cc[i + 1]] - a,
             restarts=rs_pos[rc[i]:rc[i + 1]] - a,
-            log_likelihoods=None if mu is None else ll[a:b], log_likelihood=totals[i], registry=registry))
+            log_likelihoods=None if mu is None else ll[a:b], log_likelihood=totals[i], registry=registry,
+            final_log_mu=final[i]))
     return out
 
 
@@ -274,6 +296,8 @@ class ContextFilter:
         missing, arr, sym = V.observation(z, owner, dim=bank.dim, n_symbols=bank.n_symbols)
         if bank.kind != "linear" and not missing:
             arr = self._zprev
+            if self._pk.symbols is not None:
+                sym = int(self._pk.encode(np.array([sym]))[0])
         return missing, arr, sym
 
     # ------------------------------------------------------------------ state
@@ -383,9 +407,14 @@ class ContextFilter:
         mu = np.exp(self._log_b[ctx])
         mu = mu / mu.sum()
         if self.bank.kind == "markov":
+            if self.bank.n_symbols > self.bank.models[0].DENSE_LIMIT:
+                raise ValidationError(f"predict() returns a dense vector over the alphabet; {self.bank.n_symbols} "
+                                      "symbols are too many. Use the models' row(s) (sparse) with mu.")
+            prev = decode_symbol(self._pk.symbols, self._sprev[0])
             probs = np.zeros(self.bank.n_symbols)
             for wk, k in zip(mu, ctx):
-                probs += wk * self.bank.models[k].P[int(self._sprev[0])]
+                nxt, p = self.bank.models[k].row(prev)
+                probs[nxt] += wk * p
             return Prediction(probs, None)
         y = self._zprev
         means = np.array([self.bank.models[k].A @ y + self.bank.models[k].b for k in ctx])
@@ -412,8 +441,10 @@ class ContextFilter:
         log beliefs agree to about ``1e-16 × Σ|log-density|`` (see docs/design.md).
         """
         owner = "ContextFilter.run"
+        return_mu = V.flag(return_mu, "return_mu", owner)
         policy = self.bank.check_policy(policy, owner)
         Z, S, missing = V.bank_observations(self.bank, zs, owner, "zs")
+        S = self._pk.encode(S)
         T = missing.shape[0]
         n = len(self.bank)
         pk = self._pk
@@ -435,7 +466,7 @@ class ContextFilter:
             raise EmptyContextError(f"Observation {at} of the trajectory ruled out every model (on_empty='raise').",
                                     step=int(at))
         res = _build_results(self.bank, self.registry, [policy], [0, T], [nseg], seg, masks, ll, rs,
-                             mu if return_mu else None)[0]
+                             mu if return_mu else None, log_b)[0]
         # leave the filter in the final state; with one observation run() is a reset, and
         # "changed" means what reset() means by it (first context, or a different set)
         first_changed = self.policy is None or not np.array_equal(words, self._words)
@@ -504,6 +535,10 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
     if not isinstance(bank, ModelBank):
         raise ParameterTypeError(f"The 'bank' parameter of {owner} must be a ModelBank; got {type(bank).__name__}.")
     code = _on_empty_code(on_empty, owner)
+    return_mu = V.flag(return_mu, "return_mu", owner)
+    if isinstance(trajectories, (str, bytes)) or not hasattr(trajectories, "__iter__"):
+        raise ParameterTypeError(f"The 'trajectories' parameter of {owner} must be a sequence of trajectories; "
+                                 f"got {V.fmt(trajectories)} ({type(trajectories).__name__}).")
     if isinstance(trajectories, np.ndarray) and trajectories.dtype != object and bank.kind == "linear" \
             and trajectories.ndim == 3:
         trajectories = list(trajectories)
@@ -511,6 +546,15 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
     N = len(trajectories)
     if N == 0:
         return []
+    # one trajectory given where a list of them is expected: its items are points or symbols
+    first = trajectories[0]
+    point_ndim = 0 if bank.kind == "markov" or bank.dim == 1 else 1
+    single = first is None or np.ndim(first) <= point_ndim
+    if single:
+        what = "(T,) sequence of symbols" if bank.kind == "markov" else f"(T, {bank.dim}) array of points"
+        raise ValidationError(f"The 'trajectories' parameter of {owner} must be a sequence of trajectories; got "
+                              f"what looks like one {what} (item 0 is {V.fmt(first)}). Wrap one trajectory in a "
+                              f"list: filter_batch(bank, [z], policy), or use ContextFilter(bank).run(z, policy).")
     if isinstance(policies, (numbers.Integral, np.integer)) and not isinstance(policies, bool):
         policies = [policies] * N
     if isinstance(policies, (bool, str, bytes)) or not hasattr(policies, "__iter__"):
@@ -536,7 +580,7 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
         S = np.zeros(1, dtype=np.int64)
     else:
         Z = np.zeros((1, 1))
-        S = np.ascontiguousarray(np.concatenate([p[1] for p in parts]))
+        S = np.ascontiguousarray(pk.encode(np.concatenate([p[1] for p in parts])))
     missing = np.concatenate([p[2] for p in parts])
     traj_policy = np.array([bank.policy_row(p) for p in policies], dtype=np.int64)
     nw = (n + 63) // 64
@@ -566,7 +610,7 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
         raise EmptyContextError(f"Observation {int(status[i, 1])} of trajectory {i} ruled out every model "
                                 "(on_empty='raise').", step=int(status[i, 1]))
     return _build_results(bank, registry, policies, offsets, status[:, 2], seg, masks, ll, rs,
-                          mu if return_mu else None)
+                          mu if return_mu else None, log_b)
 
 
 def _windowed_batch(bank, parts, policies, window, registry, return_mu):
@@ -583,6 +627,7 @@ def _windowed_batch(bank, parts, policies, window, registry, return_mu):
     ll = np.zeros(Ttot)
     rs = np.zeros(Ttot, dtype=np.bool_)
     nsegs = np.empty(len(parts), dtype=np.int64)
+    finals = np.full((len(parts), n), -np.inf)
     for i, ((Z, S, missing), policy) in enumerate(zip(parts, policies)):
         pmask = np.ascontiguousarray(pk.pmasks[bank.policy_row(policy)].astype(np.bool_))
         seen = np.flatnonzero(~missing)
@@ -612,6 +657,7 @@ def _windowed_batch(bank, parts, policies, window, registry, return_mu):
             prior_row = prior_row - (fin.max() + np.log(np.sum(np.exp(fin - fin.max()))))
         rows = np.vstack([prior_row[None, :], lb])[src + 1]
         a = offsets[i]
+        finals[i] = rows[-1]
         if return_mu:
             mu[a:a + T] = np.exp(rows)
         ll[a + seen] = lls
@@ -626,4 +672,4 @@ def _windowed_batch(bank, parts, policies, window, registry, return_mu):
         pb = np.packbits(bits[first], axis=1, bitorder="little")
         packed[:, :pb.shape[1]] = pb
         masks[a:a + first.size] = packed.view("<u8")
-    return _build_results(bank, registry, policies, offsets, nsegs, seg, masks, ll, rs, mu)
+    return _build_results(bank, registry, policies, offsets, nsegs, seg, masks, ll, rs, mu, finals)

@@ -191,7 +191,7 @@ def _composite_checks(bank, params, owner):
     return params
 
 
-def _learn_composite(bank, params, seed, n_learning, evals, choice, gamma, alpha, epsilon, progress):
+def _learn_composite(bank, params, seed, n_learning, evals, choice, gamma, alpha, epsilon, progress, log=None):
     """Learn one composite (SMDP Q-learning over the context) and evaluate it frozen on ``evals``.
 
     Returns (per-trial performance, switches per trial on the first 100, contexts met while learning)."""
@@ -201,7 +201,8 @@ def _learn_composite(bank, params, seed, n_learning, evals, choice, gamma, alpha
                          phase={0: phase_of(0), 1: phase_of(1)}, max_contexts=1 << 20)
     learner = QLearning(None, 2, alpha=alpha[0], gamma=gamma, epsilon=epsilon[0], seed=seed)
     train = _episode_seeds(seed, 1, n_learning)
-    bar = progress_bar(n_learning, progress, f"learning the grasp composite (choice={choice})")
+    bar = progress_bar(n_learning, progress, f"learning the grasp composite (choice={choice})", unit="trials",
+                       log=log)
     try:
         for j in range(n_learning):
             apply_schedule(learner, alpha, epsilon, j, n_learning)
@@ -256,8 +257,11 @@ def _paired(x, base, base_mean):
 
 def grasp_composite(bank, params=None, *, seed: int = 0, n_learning: int = 1500, n_eval: int = 300,
                     choice: str = "context", gamma: float = 0.99, alpha=(0.2, 0.02), epsilon=(0.2, 0.0),
-                    progress: bool = True) -> dict:
+                    progress: bool = True, log=None) -> dict:
     """Learn which grasp controller to run per context (the paper's future work); see the module notes.
+
+    ``progress``: a bar on a terminal; otherwise, with ``log`` (a ``log(text)`` callback),
+    a few progress lines through it.
 
     Returns per policy (``"2-contact"``, ``"3-contact"``, ``"composite"``,
     ``"object-oracle"``) the summary of its performance on ``n_eval`` evaluation trials,
@@ -272,9 +276,10 @@ def grasp_composite(bank, params=None, *, seed: int = 0, n_learning: int = 1500,
     n_eval = V.integer(n_eval, "n_eval", owner, minimum=2)
     alpha = _pair(alpha, "alpha", owner)
     epsilon = _pair(epsilon, "epsilon", owner)
+    progress = V.flag(progress, "progress", owner, allow_none=True)
     evals, fixed, oracle, best_for, _ = _references(params, seed, n_eval)
     comp, switches, contexts_learning = _learn_composite(bank, params, seed, n_learning, evals, choice, gamma, alpha,
-                                                         epsilon, progress)
+                                                         epsilon, progress, log)
     pol = {CONTROLLER_NAMES[k]: summarize(fixed[k][0]) for k in (0, 1)}
     pol["composite"] = summarize(comp)
     pol["object-oracle"] = summarize(oracle)
@@ -296,7 +301,7 @@ def grasp_composite(bank, params=None, *, seed: int = 0, n_learning: int = 1500,
 
 def grasp_composite_by_choice(bank, params=None, *, seed: int = 0, n_learning: int = 1500, n_eval: int = 300,
                               choices=("tick", "context", "termination"), gamma: float = 0.99,
-                              alpha=(0.2, 0.02), epsilon=(0.2, 0.0), progress: bool = True) -> dict:
+                              alpha=(0.2, 0.02), epsilon=(0.2, 0.0), progress: bool = True, log=None) -> dict:
     """The composite at each choice point of ``choices``, against the same references on the same trials.
 
     Returns ``policies`` (each controller alone, the object oracle, the reset-point
@@ -318,6 +323,7 @@ def grasp_composite_by_choice(bank, params=None, *, seed: int = 0, n_learning: i
             or len(set(choices)) != len(choices):
         raise ValidationError(f"The 'choices' parameter of {owner} must be distinct choice points of "
                               f"{CHOICE_POINTS}; got {choices!r}.")
+    progress = V.flag(progress, "progress", owner, allow_none=True)
     evals, fixed, oracle, best_for, knn = _references(params, seed, n_eval)
     pol = {CONTROLLER_NAMES[k]: summarize(fixed[k][0]) for k in (0, 1)}
     pol["object-oracle"] = summarize(oracle)
@@ -327,7 +333,7 @@ def grasp_composite_by_choice(bank, params=None, *, seed: int = 0, n_learning: i
     by_choice = {}
     for rule in choices:
         comp, switches, contexts = _learn_composite(bank, params, seed, n_learning, evals, rule, gamma, alpha,
-                                                    epsilon, progress)
+                                                    epsilon, progress, log)
         by_choice[rule] = {"performance": summarize(comp), **_paired(comp, base, base_mean),
                            "switches_per_trial": switches, "contexts_seen_while_learning": contexts}
     return {
@@ -545,6 +551,7 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
         ``log(text)`` for progress lines.
     """
     owner = "reproduce_grasp"
+    progress = V.flag(progress, "progress", owner, allow_none=True)
     seed = V.integer(seed, "seed", owner, minimum=0)
     n_model_trials = V.integer(n_model_trials, "n_model_trials", owner, minimum=2)
     n_calibration = V.integer(n_calibration, "n_calibration", owner, minimum=1)
@@ -652,7 +659,7 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
         for n in scales:
             comp = grasp_composite_by_choice(bank if composite_bank == "calibrated" else banks[0], params,
                                              seed=seed, n_learning=n, n_eval=n_eval,
-                                             choices=choices, progress=progress)
+                                             choices=choices, progress=progress, log=log)
             comp["bank"] = composite_bank
             by_learning[str(n)] = comp
             for rule, v in comp["by_choice"].items():
