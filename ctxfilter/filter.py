@@ -641,7 +641,7 @@ def _windowed_batch(bank, parts, policies, window, registry, return_mu):
                 K.linear_loglik_pairs(pk.P, pk.d, pk.m, pk.flags, Zs[:-1], Zs[1:], L)
                 K.domain_contains(pk.P, pk.d, pk.m, pk.flags, Zs, D)
             else:
-                Ss = np.ascontiguousarray(S[seen])
+                Ss = np.ascontiguousarray(pk.encode(S[seen]))
                 K.markov_loglik_pairs(pk.logT, Ss[:-1], Ss[1:], L)
                 L[~pk.dom[Ss[:-1]]] = -np.inf
                 D[:] = pk.dom[Ss]

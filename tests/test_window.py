@@ -21,6 +21,12 @@ def test_windowed_context_matches_brute_force(bank, seed, T, window, return_mu):
     got = cf.filter_batch(bank, [zs], policy, window=window, return_mu=return_mu)[0]
     sets, logs, jlens = windowed_context(bank, zs, policy, window)
     assert got.contexts() == sets
+    # the final log beliefs: finite exactly on the final set, and normalised
+    assert frozenset(np.flatnonzero(np.isfinite(got.final_log_mu)).tolist()) == sets[-1]
+    if sets[-1]:
+        np.testing.assert_allclose(np.exp(got.final_log_mu).sum(), 1.0, rtol=1e-12)
+        np.testing.assert_allclose(got.final_log_mu[sorted(sets[-1])], logs[-1][sorted(sets[-1])], rtol=1e-9,
+                                   atol=1e-9)
     if return_mu:
         want = np.exp(logs)
         np.testing.assert_allclose(got.mu, want, rtol=1e-9, atol=1e-12)

@@ -191,7 +191,8 @@ def _composite_checks(bank, params, owner):
     return params
 
 
-def _learn_composite(bank, params, seed, n_learning, evals, choice, gamma, alpha, epsilon, progress, log=None):
+def _learn_composite(bank, params, seed, n_learning, evals, choice, gamma, alpha, epsilon, progress, log=None,
+                     desc="learning the grasp composite"):
     """Learn one composite (SMDP Q-learning over the context) and evaluate it frozen on ``evals``.
 
     Returns (per-trial performance, switches per trial on the first 100, contexts met while learning)."""
@@ -201,8 +202,7 @@ def _learn_composite(bank, params, seed, n_learning, evals, choice, gamma, alpha
                          phase={0: phase_of(0), 1: phase_of(1)}, max_contexts=1 << 20)
     learner = QLearning(None, 2, alpha=alpha[0], gamma=gamma, epsilon=epsilon[0], seed=seed)
     train = _episode_seeds(seed, 1, n_learning)
-    bar = progress_bar(n_learning, progress, f"learning the grasp composite (choice={choice})", unit="trials",
-                       log=log)
+    bar = progress_bar(n_learning, progress, desc, unit="trials", log=log)
     try:
         for j in range(n_learning):
             apply_schedule(learner, alpha, epsilon, j, n_learning)
@@ -333,7 +333,8 @@ def grasp_composite_by_choice(bank, params=None, *, seed: int = 0, n_learning: i
     by_choice = {}
     for rule in choices:
         comp, switches, contexts = _learn_composite(bank, params, seed, n_learning, evals, rule, gamma, alpha,
-                                                    epsilon, progress, log)
+                                                    epsilon, progress, log,
+                                                    desc=f"learning the grasp composite (choice={rule})")
         by_choice[rule] = {"performance": summarize(comp), **_paired(comp, base, base_mean),
                            "switches_per_trial": switches, "contexts_seen_while_learning": contexts}
     return {
