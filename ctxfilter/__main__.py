@@ -199,8 +199,13 @@ def _reproduce_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--component-episodes", type=_positive_int, default=50000, metavar="N",
                    help="training episodes of each component policy (default: 50000)")
     p.add_argument("--diagnose", action="store_true",
-                   help="also learn the hidden-state selector (an upper reference for the composite) and measure "
-                        "the information the context carries about the hidden state")
+                   help="foraging: the go/no-go diagnostics (selectors, information, filter statistics) are now "
+                        "always computed and printed first; the flag is kept for compatibility")
+    p.add_argument("--preset", choices=["calibrated", "v1"], default="calibrated",
+                   help="foraging world: 'calibrated' (default; pond side calibrated to the paper's component "
+                        "figures, docs/foraging_protocol.md) or 'v1' (the first reconstruction)")
+    p.add_argument("--component-runs", type=_at_least_two, default=24, metavar="N",
+                   help="foraging: learning runs per learner from which the components are selected (default: 24)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
@@ -235,14 +240,17 @@ def _run_reproduce(args, out=None) -> int:
     seeds = [args.seed + i for i in range(args.seeds)] if args.full else [args.seed]
 
     def one(s):
-        say(f"reproducing the foraging experiment, {args.world} world, seed {s} "
+        say(f"reproducing the foraging experiment, {args.world} world ({args.preset}), seed {s} "
             f"({n_learning} learning trials per composite, {args.n_test} test trials per policy)")
         return reproduce_foraging(args.world, seed=s, n_test=args.n_test, n_learning=n_learning,
                                   eval_every=max(n_learning // 6, 1), component_episodes=args.component_episodes,
-                                  n_model_trials=args.model_trials, diagnose=args.diagnose,
-                                  progress=not args.no_progress, log=say)
+                                  n_model_trials=args.model_trials, diagnose=True, preset=args.preset,
+                                  n_component_runs=args.component_runs, progress=not args.no_progress, log=say)
 
-    results = _each_seed(args, seeds, one, table, write_foraging_figures, say)
+    def policy_table(res):      # the diagnostics were printed first, as they were measured
+        return table(res, diagnostics=False)
+
+    results = _each_seed(args, seeds, one, policy_table, write_foraging_figures, say)
     payload = dict(results[0]) if not args.full else {"world": args.world, "runs": results, **{
         k: results[0][k] for k in ("components", "composite")}}
     if args.full:
@@ -251,9 +259,16 @@ def _run_reproduce(args, out=None) -> int:
         # the headline entries of the first seed stay at the top level for tools that read one run
         payload["policies"] = results[0]["policies"]
         payload["gain"] = results[0]["gain"]
+        pd = sp["paired_difference"]
+        payload["paired_difference"] = results[0]["paired_difference"]
+        payload["diagnostics"] = results[0]["diagnostics"]
         say(f"across {len(results)} seeds: " + "; ".join(
-            f"{n} {v['mean_of_means']:.3f} ± {v['std_of_means']:.3f}" for n, v in sp.items() if n != "gain")
-            + f"; gain {100 * sp['gain']['mean']:+.1f}% ± {100 * sp['gain']['std']:.1f}%")
+            f"{n} {v['mean_of_means']:.3f} ± {v['std_of_means']:.3f}" for n, v in sp.items()
+            if n not in ("gain", "paired_difference", "std_smaller"))
+            + f"; gain {100 * sp['gain']['mean']:+.1f}% ± {100 * sp['gain']['std']:.1f}%"
+            + f"; paired difference {pd['mean']:+.3f} [{pd['ci95'][0]:+.3f}, {pd['ci95'][1]:+.3f}] (t interval of "
+              f"the seeds' means; above 0 in {pd['seeds_above_zero']} of {len(results)} seeds)"
+            + f"; std smaller in {sp['std_smaller']['seeds']} of {len(results)} seeds")
     if args.json is not None:
         write_json(payload, args.json)
         say(f"wrote {Path(args.json).resolve()}")
@@ -270,7 +285,9 @@ def _run_reproduce_grasp(args, say) -> int:
               f"and fit); got {n_model}", file=sys.stderr)
         return 2
     ignored = [flag for flag, used in (("--world", args.world != "static"), ("--diagnose", args.diagnose),
-                                       ("--component-episodes", args.component_episodes != 50000)) if used]
+                                       ("--component-episodes", args.component_episodes != 50000),
+                                       ("--preset", args.preset != "calibrated"),
+                                       ("--component-runs", args.component_runs != 24)) if used]
     if ignored:
         say(f"note: {', '.join(ignored)} apply to the foraging experiment only; ignored")
     n_test = args.n_test or 150

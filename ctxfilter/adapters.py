@@ -34,6 +34,7 @@ import numpy as np
 from gymnasium import spaces
 
 from .bank import ModelBank
+from .dwell import DwellEncoder, check_buckets
 from .errors import ParameterTypeError, ValidationError
 from .filter import ContextFilter, ContextRegistry
 
@@ -50,7 +51,7 @@ def _identity(obs):
 class _ContextTracker:
     """The filter plus the registry bound, shared by both wrappers."""
 
-    def __init__(self, bank, on_empty, registry, max_contexts, phase):
+    def __init__(self, bank, on_empty, registry, max_contexts, phase, dwell=None, env=None):
         if not isinstance(bank, ModelBank):
             raise ParameterTypeError(f"The 'bank' parameter must be a ModelBank; got {type(bank).__name__}.")
         if isinstance(max_contexts, bool) or not isinstance(max_contexts, (int, np.integer)) or max_contexts < 1:
@@ -78,13 +79,45 @@ class _ContextTracker:
         else:
             raise ParameterTypeError(f"The 'phase' parameter must be a callable obs -> phase point or a dict "
                                      f"{{policy: callable}}; got {type(phase).__name__}.")
+        B = check_buckets(dwell, "the adapter")
+        self.encoder = None
+        if B is not None:
+            if bank.kind != "markov":
+                raise ValidationError("The 'dwell' parameter applies to banks of Markov models (symbols); got a bank "
+                                      f"of {bank.kind} models.")
+            if bank.n_symbols % B:
+                raise ValidationError(f"The 'dwell' parameter ({B} buckets) does not divide the bank's alphabet "
+                                      f"({bank.n_symbols} symbols): the bank was not fitted with dwell={B}.")
+            space = getattr(env, "observation_space", None)
+            if phase is None and isinstance(space, spaces.Discrete) and int(space.n) * B != bank.n_symbols:
+                raise ValidationError(f"The 'dwell' parameter ({B} buckets) and the environment's {int(space.n)} "
+                                      f"observations make {int(space.n) * B} composite symbols, but the bank's "
+                                      f"models have {bank.n_symbols}: fit the bank with dwell={B} "
+                                      f"(n_symbols={int(space.n)}).")
+            self.encoder = DwellEncoder(B)
+
+    def start(self, policy, obs):
+        """A new trial: the filter starts at ``obs`` (a dwell count starts at 1)."""
+        z = self._phases[policy](obs)
+        if self.encoder is not None:
+            z = self.encoder.start(z)
+        self.filter.reset(policy, z)
+        return self._id()
 
     def reset(self, policy, obs):
-        self.filter.reset(policy, self._phases[policy](obs))
+        """Follow ``policy``'s models from the current observation ``obs`` (a controller switch:
+        the symbol has held as long as it has, whichever controller runs)."""
+        z = self._phases[policy](obs)
+        if self.encoder is not None:
+            z = self.encoder.code if z == self.encoder.symbol else self.encoder.start(z)
+        self.filter.reset(policy, z)
         return self._id()
 
     def update(self, obs):
-        self.filter.update(self._phases[self.filter.policy](obs))
+        z = self._phases[self.filter.policy](obs)
+        if self.encoder is not None:
+            z = self.encoder.step(z)
+        self.filter.update(z)
         # an unchanged set keeps its id: no registry lookup on the hot path
         return self._id() if self.filter.changed else self.cid
 
@@ -124,12 +157,17 @@ class ContextWrapper(gym.Wrapper):
     max_contexts : int
         Size of the context part of the observation space.
     on_empty, registry : as for :class:`ContextFilter`.
+    dwell : int, optional
+        The bank is dwell-aware (fitted with ``fit_bank(..., dwell=B)``): the filter is fed
+        the composite symbols (symbol, dwell bucket) of :mod:`ctxfilter.dwell`, encoded on
+        line from the (phase-mapped) observations.
     """
 
     def __init__(self, env, bank, policy: int, *, phase=None, include_observation: bool = True,
-                 max_contexts: int = 4096, on_empty: str = "reset", registry: ContextRegistry | None = None):
+                 max_contexts: int = 4096, on_empty: str = "reset", registry: ContextRegistry | None = None,
+                 dwell: int | None = None):
         super().__init__(env)
-        self.tracker = _ContextTracker(bank, on_empty, registry, max_contexts, phase)
+        self.tracker = _ContextTracker(bank, on_empty, registry, max_contexts, phase, dwell, env)
         self.policy = bank.check_policy(policy, "ContextWrapper")
         self.include_observation = bool(include_observation)
         parts = {"context_id": spaces.Discrete(self.tracker.max_contexts),
@@ -156,7 +194,7 @@ class ContextWrapper(gym.Wrapper):
     def reset(self, *, seed=None, options=None):
         obs, info = self.env.reset(seed=seed, options=options)
         self._last_obs = obs
-        cid = self.tracker.reset(self.policy, obs)
+        cid = self.tracker.start(self.policy, obs)
         info = dict(info)
         info.update(self.tracker.info())
         return self._out(obs, cid), info
@@ -194,7 +232,7 @@ class OptionsWrapper(gym.Wrapper):
         Observation -> the filter's observation; a dict ``{policy: callable}`` when the
         controllers have phase spaces of their own (the filter follows the running
         controller's).
-    max_contexts, on_empty, registry : see :class:`ContextWrapper`.
+    max_contexts, on_empty, registry, dwell : see :class:`ContextWrapper`.
 
     ``step(a)`` returns ``(state, R, terminated, truncated, info)`` with ``R`` the
     discounted reward ``Σ_{i<τ} γ^i r_i`` over the ``τ = info["duration"]`` primitive
@@ -203,7 +241,7 @@ class OptionsWrapper(gym.Wrapper):
 
     def __init__(self, env, controllers, bank, *, choice: str = "context", state: str = "context",
                  gamma: float = 0.99, max_option_steps: int | None = None, phase=None, max_contexts: int = 4096,
-                 on_empty: str = "reset", registry: ContextRegistry | None = None):
+                 on_empty: str = "reset", registry: ContextRegistry | None = None, dwell: int | None = None):
         super().__init__(env)
         if not isinstance(bank, ModelBank):
             raise ParameterTypeError(f"The 'bank' parameter of OptionsWrapper must be a ModelBank; got "
@@ -227,7 +265,7 @@ class OptionsWrapper(gym.Wrapper):
             raise ValidationError(f"The 'max_option_steps' parameter of OptionsWrapper must be a positive integer or "
                                   f"None; got {max_option_steps!r}.")
         self.controllers = controllers
-        self.tracker = _ContextTracker(bank, on_empty, registry, max_contexts, phase)
+        self.tracker = _ContextTracker(bank, on_empty, registry, max_contexts, phase, dwell, env)
         self.choice, self.state_kind, self.gamma = choice, state, float(gamma)
         self.max_option_steps = max_option_steps
         self.action_space = spaces.Discrete(len(controllers))
@@ -255,7 +293,7 @@ class OptionsWrapper(gym.Wrapper):
         self.current = None
         # before the first choice the context is that of controller 0's models (a
         # convention: the first choice immediately resets to the chosen controller)
-        self._cid = self.tracker.reset(0, obs)
+        self._cid = self.tracker.start(0, obs)
         info = dict(info)
         info.update(self.tracker.info())
         return self._state(), info

@@ -59,6 +59,7 @@ import numpy as np
 
 from . import _validate as V
 from .bank import ModelBank
+from .dwell import check_buckets, dwell_encode
 from .domains import Box, Polytope
 from .errors import ParameterTypeError, ValidationError
 from .models import LinearPhaseModel, MarkovModel
@@ -93,8 +94,10 @@ class _Data:
         return _Data(self.policy, "markov", counts=self.counts + other.counts, visited=self.visited | other.visited)
 
 
-def _trial_data(trial: Trial, n_symbols: int | None) -> _Data:
+def _trial_data(trial: Trial, n_symbols: int | None, dwell: int | None = None) -> _Data:
     obs = trial.observations
+    if dwell is not None and obs.ndim == 2:
+        raise ValidationError("The 'dwell' option applies to symbol trials only; got a continuous trial.")
     # missing observations are skipped and the transition bridges the gap, exactly as the
     # filter scores it (one model step from the last observation seen)
     if obs.ndim == 2:
@@ -116,6 +119,10 @@ def _trial_data(trial: Trial, n_symbols: int | None) -> _Data:
         raise ValidationError(f"A symbol trial holds symbols outside [0, {n_symbols}).")
     sym = seen.astype(np.int64)
     S = n_symbols if n_symbols is not None else int(sym.max()) + 1
+    if dwell is not None:
+        # exact encoding (symbol, dwell bucket) -> symbol * B + bucket; the chain is fitted on it unchanged
+        sym = dwell_encode(sym, dwell)
+        S = S * dwell
     counts = np.zeros((S, S))
     np.add.at(counts, (sym[:-1], sym[1:]), 1.0)
     visited = np.zeros(S, dtype=bool)
@@ -200,7 +207,7 @@ def _fit_data(data: _Data, *, domain="hull", inflate=0.05, noise="ellipsoid", ra
 
 def fit_model(trial: Trial, *, domain: str = "hull", inflate: float = 0.05, noise: str = "ellipsoid",
               radius_margin: float = 1.5, min_std: float = 0.0, smoothing: float = 0.0,
-              n_symbols: int | None = None, label: str | None = None):
+              n_symbols: int | None = None, label: str | None = None, dwell: int | None = None):
     """The maximum-likelihood model of one trial (see the module notes).
 
     Parameters
@@ -218,6 +225,10 @@ def fit_model(trial: Trial, *, domain: str = "hull", inflate: float = 0.05, nois
         Symbol trials: added to the observed transition counts only.
     n_symbols : int, optional
         Alphabet size for symbol trials (default: largest symbol + 1).
+    dwell : int, optional
+        Symbol trials: fit the dwell-aware chain over (symbol, dwell bucket) with this
+        many buckets (:mod:`ctxfilter.dwell`); the model's alphabet is then
+        ``n_symbols × dwell`` composite symbols.  ``None`` (default): the first-order chain.
 
     Raises
     ------
@@ -239,7 +250,8 @@ def fit_model(trial: Trial, *, domain: str = "hull", inflate: float = 0.05, nois
         raise ValidationError(f"The 'domain' parameter of fit_model must be 'hull' or 'box'; got {domain!r}.")
     if noise not in ("ellipsoid", "box"):
         raise ValidationError(f"The 'noise' parameter of fit_model must be 'ellipsoid' or 'box'; got {noise!r}.")
-    return _fit_data(_trial_data(trial, n_symbols), domain=domain, inflate=inflate, noise=noise,
+    dwell = check_buckets(dwell, "fit_model")
+    return _fit_data(_trial_data(trial, n_symbols, dwell), domain=domain, inflate=inflate, noise=noise,
                      radius_margin=radius_margin, min_std=min_std, smoothing=smoothing, label=label)
 
 
@@ -307,7 +319,7 @@ def _canonical_key(trial: Trial) -> tuple:
 
 
 def fit_bank(trials, *, merge: bool = True, alpha: float = 1e-3, on_degenerate: str = "raise",
-             n_symbols: int | None = None, **fit_kwargs) -> ModelBank:
+             n_symbols: int | None = None, dwell: int | None = None, **fit_kwargs) -> ModelBank:
     """One model per trial, redundant models merged; returns a :class:`ModelBank`.
 
     Parameters
@@ -322,6 +334,12 @@ def fit_bank(trials, *, merge: bool = True, alpha: float = 1e-3, on_degenerate: 
         they are not in any model's ``sources``).
     n_symbols : int, optional
         Alphabet size for symbol trials (default: largest symbol seen + 1).
+    dwell : int, optional
+        Symbol trials: one dwell-aware chain over (symbol, dwell bucket) per trial, with
+        this many buckets (:mod:`ctxfilter.dwell`); models then live on
+        ``n_symbols × dwell`` composite symbols, and the filter must be fed the encoded
+        symbols (the adapters' ``dwell=`` option does it on line).  ``None`` (default):
+        first-order chains on the raw symbols.
     **fit_kwargs
         Passed to the model fit (``domain``, ``inflate``, ``noise``, ``radius_margin``,
         ``min_std``, ``smoothing``).
@@ -349,6 +367,9 @@ def fit_bank(trials, *, merge: bool = True, alpha: float = 1e-3, on_degenerate: 
         raise ValidationError(f"The 'trials' parameter of {owner} mixes continuous and symbol trials.")
     if n_symbols is not None:
         n_symbols = V.integer(n_symbols, "n_symbols", owner, minimum=1)
+    dwell = check_buckets(dwell, owner)
+    if dwell is not None and kinds != {1}:
+        raise ValidationError(f"The 'dwell' parameter of {owner} applies to symbol trials only; got continuous trials.")
     if kinds == {1} and n_symbols is None:
         seen = [t.observations[~np.isnan(t.observations.astype(float))] for t in trials]
         seen = [x for x in seen if x.size]
@@ -367,7 +388,7 @@ def fit_bank(trials, *, merge: bool = True, alpha: float = 1e-3, on_degenerate: 
     order = sorted(range(len(trials)), key=lambda i: _canonical_key(trials[i]))
     data = {}
     for i in order:
-        d = _trial_data(trials[i], n_symbols)
+        d = _trial_data(trials[i], n_symbols, dwell)
         try:
             _fit_data(d, where=f"trial {i}", **fit_opts)
         except DegenerateTrialError:

@@ -148,3 +148,49 @@ def test_bad_arguments(bank):
     env.reset(seed=0)
     with pytest.raises(cf.ValidationError, match="controller index"):
         env.step(7)
+
+
+# ----------------------------------------------------------------------------- dwell-aware banks
+@pytest.fixture(scope="module")
+def dwell_bank():
+    trials = cf.sample_behavior(Line, {0: left, 1: right}, 6, seed=0, max_steps=30, progress=False)
+    return trials, cf.fit_bank(trials, merge=False, n_symbols=6, dwell=3)
+
+
+def test_context_wrapper_feeds_dwell_encoded_symbols(dwell_bank):
+    from ctxfilter.dwell import dwell_encode
+
+    _, bank = dwell_bank
+    env = ContextWrapper(Line(), bank, policy=0, dwell=3)
+    out, info = env.reset(seed=3)
+    obs, sets = [out["observation"]], [info["context_set"]]
+    for _ in range(12):            # left: runs of 0 at the wall, so dwell buckets grow
+        out, _, term, trunc, info = env.step(0)
+        obs.append(out["observation"])
+        sets.append(info["context_set"])
+        if term or trunc:
+            break
+    res = cf.filter_batch(bank, [dwell_encode(np.array(obs), 3)], [0], on_empty="reset")[0]
+    assert [res.context_sets[int(i)] for i in res.context_ids] == sets
+
+
+def test_options_wrapper_keeps_the_dwell_across_a_switch(dwell_bank):
+    _, bank = dwell_bank
+    env = OptionsWrapper(Line(), [left, right], bank, choice="tick", state="observation", dwell=3)
+    env.reset(options={"start": 0})
+    enc = env.tracker.encoder
+    env.step(0)                       # at the wall: 0 -> 0, dwell 2
+    assert (enc.symbol, enc.dwell) == (0, 2)
+    env.step(1)                       # switch to "right": the tracker resets at 0 with dwell 2, then steps to 1
+    assert (enc.symbol, enc.dwell) == (1, 1)
+    assert env.tracker.filter.policy == 1
+
+
+def test_dwell_option_is_checked(dwell_bank, bank):
+    _, dbank = dwell_bank
+    with pytest.raises(cf.ValidationError, match="dwell"):
+        ContextWrapper(Line(), dbank, policy=0, dwell=2)         # 18 symbols are not 6 x 2
+    with pytest.raises(cf.ValidationError, match="dwell"):
+        ContextWrapper(Line(), bank, policy=0, dwell=3)          # a first-order bank
+    with pytest.raises(cf.ParameterTypeError, match="dwell"):
+        OptionsWrapper(Line(), [left, right], dbank, dwell="3")

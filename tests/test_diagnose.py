@@ -103,3 +103,78 @@ def test_cross_entropy_credits_only_held_out_information():
     # seen keys with random labels cost a little on held-out data (information cannot be faked)
     noise_test2 = [(k, int(rng.integers(2))) for k, _ in noise_train]
     assert D._cross_entropy(D._fit(noise_train, 2, uniform, 1.0), noise_test2) > 1.0
+
+
+# ----------------------------------------------------------------------------- go / no-go diagnostics
+def test_filter_statistics_on_constructed_cases():
+    """Known answers: a repeating symbol, and a context that carries memory on one step of three."""
+    one = cf.fit_bank([cf.Trial(np.array([0, 0, 0, 1]), policy=0)], merge=False, n_symbols=2)
+    r = D.filter_statistics(one, 0, [[0, 0, 0, 0, 0]])
+    # first order: 0 -> 0 was seen, the single model explains any run of 0s; its context is the restart set of 0
+    assert r == {"restarts_per_trial": 0.0, "empty_context_share": 0.0, "symbol_function_share": 1.0,
+                 "mean_trial_steps": 5.0, "steps": 5}
+    dw = cf.fit_bank([cf.Trial(np.array([0, 0, 0, 1]), policy=0)], merge=False, n_symbols=2, dwell=4)
+    r = D.filter_statistics(dw, 0, [[0, 0, 0, 0, 0]], dwell=4)
+    # dwell: the trial held 0 for 3 steps only; the 4th and 5th 0 are (0, >=4), in no model: ruled out, restarted
+    # into an empty context twice (steps 3 and 4)
+    assert r["restarts_per_trial"] == 2.0 and r["empty_context_share"] == pytest.approx(2 / 5)
+    two = cf.fit_bank([cf.Trial(np.array([0, 0, 1]), policy=0), cf.Trial(np.array([0, 1]), policy=0)], merge=False,
+                      n_symbols=2)
+    r = D.filter_statistics(two, 0, [[0, 0, 1]])
+    # t0: both models = restart set of 0; t1: 0 -> 0 rules out the second, {m1} != {m1, m2}; t2: {m1} != restart set of 1
+    assert r["symbol_function_share"] == pytest.approx(1 / 3) and r["restarts_per_trial"] == 0.0
+    with pytest.raises(cf.ValidationError, match="sequences"):
+        D.filter_statistics(two, 0, [])
+
+
+def test_component_disagreement_merges_mirror_images():
+    rng = np.random.default_rng(0)
+    table = rng.integers(0, 5, size=36)
+    table[5] = 2                      # "nothing in range": hop, so trials move
+    mirror = np.where(table == 0, 1, np.where(table == 1, 0, table))
+    left = lambda o: int(table[o])           # noqa: E731
+    right = lambda o: int(mirror[o])         # noqa: E731
+    seeds = episode_seeds(3, 10)
+    r = D.component_disagreement("static", [left, right], seeds)
+    assert r["mirror_merged"] == 0.0 and r["observations_differing_mirror_merged"] == 0
+    assert r["observations_differing_raw"] == int(np.isin(table, (0, 1)).sum())
+    # raw: the visited steps whose observation the table maps to a turn, counted by a plain loop
+    env = ForagingEnv("static")
+    turns = total = 0
+    for ctrl in (left, right):
+        for s in seeds:
+            o, _ = env.reset(seed=int(s))
+            done = False
+            while not done:
+                total += 1
+                turns += table[o] in (0, 1)
+                o, _, term, trunc, _ = env.step(ctrl(o))
+                done = term or trunc
+    assert r["raw"] == pytest.approx(turns / total) and r["steps"] == total
+    assert D.component_disagreement("static", [left, left], seeds)["raw"] == 0.0
+    with pytest.raises(cf.ValidationError, match="two callables"):
+        D.component_disagreement("static", [left], seeds)
+
+
+def test_context_information_reports_the_dwell_baseline_and_filter_statistics(small_setup):
+    ctrls, bank = small_setup
+    seeds = episode_seeds(5, 20)
+    r = D.context_information("static", ctrls[0], bank, 0, seeds)
+    assert r["info_bits_dwell"] == pytest.approx(r["H_h_given_obs"] - r["H_h_given_obs_dwell"])
+    for k in ("restarts_per_trial", "empty_context_share", "symbol_function_share"):
+        assert r[k] >= 0.0
+    assert 0.0 <= r["symbol_function_share"] <= 1.0 and 0.0 <= r["empty_context_share"] <= 1.0
+    # the same statistics come from the offline filter on the recorded symbols
+    env = ForagingEnv("static")
+    seqs = []
+    for s in seeds:
+        o, _ = env.reset(seed=int(s))
+        seq, done = [o], False
+        while not done:
+            o, _, term, trunc, _ = env.step(ctrls[0](o))
+            done = term or trunc
+            if not done:
+                seq.append(o)
+        seqs.append(seq)
+    want = D.filter_statistics(bank, 0, seqs)
+    assert {k: r[k] for k in want} == want

@@ -14,8 +14,8 @@ import ctxfilter as cf
 from ctxfilter.envs import ForagingEnv, ForagingParams
 from ctxfilter.envs import foraging as F
 
-STATIC = ForagingParams.static()
-DYNAMIC = ForagingParams.dynamic()
+STATIC = ForagingParams.static("v1")   # the geometry tests are written for the 20 x 20 pond of the first reconstruction
+DYNAMIC = ForagingParams.dynamic("v1")
 CENTRE = (10.0, 10.0)
 
 
@@ -448,7 +448,7 @@ def test_step_and_batched_evaluation_are_fast():
 
 # ----------------------------------------------------------------------------- pictures
 def test_render_frame():
-    env = ForagingEnv("dynamic", render_mode="rgb_array")
+    env = ForagingEnv(DYNAMIC, render_mode="rgb_array")
     env.reset(seed=4)
     img = env.render()
     assert img.dtype == np.uint8 and img.ndim == 3 and img.shape[2] == 3
@@ -476,3 +476,76 @@ def test_trial_png(tmp_path):
     F.save_frame_png(tmp_path / "frame.png", "dynamic", states[0])
     assert (tmp_path / "frame.png").read_bytes()[:4] == b"\x89PNG"
     assert sorted(x.name for x in tmp_path.iterdir()) == ["frame.png", "trial.png"]   # no temp files left
+
+
+# ----------------------------------------------------------------------------- presets and the oracle
+def test_presets():
+    assert ForagingParams.static("v1").arena == 20.0 and ForagingParams.dynamic("v1").arena == 20.0
+    assert ForagingParams.static() == ForagingParams.static(F.DEFAULT_PRESET)
+    assert ForagingParams.for_world("static", "v1") == ForagingParams.static("v1")
+    assert ForagingParams.for_world("dynamic") == ForagingParams.dynamic()
+    assert ForagingParams.static("v1", arena=17.0).arena == 17.0
+    with pytest.raises(cf.ValidationError, match="preset"):
+        ForagingParams.static("v2")
+    with pytest.raises(cf.ValidationError, match="preset"):
+        ForagingParams.for_world(STATIC, "v1")
+
+
+def twin_oracle(p, state, empty_hops, search_every):
+    """The oracle, written from its documentation in plain Python."""
+    frog, prey = state.frog, state.prey
+    L = p.arena
+    th = 2 * math.pi * frog[F.F_H] / p.n_headings
+    best = None
+    for i in range(prey.shape[0]):
+        if not prey[i, F.Q_ALIVE]:
+            continue
+        dx = (prey[i, F.Q_X] - frog[F.F_X] + L / 2) % L - L / 2
+        dy = (prey[i, F.Q_Y] - frog[F.F_Y] + L / 2) % L - L / 2
+        d = math.hypot(dx, dy)
+        if d <= p.perception and (best is None or d < best[0]):
+            best = (d, dx * math.cos(th) + dy * math.sin(th), -dx * math.sin(th) + dy * math.cos(th))
+    if best is None:
+        return F.TURN_LEFT if search_every and empty_hops >= search_every else F.HOP
+    d, ahead, left = best
+    if math.atan2(abs(left), ahead) <= p.centre_half_angle:
+        return F.STRIKE if d <= p.near else F.HOP
+    return F.TURN_RIGHT if left < 0 else F.TURN_LEFT
+
+
+@pytest.mark.parametrize("world", ["static", "dynamic"])
+@pytest.mark.parametrize("search_every", [0, 5])
+def test_oracle_rollout_matches_the_twin(world, search_every):
+    p = ForagingParams.for_world(world)
+    seeds = F.episode_seeds(11, 6)
+    got = F.rollout_oracle(world, seeds=seeds, search_every=search_every)
+    env = ForagingEnv(world)
+    for i, s in enumerate(seeds):
+        _, info = env.reset(seed=int(s))
+        empty, done = 0, False
+        while not done:
+            st_ = info["state"]
+            a = twin_oracle(p, st_, empty, search_every)
+            assert a == F.oracle_action(world, st_, empty, search_every)
+            if twin_oracle(p, st_, 0, 0) == F.HOP and all(      # nothing in range?
+                    math.hypot((st_.prey[j, 0] - st_.frog[0] + p.arena / 2) % p.arena - p.arena / 2,
+                               (st_.prey[j, 1] - st_.frog[1] + p.arena / 2) % p.arena - p.arena / 2) > p.perception
+                    for j in range(p.n_prey) if st_.prey[j, F.Q_ALIVE]):
+                empty = empty + 1 if a == F.HOP else 0
+            else:
+                empty = 0
+            _, _, term, trunc, info = env.step(a)
+            done = term or trunc
+        assert info["performance"] == got.performance[i] and info["steps"] == got.length[i]
+
+
+@pytest.mark.parametrize("preset", ["v1", "calibrated"])
+def test_the_searching_oracle_beats_the_straight_hopping_one(preset):
+    p = ForagingParams.static(preset)
+    seeds = F.episode_seeds(2024, 400)
+    search = F.rollout_oracle(p, seeds=seeds, search_every=5).performance
+    straight = F.rollout_oracle(p, seeds=seeds, search_every=0).performance
+    assert search.mean() > straight.mean() + 0.02
+    # it is the search rule: the straight-hopping oracle starves far more often
+    assert (F.rollout_oracle(p, seeds=seeds, search_every=0).status == 1).sum() > \
+        (F.rollout_oracle(p, seeds=seeds, search_every=5).status == 1).sum()

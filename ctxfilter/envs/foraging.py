@@ -55,7 +55,8 @@ __all__ = [
     "ForagingEnv", "initial_state", "make_state", "observe", "step", "encode_observation",
     "decode_observation", "performance_index", "summarize_performance", "episode_seeds",
     "rollout_greedy", "rollout_table", "RolloutResult", "greedy_table", "render_frame", "record_trial",
-    "save_trial_png", "save_frame_png", "N_ACTIONS", "STATUS", "EVENTS",
+    "save_trial_png", "save_frame_png", "N_ACTIONS", "STATUS", "EVENTS", "PRESETS", "DEFAULT_PRESET",
+    "oracle_action", "rollout_oracle",
 ]
 
 # ----------------------------------------------------------------------------- constants
@@ -162,13 +163,32 @@ def _dynamic_prey() -> tuple[PreyType, ...]:
 
 _DEFAULT_PARAMS: dict = {}
 
+#: Named worlds.  ``"v1"`` is the first reconstruction (pond side 20 in both worlds);
+#: ``"calibrated"`` (the default) changes only the pond side, calibrated to the paper's
+#: component figures as declared in ``docs/foraging_protocol.md`` (§1 and §6).
+PRESETS: dict = {
+    "v1": {"static": {}, "dynamic": {}},
+    "calibrated": {"static": {"arena": 15.0}, "dynamic": {"arena": 13.0}},
+}
+DEFAULT_PRESET = "calibrated"
+
+
+def _preset(preset, world, owner) -> dict:
+    if preset is None:
+        preset = DEFAULT_PRESET
+    if not isinstance(preset, str) or preset not in PRESETS:
+        raise ValidationError(f"The 'preset' parameter of {owner} must be one of {sorted(PRESETS)}; got {preset!r}.")
+    return dict(PRESETS[preset][world])
+
 
 @dataclass(frozen=True)
 class ForagingParams:
     """All parameters of a foraging world (lengths in frog hops, energy in stores).
 
     Use :meth:`static` / :meth:`dynamic` (or :meth:`for_world`) for the documented
-    defaults and :meth:`replace` to change some of them.  See ``docs/foraging.md`` for
+    worlds — the ``preset`` ``"calibrated"`` (default) or ``"v1"`` (the first
+    reconstruction, see :data:`PRESETS`) — and :meth:`replace` to change some of them.
+    The field defaults are those of ``"v1"``.  See ``docs/foraging.md`` for
     the reason behind every default.
     """
 
@@ -229,29 +249,41 @@ class ForagingParams:
 
     # ------------------------------------------------------------- constructors
     @classmethod
-    def static(cls, **changes) -> "ForagingParams":
-        """The static world: 6 identical stationary prey; ``Discrete(36)``."""
-        return dataclasses.replace(cls(world="static", prey=_static_prey(), observe_type=False), **changes)
+    def static(cls, preset: str | None = None, **changes) -> "ForagingParams":
+        """The static world: 6 identical stationary prey; ``Discrete(36)``.
+
+        ``preset``: ``"calibrated"`` (default) or ``"v1"`` (:data:`PRESETS`); ``changes``
+        override single fields on top of it.
+        """
+        base = {**_preset(preset, "static", "ForagingParams.static"), **changes}
+        return dataclasses.replace(cls(world="static", prey=_static_prey(), observe_type=False), **base)
 
     @classmethod
-    def dynamic(cls, **changes) -> "ForagingParams":
+    def dynamic(cls, preset: str | None = None, **changes) -> "ForagingParams":
         """The dynamic world: beetles, flies, crickets (2 each); ``Discrete(108)``.
 
         ``energy_per_value`` is halved (0.075) so that the pond holds the same total food
         energy as the static one (12 value units x 0.075 = 6 x 0.15 = 0.9 stores).
+        ``preset`` as for :meth:`static`.
         """
+        base = {**_preset(preset, "dynamic", "ForagingParams.dynamic"), **changes}
         return dataclasses.replace(cls(world="dynamic", prey=_dynamic_prey(), observe_type=True,
-                                       energy_per_value=0.075), **changes)
+                                       energy_per_value=0.075), **base)
 
     @classmethod
-    def for_world(cls, world) -> "ForagingParams":
-        """``world`` as ``"static"`` / ``"dynamic"`` or an existing ``ForagingParams``."""
+    def for_world(cls, world, preset: str | None = None) -> "ForagingParams":
+        """``world`` as ``"static"`` / ``"dynamic"`` (of ``preset``, default ``"calibrated"``) or an
+        existing ``ForagingParams`` (returned as it is; ``preset`` must then be None)."""
         if isinstance(world, ForagingParams):
+            if preset is not None:
+                raise ValidationError("The 'preset' parameter of ForagingParams.for_world applies to a world name "
+                                      f"('static' / 'dynamic'), not to a ForagingParams; got preset {preset!r}.")
             return world
         if isinstance(world, str) and world in WORLDS:
-            if world not in _DEFAULT_PARAMS:      # built once: the packed arrays are cached on it
-                _DEFAULT_PARAMS[world] = cls.static() if world == "static" else cls.dynamic()
-            return _DEFAULT_PARAMS[world]
+            key = (world, DEFAULT_PRESET if preset is None else preset)
+            if key not in _DEFAULT_PARAMS:      # built once: the packed arrays are cached on it
+                _DEFAULT_PARAMS[key] = cls.static(key[1]) if world == "static" else cls.dynamic(key[1])
+            return _DEFAULT_PARAMS[key]
         raise ValidationError(f"The 'world' parameter of ForagingEnv must be 'static', 'dynamic' or a "
                               f"ForagingParams; got {world!r}.")
 
@@ -552,6 +584,71 @@ def _rollout_kernel(par, types, seeds, table, frog, prey, rng, out_perf, out_len
         out_perf[ep] = frog[F_EATEN] / frog[F_TOTAL]
         out_len[ep] = int(frog[F_T])
         out_status[ep] = int(frog[F_STATUS])
+
+
+@njit
+def oracle_kernel(par, frog, prey, empty_hops, search_every):
+    """The full-state oracle's action (see :func:`rollout_oracle`).
+
+    The closest living prey within range: strike if it is near and in the centre zone,
+    hop if it is in the centre zone, else turn the short way towards it (left on a tie).
+    Nothing in range: hop, or — with ``search_every > 0`` — turn left once when
+    ``empty_hops`` consecutive empty hops have reached ``search_every``.
+    """
+    L = par[P_ARENA]
+    th = _heading_angle(par, frog)
+    c = math.cos(th)
+    s = math.sin(th)
+    best = -1
+    best_d = np.inf
+    bl = 0.0
+    ba = 0.0
+    for i in range(prey.shape[0]):
+        if prey[i, Q_ALIVE] == 0.0:
+            continue
+        dx = _mi(prey[i, Q_X] - frog[F_X], L)
+        dy = _mi(prey[i, Q_Y] - frog[F_Y], L)
+        d = math.sqrt(dx * dx + dy * dy)
+        if d <= par[P_RANGE] and d < best_d:
+            best = i
+            best_d = d
+            ba = dx * c + dy * s
+            bl = -dx * s + dy * c
+    if best < 0:
+        if search_every > 0 and empty_hops >= search_every:
+            return TURN_LEFT
+        return HOP
+    if math.atan2(abs(bl), ba) <= par[P_HALF]:
+        return STRIKE if best_d <= par[P_NEAR] else HOP
+    return TURN_RIGHT if bl < 0.0 else TURN_LEFT
+
+
+@njit
+def _oracle_rollout_kernel(par, types, seeds, search_every, frog, prey, rng, out_perf, out_len, out_status):
+    """One episode of the oracle per core seed; counts consecutive empty hops for the search rule."""
+    for ep in range(seeds.shape[0]):
+        rng[0] = seeds[ep]
+        reset_kernel(par, types, rng, frog, prey)
+        empty = 0
+        while frog[F_STATUS] == S_RUNNING:
+            a = oracle_kernel(par, frog, prey, empty, search_every)
+            if _none_in_range(par, frog, prey):
+                empty = empty + 1 if a == HOP else 0
+            else:
+                empty = 0
+            step_kernel(par, types, rng, frog, prey, a)
+        out_perf[ep] = frog[F_EATEN] / frog[F_TOTAL]
+        out_len[ep] = int(frog[F_T])
+        out_status[ep] = int(frog[F_STATUS])
+
+
+@njit
+def _none_in_range(par, frog, prey):
+    L = par[P_ARENA]
+    for i in range(prey.shape[0]):
+        if prey[i, Q_ALIVE] != 0.0 and _distance(L, frog, prey[i, Q_X], prey[i, Q_Y]) <= par[P_RANGE]:
+            return False
+    return True
 
 
 # ----------------------------------------------------------------------------- functional core
@@ -878,6 +975,45 @@ def rollout_table(action_table, world, n_episodes: int | None = None, seed=0, *,
     status = np.empty(n, np.int64)
     _rollout_kernel(par, types, core, np.ascontiguousarray(table, dtype=np.int64), st.frog, st.prey, st.rng,
                     perf, length, status)
+    return RolloutResult(perf, length, status, seeds)
+
+
+def oracle_action(world, state: ForagingState, empty_hops: int = 0, search_every: int = 5) -> int:
+    """The action of the full-state oracle in ``state`` (:func:`oracle_kernel`): not a policy the
+    frog can run — it sees every prey's position — but the upper reference of the tables."""
+    p = _params(world)
+    e = V.integer(empty_hops, "empty_hops", "oracle_action", minimum=0)
+    k = V.integer(search_every, "search_every", "oracle_action", minimum=0)
+    par, _ = p.packed
+    return int(oracle_kernel(par, state.frog, state.prey, e, k))
+
+
+def rollout_oracle(world, n_episodes: int | None = None, seed=0, *, seeds=None,
+                   search_every: int = 5) -> RolloutResult:
+    """Run the full-state oracle for many trials (same trials as :func:`rollout_table` for the same seeds).
+
+    It turns the short way towards the closest prey in range, hops towards it when it is
+    centred, strikes when it is also near.  With nothing in range it hops and, with
+    ``search_every = k > 0`` (default 5; the *searching* oracle), turns left once after
+    every ``k`` consecutive empty hops; ``search_every=0`` hops straight on (the first
+    reconstruction's oracle, which starves on a straight line through an empty pond).
+    """
+    p = _params(world)
+    owner = "rollout_oracle"
+    k = V.integer(search_every, "search_every", owner, minimum=0)
+    if seeds is None:
+        if n_episodes is None:
+            raise ValidationError(f"{owner} needs 'n_episodes' (or explicit 'seeds').")
+        seeds = episode_seeds(seed, n_episodes)
+    seeds = np.asarray(seeds, dtype=np.int64)
+    core = _core_seeds_for(seeds)
+    n = seeds.size
+    st = _empty_state(p)
+    par, types = p.packed
+    perf = np.empty(n)
+    length = np.empty(n, np.int64)
+    status = np.empty(n, np.int64)
+    _oracle_rollout_kernel(par, types, core, k, st.frog, st.prey, st.rng, perf, length, status)
     return RolloutResult(perf, length, status, seeds)
 
 

@@ -1,0 +1,158 @@
+r"""A dwell-aware discrete phase: symbols paired with how long they have held.
+
+The continuous models' phase is ``(ε, ε̇)``: a controller error and its rate.  For
+symbols, the analogue of the rate is *how long the current symbol has held*.  This
+module encodes a symbol sequence exactly into composite symbols
+
+.. math:: c_t = s_t \cdot B + \min(d_t, B) - 1,
+
+where ``d_t`` is the number of consecutive observations (up to and including ``t``)
+that read ``s_t`` — 1 right after a change — and ``B = n_buckets`` the number of dwell
+buckets (dwell ``1, 2, …, B − 1`` and ``≥ B``).  A first-order Markov chain over the
+composite alphabet (``n_symbols × B`` symbols) is a chain over (symbol, dwell bucket):
+it can tell a symbol that repeats for long (turning on the spot, hopping through an
+empty pond) from one that changes soon.  ``MarkovModel``, the fitting and the filter are
+used unchanged on the encoded symbols, so the semantics stay exact — a transition a
+trial never showed, e.g. a symbol held longer than in the model's trial, rules the model
+out (an exact 0).  This is this project's adaptation of the method to discrete
+observations (the paper says adaptations were made, not which); the first-order chain
+(``n_buckets=None`` / ``1``) stays the ablation.
+
+Missing observations (NaN) stay missing and do not interrupt a dwell: the next observed
+symbol is compared with the last observed one, as the filter bridges gaps.
+
+:func:`dwell_encode` / :func:`dwell_decode` work on whole sequences (fitting);
+:class:`DwellEncoder` encodes on line (the adapters feed it one observation at a time).
+"""
+
+from __future__ import annotations
+
+import numbers
+
+import numpy as np
+
+from .errors import ParameterTypeError, ValidationError
+
+__all__ = ["dwell_encode", "dwell_decode", "dwell_counts", "DwellEncoder", "check_buckets"]
+
+
+def check_buckets(n_buckets, owner: str, name: str = "dwell") -> int | None:
+    """``None`` (no dwell encoding) or an integer ``>= 1`` number of dwell buckets."""
+    if n_buckets is None:
+        return None
+    if isinstance(n_buckets, bool) or not isinstance(n_buckets, (numbers.Integral, np.integer)):
+        raise ParameterTypeError(f"The {name!r} parameter of {owner} must be None or a positive integer number of "
+                                 f"dwell buckets; got {n_buckets!r} ({type(n_buckets).__name__}).")
+    if n_buckets < 1:
+        raise ValidationError(f"The {name!r} parameter of {owner} must be None or a positive integer number of "
+                              f"dwell buckets; got {n_buckets}.")
+    return int(n_buckets)
+
+
+def _sequence(symbols, owner):
+    arr = np.asarray(symbols)
+    if arr.ndim != 1:
+        raise ValidationError(f"The 'symbols' parameter of {owner} must be a 1-D sequence of symbols; got shape "
+                              f"{arr.shape}.")
+    if arr.dtype == bool or not (np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)):
+        raise ParameterTypeError(f"The 'symbols' parameter of {owner} must hold integer symbols (NaN for missing); "
+                                 f"got dtype {arr.dtype}.")
+    if np.issubdtype(arr.dtype, np.floating):
+        ok = ~np.isnan(arr)
+        if np.any(~np.isfinite(arr[ok])) or np.any(arr[ok] != np.round(arr[ok])):
+            raise ValidationError(f"The 'symbols' parameter of {owner} must hold integer symbols (NaN for missing).")
+    else:
+        ok = np.ones(arr.shape[0], dtype=bool)
+    if np.any(arr[ok] < 0):
+        raise ValidationError(f"The 'symbols' parameter of {owner} must hold non-negative symbols.")
+    return arr, ok
+
+
+def dwell_counts(symbols) -> np.ndarray:
+    """For each observed position, how many consecutive observed symbols (up to it) equal it.
+
+    ``(n,)`` float array; 0 at missing positions (NaN inputs)."""
+    arr, ok = _sequence(symbols, "dwell_counts")
+    out = np.zeros(arr.shape[0])
+    idx = np.flatnonzero(ok)
+    if idx.size == 0:
+        return out
+    x = arr[idx].astype(np.int64)
+    new_run = np.ones(x.size, dtype=bool)
+    new_run[1:] = x[1:] != x[:-1]
+    pos = np.arange(x.size)
+    start = np.maximum.accumulate(np.where(new_run, pos, 0))
+    out[idx] = pos - start + 1
+    return out
+
+
+def dwell_encode(symbols, n_buckets: int) -> np.ndarray:
+    """The composite symbols ``s · B + min(dwell, B) − 1`` of a sequence (see the module notes).
+
+    Integer input gives ``int64``; float input (NaN for missing) gives ``float64`` with
+    NaN where the input is missing.  ``n_buckets=1`` returns the symbols unchanged."""
+    B = check_buckets(n_buckets, "dwell_encode", "n_buckets")
+    if B is None:
+        raise ValidationError("The 'n_buckets' parameter of dwell_encode must be a positive integer; got None.")
+    arr, ok = _sequence(symbols, "dwell_encode")
+    d = dwell_counts(arr)
+    if np.issubdtype(arr.dtype, np.integer):
+        return arr.astype(np.int64) * B + np.minimum(d, B).astype(np.int64) - 1
+    out = np.full(arr.shape[0], np.nan)
+    out[ok] = arr[ok] * B + np.minimum(d[ok], B) - 1
+    return out
+
+
+def dwell_decode(codes, n_buckets: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(symbols, buckets)`` of composite symbols (``bucket`` 0 … B − 1: dwell 1 … ≥ B)."""
+    B = check_buckets(n_buckets, "dwell_decode", "n_buckets")
+    if B is None:
+        raise ValidationError("The 'n_buckets' parameter of dwell_decode must be a positive integer; got None.")
+    arr, ok = _sequence(codes, "dwell_decode")
+    if not ok.all():
+        raise ValidationError("The 'codes' parameter of dwell_decode must not hold missing values.")
+    c = arr.astype(np.int64)
+    return c // B, c % B
+
+
+class DwellEncoder:
+    """On-line :func:`dwell_encode`: ``start(s)`` at the first observation of a trial, then
+    ``step(s)`` at every further one; both return the composite symbol, which
+    :attr:`code` keeps (e.g. to reset a filter at the current observation)."""
+
+    def __init__(self, n_buckets: int):
+        B = check_buckets(n_buckets, "DwellEncoder", "n_buckets")
+        if B is None:
+            raise ValidationError("The 'n_buckets' parameter of DwellEncoder must be a positive integer; got None.")
+        self.n_buckets = B
+        self.symbol = None
+        self.dwell = 0
+        self.code = None
+
+    def _encode(self):
+        self.code = self.symbol * self.n_buckets + min(self.dwell, self.n_buckets) - 1
+        return self.code
+
+    @staticmethod
+    def _check(s):
+        if isinstance(s, bool) or not isinstance(s, (numbers.Integral, np.integer)) or s < 0:
+            raise ValidationError(f"DwellEncoder expects non-negative integer symbols; got {s!r}.")
+        return int(s)
+
+    def start(self, s) -> int:
+        self.symbol = self._check(s)
+        self.dwell = 1
+        return self._encode()
+
+    def step(self, s) -> int:
+        if self.symbol is None:
+            return self.start(s)
+        s = self._check(s)
+        if s == self.symbol:
+            self.dwell += 1
+        else:
+            self.symbol, self.dwell = s, 1
+        return self._encode()
+
+    def __repr__(self):
+        return f"DwellEncoder(n_buckets={self.n_buckets})"
