@@ -21,7 +21,20 @@ import argparse
 import os
 import sys
 import time
+from collections import Counter
 from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .bank import ModelBank
+from .filter import filter_batch
+from .fitting import fit_bank
+from ._optional import require
+from .graph import ContextGraph
+from .plotting import plot_phase_portraits
+from .sampling import explained_fraction, sample_behavior
+from .systems import figure1
 
 __all__ = ["main", "build_parser", "COMMANDS"]
 
@@ -39,17 +52,6 @@ def _demo_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _run_demo(args, out=None) -> int:
-    from collections import Counter
-
-    import numpy as np
-
-    from .bank import ModelBank
-    from .filter import filter_batch
-    from .fitting import fit_bank
-    from .graph import ContextGraph
-    from .sampling import explained_fraction, sample_behavior
-    from .systems import figure1
-
     out = out or sys.stdout
 
     def say(text=""):
@@ -112,9 +114,7 @@ def _run_demo(args, out=None) -> int:
 
 
 def _write_demo_files(folder: Path, bank, trials, graph, show_trials, system):
-    from matplotlib.figure import Figure
-
-    from .plotting import plot_phase_portraits
+    Figure = require("matplotlib.figure", "the demo's figures").Figure
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -187,8 +187,9 @@ def _reproduce_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seeds", type=_positive_int, default=5, metavar="K", help="seeds with --full (default: 5)")
     p.add_argument("--n-test", type=_at_least_two, default=None, metavar="N",
                    help="test trials per policy, at least 2 (default: 1000 foraging, 150 grasp)")
-    p.add_argument("--n-calibration", type=_positive_int, default=150, metavar="N",
-                   help="grasp: trials per controller that map final contexts to objects (default: 150)")
+    p.add_argument("--n-calibration", type=_positive_int, default=None, metavar="N",
+                   help="grasp: trials per controller that map final contexts to objects (default: 150); foraging: "
+                        "calibration trials that select the components and carry the diagnostics (default: 500)")
     p.add_argument("--composite", action="store_true",
                    help="grasp: also learn which controller to run per context (the paper's future work)")
     p.add_argument("--n-learning", type=_positive_int, default=None, metavar="N",
@@ -223,7 +224,7 @@ def _each_seed(args, seeds, run, table, write_figures, say) -> list:
 
 
 def _run_reproduce(args, out=None) -> int:
-    from .reproduce import reproduce_foraging, spread, table, write_foraging_figures, write_json
+    from .experiments.foraging import reproduce_foraging, spread, table, write_foraging_figures, write_json
 
     out = out or sys.stdout
 
@@ -232,8 +233,8 @@ def _run_reproduce(args, out=None) -> int:
 
     if args.experiment == "grasp":
         return _run_reproduce_grasp(args, say)
-    if args.composite or args.n_calibration != 150:
-        say("note: --composite and --n-calibration apply to the grasp experiment only; ignored")
+    if args.composite:
+        say("note: --composite applies to the grasp experiment only; ignored")
     args.n_test = args.n_test or 1000
 
     n_learning = args.n_learning or (10000 if args.full else 3000)
@@ -245,7 +246,8 @@ def _run_reproduce(args, out=None) -> int:
         return reproduce_foraging(args.world, seed=s, n_test=args.n_test, n_learning=n_learning,
                                   eval_every=max(n_learning // 6, 1), component_episodes=args.component_episodes,
                                   n_model_trials=args.model_trials, diagnose=True, preset=args.preset,
-                                  n_component_runs=args.component_runs, progress=not args.no_progress, log=say)
+                                  n_component_runs=args.component_runs, n_calibration=args.n_calibration or 500,
+                                  n_eval=min(200, args.n_test), progress=not args.no_progress, log=say)
 
     def policy_table(res):      # the diagnostics were printed first, as they were measured
         return table(res, diagnostics=False)
@@ -276,7 +278,7 @@ def _run_reproduce(args, out=None) -> int:
 
 
 def _run_reproduce_grasp(args, say) -> int:
-    from .reproduce_grasp import grasp_spread, grasp_table, reproduce_grasp, write_grasp_figures, write_json
+    from .experiments.grasp import grasp_spread, grasp_table, reproduce_grasp, write_grasp_figures, write_json
 
     seeds = [args.seed + i for i in range(args.seeds)] if args.full else [args.seed]
     n_model = args.model_trials or 20
@@ -291,11 +293,12 @@ def _run_reproduce_grasp(args, say) -> int:
     if ignored:
         say(f"note: {', '.join(ignored)} apply to the foraging experiment only; ignored")
     n_test = args.n_test or 150
+    n_calibration = args.n_calibration or 150
 
     def one(s):
-        say(f"reproducing the grasp experiment, seed {s} ({n_model} model trials, {args.n_calibration} calibration "
+        say(f"reproducing the grasp experiment, seed {s} ({n_model} model trials, {n_calibration} calibration "
             f"and {n_test} test trials per controller)")
-        return reproduce_grasp(seed=s, n_model_trials=n_model, n_calibration=args.n_calibration, n_test=n_test,
+        return reproduce_grasp(seed=s, n_model_trials=n_model, n_calibration=n_calibration, n_test=n_test,
                                composite=args.composite, n_learning=args.n_learning or 1500,
                                progress=not args.no_progress, log=say)
 
@@ -321,8 +324,6 @@ COMMANDS = {
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import __version__
-
     parser = argparse.ArgumentParser(
         prog="ctxfilter",
         description="Context sets from dynamic control models (Coelho & Grupen, 1998).")

@@ -104,7 +104,7 @@ def twin_alive(trial_symbols, test_symbols, B):
 def test_filter_rules_out_exactly_what_the_twin_rules_out(train, test, B):
     """Exact semantics: the model survives a test sequence iff the twin chain gives it probability > 0."""
     bank = fit_bank([cf.Trial(np.array(train), policy=0)], merge=False, n_symbols=4, dwell=B)
-    res = cf.filter_batch(bank, [dwell_encode(np.array(test), B)], [0], on_empty="reset")[0]
+    res = cf.ContextFilter(bank, on_empty="reset").run(dwell_encode(np.array(test), B), 0)
     survived = res.restarts.size == 0 and 0 in res.context_sets[int(res.context_ids[-1])]
     assert survived == twin_alive(train, test, B)
 

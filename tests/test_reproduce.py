@@ -7,7 +7,8 @@ import pytest
 
 from ctxfilter.__main__ import main
 from ctxfilter.envs import ForagingParams
-from ctxfilter.reproduce import SELECTION, reproduce_foraging, spread, summarize, table
+from ctxfilter.experiments import summarize
+from ctxfilter.experiments.foraging import SELECTION, reproduce_foraging, spread, table
 
 
 def test_summarize():
@@ -122,7 +123,7 @@ def test_cli_writes_json_and_figures(tmp_path, capsys):
     js = tmp_path / "r.json"
     code = main(["reproduce", "foraging", "--world", "dynamic", "--seed", "2", "--out", str(out), "--json", str(js),
                  "--n-test", "40", "--n-learning", "30", "--component-episodes", "3000", "--model-trials", "2",
-                 "--component-runs", "2", "--no-progress"])
+                 "--component-runs", "2", "--n-calibration", "20", "--no-progress"])
     assert code == 0
     data = json.loads(js.read_text())
     assert data["world"] == "dynamic" and data["composite"] == "M4" and data["components"] == ["P3", "P4"]
@@ -142,7 +143,7 @@ def test_cli_diagnose_adds_the_references_and_the_information(tmp_path, capsys):
     js = tmp_path / "d.json"
     code = main(["reproduce", "foraging", "--world", "static", "--seed", "3", "--out", str(tmp_path / "d"),
                  "--json", str(js), "--n-test", "30", "--n-learning", "20", "--component-episodes", "2000",
-                 "--component-runs", "2", "--preset", "v1", "--diagnose", "--no-progress"])
+                 "--component-runs", "2", "--n-calibration", "20", "--preset", "v1", "--diagnose", "--no-progress"])
     assert code == 0
     data = json.loads(js.read_text())
     assert data["preset"] == "v1" and data["world_params"]["arena"] == 20.0      # the first reconstruction
@@ -161,7 +162,7 @@ def test_cli_full_reports_the_spread_across_seeds(tmp_path, capsys):
     js = tmp_path / "full.json"
     code = main(["reproduce", "foraging", "--full", "--seeds", "2", "--out", str(tmp_path / "f"), "--json", str(js),
                  "--n-test", "30", "--n-learning", "20", "--component-episodes", "2000", "--component-runs", "2",
-                 "--no-progress"])
+                 "--n-calibration", "20", "--no-progress"])
     assert code == 0
     data = json.loads(js.read_text())
     assert set(data["spread"]["paired_difference"]) >= {"mean", "ci95", "values"}
@@ -179,11 +180,11 @@ def test_components_and_composites_are_scored_on_the_same_worlds():
     import functools
 
     import ctxfilter as cf
-    from ctxfilter.adapters import OptionsWrapper
+    from ctxfilter.rl import OptionsWrapper
     from ctxfilter.envs import ForagingEnv
     from ctxfilter.envs.foraging import episode_seeds, rollout_greedy
-    from ctxfilter.learners import foraging_component_policies
-    from ctxfilter.reproduce import _run_options
+    from ctxfilter.rl.foraging import foraging_component_policies
+    from ctxfilter.rl import run_options
 
     comps = foraging_component_policies(seed=5, n_episodes=2000, progress=False, names=("P1", "P2"))
     ctrls = [comps["P1"].policy, comps["P2"].policy]
@@ -200,5 +201,5 @@ def test_components_and_composites_are_scored_on_the_same_worlds():
             return lambda state: 0
 
     env = OptionsWrapper(ForagingEnv("static"), ctrls, bank, choice="termination", state="observation")
-    got = _run_options(env, AlwaysFirst(), seeds, learn=False)
+    got = run_options(env, AlwaysFirst(), seeds, learn=False)
     np.testing.assert_array_equal(got, want)

@@ -2,29 +2,32 @@
 
 :func:`reproduce_foraging` runs the whole method on the foraging world:
 
-1. **Component policies** — P1 (Q-learning) and P2 (Q(λ)) in the static world, P3 and
-   P4 (Q(λ), other seeds) in the dynamic world, learned on raw observations and frozen
-   (:func:`ctxfilter.learners.foraging_component_policies`).
-2. **Behavior sampling and models** — a few trials of each component (4 per controller
-   in the static world, 3 in the dynamic one: the paper's "data of only 4 (3) trials";
-   we read the numbers per controller), one Markov model per trial (no merging), the
-   symbol case of the core library.
-3. **Composite policy** — SMDP Q-learning whose actions are the components, run through
-   :class:`~ctxfilter.adapters.OptionsWrapper` with state = observation + context (the
-   paper's "observations + context information") and choice points at context changes
-   (the paper's proposal): M2 (static) / M4 (dynamic).  The same learner is also run
-   with choice points at every tick and at controller termination (a component
-   policy never terminates by itself, so "termination" means: choose once per trial),
-   and, as the ablation, on the observation alone without any context (choice every
-   tick) — so the table shows whether the context, not only the composition, helps.
-4. **Evaluation** — every policy on the same ``n_test`` test trials (same reset seeds)
-   without exploration (composites: the frozen greedy policy; a state never met while
-   learning runs controller 0); every composite variant learns on the same learning
-   trials with the same learner seed: mean performance, its 95% confidence interval (Student t,
-   ``mean ± t s/√n``), the standard deviation, and the composite's
-   gain over the best component; the learning curve (test performance vs learning
-   trials, with 95% intervals, on a separate set of evaluation trials) and the
-   performance histograms.
+The protocol — what was calibrated, to which component figures, the selection rule,
+the variants, seeds, metrics and what counts as reproduced — is
+``docs/foraging_protocol.md``, written before any composite was learned.
+
+1. **World** — ``preset="calibrated"`` (default: the pond side calibrated to the paper's
+   component figures) or ``"v1"`` (the first reconstruction).
+2. **Component policies** — populations of runs per learner (Q-learning and Q(λ) in the
+   static world, Q(λ) in the dynamic one), learned on raw observations, frozen, and
+   selected by a rule on calibration trials only (:func:`select_components`).
+3. **Behavior sampling and models** — 4 (static) / 3 (dynamic) trials per controller,
+   one Markov model per trial (no merging): the dwell-aware chain over (symbol, dwell
+   bucket) (:mod:`ctxfilter.dwell`) for the headline composite, the first-order chain
+   for its ablation.
+4. **Go / no-go diagnostics** — before any composite is learned: the hidden-state,
+   previous-observation and dwell selectors, the components' disagreement, the
+   information the context carries about the hidden state beside simple-history
+   baselines, and how the filter behaves (restarts, empty contexts, memoryless contexts).
+5. **Composite policies** — SMDP Q-learning whose actions are the components, through
+   :class:`~ctxfilter.rl.OptionsWrapper` with state = observation + context and choice
+   points at context changes (M2 / M4), the other choice-point rules, the first-order
+   ablation and the no-context ablation.
+6. **Evaluation** — every policy, the searching oracle (the upper reference) and the
+   straight-hopping oracle on the same ``n_test`` test trials (paired): mean, Student-t
+   95 % interval, standard deviation, gain over the best component and the paired
+   difference (per-trial composite − best component) with its 95 % interval; learning
+   curves on separate evaluation trials.
 
 Whatever comes out is reported as measured.
 """
@@ -37,9 +40,21 @@ import time
 
 import numpy as np
 
-from . import _validate as V
-from ._files import write_json
-from .errors import ValidationError
+from .. import _validate as V
+from .._files import write_json
+from .._optional import require
+from .._progress import progress_bar
+from ..envs import ForagingEnv
+from ..envs.foraging import DEFAULT_PRESET, ForagingParams, episode_seeds, rollout_greedy, rollout_oracle
+from ..errors import ValidationError
+from ..fitting import fit_bank
+from ..rl.adapters import OptionsWrapper
+from ..rl.foraging import train_foraging
+from ..rl.learners import QLearning
+from ..rl.options import apply_schedule, run_options
+from ..sampling import sample_behavior
+from ._stats import paired_difference, summarize
+from .diagnostics import component_disagreement, context_information, selector_ceiling
 
 __all__ = ["reproduce_foraging", "select_components", "paired_difference", "diagnostics_lines", "summarize", "table",
            "spread", "write_foraging_figures", "write_json", "SELECTION", "DWELL_BUCKETS"]
@@ -59,104 +74,32 @@ CALIBRATABLE = ("arena", "perception", "energy_start", "energy_max", "energy_per
                 "cost_strike", "cost_rest", "max_steps", "n_prey")
 
 
-def summarize(perf) -> dict:
-    """Mean, 95% CI (``mean ± t·s/√n``, Student t), standard deviation and count of performances.
-
-    The same statistic as :func:`ctxfilter.envs.foraging.summarize_performance`, as a dict.
-    """
-    from .envs.foraging import summarize_performance
-
-    x = np.asarray(perf, dtype=float)
-    if x.size < 2:
-        mean = float(x.mean()) if x.size else float("nan")
-        return {"mean": mean, "ci95": [mean, mean], "std": 0.0, "n_trials": int(x.size)}
-    s = summarize_performance(x, 0.95)
-    return {"mean": s.mean, "ci95": [s.ci_low, s.ci_high], "std": s.std, "n_trials": s.n}
-
-
-def _frozen(learner):
-    """The learner's greedy policy, frozen: deterministic ties (first controller), and a state
-    never met while learning runs controller 0.  Evaluating it neither draws random numbers
-    nor changes the learner."""
-    if learner.n_states == 0:
-        return lambda state: 0
-    return learner.freeze(default=0)
-
-
-def _run_options(env, learner, seeds, *, learn: bool, actions: list | None = None):
-    """Episodes of an OptionsWrapper with an SMDP learner; returns per-episode performance.
-
-    ``learn=False`` evaluates the frozen greedy policy (no exploration, no randomness).
-    ``actions``, if given, receives each episode's list of chosen controllers.
-    """
-    out = np.empty(len(seeds))
-    policy = None if learn else _frozen(learner)
-    for i, s in enumerate(seeds):
-        state, info = env.reset(seed=int(s))
-        done = False
-        if actions is not None:
-            actions.append([])
-        while not done:
-            a = learner.act(state) if learn else policy(state)
-            if actions is not None:
-                actions[-1].append(a)
-            nxt, R, term, trunc, info = env.step(a)
-            done = term or trunc
-            if learn:
-                learner.update(state, a, R, info["duration"], nxt, term)
-            state = nxt
-        if learn:
-            learner.end_episode()
-        out[i] = info["performance"]
-    return out
-
-
-def _schedule(learner, alpha, epsilon, trial, n_learning):
-    """Set α and ε for learning trial ``trial`` of ``n_learning``: linear from the first value to the second."""
-    frac = trial / max(n_learning - 1, 1)
-    learner.alpha = alpha[0] + (alpha[1] - alpha[0]) * frac
-    learner.epsilon = epsilon[0] + (epsilon[1] - epsilon[0]) * frac
-
-
 def _composite(world, controllers, bank, *, choice, state, seed, n_learning, eval_every, eval_seeds, gamma,
                alpha, epsilon, progress, label, dwell=None):
     """Learn one composite; returns (learner, learning curve rows)."""
-    from .adapters import OptionsWrapper
-    from .envs import ForagingEnv
-    from .envs.foraging import episode_seeds
-    from .learners import QLearning
-    from .sampling import _progress
-
     env = OptionsWrapper(ForagingEnv(world), controllers, bank, choice=choice, state=state, gamma=gamma,
                          max_contexts=1 << 20, max_option_steps=None, dwell=dwell)
     learner = QLearning(None, len(controllers), alpha=alpha[0], gamma=gamma, epsilon=epsilon[0],
                         seed=seed)
     train_seeds = episode_seeds(seed, n_learning)
     curve = []
-    bar = _progress(n_learning, progress, f"learning {label}")
+    bar = progress_bar(n_learning, progress, f"learning {label}")
     done = 0
     try:
         while True:
-            perf = _run_options(env, learner, eval_seeds, learn=False)
+            perf = run_options(env, learner, eval_seeds, learn=False)
             curve.append({"learning_trials": done, **summarize(perf)})
             if done >= n_learning:
                 break
             batch = min(eval_every, n_learning - done)
             for j in range(batch):
-                _schedule(learner, alpha, epsilon, done + j, n_learning)
-                _run_options(env, learner, train_seeds[done + j:done + j + 1], learn=True)
+                apply_schedule(learner, alpha, epsilon, done + j, n_learning)
+                run_options(env, learner, train_seeds[done + j:done + j + 1], learn=True)
             done += batch
             bar.update(batch)
     finally:
         bar.close()
     return learner, env, curve
-
-
-def paired_difference(a, b) -> dict:
-    """Mean and Student-t 95 % interval of the per-trial differences ``a − b`` (same trials, paired)."""
-    x = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
-    s = summarize(x)
-    return {"mean": s["mean"], "ci95": s["ci95"], "std": s["std"], "n_trials": s["n_trials"]}
 
 
 def select_components(world, *, seed, n_runs: int = 24, n_episodes: int = 50000, calibration_seeds,
@@ -171,13 +114,10 @@ def select_components(world, *, seed, n_runs: int = 24, n_episodes: int = 50000,
     used for anything else) enter the choice.  Run ``i`` of a learner is trained with
     child ``i`` of child 0 (Q-learning) / 1 (Q(λ)) of ``SeedSequence(seed)``.
 
-    Returns ``(components, selection)``: name -> :class:`~ctxfilter.learners.TrainingResult`,
+    Returns ``(components, selection)``: name -> :class:`~ctxfilter.rl.foraging.TrainingResult`,
     and a JSON-ready record (per learner the calibration means of every run; per
     component the run index, its learner, its calibration mean and its target).
     """
-    from .envs.foraging import ForagingParams, rollout_greedy
-    from .learners import train_foraging
-
     owner = "select_components"
     p = ForagingParams.for_world(world)
     n_runs = V.integer(n_runs, "n_runs", owner, minimum=2)
@@ -241,11 +181,6 @@ def reproduce_foraging(world: str = "static", *, seed: int = 0, n_test: int = 10
     dwell bucket) — the diagnostics that need a learning run; the other diagnostics
     are always computed.
     """
-    from .envs import ForagingEnv
-    from .envs.foraging import DEFAULT_PRESET, ForagingParams, episode_seeds, rollout_greedy, rollout_oracle
-    from .fitting import fit_bank
-    from .sampling import sample_behavior
-
     owner = "reproduce_foraging"
     if world not in COMPONENTS:
         raise ValidationError(f"The 'world' parameter of {owner} must be 'static' or 'dynamic'; got {world!r}.")
@@ -316,8 +251,6 @@ def reproduce_foraging(world: str = "static", *, seed: int = 0, n_test: int = 10
     learn_kw = dict(seed=s_learn, gamma=gamma, alpha=alpha, epsilon=epsilon, progress=progress)
 
     # 4. go / no-go diagnostics, before any composite is learned
-    from .diagnose import component_disagreement, context_information, selector_ceiling
-
     diagnostics = {"measured_on": f"{n_calibration} calibration trials (not the test trials)"}
     diagnostics["disagreement"] = component_disagreement(params, controllers, cal_seeds)
     info = {}
@@ -366,7 +299,7 @@ def reproduce_foraging(world: str = "static", *, seed: int = 0, n_test: int = 10
                                          n_learning=n_learning, eval_every=eval_every, eval_seeds=eval_seeds,
                                          label=name, dwell=bank_dwell[kind], **learn_kw)
         contexts_seen[name] = len(env.tracker.registry)     # learning (and learning-curve) trials only
-        record(name, _run_options(env, learner, test_seeds, learn=False), what)
+        record(name, run_options(env, learner, test_seeds, learn=False), what)
         curves[name] = curve
         say(f"[{time.perf_counter() - t0:6.1f} s] {name}: mean {policies[name]['mean']:.3f}")
 
@@ -467,7 +400,7 @@ def table(result: dict, *, diagnostics: bool = True) -> str:
 
 def write_foraging_figures(result: dict, folder) -> list:
     """Learning curves (Figures 4/6) and performance histograms (Figures 3/5) as PNG."""
-    from matplotlib.figure import Figure
+    Figure = require("matplotlib.figure", "write_foraging_figures").Figure
 
     folder = os.fspath(folder)
     os.makedirs(folder, exist_ok=True)

@@ -23,12 +23,21 @@ here feeds the world state to the composite itself.
 from __future__ import annotations
 
 import math
+from collections import defaultdict
 
-import gymnasium as gym
 import numpy as np
 
-from . import _validate as V
-from .errors import ValidationError
+from .. import _validate as V
+from .._optional import require
+from .._progress import progress_bar
+from ..dwell import DwellEncoder, dwell_encode
+from ..envs import ForagingEnv
+from ..envs.foraging import F_H, F_X, F_Y, Q_ALIVE, Q_X, Q_Y, ForagingParams, episode_seeds
+from ..errors import ValidationError
+from ..filter import ContextFilter
+from ..rl.adapters import ContextWrapper, OptionsWrapper
+from ..rl.learners import QLearning
+from ..rl.options import apply_schedule, run_options
 
 __all__ = ["HIDDEN_NAMES", "hidden_feature", "selector_ceiling", "context_information", "component_disagreement",
            "filter_statistics", "MIRROR_ACTIONS"]
@@ -40,6 +49,9 @@ MIRROR_ACTIONS = {0: 0, 1: 0, 2: 2, 3: 3, 4: 4}
 
 HIDDEN_NAMES = ("no prey in range", "closest prey ahead", "closest prey to the left", "closest prey to the right")
 
+gym = require("gymnasium", "ctxfilter.experiments")
+
+
 
 def hidden_feature(env, state=None) -> int:
     """What the frog's observation hides, as one of four values (see :data:`HIDDEN_NAMES`).
@@ -50,8 +62,6 @@ def hidden_feature(env, state=None) -> int:
     :class:`~ctxfilter.envs.ForagingEnv` (for its parameters); ``state`` a
     :class:`~ctxfilter.envs.foraging.ForagingState` (default: the env's current state).
     """
-    from .envs.foraging import F_H, F_X, F_Y, Q_ALIVE, Q_X, Q_Y
-
     p = env.params
     st = env.state if state is None else state
     frog, prey = st.frog, st.prey
@@ -77,8 +87,6 @@ def hidden_feature(env, state=None) -> int:
 
 
 def _check_world(world, owner):
-    from .envs.foraging import ForagingParams
-
     if not isinstance(world, ForagingParams) and world not in ("static", "dynamic"):
         raise ValidationError(f"The 'world' parameter of {owner} must be 'static', 'dynamic' or a ForagingParams; "
                               f"got {world!r}.")
@@ -89,7 +97,7 @@ def selector_ceiling(world, controllers, bank, *, n_learning: int = 3000, test_s
                      progress: bool = False, dwell: int = 4) -> np.ndarray:
     """Per-test-trial performance of a selector of ``controllers`` that sees more than the observation.
 
-    The same SMDP Q-learner and schedules as the composite of :func:`ctxfilter.reproduce.reproduce_foraging`,
+    The same SMDP Q-learner and schedules as the composite of :func:`ctxfilter.experiments.foraging.reproduce_foraging`,
     a choice at every tick, state = (observation, extra) with ``extra="hidden"`` the
     :func:`hidden_feature` (an upper reference: no history-based state can know more)
     or ``extra="previous"`` the previous observation (one step of memory, no filter — a
@@ -99,13 +107,6 @@ def selector_ceiling(world, controllers, bank, *, n_learning: int = 3000, test_s
     (unseen states run controller 0) on ``test_seeds``.  ``bank`` only has to be a bank
     of the controllers (the filter runs beside but is not read).
     """
-    from .adapters import OptionsWrapper
-    from .envs import ForagingEnv
-    from .envs.foraging import episode_seeds
-    from .learners import QLearning
-    from .reproduce import _run_options, _schedule
-    from .sampling import _progress
-
     owner = "selector_ceiling"
     _check_world(world, owner)
     n_learning = V.integer(n_learning, "n_learning", owner, minimum=0)
@@ -119,24 +120,23 @@ def selector_ceiling(world, controllers, bank, *, n_learning: int = 3000, test_s
                                     gamma=gamma, max_contexts=1 << 20,
                                     dwell=bank_dwell if bank_dwell > 1 else None), extra, dwell)
     learner = QLearning(None, len(controllers), alpha=alpha[0], gamma=gamma, epsilon=epsilon[0], seed=seed)
-    bar = _progress(n_learning, progress, f"learning the {extra}-observation selector ({world})")
+    bar = progress_bar(n_learning, progress, f"learning the {extra}-observation selector ({world})")
     try:
         for j, s in enumerate(episode_seeds(seed, n_learning)):
-            _schedule(learner, alpha, epsilon, j, n_learning)
-            _run_options(env, learner, [s], learn=True)
+            apply_schedule(learner, alpha, epsilon, j, n_learning)
+            run_options(env, learner, [s], learn=True)
             bar.update(1)
     finally:
         bar.close()
-    return _run_options(env, learner, test_seeds, learn=False)
+    return run_options(env, learner, test_seeds, learn=False)
 
 
 class _WithExtra(gym.Wrapper):
-    """An :class:`~ctxfilter.adapters.OptionsWrapper` (state = observation) whose state becomes
+    """An :class:`~ctxfilter.rl.OptionsWrapper` (state = observation) whose state becomes
     ``(observation, extra)``: the :func:`hidden_feature` of the world state, the previous
     observation (-1 at the start), or the dwell bucket of the observation."""
 
     def __init__(self, env, extra, dwell=4):
-        from .dwell import DwellEncoder
 
         super().__init__(env)
         self.extra = extra
@@ -167,8 +167,6 @@ class _WithExtra(gym.Wrapper):
 
 def _fit(pairs, n_h, backoff, weight):
     """``key -> p(h | key)``: counts smoothed towards ``backoff(key)`` (a distribution) with ``weight`` pseudo-counts."""
-    from collections import defaultdict
-
     counts = defaultdict(lambda: np.zeros(n_h))
     for k, h in pairs:
         counts[k][h] += 1.0
@@ -215,10 +213,6 @@ def context_information(world, controller, bank, policy: int, seeds, *, holdout:
     current filter symbol (the policy's models whose domain holds it): on those steps
     the context is a function of the current symbol alone and carries no memory.
     """
-    from .adapters import ContextWrapper
-    from .dwell import DwellEncoder
-    from .envs import ForagingEnv
-
     owner = "context_information"
     _check_world(world, owner)
     seeds = list(seeds)
@@ -290,9 +284,6 @@ def filter_statistics(bank, policy: int, sequences, *, dwell: int | None = None)
     ``mean_trial_steps`` and ``steps``.  The first step of a trial counts as a step (its
     context is the restart set by definition).
     """
-    from .dwell import dwell_encode
-    from .filter import ContextFilter
-
     owner = "filter_statistics"
     policy = bank.check_policy(policy, owner)
     seqs = [np.asarray(x, dtype=np.int64) for x in sequences]
@@ -333,8 +324,6 @@ def component_disagreement(world, controllers, seeds) -> dict:
     mirror-symmetric and the observation cannot tell left from right, so policies that
     differ only there are mirror images of equal value.
     """
-    from .envs import ForagingEnv
-
     owner = "component_disagreement"
     _check_world(world, owner)
     controllers = list(controllers)
