@@ -41,7 +41,6 @@ import time
 import numpy as np
 
 from .. import _validate as V
-from .._files import write_json
 from .._optional import require
 from .._progress import progress_bar
 from ..envs import ForagingEnv
@@ -56,8 +55,8 @@ from ..sampling import sample_behavior
 from ._stats import paired_difference, summarize
 from .diagnostics import component_disagreement, context_information, selector_ceiling
 
-__all__ = ["reproduce_foraging", "select_components", "paired_difference", "diagnostics_lines", "summarize", "table",
-           "spread", "write_foraging_figures", "write_json", "SELECTION", "DWELL_BUCKETS"]
+__all__ = ["reproduce_foraging", "select_components", "diagnostics_lines", "table", "spread", "write_foraging_figures",
+           "SELECTION", "DWELL_BUCKETS"]
 
 COMPONENTS = {"static": ("P1", "P2"), "dynamic": ("P3", "P4")}
 COMPOSITE = {"static": "M2", "dynamic": "M4"}
