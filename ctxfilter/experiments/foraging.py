@@ -285,7 +285,8 @@ def reproduce_foraging(world: str = "static", *, seed: int = 0, n_test: int = 10
          f"composite: SMDP Q-learning over observation + context of the dwell-aware bank ({dwell} buckets), "
          "choice at context changes"),
         (f"{comp_name}-first-order", "first-order", "context", "observation+context",
-         "ablation of the dwell phase: the same over the first-order chain bank (the first reconstruction's composite)"),
+         "ablation of the dwell phase: the same over the first-order chain bank "
+         "(the first reconstruction's composite)"),
         (f"{comp_name}-tick", "dwell", "tick", "observation+context", "dwell-aware bank, choice at every tick"),
         (f"{comp_name}-termination", "dwell", "termination", "observation+context",
          "dwell-aware bank, choice at controller termination (once per trial)"),
@@ -339,7 +340,8 @@ def diagnostics_lines(result: dict) -> list[str]:
     if sg:
         g = sg["hidden_state"]
         pd = sg["paired_difference"]
-        rows.append(f"  hidden-state selector of these components: {pol[result['composite'] + '-hidden-state']['mean']:.3f}"
+        hidden = pol[result["composite"] + "-hidden-state"]["mean"]
+        rows.append(f"  hidden-state selector of these components: {hidden:.3f}"
                     + ("" if g is None else f" ({100 * g:+.1f}%, paired {pd['mean']:+.3f} "
                                             f"[{pd['ci95'][0]:+.3f}, {pd['ci95'][1]:+.3f}])")
                     + " — the most any context-based selector of them could gain")
@@ -361,7 +363,8 @@ def table(result: dict, *, diagnostics: bool = True) -> str:
     every policy, then the verdict."""
     wp = result.get("world_params", {})
     rows = diagnostics_lines(result) if diagnostics and "diagnostics" in result else []
-    rows += [f"foraging, {result['world']} world (preset {result.get('preset', '?')}, pond side {wp.get('arena', '?')}; "
+    rows += [f"foraging, {result['world']} world (preset {result.get('preset', '?')}, "
+             f"pond side {wp.get('arena', '?')}; "
              f"seed {result['seed']}): mean performance over {result['settings']['n_test']} test trials without "
              "exploration; paired = per-trial difference to the best component on the same trials",
              f"{'policy':<26} {'mean':>6} {'95% CI':>17} {'std':>6} {'paired diff [95% CI]':>26}  built as"]
@@ -380,7 +383,8 @@ def table(result: dict, *, diagnostics: bool = True) -> str:
                 + ("" if pd is None else f"; paired difference {pd['mean']:+.3f} [{pd['ci95'][0]:+.3f}, "
                                          f"{pd['ci95'][1]:+.3f}] ({'above' if pd['ci95'][0] > 0 else 'NOT above'} 0)")
                 + ("" if "std_smaller" not in result else
-                   f"; std {result['policies'][result['composite']]['std']:.3f} vs {result['policies'][best]['std']:.3f}"
+                   f"; std {result['policies'][result['composite']]['std']:.3f} vs "
+                   f"{result['policies'][best]['std']:.3f}"
                    f" ({'smaller' if result['std_smaller'] else 'NOT smaller'})"))
     b = result["bank"]
     rows.append(f"bank: {b['n_models']} per-trial Markov models ({b['trials_per_controller']} trials per "
