@@ -466,18 +466,22 @@ print(f"measured here: composite / {best} - 1 = {100 * (m['mean'] / b['mean'] - 
 # are tested on the same test trials without exploration; the 95 % intervals are
 # Student-t, and the paired difference is composite − best component trial by trial.
 #
-# Here it runs at a small scale — populations of 4 runs of 10 000 training episodes,
-# 600 learning trials per composite, 200 test trials — so the policies are not fully
-# trained and the intervals are wide: the table is what this run measured, not a
-# full-scale result (the defaults are 24 runs of 50 000 episodes, 3000 learning trials
-# and 1000 test trials).
+# Here it runs at a small scale — populations of 3 runs of 10 000 training episodes,
+# 500 learning trials per composite, 200 test trials, and without the three selectors
+# (`diagnose=False`; §7 runs them by hand) — so the policies are not fully trained and
+# the intervals are wide: the table is what this run measured, not a full-scale result
+# (the defaults are 24 runs of 50 000 episodes, 3000 learning trials and 1000 test
+# trials).
 
 # %%
-SCALE = dict(n_test=200, n_learning=600, eval_every=200, n_eval=100, component_episodes=10000, n_component_runs=4,
-             n_calibration=100, progress=False)
-repro = {world: reproduce_foraging(world, seed=0, **SCALE) for world in ("static", "dynamic")}
-for r in repro.values():
-    print(table(r), end="\n\n")
+SCALE = dict(n_test=200, n_learning=500, eval_every=250, n_eval=100, component_episodes=10000, n_component_runs=3,
+             n_calibration=100, diagnose=False, progress=False)
+repro = {"static": reproduce_foraging("static", seed=0, **SCALE)}
+print(table(repro["static"]))
+
+# %%
+repro["dynamic"] = reproduce_foraging("dynamic", seed=0, **SCALE)
+print(table(repro["dynamic"]))
 
 # %% [markdown]
 # The paper's claim against this run.  The sentences below are computed from the
