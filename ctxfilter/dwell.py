@@ -118,7 +118,7 @@ def dwell_decode(codes, n_buckets: int) -> tuple[np.ndarray, np.ndarray]:
 class DwellEncoder:
     """On-line :func:`dwell_encode`: ``start(s)`` at the first observation of a trial, then
     ``step(s)`` at every further one; both return the composite symbol, which
-    :attr:`code` keeps (e.g. to reset a filter at the current observation)."""
+    ``code`` keeps (e.g. to reset a filter at the current observation)."""
 
     def __init__(self, n_buckets: int):
         B = check_buckets(n_buckets, "DwellEncoder", "n_buckets")

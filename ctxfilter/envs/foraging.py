@@ -981,7 +981,7 @@ def rollout_table(action_table, world, n_episodes: int | None = None, seed=0, *,
 
 
 def oracle_action(world, state: ForagingState, empty_hops: int = 0, search_every: int = 5) -> int:
-    """The action of the full-state oracle in ``state`` (:func:`oracle_kernel`): not a policy the
+    """The action of the full-state oracle in ``state`` (the jitted ``oracle_kernel``): not a policy the
     frog can run — it sees every prey's position — but the upper reference of the tables."""
     p = _params(world)
     e = V.integer(empty_hops, "empty_hops", "oracle_action", minimum=0)
