@@ -120,6 +120,7 @@ def selector_ceiling(world, controllers, bank, *, n_learning: int = 3000, test_s
                                     gamma=gamma, max_contexts=1 << 20,
                                     dwell=bank_dwell if bank_dwell > 1 else None), extra, dwell)
     learner = QLearning(None, len(controllers), alpha=alpha[0], gamma=gamma, epsilon=epsilon[0], seed=seed)
+    progress = V.flag(progress, "progress", owner, allow_none=True)
     bar = progress_bar(n_learning, progress, f"learning the {extra}-observation selector ({world})")
     try:
         for j, s in enumerate(episode_seeds(seed, n_learning)):

@@ -74,7 +74,7 @@ CALIBRATABLE = ("arena", "perception", "energy_start", "energy_max", "energy_per
 
 
 def _composite(world, controllers, bank, *, choice, state, seed, n_learning, eval_every, eval_seeds, gamma,
-               alpha, epsilon, progress, label, dwell=None):
+               alpha, epsilon, progress, label, dwell=None, log=None):
     """Learn one composite; returns (learner, learning curve rows)."""
     env = OptionsWrapper(ForagingEnv(world), controllers, bank, choice=choice, state=state, gamma=gamma,
                          max_contexts=1 << 20, max_option_steps=None, dwell=dwell)
@@ -82,7 +82,7 @@ def _composite(world, controllers, bank, *, choice, state, seed, n_learning, eva
                         seed=seed)
     train_seeds = episode_seeds(seed, n_learning)
     curve = []
-    bar = progress_bar(n_learning, progress, f"learning {label}")
+    bar = progress_bar(n_learning, progress, f"learning {label}", unit="trials", log=log)
     done = 0
     try:
         while True:
@@ -194,6 +194,7 @@ def reproduce_foraging(world: str = "static", *, seed: int = 0, n_test: int = 10
     n_calibration = V.integer(n_calibration, "n_calibration", owner, minimum=2)
     dwell = V.integer(dwell, "dwell", owner, minimum=2)
     search_every = V.integer(search_every, "search_every", owner, minimum=1)
+    progress = V.flag(progress, "progress", owner, allow_none=True)
     params = ForagingParams.for_world(world, preset)
     preset_name = DEFAULT_PRESET if preset is None else preset
     say = log or (lambda text: None)
@@ -297,7 +298,7 @@ def reproduce_foraging(world: str = "static", *, seed: int = 0, n_test: int = 10
     for name, kind, choice, state, what in runs:
         learner, env, curve = _composite(params, controllers, banks[kind], choice=choice, state=state,
                                          n_learning=n_learning, eval_every=eval_every, eval_seeds=eval_seeds,
-                                         label=name, dwell=bank_dwell[kind], **learn_kw)
+                                         label=name, dwell=bank_dwell[kind], log=log, **learn_kw)
         contexts_seen[name] = len(env.tracker.registry)     # learning (and learning-curve) trials only
         record(name, run_options(env, learner, test_seeds, learn=False), what)
         curves[name] = curve

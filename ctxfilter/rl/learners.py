@@ -94,6 +94,8 @@ class _Labels:
         return tuple(range(self.identity)) if self.identity else tuple(self.labels)
 
     def find(self, lab, add: bool = False) -> int:
+        if type(lab) is np.ndarray:
+            lab = _plain(lab)
         if self.identity:
             if isinstance(lab, (int, np.integer)) and not isinstance(lab, (bool, np.bool_)) and 0 <= lab < self.identity:
                 return int(lab)
@@ -114,9 +116,15 @@ class _Labels:
 
 
 def _plain(lab):
-    """NumPy scalars -> Python scalars, so labels compare, hash and serialise as users expect."""
+    """NumPy scalars -> Python scalars, so labels compare, hash and serialise as users expect.
+
+    A 1-D integer array (e.g. a ``MultiDiscrete`` state ``[observation, context id]``) is
+    keyed by its tuple of integers: the learner sees the state's identity, not its container.
+    """
     if isinstance(lab, np.generic):
         return lab.item()
+    if isinstance(lab, np.ndarray) and lab.ndim == 1 and lab.dtype.kind in "iub":
+        return tuple(lab.tolist())
     return lab
 
 
@@ -235,6 +243,8 @@ class _TabularQ:
         row = self._Q[i]
         n = row.shape[0]
         best = np.flatnonzero(row == row.max())
+        if not isinstance(greedy, (bool, np.bool_)):
+            greedy = V.flag(greedy, "greedy", f"{type(self).__name__}.act")
         if not greedy and self.rng.random() < self._epsilon:
             a = int(self.rng.integers(n))
             if row[a] < row[best[0]]:
@@ -484,7 +494,7 @@ class GreedyPolicy:
     def save(self, path) -> None:
         """Write to ``path`` (``.npz``; atomic).  Arrays ``q`` and ``greedy``; labels in JSON."""
         arrays = {"q": np.array(self._q, np.float64, order="C"), "greedy": np.array(self._greedy)}
-        save_archive(path, POLICY_FORMAT_NAME, POLICY_FORMAT_VERSION, arrays,
+        save_archive(path, POLICY_FORMAT_NAME, POLICY_FORMAT_VERSION, arrays, owner="GreedyPolicy.save",
                      states=[_encode_label(s) for s in self.states],
                      actions=[_encode_label(a) for a in self.actions],
                      default=None if self.default is None else {"action": _encode_label(self.default)},
@@ -493,7 +503,7 @@ class GreedyPolicy:
     @classmethod
     def load(cls, path) -> "GreedyPolicy":
         """Read a policy written by :meth:`save` (no pickle; damaged or edited files raise FileFormatError)."""
-        arrays, meta = load_archive(path, POLICY_FORMAT_NAME, POLICY_FORMAT_VERSION)
+        arrays, meta = load_archive(path, POLICY_FORMAT_NAME, POLICY_FORMAT_VERSION, owner="GreedyPolicy.load")
         try:
             states = [_decode_label(s) for s in meta["states"]]
             actions = [_decode_label(a) for a in meta["actions"]]
