@@ -31,7 +31,9 @@ Conventions
 
 from __future__ import annotations
 
+import math
 import numbers
+from concurrent.futures import Executor
 from dataclasses import dataclass, field
 
 import numba
@@ -46,6 +48,7 @@ from .errors import EmptyContextError, ParameterTypeError, ValidationError
 __all__ = ["ContextFilter", "FilterResult", "ContextRegistry", "filter_batch", "Prediction"]
 
 _ON_EMPTY = {"reset": K.EMPTY_RESET, "keep": K.EMPTY_KEEP, "raise": K.EMPTY_RAISE}
+_F64 = np.dtype(np.float64)
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -152,15 +155,80 @@ class FilterResult:
         return [(int(a), int(b), self.context_sets[int(ids[a])]) for a, b in zip(bounds[:-1], bounds[1:])]
 
 
+_ZERO = np.zeros(1, dtype=np.int64)
+_NO_STEPS = np.zeros(0, dtype=np.int64)
+
+
+def _one_result(registry, unpacked, policy, n, nseg, seg, masks, ll, rs, mu, log_b) -> FilterResult:
+    """The :class:`FilterResult` of one kernel run: what :func:`_build_results` gives, built without its batch machinery.
+
+    ``unpacked`` caches ``mask bytes -> frozenset`` (a filter's own, so each set is
+    unpacked once per filter); ids are registered in order of first appearance, as there.
+    """
+    sets = {}
+    ids = []
+    for j in range(nseg):
+        row = masks[j]
+        key = row.tobytes()
+        ctx = unpacked.get(key)
+        if ctx is None:
+            ctx = _unpack_mask(row, n)
+            if len(unpacked) < 4096:
+                unpacked[key] = ctx
+        i = registry.id(policy, ctx)
+        ids.append(i)
+        sets[i] = ctx
+    if nseg == 1:
+        change_points = _NO_STEPS.copy()
+        seg.fill(ids[0])                     # seg is the run's own array: it becomes the ids
+        context_ids = seg
+    else:
+        change_points = seg.searchsorted(np.arange(1, nseg))   # seg steps up by one at each change
+        context_ids = np.array(ids, dtype=np.int64)[seg]
+    context_ids.setflags(write=False)
+    return _result(policy, context_ids, sets, mu, change_points, rs.nonzero()[0], None if mu is None else ll,
+                   float(np.add.reduceat(ll, _ZERO)[0]), registry, _normalised_row(log_b))
+
+
+def _result(policy, context_ids, context_sets, mu, change_points, restarts, log_likelihoods, log_likelihood,
+            registry, final_log_mu) -> FilterResult:
+    """A :class:`FilterResult` from its fields, in half the time of the frozen dataclass's ``__init__``."""
+    res = object.__new__(FilterResult)
+    res.__dict__.update(policy=policy, context_ids=context_ids, context_sets=context_sets, mu=mu,
+                        change_points=change_points, restarts=restarts, log_likelihoods=log_likelihoods,
+                        log_likelihood=log_likelihood, registry=registry, final_log_mu=final_log_mu)
+    return res
+
+
 def _normalised_log(log_b: np.ndarray) -> np.ndarray:
-    """Rows of log beliefs shifted so that each row's exp sums to 1 (``-inf`` stays ``-inf``)."""
+    """Rows of log beliefs shifted so that each row's exp sums to 1 (``-inf`` stays ``-inf``).
+
+    Rows with every entry finite are done together (the same operations on each row, so
+    the same bits as one row at a time); the others one by one, on their finite entries.
+    """
     log_b = np.atleast_2d(log_b)
     out = np.full(log_b.shape, -np.inf)
-    for i, row in enumerate(log_b):
-        fin = np.isfinite(row)
-        if fin.any():
-            mx = row[fin].max()
-            out[i, fin] = row[fin] - (mx + np.log(np.sum(np.exp(row[fin] - mx))))
+    fin = np.isfinite(log_b)
+    full = fin.all(axis=1)
+    if full.any():
+        rows = log_b[full]
+        mx = rows.max(axis=1)
+        out[full] = rows - (mx + np.log(np.sum(np.exp(rows - mx[:, None]), axis=1)))[:, None]
+    for i in np.flatnonzero(~full).tolist():
+        row, f = log_b[i], fin[i]
+        if f.any():
+            mx = row[f].max()
+            out[i, f] = row[f] - (mx + np.log(np.sum(np.exp(row[f] - mx))))
+    out.setflags(write=False)
+    return out
+
+
+def _normalised_row(row: np.ndarray) -> np.ndarray:
+    """:func:`_normalised_log` of one row (the same bits), with fewer calls when every entry is finite."""
+    if not math.isfinite(np.add.reduce(row)):          # some entry -inf (or a sum that overflows)
+        return _normalised_log(row)[0]
+    mx = row.max()
+    out = row - (mx + np.log(np.add.reduce(np.exp(row - mx))))    # (np.sum is np.add.reduce behind a wrapper)
     out.setflags(write=False)
     return out
 
@@ -202,8 +270,10 @@ def _build_results(bank, registry, policies, offsets, nsegs, seg, masks, ll, res
     chg[starts] = False
     chg_pos = np.flatnonzero(chg)
     chg_cut = np.searchsorted(chg_pos, offsets)
+    chg_pos -= starts[np.searchsorted(offsets, chg_pos, side="right") - 1]     # steps within their trajectory
     rs_pos = np.flatnonzero(restarts)
     rs_cut = np.searchsorted(rs_pos, offsets)
+    rs_pos -= starts[np.searchsorted(offsets, rs_pos, side="right") - 1]
     totals = (np.add.reduceat(ll, starts) if N else np.zeros(0)).tolist()
     # Python lists from here on: indexing them is cheaper than indexing arrays, per trajectory
     off, sbase, nss, pols = offsets.tolist(), seg_base.tolist(), nsegs.tolist(), pol.tolist()
@@ -214,13 +284,8 @@ def _build_results(bank, registry, policies, offsets, nsegs, seg, masks, ll, res
         a, b = off[i], off[i + 1]
         sb = sbase[i]
         sets = {k: uid_set[k] for k in seg_ids[sb:sb + nss[i]]}
-        out.append(FilterResult(
-            policy=pols[i], context_ids=ids_all[a:b], context_sets=sets,
-            mu=None if mu is None else mu[a:b],
-            change_points=chg_pos[cc[i]:cc[i + 1]] - a,
-            restarts=rs_pos[rc[i]:rc[i + 1]] - a,
-            log_likelihoods=None if mu is None else ll[a:b], log_likelihood=totals[i], registry=registry,
-            final_log_mu=final[i]))
+        out.append(_result(pols[i], ids_all[a:b], sets, None if mu is None else mu[a:b], chg_pos[cc[i]:cc[i + 1]],
+                           rs_pos[rc[i]:rc[i + 1]], None if mu is None else ll[a:b], totals[i], registry, final[i]))
     return out
 
 
@@ -271,10 +336,12 @@ class ContextFilter:
         n = len(bank)
         pk = bank.packed
         self._pk = pk
+        self._pmask_rows = list(pk.pmasks)     # one view per policy, made once
         self._cfg = np.array([pk.kind, pk.d, pk.m, self._on_empty], dtype=np.int64)
         self._log_b = np.full(n, -np.inf)
         d = pk.d
         self._zprev = np.zeros(max(d, 1))
+        self._zshape = (bank.dim,) if bank.kind == "linear" else None
         self._sprev = np.zeros(1, dtype=np.int64)
         self._has_prev = False
         self._work = np.empty(K.work_shape(d, n))
@@ -282,6 +349,8 @@ class ContextFilter:
         self._dom_ok = np.empty(n, dtype=np.bool_)
         self._words = np.zeros((n + 63) // 64, dtype=np.uint64)
         self._pmask = None
+        self._unpacked: dict = {}       # mask bytes -> frozenset, for run()'s results
+        self._no_mu = np.empty((0, n))  # run(return_mu=False)'s beliefs output: none (the kernel never writes it)
         self.policy: int | None = None
         self.changed = False
         self.restarted = False
@@ -365,7 +434,11 @@ class ContextFilter:
         """Incorporate observation ``z`` (``None`` or NaN: missing, nothing changes)."""
         owner = "ContextFilter.update"
         self._need_reset(owner)
-        missing, zarr, s = self._one(z, owner)
+        if type(z) is np.ndarray and z.dtype is _F64 and z.shape == self._zshape and z.flags.c_contiguous \
+                and all(map(math.isfinite, z.tolist())):
+            missing, zarr, s = False, z, 0       # V.observation's common case, checked inline
+        else:
+            missing, zarr, s = self._one(z, owner)
         if missing:
             self.changed = False
             self.restarted = False
@@ -448,35 +521,38 @@ class ContextFilter:
         n = len(self.bank)
         pk = self._pk
         log_b = np.empty(n)
-        zprev = np.zeros_like(self._zprev)
+        zprev = np.zeros(self._zprev.shape[0])
         sprev = np.zeros(1, dtype=np.int64)
         nw = (n + 63) // 64
         words = np.zeros(nw, dtype=np.uint64)
-        mu = np.empty((T, n)) if return_mu else np.empty((0, n))
+        mu = np.empty((T, n)) if return_mu else self._no_mu
         seg = np.empty(T, dtype=np.int64)
         masks = np.empty((T, nw), dtype=np.uint64)
         ll = np.empty(T)
         rs = np.empty(T, dtype=np.bool_)
-        pmask = pk.pmasks[self.bank.policy_row(policy)]
+        pmask = self._pmask_rows[self.bank.policy_row(policy)]
         st, at, nseg, has_prev = K.run_one(self._cfg, pk.P, pk.flags, pk.logT, pk.dom, pk.log_prior, pmask, Z, S,
                                            missing, log_b, zprev, sprev, words, bool(return_mu), mu, seg, masks, ll,
                                            rs)
         if st == K.STATUS_EMPTY:
             raise EmptyContextError(f"Observation {at} of the trajectory ruled out every model (on_empty='raise').",
                                     step=int(at))
-        res = _build_results(self.bank, self.registry, [policy], [0, T], [nseg], seg, masks, ll, rs,
-                             mu if return_mu else None, log_b)[0]
         # leave the filter in the final state; with one observation run() is a reset, and
         # "changed" means what reset() means by it (first context, or a different set)
-        first_changed = self.policy is None or not np.array_equal(words, self._words)
+        if T == 1:
+            changed = self.policy is None or words.tobytes() != self._words.tobytes()
+        else:
+            changed = bool(seg[T - 1] != seg[T - 2])
+        res = _one_result(self.registry, self._unpacked, policy, n, int(nseg), seg, masks, ll, rs,
+                          mu if return_mu else None, log_b)
         self._log_b, self._zprev, self._sprev, self._has_prev = log_b, zprev, sprev, bool(has_prev)
         self._words = words
         self.policy = policy
         self._pmask = pmask
         self._context = None
-        self.changed = bool(first_changed) if T == 1 else bool(seg[-1] != seg[-2])
-        self.restarted = bool(rs[-1])
-        self.log_likelihood = float(ll[-1])
+        self.changed = changed
+        self.restarted = bool(rs[T - 1])
+        self.log_likelihood = float(ll[T - 1])
         return res
 
     def __repr__(self):
@@ -487,7 +563,8 @@ class ContextFilter:
 
 
 def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "reset", return_mu: bool = True,
-                 registry: ContextRegistry | None = None, n_threads: int | None = None) -> list[FilterResult]:
+                 registry: ContextRegistry | None = None, n_threads: int | None = None,
+                 executor: Executor | None = None, chunk_size: int | None = None) -> list[FilterResult]:
     """Filter many trajectories of different lengths at once, in parallel over trajectories.
 
     Parameters
@@ -501,7 +578,18 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
     registry : ContextRegistry, optional
         Shared id space (a new one by default, shared by all results).
     n_threads : int, optional
-        numba threads to use (default: numba's current setting).
+        numba threads to use (default: numba's current setting), in this process or, with
+        an executor, in each task.
+    executor : concurrent.futures.Executor, optional
+        Runs the kernel on chunks of the trajectories elsewhere: any ``concurrent.futures``
+        executor (``ProcessPoolExecutor``, ``ThreadPoolExecutor``, Dask's
+        ``distributed.Client(...).get_executor()``, ...).  The inputs are validated here,
+        and the results are built here from the tasks' raw kernel outputs, so they are
+        the local call's: ids from one registry, in the same order.  On Dask the packed
+        bank is scattered to every worker once (``broadcast=True``); other executors get
+        it with each task, so by default there is one chunk per worker.
+    chunk_size : int, optional
+        Trajectories per task with an executor (default: as many chunks as workers).
 
     Returns
     -------
@@ -540,43 +628,42 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
     if len(policies) != N:
         raise ValidationError(f"The 'policies' parameter of {owner} must be one policy or one per trajectory ({N}); "
                               f"got {len(policies)}.")
-    policies = [bank.check_policy(p, owner) for p in policies]
-    registry = registry if registry is not None else ContextRegistry()
-    parts = [V.bank_observations(bank, z, owner, f"trajectories[{i}]") for i, z in enumerate(trajectories)]
-    lengths = np.array([p[2].shape[0] for p in parts], dtype=np.int64)
-    offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
-    Ttot = int(offsets[-1])
-    pk = bank.packed
-    n = len(bank)
-    if bank.kind == "linear":
-        Z = np.ascontiguousarray(np.concatenate([p[0] for p in parts]))
-        S = np.zeros(1, dtype=np.int64)
+    if all(type(p) is int for p in policies):
+        for p in set(policies):              # each distinct policy checked once
+            bank.check_policy(p, owner)
+        rows = {p: bank.policy_row(p) for p in set(policies)}
     else:
-        Z = np.zeros((1, 1))
-        S = np.ascontiguousarray(pk.encode(np.concatenate([p[1] for p in parts])))
-    missing = np.concatenate([p[2] for p in parts])
-    traj_policy = np.array([bank.policy_row(p) for p in policies], dtype=np.int64)
-    nw = (n + 63) // 64
-    log_b = np.empty((N, n))
-    zprev = np.zeros((N, max(pk.d, 1)))
-    sprev = np.zeros((N, 1), dtype=np.int64)
-    mu = np.empty((Ttot, n)) if return_mu else np.empty((0, n))
-    seg = np.empty(Ttot, dtype=np.int64)
-    masks = np.empty((Ttot, nw), dtype=np.uint64)
-    ll = np.empty(Ttot)
-    rs = np.empty(Ttot, dtype=np.bool_)
-    status = np.zeros((N, 4), dtype=np.int64)
-    words = np.zeros((N, nw), dtype=np.uint64)
+        policies = [bank.check_policy(p, owner) for p in policies]
+        rows = {p: bank.policy_row(p) for p in policies}
+    registry = registry if registry is not None else ContextRegistry()
+    pk = bank.packed
+    stacked = V.stacked_observations(trajectories, bank.dim) if bank.kind == "linear" else None
+    if stacked is not None:                  # the common case: every check in one pass over the stacked data
+        Z, lengths = stacked
+        lengths = np.array(lengths, dtype=np.int64)
+        S = np.zeros(1, dtype=np.int64)
+        missing = np.zeros(Z.shape[0], dtype=np.bool_)
+    else:
+        parts = [V.bank_observations(bank, z, owner, f"trajectories[{i}]") for i, z in enumerate(trajectories)]
+        lengths = np.array([p[2].shape[0] for p in parts], dtype=np.int64)
+        if bank.kind == "linear":
+            Z = np.ascontiguousarray(np.concatenate([p[0] for p in parts]))
+            S = np.zeros(1, dtype=np.int64)
+        else:
+            Z = np.zeros((1, 1))
+            S = np.ascontiguousarray(pk.encode(np.concatenate([p[1] for p in parts])))
+        missing = np.concatenate([p[2] for p in parts])
+    offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+    traj_policy = np.array([rows[p] for p in policies], dtype=np.int64)
     cfg = np.array([pk.kind, pk.d, pk.m, code], dtype=np.int64)
-    old_threads = numba.get_num_threads()
     if n_threads is not None:
         n_threads = V.integer(n_threads, "n_threads", owner, minimum=1)
-        numba.set_num_threads(min(n_threads, numba.config.NUMBA_NUM_THREADS))
-    try:
-        K.run_batch(cfg, pk.P, pk.flags, pk.logT, pk.dom, pk.log_prior, pk.pmasks, Z, S, missing, offsets,
-                    traj_policy, log_b, zprev, sprev, words, bool(return_mu), mu, seg, masks, ll, rs, status)
-    finally:
-        numba.set_num_threads(old_threads)
+    if executor is None:
+        seg, masks, ll, rs, status, mu, log_b = _run_chunk(pk, cfg, Z, S, missing, offsets, traj_policy,
+                                                           bool(return_mu), n_threads)
+    else:
+        seg, masks, ll, rs, status, mu, log_b = _on_executor(executor, chunk_size, owner, pk, cfg, Z, S, missing,
+                                                             offsets, traj_policy, bool(return_mu), n_threads)
     bad = np.flatnonzero(status[:, 0] != K.STATUS_OK)
     if bad.size:
         i = int(bad[0])
@@ -584,3 +671,76 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
                                 "(on_empty='raise').", step=int(status[i, 1]))
     return _build_results(bank, registry, policies, offsets, status[:, 2], seg, masks, ll, rs,
                           mu if return_mu else None, log_b)
+
+
+def _run_chunk(pk, cfg, Z, S, missing, offsets, traj_policy, record_mu, n_threads):
+    """The kernel on the trajectories ``offsets`` delimits; its raw outputs (one task of an executor, or all).
+
+    Returns ``(seg, masks, ll, restarts, status, mu or None, final log beliefs)``.  In another process ``pk``
+    arrives unpickled, writable: it is made read-only again, so that the kernels see the
+    types they were compiled for (no second specialisation on the workers).
+    """
+    for a in (pk.P, pk.flags, pk.logT, pk.dom, pk.log_prior, pk.pmasks):
+        if a.flags.writeable:
+            a.setflags(write=False)
+    N = offsets.shape[0] - 1
+    Ttot = int(offsets[-1])
+    n = pk.log_prior.shape[0]
+    nw = (n + 63) // 64
+    log_b = np.empty((N, n))
+    zprev = np.zeros((N, max(pk.d, 1)))
+    sprev = np.zeros((N, 1), dtype=np.int64)
+    mu = np.empty((Ttot, n)) if record_mu else np.empty((0, n))
+    seg = np.empty(Ttot, dtype=np.int64)
+    masks = np.empty((Ttot, nw), dtype=np.uint64)
+    ll = np.empty(Ttot)
+    rs = np.empty(Ttot, dtype=np.bool_)
+    status = np.zeros((N, 4), dtype=np.int64)
+    words = np.zeros((N, nw), dtype=np.uint64)
+    old_threads = numba.get_num_threads()
+    if n_threads is not None:
+        numba.set_num_threads(min(n_threads, numba.config.NUMBA_NUM_THREADS))
+    try:
+        K.run_batch(cfg, pk.P, pk.flags, pk.logT, pk.dom, pk.log_prior, pk.pmasks, Z, S, missing, offsets,
+                    traj_policy, log_b, zprev, sprev, words, record_mu, mu, seg, masks, ll, rs, status)
+    finally:
+        numba.set_num_threads(old_threads)
+    return seg, masks, ll, rs, status, (mu if record_mu else None), log_b
+
+
+def _dask_client(executor):
+    """The ``distributed.Client`` behind a Dask executor (``client.get_executor()``), or None."""
+    client = getattr(executor, "_client", None)
+    return client if type(executor).__module__.startswith("distributed") and hasattr(client, "scatter") else None
+
+
+def _on_executor(executor, chunk_size, owner, pk, cfg, Z, S, missing, offsets, traj_policy, record_mu, n_threads):
+    """:func:`_run_chunk` on chunks of the trajectories, on ``executor``; the outputs put back together in order."""
+    if not isinstance(executor, Executor):
+        raise ParameterTypeError(f"The 'executor' parameter of {owner} must be a concurrent.futures.Executor or None; "
+                                 f"got {type(executor).__name__}.")
+    N = offsets.shape[0] - 1
+    client = _dask_client(executor)
+    if chunk_size is not None:
+        size = V.integer(chunk_size, "chunk_size", owner, minimum=1)
+    else:
+        if client is not None:
+            workers = len(client.scheduler_info().get("workers", ())) or 1
+        else:
+            workers = getattr(executor, "_max_workers", None) or 2
+        size = -(-N // workers)
+    linear = pk.kind == K.KIND_LINEAR
+    # on Dask: the packed bank once per worker, the tasks get a reference to it
+    bank_arg = client.scatter([pk], broadcast=True)[0] if client is not None else pk
+    futures = []
+    for i0 in range(0, N, size):
+        i1 = min(i0 + size, N)
+        a, b = int(offsets[i0]), int(offsets[i1])
+        futures.append(executor.submit(_run_chunk, bank_arg, cfg, Z[a:b] if linear else Z,
+                                       S if linear else S[a:b], missing[a:b], offsets[i0:i1 + 1] - a,
+                                       traj_policy[i0:i1], record_mu, n_threads))
+    parts = [f.result() for f in futures]
+    mu = np.concatenate([p[5] for p in parts]) if record_mu else None
+    return (np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]),
+            np.concatenate([p[2] for p in parts]), np.concatenate([p[3] for p in parts]),
+            np.concatenate([p[4] for p in parts]), mu, np.concatenate([p[6] for p in parts]))
