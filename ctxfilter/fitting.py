@@ -94,6 +94,7 @@ from scipy import sparse
 
 from . import _validate as V
 from .bank import ModelBank
+from .dwell import check_buckets, dwell_encode
 from .domains import Box, Polytope
 from .errors import OutlierWarning, ParameterTypeError, ValidationError
 from .models import LinearPhaseModel, MarkovModel
@@ -132,10 +133,14 @@ class _Data:
                      alphabet=self.alphabet, n_symbols=self.n_symbols)
 
 
-def _seen_symbols(trials) -> np.ndarray:
-    """The sorted symbols the symbol trials visit (their observed, non-missing values)."""
-    seen = [np.unique(t.observations[~np.isnan(t.observations)] if t.observations.dtype.kind == "f"
-                      else t.observations) for t in trials]
+def _seen_symbols(trials, dwell: int | None = None) -> np.ndarray:
+    """The sorted symbols the symbol trials visit (their observed, non-missing values); with
+    ``dwell=B`` the composite (symbol, dwell bucket) symbols of :mod:`ctxfilter.dwell`."""
+    seen = [t.observations[~np.isnan(t.observations)] if t.observations.dtype.kind == "f"
+            else t.observations for t in trials]
+    if dwell is not None:
+        seen = [dwell_encode(x.astype(np.int64), dwell) if x.size else x for x in seen]
+    seen = [np.unique(x) for x in seen]
     return np.unique(np.concatenate(seen)).astype(np.int64) if seen else np.zeros(0, dtype=np.int64)
 
 
@@ -172,11 +177,14 @@ def _warn_outliers(trial: Trial, where: str) -> None:
             return
 
 
-def _trial_data(trial: Trial, n_symbols: int | None, alphabet: np.ndarray | None = None) -> _Data:
+def _trial_data(trial: Trial, n_symbols: int | None, alphabet: np.ndarray | None = None,
+                dwell: int | None = None) -> _Data:
     """The fit data of one trial; symbol trials are counted over ``alphabet`` (the symbols
     seen in all trials fitted together) when it is not the whole alphabet, so a stray
     large symbol costs one row, never a dense ``S × S`` table."""
     obs = trial.observations
+    if dwell is not None and obs.ndim == 2:
+        raise ValidationError("The 'dwell' option applies to symbol trials only; got a continuous trial.")
     # missing observations are skipped and the transition bridges the gap, exactly as the
     # filter scores it (one model step from the last observation seen)
     if obs.ndim == 2:
@@ -200,6 +208,11 @@ def _trial_data(trial: Trial, n_symbols: int | None, alphabet: np.ndarray | None
                               f"[0, {n_symbols}); a symbol trial holds {V.fmt(bad[:5])}.")
     sym = seen.astype(np.int64)
     S = n_symbols if n_symbols is not None else int(sym.max()) + 1
+    if dwell is not None:
+        # exact encoding (symbol, dwell bucket) -> symbol * B + bucket; the chain is fitted on it unchanged
+        # (``alphabet`` then holds composite symbols)
+        sym = dwell_encode(sym, dwell)
+        S = S * dwell
     if alphabet is not None and alphabet.size == S:
         alphabet = None                 # every symbol seen: the plain full-alphabet count table
     if alphabet is not None:
@@ -295,7 +308,7 @@ def _fit_data(data: _Data, *, domain="hull", inflate=0.05, noise="ellipsoid", ra
 
 def fit_model(trial: Trial, *, domain: str = "hull", inflate: float = 0.05, noise: str = "ellipsoid",
               radius_margin: float = 1.5, min_std: float = 0.0, smoothing: float = 0.0,
-              n_symbols: int | None = None, label: str | None = None):
+              n_symbols: int | None = None, label: str | None = None, dwell: int | None = None):
     """The maximum-likelihood model of one trial (see the module notes).
 
     Parameters
@@ -313,6 +326,10 @@ def fit_model(trial: Trial, *, domain: str = "hull", inflate: float = 0.05, nois
         Symbol trials: added to the observed transition counts only.
     n_symbols : int, optional
         Alphabet size for symbol trials (default: largest symbol + 1).
+    dwell : int, optional
+        Symbol trials: fit the dwell-aware chain over (symbol, dwell bucket) with this
+        many buckets (:mod:`ctxfilter.dwell`); the model's alphabet is then
+        ``n_symbols × dwell`` composite symbols.  ``None`` (default): the first-order chain.
 
     Raises
     ------
@@ -334,9 +351,13 @@ def fit_model(trial: Trial, *, domain: str = "hull", inflate: float = 0.05, nois
         raise ValidationError(f"The 'domain' parameter of fit_model must be 'hull' or 'box'; got {domain!r}.")
     if noise not in ("ellipsoid", "box"):
         raise ValidationError(f"The 'noise' parameter of fit_model must be 'ellipsoid' or 'box'; got {noise!r}.")
-    alphabet = _seen_symbols([trial]) if trial.observations.ndim == 1 else None
+    dwell = check_buckets(dwell, "fit_model")
+    if dwell is not None and trial.observations.ndim != 1:
+        raise ValidationError("The 'dwell' parameter of fit_model applies to symbol trials only; got a continuous "
+                              "trial.")
+    alphabet = _seen_symbols([trial], dwell) if trial.observations.ndim == 1 else None
     _warn_outliers(trial, "fit_model")
-    return _fit_data(_trial_data(trial, n_symbols, alphabet), domain=domain, inflate=inflate, noise=noise,
+    return _fit_data(_trial_data(trial, n_symbols, alphabet, dwell), domain=domain, inflate=inflate, noise=noise,
                      radius_margin=radius_margin, min_std=min_std, smoothing=smoothing, label=label)
 
 
@@ -544,8 +565,8 @@ def _canonical_key(trial: Trial) -> tuple:
 
 
 def fit_bank(trials, *, merge: bool = True, alpha: float = 1e-3, on_degenerate: str = "raise",
-             n_symbols: int | None = None, max_segments: int = 1, split_alpha: float = 1e-3,
-             fixed_point_tol: float | None = None, **fit_kwargs) -> ModelBank:
+             n_symbols: int | None = None, dwell: int | None = None, max_segments: int = 1,
+             split_alpha: float = 1e-3, fixed_point_tol: float | None = None, **fit_kwargs) -> ModelBank:
     """One model per trial, redundant models merged; returns a :class:`ModelBank`.
 
     Parameters
@@ -560,6 +581,12 @@ def fit_bank(trials, *, merge: bool = True, alpha: float = 1e-3, on_degenerate: 
         they are not in any model's ``sources``).
     n_symbols : int, optional
         Alphabet size for symbol trials (default: largest symbol seen + 1).
+    dwell : int, optional
+        Symbol trials: one dwell-aware chain over (symbol, dwell bucket) per trial, with
+        this many buckets (:mod:`ctxfilter.dwell`); models then live on
+        ``n_symbols × dwell`` composite symbols, and the filter must be fed the encoded
+        symbols (the adapters' ``dwell=`` option does it on line).  ``None`` (default):
+        first-order chains on the raw symbols.
     max_segments : int
         Continuous trials: cut each trial into at most this many segments with a model
         each (see the module notes, "Segmented trials"); 1 (default): one model per trial.
@@ -601,13 +628,16 @@ def fit_bank(trials, *, merge: bool = True, alpha: float = 1e-3, on_degenerate: 
         raise ValidationError(f"The 'trials' parameter of {owner} mixes continuous and symbol trials.")
     if n_symbols is not None:
         n_symbols = V.integer(n_symbols, "n_symbols", owner, minimum=1, maximum=V.MAX_SYMBOLS)
+    dwell = check_buckets(dwell, owner)
+    if dwell is not None and kinds != {1}:
+        raise ValidationError(f"The 'dwell' parameter of {owner} applies to symbol trials only; got continuous trials.")
     if kinds == {1} and n_symbols is None:
         seen = [t.observations[~np.isnan(t.observations.astype(float))] for t in trials]
         seen = [x for x in seen if x.size]
         if not seen:
             raise DegenerateTrialError(f"{owner}: every symbol trial is entirely missing.")
         n_symbols = int(max(x.max() for x in seen)) + 1
-    alphabet = _seen_symbols(trials) if kinds == {1} else None
+    alphabet = _seen_symbols(trials, dwell) if kinds == {1} else None
     fit_opts = dict(domain=fit_kwargs.pop("domain", "hull"), inflate=fit_kwargs.pop("inflate", 0.05),
                     noise=fit_kwargs.pop("noise", "ellipsoid"), radius_margin=fit_kwargs.pop("radius_margin", 1.5),
                     min_std=fit_kwargs.pop("min_std", 0.0), smoothing=fit_kwargs.pop("smoothing", 0.0))
@@ -629,7 +659,7 @@ def fit_bank(trials, *, merge: bool = True, alpha: float = 1e-3, on_degenerate: 
     unit_trial: list[int] = []
     for i in order:
         _warn_outliers(trials[i], f"{owner}: trial {i}")
-        d = _trial_data(trials[i], n_symbols, alphabet)
+        d = _trial_data(trials[i], n_symbols, alphabet, dwell)
         try:
             _fit_data(d, where=f"trial {i}", **fit_opts)
         except DegenerateTrialError:

@@ -49,6 +49,7 @@ import numpy as np
 from .. import _validate as V
 from .._optional import require
 from ..bank import ModelBank
+from ..dwell import DwellEncoder, check_buckets
 from ..errors import ParameterTypeError, ValidationError
 from ..filter import ContextFilter, ContextRegistry
 
@@ -121,7 +122,7 @@ def _check_fit(env, bank, phases, owner):
 class _ContextTracker:
     """The filter plus the registry bound, shared by both wrappers."""
 
-    def __init__(self, bank, on_empty, registry, max_contexts, phase, owner="ContextWrapper"):
+    def __init__(self, bank, on_empty, registry, max_contexts, phase, owner="ContextWrapper", dwell=None, env=None):
         self.owner = owner
         if not isinstance(bank, ModelBank):
             raise ParameterTypeError(f"The 'bank' parameter must be a ModelBank; got {type(bank).__name__}.")
@@ -150,6 +151,22 @@ class _ContextTracker:
         else:
             raise ParameterTypeError(f"The 'phase' parameter must be a callable obs -> phase point or a dict "
                                      f"{{policy: callable}}; got {type(phase).__name__}.")
+        B = check_buckets(dwell, owner)
+        self.encoder = None
+        if B is not None:
+            if bank.kind != "markov":
+                raise ValidationError(f"The 'dwell' parameter of {owner} applies to banks of Markov models (symbols); "
+                                      f"got a bank of {bank.kind} models.")
+            if bank.n_symbols % B:
+                raise ValidationError(f"The 'dwell' parameter of {owner} ({B} buckets) does not divide the bank's "
+                                      f"alphabet ({bank.n_symbols} symbols): the bank was not fitted with dwell={B}.")
+            space = getattr(env, "observation_space", None)
+            if phase is None and isinstance(space, spaces.Discrete) and int(space.n) * B != bank.n_symbols:
+                raise ValidationError(f"The 'dwell' parameter of {owner} ({B} buckets) and the environment's "
+                                      f"{int(space.n)} observations make {int(space.n) * B} composite symbols, but "
+                                      f"the bank's models have {bank.n_symbols}: fit the bank with dwell={B} "
+                                      f"(n_symbols={int(space.n)}).")
+            self.encoder = DwellEncoder(B)
 
     def _phase(self, policy, obs, owner):
         z = self._phases[policy](obs)
@@ -161,13 +178,27 @@ class _ContextTracker:
                                   f"{policy}, is {V.fmt(z)}, which does not fit the bank ({self.bank!r}): "
                                   f"{exc}") from None
 
-    def reset(self, policy, obs):
+    def start(self, policy, obs):
+        """A new trial: the filter starts at ``obs`` (a dwell count starts at 1)."""
         z, _ = self._phase(policy, obs, self.owner + ".reset")
+        if self.encoder is not None:
+            z = self.encoder.start(z)
+        self.filter.reset(policy, z)
+        return self._id()
+
+    def reset(self, policy, obs):
+        """Follow ``policy``'s models from the current observation ``obs`` (a controller switch:
+        the symbol has held as long as it has, whichever controller runs)."""
+        z, _ = self._phase(policy, obs, self.owner + ".reset")
+        if self.encoder is not None:
+            z = self.encoder.code if z == self.encoder.symbol else self.encoder.start(z)
         self.filter.reset(policy, z)
         return self._id()
 
     def update(self, obs):
         z, _ = self._phase(self.filter.policy, obs, self.owner + ".step")
+        if self.encoder is not None:
+            z = self.encoder.step(z)
         self.filter.update(z)
         # an unchanged set keeps its id: no registry lookup on the hot path
         return self._id() if self.filter.changed else self.cid
@@ -232,12 +263,17 @@ class ContextWrapper(gym.Wrapper):
     max_contexts : int
         Size of the context part of the observation space.
     on_empty, registry : as for :class:`ContextFilter`.
+    dwell : int, optional
+        The bank is dwell-aware (fitted with ``fit_bank(..., dwell=B)``): the filter is fed
+        the composite symbols (symbol, dwell bucket) of :mod:`ctxfilter.dwell`, encoded on
+        line from the (phase-mapped) observations.
     """
 
     def __init__(self, env, bank, policy: int, *, phase=None, include_observation: bool = True,
-                 max_contexts: int = 4096, on_empty: str = "reset", registry: ContextRegistry | None = None):
+                 max_contexts: int = 4096, on_empty: str = "reset", registry: ContextRegistry | None = None,
+                 dwell: int | None = None):
         super().__init__(env)
-        self.tracker = _ContextTracker(bank, on_empty, registry, max_contexts, phase, "ContextWrapper")
+        self.tracker = _ContextTracker(bank, on_empty, registry, max_contexts, phase, "ContextWrapper", dwell, env)
         self.policy = bank.check_policy(policy, "ContextWrapper")
         _check_fit(env, bank, self.tracker._phases, "ContextWrapper")
         self.include_observation = V.flag(include_observation, "include_observation", "ContextWrapper")
@@ -265,7 +301,7 @@ class ContextWrapper(gym.Wrapper):
     def reset(self, *, seed=None, options=None):
         obs, info = self.env.reset(seed=seed, options=options)
         self._last_obs = obs
-        cid = self.tracker.reset(self.policy, obs)
+        cid = self.tracker.start(self.policy, obs)
         info = dict(info)
         info.update(self.tracker.info())
         return self._out(obs, cid), info
@@ -303,7 +339,7 @@ class OptionsWrapper(gym.Wrapper):
         Observation -> the filter's observation; a dict ``{policy: callable}`` when the
         controllers have phase spaces of their own (the filter follows the running
         controller's).
-    max_contexts, on_empty, registry : see :class:`ContextWrapper`.
+    max_contexts, on_empty, registry, dwell : see :class:`ContextWrapper`.
 
     ``step(a)`` returns ``(state, R, terminated, truncated, info)`` with ``R`` the
     discounted reward ``Σ_{i<τ} γ^i r_i`` over the ``τ = info["duration"]`` primitive
@@ -312,7 +348,7 @@ class OptionsWrapper(gym.Wrapper):
 
     def __init__(self, env, controllers, bank, *, choice: str = "context", state: str = "context",
                  gamma: float = 0.99, max_option_steps: int | None = None, phase=None, max_contexts: int = 4096,
-                 on_empty: str = "reset", registry: ContextRegistry | None = None):
+                 on_empty: str = "reset", registry: ContextRegistry | None = None, dwell: int | None = None):
         super().__init__(env)
         if not isinstance(bank, ModelBank):
             raise ParameterTypeError(f"The 'bank' parameter of OptionsWrapper must be a ModelBank; got "
@@ -336,7 +372,7 @@ class OptionsWrapper(gym.Wrapper):
             raise ValidationError(f"The 'max_option_steps' parameter of OptionsWrapper must be a positive integer or "
                                   f"None; got {max_option_steps!r}.")
         self.controllers = controllers
-        self.tracker = _ContextTracker(bank, on_empty, registry, max_contexts, phase, "OptionsWrapper")
+        self.tracker = _ContextTracker(bank, on_empty, registry, max_contexts, phase, "OptionsWrapper", dwell, env)
         _check_fit(env, bank, self.tracker._phases, "OptionsWrapper")
         self.choice, self.state_kind, self.gamma = choice, state, float(gamma)
         self.max_option_steps = max_option_steps
@@ -365,7 +401,7 @@ class OptionsWrapper(gym.Wrapper):
         self.current = None
         # before the first choice the context is that of controller 0's models (a
         # convention: the first choice immediately resets to the chosen controller)
-        self._cid = self.tracker.reset(0, obs)
+        self._cid = self.tracker.start(0, obs)
         info = dict(info)
         info.update(self.tracker.info())
         return self._state(), info
