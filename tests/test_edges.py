@@ -436,7 +436,8 @@ def test_cli_integer_rules_one_wording(capsys):
                                         (["reproduce", "grasp", "--world", "static"], "--world"),
                                         (["reproduce", "grasp", "--diagnose"], "--diagnose"),
                                         (["reproduce", "foraging", "--composite"], "--composite"),
-                                        (["reproduce", "foraging", "--n-calibration", "9"], "--n-calibration")])
+                                        (["reproduce", "grasp", "--preset", "v1"], "--preset"),
+                                        (["reproduce", "grasp", "--component-runs", "3"], "--component-runs")])
 def test_cli_options_of_the_other_experiment_are_usage_errors(argv, flag, tmp_path, capsys):
     code, out, err, took = _cli(argv + ["--out", tmp_path / "o"], capsys)
     other = "foraging" if argv[1] == "grasp" else "grasp"
