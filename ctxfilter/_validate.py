@@ -140,7 +140,7 @@ def rng_from(seed_or_rng, name: str = "rng", owner: str = "sample") -> np.random
     if isinstance(seed_or_rng, np.random.Generator):
         return seed_or_rng
     if seed_or_rng is None or (isinstance(seed_or_rng, numbers.Integral) and not isinstance(seed_or_rng, bool)):
-        return np.random.default_rng(seed_or_rng)
+        return np.random.default_rng(None if seed_or_rng is None else int(seed_or_rng))
     if isinstance(seed_or_rng, np.random.SeedSequence):
         return np.random.default_rng(seed_or_rng)
     raise ParameterTypeError(
@@ -198,7 +198,7 @@ def symbol(s, n_symbols: int, owner: str, name: str) -> int:
     if isinstance(s, (bool, np.bool_)) or not isinstance(s, (numbers.Integral, np.integer)):
         if isinstance(s, (numbers.Real, np.floating)) and not isinstance(s, (bool, np.bool_)) \
                 and math.isfinite(float(s)) and float(s).is_integer():
-            s = int(s)
+            s = int(float(s))
         else:
             raise ParameterTypeError(f"The {name!r} parameter of {owner} must be an integer symbol; got {s!r}.")
     s = int(s)
@@ -255,6 +255,8 @@ def observation(z, owner: str, *, dim: int | None, n_symbols: int | None, name: 
         return False, arr if arr.flags.c_contiguous else np.ascontiguousarray(arr), 0
     if isinstance(z, (float, np.floating)) and np.isnan(z):
         return True, None, 0
+    if n_symbols is None:
+        raise ParameterTypeError(f"{owner}: observation() needs 'dim' or 'n_symbols'.")
     try:
         return False, None, symbol(z, n_symbols, owner, name)
     except ParameterTypeError:
@@ -318,16 +320,18 @@ def observations(zs, owner: str, name: str, *, dim: int | None, n_symbols: int |
             t = int(np.flatnonzero(np.isinf(Z).any(axis=1))[0])
             raise ValidationError(f"The {name!r} parameter of {owner} must be finite or NaN (missing); "
                                   f"observation {t} is {Z[t].tolist()}.")
-        missing = np.isnan(Z).any(axis=1)
+        missing = np.asarray(np.isnan(Z).any(axis=1))
         Z = np.ascontiguousarray(np.where(missing[:, None], 0.0, Z))
         return Z, np.zeros(1, dtype=np.int64), missing
-    S_ = n_symbols
+    if n_symbols is None:
+        raise ParameterTypeError(f"{owner}: observations() needs 'dim' or 'n_symbols'.")
+    S_ = int(n_symbols)
     if isinstance(zs, (list, tuple)):
-        vals = [np.nan if z is None else z for z in zs]
+        items = [np.nan if z is None else z for z in zs]
     else:
-        vals = zs
+        items = zs
     try:
-        arr = np.asarray(vals)
+        arr = np.asarray(items)
     except ValueError as exc:
         raise ValidationError(f"The {name!r} parameter of {owner} must be a 1-D sequence of symbols; got a ragged "
                               f"sequence ({exc}).") from None

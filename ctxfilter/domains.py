@@ -30,6 +30,10 @@ class Domain(V.ArrayValue):
 
     # packing (_pack): every domain describes itself as box ∩ polytope ∩ ellipsoid parts
 
+    def _sample(self, count: int, rng: np.random.Generator) -> np.ndarray:
+        """``count`` draws as a ``(count, d)`` array (each subclass has its own sampler)."""
+        raise NotImplementedError
+
     def contains(self, y) -> bool | np.ndarray:
         """Whether ``y`` (shape ``(d,)``, or ``(N, d)`` for many points) lies in the domain."""
         Y, single = V.points(y, self.dim, f"{type(self).__name__}.contains", "y")

@@ -139,7 +139,7 @@ class FilterResult:
     restarts: np.ndarray
     log_likelihoods: np.ndarray | None
     log_likelihood: float
-    registry: ContextRegistry = field(repr=False, compare=False, default=None)
+    registry: ContextRegistry | None = field(repr=False, compare=False, default=None)
     final_log_mu: np.ndarray | None = field(repr=False, compare=False, default=None)
 
     def __len__(self) -> int:

@@ -189,7 +189,7 @@ class ContextGraph:
         for (u, v) in self.edges:
             if u != v and u[0] == policy:
                 preds[v].append(u)
-        pos = {}
+        pos: dict = {}
         for row, layer in enumerate(layers):
             if row > 0:
                 def bary(nd):

@@ -16,6 +16,7 @@ behaviour the model describes) and ``label``.
 from __future__ import annotations
 
 import numbers
+from types import EllipsisType
 
 import numpy as np
 from scipy import sparse
@@ -100,7 +101,7 @@ class LinearPhaseModel:
             self._packed_cache = pack_linear([self._entry()], self.dim)
         return self._packed_cache
 
-    def with_policy(self, policy: int, label: str | None = ...) -> "LinearPhaseModel":
+    def with_policy(self, policy: int, label: str | None | EllipsisType = ...) -> "LinearPhaseModel":
         """A copy with another policy (and optionally label)."""
         return LinearPhaseModel(self.A, self.b, self.noise, self.domain, policy,
                                 self.label if label is ... else label)
@@ -431,7 +432,7 @@ class MarkovModel:
             out[t + 1] = s
         return out
 
-    def with_policy(self, policy: int, label: str | None = ...) -> "MarkovModel":
+    def with_policy(self, policy: int, label: str | None | EllipsisType = ...) -> "MarkovModel":
         return MarkovModel(self._dense if self._dense is not None else self._csr, self.domain_symbols, policy,
                            self.label if label is ... else label)
 

@@ -61,6 +61,10 @@ class Noise(V.ArrayValue):
     kind: str = ""
     dim: int
 
+    def _sample(self, count: int, rng: np.random.Generator) -> np.ndarray:
+        """``count`` draws as a ``(count, d)`` array (each subclass has its own sampler)."""
+        raise NotImplementedError
+
     @property
     def mean(self) -> np.ndarray:
         """Mean of the noise (zero: every support here is symmetric)."""

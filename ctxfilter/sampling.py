@@ -228,7 +228,7 @@ def sample_behavior(system, controllers=None, n_trials: int = 10, *, seed: int, 
                 bar.update(len(chunks[i]))
     finally:
         bar.close()
-    return TrialSet(t for chunk in results for t in chunk)
+    return TrialSet(t for chunk in results for t in (chunk or ()))
 
 
 # ----------------------------------------------------------------------------- coverage

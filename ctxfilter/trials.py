@@ -172,7 +172,7 @@ class TrialSet:
         return all(a.policy == b.policy and np.array_equal(a.observations, b.observations, equal_nan=True)
                    and a.annotations == b.annotations for a, b in zip(self, other))
 
-    __hash__ = None
+    __hash__ = None  # type: ignore[assignment]  # mutable: unhashable
 
     @property
     def policies(self) -> tuple[int, ...]:
