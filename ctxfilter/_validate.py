@@ -156,7 +156,7 @@ def size_tuple(size, owner: str) -> tuple[int, ...]:
     try:
         return tuple(integer(s, "size", owner, minimum=0) for s in size)
     except TypeError:
-        raise ParameterTypeError(f"The 'size' parameter of {owner} must be an int or tuple of ints; got {size!r}.")
+        raise ParameterTypeError(f"The 'size' parameter of {owner} must be an int or tuple of ints; got {size!r}.") from None
 
 
 class ArrayValue:

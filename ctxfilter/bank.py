@@ -189,7 +189,7 @@ class ModelBank:
     def policy_row(self, policy: int) -> int:
         return self._policy_row[policy]
 
-    def permuted(self, order) -> "ModelBank":
+    def permuted(self, order) -> ModelBank:
         """A bank with the models (and priors) in the given order."""
         order = np.asarray(order, dtype=np.int64)
         if sorted(order.tolist()) != list(range(len(self))):
@@ -287,7 +287,7 @@ class ModelBank:
                      sources=None if self.sources is None else [list(s) for s in self.sources])
 
     @classmethod
-    def load(cls, path) -> "ModelBank":
+    def load(cls, path) -> ModelBank:
         """Read a bank written by :meth:`save`; damaged, edited or newer files raise ``FileFormatError``."""
         arrays, meta = load_archive(path, FORMAT_NAME, FORMAT_VERSION, owner="ModelBank.load")
         try:

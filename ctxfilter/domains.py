@@ -175,7 +175,7 @@ class Polytope(Domain):
         return self.H.shape[0]
 
     @classmethod
-    def from_points(cls, points, inflate: float = 0.0) -> "Polytope":
+    def from_points(cls, points, inflate: float = 0.0) -> Polytope:
         """Convex hull of ``points`` (shape ``(N, d)``), each facet pushed out by ``inflate``.
 
         With ``inflate > 0`` every point within Euclidean distance ``inflate`` of the hull
@@ -305,7 +305,7 @@ class Ellipsoid(Domain):
         self._Linv = Linv
 
     @classmethod
-    def ball(cls, center, radius: float) -> "Ellipsoid":
+    def ball(cls, center, radius: float) -> Ellipsoid:
         """The ball of the given radius."""
         c = V.float_array(center, "center", "Ellipsoid.ball", ndim=1)
         r = V.positive_float(radius, "radius", "Ellipsoid.ball")

@@ -50,7 +50,7 @@ class ContextGraph:
             self.add(r)
 
     @classmethod
-    def from_results(cls, results, bank=None) -> "ContextGraph":
+    def from_results(cls, results, bank=None) -> ContextGraph:
         return cls(results, bank)
 
     def add(self, result) -> None:

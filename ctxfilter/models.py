@@ -101,7 +101,7 @@ class LinearPhaseModel:
             self._packed_cache = pack_linear([self._entry()], self.dim)
         return self._packed_cache
 
-    def with_policy(self, policy: int, label: str | None | EllipsisType = ...) -> "LinearPhaseModel":
+    def with_policy(self, policy: int, label: str | None | EllipsisType = ...) -> LinearPhaseModel:
         """A copy with another policy (and optionally label)."""
         return LinearPhaseModel(self.A, self.b, self.noise, self.domain, policy,
                                 self.label if label is ... else label)
@@ -177,7 +177,8 @@ class LinearPhaseModel:
 
     def __str__(self):
         name = self.label or "model"
-        fmt = lambda a: np.array2string(np.asarray(a), precision=4, suppress_small=True, separator=", ")
+        def fmt(a):
+            return np.array2string(np.asarray(a), precision=4, suppress_small=True, separator=", ")
         return (f"{name} (policy {self.policy}): y' = A y + b + w, A={' '.join(fmt(self.A).split())}, "
                 f"b={fmt(self.b)}; noise {self.noise}; domain {self.domain}")
 
@@ -432,7 +433,7 @@ class MarkovModel:
             out[t + 1] = s
         return out
 
-    def with_policy(self, policy: int, label: str | None | EllipsisType = ...) -> "MarkovModel":
+    def with_policy(self, policy: int, label: str | None | EllipsisType = ...) -> MarkovModel:
         return MarkovModel(self._dense if self._dense is not None else self._csr, self.domain_symbols, policy,
                            self.label if label is ... else label)
 

@@ -182,11 +182,11 @@ class TrialSet:
     def lengths(self) -> np.ndarray:
         return np.array([len(t) for t in self.trials], dtype=np.int64)
 
-    def by_policy(self, policy: int) -> "TrialSet":
+    def by_policy(self, policy: int) -> TrialSet:
         """The trials of one controller."""
         return TrialSet(t for t in self.trials if t.policy == policy)
 
-    def split(self, fraction: float = 0.5, rng=None, *, stratify: bool = True) -> tuple["TrialSet", "TrialSet"]:
+    def split(self, fraction: float = 0.5, rng=None, *, stratify: bool = True) -> tuple[TrialSet, TrialSet]:
         """Random split into (first, second) with ``fraction`` of the trials in the first.
 
         With ``stratify`` the fraction holds within each policy.  ``rng`` = seed or
@@ -233,7 +233,7 @@ class TrialSet:
         save_archive(path, TRIALSET_FORMAT, TRIALSET_VERSION, arrays, owner="TrialSet.save", annotations=ann)
 
     @classmethod
-    def load(cls, path) -> "TrialSet":
+    def load(cls, path) -> TrialSet:
         """Read a file written by :meth:`save` (damaged, edited or newer files raise ``FileFormatError``)."""
         arrays, meta = load_archive(path, TRIALSET_FORMAT, TRIALSET_VERSION, owner="TrialSet.load")
         try:

@@ -99,7 +99,7 @@ def trajectory(bank, rng, T, p_missing=0.1, p_jump=0.1, policy=0):
         lo = np.where(np.isfinite(lo), lo, -3.0)
         hi = np.where(np.isfinite(hi), hi, 3.0)
         y = mdl.domain.sample(rng=rng) if np.all(np.isfinite(mdl.domain.bounding_box()[0])) else rng.uniform(lo, hi)
-        for t in range(T):
+        for _t in range(T):
             out.append(y.copy())
             if rng.uniform() < p_jump:
                 y = rng.uniform(lo - 0.5, hi + 0.5)
@@ -110,7 +110,7 @@ def trajectory(bank, rng, T, p_missing=0.1, p_jump=0.1, policy=0):
         arr[miss] = np.nan
         return arr
     s = int(rng.choice(sorted(mdl.domain)))
-    for t in range(T):
+    for _t in range(T):
         out.append(s)
         if rng.uniform() < p_jump or s not in mdl.domain:
             s = int(rng.integers(bank.n_symbols))

@@ -88,7 +88,8 @@ def test_selector_ceiling_runs_and_is_reproducible(small_setup):
 
 
 def test_cross_entropy_credits_only_held_out_information():
-    uniform = lambda k: np.full(2, 0.5)
+    def uniform(k):
+        return np.full(2, 0.5)
     # h equals the key: perfectly predictable from the key, 1 bit without it
     pairs = [(k % 2, k % 2) for k in range(200)]
     with_key = D._cross_entropy(D._fit(pairs, 2, uniform, 1.0), pairs)

@@ -84,7 +84,8 @@ def test_duplicated_models_add_their_priors(bank, seed, T):
 
 
 def test_observation_outside_domain_removes_model():
-    box = lambda lo, hi: cf.Box([lo], [hi])
+    def box(lo, hi):
+        return cf.Box([lo], [hi])
     noise = cf.UniformNoise([10.0])
     m0 = cf.LinearPhaseModel([[1.0]], [0.0], noise, box(-1.0, 1.0), label="narrow")
     m1 = cf.LinearPhaseModel([[1.0]], [0.0], noise, box(-5.0, 5.0), label="wide")

@@ -347,7 +347,7 @@ def test_step_cap_truncates():
     p = ForagingParams.static(max_steps=7)
     env = ForagingEnv(p)
     env.reset(seed=1)
-    for k in range(7):
+    for _k in range(7):
         obs, r, term, trunc, info = env.step(F.REST)
     assert trunc and not term and info["status"] == "truncated" and info["steps"] == 7
     assert 0.0 <= info["performance"] <= 1.0

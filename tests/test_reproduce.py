@@ -37,7 +37,7 @@ def test_small_reproduction_structure(small):
     names = {"P1", "P2", "M2", "M2-first-order", "M2-tick", "M2-termination", "M2-no-context", "M2-hidden-state",
              "M2-previous-observation", "M2-observation-dwell", "oracle-search", "oracle-straight"}
     assert set(r["policies"]) == names
-    for name, p in r["policies"].items():
+    for _name, p in r["policies"].items():
         assert p["n_trials"] == 60 and len(p["performance"]) == 60
         assert 0.0 <= p["mean"] <= 1.0 and p["ci95"][0] <= p["mean"] <= p["ci95"][1]
         assert all(0.0 <= x <= 1.0 for x in p["performance"])

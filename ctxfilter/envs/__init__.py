@@ -15,10 +15,11 @@ from __future__ import annotations
 
 from .._optional import require
 
+# first: a clear error naming the [envs] extra, before the modules below import gymnasium
 _gym = require("gymnasium", "ctxfilter.envs")
 
-from .foraging import ForagingEnv, ForagingParams, ForagingState, PreyType
-from .grasp import GraspEnv, GraspParams
+from .foraging import ForagingEnv, ForagingParams, ForagingState, PreyType  # noqa: E402
+from .grasp import GraspEnv, GraspParams  # noqa: E402
 
 __all__ = ["ForagingEnv", "ForagingParams", "ForagingState", "PreyType", "GraspEnv", "GraspParams"]
 

@@ -252,7 +252,7 @@ class ForagingParams:
 
     # ------------------------------------------------------------- constructors
     @classmethod
-    def static(cls, preset: str | None = None, **changes) -> "ForagingParams":
+    def static(cls, preset: str | None = None, **changes) -> ForagingParams:
         """The static world: 6 identical stationary prey; ``Discrete(36)``.
 
         ``preset``: ``"calibrated"`` (default) or ``"v1"`` (:data:`PRESETS`); ``changes``
@@ -262,7 +262,7 @@ class ForagingParams:
         return dataclasses.replace(cls(world="static", prey=_static_prey(), observe_type=False), **base)
 
     @classmethod
-    def dynamic(cls, preset: str | None = None, **changes) -> "ForagingParams":
+    def dynamic(cls, preset: str | None = None, **changes) -> ForagingParams:
         """The dynamic world: beetles, flies, crickets (2 each); ``Discrete(108)``.
 
         ``energy_per_value`` is halved (0.075) so that the pond holds the same total food
@@ -274,7 +274,7 @@ class ForagingParams:
                                        energy_per_value=0.075), **base)
 
     @classmethod
-    def for_world(cls, world, preset: str | None = None) -> "ForagingParams":
+    def for_world(cls, world, preset: str | None = None) -> ForagingParams:
         """``world`` as ``"static"`` / ``"dynamic"`` (of ``preset``, default ``"calibrated"``) or an
         existing ``ForagingParams`` (returned as it is; ``preset`` must then be None)."""
         if isinstance(world, ForagingParams):
@@ -290,7 +290,7 @@ class ForagingParams:
         raise ValidationError(f"The 'world' parameter of ForagingEnv must be 'static', 'dynamic' or a "
                               f"ForagingParams; got {world!r}.")
 
-    def replace(self, **changes) -> "ForagingParams":
+    def replace(self, **changes) -> ForagingParams:
         """A copy with some parameters changed (validated like the constructor)."""
         return dataclasses.replace(self, **changes)
 
@@ -718,7 +718,7 @@ class ForagingState(NamedTuple):
     def prey_alive(self) -> np.ndarray:
         return self.prey[:, Q_ALIVE] != 0.0
 
-    def copy(self) -> "ForagingState":
+    def copy(self) -> ForagingState:
         return ForagingState(self.frog.copy(), self.prey.copy(), self.rng.copy())
 
 

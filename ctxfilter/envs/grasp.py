@@ -140,7 +140,7 @@ class GraspParams:
                                   f"({self.max_step}): otherwise every trial ends after one probe; got {self.step_tol}.")
         object.__setattr__(self, "max_probes", V.integer(self.max_probes, "max_probes", owner, minimum=1))
 
-    def replace(self, **changes) -> "GraspParams":
+    def replace(self, **changes) -> GraspParams:
         return dataclasses.replace(self, **changes)
 
 

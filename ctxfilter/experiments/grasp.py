@@ -698,7 +698,7 @@ def grasp_table(result: dict) -> str:
         p = c["performance"]
         oi = c["object_identity"]
 
-        def acc(key):
+        def acc(key, oi=oi):
             a = oi[key]
             return f"{a['accuracy']:.2f} [{a['ci95'][0]:.2f}, {a['ci95'][1]:.2f}]"
 

@@ -305,7 +305,7 @@ class _TabularQ:
         return q_update(self._Q[:n], i, j, r, disc, k, d, self._alpha)
 
     # ------------------------------------------------------------------ freezing
-    def freeze(self, default=None) -> "GreedyPolicy":
+    def freeze(self, default=None) -> GreedyPolicy:
         """A frozen greedy policy (obs -> action) with a copy of the current Q-table."""
         meta = {"learner": type(self).__name__, "alpha": self._alpha, "gamma": self._gamma,
                 "epsilon": self._epsilon, "n_updates": self.n_updates}
@@ -501,7 +501,7 @@ class GreedyPolicy:
                      meta=self.meta)
 
     @classmethod
-    def load(cls, path) -> "GreedyPolicy":
+    def load(cls, path) -> GreedyPolicy:
         """Read a policy written by :meth:`save` (no pickle; damaged or edited files raise FileFormatError)."""
         arrays, meta = load_archive(path, POLICY_FORMAT_NAME, POLICY_FORMAT_VERSION, owner="GreedyPolicy.load")
         try:

@@ -48,7 +48,7 @@ rows = [("best component (per seed)", None), ("composite M2 / M4 (dwell-aware)",
         ("straight-hopping oracle", "oracle-straight")]
 for label, suffix in rows:
     cells = []
-    for w, rs in res.items():
+    for rs in res.values():
         if suffix is None:
             means = [r["policies"][r["best_component"]]["mean"] for r in rs]
             s = summarize(means)
