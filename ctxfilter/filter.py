@@ -210,7 +210,7 @@ class FilterResult:
     restarts: np.ndarray
     log_likelihoods: np.ndarray | None
     log_likelihood: float
-    registry: ContextRegistry = field(repr=False, compare=False, default=None)
+    registry: ContextRegistry | None = field(repr=False, compare=False, default=None)
     final_log_mu: np.ndarray | None = field(repr=False, compare=False, default=None)
     skipped: np.ndarray = field(default_factory=lambda: _NO_SKIPS)
 

@@ -50,7 +50,7 @@ class ContextGraph:
             self.add(r)
 
     @classmethod
-    def from_results(cls, results, bank=None) -> "ContextGraph":
+    def from_results(cls, results, bank=None) -> ContextGraph:
         return cls(results, bank)
 
     def add(self, result) -> None:
@@ -189,7 +189,7 @@ class ContextGraph:
         for (u, v) in self.edges:
             if u != v and u[0] == policy:
                 preds[v].append(u)
-        pos = {}
+        pos: dict = {}
         for row, layer in enumerate(layers):
             if row > 0:
                 def bary(nd):
