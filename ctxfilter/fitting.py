@@ -328,7 +328,8 @@ def deflate_for_obs_noise(model: LinearPhaseModel, Y0, Y1, obs_noise, radius_mar
     A, b, nz, dom = model.A, model.b, model.noise, model.domain
     R = Y1 - (Y0 @ A.T + b)
     Cv = obs_noise.cov
-    cov_R = nz.cov_matrix if isinstance(nz, TruncatedGaussian) else np.diag(nz.std ** 2)
+    cov_R = nz.cov_matrix if isinstance(nz, TruncatedGaussian) else (
+        np.diag(nz.std ** 2) if isinstance(nz, BoxTruncatedGaussian) else nz.cov)
     cov_w = cov_R - Cv - A @ Cv @ A.T
     cov_w = 0.5 * (cov_w + cov_w.T)
     ev, U = np.linalg.eigh(cov_w)
@@ -879,7 +880,7 @@ class FitReport:
     n_models: tuple
     purity: tuple | None = None
 
-    def with_purity(self, values) -> "FitReport":
+    def with_purity(self, values) -> FitReport:
         return FitReport(self.folds, self.n_heldout, self.start_coverage, self.transition_coverage,
                          self.trial_coverage, self.accuracy, self.n_models,
                          None if values is None else tuple(float(v) for v in values))
@@ -954,7 +955,7 @@ def holdout_coverage(trials, *, folds: int = 5, seed: int = 0, labels=None, obs_
                 continue
             z = tr.observations
             own = bank.policy_of == tr.policy
-            if maj is not None:
+            if maj is not None and labs is not None:
                 own = own & (np.array(maj) == labs[i])
             scored += 1
             ok = ~np.isnan(np.asarray(z, dtype=float).reshape(z.shape[0], -1)).any(axis=1)
@@ -968,7 +969,7 @@ def holdout_coverage(trials, *, folds: int = 5, seed: int = 0, labels=None, obs_
                 trans_ok += int(np.isfinite(ll[:, own]).any(axis=1).sum())
             res = flt.run(z, tr.policy)
             covered += res.restarts.size == 0
-            if maj is not None and res.mu is not None:
+            if maj is not None and labs is not None and res.mu is not None:
                 right += maj[int(np.argmax(res.mu[-1]))] == labs[i]
     if scored == 0:
         raise ValidationError(f"{owner}: no held-out trial could be scored.")
