@@ -46,7 +46,7 @@ from __future__ import annotations
 import functools
 import math
 import numbers
-from concurrent.futures import Executor
+from concurrent.futures import Executor, ProcessPoolExecutor
 from dataclasses import dataclass, field
 
 import numba
@@ -777,6 +777,13 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
     if isinstance(trajectories, np.ndarray) and trajectories.dtype != object and bank.kind == "linear" \
             and trajectories.ndim == 3:
         trajectories = list(trajectories)
+    if isinstance(trajectories, np.ndarray) and trajectories.ndim == 2 and trajectories.shape[1] == 1 \
+            and (bank.kind == "markov" or bank.dim == 1):
+        # a (T, 1) array is one trajectory of a 1-D (or symbol) bank, not T one-observation ones
+        raise ValidationError(f"The 'trajectories' parameter of {owner} must be a sequence of trajectories; got one "
+                              f"array of shape {trajectories.shape}, which looks like one trajectory. Wrap it in a "
+                              f"list: filter_batch(bank, [z], policy), or use ContextFilter(bank).run(z, policy); "
+                              f"for one-observation trajectories pass a list of arrays.")
     trajectories = list(trajectories)
     N = len(trajectories)
     if N == 0:
@@ -994,6 +1001,13 @@ def _on_executor(executor, chunk_size, owner, pk, cfg, Z, S, missing, offsets, t
     if not isinstance(executor, Executor):
         raise ParameterTypeError(f"The 'executor' parameter of {owner} must be a concurrent.futures.Executor or None; "
                                  f"got {type(executor).__name__}.")
+    if isinstance(executor, ProcessPoolExecutor):
+        ctx = getattr(executor, "_mp_context", None)
+        if ctx is not None and ctx.get_start_method() == "fork":
+            raise ValidationError(f"The 'executor' parameter of {owner} must not be a ProcessPoolExecutor that forks: "
+                                  f"numba's OpenMP threads do not survive fork() (the workers abort). Use "
+                                  f"ProcessPoolExecutor(mp_context=multiprocessing.get_context('spawn')) or "
+                                  f"'forkserver', a thread pool, or a Dask executor.")
     N = offsets.shape[0] - 1
     client = _dask_client(executor)
     if chunk_size is not None:
@@ -1006,7 +1020,9 @@ def _on_executor(executor, chunk_size, owner, pk, cfg, Z, S, missing, offsets, t
         size = -(-N // workers)
     linear = pk.kind == K.KIND_LINEAR
     # on Dask: the packed bank once per worker, the tasks get a reference to it
-    bank_arg = client.scatter([pk], broadcast=True)[0] if client is not None else pk
+    # hash=False: a key of its own per call — a content-hashed key is shared by every call on the
+    # same bank, and releasing one call's future could drop the data another call still needs
+    bank_arg = client.scatter([pk], broadcast=True, hash=False)[0] if client is not None else pk
     futures = []
     for i0 in range(0, N, size):
         i1 = min(i0 + size, N)

@@ -75,7 +75,8 @@ does not reject that one model produced both, at level ``alpha`` (default 1e-3):
   source symbol give no evidence against each other and merge.
 
 Trials are visited in a canonical order (by policy, longest first — long trials give
-the most reliable fits to seed the groups — then by a hash of their observations), so the result does not depend on the order the trials are given in.
+the most reliable fits to seed the groups — then by a hash of their observations), so the
+result does not depend on the order the trials are given in.
 Pass 1 assigns each trial to the most compatible existing group (largest p-value above
 ``alpha``) or opens a new group; pass 2 repeatedly merges the most compatible pair of
 groups while the test allows.  Each group is then refitted on all of its transitions
@@ -128,7 +129,7 @@ class _Data:
     alphabet: np.ndarray | None = None  # symbol trials: the symbols seen (sorted); None: 0 … S-1 all seen
     n_symbols: int | None = None        # symbol trials: the alphabet size S
 
-    def join(self, other: "_Data") -> "_Data":
+    def join(self, other: _Data) -> _Data:
         if self.kind == "linear":
             return _Data(self.policy, "linear", np.vstack([self.X, other.X]), np.vstack([self.Y, other.Y]),
                          np.vstack([self.points, other.points]))

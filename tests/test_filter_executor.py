@@ -103,6 +103,30 @@ def test_same_results_on_a_local_dask_cluster():
                                       dashboard_address=None) as cluster, distributed.Client(cluster) as client:
             got = cf.filter_batch(bank, trajs, pols, registry=got_reg, executor=client.get_executor(), chunk_size=5)
             got_default = cf.filter_batch(bank, trajs, pols, return_mu=False, executor=client.get_executor())
+            # repeated calls on the same bank (found in review: content-hashed scatter keys were
+            # released by one call while the next still needed them -> CancelledError)
+            again = [cf.filter_batch(bank, trajs, pols, executor=client.get_executor(), chunk_size=1)
+                     for _ in range(4)]
     _same(got, want)
+    for g in again:
+        _same(g, want)
     assert list(got_reg) == list(want_reg)
     _same(got_default, cf.filter_batch(bank, trajs, pols, return_mu=False))
+
+
+def test_a_forking_process_pool_is_refused():
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    bank, trajs, pols = _bank_and_data()
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("fork")) as ex:
+        with pytest.raises(cf.ValidationError, match="fork.*spawn"):
+            cf.filter_batch(bank, trajs, pols, executor=ex)
+
+
+def test_one_column_array_is_one_trajectory_not_a_batch():
+    bank = cf.ModelBank([cf.LinearPhaseModel([[0.5]], [0.0], cf.UniformNoise([1.0]), cf.Box([-5.0], [5.0]))])
+    with pytest.raises(cf.ValidationError, match=r"shape \(4, 1\).*Wrap it in a list"):
+        cf.filter_batch(bank, np.zeros((4, 1)), 0)
+    got = cf.filter_batch(bank, [np.zeros((4, 1))], 0)
+    assert len(got) == 1 and len(got[0]) == 4
