@@ -6,20 +6,7 @@ removed; importing it warns with a ``DeprecationWarning``.
 
 from __future__ import annotations
 
-import warnings
+from ._deprecated import forward
+from .rl import adapters
 
-from .rl import adapters as _m0
-
-_MODULES = (_m0,)
-__all__ = [name for m in _MODULES for name in m.__all__]
-
-
-def __getattr__(name):
-    for m in _MODULES:
-        if name in m.__all__:
-            return getattr(m, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-warnings.warn("ctxfilter.adapters is deprecated and will be removed after 0.2; import from "
-              "ctxfilter.rl.adapters instead.", DeprecationWarning, stacklevel=2)
+__all__, __getattr__ = forward(__name__, (adapters,))

@@ -744,9 +744,9 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
     -------
     list of FilterResult — the same as ``ContextFilter(bank).run(z, p)`` on each.
 
-    Windowed context
-    ----------------
-    With ``window=W`` the context after observation ``t`` is the set of the policy's
+    Notes
+    -----
+    **Windowed context.** With ``window=W`` the context after observation ``t`` is the set of the policy's
     models (prior > 0) that gave each of the last ``j = min(W, t)`` observed transitions
     a non-zero density (the domain of each transition's first point included) — the
     models that explain the *recent* behaviour, whatever happened before.  If no model

@@ -6,21 +6,8 @@ removed; importing it warns with a ``DeprecationWarning``.
 
 from __future__ import annotations
 
-import warnings
+from ._deprecated import forward
+from .rl import learners
+from .rl import foraging
 
-from .rl import foraging as _m1
-from .rl import learners as _m0
-
-_MODULES = (_m0, _m1,)
-__all__ = [name for m in _MODULES for name in m.__all__]
-
-
-def __getattr__(name):
-    for m in _MODULES:
-        if name in m.__all__:
-            return getattr(m, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-warnings.warn("ctxfilter.learners is deprecated and will be removed after 0.2; import from "
-              "ctxfilter.rl.learners and ctxfilter.rl.foraging instead.", DeprecationWarning, stacklevel=2)
+__all__, __getattr__ = forward(__name__, (learners, foraging))
