@@ -16,7 +16,7 @@ domain.  The filter's kernels then run unchanged on the effective bank
 transitions after skipped outliers (``on_empty="skip"``) both go through here.
 
 Bounds (all outer: a transition the true model can produce is never ruled out)
------------------------------------------------------------------------------
+------------------------------------------------------------------------------
 The effective noise has the *family* of the model's own noise:
 
 * box family (:class:`BoxTruncatedGaussian`, :class:`UniformNoise`): half-widths

@@ -18,7 +18,8 @@ pytestmark = pytest.mark.skipif(not HTML, reason="no built documentation site (s
 
 # every public module whose __all__ the reference must cover
 MODULES = [
-    "ctxfilter", "ctxfilter.systems", "ctxfilter.plotting", "ctxfilter.errors", "ctxfilter.dwell",
+    "ctxfilter", "ctxfilter.systems", "ctxfilter.plotting", "ctxfilter.errors", "ctxfilter.fitting",
+    "ctxfilter.effective", "ctxfilter.dwell", "ctxfilter.dwell",
     "ctxfilter.envs", "ctxfilter.envs.foraging", "ctxfilter.envs.grasp",
     "ctxfilter.rl", "ctxfilter.rl.learners", "ctxfilter.rl.options", "ctxfilter.rl.adapters", "ctxfilter.rl.foraging",
     "ctxfilter.experiments", "ctxfilter.experiments.foraging", "ctxfilter.experiments.grasp",
