@@ -18,7 +18,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
-os.environ.setdefault("MPLBACKEND", "Agg")
+# the notebook kernels inherit this environment: draw inline, so that every figure lands on
+# its tutorial page (with "Agg" the figures would be drawn nowhere)
+os.environ["MPLBACKEND"] = "module://matplotlib_inline.backend_inline"
 
 import ctxfilter  # noqa: E402
 
