@@ -228,8 +228,31 @@ class FilterResult:
         return [(int(a), int(b), self.context_sets[int(ids[a])]) for a, b in zip(bounds[:-1], bounds[1:])]
 
 
+class _FinalLogMu:
+    """``FilterResult.final_log_mu`` computed on first access from the kernel's final log beliefs.
+
+    A non-data descriptor: a value given to ``__init__`` (or computed once) lives in the
+    instance's ``__dict__`` and wins.  :meth:`ContextFilter.run` stores the raw beliefs
+    (``_raw_log_b``, a copy of its own) instead of normalising them per call; the value is
+    :func:`_normalised_row` of them, the same bits as when it was computed eagerly.
+    """
+
+    def __get__(self, obj, cls=None):
+        if obj is None:
+            return None                      # the field's default, as the dataclass had it
+        d = obj.__dict__
+        raw = d.get("_raw_log_b")
+        value = None if raw is None else _normalised_row(raw)
+        d["final_log_mu"] = value
+        return value
+
+
+FilterResult.final_log_mu = _FinalLogMu()      # type: ignore[assignment]
+
+
 _ZERO = np.zeros(1, dtype=np.int64)
-_NO_STEPS = np.zeros(0, dtype=np.int64)
+_NO_STEPS = np.zeros(0, dtype=np.int64)     # shared by every result without change points: read-only
+_NO_STEPS.setflags(write=False)
 
 
 def _one_result(registry, unpacked, policy, n, nseg, seg, masks, ll, rs, mu, log_b, skipped=None) -> FilterResult:
@@ -237,6 +260,8 @@ def _one_result(registry, unpacked, policy, n, nseg, seg, masks, ll, rs, mu, log
 
     ``unpacked`` caches ``mask bytes -> frozenset`` (a filter's own, so each set is
     unpacked once per filter); ids are registered in order of first appearance, as there.
+    ``log_b`` (the run's final log beliefs, owned by the result) is normalised into
+    ``final_log_mu`` on first access only.
     """
     sets = {}
     ids = []
@@ -252,16 +277,20 @@ def _one_result(registry, unpacked, policy, n, nseg, seg, masks, ll, rs, mu, log
         ids.append(i)
         sets[i] = ctx
     if nseg == 1:
-        change_points = _NO_STEPS.copy()
+        change_points = _NO_STEPS
         seg.fill(ids[0])                     # seg is the run's own array: it becomes the ids
         context_ids = seg
     else:
         change_points = seg.searchsorted(np.arange(1, nseg))   # seg steps up by one at each change
         context_ids = np.array(ids, dtype=np.int64)[seg]
     context_ids.setflags(write=False)
-    return _result(policy, context_ids, sets, mu, change_points, rs.nonzero()[0], None if mu is None else ll,
-                   float(np.add.reduceat(ll, _ZERO)[0]), registry, _normalised_row(log_b),
-                   _NO_SKIPS if skipped is None else skipped.nonzero()[0])
+    res = object.__new__(FilterResult)
+    res.__dict__.update(policy=policy, context_ids=context_ids, context_sets=sets, mu=mu,
+                        change_points=change_points, restarts=rs.nonzero()[0],
+                        log_likelihoods=None if mu is None else ll,
+                        log_likelihood=float(np.add.reduceat(ll, _ZERO)[0]), registry=registry, _raw_log_b=log_b,
+                        skipped=_NO_SKIPS if skipped is None else skipped.nonzero()[0])
+    return res
 
 
 def _result(policy, context_ids, context_sets, mu, change_points, restarts, log_likelihoods, log_likelihood,
@@ -433,6 +462,12 @@ class ContextFilter:
         pk = self.effective_bank.packed
         self._pk = pk
         self._pmask_rows = list(pk.pmasks)     # one view per policy, made once
+        self._policy_rows = {int(p): bank.policy_row(int(p)) for p in bank.policies}   # run()'s fast policy check
+        self._n = n
+        self._nw = (n + 63) // 64
+        self._dim = bank.dim if bank.kind == "linear" else None
+        self._n_symbols = bank.n_symbols if bank.kind != "linear" else None
+        self._encode = bank.kind != "linear" and pk.symbols is not None
         code = K.EMPTY_SKIP if self._skipping else self._on_empty
         self._cfg = np.array([pk.kind, pk.d, pk.m, code], dtype=np.int64)
         self.skipped = False
@@ -645,35 +680,40 @@ class ContextFilter:
         log beliefs agree to about ``1e-16 × Σ|log-density|`` (see docs/design.md).
         """
         owner = "ContextFilter.run"
-        return_mu = V.flag(return_mu, "return_mu", owner)
-        policy = self.bank.check_policy(policy, owner)
-        Z, S, missing = V.bank_observations(self.bank, zs, owner, "zs")
-        S = self._pk.encode(S)
+        if return_mu is not True and return_mu is not False:
+            return_mu = V.flag(return_mu, "return_mu", owner)
+        row = self._policy_rows.get(policy) if type(policy) is int else None
+        if row is None:                          # not a plain int of the bank: the full check (and its message)
+            policy = self.bank.check_policy(policy, owner)
+            row = self.bank.policy_row(policy)
+        Z, S, missing = V.observations(zs, owner, "zs", dim=self._dim, n_symbols=self._n_symbols)
+        if self._encode:
+            S = self._pk.encode(S)
         T = missing.shape[0]
-        n = len(self.bank)
+        n = self._n
         pk = self._pk
         log_b = np.empty(n)
         zprev = np.zeros(self._zprev.shape[0])
         sprev = np.zeros(1, dtype=np.int64)
-        nw = (n + 63) // 64
+        nw = self._nw
         words = np.zeros(nw, dtype=np.uint64)
         mu = np.empty((T, n)) if return_mu else self._no_mu
         seg = np.empty(T, dtype=np.int64)
         masks = np.empty((T, nw), dtype=np.uint64)
         ll = np.empty(T)
         rs = np.empty(T, dtype=np.bool_)
-        pmask = self._pmask_rows[self.bank.policy_row(policy)]
+        pmask = self._pmask_rows[row]
         sk = None
         if self._skipping:
             sk = np.empty(T, dtype=np.bool_)
             sstate = np.array([0, self.max_skips], dtype=np.int64)
             st, at, nseg, has_prev = K.run_skip(self._cfg, self._Pk, self._flags, self._logTk, pk.dom, pk.log_prior,
                                                 pmask, Z, S, missing, log_b, zprev, sprev, words, sstate, self.carry,
-                                                bool(return_mu), mu, seg, masks, ll, rs, sk)
+                                                return_mu, mu, seg, masks, ll, rs, sk)
             self._sstate[:] = sstate
         else:
             st, at, nseg, has_prev = K.run_one(self._cfg, pk.P, pk.flags, pk.logT, pk.dom, pk.log_prior, pmask, Z,
-                                               S, missing, log_b, zprev, sprev, words, bool(return_mu), mu, seg,
+                                               S, missing, log_b, zprev, sprev, words, return_mu, mu, seg,
                                                masks, ll, rs)
         if st == K.STATUS_EMPTY:
             raise EmptyContextError(f"Observation {at} of the trajectory ruled out every model (on_empty='raise').",
@@ -684,9 +724,10 @@ class ContextFilter:
             changed = self.policy is None or words.tobytes() != self._words.tobytes()
         else:
             changed = bool(seg[T - 1] != seg[T - 2])
-        res = _one_result(self.registry, self._unpacked, policy, n, int(nseg), seg, masks, ll, rs,
+        res = _one_result(self.registry, self._unpacked, policy, n, nseg, seg, masks, ll, rs,
                           mu if return_mu else None, log_b, sk)
-        self._log_b, self._zprev, self._sprev, self._has_prev = log_b, zprev, sprev, bool(has_prev)
+        # the result keeps log_b (its final_log_mu, on demand); the filter's state is a copy update() may change
+        self._log_b, self._zprev, self._sprev, self._has_prev = log_b.copy(), zprev, sprev, has_prev
         self._words = words
         self.policy = policy
         self._pmask = pmask
