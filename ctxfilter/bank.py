@@ -16,10 +16,13 @@ A NumPy ``.npz`` archive (a zip of ``.npy`` arrays) read with ``allow_pickle=Fal
 * ``m{k}.{name}`` — model ``k``'s parameter arrays (``A``, ``b``, ``noise.cov``, ...).
 
 Symbol models over at most 512 symbols store a dense ``m{k}.P`` and a boolean
-``m{k}.domain``; larger alphabets store sparse rows instead (``m{k}.P.indptr``,
-``P.indices``, ``P.data`` in CSR form, ``m{k}.domain.symbols``; model metadata
-``"storage": "sparse"`` and ``"n_symbols"``), and such a file is written as version 2
-(version 1 files are the dense ones, which every version reads).
+``m{k}.domain``; larger alphabets store the transitions of the domain rows instead
+(``m{k}.P.rows``, ``P.cols``, ``P.data`` — one entry per transition, sorted by row then
+column — and ``m{k}.domain.symbols``; model metadata ``"storage": "domain-rows"`` and
+``"n_symbols"``), so a file's size grows with the transitions, never with the alphabet;
+such a file is written as version 3.  Version 2 files (CSR rows over the whole alphabet:
+``P.indptr``, ``P.indices``, ``P.data``, ``"storage": "sparse"``) and version 1 files (the
+dense ones) are still read.
 
 The digest covers the metadata and every array's name, dtype, shape and bytes, so a
 truncated or edited file is refused.  A file of a newer ``version`` is refused with a message saying so.
@@ -43,7 +46,7 @@ from .models import LinearPhaseModel, MarkovModel, model_from_state
 __all__ = ["ModelBank", "FORMAT_VERSION"]
 
 FORMAT_NAME = "ctxfilter.ModelBank"
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
 
 
 class PackedBank(NamedTuple):
@@ -281,8 +284,9 @@ class ModelBank:
             metas.append(meta)
             for name, arr in arrs.items():
                 arrays[f"m{k}.{name}"] = np.array(arr, order="C")
-        # version 1 readers know dense symbol models only: a file with sparse ones is version 2
-        version = 2 if any(meta.get("storage") == "sparse" for meta in metas) else 1
+        # version 1 readers know dense symbol models only, version 2 readers CSR rows over the whole
+        # alphabet: a file with domain-row storage is version 3
+        version = 3 if any(meta.get("storage") == "domain-rows" for meta in metas) else 1
         save_archive(path, FORMAT_NAME, version, arrays, owner="ModelBank.save", n_models=len(self), models=metas,
                      sources=None if self.sources is None else [list(s) for s in self.sources])
 

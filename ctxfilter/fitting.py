@@ -251,7 +251,7 @@ def _fit_data(data: _Data, *, domain="hull", inflate=0.05, noise="ellipsoid", ra
         if data.alphabet is not None:       # back from the symbols seen to the whole alphabet, as sparse rows
             a = data.alphabet
             i, j = np.nonzero(P)
-            full = sparse.csr_array((P[i, j], (a[i], a[j])), shape=(data.n_symbols, data.n_symbols))
+            full = sparse.coo_array((P[i, j], (a[i], a[j])), shape=(data.n_symbols, data.n_symbols))
             return MarkovModel(full, a[data.visited], policy=data.policy, label=label)
         return MarkovModel(P, data.visited, policy=data.policy, label=label)
     X, Y = data.X, data.Y

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import numbers
 from types import EllipsisType
+from typing import Any
 
 import numpy as np
 from scipy import sparse
@@ -207,7 +208,8 @@ class MarkovModel:
     n_symbols : int — the alphabet size ``S`` (symbols are ``0 … S-1``; at most
         ``2**31``).
     domain : frozenset of int; ``domain_symbols`` the same as a sorted int64 array.
-    transitions : scipy.sparse.csr_array (S, S) — the non-zero probabilities.
+    transitions : scipy.sparse.csr_array (S, S) — the non-zero probabilities of the domain
+        rows (built on first use; the model itself stores only the domain's rows).
     P, logP, domain_mask : dense views (``(S, S)``, ``(S, S)``, ``(S,)``), built on first
         use; refused with a clear error when the alphabet is too large for a dense
         matrix (more than ``DENSE_LIMIT`` = 2**24 entries); use :meth:`row`,
@@ -234,55 +236,66 @@ class MarkovModel:
             if S > V.MAX_SYMBOLS:
                 raise ValidationError(f"The 'P' parameter of {owner} must have at most {V.MAX_SYMBOLS} symbols "
                                       f"(2**31); got {S}.")
-            if np.iscomplexobj(P.data):
+            coo = sparse.coo_array(P)           # entries only: no O(S) array for a large alphabet
+            if np.iscomplexobj(coo.data):
                 raise ParameterTypeError(f"The 'P' parameter of {owner} must be real; got complex values.")
-            csr = sparse.csr_array(P, dtype=np.float64, copy=True)
-            if not np.all(np.isfinite(csr.data)):
-                raise ValidationError(f"The 'P' parameter of {owner} must be finite; got {V.fmt(csr.data)}.")
+            r, c = coo.row.astype(np.int64), coo.col.astype(np.int64)
+            v = np.asarray(coo.data, dtype=np.float64)
+            if not np.all(np.isfinite(v)):
+                raise ValidationError(f"The 'P' parameter of {owner} must be finite; got {V.fmt(v)}.")
         else:
             dense = V.float_array(P, "P", owner, ndim=2)
             S = dense.shape[0]
             if S == 0 or dense.shape[1] != S:
                 raise ValidationError(f"The 'P' parameter of {owner} must be a non-empty square matrix; got shape "
                                       f"{dense.shape}.")
-            csr = sparse.csr_array(dense)
-        csr.sum_duplicates()
-        if np.any(csr.data < 0):
+            r, c = np.nonzero(dense)
+            r, c = r.astype(np.int64), c.astype(np.int64)
+            v = dense[r, c]
+        keys = r * S + c                        # int64: S <= 2**31
+        order = np.argsort(keys, kind="stable")
+        keys, v = keys[order], v[order]
+        if keys.size:                           # duplicate entries of sparse input add up, as in scipy
+            first = np.flatnonzero(np.r_[True, keys[1:] != keys[:-1]])
+            keys, v = keys[first], np.add.reduceat(v, first)
+        if np.any(v < 0):
             raise ValidationError(f"The 'P' parameter of {owner} must be non-negative; got "
-                                  f"{V.fmt(dense if dense is not None else csr.data)}.")
-        csr.eliminate_zeros()
-        csr.sort_indices()
+                                  f"{V.fmt(dense if dense is not None else v)}.")
         dom = self._domain_symbols(domain, S, owner)
-        sub = csr[dom]                          # the rows that are ever used
-        sums = np.asarray(sub.sum(axis=1)).ravel()
+        self.domain_symbols = dom
+        rows = keys // S
+        keep = (v != 0) & self._in_domain(rows)    # only the rows of the domain are ever used: store those
+        keys, v, rows = keys[keep], v[keep], rows[keep]
+        cols = keys - rows * S
+        pos = np.searchsorted(dom, rows)
+        sums = np.bincount(pos, weights=v, minlength=dom.size)
         bad = np.flatnonzero((np.abs(sums - 1.0) > 1e-9) & (sums != 0))
         if bad.size:
-            i = dom[bad[0]]
             raise ValidationError(f"The rows of the 'P' parameter of {owner} must sum to 1 (or be all zero: a terminal "
-                                  f"symbol) for every symbol in the domain; row {i} sums to {sums[bad[0]]!r}.")
+                                  f"symbol) for every symbol in the domain; row {int(dom[bad[0]])} sums to "
+                                  f"{sums[bad[0]]!r}.")
         if np.all(sums == 0):
             raise ValidationError(f"The 'P' parameter of {owner} has no transition at all from the symbols of its domain.")
-        leak = ~np.isin(sub.indices, dom)
+        leak = ~self._in_domain(cols)
         if leak.any():
             at = int(np.flatnonzero(leak)[0])
-            i = dom[int(np.searchsorted(sub.indptr, at, side="right")) - 1]
             raise ValidationError(f"The 'P' parameter of {owner} gives positive probability to the transition "
-                                  f"{i} -> {int(sub.indices[at])}, into a symbol outside the domain.")
-        for a in (csr.data, csr.indices, csr.indptr):
-            a.setflags(write=False)
-        self._csr = csr
+                                  f"{int(rows[at])} -> {int(cols[at])}, into a symbol outside the domain.")
+        ptr = np.zeros(dom.size + 1, dtype=np.int64)
+        np.cumsum(np.bincount(pos, minlength=dom.size), out=ptr[1:])
+        for arr in (keys, v, cols, ptr):
+            arr.setflags(write=False)
+        # the transitions of the domain rows, sorted by (s, s'): keys s * S + s', next symbols, probabilities,
+        # and row pointers over the domain symbols (compressed rows of the domain only: memory grows with
+        # the transitions and the domain, never with S)
+        self._keys, self._vals, self._cols, self._ptr = keys, v, cols, ptr
+        self._logp = np.log(v)
         self._dense = dense
-        self.domain_symbols = dom
         self.domain = frozenset(dom.tolist())
         self.n_symbols = S
         self.policy = _check_policy(policy, owner)
         self.label = _check_label(label, owner)
-        # transitions of the domain rows as sorted keys s * S + s' (int64: S <= 2**31)
-        rows = np.repeat(np.arange(S, dtype=np.int64), np.diff(csr.indptr))
-        ok = np.isin(rows, dom)
-        self._keys = rows[ok] * S + csr.indices[ok].astype(np.int64)
-        self._logp = np.log(csr.data[ok])
-        self._cache: dict[str, np.ndarray] = {}
+        self._cache: dict[str, Any] = {}
 
     @staticmethod
     def _domain_symbols(domain, S, owner):
@@ -316,8 +329,25 @@ class MarkovModel:
     # -- storage views
     @property
     def transitions(self):
-        """The transition probabilities as a ``scipy.sparse.csr_array`` (S, S) (do not modify)."""
-        return self._csr
+        """The transition probabilities of the domain rows as a ``scipy.sparse.csr_array`` (S, S)
+        (built on first use; rows outside the domain are empty; do not modify).  Its row pointers
+        take ``8 (S + 1)`` bytes, so it is refused past ``4 * DENSE_LIMIT`` symbols: use
+        :meth:`row` or :meth:`log_transitions` there."""
+        if "csr" not in self._cache:
+            S = self.n_symbols
+            if S > 4 * self.DENSE_LIMIT:
+                raise ValidationError(f"MarkovModel.transitions: a sparse {S} x {S} matrix needs {S + 1} row pointers; "
+                                      "use MarkovModel.row or log_transitions for an alphabet this large.")
+            csr = sparse.csr_array((self._vals, (self._keys // S, self._cols)), shape=(S, S))
+            for a in (csr.data, csr.indices, csr.indptr):
+                a.setflags(write=False)
+            self._cache["csr"] = csr
+        return self._cache["csr"]
+
+    def _sparse_input(self):
+        """The stored transitions as a COO matrix (no O(S) arrays): a constructor argument."""
+        S = self.n_symbols
+        return sparse.coo_array((self._vals, (self._keys // S, self._cols)), shape=(S, S))
 
     def _dense_ok(self, what):
         if self.n_symbols * self.n_symbols > self.DENSE_LIMIT:
@@ -331,7 +361,9 @@ class MarkovModel:
         """The dense ``(S, S)`` transition matrix (built on first use for sparse input)."""
         if self._dense is None:
             self._dense_ok("P")
-            dense = self._csr.toarray()
+            dense = np.zeros(self.n_symbols * self.n_symbols)
+            dense[self._keys] = self._vals
+            dense = dense.reshape(self.n_symbols, self.n_symbols)
             dense.setflags(write=False)
             self._dense = dense
         return self._dense
@@ -363,10 +395,18 @@ class MarkovModel:
         return self._cache["mask"]
 
     def row(self, s):
-        """``(next symbols, probabilities)`` of the transitions out of symbol ``s`` (sparse row)."""
+        """``(next symbols, probabilities)`` of the transitions out of symbol ``s`` (sparse row):
+        int64 and float64 arrays, sorted by next symbol; empty for a terminal symbol and for a
+        symbol outside the domain (whose row is never used, so it is not stored)."""
         s = self._symbol(s, "s", "MarkovModel.row")
-        a, b = self._csr.indptr[s], self._csr.indptr[s + 1]
-        return self._csr.indices[a:b].astype(np.int64), self._csr.data[a:b]
+        return self._row(s)
+
+    def _row(self, s: int):
+        i = int(np.searchsorted(self.domain_symbols, s))
+        if i == self.domain_symbols.size or self.domain_symbols[i] != s:
+            return np.zeros(0, dtype=np.int64), np.zeros(0)
+        a, b = self._ptr[i], self._ptr[i + 1]
+        return self._cols[a:b].copy(), self._vals[a:b]
 
     def log_transitions(self):
         """Every possible transition: ``(s, s_next, log P[s, s_next])`` int64 / int64 / float64
@@ -419,12 +459,11 @@ class MarkovModel:
         out = np.empty(n_steps + 1, dtype=np.int64)
         out[0] = s
         u = rng.uniform(size=n_steps)
-        indptr, indices, data = self._csr.indptr, self._csr.indices, self._csr.data
         cdfs = {}
         for t in range(n_steps):
             if s not in cdfs:
-                a, b = indptr[s], indptr[s + 1]
-                cdfs[s] = (indices[a:b], np.cumsum(data[a:b]))   # the dense row's cumsum at its non-zeros
+                nxt, p = self._row(s)
+                cdfs[s] = (nxt, np.cumsum(p))            # the dense row's cumsum at its non-zeros
             nxt, cdf = cdfs[s]
             if cdf.size == 0 or cdf[-1] == 0:            # terminal symbol: the chain stops here
                 return out[: t + 1]
@@ -434,22 +473,19 @@ class MarkovModel:
         return out
 
     def with_policy(self, policy: int, label: str | None | EllipsisType = ...) -> MarkovModel:
-        return MarkovModel(self._dense if self._dense is not None else self._csr, self.domain_symbols, policy,
+        return MarkovModel(self._dense if self._dense is not None else self._sparse_input(), self.domain_symbols, policy,
                            self.label if label is ... else label)
 
     def _state(self):
         meta = {"kind": self.kind, "policy": self.policy, "label": self.label}
         if self.n_symbols <= self.SAVE_DENSE_LIMIT:
             return meta, {"P": self.P, "domain": self.domain_mask}
-        meta.update(storage="sparse", n_symbols=self.n_symbols)
-        c = self._csr
-        return meta, {"P.indptr": c.indptr.astype(np.int64), "P.indices": c.indices.astype(np.int64),
-                      "P.data": c.data, "domain.symbols": self.domain_symbols}
+        meta.update(storage="domain-rows", n_symbols=self.n_symbols)
+        return meta, {"P.rows": self._keys // self.n_symbols, "P.cols": self._cols, "P.data": self._vals,
+                      "domain.symbols": self.domain_symbols}
 
     def _key(self):
-        c = self._csr
-        return (self.n_symbols, c.indptr.astype(np.int64).tobytes(), c.indices.astype(np.int64).tobytes(),
-                c.data.tobytes(), self.domain_symbols.tobytes())
+        return (self.n_symbols, self._keys.tobytes(), self._vals.tobytes(), self.domain_symbols.tobytes())
 
     def __eq__(self, other):
         if not isinstance(other, MarkovModel):
@@ -475,6 +511,10 @@ def model_from_state(meta: dict, arrays: dict):
         domain = domain_from_state(meta["domain"], {k[7:]: v for k, v in arrays.items() if k.startswith("domain.")})
         return LinearPhaseModel(arrays["A"], arrays["b"], noise, domain, meta["policy"], meta["label"])
     if kind == "markov":
+        if meta.get("storage") == "domain-rows":
+            S = int(meta["n_symbols"])
+            P = sparse.coo_array((arrays["P.data"], (arrays["P.rows"], arrays["P.cols"])), shape=(S, S))
+            return MarkovModel(P, arrays["domain.symbols"], meta["policy"], meta["label"])
         if meta.get("storage") == "sparse":
             S = int(meta["n_symbols"])
             P = sparse.csr_array((arrays["P.data"], arrays["P.indices"], arrays["P.indptr"]), shape=(S, S))

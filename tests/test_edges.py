@@ -200,14 +200,17 @@ def test_trial_ragged_and_bool():
         cf.Trial([True, False], 0)
 
 
-@pytest.mark.parametrize("stray", [3000, 2 ** 20, 2 ** 40 - 1])
-def test_stray_symbol_stays_sparse(stray):
+@pytest.mark.parametrize("stray", [3000, 2 ** 20, 2 ** 31 - 1, 2 ** 40 - 1])
+def test_stray_symbol_stays_sparse(stray, tmp_path):
     """One stray large symbol: the fit, the bank, the filter and a save/load cost about the
-    symbols seen, not S × S (2**40 would be 8 EiB dense)."""
+    symbols seen, not S × S, and not S either (2**31 - 1: row pointers over the whole
+    alphabet alone would be 16 GiB)."""
+    import tracemalloc
     if stray >= 2 ** 31:
         with pytest.raises(cf.ValidationError, match=r"2\*\*31"):
             cf.Trial([0, 1, stray], 0)
         return
+    tracemalloc.start()
     trials = [cf.Trial([0, 1, 0, 1, 2, 0], 0), cf.Trial([1, 0, 1, stray, 0, 1], 0)]
     bank = cf.fit_bank(trials, merge=False)
     assert bank.n_symbols == stray + 1
@@ -220,9 +223,20 @@ def test_stray_symbol_stays_sparse(stray):
     f = cf.ContextFilter(bank)
     res = f.run([1, stray, 0], 0)
     assert res.contexts()[-1] == {bank.models.index(m)}
+    bank.save(tmp_path / "b.npz")
+    assert list(cf.ModelBank.load(tmp_path / "b.npz").models) == list(bank.models)
+    assert (tmp_path / "b.npz").stat().st_size < 20_000
+    assert m.row(7)[0].size == 0                         # outside the domain: no stored row
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert peak < 64 * 2 ** 20, f"{peak / 2 ** 20:.0f} MiB for one stray symbol {stray}"
     pred = cf.ContextFilter(bank)
     pred.reset(0, 1)
-    assert pred.predict().mean[stray] > 0
+    if stray > 2 ** 24:                                  # a dense (S,) prediction is refused, clearly
+        with pytest.raises(cf.ValidationError, match="too many"):
+            pred.predict()
+    else:
+        assert pred.predict().mean[stray] > 0
     if stray < 2 ** 16:                                  # the plain reference reads the dense views
         from reference import ReferenceFilter
         rng = np.random.default_rng(0)
@@ -258,6 +272,20 @@ def test_sparse_bank_round_trip_and_dense_views(tmp_path):
     f.update(1)
     pred = f.predict().mean                                # (S,) probabilities, from sparse rows
     assert pred.shape == (2 ** 20 + 1,) and pred[0] == 1.0 and pred.sum() == 1.0
+
+
+def test_version2_sparse_file_still_loads(tmp_path):
+    """Files of format version 2 (CSR rows over the whole alphabet) load into the same models."""
+    from scipy import sparse
+    from ctxfilter import _files
+    m = cf.fit_bank([cf.Trial([1, 0, 1, 3000, 0, 1], 0)], merge=False)[0]
+    c = m.transitions
+    meta = {"kind": "markov", "policy": 0, "label": m.label, "storage": "sparse", "n_symbols": m.n_symbols}
+    arrays = {"priors": np.ones(1), "m0.P.indptr": c.indptr.astype(np.int64), "m0.P.indices": c.indices.astype(np.int64),
+              "m0.P.data": c.data, "m0.domain.symbols": m.domain_symbols}
+    _files.save_archive(tmp_path / "v2.npz", "ctxfilter.ModelBank", 2, arrays, n_models=1, models=[meta], sources=None)
+    back = cf.ModelBank.load(tmp_path / "v2.npz")
+    assert back[0] == m and isinstance(sparse.csr_array(back[0].transitions), sparse.csr_array)
 
 
 def test_sparse_and_dense_models_agree():
