@@ -1,51 +1,166 @@
-"""The one place that sets numba's options, so kernels never drift apart.
+"""The one place that sets numba's options, so kernels never drift apart — and numba loaded on first use.
 
 ``cache=True`` keeps compiled kernels on disk between sessions; ``error_model="numpy"``
 makes division by zero give inf/nan like NumPy instead of raising inside a kernel
 (kernels are written so that this never happens on validated input); ``fastmath`` is
 off on purpose: the filter's membership tests rely on IEEE comparisons being exact and
 on sums being evaluated in the written order.
+
+Importing numba costs about 0.2 s, most of ``import ctxfilter`` — and many sessions never
+call a kernel (loading a bank, plotting, the CLI's ``--help``).  So :func:`njit`, while
+numba is not loaded yet, returns a :class:`Lazy` stand-in: the first call of any kernel
+(or a look at one of its attributes) imports numba, makes the real dispatcher of every
+kernel defined so far, and puts each in place of its stand-in in the modules' globals —
+so kernels calling kernels see real dispatchers when numba compiles them, and
+``module.kernel`` is the dispatcher itself from then on (no forwarding cost).  Kernels
+defined after that are made directly.  :data:`prange`, :func:`bits_of` and
+:func:`float_of` are stand-ins of the same kind, for numba's ``prange`` and two
+intrinsics.
 """
 
 from __future__ import annotations
 
-import numba
-from llvmlite import ir
-from numba.core import types
-from numba.extending import intrinsic
+import sys
 
 _OPTIONS = dict(cache=True, error_model="numpy", fastmath=False, nogil=True)
 
+_pending: list[Lazy] = []          # stand-ins not made yet, in order of definition
+_loaded = False
+
+
+class Lazy:
+    """Stand-in for a numba object made on first use (see the module notes)."""
+
+    def __init__(self, make, like=None, globals_=None):
+        self._make = make
+        self._real = None
+        self.__wrapped__ = like
+        self.__name__ = getattr(like, "__name__", "lazy")
+        self.__qualname__ = getattr(like, "__qualname__", self.__name__)
+        self.__doc__ = getattr(like, "__doc__", None)
+        self.__module__ = getattr(like, "__module__", __name__)
+        self._globals = globals_
+        _pending.append(self)
+
+    def real(self):
+        """The numba object (numba imported and every pending stand-in made, if not done yet)."""
+        if self._real is None:
+            load()
+        return self._real
+
+    def __call__(self, *args, **kwargs):
+        return self.real()(*args, **kwargs)
+
+    def __getattr__(self, name):
+        return getattr(self.real(), name)
+
+    def __repr__(self):
+        return f"<lazy numba object {self.__qualname__}{' (made)' if self._real is not None else ''}>"
+
+
+def load():
+    """Import numba and make every pending kernel (idempotent); returns the numba module."""
+    global _loaded
+    import numba
+    if _loaded and not _pending:
+        return numba
+    _loaded = True
+    todo = list(_pending)
+    for lz in todo:
+        if lz._real is None:
+            lz._real = lz._make()
+    _pending.clear()
+    # every module that defined a kernel: its stand-ins (its own and imported ones) become the real objects
+    spaces = {id(g): g for g in (lz._globals for lz in todo) if g is not None}
+    spaces[id(globals())] = globals()
+    for g in spaces.values():
+        for name, value in list(g.items()):
+            if isinstance(value, Lazy) and value._real is not None:
+                g[name] = value._real
+    return numba
+
 
 def njit(*args, **kwargs):
-    """``numba.njit`` with the project's options (keyword arguments override)."""
+    """``numba.njit`` with the project's options (keyword arguments override); lazy while numba is not loaded."""
     opts = dict(_OPTIONS)
     opts.update(kwargs)
-    if args and callable(args[0]) and len(args) == 1:
-        return numba.njit(**opts)(args[0])
-    return numba.njit(*args, **opts)
 
+    def decorate(fn):
+        if _loaded:
+            import numba
+            return numba.njit(**opts)(fn)
+        return Lazy(lambda: _numba().njit(**opts)(fn), like=fn, globals_=fn.__globals__)
+
+    if args and callable(args[0]) and len(args) == 1:
+        return decorate(args[0])
+    if args:
+        raise TypeError("njit: give options as keywords (the project's kernels have no explicit signatures)")
+    return decorate
+
+
+def _numba():
+    return sys.modules.get("numba") or load()
+
+
+def num_threads() -> int:
+    """numba's current number of threads."""
+    return load().get_num_threads()
+
+
+def max_threads() -> int:
+    """numba's ``NUMBA_NUM_THREADS`` (the most :func:`set_num_threads` accepts)."""
+    return load().config.NUMBA_NUM_THREADS
+
+
+def set_num_threads(n: int) -> None:
+    load().set_num_threads(n)
+
+
+def _make_prange():
+    import numba
+    return numba.prange
+
+
+def _make_bits_of():
+    from llvmlite import ir
+    from numba.core import types
+    from numba.extending import intrinsic
+
+    @intrinsic
+    def bits_of(typingctx, x):
+        """The IEEE-754 bit pattern of a float64, as an int64."""
+        if x != types.float64:
+            return None
+
+        def codegen(context, builder, signature, args):
+            return builder.bitcast(args[0], ir.IntType(64))
+        return types.int64(types.float64), codegen
+    return bits_of
+
+
+def _make_float_of():
+    from llvmlite import ir
+    from numba.core import types
+    from numba.extending import intrinsic
+
+    @intrinsic
+    def float_of(typingctx, i):
+        """The float64 whose IEEE-754 bit pattern is the int64 ``i``."""
+        if i != types.int64:
+            return None
+
+        def codegen(context, builder, signature, args):
+            return builder.bitcast(args[0], ir.DoubleType())
+        return types.float64(types.int64), codegen
+    return float_of
+
+
+prange = Lazy(_make_prange)
+"""numba's ``prange`` (a stand-in until numba is loaded; only kernels use it)."""
 
 # Bit reinterpretation between float64 and int64 (no conversion, no memory round trip),
 # for the exponent-field arithmetic of the kernels' exp.
-@intrinsic
-def bits_of(typingctx, x):
-    """The IEEE-754 bit pattern of a float64, as an int64."""
-    if x != types.float64:
-        return None
-
-    def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], ir.IntType(64))
-    return types.int64(types.float64), codegen
-
-
-@intrinsic
-def float_of(typingctx, i):
-    """The float64 whose IEEE-754 bit pattern is the int64 ``i``."""
-    if i != types.int64:
-        return None
-
-    def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], ir.DoubleType())
-    return types.float64(types.int64), codegen
-
+bits_of = Lazy(_make_bits_of)
+"""The IEEE-754 bit pattern of a float64, as an int64 (a numba intrinsic: kernels only)."""
+float_of = Lazy(_make_float_of)
+"""The float64 whose IEEE-754 bit pattern is the int64 ``i`` (a numba intrinsic: kernels only)."""

@@ -31,9 +31,8 @@ from __future__ import annotations
 from decimal import Decimal, localcontext
 
 import numpy as np
-from numba import prange
 
-from ._jit import bits_of, float_of, njit
+from ._jit import bits_of, float_of, njit, prange
 
 # kinds of bank
 KIND_LINEAR = 0

@@ -49,9 +49,9 @@ import numbers
 from concurrent.futures import Executor, ProcessPoolExecutor
 from dataclasses import dataclass, field
 
-import numba
 import numpy as np
 
+from . import _jit
 from . import _kernels as K
 from . import _validate as V
 from ._packing import decode_symbol
@@ -923,14 +923,14 @@ def _run_chunk_skip(bank, obs_noise, max_skips, carry, pk, cfg, Z, S, missing, o
     sk = np.empty(Ttot, dtype=np.bool_)
     status = np.zeros((N, 4), dtype=np.int64)
     words = np.zeros((N, nw), dtype=np.uint64)
-    old_threads = numba.get_num_threads()
+    old_threads = _jit.num_threads()
     if n_threads is not None:
-        numba.set_num_threads(min(n_threads, numba.config.NUMBA_NUM_THREADS))
+        _jit.set_num_threads(min(n_threads, _jit.max_threads()))
     try:
         K.run_batch_skip(cfg, Pk, flags, logTk, pk.dom, pk.log_prior, pk.pmasks, Z, S, missing, offsets, traj_policy,
                          log_b, zprev, sprev, words, carry, max_skips, record_mu, mu, seg, masks, ll, rs, sk, status)
     finally:
-        numba.set_num_threads(old_threads)
+        _jit.set_num_threads(old_threads)
     return seg, masks, ll, rs, status, (mu if record_mu else None), log_b, sk
 
 
@@ -1020,14 +1020,14 @@ def _run_chunk(pk, cfg, Z, S, missing, offsets, traj_policy, record_mu, n_thread
     rs = np.empty(Ttot, dtype=np.bool_)
     status = np.zeros((N, 4), dtype=np.int64)
     words = np.zeros((N, nw), dtype=np.uint64)
-    old_threads = numba.get_num_threads()
+    old_threads = _jit.num_threads()
     if n_threads is not None:
-        numba.set_num_threads(min(n_threads, numba.config.NUMBA_NUM_THREADS))
+        _jit.set_num_threads(min(n_threads, _jit.max_threads()))
     try:
         K.run_batch(cfg, pk.P, pk.flags, pk.logT, pk.dom, pk.log_prior, pk.pmasks, Z, S, missing, offsets,
                     traj_policy, log_b, zprev, sprev, words, record_mu, mu, seg, masks, ll, rs, status)
     finally:
-        numba.set_num_threads(old_threads)
+        _jit.set_num_threads(old_threads)
     return seg, masks, ll, rs, status, (mu if record_mu else None), log_b
 
 

@@ -91,7 +91,6 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import sparse
 
 from . import _validate as V
 from .bank import ModelBank
@@ -249,6 +248,7 @@ def _fit_data(data: _Data, *, domain="hull", inflate=0.05, noise="ellipsoid", ra
         rows = W.sum(axis=1, keepdims=True)
         P = np.divide(W, rows, out=np.zeros_like(W), where=rows > 0)
         if data.alphabet is not None:       # back from the symbols seen to the whole alphabet, as sparse rows
+            from scipy import sparse      # loaded on first use (`import ctxfilter` stays light)
             a = data.alphabet
             i, j = np.nonzero(P)
             full = sparse.coo_array((P[i, j], (a[i], a[j])), shape=(data.n_symbols, data.n_symbols))

@@ -20,7 +20,6 @@ from types import EllipsisType
 from typing import Any
 
 import numpy as np
-from scipy import sparse
 
 from . import _kernels as K
 from . import _validate as V
@@ -228,6 +227,7 @@ class MarkovModel:
     def __init__(self, P, domain, policy: int = 0, label: str | None = None):
         owner = "MarkovModel"
         dense = None
+        from scipy import sparse      # loaded on first use (`import ctxfilter` stays light)
         if sparse.issparse(P):
             if P.ndim != 2 or P.shape[0] != P.shape[1] or P.shape[0] == 0:
                 raise ValidationError(f"The 'P' parameter of {owner} must be a non-empty square matrix; got shape "
@@ -334,6 +334,7 @@ class MarkovModel:
         take ``8 (S + 1)`` bytes, so it is refused past ``4 * DENSE_LIMIT`` symbols: use
         :meth:`row` or :meth:`log_transitions` there."""
         if "csr" not in self._cache:
+            from scipy import sparse
             S = self.n_symbols
             if S > 4 * self.DENSE_LIMIT:
                 raise ValidationError(f"MarkovModel.transitions: a sparse {S} x {S} matrix needs {S + 1} row pointers; "
@@ -346,6 +347,7 @@ class MarkovModel:
 
     def _sparse_input(self):
         """The stored transitions as a COO matrix (no O(S) arrays): a constructor argument."""
+        from scipy import sparse
         S = self.n_symbols
         return sparse.coo_array((self._vals, (self._keys // S, self._cols)), shape=(S, S))
 
@@ -511,6 +513,7 @@ def model_from_state(meta: dict, arrays: dict):
         domain = domain_from_state(meta["domain"], {k[7:]: v for k, v in arrays.items() if k.startswith("domain.")})
         return LinearPhaseModel(arrays["A"], arrays["b"], noise, domain, meta["policy"], meta["label"])
     if kind == "markov":
+        from scipy import sparse
         if meta.get("storage") == "domain-rows":
             S = int(meta["n_symbols"])
             P = sparse.coo_array((arrays["P.data"], (arrays["P.rows"], arrays["P.cols"])), shape=(S, S))

@@ -23,8 +23,9 @@ import pytest
 PKG = Path(__file__).resolve().parents[1] / "ctxfilter"
 OPTIONAL = {"gymnasium", "pymunk", "matplotlib", "dask", "distributed"}
 # core dependencies that are heavy to import and needed by few calls: loaded on first use so that
-# ``import ctxfilter`` stays fast (scipy's special functions, optimisers, hulls; filterpy)
-LAZY_CORE = {"scipy", "filterpy"}
+# ``import ctxfilter`` stays fast (scipy's special functions, optimisers, hulls; filterpy; numba and
+# llvmlite, which ctxfilter._jit imports when the first kernel is called)
+LAZY_CORE = {"scipy", "filterpy", "numba", "llvmlite"}
 DEPRECATED = {"ctxfilter.learners", "ctxfilter.adapters", "ctxfilter.reproduce", "ctxfilter.reproduce_grasp",
               "ctxfilter.diagnose"}
 
