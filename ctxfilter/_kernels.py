@@ -659,6 +659,37 @@ def beliefs(log_b, out):
 
 
 @njit
+def _begin(cfg, P, flags, dom, log_prior, pmask, log_b, zprev, sprev, missing, Z, s0, dom_ok, words, work, record_mu,
+           mu_out, seg_out, masks_out, ll_out, restart_out):
+    """The reset of a whole run (:func:`run_one`, :func:`run_skip`) and its row 0 of the outputs: (alive, has_prev)."""
+    alive, has_prev, ch = start(cfg, P, flags, dom, log_prior, pmask, log_b, zprev, sprev, missing[0], Z[0], s0,
+                                dom_ok, words, work)
+    for wi in range(words.shape[0]):
+        masks_out[0, wi] = words[wi]
+    seg_out[0] = 0
+    ll_out[0] = 0.0 if alive > 0 else -np.inf
+    restart_out[0] = False
+    if record_mu:
+        _record_mu(log_b, mu_out, np.int64(0), work)
+    return alive, has_prev
+
+
+@njit
+def _record_step(t, lik, rs, ch, nseg, words, log_b, work, record_mu, mu_out, seg_out, masks_out, ll_out, restart_out):
+    """Row ``t`` of a whole run's outputs after a step the general way; returns the number of segments."""
+    ll_out[t] = lik
+    restart_out[t] = rs
+    if ch:
+        for wi in range(words.shape[0]):
+            masks_out[nseg, wi] = words[wi]
+        nseg += 1
+    seg_out[t] = nseg - 1
+    if record_mu:
+        _record_mu(log_b, mu_out, t, work)
+    return nseg
+
+
+@njit
 def run_one(cfg, P, flags, logT, dom, log_prior, pmask, Z, Sy, missing, log_b, zprev, sprev, words,
             record_mu, mu_out, seg_out, masks_out, ll_out, restart_out):
     """Filter one trajectory: reset with observation 0, then update with the rest.
@@ -674,27 +705,18 @@ def run_one(cfg, P, flags, logT, dom, log_prior, pmask, Z, Sy, missing, log_b, z
     """
     T = missing.shape[0]
     n = log_b.shape[0]
-    nw = masks_out.shape[1]
     work = np.empty(work_shape(cfg[C_D], n))
     ll = np.empty(n)
     dom_ok = np.empty(n, dtype=np.bool_)
     linear = cfg[C_KIND] == KIND_LINEAR
     s0 = 0 if linear else Sy[0]
-    alive, has_prev, ch = start(cfg, P, flags, dom, log_prior, pmask, log_b, zprev, sprev, missing[0], Z[0], s0,
-                                dom_ok, words, work)
+    alive, has_prev = _begin(cfg, P, flags, dom, log_prior, pmask, log_b, zprev, sprev, missing, Z, s0, dom_ok, words,
+                             work, record_mu, mu_out, seg_out, masks_out, ll_out, restart_out)
     if alive == 0 and cfg[C_ON_EMPTY] == EMPTY_RAISE:
         return STATUS_EMPTY, 0, 0, has_prev
-    for wi in range(nw):
-        masks_out[0, wi] = words[wi]
-    nseg = 1
-    seg_out[0] = 0
-    ll_out[0] = 0.0 if alive > 0 else -np.inf
-    restart_out[0] = False
+    nseg = np.int64(1)
     # t, alive: np.int64 rather than literals, which would first type the calls below with
     # Literal[int] arguments and compile a specialisation of each callee for them
-    t = np.int64(0)
-    if record_mu:
-        _record_mu(log_b, mu_out, t, work)
     fast = linear          # the fused loop below: phase-space banks of every dimension
     d = cfg[C_D]
     d2 = d == 2            # the phase plane has a loop of its own (stages 1 and 2 in one pass)
@@ -767,15 +789,8 @@ def run_one(cfg, P, flags, logT, dom, log_prior, pmask, Z, Sy, missing, log_b, z
             has_prev = True
         if st != STATUS_OK:
             return st, t, nseg, has_prev
-        ll_out[t] = lik
-        restart_out[t] = rs
-        if ch:
-            for wi in range(nw):
-                masks_out[nseg, wi] = words[wi]
-            nseg += 1
-        seg_out[t] = nseg - 1
-        if record_mu:
-            _record_mu(log_b, mu_out, t, work)
+        nseg = _record_step(t, lik, rs, ch, nseg, words, log_b, work, record_mu, mu_out, seg_out, masks_out, ll_out,
+                            restart_out)
         t += 1
     return STATUS_OK, -1, nseg, has_prev
 
@@ -927,17 +942,10 @@ def run_skip(cfg, Pk, flags, logTk, dom, log_prior, pmask, Z, Sy, missing, log_b
     linear = cfg[C_KIND] == KIND_LINEAR
     s0 = 0 if linear else Sy[0]
     sstate[S_RUN] = 0
-    alive, has_prev, ch = start(cfg, Pk[0], flags, dom, log_prior, pmask, log_b, zprev, sprev, missing[0], Z[0], s0,
-                                dom_ok, words, work)
-    for wi in range(nw):
-        masks_out[0, wi] = words[wi]
-    nseg = 1
-    seg_out[0] = 0
-    ll_out[0] = 0.0 if alive > 0 else -np.inf
-    restart_out[0] = False
+    alive, has_prev = _begin(cfg, Pk[0], flags, dom, log_prior, pmask, log_b, zprev, sprev, missing, Z, s0, dom_ok,
+                             words, work, record_mu, mu_out, seg_out, masks_out, ll_out, restart_out)
     skip_out[0] = False
-    if record_mu:
-        _record_mu(log_b, mu_out, 0, work)
+    nseg = np.int64(1)
     for t in range(1, T):
         rs = False
         sk = False
@@ -949,16 +957,9 @@ def run_skip(cfg, Pk, flags, logTk, dom, log_prior, pmask, Z, Sy, missing, log_b
                                             words, saved, saved_words, saved_z, sstate, carry)
             if not sk:
                 has_prev = True
-        ll_out[t] = lik
-        restart_out[t] = rs
         skip_out[t] = sk
-        if ch:
-            for wi in range(nw):
-                masks_out[nseg, wi] = words[wi]
-            nseg += 1
-        seg_out[t] = nseg - 1
-        if record_mu:
-            _record_mu(log_b, mu_out, t, work)
+        nseg = _record_step(t, lik, rs, ch, nseg, words, log_b, work, record_mu, mu_out, seg_out, masks_out, ll_out,
+                            restart_out)
     return STATUS_OK, -1, nseg, has_prev
 
 

@@ -14,6 +14,8 @@ import numpy as np
 
 from .errors import ParameterTypeError, ValidationError
 
+_F64 = np.dtype(np.float64)     # ``a.dtype is _F64``: numpy's float64 dtype is a singleton
+
 MAX_SYMBOLS = 2 ** 31
 """Symbols are integers in ``[0, MAX_SYMBOLS)``: an alphabet has at most 2**31 symbols."""
 
@@ -275,9 +277,9 @@ def observations(zs, owner: str, name: str, *, dim: int | None, n_symbols: int |
     Give ``dim`` for a phase-space trajectory, ``n_symbols`` for a symbol one; the array
     not used by that kind is a 1-element dummy.  ``None`` / NaN entries are missing.
     """
-    if dim is not None and type(zs) is np.ndarray and zs.dtype == np.float64 and zs.ndim == 2 \
-            and zs.shape[1] == dim and zs.shape[0] > 0 and zs.flags.c_contiguous and zs.flags.writeable \
-            and math.isfinite(np.add.reduce(zs, axis=None)):
+    if dim is not None and type(zs) is np.ndarray and zs.dtype is _F64 and zs.ndim == 2 \
+            and zs.shape[1] == dim and zs.shape[0] > 0 and (fl := zs.flags).c_contiguous and fl.writeable \
+            and math.isfinite(np.add.reduce(zs.reshape(-1))):
         # the common case, checked in one pass: a finite sum means no NaN and no inf anywhere
         # (an overflowing sum of finite values only sends the array down the full path below)
         return zs, NO_SYMBOLS, np.zeros(zs.shape[0], dtype=np.bool_)
@@ -359,9 +361,6 @@ def observations(zs, owner: str, name: str, *, dim: int | None, n_symbols: int |
         raise ValidationError(f"The {name!r} parameter of {owner} must hold symbols in [0, {S_}); "
                               f"observation {t} is {vals[t]:g}.")
     return np.zeros((1, 1)), np.ascontiguousarray(vals.astype(np.int64)), missing
-
-
-_F64 = np.dtype(np.float64)
 
 
 def stacked_observations(trajectories, dim: int):

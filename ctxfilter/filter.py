@@ -904,25 +904,29 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
                           mu if return_mu else None, log_b, sk)
 
 
-def _run_chunk_skip(bank, obs_noise, max_skips, carry, pk, cfg, Z, S, missing, offsets, traj_policy, record_mu,
-                    n_threads):
-    """:func:`_run_chunk` for ``on_empty="skip"`` / ``carry``: the skip kernels; also returns the skip flags."""
-    _, Pk, logTk, flags = _step_banks(bank, obs_noise, max_skips)
+def _batch_outputs(pk, offsets, record_mu):
+    """The state and output arrays of a batch kernel (:func:`_run_chunk`, :func:`_run_chunk_skip`).
+
+    ``(log_b, zprev, sprev, words)`` hold each trajectory's state, ``(mu, seg, masks, ll,
+    restarts)`` the per-step outputs (``mu`` ``(0, n)`` when not recorded), ``status``
+    ``(N, 4)`` the kernel's (status, step, segments, has_prev) per trajectory.
+    """
     N = offsets.shape[0] - 1
     Ttot = int(offsets[-1])
     n = pk.log_prior.shape[0]
     nw = (n + 63) // 64
-    log_b = np.empty((N, n))
-    zprev = np.zeros((N, max(pk.d, 1)))
-    sprev = np.zeros((N, 1), dtype=np.int64)
-    mu = np.empty((Ttot, n)) if record_mu else np.empty((0, n))
-    seg = np.empty(Ttot, dtype=np.int64)
-    masks = np.empty((Ttot, nw), dtype=np.uint64)
-    ll = np.empty(Ttot)
-    rs = np.empty(Ttot, dtype=np.bool_)
-    sk = np.empty(Ttot, dtype=np.bool_)
-    status = np.zeros((N, 4), dtype=np.int64)
-    words = np.zeros((N, nw), dtype=np.uint64)
+    return (np.empty((N, n)), np.zeros((N, max(pk.d, 1))), np.zeros((N, 1), dtype=np.int64),
+            np.zeros((N, nw), dtype=np.uint64), np.empty((Ttot, n)) if record_mu else np.empty((0, n)),
+            np.empty(Ttot, dtype=np.int64), np.empty((Ttot, nw), dtype=np.uint64), np.empty(Ttot),
+            np.empty(Ttot, dtype=np.bool_), np.zeros((N, 4), dtype=np.int64))
+
+
+def _run_chunk_skip(bank, obs_noise, max_skips, carry, pk, cfg, Z, S, missing, offsets, traj_policy, record_mu,
+                    n_threads):
+    """:func:`_run_chunk` for ``on_empty="skip"`` / ``carry``: the skip kernels; also returns the skip flags."""
+    _, Pk, logTk, flags = _step_banks(bank, obs_noise, max_skips)
+    log_b, zprev, sprev, words, mu, seg, masks, ll, rs, status = _batch_outputs(pk, offsets, record_mu)
+    sk = np.empty(seg.shape[0], dtype=np.bool_)
     old_threads = _jit.num_threads()
     if n_threads is not None:
         _jit.set_num_threads(min(n_threads, _jit.max_threads()))
@@ -1006,20 +1010,7 @@ def _run_chunk(pk, cfg, Z, S, missing, offsets, traj_policy, record_mu, n_thread
     for a in (pk.P, pk.flags, pk.logT, pk.dom, pk.log_prior, pk.pmasks):
         if a.flags.writeable:
             a.setflags(write=False)
-    N = offsets.shape[0] - 1
-    Ttot = int(offsets[-1])
-    n = pk.log_prior.shape[0]
-    nw = (n + 63) // 64
-    log_b = np.empty((N, n))
-    zprev = np.zeros((N, max(pk.d, 1)))
-    sprev = np.zeros((N, 1), dtype=np.int64)
-    mu = np.empty((Ttot, n)) if record_mu else np.empty((0, n))
-    seg = np.empty(Ttot, dtype=np.int64)
-    masks = np.empty((Ttot, nw), dtype=np.uint64)
-    ll = np.empty(Ttot)
-    rs = np.empty(Ttot, dtype=np.bool_)
-    status = np.zeros((N, 4), dtype=np.int64)
-    words = np.zeros((N, nw), dtype=np.uint64)
+    log_b, zprev, sprev, words, mu, seg, masks, ll, rs, status = _batch_outputs(pk, offsets, record_mu)
     old_threads = _jit.num_threads()
     if n_threads is not None:
         _jit.set_num_threads(min(n_threads, _jit.max_threads()))
