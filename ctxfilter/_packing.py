@@ -64,9 +64,43 @@ def pack_linear(entries, d: int) -> PackedLinear:
                 flags[K.F_DOM_ELL] = 1
         put("H", k, Hk)
         put("h", k, hk)
-    P.setflags(write=False)
-    flags.setflags(write=False)
-    return PackedLinear(P, d, m, flags)
+    return PackedLinear(frozen(P), d, m, frozen(flags))
+
+
+def frozen(a: np.ndarray) -> np.ndarray:
+    """A read-only view of the writable array ``a`` (its ``base``, which :func:`kernel_arrays` hands the kernels).
+
+    The packed arrays are read-only to their users; the kernels get the writable array
+    behind each view, because numba's dispatcher types a writable C-contiguous array from
+    a cache and a read-only one through a slower fingerprint (≈ 0.14 µs more per argument,
+    measured: a sixth of ``update()``'s dispatch).  The kernels never write them.
+    """
+    v = a.view()
+    v.setflags(write=False)
+    return v
+
+
+_KERNEL_FIELDS = ("P", "flags", "logT", "dom", "log_prior", "pmasks")
+
+
+def writable(a: np.ndarray) -> np.ndarray:
+    """The writable array behind the read-only view ``a`` (:func:`frozen`), or a writable copy."""
+    if a.flags.writeable:
+        return a
+    b = a.base
+    if type(b) is np.ndarray and b.flags.writeable and b.shape == a.shape and b.dtype == a.dtype \
+            and b.strides == a.strides and b.ctypes.data == a.ctypes.data:
+        return b
+    return np.array(a)        # no writable array behind it (e.g. unpickled read-only on a worker): a copy
+
+
+def kernel_arrays(pk):
+    """``pk`` (a bank's packed arrays) with the writable array behind each read-only view (see :func:`frozen`).
+
+    Every kernel call of the filter goes through here, so the kernels see one type per
+    array whatever the bank kind (one compiled specialisation).
+    """
+    return pk._replace(**{f: writable(getattr(pk, f)) for f in _KERNEL_FIELDS})
 
 
 def pack_markov(models, n_symbols: int):

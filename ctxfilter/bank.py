@@ -39,7 +39,7 @@ import numpy as np
 from . import _kernels as K
 from . import _validate as V
 from ._files import load_archive, save_archive
-from ._packing import PackedLinear, encode_symbols, pack_linear, pack_markov
+from ._packing import PackedLinear, encode_symbols, frozen, pack_linear, pack_markov
 from .errors import FileFormatError, ParameterTypeError, ValidationError
 from .models import LinearPhaseModel, MarkovModel, model_from_state
 
@@ -234,8 +234,11 @@ class ModelBank:
             kind = K.KIND_MARKOV
         if self.kind == "linear":
             symbols = None
-        for a in (log_prior, pmasks, logT, dom) + (() if symbols is None else (symbols,)):
-            a.setflags(write=False)
+        if symbols is not None:
+            symbols.setflags(write=False)
+        # read-only views of writable arrays: the filter hands the kernels the arrays behind them (kernel_arrays)
+        P, flags, logT, dom, log_prior, pmasks = (a if not a.flags.writeable else frozen(a)
+                                                  for a in (P, flags, logT, dom, log_prior, pmasks))
         return PackedBank(kind, P, d, m, flags, logT, dom, log_prior, pmasks, symbols)
 
     # ----------------------------------------------------------------- stage 1, public

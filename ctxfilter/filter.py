@@ -54,7 +54,7 @@ import numpy as np
 from . import _jit
 from . import _kernels as K
 from . import _validate as V
-from ._packing import decode_symbol
+from ._packing import decode_symbol, frozen, kernel_arrays, writable
 from ._window import window_run
 from .bank import ModelBank
 from .effective import check_obs_noise, effective_bank
@@ -124,9 +124,7 @@ def _step_banks(bank, obs_noise, max_skips):
         Pk = np.ascontiguousarray(np.stack([pk.P] * steps))
         flags = np.array(pk.flags, dtype=np.int64)
         logTk = np.ascontiguousarray(np.stack([pk.logT] + [_markov_steps(pk.logT, k) for k in range(2, steps + 1)]))
-    for a in (Pk, flags, logTk):
-        a.setflags(write=False)
-    return banks, Pk, logTk, flags
+    return banks, frozen(Pk), frozen(logTk), frozen(flags)    # read-only views (the kernels get writable(...))
 
 
 def _unpack_mask(words: np.ndarray, n: int) -> frozenset:
@@ -459,7 +457,7 @@ class ContextFilter:
             bank, on_empty, obs_noise, max_skips, carry, "ContextFilter")
         self.effective_bank = effective_bank(bank, self.obs_noise)
         n = len(bank)
-        pk = self.effective_bank.packed
+        pk = kernel_arrays(self.effective_bank.packed)
         self._pk = pk
         self._pmask_rows = list(pk.pmasks)     # one view per policy, made once
         self._policy_rows = {int(p): bank.policy_row(int(p)) for p in bank.policies}   # run()'s fast policy check
@@ -472,7 +470,8 @@ class ContextFilter:
         self._cfg = np.array([pk.kind, pk.d, pk.m, code], dtype=np.int64)
         self.skipped = False
         if self._skipping:
-            self._banks, self._Pk, self._logTk, self._flags = _step_banks(bank, self.obs_noise, self.max_skips)
+            self._banks, Pk, logTk, flags = _step_banks(bank, self.obs_noise, self.max_skips)
+            self._Pk, self._logTk, self._flags = writable(Pk), writable(logTk), writable(flags)
             self._sstate = np.array([0, self.max_skips], dtype=np.int64)
             self._saved = (np.empty(n), np.empty((n + 63) // 64, dtype=np.uint64), np.empty(max(pk.d, 1)))
         self._log_b = np.full(n, -np.inf)
@@ -862,7 +861,7 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
                                   "or obs_noise; got a window.")
         parts = [V.bank_observations(bank, z, owner, f"trajectories[{i}]") for i, z in enumerate(trajectories)]
         return _windowed_batch(bank, parts, policies, window, registry, return_mu)
-    pk = (bank if obs_noise is None else _step_banks(bank, obs_noise, 0)[0][0]).packed
+    pk = kernel_arrays((bank if obs_noise is None else _step_banks(bank, obs_noise, 0)[0][0]).packed)
     stacked = V.stacked_observations(trajectories, bank.dim) if bank.kind == "linear" else None
     if stacked is not None:                  # the common case: every check in one pass over the stacked data
         Z, lengths = stacked
@@ -925,6 +924,7 @@ def _run_chunk_skip(bank, obs_noise, max_skips, carry, pk, cfg, Z, S, missing, o
                     n_threads):
     """:func:`_run_chunk` for ``on_empty="skip"`` / ``carry``: the skip kernels; also returns the skip flags."""
     _, Pk, logTk, flags = _step_banks(bank, obs_noise, max_skips)
+    Pk, logTk, flags = writable(Pk), writable(logTk), writable(flags)
     log_b, zprev, sprev, words, mu, seg, masks, ll, rs, status = _batch_outputs(pk, offsets, record_mu)
     sk = np.empty(seg.shape[0], dtype=np.bool_)
     old_threads = _jit.num_threads()
@@ -940,7 +940,7 @@ def _run_chunk_skip(bank, obs_noise, max_skips, carry, pk, cfg, Z, S, missing, o
 
 def _windowed_batch(bank, parts, policies, window, registry, return_mu):
     """``filter_batch(..., window=W)``: per-model log-densities, then the window kernel per trajectory."""
-    pk = bank.packed
+    pk = bank.packed          # (read-only views: the same types as the models' own calls of these kernels)
     n = len(bank)
     nw = (n + 63) // 64
     lengths = [p[2].shape[0] for p in parts]
@@ -1003,13 +1003,12 @@ def _windowed_batch(bank, parts, policies, window, registry, return_mu):
 def _run_chunk(pk, cfg, Z, S, missing, offsets, traj_policy, record_mu, n_threads):
     """The kernel on the trajectories ``offsets`` delimits; its raw outputs (one task of an executor, or all).
 
-    Returns ``(seg, masks, ll, restarts, status, mu or None, final log beliefs)``.  In another process ``pk``
-    arrives unpickled, writable: it is made read-only again, so that the kernels see the
-    types they were compiled for (no second specialisation on the workers).
+    Returns ``(seg, masks, ll, restarts, status, mu or None, final log beliefs)``.  ``pk`` holds the
+    kernels' writable arrays (:func:`kernel_arrays`); in another process it may arrive
+    unpickled read-only, and is then copied, so that the kernels see the types they were
+    compiled for (no second specialisation on the workers).
     """
-    for a in (pk.P, pk.flags, pk.logT, pk.dom, pk.log_prior, pk.pmasks):
-        if a.flags.writeable:
-            a.setflags(write=False)
+    pk = kernel_arrays(pk)
     log_b, zprev, sprev, words, mu, seg, masks, ll, rs, status = _batch_outputs(pk, offsets, record_mu)
     old_threads = _jit.num_threads()
     if n_threads is not None:
