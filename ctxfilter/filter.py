@@ -561,6 +561,7 @@ class ContextFilter:
         self._log_b, self._zprev, self._sprev, self._has_prev, self._words = log_b, zbuf, sbuf, has_prev, words
         self.policy = policy
         self._pmask = pmask
+        self._bind_step()
         self._context = None
         self.changed = bool(changed) or first
         self.restarted = False
@@ -569,23 +570,34 @@ class ContextFilter:
             self._sstate[K.S_RUN] = 0
         self.log_likelihood = 0.0 if alive > 0 else -np.inf
 
+    def _bind_step(self) -> None:
+        """The arguments of :func:`step` around ``(has_prev, z, s)``, bound once per state arrays (update()'s fast call).
+
+        Called wherever the state arrays are replaced (``reset``, ``run``, a raising
+        ``update``'s restore); ``step`` changes them in place.
+        """
+        pk = self._pk
+        self._step_head = (self._cfg, pk.P, pk.flags, pk.logT, pk.dom, pk.log_prior, self._pmask, self._log_b,
+                           self._zprev, self._sprev)
+        self._step_tail = (self._work, self._ll, self._dom_ok, self._words)
+
     def update(self, z) -> None:
         """Incorporate observation ``z`` (``None`` or NaN: missing, nothing changes)."""
-        owner = "ContextFilter.update"
-        self._need_reset(owner)
+        if self.policy is None:
+            self._need_reset("ContextFilter.update")
         if type(z) is np.ndarray and z.dtype is _F64 and z.shape == self._zshape and z.flags.c_contiguous \
                 and all(map(math.isfinite, z.tolist())):
-            missing, zarr, s = False, z, 0       # V.observation's common case, checked inline
+            zarr, s = z, 0                       # V.observation's common case, checked inline
         else:
-            missing, zarr, s = self._one(z, owner)
-        if missing:
-            self.changed = False
-            self.restarted = False
-            self.skipped = False
-            self.log_likelihood = 0.0
-            return
-        pk = self._pk
+            missing, zarr, s = self._one(z, "ContextFilter.update")
+            if missing:
+                self.changed = False
+                self.restarted = False
+                self.skipped = False
+                self.log_likelihood = 0.0
+                return
         if self._skipping:
+            pk = self._pk
             st, lik, restarted, changed, sk = K.step_skip(
                 self._cfg, self._Pk, self._flags, self._logTk, pk.dom, pk.log_prior, self._pmask, self._log_b,
                 self._zprev, self._sprev, self._has_prev, zarr, s, self._work, self._ll, self._dom_ok, self._words,
@@ -598,18 +610,18 @@ class ContextFilter:
             self.log_likelihood = lik
             self.restarted = restarted
             return
-        raising = self._on_empty == K.EMPTY_RAISE
-        if raising:
+        if self._on_empty == K.EMPTY_RAISE:
             saved = (self._log_b.copy(), self._zprev.copy(), self._sprev.copy(), self._words.copy())
-        st, lik, restarted, changed = K.step(self._cfg, pk.P, pk.flags, pk.logT, pk.dom, pk.log_prior, self._pmask,
-                                             self._log_b, self._zprev, self._sprev, self._has_prev, zarr, s,
-                                             self._work, self._ll, self._dom_ok, self._words)
-        if st == K.STATUS_EMPTY:
-            self._log_b, self._zprev, self._sprev, self._words = saved
-            raise EmptyContextError(f"The observation {z!r} ruled out every model of the context set "
-                                    f"{self.bank.format_set(self.context)}.")
+            st, lik, restarted, changed = K.step(*self._step_head, self._has_prev, zarr, s, *self._step_tail)
+            if st == K.STATUS_EMPTY:
+                self._log_b, self._zprev, self._sprev, self._words = saved
+                self._bind_step()
+                raise EmptyContextError(f"The observation {z!r} ruled out every model of the context set "
+                                        f"{self.bank.format_set(self.context)}.")
+        else:
+            st, lik, restarted, changed = K.step(*self._step_head, self._has_prev, zarr, s, *self._step_tail)
         self._has_prev = True
-        self.changed = bool(changed)
+        self.changed = changed
         if changed:
             self._context = None
         self.log_likelihood = lik
@@ -730,6 +742,7 @@ class ContextFilter:
         self._words = words
         self.policy = policy
         self._pmask = pmask
+        self._bind_step()
         self._context = None
         self.changed = changed
         self.restarted = bool(rs[T - 1])
