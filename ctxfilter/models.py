@@ -361,9 +361,9 @@ class MarkovModel:
         """The dense ``(S, S)`` transition matrix (built on first use for sparse input)."""
         if self._dense is None:
             self._dense_ok("P")
-            dense = np.zeros(self.n_symbols * self.n_symbols)
-            dense[self._keys] = self._vals
-            dense = dense.reshape(self.n_symbols, self.n_symbols)
+            flat = np.zeros(self.n_symbols * self.n_symbols)
+            flat[self._keys] = self._vals
+            dense = flat.reshape(self.n_symbols, self.n_symbols)
             dense.setflags(write=False)
             self._dense = dense
         return self._dense

@@ -129,6 +129,19 @@ def _plain(lab):
 
 
 # ----------------------------------------------------------------------------- learners
+def _hyper(name: str, doc: str, *, allow_zero: bool) -> property:
+    """A learner hyper-parameter stored as ``_<name>``, checked to lie in the unit interval on every set."""
+    attr = "_" + name
+
+    def fget(self) -> float:
+        return getattr(self, attr)
+
+    def fset(self, v) -> None:
+        setattr(self, attr, V.unit_interval(v, name, self._owner, allow_zero=allow_zero))
+
+    return property(fget, fset, doc=doc)
+
+
 class _TabularQ:
     _owner = "QLearning"
     _traces = False
@@ -149,32 +162,9 @@ class _TabularQ:
         self.n_updates = 0
 
     # ------------------------------------------------------------------ hyper-parameters
-    @property
-    def alpha(self) -> float:
-        """Step size α in (0, 1]."""
-        return self._alpha
-
-    @alpha.setter
-    def alpha(self, v):
-        self._alpha = V.unit_interval(v, "alpha", self._owner)
-
-    @property
-    def gamma(self) -> float:
-        """Discount per primitive step γ in [0, 1]."""
-        return self._gamma
-
-    @gamma.setter
-    def gamma(self, v):
-        self._gamma = V.unit_interval(v, "gamma", self._owner, allow_zero=True)
-
-    @property
-    def epsilon(self) -> float:
-        """Exploration probability ε in [0, 1]."""
-        return self._epsilon
-
-    @epsilon.setter
-    def epsilon(self, v):
-        self._epsilon = V.unit_interval(v, "epsilon", self._owner, allow_zero=True)
+    alpha = _hyper("alpha", "Step size α in (0, 1].", allow_zero=False)
+    gamma = _hyper("gamma", "Discount per primitive step γ in [0, 1].", allow_zero=True)
+    epsilon = _hyper("epsilon", "Exploration probability ε in [0, 1].", allow_zero=True)
 
     # ------------------------------------------------------------------ tables
     @property
