@@ -44,6 +44,8 @@ def _trajectory(model, T, rng, spread=0.0):
 class PerCall:
     """Fixed costs: ``run`` on 20 steps × 8 models, ``update`` at n = 32, ``filter_batch`` per short trajectory."""
 
+    timeout = 600          # setup compiles the kernels when numba's cache is cold
+
     def setup(self):
         rng = np.random.default_rng(12)
         models = _models(2, 32)
