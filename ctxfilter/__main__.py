@@ -215,6 +215,17 @@ def _nonneg_int(text: str) -> int:
     return _int_at_least(text, 0, "a non-negative integer")
 
 
+def _rules(text: str) -> tuple:
+    from .experiments.grasp import COMPOSITE_RULES
+
+    rules = tuple(r.strip() for r in text.split(",") if r.strip())
+    bad = [r for r in rules if r not in COMPOSITE_RULES]
+    if not rules or bad or len(set(rules)) != len(rules):
+        raise argparse.ArgumentTypeError(f"expected distinct rules among {', '.join(COMPOSITE_RULES)}, comma-"
+                                         f"separated; got {text!r}")
+    return rules
+
+
 #: name -> (help, add_arguments(parser), run(args) -> exit code)
 # ----------------------------------------------------------------------------- reproduce
 
@@ -239,6 +250,10 @@ def _reproduce_arguments(p: argparse.ArgumentParser) -> None:
                    help="grasp: also learn which controller to run per context (the paper's future work)")
     p.add_argument("--composite-bank", choices=["calibrated", "baseline"], default="calibrated",
                    help="grasp --composite: the calibrated bank (default) or the baseline one-model-per-trial bank")
+    p.add_argument("--composite-choices", type=_rules, default=None, metavar="RULES",
+                   help="grasp --composite: comma-separated rules among tick, context, termination, context-window "
+                        "(the windowed context as the state, its window chosen on the calibration trials; "
+                        "default: all four)")
     p.add_argument("--n-learning", type=_positive_int, default=None, metavar="N",
                    help="learning trials of each composite (foraging: 3000, 10000 with --full; grasp "
                         "--composite: 1500, 1500 and 6000 with --full)")
@@ -340,7 +355,8 @@ def _applicable(args) -> bool:
                                           ("--component-runs", args.component_runs is not None)) if given]
         other = "foraging"
     else:
-        wrong = [flag for flag, given in (("--composite", args.composite),) if given]
+        wrong = [flag for flag, given in (("--composite", args.composite),
+                                          ("--composite-choices", args.composite_choices is not None)) if given]
         other = "grasp"
     if wrong:
         print(f"ctxfilter reproduce {args.experiment}: error: {', '.join(wrong)} "
@@ -366,6 +382,7 @@ def _run_reproduce_grasp(args, say) -> int:
             f"and {n_test} test trials per controller)")
         return reproduce_grasp(seed=s, n_model_trials=n_model, n_calibration=args.n_calibration, n_test=n_test,
                                composite=args.composite, composite_bank=args.composite_bank,
+                               **({"choices": args.composite_choices} if args.composite_choices else {}),
                                n_learning=args.n_learning or ((1500, 6000) if args.full else 1500),
                                progress=not args.no_progress, log=say)
 

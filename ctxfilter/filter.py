@@ -55,7 +55,7 @@ import numpy as np
 from . import _kernels as K
 from . import _validate as V
 from ._packing import decode_symbol
-from ._window import window_run
+from ._window import WindowState, window_run
 from .bank import ModelBank
 from .effective import check_obs_noise, effective_bank
 from .errors import EmptyContextError, ParameterTypeError, ValidationError
@@ -391,6 +391,17 @@ class ContextFilter:
     carry : float in [0, 1)
         ``on_empty`` ``"reset"`` / ``"skip"``: weight of the beliefs before a restart in
         the restart's prior (default 0: the priors).
+    window : int, optional
+        None (default): the paper's context, the models consistent *since the reset*.
+        ``W >= 1``: the **windowed context** of :func:`filter_batch` ``(..., window=W)``
+        instead — after each observation, the policy's models consistent with the last
+        ``W`` observed transitions (the longest shorter window if none is; ``restarted``
+        says so), beliefs over the same window; ids from the same registry.  ``update``,
+        ``reset`` and ``run`` give what ``filter_batch(window=W)`` gives, step for step.
+        ``on_empty`` ``"reset"`` (the window shrinks, down to the models whose domain
+        holds the observation) or ``"raise"`` (an observation no model's domain holds
+        raises and changes nothing); not with ``"keep"``, ``"skip"``, ``carry`` or
+        ``obs_noise``.  See docs/design.md, "The windowed context".
 
     Attributes
     ----------
@@ -417,7 +428,7 @@ class ContextFilter:
     """
 
     def __init__(self, bank: ModelBank, on_empty: str = "reset", registry: ContextRegistry | None = None, *,
-                 obs_noise=None, max_skips: int = 2, carry: float = 0.0):
+                 obs_noise=None, max_skips: int = 2, carry: float = 0.0, window: int | None = None):
         if not isinstance(bank, ModelBank):
             raise ParameterTypeError(f"The 'bank' parameter of ContextFilter must be a ModelBank; got {type(bank).__name__}.")
         self.bank = bank
@@ -458,6 +469,95 @@ class ContextFilter:
         self.restarted = False
         self.log_likelihood = 0.0
         self._context: frozenset | None = None
+        # ---- the windowed context (window=W): its own state, ctxfilter/_window.py
+        self.window = None if window is None else V.integer(window, "window", "ContextFilter", minimum=1)
+        self._win = None
+        if self.window is not None:
+            if on_empty not in ("reset", "raise") or self._skipping or self.obs_noise is not None:
+                raise ValidationError(f"The 'window' parameter of ContextFilter needs on_empty 'reset' or 'raise' and "
+                                      f"no carry or obs_noise; got window={self.window} with on_empty={on_empty!r}, "
+                                      f"carry={self.carry!r}, obs_noise={self.obs_noise!r}.")
+            self._win = WindowState(pk, self.window)
+
+    # ------------------------------------------------------------------ the windowed context
+    def _window_reset(self, policy, missing, zarr, s, z):
+        win = self._win
+        pmask = self._pmask_rows[self.bank.policy_row(policy)]
+        old = self._log_b
+        saved = (win.run, win.ring, win.t, win.pmask)
+        prior_row = win.start(pmask)
+        if missing:
+            log_b, alive = prior_row, 1
+        else:
+            log_b, _, _, _ = win.observe(zarr, s, prior_row)
+            alive = int(np.isfinite(log_b).any())
+            if alive == 0 and self._on_empty == K.EMPTY_RAISE:
+                win.run, win.ring, win.t, win.pmask = saved
+                raise EmptyContextError(f"No model of policy {policy} has a domain that holds the observation {z!r}.")
+            win.commit()
+        first = self.policy is None
+        self._window_state(log_b, not missing)
+        self.policy = policy
+        self._pmask = pmask
+        self.changed = first or bool(np.any(np.isfinite(old) != np.isfinite(log_b)))
+        self.restarted = False
+        self.skipped = False
+        self.log_likelihood = 0.0 if alive > 0 else -np.inf
+
+    def _window_update(self, missing, zarr, s, z):
+        self.skipped = False
+        if missing:
+            self.changed = self.restarted = False
+            self.log_likelihood = 0.0
+            return
+        win = self._win
+        log_b, _, ll, restarted = win.observe(zarr, s, self._log_b)
+        if self._on_empty == K.EMPTY_RAISE and not np.isfinite(log_b).any():
+            raise EmptyContextError(f"No model of the policy has a domain that holds the observation {z!r} "
+                                    f"(window={self.window}).")
+        win.commit()
+        self.changed = bool(np.any(np.isfinite(self._log_b) != np.isfinite(log_b)))
+        self._window_state(log_b, True)
+        self.restarted = restarted
+        self.log_likelihood = ll
+
+    def _window_state(self, log_b, observed):
+        log_b.setflags(write=False)
+        self._log_b = log_b
+        self._context = None
+        if observed:
+            win = self._win
+            self._zprev = win.zbuf[1].copy()
+            self._sprev = win.sbuf[1:].copy()
+            self._has_prev = True
+        else:
+            self._has_prev = False
+
+    def _window_run(self, zs, policy, return_mu):
+        part = V.bank_observations(self.bank, zs, "ContextFilter.run", "zs")
+        if self._on_empty == K.EMPTY_RAISE:         # checked on a registry of its own: a raise changes nothing
+            probe = _windowed_batch(self.bank, [part], [policy], self.window, ContextRegistry(), False)[0]
+            empty = [t for t, c in enumerate(probe.contexts()) if not c]
+            if empty:
+                raise EmptyContextError(f"Observation {empty[0]} of the trajectory ruled out every model "
+                                        f"(on_empty='raise', window={self.window}).", step=empty[0])
+        res = _windowed_batch(self.bank, [part], [policy], self.window, self.registry, return_mu)[0]
+        # the final state by replaying the last W + 2 observed points: the state after a point depends on
+        # the last W transitions only, and the last log-likelihood on the state one point before
+        Z, S, miss = part
+        seen = np.flatnonzero(~miss).tolist()[-(self.window + 2):]
+        first = self.policy is None
+        if not seen:
+            self.reset(policy, None)
+        for j, t in enumerate(seen):
+            z = Z[t] if self.bank.kind == "linear" else S[t]
+            self.reset(policy, z) if j == 0 else self.update(z)
+        T = miss.shape[0]
+        self.changed = (first or self.changed) if T == 1 else bool(res.context_ids[-1] != res.context_ids[-2])
+        self.restarted = bool(res.restarts.size) and int(res.restarts[-1]) == T - 1
+        if miss[-1] or len(seen) <= 1:     # as filter_batch: 0 for a missing observation and the first one seen
+            self.log_likelihood = 0.0
+        return res
 
     # ------------------------------------------------------------------ observation checks
     def _one(self, z, owner):
@@ -512,6 +612,8 @@ class ContextFilter:
         owner = "ContextFilter.reset"
         policy = self.bank.check_policy(policy, owner)
         missing, zarr, s = self._one(z, owner)
+        if self._win is not None:
+            return self._window_reset(policy, missing, zarr, s, z)
         pk = self._pk
         log_b = np.empty_like(self._log_b)
         zbuf = self._zprev.copy()
@@ -544,6 +646,8 @@ class ContextFilter:
             missing, zarr, s = False, z, 0       # V.observation's common case, checked inline
         else:
             missing, zarr, s = self._one(z, owner)
+        if self._win is not None:
+            return self._window_update(missing, zarr, s, z)
         if missing:
             self.changed = False
             self.restarted = False
@@ -647,6 +751,8 @@ class ContextFilter:
         owner = "ContextFilter.run"
         return_mu = V.flag(return_mu, "return_mu", owner)
         policy = self.bank.check_policy(policy, owner)
+        if self._win is not None:
+            return self._window_run(zs, policy, return_mu)
         Z, S, missing = V.bank_observations(self.bank, zs, owner, "zs")
         S = self._pk.encode(S)
         T = missing.shape[0]

@@ -420,7 +420,17 @@ def test_composite_by_choice_json(tmp_path):
     assert set(pol) == {"2-contact", "3-contact", "object-oracle", "reset-15nn"}
     best = comp["best_controller"]
     assert pol[best]["mean"] == max(pol["2-contact"]["mean"], pol["3-contact"]["mean"])
-    assert set(comp["by_choice"]) == {"tick", "context", "termination"}
+    assert set(comp["by_choice"]) == {"tick", "context", "termination", "context-window"}
+    # the windowed rule's window: chosen on the calibration trials, on the composite's bank
+    from ctxfilter.experiments.grasp import WINDOWS
+    wc = comp["window_calibration"]
+    assert wc["window"] in WINDOWS and comp["settings"]["window"] == wc["window"]
+    assert wc["config"] == {**comp["bank_config"], "window": wc["window"]} == {**data["bank_config"],
+                                                                              "window": wc["window"]}
+    assert wc["calibration_accuracy"] == pytest.approx(np.mean(list(wc["calibration_accuracy_per_controller"]
+                                                                    .values())))
+    # the windowed reading's own calibration (over all banks) can only score as well or better
+    assert data["calibration"]["window_lookup"]["calibration_accuracy"] >= wc["calibration_accuracy"]
     for v in comp["by_choice"].values():
         d = v["paired_difference"]
         assert set(d) >= {"mean", "ci95"} and d["n_trials"] == 6 and d["ci95"][0] <= d["mean"] <= d["ci95"][1]
@@ -433,6 +443,50 @@ def test_composite_by_choice_json(tmp_path):
     base = reproduce_grasp(seed=2, n_model_trials=4, n_calibration=8, n_test=8, composite=True, n_learning=3,
                            n_eval=6, composite_bank="baseline", progress=False)["composite"]
     assert base["bank"] == "baseline" and base["policies"] == data["composite_by_learning"]["3"]["policies"]
+    assert base["bank_config"] == {"max_segments": 1, "fixed_point_tol": None, "window": None}
+    assert base["window_calibration"]["config"]["max_segments"] == 1
     with pytest.raises(cf.CtxfilterError, match="composite_bank"):
         reproduce_grasp(seed=2, n_model_trials=4, n_calibration=8, n_test=8, composite=True, composite_bank="x",
                         progress=False)
+
+
+def test_windowed_composite_chooses_at_windowed_context_changes(small):
+    """OptionsWrapper(window=W, choice="context"): each option ends where the windowed context of the
+    trial's phase points (filter_batch(window=W)) changes, and its state is that set's id."""
+    from ctxfilter.envs.grasp import GraspEnv, grasp_controllers, phase_of
+    from ctxfilter.rl import OptionsWrapper
+
+    bank = small["_bank"]
+
+    class Recording(GraspEnv):
+        def reset(self, **kw):
+            obs, info = super().reset(**kw)
+            self.seen = [np.array(obs, dtype=float)]
+            return obs, info
+
+        def step(self, action):
+            out = super().step(action)
+            self.seen.append(np.array(out[0], dtype=float))
+            return out
+
+    ctrls = grasp_controllers()
+    checked = 0
+    for W in (1, 3):
+        for seed in range(3):
+            env = OptionsWrapper(Recording(), [ctrls[0], ctrls[1]], bank, choice="context", state="context",
+                                 phase={0: phase_of(0), 1: phase_of(1)}, window=W)
+            env.reset(seed=seed)
+            ends, states, done = [], [], False
+            while not done:
+                state, _, term, trunc, info = env.step(0)      # one controller throughout: no switch resets
+                done = term or trunc
+                ends.append((ends[-1] if ends else 0) + info["duration"])
+                states.append(state)
+            zs = [phase_of(0)(o) for o in env.unwrapped.seen]
+            res = cf.filter_batch(bank, [np.array(zs)], 0, window=W, registry=env.tracker.registry)[0]
+            want = res.change_points.tolist()
+            # every change ends an option, and only changes do (the last option ends with the episode)
+            assert want in (ends[:-1], ends) and ends[-1] == len(zs) - 1
+            assert states == [int(res.context_ids[t]) for t in ends]
+            checked += len(ends) > 1
+    assert checked > 0

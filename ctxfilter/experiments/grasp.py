@@ -192,14 +192,16 @@ def _composite_checks(bank, params, owner):
 
 
 def _learn_composite(bank, params, seed, n_learning, evals, choice, gamma, alpha, epsilon, progress, log=None,
-                     desc="learning the grasp composite"):
+                     desc="learning the grasp composite", window=None):
     """Learn one composite (SMDP Q-learning over the context) and evaluate it frozen on ``evals``.
 
-    Returns (per-trial performance, switches per trial on the first 100, contexts met while learning)."""
+    ``window``: the state is the windowed context (``OptionsWrapper(window=W)``) instead of the
+    since-reset one.  Returns (per-trial performance, switches per trial on the first 100,
+    contexts met while learning)."""
 
     ctrls = grasp_controllers()
     env = OptionsWrapper(GraspEnv(params), [ctrls[0], ctrls[1]], bank, choice=choice, state="context", gamma=gamma,
-                         phase={0: phase_of(0), 1: phase_of(1)}, max_contexts=1 << 20)
+                         phase={0: phase_of(0), 1: phase_of(1)}, max_contexts=1 << 20, window=window)
     learner = QLearning(None, 2, alpha=alpha[0], gamma=gamma, epsilon=epsilon[0], seed=seed)
     train = _episode_seeds(seed, 1, n_learning)
     bar = progress_bar(n_learning, progress, desc, unit="trials", log=log)
@@ -299,10 +301,22 @@ def grasp_composite(bank, params=None, *, seed: int = 0, n_learning: int = 1500,
     }
 
 
+#: The composite's rules: the adapter's choice points over the since-reset context, and
+#: ``"context-window"`` — the windowed context as the state, a choice at each of its changes.
+COMPOSITE_RULES = CHOICE_POINTS + ("context-window",)
+
+
 def grasp_composite_by_choice(bank, params=None, *, seed: int = 0, n_learning: int = 1500, n_eval: int = 300,
                               choices=("tick", "context", "termination"), gamma: float = 0.99,
-                              alpha=(0.2, 0.02), epsilon=(0.2, 0.0), progress: bool = True, log=None) -> dict:
+                              alpha=(0.2, 0.02), epsilon=(0.2, 0.0), progress: bool = True, log=None,
+                              window: int | None = None) -> dict:
     """The composite at each choice point of ``choices``, against the same references on the same trials.
+
+    ``choices`` are rules of ``COMPOSITE_RULES``: ``"tick"``, ``"context"`` and
+    ``"termination"`` over the since-reset context, and ``"context-window"`` — the
+    *windowed* context (the models consistent with the last ``window`` transitions,
+    ``OptionsWrapper(window=window)``) as the state, with a choice at each of its
+    changes; it needs ``window``.
 
     Returns ``policies`` (each controller alone, the object oracle, the reset-point
     15-NN rule), ``best_controller``, ``references`` (gain and paired difference of the
@@ -319,10 +333,15 @@ def grasp_composite_by_choice(bank, params=None, *, seed: int = 0, n_learning: i
     n_eval = V.integer(n_eval, "n_eval", owner, minimum=2)
     alpha = _pair(alpha, "alpha", owner)
     epsilon = _pair(epsilon, "epsilon", owner)
-    if isinstance(choices, str) or not choices or any(c not in CHOICE_POINTS for c in choices) \
+    if isinstance(choices, str) or not choices or any(c not in COMPOSITE_RULES for c in choices) \
             or len(set(choices)) != len(choices):
-        raise ValidationError(f"The 'choices' parameter of {owner} must be distinct choice points of "
-                              f"{CHOICE_POINTS}; got {choices!r}.")
+        raise ValidationError(f"The 'choices' parameter of {owner} must be distinct rules of "
+                              f"{COMPOSITE_RULES}; got {choices!r}.")
+    if window is not None:
+        window = V.integer(window, "window", owner, minimum=1)
+    if "context-window" in choices and window is None:
+        raise ValidationError(f"The 'window' parameter of {owner} must be a positive integer with the rule "
+                              f"'context-window' in choices; got window=None.")
     progress = V.flag(progress, "progress", owner, allow_none=True)
     evals, fixed, oracle, best_for, knn = _references(params, seed, n_eval)
     pol = {CONTROLLER_NAMES[k]: summarize(fixed[k][0]) for k in (0, 1)}
@@ -332,9 +351,11 @@ def grasp_composite_by_choice(bank, params=None, *, seed: int = 0, n_learning: i
     base, base_mean = fixed[best_k][0], pol[CONTROLLER_NAMES[best_k]]["mean"]
     by_choice = {}
     for rule in choices:
-        comp, switches, contexts = _learn_composite(bank, params, seed, n_learning, evals, rule, gamma, alpha,
-                                                    epsilon, progress, log,
-                                                    desc=f"learning the grasp composite (choice={rule})")
+        windowed = rule == "context-window"
+        comp, switches, contexts = _learn_composite(bank, params, seed, n_learning, evals,
+                                                    "context" if windowed else rule, gamma, alpha, epsilon, progress,
+                                                    log, desc=f"learning the grasp composite (choice={rule})",
+                                                    window=window if windowed else None)
         by_choice[rule] = {"performance": summarize(comp), **_paired(comp, base, base_mean),
                            "switches_per_trial": switches, "contexts_seen_while_learning": contexts}
     return {
@@ -344,7 +365,7 @@ def grasp_composite_by_choice(bank, params=None, *, seed: int = 0, n_learning: i
         "oracle_controller_per_object": {o: CONTROLLER_NAMES[k] for o, k in sorted(best_for.items())},
         "by_choice": by_choice,
         "settings": {"n_learning": n_learning, "n_eval": n_eval, "choices": list(choices), "gamma": gamma,
-                     "alpha": list(alpha), "epsilon": list(epsilon), "reset_knn": RESET_KNN},
+                     "alpha": list(alpha), "epsilon": list(epsilon), "reset_knn": RESET_KNN, "window": window},
     }
 
 
@@ -514,12 +535,20 @@ def _calibrate(sets, objects, min_std, say):
                      "calibration_accuracy_per_controller": dict(zip(CONTROLLER_NAMES.values(), best[3])),
                      "config": _config_key(BANK_GRID[best[1]], best[2])}
         say(f"calibrated {r}: {chosen[r]['config']} (calibration accuracy {best[0]:.3f})")
-    return chosen, banks
+    # per bank, the window of the windowed lookup (for a composite over the windowed context on that bank)
+    window_of = {}
+    for i in range(len(banks)):
+        best = max((v for v in scores["window_lookup"] if v[1] == i), key=lambda v: (v[0], -v[2]))
+        window_of[i] = {"window": best[2], "calibration_accuracy": best[0],
+                        "calibration_accuracy_per_controller": dict(zip(CONTROLLER_NAMES.values(), best[3])),
+                        "config": _config_key(BANK_GRID[i], best[2])}
+    return chosen, banks, window_of
 
 
 def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: int = 150, n_test: int = 150,
                     params=None, min_std: float = 1e-3, composite: bool = False, n_learning: int = 1500,
-                    choices=("tick", "context", "termination"), n_eval: int = 300, composite_bank: str = "calibrated",
+                    choices=("tick", "context", "termination", "context-window"), n_eval: int = 300,
+                    composite_bank: str = "calibrated",
                     progress: bool = True, log=None) -> dict:
     """Run the grasp experiment; returns a JSON-ready dict (see the module notes).
 
@@ -541,7 +570,10 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
         Also learn which controller to run per context (:func:`grasp_composite_by_choice`,
         the extension) at each choice point of ``choices``, with ``n_learning`` learning
         trials, evaluated on ``n_eval`` trials; adds ``"composite"``
-        (``composite["by_choice"][rule]``).  ``n_learning`` may be a sequence of learning
+        (``composite["by_choice"][rule]``; ``"context-window"``: the windowed context as the
+        state, its window chosen per seed on the calibration trials by the windowed lookup's
+        naming accuracy on the composite's bank, ``composite["window_calibration"]``; see
+        docs/grasp.md §8).  ``n_learning`` may be a sequence of learning
         scales: ``"composite_by_learning"`` holds each (by its number, as a string) and
         ``"composite"`` the last.  ``composite_bank``: ``"calibrated"`` (default; the bank
         chosen for the since-reset lookup) or ``"baseline"`` (one model per trial, the
@@ -565,6 +597,10 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
     if composite:
         raw = list(n_learning) if isinstance(n_learning, (tuple, list)) and n_learning else [n_learning]
         scales: tuple[int, ...] = tuple(V.integer(n, "n_learning", owner, minimum=1) for n in raw)
+    if composite and (isinstance(choices, str) or not choices or any(c not in COMPOSITE_RULES for c in choices)
+                      or len(set(choices)) != len(choices)):
+        raise ValidationError(f"The 'choices' parameter of {owner} must be distinct rules of {COMPOSITE_RULES}; "
+                              f"got {choices!r}.")
     if composite_bank not in ("calibrated", "baseline"):
         raise ValidationError(f"The 'composite_bank' parameter of {owner} must be 'calibrated' or 'baseline'; got "
                               f"{composite_bank!r}.")
@@ -580,7 +616,7 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
         sets[name] = parts[0] + parts[1]
         say(f"sampled {len(sets[name])} {name} trials ({n} per controller) [{time.perf_counter() - t0:.1f} s]")
 
-    chosen, banks = _calibrate(sets, objects, min_std, say)
+    chosen, banks, window_of = _calibrate(sets, objects, min_std, say)
     say(f"calibrated the bank and the window on the calibration trials [{time.perf_counter() - t0:.1f} s]")
     bank = banks[chosen["reset_lookup"]["bank"]]
     say(f"fitted {len(bank)} models from {len(sets['model'])} trials [{time.perf_counter() - t0:.1f} s]")
@@ -657,11 +693,20 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
     comp, by_learning = None, None
     if composite:
         by_learning = {}
+        comp_index = _index_of(banks, bank) if composite_bank == "calibrated" else 0
+        comp_window = window_of[comp_index]
+        if "context-window" in choices:
+            say(f"composite over the windowed context: window {comp_window['window']} (windowed lookup on the "
+                f"composite's bank, calibration accuracy {comp_window['calibration_accuracy']:.3f})")
         for n in scales:
-            comp = grasp_composite_by_choice(bank if composite_bank == "calibrated" else banks[0], params,
-                                             seed=seed, n_learning=n, n_eval=n_eval,
-                                             choices=choices, progress=progress, log=log)
+            comp = grasp_composite_by_choice(banks[comp_index], params, seed=seed, n_learning=n, n_eval=n_eval,
+                                             choices=choices, progress=progress, log=log,
+                                             window=comp_window["window"] if "context-window" in choices else None)
             comp["bank"] = composite_bank
+            comp["bank_config"] = _config_key(BANK_GRID[comp_index], None)
+            if "context-window" in choices:
+                comp["window_calibration"] = {**comp_window, "chosen_on": "calibration trials: windowed lookup "
+                                              "naming accuracy (two-fold cross-validation), on the composite's bank"}
             by_learning[str(n)] = comp
             for rule, v in comp["by_choice"].items():
                 say(f"composite ({n} learning trials), choice={rule}: {v['performance']['mean']:.3f} (best "

@@ -16,7 +16,9 @@ SMDP learner discounts by ``γ^τ``).  Choice points (SPEC §1, step 4):
 
 Switching controller resets the filter to the new controller's models at the current
 observation (the controller is part of the state); continuing with the same controller
-does not.  The agent's state is the context alone (``state="context"``) or the raw
+does not.  With ``window=W`` the filter's context is the *windowed* one (the models
+consistent with the last ``W`` transitions, :class:`~ctxfilter.ContextFilter`'s
+``window``) and ``"context"`` means a change of that set.  The agent's state is the context alone (``state="context"``) or the raw
 observation together with the context (``state="observation+context"``, the paper's
 "observations + context information"), or the raw observation alone
 (``state="observation"``, the ablation without context).
@@ -122,7 +124,8 @@ def _check_fit(env, bank, phases, owner):
 class _ContextTracker:
     """The filter plus the registry bound, shared by both wrappers."""
 
-    def __init__(self, bank, on_empty, registry, max_contexts, phase, owner="ContextWrapper", dwell=None, env=None):
+    def __init__(self, bank, on_empty, registry, max_contexts, phase, owner="ContextWrapper", dwell=None, env=None,
+                 window=None):
         self.owner = owner
         if not isinstance(bank, ModelBank):
             raise ParameterTypeError(f"The 'bank' parameter must be a ModelBank; got {type(bank).__name__}.")
@@ -130,7 +133,7 @@ class _ContextTracker:
             raise ValidationError(f"The 'max_contexts' parameter must be a positive integer; got {max_contexts!r}.")
         self.bank = bank
         self.registry = registry if registry is not None else ContextRegistry()
-        self.filter = ContextFilter(bank, on_empty=on_empty, registry=self.registry)
+        self.filter = ContextFilter(bank, on_empty=on_empty, registry=self.registry, window=window)
         self.max_contexts = int(max_contexts)
         if isinstance(phase, dict):
             # one observation -> phase map per controller (controllers with different phase spaces)
@@ -267,13 +270,19 @@ class ContextWrapper(gym.Wrapper):
         The bank is dwell-aware (fitted with ``fit_bank(..., dwell=B)``): the filter is fed
         the composite symbols (symbol, dwell bucket) of :mod:`ctxfilter.dwell`, encoded on
         line from the (phase-mapped) observations.
+    window : int, optional
+        The filter's context is the *windowed* one (``ContextFilter(bank, window=W)``: the
+        models consistent with the last ``W`` transitions) instead of the since-reset one
+        (None, the default); context ids and ``info["context_changed"]`` are then those of
+        the windowed set.
     """
 
     def __init__(self, env, bank, policy: int, *, phase=None, include_observation: bool = True,
                  max_contexts: int = 4096, on_empty: str = "reset", registry: ContextRegistry | None = None,
-                 dwell: int | None = None):
+                 dwell: int | None = None, window: int | None = None):
         super().__init__(env)
-        self.tracker = _ContextTracker(bank, on_empty, registry, max_contexts, phase, "ContextWrapper", dwell, env)
+        self.tracker = _ContextTracker(bank, on_empty, registry, max_contexts, phase, "ContextWrapper", dwell, env,
+                                       window)
         self.policy = bank.check_policy(policy, "ContextWrapper")
         _check_fit(env, bank, self.tracker._phases, "ContextWrapper")
         self.include_observation = V.flag(include_observation, "include_observation", "ContextWrapper")
@@ -340,6 +349,10 @@ class OptionsWrapper(gym.Wrapper):
         controllers have phase spaces of their own (the filter follows the running
         controller's).
     max_contexts, on_empty, registry, dwell : see :class:`ContextWrapper`.
+    window : int, optional
+        The state's context is the windowed one (:class:`ContextWrapper`'s ``window``);
+        with ``choice="context"`` the agent then chooses at every change of the
+        *windowed* context set.
 
     ``step(a)`` returns ``(state, R, terminated, truncated, info)`` with ``R`` the
     discounted reward ``Σ_{i<τ} γ^i r_i`` over the ``τ = info["duration"]`` primitive
@@ -348,7 +361,8 @@ class OptionsWrapper(gym.Wrapper):
 
     def __init__(self, env, controllers, bank, *, choice: str = "context", state: str = "context",
                  gamma: float = 0.99, max_option_steps: int | None = None, phase=None, max_contexts: int = 4096,
-                 on_empty: str = "reset", registry: ContextRegistry | None = None, dwell: int | None = None):
+                 on_empty: str = "reset", registry: ContextRegistry | None = None, dwell: int | None = None,
+                 window: int | None = None):
         super().__init__(env)
         if not isinstance(bank, ModelBank):
             raise ParameterTypeError(f"The 'bank' parameter of OptionsWrapper must be a ModelBank; got "
@@ -372,7 +386,8 @@ class OptionsWrapper(gym.Wrapper):
             raise ValidationError(f"The 'max_option_steps' parameter of OptionsWrapper must be a positive integer or "
                                   f"None; got {max_option_steps!r}.")
         self.controllers = controllers
-        self.tracker = _ContextTracker(bank, on_empty, registry, max_contexts, phase, "OptionsWrapper", dwell, env)
+        self.tracker = _ContextTracker(bank, on_empty, registry, max_contexts, phase, "OptionsWrapper", dwell, env,
+                                       window)
         _check_fit(env, bank, self.tracker._phases, "OptionsWrapper")
         self.choice, self.state_kind, self.gamma = choice, state, float(gamma)
         self.max_option_steps = max_option_steps
