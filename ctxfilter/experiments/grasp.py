@@ -197,7 +197,7 @@ def _learn_composite(bank, params, seed, n_learning, evals, choice, gamma, alpha
 
     ``window``: the state is the windowed context (``OptionsWrapper(window=W)``) instead of the
     since-reset one.  Returns (per-trial performance, switches per trial on the first 100,
-    contexts met while learning)."""
+    contexts met while learning, decisions per evaluation trial)."""
 
     ctrls = grasp_controllers()
     env = OptionsWrapper(GraspEnv(params), [ctrls[0], ctrls[1]], bank, choice=choice, state="context", gamma=gamma,
@@ -217,7 +217,8 @@ def _learn_composite(bank, params, seed, n_learning, evals, choice, gamma, alpha
     comp = run_options(env, learner, evals, learn=False, actions=chosen)
     watched = min(100, len(evals))          # switches are counted on the first 100 evaluation trials
     switches = sum(sum(a != b for a, b in zip(ep, ep[1:])) for ep in chosen[:watched])
-    return comp, switches / watched, contexts_learning
+    decisions = float(np.mean([len(ep) for ep in chosen]))      # decisions per evaluation trial
+    return comp, switches / watched, contexts_learning, decisions
 
 
 RESET_KNN = 15
@@ -280,8 +281,8 @@ def grasp_composite(bank, params=None, *, seed: int = 0, n_learning: int = 1500,
     epsilon = _pair(epsilon, "epsilon", owner)
     progress = V.flag(progress, "progress", owner, allow_none=True)
     evals, fixed, oracle, best_for, _ = _references(params, seed, n_eval)
-    comp, switches, contexts_learning = _learn_composite(bank, params, seed, n_learning, evals, choice, gamma, alpha,
-                                                         epsilon, progress, log)
+    comp, switches, contexts_learning, _ = _learn_composite(bank, params, seed, n_learning, evals, choice, gamma,
+                                                            alpha, epsilon, progress, log)
     pol = {CONTROLLER_NAMES[k]: summarize(fixed[k][0]) for k in (0, 1)}
     pol["composite"] = summarize(comp)
     pol["object-oracle"] = summarize(oracle)
@@ -352,12 +353,12 @@ def grasp_composite_by_choice(bank, params=None, *, seed: int = 0, n_learning: i
     by_choice = {}
     for rule in choices:
         windowed = rule == "context-window"
-        comp, switches, contexts = _learn_composite(bank, params, seed, n_learning, evals,
-                                                    "context" if windowed else rule, gamma, alpha, epsilon, progress,
-                                                    log, desc=f"learning the grasp composite (choice={rule})",
-                                                    window=window if windowed else None)
+        comp, switches, contexts, decisions = _learn_composite(
+            bank, params, seed, n_learning, evals, "context" if windowed else rule, gamma, alpha, epsilon, progress,
+            log, desc=f"learning the grasp composite (choice={rule})", window=window if windowed else None)
         by_choice[rule] = {"performance": summarize(comp), **_paired(comp, base, base_mean),
-                           "switches_per_trial": switches, "contexts_seen_while_learning": contexts}
+                           "switches_per_trial": switches, "contexts_seen_while_learning": contexts,
+                           "decisions_per_trial": decisions}
     return {
         "policies": pol, "best_controller": CONTROLLER_NAMES[best_k],
         "references": {"object-oracle": _paired(oracle, base, base_mean),
