@@ -210,3 +210,18 @@ def test_mismatch_found_at_step_names_the_phase(plane_bank):
     with pytest.raises(cf.ValidationError, match=r"ContextWrapper.step: the env's observation .* mapped by the phase "
                                                  r"of policy 0, .* does not fit the bank"):
         env.step(0)
+
+
+def test_run_options_records_the_decision_states(line_bank):
+    env = OptionsWrapper(Line(), [left, right], line_bank, choice="tick", state="observation")
+    learner = QLearning(None, 2, alpha=0.5, gamma=0.9, epsilon=0.3, seed=1)
+    run_options(env, learner, range(5), learn=True)
+    actions, durations, states = [], [], []
+    run_options(env, learner, range(3), learn=False, actions=actions, durations=durations, states=states)
+    assert [len(s) for s in states] == [len(a) for a in actions] == [len(d) for d in durations]
+    # choice at every tick from the observed position: each state is the position before the decision
+    for seed, ep, acts in zip(range(3), states, actions):
+        pos, _ = Line().reset(seed=seed)
+        for s, a in zip(ep, acts):
+            assert s == pos
+            pos = max(0, min(5, pos + (1 if a == 1 else -1)))

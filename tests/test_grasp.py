@@ -437,7 +437,7 @@ def test_composite_by_choice_json(tmp_path):
         assert d["mean"] == pytest.approx(v["performance"]["mean"] - pol[best]["mean"], abs=1e-12)
         assert v["gain"] == pytest.approx(v["performance"]["mean"] / pol[best]["mean"] - 1.0)
         assert v["gain_ci_above"] == (d["ci95"][0] > 0)
-        assert v["decisions_per_trial"] >= 1
+        assert v["decisions_per_trial"] >= 1 and 0.0 <= v["unseen_state_decisions"] <= 1.0
     for name, v in comp["references"].items():
         assert v["paired_difference"]["mean"] == pytest.approx(pol[name]["mean"] - pol[best]["mean"], abs=1e-12)
     assert comp["settings"]["reset_knn"] == 15 and comp["bank"] == "calibrated"

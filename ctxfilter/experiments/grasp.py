@@ -197,7 +197,8 @@ def _learn_composite(bank, params, seed, n_learning, evals, choice, gamma, alpha
 
     ``window``: the state is the windowed context (``OptionsWrapper(window=W)``) instead of the
     since-reset one.  Returns (per-trial performance, switches per trial on the first 100,
-    contexts met while learning, decisions per evaluation trial)."""
+    contexts met while learning, (decisions per evaluation trial, share of the evaluation decisions
+    made in a state never met while learning — there the frozen policy runs controller 0))."""
 
     ctrls = grasp_controllers()
     env = OptionsWrapper(GraspEnv(params), [ctrls[0], ctrls[1]], bank, choice=choice, state="context", gamma=gamma,
@@ -213,12 +214,15 @@ def _learn_composite(bank, params, seed, n_learning, evals, choice, gamma, alpha
     finally:
         bar.close()
     contexts_learning = len(env.tracker.registry)
-    chosen = []
-    comp = run_options(env, learner, evals, learn=False, actions=chosen)
+    chosen, at = [], []
+    comp = run_options(env, learner, evals, learn=False, actions=chosen, states=at)
+    known = set(learner.states)
+    decisions_at = [s for ep in at for s in ep]
+    unseen = sum(s not in known for s in decisions_at) / max(len(decisions_at), 1)
     watched = min(100, len(evals))          # switches are counted on the first 100 evaluation trials
     switches = sum(sum(a != b for a, b in zip(ep, ep[1:])) for ep in chosen[:watched])
     decisions = float(np.mean([len(ep) for ep in chosen]))      # decisions per evaluation trial
-    return comp, switches / watched, contexts_learning, decisions
+    return comp, switches / watched, contexts_learning, (decisions, unseen)
 
 
 RESET_KNN = 15
@@ -324,7 +328,10 @@ def grasp_composite_by_choice(bank, params=None, *, seed: int = 0, n_learning: i
     oracle and the 15-NN rule against the best controller) and ``by_choice[rule]`` with
     the composite's ``performance``, ``gain``, ``paired_difference`` ``{mean, ci95, …}``
     (per-trial difference against the best controller on the shared evaluation trials),
-    ``gain_ci_above``, ``switches_per_trial`` and ``contexts_seen_while_learning``.
+    ``gain_ci_above``, ``switches_per_trial``, ``contexts_seen_while_learning``,
+    ``decisions_per_trial`` (on the evaluation trials) and ``unseen_state_decisions`` (the
+    share of evaluation decisions made in a state never met while learning, where the
+    frozen policy runs controller 0, the 2-contact one).
     """
 
     owner = "grasp_composite_by_choice"
@@ -358,7 +365,7 @@ def grasp_composite_by_choice(bank, params=None, *, seed: int = 0, n_learning: i
             log, desc=f"learning the grasp composite (choice={rule})", window=window if windowed else None)
         by_choice[rule] = {"performance": summarize(comp), **_paired(comp, base, base_mean),
                            "switches_per_trial": switches, "contexts_seen_while_learning": contexts,
-                           "decisions_per_trial": decisions}
+                           "decisions_per_trial": decisions[0], "unseen_state_decisions": decisions[1]}
     return {
         "policies": pol, "best_controller": CONTROLLER_NAMES[best_k],
         "references": {"object-oracle": _paired(oracle, base, base_mean),

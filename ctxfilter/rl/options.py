@@ -32,7 +32,7 @@ def frozen_policy(learner):
 
 
 def run_options(env, learner, seeds, *, learn: bool, actions: list | None = None,
-                durations: list | None = None) -> np.ndarray:
+                durations: list | None = None, states: list | None = None) -> np.ndarray:
     """Episodes of an options environment with an SMDP learner; returns per-episode performance.
 
     Parameters
@@ -50,6 +50,8 @@ def run_options(env, learner, seeds, *, learn: bool, actions: list | None = None
         If given, receives each episode's list of chosen actions.
     durations : list, optional
         If given, receives each episode's list of decision durations (primitive steps).
+    states : list, optional
+        If given, receives each episode's list of the states at which the decisions were made.
 
     Returns
     -------
@@ -66,10 +68,14 @@ def run_options(env, learner, seeds, *, learn: bool, actions: list | None = None
             actions.append([])
         if durations is not None:
             durations.append([])
+        if states is not None:
+            states.append([])
         while not done:
             a = learner.act(state) if learn else policy(state)
             if actions is not None:
                 actions[-1].append(a)
+            if states is not None:
+                states[-1].append(state)
             nxt, R, term, trunc, info = env.step(a)
             done = term or trunc
             if durations is not None:
