@@ -188,7 +188,7 @@ class WindowState:
     def start(self, pmask_row) -> np.ndarray:
         """A reset with a missing observation: every model of the policy at its normalised prior."""
         self.pmask = np.ascontiguousarray(np.asarray(pmask_row).astype(np.bool_))
-        self.run[:] = 0
+        self.run = np.zeros_like(self.run)          # new arrays: a refused reset restores the old ones
         self.t = -1
         row = np.where(self.pmask, self.log_prior, -np.inf)
         fin = row[np.isfinite(row)]

@@ -156,7 +156,10 @@ def test_windowed_filter_on_empty_raise_refuses_an_observation_no_domain_holds_a
     with pytest.raises(cf.EmptyContextError):
         f.update(far)
     assert f.context == before[0] and np.array_equal(f.log_mu, before[1])
-    f.update(zs[2])        # continues as if the refused observation had never come
+    with pytest.raises(cf.EmptyContextError):
+        f.reset(0, far)    # a refused reset changes nothing either
+    assert f.context == before[0] and np.array_equal(f.log_mu, before[1]) and f.policy == 0
+    f.update(zs[2])        # continues as if the refused observations had never come
     g = cf.ContextFilter(bank, window=2)
     g.run(np.asarray(zs[:3]), 0)
     assert np.array_equal(f.log_mu, g.log_mu)
