@@ -388,6 +388,11 @@ def test_cli_grasp_usage_errors(capsys, tmp_path):
 
     assert main(["reproduce", "grasp", "--model-trials", "1", "--out", tmp_path]) == 2
     assert "at least 2" in capsys.readouterr().err
+    for bad in ("foo", "context,context", ""):
+        assert main(["reproduce", "grasp", "--composite", "--composite-choices", bad, "--out", tmp_path]) == 2
+        assert "context-window" in capsys.readouterr().err
+    assert main(["reproduce", "foraging", "--composite-choices", "context", "--out", tmp_path]) == 2
+    assert "--composite-choices" in capsys.readouterr().err
 
 
 def test_reproduction_chooses_readings_on_calibration_trials_only(small):
