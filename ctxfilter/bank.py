@@ -153,7 +153,7 @@ class ModelBank:
         self._policy_row = {p: i for i, p in enumerate(self.policies)}
         if sources is not None:
             try:
-                sources = tuple(tuple(int(i) for i in src) for src in sources)
+                sources = tuple(tuple(V.integer(i, "sources", "ModelBank", minimum=0) for i in src) for src in sources)
             except TypeError:
                 raise ParameterTypeError("The 'sources' parameter of ModelBank must be a sequence of sequences of "
                                          "trial indices, one per model.") from None
@@ -193,10 +193,19 @@ class ModelBank:
         return self._policy_row[policy]
 
     def permuted(self, order) -> ModelBank:
-        """A bank with the models (and priors) in the given order."""
-        order = np.asarray(order, dtype=np.int64)
+        """A bank with the models (and priors) in the given order (a permutation of ``0 … n-1``)."""
+        owner = "ModelBank.permuted"
+        if isinstance(order, (str, bytes)) or order is None or np.ndim(order) != 1:
+            raise ParameterTypeError(f"The 'order' parameter of {owner} must be a sequence of model indices; got "
+                                     f"{order!r}.")
+        raw = np.asarray(order)
+        if raw.size and (raw.dtype == bool or not np.issubdtype(raw.dtype, np.integer)):
+            raise ParameterTypeError(f"The 'order' parameter of {owner} must hold integer model indices; got "
+                                     f"{V.fmt(raw)} ({raw.dtype}).")
+        order = raw.astype(np.int64)
         if sorted(order.tolist()) != list(range(len(self))):
-            raise ValidationError(f"The 'order' parameter of ModelBank.permuted must be a permutation of 0..{len(self) - 1}.")
+            raise ValidationError(f"The 'order' parameter of {owner} must be a permutation of 0..{len(self) - 1}; "
+                                  f"got {order.tolist()}.")
         src = None if self.sources is None else [self.sources[k] for k in order]
         return ModelBank([self.models[k] for k in order], self.priors[order], sources=src)
 
@@ -302,5 +311,5 @@ class ModelBank:
                 arrs = {name[len(prefix):]: arrays[name] for name in arrays if name.startswith(prefix)}
                 models.append(model_from_state(meta["models"][k], arrs))
             return cls(models, arrays["priors"], sources=meta.get("sources"))
-        except (KeyError, IndexError, TypeError, ValueError) as exc:
+        except (KeyError, IndexError, TypeError, ValueError, OverflowError) as exc:
             raise FileFormatError(f"{path}: the file's contents do not describe a valid model bank ({exc}).") from exc

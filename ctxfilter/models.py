@@ -195,9 +195,9 @@ class MarkovModel:
         be all zero: a *terminal* symbol, from which the model knows no transition (a
         fitted trial that visited a symbol only at its end); leaving it rules the model
         out.  Rows of symbols outside the domain are never used (they must be
-        non-negative).  A sparse ``P`` serves large alphabets: the model stores its
-        transitions as sparse rows (CSR) whatever it is given, so memory grows with the
-        transitions, not with ``S²``.
+        non-negative) and are not kept: the model stores only the transitions of its
+        domain's rows, whatever it is given, so memory grows with the transitions and the
+        domain — not with ``S²``, nor with ``S`` — and a sparse ``P`` serves large alphabets.
     domain : iterable of int or boolean mask of length S
         The symbols the model can produce or start from.
     policy : int
@@ -290,7 +290,7 @@ class MarkovModel:
         # the transitions and the domain, never with S)
         self._keys, self._vals, self._cols, self._ptr = keys, v, cols, ptr
         self._logp = np.log(v)
-        self._dense = dense
+        self._dense = None                      # P is built from the stored rows (the domain's) on first use
         self.domain = frozenset(dom.tolist())
         self.n_symbols = S
         self.policy = _check_policy(policy, owner)
@@ -352,13 +352,14 @@ class MarkovModel:
     def _dense_ok(self, what):
         if self.n_symbols * self.n_symbols > self.DENSE_LIMIT:
             S = self.n_symbols
+            alt = "MarkovModel.transitions (sparse), " if S <= 4 * self.DENSE_LIMIT else ""
             raise ValidationError(f"MarkovModel.{what}: a dense {S} x {S} matrix is too large "
-                                  f"(more than {self.DENSE_LIMIT} entries); use MarkovModel.transitions (sparse), "
-                                  "row(s) or logpdf.")
+                                  f"(more than {self.DENSE_LIMIT} entries); use {alt}row(s), log_transitions or logpdf.")
 
     @property
     def P(self) -> np.ndarray:
-        """The dense ``(S, S)`` transition matrix (built on first use for sparse input)."""
+        """The dense ``(S, S)`` transition matrix, built on first use from the stored rows: the
+        domain's rows as given, zero rows for the symbols outside the domain."""
         if self._dense is None:
             self._dense_ok("P")
             flat = np.zeros(self.n_symbols * self.n_symbols)
@@ -473,7 +474,7 @@ class MarkovModel:
         return out
 
     def with_policy(self, policy: int, label: str | None | EllipsisType = ...) -> MarkovModel:
-        return MarkovModel(self._dense if self._dense is not None else self._sparse_input(), self.domain_symbols, policy,
+        return MarkovModel(self._sparse_input(), self.domain_symbols, policy,
                            self.label if label is ... else label)
 
     def _state(self):
@@ -511,12 +512,19 @@ def model_from_state(meta: dict, arrays: dict):
         domain = domain_from_state(meta["domain"], {k[7:]: v for k, v in arrays.items() if k.startswith("domain.")})
         return LinearPhaseModel(arrays["A"], arrays["b"], noise, domain, meta["policy"], meta["label"])
     if kind == "markov":
+        if meta.get("storage") in ("domain-rows", "sparse"):
+            S = meta["n_symbols"]
+            if isinstance(S, bool) or not isinstance(S, int) or not 1 <= S <= V.MAX_SYMBOLS:
+                raise ValueError(f"n_symbols must be an integer in [1, {V.MAX_SYMBOLS}]; got {S!r}")
+            names = ("P.rows", "P.cols", "domain.symbols") if meta["storage"] == "domain-rows" else \
+                ("P.indptr", "P.indices", "domain.symbols")
+            for name in names:
+                if not np.issubdtype(arrays[name].dtype, np.integer):
+                    raise ValueError(f"{name} must hold integers; got dtype {arrays[name].dtype}")
         if meta.get("storage") == "domain-rows":
-            S = int(meta["n_symbols"])
             P = sparse.coo_array((arrays["P.data"], (arrays["P.rows"], arrays["P.cols"])), shape=(S, S))
             return MarkovModel(P, arrays["domain.symbols"], meta["policy"], meta["label"])
         if meta.get("storage") == "sparse":
-            S = int(meta["n_symbols"])
             P = sparse.csr_array((arrays["P.data"], arrays["P.indices"], arrays["P.indptr"]), shape=(S, S))
             return MarkovModel(P, arrays["domain.symbols"], meta["policy"], meta["label"])
         return MarkovModel(arrays["P"], arrays["domain"].astype(bool), meta["policy"], meta["label"])

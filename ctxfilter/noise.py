@@ -175,6 +175,22 @@ class TruncatedGaussian(Noise):
         return f"N(0, Σ) truncated to Mahalanobis radius {self.radius:.4g} (d={self.dim})"
 
 
+def _box_var_series(a: np.ndarray) -> np.ndarray:
+    """``Var / h²`` of a standard normal truncated to ``[−a, a]``, for ``a < 1``, by its power series in ``a²``
+    (the terms fall factorially; 24 reach below one ulp for ``a < 1``)."""
+    with np.errstate(under="ignore"):
+        u = a * a
+    num = np.zeros_like(a)
+    den = np.zeros_like(a)
+    c = np.ones_like(a)
+    for k in range(24):
+        num += c / (2 * k + 3)
+        den += c / (2 * k + 1)
+        with np.errstate(under="ignore"):
+            c = c * (-0.5 * u) / (k + 1)
+    return num / den
+
+
 class BoxTruncatedGaussian(Noise):
     """Independent ``N(0, std_i²)`` coordinates, each truncated to ``[-half_width_i, half_width_i]``.
 
@@ -209,9 +225,18 @@ class BoxTruncatedGaussian(Noise):
 
     @property
     def cov(self):
+        """Diagonal covariance: per coordinate ``σ² (1 − 2 a φ(a) / (2Φ(a) − 1))`` with ``a = h / σ``
+        (for ``a < 1`` the series ``h² Σ c_k a^{2k} / (2k + 3) / Σ c_k a^{2k} / (2k + 1)``,
+        ``c_k = (−1/2)^k / k!``, which keeps every bit where the closed form cancels: it tends to
+        the uniform ``h² / 3``)."""
         a = self.half_width / self.std
-        phi = np.exp(-0.5 * a * a) / np.sqrt(2 * np.pi)
-        var = self.std ** 2 * (1.0 - 2.0 * a * phi / np.exp(self._log_masses))
+        small = a < 1.0
+        var = np.empty_like(a)
+        big = ~small
+        with np.errstate(under="ignore"):
+            phi = np.exp(-0.5 * a[big] ** 2) / np.sqrt(2 * np.pi)
+        var[big] = self.std[big] ** 2 * (1.0 - 2.0 * a[big] * phi / np.exp(self._log_masses[big]))
+        var[small] = self.half_width[small] ** 2 * _box_var_series(a[small])
         return np.diag(var)
 
     def _pack(self):

@@ -472,3 +472,46 @@ def test_cli_options_of_the_other_experiment_are_usage_errors(argv, flag, tmp_pa
     assert code == 2 and took < 5.0
     assert f"error: {flag} applies to the {other} experiment only" in err
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("edit", ["n_symbols_huge", "n_symbols_float", "rows_float"])
+def test_crafted_domain_rows_file_is_a_format_error(tmp_path, edit):
+    """Files with a valid digest but impossible contents are refused as FileFormatError (not a raw
+    OverflowError, and float indices are not silently truncated)."""
+    from ctxfilter import _files
+    m = cf.fit_bank([cf.Trial([1, 0, 1, 3000, 0, 1], 0)], merge=False)[0]
+    meta, arrs = m._state()
+    assert meta["storage"] == "domain-rows"
+    if edit == "n_symbols_huge":
+        meta["n_symbols"] = 10 ** 30
+    elif edit == "n_symbols_float":
+        meta["n_symbols"] = 3001.7
+    else:
+        arrs["P.rows"] = arrs["P.rows"].astype(np.float64) + 0.5
+    arrays = {"priors": np.ones(1), **{f"m0.{k}": np.asarray(v) for k, v in arrs.items()}}
+    _files.save_archive(tmp_path / "x.npz", "ctxfilter.ModelBank", 3, arrays, n_models=1, models=[meta], sources=None)
+    with pytest.raises(cf.FileFormatError, match="do not describe a valid model bank"):
+        cf.ModelBank.load(tmp_path / "x.npz")
+
+
+def test_dense_rows_outside_the_domain_are_not_kept():
+    """A dense P's rows outside the domain are never used: they are not kept either, so P, row,
+    equality and a save/load round trip agree (review finding: P kept them, == ignored them)."""
+    Pj = np.array([[.5, .5, 0], [.5, .5, 0], [.2, .2, .6]])
+    a = cf.MarkovModel(Pj, [0, 1])
+    c = cf.MarkovModel(np.where([[0], [0], [1]], 0, Pj), [0, 1])
+    assert a == c and hash(a) == hash(c)
+    np.testing.assert_array_equal(a.P, c.P)
+    assert a.P[2].tolist() == [0, 0, 0] and a.row(2)[0].size == 0
+
+
+def test_bank_permuted_and_sources_checked():
+    m = cf.MarkovModel(np.array([[0.5, 0.5], [0.5, 0.5]]), [0, 1])
+    b = cf.ModelBank([m, m.with_policy(0, "b")], sources=[[0], [1]])
+    assert b.permuted([1, 0]).labels[0] == "b"
+    for bad, err in (([0.7, 1.2], cf.ParameterTypeError), (["a", "b"], cf.ParameterTypeError),
+                     (None, cf.ParameterTypeError), ([1, 1], cf.ValidationError)):
+        with pytest.raises(err, match="'order' parameter of ModelBank.permuted"):
+            b.permuted(bad)
+    with pytest.raises(cf.ParameterTypeError, match="'sources' parameter of ModelBank"):
+        cf.ModelBank([m, m], sources=[[0], ["x"]])

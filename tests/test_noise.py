@@ -116,3 +116,30 @@ def test_noise_bad_input():
         cf.UniformNoise([1.0, 1.0]).logpdf([1.0, 2.0, 3.0])
     with pytest.raises(cf.ParameterTypeError, match="Generator"):
         cf.UniformNoise([1.0]).sample(3, rng="seed")
+
+
+def _box_var_exact(a: float, h: float) -> float:
+    """Var of N(0, σ²) truncated to [−h, h], a = h/σ, from the power series in exact rationals."""
+    from fractions import Fraction
+    u = Fraction(a) ** 2
+    num = den = Fraction(0)
+    c = Fraction(1)
+    for k in range(80):
+        num += c / (2 * k + 3)
+        den += c / (2 * k + 1)
+        c = c * (-u / 2) / (k + 1)
+    return float(Fraction(h) ** 2 * num / den)
+
+
+@given(st.floats(1e-300, 4.0), st.floats(1e-6, 1e6))
+def test_box_truncated_gaussian_cov_keeps_every_bit(a, std):
+    """The covariance where the closed form cancels (small h/σ: it used to go negative): within
+    a few ulps of the exact value, never negative, tending to the uniform h²/3."""
+    h = a * std
+    if not h > 1e-150:                  # h²/3 itself below the normal floats: 0 is the right rounding
+        return
+    noise = cf.BoxTruncatedGaussian([std], [h])
+    got = noise.cov[0, 0]
+    want = _box_var_exact(a, h) if a < 1.0 else stats.truncnorm(-a, a, scale=std).var()
+    assert got > 0
+    np.testing.assert_allclose(got, want, rtol=1e-13 if a < 1.0 else 1e-11)
