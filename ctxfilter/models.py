@@ -290,7 +290,7 @@ class MarkovModel:
         # the transitions and the domain, never with S)
         self._keys, self._vals, self._cols, self._ptr = keys, v, cols, ptr
         self._logp = np.log(v)
-        self._dense = None                      # P is built from the stored rows (the domain's) on first use
+        self._dense: np.ndarray | None = None    # P is built from the stored rows (the domain's) on first use
         self.domain = frozenset(dom.tolist())
         self.n_symbols = S
         self.policy = _check_policy(policy, owner)
