@@ -147,7 +147,7 @@ class ModelBank:
         self.policy_of = pol
         self.policies = tuple(int(p) for p in np.unique(pol))
         for p in self.policies:
-            if not pri[pol == p].sum() > 0:
+            if not np.any(pri[pol == p] > 0):       # (a sum could overflow for huge priors)
                 raise ValidationError(f"The 'priors' parameter of ModelBank gives policy {p} a total prior of 0: "
                                       "no context could ever hold one of its models.")
         self._policy_row = {p: i for i, p in enumerate(self.policies)}

@@ -84,7 +84,10 @@ class Noise(V.ArrayValue):
 
     def logpdf(self, w) -> float | np.ndarray:
         """Log-density at ``w`` (shape ``(d,)`` or ``(N, d)``); ``-inf`` outside the support."""
-        W, single = V.points(w, self.dim, f"{type(self).__name__}.logpdf", "w")
+        return self._logpdf(w, f"{type(self).__name__}.logpdf")
+
+    def _logpdf(self, w, owner: str) -> float | np.ndarray:
+        W, single = V.points(w, self.dim, owner, "w")
         pk = self._packed()
         out = np.empty((W.shape[0], 1))
         K.linear_loglik_pairs(pk.P, pk.d, pk.m, pk.flags, np.zeros_like(W), W, out)
@@ -92,7 +95,7 @@ class Noise(V.ArrayValue):
 
     def contains(self, w) -> bool | np.ndarray:
         """Whether ``w`` lies in the (closed) support."""
-        lp = self.logpdf(w)
+        lp = self._logpdf(w, f"{type(self).__name__}.contains")
         return bool(np.isfinite(lp)) if np.ndim(lp) == 0 else np.isfinite(lp)
 
     def sample(self, size=None, rng=None) -> np.ndarray:
