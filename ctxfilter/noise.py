@@ -84,7 +84,10 @@ class Noise(V.ArrayValue):
 
     def logpdf(self, w) -> float | np.ndarray:
         """Log-density at ``w`` (shape ``(d,)`` or ``(N, d)``); ``-inf`` outside the support."""
-        W, single = V.points(w, self.dim, f"{type(self).__name__}.logpdf", "w")
+        return self._logpdf(w, f"{type(self).__name__}.logpdf")
+
+    def _logpdf(self, w, owner: str) -> float | np.ndarray:
+        W, single = V.points(w, self.dim, owner, "w")
         pk = self._packed()
         out = np.empty((W.shape[0], 1))
         K.linear_loglik_pairs(pk.P, pk.d, pk.m, pk.flags, np.zeros_like(W), W, out)
@@ -92,7 +95,7 @@ class Noise(V.ArrayValue):
 
     def contains(self, w) -> bool | np.ndarray:
         """Whether ``w`` lies in the (closed) support."""
-        lp = self.logpdf(w)
+        lp = self._logpdf(w, f"{type(self).__name__}.contains")
         return bool(np.isfinite(lp)) if np.ndim(lp) == 0 else np.isfinite(lp)
 
     def sample(self, size=None, rng=None) -> np.ndarray:
@@ -175,6 +178,22 @@ class TruncatedGaussian(Noise):
         return f"N(0, Σ) truncated to Mahalanobis radius {self.radius:.4g} (d={self.dim})"
 
 
+def _box_var_series(a: np.ndarray) -> np.ndarray:
+    """``Var / h²`` of a standard normal truncated to ``[−a, a]``, for ``a < 1``, by its power series in ``a²``
+    (the terms fall factorially; 24 reach below one ulp for ``a < 1``)."""
+    with np.errstate(under="ignore"):
+        u = a * a
+    num = np.zeros_like(a)
+    den = np.zeros_like(a)
+    c = np.ones_like(a)
+    for k in range(24):
+        num += c / (2 * k + 3)
+        den += c / (2 * k + 1)
+        with np.errstate(under="ignore"):
+            c = c * (-0.5 * u) / (k + 1)
+    return num / den
+
+
 class BoxTruncatedGaussian(Noise):
     """Independent ``N(0, std_i²)`` coordinates, each truncated to ``[-half_width_i, half_width_i]``.
 
@@ -209,9 +228,18 @@ class BoxTruncatedGaussian(Noise):
 
     @property
     def cov(self):
+        """Diagonal covariance: per coordinate ``σ² (1 − 2 a φ(a) / (2Φ(a) − 1))`` with ``a = h / σ``
+        (for ``a < 1`` the series ``h² Σ c_k a^{2k} / (2k + 3) / Σ c_k a^{2k} / (2k + 1)``,
+        ``c_k = (−1/2)^k / k!``, which keeps every bit where the closed form cancels: it tends to
+        the uniform ``h² / 3``)."""
         a = self.half_width / self.std
-        phi = np.exp(-0.5 * a * a) / np.sqrt(2 * np.pi)
-        var = self.std ** 2 * (1.0 - 2.0 * a * phi / np.exp(self._log_masses))
+        small = a < 1.0
+        var = np.empty_like(a)
+        big = ~small
+        with np.errstate(under="ignore"):
+            phi = np.exp(-0.5 * a[big] ** 2) / np.sqrt(2 * np.pi)
+        var[big] = self.std[big] ** 2 * (1.0 - 2.0 * a[big] * phi / np.exp(self._log_masses[big]))
+        var[small] = self.half_width[small] ** 2 * _box_var_series(a[small])
         return np.diag(var)
 
     def _pack(self):
