@@ -70,6 +70,10 @@ _F64 = np.dtype(np.float64)
 
 # ----------------------------------------------------------------------------- helpers
 
+MAX_SKIPS = 64
+"""The largest ``max_skips``: the filter keeps one effective bank per step count (``max_skips + 1``)."""
+
+
 def _on_empty_code(on_empty, owner):
     if not isinstance(on_empty, str) or on_empty not in _ON_EMPTY:
         raise ValidationError(f"The 'on_empty' parameter of {owner} must be one of {sorted(_ON_EMPTY)}; got {on_empty!r}.")
@@ -79,7 +83,7 @@ def _on_empty_code(on_empty, owner):
 def _skip_options(bank, on_empty, obs_noise, max_skips, carry, owner):
     """Validate the outlier and observation-noise options; returns (obs_noise, max_skips, carry, skipping)."""
     obs_noise = check_obs_noise(obs_noise, bank.dim, owner)
-    max_skips = V.integer(max_skips, "max_skips", owner, minimum=0)
+    max_skips = V.integer(max_skips, "max_skips", owner, minimum=0, maximum=MAX_SKIPS)
     if isinstance(carry, bool) or not isinstance(carry, (int, float, np.integer, np.floating)):
         raise ParameterTypeError(f"The 'carry' parameter of {owner} must be a number in [0, 1); got {carry!r}.")
     carry = float(carry)
@@ -94,14 +98,52 @@ def _skip_options(bank, on_empty, obs_noise, max_skips, carry, owner):
     return obs_noise, max_skips, carry, skipping
 
 
+def _log_matmul(A, B):
+    """``log(exp(A) @ exp(B))`` for log-probability matrices, exact where a plain product would
+    underflow: a row/column-scaled product, with every structurally possible entry that comes out
+    below ``1e-280`` (or zero) in the scaled product recomputed by a log-sum-exp over its paths."""
+    fa, fb = np.isfinite(A), np.isfinite(B)
+    a = np.where(fa.any(axis=1), np.max(np.where(fa, A, -np.inf), axis=1), 0.0)
+    b = np.where(fb.any(axis=0), np.max(np.where(fb, B, -np.inf), axis=0), 0.0)
+    with np.errstate(under="ignore", divide="ignore"):
+        S = np.exp(A - a[:, None]) @ np.exp(B - b[None, :])
+        C = np.log(S) + a[:, None] + b[None, :]
+    possible = (fa.astype(np.float64) @ fb.astype(np.float64)) > 0
+    for i, j in np.argwhere(possible & (S < 1e-280)):
+        terms = A[i, :] + B[:, j]
+        terms = terms[np.isfinite(terms)]
+        top = terms.max()
+        C[i, j] = top + np.log(np.sum(np.exp(terms - top)))
+    C[~possible] = -np.inf
+    return C
+
+
 def _markov_steps(logT, steps):
-    """``log`` of every model's ``steps``-step transition matrix, in the packed symbol codes of ``logT`` (S', S', n)."""
+    """``log`` of every model's ``steps``-step transition matrix, in the packed symbol codes of ``logT`` (S', S', n),
+    computed in log space (a k-step probability such as 1e-400 stays finite: it is possible)."""
     out = np.empty_like(logT)
-    with np.errstate(divide="ignore"):
-        for k in range(logT.shape[2]):
-            Pk = np.linalg.matrix_power(np.exp(logT[:, :, k]), steps)
-            out[:, :, k] = np.where(Pk > 0, np.log(np.where(Pk > 0, Pk, 1.0)), -np.inf)
+    for k in range(logT.shape[2]):
+        L = logT[:, :, k]
+        acc = L
+        for _ in range(steps - 1):
+            acc = _log_matmul(acc, L)
+        out[:, :, k] = acc
     return out
+
+
+def _sparse_steps(model, s: int, steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """The ``steps``-step transition probabilities out of symbol ``s`` by propagating the sparse
+    rows (next symbols, probabilities): memory grows with the symbols reached, not with ``S``."""
+    v = {int(s): 1.0}
+    for _ in range(steps):
+        nxt: dict[int, float] = {}
+        for u, pu in v.items():
+            cols, p = model.row(u)
+            for c, pc in zip(cols.tolist(), p.tolist()):
+                nxt[c] = nxt.get(c, 0.0) + pu * pc
+        v = nxt
+    keys = np.array(sorted(v), dtype=np.int64)
+    return keys, np.array([v[k] for k in keys.tolist()], dtype=np.float64)
 
 
 @functools.lru_cache(maxsize=16)
@@ -387,7 +429,8 @@ class ContextFilter:
         :func:`~ctxfilter.effective.effective_bank` ``(bank, obs_noise)``.
     max_skips : int
         ``on_empty="skip"``: how many emptying observations in a row are skipped as
-        outliers before the filter restarts (default 2).
+        outliers before the filter restarts (default 2; at most 64, the filter keeps an
+        effective bank per step count).
     carry : float in [0, 1)
         ``on_empty`` ``"reset"`` / ``"skip"``: weight of the beliefs before a restart in
         the restart's prior (default 0: the priors).
@@ -611,7 +654,8 @@ class ContextFilter:
                     nxt, p = self.bank.models[k].row(prev)
                     probs[nxt] += wk * p
                 else:      # run + 1 steps after the last accepted symbol (skipped outliers between)
-                    probs += wk * np.linalg.matrix_power(self.bank.models[k].P, run + 1)[prev]
+                    nxt, p = _sparse_steps(self.bank.models[k], prev, run + 1)
+                    probs[nxt] += wk * p
             return Prediction(probs, None)
         # the next observation is run + 1 steps after the last accepted one (skipped outliers between)
         models = (self._banks[run] if self._skipping else self.effective_bank).models
@@ -791,7 +835,10 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
     # one trajectory given where a list of them is expected: its items are points or symbols
     first = trajectories[0]
     point_ndim = 0 if bank.kind == "markov" or bank.dim == 1 else 1
-    single = first is None or np.ndim(first) <= point_ndim
+    try:
+        single = first is None or np.ndim(first) <= point_ndim
+    except ValueError:                  # a ragged first item (e.g. points with a None among them): not one point
+        single = False
     if single:
         what = "(T,) sequence of symbols" if bank.kind == "markov" else f"(T, {bank.dim}) array of points"
         raise ValidationError(f"The 'trajectories' parameter of {owner} must be a sequence of trajectories; got "

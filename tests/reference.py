@@ -189,7 +189,8 @@ class ReferenceFilter:
 def k_step_logpdf(model, y0, y1, steps: int) -> float:
     """log p(y1 | y0) with the model iterated ``steps`` times (the transition across skipped outliers).
 
-    Symbol models: ``P^k`` by matrix power (rows outside the domain ignored).  Continuous
+    Symbols models: the row of ``P^k``, step by step in log space (rows outside the domain
+    ignored).  Continuous
     models: the effective model of :mod:`ctxfilter.effective` (its bound is checked
     against brute-force sampling in tests/test_effective.py).
     """
@@ -197,10 +198,12 @@ def k_step_logpdf(model, y0, y1, steps: int) -> float:
         return transition_logpdf(model, y0, y1)
     if isinstance(model, cf.MarkovModel):
         s0, s1 = int(y0), int(y1)
-        Pk = np.linalg.matrix_power(model.P * model.domain_mask[:, None], steps)
-        if not (model.domain_mask[s1] and model.domain_mask[s0] and Pk[s0, s1] > 0):
+        if not (model.domain_mask[s1] and model.domain_mask[s0]):
             return -np.inf
-        return float(np.log(Pk[s0, s1]))
+        v = model.logP[s0]                  # log of the k-step row, path by path in log space (no underflow)
+        for _ in range(steps - 1):
+            v = logsumexp(v[:, None] + model.logP, axis=0)
+        return float(v[s1])
     return transition_logpdf(effective_model(model, None, steps), y0, y1)
 
 
