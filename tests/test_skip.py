@@ -167,3 +167,36 @@ def test_options_are_validated():
         cf.ContextFilter(bank, on_empty="skip", carry="a lot")
     with pytest.raises(cf.ValidationError, match="carry"):
         cf.filter_batch(bank, [np.zeros((3, 2))], 0, on_empty="raise", carry=0.1)
+
+
+def test_skip_symbol_paths_do_not_underflow():
+    """A k-step path of probability 1e-400 across a skipped outlier is possible: accepted, with its
+    exact log-likelihood (it used to be built as P^k in linear space: 0, so the symbol was skipped)."""
+    for eps in (1e-200, 1e-160):
+        P = np.zeros((4, 4))
+        P[0, 1], P[0, 3], P[1, 2], P[1, 3] = eps, 1 - eps, eps, 1 - eps
+        P[2, 2] = P[3, 3] = 1.0
+        r = cf.ContextFilter(cf.ModelBank([cf.MarkovModel(P, [0, 1, 2, 3])]), on_empty="skip").run([0, 0, 2], 0)
+        assert r.skipped.tolist() == [1]
+        np.testing.assert_allclose(r.log_likelihoods[2], 2 * np.log(eps), rtol=1e-15)
+
+
+def test_predict_after_skip_on_a_large_alphabet():
+    """predict() after a skip propagates the sparse rows (no dense S x S matrix)."""
+    from scipy import sparse
+    S = 5000
+    P = sparse.coo_array(([.5, .5, 1, 1], ([0, 0, 1, 4999], [1, 4999, 0, 0])), shape=(S, S))
+    f = cf.ContextFilter(cf.ModelBank([cf.MarkovModel(P, [0, 1, 4999])]), on_empty="skip")
+    f.reset(0, 0)
+    f.update(1)
+    f.update(1)                                   # 1 -> 1 is impossible: skipped
+    assert f.skipped
+    p = f.predict().mean                          # two steps after 1: 1 -> 0 -> {1, 4999}
+    assert np.flatnonzero(p).tolist() == [1, 4999] and p[1] == p[4999] == 0.5
+
+
+def test_max_skips_is_bounded():
+    b = cf.ModelBank([cf.LinearPhaseModel([[.5]], [0.], cf.UniformNoise([1.]), cf.Box([-10.], [10.]))])
+    with pytest.raises(cf.ValidationError, match="'max_skips' parameter of ContextFilter must be <= 64"):
+        cf.ContextFilter(b, on_empty="skip", max_skips=1000)
+    assert cf.filter_batch(b, [[[0.0], None, [0.1]]], 0)[0].contexts() == [frozenset({0})] * 3
