@@ -56,7 +56,26 @@ def _log_sym_mass(a: np.ndarray) -> np.ndarray:
 
 
 class Noise(V.ArrayValue):
-    """Base class of bounded noise distributions."""
+    """Base class of bounded noise distributions.
+
+    Not instantiated directly: use :class:`TruncatedGaussian`,
+    :class:`BoxTruncatedGaussian` or :class:`UniformNoise`.  Every subclass is an
+    immutable value with a closed, bounded (or, for ``radius=inf``, unbounded) support.
+
+    Attributes
+    ----------
+    dim : int
+        Dimension ``d`` of the noise vectors.
+    kind : str
+        Tag of the distribution in saved files (``"ellipsoid"``, ``"box_gaussian"``,
+        ``"uniform"``).
+    log_norm : float
+        Log normalising constant of the truncated density (computed once).
+
+    See Also
+    --------
+    LinearPhaseModel : the model whose additive noise this is.
+    """
 
     kind: str = ""
     dim: int
@@ -83,7 +102,23 @@ class Noise(V.ArrayValue):
         return self._packed_cache
 
     def logpdf(self, w) -> float | np.ndarray:
-        """Log-density at ``w`` (shape ``(d,)`` or ``(N, d)``); ``-inf`` outside the support."""
+        """Log-density of the truncated distribution.
+
+        Parameters
+        ----------
+        w : array_like, shape (d,) or (N, d)
+            One noise vector or ``N`` of them.
+
+        Returns
+        -------
+        float or numpy.ndarray, shape (N,)
+            ``log p(w)``; ``-inf`` outside the (closed) support.
+
+        Raises
+        ------
+        ValidationError
+            If ``w`` is not of shape ``(d,)`` or ``(N, d)`` or is not finite.
+        """
         W, single = V.points(w, self.dim, f"{type(self).__name__}.logpdf", "w")
         pk = self._packed()
         out = np.empty((W.shape[0], 1))
@@ -91,12 +126,42 @@ class Noise(V.ArrayValue):
         return float(out[0, 0]) if single else out[:, 0]
 
     def contains(self, w) -> bool | np.ndarray:
-        """Whether ``w`` lies in the (closed) support."""
+        """Whether ``w`` lies in the (closed) support.
+
+        Parameters
+        ----------
+        w : array_like, shape (d,) or (N, d)
+            One noise vector or ``N`` of them.
+
+        Returns
+        -------
+        bool or numpy.ndarray of bool, shape (N,)
+            ``True`` where ``log p(w) > -inf``.
+        """
         lp = self.logpdf(w)
         return bool(np.isfinite(lp)) if np.ndim(lp) == 0 else np.isfinite(lp)
 
     def sample(self, size=None, rng=None) -> np.ndarray:
-        """Draw noise vectors; shape ``size + (d,)``.  ``rng``: Generator or int seed."""
+        """Draw noise vectors from the truncated distribution (exact, no rejection loop).
+
+        Parameters
+        ----------
+        size : int or tuple of int, optional
+            Number (or shape) of draws; ``None`` draws one vector.
+        rng : numpy.random.Generator or int, optional
+            Source of randomness, or a seed for a new Generator.
+
+        Returns
+        -------
+        numpy.ndarray, shape (d,) or size + (d,)
+            The draws; every one lies in the support.
+
+        Raises
+        ------
+        ParameterTypeError
+            If ``rng`` is neither a Generator, an int nor ``None``, or ``size`` is not
+            an int or tuple of ints.
+        """
         rng = V.rng_from(rng, owner=f"{type(self).__name__}.sample")
         shape = V.size_tuple(size, f"{type(self).__name__}.sample")
         count = int(np.prod(shape)) if shape else 1
@@ -110,7 +175,7 @@ class Noise(V.ArrayValue):
 
 
 class TruncatedGaussian(Noise):
-    """Gaussian ``N(0, cov)`` truncated to the ellipsoid ``wᵀ cov⁻¹ w <= radius²``.
+    r"""Gaussian ``N(0, cov)`` truncated to the ellipsoid ``wᵀ cov⁻¹ w <= radius²``.
 
     Parameters
     ----------
@@ -119,6 +184,46 @@ class TruncatedGaussian(Noise):
     radius : float
         Mahalanobis radius of the support (``> 0``; ``inf`` gives the plain Gaussian,
         which is unbounded and then never rules a model out by itself).
+
+    Attributes
+    ----------
+    cov_matrix : numpy.ndarray, shape (d, d)
+        The ``cov`` given (that of the untruncated Gaussian).
+    radius : float
+        Mahalanobis radius ``r`` of the support.
+    log_mass : float
+        ``log F_d(r²)``, the log of the Gaussian mass inside the support.
+
+    Raises
+    ------
+    ValidationError
+        If ``cov`` is not a finite symmetric positive definite matrix, ``radius`` is
+        not positive, or the truncated mass underflows.
+
+    See Also
+    --------
+    BoxTruncatedGaussian, UniformNoise
+
+    Notes
+    -----
+    With :math:`Σ` = ``cov`` and :math:`r` = ``radius``, the density on the support
+    :math:`\{w : wᵀΣ^{-1}w \le r^2\}` is
+
+    .. math:: p(w) = \frac{\mathcal N(w; 0, Σ)}{F_d(r^2)},
+
+    where :math:`F_d` is the chi-square CDF with :math:`d` degrees of freedom, and the
+    covariance of the truncated distribution (property :attr:`cov`) is
+    :math:`Σ\, F_{d+2}(r^2) / F_d(r^2)`.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from ctxfilter import TruncatedGaussian
+    >>> w = TruncatedGaussian(np.eye(2), radius=2.0)
+    >>> bool(w.contains([1.0, 1.0])), bool(w.contains([2.0, 1.0]))
+    (True, False)
+    >>> w.sample(3, rng=0).shape
+    (3, 2)
     """
 
     kind = "ellipsoid"
@@ -139,7 +244,8 @@ class TruncatedGaussian(Noise):
         self.log_norm = -0.5 * d * _LOG2PI - float(np.sum(np.log(np.diag(L)))) - self.log_mass
 
     @property
-    def cov(self):
+    def cov(self) -> np.ndarray:
+        """Covariance of the truncated distribution, shape ``(d, d)`` (exact)."""
         d, r = self.dim, self.radius
         if np.isinf(r):
             return self.cov_matrix.copy()
@@ -176,7 +282,7 @@ class TruncatedGaussian(Noise):
 
 
 class BoxTruncatedGaussian(Noise):
-    """Independent ``N(0, std_i²)`` coordinates, each truncated to ``[-half_width_i, half_width_i]``.
+    r"""Independent ``N(0, std_i²)`` coordinates, each truncated to ``[-half_width_i, half_width_i]``.
 
     Parameters
     ----------
@@ -184,6 +290,33 @@ class BoxTruncatedGaussian(Noise):
         Standard deviations (``> 0``).
     half_width : array_like, shape (d,)
         Half-widths of the box support (``> 0``).
+
+    Raises
+    ------
+    ValidationError
+        If ``std`` and ``half_width`` are empty, of different shapes, not positive, or
+        the truncated mass underflows.
+
+    See Also
+    --------
+    TruncatedGaussian, UniformNoise
+
+    Notes
+    -----
+    With :math:`σ_i` = ``std[i]`` and :math:`h_i` = ``half_width[i]``,
+
+    .. math:: p(w) = \prod_{i=1}^d \frac{\mathcal N(w_i; 0, σ_i^2)}{Φ(h_i/σ_i) - Φ(-h_i/σ_i)},
+              \qquad |w_i| \le h_i,
+
+    and the variance of coordinate :math:`i` (diagonal of :attr:`cov`) is
+    :math:`σ_i^2 \bigl(1 - 2 a_i φ(a_i) / (Φ(a_i) - Φ(-a_i))\bigr)` with :math:`a_i = h_i/σ_i`.
+
+    Examples
+    --------
+    >>> from ctxfilter import BoxTruncatedGaussian
+    >>> w = BoxTruncatedGaussian(std=[1.0, 0.5], half_width=[2.0, 1.0])
+    >>> bool(w.contains([1.9, -0.9])), bool(w.contains([0.0, 1.1]))
+    (True, False)
     """
 
     kind = "box_gaussian"
@@ -208,7 +341,8 @@ class BoxTruncatedGaussian(Noise):
         self.log_norm = float(np.sum(-0.5 * _LOG2PI - np.log(s) - self._log_masses))
 
     @property
-    def cov(self):
+    def cov(self) -> np.ndarray:
+        """Covariance of the truncated distribution, shape ``(d, d)`` (diagonal, exact)."""
         a = self.half_width / self.std
         phi = np.exp(-0.5 * a * a) / np.sqrt(2 * np.pi)
         var = self.std ** 2 * (1.0 - 2.0 * a * phi / np.exp(self._log_masses))
@@ -235,11 +369,33 @@ class BoxTruncatedGaussian(Noise):
 
 
 class UniformNoise(Noise):
-    """Uniform noise on the box ``|w_i| <= half_width_i``.
+    r"""Uniform noise on the box ``|w_i| <= half_width_i``.
 
     Parameters
     ----------
     half_width : array_like, shape (d,)
+        Half-widths of the box support (``> 0``).
+
+    Raises
+    ------
+    ValidationError
+        If ``half_width`` is empty, not finite or not positive.
+
+    See Also
+    --------
+    TruncatedGaussian, BoxTruncatedGaussian
+
+    Notes
+    -----
+    .. math:: p(w) = \prod_{i=1}^d \frac{1}{2 h_i}, \qquad |w_i| \le h_i,
+              \qquad \operatorname{Cov}(w) = \operatorname{diag}(h_i^2 / 3).
+
+    Examples
+    --------
+    >>> from ctxfilter import UniformNoise
+    >>> w = UniformNoise([0.5, 0.5])
+    >>> round(float(w.logpdf([0.1, -0.2])), 6)   # log(1 / (1 * 1))
+    0.0
     """
 
     kind = "uniform"
@@ -253,7 +409,8 @@ class UniformNoise(Noise):
         self.log_norm = -float(np.sum(np.log(2.0 * h)))
 
     @property
-    def cov(self):
+    def cov(self) -> np.ndarray:
+        """Covariance ``diag(half_width² / 3)``, shape ``(d, d)``."""
         return np.diag(self.half_width ** 2 / 3.0)
 
     def _pack(self):
