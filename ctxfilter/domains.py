@@ -23,7 +23,21 @@ __all__ = ["Domain", "Box", "Polytope", "Ellipsoid"]
 
 
 class Domain(V.ArrayValue):
-    """Base class of continuous domains (``Box``, ``Polytope``, ``Ellipsoid``)."""
+    """Base class of continuous domains (``Box``, ``Polytope``, ``Ellipsoid``).
+
+    Not instantiated directly.  Every domain is closed: boundary points belong to it.
+
+    Attributes
+    ----------
+    dim : int
+        Dimension ``d`` of the phase space.
+    kind : str
+        Tag of the domain in saved files (``"box"``, ``"polytope"``, ``"ellipsoid"``).
+
+    See Also
+    --------
+    LinearPhaseModel : a model applies on its domain only.
+    """
 
     kind: str = ""
     dim: int
@@ -35,7 +49,25 @@ class Domain(V.ArrayValue):
         raise NotImplementedError
 
     def contains(self, y) -> bool | np.ndarray:
-        """Whether ``y`` (shape ``(d,)``, or ``(N, d)`` for many points) lies in the domain."""
+        """Whether points lie in the (closed) domain.
+
+        Evaluated by the kernel the filter uses, so the two agree even on the boundary.
+
+        Parameters
+        ----------
+        y : array_like, shape (d,) or (N, d)
+            One point or ``N`` points.
+
+        Returns
+        -------
+        bool or numpy.ndarray of bool, shape (N,)
+            Membership of each point.
+
+        Raises
+        ------
+        ValidationError
+            If ``y`` is not of shape ``(d,)`` or ``(N, d)`` or is not finite.
+        """
         Y, single = V.points(y, self.dim, f"{type(self).__name__}.contains", "y")
         cache = getattr(self, "_packed_cache", None)
         if cache is None:
@@ -50,13 +82,36 @@ class Domain(V.ArrayValue):
         return bool(self.contains(y))
 
     def bounding_box(self) -> tuple[np.ndarray, np.ndarray]:
-        """Smallest axis-aligned box ``(lo, hi)`` that holds the domain."""
+        """Smallest axis-aligned box holding the domain.
+
+        Returns
+        -------
+        lo, hi : numpy.ndarray, shape (d,)
+            Lower and upper corners (``±inf`` along unbounded directions).
+        """
         raise NotImplementedError
 
     def sample(self, size=None, rng=None) -> np.ndarray:
-        """Points drawn uniformly from the domain; shape ``size + (d,)``.
+        """Points drawn uniformly from the domain.
 
-        ``rng``: a ``numpy.random.Generator`` or an integer seed.
+        Parameters
+        ----------
+        size : int or tuple of int, optional
+            Number (or shape) of draws; ``None`` draws one point.
+        rng : numpy.random.Generator or int, optional
+            Source of randomness, or a seed for a new Generator.
+
+        Returns
+        -------
+        numpy.ndarray, shape (d,) or size + (d,)
+            The points.
+
+        Raises
+        ------
+        ValidationError
+            If the domain is unbounded (or has numerically zero volume).
+        ParameterTypeError
+            If ``rng`` or ``size`` is of the wrong type.
         """
         rng = V.rng_from(rng, owner=f"{type(self).__name__}.sample")
         shape = V.size_tuple(size, f"{type(self).__name__}.sample")
@@ -86,12 +141,35 @@ def _vec(v) -> str:
 
 
 class Box(Domain):
-    """Axis-aligned box ``lo <= y <= hi`` (inclusive; ``±inf`` bounds allowed).
+    r"""Axis-aligned box ``lo <= y <= hi`` (inclusive; ``±inf`` bounds allowed).
 
     Parameters
     ----------
     lo, hi : array_like, shape (d,)
         Lower and upper corners, ``lo <= hi`` element-wise.
+
+    Raises
+    ------
+    ValidationError
+        If ``lo`` and ``hi`` are empty, of different shapes, contain NaN, or
+        ``lo > hi`` somewhere (or an infinite bound is on the wrong side).
+
+    See Also
+    --------
+    Polytope, Ellipsoid
+
+    Notes
+    -----
+    .. math:: D = \{y \in \mathbb R^d : lo_i \le y_i \le hi_i,\ i = 1..d\}
+
+    Examples
+    --------
+    >>> from ctxfilter import Box
+    >>> box = Box([0.0, 0.0], [1.0, 2.0])
+    >>> box.contains([[1.0, 2.0], [1.5, 0.0]])     # the boundary belongs to the box
+    array([ True, False])
+    >>> print(box)
+    [0, 1] × [0, 2]
     """
 
     kind = "box"
@@ -120,7 +198,14 @@ class Box(Domain):
     def _state(self):
         return {"kind": self.kind}, {"lo": self.lo, "hi": self.hi}
 
-    def bounding_box(self):
+    def bounding_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """Smallest axis-aligned box holding the domain.
+
+        Returns
+        -------
+        lo, hi : numpy.ndarray, shape (d,)
+            Lower and upper corners (``±inf`` along unbounded directions).
+        """
         return self.lo.copy(), self.hi.copy()
 
     def _sample(self, count, rng):
@@ -136,7 +221,9 @@ class Box(Domain):
 
 
 class Polytope(Domain):
-    """Convex polytope ``{y : H y <= h}`` (closed).
+    r"""Convex polytope ``{y : H y <= h}`` (closed).
+
+    Use :meth:`from_points` for the convex hull of a trial's points.
 
     Parameters
     ----------
@@ -145,7 +232,28 @@ class Polytope(Domain):
     h : array_like, shape (m,)
         Offsets.
 
-    Use :meth:`from_points` for the convex hull of a trial's points.
+    Raises
+    ------
+    ValidationError
+        If ``H`` is empty or has an all-zero row, ``h`` has not one entry per row of
+        ``H``, or the polytope is empty (checked with one linear program).
+
+    See Also
+    --------
+    Box, Ellipsoid
+
+    Notes
+    -----
+    .. math:: D = \{y \in \mathbb R^d : H y \le h\} = \bigcap_{k=1}^m \{y : H_k y \le h_k\}
+
+    Examples
+    --------
+    >>> from ctxfilter import Polytope
+    >>> tri = Polytope.from_points([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
+    >>> tri.n_facets
+    3
+    >>> tri.contains([[0.2, 0.2], [0.8, 0.8]])
+    array([ True, False])
     """
 
     kind = "polytope"
@@ -172,16 +280,35 @@ class Polytope(Domain):
 
     @property
     def n_facets(self) -> int:
+        """Number ``m`` of facets (rows of ``H``)."""
         return self.H.shape[0]
 
     @classmethod
     def from_points(cls, points, inflate: float = 0.0) -> Polytope:
-        """Convex hull of ``points`` (shape ``(N, d)``), each facet pushed out by ``inflate``.
+        """Convex hull of ``points``, each facet pushed out by ``inflate``.
 
         With ``inflate > 0`` every point within Euclidean distance ``inflate`` of the hull
         lies inside.  Points that span less than ``d`` dimensions (e.g. collinear points
         in the plane) need ``inflate > 0``: the hull is then taken of the points moved
         by ``±inflate`` along every axis, so that it has volume.
+
+        Parameters
+        ----------
+        points : array_like, shape (N, d)
+            The points to enclose.
+        inflate : float, default 0.0
+            Outward shift of every facet (``>= 0``), in the units of the points.
+
+        Returns
+        -------
+        Polytope
+            The hull; it contains every given point under the filter's own arithmetic.
+
+        Raises
+        ------
+        ValidationError
+            If ``points`` is empty, the points span fewer than ``d`` dimensions while
+            ``inflate == 0``, or qhull fails.
         """
         from scipy.spatial import ConvexHull, QhullError
 
@@ -248,7 +375,14 @@ class Polytope(Domain):
     def _state(self):
         return {"kind": self.kind}, {"H": self.H, "h": self.h}
 
-    def bounding_box(self):
+    def bounding_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """Smallest axis-aligned box holding the domain.
+
+        Returns
+        -------
+        lo, hi : numpy.ndarray, shape (d,)
+            Lower and upper corners (``±inf`` along unbounded directions).
+        """
         if self._bbox is None:
             from scipy.optimize import linprog
 
@@ -279,14 +413,36 @@ class Polytope(Domain):
 
 
 class Ellipsoid(Domain):
-    """Closed ellipsoid ``{y : (y - center)ᵀ shape⁻¹ (y - center) <= 1}``.
+    r"""Closed ellipsoid ``{y : (y - center)ᵀ shape⁻¹ (y - center) <= 1}``.
 
     Parameters
     ----------
     center : array_like, shape (d,)
+        The centre :math:`c`.
     shape : array_like, shape (d, d)
-        Symmetric positive definite; the semi-axes are the square roots of its
-        eigenvalues (``shape = r² I`` is a ball of radius ``r``).
+        Symmetric positive definite :math:`S`; the semi-axes are the square roots of
+        its eigenvalues (``shape = r² I`` is a ball of radius ``r``).
+
+    Raises
+    ------
+    ValidationError
+        If ``center`` is empty or ``shape`` is not a ``(d, d)`` symmetric positive
+        definite matrix.
+
+    See Also
+    --------
+    Box, Polytope
+
+    Notes
+    -----
+    .. math:: D = \{y : (y - c)ᵀ S^{-1} (y - c) \le 1\}
+
+    Examples
+    --------
+    >>> from ctxfilter import Ellipsoid
+    >>> disc = Ellipsoid.ball([0.0, 0.0], radius=2.0)
+    >>> disc.contains([[2.0, 0.0], [1.5, 1.5]])
+    array([ True, False])
     """
 
     kind = "ellipsoid"
@@ -306,7 +462,20 @@ class Ellipsoid(Domain):
 
     @classmethod
     def ball(cls, center, radius: float) -> Ellipsoid:
-        """The ball of the given radius."""
+        """The ball of the given radius.
+
+        Parameters
+        ----------
+        center : array_like, shape (d,)
+            Centre of the ball.
+        radius : float
+            Euclidean radius (``> 0``).
+
+        Returns
+        -------
+        Ellipsoid
+            ``Ellipsoid(center, radius² I)``.
+        """
         c = V.float_array(center, "center", "Ellipsoid.ball", ndim=1)
         r = V.positive_float(radius, "radius", "Ellipsoid.ball")
         return cls(c, np.eye(c.size) * r * r)
@@ -317,7 +486,14 @@ class Ellipsoid(Domain):
     def _state(self):
         return {"kind": self.kind}, {"center": self.center, "shape": self.shape}
 
-    def bounding_box(self):
+    def bounding_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """Smallest axis-aligned box holding the domain.
+
+        Returns
+        -------
+        lo, hi : numpy.ndarray, shape (d,)
+            Lower and upper corners (``±inf`` along unbounded directions).
+        """
         half = np.sqrt(np.diag(self.shape))
         return self.center - half, self.center + half
 
