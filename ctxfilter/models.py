@@ -53,7 +53,10 @@ class LinearPhaseModel:
     Parameters
     ----------
     A : array_like, shape (d, d)
+        Transition matrix.
     b : array_like, shape (d,)
+        Offset; the model's fixed point (when ``I - A`` is invertible) is
+        ``(I - A)⁻¹ b``.
     noise : Noise
         Bounded noise: :class:`TruncatedGaussian`, :class:`BoxTruncatedGaussian` or
         :class:`UniformNoise`, of dimension ``d``.
@@ -64,11 +67,51 @@ class LinearPhaseModel:
     label : str, optional
         A name for displays (e.g. ``"A"``).
 
+    Raises
+    ------
+    ParameterTypeError
+        If ``noise`` or ``domain`` is of the wrong type, ``policy`` is not a
+        non-negative integer, or ``label`` not a string.
+    ValidationError
+        If ``A``, ``b``, the noise and the domain do not share one dimension ``d``, or
+        an array is not finite.
+
+    See Also
+    --------
+    MarkovModel : the model of a symbol stream.
+    ModelBank : the models of all controllers, the input of the filter.
+
     Notes
     -----
-    ``logpdf(y, y_next)`` is the noise log-density of ``w = y_next - A y - b`` when both
-    ``y`` and ``y_next`` lie in the domain and ``w`` in the noise support, ``-inf``
-    otherwise.
+    The model describes the closed-loop phase-space behaviour of one controller in one
+    context (Coelho & Grupen 1998):
+
+    .. math:: y_{t+1} = A y_t + b + w_t, \qquad w_t \sim p_w \text{ (bounded support } W),
+              \qquad y_t, y_{t+1} \in D .
+
+    ``logpdf(y, y_next)`` is the noise log-density of the residual,
+
+    .. math:: \log p(y_{t+1} \mid y_t) = \begin{cases}
+              \log p_w(y_{t+1} - A y_t - b) & y_t, y_{t+1} \in D,\ y_{t+1} - A y_t - b \in W \\
+              -\infty & \text{otherwise,} \end{cases}
+
+    so a transition the model cannot produce rules it out (the set-membership test of
+    :class:`ContextFilter`).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from ctxfilter import Box, LinearPhaseModel, UniformNoise
+    >>> m = LinearPhaseModel(A=0.5 * np.eye(2), b=[1.0, 0.0], noise=UniformNoise([0.1, 0.1]),
+    ...                      domain=Box([-5, -5], [5, 5]), label="A")
+    >>> m.mean_next([2.0, 2.0])
+    array([2., 1.])
+    >>> bool(np.isfinite(m.logpdf([2.0, 2.0], [2.05, 1.0])))   # residual inside the noise box
+    True
+    >>> m.logpdf([2.0, 2.0], [2.5, 1.0])                      # residual 0.5 > 0.1: impossible
+    -inf
+    >>> m.sample([2.0, 2.0], n_steps=5, rng=0).shape
+    (6, 2)
     """
 
     kind = "linear"
@@ -102,22 +145,74 @@ class LinearPhaseModel:
         return self._packed_cache
 
     def with_policy(self, policy: int, label: str | None | EllipsisType = ...) -> LinearPhaseModel:
-        """A copy with another policy (and optionally label)."""
+        """A copy of the model with another policy (and optionally label).
+
+        Parameters
+        ----------
+        policy : int
+            The controller the copy belongs to.
+        label : str or None, optional
+            The copy's label; by default the model's own.
+
+        Returns
+        -------
+        LinearPhaseModel
+            The copy (the arrays are shared: models are immutable).
+        """
         return LinearPhaseModel(self.A, self.b, self.noise, self.domain, policy,
                                 self.label if label is ... else label)
 
     def contains(self, y):
-        """Whether ``y`` (``(d,)`` or ``(N, d)``) lies in the model's domain."""
+        """Whether points lie in the model's domain.
+
+        Parameters
+        ----------
+        y : array_like, shape (d,) or (N, d)
+            One point or ``N`` points.
+
+        Returns
+        -------
+        bool or numpy.ndarray of bool, shape (N,)
+            Membership of each point.
+        """
         return self.domain.contains(y)
 
     def mean_next(self, y) -> np.ndarray:
-        """``A y + b`` — the mean of the next observation (the noise has zero mean)."""
+        """The mean of the next observation, ``A y + b`` (the noise has zero mean).
+
+        Parameters
+        ----------
+        y : array_like, shape (d,) or (N, d)
+            Current observation(s).
+
+        Returns
+        -------
+        numpy.ndarray, shape (d,) or (N, d)
+            ``A y + b`` for each point.
+        """
         Y, single = V.points(y, self.dim, "LinearPhaseModel.mean_next", "y")
         out = Y @ self.A.T + self.b
         return out[0] if single else out
 
     def logpdf(self, y, y_next):
-        """Transition log-density; ``y`` and ``y_next`` of shape ``(d,)`` or ``(N, d)``."""
+        """Transition log-density ``log p(y_next | y)``.
+
+        Parameters
+        ----------
+        y, y_next : array_like, shape (d,) or (N, d)
+            Current and next observation(s), of the same shape.
+
+        Returns
+        -------
+        float or numpy.ndarray, shape (N,)
+            The log-density; ``-inf`` where either point is outside the domain or the
+            residual ``y_next - A y - b`` outside the noise support.
+
+        Raises
+        ------
+        ValidationError
+            If the shapes differ or are not ``(d,)`` / ``(N, d)``.
+        """
         Y0, s0 = V.points(y, self.dim, "LinearPhaseModel.logpdf", "y")
         Y1, s1 = V.points(y_next, self.dim, "LinearPhaseModel.logpdf", "y_next")
         if Y0.shape != Y1.shape:
@@ -129,11 +224,30 @@ class LinearPhaseModel:
         return float(out[0, 0]) if (s0 and s1) else out[:, 0]
 
     def sample(self, y0, n_steps: int, rng=None, *, stop_outside: bool = True) -> np.ndarray:
-        """Simulate ``n_steps`` transitions from ``y0``; returns ``(n_steps + 1, d)``.
+        """Simulate ``n_steps`` transitions from ``y0``.
 
-        With ``stop_outside`` (default) the trajectory ends early, before the first point
-        that would leave the domain (the model does not apply there), so every
-        transition returned has finite ``logpdf``.
+        Parameters
+        ----------
+        y0 : array_like, shape (d,)
+            Start point, inside the domain.
+        n_steps : int
+            Number of transitions (``>= 0``).
+        rng : numpy.random.Generator or int, optional
+            Source of randomness, or a seed.
+        stop_outside : bool, default True
+            End the trajectory early, before the first point that would leave the
+            domain (the model does not apply there), so that every transition returned
+            has finite ``logpdf``.
+
+        Returns
+        -------
+        numpy.ndarray, shape (n + 1, d)
+            The trajectory, ``y0`` first; ``n = n_steps`` unless it stopped early.
+
+        Raises
+        ------
+        ValidationError
+            If ``y0`` is outside the domain or ``n_steps`` is negative.
         """
         owner = "LinearPhaseModel.sample"
         stop_outside = V.flag(stop_outside, "stop_outside", owner)
@@ -184,7 +298,7 @@ class LinearPhaseModel:
 
 
 class MarkovModel:
-    """Markov chain over observation symbols, with a domain of allowed symbols.
+    r"""Markov chain over observation symbols, with a domain of allowed symbols.
 
     Parameters
     ----------
@@ -197,26 +311,57 @@ class MarkovModel:
         non-negative).  A sparse ``P`` serves large alphabets: the model stores its
         transitions as sparse rows (CSR) whatever it is given, so memory grows with the
         transitions, not with ``S²``.
-    domain : iterable of int or boolean mask of length S
-        The symbols the model can produce or start from.
-    policy : int
+    domain : iterable of int or array_like of bool, shape (S,)
+        The symbols the model can produce or start from (a list of symbols or a mask).
+    policy : int, default 0
+        The controller this model belongs to.
     label : str, optional
+        A name for displays.
 
     Attributes
     ----------
-    n_symbols : int — the alphabet size ``S`` (symbols are ``0 … S-1``; at most
-        ``2**31``).
-    domain : frozenset of int; ``domain_symbols`` the same as a sorted int64 array.
-    transitions : scipy.sparse.csr_array (S, S) — the non-zero probabilities.
-    P, logP, domain_mask : dense views (``(S, S)``, ``(S, S)``, ``(S,)``), built on first
-        use; refused with a clear error when the alphabet is too large for a dense
-        matrix (more than ``DENSE_LIMIT`` = 2**24 entries); use :meth:`row`,
-        :meth:`logpdf` and ``transitions`` there.
+    n_symbols : int
+        The alphabet size ``S`` (symbols are ``0 … S-1``; at most ``2**31``).
+    domain : frozenset of int
+        The domain; ``domain_symbols`` holds the same as a sorted int64 array.
+    domain_symbols : numpy.ndarray of int64, shape (k,)
+        The domain, sorted.
+
+    Raises
+    ------
+    ValidationError
+        If ``P`` is not square, not finite, negative, a row of a domain symbol does not
+        sum to 1 (or 0), a transition leads out of the domain, or ``domain`` holds a
+        symbol outside ``[0, S)`` or none at all.
+    ParameterTypeError
+        If ``P`` is complex or ``domain`` does not hold integers.
+
+    See Also
+    --------
+    LinearPhaseModel : the model of a continuous phase space.
 
     Notes
     -----
-    ``logpdf(s, s_next)`` is ``log P[s, s_next]`` when both symbols are in the domain,
-    ``-inf`` otherwise (zero transitions stay exactly zero: ``log 0 = -inf``).
+    The properties ``P``, ``logP`` and ``domain_mask`` are dense views (``(S, S)``,
+    ``(S, S)``, ``(S,)``), built on first use and refused with a clear error when the
+    alphabet is too large for a dense matrix (more than ``DENSE_LIMIT`` = 2**24
+    entries); use :meth:`row`, :meth:`logpdf` and ``transitions`` there.
+
+    With :math:`M` the domain,
+
+    .. math:: \log p(s_{t+1} \mid s_t) = \begin{cases} \log P_{s_t s_{t+1}} & s_t, s_{t+1} \in M \\
+              -\infty & \text{otherwise} \end{cases}
+
+    (zero transitions stay exactly zero: :math:`\log 0 = -\infty`).
+
+    Examples
+    --------
+    >>> from ctxfilter import MarkovModel
+    >>> m = MarkovModel([[0.5, 0.5, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]], domain=[0, 1, 2])
+    >>> round(m.logpdf(0, 1), 4), m.logpdf(1, 0)
+    (-0.6931, -inf)
+    >>> int(m.sample(0, n_steps=10, rng=1)[-1])      # symbol 2 is terminal: the chain stops there
+    2
     """
 
     kind = "markov"
@@ -363,14 +508,35 @@ class MarkovModel:
         return self._cache["mask"]
 
     def row(self, s):
-        """``(next symbols, probabilities)`` of the transitions out of symbol ``s`` (sparse row)."""
+        """The transitions out of one symbol (a sparse row of ``P``).
+
+        Parameters
+        ----------
+        s : int
+            The symbol, in ``[0, S)``.
+
+        Returns
+        -------
+        next_symbols : numpy.ndarray of int64, shape (k,)
+            The symbols reachable from ``s``.
+        probabilities : numpy.ndarray, shape (k,)
+            Their probabilities ``P[s, next_symbols]``.
+        """
         s = self._symbol(s, "s", "MarkovModel.row")
         a, b = self._csr.indptr[s], self._csr.indptr[s + 1]
         return self._csr.indices[a:b].astype(np.int64), self._csr.data[a:b]
 
     def log_transitions(self):
-        """Every possible transition: ``(s, s_next, log P[s, s_next])`` int64 / int64 / float64
-        arrays, sorted by ``s`` then ``s_next`` (rows of the domain; the sparse form of ``logP``)."""
+        """Every possible transition (the sparse form of ``logP``).
+
+        Returns
+        -------
+        s, s_next : numpy.ndarray of int64, shape (k,)
+            Source and target symbols of the ``k`` transitions with positive probability
+            out of the domain's rows, sorted by ``s`` then ``s_next``.
+        log_p : numpy.ndarray, shape (k,)
+            ``log P[s, s_next]``.
+        """
         rows, cols = np.divmod(self._keys, self.n_symbols)
         return rows, cols, self._logp.copy()
 
@@ -390,14 +556,47 @@ class MarkovModel:
         return np.where(hit, self._logp[pos], -np.inf)
 
     def contains(self, s):
-        """Whether symbol ``s`` (or each of an array of symbols) is in the domain."""
+        """Whether symbols are in the domain.
+
+        Parameters
+        ----------
+        s : int or array_like of int, shape (N,)
+            One symbol or many.
+
+        Returns
+        -------
+        bool or numpy.ndarray of bool, shape (N,)
+            Membership of each symbol.
+
+        Raises
+        ------
+        ValidationError
+            If a symbol is outside ``[0, S)``.
+        """
         if np.ndim(s) == 0:
             return self._symbol(s, "s", "MarkovModel.contains") in self.domain
         arr = V.symbols(s, self.n_symbols, "MarkovModel.contains", "s")
         return self._in_domain(arr)
 
     def logpdf(self, y, y_next):
-        """``log P[y, y_next]`` (``-inf`` if impossible); scalars or equal-length arrays of symbols."""
+        """Transition log-probability ``log P[y, y_next]``.
+
+        Parameters
+        ----------
+        y, y_next : int or array_like of int, shape (N,)
+            Current and next symbol(s), scalars or arrays of equal length.
+
+        Returns
+        -------
+        float or numpy.ndarray, shape (N,)
+            ``log P[y, y_next]``; ``-inf`` for an impossible transition or a symbol
+            outside the domain.
+
+        Raises
+        ------
+        ValidationError
+            If the shapes differ or a symbol is outside ``[0, S)``.
+        """
         owner = "MarkovModel.logpdf"
         if np.ndim(y) == 0 and np.ndim(y_next) == 0:
             a, b = self._symbol(y, "y", owner), self._symbol(y_next, "y_next", owner)
@@ -409,7 +608,28 @@ class MarkovModel:
         return self._log_pairs(s0, s1)
 
     def sample(self, y0, n_steps: int, rng=None) -> np.ndarray:
-        """Simulate up to ``n_steps`` transitions from ``y0``; ``(n_steps + 1,)`` int64 (shorter if a terminal symbol is reached)."""
+        """Simulate up to ``n_steps`` transitions from ``y0``.
+
+        Parameters
+        ----------
+        y0 : int
+            Start symbol, in the domain.
+        n_steps : int
+            Number of transitions (``>= 0``).
+        rng : numpy.random.Generator or int, optional
+            Source of randomness, or a seed.
+
+        Returns
+        -------
+        numpy.ndarray of int64, shape (n + 1,)
+            The symbol sequence, ``y0`` first; ``n = n_steps`` unless a terminal symbol
+            was reached first.
+
+        Raises
+        ------
+        ValidationError
+            If ``y0`` is not in the domain or ``n_steps`` is negative.
+        """
         owner = "MarkovModel.sample"
         rng = V.rng_from(rng, owner=owner)
         n_steps = V.integer(n_steps, "n_steps", owner, minimum=0)
@@ -434,6 +654,20 @@ class MarkovModel:
         return out
 
     def with_policy(self, policy: int, label: str | None | EllipsisType = ...) -> MarkovModel:
+        """A copy of the model with another policy (and optionally label).
+
+        Parameters
+        ----------
+        policy : int
+            The controller the copy belongs to.
+        label : str or None, optional
+            The copy's label; by default the model's own.
+
+        Returns
+        -------
+        MarkovModel
+            The copy (the arrays are shared: models are immutable).
+        """
         return MarkovModel(self._dense if self._dense is not None else self._csr, self.domain_symbols, policy,
                            self.label if label is ... else label)
 
