@@ -66,7 +66,7 @@ class PackedBank(NamedTuple):
 
 
 class ModelBank:
-    """Ordered, immutable collection of models; index ``k`` is model ``k``.
+    r"""Ordered, immutable collection of models; index ``k`` is model ``k``.
 
     Parameters
     ----------
@@ -78,20 +78,65 @@ class ModelBank:
         They are normalised within the models a reset admits.  A model with prior 0 is
         possible in no context: it never enters a context set.  Each policy needs a
         positive total prior.
+    sources : sequence of sequence of int, optional
+        For fitted banks: the indices of the trials behind each model (one entry per
+        model; kept in saved files).
 
     Attributes
     ----------
-    models : tuple
-    priors : ndarray, shape (n,)
-    kind : ``"linear"`` or ``"markov"``
-    dim : int
+    models : tuple of LinearPhaseModel or of MarkovModel
+        The ``n`` models, in bank order.
+    priors : numpy.ndarray, shape (n,)
+        The prior weights (not normalised).
+    kind : {"linear", "markov"}
+        The kind of the models.
+    dim : int or None
         ``d`` for continuous banks, ``None`` for symbol banks.
-    n_symbols : int
+    n_symbols : int or None
         ``S`` for symbol banks, ``None`` for continuous banks.
     policies : tuple of int
         The policies present, sorted.
+    policy_of : numpy.ndarray of int64, shape (n,)
+        The policy of each model.
     sources : tuple of tuple of int, or None
         For fitted banks: the indices of the trials behind each model.
+
+    Raises
+    ------
+    ParameterTypeError
+        If ``models`` is not a sequence of models (a single model included).
+    ValidationError
+        If ``models`` is empty or mixes kinds, dimensions or alphabets, ``priors`` is
+        of the wrong shape or negative, a policy has total prior 0, or ``sources`` has
+        not one entry per model.
+
+    See Also
+    --------
+    ContextFilter : runs the bank on a stream of observations.
+    fit_bank : learns a bank from trials.
+
+    Notes
+    -----
+    Under policy :math:`π` the filter starts from the models of :math:`π` weighted by
+    their normalised priors,
+
+    .. math:: μ_0(k) = \frac{p_k\,[π_k = π]}{\sum_j p_j\,[π_j = π]} .
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from ctxfilter import Box, LinearPhaseModel, ModelBank, UniformNoise
+    >>> def model(b, lo, policy, label):
+    ...     return LinearPhaseModel(0.5 * np.eye(1), [b], UniformNoise([0.2]), Box([lo], [lo + 10]),
+    ...                             policy=policy, label=label)
+    >>> bank = ModelBank([model(1.0, -5, 0, "A"), model(3.0, 0, 0, "B"), model(-1.0, -10, 1, "C")])
+    >>> bank
+    ModelBank(3 linear models, d=1; policy 0: 2, policy 1: 1)
+    >>> bank.indices(policy=0), bank.labels
+    (array([0, 1]), ('A', 'B', 'C'))
+    >>> bank.domain_membership([[-2.0], [4.0]])      # (T, n): which domains hold each point
+    array([[ True, False,  True],
+           [ True,  True, False]])
     """
 
     def __init__(self, models, priors=None, *, sources=None):
@@ -175,10 +220,47 @@ class ModelBank:
         return tuple(mdl.label if mdl.label is not None else f"M{k}" for k, mdl in enumerate(self.models))
 
     def indices(self, policy: int) -> np.ndarray:
-        """Indices of the models of ``policy``."""
+        """Indices of the models of one policy.
+
+        Parameters
+        ----------
+        policy : int
+            One of :attr:`policies`.
+
+        Returns
+        -------
+        numpy.ndarray of int64, shape (k,)
+            The models of ``policy``, in bank order.
+
+        Raises
+        ------
+        ValidationError
+            If ``policy`` is not one of the bank's policies.
+        """
         return np.flatnonzero(self.policy_of == self.check_policy(policy))
 
     def check_policy(self, policy, owner: str = "ModelBank") -> int:
+        """Validate a policy against the bank.
+
+        Parameters
+        ----------
+        policy : int
+            The policy to check.
+        owner : str, default "ModelBank"
+            The name of the caller, for the error message.
+
+        Returns
+        -------
+        int
+            ``policy`` as a Python int.
+
+        Raises
+        ------
+        ParameterTypeError
+            If ``policy`` is not an integer.
+        ValidationError
+            If it is not one of the bank's policies.
+        """
         if isinstance(policy, bool) or not isinstance(policy, (int, np.integer)):
             raise ParameterTypeError(f"The 'policy' parameter of {owner} must be an integer; got {policy!r}.")
         if int(policy) not in self._policy_row:
@@ -187,10 +269,39 @@ class ModelBank:
         return int(policy)
 
     def policy_row(self, policy: int) -> int:
+        """Position of a (validated) policy in :attr:`policies`.
+
+        Parameters
+        ----------
+        policy : int
+            One of :attr:`policies`.
+
+        Returns
+        -------
+        int
+            Its index in the sorted tuple of policies.
+        """
         return self._policy_row[policy]
 
     def permuted(self, order) -> ModelBank:
-        """A bank with the models (and priors) in the given order."""
+        """A bank with the models (and priors, and sources) in another order.
+
+        Parameters
+        ----------
+        order : array_like of int, shape (n,)
+            A permutation of ``0 … n-1``: model ``k`` of the result is model
+            ``order[k]`` of this bank.
+
+        Returns
+        -------
+        ModelBank
+            The permuted bank.
+
+        Raises
+        ------
+        ValidationError
+            If ``order`` is not a permutation.
+        """
         order = np.asarray(order, dtype=np.int64)
         if sorted(order.tolist()) != list(range(len(self))):
             raise ValidationError(f"The 'order' parameter of ModelBank.permuted must be a permutation of 0..{len(self) - 1}.")
@@ -198,7 +309,18 @@ class ModelBank:
         return ModelBank([self.models[k] for k in order], self.priors[order], sources=src)
 
     def format_set(self, ctx) -> str:
-        """A context set as text, e.g. ``{A, B}``."""
+        """A context set as text, e.g. ``{A, B}``.
+
+        Parameters
+        ----------
+        ctx : iterable of int
+            Model indices.
+
+        Returns
+        -------
+        str
+            The models' labels, sorted by index, in braces.
+        """
         labels = self.labels
         return "{" + ", ".join(labels[k] for k in sorted(ctx)) + "}"
 
@@ -237,10 +359,23 @@ class ModelBank:
 
     # ----------------------------------------------------------------- stage 1, public
     def transition_loglik(self, observations) -> np.ndarray:
-        """Per-model log-density of each transition of a trajectory: shape ``(T - 1, n)``.
+        """Per-model log-density of each transition of a trajectory.
 
-        ``-inf`` marks a model that cannot have produced the transition (a point outside
-        its domain, or zero noise density).  Missing observations are not allowed here.
+        Parameters
+        ----------
+        observations : array_like, shape (T, d), or (T,) of int for a symbol bank
+            The trajectory; missing observations are not allowed here.
+
+        Returns
+        -------
+        numpy.ndarray, shape (T - 1, n)
+            ``log p_k(z_{t+1} | z_t)``; ``-inf`` marks a model that cannot have
+            produced the transition (a point outside its domain, or zero noise density).
+
+        Raises
+        ------
+        ValidationError
+            If the observations are of the wrong shape or have missing values.
         """
         Z, S, missing = V.bank_observations(self, observations, "ModelBank.transition_loglik", "observations")
         if missing.any():
@@ -259,7 +394,24 @@ class ModelBank:
         return out
 
     def domain_membership(self, observations) -> np.ndarray:
-        """``(T, n)`` booleans: does model ``k``'s domain hold observation ``t``."""
+        """Which models' domains hold each observation.
+
+        Parameters
+        ----------
+        observations : array_like, shape (T, d), or (T,) of int for a symbol bank
+            The trajectory; a missing observation (NaN, or ``None`` / ``-1`` for
+            symbols) is in no domain.
+
+        Returns
+        -------
+        numpy.ndarray of bool, shape (T, n)
+            Entry ``[t, k]``: does model ``k``'s domain hold observation ``t``.
+
+        Raises
+        ------
+        ValidationError
+            If the observations are of the wrong shape.
+        """
         Z, S, missing = V.bank_observations(self, observations, "ModelBank.domain_membership", "observations")
         pk = self.packed
         T = missing.shape[0]
@@ -273,7 +425,17 @@ class ModelBank:
 
     # ----------------------------------------------------------------- files
     def save(self, path) -> None:
-        """Write the bank to ``path`` (see the module docstring for the format); atomic."""
+        """Write the bank to a file (see the module docstring for the format); atomic.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            Destination (an ``.npz`` archive).
+
+        See Also
+        --------
+        load : read it back.
+        """
         arrays = {"priors": np.asarray(self.priors, dtype=np.float64)}
         metas = []
         for k, mdl in enumerate(self.models):
@@ -288,7 +450,23 @@ class ModelBank:
 
     @classmethod
     def load(cls, path) -> ModelBank:
-        """Read a bank written by :meth:`save`; damaged, edited or newer files raise ``FileFormatError``."""
+        """Read a bank written by :meth:`save`.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The file.
+
+        Returns
+        -------
+        ModelBank
+            The bank, equal to the one saved.
+
+        Raises
+        ------
+        FileFormatError
+            If the file is damaged, edited (digest mismatch) or of a newer version.
+        """
         arrays, meta = load_archive(path, FORMAT_NAME, FORMAT_VERSION, owner="ModelBank.load")
         try:
             n = int(meta["n_models"])
