@@ -28,9 +28,55 @@ class ContextGraph:
 
     Parameters
     ----------
-    results : iterable of FilterResult, optional
+    results : FilterResult or iterable of FilterResult, optional
+        The runs to add (more can be added with :meth:`add`).
     bank : ModelBank, optional
-        Used for labels (``{A, B}``); without it sets print as model indices.
+        The bank the results were filtered with: used for labels (``{A, B}``) and to
+        refuse results of another bank; without it sets print as model indices.
+
+    Attributes
+    ----------
+    visits : collections.Counter
+        Node ``(policy, frozenset)`` -> number of steps spent in it.
+    starts, ends : collections.Counter
+        Node -> number of runs that started / ended in it.
+    edges : collections.Counter
+        ``(u, v)`` -> number of observed transitions from node ``u`` to node ``v``.
+    restart_edges : collections.Counter
+        The part of ``edges`` that were on-empty restarts (the filter started over).
+    n_runs : int
+        Number of results added.
+
+    Raises
+    ------
+    ParameterTypeError
+        If ``bank`` is not a ModelBank or a result is not a FilterResult.
+    ValidationError
+        If a result comes from another bank (more models or an unknown policy).
+
+    See Also
+    --------
+    FilterResult.segments : the path of one run through the context sets.
+
+    Notes
+    -----
+    Within one controller's run context sets only shrink (a model once ruled out stays
+    out until a restart), so the graph of a policy is layered by set size and its
+    attractors — the nodes of terminal strongly connected components, with no observed
+    way out — are usually single models, as in the paper's Figure 1.
+
+    Examples
+    --------
+    >>> import ctxfilter as cf
+    >>> from ctxfilter.systems import figure1
+    >>> system = figure1()
+    >>> trials = system.sample_trials(policy=0, n_trials=20, rng=0)
+    >>> results = cf.filter_batch(system.bank, [t.observations for t in trials], [t.policy for t in trials])
+    >>> graph = cf.ContextGraph(results, system.bank)
+    >>> [graph.label(node) for node in graph.attractors(policy=0)]
+    ['{A}', '{B}', '{C}', '{D}', '{E}']
+    >>> graph.label(graph.nodes(policy=0)[0])          # the largest set first
+    '{A, B, C, D, E}'
     """
 
     def __init__(self, results=(), bank=None):
@@ -51,10 +97,37 @@ class ContextGraph:
 
     @classmethod
     def from_results(cls, results, bank=None) -> ContextGraph:
+        """Build a graph from filter results (the same as the constructor).
+
+        Parameters
+        ----------
+        results : FilterResult or iterable of FilterResult
+            The runs.
+        bank : ModelBank, optional
+            The bank they were filtered with.
+
+        Returns
+        -------
+        ContextGraph
+            The graph.
+        """
         return cls(results, bank)
 
     def add(self, result) -> None:
-        """Add one filter result's path."""
+        """Add one filter result's path through the context sets.
+
+        Parameters
+        ----------
+        result : FilterResult
+            One run.
+
+        Raises
+        ------
+        ParameterTypeError
+            If ``result`` is not a FilterResult.
+        ValidationError
+            If it comes from another bank than the graph's.
+        """
         if not isinstance(result, FilterResult):
             raise ParameterTypeError(f"The 'result' parameter of ContextGraph.add must be a FilterResult; got "
                                      f"{type(result).__name__}.")
@@ -92,25 +165,70 @@ class ContextGraph:
 
     # ------------------------------------------------------------------ queries
     def nodes(self, policy: int | None = None) -> list[Node]:
-        """Nodes sorted by policy, then by decreasing set size, then by members."""
+        """The nodes, sorted by policy, then by decreasing set size, then by members.
+
+        Parameters
+        ----------
+        policy : int, optional
+            Only the nodes of this policy (default: all).
+
+        Returns
+        -------
+        list of tuple (int, frozenset of int)
+            The nodes ``(policy, context set)``.
+        """
         out = [nd for nd in self.visits if policy is None or nd[0] == policy]
         return sorted(out, key=lambda nd: (nd[0], -len(nd[1]), sorted(nd[1])))
 
     def n_contexts(self, policy: int | None = None) -> int:
-        """Number of distinct context sets (for one policy, or all)."""
+        """Number of distinct context sets.
+
+        Parameters
+        ----------
+        policy : int, optional
+            Count those of this policy only (default: all).
+
+        Returns
+        -------
+        int
+            The number of nodes.
+        """
         return len(self.nodes(policy))
 
     @property
     def policies(self) -> list[int]:
+        """The policies seen, sorted."""
         return sorted({nd[0] for nd in self.visits})
 
     def successors(self, node: Node) -> dict:
+        """The observed successors of a node.
+
+        Parameters
+        ----------
+        node : tuple (int, frozenset of int)
+            A node ``(policy, context set)``.
+
+        Returns
+        -------
+        dict
+            Successor node -> number of transitions observed.
+        """
         return {v: c for (u, v), c in self.edges.items() if u == node}
 
     def attractors(self, policy: int | None = None) -> list[Node]:
         """Nodes in terminal strongly connected components (no observed way out).
 
         Edges seen only as on-empty restarts do not count as ways out.
+
+        Parameters
+        ----------
+        policy : int, optional
+            Only the attractors of this policy (default: all).
+
+        Returns
+        -------
+        list of tuple (int, frozenset of int)
+            The attractor nodes, in the order of :meth:`nodes`.
         """
         nodes = self.nodes(policy)
         adj = defaultdict(list)
@@ -128,6 +246,18 @@ class ContextGraph:
         return [nd for nd in nodes if nd in keep]
 
     def label(self, node: Node) -> str:
+        """A node's context set as text.
+
+        Parameters
+        ----------
+        node : tuple (int, frozenset of int)
+            A node ``(policy, context set)``.
+
+        Returns
+        -------
+        str
+            ``{A, B}`` with the bank's labels, or ``{0, 1}`` without a bank.
+        """
         ctx = node[1]
         if self.bank is not None:
             return self.bank.format_set(ctx)
@@ -147,6 +277,11 @@ class ContextGraph:
         Edges that were on-empty restarts (every model ruled out, the filter started over:
         drawn dashed by :meth:`plot`) are marked ``(on-empty restart)``; they are resets,
         not ways out of an attractor.
+
+        Returns
+        -------
+        str
+            One block per policy, one line per node.
         """
         lines = []
         for p in self.policies:
@@ -161,7 +296,14 @@ class ContextGraph:
 
     # ------------------------------------------------------------------ export
     def to_dot(self) -> str:
-        """Graphviz DOT text; attractors are double circles, one cluster per policy."""
+        """The graph in Graphviz DOT form.
+
+        Returns
+        -------
+        str
+            DOT text: one cluster per policy, attractors as double circles, edges labelled
+            with their counts (dashed: on-empty restarts).
+        """
         ids = {nd: f"n{i}" for i, nd in enumerate(self.nodes())}
         out = ["digraph contexts {", "  rankdir=TB;", '  node [shape=ellipse, fontname="Helvetica"];']
         for p in self.policies:
@@ -180,8 +322,21 @@ class ContextGraph:
         return "\n".join(out) + "\n"
 
     def layout(self, policy: int) -> dict:
-        """Positions for plotting: layers by set size (largest on top); within a layer,
-        nodes ordered by the mean position of their predecessors (fewer crossings)."""
+        """Positions for plotting one policy's diagram.
+
+        Layers by set size (largest on top); within a layer, nodes ordered by the mean
+        position of their predecessors (fewer crossings).
+
+        Parameters
+        ----------
+        policy : int
+            The policy.
+
+        Returns
+        -------
+        dict
+            Node -> ``(x, y)`` with ``x`` in ``(0, 1)`` and ``y = -layer``.
+        """
         nodes = self.nodes(policy)
         sizes = sorted({len(nd[1]) for nd in nodes}, reverse=True)
         layers = [[nd for nd in nodes if len(nd[1]) == s] for s in sizes]
@@ -204,10 +359,31 @@ class ContextGraph:
         return pos
 
     def plot(self, policy: int | None = None, ax=None, *, counts: bool = True):
-        """Draw the diagram of one policy (or all, side by side) with matplotlib; returns the axes.
+        """Draw the diagram of one policy (or all, side by side) with matplotlib.
 
         Attractors have a thick border and a tinted face; dashed edges are on-empty
-        restarts; numbers are transition counts.
+        restarts; numbers are transition counts.  Needs the ``[plot]`` extra.
+
+        Parameters
+        ----------
+        policy : int, optional
+            The policy to draw (default: every policy, side by side).
+        ax : matplotlib.axes.Axes or sequence of Axes, optional
+            Where to draw (one axes per policy drawn); by default a new figure.
+        counts : bool, default True
+            Write the transition counts on the edges.
+
+        Returns
+        -------
+        matplotlib.axes.Axes or list of Axes
+            The axes drawn on (a list when several policies are drawn).
+
+        Raises
+        ------
+        ValidationError
+            If the graph is empty or ``policy`` is not one of its policies.
+        MissingDependencyError
+            If matplotlib is not installed.
         """
         counts = V.flag(counts, "counts", "ContextGraph.plot")
         if not self.policies:

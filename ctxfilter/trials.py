@@ -26,7 +26,33 @@ class Trial:
         The controller that ran.
     annotations : dict, optional
         Performance index, reward, ground-truth labels... — kept for evaluation, never
-        shown to the filter.
+        shown to the filter (JSON-serialisable, to be saved).
+
+    Raises
+    ------
+    ValidationError
+        If ``observations`` is empty, ragged, not 1-D/2-D, a ``(T,)`` sequence holds
+        non-integers or symbols outside ``[0, 2**31)``, or ``policy`` is negative.
+    ParameterTypeError
+        If ``observations`` holds booleans or ``policy`` is not an integer.
+
+    See Also
+    --------
+    TrialSet : a collection of trials, with files.
+
+    Notes
+    -----
+    Missing observations are NaN (a whole row of a ``(T, d)`` array, or one entry of a
+    ``(T,)`` symbol sequence given as floats).
+
+    Examples
+    --------
+    >>> from ctxfilter import Trial
+    >>> t = Trial([[1.0, 0.0], [0.6, -0.4], [0.4, -0.2]], policy=0, annotations={"grasp": "good"})
+    >>> len(t), t.observations.shape
+    (3, (3, 2))
+    >>> Trial([0, 2, 2, 1], policy=1).observations.dtype
+    dtype('int64')
     """
 
     observations: np.ndarray
@@ -127,6 +153,30 @@ class TrialSet:
     ``TrialSet``), iteration, ``+`` (concatenation), :meth:`by_policy`,
     :meth:`split`, and :meth:`save` / :meth:`load` (``.npz`` + JSON, no pickle, atomic).
     All trials share one kind: continuous ``(T, d)`` of one ``d``, or symbols.
+
+    Parameters
+    ----------
+    trials : iterable of Trial, optional
+        The trials, in order.
+
+    Raises
+    ------
+    ParameterTypeError
+        If an item is not a :class:`Trial`.
+    ValidationError
+        If the trials are of different kinds (dimensions, or continuous and symbols).
+
+    Examples
+    --------
+    >>> from ctxfilter import Trial, TrialSet
+    >>> ts = TrialSet([Trial([[0.0], [1.0]], 0), Trial([[2.0], [3.0], [4.0]], 1), Trial([[5.0]], 0)])
+    >>> ts
+    TrialSet(3 trials; policy 0: 2, policy 1: 1)
+    >>> ts.lengths, ts.policies
+    (array([2, 3, 1]), (0, 1))
+    >>> first, second = ts.split(0.5, rng=0)
+    >>> len(first) + len(second)
+    3
     """
 
     def __init__(self, trials=()):
@@ -176,21 +226,51 @@ class TrialSet:
 
     @property
     def policies(self) -> tuple[int, ...]:
+        """The policies of the trials, sorted."""
         return tuple(sorted({t.policy for t in self.trials}))
 
     @property
     def lengths(self) -> np.ndarray:
+        """The trials' lengths ``T``, shape ``(n,)`` int64."""
         return np.array([len(t) for t in self.trials], dtype=np.int64)
 
     def by_policy(self, policy: int) -> TrialSet:
-        """The trials of one controller."""
+        """The trials of one controller.
+
+        Parameters
+        ----------
+        policy : int
+            The controller.
+
+        Returns
+        -------
+        TrialSet
+            Its trials, in order (empty if there are none).
+        """
         return TrialSet(t for t in self.trials if t.policy == policy)
 
     def split(self, fraction: float = 0.5, rng=None, *, stratify: bool = True) -> tuple[TrialSet, TrialSet]:
-        """Random split into (first, second) with ``fraction`` of the trials in the first.
+        """Random split into two sets, ``fraction`` of the trials in the first.
 
-        With ``stratify`` the fraction holds within each policy.  ``rng`` = seed or
-        Generator (``None`` keeps the order: the first trials go first).
+        Parameters
+        ----------
+        fraction : float, default 0.5
+            Share of the trials in the first set, in ``[0, 1]`` (rounded per group).
+        rng : numpy.random.Generator or int, optional
+            Seed or Generator of the random order; ``None`` keeps the order (the first
+            trials go first).
+        stratify : bool, default True
+            Let the fraction hold within each policy.
+
+        Returns
+        -------
+        first, second : TrialSet
+            The two parts (each in the original order).
+
+        Raises
+        ------
+        ValidationError
+            If ``fraction`` is outside ``[0, 1]``.
         """
         stratify = V.flag(stratify, "stratify", "TrialSet.split")
         fraction = float(fraction)
@@ -209,7 +289,20 @@ class TrialSet:
         return self[mask], self[~mask]
 
     def annotation(self, key, default=None) -> list:
-        """One annotation of every trial."""
+        """One annotation of every trial.
+
+        Parameters
+        ----------
+        key : str
+            The annotation's name.
+        default : object, optional
+            The value for trials without it.
+
+        Returns
+        -------
+        list
+            One value per trial, in order.
+        """
         return [t.annotations.get(key, default) for t in self.trials]
 
     def __repr__(self):
@@ -218,8 +311,21 @@ class TrialSet:
 
     # ------------------------------------------------------------------ files
     def save(self, path) -> None:
-        """Write to ``path``: ``.npz`` with the observations concatenated, offsets, policies,
-        and the annotations as JSON; atomic, no pickle."""
+        """Write the set to a file; atomic, no pickle.
+
+        The file is an ``.npz`` archive with the observations concatenated, the offsets,
+        the policies, and the annotations as JSON.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            Destination.
+
+        Raises
+        ------
+        ParameterTypeError
+            If an annotation is not JSON-serialisable.
+        """
         if self.trials:
             obs = np.concatenate([t.observations for t in self.trials])
         else:
@@ -234,7 +340,23 @@ class TrialSet:
 
     @classmethod
     def load(cls, path) -> TrialSet:
-        """Read a file written by :meth:`save` (damaged, edited or newer files raise ``FileFormatError``)."""
+        """Read a file written by :meth:`save`.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The file.
+
+        Returns
+        -------
+        TrialSet
+            The trials, equal to the ones saved.
+
+        Raises
+        ------
+        FileFormatError
+            If the file is damaged, edited or of a newer version.
+        """
         arrays, meta = load_archive(path, TRIALSET_FORMAT, TRIALSET_VERSION, owner="TrialSet.load")
         try:
             obs, off, pol = arrays["observations"], arrays["offsets"], arrays["policies"]
