@@ -24,7 +24,7 @@ __all__ = ["PhaseEstimator"]
 
 
 class PhaseEstimator:
-    """Estimate ``(ε, ε̇)`` from measured ``ε`` with a constant-velocity Kalman filter.
+    r"""Estimate ``(ε, ε̇)`` from measured ``ε`` with a constant-velocity Kalman filter.
 
     Parameters
     ----------
@@ -36,6 +36,35 @@ class PhaseEstimator:
         Time between measurements (``ε̇`` is per unit time; ``dt = 1`` gives per step).
     initial_rate_std : float
         Prior standard deviation of ``ε̇`` at the first measurement.
+
+    Raises
+    ------
+    ValidationError
+        If a parameter is not a positive finite number.
+
+    See Also
+    --------
+    sample_behavior : records phase points through its ``phase`` argument.
+
+    Notes
+    -----
+    The state :math:`x_t = (ε_t, \dot ε_t)` follows
+
+    .. math:: x_{t+1} = \begin{pmatrix}1 & Δt\\ 0 & 1\end{pmatrix} x_t + q_t, \qquad
+              z_t = ε_t + r_t, \qquad r_t \sim \mathcal N(0, σ_z^2),
+
+    with :math:`q_t` white-acceleration noise of variance ``process_var``; the first
+    state is :math:`(z_0, 0)` with covariance :math:`\operatorname{diag}(σ_z^2, σ_{\dot ε}^2)`.
+    Needs filterpy (the ``[phase]`` extra).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from ctxfilter import PhaseEstimator
+    >>> eps = 1.0 - 0.1 * np.arange(20) + np.random.default_rng(0).normal(0, 0.01, 20)
+    >>> y = PhaseEstimator(measurement_std=0.01).estimate(eps, smooth=True)
+    >>> y.shape, round(float(y[10, 1]), 2)            # the rate is -0.1 per step
+    ((20, 2), -0.1)
     """
 
     def __init__(self, measurement_std: float, process_var: float = 1e-4, dt: float = 1.0,
@@ -58,10 +87,29 @@ class PhaseEstimator:
         return kf
 
     def estimate(self, eps, *, smooth: bool = False, return_cov: bool = False):
-        """``(T, 2)`` phase points ``(ε, ε̇)`` from a ``(T,)`` series of measured ``ε``.
+        """Phase points ``(ε, ε̇)`` from a series of measured ``ε``.
 
-        Returns the filtered (or, with ``smooth``, the smoothed) means, and their
-        ``(T, 2, 2)`` covariances when ``return_cov``.
+        Parameters
+        ----------
+        eps : array_like, shape (T,)
+            The measurements; NaN marks a missing one (predict only).
+        smooth : bool, default False
+            Rauch–Tung–Striebel smoothing (uses the whole series) instead of filtering
+            (uses only the past).
+        return_cov : bool, default False
+            Also return the covariances.
+
+        Returns
+        -------
+        means : numpy.ndarray, shape (T, 2)
+            The filtered (or smoothed) estimates of ``(ε, ε̇)``.
+        covs : numpy.ndarray, shape (T, 2, 2)
+            Their covariances; only with ``return_cov``.
+
+        Raises
+        ------
+        ValidationError
+            If ``eps`` is empty or has no measurement at all.
         """
         smooth = V.flag(smooth, "smooth", "PhaseEstimator.estimate")
         return_cov = V.flag(return_cov, "return_cov", "PhaseEstimator.estimate")

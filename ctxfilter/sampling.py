@@ -47,6 +47,29 @@ def trial_seed(seed: int, policy: int, trial_no: int) -> np.random.SeedSequence:
 
     Independent of the executor, of chunking, and of which other controllers are sampled
     in the same call or in what order.
+
+    Parameters
+    ----------
+    seed : int
+        The root seed of the sampling run.
+    policy : int
+        The controller.
+    trial_no : int
+        The trial's number among that controller's trials.
+
+    Returns
+    -------
+    numpy.random.SeedSequence
+        ``SeedSequence(entropy=seed, spawn_key=(policy, trial_no))``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from ctxfilter import trial_seed
+    >>> a = np.random.default_rng(trial_seed(7, policy=1, trial_no=3)).random()
+    >>> b = np.random.default_rng(trial_seed(7, policy=1, trial_no=3)).random()
+    >>> a == b
+    True
     """
     return np.random.SeedSequence(entropy=int(seed), spawn_key=(int(policy), int(trial_no)))
 
@@ -166,7 +189,35 @@ def sample_behavior(system, controllers=None, n_trials: int = 10, *, seed: int, 
 
     Returns
     -------
-    TrialSet — ordered by controller, then trial number, whatever the executor.
+    TrialSet
+        Ordered by controller, then trial number, whatever the executor.  Each trial's
+        annotations hold ``seed = [seed, policy, trial number]`` and, for environments,
+        ``reward``, ``steps``, ``terminated``, ``truncated``, ``env_seed`` (and
+        ``performance`` when the final ``info`` has it).
+
+    Raises
+    ------
+    ParameterTypeError
+        If a controller is not callable, ``system`` is of an unknown type, or
+        ``executor`` is not an Executor.
+    ValidationError
+        If a policy is unknown or repeated, controllers are missing for an
+        environment, an Env instance is given with an executor, or a count is out of
+        range.
+
+    See Also
+    --------
+    sample_until : sample in batches until a bank explains held-out trials.
+
+    Examples
+    --------
+    >>> from ctxfilter import sample_behavior
+    >>> from ctxfilter.systems import figure1
+    >>> trials = sample_behavior(figure1(), n_trials=3, seed=0, progress=False)
+    >>> trials
+    TrialSet(6 trials; policy 0: 3, policy 1: 3)
+    >>> trials[4].annotations["seed"]                 # [seed, policy, trial number]
+    [0, 1, 1]
     """
     owner = "sample_behavior"
     n_trials = V.integer(n_trials, "n_trials", owner, minimum=0)
@@ -235,21 +286,71 @@ def sample_behavior(system, controllers=None, n_trials: int = 10, *, seed: int, 
 
 @dataclass(frozen=True)
 class Coverage:
-    """How much of a set of trials a bank explains."""
+    """How much of a set of trials a bank explains (the result of :func:`explained_fraction`).
 
-    trials: float          # fraction of trials whose context set never empties
-    observations: float    # fraction of observations seen before the set emptied
-    per_trial: np.ndarray  # (n,) fraction of each trial's observations explained
+    Parameters
+    ----------
+    trials : float
+        Fraction of the trials whose context set never empties.
+    observations : float
+        Fraction of all observations seen before the set emptied.
+    per_trial : numpy.ndarray, shape (n,)
+        Fraction of each trial's observations explained.
+    n_trials : int
+        Number ``n`` of trials scored.
+    """
+
+    trials: float
+    observations: float
+    per_trial: np.ndarray
     n_trials: int
 
 
 def explained_fraction(bank: ModelBank, trials, *, n_threads: int | None = None) -> Coverage:
-    """The fraction of ``trials`` (and of their observations) that ``bank`` explains.
+    r"""The fraction of ``trials`` (and of their observations) that ``bank`` explains.
 
     A trial is explained when, filtered with its own controller's models, its context
     set never empties; its explained observations are those up to (not including) the
     first one that emptied the set.  Trials of a controller the bank has no model of
     explain nothing.
+
+    Parameters
+    ----------
+    bank : ModelBank
+        The bank to score.
+    trials : TrialSet or iterable of Trial
+        Held-out trials (at least one).
+    n_threads : int, optional
+        Threads of the batch filter (default: all cores).
+
+    Returns
+    -------
+    Coverage
+        The explained fractions of trials and of observations, and per trial.
+
+    Raises
+    ------
+    ParameterTypeError
+        If ``bank`` is not a ModelBank.
+    ValidationError
+        If there are no trials.
+
+    Notes
+    -----
+    With :math:`τ_i` the first step at which trial :math:`i`'s context set is empty
+    (:math:`τ_i = T_i` if it never is), the trial explains the fraction
+    :math:`τ_i / T_i` of its observations;
+    ``observations`` :math:`= \sum_i τ_i / \sum_i T_i` and
+    ``trials`` :math:`= \frac1n \#\{i : τ_i = T_i\}`.
+
+    Examples
+    --------
+    >>> from ctxfilter import explained_fraction, sample_behavior
+    >>> from ctxfilter.systems import figure1
+    >>> system = figure1()
+    >>> cov = explained_fraction(system.bank, sample_behavior(system, n_trials=5, seed=1, progress=False))
+    >>> cov.trials, cov.n_trials                      # the true bank explains its own trials
+    (1.0, 10)
     """
     if not isinstance(bank, ModelBank):
         raise ParameterTypeError(f"The 'bank' parameter of explained_fraction must be a ModelBank; got "
@@ -276,14 +377,36 @@ def explained_fraction(bank: ModelBank, trials, *, n_threads: int | None = None)
 
 @dataclass
 class SamplingReport:
-    """Per batch of :func:`sample_until`: trials so far, models, new models, coverage of the batch."""
+    """Per batch of :func:`sample_until`: trials so far, models, new models, coverage of the batch.
+
+    Parameters
+    ----------
+    batches : list of dict, optional
+        One row per batch with the keys ``batch``, ``n_trials``, ``n_models``,
+        ``new_models``, ``explained_trials`` and ``explained_observations`` (the last two
+        ``None`` for the first batch, which has no bank to score it).
+    """
 
     batches: list = field(default_factory=list)
 
-    def add(self, **row):
+    def add(self, **row) -> None:
+        """Append one batch's row.
+
+        Parameters
+        ----------
+        **row
+            The row's values, by key (see the class docstring).
+        """
         self.batches.append(row)
 
     def table(self) -> str:
+        """The report as a fixed-width text table.
+
+        Returns
+        -------
+        str
+            A header and one line per batch.
+        """
         head = f"{'batch':>5} {'trials':>7} {'models':>7} {'new':>5} {'explained trials':>17} {'explained obs':>14}"
         rows = [head]
         for b in self.batches:
@@ -309,7 +432,41 @@ def sample_until(system, controllers=None, *, target: float = 0.95, batch_size: 
     with the same seed.  Stops when the explained fraction of trials reaches ``target`` or the
     total number of trials would exceed ``max_trials``.
 
-    Returns ``(bank, trials, report)``.
+    Parameters
+    ----------
+    system, controllers
+        As for :func:`sample_behavior`.
+    target : float, default 0.95
+        Stop when a held-out batch's explained fraction of trials reaches this, in
+        ``(0, 1]``.
+    batch_size : int, default 20
+        Trials per controller per batch.
+    max_trials : int, default 1000
+        Budget of trials in total.
+    seed : int
+        Root seed (as for :func:`sample_behavior`).
+    executor : concurrent.futures.Executor, optional
+        Runs the sampling in parallel.
+    progress : bool, default True
+        Progress bars (only when stderr is a terminal).
+    fit_kwargs : dict, optional
+        Keyword arguments of :func:`fit_bank` (default ``on_degenerate="skip"``).
+    **sample_kwargs
+        Further keyword arguments of :func:`sample_behavior`.
+
+    Returns
+    -------
+    bank : ModelBank
+        The bank fitted on all trials sampled.
+    trials : TrialSet
+        Those trials.
+    report : SamplingReport
+        One row per batch.
+
+    Raises
+    ------
+    ValidationError
+        If ``target``, ``batch_size`` or ``max_trials`` is out of range.
     """
     owner = "sample_until"
     progress = V.flag(progress, "progress", owner, allow_none=True)
