@@ -37,7 +37,29 @@ __all__ = ["dwell_encode", "dwell_decode", "dwell_counts", "DwellEncoder", "chec
 
 
 def check_buckets(n_buckets, owner: str, name: str = "dwell") -> int | None:
-    """``None`` (no dwell encoding) or an integer ``>= 1`` number of dwell buckets."""
+    """Validate a number of dwell buckets: ``None`` (no dwell encoding) or an integer ``>= 1``.
+
+    Parameters
+    ----------
+    n_buckets : int or None
+        The value to check.
+    owner : str
+        The caller's name, for the error message.
+    name : str, default "dwell"
+        The parameter's name, for the error message.
+
+    Returns
+    -------
+    int or None
+        ``n_buckets`` as a Python int, or ``None``.
+
+    Raises
+    ------
+    ParameterTypeError
+        If it is neither ``None`` nor an integer.
+    ValidationError
+        If it is below 1.
+    """
     if n_buckets is None:
         return None
     if isinstance(n_buckets, bool) or not isinstance(n_buckets, (numbers.Integral, np.integer)):
@@ -71,7 +93,30 @@ def _sequence(symbols, owner):
 def dwell_counts(symbols) -> np.ndarray:
     """For each observed position, how many consecutive observed symbols (up to it) equal it.
 
-    ``(n,)`` float array; 0 at missing positions (NaN inputs)."""
+    Parameters
+    ----------
+    symbols : array_like, shape (n,)
+        Integer symbols; NaN (float input) marks a missing one, which does not
+        interrupt a dwell.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n,)
+        The dwell ``d_t`` (float), 0 at missing positions.
+
+    Raises
+    ------
+    ValidationError
+        If ``symbols`` is not 1-D or holds negative or non-integer values.
+    ParameterTypeError
+        If it is not numeric.
+
+    Examples
+    --------
+    >>> from ctxfilter.dwell import dwell_counts
+    >>> dwell_counts([3, 3, 3, 1, 1, 3])
+    array([1., 2., 3., 1., 2., 1.])
+    """
     arr, ok = _sequence(symbols, "dwell_counts")
     out = np.zeros(arr.shape[0])
     idx = np.flatnonzero(ok)
@@ -87,10 +132,44 @@ def dwell_counts(symbols) -> np.ndarray:
 
 
 def dwell_encode(symbols, n_buckets: int) -> np.ndarray:
-    """The composite symbols ``s · B + min(dwell, B) − 1`` of a sequence (see the module notes).
+    r"""The composite symbols ``s · B + min(dwell, B) − 1`` of a sequence (see the module notes).
 
-    Integer input gives ``int64``; float input (NaN for missing) gives ``float64`` with
-    NaN where the input is missing.  ``n_buckets=1`` returns the symbols unchanged."""
+    Parameters
+    ----------
+    symbols : array_like, shape (n,)
+        Integer symbols (NaN for missing, in float input).
+    n_buckets : int
+        The number ``B >= 1`` of dwell buckets; ``1`` returns the symbols unchanged.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n,)
+        ``int64`` codes for integer input; ``float64`` with NaN where the input is
+        missing for float input.
+
+    Raises
+    ------
+    ValidationError
+        If ``n_buckets`` is not a positive integer or the symbols are invalid.
+
+    See Also
+    --------
+    dwell_decode : the inverse.
+    DwellEncoder : the same, one observation at a time.
+
+    Notes
+    -----
+    .. math:: c_t = s_t B + \min(d_t, B) - 1
+
+    Examples
+    --------
+    >>> from ctxfilter.dwell import dwell_decode, dwell_encode
+    >>> codes = dwell_encode([3, 3, 3, 1], n_buckets=2)
+    >>> codes
+    array([6, 7, 7, 2])
+    >>> dwell_decode(codes, n_buckets=2)             # (symbols, buckets)
+    (array([3, 3, 3, 1]), array([0, 1, 1, 0]))
+    """
     B = check_buckets(n_buckets, "dwell_encode", "n_buckets")
     if B is None:
         raise ValidationError("The 'n_buckets' parameter of dwell_encode must be a positive integer; got None.")
@@ -104,7 +183,27 @@ def dwell_encode(symbols, n_buckets: int) -> np.ndarray:
 
 
 def dwell_decode(codes, n_buckets: int) -> tuple[np.ndarray, np.ndarray]:
-    """``(symbols, buckets)`` of composite symbols (``bucket`` 0 … B − 1: dwell 1 … ≥ B)."""
+    """Split composite symbols into symbols and dwell buckets (the inverse of :func:`dwell_encode`).
+
+    Parameters
+    ----------
+    codes : array_like of int, shape (n,)
+        Composite symbols, none missing.
+    n_buckets : int
+        The number ``B >= 1`` of dwell buckets used to encode them.
+
+    Returns
+    -------
+    symbols : numpy.ndarray of int64, shape (n,)
+        ``codes // B``.
+    buckets : numpy.ndarray of int64, shape (n,)
+        ``codes % B``: bucket ``0 … B − 1`` is dwell ``1 … ≥ B``.
+
+    Raises
+    ------
+    ValidationError
+        If ``n_buckets`` is not a positive integer or a code is missing.
+    """
     B = check_buckets(n_buckets, "dwell_decode", "n_buckets")
     if B is None:
         raise ValidationError("The 'n_buckets' parameter of dwell_decode must be a positive integer; got None.")
@@ -116,9 +215,38 @@ def dwell_decode(codes, n_buckets: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 class DwellEncoder:
-    """On-line :func:`dwell_encode`: ``start(s)`` at the first observation of a trial, then
-    ``step(s)`` at every further one; both return the composite symbol, which
-    ``code`` keeps (e.g. to reset a filter at the current observation)."""
+    """On-line :func:`dwell_encode`, one observation at a time.
+
+    ``start(s)`` at the first observation of a trial, then ``step(s)`` at every further
+    one; both return the composite symbol, which ``code`` keeps (e.g. to reset a filter
+    at the current observation).
+
+    Parameters
+    ----------
+    n_buckets : int
+        The number ``B >= 1`` of dwell buckets.
+
+    Attributes
+    ----------
+    symbol : int or None
+        The current symbol (``None`` before :meth:`start`).
+    dwell : int
+        How long it has held.
+    code : int or None
+        The last composite symbol returned.
+
+    Raises
+    ------
+    ValidationError
+        If ``n_buckets`` is not a positive integer.
+
+    Examples
+    --------
+    >>> from ctxfilter.dwell import DwellEncoder
+    >>> enc = DwellEncoder(n_buckets=2)
+    >>> [enc.start(3), enc.step(3), enc.step(3), enc.step(1)]    # as dwell_encode([3, 3, 3, 1], 2)
+    [6, 7, 7, 2]
+    """
 
     def __init__(self, n_buckets: int):
         B = check_buckets(n_buckets, "DwellEncoder", "n_buckets")
@@ -140,11 +268,45 @@ class DwellEncoder:
         return int(s)
 
     def start(self, s) -> int:
+        """Begin a trial at symbol ``s``.
+
+        Parameters
+        ----------
+        s : int
+            The first observed symbol (non-negative).
+
+        Returns
+        -------
+        int
+            Its composite symbol (dwell 1).
+
+        Raises
+        ------
+        ValidationError
+            If ``s`` is not a non-negative integer.
+        """
         self.symbol = self._check(s)
         self.dwell = 1
         return self._encode()
 
     def step(self, s) -> int:
+        """Encode the next observed symbol (starts the trial if :meth:`start` was not called).
+
+        Parameters
+        ----------
+        s : int
+            The observed symbol (non-negative).
+
+        Returns
+        -------
+        int
+            Its composite symbol.
+
+        Raises
+        ------
+        ValidationError
+            If ``s`` is not a non-negative integer.
+        """
         if self.symbol is None:
             return self.start(s)
         s = self._check(s)

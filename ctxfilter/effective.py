@@ -64,8 +64,31 @@ __all__ = ["SLACK", "effective_noise", "enlarge_domain", "effective_model", "eff
 SLACK = 1e-9
 
 
-def check_obs_noise(obs_noise, dim, owner: str):
-    """Validate an observation-noise object for a bank of dimension ``dim`` (``None`` passes)."""
+def check_obs_noise(obs_noise: Noise | None, dim: int | None, owner: str) -> Noise | None:
+    """Validate an observation-noise object for a bank of dimension ``dim`` (``None`` passes).
+
+    Parameters
+    ----------
+    obs_noise : Noise or None
+        The observation noise ``V`` (bounded).
+    dim : int or None
+        The bank's dimension ``d`` (``None`` for a symbol bank).
+    owner : str
+        The caller's name, for the error message.
+
+    Returns
+    -------
+    Noise or None
+        ``obs_noise`` unchanged.
+
+    Raises
+    ------
+    ParameterTypeError
+        If ``obs_noise`` is not a Noise.
+    ValidationError
+        If the bank holds symbol models, the dimensions differ, or the noise is
+        unbounded (``radius=inf``).
+    """
     if obs_noise is None:
         return None
     if not isinstance(obs_noise, Noise):
@@ -131,9 +154,51 @@ def _terms(noise, A, obs_noise, steps):
 
 
 def effective_noise(noise: Noise, A, obs_noise: Noise | None = None, steps: int = 1) -> Noise:
-    """The noise of ``z_{t+k} − A^k z_t − b_k`` (see the module notes).
+    r"""The noise of the observed ``k``-step residual ``z_{t+k} − A^k z_t − b_k`` (see the module notes).
 
-    ``noise`` itself for one step without ``obs_noise``.
+    Parameters
+    ----------
+    noise : Noise
+        The model's process noise ``w``, of dimension ``d``.
+    A : array_like, shape (d, d)
+        The model's transition matrix.
+    obs_noise : Noise, optional
+        The observation noise ``v`` (bounded), of dimension ``d``.
+    steps : int, default 1
+        The number of steps ``k`` between the two observations (``>= 1``).
+
+    Returns
+    -------
+    Noise
+        ``noise`` itself for one step without ``obs_noise``; otherwise a
+        :class:`BoxTruncatedGaussian` (box family) or :class:`TruncatedGaussian`
+        (ellipsoid family) with the residual's exact covariance, truncated to an outer
+        bound of its support.
+
+    Raises
+    ------
+    ParameterTypeError
+        If ``noise`` is not a Noise.
+    ValidationError
+        If the dimensions disagree, ``obs_noise`` is unbounded or ``steps < 1``.
+
+    Notes
+    -----
+    The residual is :math:`\sum_{j<k} A^j w_{t+k-1-j} + v_{t+k} - A^k v_t`; its covariance
+
+    .. math:: C = \sum_{j<k} A^j C_w A^{jᵀ} + C_v + A^k C_v A^{kᵀ}
+
+    is exact, and the support holds every residual the model can produce (an outer
+    bound, grown by ``SLACK``).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from ctxfilter import UniformNoise
+    >>> from ctxfilter.effective import effective_noise
+    >>> w = effective_noise(UniformNoise([0.1]), A=[[0.5]], obs_noise=UniformNoise([0.02]))
+    >>> np.round(w.half_width, 6)                    # 0.1 + 0.02 + 0.5 * 0.02
+    array([0.13])
     """
     owner = "effective_noise"
     if not isinstance(noise, Noise):
@@ -160,7 +225,28 @@ def effective_noise(noise: Noise, A, obs_noise: Noise | None = None, steps: int 
 
 
 def enlarge_domain(domain: Domain, obs_noise: Noise | None) -> Domain:
-    """``domain ⊕ support(obs_noise)``, bounded from outside (see the module notes)."""
+    """``domain ⊕ support(obs_noise)``, bounded from outside (see the module notes).
+
+    Parameters
+    ----------
+    domain : Domain
+        The model's domain ``D``.
+    obs_noise : Noise or None
+        The observation noise ``V``; ``None`` returns ``domain`` itself.
+
+    Returns
+    -------
+    Domain
+        A domain of the same type holding the Minkowski sum ``D ⊕ V`` (exact for
+        boxes and, facet by facet, for polytopes; an outer ellipsoid for ellipsoids).
+
+    Raises
+    ------
+    ParameterTypeError
+        If ``domain`` is not a Domain.
+    ValidationError
+        If ``obs_noise`` is of another dimension or unbounded.
+    """
     owner = "enlarge_domain"
     if not isinstance(domain, Domain):
         raise ParameterTypeError(f"The 'domain' parameter of {owner} must be a Domain; got {type(domain).__name__}.")
@@ -187,12 +273,40 @@ def enlarge_domain(domain: Domain, obs_noise: Noise | None) -> Domain:
 
 
 def effective_model(model, obs_noise: Noise | None = None, steps: int = 1):
-    """The model of observations ``steps`` apart under observation noise ``obs_noise`` (see the module notes).
+    r"""The model of observations ``steps`` apart under observation noise ``obs_noise`` (see the module notes).
 
     Continuous models: ``A^k``, ``b_k``, :func:`effective_noise`, :func:`enlarge_domain`.
     Symbol models take no observation noise and are returned as they are (the filter
     forms their ``P^k`` in its packed tables).  One step without observation noise
     returns ``model`` itself.
+
+    Parameters
+    ----------
+    model : LinearPhaseModel or MarkovModel
+        The model.
+    obs_noise : Noise, optional
+        The observation noise (continuous models only).
+    steps : int, default 1
+        Steps ``k`` between the observations (``>= 1``).
+
+    Returns
+    -------
+    LinearPhaseModel or MarkovModel
+        The effective model (same policy and label).
+
+    Raises
+    ------
+    ParameterTypeError
+        If ``model`` is not a model.
+    ValidationError
+        If ``obs_noise`` is given for a symbol model, or is of another dimension.
+
+    Notes
+    -----
+    .. math:: z_{t+k} = A^k z_t + b_k + e_t, \qquad b_k = \sum_{j<k} A^j b,
+              \qquad z_t \in D \oplus V,
+
+    with :math:`e_t` distributed as :func:`effective_noise`.
     """
     owner = "effective_model"
     steps = V.integer(steps, "steps", owner, minimum=1)
@@ -219,10 +333,53 @@ def effective_model(model, obs_noise: Noise | None = None, steps: int = 1):
 
 
 def effective_bank(bank, obs_noise: Noise | None = None, steps: int = 1):
-    """The bank of :func:`effective_model` s (same order, priors, policies, labels and sources).
+    r"""The bank of :func:`effective_model` s (same order, priors, policies, labels and sources).
 
     Continuous banks only when ``steps > 1`` or ``obs_noise`` is given; with neither the
     bank itself is returned.
+
+    Parameters
+    ----------
+    bank : ModelBank
+        The bank.
+    obs_noise : Noise, optional
+        The observation noise (bounded), of the bank's dimension.
+    steps : int, default 1
+        Steps ``k`` between the observations (``>= 1``).
+
+    Returns
+    -------
+    ModelBank
+        The effective bank (``bank`` itself for one step without observation noise).
+
+    Raises
+    ------
+    ParameterTypeError
+        If ``bank`` is not a ModelBank.
+    ValidationError
+        If a symbol bank is asked for ``steps > 1`` or observation noise.
+
+    See Also
+    --------
+    ContextFilter : ``ContextFilter(bank, obs_noise=V)`` filters with this bank.
+
+    Notes
+    -----
+    Every bound is an outer one: a transition that a model of ``bank`` can produce,
+    observed through ``obs_noise``, is never ruled out by the model's effective twin
+    (the effective noise support holds the Minkowski sum of the residual's terms, the
+    effective domain holds :math:`D \oplus V`).
+
+    Examples
+    --------
+    >>> from ctxfilter import UniformNoise, effective_bank
+    >>> from ctxfilter.systems import figure1
+    >>> bank = figure1().bank
+    >>> eff = effective_bank(bank, obs_noise=UniformNoise([0.01, 0.01]))
+    >>> len(eff) == len(bank), eff.labels == bank.labels
+    (True, True)
+    >>> effective_bank(bank) is bank
+    True
     """
     owner = "effective_bank"
     if not isinstance(bank, ModelBank):

@@ -57,11 +57,34 @@ class _Mode:
 class PhaseSystem:
     """A switched linear system with one hidden mode per trial and its ground-truth bank.
 
+    Built by :func:`figure1` and :func:`switched4d`; not meant to be constructed by hand.
+
+    Parameters
+    ----------
+    modes : list
+        The modes (private records: model, equilibrium, start region, convergence
+        radius).
+    prevalence : array_like, shape (n,)
+        How often each mode is drawn (within its controller); the bank's priors.
+    names : dict
+        Policy -> controller name.
+    max_steps : int, default 60
+        Step cap of a trial.
+
     Attributes
     ----------
-    bank : ModelBank — the true models, priors = prevalences.
+    bank : ModelBank
+        The true models, priors = prevalences.
     policies : tuple of int
-    names : dict policy -> controller name
+        The controllers.
+    names : dict
+        Policy -> controller name.
+    max_steps : int
+        Step cap of a trial.
+
+    See Also
+    --------
+    sample_behavior : samples a system's trials, seeded per trial.
     """
 
     def __init__(self, modes: list[_Mode], prevalence: np.ndarray, names: dict[int, str], max_steps: int = 60):
@@ -73,17 +96,49 @@ class PhaseSystem:
 
     @property
     def dim(self) -> int:
+        """Dimension ``d`` of the phase space."""
         return self.bank.dim
 
     def modes_of(self, policy: int) -> np.ndarray:
+        """The modes (bank indices) a controller can elicit.
+
+        Parameters
+        ----------
+        policy : int
+            The controller.
+
+        Returns
+        -------
+        numpy.ndarray of int64, shape (k,)
+            Its modes' indices in :attr:`bank`.
+        """
         return self.bank.indices(policy)
 
     def sample_trial(self, policy: int, rng=None, *, mode: int | None = None, max_steps: int | None = None) -> Trial:
         """Run controller ``policy`` from a random initial configuration until it terminates.
 
-        ``mode`` forces the hidden mode (an index into the bank); by default it is drawn
-        with the modes' prevalences.  Annotations: ``model`` (bank index), ``mode``
-        (label), ``converged`` (bool), ``steps``.
+        Parameters
+        ----------
+        policy : int
+            The controller.
+        rng : numpy.random.Generator or int, optional
+            Source of randomness, or a seed.
+        mode : int, optional
+            Force the hidden mode (an index into the bank, of this policy); by default
+            it is drawn with the modes' prevalences.
+        max_steps : int, optional
+            Step cap (default: the system's).
+
+        Returns
+        -------
+        Trial
+            The run; annotations ``model`` (bank index), ``mode`` (label),
+            ``converged`` (bool) and ``steps``.
+
+        Raises
+        ------
+        ValidationError
+            If ``policy`` is unknown or ``mode`` is not one of its modes.
         """
         owner = "PhaseSystem.sample_trial"
         rng = V.rng_from(rng, owner=owner)
@@ -122,7 +177,24 @@ class PhaseSystem:
                                             "steps": len(obs) - 1})
 
     def sample_trials(self, policy: int, n_trials: int, rng=None, **kw) -> list[Trial]:
-        """``n_trials`` independent trials of ``policy`` (one generator, drawn in order)."""
+        """Independent trials of one controller (one generator, drawn in order).
+
+        Parameters
+        ----------
+        policy : int
+            The controller.
+        n_trials : int
+            Number of trials (``>= 0``).
+        rng : numpy.random.Generator or int, optional
+            Source of randomness, or a seed.
+        **kw
+            ``mode`` and ``max_steps``, as for :meth:`sample_trial`.
+
+        Returns
+        -------
+        list of Trial
+            The trials.
+        """
         rng = V.rng_from(rng, owner="PhaseSystem.sample_trials")
         return [self.sample_trial(policy, rng, **kw) for _ in range(V.integer(n_trials, "n_trials",
                                                                                "PhaseSystem.sample_trials", minimum=0))]
@@ -165,11 +237,38 @@ def _second_order_mode(label, eps_star, kappa, c, sigma, radius, size):
 
 
 def figure1(max_steps: int = 60) -> PhaseSystem:
-    """The two-controller synthetic system of the tutorial (see the module docstring).
+    r"""The two-controller synthetic system of the tutorial (see the module docstring).
 
     Controller 0 elicits modes A–E (box domains, box noise), controller 1 modes I–IV
     (ellipse domains, ellipsoidal noise).  Deterministic: no randomness is used to
     build it.
+
+    Parameters
+    ----------
+    max_steps : int, default 60
+        Step cap of a trial.
+
+    Returns
+    -------
+    PhaseSystem
+        The system, with its ground-truth bank of 9 models over ``(ε, ε̇)``.
+
+    Notes
+    -----
+    Controller 0: :math:`ε_{t+1} - ε^* = a (ε_t - ε^*) + w_1`,
+    :math:`\dot ε_{t+1} = (a - 1)(ε_t - ε^*) + w_2`.
+    Controller 1: :math:`\dot ε_{t+1} = -κ(ε_t - ε^*) + c\,\dot ε_t + w_2`,
+    :math:`ε_{t+1} = ε_t + \dot ε_{t+1} + w_1`.
+
+    Examples
+    --------
+    >>> from ctxfilter.systems import figure1
+    >>> system = figure1()
+    >>> system.bank.labels
+    ('A', 'B', 'C', 'D', 'E', 'I', 'II', 'III', 'IV')
+    >>> trial = system.sample_trial(policy=1, rng=0)
+    >>> trial.observations.shape[1], trial.annotations["mode"] in {"I", "II", "III", "IV"}
+    (2, True)
     """
     h, std = (0.03, 0.03), (0.015, 0.015)
     p0 = [
@@ -207,6 +306,16 @@ def switched4d(max_steps: int = 40) -> PhaseSystem:
     ``max(2, w_max / (1 - ρ))`` with ``w_max = 3σ√4``, since ``‖A_k‖₂ = ρ``.
     Prevalences equal.  Trials never stop early: each runs ``max_steps`` (40) steps.
     Deterministic: no randomness is used to build it.
+
+    Parameters
+    ----------
+    max_steps : int, default 40
+        Length of every trial.
+
+    Returns
+    -------
+    PhaseSystem
+        The system, with its ground-truth bank of 8 models in 4-D.
     """
     std = np.full(4, 0.02)
     h = 3.0 * std
