@@ -39,6 +39,13 @@ class FileFormatError(CtxfilterError, ValueError):
 class EmptyContextError(CtxfilterError, RuntimeError):
     """Every model was ruled out and the filter was built with ``on_empty="raise"``.
 
+    Parameters
+    ----------
+    message : str
+        The error message.
+    step : int, optional
+        See the attribute.
+
     Attributes
     ----------
     step : int or None
@@ -64,8 +71,10 @@ class CtxfilterWarning(UserWarning):
 
 
 class OutlierWarning(CtxfilterWarning):
-    """A fitted trial holds an isolated point far outside the rest (more than 1e6 times the
-    spread of the other points from the trial's median): the least-squares fit is then
-    dominated by that one point (a 1e12 glitch among unit-scale points fits ``A`` entries
-    of ±3e10).  The fit goes on — drop or repair the observation (NaN marks it missing)
-    if it is a glitch."""
+    """A fitted trial holds an isolated point far outside the rest.
+
+    "Far" is more than 1e6 times the spread of the other points from the trial's
+    median: the least-squares fit is then dominated by that one point (a 1e12 glitch
+    among unit-scale points fits ``A`` entries of ±3e10).  The fit goes on — drop or
+    repair the observation (NaN marks it missing) if it is a glitch.
+    """

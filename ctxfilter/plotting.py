@@ -59,9 +59,19 @@ def _check_bank(bank, owner: str, *, planar: bool = True) -> ModelBank:
 
 
 def model_colors(bank: ModelBank, policy: int | None = None) -> dict:
-    """Colour of each model: ``{index: RGBA}`` (tab10 by position within its policy).
+    """Colour of each model (tab10 by position within its policy).
 
-    With ``policy`` given, only that policy's models.
+    Parameters
+    ----------
+    bank : ModelBank
+        The bank.
+    policy : int, optional
+        Only that policy's models (default: all).
+
+    Returns
+    -------
+    dict
+        Model index -> RGBA tuple.
     """
     bank = _check_bank(bank, "model_colors", planar=False)
     cmap = matplotlib("model_colors").colormaps["tab10"]
@@ -75,13 +85,39 @@ def model_colors(bank: ModelBank, policy: int | None = None) -> dict:
 # ----------------------------------------------------------------------------- geometry
 
 def polytope_vertices(H, h, clip=None) -> np.ndarray:
-    """Vertices of the 2-D polygon ``{y : H y <= h}`` in counter-clockwise order; ``(V, 2)``.
+    """Vertices of the 2-D polygon ``{y : H y <= h}`` in counter-clockwise order.
 
     Every pair of facet lines is intersected and the feasible intersection points are
-    kept.  ``clip = (lo, hi)`` (two length-2 arrays) intersects the polygon with that box
-    first, which makes unbounded polytopes drawable.  Raises ``ValidationError`` for
-    other dimensions, for an unbounded polygon without ``clip``, or for an empty or
-    degenerate one.
+    kept.
+
+    Parameters
+    ----------
+    H : array_like, shape (m, 2)
+        Facet normals.
+    h : array_like, shape (m,)
+        Offsets.
+    clip : tuple of array_like, shape (2,), optional
+        ``(lo, hi)``: intersect the polygon with that box first, which makes unbounded
+        polytopes drawable.
+
+    Returns
+    -------
+    numpy.ndarray, shape (V, 2)
+        The vertices.
+
+    Raises
+    ------
+    ValidationError
+        For other dimensions, an unbounded polygon without ``clip``, or an empty or
+        degenerate one.
+
+    Examples
+    --------
+    >>> from ctxfilter.plotting import polytope_vertices
+    >>> polytope_vertices([[1, 0], [0, 1], [-1, -1]], [1, 1, 0])   # a triangle
+    array([[ 1., -1.],
+           [ 1.,  1.],
+           [-1.,  1.]])
     """
     H = np.asarray(H, dtype=float)
     h = np.asarray(h, dtype=float)
@@ -161,8 +197,25 @@ def _view_box(domains, point_sets, margin: float = 0.06):
 def domain_patch(domain: Domain, clip=None, **kwargs):
     """A matplotlib patch for a 2-D domain: ``Rectangle`` (Box), ``Ellipse`` (Ellipsoid), ``Polygon`` (Polytope).
 
-    ``clip = (lo, hi)`` bounds infinite box sides and unbounded polytopes (required for
-    those).  Keyword arguments go to the patch.
+    Parameters
+    ----------
+    domain : Domain
+        A domain of dimension 2.
+    clip : tuple of array_like, shape (2,), optional
+        ``(lo, hi)`` bounding infinite box sides and unbounded polytopes (required for
+        those).
+    **kwargs
+        Passed to the patch (``facecolor``, ``alpha``, ...).
+
+    Returns
+    -------
+    matplotlib.patches.Patch
+        The patch (not yet added to an axes).
+
+    Raises
+    ------
+    ValidationError
+        If the domain is not 2-D, or unbounded without ``clip``.
     """
     patches = require("matplotlib.patches", "domain_patch")
     Ellipse, Polygon, Rectangle = patches.Ellipse, patches.Polygon, patches.Rectangle
@@ -254,6 +307,33 @@ def plot_domains(bank: ModelBank, policy: int, ax=None, *, clip=None, alpha: flo
     observation alone cannot tell the models apart).  Each domain is outlined in its
     model's colour; with ``labels`` the model's label is written at its fixed point
     (``(I - A)⁻¹ b``, marked ×) when that lies in the domain, else at the domain's centre.
+
+    Parameters
+    ----------
+    bank : ModelBank
+        A continuous bank with ``d = 2``.
+    policy : int
+        The controller whose models are drawn.
+    ax : matplotlib.axes.Axes, optional
+        Where to draw; by default a new figure.
+    clip : tuple of array_like, shape (2,), optional
+        ``(lo, hi)``: the view box (default: one holding every bounded domain).
+    alpha : float, default 0.15
+        Fill opacity of each domain (overlaps add up).
+    labels : bool, default True
+        Write each model's label.
+    legend : bool, default True
+        Add a legend of the domains.
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+        The axes drawn on.
+
+    Raises
+    ------
+    ValidationError
+        If the bank is not 2-D continuous or ``policy`` is unknown.
     """
     owner = "plot_domains"
     labels, legend = V.flag(labels, "labels", owner), V.flag(legend, "legend", owner)
@@ -301,6 +381,28 @@ def plot_trajectories(trials, bank: ModelBank, policy: int, ax=None, *, max_tria
     ``trials``: :class:`~ctxfilter.Trial` s (those of other policies are skipped; the
     colour is that of ``trial.annotations["model"]``, grey when absent) or plain
     ``(T, 2)`` arrays (grey).  Each trajectory starts at a circle.
+
+    Parameters
+    ----------
+    trials : sequence of Trial or of array_like, shape (T, 2)
+        The trajectories.
+    bank : ModelBank
+        A continuous bank with ``d = 2`` (the colours).
+    policy : int
+        The controller whose trials are drawn.
+    ax : matplotlib.axes.Axes, optional
+        Where to draw; by default a new figure.
+    max_trials : int, optional
+        Draw at most this many (round-robin over the true modes); default all.
+    lw : float, default 0.9
+        Line width.
+    alpha : float, default 0.8
+        Line opacity.
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+        The axes drawn on.
     """
     owner = "plot_trajectories"
     bank = _check_bank(bank, owner)
@@ -324,21 +426,35 @@ def plot_phase_portrait(bank: ModelBank, policy: int, trials=None, ax=None, *, m
     bank : ModelBank
         A continuous bank with ``d = 2``.
     policy : int
-    trials : sequence of Trial or of (T, 2) arrays, optional
+        The controller.
+    trials : sequence of Trial or of array_like, shape (T, 2), optional
         Drawn on top, coloured by true mode (``trial.annotations["model"]``); trials of
-        other policies are skipped; at most ``max_trials`` (``None``: all), taken
-        round-robin over the true modes so that each mode shows.
-    ax : matplotlib Axes, optional
-    alpha : float
+        other policies are skipped.
+    ax : matplotlib.axes.Axes, optional
+        Where to draw; by default a new figure.
+    max_trials : int or None, default 12
+        At most this many trials (``None``: all), taken round-robin over the true
+        modes so that each mode shows.
+    alpha : float, default 0.15
         Fill opacity of each domain (overlaps add up).
-    labels, legend : bool
+    labels, legend : bool, default True
         Model labels in the plot / a legend of the domains.
     title : str, optional
         Default: ``"policy p: domains of its n models"``.
 
     Returns
     -------
-    The axes.
+    matplotlib.axes.Axes
+        The axes drawn on.
+
+    Raises
+    ------
+    ValidationError
+        If the bank is not 2-D continuous or ``policy`` is unknown.
+
+    See Also
+    --------
+    plot_phase_portraits : one portrait per policy.
     """
     owner = "plot_phase_portrait"
     labels, legend = V.flag(labels, "labels", owner), V.flag(legend, "legend", owner)
@@ -366,8 +482,30 @@ def plot_phase_portrait(bank: ModelBank, policy: int, trials=None, ax=None, *, m
 def plot_phase_portraits(bank: ModelBank, trials=None, policies=None, *, axes=None, figsize=None, **kwargs):
     """One :func:`plot_phase_portrait` per policy, side by side; returns the list of axes.
 
-    ``axes``: one axes per policy to draw into (default: a new figure).  Other keyword
-    arguments go to :func:`plot_phase_portrait`.
+    Parameters
+    ----------
+    bank : ModelBank
+        A continuous bank with ``d = 2``.
+    trials : sequence of Trial or of array_like, shape (T, 2), optional
+        Trajectories drawn on top (each on its policy's portrait).
+    policies : sequence of int, optional
+        The policies to draw (default: all of the bank's).
+    axes : sequence of matplotlib.axes.Axes, optional
+        One axes per policy to draw into (default: a new figure).
+    figsize : tuple of float, optional
+        Size of the new figure (default ``5.5`` inches wide per policy).
+    **kwargs
+        Passed to :func:`plot_phase_portrait`.
+
+    Returns
+    -------
+    list of matplotlib.axes.Axes
+        One axes per policy.
+
+    Raises
+    ------
+    ValidationError
+        If ``axes`` does not hold one axes per policy.
     """
     owner = "plot_phase_portraits"
     bank = _check_bank(bank, owner)
@@ -399,7 +537,8 @@ def plot_beliefs(result, bank: ModelBank, ax=None, *, kind: str = "stack", show_
         From :meth:`ContextFilter.run` or :func:`filter_batch` with ``return_mu=True``.
     bank : ModelBank
         The bank that produced it (labels, colours).
-    ax : matplotlib Axes, optional
+    ax : matplotlib.axes.Axes, optional
+        Where to draw; by default a new figure.
     kind : {"stack", "line"}
         Stacked areas (they sum to 1 while the context set is non-empty) or one line
         per model.
@@ -411,7 +550,8 @@ def plot_beliefs(result, bank: ModelBank, ax=None, *, kind: str = "stack", show_
 
     Returns
     -------
-    The axes.
+    matplotlib.axes.Axes
+        The axes drawn on.
     """
     owner = "plot_beliefs"
     show_changes = V.flag(show_changes, "show_changes", owner)
