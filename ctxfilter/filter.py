@@ -139,6 +139,15 @@ class ContextRegistry:
 
     One registry can be shared by many filters and runs so that ids agree across them.
     ``registry[id]`` gives ``(policy, frozenset)``; ``registry.id(policy, ctx)`` the id.
+
+    Examples
+    --------
+    >>> from ctxfilter import ContextRegistry
+    >>> reg = ContextRegistry()
+    >>> reg.id(0, {1, 2}), reg.id(1, {1, 2}), reg.id(0, [2, 1])
+    (0, 1, 0)
+    >>> reg[1]
+    (1, frozenset({1, 2}))
     """
 
     def __init__(self):
@@ -146,6 +155,20 @@ class ContextRegistry:
         self._items: list[tuple[int, frozenset]] = []
 
     def id(self, policy: int, ctx) -> int:
+        """The id of ``(policy, ctx)``, a new one if it was not seen before.
+
+        Parameters
+        ----------
+        policy : int
+            The policy.
+        ctx : iterable of int
+            The context set (model indices).
+
+        Returns
+        -------
+        int
+            Its id: ids are ``0, 1, …`` in order of first appearance.
+        """
         key = (int(policy), frozenset(ctx))
         i = self._ids.get(key)
         if i is None:
@@ -169,37 +192,82 @@ class ContextRegistry:
 
 @dataclass(frozen=True)
 class Prediction:
-    """Belief-weighted mixture prediction of the next observation."""
+    """Belief-weighted mixture prediction of the next observation (:meth:`ContextFilter.predict`).
 
-    mean: np.ndarray   # (d,) for continuous banks; (S,) probabilities for symbol banks
-    cov: np.ndarray | None  # (d, d); None for symbol banks
+    Parameters
+    ----------
+    mean : numpy.ndarray, shape (d,) or (S,)
+        Continuous banks: the mean of the next observation.  Symbol banks: the
+        probability of each next symbol (sums to 1, or less if a model of the context
+        set is at a terminal symbol).
+    cov : numpy.ndarray, shape (d, d), or None
+        Continuous banks: the covariance of the next observation (symmetric).  ``None``
+        for symbol banks.
+    """
+
+    mean: np.ndarray
+    cov: np.ndarray | None
 
 
 @dataclass(frozen=True)
 class FilterResult:
-    """Result of filtering one trajectory.
+    r"""Result of filtering one trajectory (:meth:`ContextFilter.run`, :func:`filter_batch`).
 
-    Attributes
+    Built by the filter, not by hand; every parameter is kept as the attribute of the
+    same name.  ``len(result)`` is the number ``T`` of observations.
+
+    Parameters
     ----------
     policy : int
-    context_ids : ndarray (T,) int64 — registry id of the context set after each observation.
-    context_sets : dict id -> frozenset of model indices (the sets this run visited).
-    mu : ndarray (T, n) or None — beliefs after each observation.
-    change_points : ndarray int64 — steps ``t >= 1`` whose observation changed the context set.
-    restarts : ndarray int64 — steps at which an on-empty restart happened.
-    skipped : ndarray int64 — steps whose observation was skipped as an outlier
-        (``on_empty="skip"``; empty otherwise).
-    log_likelihoods : ndarray (T,) or None — per-observation log-likelihood (see module
-        notes); None with ``return_mu=False``, whose kernel normalises the beliefs only
-        when it must and so never forms the per-step values.
-    log_likelihood : float — the total, ``log p(z_1 … z_T | z_0)`` over the trajectory
-        (the sum of the per-step values; with ``return_mu=False`` computed from
-        telescoping log-normalisers, the same number to rounding).
-    final_log_mu : ndarray (n,) — normalised log beliefs after the last observation,
-        ``-inf`` exactly outside the final context set.  After a long run a model in
-        the context set can have ``mu == 0.0`` by underflow while its log belief is
-        finite: the context set (``isfinite(final_log_mu)``), not ``mu == 0``, is what
-        "ruled out" means.
+        The policy the trajectory was filtered with.
+    context_ids : numpy.ndarray of int64, shape (T,)
+        Registry id of the context set after each observation.
+    context_sets : dict
+        Id -> frozenset of model indices, for the sets this run visited.
+    mu : numpy.ndarray, shape (T, n), or None
+        Beliefs after each observation (exactly 0 outside the context set); ``None``
+        with ``return_mu=False``.
+    change_points : numpy.ndarray of int64, shape (c,)
+        Steps ``t >= 1`` whose observation changed the context set.
+    restarts : numpy.ndarray of int64, shape (r,)
+        Steps at which an on-empty restart happened.
+    log_likelihoods : numpy.ndarray, shape (T,), or None
+        Per-observation log-likelihood :math:`\ell_t` (see the Notes of
+        :class:`ContextFilter`); ``None`` with ``return_mu=False``, whose kernel
+        normalises the beliefs only when it must and so never forms the per-step values.
+    log_likelihood : float
+        The total, :math:`\log p(z_1 … z_T \mid z_0) = \sum_t \ell_t` (with
+        ``return_mu=False`` computed from telescoping log-normalisers, the same number
+        to rounding).
+    registry : ContextRegistry, optional
+        The registry the ids come from.
+    final_log_mu : numpy.ndarray, shape (n,), optional
+        Normalised log beliefs after the last observation, ``-inf`` exactly outside the
+        final context set.  After a long run a model in the context set can have
+        ``mu == 0.0`` by underflow while its log belief is finite: the context set
+        (``isfinite(final_log_mu)``), not ``mu == 0``, is what "ruled out" means.
+    skipped : numpy.ndarray of int64, shape (s,)
+        Steps whose observation was skipped as an outlier (``on_empty="skip"``; empty
+        otherwise).
+
+    See Also
+    --------
+    ContextGraph : the diagram of the context sets of many results.
+
+    Examples
+    --------
+    >>> from ctxfilter import ContextFilter
+    >>> from ctxfilter.systems import figure1
+    >>> system = figure1()
+    >>> trial = system.sample_trial(policy=0, rng=3)
+    >>> res = ContextFilter(system.bank).run(trial.observations, policy=0)
+    >>> len(res) == len(trial), res.mu.shape == (len(trial), len(system.bank))
+    (True, True)
+    >>> start, stop, final = res.segments()[-1]          # the last context: the true mode
+    >>> stop == len(trial), sorted(final) == [trial.annotations["model"]]
+    (True, True)
+    >>> bool(abs(res.log_likelihood - res.log_likelihoods.sum()) < 1e-9)
+    True
     """
 
     policy: int
@@ -218,11 +286,24 @@ class FilterResult:
         return self.context_ids.shape[0]
 
     def contexts(self) -> list[frozenset]:
-        """The context set after each observation."""
+        """The context set after each observation.
+
+        Returns
+        -------
+        list of frozenset of int
+            ``T`` sets of model indices.
+        """
         return [self.context_sets[i] for i in self.context_ids.tolist()]
 
     def segments(self) -> list[tuple[int, int, frozenset]]:
-        """Maximal runs of one context: ``(start, stop, set)`` with ``stop`` exclusive."""
+        """Maximal runs of one context.
+
+        Returns
+        -------
+        list of tuple (int, int, frozenset of int)
+            ``(start, stop, set)`` per run, ``stop`` exclusive, in order; they tile
+            ``0 … T``.
+        """
         ids = self.context_ids
         bounds = np.concatenate([[0], np.flatnonzero(ids[1:] != ids[:-1]) + 1, [ids.shape[0]]])
         return [(int(a), int(b), self.context_sets[int(ids[a])]) for a, b in zip(bounds[:-1], bounds[1:])]
@@ -373,11 +454,12 @@ def _build_results(bank, registry, policies, offsets, nsegs, seg, masks, ll, res
 # ----------------------------------------------------------------------------- the filter
 
 class ContextFilter:
-    """Set-membership and Bayes-belief filter over a :class:`ModelBank` (filterpy-style).
+    r"""Set-membership and Bayes-belief filter over a :class:`ModelBank` (filterpy-style).
 
     Parameters
     ----------
     bank : ModelBank
+        The models of every controller (continuous or symbol models).
     on_empty : {"reset", "keep", "raise", "skip"}
         What happens when every model is ruled out (see the module notes).
     registry : ContextRegistry, optional
@@ -385,23 +467,66 @@ class ContextFilter:
     obs_noise : Noise, optional
         Bounded observation noise (``z = y + v``); the filter then runs on
         :func:`~ctxfilter.effective.effective_bank` ``(bank, obs_noise)``.
-    max_skips : int
+    max_skips : int, default 2
         ``on_empty="skip"``: how many emptying observations in a row are skipped as
-        outliers before the filter restarts (default 2).
-    carry : float in [0, 1)
-        ``on_empty`` ``"reset"`` / ``"skip"``: weight of the beliefs before a restart in
-        the restart's prior (default 0: the priors).
+        outliers before the filter restarts.
+    carry : float, default 0.0
+        ``on_empty`` ``"reset"`` / ``"skip"``: weight in ``[0, 1)`` of the beliefs before
+        a restart in the restart's prior (0: the priors).
 
     Attributes
     ----------
-    context : frozenset — indices of the models in the context set.
-    context_id : int — the registry id of ``(policy, context)``.
-    changed : bool — did the last ``update`` (or ``reset``) change the context set.
-    skipped : bool — was the last observation skipped as an outlier (``on_empty="skip"``).
-    effective_bank : ModelBank — the bank the kernels run on (``bank`` itself without ``obs_noise``).
-    mu : ndarray (n,) — model probabilities, exactly 0 outside the context set.
-    log_likelihood, likelihood : float — of the last observation.
-    policy : int or None — the policy of the last reset.
+    bank : ModelBank
+        The bank given.
+    effective_bank : ModelBank
+        The bank the kernels run on (``bank`` itself without ``obs_noise``).
+    registry : ContextRegistry
+        Where the context ids come from.
+    policy : int or None
+        The policy of the last reset (``None`` before the first).
+    changed : bool
+        Did the last ``update`` (or ``reset``) change the context set.
+    restarted : bool
+        Did the last ``update`` restart the filter (``on_empty`` ``"reset"`` / ``"skip"``).
+    skipped : bool
+        Was the last observation skipped as an outlier (``on_empty="skip"``).
+    log_likelihood : float
+        :math:`\ell_t` of the last observation (see the Notes).
+
+    Raises
+    ------
+    ParameterTypeError
+        If ``bank`` is not a ModelBank or ``registry`` not a ContextRegistry.
+    ValidationError
+        If ``on_empty`` is unknown, ``obs_noise`` does not fit the bank, or
+        ``max_skips`` / ``carry`` is out of range.
+
+    See Also
+    --------
+    filter_batch : many trajectories at once, in parallel.
+    FilterResult : what :meth:`run` returns.
+
+    Notes
+    -----
+    After a reset with policy :math:`π` at observation :math:`z_0` the context set and
+    the beliefs are
+
+    .. math:: K_0 = \{k : π_k = π,\ p_k > 0,\ z_0 \in D_k\}, \qquad
+              μ_0(k) = \frac{p_k}{\sum_{j \in K_0} p_j}\,[k \in K_0],
+
+    (:math:`p_k` the bank's priors, :math:`D_k` the domains), and each observation
+    :math:`z_t` updates them by set membership and Bayes' rule:
+
+    .. math:: K_t = \{k \in K_{t-1} : p_k(z_t \mid z_{t-1}) > 0\}, \qquad
+              μ_t(k) = \frac{μ_{t-1}(k)\, p_k(z_t \mid z_{t-1})}
+                            {\sum_j μ_{t-1}(j)\, p_j(z_t \mid z_{t-1})},
+
+    with the log-likelihood of the observation
+    :math:`\ell_t = \log \sum_k μ_{t-1}(k)\, p_k(z_t \mid z_{t-1})`.  Since
+    :math:`p_k` is zero outside the model's domain and bounded noise support, a model
+    leaves the context set exactly when it cannot have produced the transition;
+    :math:`K_t` is the set of finite log beliefs, which are kept normalised.  When
+    :math:`K_t` would be empty, ``on_empty`` decides (module notes).
 
     Examples
     --------
@@ -473,18 +598,21 @@ class ContextFilter:
     # ------------------------------------------------------------------ state
     @property
     def context(self) -> frozenset:
+        """Indices of the models in the context set :math:`K_t` (a frozenset of int)."""
         if self._context is None:
             self._context = frozenset(int(k) for k in np.flatnonzero(np.isfinite(self._log_b)))
         return self._context
 
     @property
     def context_id(self) -> int:
+        """The registry id of ``(policy, context)``; refused before the first reset."""
         if self.policy is None:
             raise ValidationError("The filter has no context yet: call reset(policy, z) first.")
         return self.registry.id(self.policy, self.context)
 
     @property
     def mu(self) -> np.ndarray:
+        """Model probabilities :math:`μ_t`, shape ``(n,)``, exactly 0 outside the context set (read-only)."""
         out = np.empty((1, self._log_b.shape[0]))
         K.beliefs(self._log_b, out)      # the exp that run() records, bit for bit
         out = out[0]
@@ -500,6 +628,7 @@ class ContextFilter:
 
     @property
     def likelihood(self) -> float:
+        """``exp(log_likelihood)``: the predictive density of the last observation."""
         return float(np.exp(self.log_likelihood))
 
     def _need_reset(self, owner):
@@ -508,7 +637,23 @@ class ContextFilter:
 
     # ------------------------------------------------------------------ API
     def reset(self, policy: int, z=None) -> None:
-        """Start over with ``policy``: the context set becomes its models whose domain holds ``z``."""
+        """Start over with ``policy``: the context set becomes its models whose domain holds ``z``.
+
+        Parameters
+        ----------
+        policy : int
+            The controller now running (one of the bank's policies).
+        z : array_like, shape (d,), or int for a symbol bank, optional
+            The current observation; ``None`` (or NaN) keeps every model of the policy,
+            and the next real observation then plays the part of the reset observation.
+
+        Raises
+        ------
+        ValidationError
+            If ``policy`` is not one of the bank's or ``z`` is of the wrong shape.
+        EmptyContextError
+            Under ``on_empty="raise"``, if no model's domain holds ``z``.
+        """
         owner = "ContextFilter.reset"
         policy = self.bank.check_policy(policy, owner)
         missing, zarr, s = self._one(z, owner)
@@ -536,7 +681,22 @@ class ContextFilter:
         self.log_likelihood = 0.0 if alive > 0 else -np.inf
 
     def update(self, z) -> None:
-        """Incorporate observation ``z`` (``None`` or NaN: missing, nothing changes)."""
+        """Incorporate the next observation (the recursion in the class Notes).
+
+        Parameters
+        ----------
+        z : array_like, shape (d,), or int for a symbol bank
+            The observation; ``None`` or NaN marks it missing (nothing changes, and the
+            next transition is scored from the last observation seen).
+
+        Raises
+        ------
+        ValidationError
+            If the filter was never reset or ``z`` is of the wrong shape.
+        EmptyContextError
+            Under ``on_empty="raise"``, if ``z`` rules out every model; the filter
+            then stays as it was before the call.
+        """
         owner = "ContextFilter.update"
         self._need_reset(owner)
         if type(z) is np.ndarray and z.dtype is _F64 and z.shape == self._zshape and z.flags.c_contiguous \
@@ -582,13 +742,34 @@ class ContextFilter:
         self.restarted = restarted
 
     def predict(self) -> Prediction:
-        """Mixture prediction of the next observation from the current belief.
+        r"""Mixture prediction of the next observation from the current belief.
 
         Continuous banks: mean ``Σ mu_k (A_k y + b_k)`` and covariance
         ``Σ mu_k (C_k + m_k m_kᵀ) − m mᵀ`` with ``C_k`` the exact covariance of model
         ``k``'s truncated noise — of the effective bank under ``obs_noise``, and of the
         ``k``-step models after ``k - 1`` skipped outliers.  Symbol banks: the
         probability of each next symbol.
+
+        Returns
+        -------
+        Prediction
+            ``mean`` (and ``cov`` for continuous banks) of the next observation.
+
+        Raises
+        ------
+        EmptyContextError
+            If the context set is empty.
+        ValidationError
+            If the filter was never reset, has seen no observation, or the alphabet is
+            too large for a dense vector.
+
+        Notes
+        -----
+        With :math:`m_k = A_k z_t + b_k` and :math:`C_k` the exact covariance of model
+        :math:`k`'s truncated noise,
+
+        .. math:: \hat z = \sum_{k \in K_t} μ_t(k)\, m_k, \qquad
+                  \hat C = \sum_{k \in K_t} μ_t(k) \bigl(C_k + (m_k - \hat z)(m_k - \hat z)ᵀ\bigr).
         """
         self._need_reset("ContextFilter.predict")
         ctx = sorted(self.context)
@@ -643,6 +824,27 @@ class ContextFilter:
         ``result.log_likelihood`` and ``self.log_likelihood`` (of the last observation)
         are those of the ``True`` path to rounding: the two round in different orders, so
         log beliefs agree to about ``1e-16 × Σ|log-density|`` (see docs/design.md).
+
+        Parameters
+        ----------
+        zs : array_like, shape (T, d), or (T,) of int for a symbol bank
+            The trajectory (NaN rows / entries: missing observations).
+        policy : int
+            The controller that produced it.
+        return_mu : bool, default True
+            Record the beliefs and per-step log-likelihoods.
+
+        Returns
+        -------
+        FilterResult
+            The context sets (and beliefs) after each observation.
+
+        Raises
+        ------
+        ValidationError
+            If ``policy`` is unknown or ``zs`` is of the wrong shape.
+        EmptyContextError
+            Under ``on_empty="raise"``, at the first observation that empties the set.
         """
         owner = "ContextFilter.run"
         return_mu = V.flag(return_mu, "return_mu", owner)
@@ -742,7 +944,22 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
 
     Returns
     -------
-    list of FilterResult — the same as ``ContextFilter(bank).run(z, p)`` on each.
+    list of FilterResult
+        One per trajectory, in order: the same as ``ContextFilter(bank).run(z, p)`` on
+        each (ids from one registry).
+
+    Raises
+    ------
+    ValidationError
+        If a trajectory or policy is invalid, ``policies`` has not one entry per
+        trajectory, or an option does not apply (e.g. ``on_empty="skip"`` with an
+        executor, a forking ``ProcessPoolExecutor``).
+    ParameterTypeError
+        If ``bank`` is not a ModelBank or ``executor`` not an Executor.
+
+    See Also
+    --------
+    ContextFilter.run : one trajectory.
 
     Notes
     -----
