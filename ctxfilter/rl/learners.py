@@ -174,10 +174,12 @@ class _TabularQ:
 
     @property
     def actions(self) -> tuple:
+        """Action labels in column order."""
         return self._actions.tuple()
 
     @property
     def n_states(self) -> int:
+        """Number of states (rows) so far."""
         return len(self._states)
 
     @property
@@ -186,7 +188,18 @@ class _TabularQ:
         return self._Q[: self.n_states].copy()
 
     def set_q_table(self, q) -> None:
-        """Overwrite the Q-table (e.g. to warm-start); shape ``(n_states, n_actions)``."""
+        """Overwrite the Q-table (e.g. to warm-start).
+
+        Parameters
+        ----------
+        q : array_like, shape (n_states, n_actions)
+            The new values.
+
+        Raises
+        ------
+        ValidationError
+            If the shape is wrong or a value is not finite.
+        """
         arr = V.float_array(q, "q", f"{self._owner}.set_q_table", shape=(self.n_states, len(self._actions)))
         self._Q[: self.n_states] = arr
 
@@ -204,12 +217,40 @@ class _TabularQ:
         return i
 
     def q_values(self, s) -> np.ndarray:
-        """Q-values of state ``s`` (a copy; an unseen state of a growing learner reads ``initial_q``)."""
+        """Q-values of one state.
+
+        Parameters
+        ----------
+        s : hashable
+            The state label.
+
+        Returns
+        -------
+        numpy.ndarray, shape (n_actions,)
+            A copy of its row; an unseen state of a growing learner reads ``initial_q``.
+
+        Raises
+        ------
+        ValidationError
+            If ``s`` is unknown to a learner with a fixed state set.
+        """
         if self._states.growing and not self._known(s):
             return np.full(len(self._actions), self.initial_q)
         return self._Q[self._row(s, add=False)].copy()
 
     def value(self, s) -> float:
+        """The state's value ``max_a Q(s, a)``.
+
+        Parameters
+        ----------
+        s : hashable
+            The state label.
+
+        Returns
+        -------
+        float
+            The largest Q-value of ``s``.
+        """
         return float(np.max(self.q_values(s)))
 
     def _known(self, s) -> bool:
@@ -221,13 +262,36 @@ class _TabularQ:
 
     # ------------------------------------------------------------------ acting
     def greedy_action(self, s):
-        """The greedy action of ``s`` (ties: the first action in label order)."""
+        """The greedy action of a state (ties: the first action in label order).
+
+        Parameters
+        ----------
+        s : hashable
+            The state label.
+
+        Returns
+        -------
+        hashable
+            The action label ``argmax_a Q(s, a)``.
+        """
         return self._actions.tuple()[int(np.argmax(self.q_values(s)))]
 
     def act(self, s, *, greedy: bool = False):
-        """ε-greedy action for ``s`` (``greedy=True``: no exploration, random tie-breaking).
+        """ε-greedy action for a state.
 
         A non-greedy action taken while exploring cuts the eligibility traces (Q(λ)).
+
+        Parameters
+        ----------
+        s : hashable
+            The state label (a growing learner adds it).
+        greedy : bool, default False
+            No exploration (ties still broken at random).
+
+        Returns
+        -------
+        hashable
+            The action label (an int for ``actions=n``).
         """
         i = self._row(s)
         row = self._Q[i]
@@ -274,17 +338,33 @@ class _TabularQ:
 
         Parameters
         ----------
-        s, a : the state and the action (or controller) chosen in it
+        s : hashable
+            The state of the decision.
+        a : hashable
+            The action (or controller) chosen in it.
         reward : float
             The reward accumulated over the decision, already discounted within it:
             ``r_1 + γ r_2 + … + γ^(τ-1) r_τ``.
-        tau : number >= 1
-            How many primitive steps the decision lasted; the bootstrap is discounted by
-            ``γ^τ``.
-        s_next : the state at the next choice point (ignored and may be None if ``done``)
-        done : bool
+        tau : float, default 1
+            How many primitive steps the decision lasted (``>= 1``); the bootstrap is
+            discounted by ``γ^τ``.
+        s_next : hashable, optional
+            The state at the next choice point (ignored and may be None if ``done``).
+        done : bool, default False
             True only if ``s_next`` is terminal (no bootstrap).  For a time-limit
             truncation pass ``done=False`` and then call :meth:`end_episode`.
+
+        Returns
+        -------
+        float
+            The TD error ``δ = R + γ^τ max_a' Q(s', a') − Q(s, a)``.
+
+        Raises
+        ------
+        ValidationError
+            If ``tau < 1``, ``s_next`` is None while not ``done``, or a label is unknown.
+        ParameterTypeError
+            If ``done`` is not a bool.
         """
         i, j, r, disc, k, d = self._check_update(s, a, reward, tau, s_next, done)
         self.n_updates += 1
@@ -296,7 +376,18 @@ class _TabularQ:
 
     # ------------------------------------------------------------------ freezing
     def freeze(self, default=None) -> GreedyPolicy:
-        """A frozen greedy policy (obs -> action) with a copy of the current Q-table."""
+        """A frozen greedy policy (obs -> action) with a copy of the current Q-table.
+
+        Parameters
+        ----------
+        default : hashable, optional
+            The action for states absent from the table (default: refuse them).
+
+        Returns
+        -------
+        GreedyPolicy
+            The policy; its ``meta`` records the learner and its hyper-parameters.
+        """
         meta = {"learner": type(self).__name__, "alpha": self._alpha, "gamma": self._gamma,
                 "epsilon": self._epsilon, "n_updates": self.n_updates}
         if self._traces:
@@ -309,7 +400,7 @@ class _TabularQ:
 
 
 class QLearning(_TabularQ):
-    """Tabular one-step Q-learning (Watkins 1989) in SMDP form.
+    r"""Tabular one-step Q-learning (Watkins 1989) in SMDP form.
 
     Parameters
     ----------
@@ -317,22 +408,107 @@ class QLearning(_TabularQ):
         ``n`` for labels ``0 … n-1``; a sequence of labels; or ``None`` to grow the
         table as new states are seen (unseen states start at ``initial_q``).
     actions : int or sequence of hashables
+        ``n`` for actions ``0 … n-1``, or a sequence of labels (e.g. controllers).
     alpha, gamma, epsilon : float
         Step size, discount per primitive step, exploration probability (all may be
-        changed between episodes, e.g. for a schedule).
-    initial_q : float
+        changed between episodes, e.g. for a schedule); defaults 0.1, 0.95, 0.1.
+    initial_q : float, default 0.0
+        The initial value of every entry.
     seed : None, int or numpy.random.Generator
+        Source of the exploration's randomness.
+
+    Attributes
+    ----------
+    rng : numpy.random.Generator
+        The learner's generator.
+    n_updates : int
+        Number of updates so far.
+
+    Raises
+    ------
+    ValidationError
+        If a hyper-parameter is out of range or the labels repeat.
+
+    See Also
+    --------
+    WatkinsQLambda : with eligibility traces.
+    run_options : runs a learner over options in a gymnasium environment.
+
+    Notes
+    -----
+    A decision that took action :math:`a` in state :math:`s` and lasted :math:`τ`
+    primitive steps with discounted reward :math:`R = \sum_{i=1}^{τ} γ^{i-1} r_i`
+    (the SMDP form, Bradtke & Duff 1995) updates
+
+    .. math:: δ = R + γ^τ \max_{a'} Q(s', a') - Q(s, a), \qquad Q(s, a) \leftarrow Q(s, a) + α δ,
+
+    with the max term 0 when :math:`s'` is terminal.
+
+    Examples
+    --------
+    >>> from ctxfilter.rl import QLearning
+    >>> q = QLearning(states=2, actions=["left", "right"], alpha=0.5, gamma=0.9, seed=0)
+    >>> q.update(0, "right", reward=1.0, s_next=1)       # δ = 1 + 0.9 · 0 − 0
+    1.0
+    >>> q.q_values(0), q.greedy_action(0)
+    (array([0. , 0.5]), 'right')
     """
 
     _owner = "QLearning"
 
 
 class WatkinsQLambda(_TabularQ):
-    """Watkins's Q(λ) with eligibility traces cut on exploratory actions, SMDP form.
+    r"""Watkins's Q(λ) with eligibility traces cut on exploratory actions, SMDP form.
 
-    Parameters as :class:`QLearning`, plus ``lam`` (λ in [0, 1]) and ``traces``
-    (``"replacing"``, the default, or ``"accumulating"``).  ``lam=0`` is one-step
-    Q-learning.
+    ``lam=0`` is one-step Q-learning.
+
+    Parameters
+    ----------
+    states : int, sequence of hashables, or None
+        As for :class:`QLearning`.
+    actions : int or sequence of hashables
+        As for :class:`QLearning`.
+    lam : float, default 0.9
+        λ in ``[0, 1]``; it weights decisions, not primitive steps.
+    traces : {"replacing", "accumulating"}
+        How the trace of the chosen pair is set.
+    **kwargs
+        ``alpha``, ``gamma``, ``epsilon``, ``initial_q``, ``seed`` as for
+        :class:`QLearning`.
+
+    Raises
+    ------
+    ValidationError
+        If ``lam`` is outside ``[0, 1]`` or ``traces`` unknown.
+
+    See Also
+    --------
+    QLearning : the one-step learner.
+    qlambda_update : the kernel.
+
+    Notes
+    -----
+    With :math:`δ` as for :class:`QLearning`, each decision sets the trace of
+    :math:`(s, a)` — :math:`e(s, \cdot) = 0,\ e(s, a) = 1` (replacing) or
+    :math:`e(s, a) \mathrel{+}= 1` (accumulating) — then
+
+    .. math:: Q \leftarrow Q + α δ\, e, \qquad e \leftarrow γ^τ λ\, e,
+
+    and :math:`e = 0` at a terminal state, at :meth:`end_episode` and whenever
+    :meth:`act` takes an exploratory (non-greedy) action (Watkins 1989).
+
+    Examples
+    --------
+    >>> from ctxfilter.rl import WatkinsQLambda
+    >>> q = WatkinsQLambda(states=3, actions=2, lam=0.5, alpha=1.0, gamma=1.0, seed=0)
+    >>> q.update(0, 1, reward=0.0, s_next=1)
+    0.0
+    >>> q.update(1, 0, reward=1.0, s_next=2, done=True)   # the trace carries δ back to (0, 1)
+    1.0
+    >>> q.q_table
+    array([[0. , 0.5],
+           [1. , 0. ],
+           [0. , 0. ]])
     """
 
     _owner = "WatkinsQLambda"
@@ -351,6 +527,7 @@ class WatkinsQLambda(_TabularQ):
 
     @property
     def lam(self) -> float:
+        """The trace decay λ."""
         return self._lam
 
     @property
@@ -408,11 +585,28 @@ class GreedyPolicy:
 
     Parameters
     ----------
-    q_table : (n_states, n_actions) array
-    states, actions : sequences of hashable labels (or counts)
-    default : action label or None
+    q_table : array_like, shape (n_states, n_actions)
+        The frozen values.
+    states, actions : int or sequence of hashable
+        Labels of the rows and columns (or counts).
+    default : hashable, optional
+        The action for unknown states (default: refuse them).
     meta : dict, optional
         JSON-serialisable notes kept with the policy (e.g. how it was trained).
+
+    Raises
+    ------
+    ValidationError
+        If ``q_table`` is of the wrong shape or ``default`` is not an action.
+    ParameterTypeError
+        If ``meta`` is not JSON-serialisable.
+
+    Examples
+    --------
+    >>> from ctxfilter.rl import GreedyPolicy
+    >>> pol = GreedyPolicy([[0.0, 1.0], [2.0, 0.0]], states=["a", "b"], actions=["x", "y"], default="x")
+    >>> pol("a"), pol("b"), pol("unseen")
+    ('y', 'x', 'x')
     """
 
     def __init__(self, q_table, states, actions, *, default=None, meta: dict | None = None):
@@ -440,10 +634,12 @@ class GreedyPolicy:
 
     @property
     def states(self) -> tuple:
+        """State labels in row order."""
         return self._states.tuple()
 
     @property
     def actions(self) -> tuple:
+        """Action labels in column order."""
         return self._actions.tuple()
 
     def __call__(self, obs):
@@ -455,7 +651,24 @@ class GreedyPolicy:
             return self.default
 
     def action_table(self, n_states: int) -> np.ndarray:
-        """Greedy action *indices* for integer states ``0 … n_states-1`` (for jitted rollouts)."""
+        """Greedy action *indices* for integer states ``0 … n_states-1`` (for jitted rollouts).
+
+        Parameters
+        ----------
+        n_states : int
+            Number of integer states (``>= 1``).
+
+        Returns
+        -------
+        numpy.ndarray of int64, shape (n_states,)
+            The column index of the greedy action of each state (of ``default`` for
+            states absent from the policy).
+
+        Raises
+        ------
+        ValidationError
+            If a state is absent and there is no ``default``.
+        """
         n = V.integer(n_states, "n_states", "GreedyPolicy.action_table", minimum=1)
         out = np.empty(n, np.int64)
         d = None if self.default is None else self._actions.find(self.default)
@@ -482,7 +695,21 @@ class GreedyPolicy:
 
     # ------------------------------------------------------------------ files
     def save(self, path) -> None:
-        """Write to ``path`` (``.npz``; atomic).  Arrays ``q`` and ``greedy``; labels in JSON."""
+        """Write the policy to a file (``.npz``; atomic, no pickle).
+
+        Arrays ``q`` and ``greedy``; labels and ``meta`` in JSON.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            Destination.
+
+        Raises
+        ------
+        ParameterTypeError
+            If a label cannot be stored (only None, bool, int, float, str and tuples /
+            frozensets of those can).
+        """
         arrays = {"q": np.array(self._q, np.float64, order="C"), "greedy": np.array(self._greedy)}
         save_archive(path, POLICY_FORMAT_NAME, POLICY_FORMAT_VERSION, arrays, owner="GreedyPolicy.save",
                      states=[_encode_label(s) for s in self.states],
@@ -492,7 +719,23 @@ class GreedyPolicy:
 
     @classmethod
     def load(cls, path) -> GreedyPolicy:
-        """Read a policy written by :meth:`save` (no pickle; damaged or edited files raise FileFormatError)."""
+        """Read a policy written by :meth:`save` (no pickle).
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The file.
+
+        Returns
+        -------
+        GreedyPolicy
+            The policy, equal to the one saved.
+
+        Raises
+        ------
+        FileFormatError
+            If the file is damaged or edited.
+        """
         arrays, meta = load_archive(path, POLICY_FORMAT_NAME, POLICY_FORMAT_VERSION, owner="GreedyPolicy.load")
         try:
             states = [_decode_label(s) for s in meta["states"]]
