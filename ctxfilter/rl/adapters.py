@@ -251,7 +251,9 @@ class ContextWrapper(gym.Wrapper):
     Parameters
     ----------
     env : gymnasium.Env
+        The environment (driven by primitive actions).
     bank : ModelBank
+        The models of the env's controllers.
     policy : int
         The controller whose models the filter follows (change it with
         :meth:`set_policy`, which resets the filter).
@@ -267,6 +269,18 @@ class ContextWrapper(gym.Wrapper):
         The bank is dwell-aware (fitted with ``fit_bank(..., dwell=B)``): the filter is fed
         the composite symbols (symbol, dwell bucket) of :mod:`ctxfilter.dwell`, encoded on
         line from the (phase-mapped) observations.
+
+    Raises
+    ------
+    ParameterTypeError
+        If ``bank`` is not a ModelBank.
+    ValidationError
+        If ``policy`` is unknown or the env's observations (through ``phase``) do not
+        fit the bank.
+
+    See Also
+    --------
+    OptionsWrapper : controllers as options, choosing at context changes.
     """
 
     def __init__(self, env, bank, policy: int, *, phase=None, include_observation: bool = True,
@@ -293,12 +307,39 @@ class ContextWrapper(gym.Wrapper):
         return out
 
     def set_policy(self, policy: int):
-        """Follow another controller's models from now on (resets the filter at the last observation)."""
+        """Follow another controller's models from now on (resets the filter at the last observation).
+
+        Parameters
+        ----------
+        policy : int
+            One of the bank's policies.
+
+        Raises
+        ------
+        ValidationError
+            If ``policy`` is unknown.
+        """
         self.policy = self.tracker.bank.check_policy(policy, "ContextWrapper.set_policy")
         if self._last_obs is not None:
             self.tracker.reset(self.policy, self._last_obs)
 
     def reset(self, *, seed=None, options=None):
+        """Reset the env and start the filter at its first observation.
+
+        Parameters
+        ----------
+        seed : int, optional
+            Passed to the env's ``reset``.
+        options : dict, optional
+            Passed to the env's ``reset``.
+
+        Returns
+        -------
+        observation : dict
+            ``observation`` (unless excluded), ``context_id``, ``context_set``.
+        info : dict
+            The env's info, plus ``context_id``, ``context_set`` and ``policy``.
+        """
         obs, info = self.env.reset(seed=seed, options=options)
         self._last_obs = obs
         cid = self.tracker.start(self.policy, obs)
@@ -307,6 +348,29 @@ class ContextWrapper(gym.Wrapper):
         return self._out(obs, cid), info
 
     def step(self, action):
+        """One primitive step of the env, then one filter update.
+
+        Parameters
+        ----------
+        action : object
+            A primitive action of the env.
+
+        Returns
+        -------
+        observation : dict
+            As for :meth:`reset`.
+        reward : float
+            The env's reward.
+        terminated, truncated : bool
+            The env's flags.
+        info : dict
+            The env's info, plus ``context_id``, ``context_set`` and ``policy``.
+
+        Raises
+        ------
+        ValidationError
+            If more distinct contexts appear than ``max_contexts``.
+        """
         obs, reward, terminated, truncated, info = self.env.step(action)
         self._last_obs = obs
         cid = self.tracker.update(obs)
@@ -316,7 +380,7 @@ class ContextWrapper(gym.Wrapper):
 
 
 class OptionsWrapper(gym.Wrapper):
-    """Controllers as options of a semi-Markov decision problem over context states.
+    r"""Controllers as options of a semi-Markov decision problem over context states.
 
     Parameters
     ----------
@@ -339,11 +403,28 @@ class OptionsWrapper(gym.Wrapper):
         Observation -> the filter's observation; a dict ``{policy: callable}`` when the
         controllers have phase spaces of their own (the filter follows the running
         controller's).
-    max_contexts, on_empty, registry, dwell : see :class:`ContextWrapper`.
+    max_contexts, on_empty, registry, dwell
+        See :class:`ContextWrapper`.
 
-    ``step(a)`` returns ``(state, R, terminated, truncated, info)`` with ``R`` the
-    discounted reward ``Σ_{i<τ} γ^i r_i`` over the ``τ = info["duration"]`` primitive
-    steps and ``info["discount"] = γ^τ``.
+    Raises
+    ------
+    ParameterTypeError
+        If ``bank`` is not a ModelBank or a controller is not callable.
+    ValidationError
+        If ``choice`` or ``state`` is unknown, a controller has no policy in the bank,
+        ``gamma`` is outside ``(0, 1]``, or the observations do not fit the bank.
+
+    See Also
+    --------
+    run_options : the SMDP loop over such an environment.
+
+    Notes
+    -----
+    ``step(a)`` runs controller ``a`` for ``τ = info["duration"]`` primitive steps,
+    until the next choice point, and returns ``(state, R, terminated, truncated, info)``
+    with
+
+    .. math:: R = \sum_{i<τ} γ^i r_i, \qquad \texttt{info["discount"]} = γ^τ .
     """
 
     def __init__(self, env, controllers, bank, *, choice: str = "context", state: str = "context",
@@ -396,6 +477,22 @@ class OptionsWrapper(gym.Wrapper):
         return self._join(self._obs, self._cid)
 
     def reset(self, *, seed=None, options=None):
+        """Reset the env and start the filter at its first observation.
+
+        Parameters
+        ----------
+        seed : int, optional
+            Passed to the env's ``reset``.
+        options : dict, optional
+            Passed to the env's ``reset``.
+
+        Returns
+        -------
+        observation : object
+            The agent's state (see ``state``).
+        info : dict
+            The env's info, plus ``context_id``, ``context_set`` and ``policy``.
+        """
         obs, info = self.env.reset(seed=seed, options=options)
         self._obs = obs
         self.current = None
@@ -407,6 +504,30 @@ class OptionsWrapper(gym.Wrapper):
         return self._state(), info
 
     def step(self, action):
+        """Run one controller until the next choice point (one SMDP decision).
+
+        Parameters
+        ----------
+        action : int
+            The controller, ``0 … len(controllers) - 1``.
+
+        Returns
+        -------
+        state : object
+            The agent's state at the choice point.
+        reward : float
+            The discounted reward ``R`` accumulated over the decision.
+        terminated, truncated : bool
+            The env's flags.
+        info : dict
+            The env's info, plus ``context_id``, ``context_set``, ``policy``,
+            ``duration`` (τ), ``discount`` (γ^τ) and ``controller``.
+
+        Raises
+        ------
+        ValidationError
+            If ``action`` is not a controller index.
+        """
         a = int(action)
         if not self.action_space.contains(a):
             raise ValidationError(f"OptionsWrapper.step expects a controller index in [0, {self.action_space.n}); "

@@ -23,9 +23,22 @@ __all__ = ["run_options", "frozen_policy", "apply_schedule", "schedule_pair"]
 
 
 def frozen_policy(learner):
-    """The learner's greedy policy, frozen: deterministic ties (first controller), and a state
-    never met while learning runs controller 0.  Evaluating it neither draws random numbers
-    nor changes the learner."""
+    """The learner's greedy policy, frozen.
+
+    Deterministic ties (first controller), and a state never met while learning runs
+    controller 0.  Evaluating it neither draws random numbers nor changes the learner.
+
+    Parameters
+    ----------
+    learner : QLearning or WatkinsQLambda
+        The learner (over controller indices as actions).
+
+    Returns
+    -------
+    callable
+        ``policy(state) -> controller`` (a :class:`GreedyPolicy`, or the constant 0
+        for a learner that has seen no state).
+    """
     if learner.n_states == 0:
         return lambda state: 0
     return learner.freeze(default=0)
@@ -46,6 +59,8 @@ def run_options(env, learner, seeds, *, learn: bool, actions: list | None = None
         (:func:`frozen_policy`; no exploration, no randomness, the learner unchanged).
     seeds : sequence of int
         One reset seed per episode.
+    learn : bool
+        Learn (ε-greedy, with updates) or evaluate the frozen greedy policy.
     actions : list, optional
         If given, receives each episode's list of chosen actions.
     durations : list, optional
@@ -53,8 +68,21 @@ def run_options(env, learner, seeds, *, learn: bool, actions: list | None = None
 
     Returns
     -------
-    ndarray, shape (len(seeds),)
-        ``info["performance"]`` at the end of each episode.
+    numpy.ndarray, shape (n_episodes,)
+        ``info["performance"]`` at the end of each episode (one per seed).
+
+    Raises
+    ------
+    ParameterTypeError
+        If ``learn`` is not a bool.
+
+    Notes
+    -----
+    Each decision ``a`` in state ``s`` runs one option until the next choice point;
+    ``step`` returns its reward ``R`` (discounted within the option), its duration
+    ``τ = info["duration"]`` and the next state ``s'``, and a learning run calls
+    ``learner.update(s, a, R, τ, s', terminated)`` — the SMDP update of
+    :class:`QLearning`.
     """
     learn = V.flag(learn, "learn", "run_options")
     out = np.empty(len(seeds))
@@ -84,15 +112,61 @@ def run_options(env, learner, seeds, *, learn: bool, actions: list | None = None
 
 
 def apply_schedule(learner, alpha, epsilon, trial: int, n_trials: int) -> None:
-    """Set α and ε for learning trial ``trial`` of ``n_trials``: linear from each pair's first value to its second."""
+    r"""Set α and ε for one learning trial: linear from each pair's first value to its second.
+
+    Parameters
+    ----------
+    learner : QLearning or WatkinsQLambda
+        Its ``alpha`` and ``epsilon`` are set.
+    alpha, epsilon : tuple of float
+        ``(start, end)`` pairs (from :func:`schedule_pair`).
+    trial : int
+        The trial, ``0 … n_trials - 1``.
+    n_trials : int
+        Number of learning trials.
+
+    Notes
+    -----
+    With :math:`f = \text{trial} / \max(n - 1, 1)`, :math:`α = α_0 + (α_1 - α_0) f`
+    and likewise for :math:`ε`.
+    """
     frac = trial / max(n_trials - 1, 1)
     learner.alpha = alpha[0] + (alpha[1] - alpha[0]) * frac
     learner.epsilon = epsilon[0] + (epsilon[1] - epsilon[0]) * frac
 
 
 def schedule_pair(value, name, owner, hi=1.0, allow_zero=True):
-    """Validate a constant or a linear ``(start, end)`` schedule -> ``(start, end)``, each in [0, hi]
-    (in (0, hi] without ``allow_zero``)."""
+    """Validate a constant or a linear ``(start, end)`` schedule.
+
+    Parameters
+    ----------
+    value : float or tuple of float
+        A constant or a ``(start, end)`` pair.
+    name : str
+        The parameter's name, for the error message.
+    owner : str
+        The caller's name, for the error message.
+    hi : float, default 1.0
+        The largest allowed value.
+    allow_zero : bool, default True
+        Allow 0 (the range is ``[0, hi]``; else ``(0, hi]``).
+
+    Returns
+    -------
+    tuple of float
+        ``(start, end)``.
+
+    Raises
+    ------
+    ValidationError
+        If ``value`` is not a number or a pair, or a value is out of range.
+
+    Examples
+    --------
+    >>> from ctxfilter.rl import schedule_pair
+    >>> schedule_pair(0.1, "epsilon", "demo"), schedule_pair((0.5, 0.05), "alpha", "demo")
+    ((0.1, 0.1), (0.5, 0.05))
+    """
     pair = tuple(value) if isinstance(value, (tuple, list)) else (value, value)
     if len(pair) != 2:
         raise ValidationError(f"The {name!r} parameter of {owner} must be a number or a (start, end) pair; "
