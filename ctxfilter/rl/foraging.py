@@ -77,12 +77,27 @@ def _train_kernel(par, types, rng, frog, prey, Q, E, n_episodes, alpha, gamma, e
 
 
 class TrainingResult(NamedTuple):
-    """What :func:`train_foraging` returns."""
+    """What :func:`train_foraging` returns.
 
-    learner: object            # the QLearning / WatkinsQLambda learner, states 0..n_obs-1, actions 0..4
-    policy: GreedyPolicy       # its frozen greedy policy
-    performance: np.ndarray    # (n_episodes,) performance of each training episode (with exploration)
-    length: np.ndarray         # (n_episodes,) primitive steps of each training episode
+    Parameters
+    ----------
+    learner : QLearning or WatkinsQLambda
+        The trained learner: states ``0 … n_observations - 1``, actions ``0 … 4``.
+    policy : GreedyPolicy
+        Its frozen greedy policy.
+    performance : numpy.ndarray, shape (n_episodes,)
+        Performance (value eaten / value present) of each training episode, with
+        exploration.
+    length : numpy.ndarray of int64, shape (n_episodes,)
+        Primitive steps of each training episode.
+    world : str
+        ``"static"`` or ``"dynamic"``.
+    """
+
+    learner: object
+    policy: GreedyPolicy
+    performance: np.ndarray
+    length: np.ndarray
     world: str
 
 
@@ -98,15 +113,24 @@ def train_foraging(world="static", *, algorithm: str = "qlambda", n_episodes: in
 
     Parameters
     ----------
-    world : "static", "dynamic" or ForagingParams
-    algorithm : "q" (one-step Q-learning) or "qlambda" (Watkins Q(λ))
-    n_episodes : int
+    world : {"static", "dynamic"} or ForagingParams
+        The world.
+    algorithm : {"q", "qlambda"}
+        One-step Q-learning or Watkins Q(λ).
+    n_episodes : int, default 50000
+        Training episodes.
     alpha, epsilon : float or (start, end)
         Constant, or decayed linearly over the episodes (piecewise constant in at least
         100 pieces).  The defaults decay both so that each run settles on one policy
         instead of chattering between greedy policies (docs/foraging.md).
-    gamma, lam, traces : discount per step, λ and trace kind (Q(λ) only)
+    gamma : float, default 0.95
+        Discount per step.
+    lam : float, default 0.9
+        λ (Q(λ) only).
+    traces : {"replacing", "accumulating"}
+        Trace kind (Q(λ) only).
     seed : None, int, SeedSequence or Generator
+        Root of the run's randomness.
     progress : bool or None
         tqdm progress bar on stderr; ``None`` shows it only when stderr is a terminal.
 
@@ -115,6 +139,18 @@ def train_foraging(world="static", *, algorithm: str = "qlambda", n_episodes: in
     TrainingResult
         The learner (left with the schedules' final α and ε), its frozen greedy policy,
         and per-episode performance and length of the training episodes.
+
+    Raises
+    ------
+    ValidationError
+        If ``algorithm`` is unknown or a schedule value is out of range.
+
+    Examples
+    --------
+    >>> from ctxfilter.rl import train_foraging
+    >>> res = train_foraging("static", algorithm="q", n_episodes=200, seed=0, progress=False)
+    >>> res.performance.shape, res.world, res.policy.q_table.shape[1]
+    ((200,), 'static', 5)
     """
     p = ForagingParams.for_world(world)
     owner = "train_foraging"
@@ -176,15 +212,37 @@ COMPONENT_SETTINGS = {
 
 def foraging_component_policies(*, seed=0, n_episodes: int = 50000, progress: bool | None = None,
                                 names=None, **settings) -> dict[str, TrainingResult]:
-    """Train the paper's component policies: P1 (Q-learning) and P2 (Q(λ)) in the static
-    world, P3 and P4 (Q(λ), different seeds) in the dynamic world.
+    """Train the paper's component policies.
 
-    Each run gets its own child of ``numpy.random.SeedSequence(seed)`` (spawned in the
-    order P1, P2, P3, P4, whichever are trained: ``names`` picks a subset, e.g.
-    ``("P1", "P2")``, and each gets the same policy as in the full set); no run is
-    selected or discarded.  Extra keyword arguments
-    (``alpha``, ``gamma``, ``epsilon``, ``lam``, ``traces``) go to every
-    :func:`train_foraging` call.
+    P1 (Q-learning) and P2 (Q(λ)) in the static world, P3 and P4 (Q(λ), different seeds)
+    in the dynamic world.  Each run gets its own child of
+    ``numpy.random.SeedSequence(seed)`` (spawned in the order P1, P2, P3, P4, whichever
+    are trained, so each gets the same policy as in the full set); no run is selected
+    or discarded.
+
+    Parameters
+    ----------
+    seed : int or numpy.random.SeedSequence, default 0
+        Root seed.
+    n_episodes : int, default 50000
+        Training episodes per policy.
+    progress : bool or None
+        Progress bars (``None``: only when stderr is a terminal).
+    names : sequence of str, optional
+        A subset of ``("P1", "P2", "P3", "P4")`` to train (default: all).
+    **settings
+        ``alpha``, ``gamma``, ``epsilon``, ``lam``, ``traces`` for every
+        :func:`train_foraging` call.
+
+    Returns
+    -------
+    dict
+        Name -> :class:`TrainingResult`, in the order P1 … P4.
+
+    Raises
+    ------
+    ValidationError
+        If ``names`` holds an unknown name.
     """
     if isinstance(seed, np.random.SeedSequence):
         ss = seed
