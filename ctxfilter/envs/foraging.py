@@ -108,6 +108,7 @@ class PreyType:
     Parameters
     ----------
     name : str
+        Display name (``"beetle"``, ...).
     value : float
         Reward and nutrition units of one prey (energy gained = ``value *
         ForagingParams.energy_per_value``).
@@ -121,6 +122,21 @@ class PreyType:
         then jumps ``jump`` in a random direction).  ``flee``: sits still; whenever the
         frog *hops* to within ``react_radius`` it jumps ``jump`` directly away from the
         frog (± ``wander`` rad) with probability ``react_prob``.
+    speed : float, default 0.0
+        Distance moved per step (``crawl_freeze``, ``erratic``).
+    react_radius : float, default 0.0
+        Distance to the frog at which the prey reacts.
+    react_prob : float, default 0.0
+        Probability of a dodge (``erratic``) or a flight (``flee``).
+    jump : float, default 0.0
+        Length of a dodge or flight jump.
+    wander : float, default 0.0
+        Heading noise in radians (``crawl_freeze``, ``flee``).
+
+    Raises
+    ------
+    ValidationError
+        If a number is negative or ``behaviour`` unknown.
     """
 
     name: str
@@ -193,15 +209,64 @@ class ForagingParams:
     reconstruction, see :data:`PRESETS`) — and :meth:`ForagingParams.replace` to change
     some of them.  The field defaults are those of ``"v1"``.  See ``docs/foraging.md`` for
     the reason behind every default.
+
+    Parameters
+    ----------
+    world : str, default "static"
+        The world's name.
+    arena : float, default 20.0
+        Side of the square, toroidal pond.
+    perception : float, default 6.0
+        Radius of the neighbourhood the frog perceives (below ``arena / 2``).
+    near : float, default 1.5
+        Tongue reach = outer edge of the "near" level.
+    mid : float, default 3.5
+        Outer edge of the "mid" level (``near < mid < perception``).
+    n_headings : int, default 8
+        Headings; a turn rotates by ``2π / n_headings``.
+    centre_half_angle : float, default π/8
+        Half-width of the centre zone (and of the strike cone).
+    hop : float, default 1.0
+        Length of a hop.
+    cost_turn, cost_hop, cost_strike, cost_rest : float
+        Energy cost of each action (defaults 0.010, 0.020, 0.015, 0.005).
+    energy_start : float, default 0.5
+        Energy at the start of a trial (``<= energy_max``).
+    energy_max : float, default 1.0
+        The energy store's capacity.
+    energy_per_value : float, default 0.15
+        Energy gained per value unit eaten.
+    max_steps : int, default 300
+        Step cap of a trial (then truncated).
+    prey : tuple of PreyType
+        The prey of a trial (default: the static world's 6 stationary prey).
+    observe_type : bool, default False
+        The observation includes the closest prey's type (the dynamic world).
+
+    Raises
+    ------
+    ValidationError
+        If a number is out of range or the lengths are inconsistent.
+    ParameterTypeError
+        If ``world``, ``prey`` or ``observe_type`` is of the wrong type.
+
+    Examples
+    --------
+    >>> from ctxfilter.envs import ForagingParams
+    >>> p = ForagingParams.static()
+    >>> p.n_observations, p.n_prey, ForagingParams.dynamic().n_observations
+    (36, 6, 108)
+    >>> p.replace(max_steps=50).max_steps
+    50
     """
 
     world: str = "static"
-    arena: float = 20.0              # side of the square, toroidal pond
-    perception: float = 6.0          # radius of the neighbourhood the frog perceives
-    near: float = 1.5                # tongue reach = outer edge of the "near" level
-    mid: float = 3.5                 # outer edge of the "mid" level
-    n_headings: int = 8              # headings; a turn rotates by 2*pi/n_headings
-    centre_half_angle: float = math.pi / 8   # half-width of the centre zone (and strike cone)
+    arena: float = 20.0
+    perception: float = 6.0
+    near: float = 1.5
+    mid: float = 3.5
+    n_headings: int = 8
+    centre_half_angle: float = math.pi / 8
     hop: float = 1.0
     cost_turn: float = 0.010
     cost_hop: float = 0.020
@@ -255,8 +320,17 @@ class ForagingParams:
     def static(cls, preset: str | None = None, **changes) -> ForagingParams:
         """The static world: 6 identical stationary prey; ``Discrete(36)``.
 
-        ``preset``: ``"calibrated"`` (default) or ``"v1"`` (:data:`PRESETS`); ``changes``
-        override single fields on top of it.
+        Parameters
+        ----------
+        preset : {"calibrated", "v1"}, optional
+            The parameter set (:data:`PRESETS`; default ``"calibrated"``).
+        **changes
+            Single fields overridden on top of it.
+
+        Returns
+        -------
+        ForagingParams
+            The parameters.
         """
         base = {**_preset(preset, "static", "ForagingParams.static"), **changes}
         return dataclasses.replace(cls(world="static", prey=_static_prey(), observe_type=False), **base)
@@ -267,7 +341,18 @@ class ForagingParams:
 
         ``energy_per_value`` is halved (0.075) so that the pond holds the same total food
         energy as the static one (12 value units x 0.075 = 6 x 0.15 = 0.9 stores).
-        ``preset`` as for :meth:`static`.
+
+        Parameters
+        ----------
+        preset : {"calibrated", "v1"}, optional
+            As for :meth:`static`.
+        **changes
+            Single fields overridden on top of it.
+
+        Returns
+        -------
+        ForagingParams
+            The parameters.
         """
         base = {**_preset(preset, "dynamic", "ForagingParams.dynamic"), **changes}
         return dataclasses.replace(cls(world="dynamic", prey=_dynamic_prey(), observe_type=True,
@@ -275,8 +360,26 @@ class ForagingParams:
 
     @classmethod
     def for_world(cls, world, preset: str | None = None) -> ForagingParams:
-        """``world`` as ``"static"`` / ``"dynamic"`` (of ``preset``, default ``"calibrated"``) or an
-        existing ``ForagingParams`` (returned as it is; ``preset`` must then be None)."""
+        """The parameters of a world given by name or as parameters.
+
+        Parameters
+        ----------
+        world : {"static", "dynamic"} or ForagingParams
+            A world name, or parameters (returned as they are).
+        preset : {"calibrated", "v1"}, optional
+            The preset of a named world (default ``"calibrated"``); must be None with
+            a ForagingParams.
+
+        Returns
+        -------
+        ForagingParams
+            The parameters (one cached object per named world and preset).
+
+        Raises
+        ------
+        ValidationError
+            If ``world`` is unknown or ``preset`` is given with a ForagingParams.
+        """
         if isinstance(world, ForagingParams):
             if preset is not None:
                 raise ValidationError("The 'preset' parameter of ForagingParams.for_world applies to a world name "
@@ -291,24 +394,39 @@ class ForagingParams:
                               f"ForagingParams; got {world!r}.")
 
     def replace(self, **changes) -> ForagingParams:
-        """A copy with some parameters changed (validated like the constructor)."""
+        """A copy with some parameters changed (validated like the constructor).
+
+        Parameters
+        ----------
+        **changes
+            Fields and their new values.
+
+        Returns
+        -------
+        ForagingParams
+            The copy.
+        """
         return dataclasses.replace(self, **changes)
 
     # ------------------------------------------------------------- derived
     @property
     def n_types(self) -> int:
+        """Number of prey types."""
         return len(self.prey)
 
     @property
     def n_prey(self) -> int:
+        """Number of prey in a trial."""
         return int(sum(p.count for p in self.prey))
 
     @property
     def n_observations(self) -> int:
+        """Size of the observation space (36, or 36 per type when types are observed)."""
         return 36 * (self.n_types if self.observe_type else 1)
 
     @property
     def total_value(self) -> float:
+        """Value of all the prey of a trial."""
         return float(sum(p.value * p.count for p in self.prey))
 
     @cached_property
@@ -659,14 +777,14 @@ def _none_in_range(par, frog, prey):
 class ForagingState(NamedTuple):
     """The complete world state (for evaluation and replay; never the agent's observation).
 
-    Attributes
+    Parameters
     ----------
-    frog : (10,) float64
+    frog : numpy.ndarray, shape (10,)
         ``x, y, heading index, energy, steps, eaten value, total value, status, event,
         index of the prey eaten this step (-1 if none)``.
-    prey : (n_prey, 5) float64
+    prey : numpy.ndarray, shape (n_prey, 5)
         One row per prey: ``x, y, type, alive (1/0), crawl heading (rad)``.
-    rng : (1,) uint64
+    rng : numpy.ndarray of uint64, shape (1,)
         The splitmix64 state the next random draw starts from.
     """
 
@@ -676,49 +794,67 @@ class ForagingState(NamedTuple):
 
     @property
     def position(self) -> np.ndarray:
+        """The frog's ``(x, y)``."""
         return self.frog[[F_X, F_Y]].copy()
 
     @property
     def heading(self) -> int:
+        """The frog's heading index."""
         return int(self.frog[F_H])
 
     @property
     def energy(self) -> float:
+        """The frog's energy."""
         return float(self.frog[F_E])
 
     @property
     def steps(self) -> int:
+        """Steps taken in the trial."""
         return int(self.frog[F_T])
 
     @property
     def eaten_value(self) -> float:
+        """Value eaten so far."""
         return float(self.frog[F_EATEN])
 
     @property
     def total_value(self) -> float:
+        """Value of all the trial's prey."""
         return float(self.frog[F_TOTAL])
 
     @property
     def status(self) -> str:
+        """The trial's status (``"running"``, ``"starved"``, ``"cleared"``, ``"truncated"``)."""
         return STATUS[int(self.frog[F_STATUS])]
 
     @property
     def event(self) -> str:
+        """What the last step did (``"none"``, ``"ate"``, ``"missed"``, ``"dodged"``)."""
         return EVENTS[int(self.frog[F_EVENT])]
 
     @property
     def prey_positions(self) -> np.ndarray:
+        """The prey's ``(x, y)``, shape ``(n_prey, 2)``."""
         return self.prey[:, [Q_X, Q_Y]].copy()
 
     @property
     def prey_types(self) -> np.ndarray:
+        """The prey's types, shape ``(n_prey,)`` int64."""
         return self.prey[:, Q_TYPE].astype(np.int64)
 
     @property
     def prey_alive(self) -> np.ndarray:
+        """Which prey are still alive, shape ``(n_prey,)`` bool."""
         return self.prey[:, Q_ALIVE] != 0.0
 
     def copy(self) -> ForagingState:
+        """A deep copy (the arrays copied).
+
+        Returns
+        -------
+        ForagingState
+            The copy.
+        """
         return ForagingState(self.frog.copy(), self.prey.copy(), self.rng.copy())
 
 
@@ -1223,7 +1359,8 @@ class ForagingEnv(gym.Env):
         ``"static"``: 6 stationary prey, ``Discrete(36)`` observations.  ``"dynamic"``:
         2 beetles (crawl, freeze near the frog; value 1), 2 flies (erratic, dodge strikes;
         value 2), 2 crickets (flee a hopping frog; value 3), ``Discrete(108)``.
-    render_mode : None or "rgb_array"
+    render_mode : {None, "rgb_array"}
+        What :meth:`render` returns.
 
     Attributes
     ----------
@@ -1237,6 +1374,22 @@ class ForagingEnv(gym.Env):
     ``eaten_value``, ``total_value``, ``status`` and ``state`` (a copy of the full
     :class:`ForagingState`, for evaluation only); at the end of a trial also
     ``performance`` (the performance index in [0, 1]).
+
+    Raises
+    ------
+    ValidationError
+        If ``world`` or ``render_mode`` is unknown.
+
+    Examples
+    --------
+    >>> from ctxfilter.envs import ForagingEnv
+    >>> env = ForagingEnv("static")
+    >>> obs, info = env.reset(seed=0)
+    >>> int(env.observation_space.n), 0 <= obs < 36
+    (36, True)
+    >>> obs, reward, terminated, truncated, info = env.step(2)     # hop
+    >>> sorted(k for k in info if k != "state")[:4]
+    ['eaten', 'eaten_value', 'energy', 'energy_level']
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 8}
@@ -1258,9 +1411,21 @@ class ForagingEnv(gym.Env):
 
     # ------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        """Start a trial in a new random world; returns ``(observation, info)``.
+        """Start a trial in a new random world.
 
-        ``seed`` seeds the env's ``np_random`` (Gymnasium's rule: only when given).
+        Parameters
+        ----------
+        seed : int, optional
+            Seeds the env's ``np_random`` (Gymnasium's rule: only when given).
+        options : dict, optional
+            Unused (Gymnasium's signature).
+
+        Returns
+        -------
+        observation : int
+            The first observation.
+        info : dict
+            See the class docstring.
         """
         super().reset(seed=seed)
         st = self._state
@@ -1270,7 +1435,33 @@ class ForagingEnv(gym.Env):
         return int(observe_kernel(self._par, self._types, st.frog, st.prey)), self._info()
 
     def step(self, action):
-        """One primitive step of the frog; returns ``(observation, reward, terminated, truncated, info)``."""
+        """One primitive step of the frog.
+
+        Parameters
+        ----------
+        action : int
+            0 turn left, 1 turn right, 2 hop, 3 strike, 4 rest.
+
+        Returns
+        -------
+        observation : int
+            The next observation.
+        reward : float
+            The value eaten this step.
+        terminated : bool
+            The frog starved or the pond is cleared.
+        truncated : bool
+            ``max_steps`` reached.
+        info : dict
+            See the class docstring (``performance`` at the end of a trial).
+
+        Raises
+        ------
+        ValidationError
+            If ``action`` is not in ``[0, 5)``.
+        gymnasium.error.ResetNeeded
+            Before :meth:`reset` or after the trial ended.
+        """
         if not self._running:
             raise gym.error.ResetNeeded("ForagingEnv.step was called before reset or after the trial ended; "
                                         "call reset() first.")
@@ -1291,7 +1482,13 @@ class ForagingEnv(gym.Env):
         return obs, reward, terminated, truncated, info
 
     def render(self):
-        """An RGB frame (``render_mode="rgb_array"``), else ``None``."""
+        """Draw the current state.
+
+        Returns
+        -------
+        numpy.ndarray of uint8, shape (H, W, 3), or None
+            An RGB frame with ``render_mode="rgb_array"``, else ``None``.
+        """
         if self.render_mode == "rgb_array":
             return render_frame(self.params, self._state)
         return None
@@ -1322,7 +1519,18 @@ class ForagingEnv(gym.Env):
         return self._state.copy()
 
     def set_state(self, state: ForagingState) -> None:
-        """Continue from ``state`` (e.g. one built with :func:`make_state`); the next ``step`` acts on it."""
+        """Continue from a given state; the next ``step`` acts on it.
+
+        Parameters
+        ----------
+        state : ForagingState
+            A state of this world (e.g. one built with ``make_state``).
+
+        Raises
+        ------
+        ValidationError
+            If it is not a state of this world.
+        """
         if not isinstance(state, ForagingState) or state.frog.shape != (N_FROG,) or \
                 state.prey.shape != (self.params.n_prey, N_PREY_COLS) or state.rng.shape != (1,):
             raise ValidationError(f"The 'state' parameter of ForagingEnv.set_state must be a ForagingState of this "
@@ -1332,7 +1540,13 @@ class ForagingEnv(gym.Env):
         self._running = int(self._state.frog[F_STATUS]) == S_RUNNING
 
     def observe(self) -> int:
-        """The current observation (without stepping)."""
+        """The current observation (without stepping).
+
+        Returns
+        -------
+        int
+            The observation symbol.
+        """
         return int(observe_kernel(self._par, self._types, self._state.frog, self._state.prey))
 
     def __repr__(self):
