@@ -14,9 +14,31 @@ __all__ = ["summarize", "wilson_interval", "paired_difference"]
 
 
 def summarize(perf) -> dict:
-    """Mean, 95% CI (``mean ± t·s/√n``, Student t), standard deviation and count of performances.
+    r"""Mean, 95% CI (``mean ± t·s/√n``, Student t), standard deviation and count of performances.
 
-    The same statistic as :func:`ctxfilter.envs.foraging.summarize_performance`, as a dict.
+    The same statistic as ``ctxfilter.envs.foraging.summarize_performance``, as a dict.
+
+    Parameters
+    ----------
+    perf : array_like, shape (n,)
+        Per-trial performances.
+
+    Returns
+    -------
+    dict
+        ``mean``, ``ci95`` (``[low, high]``), ``std`` (sample standard deviation) and
+        ``n_trials``; with fewer than two values the interval is the mean itself.
+
+    Notes
+    -----
+    .. math:: ar x \pm t_{0.975,\,n-1}\, s / \sqrt n
+
+    Examples
+    --------
+    >>> from ctxfilter.experiments import summarize
+    >>> s = summarize([0.5, 0.7, 0.6, 0.8])
+    >>> round(s["mean"], 3), [round(v, 3) for v in s["ci95"]], s["n_trials"]
+    (0.65, [0.445, 0.855], 4)
     """
     x = np.asarray(perf, dtype=float)
     if x.size < 2:
@@ -27,7 +49,40 @@ def summarize(perf) -> dict:
 
 
 def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> list:
-    """95% Wilson score interval of a proportion ``successes / n``."""
+    r"""95% Wilson score interval of a proportion ``successes / n``.
+
+    Parameters
+    ----------
+    successes : int
+        Number of successes, ``0 <= successes <= n``.
+    n : int
+        Number of trials.
+    z : float, default 1.959963984540054
+        The normal quantile (the default gives 95%).
+
+    Returns
+    -------
+    list of float
+        ``[low, high]``, clipped to ``[0, 1]``; NaN for ``n = 0``.
+
+    Raises
+    ------
+    ValidationError
+        If not ``0 <= successes <= n``.
+
+    Notes
+    -----
+    With :math:`\hat p = 	ext{successes}/n`,
+
+    .. math:: rac{\hat p + z^2/2n}{1 + z^2/n} \pm
+              rac{z}{1 + z^2/n}\sqrt{rac{\hat p(1-\hat p)}{n} + rac{z^2}{4n^2}} .
+
+    Examples
+    --------
+    >>> from ctxfilter.experiments import wilson_interval
+    >>> [round(v, 4) for v in wilson_interval(8, 10)]
+    [0.4902, 0.9433]
+    """
     if isinstance(n, bool) or isinstance(successes, bool) or not 0 <= successes <= n:
         raise ValidationError(f"wilson_interval needs 0 <= successes <= n; got successes={successes!r}, n={n!r}.")
     if n == 0:
@@ -45,6 +100,32 @@ def paired_difference(a, b) -> dict:
     ``a`` and ``b`` are per-trial values of two policies on the *same* test trials (same
     reset seeds), so the interval answers "is ``a`` better than ``b``" without the
     trial-to-trial spread that two separate intervals carry.
+
+    Parameters
+    ----------
+    a, b : array_like, shape (n,)
+        Per-trial values of the two policies, trial ``i`` of each on the same seed.
+
+    Returns
+    -------
+    dict
+        ``mean`` and ``ci95`` (``[low, high]``) of ``a - b``.
+
+    Raises
+    ------
+    ValidationError
+        If the arrays are not 1-D of one length.
+
+    See Also
+    --------
+    summarize : the interval used.
+
+    Examples
+    --------
+    >>> from ctxfilter.experiments import paired_difference
+    >>> d = paired_difference([0.6, 0.7, 0.8], [0.5, 0.6, 0.8])
+    >>> round(d["mean"], 4)
+    0.0667
     """
     x = np.asarray(a, dtype=float)
     y = np.asarray(b, dtype=float)

@@ -179,6 +179,60 @@ def reproduce_foraging(world: str = "static", *, seed: int = 0, n_test: int = 10
     ``diagnose=False`` skips the three selectors (hidden state, previous observation,
     dwell bucket) — the diagnostics that need a learning run; the other diagnostics
     are always computed.
+
+    Parameters
+    ----------
+    world : {"static", "dynamic"}
+        The foraging world.
+    seed : int, default 0
+        Root seed; every part of the run (components, models, learning, evaluation,
+        test, calibration) gets its own child of ``SeedSequence(seed)``.
+    n_test : int, default 1000
+        Shared test trials of every policy.
+    n_learning : int, default 3000
+        Learning trials of the composite.
+    eval_every : int, default 500
+        Learning-curve evaluation period (in learning trials).
+    n_eval : int, default 200
+        Trials per learning-curve evaluation.
+    n_model_trials : int, optional
+        Per-trial models per controller (default: the protocol's, per world).
+    component_episodes : int, default 50000
+        Training episodes of each component run.
+    gamma : float, default 0.95
+        Discount per primitive step of the composite's SMDP learner.
+    alpha, epsilon : float or (start, end)
+        The composite's schedules (see :func:`apply_schedule`).
+    diagnose : bool, default True
+        Run the three selector diagnostics.
+    progress : bool, default True
+        Progress bars (only when stderr is a terminal).
+    log : callable, optional
+        ``log(text)`` receives progress lines.
+    preset : {"calibrated", "v1"}, optional
+        The world's parameter set.
+    n_component_runs : int, default 24
+        Runs per learner in the component populations.
+    n_calibration : int, default 500
+        Calibration trials of the component selection.
+    dwell : int
+        Dwell buckets of the headline composite's bank (``>= 2``).
+    search_every : int, default 5
+        The oracle's search period.
+
+    Returns
+    -------
+    dict
+        The results (keys above), JSON-ready.
+
+    Raises
+    ------
+    ValidationError
+        If ``world`` is unknown or a count is out of range.
+
+    See Also
+    --------
+    paired_difference : the interval of the headline comparison.
     """
     owner = "reproduce_foraging"
     if world not in COMPONENTS:
