@@ -98,6 +98,17 @@ class GraspParams:
         Probes per trial before truncation.
     mu_max : float
         Friction coefficient counted as quality 0 (and above as unstable).
+
+    Raises
+    ------
+    ValidationError
+        If an object name is unknown or a number is out of range.
+
+    Examples
+    --------
+    >>> from ctxfilter.envs import GraspParams
+    >>> GraspParams(objects=("disc",), max_probes=40).replace(size=2.0).size
+    2.0
     """
 
     objects: tuple = OBJECTS
@@ -141,6 +152,18 @@ class GraspParams:
         object.__setattr__(self, "max_probes", V.integer(self.max_probes, "max_probes", owner, minimum=1))
 
     def replace(self, **changes) -> GraspParams:
+        """A copy with some parameters changed (validated like the constructor).
+
+        Parameters
+        ----------
+        **changes
+            Fields and their new values.
+
+        Returns
+        -------
+        GraspParams
+            The copy.
+        """
         return dataclasses.replace(self, **changes)
 
 
@@ -367,13 +390,7 @@ def _least_mu(feasible, mu_max, tol):
 # ----------------------------------------------------------------------------- the env
 
 class GraspEnv(gym.Env):
-    """The grasp world as a ``gymnasium.Env`` (see the module notes).
-
-    Parameters
-    ----------
-    params : GraspParams, optional
-    **changes
-        Shortcuts for ``params.replace(...)`` (e.g. ``GraspEnv(objects=("disc",))``).
+    r"""The grasp world as a ``gymnasium.Env`` (see the module notes).
 
     ``reset(seed=..., options={"object": name, "angle": a, "fingers": (3, 2) array})``
     draws the object (uniformly from ``params.objects``), its orientation and the three
@@ -381,6 +398,44 @@ class GraspEnv(gym.Env):
     options fix them.  ``info`` holds ``object``, ``probes``, ``epsilon`` (both finger
     sets), and at the end of a trial ``mu_min``, ``quality``, ``performance`` and
     ``controller`` (the one whose final grasp was scored).
+
+    Parameters
+    ----------
+    params : GraspParams, optional
+        The world's parameters (default ``GraspParams()``).
+    **changes
+        Shortcuts for ``params.replace(...)`` (e.g. ``GraspEnv(objects=("disc",))``).
+
+    Raises
+    ------
+    ParameterTypeError
+        If ``params`` is not a GraspParams.
+
+    See Also
+    --------
+    grasp_composite : learns when to switch between the two controllers.
+
+    Notes
+    -----
+    The grasp error of finger set :math:`S` (unit normal forces :math:`u_i = -n_i` at
+    contacts :math:`p_i`, object centroid :math:`c`, size :math:`L`) is
+
+    .. math:: ε_S = \frac{\bigl|\sum_{i \in S} u_i\bigr|^2
+              + \bigl(\sum_{i \in S} (p_i - c) \times u_i / L\bigr)^2}{|S|^2},
+
+    and a trial's performance is
+    :math:`0.5\,(1 - \text{probes}/\text{max\_probes}) + 0.5\,\text{quality}`.
+
+    Examples
+    --------
+    >>> from ctxfilter.envs import GraspEnv
+    >>> env = GraspEnv(objects=("square",))
+    >>> obs, info = env.reset(seed=0)
+    >>> obs.shape, info["object"]
+    ((4,), 'square')
+    >>> obs, reward, terminated, truncated, info = env.step(1)      # one probe of the 3-contact controller
+    >>> info["probes"]
+    1
     """
 
     metadata = {"render_modes": []}
@@ -411,7 +466,13 @@ class GraspEnv(gym.Env):
 
     # --- state
     def errors(self) -> np.ndarray:
-        """``(eps_2, eps_3)`` of the current contacts."""
+        """The grasp errors of both finger sets at the current contacts.
+
+        Returns
+        -------
+        numpy.ndarray, shape (2,)
+            ``(eps_2, eps_3)``.
+        """
         L = self.params.size
         P, N = self.points.tolist(), self.normals.tolist()
         return np.array([_grasp_error([P[i] for i in S], [N[i] for i in S], L) for S in CONTROLLERS])
@@ -424,7 +485,28 @@ class GraspEnv(gym.Env):
         return {"object": self.object, "probes": self.probes, "epsilon": self._eps.copy()}
 
     def reset(self, *, seed=None, options=None):
-        """Place an object and the fingers at random; returns ``(observation, info)``."""
+        """Place an object and the fingers at random (unless ``options`` fix them).
+
+        Parameters
+        ----------
+        seed : int, optional
+            Seeds the env's ``np_random``.
+        options : dict, optional
+            ``"object"`` (a name of :data:`OBJECTS`), ``"angle"`` (radians) and
+            ``"fingers"`` (a ``(3, 2)`` array of far points).
+
+        Returns
+        -------
+        observation : numpy.ndarray, shape (4,)
+            ``(eps_2, 0, eps_3, 0)``.
+        info : dict
+            ``object``, ``probes``, ``epsilon``.
+
+        Raises
+        ------
+        ValidationError
+            If an option is unknown or invalid.
+        """
         super().reset(seed=seed)
         p = self.params
         options = dict(options or {})
@@ -467,7 +549,31 @@ class GraspEnv(gym.Env):
         return self._obs(self._eps), self._info()
 
     def step(self, action):
-        """One probe of controller ``action``; returns ``(observation, reward, terminated, truncated, info)``."""
+        """One probe of a controller.
+
+        Parameters
+        ----------
+        action : int
+            The controller: 0 (2-contact) or 1 (3-contact).
+
+        Returns
+        -------
+        observation : numpy.ndarray, shape (4,)
+            ``(eps_2, d eps_2, eps_3, d eps_3)``.
+        reward : float
+            ``-0.5 / max_probes`` per probe, plus ``0.5 + 0.5 quality`` at the end.
+        terminated : bool
+            The probing controller converged.
+        truncated : bool
+            ``max_probes`` reached.
+        info : dict
+            See the class docstring.
+
+        Raises
+        ------
+        ValidationError
+            If ``action`` is not a controller index, or the trial has ended.
+        """
         if self._done:
             raise ValidationError("GraspEnv.step was called after the trial ended; call reset() first.")
         if isinstance(action, (bool, np.bool_)) or not self.action_space.contains(action):
