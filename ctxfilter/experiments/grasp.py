@@ -260,13 +260,46 @@ def grasp_composite(bank, params=None, *, seed: int = 0, n_learning: int = 1500,
                     progress: bool = True, log=None) -> dict:
     """Learn which grasp controller to run per context (the paper's future work); see the module notes.
 
-    ``progress``: a bar on a terminal; otherwise, with ``log`` (a ``log(text)`` callback),
-    a few progress lines through it.
+    Parameters
+    ----------
+    bank : ModelBank
+        The grasp controllers' models (policies 0 and 1).
+    params : GraspParams, optional
+        The world (default ``GraspParams()``).
+    seed : int, default 0
+        Root seed of the learning and evaluation trials.
+    n_learning : int, default 1500
+        Learning trials.
+    n_eval : int, default 300
+        Evaluation trials, shared by every policy (a paired comparison).
+    choice : {"tick", "context", "termination"}
+        The choice point of the options environment.
+    gamma : float, default 0.99
+        Discount per primitive step.
+    alpha, epsilon : float or (start, end)
+        Schedules of the SMDP Q-learner.
+    progress : bool, default True
+        A bar on a terminal.
+    log : callable, optional
+        Otherwise, ``log(text)`` receives a few progress lines.
 
-    Returns per policy (``"2-contact"``, ``"3-contact"``, ``"composite"``,
-    ``"object-oracle"``) the summary of its performance on ``n_eval`` evaluation trials,
-    the composite's gain over the best controller, how often it switched, and the
-    number of context states it met while learning.
+    Returns
+    -------
+    dict
+        ``policies`` (``"2-contact"``, ``"3-contact"``, ``"composite"``,
+        ``"object-oracle"``: the summary of each on the evaluation trials),
+        ``best_controller``, ``gain`` (composite mean / best controller mean − 1),
+        ``paired_difference`` and ``gain_ci_above``, ``oracle_controller_per_object``,
+        ``switches_per_trial``, ``contexts_seen_while_learning`` and ``settings``.
+
+    Raises
+    ------
+    ValidationError
+        If the bank does not fit the grasp world or a parameter is out of range.
+
+    See Also
+    --------
+    reproduce_grasp : the whole experiment.
     """
 
     owner = "grasp_composite"
@@ -546,10 +579,28 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
         ``"composite"`` the last.  ``composite_bank``: ``"calibrated"`` (default; the bank
         chosen for the since-reset lookup) or ``"baseline"`` (one model per trial, the
         equivalence test alone: the paper's fit, for comparison).
+    n_learning : int or sequence of int, default 1500
+        Learning trials of the composite (see ``composite``).
+    choices : sequence of str
+        Choice points of the composite (see ``composite``).
+    n_eval : int, default 300
+        Evaluation trials of the composite.
+    composite_bank : {"calibrated", "baseline"}
+        The bank of the composite (see ``composite``).
     progress : bool
         Progress bars (on a terminal).
     log : callable, optional
         ``log(text)`` for progress lines.
+
+    Returns
+    -------
+    dict
+        The results (see the module notes), JSON-ready.
+
+    Raises
+    ------
+    ValidationError
+        If a count or option is out of range.
     """
     owner = "reproduce_grasp"
     progress = V.flag(progress, "progress", owner, allow_none=True)
