@@ -110,7 +110,11 @@ __all__ = ["DegenerateTrialError", "fit_model", "fit_bank", "equivalence_pvalue"
 
 
 class DegenerateTrialError(ValidationError):
-    """A trial cannot be fitted: too short, constant, or rank-deficient."""
+    """A trial cannot be fitted: too short, constant, or rank-deficient.
+
+    A :class:`ValidationError`; :func:`fit_bank` raises it, or skips such trials with
+    ``on_degenerate="skip"``.
+    """
 
 
 # ----------------------------------------------------------------------------- data of a trial
@@ -314,7 +318,7 @@ def _fit_data(data: _Data, *, domain="hull", inflate=0.05, noise="ellipsoid", ra
 
 
 def deflate_for_obs_noise(model: LinearPhaseModel, Y0, Y1, obs_noise, radius_margin: float = 1.5) -> LinearPhaseModel:
-    """A model fitted on noisy observations, with the observation noise taken back out of its bounds.
+    r"""A model fitted on noisy observations, with the observation noise taken back out of its bounds.
 
     The residuals of a fit on observations ``z = y + v`` are ``w + v' − A v``; the filter
     with ``obs_noise`` adds the propagated observation noise to a model's noise bound
@@ -325,6 +329,28 @@ def deflate_for_obs_noise(model: LinearPhaseModel, Y0, Y1, obs_noise, radius_mar
     ``Y0 → Y1``.  Box and polytope domains shrink by the observation bound, never past the
     centre of the points' box.  ``A`` keeps its least-squares value (noisy regressors bias
     it towards 0; not corrected).
+
+    Parameters
+    ----------
+    model : LinearPhaseModel
+        The model fitted on the noisy observations.
+    Y0, Y1 : numpy.ndarray, shape (N, d)
+        The fitted transitions' start and end points.
+    obs_noise : Noise
+        The observation noise ``v`` (bounded).
+    radius_margin : float, default 1.5
+        The margin on the residuals, as in :func:`fit_model`.
+
+    Returns
+    -------
+    LinearPhaseModel
+        The deflated model (same ``A``, ``b``, policy and label).
+
+    Notes
+    -----
+    .. math:: Σ_w = Σ_R - C_v - A C_v Aᵀ,
+
+    with :math:`Σ_R` the residual covariance and :math:`C_v` the observation noise's.
     """
     A, b, nz, dom = model.A, model.b, model.noise, model.domain
     R = Y1 - (Y0 @ A.T + b)
@@ -384,16 +410,19 @@ def _shrink_domain(dom, obs_noise, model):
 def fit_model(trial: Trial, *, domain: str = "hull", inflate: float = 0.05, noise: str = "ellipsoid",
               radius_margin: float = 1.5, min_std: float = 0.0, smoothing: float = 0.0,
               n_symbols: int | None = None, label: str | None = None, dwell: int | None = None):
-    """The maximum-likelihood model of one trial (see the module notes).
+    r"""The maximum-likelihood model of one trial (see the module notes).
 
     Parameters
     ----------
     trial : Trial
+        One trial: ``(T, d)`` points or ``(T,)`` symbols.
     domain : {"hull", "box"}
-    inflate : float
+        The domain: the convex hull of the points or their bounding box.
+    inflate : float, default 0.05
         Domain margin as a fraction of the diagonal of the points' bounding box.
     noise : {"ellipsoid", "box"}
-    radius_margin : float
+        :class:`TruncatedGaussian` or :class:`BoxTruncatedGaussian` noise.
+    radius_margin : float, default 1.5
         Noise bound = this × the largest residual (Mahalanobis, or per coordinate).
     min_std : float
         Noise floor added to the covariance (0: noise-free trials are an error).
@@ -405,11 +434,56 @@ def fit_model(trial: Trial, *, domain: str = "hull", inflate: float = 0.05, nois
         Symbol trials: fit the dwell-aware chain over (symbol, dwell bucket) with this
         many buckets (:mod:`ctxfilter.dwell`); the model's alphabet is then
         ``n_symbols × dwell`` composite symbols.  ``None`` (default): the first-order chain.
+    label : str, optional
+        The model's label.
+
+    Returns
+    -------
+    LinearPhaseModel or MarkovModel
+        The model, of the trial's policy; it explains every transition of the trial.
 
     Raises
     ------
     DegenerateTrialError
         Too few transitions, rank-deficient design, noise-free residuals.
+    ValidationError
+        If an option is out of range (e.g. ``radius_margin < 1``).
+    ParameterTypeError
+        If ``trial`` is not a Trial.
+
+    See Also
+    --------
+    fit_bank : one model per trial, merged.
+
+    Notes
+    -----
+    With the design :math:`X = [y_t, 1]` and targets :math:`Y = y_{t+1}` of the
+    :math:`N` observed transitions,
+
+    .. math:: [A\ b]ᵀ = \arg\min_θ \lVert Y - Xθ \rVert^2, \qquad
+              Σ = \frac{RᵀR}{N} + σ_{\min}^2 I, \qquad R = Y - Xθ,
+
+    and the noise radius is ``radius_margin`` times the largest Mahalanobis residual
+    :math:`\max_t \sqrt{r_tᵀ Σ^{-1} r_t}`.  Symbol trials:
+    :math:`P_{ij} = n_{ij} / n_i` from the transition counts.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from ctxfilter import Trial
+    >>> def trial(a, seed):              # y' = a y + w, w ~ N(0, 0.01² I)
+    ...     rng = np.random.default_rng(seed)
+    ...     y = [np.array([1.0, -1.0])]
+    ...     for _ in range(100):
+    ...         y.append(a * y[-1] + rng.normal(0, 0.01, 2))
+    ...     return Trial(np.array(y), policy=0)
+    >>> from ctxfilter import fit_model
+    >>> m = fit_model(trial(0.8, seed=0))
+    >>> bool(np.allclose(m.A, 0.8 * np.eye(2), atol=0.05)), type(m.noise).__name__
+    (True, 'TruncatedGaussian')
+    >>> y = trial(0.8, seed=0).observations
+    >>> bool(np.all(np.isfinite(m.logpdf(y[:-1], y[1:]))))     # the trial explains itself
+    True
     """
     if not isinstance(trial, Trial):
         raise ParameterTypeError(f"The 'trial' parameter of fit_model must be a Trial; got {type(trial).__name__}.")
@@ -515,6 +589,29 @@ def segment_trial(trial: Trial, *, max_segments: int = 2, split_alpha: float = 1
     *observed* points (missing observations skipped, as the fit does): segment ``j`` holds
     transitions ``c_j … c_{j+1} − 1``, i.e. observed points ``c_j … c_{j+1}``.
     ``[0, N]``: no cut.
+
+    Parameters
+    ----------
+    trial : Trial
+        A continuous trial.
+    max_segments : int, default 2
+        At most this many segments (``>= 1``).
+    split_alpha : float, default 1e-3
+        Level of the likelihood-ratio test of a cut, in ``(0, 1)``.
+    min_std : float, default 0.0
+        Noise floor added to each side's residual covariance.
+
+    Returns
+    -------
+    list of int
+        The segment bounds ``[0, c_1, …, N]``.
+
+    Raises
+    ------
+    ValidationError
+        If the trial is not continuous or an option is out of range.
+    ParameterTypeError
+        If ``trial`` is not a Trial.
     """
     owner = "segment_trial"
     if not isinstance(trial, Trial):
@@ -539,7 +636,27 @@ def _level(value, name, owner):
 
 
 def fixed_point(A, b):
-    """The fixed point ``(I − A)⁻¹ b`` of ``y' = A y + b``, or None when ``I − A`` is singular (σ_min <= 1e-9)."""
+    """The fixed point ``(I − A)⁻¹ b`` of ``y' = A y + b``, or None when ``I − A`` is singular (σ_min <= 1e-9).
+
+    Parameters
+    ----------
+    A : array_like, shape (d, d)
+        Transition matrix.
+    b : array_like, shape (d,)
+        Offset.
+
+    Returns
+    -------
+    numpy.ndarray, shape (d,), or None
+        The fixed point.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from ctxfilter.fitting import fixed_point
+    >>> fixed_point([[0.5]], [1.0]), fixed_point(np.eye(2), [0.0, 0.0])
+    (array([2.]), None)
+    """
     A = np.atleast_2d(np.asarray(A, dtype=float))
     b = np.atleast_1d(np.asarray(b, dtype=float))
     M = np.eye(A.shape[0]) - A
@@ -549,7 +666,26 @@ def fixed_point(A, b):
 
 
 def fixed_points_agree(p, q, tol: float) -> bool:
-    """The merge condition on fixed points: both None, or both present within Euclidean distance ``tol``."""
+    """The merge condition on fixed points: both None, or both present within Euclidean distance ``tol``.
+
+    Parameters
+    ----------
+    p, q : array_like, shape (d,), or None
+        Two fixed points (from :func:`fixed_point`).
+    tol : float
+        The largest Euclidean distance.
+
+    Returns
+    -------
+    bool
+        Whether the fixed points agree.
+
+    Examples
+    --------
+    >>> from ctxfilter.fitting import fixed_points_agree
+    >>> fixed_points_agree([2.0], [2.05], tol=0.1), fixed_points_agree(None, [2.0], tol=0.1)
+    (True, False)
+    """
     if p is None or q is None:
         return p is None and q is None
     return bool(np.linalg.norm(np.asarray(p) - np.asarray(q)) <= tol)
@@ -619,7 +755,38 @@ def _pvalue(a: _Data, b: _Data) -> float:
 
 
 def equivalence_pvalue(trial_a: Trial, trial_b: Trial, *, n_symbols: int | None = None) -> float:
-    """p-value of the test that one model produced both trials (see the module notes)."""
+    """p-value of the test that one model produced both trials (see the module notes).
+
+    Parameters
+    ----------
+    trial_a, trial_b : Trial
+        Two trials of one kind.
+    n_symbols : int, optional
+        Alphabet size for symbol trials (default: largest symbol seen + 1).
+
+    Returns
+    -------
+    float
+        The p-value in ``[0, 1]`` (0 for trials of different policies): the Chow and
+        variance F-tests combined by Bonferroni (continuous), or the chi-square test of
+        homogeneity (symbols).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from ctxfilter import Trial
+    >>> def trial(a, seed):              # y' = a y + w, w ~ N(0, 0.01² I)
+    ...     rng = np.random.default_rng(seed)
+    ...     y = [np.array([1.0, -1.0])]
+    ...     for _ in range(100):
+    ...         y.append(a * y[-1] + rng.normal(0, 0.01, 2))
+    ...     return Trial(np.array(y), policy=0)
+    >>> from ctxfilter import equivalence_pvalue
+    >>> equivalence_pvalue(trial(0.8, 0), trial(0.8, 1)) > 1e-3      # one model
+    True
+    >>> equivalence_pvalue(trial(0.8, 0), trial(0.3, 2)) < 1e-3      # two
+    True
+    """
     if trial_a.policy != trial_b.policy:
         return 0.0
     S = n_symbols
@@ -649,6 +816,7 @@ def fit_bank(trials, *, merge: bool = True, alpha: float = 1e-3, on_degenerate: 
     Parameters
     ----------
     trials : TrialSet or sequence of Trial
+        The trials, of one kind.
     merge : bool
         Merge equivalent models (default).  ``False`` keeps one model per trial.
     alpha : float
@@ -696,13 +864,51 @@ def fit_bank(trials, *, merge: bool = True, alpha: float = 1e-3, on_degenerate: 
     labels : str or sequence, optional
         Ground-truth labels of the trials for the report: an annotation key (e.g.
         ``"model"``) or one label per trial.
+    folds : int, default 5
+        Folds of the report's coverage.
+    seed : int, default 0
+        Seed of the report's fold assignment.
     **fit_kwargs
         Passed to the model fit (``domain``, ``inflate``, ``noise``, ``radius_margin``,
         ``min_std``, ``smoothing``).
 
-    The bank's ``priors`` are the numbers of trials (segments, with ``max_segments > 1``)
-    behind each model and ``sources[k]`` the indices (into ``trials``) of model ``k``'s
-    trials.
+    Returns
+    -------
+    bank : ModelBank
+        The bank.  Its ``priors`` are the numbers of trials (segments, with
+        ``max_segments > 1``) behind each model and ``sources[k]`` the indices (into
+        ``trials``) of model ``k``'s trials.
+    report : FitReport
+        Only with ``report=True``.
+
+    Raises
+    ------
+    ValidationError
+        If there are no trials or an option is out of range.
+    DegenerateTrialError
+        If a trial cannot be fitted alone and ``on_degenerate="raise"``.
+    ParameterTypeError
+        If an item is not a Trial.
+
+    See Also
+    --------
+    fit_model : the fit of one trial.
+    equivalence_pvalue : the test behind a merge.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from ctxfilter import Trial
+    >>> def trial(a, seed):              # y' = a y + w, w ~ N(0, 0.01² I)
+    ...     rng = np.random.default_rng(seed)
+    ...     y = [np.array([1.0, -1.0])]
+    ...     for _ in range(100):
+    ...         y.append(a * y[-1] + rng.normal(0, 0.01, 2))
+    ...     return Trial(np.array(y), policy=0)
+    >>> from ctxfilter import fit_bank
+    >>> bank = fit_bank([trial(0.8, 0), trial(0.8, 1), trial(0.3, 2)])
+    >>> len(bank), sorted(bank.sources)         # the two trials of a = 0.8 merged
+    (2, [(0, 1), (2,)])
     """
     owner = "fit_bank"
     if report:
@@ -854,22 +1060,29 @@ def _merge_pass(groups, pooled, alpha, fixed_point_tol=None):
 class FitReport:
     """Leave-trials-out coverage of :func:`fit_bank` (and purity of the final bank).
 
-    Attributes
+    Parameters
     ----------
     folds : int
-    n_heldout : int — held-out trials scored (each trial is held out once).
-    start_coverage : float — share of held-out trials whose first observation lies in the
-        domain of a model of their policy — of their own mode (a model whose majority
-        label is the trial's label) when labels are given.
-    transition_coverage : float — share of held-out transitions that such a model explains
-        (both points in its domain, residual inside its noise bound).
-    trial_coverage : float — share of held-out trials the filter follows without emptying
-        its context set (no on-empty restart; with ``obs_noise`` when given).
-    accuracy : float or None — with labels: share of held-out trials whose final most
-        probable model has the trial's label.
-    n_models : tuple of int — models of each fold's bank.
-    purity : tuple of float or None — per model of the final bank, the share of its trials
-        with its majority label.
+        Number of folds.
+    n_heldout : int
+        Held-out trials scored (each trial is held out once).
+    start_coverage : float
+        Share of held-out trials whose first observation lies in the domain of a model
+        of their policy — of their own mode (a model whose majority label is the
+        trial's label) when labels are given.
+    transition_coverage : float
+        Share of held-out transitions that such a model explains (both points in its
+        domain, residual inside its noise bound).
+    trial_coverage : float
+        Share of held-out trials the filter follows without emptying its context set
+        (no on-empty restart; with ``obs_noise`` when given).
+    accuracy : float or None
+        With labels: share of held-out trials whose final most probable model has the
+        trial's label.
+    n_models : tuple of int
+        Models of each fold's bank.
+    purity : tuple of float or None
+        Per model of the final bank, the share of its trials with its majority label.
     """
 
     folds: int
@@ -882,6 +1095,18 @@ class FitReport:
     purity: tuple | None = None
 
     def with_purity(self, values) -> FitReport:
+        """The same report with the purity filled in.
+
+        Parameters
+        ----------
+        values : sequence of float or None
+            One purity per model of the final bank (from :func:`purity`).
+
+        Returns
+        -------
+        FitReport
+            A copy with ``purity`` set.
+        """
         return FitReport(self.folds, self.n_heldout, self.start_coverage, self.transition_coverage,
                          self.trial_coverage, self.accuracy, self.n_models,
                          None if values is None else tuple(float(v) for v in values))
@@ -913,7 +1138,27 @@ def _majority(bank, labels):
 
 
 def purity(bank: ModelBank, trials, labels) -> list[float]:
-    """Per model of a fitted ``bank``: the share of its source trials that carry its majority label."""
+    """Per model of a fitted ``bank``: the share of its source trials that carry its majority label.
+
+    Parameters
+    ----------
+    bank : ModelBank
+        A bank from :func:`fit_bank` (with ``sources``).
+    trials : TrialSet or sequence of Trial
+        The trials it was fitted on, in the same order.
+    labels : str or sequence
+        An annotation key or one label per trial.
+
+    Returns
+    -------
+    list of float
+        One share in ``[0, 1]`` per model.
+
+    Raises
+    ------
+    ValidationError
+        If the bank has no sources or the labels do not fit the trials.
+    """
     trials = list(trials.trials if isinstance(trials, TrialSet) else trials)
     if bank.sources is None:
         raise ValidationError("purity needs a fitted bank (one with sources).")
@@ -926,7 +1171,33 @@ def holdout_coverage(trials, *, folds: int = 5, seed: int = 0, labels=None, obs_
     """Leave-trials-out coverage of :func:`fit_bank`: fit on all folds but one, score the held-out trials.
 
     The trials of each policy are shuffled (``numpy.random.default_rng(seed)``) and dealt to
-    ``folds`` folds.  Returns a :class:`FitReport` (without purity).
+    ``folds`` folds.
+
+    Parameters
+    ----------
+    trials : TrialSet or sequence of Trial
+        The trials.
+    folds : int, default 5
+        Number of folds (``>= 2``).
+    seed : int, default 0
+        Seed of the fold assignment.
+    labels : str or sequence, optional
+        Ground-truth labels (annotation key or one per trial): coverage by the trial's
+        own mode, and accuracy.
+    obs_noise : Noise, optional
+        Observation noise of the trials (fit and filter).
+    **fit_bank_kwargs
+        Passed to :func:`fit_bank`.
+
+    Returns
+    -------
+    FitReport
+        The coverage (without purity).
+
+    Raises
+    ------
+    ValidationError
+        If no held-out trial could be scored or the labels do not fit.
     """
     owner = "holdout_coverage"
     trials = list(trials.trials if isinstance(trials, TrialSet) else trials)
@@ -984,6 +1255,18 @@ def jackknife_inflate(point_sets, domain: str = "box") -> float | None:
     For each set ``j`` of points (one trial's observations), the domain (``"box"`` or
     ``"hull"``) of the other sets must be pushed out by ``e_j`` to hold set ``j``; returns
     ``max_j e_j / diagonal`` (``None`` for fewer than two sets).
+
+    Parameters
+    ----------
+    point_sets : sequence of array_like, shape (n_j, d)
+        One set of points per trial.
+    domain : {"box", "hull"}
+        The domain kind the margin is for.
+
+    Returns
+    -------
+    float or None
+        The margin as a fraction of the diagonal of all the points' bounding box.
     """
     sets = [np.asarray(p, dtype=float) for p in point_sets if len(p)]
     if len(sets) < 2:
