@@ -25,6 +25,7 @@ import tempfile
 import time
 from collections import Counter
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -371,7 +372,7 @@ def _run_reproduce_grasp(args, say) -> int:
 
     results = _each_seed(args, seeds, one, grasp_table, write_grasp_figures, say)
     public = [{k: v for k, v in r.items() if not k.startswith("_")} for r in results]
-    payload = public[0] if not args.full else {"experiment": "grasp", "runs": public, "spread": grasp_spread(results)}
+    payload: dict[str, Any] = public[0] if not args.full else {"experiment": "grasp", "runs": public, "spread": grasp_spread(results)}
     if args.full:
         for name, v in payload["spread"].items():
             say(f"across {len(results)} seeds, {name}: " + "; ".join(

@@ -29,6 +29,7 @@ Continuous parameters: ``P`` of shape ``(R, n)``, one row per scalar parameter
 from __future__ import annotations
 
 from decimal import Decimal, localcontext
+from typing import Any
 
 import numpy as np
 from numba import prange
@@ -68,9 +69,12 @@ N_CFG = 4
 EXP_CUTOFF = -746.0
 
 
-def layout(d: int, m: int) -> dict:
-    """Row offsets of the continuous parameter matrix for dimension ``d`` and ``m`` facets."""
-    off = {}
+def layout(d: int, m: int) -> dict[str, Any]:
+    """Row offsets of the continuous parameter matrix for dimension ``d`` and ``m`` facets.
+
+    ``{name: (first row, number of rows)}`` per parameter block, and ``"_rows"``: the total.
+    """
+    off: dict[str, Any] = {}
     pos = 0
     for name, size in (("A", d * d), ("b", d), ("Linv", d * d), ("r2", 1), ("nh", d), ("logc", 1),
                        ("lo", d), ("hi", d), ("ec", d), ("eL", d * d), ("H", m * d), ("h", m)):

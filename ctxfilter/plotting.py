@@ -148,7 +148,7 @@ def polytope_vertices(H, h, clip=None) -> np.ndarray:
                               "(pass clip=(lo, hi) to draw an unbounded one).")
     P = np.array(pts)
     # merge coincident points (several facets through one vertex)
-    keep = []
+    keep: list[np.ndarray] = []
     for p in P:
         if not any(np.linalg.norm(p - q) <= 10 * tol for q in keep):
             keep.append(p)

@@ -14,6 +14,7 @@ from __future__ import annotations
 import os
 import shutil
 import sys
+import warnings
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -23,6 +24,13 @@ sys.path.insert(0, str(ROOT))
 os.environ["MPLBACKEND"] = "module://matplotlib_inline.backend_inline"
 
 import ctxfilter  # noqa: E402
+
+# numpydoc reports a docstring it cannot render in full (a section name it does not know,
+# whose text it then drops; a section underline of the wrong length) with a Python
+# UserWarning, which Sphinx's -W does not see: make it an error that stops the build and
+# names the docstring (tests/test_docstrings.py checks the same without a build).
+warnings.filterwarnings("error", message=r"(Unknown section|potentially wrong underline length)",
+                        category=UserWarning)
 
 project = "ctxfilter"
 author = "ctxfilter developers"
