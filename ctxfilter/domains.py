@@ -12,6 +12,7 @@ Domains for symbol models are sets of allowed symbols and live inside
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from . import _kernels as K
 from . import _validate as V
@@ -48,7 +49,7 @@ class Domain(V.ArrayValue):
         """``count`` draws as a ``(count, d)`` array (each subclass has its own sampler)."""
         raise NotImplementedError
 
-    def contains(self, y) -> bool | np.ndarray:
+    def contains(self, y: ArrayLike) -> bool | np.ndarray:
         """Whether points lie in the (closed) domain.
 
         Evaluated by the kernel the filter uses, so the two agree even on the boundary.
@@ -91,7 +92,7 @@ class Domain(V.ArrayValue):
         """
         raise NotImplementedError
 
-    def sample(self, size=None, rng=None) -> np.ndarray:
+    def sample(self, size: int | tuple[int, ...] | None = None, rng: np.random.Generator | int | None = None) -> np.ndarray:
         """Points drawn uniformly from the domain.
 
         Parameters
@@ -174,7 +175,7 @@ class Box(Domain):
 
     kind = "box"
 
-    def __init__(self, lo, hi):
+    def __init__(self, lo: ArrayLike, hi: ArrayLike) -> None:
         owner = "Box"
         lo_arr = V.float_array(lo, "lo", owner, ndim=1, finite=False)
         hi_arr = V.float_array(hi, "hi", owner, ndim=1, finite=False)
@@ -258,7 +259,7 @@ class Polytope(Domain):
 
     kind = "polytope"
 
-    def __init__(self, H, h, *, _vertices=None):
+    def __init__(self, H: ArrayLike, h: ArrayLike, *, _vertices: np.ndarray | None = None) -> None:
         owner = "Polytope"
         H_arr = V.float_array(H, "H", owner, ndim=2)
         h_arr = V.float_array(h, "h", owner, ndim=1)
@@ -270,7 +271,7 @@ class Polytope(Domain):
         if np.any(np.all(H_arr == 0, axis=1)):
             raise ValidationError("The 'H' parameter of Polytope must not have all-zero rows.")
         self.H, self.h, self.dim = H_arr, h_arr, H_arr.shape[1]
-        self._bbox = None
+        self._bbox: tuple[np.ndarray, np.ndarray] | None = None
         self._vertices = _vertices
         if _vertices is None:
             # a polytope must be non-empty: one LP (Chebyshev centre) tells
@@ -284,7 +285,7 @@ class Polytope(Domain):
         return self.H.shape[0]
 
     @classmethod
-    def from_points(cls, points, inflate: float = 0.0) -> Polytope:
+    def from_points(cls, points: ArrayLike, inflate: float = 0.0) -> Polytope:
         """Convex hull of ``points``, each facet pushed out by ``inflate``.
 
         With ``inflate > 0`` every point within Euclidean distance ``inflate`` of the hull
@@ -447,7 +448,7 @@ class Ellipsoid(Domain):
 
     kind = "ellipsoid"
 
-    def __init__(self, center, shape):
+    def __init__(self, center: ArrayLike, shape: ArrayLike) -> None:
         owner = "Ellipsoid"
         c = V.float_array(center, "center", owner, ndim=1)
         if c.size == 0:
@@ -461,7 +462,7 @@ class Ellipsoid(Domain):
         self._Linv = Linv
 
     @classmethod
-    def ball(cls, center, radius: float) -> Ellipsoid:
+    def ball(cls, center: ArrayLike, radius: float) -> Ellipsoid:
         """The ball of the given radius.
 
         Parameters

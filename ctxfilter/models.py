@@ -20,6 +20,7 @@ from types import EllipsisType
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy import sparse
 
 from . import _kernels as K
@@ -117,7 +118,8 @@ class LinearPhaseModel:
 
     kind = "linear"
 
-    def __init__(self, A, b, noise, domain, policy: int = 0, label: str | None = None):
+    def __init__(self, A: ArrayLike, b: ArrayLike, noise: Noise, domain: Domain, policy: int = 0,
+                 label: str | None = None) -> None:
         owner = "LinearPhaseModel"
         if not isinstance(noise, Noise):
             raise ParameterTypeError(f"The 'noise' parameter of {owner} must be a TruncatedGaussian, "
@@ -163,7 +165,7 @@ class LinearPhaseModel:
         return LinearPhaseModel(self.A, self.b, self.noise, self.domain, policy,
                                 self.label if label is ... else label)
 
-    def contains(self, y):
+    def contains(self, y: ArrayLike) -> bool | np.ndarray:
         """Whether points lie in the model's domain.
 
         Parameters
@@ -178,7 +180,7 @@ class LinearPhaseModel:
         """
         return self.domain.contains(y)
 
-    def mean_next(self, y) -> np.ndarray:
+    def mean_next(self, y: ArrayLike) -> np.ndarray:
         """The mean of the next observation, ``A y + b`` (the noise has zero mean).
 
         Parameters
@@ -195,7 +197,7 @@ class LinearPhaseModel:
         out = Y @ self.A.T + self.b
         return out[0] if single else out
 
-    def logpdf(self, y, y_next):
+    def logpdf(self, y: ArrayLike, y_next: ArrayLike) -> float | np.ndarray:
         """Transition log-density ``log p(y_next | y)``.
 
         Parameters
@@ -224,7 +226,7 @@ class LinearPhaseModel:
         K.linear_loglik_pairs(pk.P, pk.d, pk.m, pk.flags, Y0, Y1, out)
         return float(out[0, 0]) if (s0 and s1) else out[:, 0]
 
-    def sample(self, y0, n_steps: int, rng=None, *, stop_outside: bool = True) -> np.ndarray:
+    def sample(self, y0: ArrayLike, n_steps: int, rng: np.random.Generator | int | None = None, *, stop_outside: bool = True) -> np.ndarray:
         """Simulate ``n_steps`` transitions from ``y0``.
 
         Parameters
@@ -369,10 +371,11 @@ class MarkovModel:
     DENSE_LIMIT = 2 ** 24        # largest S * S for which P / logP are built as dense matrices
     SAVE_DENSE_LIMIT = 512       # alphabets up to this are saved as a dense P (format version 1)
 
-    def __init__(self, P, domain, policy: int = 0, label: str | None = None):
+    def __init__(self, P: ArrayLike | sparse.sparray | sparse.spmatrix, domain: ArrayLike, policy: int = 0,
+                 label: str | None = None) -> None:
         owner = "MarkovModel"
         dense = None
-        if sparse.issparse(P):
+        if isinstance(P, (sparse.sparray, sparse.spmatrix)):
             if P.ndim != 2 or P.shape[0] != P.shape[1] or P.shape[0] == 0:
                 raise ValidationError(f"The 'P' parameter of {owner} must be a non-empty square matrix; got shape "
                                       f"{P.shape}.")
@@ -472,7 +475,7 @@ class MarkovModel:
 
     # -- storage views
     @property
-    def transitions(self):
+    def transitions(self) -> sparse.csr_array:
         """The transition probabilities of the domain rows as a ``scipy.sparse.csr_array`` (S, S)
         (built on first use; rows outside the domain are empty; do not modify).  Its row pointers
         take ``8 (S + 1)`` bytes, so it is refused past ``4 * DENSE_LIMIT`` symbols: use
@@ -538,7 +541,7 @@ class MarkovModel:
             self._cache["mask"] = mask
         return self._cache["mask"]
 
-    def row(self, s):
+    def row(self, s: int) -> tuple[np.ndarray, np.ndarray]:
         """The transitions out of one symbol (a sparse row of ``P``).
 
         Parameters
@@ -564,7 +567,7 @@ class MarkovModel:
         a, b = self._ptr[i], self._ptr[i + 1]
         return self._cols[a:b].copy(), self._vals[a:b]
 
-    def log_transitions(self):
+    def log_transitions(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Every possible transition (the sparse form of ``logP``).
 
         Returns
@@ -593,7 +596,7 @@ class MarkovModel:
         hit = (self._keys[pos] == q) & self._in_domain(s1)
         return np.where(hit, self._logp[pos], -np.inf)
 
-    def contains(self, s):
+    def contains(self, s: ArrayLike) -> bool | np.ndarray:
         """Whether symbols are in the domain.
 
         Parameters
@@ -616,7 +619,7 @@ class MarkovModel:
         arr = V.symbols(s, self.n_symbols, "MarkovModel.contains", "s")
         return self._in_domain(arr)
 
-    def logpdf(self, y, y_next):
+    def logpdf(self, y: ArrayLike, y_next: ArrayLike) -> float | np.ndarray:
         """Transition log-probability ``log P[y, y_next]``.
 
         Parameters
@@ -645,7 +648,7 @@ class MarkovModel:
             raise ValidationError(f"The 'y' and 'y_next' parameters of {owner} must have the same shape; got {s0.shape} and {s1.shape}.")
         return self._log_pairs(s0, s1)
 
-    def sample(self, y0, n_steps: int, rng=None) -> np.ndarray:
+    def sample(self, y0: int, n_steps: int, rng: np.random.Generator | int | None = None) -> np.ndarray:
         """Simulate up to ``n_steps`` transitions from ``y0``.
 
         Parameters

@@ -18,6 +18,7 @@ in log space, at construction.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from . import _kernels as K
 from . import _validate as V
@@ -101,7 +102,7 @@ class Noise(V.ArrayValue):
                                pack_linear([(np.zeros((d, d)), np.zeros(d), self, None)], d))
         return self._packed_cache
 
-    def logpdf(self, w) -> float | np.ndarray:
+    def logpdf(self, w: ArrayLike) -> float | np.ndarray:
         """Log-density of the truncated distribution.
 
         Parameters
@@ -125,7 +126,7 @@ class Noise(V.ArrayValue):
         K.linear_loglik_pairs(pk.P, pk.d, pk.m, pk.flags, np.zeros_like(W), W, out)
         return float(out[0, 0]) if single else out[:, 0]
 
-    def contains(self, w) -> bool | np.ndarray:
+    def contains(self, w: ArrayLike) -> bool | np.ndarray:
         """Whether ``w`` lies in the (closed) support.
 
         Parameters
@@ -141,7 +142,7 @@ class Noise(V.ArrayValue):
         lp = self.logpdf(w)
         return bool(np.isfinite(lp)) if np.ndim(lp) == 0 else np.isfinite(lp)
 
-    def sample(self, size=None, rng=None) -> np.ndarray:
+    def sample(self, size: int | tuple[int, ...] | None = None, rng: np.random.Generator | int | None = None) -> np.ndarray:
         """Draw noise vectors from the truncated distribution (exact, no rejection loop).
 
         Parameters
@@ -228,7 +229,7 @@ class TruncatedGaussian(Noise):
 
     kind = "ellipsoid"
 
-    def __init__(self, cov, radius):
+    def __init__(self, cov: ArrayLike, radius: float) -> None:
         owner = "TruncatedGaussian"
         cov_arr, L = V.spd_matrix(np.atleast_2d(cov) if np.ndim(cov) == 0 else cov, "cov", owner)
         r = V.positive_float(radius, "radius", owner, allow_inf=True)
@@ -321,7 +322,7 @@ class BoxTruncatedGaussian(Noise):
 
     kind = "box_gaussian"
 
-    def __init__(self, std, half_width):
+    def __init__(self, std: ArrayLike, half_width: ArrayLike) -> None:
         owner = "BoxTruncatedGaussian"
         s = V.float_array(np.atleast_1d(std), "std", owner, ndim=1)
         h = V.float_array(np.atleast_1d(half_width), "half_width", owner, ndim=1)
@@ -400,7 +401,7 @@ class UniformNoise(Noise):
 
     kind = "uniform"
 
-    def __init__(self, half_width):
+    def __init__(self, half_width: ArrayLike) -> None:
         owner = "UniformNoise"
         h = V.float_array(np.atleast_1d(half_width), "half_width", owner, ndim=1)
         if h.size == 0 or np.any(h <= 0):
