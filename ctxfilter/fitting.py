@@ -88,7 +88,7 @@ from __future__ import annotations
 
 import hashlib
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import sparse
@@ -119,17 +119,26 @@ class DegenerateTrialError(ValidationError):
 
 # ----------------------------------------------------------------------------- data of a trial
 
+def _unused() -> np.ndarray:
+    """The value of the arrays of the other kind of data (never read)."""
+    return np.zeros((0, 0))
+
+
 @dataclass
 class _Data:
-    """The fit-relevant data of one or more trials of one policy."""
+    """The fit-relevant data of one or more trials of one policy.
+
+    Continuous data set ``X``, ``Y`` and ``points``, symbol data ``counts``, ``visited``,
+    ``alphabet`` and ``n_symbols``; the arrays of the other kind stay empty.
+    """
 
     policy: int
-    kind: str                      # "linear" | "markov"
-    X: np.ndarray | None = None    # (N, d+1) design [y_t, 1]
-    Y: np.ndarray | None = None    # (N, d) targets y_{t+1}
-    points: np.ndarray | None = None   # (M, d) every observed point
-    counts: np.ndarray | None = None   # (U, U) transition counts over the symbols of ``alphabet``
-    visited: np.ndarray | None = None  # (U,) bool
+    kind: str                                             # "linear" | "markov"
+    X: np.ndarray = field(default_factory=_unused)        # (N, d+1) design [y_t, 1]
+    Y: np.ndarray = field(default_factory=_unused)        # (N, d) targets y_{t+1}
+    points: np.ndarray = field(default_factory=_unused)   # (M, d) every observed point
+    counts: np.ndarray = field(default_factory=_unused)   # (U, U) transition counts over the symbols of ``alphabet``
+    visited: np.ndarray = field(default_factory=_unused)  # (U,) bool
     alphabet: np.ndarray | None = None  # symbol trials: the symbols seen (sorted); None: 0 … S-1 all seen
     n_symbols: int | None = None        # symbol trials: the alphabet size S
 
@@ -280,6 +289,7 @@ def _fit_data(data: _Data, *, domain="hull", inflate=0.05, noise="ellipsoid", ra
         raise DegenerateTrialError(f"{where}: the residuals are (numerically) noise-free or confined to a subspace "
                                    f"(covariance eigenvalues {eig}); pass min_std > 0 to fit a noise floor.")
     cov = 0.5 * (cov + cov.T)
+    nz: TruncatedGaussian | BoxTruncatedGaussian
     if noise == "ellipsoid":
         L = np.linalg.cholesky(cov)
         Z = np.linalg.solve(L, R.T)
@@ -294,6 +304,7 @@ def _fit_data(data: _Data, *, domain="hull", inflate=0.05, noise="ellipsoid", ra
     pts = data.points
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     pad = inflate * float(np.linalg.norm(hi - lo))
+    dom: Polytope | Box
     if domain == "hull":
         dom = Polytope.from_points(pts, inflate=pad)
     elif domain == "box":
@@ -306,7 +317,7 @@ def _fit_data(data: _Data, *, domain="hull", inflate=0.05, noise="ellipsoid", ra
     if bad.any():
         grow = 1.0 + 1e-9
         for _ in range(60):
-            nz = TruncatedGaussian(cov, nz.radius * grow) if noise == "ellipsoid" else \
+            nz = TruncatedGaussian(cov, nz.radius * grow) if isinstance(nz, TruncatedGaussian) else \
                 BoxTruncatedGaussian(nz.std, nz.half_width * grow)
             model = LinearPhaseModel(A, b, nz, dom, policy=data.policy, label=label)
             if np.all(np.isfinite(model.logpdf(X[:, :d], Y))):
@@ -1015,7 +1026,7 @@ def fit_bank(trials, *, merge: bool = True, alpha: float = 1e-3, on_degenerate: 
     models, priors, sources = [], [], []
     # canonical model order: by policy, then by the canonical position of the first unit
     order_g = sorted(range(len(groups)), key=lambda g: (pooled[g].policy, min(groups[g])))
-    count = {}
+    count: dict[int, int] = {}
     inflates = {g: fit_opts["inflate"] for g in order_g}
     if jackknife and kinds == {2}:
         inflates = _jackknife_inflates(groups, pooled, data, fit_opts)

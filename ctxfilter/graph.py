@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numbers
 from collections import Counter, defaultdict
+from collections.abc import Iterable
+from typing import Any
 
 from . import _validate as V
 from ._mpl import pyplot
@@ -79,7 +81,7 @@ class ContextGraph:
     '{A, B, C, D, E}'
     """
 
-    def __init__(self, results=(), bank=None):
+    def __init__(self, results: FilterResult | Iterable[FilterResult] = (), bank: ModelBank | None = None) -> None:
         if bank is not None and not isinstance(bank, ModelBank):
             raise ParameterTypeError(f"The 'bank' parameter of ContextGraph must be a ModelBank or None; got "
                                      f"{type(bank).__name__}.")
@@ -96,7 +98,7 @@ class ContextGraph:
             self.add(r)
 
     @classmethod
-    def from_results(cls, results, bank=None) -> ContextGraph:
+    def from_results(cls, results: FilterResult | Iterable[FilterResult], bank: ModelBank | None = None) -> ContextGraph:
         """Build a graph from filter results (the same as the constructor).
 
         Parameters
@@ -113,7 +115,7 @@ class ContextGraph:
         """
         return cls(results, bank)
 
-    def add(self, result) -> None:
+    def add(self, result: FilterResult) -> None:
         """Add one filter result's path through the context sets.
 
         Parameters
@@ -151,9 +153,12 @@ class ContextGraph:
             self.ends[prev] += 1
         self.n_runs += 1
 
-    def _check_bank(self, result) -> None:
+    def _check_bank(self, result: FilterResult) -> None:
         """A result of another bank would index models the bank does not have."""
-        bank, n = self.bank, len(self.bank)
+        bank = self.bank
+        if bank is None:
+            return
+        n = len(bank)
         width = result.final_log_mu.shape[-1] if result.final_log_mu is not None else \
             (result.mu.shape[1] if result.mu is not None else None)
         top = max((max(c) for c in result.context_sets.values() if c), default=-1)
@@ -358,7 +363,7 @@ class ContextGraph:
                 pos[nd] = (x, -row)
         return pos
 
-    def plot(self, policy: int | None = None, ax=None, *, counts: bool = True):
+    def plot(self, policy: int | None = None, ax: Any = None, *, counts: bool = True) -> Any:
         """Draw the diagram of one policy (or all, side by side) with matplotlib.
 
         Attractors have a thick border and a tinted face; dashed edges are on-empty

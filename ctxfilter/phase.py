@@ -16,6 +16,7 @@ series (for off-line behavior sampling); the default filter estimate uses only t
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from . import _validate as V
 from .errors import ValidationError
@@ -86,7 +87,8 @@ class PhaseEstimator:
         kf.Q = Q_discrete_white_noise(dim=2, dt=self.dt, var=self.process_var)
         return kf
 
-    def estimate(self, eps, *, smooth: bool = False, return_cov: bool = False):
+    def estimate(self, eps: ArrayLike, *, smooth: bool = False,
+                 return_cov: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
         """Phase points ``(ε, ε̇)`` from a series of measured ``ε``.
 
         Parameters

@@ -25,8 +25,10 @@ number of new models each batch of trials adds.
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import Executor, as_completed
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -150,8 +152,9 @@ def _identity(obs):
     return np.asarray(obs)
 
 
-def sample_behavior(system, controllers=None, n_trials: int = 10, *, seed: int, executor: Executor | None = None,
-                    progress: bool = True, max_steps: int | None = None, phase=None, annotate=None,
+def sample_behavior(system: Any, controllers: Sequence[Any] | Mapping[int, Callable] | None = None, n_trials: int = 10,
+                    *, seed: int, executor: Executor | None = None, progress: bool = True, max_steps: int | None = None,
+                    phase: Callable[[Any], Any] | None = None, annotate: Callable[[dict], dict] | None = None,
                     chunk_size: int | None = None, first_trial: int = 0) -> TrialSet:
     """Sample ``n_trials`` trials of each controller from random initial configurations.
 
@@ -306,7 +309,7 @@ class Coverage:
     n_trials: int
 
 
-def explained_fraction(bank: ModelBank, trials, *, n_threads: int | None = None) -> Coverage:
+def explained_fraction(bank: ModelBank, trials: TrialSet | Iterable[Trial], *, n_threads: int | None = None) -> Coverage:
     r"""The fraction of ``trials`` (and of their observations) that ``bank`` explains.
 
     A trial is explained when, filtered with its own controller's models, its context
@@ -419,9 +422,10 @@ class SamplingReport:
         return self.table()
 
 
-def sample_until(system, controllers=None, *, target: float = 0.95, batch_size: int = 20, max_trials: int = 1000,
+def sample_until(system: Any, controllers: Sequence[Any] | Mapping[int, Callable] | None = None, *,
+                 target: float = 0.95, batch_size: int = 20, max_trials: int = 1000,
                  seed: int, executor: Executor | None = None, progress: bool = True, fit_kwargs: dict | None = None,
-                 **sample_kwargs):
+                 **sample_kwargs: Any) -> tuple[ModelBank, TrialSet, SamplingReport]:
     """Sample batches until a held-out batch is explained well enough, or the budget runs out.
 
     Each new batch (``batch_size`` trials per controller) is first scored with the bank

@@ -31,6 +31,7 @@ ends when the error has converged (within one stationary noise standard deviatio
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -114,7 +115,8 @@ class PhaseSystem:
         """
         return self.bank.indices(policy)
 
-    def sample_trial(self, policy: int, rng=None, *, mode: int | None = None, max_steps: int | None = None) -> Trial:
+    def sample_trial(self, policy: int, rng: np.random.Generator | int | None = None, *,
+                     mode: int | None = None, max_steps: int | None = None) -> Trial:
         """Run controller ``policy`` from a random initial configuration until it terminates.
 
         Parameters
@@ -176,7 +178,7 @@ class PhaseSystem:
         return Trial(np.array(obs), policy, {"model": k, "mode": md.model.label, "converged": converged,
                                             "steps": len(obs) - 1})
 
-    def sample_trials(self, policy: int, n_trials: int, rng=None, **kw) -> list[Trial]:
+    def sample_trials(self, policy: int, n_trials: int, rng: np.random.Generator | int | None = None, **kw: Any) -> list[Trial]:
         """Independent trials of one controller (one generator, drawn in order).
 
         Parameters

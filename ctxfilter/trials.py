@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import json
+import os
+from collections.abc import Iterable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -179,7 +182,7 @@ class TrialSet:
     3
     """
 
-    def __init__(self, trials=()):
+    def __init__(self, trials: Iterable[Trial] = ()) -> None:
         trials = tuple(trials)
         for i, t in enumerate(trials):
             if not isinstance(t, Trial):
@@ -249,7 +252,8 @@ class TrialSet:
         """
         return TrialSet(t for t in self.trials if t.policy == policy)
 
-    def split(self, fraction: float = 0.5, rng=None, *, stratify: bool = True) -> tuple[TrialSet, TrialSet]:
+    def split(self, fraction: float = 0.5, rng: np.random.Generator | int | None = None, *,
+              stratify: bool = True) -> tuple[TrialSet, TrialSet]:
         """Random split into two sets, ``fraction`` of the trials in the first.
 
         Parameters
@@ -288,7 +292,7 @@ class TrialSet:
         mask[first] = True
         return self[mask], self[~mask]
 
-    def annotation(self, key, default=None) -> list:
+    def annotation(self, key: str, default: Any = None) -> list:
         """One annotation of every trial.
 
         Parameters
@@ -310,7 +314,7 @@ class TrialSet:
         return f"TrialSet({len(self)} trials; {per or 'empty'})"
 
     # ------------------------------------------------------------------ files
-    def save(self, path) -> None:
+    def save(self, path: str | os.PathLike[str]) -> None:
         """Write the set to a file; atomic, no pickle.
 
         The file is an ``.npz`` archive with the observations concatenated, the offsets,
@@ -339,7 +343,7 @@ class TrialSet:
         save_archive(path, TRIALSET_FORMAT, TRIALSET_VERSION, arrays, owner="TrialSet.save", annotations=ann)
 
     @classmethod
-    def load(cls, path) -> TrialSet:
+    def load(cls, path: str | os.PathLike[str]) -> TrialSet:
         """Read a file written by :meth:`save`.
 
         Parameters
