@@ -20,8 +20,11 @@ from __future__ import annotations
 
 import importlib
 import warnings
+from collections.abc import Iterable
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from . import _validate as V
 from ._mpl import matplotlib, new_axes, pyplot
@@ -84,7 +87,7 @@ def model_colors(bank: ModelBank, policy: int | None = None) -> dict:
 
 # ----------------------------------------------------------------------------- geometry
 
-def polytope_vertices(H, h, clip=None) -> np.ndarray:
+def polytope_vertices(H: ArrayLike, h: ArrayLike, clip: tuple[ArrayLike, ArrayLike] | None = None) -> np.ndarray:
     """Vertices of the 2-D polygon ``{y : H y <= h}`` in counter-clockwise order.
 
     Every pair of facet lines is intersected and the feasible intersection points are
@@ -194,7 +197,7 @@ def _view_box(domains, point_sets, margin: float = 0.06):
     return lo, hi
 
 
-def domain_patch(domain: Domain, clip=None, **kwargs):
+def domain_patch(domain: Domain, clip: tuple[ArrayLike, ArrayLike] | None = None, **kwargs: Any) -> Any:
     """A matplotlib patch for a 2-D domain: ``Rectangle`` (Box), ``Ellipse`` (Ellipsoid), ``Polygon`` (Polytope).
 
     Parameters
@@ -299,8 +302,8 @@ def _trial_arrays(trials):
     return out
 
 
-def plot_domains(bank: ModelBank, policy: int, ax=None, *, clip=None, alpha: float = 0.15, labels: bool = True,
-                 legend: bool = True):
+def plot_domains(bank: ModelBank, policy: int, ax: Any = None, *, clip: tuple[ArrayLike, ArrayLike] | None = None, alpha: float = 0.15,
+                 labels: bool = True, legend: bool = True) -> Any:
     """Draw the domains of ``policy``'s models in the plane, semi-transparent; returns the axes.
 
     Overlapping domains show as darker areas (the paper's grey areas — where the
@@ -365,8 +368,9 @@ def plot_domains(bank: ModelBank, policy: int, ax=None, *, clip=None, alpha: flo
                         fontweight="bold",
                         color=c, zorder=6,
                         bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.75))
-    ax.set_xlim(clip[0][0], clip[1][0])
-    ax.set_ylim(clip[0][1], clip[1][1])
+    lo, hi = np.asarray(clip[0], dtype=float), np.asarray(clip[1], dtype=float)
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
     ax.set_xlabel(EPS_LABEL)
     ax.set_ylabel(EPS_DOT_LABEL)
     if legend:
@@ -374,8 +378,8 @@ def plot_domains(bank: ModelBank, policy: int, ax=None, *, clip=None, alpha: flo
     return ax
 
 
-def plot_trajectories(trials, bank: ModelBank, policy: int, ax=None, *, max_trials: int | None = None,
-                      lw: float = 0.9, alpha: float = 0.8):
+def plot_trajectories(trials: Iterable[Trial | ArrayLike], bank: ModelBank, policy: int, ax: Any = None, *,
+                      max_trials: int | None = None, lw: float = 0.9, alpha: float = 0.8) -> Any:
     """Draw trial trajectories in the plane, coloured by their true mode; returns the axes.
 
     ``trials``: :class:`~ctxfilter.Trial` s (those of other policies are skipped; the
@@ -417,8 +421,9 @@ def plot_trajectories(trials, bank: ModelBank, policy: int, ax=None, *, max_tria
     return ax
 
 
-def plot_phase_portrait(bank: ModelBank, policy: int, trials=None, ax=None, *, max_trials: int | None = 12,
-                        alpha: float = 0.15, labels: bool = True, legend: bool = True, title: str | None = None):
+def plot_phase_portrait(bank: ModelBank, policy: int, trials: Iterable[Trial | ArrayLike] | None = None, ax: Any = None, *,
+                        max_trials: int | None = 12, alpha: float = 0.15, labels: bool = True, legend: bool = True,
+                        title: str | None = None) -> Any:
     """Phase portrait of one controller: its models' domains and (optionally) trajectories.
 
     Parameters
@@ -479,7 +484,8 @@ def plot_phase_portrait(bank: ModelBank, policy: int, trials=None, ax=None, *, m
     return ax
 
 
-def plot_phase_portraits(bank: ModelBank, trials=None, policies=None, *, axes=None, figsize=None, **kwargs):
+def plot_phase_portraits(bank: ModelBank, trials: Iterable[Trial | ArrayLike] | None = None, policies: Iterable[int] | None = None, *,
+                         axes: Any = None, figsize: tuple[float, float] | None = None, **kwargs: Any) -> list:
     """One :func:`plot_phase_portrait` per policy, side by side; returns the list of axes.
 
     Parameters
@@ -527,8 +533,8 @@ def plot_phase_portraits(bank: ModelBank, trials=None, policies=None, *, axes=No
 
 # ----------------------------------------------------------------------------- beliefs
 
-def plot_beliefs(result, bank: ModelBank, ax=None, *, kind: str = "stack", show_changes: bool = True,
-                 title: str | None = None):
+def plot_beliefs(result: FilterResult, bank: ModelBank, ax: Any = None, *, kind: str = "stack",
+                 show_changes: bool = True, title: str | None = None) -> Any:
     """Beliefs ``mu`` over time for one filtered run, with the context changes marked.
 
     Parameters
