@@ -88,9 +88,12 @@ from __future__ import annotations
 
 import hashlib
 import warnings
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
+from typing import Any, Literal, overload
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy import sparse
 
 from . import _validate as V
@@ -101,7 +104,7 @@ from .effective import check_obs_noise, effective_bank, effective_model, enlarge
 from .errors import OutlierWarning, ParameterTypeError, ValidationError
 from .filter import ContextFilter
 from .models import LinearPhaseModel, MarkovModel
-from .noise import BoxTruncatedGaussian, TruncatedGaussian
+from .noise import BoxTruncatedGaussian, Noise, TruncatedGaussian
 from .trials import Trial, TrialSet
 
 __all__ = ["DegenerateTrialError", "fit_model", "fit_bank", "equivalence_pvalue", "segment_trial", "fixed_point",
@@ -328,7 +331,8 @@ def _fit_data(data: _Data, *, domain="hull", inflate=0.05, noise="ellipsoid", ra
     return model
 
 
-def deflate_for_obs_noise(model: LinearPhaseModel, Y0, Y1, obs_noise, radius_margin: float = 1.5) -> LinearPhaseModel:
+def deflate_for_obs_noise(model: LinearPhaseModel, Y0: np.ndarray, Y1: np.ndarray, obs_noise: Noise,
+                          radius_margin: float = 1.5) -> LinearPhaseModel:
     r"""A model fitted on noisy observations, with the observation noise taken back out of its bounds.
 
     The residuals of a fit on observations ``z = y + v`` are ``w + v' − A v``; the filter
@@ -420,7 +424,8 @@ def _shrink_domain(dom, obs_noise, model):
 
 def fit_model(trial: Trial, *, domain: str = "hull", inflate: float = 0.05, noise: str = "ellipsoid",
               radius_margin: float = 1.5, min_std: float = 0.0, smoothing: float = 0.0,
-              n_symbols: int | None = None, label: str | None = None, dwell: int | None = None):
+              n_symbols: int | None = None, label: str | None = None,
+              dwell: int | None = None) -> LinearPhaseModel | MarkovModel:
     r"""The maximum-likelihood model of one trial (see the module notes).
 
     Parameters
@@ -646,7 +651,7 @@ def _level(value, name, owner):
     return value
 
 
-def fixed_point(A, b):
+def fixed_point(A: ArrayLike, b: ArrayLike) -> np.ndarray | None:
     """The fixed point ``(I − A)⁻¹ b`` of ``y' = A y + b``, or None when ``I − A`` is singular (σ_min <= 1e-9).
 
     Parameters
@@ -676,7 +681,7 @@ def fixed_point(A, b):
     return np.linalg.solve(M, b)
 
 
-def fixed_points_agree(p, q, tol: float) -> bool:
+def fixed_points_agree(p: ArrayLike | None, q: ArrayLike | None, tol: float) -> bool:
     """The merge condition on fixed points: both None, or both present within Euclidean distance ``tol``.
 
     Parameters
@@ -817,11 +822,19 @@ def _canonical_key(trial: Trial) -> tuple:
     return (trial.policy, -trial.observations.shape[0], h)
 
 
-def fit_bank(trials, *, merge: bool = True, alpha: float = 1e-3, on_degenerate: str = "raise",
+@overload
+def fit_bank(trials: TrialSet | Iterable[Trial], *, report: Literal[False] = False, **options: Any) -> ModelBank: ...
+
+
+@overload
+def fit_bank(trials: TrialSet | Iterable[Trial], *, report: Literal[True], **options: Any) -> tuple[ModelBank, FitReport]: ...
+
+
+def fit_bank(trials: TrialSet | Iterable[Trial], *, merge: bool = True, alpha: float = 1e-3, on_degenerate: str = "raise",
              n_symbols: int | None = None, dwell: int | None = None, max_segments: int = 1,
-             split_alpha: float = 1e-3, fixed_point_tol: float | None = None, obs_noise=None, greedy: bool = True,
-             report: bool = False, labels=None, folds: int = 5, seed: int = 0, jackknife: bool = False,
-             **fit_kwargs):
+             split_alpha: float = 1e-3, fixed_point_tol: float | None = None, obs_noise: Noise | None = None,
+             greedy: bool = True, report: bool = False, labels: str | Sequence[Any] | None = None, folds: int = 5, seed: int = 0,
+             jackknife: bool = False, **fit_kwargs: Any) -> ModelBank | tuple[ModelBank, FitReport]:
     """One model per trial, redundant models merged; returns a :class:`ModelBank`.
 
     Parameters
@@ -1105,7 +1118,7 @@ class FitReport:
     n_models: tuple
     purity: tuple | None = None
 
-    def with_purity(self, values) -> FitReport:
+    def with_purity(self, values: Iterable[float] | None) -> FitReport:
         """The same report with the purity filled in.
 
         Parameters
@@ -1148,7 +1161,7 @@ def _majority(bank, labels):
     return out
 
 
-def purity(bank: ModelBank, trials, labels) -> list[float]:
+def purity(bank: ModelBank, trials: TrialSet | Iterable[Trial], labels: str | Sequence[Any]) -> list[float]:
     """Per model of a fitted ``bank``: the share of its source trials that carry its majority label.
 
     Parameters
@@ -1178,7 +1191,8 @@ def purity(bank: ModelBank, trials, labels) -> list[float]:
     return [float(np.mean([labs[i] == m for i in src])) for src, m in zip(bank.sources, maj)]
 
 
-def holdout_coverage(trials, *, folds: int = 5, seed: int = 0, labels=None, obs_noise=None, **fit_bank_kwargs):
+def holdout_coverage(trials: TrialSet | Iterable[Trial], *, folds: int = 5, seed: int = 0, labels: str | Sequence[Any] | None = None,
+                     obs_noise: Noise | None = None, **fit_bank_kwargs: Any) -> FitReport:
     """Leave-trials-out coverage of :func:`fit_bank`: fit on all folds but one, score the held-out trials.
 
     The trials of each policy are shuffled (``numpy.random.default_rng(seed)``) and dealt to
@@ -1260,7 +1274,7 @@ def holdout_coverage(trials, *, folds: int = 5, seed: int = 0, labels=None, obs_
                      None if labs is None else right / scored, tuple(n_models))
 
 
-def jackknife_inflate(point_sets, domain: str = "box") -> float | None:
+def jackknife_inflate(point_sets: Iterable[ArrayLike], domain: str = "box") -> float | None:
     """The ``inflate`` at which every set of points is covered by the others (a fraction of the points' diagonal).
 
     For each set ``j`` of points (one trial's observations), the domain (``"box"`` or
@@ -1279,7 +1293,7 @@ def jackknife_inflate(point_sets, domain: str = "box") -> float | None:
     float or None
         The margin as a fraction of the diagonal of all the points' bounding box.
     """
-    sets = [np.asarray(p, dtype=float) for p in point_sets if len(p)]
+    sets = [a for a in (np.asarray(p, dtype=float) for p in point_sets) if a.size]
     if len(sets) < 2:
         return None
     allp = np.vstack(sets)
