@@ -47,10 +47,12 @@ import functools
 import math
 import numbers
 from concurrent.futures import Executor, ProcessPoolExecutor
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
 import numba
 import numpy as np
+from numpy.typing import ArrayLike
 
 from . import _kernels as K
 from . import _validate as V
@@ -59,6 +61,7 @@ from ._window import window_run
 from .bank import ModelBank
 from .effective import check_obs_noise, effective_bank
 from .errors import EmptyContextError, ParameterTypeError, ValidationError
+from .noise import Noise
 
 __all__ = ["ContextFilter", "FilterResult", "ContextRegistry", "filter_batch", "Prediction"]
 
@@ -150,11 +153,11 @@ class ContextRegistry:
     (1, frozenset({1, 2}))
     """
 
-    def __init__(self):
+    def __init__(self) -> None:
         self._ids: dict[tuple[int, frozenset], int] = {}
         self._items: list[tuple[int, frozenset]] = []
 
-    def id(self, policy: int, ctx) -> int:
+    def id(self, policy: int, ctx: Iterable[int]) -> int:
         """The id of ``(policy, ctx)``, a new one if it was not seen before.
 
         Parameters
@@ -542,7 +545,7 @@ class ContextFilter:
     """
 
     def __init__(self, bank: ModelBank, on_empty: str = "reset", registry: ContextRegistry | None = None, *,
-                 obs_noise=None, max_skips: int = 2, carry: float = 0.0):
+                 obs_noise: Noise | None = None, max_skips: int = 2, carry: float = 0.0) -> None:
         if not isinstance(bank, ModelBank):
             raise ParameterTypeError(f"The 'bank' parameter of ContextFilter must be a ModelBank; got {type(bank).__name__}.")
         self.bank = bank
@@ -636,7 +639,7 @@ class ContextFilter:
             raise ValidationError(f"{owner} needs a context: call reset(policy, z) first.")
 
     # ------------------------------------------------------------------ API
-    def reset(self, policy: int, z=None) -> None:
+    def reset(self, policy: int, z: ArrayLike | None = None) -> None:
         """Start over with ``policy``: the context set becomes its models whose domain holds ``z``.
 
         Parameters
@@ -680,7 +683,7 @@ class ContextFilter:
             self._sstate[K.S_RUN] = 0
         self.log_likelihood = 0.0 if alive > 0 else -np.inf
 
-    def update(self, z) -> None:
+    def update(self, z: ArrayLike | None) -> None:
         """Incorporate the next observation (the recursion in the class Notes).
 
         Parameters
@@ -806,7 +809,7 @@ class ContextFilter:
 
         return Prediction(mean, 0.5 * (cov + cov.T))
 
-    def run(self, zs, policy: int, *, return_mu: bool = True) -> FilterResult:
+    def run(self, zs: ArrayLike, policy: int, *, return_mu: bool = True) -> FilterResult:
         """Filter a whole trajectory in one jitted call.
 
         Same semantics as ``reset(policy, zs[0])`` followed by ``update(z)`` for the
@@ -906,10 +909,11 @@ class ContextFilter:
                 f"on_empty={self.on_empty!r})")
 
 
-def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "reset", return_mu: bool = True,
+def filter_batch(bank: ModelBank, trajectories: Sequence[ArrayLike], policies: int | Sequence[int], *,
+                 on_empty: str = "reset", return_mu: bool = True,
                  registry: ContextRegistry | None = None, n_threads: int | None = None,
                  executor: Executor | None = None, chunk_size: int | None = None,
-                 window: int | None = None, obs_noise=None, max_skips: int = 2,
+                 window: int | None = None, obs_noise: Noise | None = None, max_skips: int = 2,
                  carry: float = 0.0) -> list[FilterResult]:
     """Filter many trajectories of different lengths at once, in parallel over trajectories.
 
@@ -1014,9 +1018,9 @@ def filter_batch(bank: ModelBank, trajectories, policies, *, on_empty: str = "re
         raise ValidationError(f"The 'trajectories' parameter of {owner} must be a sequence of trajectories; got "
                               f"what looks like one {what} (item 0 is {V.fmt(first)}). Wrap one trajectory in a "
                               f"list: filter_batch(bank, [z], policy), or use ContextFilter(bank).run(z, policy).")
-    if isinstance(policies, (numbers.Integral, np.integer)) and not isinstance(policies, bool):
-        policies = [policies] * N
-    if isinstance(policies, (bool, str, bytes)) or not hasattr(policies, "__iter__"):
+    if isinstance(policies, (int, numbers.Integral, np.integer)) and not isinstance(policies, bool):
+        policies = [int(policies)] * N
+    if isinstance(policies, (bool, str, bytes, int)) or not hasattr(policies, "__iter__"):
         raise ParameterTypeError(f"The 'policies' parameter of {owner} must be a policy id or a sequence of them; "
                                  f"got {policies!r}.")
     policies = list(policies)
