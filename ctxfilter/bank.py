@@ -228,7 +228,7 @@ class ModelBank:
         Parameters
         ----------
         policy : int
-            One of :attr:`policies`.
+            One of ``policies``.
 
         Returns
         -------
@@ -272,12 +272,12 @@ class ModelBank:
         return int(policy)
 
     def policy_row(self, policy: int) -> int:
-        """Position of a (validated) policy in :attr:`policies`.
+        """Position of a (validated) policy in ``policies``.
 
         Parameters
         ----------
         policy : int
-            One of :attr:`policies`.
+            One of ``policies``.
 
         Returns
         -------

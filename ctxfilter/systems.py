@@ -111,7 +111,7 @@ class PhaseSystem:
         Returns
         -------
         numpy.ndarray of int64, shape (k,)
-            Its modes' indices in :attr:`bank`.
+            Its modes' indices in ``bank``.
         """
         return self.bank.indices(policy)
 

@@ -132,3 +132,23 @@ def test_public_docstring_is_complete_numpydoc(qualname):
     bad = [f"{code} ({CHECKS[code]}): {msg}" for code, msg in result["errors"]
            if code in CHECKS and not (code == "PR01" and _only_private(msg))]
     assert not bad, f"{qualname}:\n" + "\n".join(bad)
+
+
+def _docstrings():
+    out = []
+    for qualname in _public_objects():
+        obj = pytest.importorskip("numpydoc.validate").Validator._load_obj(qualname)
+        doc = (obj.fget if isinstance(obj, property) else obj).__doc__
+        out.append((qualname, doc or ""))
+    for name in MODULES:
+        out.append((name, importlib.import_module(name).__doc__ or ""))
+    return out
+
+
+def test_docstrings_hold_no_control_characters():
+    # a LaTeX command in a non-raw docstring loses its backslash to an escape: "\frac" becomes
+    # a form feed and "rac", "\text" a tab and "ext" — the page then shows broken math
+    bad = re.compile(r"[\x07\x08\x0b\x0c\t\r]")
+    hits = [f"{name}: {doc[max(0, m.start() - 25):m.start() + 10]!r}"
+            for name, doc in _docstrings() if (m := bad.search(doc))]
+    assert not hits, "control characters in docstrings (use r-strings for LaTeX):\n" + "\n".join(hits)

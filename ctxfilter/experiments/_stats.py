@@ -31,7 +31,7 @@ def summarize(perf) -> dict:
 
     Notes
     -----
-    .. math:: ar x \pm t_{0.975,\,n-1}\, s / \sqrt n
+    .. math:: \bar x \pm t_{0.975,\,n-1}\, s / \sqrt n
 
     Examples
     --------
@@ -72,10 +72,10 @@ def wilson_interval(successes: int, n: int, z: float = 1.959963984540054) -> lis
 
     Notes
     -----
-    With :math:`\hat p = 	ext{successes}/n`,
+    With :math:`\hat p = \text{successes}/n`,
 
-    .. math:: rac{\hat p + z^2/2n}{1 + z^2/n} \pm
-              rac{z}{1 + z^2/n}\sqrt{rac{\hat p(1-\hat p)}{n} + rac{z^2}{4n^2}} .
+    .. math:: \frac{\hat p + z^2/2n}{1 + z^2/n} \pm
+              \frac{z}{1 + z^2/n}\sqrt{\frac{\hat p(1-\hat p)}{n} + \frac{z^2}{4n^2}} .
 
     Examples
     --------

@@ -43,6 +43,8 @@ and ``info["policy"]`` the controller the filter follows.
 from __future__ import annotations
 
 import copy
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -283,9 +285,10 @@ class ContextWrapper(gym.Wrapper):
     OptionsWrapper : controllers as options, choosing at context changes.
     """
 
-    def __init__(self, env, bank, policy: int, *, phase=None, include_observation: bool = True,
+    def __init__(self, env: Any, bank: ModelBank, policy: int, *, phase: Callable | dict | None = None,
+                 include_observation: bool = True,
                  max_contexts: int = 4096, on_empty: str = "reset", registry: ContextRegistry | None = None,
-                 dwell: int | None = None):
+                 dwell: int | None = None) -> None:
         super().__init__(env)
         self.tracker = _ContextTracker(bank, on_empty, registry, max_contexts, phase, "ContextWrapper", dwell, env)
         self.policy = bank.check_policy(policy, "ContextWrapper")
@@ -306,7 +309,7 @@ class ContextWrapper(gym.Wrapper):
             out["observation"] = obs
         return out
 
-    def set_policy(self, policy: int):
+    def set_policy(self, policy: int) -> None:
         """Follow another controller's models from now on (resets the filter at the last observation).
 
         Parameters
@@ -427,9 +430,11 @@ class OptionsWrapper(gym.Wrapper):
     .. math:: R = \sum_{i<τ} γ^i r_i, \qquad \texttt{info["discount"]} = γ^τ .
     """
 
-    def __init__(self, env, controllers, bank, *, choice: str = "context", state: str = "context",
-                 gamma: float = 0.99, max_option_steps: int | None = None, phase=None, max_contexts: int = 4096,
-                 on_empty: str = "reset", registry: ContextRegistry | None = None, dwell: int | None = None):
+    def __init__(self, env: Any, controllers: Sequence[Callable], bank: ModelBank, *, choice: str = "context",
+                 state: str = "context",
+                 gamma: float = 0.99, max_option_steps: int | None = None, phase: Callable | dict | None = None,
+                 max_contexts: int = 4096, on_empty: str = "reset", registry: ContextRegistry | None = None,
+                 dwell: int | None = None) -> None:
         super().__init__(env)
         if not isinstance(bank, ModelBank):
             raise ParameterTypeError(f"The 'bank' parameter of OptionsWrapper must be a ModelBank; got "

@@ -8,7 +8,8 @@ general learners (:mod:`ctxfilter.rl.learners`) and the same ε-greedy rule;
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from collections.abc import Sequence
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -101,9 +102,11 @@ class TrainingResult(NamedTuple):
     world: str
 
 
-def train_foraging(world="static", *, algorithm: str = "qlambda", n_episodes: int = 50000,
-                   alpha=(0.1, 0.01), epsilon=(0.2, 0.0), gamma: float = 0.95, lam: float = 0.9,
-                   traces: str = "replacing", seed=0, progress: bool | None = None) -> TrainingResult:
+def train_foraging(world: str | ForagingParams = "static", *, algorithm: str = "qlambda", n_episodes: int = 50000,
+                   alpha: float | tuple[float, float] = (0.1, 0.01), epsilon: float | tuple[float, float] = (0.2, 0.0), gamma: float = 0.95,
+                   lam: float = 0.9, traces: str = "replacing",
+                   seed: int | np.random.SeedSequence | np.random.Generator | None = 0,
+                   progress: bool | None = None) -> TrainingResult:
     """Train a tabular learner on the raw observations of the foraging world (jitted loop).
 
     One decision = one primitive step (τ = 1).  Exploration, Watkins trace cutting and
@@ -210,8 +213,9 @@ COMPONENT_SETTINGS = {
 }
 
 
-def foraging_component_policies(*, seed=0, n_episodes: int = 50000, progress: bool | None = None,
-                                names=None, **settings) -> dict[str, TrainingResult]:
+def foraging_component_policies(*, seed: int | np.random.SeedSequence = 0, n_episodes: int = 50000,
+                                progress: bool | None = None, names: Sequence[str] | None = None,
+                                **settings: Any) -> dict[str, TrainingResult]:
     """Train the paper's component policies.
 
     P1 (Q-learning) and P2 (Q(λ)) in the static world, P3 and P4 (Q(λ), different seeds)

@@ -38,8 +38,11 @@ import json
 import math
 import numbers
 import os
+from collections.abc import Hashable, Sequence
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .. import _validate as V
 from .._files import load_archive, save_archive
@@ -146,8 +149,9 @@ class _TabularQ:
     _owner = "QLearning"
     _traces = False
 
-    def __init__(self, states, actions, *, alpha: float = 0.1, gamma: float = 0.95, epsilon: float = 0.1,
-                 initial_q: float = 0.0, seed=None):
+    def __init__(self, states: int | Sequence[Hashable] | None, actions: int | Sequence[Hashable], *,
+                 alpha: float = 0.1, gamma: float = 0.95, epsilon: float = 0.1,
+                 initial_q: float = 0.0, seed: np.random.Generator | int | None = None) -> None:
         owner = self._owner
         self._states = _Labels(states, "states", owner, growable=True)
         self._actions = _Labels(actions, "actions", owner, growable=False)
@@ -187,7 +191,7 @@ class _TabularQ:
         """A copy of the ``(n_states, n_actions)`` Q-table."""
         return self._Q[: self.n_states].copy()
 
-    def set_q_table(self, q) -> None:
+    def set_q_table(self, q: ArrayLike) -> None:
         """Overwrite the Q-table (e.g. to warm-start).
 
         Parameters
@@ -216,7 +220,7 @@ class _TabularQ:
                 self._E = E
         return i
 
-    def q_values(self, s) -> np.ndarray:
+    def q_values(self, s: Hashable) -> np.ndarray:
         """Q-values of one state.
 
         Parameters
@@ -238,7 +242,7 @@ class _TabularQ:
             return np.full(len(self._actions), self.initial_q)
         return self._Q[self._row(s, add=False)].copy()
 
-    def value(self, s) -> float:
+    def value(self, s: Hashable) -> float:
         """The state's value ``max_a Q(s, a)``.
 
         Parameters
@@ -261,7 +265,7 @@ class _TabularQ:
             return False
 
     # ------------------------------------------------------------------ acting
-    def greedy_action(self, s):
+    def greedy_action(self, s: Hashable) -> Any:
         """The greedy action of a state (ties: the first action in label order).
 
         Parameters
@@ -276,7 +280,7 @@ class _TabularQ:
         """
         return self._actions.tuple()[int(np.argmax(self.q_values(s)))]
 
-    def act(self, s, *, greedy: bool = False):
+    def act(self, s: Hashable, *, greedy: bool = False) -> Any:
         """ε-greedy action for a state.
 
         A non-greedy action taken while exploring cuts the eligibility traces (Q(λ)).
@@ -333,7 +337,8 @@ class _TabularQ:
         k = i if s_next is None else self._row(s_next)
         return i, j, float(r), float(self._gamma ** float(tau)), k, bool(done)
 
-    def update(self, s, a, reward, tau=1, s_next=None, done: bool = False) -> float:
+    def update(self, s: Hashable, a: Hashable, reward: float, tau: float = 1, s_next: Hashable | None = None,
+               done: bool = False) -> float:
         """Learn from one decision; returns the TD error δ.
 
         Parameters
@@ -375,7 +380,7 @@ class _TabularQ:
         return q_update(self._Q[:n], i, j, r, disc, k, d, self._alpha)
 
     # ------------------------------------------------------------------ freezing
-    def freeze(self, default=None) -> GreedyPolicy:
+    def freeze(self, default: Hashable | None = None) -> GreedyPolicy:
         """A frozen greedy policy (obs -> action) with a copy of the current Q-table.
 
         Parameters
@@ -514,7 +519,8 @@ class WatkinsQLambda(_TabularQ):
     _owner = "WatkinsQLambda"
     _traces = True
 
-    def __init__(self, states, actions, *, lam: float = 0.9, traces: str = "replacing", **kwargs):
+    def __init__(self, states: int | Sequence[Hashable] | None, actions: int | Sequence[Hashable], *, lam: float = 0.9,
+                 traces: str = "replacing", **kwargs: Any) -> None:
         lam = V.positive_float(lam, "lam", self._owner, allow_zero=True)
         if lam > 1:
             raise ValidationError(f"The 'lam' parameter of {self._owner} must be in [0, 1]; got {lam!r}.")
@@ -609,7 +615,8 @@ class GreedyPolicy:
     ('y', 'x', 'x')
     """
 
-    def __init__(self, q_table, states, actions, *, default=None, meta: dict | None = None):
+    def __init__(self, q_table: ArrayLike, states: int | Sequence[Hashable], actions: int | Sequence[Hashable], *,
+                 default: Hashable | None = None, meta: dict | None = None) -> None:
         owner = "GreedyPolicy"
         self._states = _Labels(states, "states", owner, growable=False)
         self._actions = _Labels(actions, "actions", owner, growable=False)
@@ -694,7 +701,7 @@ class GreedyPolicy:
         return f"GreedyPolicy(n_states={len(self._states)}, actions={self.actions!r})"
 
     # ------------------------------------------------------------------ files
-    def save(self, path) -> None:
+    def save(self, path: str | os.PathLike[str]) -> None:
         """Write the policy to a file (``.npz``; atomic, no pickle).
 
         Arrays ``q`` and ``greedy``; labels and ``meta`` in JSON.
@@ -718,7 +725,7 @@ class GreedyPolicy:
                      meta=self.meta)
 
     @classmethod
-    def load(cls, path) -> GreedyPolicy:
+    def load(cls, path: str | os.PathLike[str]) -> GreedyPolicy:
         """Read a policy written by :meth:`save` (no pickle).
 
         Parameters

@@ -14,6 +14,9 @@ Schedules: :func:`schedule_pair` validates a constant or linear ``(start, end)``
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
+from typing import Any
+
 import numpy as np
 
 from .. import _validate as V
@@ -22,7 +25,7 @@ from ..errors import ValidationError
 __all__ = ["run_options", "frozen_policy", "apply_schedule", "schedule_pair"]
 
 
-def frozen_policy(learner):
+def frozen_policy(learner: Any) -> Callable[[Any], Any]:
     """The learner's greedy policy, frozen.
 
     Deterministic ties (first controller), and a state never met while learning runs
@@ -44,7 +47,7 @@ def frozen_policy(learner):
     return learner.freeze(default=0)
 
 
-def run_options(env, learner, seeds, *, learn: bool, actions: list | None = None,
+def run_options(env: Any, learner: Any, seeds: Sequence[int], *, learn: bool, actions: list | None = None,
                 durations: list | None = None) -> np.ndarray:
     """Episodes of an options environment with an SMDP learner; returns per-episode performance.
 
@@ -111,7 +114,8 @@ def run_options(env, learner, seeds, *, learn: bool, actions: list | None = None
     return out
 
 
-def apply_schedule(learner, alpha, epsilon, trial: int, n_trials: int) -> None:
+def apply_schedule(learner: Any, alpha: tuple[float, float], epsilon: tuple[float, float], trial: int,
+                   n_trials: int) -> None:
     r"""Set α and ε for one learning trial: linear from each pair's first value to its second.
 
     Parameters
@@ -135,7 +139,8 @@ def apply_schedule(learner, alpha, epsilon, trial: int, n_trials: int) -> None:
     learner.epsilon = epsilon[0] + (epsilon[1] - epsilon[0]) * frac
 
 
-def schedule_pair(value, name, owner, hi=1.0, allow_zero=True):
+def schedule_pair(value: float | tuple[float, float], name: str, owner: str, hi: float = 1.0,
+                  allow_zero: bool = True) -> tuple[float, float]:
     """Validate a constant or a linear ``(start, end)`` schedule.
 
     Parameters
