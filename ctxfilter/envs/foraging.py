@@ -859,7 +859,21 @@ class ForagingState(NamedTuple):
 
 
 class Percept(NamedTuple):
-    """An observation symbol decoded into its fields."""
+    """An observation symbol decoded into its fields.
+
+    Parameters
+    ----------
+    dist : int
+        0 near, 1 mid, 2 far (also: no prey in range).
+    zone : int
+        0 centre, 1 off-centre (also: no prey in range).
+    second : int
+        1 if a second prey is in range.
+    energy : int
+        0 low, 1 mid, 2 high.
+    prey_type : int, default 0
+        The closest prey's type (dynamic world).
+    """
 
     dist: int     # 0 near, 1 mid, 2 far (also: no prey in range)
     zone: int     # 0 centre, 1 off-centre (also: no prey in range)
@@ -869,7 +883,32 @@ class Percept(NamedTuple):
 
 
 def encode_observation(dist: int, zone: int, second: int, energy: int, prey_type: int = 0) -> int:
-    """``dist + 3 zone + 6 second + 12 energy + 36 prey_type``."""
+    """``dist + 3 zone + 6 second + 12 energy + 36 prey_type``.
+
+    Parameters
+    ----------
+    dist, zone, second, energy, prey_type : int
+        The fields of :class:`Percept` (``dist < 3``, ``zone < 2``, ``second < 2``,
+        ``energy < 3``).
+
+    Returns
+    -------
+    int
+        The observation symbol.
+
+    Raises
+    ------
+    ValidationError
+        If a field is out of range.
+
+    Examples
+    --------
+    >>> from ctxfilter.envs.foraging import decode_observation, encode_observation
+    >>> encode_observation(dist=0, zone=0, second=1, energy=2)
+    30
+    >>> decode_observation(30)
+    Percept(dist=0, zone=0, second=1, energy=2, prey_type=0)
+    """
     for name, v, hi in (("dist", dist, 3), ("zone", zone, 2), ("second", second, 2), ("energy", energy, 3)):
         v = V.integer(v, name, "encode_observation", minimum=0)
         if v >= hi:
@@ -879,7 +918,18 @@ def encode_observation(dist: int, zone: int, second: int, energy: int, prey_type
 
 
 def decode_observation(obs: int) -> Percept:
-    """The inverse of :func:`encode_observation`."""
+    """The inverse of :func:`encode_observation`.
+
+    Parameters
+    ----------
+    obs : int
+        An observation symbol (``>= 0``).
+
+    Returns
+    -------
+    Percept
+        Its fields.
+    """
     o = V.integer(obs, "obs", "decode_observation", minimum=0)
     return Percept(o % 3, (o // 3) % 2, (o // 6) % 2, (o // 12) % 3, o // 36)
 
@@ -900,7 +950,20 @@ def _u64(seed, name, owner) -> np.uint64:
 
 
 def initial_state(world, rng_seed: int) -> ForagingState:
-    """A fresh trial drawn by the core's generator started at ``rng_seed`` (an int < 2**64)."""
+    """A fresh trial drawn by the core's generator started at ``rng_seed`` (an int < 2**64).
+
+    Parameters
+    ----------
+    world : {"static", "dynamic"} or ForagingParams
+        The world.
+    rng_seed : int
+        Start state of the world core's splitmix64 generator.
+
+    Returns
+    -------
+    ForagingState
+        The state after the reset.
+    """
     p = _params(world)
     st = empty_state(p)
     st.rng[0] = _u64(rng_seed, "rng_seed", "initial_state")
@@ -917,6 +980,39 @@ def make_state(world, *, frog_xy, heading: int = 0, energy=None, prey_xy, prey_t
     ``prey_alive`` to place fewer living prey.  ``prey_types`` defaults to the world's
     own type layout (``count`` prey of type 0, then type 1, ...).  Positions are wrapped
     onto the torus.
+
+    Parameters
+    ----------
+    world : {"static", "dynamic"} or ForagingParams
+        The world.
+    frog_xy : array_like, shape (2,)
+        The frog's position.
+    heading : int, default 0
+        Its heading index.
+    energy : float, optional
+        Its energy (default: the world's ``energy_start``).
+    prey_xy : array_like, shape (n_prey, 2)
+        The prey's positions.
+    prey_types : array_like of int, shape (n_prey,), optional
+        Their types.
+    prey_alive : array_like of bool, shape (n_prey,), optional
+        Which prey are alive (default: all).
+    steps : int, default 0
+        Steps already taken.
+    eaten_value : float, default 0.0
+        Value already eaten.
+    rng_seed : int, default 0
+        Start state of the core's generator.
+
+    Returns
+    -------
+    ForagingState
+        The state.
+
+    Raises
+    ------
+    ValidationError
+        If a shape or value does not fit the world.
     """
     p = _params(world)
     owner = "make_state"
@@ -965,13 +1061,50 @@ def _wrap_array(x, L) -> np.ndarray:
 
 
 def observe(world, state: ForagingState) -> int:
-    """The observation symbol the frog receives in ``state``."""
+    """The observation symbol the frog receives in ``state``.
+
+    Parameters
+    ----------
+    world : {"static", "dynamic"} or ForagingParams
+        The world.
+    state : ForagingState
+        The state.
+
+    Returns
+    -------
+    int
+        The observation symbol.
+    """
     par, types = _params(world).packed
     return int(observe_kernel(par, types, state.frog, state.prey))
 
 
 def step(world, state: ForagingState, action: int) -> tuple[ForagingState, float, bool, bool]:
-    """Pure transition: ``(new_state, reward, terminated, truncated)``; ``state`` is not changed."""
+    """Pure transition: ``(new_state, reward, terminated, truncated)``; ``state`` is not changed.
+
+    Parameters
+    ----------
+    world : {"static", "dynamic"} or ForagingParams
+        The world.
+    state : ForagingState
+        A running state.
+    action : int
+        0 turn left, 1 turn right, 2 hop, 3 strike, 4 rest.
+
+    Returns
+    -------
+    new_state : ForagingState
+        The state after the step.
+    reward : float
+        The value eaten.
+    terminated, truncated : bool
+        The trial ended (starved or cleared) / hit ``max_steps``.
+
+    Raises
+    ------
+    ValidationError
+        If the state is not running or the action is out of range.
+    """
     p = _params(world)
     a = _action(action, "step")
     if int(state.frog[F_STATUS]) != S_RUNNING:
@@ -1004,6 +1137,18 @@ def performance_index(eaten_value, total_value=None) -> float:
 
     Accepts numbers, or an ``info`` dict / :class:`ForagingState` as the first argument
     (then ``total_value`` may be omitted).
+
+    Parameters
+    ----------
+    eaten_value : float or dict or ForagingState
+        The value eaten, or an ``info`` dict / state holding it.
+    total_value : float, optional
+        The value present at the start (read from the first argument when omitted).
+
+    Returns
+    -------
+    float
+        ``eaten_value / total_value`` in ``[0, 1]``.
     """
     if isinstance(eaten_value, dict):
         if "state" in eaten_value:
@@ -1021,7 +1166,21 @@ def performance_index(eaten_value, total_value=None) -> float:
 
 
 class PerformanceSummary(NamedTuple):
-    """Mean performance of ``n`` trials with a two-sided Student-t confidence interval."""
+    """Mean performance of ``n`` trials with a two-sided Student-t confidence interval.
+
+    Parameters
+    ----------
+    mean : float
+        Mean performance.
+    ci_low, ci_high : float
+        The confidence interval.
+    std : float
+        Sample standard deviation.
+    n : int
+        Number of trials.
+    level : float, default 0.95
+        Confidence level.
+    """
 
     mean: float
     ci_low: float
@@ -1037,7 +1196,25 @@ class PerformanceSummary(NamedTuple):
 
 
 def summarize_performance(perf, level: float = 0.95) -> PerformanceSummary:
-    """Mean and ``level`` confidence interval (mean ± t·sd/√n) of per-trial performances."""
+    """Mean and ``level`` confidence interval (mean ± t·sd/√n) of per-trial performances.
+
+    Parameters
+    ----------
+    perf : array_like, shape (n,)
+        Per-trial performances (``n >= 2``).
+    level : float, default 0.95
+        Confidence level in ``(0, 1)``.
+
+    Returns
+    -------
+    PerformanceSummary
+        Mean, interval, standard deviation, ``n`` and level.
+
+    Raises
+    ------
+    ValidationError
+        If there are fewer than two trials or ``level`` is out of range.
+    """
     x = V.float_array(perf, "perf", "summarize_performance", ndim=1)
     if x.size < 2:
         raise ValidationError(f"The 'perf' parameter of summarize_performance needs at least 2 trials; got {x.size}.")
@@ -1054,7 +1231,20 @@ def summarize_performance(perf, level: float = 0.95) -> PerformanceSummary:
 
 # ----------------------------------------------------------------------------- batched evaluation
 def episode_seeds(seed, n_episodes: int) -> np.ndarray:
-    """``n_episodes`` reset seeds drawn from ``numpy.random.default_rng(seed)`` (int64 in [0, 2**31))."""
+    """``n_episodes`` reset seeds drawn from ``numpy.random.default_rng(seed)`` (int64 in [0, 2**31)).
+
+    Parameters
+    ----------
+    seed : int or numpy.random.Generator
+        Root seed.
+    n_episodes : int
+        Number of seeds (``>= 0``).
+
+    Returns
+    -------
+    numpy.ndarray of int64, shape (n_episodes,)
+        The reset seeds.
+    """
     n = V.integer(n_episodes, "n_episodes", "episode_seeds", minimum=0)
     return V.rng_from(seed, "seed", "episode_seeds").integers(0, 2 ** 31, size=n, dtype=np.int64)
 
@@ -1072,7 +1262,19 @@ def _core_seeds_for(reset_seeds) -> np.ndarray:
 
 
 class RolloutResult(NamedTuple):
-    """Per-episode results of :func:`rollout_table` / :func:`rollout_greedy`."""
+    """Per-episode results of :func:`rollout_table` / :func:`rollout_greedy`.
+
+    Parameters
+    ----------
+    performance : numpy.ndarray, shape (n,)
+        Performance of each episode, in ``[0, 1]``.
+    length : numpy.ndarray of int64, shape (n,)
+        Primitive steps of each episode.
+    status : numpy.ndarray of int64, shape (n,)
+        Final status, an index into ``STATUS``.
+    seeds : numpy.ndarray of int64, shape (n,)
+        The reset seeds (``env.reset(seed=s)`` reproduces episode ``i``).
+    """
 
     performance: np.ndarray   # (n,) float64 in [0, 1]
     length: np.ndarray        # (n,) int64 primitive steps
@@ -1080,6 +1282,18 @@ class RolloutResult(NamedTuple):
     seeds: np.ndarray         # (n,) the reset seeds (env.reset(seed=s) reproduces episode i)
 
     def summary(self, level: float = 0.95) -> PerformanceSummary:
+        """Mean performance with its confidence interval.
+
+        Parameters
+        ----------
+        level : float, default 0.95
+            Confidence level.
+
+        Returns
+        -------
+        PerformanceSummary
+            :func:`summarize_performance` of the episodes' performances.
+        """
         return summarize_performance(self.performance, level)
 
 
@@ -1089,6 +1303,24 @@ def rollout_table(action_table, world, n_episodes: int | None = None, seed=0, *,
     Episode ``i`` is exactly what ``ForagingEnv(world).reset(seed=seeds[i])`` followed
     by ``env.step(action_table[obs])`` until the end would produce.  ``seeds`` defaults
     to :func:`episode_seeds` ``(seed, n_episodes)``.
+
+    Parameters
+    ----------
+    action_table : array_like of int, shape (n_observations,)
+        The action of each observation symbol.
+    world : {"static", "dynamic"} or ForagingParams
+        The world.
+    n_episodes : int, optional
+        Number of episodes (with ``seed``; not with ``seeds``).
+    seed : int or numpy.random.Generator, default 0
+        Root of :func:`episode_seeds`.
+    seeds : array_like of int, shape (n,), optional
+        The reset seeds themselves (episode ``i`` is ``env.reset(seed=seeds[i])``).
+
+    Returns
+    -------
+    RolloutResult
+        Per-episode performance, length, status and seeds.
     """
     p = _params(world)
     owner = "rollout_table"
@@ -1118,7 +1350,24 @@ def rollout_table(action_table, world, n_episodes: int | None = None, seed=0, *,
 
 def oracle_action(world, state: ForagingState, empty_hops: int = 0, search_every: int = 5) -> int:
     """The action of the full-state oracle in ``state`` (the jitted ``oracle_kernel``): not a policy the
-    frog can run — it sees every prey's position — but the upper reference of the tables."""
+    frog can run — it sees every prey's position — but the upper reference of the tables.
+
+    Parameters
+    ----------
+    world : {"static", "dynamic"} or ForagingParams
+        The world.
+    state : ForagingState
+        The full state.
+    empty_hops : int, default 0
+        Consecutive hops with nothing in range so far.
+    search_every : int, default 5
+        Turn after this many empty hops (0: never).
+
+    Returns
+    -------
+    int
+        The action.
+    """
     p = _params(world)
     e = V.integer(empty_hops, "empty_hops", "oracle_action", minimum=0)
     k = V.integer(search_every, "search_every", "oracle_action", minimum=0)
@@ -1135,6 +1384,24 @@ def rollout_oracle(world, n_episodes: int | None = None, seed=0, *, seeds=None,
     ``search_every = k > 0`` (default 5; the *searching* oracle), turns left once after
     every ``k`` consecutive empty hops; ``search_every=0`` hops straight on (the first
     reconstruction's oracle, which starves on a straight line through an empty pond).
+
+    Parameters
+    ----------
+    world : {"static", "dynamic"} or ForagingParams
+        The world.
+    n_episodes : int, optional
+        Number of episodes (with ``seed``; not with ``seeds``).
+    seed : int or numpy.random.Generator, default 0
+        Root of :func:`episode_seeds`.
+    seeds : array_like of int, shape (n,), optional
+        The reset seeds themselves (episode ``i`` is ``env.reset(seed=seeds[i])``).
+    search_every : int, default 5
+        See above.
+
+    Returns
+    -------
+    RolloutResult
+        Per-episode results.
     """
     p = _params(world)
     owner = "rollout_oracle"
@@ -1156,7 +1423,18 @@ def rollout_oracle(world, n_episodes: int | None = None, seed=0, *, seeds=None,
 
 
 def greedy_table(q_table) -> np.ndarray:
-    """Greedy action per state of a Q-table (ties: the lowest action index)."""
+    """Greedy action per state of a Q-table (ties: the lowest action index).
+
+    Parameters
+    ----------
+    q_table : array_like, shape (n_states, n_actions)
+        The Q-table.
+
+    Returns
+    -------
+    numpy.ndarray of int64, shape (n_states,)
+        ``argmax_a Q[s, a]``.
+    """
     q = V.float_array(q_table, "q_table", "greedy_table", ndim=2)
     return np.argmax(q, axis=1).astype(np.int64)
 
@@ -1166,6 +1444,24 @@ def rollout_greedy(q_table, world, n_episodes: int | None = None, seed=0, *, see
 
     ``q_table`` is an ``(n_observations, 5)`` array, or any object with an
     ``action_table(n_states)`` method (e.g. :class:`ctxfilter.rl.GreedyPolicy`).
+
+    Parameters
+    ----------
+    q_table : array_like, shape (n_observations, 5), or GreedyPolicy
+        The Q-table (or an object with ``action_table``).
+    world : {"static", "dynamic"} or ForagingParams
+        The world.
+    n_episodes : int, optional
+        Number of episodes (with ``seed``; not with ``seeds``).
+    seed : int or numpy.random.Generator, default 0
+        Root of :func:`episode_seeds`.
+    seeds : array_like of int, shape (n,), optional
+        The reset seeds themselves (episode ``i`` is ``env.reset(seed=seeds[i])``).
+
+    Returns
+    -------
+    RolloutResult
+        Per-episode results.
     """
     p = _params(world)
     if hasattr(q_table, "action_table"):
@@ -1187,6 +1483,20 @@ def render_frame(world, state: ForagingState, size: int = 384) -> np.ndarray:
     Pond (pale blue), the frog's neighbourhood shaded by distance level with the centre
     sector lighter, prey as discs coloured by type, the frog as a green disc with a
     line along its heading, and an energy bar along the top (red/amber/green by level).
+
+    Parameters
+    ----------
+    world : {"static", "dynamic"} or ForagingParams
+        The world.
+    state : ForagingState
+        The state to draw.
+    size : int, default 384
+        Side of the pond in pixels.
+
+    Returns
+    -------
+    numpy.ndarray of uint8, shape (size, size + bar, 3)
+        The RGB picture.
     """
     p = _params(world)
     size = V.integer(size, "size", "render_frame", minimum=32)
@@ -1240,7 +1550,19 @@ def _atomic_png(path, write) -> None:
 
 
 def save_frame_png(path, world, state: ForagingState, size: int = 384) -> None:
-    """Write :func:`render_frame` of ``state`` to a PNG file."""
+    """Write :func:`render_frame` of ``state`` to a PNG file.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Destination (written atomically).
+    world : {"static", "dynamic"} or ForagingParams
+        The world.
+    state : ForagingState
+        The state to draw.
+    size : int, default 384
+        Side of the pond in pixels.
+    """
     img = render_frame(world, state, size)
 
     def write(tmp):
@@ -1253,6 +1575,22 @@ def record_trial(world, policy, seed=None, *, max_steps: int | None = None) -> l
 
     ``seed`` is the reset seed (as in ``env.reset(seed=...)``).  The list holds the
     state after the reset and after each step.
+
+    Parameters
+    ----------
+    world : {"static", "dynamic"} or ForagingParams
+        The world.
+    policy : callable
+        ``policy(obs) -> action``.
+    seed : int, optional
+        The reset seed.
+    max_steps : int, optional
+        Step cap (default: the world's).
+
+    Returns
+    -------
+    list of ForagingState
+        The states, the reset state first.
     """
     p = _params(world)
     if not callable(policy):
@@ -1285,6 +1623,21 @@ def save_trial_png(path, world, states, *, title: str | None = None, frames: int
     the start (o) and end (>) of the path, every prey's path coloured by type, and a
     cross where a prey was eaten.  Right: energy over time with the level thresholds and
     a mark at every meal.  Bottom row: frames at evenly spaced times.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Destination (written atomically).
+    world : {"static", "dynamic"} or ForagingParams
+        The world.
+    states : sequence of ForagingState
+        The trial (from :func:`record_trial`).
+    title : str, optional
+        The figure's title.
+    frames : int, default 4
+        Number of rendered frames in the bottom row.
+    dpi : int, default 100
+        Resolution.
     """
     p = _params(world)
     states = list(states)
