@@ -33,7 +33,9 @@ MODULES = [
 
 # modules whose __all__ is the public API (names are documented where they are defined)
 PUBLIC = ["ctxfilter", "ctxfilter.systems", "ctxfilter.plotting", "ctxfilter.errors", "ctxfilter.fitting",
-          "ctxfilter.effective", "ctxfilter.dwell", "ctxfilter.envs", "ctxfilter.rl", "ctxfilter.experiments"]
+          "ctxfilter.effective", "ctxfilter.dwell", "ctxfilter.envs", "ctxfilter.rl", "ctxfilter.experiments",
+          "ctxfilter.envs.foraging", "ctxfilter.envs.grasp", "ctxfilter.rl.foraging", "ctxfilter.experiments.foraging",
+          "ctxfilter.experiments.grasp", "ctxfilter.experiments.diagnostics"]
 
 # numpydoc validation codes that must not occur in a public docstring
 CHECKS = {

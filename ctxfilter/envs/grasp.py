@@ -253,7 +253,33 @@ def _contacts(points, normals, owner):
 
 
 def grasp_error(points, normals, size: float = 1.0) -> float:
-    """``eps`` of contacts at ``points`` (k, 2) with outward unit ``normals`` (k, 2), centroid at the origin."""
+    r"""``eps`` of contacts at ``points`` (k, 2) with outward unit ``normals`` (k, 2), centroid at the origin.
+
+    Parameters
+    ----------
+    points : array_like, shape (k, 2)
+        Contact points.
+    normals : array_like, shape (k, 2)
+        Outward unit normals at the contacts.
+    size : float, default 1.0
+        The object size ``L`` (the moment is in units of ``L``).
+
+    Returns
+    -------
+    float
+        The grasp error ``eps`` (0 exactly at equilibrium of unit normal forces).
+
+    Notes
+    -----
+    .. math:: ε = \frac{\bigl|\sum_i u_i\bigr|^2 + \bigl(\sum_i p_i \times u_i / L\bigr)^2}{k^2},
+              \qquad u_i = -n_i .
+
+    Examples
+    --------
+    >>> from ctxfilter.envs.grasp import grasp_error
+    >>> grasp_error([[1, 0], [-1, 0]], [[1, 0], [-1, 0]])      # two opposite pushes: equilibrium
+    0.0
+    """
     P, N = _contacts(points, normals, "grasp_error")
     return _grasp_error(P.tolist(), N.tolist(), V.positive_float(size, "size", "grasp_error"))
 
@@ -331,6 +357,24 @@ def min_friction(points, normals, size: float = 1.0, *, mu_max: float = 1.0, tol
     the four equilibrium equations; on their null space (dimension ``2k - 4`` for ``k``
     contacts in general position) it is solved exactly for dimensions up to 2 (vertex
     enumeration), by linear programming (HiGHS) above; ``mu`` is bisected.
+
+    Parameters
+    ----------
+    points : array_like, shape (k, 2)
+        Contact points (centroid at the origin).
+    normals : array_like, shape (k, 2)
+        Outward unit normals.
+    size : float, default 1.0
+        The object size ``L``.
+    mu_max : float, default 1.0
+        The largest coefficient tried.
+    tol : float, default 1e-4
+        Bisection tolerance.
+
+    Returns
+    -------
+    float
+        The least ``mu``, or ``inf``.
     """
     owner = "min_friction"
     points, normals = _contacts(points, normals, owner)
@@ -651,7 +695,23 @@ class _Phase:
 
 
 def phase_of(controller: int):
-    """The observation -> phase point ``(eps, d eps)`` map of ``controller`` (0: 2 contacts, 1: 3)."""
+    """The observation -> phase point ``(eps, d eps)`` map of ``controller`` (0: 2 contacts, 1: 3).
+
+    Parameters
+    ----------
+    controller : int
+        0 (2-contact) or 1 (3-contact).
+
+    Returns
+    -------
+    callable
+        ``obs (4,) -> (eps, d eps)`` of that controller's finger set.
+
+    Raises
+    ------
+    ValidationError
+        If ``controller`` is not 0 or 1.
+    """
     if isinstance(controller, (bool, np.bool_)) or not isinstance(controller, (int, np.integer)) \
             or controller not in (0, 1):
         raise ValidationError(f"The 'controller' parameter of phase_of must be 0 or 1; got {controller!r}.")
@@ -672,7 +732,13 @@ class _Fixed:
 
 
 def grasp_controllers() -> dict:
-    """``{0: 2-contact controller, 1: 3-contact controller}`` as callables ``obs -> action`` for sampling."""
+    """``{0: 2-contact controller, 1: 3-contact controller}`` as callables ``obs -> action`` for sampling.
+
+    Returns
+    -------
+    dict
+        Policy -> controller callable.
+    """
     return {k: _Fixed(k) for k in range(len(CONTROLLERS))}
 
 
@@ -683,6 +749,24 @@ def plot_grasp(env, ax=None, *, fingers=None, title: bool = True, figsize=(3.6, 
     Each finger of ``fingers`` (default: all three) is a dot at its contact point with an
     arrow for its unit inward push ``u_i = -n_i``; the title gives both finger sets'
     errors.  Returns the axes.
+
+    Parameters
+    ----------
+    env : GraspEnv
+        A reset environment.
+    ax : matplotlib.axes.Axes, optional
+        Where to draw (default: a new figure).
+    fingers : sequence of int, optional
+        The fingers to draw (default: all three).
+    title : bool, default True
+        Write both finger sets' errors as the title.
+    figsize : tuple of float, default (3.6, 3.6)
+        Size of a new figure.
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+        The axes drawn on.
     """
     title = V.flag(title, "title", "plot_grasp")
     patches = require("matplotlib.patches", "plot_grasp")

@@ -61,6 +61,18 @@ def hidden_feature(env, state=None) -> int:
     frog's left / right (the observation gives only ``|bearing|``).  ``env`` is a
     :class:`~ctxfilter.envs.ForagingEnv` (for its parameters); ``state`` a
     :class:`~ctxfilter.envs.foraging.ForagingState` (default: the env's current state).
+
+    Parameters
+    ----------
+    env : ForagingEnv
+        The environment (for its parameters).
+    state : ForagingState, optional
+        The state (default: the env's current state).
+
+    Returns
+    -------
+    int
+        0, 1, 2 or 3.
     """
     p = env.params
     st = env.state if state is None else state
@@ -106,6 +118,36 @@ def selector_ceiling(world, controllers, bank, *, n_learning: int = 3000, test_s
     it has held — what the dwell count buys without the models).  Evaluated greedily
     (unseen states run controller 0) on ``test_seeds``.  ``bank`` only has to be a bank
     of the controllers (the filter runs beside but is not read).
+
+    Parameters
+    ----------
+    world : {"static", "dynamic"} or ForagingParams
+        The foraging world.
+    controllers : sequence of callable
+        The component controllers (obs -> action).
+    bank : ModelBank
+        A bank of the controllers (the filter runs beside, unread).
+    n_learning : int, default 3000
+        Learning trials.
+    test_seeds : sequence of int
+        Reset seeds of the test trials.
+    seed : int, default 0
+        Seed of the learning trials and the learner.
+    gamma : float, default 0.95
+        Discount per primitive step.
+    alpha, epsilon : float or (start, end)
+        The learner's schedules.
+    extra : {"hidden", "previous", "dwell"}
+        What the selector sees besides the observation.
+    progress : bool, default False
+        A progress bar.
+    dwell : int, default 4
+        Dwell buckets for ``extra="dwell"``.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n_test,)
+        Performance of each test trial.
     """
     owner = "selector_ceiling"
     _check_world(world, owner)
@@ -213,6 +255,30 @@ def context_information(world, controller, bank, policy: int, seeds, *, holdout:
     ``symbol_function_share`` — steps whose context set equals the *restart set* of the
     current filter symbol (the policy's models whose domain holds it): on those steps
     the context is a function of the current symbol alone and carries no memory.
+
+    Parameters
+    ----------
+    world : {"static", "dynamic"} or ForagingParams
+        The foraging world.
+    controller : callable
+        The controller run (obs -> action).
+    bank : ModelBank
+        The bank the filter runs on.
+    policy : int
+        The controller's policy in the bank.
+    seeds : sequence of int
+        Reset seeds of the trials.
+    holdout : float, default 0.5
+        Share of the trials the cross-entropies are measured on.
+    dwell : int, optional
+        Dwell buckets of a dwell-aware bank.
+    dwell_cap : int, default 8
+        Cap of the dwell count in ``info_bits_dwell``.
+
+    Returns
+    -------
+    dict
+        The entropies, information and filter statistics named above.
     """
     owner = "context_information"
     _check_world(world, owner)
@@ -284,6 +350,22 @@ def filter_statistics(bank, policy: int, sequences, *, dwell: int | None = None)
     context is a function of the current symbol alone and carries no memory),
     ``mean_trial_steps`` and ``steps``.  The first step of a trial counts as a step (its
     context is the restart set by definition).
+
+    Parameters
+    ----------
+    bank : ModelBank
+        A symbol bank.
+    policy : int
+        The policy whose models the filter follows.
+    sequences : iterable of array_like of int
+        One raw symbol sequence per trial.
+    dwell : int, optional
+        Dwell buckets of a dwell-aware bank.
+
+    Returns
+    -------
+    dict
+        The statistics named above.
     """
     owner = "filter_statistics"
     policy = bank.check_policy(policy, owner)
@@ -324,6 +406,20 @@ def component_disagreement(world, controllers, seeds) -> dict:
     turn-left and turn-right counted as one action (:data:`MIRROR_ACTIONS`) — the world is
     mirror-symmetric and the observation cannot tell left from right, so policies that
     differ only there are mirror images of equal value.
+
+    Parameters
+    ----------
+    world : {"static", "dynamic"} or ForagingParams
+        The foraging world.
+    controllers : sequence of callable
+        Two controllers (obs -> action).
+    seeds : sequence of int
+        Reset seeds of the trials.
+
+    Returns
+    -------
+    dict
+        ``steps``, ``raw`` and ``mirror_merged``.
     """
     owner = "component_disagreement"
     _check_world(world, owner)

@@ -116,6 +116,30 @@ def select_components(world, *, seed, n_runs: int = 24, n_episodes: int = 50000,
     Returns ``(components, selection)``: name -> :class:`~ctxfilter.rl.foraging.TrainingResult`,
     and a JSON-ready record (per learner the calibration means of every run; per
     component the run index, its learner, its calibration mean and its target).
+
+    Parameters
+    ----------
+    world : {"static", "dynamic"} or ForagingParams
+        The foraging world.
+    seed : int or numpy.random.SeedSequence
+        Root seed of the populations.
+    n_runs : int, default 24
+        Runs per learner.
+    n_episodes : int, default 50000
+        Training episodes per run.
+    calibration_seeds : sequence of int
+        Reset seeds of the calibration trials.
+    progress : bool, default False
+        Progress bars.
+    **settings
+        Passed to :func:`train_foraging`.
+
+    Returns
+    -------
+    components : dict
+        Name -> TrainingResult.
+    selection : dict
+        The JSON-ready record of the choice.
     """
     owner = "select_components"
     p = ForagingParams.for_world(world)
@@ -383,7 +407,18 @@ def reproduce_foraging(world: str = "static", *, seed: int = 0, n_test: int = 10
 
 
 def diagnostics_lines(result: dict) -> list[str]:
-    """The go / no-go diagnostics of a result as text lines (printed before the composites)."""
+    """The go / no-go diagnostics of a result as text lines (printed before the composites).
+
+    Parameters
+    ----------
+    result : dict
+        A result of :func:`reproduce_foraging`.
+
+    Returns
+    -------
+    list of str
+        The lines.
+    """
     d = result["diagnostics"]
     best = result["best_component"]
     rows = [f"go / no-go diagnostics ({d['measured_on']}; selectors and oracle on the test trials):"]
@@ -415,7 +450,20 @@ def diagnostics_lines(result: dict) -> list[str]:
 
 def table(result: dict, *, diagnostics: bool = True) -> str:
     """The paper-style table of one result: the diagnostics first (unless ``diagnostics=False``), then
-    every policy, then the verdict."""
+    every policy, then the verdict.
+
+    Parameters
+    ----------
+    result : dict
+        A result of :func:`reproduce_foraging`.
+    diagnostics : bool, default True
+        Print the diagnostics first.
+
+    Returns
+    -------
+    str
+        The table.
+    """
     wp = result.get("world_params", {})
     rows = diagnostics_lines(result) if diagnostics and "diagnostics" in result else []
     rows += [f"foraging, {result['world']} world (preset {result.get('preset', '?')}, "
@@ -457,7 +505,20 @@ def table(result: dict, *, diagnostics: bool = True) -> str:
 
 
 def write_foraging_figures(result: dict, folder) -> list:
-    """Learning curves (Figures 4/6) and performance histograms (Figures 3/5) as PNG."""
+    """Learning curves (Figures 4/6) and performance histograms (Figures 3/5) as PNG.
+
+    Parameters
+    ----------
+    result : dict
+        A result of :func:`reproduce_foraging`.
+    folder : str or os.PathLike
+        Where the PNG files go.
+
+    Returns
+    -------
+    list
+        The paths written.
+    """
     Figure = require("matplotlib.figure", "write_foraging_figures").Figure
 
     folder = os.fspath(folder)
@@ -505,6 +566,17 @@ def spread(results: list[dict]) -> dict:
 
     ``"paired_difference"`` also has ``ci95``: the Student-t 95 % interval of the seeds'
     mean paired differences (composite − best component, each on its seed's test trials).
+
+    Parameters
+    ----------
+    results : list of dict
+        Results of :func:`reproduce_foraging`, one per seed.
+
+    Returns
+    -------
+    dict
+        Per policy (and for the gain and the paired difference) ``mean`` and ``std``
+        across seeds.
     """
     out = {}
     for name in results[0]["policies"]:

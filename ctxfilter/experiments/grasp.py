@@ -343,6 +343,39 @@ def grasp_composite_by_choice(bank, params=None, *, seed: int = 0, n_learning: i
     the composite's ``performance``, ``gain``, ``paired_difference`` ``{mean, ci95, …}``
     (per-trial difference against the best controller on the shared evaluation trials),
     ``gain_ci_above``, ``switches_per_trial`` and ``contexts_seen_while_learning``.
+
+    Parameters
+    ----------
+    bank : ModelBank
+        The grasp controllers' models (policies 0 and 1).
+    params : GraspParams, optional
+        The world (default ``GraspParams()``).
+    seed : int, default 0
+        Root seed of the learning and evaluation trials.
+    n_learning : int, default 1500
+        Learning trials per choice rule.
+    n_eval : int, default 300
+        Evaluation trials, shared by every policy.
+    choices : sequence of {"tick", "context", "termination"}
+        The choice points compared (distinct).
+    gamma : float, default 0.99
+        Discount per primitive step.
+    alpha, epsilon : float or (start, end)
+        Schedules of the SMDP Q-learner.
+    progress : bool, default True
+        A bar on a terminal.
+    log : callable, optional
+        ``log(text)`` receives progress lines.
+
+    Returns
+    -------
+    dict
+        The keys named above.
+
+    Raises
+    ------
+    ValidationError
+        If ``choices`` is not a set of distinct choice points, or a count is out of range.
     """
 
     owner = "grasp_composite_by_choice"
@@ -737,7 +770,18 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
 
 
 def grasp_table(result: dict) -> str:
-    """The table of one grasp result."""
+    """The table of one grasp result.
+
+    Parameters
+    ----------
+    result : dict
+        A result of :func:`reproduce_grasp`.
+
+    Returns
+    -------
+    str
+        The table.
+    """
     s = result["settings"]
     rows = [f"grasp (seed {result['seed']}): bank from {s['n_model_trials']} trials per controller "
             f"({result['n_models']} models in all); {s['n_calibration']} calibration and {s['n_test']} test "
@@ -787,7 +831,20 @@ def grasp_table(result: dict) -> str:
 
 
 def write_grasp_figures(result: dict, folder) -> list:
-    """Phase portraits of both controllers' banks and the context graph, as PNG (and the graph as DOT)."""
+    """Phase portraits of both controllers' banks and the context graph, as PNG (and the graph as DOT).
+
+    Parameters
+    ----------
+    result : dict
+        A result of :func:`reproduce_grasp`.
+    folder : str or os.PathLike
+        Where the files go.
+
+    Returns
+    -------
+    list
+        The paths written.
+    """
     Figure = require("matplotlib.figure", "write_grasp_figures").Figure
 
 
@@ -818,7 +875,18 @@ def write_grasp_figures(result: dict, folder) -> list:
 
 
 def grasp_spread(results: list[dict]) -> dict:
-    """Across seeds, per controller: mean and standard deviation of the headline numbers."""
+    """Across seeds, per controller: mean and standard deviation of the headline numbers.
+
+    Parameters
+    ----------
+    results : list of dict
+        Results of :func:`reproduce_grasp`, one per seed.
+
+    Returns
+    -------
+    dict
+        Per name, per number: ``mean`` and ``std`` across seeds.
+    """
     out = {}
     for name in results[0]["controllers"]:
         vals = {
