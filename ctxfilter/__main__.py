@@ -72,10 +72,10 @@ def _run_demo(args, out=None) -> int:
     # 1. behavior sampling and 2. model derivation: the bank comes from the trials, not the truth
     train = sample_behavior(system, None, args.trials, seed=args.seed, progress=True)
     fitted = fit_bank(train, on_degenerate="skip")
-    used = sum(len(s) for s in fitted.sources)
+    used = sum(len(s) for s in fitted.sources or ())
     # name each fitted model after the true mode most of its trials came from (evaluation only)
     names, lines = [], []
-    for k, src in enumerate(fitted.sources):
+    for k, src in enumerate(fitted.sources or ()):
         modes = Counter(train[i].annotations["mode"] for i in src)
         mode, n = modes.most_common(1)[0]
         names.append(f"{mode}'")

@@ -31,10 +31,13 @@ Saves are atomic (see :mod:`ctxfilter._files`).
 
 from __future__ import annotations
 
+import os
+from collections.abc import Iterable
 from functools import cached_property
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from . import _kernels as K
 from . import _validate as V
@@ -142,7 +145,14 @@ class ModelBank:
            [ True,  True, False]])
     """
 
-    def __init__(self, models, priors=None, *, sources=None):
+    models: tuple[Any, ...]          # LinearPhaseModel s or MarkovModel s, all of one kind
+    # int for one kind of bank and None for the other: typed Any, since only ``kind`` tells which
+    dim: Any                         # d of a continuous bank; None for a symbol bank
+    n_symbols: Any                   # S of a symbol bank; None for a continuous bank
+    sources: tuple[tuple[int, ...], ...] | None
+
+    def __init__(self, models: Iterable[LinearPhaseModel | MarkovModel], priors: ArrayLike | None = None, *,
+                 sources: Iterable[Iterable[int]] | None = None) -> None:
         owner = "ModelBank"
         if isinstance(models, (LinearPhaseModel, MarkovModel)):
             raise ParameterTypeError("The 'models' parameter of ModelBank must be a sequence of models; got a single model "
@@ -165,14 +175,14 @@ class ModelBank:
         self.models = models
         self.kind = models[0].kind
         if self.kind == "linear":
-            dims = [mdl.dim for mdl in models]
+            dims = [mdl.dim for mdl in models if isinstance(mdl, LinearPhaseModel)]
             if len(set(dims)) > 1:
                 k = next(i for i, x in enumerate(dims) if x != dims[0])
                 raise ValidationError(f"The 'models' parameter of ModelBank must hold models of one dimension; model 0 has "
                                       f"d={dims[0]} but model {k} has d={dims[k]}.")
             self.dim, self.n_symbols = dims[0], None
         else:
-            sizes = [mdl.n_symbols for mdl in models]
+            sizes = [mdl.n_symbols for mdl in models if isinstance(mdl, MarkovModel)]
             if len(set(sizes)) > 1:
                 k = next(i for i, x in enumerate(sizes) if x != sizes[0])
                 raise ValidationError(f"The 'models' parameter of ModelBank must hold models over one alphabet; model 0 has "
@@ -242,7 +252,7 @@ class ModelBank:
         """
         return np.flatnonzero(self.policy_of == self.check_policy(policy))
 
-    def check_policy(self, policy, owner: str = "ModelBank") -> int:
+    def check_policy(self, policy: Any, owner: str = "ModelBank") -> int:
         """Validate a policy against the bank.
 
         Parameters
@@ -286,7 +296,7 @@ class ModelBank:
         """
         return self._policy_row[policy]
 
-    def permuted(self, order) -> ModelBank:
+    def permuted(self, order: ArrayLike) -> ModelBank:
         """A bank with the models (and priors, and sources) in another order.
 
         Parameters
@@ -311,7 +321,7 @@ class ModelBank:
         src = None if self.sources is None else [self.sources[k] for k in order]
         return ModelBank([self.models[k] for k in order], self.priors[order], sources=src)
 
-    def format_set(self, ctx) -> str:
+    def format_set(self, ctx: Iterable[int]) -> str:
         """A context set as text, e.g. ``{A, B}``.
 
         Parameters
@@ -352,6 +362,7 @@ class ModelBank:
             P = np.zeros((n, 0))
             d, m = 1, 0
             flags = np.zeros(K.N_FLAGS, dtype=np.int64)
+            assert self.n_symbols is not None          # a symbol bank
             logT, dom, symbols = pack_markov(self.models, self.n_symbols)
             kind = K.KIND_MARKOV
         if self.kind == "linear":
@@ -361,7 +372,7 @@ class ModelBank:
         return PackedBank(kind, P, d, m, flags, logT, dom, log_prior, pmasks, symbols)
 
     # ----------------------------------------------------------------- stage 1, public
-    def transition_loglik(self, observations) -> np.ndarray:
+    def transition_loglik(self, observations: ArrayLike) -> np.ndarray:
         """Per-model log-density of each transition of a trajectory.
 
         Parameters
@@ -396,7 +407,7 @@ class ModelBank:
             out[~pk.dom[S[:-1]]] = -np.inf
         return out
 
-    def domain_membership(self, observations) -> np.ndarray:
+    def domain_membership(self, observations: ArrayLike) -> np.ndarray:
         """Which models' domains hold each observation.
 
         Parameters
@@ -427,7 +438,7 @@ class ModelBank:
         return out
 
     # ----------------------------------------------------------------- files
-    def save(self, path) -> None:
+    def save(self, path: str | os.PathLike[str]) -> None:
         """Write the bank to a file (see the module docstring for the format); atomic.
 
         Parameters
@@ -453,7 +464,7 @@ class ModelBank:
                      sources=None if self.sources is None else [list(s) for s in self.sources])
 
     @classmethod
-    def load(cls, path) -> ModelBank:
+    def load(cls, path: str | os.PathLike[str]) -> ModelBank:
         """Read a bank written by :meth:`save`.
 
         Parameters

@@ -30,13 +30,14 @@ from __future__ import annotations
 import numbers
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .errors import ParameterTypeError, ValidationError
 
 __all__ = ["dwell_encode", "dwell_decode", "dwell_counts", "DwellEncoder", "check_buckets"]
 
 
-def check_buckets(n_buckets, owner: str, name: str = "dwell") -> int | None:
+def check_buckets(n_buckets: int | None, owner: str, name: str = "dwell") -> int | None:
     """Validate a number of dwell buckets: ``None`` (no dwell encoding) or an integer ``>= 1``.
 
     Parameters
@@ -90,7 +91,7 @@ def _sequence(symbols, owner):
     return arr, ok
 
 
-def dwell_counts(symbols) -> np.ndarray:
+def dwell_counts(symbols: ArrayLike) -> np.ndarray:
     """For each observed position, how many consecutive observed symbols (up to it) equal it.
 
     Parameters
@@ -131,7 +132,7 @@ def dwell_counts(symbols) -> np.ndarray:
     return out
 
 
-def dwell_encode(symbols, n_buckets: int) -> np.ndarray:
+def dwell_encode(symbols: ArrayLike, n_buckets: int) -> np.ndarray:
     r"""The composite symbols ``s · B + min(dwell, B) − 1`` of a sequence (see the module notes).
 
     Parameters
@@ -182,7 +183,7 @@ def dwell_encode(symbols, n_buckets: int) -> np.ndarray:
     return out
 
 
-def dwell_decode(codes, n_buckets: int) -> tuple[np.ndarray, np.ndarray]:
+def dwell_decode(codes: ArrayLike, n_buckets: int) -> tuple[np.ndarray, np.ndarray]:
     """Split composite symbols into symbols and dwell buckets (the inverse of :func:`dwell_encode`).
 
     Parameters
@@ -267,7 +268,7 @@ class DwellEncoder:
             raise ValidationError(f"DwellEncoder expects non-negative integer symbols; got {s!r}.")
         return int(s)
 
-    def start(self, s) -> int:
+    def start(self, s: int) -> int:
         """Begin a trial at symbol ``s``.
 
         Parameters
@@ -289,7 +290,7 @@ class DwellEncoder:
         self.dwell = 1
         return self._encode()
 
-    def step(self, s) -> int:
+    def step(self, s: int) -> int:
         """Encode the next observed symbol (starts the trial if :meth:`start` was not called).
 
         Parameters

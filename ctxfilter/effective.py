@@ -51,6 +51,7 @@ IMM/MMAE bank of Kalman filters with ``H = I`` and no observation noise would.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from . import _validate as V
 from .bank import ModelBank
@@ -153,7 +154,7 @@ def _terms(noise, A, obs_noise, steps):
     return terms, Aj
 
 
-def effective_noise(noise: Noise, A, obs_noise: Noise | None = None, steps: int = 1) -> Noise:
+def effective_noise(noise: Noise, A: ArrayLike, obs_noise: Noise | None = None, steps: int = 1) -> Noise:
     r"""The noise of the observed ``k``-step residual ``z_{t+k} − A^k z_t − b_k`` (see the module notes).
 
     Parameters
@@ -272,7 +273,8 @@ def enlarge_domain(domain: Domain, obs_noise: Noise | None) -> Domain:
     raise ParameterTypeError(f"Unknown domain type {type(domain).__name__}.")  # pragma: no cover
 
 
-def effective_model(model, obs_noise: Noise | None = None, steps: int = 1):
+def effective_model(model: LinearPhaseModel | MarkovModel, obs_noise: Noise | None = None,
+                    steps: int = 1) -> LinearPhaseModel | MarkovModel:
     r"""The model of observations ``steps`` apart under observation noise ``obs_noise`` (see the module notes).
 
     Continuous models: ``A^k``, ``b_k``, :func:`effective_noise`, :func:`enlarge_domain`.
@@ -332,7 +334,7 @@ def effective_model(model, obs_noise: Noise | None = None, steps: int = 1):
                             label=model.label)
 
 
-def effective_bank(bank, obs_noise: Noise | None = None, steps: int = 1):
+def effective_bank(bank: ModelBank, obs_noise: Noise | None = None, steps: int = 1) -> ModelBank:
     r"""The bank of :func:`effective_model` s (same order, priors, policies, labels and sources).
 
     Continuous banks only when ``steps > 1`` or ``obs_noise`` is given; with neither the
