@@ -39,11 +39,14 @@ import math
 import numbers
 from dataclasses import dataclass
 from functools import cached_property
-from typing import NamedTuple
+import os
+from collections.abc import Callable, Sequence
+from typing import Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from numpy.typing import ArrayLike
 from gymnasium.utils import seeding
 
 from .. import _validate as V
@@ -359,7 +362,7 @@ class ForagingParams:
                                        energy_per_value=0.075), **base)
 
     @classmethod
-    def for_world(cls, world, preset: str | None = None) -> ForagingParams:
+    def for_world(cls, world: str | ForagingParams, preset: str | None = None) -> ForagingParams:
         """The parameters of a world given by name or as parameters.
 
         Parameters
@@ -949,7 +952,7 @@ def _u64(seed, name, owner) -> np.uint64:
     return np.uint64(s)
 
 
-def initial_state(world, rng_seed: int) -> ForagingState:
+def initial_state(world: str | ForagingParams, rng_seed: int) -> ForagingState:
     """A fresh trial drawn by the core's generator started at ``rng_seed`` (an int < 2**64).
 
     Parameters
@@ -972,8 +975,9 @@ def initial_state(world, rng_seed: int) -> ForagingState:
     return st
 
 
-def make_state(world, *, frog_xy, heading: int = 0, energy=None, prey_xy, prey_types=None, prey_alive=None,
-               steps: int = 0, eaten_value: float = 0.0, rng_seed: int = 0) -> ForagingState:
+def make_state(world: str | ForagingParams, *, frog_xy: ArrayLike, heading: int = 0, energy: float | None = None, prey_xy: ArrayLike,
+               prey_types: ArrayLike | None = None, prey_alive: ArrayLike | None = None, steps: int = 0,
+               eaten_value: float = 0.0, rng_seed: int = 0) -> ForagingState:
     """Construct a state by hand (tests, figures, what-if analyses).
 
     ``prey_xy`` is ``(n_prey, 2)`` with ``n_prey`` = the world's prey count; give
@@ -1060,7 +1064,7 @@ def _wrap_array(x, L) -> np.ndarray:
     return np.where(v >= L, v - L, v)
 
 
-def observe(world, state: ForagingState) -> int:
+def observe(world: str | ForagingParams, state: ForagingState) -> int:
     """The observation symbol the frog receives in ``state``.
 
     Parameters
@@ -1079,7 +1083,7 @@ def observe(world, state: ForagingState) -> int:
     return int(observe_kernel(par, types, state.frog, state.prey))
 
 
-def step(world, state: ForagingState, action: int) -> tuple[ForagingState, float, bool, bool]:
+def step(world: str | ForagingParams, state: ForagingState, action: int) -> tuple[ForagingState, float, bool, bool]:
     """Pure transition: ``(new_state, reward, terminated, truncated)``; ``state`` is not changed.
 
     Parameters
@@ -1132,7 +1136,7 @@ def _action(action, owner) -> int:
 
 
 # ----------------------------------------------------------------------------- performance
-def performance_index(eaten_value, total_value=None) -> float:
+def performance_index(eaten_value: Any, total_value: float | None = None) -> float:
     """A trial's performance: the fraction of the prey value present at the start that was eaten.
 
     Accepts numbers, or an ``info`` dict / :class:`ForagingState` as the first argument
@@ -1195,7 +1199,7 @@ class PerformanceSummary(NamedTuple):
                 f"{self.mean:.3f} ({100 * self.level:g}% CI {self.ci_low:.3f}-{self.ci_high:.3f}, n={self.n})")
 
 
-def summarize_performance(perf, level: float = 0.95) -> PerformanceSummary:
+def summarize_performance(perf: ArrayLike, level: float = 0.95) -> PerformanceSummary:
     """Mean and ``level`` confidence interval (mean ± t·sd/√n) of per-trial performances.
 
     Parameters
@@ -1230,7 +1234,7 @@ def summarize_performance(perf, level: float = 0.95) -> PerformanceSummary:
 
 
 # ----------------------------------------------------------------------------- batched evaluation
-def episode_seeds(seed, n_episodes: int) -> np.ndarray:
+def episode_seeds(seed: int | np.random.Generator, n_episodes: int) -> np.ndarray:
     """``n_episodes`` reset seeds drawn from ``numpy.random.default_rng(seed)`` (int64 in [0, 2**31)).
 
     Parameters
@@ -1297,7 +1301,8 @@ class RolloutResult(NamedTuple):
         return summarize_performance(self.performance, level)
 
 
-def rollout_table(action_table, world, n_episodes: int | None = None, seed=0, *, seeds=None) -> RolloutResult:
+def rollout_table(action_table: ArrayLike, world: str | ForagingParams, n_episodes: int | None = None,
+                  seed: int | np.random.Generator = 0, *, seeds: ArrayLike | None = None) -> RolloutResult:
     """Run a fixed observation -> action table for many episodes in one jitted loop.
 
     Episode ``i`` is exactly what ``ForagingEnv(world).reset(seed=seeds[i])`` followed
@@ -1348,7 +1353,7 @@ def rollout_table(action_table, world, n_episodes: int | None = None, seed=0, *,
     return RolloutResult(perf, length, status, seeds)
 
 
-def oracle_action(world, state: ForagingState, empty_hops: int = 0, search_every: int = 5) -> int:
+def oracle_action(world: str | ForagingParams, state: ForagingState, empty_hops: int = 0, search_every: int = 5) -> int:
     """The action of the full-state oracle in ``state`` (the jitted ``oracle_kernel``): not a policy the
     frog can run — it sees every prey's position — but the upper reference of the tables.
 
@@ -1375,8 +1380,8 @@ def oracle_action(world, state: ForagingState, empty_hops: int = 0, search_every
     return int(oracle_kernel(par, state.frog, state.prey, e, k))
 
 
-def rollout_oracle(world, n_episodes: int | None = None, seed=0, *, seeds=None,
-                   search_every: int = 5) -> RolloutResult:
+def rollout_oracle(world: str | ForagingParams, n_episodes: int | None = None, seed: int | np.random.Generator = 0, *,
+                   seeds: ArrayLike | None = None, search_every: int = 5) -> RolloutResult:
     """Run the full-state oracle for many trials (same trials as :func:`rollout_table` for the same seeds).
 
     It turns the short way towards the closest prey in range, hops towards it when it is
@@ -1422,7 +1427,7 @@ def rollout_oracle(world, n_episodes: int | None = None, seed=0, *, seeds=None,
     return RolloutResult(perf, length, status, seeds)
 
 
-def greedy_table(q_table) -> np.ndarray:
+def greedy_table(q_table: ArrayLike) -> np.ndarray:
     """Greedy action per state of a Q-table (ties: the lowest action index).
 
     Parameters
@@ -1439,7 +1444,8 @@ def greedy_table(q_table) -> np.ndarray:
     return np.argmax(q, axis=1).astype(np.int64)
 
 
-def rollout_greedy(q_table, world, n_episodes: int | None = None, seed=0, *, seeds=None) -> RolloutResult:
+def rollout_greedy(q_table: Any, world: str | ForagingParams, n_episodes: int | None = None,
+                   seed: int | np.random.Generator = 0, *, seeds: ArrayLike | None = None) -> RolloutResult:
     """Evaluate the greedy policy of ``q_table`` (no exploration) over many trials.
 
     ``q_table`` is an ``(n_observations, 5)`` array, or any object with an
@@ -1477,7 +1483,7 @@ _TYPE_COLOURS = np.array([[120, 60, 20], [40, 40, 40], [200, 140, 0], [150, 0, 1
 _TYPE_MPL = ["#783c14", "#282828", "#c88c00", "#960096", "#005ac8"]
 
 
-def render_frame(world, state: ForagingState, size: int = 384) -> np.ndarray:
+def render_frame(world: str | ForagingParams, state: ForagingState, size: int = 384) -> np.ndarray:
     """A top-down ``(size, size + bar, 3)`` uint8 picture of ``state``.
 
     Pond (pale blue), the frog's neighbourhood shaded by distance level with the centre
@@ -1549,7 +1555,7 @@ def _atomic_png(path, write) -> None:
     atomic_write(path, write, ".png")
 
 
-def save_frame_png(path, world, state: ForagingState, size: int = 384) -> None:
+def save_frame_png(path: str | os.PathLike[str], world: str | ForagingParams, state: ForagingState, size: int = 384) -> None:
     """Write :func:`render_frame` of ``state`` to a PNG file.
 
     Parameters
@@ -1570,7 +1576,8 @@ def save_frame_png(path, world, state: ForagingState, size: int = 384) -> None:
     _atomic_png(path, write)
 
 
-def record_trial(world, policy, seed=None, *, max_steps: int | None = None) -> list[ForagingState]:
+def record_trial(world: str | ForagingParams, policy: Callable[[int], int], seed: int | None = None, *,
+                 max_steps: int | None = None) -> list[ForagingState]:
     """Run one trial with ``policy`` (a callable obs -> action) and return every state.
 
     ``seed`` is the reset seed (as in ``env.reset(seed=...)``).  The list holds the
@@ -1616,7 +1623,8 @@ def _unwrapped_path(xy: np.ndarray, L: float) -> list[np.ndarray]:
     return np.split(xy, jumps + 1)
 
 
-def save_trial_png(path, world, states, *, title: str | None = None, frames: int = 4, dpi: int = 100) -> None:
+def save_trial_png(path: str | os.PathLike[str], world: str | ForagingParams, states: Sequence[ForagingState], *,
+                   title: str | None = None, frames: int = 4, dpi: int = 100) -> None:
     """Save a figure of a whole trial: a trajectory plot plus a strip of ``frames`` rendered frames.
 
     Left panel: the pond with the frog's path (wrapping on the torus is drawn as breaks),
@@ -1747,7 +1755,7 @@ class ForagingEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 8}
 
-    def __init__(self, world="static", *, render_mode: str | None = None):
+    def __init__(self, world: str | ForagingParams = "static", *, render_mode: str | None = None) -> None:
         self.params = _params(world)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValidationError(f"The 'render_mode' parameter of ForagingEnv must be None or 'rgb_array'; "
@@ -1763,7 +1771,7 @@ class ForagingEnv(gym.Env):
         self._running = False
 
     # ------------------------------------------------------------ gym API
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[int, dict]:
         """Start a trial in a new random world.
 
         Parameters
@@ -1787,7 +1795,7 @@ class ForagingEnv(gym.Env):
         self._running = True
         return int(observe_kernel(self._par, self._types, st.frog, st.prey)), self._info()
 
-    def step(self, action):
+    def step(self, action: int) -> tuple[int, float, bool, bool, dict]:
         """One primitive step of the frog.
 
         Parameters
@@ -1834,7 +1842,7 @@ class ForagingEnv(gym.Env):
             info["performance"] = info["eaten_value"] / info["total_value"]
         return obs, reward, terminated, truncated, info
 
-    def render(self):
+    def render(self) -> np.ndarray | None:
         """Draw the current state.
 
         Returns
