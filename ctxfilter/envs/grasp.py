@@ -51,11 +51,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from numpy.typing import ArrayLike
 
 from .. import _validate as V
 from .._mpl import new_axes
@@ -252,7 +255,7 @@ def _contacts(points, normals, owner):
     return P, N
 
 
-def grasp_error(points, normals, size: float = 1.0) -> float:
+def grasp_error(points: ArrayLike, normals: ArrayLike, size: float = 1.0) -> float:
     r"""``eps`` of contacts at ``points`` (k, 2) with outward unit ``normals`` (k, 2), centroid at the origin.
 
     Parameters
@@ -347,7 +350,7 @@ def _feasible_low_dim(x0, Nul, k, mu, slack):
     return bool(np.any(np.all(viol <= slack, axis=0)))
 
 
-def min_friction(points, normals, size: float = 1.0, *, mu_max: float = 1.0, tol: float = 1e-4) -> float:
+def min_friction(points: ArrayLike, normals: ArrayLike, size: float = 1.0, *, mu_max: float = 1.0, tol: float = 1e-4) -> float:
     """Smallest Coulomb friction coefficient with which the contacts can hold the object.
 
     The least ``mu`` (to ``tol``) for which contact forces ``f_i = c_i u_i + a_i t_i``
@@ -528,7 +531,7 @@ class GraspEnv(gym.Env):
     def _info(self):
         return {"object": self.object, "probes": self.probes, "epsilon": self._eps.copy()}
 
-    def reset(self, *, seed=None, options=None):
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
         """Place an object and the fingers at random (unless ``options`` fix them).
 
         Parameters
@@ -592,7 +595,7 @@ class GraspEnv(gym.Env):
         self._done = False
         return self._obs(self._eps), self._info()
 
-    def step(self, action):
+    def step(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict]:
         """One probe of a controller.
 
         Parameters
@@ -694,7 +697,7 @@ class _Phase:
         return f"phase_of({self.k})"
 
 
-def phase_of(controller: int):
+def phase_of(controller: int) -> Callable[[np.ndarray], np.ndarray]:
     """The observation -> phase point ``(eps, d eps)`` map of ``controller`` (0: 2 contacts, 1: 3).
 
     Parameters
@@ -743,7 +746,8 @@ def grasp_controllers() -> dict:
 
 
 # ----------------------------------------------------------------------------- picture
-def plot_grasp(env, ax=None, *, fingers=None, title: bool = True, figsize=(3.6, 3.6)):
+def plot_grasp(env: GraspEnv, ax: Any = None, *, fingers: Sequence[int] | None = None, title: bool = True,
+               figsize: tuple[float, float] = (3.6, 3.6)) -> Any:
     """Draw a :class:`~ctxfilter.envs.GraspEnv`'s object and fingers (after ``reset``).
 
     Each finger of ``fingers`` (default: all three) is a dot at its contact point with an
