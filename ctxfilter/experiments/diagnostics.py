@@ -24,6 +24,8 @@ from __future__ import annotations
 
 import math
 from collections import defaultdict
+from collections.abc import Callable, Iterable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -32,7 +34,8 @@ from .._optional import require
 from .._progress import progress_bar
 from ..dwell import DwellEncoder, dwell_encode
 from ..envs import ForagingEnv
-from ..envs.foraging import F_H, F_X, F_Y, Q_ALIVE, Q_X, Q_Y, ForagingParams, episode_seeds
+from ..envs.foraging import F_H, F_X, F_Y, Q_ALIVE, Q_X, Q_Y, ForagingParams, ForagingState, episode_seeds
+from ..bank import ModelBank
 from ..errors import ValidationError
 from ..filter import ContextFilter
 from ..rl.adapters import ContextWrapper, OptionsWrapper
@@ -53,7 +56,7 @@ gym = require("gymnasium", "ctxfilter.experiments")
 
 
 
-def hidden_feature(env, state=None) -> int:
+def hidden_feature(env: ForagingEnv, state: ForagingState | None = None) -> int:
     """What the frog's observation hides, as one of four values (see :data:`HIDDEN_NAMES`).
 
     0: no living prey within range (the observation reads "far, off-centre" either way);
@@ -104,8 +107,9 @@ def _check_world(world, owner):
                               f"got {world!r}.")
 
 
-def selector_ceiling(world, controllers, bank, *, n_learning: int = 3000, test_seeds, seed: int = 0,
-                     gamma: float = 0.95, alpha=(0.1, 0.01), epsilon=(0.2, 0.0), extra: str = "hidden",
+def selector_ceiling(world: str | ForagingParams, controllers: Sequence[Callable], bank: ModelBank, *, n_learning: int = 3000,
+                     test_seeds: Sequence[int], seed: int = 0, gamma: float = 0.95, alpha: float | tuple[float, float] = (0.1, 0.01),
+                     epsilon: float | tuple[float, float] = (0.2, 0.0), extra: str = "hidden",
                      progress: bool = False, dwell: int = 4) -> np.ndarray:
     """Per-test-trial performance of a selector of ``controllers`` that sees more than the observation.
 
@@ -228,7 +232,8 @@ def _cross_entropy(prob, test):
     return float(-np.mean([math.log2(prob(k)[h]) for k, h in test])) if test else float("nan")
 
 
-def context_information(world, controller, bank, policy: int, seeds, *, holdout: float = 0.5,
+def context_information(world: str | ForagingParams, controller: Callable, bank: ModelBank, policy: int, seeds: Sequence[int], *,
+                        holdout: float = 0.5,
                         dwell: int | None = None, dwell_cap: int = 8) -> dict:
     """How much the context tells about the hidden state beyond the observation, and how the filter behaves.
 
@@ -337,7 +342,7 @@ def context_information(world, controller, bank, policy: int, seeds, *, holdout:
             **stats}
 
 
-def filter_statistics(bank, policy: int, sequences, *, dwell: int | None = None) -> dict:
+def filter_statistics(bank: ModelBank, policy: int, sequences: Iterable[Any], *, dwell: int | None = None) -> dict:
     """How a :class:`~ctxfilter.ContextFilter` (``on_empty="reset"``) behaves on symbol sequences.
 
     Each sequence is one trial of raw symbols; with ``dwell=B`` (a bank fitted with
@@ -397,7 +402,7 @@ def filter_statistics(bank, policy: int, sequences, *, dwell: int | None = None)
             "steps": n_steps}
 
 
-def component_disagreement(world, controllers, seeds) -> dict:
+def component_disagreement(world: str | ForagingParams, controllers: Sequence[Callable], seeds: Sequence[int]) -> dict:
     """On which share of visited steps two controllers choose different actions.
 
     Each controller runs its own trials (the reset seeds ``seeds``); every step either

@@ -37,6 +37,8 @@ from __future__ import annotations
 import functools
 import os
 import time
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -101,8 +103,9 @@ def _composite(world, controllers, bank, *, choice, state, seed, n_learning, eva
     return learner, env, curve
 
 
-def select_components(world, *, seed, n_runs: int = 24, n_episodes: int = 50000, calibration_seeds,
-                      progress: bool = False, **settings) -> tuple[dict, dict]:
+def select_components(world: str | ForagingParams, *, seed: int | np.random.SeedSequence, n_runs: int = 24, n_episodes: int = 50000,
+                      calibration_seeds: Sequence[int], progress: bool = False,
+                      **settings: Any) -> tuple[dict, dict]:
     """Train populations of component runs and select the components by the protocol's rule.
 
     ``docs/foraging_protocol.md`` §3: static — ``n_runs`` Q-learning and ``n_runs`` Q(λ)
@@ -177,8 +180,9 @@ def select_components(world, *, seed, n_runs: int = 24, n_episodes: int = 50000,
 
 def reproduce_foraging(world: str = "static", *, seed: int = 0, n_test: int = 1000, n_learning: int = 3000,
                        eval_every: int = 500, n_eval: int = 200, n_model_trials: int | None = None,
-                       component_episodes: int = 50000, gamma: float = 0.95, alpha=(0.1, 0.01),
-                       epsilon=(0.2, 0.0), diagnose: bool = True, progress: bool = True, log=None,
+                       component_episodes: int = 50000, gamma: float = 0.95, alpha: float | tuple[float, float] = (0.1, 0.01),
+                       epsilon: float | tuple[float, float] = (0.2, 0.0), diagnose: bool = True, progress: bool = True,
+                       log: Callable[[str], Any] | None = None,
                        preset: str | None = None, n_component_runs: int = 24, n_calibration: int = 500,
                        dwell: int = DWELL_BUCKETS, search_every: int = 5) -> dict:
     """Run the foraging reproduction for one world and seed; returns the results (JSON-ready).
@@ -504,7 +508,7 @@ def table(result: dict, *, diagnostics: bool = True) -> str:
     return "\n".join(rows)
 
 
-def write_foraging_figures(result: dict, folder) -> list:
+def write_foraging_figures(result: dict, folder: str | os.PathLike[str]) -> list:
     """Learning curves (Figures 4/6) and performance histograms (Figures 3/5) as PNG.
 
     Parameters
