@@ -266,7 +266,7 @@ class FilterResult:
     >>> res = ContextFilter(system.bank).run(trial.observations, policy=0)
     >>> len(res) == len(trial), res.mu.shape == (len(trial), len(system.bank))
     (True, True)
-    >>> start, stop, final = res.segments()[-1]     # the last context: the true mode
+    >>> start, stop, final = res.segments()[-1]     # the final context
     >>> stop == len(trial), sorted(final) == [trial.annotations["model"]]
     (True, True)
     >>> bool(abs(res.log_likelihood - res.log_likelihoods.sum()) < 1e-9)
