@@ -25,6 +25,7 @@ import tempfile
 import time
 from collections import Counter
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -71,10 +72,10 @@ def _run_demo(args, out=None) -> int:
     # 1. behavior sampling and 2. model derivation: the bank comes from the trials, not the truth
     train = sample_behavior(system, None, args.trials, seed=args.seed, progress=True)
     fitted = fit_bank(train, on_degenerate="skip")
-    used = sum(len(s) for s in fitted.sources)
+    used = sum(len(s) for s in fitted.sources or ())
     # name each fitted model after the true mode most of its trials came from (evaluation only)
     names, lines = [], []
-    for k, src in enumerate(fitted.sources):
+    for k, src in enumerate(fitted.sources or ()):
         modes = Counter(train[i].annotations["mode"] for i in src)
         mode, n = modes.most_common(1)[0]
         names.append(f"{mode}'")
@@ -388,7 +389,7 @@ def _run_reproduce_grasp(args, say) -> int:
 
     results = _each_seed(args, seeds, one, grasp_table, write_grasp_figures, say)
     public = [{k: v for k, v in r.items() if not k.startswith("_")} for r in results]
-    payload = public[0] if not args.full else {"experiment": "grasp", "runs": public, "spread": grasp_spread(results)}
+    payload: dict[str, Any] = public[0] if not args.full else {"experiment": "grasp", "runs": public, "spread": grasp_spread(results)}
     if args.full:
         for name, v in payload["spread"].items():
             say(f"across {len(results)} seeds, {name}: " + "; ".join(

@@ -12,6 +12,7 @@ Domains for symbol models are sets of allowed symbols and live inside
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from . import _kernels as K
 from . import _validate as V
@@ -23,7 +24,21 @@ __all__ = ["Domain", "Box", "Polytope", "Ellipsoid"]
 
 
 class Domain(V.ArrayValue):
-    """Base class of continuous domains (``Box``, ``Polytope``, ``Ellipsoid``)."""
+    """Base class of continuous domains (``Box``, ``Polytope``, ``Ellipsoid``).
+
+    Not instantiated directly.  Every domain is closed: boundary points belong to it.
+
+    Attributes
+    ----------
+    dim : int
+        Dimension ``d`` of the phase space.
+    kind : str
+        Tag of the domain in saved files (``"box"``, ``"polytope"``, ``"ellipsoid"``).
+
+    See Also
+    --------
+    LinearPhaseModel : a model applies on its domain only.
+    """
 
     kind: str = ""
     dim: int
@@ -34,8 +49,26 @@ class Domain(V.ArrayValue):
         """``count`` draws as a ``(count, d)`` array (each subclass has its own sampler)."""
         raise NotImplementedError
 
-    def contains(self, y) -> bool | np.ndarray:
-        """Whether ``y`` (shape ``(d,)``, or ``(N, d)`` for many points) lies in the domain."""
+    def contains(self, y: ArrayLike) -> bool | np.ndarray:
+        """Whether points lie in the (closed) domain.
+
+        Evaluated by the kernel the filter uses, so the two agree even on the boundary.
+
+        Parameters
+        ----------
+        y : array_like, shape (d,) or (N, d)
+            One point or ``N`` points.
+
+        Returns
+        -------
+        bool or numpy.ndarray of bool, shape (N,)
+            Membership of each point.
+
+        Raises
+        ------
+        ValidationError
+            If ``y`` is not of shape ``(d,)`` or ``(N, d)`` or is not finite.
+        """
         Y, single = V.points(y, self.dim, f"{type(self).__name__}.contains", "y")
         cache = getattr(self, "_packed_cache", None)
         if cache is None:
@@ -50,13 +83,36 @@ class Domain(V.ArrayValue):
         return bool(self.contains(y))
 
     def bounding_box(self) -> tuple[np.ndarray, np.ndarray]:
-        """Smallest axis-aligned box ``(lo, hi)`` that holds the domain."""
+        """Smallest axis-aligned box holding the domain.
+
+        Returns
+        -------
+        lo, hi : numpy.ndarray, shape (d,)
+            Lower and upper corners (``±inf`` along unbounded directions).
+        """
         raise NotImplementedError
 
-    def sample(self, size=None, rng=None) -> np.ndarray:
-        """Points drawn uniformly from the domain; shape ``size + (d,)``.
+    def sample(self, size: int | tuple[int, ...] | None = None, rng: np.random.Generator | int | None = None) -> np.ndarray:
+        """Points drawn uniformly from the domain.
 
-        ``rng``: a ``numpy.random.Generator`` or an integer seed.
+        Parameters
+        ----------
+        size : int or tuple of int, optional
+            Number (or shape) of draws; ``None`` draws one point.
+        rng : numpy.random.Generator or int, optional
+            Source of randomness, or a seed for a new Generator.
+
+        Returns
+        -------
+        numpy.ndarray, shape (d,) or size + (d,)
+            The points.
+
+        Raises
+        ------
+        ValidationError
+            If the domain is unbounded (or has numerically zero volume).
+        ParameterTypeError
+            If ``rng`` or ``size`` is of the wrong type.
         """
         rng = V.rng_from(rng, owner=f"{type(self).__name__}.sample")
         shape = V.size_tuple(size, f"{type(self).__name__}.sample")
@@ -86,17 +142,40 @@ def _vec(v) -> str:
 
 
 class Box(Domain):
-    """Axis-aligned box ``lo <= y <= hi`` (inclusive; ``±inf`` bounds allowed).
+    r"""Axis-aligned box ``lo <= y <= hi`` (inclusive; ``±inf`` bounds allowed).
 
     Parameters
     ----------
     lo, hi : array_like, shape (d,)
         Lower and upper corners, ``lo <= hi`` element-wise.
+
+    Raises
+    ------
+    ValidationError
+        If ``lo`` and ``hi`` are empty, of different shapes, contain NaN, or
+        ``lo > hi`` somewhere (or an infinite bound is on the wrong side).
+
+    See Also
+    --------
+    Polytope, Ellipsoid
+
+    Notes
+    -----
+    .. math:: D = \{y \in \mathbb R^d : lo_i \le y_i \le hi_i,\ i = 1..d\}
+
+    Examples
+    --------
+    >>> from ctxfilter import Box
+    >>> box = Box([0.0, 0.0], [1.0, 2.0])
+    >>> box.contains([[1.0, 2.0], [1.5, 0.0]])     # the boundary belongs to the box
+    array([ True, False])
+    >>> print(box)
+    [0, 1] × [0, 2]
     """
 
     kind = "box"
 
-    def __init__(self, lo, hi):
+    def __init__(self, lo: ArrayLike, hi: ArrayLike) -> None:
         owner = "Box"
         lo_arr = V.float_array(lo, "lo", owner, ndim=1, finite=False)
         hi_arr = V.float_array(hi, "hi", owner, ndim=1, finite=False)
@@ -120,7 +199,14 @@ class Box(Domain):
     def _state(self):
         return {"kind": self.kind}, {"lo": self.lo, "hi": self.hi}
 
-    def bounding_box(self):
+    def bounding_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """Smallest axis-aligned box holding the domain.
+
+        Returns
+        -------
+        lo, hi : numpy.ndarray, shape (d,)
+            Lower and upper corners (``±inf`` along unbounded directions).
+        """
         return self.lo.copy(), self.hi.copy()
 
     def _sample(self, count, rng):
@@ -136,7 +222,9 @@ class Box(Domain):
 
 
 class Polytope(Domain):
-    """Convex polytope ``{y : H y <= h}`` (closed).
+    r"""Convex polytope ``{y : H y <= h}`` (closed).
+
+    Use :meth:`from_points` for the convex hull of a trial's points.
 
     Parameters
     ----------
@@ -145,12 +233,33 @@ class Polytope(Domain):
     h : array_like, shape (m,)
         Offsets.
 
-    Use :meth:`from_points` for the convex hull of a trial's points.
+    Raises
+    ------
+    ValidationError
+        If ``H`` is empty or has an all-zero row, ``h`` has not one entry per row of
+        ``H``, or the polytope is empty (checked with one linear program).
+
+    See Also
+    --------
+    Box, Ellipsoid
+
+    Notes
+    -----
+    .. math:: D = \{y \in \mathbb R^d : H y \le h\} = \bigcap_{k=1}^m \{y : H_k y \le h_k\}
+
+    Examples
+    --------
+    >>> from ctxfilter import Polytope
+    >>> tri = Polytope.from_points([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
+    >>> tri.n_facets
+    3
+    >>> tri.contains([[0.2, 0.2], [0.8, 0.8]])
+    array([ True, False])
     """
 
     kind = "polytope"
 
-    def __init__(self, H, h, *, _vertices=None):
+    def __init__(self, H: ArrayLike, h: ArrayLike, *, _vertices: np.ndarray | None = None) -> None:
         owner = "Polytope"
         H_arr = V.float_array(H, "H", owner, ndim=2)
         h_arr = V.float_array(h, "h", owner, ndim=1)
@@ -162,7 +271,7 @@ class Polytope(Domain):
         if np.any(np.all(H_arr == 0, axis=1)):
             raise ValidationError("The 'H' parameter of Polytope must not have all-zero rows.")
         self.H, self.h, self.dim = H_arr, h_arr, H_arr.shape[1]
-        self._bbox = None
+        self._bbox: tuple[np.ndarray, np.ndarray] | None = None
         self._vertices = _vertices
         if _vertices is None:
             # a polytope must be non-empty: one LP (Chebyshev centre) tells
@@ -172,16 +281,35 @@ class Polytope(Domain):
 
     @property
     def n_facets(self) -> int:
+        """Number ``m`` of facets (rows of ``H``)."""
         return self.H.shape[0]
 
     @classmethod
-    def from_points(cls, points, inflate: float = 0.0) -> Polytope:
-        """Convex hull of ``points`` (shape ``(N, d)``), each facet pushed out by ``inflate``.
+    def from_points(cls, points: ArrayLike, inflate: float = 0.0) -> Polytope:
+        """Convex hull of ``points``, each facet pushed out by ``inflate``.
 
         With ``inflate > 0`` every point within Euclidean distance ``inflate`` of the hull
         lies inside.  Points that span less than ``d`` dimensions (e.g. collinear points
         in the plane) need ``inflate > 0``: the hull is then taken of the points moved
         by ``±inflate`` along every axis, so that it has volume.
+
+        Parameters
+        ----------
+        points : array_like, shape (N, d)
+            The points to enclose.
+        inflate : float, default 0.0
+            Outward shift of every facet (``>= 0``), in the units of the points.
+
+        Returns
+        -------
+        Polytope
+            The hull; it contains every given point under the filter's own arithmetic.
+
+        Raises
+        ------
+        ValidationError
+            If ``points`` is empty, the points span fewer than ``d`` dimensions while
+            ``inflate == 0``, or qhull fails.
         """
         from scipy.spatial import ConvexHull, QhullError
 
@@ -248,7 +376,14 @@ class Polytope(Domain):
     def _state(self):
         return {"kind": self.kind}, {"H": self.H, "h": self.h}
 
-    def bounding_box(self):
+    def bounding_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """Smallest axis-aligned box holding the domain.
+
+        Returns
+        -------
+        lo, hi : numpy.ndarray, shape (d,)
+            Lower and upper corners (``±inf`` along unbounded directions).
+        """
         if self._bbox is None:
             from scipy.optimize import linprog
 
@@ -279,19 +414,41 @@ class Polytope(Domain):
 
 
 class Ellipsoid(Domain):
-    """Closed ellipsoid ``{y : (y - center)ᵀ shape⁻¹ (y - center) <= 1}``.
+    r"""Closed ellipsoid ``{y : (y - center)ᵀ shape⁻¹ (y - center) <= 1}``.
 
     Parameters
     ----------
     center : array_like, shape (d,)
+        The centre :math:`c`.
     shape : array_like, shape (d, d)
-        Symmetric positive definite; the semi-axes are the square roots of its
-        eigenvalues (``shape = r² I`` is a ball of radius ``r``).
+        Symmetric positive definite :math:`S`; the semi-axes are the square roots of
+        its eigenvalues (``shape = r² I`` is a ball of radius ``r``).
+
+    Raises
+    ------
+    ValidationError
+        If ``center`` is empty or ``shape`` is not a ``(d, d)`` symmetric positive
+        definite matrix.
+
+    See Also
+    --------
+    Box, Polytope
+
+    Notes
+    -----
+    .. math:: D = \{y : (y - c)ᵀ S^{-1} (y - c) \le 1\}
+
+    Examples
+    --------
+    >>> from ctxfilter import Ellipsoid
+    >>> disc = Ellipsoid.ball([0.0, 0.0], radius=2.0)
+    >>> disc.contains([[2.0, 0.0], [1.5, 1.5]])
+    array([ True, False])
     """
 
     kind = "ellipsoid"
 
-    def __init__(self, center, shape):
+    def __init__(self, center: ArrayLike, shape: ArrayLike) -> None:
         owner = "Ellipsoid"
         c = V.float_array(center, "center", owner, ndim=1)
         if c.size == 0:
@@ -305,8 +462,21 @@ class Ellipsoid(Domain):
         self._Linv = Linv
 
     @classmethod
-    def ball(cls, center, radius: float) -> Ellipsoid:
-        """The ball of the given radius."""
+    def ball(cls, center: ArrayLike, radius: float) -> Ellipsoid:
+        """The ball of the given radius.
+
+        Parameters
+        ----------
+        center : array_like, shape (d,)
+            Centre of the ball.
+        radius : float
+            Euclidean radius (``> 0``).
+
+        Returns
+        -------
+        Ellipsoid
+            ``Ellipsoid(center, radius² I)``.
+        """
         c = V.float_array(center, "center", "Ellipsoid.ball", ndim=1)
         r = V.positive_float(radius, "radius", "Ellipsoid.ball")
         return cls(c, np.eye(c.size) * r * r)
@@ -317,7 +487,14 @@ class Ellipsoid(Domain):
     def _state(self):
         return {"kind": self.kind}, {"center": self.center, "shape": self.shape}
 
-    def bounding_box(self):
+    def bounding_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """Smallest axis-aligned box holding the domain.
+
+        Returns
+        -------
+        lo, hi : numpy.ndarray, shape (d,)
+            Lower and upper corners (``±inf`` along unbounded directions).
+        """
         half = np.sqrt(np.diag(self.shape))
         return self.center - half, self.center + half
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 import os
 import shutil
 import sys
+import warnings
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -23,6 +24,13 @@ sys.path.insert(0, str(ROOT))
 os.environ["MPLBACKEND"] = "module://matplotlib_inline.backend_inline"
 
 import ctxfilter  # noqa: E402
+
+# numpydoc reports a docstring it cannot render in full (a section name it does not know,
+# whose text it then drops; a section underline of the wrong length) with a Python
+# UserWarning, which Sphinx's -W does not see: make it an error that stops the build and
+# names the docstring (tests/test_docstrings.py checks the same without a build).
+warnings.filterwarnings("error", message=r"(Unknown section|potentially wrong underline length)",
+                        category=UserWarning)
 
 project = "ctxfilter"
 author = "ctxfilter developers"
@@ -84,6 +92,7 @@ html_theme = "pydata_sphinx_theme"
 html_title = f"ctxfilter {release}"
 html_theme_options = {
     "navigation_with_keys": False,
+    "header_links_before_dropdown": 4,
     "show_toc_level": 2,
     "secondary_sidebar_items": ["page-toc"],
     "footer_start": ["copyright"],

@@ -39,11 +39,14 @@ import math
 import numbers
 from dataclasses import dataclass
 from functools import cached_property
-from typing import NamedTuple
+import os
+from collections.abc import Callable, Sequence
+from typing import Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from numpy.typing import ArrayLike
 from gymnasium.utils import seeding
 
 from .. import _validate as V
@@ -108,6 +111,7 @@ class PreyType:
     Parameters
     ----------
     name : str
+        Display name (``"beetle"``, ...).
     value : float
         Reward and nutrition units of one prey (energy gained = ``value *
         ForagingParams.energy_per_value``).
@@ -121,6 +125,21 @@ class PreyType:
         then jumps ``jump`` in a random direction).  ``flee``: sits still; whenever the
         frog *hops* to within ``react_radius`` it jumps ``jump`` directly away from the
         frog (± ``wander`` rad) with probability ``react_prob``.
+    speed : float, default 0.0
+        Distance moved per step (``crawl_freeze``, ``erratic``).
+    react_radius : float, default 0.0
+        Distance to the frog at which the prey reacts.
+    react_prob : float, default 0.0
+        Probability of a dodge (``erratic``) or a flight (``flee``).
+    jump : float, default 0.0
+        Length of a dodge or flight jump.
+    wander : float, default 0.0
+        Heading noise in radians (``crawl_freeze``, ``flee``).
+
+    Raises
+    ------
+    ValidationError
+        If a number is negative or ``behaviour`` unknown.
     """
 
     name: str
@@ -193,15 +212,64 @@ class ForagingParams:
     reconstruction, see :data:`PRESETS`) — and :meth:`ForagingParams.replace` to change
     some of them.  The field defaults are those of ``"v1"``.  See ``docs/foraging.md`` for
     the reason behind every default.
+
+    Parameters
+    ----------
+    world : str, default "static"
+        The world's name.
+    arena : float, default 20.0
+        Side of the square, toroidal pond.
+    perception : float, default 6.0
+        Radius of the neighbourhood the frog perceives (below ``arena / 2``).
+    near : float, default 1.5
+        Tongue reach = outer edge of the "near" level.
+    mid : float, default 3.5
+        Outer edge of the "mid" level (``near < mid < perception``).
+    n_headings : int, default 8
+        Headings; a turn rotates by ``2π / n_headings``.
+    centre_half_angle : float, default π/8
+        Half-width of the centre zone (and of the strike cone).
+    hop : float, default 1.0
+        Length of a hop.
+    cost_turn, cost_hop, cost_strike, cost_rest : float
+        Energy cost of each action (defaults 0.010, 0.020, 0.015, 0.005).
+    energy_start : float, default 0.5
+        Energy at the start of a trial (``<= energy_max``).
+    energy_max : float, default 1.0
+        The energy store's capacity.
+    energy_per_value : float, default 0.15
+        Energy gained per value unit eaten.
+    max_steps : int, default 300
+        Step cap of a trial (then truncated).
+    prey : tuple of PreyType
+        The prey of a trial (default: the static world's 6 stationary prey).
+    observe_type : bool, default False
+        The observation includes the closest prey's type (the dynamic world).
+
+    Raises
+    ------
+    ValidationError
+        If a number is out of range or the lengths are inconsistent.
+    ParameterTypeError
+        If ``world``, ``prey`` or ``observe_type`` is of the wrong type.
+
+    Examples
+    --------
+    >>> from ctxfilter.envs import ForagingParams
+    >>> p = ForagingParams.static()
+    >>> p.n_observations, p.n_prey, ForagingParams.dynamic().n_observations
+    (36, 6, 108)
+    >>> p.replace(max_steps=50).max_steps
+    50
     """
 
     world: str = "static"
-    arena: float = 20.0              # side of the square, toroidal pond
-    perception: float = 6.0          # radius of the neighbourhood the frog perceives
-    near: float = 1.5                # tongue reach = outer edge of the "near" level
-    mid: float = 3.5                 # outer edge of the "mid" level
-    n_headings: int = 8              # headings; a turn rotates by 2*pi/n_headings
-    centre_half_angle: float = math.pi / 8   # half-width of the centre zone (and strike cone)
+    arena: float = 20.0
+    perception: float = 6.0
+    near: float = 1.5
+    mid: float = 3.5
+    n_headings: int = 8
+    centre_half_angle: float = math.pi / 8
     hop: float = 1.0
     cost_turn: float = 0.010
     cost_hop: float = 0.020
@@ -255,8 +323,17 @@ class ForagingParams:
     def static(cls, preset: str | None = None, **changes) -> ForagingParams:
         """The static world: 6 identical stationary prey; ``Discrete(36)``.
 
-        ``preset``: ``"calibrated"`` (default) or ``"v1"`` (:data:`PRESETS`); ``changes``
-        override single fields on top of it.
+        Parameters
+        ----------
+        preset : {"calibrated", "v1"}, optional
+            The parameter set (:data:`PRESETS`; default ``"calibrated"``).
+        **changes
+            Single fields overridden on top of it.
+
+        Returns
+        -------
+        ForagingParams
+            The parameters.
         """
         base = {**_preset(preset, "static", "ForagingParams.static"), **changes}
         return dataclasses.replace(cls(world="static", prey=_static_prey(), observe_type=False), **base)
@@ -267,16 +344,45 @@ class ForagingParams:
 
         ``energy_per_value`` is halved (0.075) so that the pond holds the same total food
         energy as the static one (12 value units x 0.075 = 6 x 0.15 = 0.9 stores).
-        ``preset`` as for :meth:`static`.
+
+        Parameters
+        ----------
+        preset : {"calibrated", "v1"}, optional
+            As for :meth:`static`.
+        **changes
+            Single fields overridden on top of it.
+
+        Returns
+        -------
+        ForagingParams
+            The parameters.
         """
         base = {**_preset(preset, "dynamic", "ForagingParams.dynamic"), **changes}
         return dataclasses.replace(cls(world="dynamic", prey=_dynamic_prey(), observe_type=True,
                                        energy_per_value=0.075), **base)
 
     @classmethod
-    def for_world(cls, world, preset: str | None = None) -> ForagingParams:
-        """``world`` as ``"static"`` / ``"dynamic"`` (of ``preset``, default ``"calibrated"``) or an
-        existing ``ForagingParams`` (returned as it is; ``preset`` must then be None)."""
+    def for_world(cls, world: str | ForagingParams, preset: str | None = None) -> ForagingParams:
+        """The parameters of a world given by name or as parameters.
+
+        Parameters
+        ----------
+        world : {"static", "dynamic"} or ForagingParams
+            A world name, or parameters (returned as they are).
+        preset : {"calibrated", "v1"}, optional
+            The preset of a named world (default ``"calibrated"``); must be None with
+            a ForagingParams.
+
+        Returns
+        -------
+        ForagingParams
+            The parameters (one cached object per named world and preset).
+
+        Raises
+        ------
+        ValidationError
+            If ``world`` is unknown or ``preset`` is given with a ForagingParams.
+        """
         if isinstance(world, ForagingParams):
             if preset is not None:
                 raise ValidationError("The 'preset' parameter of ForagingParams.for_world applies to a world name "
@@ -291,24 +397,39 @@ class ForagingParams:
                               f"ForagingParams; got {world!r}.")
 
     def replace(self, **changes) -> ForagingParams:
-        """A copy with some parameters changed (validated like the constructor)."""
+        """A copy with some parameters changed (validated like the constructor).
+
+        Parameters
+        ----------
+        **changes
+            Fields and their new values.
+
+        Returns
+        -------
+        ForagingParams
+            The copy.
+        """
         return dataclasses.replace(self, **changes)
 
     # ------------------------------------------------------------- derived
     @property
     def n_types(self) -> int:
+        """Number of prey types."""
         return len(self.prey)
 
     @property
     def n_prey(self) -> int:
+        """Number of prey in a trial."""
         return int(sum(p.count for p in self.prey))
 
     @property
     def n_observations(self) -> int:
+        """Size of the observation space (36, or 36 per type when types are observed)."""
         return 36 * (self.n_types if self.observe_type else 1)
 
     @property
     def total_value(self) -> float:
+        """Value of all the prey of a trial."""
         return float(sum(p.value * p.count for p in self.prey))
 
     @cached_property
@@ -659,14 +780,14 @@ def _none_in_range(par, frog, prey):
 class ForagingState(NamedTuple):
     """The complete world state (for evaluation and replay; never the agent's observation).
 
-    Attributes
+    Parameters
     ----------
-    frog : (10,) float64
+    frog : numpy.ndarray, shape (10,)
         ``x, y, heading index, energy, steps, eaten value, total value, status, event,
         index of the prey eaten this step (-1 if none)``.
-    prey : (n_prey, 5) float64
+    prey : numpy.ndarray, shape (n_prey, 5)
         One row per prey: ``x, y, type, alive (1/0), crawl heading (rad)``.
-    rng : (1,) uint64
+    rng : numpy.ndarray of uint64, shape (1,)
         The splitmix64 state the next random draw starts from.
     """
 
@@ -676,54 +797,86 @@ class ForagingState(NamedTuple):
 
     @property
     def position(self) -> np.ndarray:
+        """The frog's ``(x, y)``."""
         return self.frog[[F_X, F_Y]].copy()
 
     @property
     def heading(self) -> int:
+        """The frog's heading index."""
         return int(self.frog[F_H])
 
     @property
     def energy(self) -> float:
+        """The frog's energy."""
         return float(self.frog[F_E])
 
     @property
     def steps(self) -> int:
+        """Steps taken in the trial."""
         return int(self.frog[F_T])
 
     @property
     def eaten_value(self) -> float:
+        """Value eaten so far."""
         return float(self.frog[F_EATEN])
 
     @property
     def total_value(self) -> float:
+        """Value of all the trial's prey."""
         return float(self.frog[F_TOTAL])
 
     @property
     def status(self) -> str:
+        """The trial's status (``"running"``, ``"starved"``, ``"cleared"``, ``"truncated"``)."""
         return STATUS[int(self.frog[F_STATUS])]
 
     @property
     def event(self) -> str:
+        """What the last step did (``"none"``, ``"ate"``, ``"missed"``, ``"dodged"``)."""
         return EVENTS[int(self.frog[F_EVENT])]
 
     @property
     def prey_positions(self) -> np.ndarray:
+        """The prey's ``(x, y)``, shape ``(n_prey, 2)``."""
         return self.prey[:, [Q_X, Q_Y]].copy()
 
     @property
     def prey_types(self) -> np.ndarray:
+        """The prey's types, shape ``(n_prey,)`` int64."""
         return self.prey[:, Q_TYPE].astype(np.int64)
 
     @property
     def prey_alive(self) -> np.ndarray:
+        """Which prey are still alive, shape ``(n_prey,)`` bool."""
         return self.prey[:, Q_ALIVE] != 0.0
 
     def copy(self) -> ForagingState:
+        """A deep copy (the arrays copied).
+
+        Returns
+        -------
+        ForagingState
+            The copy.
+        """
         return ForagingState(self.frog.copy(), self.prey.copy(), self.rng.copy())
 
 
 class Percept(NamedTuple):
-    """An observation symbol decoded into its fields."""
+    """An observation symbol decoded into its fields.
+
+    Parameters
+    ----------
+    dist : int
+        0 near, 1 mid, 2 far (also: no prey in range).
+    zone : int
+        0 centre, 1 off-centre (also: no prey in range).
+    second : int
+        1 if a second prey is in range.
+    energy : int
+        0 low, 1 mid, 2 high.
+    prey_type : int, default 0
+        The closest prey's type (dynamic world).
+    """
 
     dist: int     # 0 near, 1 mid, 2 far (also: no prey in range)
     zone: int     # 0 centre, 1 off-centre (also: no prey in range)
@@ -733,7 +886,32 @@ class Percept(NamedTuple):
 
 
 def encode_observation(dist: int, zone: int, second: int, energy: int, prey_type: int = 0) -> int:
-    """``dist + 3 zone + 6 second + 12 energy + 36 prey_type``."""
+    """``dist + 3 zone + 6 second + 12 energy + 36 prey_type``.
+
+    Parameters
+    ----------
+    dist, zone, second, energy, prey_type : int
+        The fields of :class:`Percept` (``dist < 3``, ``zone < 2``, ``second < 2``,
+        ``energy < 3``).
+
+    Returns
+    -------
+    int
+        The observation symbol.
+
+    Raises
+    ------
+    ValidationError
+        If a field is out of range.
+
+    Examples
+    --------
+    >>> from ctxfilter.envs.foraging import decode_observation, encode_observation
+    >>> encode_observation(dist=0, zone=0, second=1, energy=2)
+    30
+    >>> decode_observation(30)
+    Percept(dist=0, zone=0, second=1, energy=2, prey_type=0)
+    """
     for name, v, hi in (("dist", dist, 3), ("zone", zone, 2), ("second", second, 2), ("energy", energy, 3)):
         v = V.integer(v, name, "encode_observation", minimum=0)
         if v >= hi:
@@ -743,7 +921,18 @@ def encode_observation(dist: int, zone: int, second: int, energy: int, prey_type
 
 
 def decode_observation(obs: int) -> Percept:
-    """The inverse of :func:`encode_observation`."""
+    """The inverse of :func:`encode_observation`.
+
+    Parameters
+    ----------
+    obs : int
+        An observation symbol (``>= 0``).
+
+    Returns
+    -------
+    Percept
+        Its fields.
+    """
     o = V.integer(obs, "obs", "decode_observation", minimum=0)
     return Percept(o % 3, (o // 3) % 2, (o // 6) % 2, (o // 12) % 3, o // 36)
 
@@ -763,8 +952,21 @@ def _u64(seed, name, owner) -> np.uint64:
     return np.uint64(s)
 
 
-def initial_state(world, rng_seed: int) -> ForagingState:
-    """A fresh trial drawn by the core's generator started at ``rng_seed`` (an int < 2**64)."""
+def initial_state(world: str | ForagingParams, rng_seed: int) -> ForagingState:
+    """A fresh trial drawn by the core's generator started at ``rng_seed`` (an int < 2**64).
+
+    Parameters
+    ----------
+    world : {"static", "dynamic"} or ForagingParams
+        The world.
+    rng_seed : int
+        Start state of the world core's splitmix64 generator.
+
+    Returns
+    -------
+    ForagingState
+        The state after the reset.
+    """
     p = _params(world)
     st = empty_state(p)
     st.rng[0] = _u64(rng_seed, "rng_seed", "initial_state")
@@ -773,14 +975,48 @@ def initial_state(world, rng_seed: int) -> ForagingState:
     return st
 
 
-def make_state(world, *, frog_xy, heading: int = 0, energy=None, prey_xy, prey_types=None, prey_alive=None,
-               steps: int = 0, eaten_value: float = 0.0, rng_seed: int = 0) -> ForagingState:
+def make_state(world: str | ForagingParams, *, frog_xy: ArrayLike, heading: int = 0, energy: float | None = None, prey_xy: ArrayLike,
+               prey_types: ArrayLike | None = None, prey_alive: ArrayLike | None = None, steps: int = 0,
+               eaten_value: float = 0.0, rng_seed: int = 0) -> ForagingState:
     """Construct a state by hand (tests, figures, what-if analyses).
 
     ``prey_xy`` is ``(n_prey, 2)`` with ``n_prey`` = the world's prey count; give
     ``prey_alive`` to place fewer living prey.  ``prey_types`` defaults to the world's
     own type layout (``count`` prey of type 0, then type 1, ...).  Positions are wrapped
     onto the torus.
+
+    Parameters
+    ----------
+    world : {"static", "dynamic"} or ForagingParams
+        The world.
+    frog_xy : array_like, shape (2,)
+        The frog's position.
+    heading : int, default 0
+        Its heading index.
+    energy : float, optional
+        Its energy (default: the world's ``energy_start``).
+    prey_xy : array_like, shape (n_prey, 2)
+        The prey's positions.
+    prey_types : array_like of int, shape (n_prey,), optional
+        Their types.
+    prey_alive : array_like of bool, shape (n_prey,), optional
+        Which prey are alive (default: all).
+    steps : int, default 0
+        Steps already taken.
+    eaten_value : float, default 0.0
+        Value already eaten.
+    rng_seed : int, default 0
+        Start state of the core's generator.
+
+    Returns
+    -------
+    ForagingState
+        The state.
+
+    Raises
+    ------
+    ValidationError
+        If a shape or value does not fit the world.
     """
     p = _params(world)
     owner = "make_state"
@@ -828,14 +1064,51 @@ def _wrap_array(x, L) -> np.ndarray:
     return np.where(v >= L, v - L, v)
 
 
-def observe(world, state: ForagingState) -> int:
-    """The observation symbol the frog receives in ``state``."""
+def observe(world: str | ForagingParams, state: ForagingState) -> int:
+    """The observation symbol the frog receives in ``state``.
+
+    Parameters
+    ----------
+    world : {"static", "dynamic"} or ForagingParams
+        The world.
+    state : ForagingState
+        The state.
+
+    Returns
+    -------
+    int
+        The observation symbol.
+    """
     par, types = _params(world).packed
     return int(observe_kernel(par, types, state.frog, state.prey))
 
 
-def step(world, state: ForagingState, action: int) -> tuple[ForagingState, float, bool, bool]:
-    """Pure transition: ``(new_state, reward, terminated, truncated)``; ``state`` is not changed."""
+def step(world: str | ForagingParams, state: ForagingState, action: int) -> tuple[ForagingState, float, bool, bool]:
+    """Pure transition: ``(new_state, reward, terminated, truncated)``; ``state`` is not changed.
+
+    Parameters
+    ----------
+    world : {"static", "dynamic"} or ForagingParams
+        The world.
+    state : ForagingState
+        A running state.
+    action : int
+        0 turn left, 1 turn right, 2 hop, 3 strike, 4 rest.
+
+    Returns
+    -------
+    new_state : ForagingState
+        The state after the step.
+    reward : float
+        The value eaten.
+    terminated, truncated : bool
+        The trial ended (starved or cleared) / hit ``max_steps``.
+
+    Raises
+    ------
+    ValidationError
+        If the state is not running or the action is out of range.
+    """
     p = _params(world)
     a = _action(action, "step")
     if int(state.frog[F_STATUS]) != S_RUNNING:
@@ -863,11 +1136,23 @@ def _action(action, owner) -> int:
 
 
 # ----------------------------------------------------------------------------- performance
-def performance_index(eaten_value, total_value=None) -> float:
+def performance_index(eaten_value: Any, total_value: float | None = None) -> float:
     """A trial's performance: the fraction of the prey value present at the start that was eaten.
 
     Accepts numbers, or an ``info`` dict / :class:`ForagingState` as the first argument
     (then ``total_value`` may be omitted).
+
+    Parameters
+    ----------
+    eaten_value : float or dict or ForagingState
+        The value eaten, or an ``info`` dict / state holding it.
+    total_value : float, optional
+        The value present at the start (read from the first argument when omitted).
+
+    Returns
+    -------
+    float
+        ``eaten_value / total_value`` in ``[0, 1]``.
     """
     if isinstance(eaten_value, dict):
         if "state" in eaten_value:
@@ -885,7 +1170,21 @@ def performance_index(eaten_value, total_value=None) -> float:
 
 
 class PerformanceSummary(NamedTuple):
-    """Mean performance of ``n`` trials with a two-sided Student-t confidence interval."""
+    """Mean performance of ``n`` trials with a two-sided Student-t confidence interval.
+
+    Parameters
+    ----------
+    mean : float
+        Mean performance.
+    ci_low, ci_high : float
+        The confidence interval.
+    std : float
+        Sample standard deviation.
+    n : int
+        Number of trials.
+    level : float, default 0.95
+        Confidence level.
+    """
 
     mean: float
     ci_low: float
@@ -900,8 +1199,26 @@ class PerformanceSummary(NamedTuple):
                 f"{self.mean:.3f} ({100 * self.level:g}% CI {self.ci_low:.3f}-{self.ci_high:.3f}, n={self.n})")
 
 
-def summarize_performance(perf, level: float = 0.95) -> PerformanceSummary:
-    """Mean and ``level`` confidence interval (mean ± t·sd/√n) of per-trial performances."""
+def summarize_performance(perf: ArrayLike, level: float = 0.95) -> PerformanceSummary:
+    """Mean and ``level`` confidence interval (mean ± t·sd/√n) of per-trial performances.
+
+    Parameters
+    ----------
+    perf : array_like, shape (n,)
+        Per-trial performances (``n >= 2``).
+    level : float, default 0.95
+        Confidence level in ``(0, 1)``.
+
+    Returns
+    -------
+    PerformanceSummary
+        Mean, interval, standard deviation, ``n`` and level.
+
+    Raises
+    ------
+    ValidationError
+        If there are fewer than two trials or ``level`` is out of range.
+    """
     x = V.float_array(perf, "perf", "summarize_performance", ndim=1)
     if x.size < 2:
         raise ValidationError(f"The 'perf' parameter of summarize_performance needs at least 2 trials; got {x.size}.")
@@ -917,8 +1234,21 @@ def summarize_performance(perf, level: float = 0.95) -> PerformanceSummary:
 
 
 # ----------------------------------------------------------------------------- batched evaluation
-def episode_seeds(seed, n_episodes: int) -> np.ndarray:
-    """``n_episodes`` reset seeds drawn from ``numpy.random.default_rng(seed)`` (int64 in [0, 2**31))."""
+def episode_seeds(seed: int | np.random.Generator, n_episodes: int) -> np.ndarray:
+    """``n_episodes`` reset seeds drawn from ``numpy.random.default_rng(seed)`` (int64 in [0, 2**31)).
+
+    Parameters
+    ----------
+    seed : int or numpy.random.Generator
+        Root seed.
+    n_episodes : int
+        Number of seeds (``>= 0``).
+
+    Returns
+    -------
+    numpy.ndarray of int64, shape (n_episodes,)
+        The reset seeds.
+    """
     n = V.integer(n_episodes, "n_episodes", "episode_seeds", minimum=0)
     return V.rng_from(seed, "seed", "episode_seeds").integers(0, 2 ** 31, size=n, dtype=np.int64)
 
@@ -936,7 +1266,19 @@ def _core_seeds_for(reset_seeds) -> np.ndarray:
 
 
 class RolloutResult(NamedTuple):
-    """Per-episode results of :func:`rollout_table` / :func:`rollout_greedy`."""
+    """Per-episode results of :func:`rollout_table` / :func:`rollout_greedy`.
+
+    Parameters
+    ----------
+    performance : numpy.ndarray, shape (n,)
+        Performance of each episode, in ``[0, 1]``.
+    length : numpy.ndarray of int64, shape (n,)
+        Primitive steps of each episode.
+    status : numpy.ndarray of int64, shape (n,)
+        Final status, an index into ``STATUS``.
+    seeds : numpy.ndarray of int64, shape (n,)
+        The reset seeds (``env.reset(seed=s)`` reproduces episode ``i``).
+    """
 
     performance: np.ndarray   # (n,) float64 in [0, 1]
     length: np.ndarray        # (n,) int64 primitive steps
@@ -944,15 +1286,46 @@ class RolloutResult(NamedTuple):
     seeds: np.ndarray         # (n,) the reset seeds (env.reset(seed=s) reproduces episode i)
 
     def summary(self, level: float = 0.95) -> PerformanceSummary:
+        """Mean performance with its confidence interval.
+
+        Parameters
+        ----------
+        level : float, default 0.95
+            Confidence level.
+
+        Returns
+        -------
+        PerformanceSummary
+            :func:`summarize_performance` of the episodes' performances.
+        """
         return summarize_performance(self.performance, level)
 
 
-def rollout_table(action_table, world, n_episodes: int | None = None, seed=0, *, seeds=None) -> RolloutResult:
+def rollout_table(action_table: ArrayLike, world: str | ForagingParams, n_episodes: int | None = None,
+                  seed: int | np.random.Generator = 0, *, seeds: ArrayLike | None = None) -> RolloutResult:
     """Run a fixed observation -> action table for many episodes in one jitted loop.
 
     Episode ``i`` is exactly what ``ForagingEnv(world).reset(seed=seeds[i])`` followed
     by ``env.step(action_table[obs])`` until the end would produce.  ``seeds`` defaults
     to :func:`episode_seeds` ``(seed, n_episodes)``.
+
+    Parameters
+    ----------
+    action_table : array_like of int, shape (n_observations,)
+        The action of each observation symbol.
+    world : {"static", "dynamic"} or ForagingParams
+        The world.
+    n_episodes : int, optional
+        Number of episodes (with ``seed``; not with ``seeds``).
+    seed : int or numpy.random.Generator, default 0
+        Root of :func:`episode_seeds`.
+    seeds : array_like of int, shape (n,), optional
+        The reset seeds themselves (episode ``i`` is ``env.reset(seed=seeds[i])``).
+
+    Returns
+    -------
+    RolloutResult
+        Per-episode performance, length, status and seeds.
     """
     p = _params(world)
     owner = "rollout_table"
@@ -980,9 +1353,26 @@ def rollout_table(action_table, world, n_episodes: int | None = None, seed=0, *,
     return RolloutResult(perf, length, status, seeds)
 
 
-def oracle_action(world, state: ForagingState, empty_hops: int = 0, search_every: int = 5) -> int:
+def oracle_action(world: str | ForagingParams, state: ForagingState, empty_hops: int = 0, search_every: int = 5) -> int:
     """The action of the full-state oracle in ``state`` (the jitted ``oracle_kernel``): not a policy the
-    frog can run — it sees every prey's position — but the upper reference of the tables."""
+    frog can run — it sees every prey's position — but the upper reference of the tables.
+
+    Parameters
+    ----------
+    world : {"static", "dynamic"} or ForagingParams
+        The world.
+    state : ForagingState
+        The full state.
+    empty_hops : int, default 0
+        Consecutive hops with nothing in range so far.
+    search_every : int, default 5
+        Turn after this many empty hops (0: never).
+
+    Returns
+    -------
+    int
+        The action.
+    """
     p = _params(world)
     e = V.integer(empty_hops, "empty_hops", "oracle_action", minimum=0)
     k = V.integer(search_every, "search_every", "oracle_action", minimum=0)
@@ -990,8 +1380,8 @@ def oracle_action(world, state: ForagingState, empty_hops: int = 0, search_every
     return int(oracle_kernel(par, state.frog, state.prey, e, k))
 
 
-def rollout_oracle(world, n_episodes: int | None = None, seed=0, *, seeds=None,
-                   search_every: int = 5) -> RolloutResult:
+def rollout_oracle(world: str | ForagingParams, n_episodes: int | None = None, seed: int | np.random.Generator = 0, *,
+                   seeds: ArrayLike | None = None, search_every: int = 5) -> RolloutResult:
     """Run the full-state oracle for many trials (same trials as :func:`rollout_table` for the same seeds).
 
     It turns the short way towards the closest prey in range, hops towards it when it is
@@ -999,6 +1389,24 @@ def rollout_oracle(world, n_episodes: int | None = None, seed=0, *, seeds=None,
     ``search_every = k > 0`` (default 5; the *searching* oracle), turns left once after
     every ``k`` consecutive empty hops; ``search_every=0`` hops straight on (the first
     reconstruction's oracle, which starves on a straight line through an empty pond).
+
+    Parameters
+    ----------
+    world : {"static", "dynamic"} or ForagingParams
+        The world.
+    n_episodes : int, optional
+        Number of episodes (with ``seed``; not with ``seeds``).
+    seed : int or numpy.random.Generator, default 0
+        Root of :func:`episode_seeds`.
+    seeds : array_like of int, shape (n,), optional
+        The reset seeds themselves (episode ``i`` is ``env.reset(seed=seeds[i])``).
+    search_every : int, default 5
+        See above.
+
+    Returns
+    -------
+    RolloutResult
+        Per-episode results.
     """
     p = _params(world)
     owner = "rollout_oracle"
@@ -1019,17 +1427,47 @@ def rollout_oracle(world, n_episodes: int | None = None, seed=0, *, seeds=None,
     return RolloutResult(perf, length, status, seeds)
 
 
-def greedy_table(q_table) -> np.ndarray:
-    """Greedy action per state of a Q-table (ties: the lowest action index)."""
+def greedy_table(q_table: ArrayLike) -> np.ndarray:
+    """Greedy action per state of a Q-table (ties: the lowest action index).
+
+    Parameters
+    ----------
+    q_table : array_like, shape (n_states, n_actions)
+        The Q-table.
+
+    Returns
+    -------
+    numpy.ndarray of int64, shape (n_states,)
+        ``argmax_a Q[s, a]``.
+    """
     q = V.float_array(q_table, "q_table", "greedy_table", ndim=2)
     return np.argmax(q, axis=1).astype(np.int64)
 
 
-def rollout_greedy(q_table, world, n_episodes: int | None = None, seed=0, *, seeds=None) -> RolloutResult:
+def rollout_greedy(q_table: Any, world: str | ForagingParams, n_episodes: int | None = None,
+                   seed: int | np.random.Generator = 0, *, seeds: ArrayLike | None = None) -> RolloutResult:
     """Evaluate the greedy policy of ``q_table`` (no exploration) over many trials.
 
     ``q_table`` is an ``(n_observations, 5)`` array, or any object with an
     ``action_table(n_states)`` method (e.g. :class:`ctxfilter.rl.GreedyPolicy`).
+
+    Parameters
+    ----------
+    q_table : array_like, shape (n_observations, 5), or GreedyPolicy
+        The Q-table (or an object with ``action_table``).
+    world : {"static", "dynamic"} or ForagingParams
+        The world.
+    n_episodes : int, optional
+        Number of episodes (with ``seed``; not with ``seeds``).
+    seed : int or numpy.random.Generator, default 0
+        Root of :func:`episode_seeds`.
+    seeds : array_like of int, shape (n,), optional
+        The reset seeds themselves (episode ``i`` is ``env.reset(seed=seeds[i])``).
+
+    Returns
+    -------
+    RolloutResult
+        Per-episode results.
     """
     p = _params(world)
     if hasattr(q_table, "action_table"):
@@ -1045,12 +1483,26 @@ _TYPE_COLOURS = np.array([[120, 60, 20], [40, 40, 40], [200, 140, 0], [150, 0, 1
 _TYPE_MPL = ["#783c14", "#282828", "#c88c00", "#960096", "#005ac8"]
 
 
-def render_frame(world, state: ForagingState, size: int = 384) -> np.ndarray:
+def render_frame(world: str | ForagingParams, state: ForagingState, size: int = 384) -> np.ndarray:
     """A top-down ``(size, size + bar, 3)`` uint8 picture of ``state``.
 
     Pond (pale blue), the frog's neighbourhood shaded by distance level with the centre
     sector lighter, prey as discs coloured by type, the frog as a green disc with a
     line along its heading, and an energy bar along the top (red/amber/green by level).
+
+    Parameters
+    ----------
+    world : {"static", "dynamic"} or ForagingParams
+        The world.
+    state : ForagingState
+        The state to draw.
+    size : int, default 384
+        Side of the pond in pixels.
+
+    Returns
+    -------
+    numpy.ndarray of uint8, shape (size, size + bar, 3)
+        The RGB picture.
     """
     p = _params(world)
     size = V.integer(size, "size", "render_frame", minimum=32)
@@ -1103,8 +1555,20 @@ def _atomic_png(path, write) -> None:
     atomic_write(path, write, ".png")
 
 
-def save_frame_png(path, world, state: ForagingState, size: int = 384) -> None:
-    """Write :func:`render_frame` of ``state`` to a PNG file."""
+def save_frame_png(path: str | os.PathLike[str], world: str | ForagingParams, state: ForagingState, size: int = 384) -> None:
+    """Write :func:`render_frame` of ``state`` to a PNG file.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Destination (written atomically).
+    world : {"static", "dynamic"} or ForagingParams
+        The world.
+    state : ForagingState
+        The state to draw.
+    size : int, default 384
+        Side of the pond in pixels.
+    """
     img = render_frame(world, state, size)
 
     def write(tmp):
@@ -1112,11 +1576,28 @@ def save_frame_png(path, world, state: ForagingState, size: int = 384) -> None:
     _atomic_png(path, write)
 
 
-def record_trial(world, policy, seed=None, *, max_steps: int | None = None) -> list[ForagingState]:
+def record_trial(world: str | ForagingParams, policy: Callable[[int], int], seed: int | None = None, *,
+                 max_steps: int | None = None) -> list[ForagingState]:
     """Run one trial with ``policy`` (a callable obs -> action) and return every state.
 
     ``seed`` is the reset seed (as in ``env.reset(seed=...)``).  The list holds the
     state after the reset and after each step.
+
+    Parameters
+    ----------
+    world : {"static", "dynamic"} or ForagingParams
+        The world.
+    policy : callable
+        ``policy(obs) -> action``.
+    seed : int, optional
+        The reset seed.
+    max_steps : int, optional
+        Step cap (default: the world's).
+
+    Returns
+    -------
+    list of ForagingState
+        The states, the reset state first.
     """
     p = _params(world)
     if not callable(policy):
@@ -1142,13 +1623,29 @@ def _unwrapped_path(xy: np.ndarray, L: float) -> list[np.ndarray]:
     return np.split(xy, jumps + 1)
 
 
-def save_trial_png(path, world, states, *, title: str | None = None, frames: int = 4, dpi: int = 100) -> None:
+def save_trial_png(path: str | os.PathLike[str], world: str | ForagingParams, states: Sequence[ForagingState], *,
+                   title: str | None = None, frames: int = 4, dpi: int = 100) -> None:
     """Save a figure of a whole trial: a trajectory plot plus a strip of ``frames`` rendered frames.
 
     Left panel: the pond with the frog's path (wrapping on the torus is drawn as breaks),
     the start (o) and end (>) of the path, every prey's path coloured by type, and a
     cross where a prey was eaten.  Right: energy over time with the level thresholds and
     a mark at every meal.  Bottom row: frames at evenly spaced times.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Destination (written atomically).
+    world : {"static", "dynamic"} or ForagingParams
+        The world.
+    states : sequence of ForagingState
+        The trial (from :func:`record_trial`).
+    title : str, optional
+        The figure's title.
+    frames : int, default 4
+        Number of rendered frames in the bottom row.
+    dpi : int, default 100
+        Resolution.
     """
     p = _params(world)
     states = list(states)
@@ -1223,7 +1720,8 @@ class ForagingEnv(gym.Env):
         ``"static"``: 6 stationary prey, ``Discrete(36)`` observations.  ``"dynamic"``:
         2 beetles (crawl, freeze near the frog; value 1), 2 flies (erratic, dodge strikes;
         value 2), 2 crickets (flee a hopping frog; value 3), ``Discrete(108)``.
-    render_mode : None or "rgb_array"
+    render_mode : {None, "rgb_array"}
+        What :meth:`render` returns.
 
     Attributes
     ----------
@@ -1237,11 +1735,27 @@ class ForagingEnv(gym.Env):
     ``eaten_value``, ``total_value``, ``status`` and ``state`` (a copy of the full
     :class:`ForagingState`, for evaluation only); at the end of a trial also
     ``performance`` (the performance index in [0, 1]).
+
+    Raises
+    ------
+    ValidationError
+        If ``world`` or ``render_mode`` is unknown.
+
+    Examples
+    --------
+    >>> from ctxfilter.envs import ForagingEnv
+    >>> env = ForagingEnv("static")
+    >>> obs, info = env.reset(seed=0)
+    >>> int(env.observation_space.n), 0 <= obs < 36
+    (36, True)
+    >>> obs, reward, terminated, truncated, info = env.step(2)     # hop
+    >>> sorted(k for k in info if k != "state")[:4]
+    ['eaten', 'eaten_value', 'energy', 'energy_level']
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 8}
 
-    def __init__(self, world="static", *, render_mode: str | None = None):
+    def __init__(self, world: str | ForagingParams = "static", *, render_mode: str | None = None) -> None:
         self.params = _params(world)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValidationError(f"The 'render_mode' parameter of ForagingEnv must be None or 'rgb_array'; "
@@ -1257,10 +1771,22 @@ class ForagingEnv(gym.Env):
         self._running = False
 
     # ------------------------------------------------------------ gym API
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
-        """Start a trial in a new random world; returns ``(observation, info)``.
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[int, dict]:
+        """Start a trial in a new random world.
 
-        ``seed`` seeds the env's ``np_random`` (Gymnasium's rule: only when given).
+        Parameters
+        ----------
+        seed : int, optional
+            Seeds the env's ``np_random`` (Gymnasium's rule: only when given).
+        options : dict, optional
+            Unused (Gymnasium's signature).
+
+        Returns
+        -------
+        observation : int
+            The first observation.
+        info : dict
+            See the class docstring.
         """
         super().reset(seed=seed)
         st = self._state
@@ -1269,8 +1795,34 @@ class ForagingEnv(gym.Env):
         self._running = True
         return int(observe_kernel(self._par, self._types, st.frog, st.prey)), self._info()
 
-    def step(self, action):
-        """One primitive step of the frog; returns ``(observation, reward, terminated, truncated, info)``."""
+    def step(self, action: int) -> tuple[int, float, bool, bool, dict]:
+        """One primitive step of the frog.
+
+        Parameters
+        ----------
+        action : int
+            0 turn left, 1 turn right, 2 hop, 3 strike, 4 rest.
+
+        Returns
+        -------
+        observation : int
+            The next observation.
+        reward : float
+            The value eaten this step.
+        terminated : bool
+            The frog starved or the pond is cleared.
+        truncated : bool
+            ``max_steps`` reached.
+        info : dict
+            See the class docstring (``performance`` at the end of a trial).
+
+        Raises
+        ------
+        ValidationError
+            If ``action`` is not in ``[0, 5)``.
+        gymnasium.error.ResetNeeded
+            Before :meth:`reset` or after the trial ended.
+        """
         if not self._running:
             raise gym.error.ResetNeeded("ForagingEnv.step was called before reset or after the trial ended; "
                                         "call reset() first.")
@@ -1290,8 +1842,14 @@ class ForagingEnv(gym.Env):
             info["performance"] = info["eaten_value"] / info["total_value"]
         return obs, reward, terminated, truncated, info
 
-    def render(self):
-        """An RGB frame (``render_mode="rgb_array"``), else ``None``."""
+    def render(self) -> np.ndarray | None:
+        """Draw the current state.
+
+        Returns
+        -------
+        numpy.ndarray of uint8, shape (H, W, 3), or None
+            An RGB frame with ``render_mode="rgb_array"``, else ``None``.
+        """
         if self.render_mode == "rgb_array":
             return render_frame(self.params, self._state)
         return None
@@ -1322,7 +1880,18 @@ class ForagingEnv(gym.Env):
         return self._state.copy()
 
     def set_state(self, state: ForagingState) -> None:
-        """Continue from ``state`` (e.g. one built with :func:`make_state`); the next ``step`` acts on it."""
+        """Continue from a given state; the next ``step`` acts on it.
+
+        Parameters
+        ----------
+        state : ForagingState
+            A state of this world (e.g. one built with ``make_state``).
+
+        Raises
+        ------
+        ValidationError
+            If it is not a state of this world.
+        """
         if not isinstance(state, ForagingState) or state.frog.shape != (N_FROG,) or \
                 state.prey.shape != (self.params.n_prey, N_PREY_COLS) or state.rng.shape != (1,):
             raise ValidationError(f"The 'state' parameter of ForagingEnv.set_state must be a ForagingState of this "
@@ -1332,7 +1901,13 @@ class ForagingEnv(gym.Env):
         self._running = int(self._state.frog[F_STATUS]) == S_RUNNING
 
     def observe(self) -> int:
-        """The current observation (without stepping)."""
+        """The current observation (without stepping).
+
+        Returns
+        -------
+        int
+            The observation symbol.
+        """
         return int(observe_kernel(self._par, self._types, self._state.frog, self._state.prey))
 
     def __repr__(self):

@@ -51,11 +51,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from numpy.typing import ArrayLike
 
 from .. import _validate as V
 from .._mpl import new_axes
@@ -98,6 +101,17 @@ class GraspParams:
         Probes per trial before truncation.
     mu_max : float
         Friction coefficient counted as quality 0 (and above as unstable).
+
+    Raises
+    ------
+    ValidationError
+        If an object name is unknown or a number is out of range.
+
+    Examples
+    --------
+    >>> from ctxfilter.envs import GraspParams
+    >>> GraspParams(objects=("disc",), max_probes=40).replace(size=2.0).size
+    2.0
     """
 
     objects: tuple = OBJECTS
@@ -141,6 +155,18 @@ class GraspParams:
         object.__setattr__(self, "max_probes", V.integer(self.max_probes, "max_probes", owner, minimum=1))
 
     def replace(self, **changes) -> GraspParams:
+        """A copy with some parameters changed (validated like the constructor).
+
+        Parameters
+        ----------
+        **changes
+            Fields and their new values.
+
+        Returns
+        -------
+        GraspParams
+            The copy.
+        """
         return dataclasses.replace(self, **changes)
 
 
@@ -229,8 +255,34 @@ def _contacts(points, normals, owner):
     return P, N
 
 
-def grasp_error(points, normals, size: float = 1.0) -> float:
-    """``eps`` of contacts at ``points`` (k, 2) with outward unit ``normals`` (k, 2), centroid at the origin."""
+def grasp_error(points: ArrayLike, normals: ArrayLike, size: float = 1.0) -> float:
+    r"""``eps`` of contacts at ``points`` (k, 2) with outward unit ``normals`` (k, 2), centroid at the origin.
+
+    Parameters
+    ----------
+    points : array_like, shape (k, 2)
+        Contact points.
+    normals : array_like, shape (k, 2)
+        Outward unit normals at the contacts.
+    size : float, default 1.0
+        The object size ``L`` (the moment is in units of ``L``).
+
+    Returns
+    -------
+    float
+        The grasp error ``eps`` (0 exactly at equilibrium of unit normal forces).
+
+    Notes
+    -----
+    .. math:: ε = \frac{\bigl|\sum_i u_i\bigr|^2 + \bigl(\sum_i p_i \times u_i / L\bigr)^2}{k^2},
+              \qquad u_i = -n_i .
+
+    Examples
+    --------
+    >>> from ctxfilter.envs.grasp import grasp_error
+    >>> grasp_error([[1, 0], [-1, 0]], [[1, 0], [-1, 0]])      # two opposite pushes: equilibrium
+    0.0
+    """
     P, N = _contacts(points, normals, "grasp_error")
     return _grasp_error(P.tolist(), N.tolist(), V.positive_float(size, "size", "grasp_error"))
 
@@ -298,7 +350,7 @@ def _feasible_low_dim(x0, Nul, k, mu, slack):
     return bool(np.any(np.all(viol <= slack, axis=0)))
 
 
-def min_friction(points, normals, size: float = 1.0, *, mu_max: float = 1.0, tol: float = 1e-4) -> float:
+def min_friction(points: ArrayLike, normals: ArrayLike, size: float = 1.0, *, mu_max: float = 1.0, tol: float = 1e-4) -> float:
     """Smallest Coulomb friction coefficient with which the contacts can hold the object.
 
     The least ``mu`` (to ``tol``) for which contact forces ``f_i = c_i u_i + a_i t_i``
@@ -308,6 +360,24 @@ def min_friction(points, normals, size: float = 1.0, *, mu_max: float = 1.0, tol
     the four equilibrium equations; on their null space (dimension ``2k - 4`` for ``k``
     contacts in general position) it is solved exactly for dimensions up to 2 (vertex
     enumeration), by linear programming (HiGHS) above; ``mu`` is bisected.
+
+    Parameters
+    ----------
+    points : array_like, shape (k, 2)
+        Contact points (centroid at the origin).
+    normals : array_like, shape (k, 2)
+        Outward unit normals.
+    size : float, default 1.0
+        The object size ``L``.
+    mu_max : float, default 1.0
+        The largest coefficient tried.
+    tol : float, default 1e-4
+        Bisection tolerance.
+
+    Returns
+    -------
+    float
+        The least ``mu``, or ``inf``.
     """
     owner = "min_friction"
     points, normals = _contacts(points, normals, owner)
@@ -367,13 +437,7 @@ def _least_mu(feasible, mu_max, tol):
 # ----------------------------------------------------------------------------- the env
 
 class GraspEnv(gym.Env):
-    """The grasp world as a ``gymnasium.Env`` (see the module notes).
-
-    Parameters
-    ----------
-    params : GraspParams, optional
-    **changes
-        Shortcuts for ``params.replace(...)`` (e.g. ``GraspEnv(objects=("disc",))``).
+    r"""The grasp world as a ``gymnasium.Env`` (see the module notes).
 
     ``reset(seed=..., options={"object": name, "angle": a, "fingers": (3, 2) array})``
     draws the object (uniformly from ``params.objects``), its orientation and the three
@@ -381,6 +445,44 @@ class GraspEnv(gym.Env):
     options fix them.  ``info`` holds ``object``, ``probes``, ``epsilon`` (both finger
     sets), and at the end of a trial ``mu_min``, ``quality``, ``performance`` and
     ``controller`` (the one whose final grasp was scored).
+
+    Parameters
+    ----------
+    params : GraspParams, optional
+        The world's parameters (default ``GraspParams()``).
+    **changes
+        Shortcuts for ``params.replace(...)`` (e.g. ``GraspEnv(objects=("disc",))``).
+
+    Raises
+    ------
+    ParameterTypeError
+        If ``params`` is not a GraspParams.
+
+    See Also
+    --------
+    grasp_composite : learns when to switch between the two controllers.
+
+    Notes
+    -----
+    The grasp error of finger set :math:`S` (unit normal forces :math:`u_i = -n_i` at
+    contacts :math:`p_i`, object centroid :math:`c`, size :math:`L`) is
+
+    .. math:: ε_S = \frac{\bigl|\sum_{i \in S} u_i\bigr|^2
+              + \bigl(\sum_{i \in S} (p_i - c) \times u_i / L\bigr)^2}{|S|^2},
+
+    and a trial's performance is
+    :math:`0.5\,(1 - \text{probes}/\text{max\_probes}) + 0.5\,\text{quality}`.
+
+    Examples
+    --------
+    >>> from ctxfilter.envs import GraspEnv
+    >>> env = GraspEnv(objects=("square",))
+    >>> obs, info = env.reset(seed=0)
+    >>> obs.shape, info["object"]
+    ((4,), 'square')
+    >>> obs, reward, terminated, truncated, info = env.step(1)      # one probe of the 3-contact controller
+    >>> info["probes"]
+    1
     """
 
     metadata = {"render_modes": []}
@@ -411,7 +513,13 @@ class GraspEnv(gym.Env):
 
     # --- state
     def errors(self) -> np.ndarray:
-        """``(eps_2, eps_3)`` of the current contacts."""
+        """The grasp errors of both finger sets at the current contacts.
+
+        Returns
+        -------
+        numpy.ndarray, shape (2,)
+            ``(eps_2, eps_3)``.
+        """
         L = self.params.size
         P, N = self.points.tolist(), self.normals.tolist()
         return np.array([_grasp_error([P[i] for i in S], [N[i] for i in S], L) for S in CONTROLLERS])
@@ -423,8 +531,29 @@ class GraspEnv(gym.Env):
     def _info(self):
         return {"object": self.object, "probes": self.probes, "epsilon": self._eps.copy()}
 
-    def reset(self, *, seed=None, options=None):
-        """Place an object and the fingers at random; returns ``(observation, info)``."""
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
+        """Place an object and the fingers at random (unless ``options`` fix them).
+
+        Parameters
+        ----------
+        seed : int, optional
+            Seeds the env's ``np_random``.
+        options : dict, optional
+            ``"object"`` (a name of :data:`OBJECTS`), ``"angle"`` (radians) and
+            ``"fingers"`` (a ``(3, 2)`` array of far points).
+
+        Returns
+        -------
+        observation : numpy.ndarray, shape (4,)
+            ``(eps_2, 0, eps_3, 0)``.
+        info : dict
+            ``object``, ``probes``, ``epsilon``.
+
+        Raises
+        ------
+        ValidationError
+            If an option is unknown or invalid.
+        """
         super().reset(seed=seed)
         p = self.params
         options = dict(options or {})
@@ -466,8 +595,32 @@ class GraspEnv(gym.Env):
         self._done = False
         return self._obs(self._eps), self._info()
 
-    def step(self, action):
-        """One probe of controller ``action``; returns ``(observation, reward, terminated, truncated, info)``."""
+    def step(self, action: int) -> tuple[np.ndarray, float, bool, bool, dict]:
+        """One probe of a controller.
+
+        Parameters
+        ----------
+        action : int
+            The controller: 0 (2-contact) or 1 (3-contact).
+
+        Returns
+        -------
+        observation : numpy.ndarray, shape (4,)
+            ``(eps_2, d eps_2, eps_3, d eps_3)``.
+        reward : float
+            ``-0.5 / max_probes`` per probe, plus ``0.5 + 0.5 quality`` at the end.
+        terminated : bool
+            The probing controller converged.
+        truncated : bool
+            ``max_probes`` reached.
+        info : dict
+            See the class docstring.
+
+        Raises
+        ------
+        ValidationError
+            If ``action`` is not a controller index, or the trial has ended.
+        """
         if self._done:
             raise ValidationError("GraspEnv.step was called after the trial ended; call reset() first.")
         if isinstance(action, (bool, np.bool_)) or not self.action_space.contains(action):
@@ -544,8 +697,24 @@ class _Phase:
         return f"phase_of({self.k})"
 
 
-def phase_of(controller: int):
-    """The observation -> phase point ``(eps, d eps)`` map of ``controller`` (0: 2 contacts, 1: 3)."""
+def phase_of(controller: int) -> Callable[[np.ndarray], np.ndarray]:
+    """The observation -> phase point ``(eps, d eps)`` map of ``controller`` (0: 2 contacts, 1: 3).
+
+    Parameters
+    ----------
+    controller : int
+        0 (2-contact) or 1 (3-contact).
+
+    Returns
+    -------
+    callable
+        ``obs (4,) -> (eps, d eps)`` of that controller's finger set.
+
+    Raises
+    ------
+    ValidationError
+        If ``controller`` is not 0 or 1.
+    """
     if isinstance(controller, (bool, np.bool_)) or not isinstance(controller, (int, np.integer)) \
             or controller not in (0, 1):
         raise ValidationError(f"The 'controller' parameter of phase_of must be 0 or 1; got {controller!r}.")
@@ -566,17 +735,42 @@ class _Fixed:
 
 
 def grasp_controllers() -> dict:
-    """``{0: 2-contact controller, 1: 3-contact controller}`` as callables ``obs -> action`` for sampling."""
+    """``{0: 2-contact controller, 1: 3-contact controller}`` as callables ``obs -> action`` for sampling.
+
+    Returns
+    -------
+    dict
+        Policy -> controller callable.
+    """
     return {k: _Fixed(k) for k in range(len(CONTROLLERS))}
 
 
 # ----------------------------------------------------------------------------- picture
-def plot_grasp(env, ax=None, *, fingers=None, title: bool = True, figsize=(3.6, 3.6)):
+def plot_grasp(env: GraspEnv, ax: Any = None, *, fingers: Sequence[int] | None = None, title: bool = True,
+               figsize: tuple[float, float] = (3.6, 3.6)) -> Any:
     """Draw a :class:`~ctxfilter.envs.GraspEnv`'s object and fingers (after ``reset``).
 
     Each finger of ``fingers`` (default: all three) is a dot at its contact point with an
     arrow for its unit inward push ``u_i = -n_i``; the title gives both finger sets'
     errors.  Returns the axes.
+
+    Parameters
+    ----------
+    env : GraspEnv
+        A reset environment.
+    ax : matplotlib.axes.Axes, optional
+        Where to draw (default: a new figure).
+    fingers : sequence of int, optional
+        The fingers to draw (default: all three).
+    title : bool, default True
+        Write both finger sets' errors as the title.
+    figsize : tuple of float, default (3.6, 3.6)
+        Size of a new figure.
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+        The axes drawn on.
     """
     title = V.flag(title, "title", "plot_grasp")
     patches = require("matplotlib.patches", "plot_grasp")

@@ -24,6 +24,8 @@ from __future__ import annotations
 
 import math
 from collections import defaultdict
+from collections.abc import Callable, Iterable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -32,7 +34,8 @@ from .._optional import require
 from .._progress import progress_bar
 from ..dwell import DwellEncoder, dwell_encode
 from ..envs import ForagingEnv
-from ..envs.foraging import F_H, F_X, F_Y, Q_ALIVE, Q_X, Q_Y, ForagingParams, episode_seeds
+from ..envs.foraging import F_H, F_X, F_Y, Q_ALIVE, Q_X, Q_Y, ForagingParams, ForagingState, episode_seeds
+from ..bank import ModelBank
 from ..errors import ValidationError
 from ..filter import ContextFilter
 from ..rl.adapters import ContextWrapper, OptionsWrapper
@@ -53,7 +56,7 @@ gym = require("gymnasium", "ctxfilter.experiments")
 
 
 
-def hidden_feature(env, state=None) -> int:
+def hidden_feature(env: ForagingEnv, state: ForagingState | None = None) -> int:
     """What the frog's observation hides, as one of four values (see :data:`HIDDEN_NAMES`).
 
     0: no living prey within range (the observation reads "far, off-centre" either way);
@@ -61,6 +64,18 @@ def hidden_feature(env, state=None) -> int:
     frog's left / right (the observation gives only ``|bearing|``).  ``env`` is a
     :class:`~ctxfilter.envs.ForagingEnv` (for its parameters); ``state`` a
     :class:`~ctxfilter.envs.foraging.ForagingState` (default: the env's current state).
+
+    Parameters
+    ----------
+    env : ForagingEnv
+        The environment (for its parameters).
+    state : ForagingState, optional
+        The state (default: the env's current state).
+
+    Returns
+    -------
+    int
+        0, 1, 2 or 3.
     """
     p = env.params
     st = env.state if state is None else state
@@ -92,8 +107,9 @@ def _check_world(world, owner):
                               f"got {world!r}.")
 
 
-def selector_ceiling(world, controllers, bank, *, n_learning: int = 3000, test_seeds, seed: int = 0,
-                     gamma: float = 0.95, alpha=(0.1, 0.01), epsilon=(0.2, 0.0), extra: str = "hidden",
+def selector_ceiling(world: str | ForagingParams, controllers: Sequence[Callable], bank: ModelBank, *, n_learning: int = 3000,
+                     test_seeds: Sequence[int], seed: int = 0, gamma: float = 0.95, alpha: float | tuple[float, float] = (0.1, 0.01),
+                     epsilon: float | tuple[float, float] = (0.2, 0.0), extra: str = "hidden",
                      progress: bool = False, dwell: int = 4) -> np.ndarray:
     """Per-test-trial performance of a selector of ``controllers`` that sees more than the observation.
 
@@ -106,6 +122,36 @@ def selector_ceiling(world, controllers, bank, *, n_learning: int = 3000, test_s
     it has held — what the dwell count buys without the models).  Evaluated greedily
     (unseen states run controller 0) on ``test_seeds``.  ``bank`` only has to be a bank
     of the controllers (the filter runs beside but is not read).
+
+    Parameters
+    ----------
+    world : {"static", "dynamic"} or ForagingParams
+        The foraging world.
+    controllers : sequence of callable
+        The component controllers (obs -> action).
+    bank : ModelBank
+        A bank of the controllers (the filter runs beside, unread).
+    n_learning : int, default 3000
+        Learning trials.
+    test_seeds : sequence of int
+        Reset seeds of the test trials.
+    seed : int, default 0
+        Seed of the learning trials and the learner.
+    gamma : float, default 0.95
+        Discount per primitive step.
+    alpha, epsilon : float or (start, end)
+        The learner's schedules.
+    extra : {"hidden", "previous", "dwell"}
+        What the selector sees besides the observation.
+    progress : bool, default False
+        A progress bar.
+    dwell : int, default 4
+        Dwell buckets for ``extra="dwell"``.
+
+    Returns
+    -------
+    numpy.ndarray, shape (n_test,)
+        Performance of each test trial.
     """
     owner = "selector_ceiling"
     _check_world(world, owner)
@@ -186,7 +232,8 @@ def _cross_entropy(prob, test):
     return float(-np.mean([math.log2(prob(k)[h]) for k, h in test])) if test else float("nan")
 
 
-def context_information(world, controller, bank, policy: int, seeds, *, holdout: float = 0.5,
+def context_information(world: str | ForagingParams, controller: Callable, bank: ModelBank, policy: int, seeds: Sequence[int], *,
+                        holdout: float = 0.5,
                         dwell: int | None = None, dwell_cap: int = 8) -> dict:
     """How much the context tells about the hidden state beyond the observation, and how the filter behaves.
 
@@ -213,6 +260,30 @@ def context_information(world, controller, bank, policy: int, seeds, *, holdout:
     ``symbol_function_share`` — steps whose context set equals the *restart set* of the
     current filter symbol (the policy's models whose domain holds it): on those steps
     the context is a function of the current symbol alone and carries no memory.
+
+    Parameters
+    ----------
+    world : {"static", "dynamic"} or ForagingParams
+        The foraging world.
+    controller : callable
+        The controller run (obs -> action).
+    bank : ModelBank
+        The bank the filter runs on.
+    policy : int
+        The controller's policy in the bank.
+    seeds : sequence of int
+        Reset seeds of the trials.
+    holdout : float, default 0.5
+        Share of the trials the cross-entropies are measured on.
+    dwell : int, optional
+        Dwell buckets of a dwell-aware bank.
+    dwell_cap : int, default 8
+        Cap of the dwell count in ``info_bits_dwell``.
+
+    Returns
+    -------
+    dict
+        The entropies, information and filter statistics named above.
     """
     owner = "context_information"
     _check_world(world, owner)
@@ -271,7 +342,7 @@ def context_information(world, controller, bank, policy: int, seeds, *, holdout:
             **stats}
 
 
-def filter_statistics(bank, policy: int, sequences, *, dwell: int | None = None) -> dict:
+def filter_statistics(bank: ModelBank, policy: int, sequences: Iterable[Any], *, dwell: int | None = None) -> dict:
     """How a :class:`~ctxfilter.ContextFilter` (``on_empty="reset"``) behaves on symbol sequences.
 
     Each sequence is one trial of raw symbols; with ``dwell=B`` (a bank fitted with
@@ -284,6 +355,22 @@ def filter_statistics(bank, policy: int, sequences, *, dwell: int | None = None)
     context is a function of the current symbol alone and carries no memory),
     ``mean_trial_steps`` and ``steps``.  The first step of a trial counts as a step (its
     context is the restart set by definition).
+
+    Parameters
+    ----------
+    bank : ModelBank
+        A symbol bank.
+    policy : int
+        The policy whose models the filter follows.
+    sequences : iterable of array_like of int
+        One raw symbol sequence per trial.
+    dwell : int, optional
+        Dwell buckets of a dwell-aware bank.
+
+    Returns
+    -------
+    dict
+        The statistics named above.
     """
     owner = "filter_statistics"
     policy = bank.check_policy(policy, owner)
@@ -315,7 +402,7 @@ def filter_statistics(bank, policy: int, sequences, *, dwell: int | None = None)
             "steps": n_steps}
 
 
-def component_disagreement(world, controllers, seeds) -> dict:
+def component_disagreement(world: str | ForagingParams, controllers: Sequence[Callable], seeds: Sequence[int]) -> dict:
     """On which share of visited steps two controllers choose different actions.
 
     Each controller runs its own trials (the reset seeds ``seeds``); every step either
@@ -324,6 +411,20 @@ def component_disagreement(world, controllers, seeds) -> dict:
     turn-left and turn-right counted as one action (:data:`MIRROR_ACTIONS`) — the world is
     mirror-symmetric and the observation cannot tell left from right, so policies that
     differ only there are mirror images of equal value.
+
+    Parameters
+    ----------
+    world : {"static", "dynamic"} or ForagingParams
+        The foraging world.
+    controllers : sequence of callable
+        Two controllers (obs -> action).
+    seeds : sequence of int
+        Reset seeds of the trials.
+
+    Returns
+    -------
+    dict
+        ``steps``, ``raw`` and ``mirror_merged``.
     """
     owner = "component_disagreement"
     _check_world(world, owner)

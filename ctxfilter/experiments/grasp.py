@@ -267,13 +267,46 @@ def grasp_composite(bank, params=None, *, seed: int = 0, n_learning: int = 1500,
                     progress: bool = True, log=None) -> dict:
     """Learn which grasp controller to run per context (the paper's future work); see the module notes.
 
-    ``progress``: a bar on a terminal; otherwise, with ``log`` (a ``log(text)`` callback),
-    a few progress lines through it.
+    Parameters
+    ----------
+    bank : ModelBank
+        The grasp controllers' models (policies 0 and 1).
+    params : GraspParams, optional
+        The world (default ``GraspParams()``).
+    seed : int, default 0
+        Root seed of the learning and evaluation trials.
+    n_learning : int, default 1500
+        Learning trials.
+    n_eval : int, default 300
+        Evaluation trials, shared by every policy (a paired comparison).
+    choice : {"tick", "context", "termination"}
+        The choice point of the options environment.
+    gamma : float, default 0.99
+        Discount per primitive step.
+    alpha, epsilon : float or (start, end)
+        Schedules of the SMDP Q-learner.
+    progress : bool, default True
+        A bar on a terminal.
+    log : callable, optional
+        Otherwise, ``log(text)`` receives a few progress lines.
 
-    Returns per policy (``"2-contact"``, ``"3-contact"``, ``"composite"``,
-    ``"object-oracle"``) the summary of its performance on ``n_eval`` evaluation trials,
-    the composite's gain over the best controller, how often it switched, and the
-    number of context states it met while learning.
+    Returns
+    -------
+    dict
+        ``policies`` (``"2-contact"``, ``"3-contact"``, ``"composite"``,
+        ``"object-oracle"``: the summary of each on the evaluation trials),
+        ``best_controller``, ``gain`` (composite mean / best controller mean − 1),
+        ``paired_difference`` and ``gain_ci_above``, ``oracle_controller_per_object``,
+        ``switches_per_trial``, ``contexts_seen_while_learning`` and ``settings``.
+
+    Raises
+    ------
+    ValidationError
+        If the bank does not fit the grasp world or a parameter is out of range.
+
+    See Also
+    --------
+    reproduce_grasp : the whole experiment.
     """
 
     owner = "grasp_composite"
@@ -332,6 +365,42 @@ def grasp_composite_by_choice(bank, params=None, *, seed: int = 0, n_learning: i
     ``decisions_per_trial`` (on the evaluation trials) and ``unseen_state_decisions`` (the
     share of evaluation decisions made in a state never met while learning, where the
     frozen policy runs controller 0, the 2-contact one).
+
+    Parameters
+    ----------
+    bank : ModelBank
+        The grasp controllers' models (policies 0 and 1).
+    params : GraspParams, optional
+        The world (default ``GraspParams()``).
+    seed : int, default 0
+        Root seed of the learning and evaluation trials.
+    n_learning : int, default 1500
+        Learning trials per choice rule.
+    n_eval : int, default 300
+        Evaluation trials, shared by every policy.
+    choices : sequence of {"tick", "context", "termination", "context-window"}
+        The choice points compared (distinct).
+    gamma : float, default 0.99
+        Discount per primitive step.
+    alpha, epsilon : float or (start, end)
+        Schedules of the SMDP Q-learner.
+    progress : bool, default True
+        A bar on a terminal.
+    log : callable, optional
+        ``log(text)`` receives progress lines.
+    window : int, optional
+        The window ``W`` of the ``"context-window"`` rule (the state is then
+        ``ContextFilter(bank, window=W)``'s context; required with that rule).
+
+    Returns
+    -------
+    dict
+        The keys named above.
+
+    Raises
+    ------
+    ValidationError
+        If ``choices`` is not a set of distinct choice points, or a count is out of range.
     """
 
     owner = "grasp_composite_by_choice"
@@ -586,10 +655,28 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
         ``"composite"`` the last.  ``composite_bank``: ``"calibrated"`` (default; the bank
         chosen for the since-reset lookup) or ``"baseline"`` (one model per trial, the
         equivalence test alone: the paper's fit, for comparison).
+    n_learning : int or sequence of int, default 1500
+        Learning trials of the composite (see ``composite``).
+    choices : sequence of str
+        Choice points of the composite (see ``composite``).
+    n_eval : int, default 300
+        Evaluation trials of the composite.
+    composite_bank : {"calibrated", "baseline"}
+        The bank of the composite (see ``composite``).
     progress : bool
         Progress bars (on a terminal).
     log : callable, optional
         ``log(text)`` for progress lines.
+
+    Returns
+    -------
+    dict
+        The results (see the module notes), JSON-ready.
+
+    Raises
+    ------
+    ValidationError
+        If a count or option is out of range.
     """
     owner = "reproduce_grasp"
     progress = V.flag(progress, "progress", owner, allow_none=True)
@@ -739,7 +826,18 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
 
 
 def grasp_table(result: dict) -> str:
-    """The table of one grasp result."""
+    """The table of one grasp result.
+
+    Parameters
+    ----------
+    result : dict
+        A result of :func:`reproduce_grasp`.
+
+    Returns
+    -------
+    str
+        The table.
+    """
     s = result["settings"]
     rows = [f"grasp (seed {result['seed']}): bank from {s['n_model_trials']} trials per controller "
             f"({result['n_models']} models in all); {s['n_calibration']} calibration and {s['n_test']} test "
@@ -789,7 +887,20 @@ def grasp_table(result: dict) -> str:
 
 
 def write_grasp_figures(result: dict, folder) -> list:
-    """Phase portraits of both controllers' banks and the context graph, as PNG (and the graph as DOT)."""
+    """Phase portraits of both controllers' banks and the context graph, as PNG (and the graph as DOT).
+
+    Parameters
+    ----------
+    result : dict
+        A result of :func:`reproduce_grasp`.
+    folder : str or os.PathLike
+        Where the files go.
+
+    Returns
+    -------
+    list
+        The paths written.
+    """
     Figure = require("matplotlib.figure", "write_grasp_figures").Figure
 
 
@@ -820,7 +931,18 @@ def write_grasp_figures(result: dict, folder) -> list:
 
 
 def grasp_spread(results: list[dict]) -> dict:
-    """Across seeds, per controller: mean and standard deviation of the headline numbers."""
+    """Across seeds, per controller: mean and standard deviation of the headline numbers.
+
+    Parameters
+    ----------
+    results : list of dict
+        Results of :func:`reproduce_grasp`, one per seed.
+
+    Returns
+    -------
+    dict
+        Per name, per number: ``mean`` and ``std`` across seeds.
+    """
     out = {}
     for name in results[0]["controllers"]:
         vals = {
