@@ -183,7 +183,7 @@ class WindowState:
         self.L = np.empty((1, n))
         self.D = np.empty((1, n), dtype=np.bool_)
         self.pmask = np.zeros(n, dtype=np.bool_)
-        self._pending = None
+        self._pending: tuple | None = None
 
     def start(self, pmask_row) -> np.ndarray:
         """A reset with a missing observation: every model of the policy at its normalised prior."""
@@ -229,6 +229,7 @@ class WindowState:
 
     def commit(self) -> None:
         """Make the last :meth:`observe` the state."""
+        assert self._pending is not None, "commit() without a pending observe()"
         t, run, ring, pend = self._pending
         self.t, self.run, self.ring = t, run, ring
         if self.linear:

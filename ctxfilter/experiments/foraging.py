@@ -37,6 +37,8 @@ from __future__ import annotations
 import functools
 import os
 import time
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -101,8 +103,9 @@ def _composite(world, controllers, bank, *, choice, state, seed, n_learning, eva
     return learner, env, curve
 
 
-def select_components(world, *, seed, n_runs: int = 24, n_episodes: int = 50000, calibration_seeds,
-                      progress: bool = False, **settings) -> tuple[dict, dict]:
+def select_components(world: str | ForagingParams, *, seed: int | np.random.SeedSequence, n_runs: int = 24, n_episodes: int = 50000,
+                      calibration_seeds: Sequence[int], progress: bool = False,
+                      **settings: Any) -> tuple[dict, dict]:
     """Train populations of component runs and select the components by the protocol's rule.
 
     ``docs/foraging_protocol.md`` §3: static — ``n_runs`` Q-learning and ``n_runs`` Q(λ)
@@ -116,6 +119,30 @@ def select_components(world, *, seed, n_runs: int = 24, n_episodes: int = 50000,
     Returns ``(components, selection)``: name -> :class:`~ctxfilter.rl.foraging.TrainingResult`,
     and a JSON-ready record (per learner the calibration means of every run; per
     component the run index, its learner, its calibration mean and its target).
+
+    Parameters
+    ----------
+    world : {"static", "dynamic"} or ForagingParams
+        The foraging world.
+    seed : int or numpy.random.SeedSequence
+        Root seed of the populations.
+    n_runs : int, default 24
+        Runs per learner.
+    n_episodes : int, default 50000
+        Training episodes per run.
+    calibration_seeds : sequence of int
+        Reset seeds of the calibration trials.
+    progress : bool, default False
+        Progress bars.
+    **settings
+        Passed to :func:`train_foraging`.
+
+    Returns
+    -------
+    components : dict
+        Name -> TrainingResult.
+    selection : dict
+        The JSON-ready record of the choice.
     """
     owner = "select_components"
     p = ForagingParams.for_world(world)
@@ -153,8 +180,9 @@ def select_components(world, *, seed, n_runs: int = 24, n_episodes: int = 50000,
 
 def reproduce_foraging(world: str = "static", *, seed: int = 0, n_test: int = 1000, n_learning: int = 3000,
                        eval_every: int = 500, n_eval: int = 200, n_model_trials: int | None = None,
-                       component_episodes: int = 50000, gamma: float = 0.95, alpha=(0.1, 0.01),
-                       epsilon=(0.2, 0.0), diagnose: bool = True, progress: bool = True, log=None,
+                       component_episodes: int = 50000, gamma: float = 0.95, alpha: float | tuple[float, float] = (0.1, 0.01),
+                       epsilon: float | tuple[float, float] = (0.2, 0.0), diagnose: bool = True, progress: bool = True,
+                       log: Callable[[str], Any] | None = None,
                        preset: str | None = None, n_component_runs: int = 24, n_calibration: int = 500,
                        dwell: int = DWELL_BUCKETS, search_every: int = 5) -> dict:
     """Run the foraging reproduction for one world and seed; returns the results (JSON-ready).
@@ -179,6 +207,60 @@ def reproduce_foraging(world: str = "static", *, seed: int = 0, n_test: int = 10
     ``diagnose=False`` skips the three selectors (hidden state, previous observation,
     dwell bucket) — the diagnostics that need a learning run; the other diagnostics
     are always computed.
+
+    Parameters
+    ----------
+    world : {"static", "dynamic"}
+        The foraging world.
+    seed : int, default 0
+        Root seed; every part of the run (components, models, learning, evaluation,
+        test, calibration) gets its own child of ``SeedSequence(seed)``.
+    n_test : int, default 1000
+        Shared test trials of every policy.
+    n_learning : int, default 3000
+        Learning trials of the composite.
+    eval_every : int, default 500
+        Learning-curve evaluation period (in learning trials).
+    n_eval : int, default 200
+        Trials per learning-curve evaluation.
+    n_model_trials : int, optional
+        Per-trial models per controller (default: the protocol's, per world).
+    component_episodes : int, default 50000
+        Training episodes of each component run.
+    gamma : float, default 0.95
+        Discount per primitive step of the composite's SMDP learner.
+    alpha, epsilon : float or (start, end)
+        The composite's schedules (see :func:`apply_schedule`).
+    diagnose : bool, default True
+        Run the three selector diagnostics.
+    progress : bool, default True
+        Progress bars (only when stderr is a terminal).
+    log : callable, optional
+        ``log(text)`` receives progress lines.
+    preset : {"calibrated", "v1"}, optional
+        The world's parameter set.
+    n_component_runs : int, default 24
+        Runs per learner in the component populations.
+    n_calibration : int, default 500
+        Calibration trials of the component selection.
+    dwell : int
+        Dwell buckets of the headline composite's bank (``>= 2``).
+    search_every : int, default 5
+        The oracle's search period.
+
+    Returns
+    -------
+    dict
+        The results (keys above), JSON-ready.
+
+    Raises
+    ------
+    ValidationError
+        If ``world`` is unknown or a count is out of range.
+
+    See Also
+    --------
+    paired_difference : the interval of the headline comparison.
     """
     owner = "reproduce_foraging"
     if world not in COMPONENTS:
@@ -329,7 +411,18 @@ def reproduce_foraging(world: str = "static", *, seed: int = 0, n_test: int = 10
 
 
 def diagnostics_lines(result: dict) -> list[str]:
-    """The go / no-go diagnostics of a result as text lines (printed before the composites)."""
+    """The go / no-go diagnostics of a result as text lines (printed before the composites).
+
+    Parameters
+    ----------
+    result : dict
+        A result of :func:`reproduce_foraging`.
+
+    Returns
+    -------
+    list of str
+        The lines.
+    """
     d = result["diagnostics"]
     best = result["best_component"]
     rows = [f"go / no-go diagnostics ({d['measured_on']}; selectors and oracle on the test trials):"]
@@ -361,7 +454,20 @@ def diagnostics_lines(result: dict) -> list[str]:
 
 def table(result: dict, *, diagnostics: bool = True) -> str:
     """The paper-style table of one result: the diagnostics first (unless ``diagnostics=False``), then
-    every policy, then the verdict."""
+    every policy, then the verdict.
+
+    Parameters
+    ----------
+    result : dict
+        A result of :func:`reproduce_foraging`.
+    diagnostics : bool, default True
+        Print the diagnostics first.
+
+    Returns
+    -------
+    str
+        The table.
+    """
     wp = result.get("world_params", {})
     rows = diagnostics_lines(result) if diagnostics and "diagnostics" in result else []
     rows += [f"foraging, {result['world']} world (preset {result.get('preset', '?')}, "
@@ -402,8 +508,21 @@ def table(result: dict, *, diagnostics: bool = True) -> str:
     return "\n".join(rows)
 
 
-def write_foraging_figures(result: dict, folder) -> list:
-    """Learning curves (Figures 4/6) and performance histograms (Figures 3/5) as PNG."""
+def write_foraging_figures(result: dict, folder: str | os.PathLike[str]) -> list:
+    """Learning curves (Figures 4/6) and performance histograms (Figures 3/5) as PNG.
+
+    Parameters
+    ----------
+    result : dict
+        A result of :func:`reproduce_foraging`.
+    folder : str or os.PathLike
+        Where the PNG files go.
+
+    Returns
+    -------
+    list
+        The paths written.
+    """
     Figure = require("matplotlib.figure", "write_foraging_figures").Figure
 
     folder = os.fspath(folder)
@@ -451,6 +570,17 @@ def spread(results: list[dict]) -> dict:
 
     ``"paired_difference"`` also has ``ci95``: the Student-t 95 % interval of the seeds'
     mean paired differences (composite − best component, each on its seed's test trials).
+
+    Parameters
+    ----------
+    results : list of dict
+        Results of :func:`reproduce_foraging`, one per seed.
+
+    Returns
+    -------
+    dict
+        Per policy (and for the gain and the paired difference) ``mean`` and ``std``
+        across seeds.
     """
     out = {}
     for name in results[0]["policies"]:
