@@ -381,9 +381,9 @@ class ModelBank:
         if symbols is not None:
             symbols.setflags(write=False)
         # read-only views of writable arrays: the filter hands the kernels the arrays behind them (kernel_arrays)
-        P, flags, logT, dom, log_prior, pmasks = (a if not a.flags.writeable else frozen(a)
-                                                  for a in (P, flags, logT, dom, log_prior, pmasks))
-        return PackedBank(kind, P, d, m, flags, logT, dom, log_prior, pmasks, symbols)
+        def ro(a):
+            return a if not a.flags.writeable else frozen(a)
+        return PackedBank(kind, ro(P), d, m, ro(flags), ro(logT), ro(dom), ro(log_prior), ro(pmasks), symbols)
 
     # ----------------------------------------------------------------- stage 1, public
     def transition_loglik(self, observations: ArrayLike) -> np.ndarray:
