@@ -642,7 +642,7 @@ def _canonical_key(trial: Trial) -> tuple:
 def fit_bank(trials, *, merge: bool = True, alpha: float = 1e-3, on_degenerate: str = "raise",
              n_symbols: int | None = None, dwell: int | None = None, max_segments: int = 1,
              split_alpha: float = 1e-3, fixed_point_tol: float | None = None, obs_noise=None, greedy: bool = True,
-             report: bool = False, labels=None, folds: int = 5, seed: int = 0, jackknife: bool = False,
+             report: bool = False, labels=None, folds: int = 5, seed: int = 0, jackknife: bool | str = False,
              **fit_kwargs):
     """One model per trial, redundant models merged; returns a :class:`ModelBank`.
 
@@ -683,12 +683,18 @@ def fit_bank(trials, *, merge: bool = True, alpha: float = 1e-3, on_degenerate: 
         own and pass 2 merges the most compatible pair first (agglomerative), so that two
         close modes are not joined through single short trials, whose tests have little
         power, before their groups are large enough to tell them apart.
-    jackknife : bool
+    jackknife : bool or "policy"
         Continuous trials: grow each model's domain by at least the margin its own trials
         need to cover each other when one is left out (:func:`jackknife_inflate`), so
         held-out trials of the same mode fall inside; a model of one trial gets the
         largest such margin among the models of its policy (``inflate`` when there is
-        none).  Default ``False``: ``inflate`` alone.
+        none).  ``"policy"``: every model of a policy gets the largest such margin among
+        *all* the policy's models (each relative to its own points' diagonal) — the
+        leave-one-out margins of all the policy's trials pooled, since the largest of a
+        group of ``n`` trials is missed by a held-out trial with probability up to about
+        ``1/(n + 1)``, and by the pooled one up to about ``1/(N + 1)`` for the policy's
+        ``N`` trials (domains grow; see :func:`jackknife_inflate`).  Default ``False``:
+        ``inflate`` alone.
     report : bool
         Also return a :class:`FitReport`: leave-trials-out coverage (:func:`holdout_coverage`
         over ``folds`` folds, fold assignment from ``seed``) and, with ``labels``, each
@@ -758,7 +764,7 @@ def fit_bank(trials, *, merge: bool = True, alpha: float = 1e-3, on_degenerate: 
         raise ValidationError(f"The 'radius_margin' parameter of {owner} must be >= 1 (the trial must explain "
                               f"itself); got {fit_opts['radius_margin']}.")
     greedy = V.flag(greedy, "greedy", owner)
-    jackknife = V.flag(jackknife, "jackknife", owner)
+    jackknife = _jackknife_mode(jackknife, owner)
     if obs_noise is not None:
         dims = {t.observations.shape[1] for t in trials if t.observations.ndim == 2}
         obs_noise = check_obs_noise(obs_noise, dims.pop() if len(dims) == 1 else None, owner)
@@ -812,7 +818,7 @@ def fit_bank(trials, *, merge: bool = True, alpha: float = 1e-3, on_degenerate: 
     count = {}
     inflates = {g: fit_opts["inflate"] for g in order_g}
     if jackknife and kinds == {2}:
-        inflates = _jackknife_inflates(groups, pooled, data, fit_opts)
+        inflates = _jackknife_inflates(groups, pooled, data, fit_opts, pooled_margin=jackknife == "policy")
     for g in order_g:
         p = pooled[g].policy
         count[p] = count.get(p, 0) + 1
@@ -1009,8 +1015,21 @@ def jackknife_inflate(point_sets, domain: str = "box") -> float | None:
     return need / diag
 
 
-def _jackknife_inflates(groups, pooled, data, fit_opts):
-    """Per group: max(inflate, its jackknife inflate); single-trial groups get their policy's largest."""
+# --- issue 11: jackknife="policy" (pooled leave-one-out margins) ---------------------------------------
+
+def _jackknife_mode(value, owner):
+    """``jackknife`` is a flag or ``"policy"``; returns False, True or "policy"."""
+    if isinstance(value, str):
+        if value == "policy":
+            return "policy"
+        raise ValidationError(f"The 'jackknife' parameter of {owner} must be True, False or 'policy'; got {value!r}.")
+    return V.flag(value, "jackknife", owner)
+
+
+def _jackknife_inflates(groups, pooled, data, fit_opts, pooled_margin=False):
+    """Per group: max(inflate, its jackknife inflate); single-trial groups get their policy's largest.
+
+    With ``pooled_margin`` every group gets the largest jackknife inflate among its policy's groups."""
     base = fit_opts["inflate"]
     raw = {}
     for g, members in enumerate(groups):
@@ -1018,6 +1037,11 @@ def _jackknife_inflates(groups, pooled, data, fit_opts):
     out = {}
     for g in range(len(groups)):
         same = [raw[h] for h in range(len(groups)) if pooled[h].policy == pooled[g].policy and raw[h] is not None]
-        val = raw[g] if raw[g] is not None else (max(same) if same else None)
+        if pooled_margin:
+            val = max(same) if same else None
+        else:
+            val = raw[g] if raw[g] is not None else (max(same) if same else None)
         out[g] = base if val is None else max(base, val)
     return out
+
+# --- end issue 11 (jackknife="policy") ------------------------------------------------------------------

@@ -2,6 +2,8 @@
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import ctxfilter as cf
 from ctxfilter.fitting import holdout_coverage, jackknife_inflate, purity
@@ -37,6 +39,15 @@ def test_heldout_coverage_of_a_fitted_4d_bank(trials4d, test4d):
     # the default fit (greedy pass 1, inflate 0.05) covers far fewer held-out start points: what the options are for
     rep0 = holdout_coverage(trials4d, folds=4, labels="model")
     assert rep0.start_coverage < rep.start_coverage
+    # pooled leave-one-out margins (jackknife="policy"): the same models, domains at least as large, and at least
+    # as many held-out start points covered
+    bank_p, rep_p = cf.fit_bank(trials4d, greedy=False, jackknife="policy", report=True, labels="model", folds=4)
+    assert bank_p.sources == bank.sources
+    assert rep_p.start_coverage >= rep.start_coverage and rep_p.start_coverage >= 0.9
+    assert rep_p.transition_coverage >= rep.transition_coverage
+    for mp, mg in zip(bank_p.models, bank.models):
+        assert np.all(mp.domain.h >= mg.domain.h - 1e-12)
+    assert _accuracy(bank_p, test4d, trials4d) >= 0.95
 
 
 def test_purity_and_labels(trials4d):
@@ -75,3 +86,48 @@ def test_fit_with_obs_noise_is_not_inflated_twice():
     for k, src in enumerate(deflated.sources):
         for i in src:
             assert np.all(np.isfinite(eff.models[k].logpdf(trials[i].observations[:-1], trials[i].observations[1:])))
+
+
+def _box_system_trials(seed, n):
+    """n trials of two 2-D modes (different fixed points), each trial a random start and 15 noisy steps."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(n):
+        k = i % 2
+        e = np.array([0.0, 0.0]) if k == 0 else np.array([3.0, 1.0])
+        A = np.array([[0.8, 0.1], [-0.1, 0.7]]) if k == 0 else np.array([[0.6, -0.2], [0.2, 0.75]])
+        y = [e + rng.uniform(-1, 1, 2)]
+        for _ in range(15):
+            y.append(e + A @ (y[-1] - e) + rng.normal(0, 0.02, 2))
+        out.append(cf.Trial(np.array(y), 0, {"model": k}))
+    return out
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), n=st.integers(4, 12))
+def test_jackknife_policy_pools_the_margins(seed, n):
+    """jackknife="policy" against its definition: every model's box is its points' box pushed out by
+    max(inflate, the largest jackknife_inflate over the policy's groups of >= 2 trials) × its own diagonal; the
+    groups are those of jackknife=True, whose boxes it contains."""
+    trials = _box_system_trials(seed, n)
+    kw = dict(domain="box", greedy=False)
+    per_group = cf.fit_bank(trials, jackknife=True, **kw)
+    pooled = cf.fit_bank(trials, jackknife="policy", **kw)
+    assert pooled.sources == per_group.sources
+    margins = [jackknife_inflate([trials[i].observations for i in src], "box") for src in pooled.sources]
+    margins = [m for m in margins if m is not None]
+    want = max([0.05] + margins)
+    for mdl, src, mg in zip(pooled.models, pooled.sources, per_group.models):
+        pts = np.vstack([trials[i].observations for i in src])
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        pad = want * float(np.linalg.norm(hi - lo))
+        np.testing.assert_allclose(mdl.domain.lo, lo - pad, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(mdl.domain.hi, hi + pad, rtol=0, atol=1e-12)
+        assert np.all(mdl.domain.lo <= mg.domain.lo + 1e-12) and np.all(mdl.domain.hi >= mg.domain.hi - 1e-12)
+
+
+def test_jackknife_option_is_checked(trials4d):
+    with pytest.raises(cf.ValidationError, match="'jackknife'.*'policy'"):
+        cf.fit_bank(trials4d[:4], jackknife="pooled")
+    with pytest.raises(cf.ParameterTypeError, match="jackknife"):
+        cf.fit_bank(trials4d[:4], jackknife=1)
