@@ -5,6 +5,9 @@ Run from the repository root::
     python benchmarks/vs_filterpy.py                  # full run (300 trials per controller, seeds 0-2)
     python benchmarks/vs_filterpy.py --quick          # smoke run, a few seconds
     python benchmarks/vs_filterpy.py --json out.json  # also write every number as JSON
+    python benchmarks/vs_filterpy.py --systems 4d-8mode --data exact --banks true,jackknife-policy \
+        --seeds 5 --no-peers --no-probe --no-speed   # a subset (see --help)
+    python benchmarks/vs_filterpy.py --speed-only     # only the speed tables
 
 The protocol (what is compared, what is fixed a priori) is benchmarks/vs_filterpy_protocol.md.
 
@@ -13,9 +16,9 @@ controller).  Data: exact observations, and noisy ones ``z = y + v`` with ``v`` 
 0.5 σ_w per coordinate truncated at 3 of its std (σ_w the controller's process-noise std) —
 noise of known bound, given to the methods that take it (``obs_noise=`` for ctxfilter,
 ``R`` for the Kalman filters).  Banks: the true bank, and two banks fitted on separate
-training trials (``fit_bank`` defaults; ``fit_bank(greedy=False, jackknife=True)`` with
-``obs_noise`` on noisy data).  A fitted model counts for the mode most of its training
-trials came from.
+training trials (``fit_bank`` defaults; ``fit_bank(greedy=False, jackknife=True)`` and
+``fit_bank(greedy=False, jackknife="policy")``, both with ``obs_noise`` on noisy data).  A
+fitted model counts for the mode most of its training trials came from.
 
 Methods: ctxfilter ``on_empty`` "reset" (today's default), "keep", "skip" (max_skips 2) and
 "skip" + carry 0.5, each without and (noisy data) with ``obs_noise``; filterpy: one
@@ -27,8 +30,12 @@ probability.  Each controller's trials are filtered with that controller's model
 Metrics: accuracy (the true mode holds the largest belief, which must be positive) after
 observation 1, 2, 5, 10 (over the trials that long) and at the end; mean log-probability
 of the true mode over steps 1..T-1 (floored at log 1e-300); share of those steps with the
-true mode below 1e-6; µs per model-step (ctxfilter: ``filter_batch`` on one thread, every
-model of the bank counted; filterpy: the policy's models).  Outlier probe: 20 clean noisy
+true mode below 1e-6; µs per model-step in the accuracy tables (wall time of ``filter_batch``
+on one thread / of the filterpy loop, the policy's models counted).  Paired differences:
+ctxfilter − filterpy, and fitted bank − true bank, on the shared test trials.  Speed
+tables (true bank, noisy data, CPU time): ``ContextFilter.run`` once per trajectory and
+``filter_batch`` over the same trajectories, on the short test trials and on long
+(20,001-step) trajectories, against MMAE / IMM on the same data.  Outlier probe: 20 clean noisy
 steps, one observation 4 × the observation std off in every coordinate (bound 3 std), 10
 more; the true mode's belief after the outlier and at the end.
 """
@@ -171,7 +178,7 @@ def _condition(bank, mode_of, n_modes, policy, zs, truth, obs, sigma_w, with_obs
             dt = time.perf_counter() - t0
             steps = sum(z.shape[0] for z in zs)
             m = _metrics([_mode_beliefs(r.mu, mode_of, n_modes) for r in out], truth)
-            m["us_per_model_step"] = 1e6 * dt / (steps * len(bank))
+            m["us_per_model_step"] = 1e6 * dt / (steps * len(idx))    # the policy's models, as for filterpy
             m["restarted_trials"] = int(sum(r.restarts.size > 0 for r in out))
             m["skipped_steps"] = int(sum(r.skipped.size for r in out))
             res[label] = m
@@ -192,10 +199,15 @@ def _condition(bank, mode_of, n_modes, policy, zs, truth, obs, sigma_w, with_obs
     return res
 
 
+BANKS = {"true": "true", "defaults": "fitted (defaults)", "jackknife": "fitted (greedy=False, jackknife)",
+         "jackknife-policy": "fitted (greedy=False, jackknife=policy)"}
+DEFAULT_BANKS = ("true", "defaults", "jackknife", "jackknife-policy")
+
+
 def _fitted(train, obs, noisy, variant):
     kw = dict(on_degenerate="skip")
-    if variant == "fitted (greedy=False, jackknife)":
-        kw.update(greedy=False, jackknife=True)
+    if variant in (BANKS["jackknife"], BANKS["jackknife-policy"]):
+        kw.update(greedy=False, jackknife=True if variant == BANKS["jackknife"] else "policy")
         if noisy:
             kw["obs_noise"] = obs
     return cf.fit_bank(train, **kw)
@@ -246,7 +258,7 @@ def _outlier_probe(system, sigma_w, n, rng):
     return out
 
 
-# ----------------------------------------------------------------------------- main
+# ----------------------------------------------------------------------------- tables
 
 def _print_table(title, res):
     print(f"\n### {title}\n")
@@ -259,25 +271,131 @@ def _print_table(title, res):
         print(f"| {name} | " + " | ".join(vals) + tail)
 
 
+# ----------------------------------------------------------------------------- speed
+
+def _best_of(fn, rounds):
+    """Best of ``rounds`` calls, in CPU time of this process (the machine is shared: wall time is not ours)."""
+    best = np.inf
+    for _ in range(rounds):
+        t0 = time.process_time()
+        fn()
+        best = min(best, time.process_time() - t0)
+    return best
+
+
+def _long_trajectory(model, T, obs, rng):
+    """One noisy trajectory of ``T + 1`` observations of ``model`` (the domain is not enforced)."""
+    y = [model.domain.sample(rng=rng)]
+    w = model.noise.sample(T, rng)
+    for t in range(T):
+        y.append(model.A @ y[-1] + model.b + w[t])
+    return np.array(y) + obs.sample(T + 1, rng)
+
+
+def _speed(system, policy, sigma_w, quick, rng):
+    """µs per model-step of every path on short test trials and on long trajectories (noisy data, true bank).
+
+    The denominator is the number of the policy's models for every method (the models each has to score).
+    ctxfilter: ``ContextFilter.run`` called once per trajectory (one filter object reused) and ``filter_batch``
+    (one thread) over the same trajectories, each with ``on_empty="reset"`` and ``"skip"`` + ``obs_noise``;
+    best of 3 after a warm-up.  filterpy: MMAE and IMM over (a subset of) the same trajectories, one pass.
+    All in CPU time of this process (``time.process_time``)."""
+    bank = system.bank
+    obs = _obs_noise(sigma_w, bank.dim)
+    idx = bank.indices(policy)
+    n = idx.size
+    n_short = 30 if quick else 300
+    trials, _, short = _trials(system, policy, n_short, rng, obs)
+    T_long, n_long = (2000, 2) if quick else (20000, 5)
+    longs = [_long_trajectory(bank.models[int(idx[i % n])], T_long, obs, rng) for i in range(n_long)]
+    sets = {"short": short, "long": longs}
+    rounds = 1 if quick else 3
+    rows = {}
+    for label, kw in (("reset", dict(on_empty="reset")), ("skip + obs_noise", dict(on_empty="skip", obs_noise=obs))):
+        f = cf.ContextFilter(bank, **kw)
+        for sname, zs in sets.items():
+            steps = sum(z.shape[0] for z in zs)
+            f.run(zs[0][:10], policy)
+            dt = _best_of(lambda: [f.run(z, policy) for z in zs], rounds)
+            rows[f"ctxfilter run() per trajectory, {label} | {sname}"] = dict(
+                us_per_model_step=1e6 * dt / (steps * n), us_per_call=1e6 * dt / len(zs), steps=steps, calls=len(zs))
+            cf.filter_batch(bank, zs[:1], policy, n_threads=1, **kw)
+            dt = _best_of(lambda: cf.filter_batch(bank, zs, policy, n_threads=1, **kw), rounds)
+            rows[f"ctxfilter filter_batch (1 thread), {label} | {sname}"] = dict(
+                us_per_model_step=1e6 * dt / (steps * n), us_per_call=1e6 * dt / len(zs), steps=steps, calls=len(zs))
+    models = [bank.models[j] for j in idx]
+    pri = bank.priors[idx]
+    peer_sets = {"short": short[: (10 if quick else 60)], "long": [longs[0][: (200 if quick else 1000)]]}
+    for kind, label in (("mmae", "filterpy MMAE"), ("imm", "filterpy IMM")):
+        for sname, zs in peer_sets.items():
+            steps = sum(z.shape[0] for z in zs)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                dt = _best_of(lambda: [_run_filterpy(kind, models, pri, obs.cov, z) for z in zs], 1)
+            rows[f"{label} | {sname}"] = dict(us_per_model_step=1e6 * dt / (steps * n), us_per_call=1e6 * dt / len(zs),
+                                              steps=steps, calls=len(zs))
+    mean_len = {k: float(np.mean([z.shape[0] for z in v])) for k, v in sets.items()}
+    return {"models": int(n), "mean_length": mean_len, "rows": rows}
+
+
+def _print_speed(name, sp):
+    print(f"\n### speed: {name} ({sp['models']} models of the policy; noisy data, true bank; mean length "
+          f"{sp['mean_length']['short']:.1f} short / {sp['mean_length']['long']:.0f} long)\n")
+    rows = sp["rows"]
+    print("| path | trajectories | µs per model-step | µs per call | × filterpy MMAE | × filterpy IMM |")
+    print("|---|---|---|---|---|---|")
+    for key, r in rows.items():
+        path, length = key.rsplit(" | ", 1)
+        if path.startswith("filterpy"):
+            ratio = " | | "
+        else:
+            mm = rows[f"filterpy MMAE | {length}"]["us_per_model_step"] / r["us_per_model_step"]
+            im = rows[f"filterpy IMM | {length}"]["us_per_model_step"] / r["us_per_model_step"]
+            ratio = f" | {mm:,.0f}× | {im:,.0f}×"
+        print(f"| {path} | {length} ({r['calls']}) | {r['us_per_model_step']:.4g} | {r['us_per_call']:.4g}{ratio} |")
+
+
+# ----------------------------------------------------------------------------- main
+
+def _csv(value, allowed, what):
+    items = [v.strip() for v in value.split(",") if v.strip()]
+    bad = [v for v in items if v not in allowed]
+    if bad:
+        raise SystemExit(f"unknown {what} {bad}; choose from {list(allowed)}")
+    return items
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="a smoke run: few trials, one seed")
     ap.add_argument("--json", type=str, default=None)
     ap.add_argument("--trials", type=int, default=None, help="test trials per controller and seed")
-    ap.add_argument("--seeds", type=int, default=None)
+    ap.add_argument("--seeds", type=int, default=None, help="seeds 0 .. N-1 (default 3; --quick 1)")
+    ap.add_argument("--systems", type=str, default="figure1,4d-8mode", help="comma-separated subset")
+    ap.add_argument("--data", type=str, default="exact,noisy", help="comma-separated subset of exact,noisy")
+    ap.add_argument("--banks", type=str, default=",".join(DEFAULT_BANKS),
+                    help="comma-separated subset of " + ",".join(BANKS))
+    ap.add_argument("--no-peers", action="store_true", help="skip filterpy in the accuracy tables")
+    ap.add_argument("--no-probe", action="store_true", help="skip the outlier probe")
+    ap.add_argument("--no-speed", action="store_true", help="skip the speed tables")
+    ap.add_argument("--speed-only", action="store_true", help="only the speed tables")
     args = ap.parse_args(argv)
     n_test = args.trials or (6 if args.quick else 300)
     seeds = list(range(args.seeds or (1 if args.quick else 3)))
     n_train = {"figure1": 12 if args.quick else 40, "4d-8mode": 24 if args.quick else 80}
-    systems = _systems()
+    all_systems = _systems()
+    systems = {k: all_systems[k] for k in _csv(args.systems, all_systems, "system")}
+    datas = _csv(args.data, ("exact", "noisy"), "data")
+    banks = [BANKS[b] for b in _csv(args.banks, BANKS, "bank")]
     results = {"config": {"n_test": n_test, "seeds": seeds, "n_train": n_train, "stay": STAY, "carry": CARRY,
-                          "quick": args.quick}, "conditions": {}}
+                          "quick": args.quick, "systems": list(systems), "data": datas, "banks": banks,
+                          "peers": not args.no_peers}, "conditions": {}}
     pooled = {}
     t_start = time.time()
-    for sname, (system, sigma_w) in systems.items():
+    for sname, (system, sigma_w) in ({} if args.speed_only else systems).items():
         n_modes = len(system.bank)
-        for data in ("exact", "noisy"):
-            for bname in ("true", "fitted (defaults)", "fitted (greedy=False, jackknife)"):
+        for data in datas:
+            for bname in banks:
                 key = f"{sname} | {data} | {bname}"
                 per_seed = []
                 for seed in seeds:
@@ -298,7 +416,7 @@ def main(argv=None):
                             bank = _fitted(train, obs, data == "noisy", bname)
                             mode_of = _mode_map(bank, [t.annotations["model"] for t in train])
                         r = _condition(bank, mode_of, n_modes, bank.policies[0] if bname != "true" else policy, zs,
-                                       truth, obs, sw, data == "noisy")
+                                       truth, obs, sw, data == "noisy", peers=not args.no_peers)
                         for meth, m in r.items():
                             merged.setdefault(meth, []).append(m)
                     per_seed.append(merged)
@@ -314,9 +432,13 @@ def main(argv=None):
                             agg[c] = int(sum(m[c] for m in ms))
                         else:
                             agg[c] = float(np.nanmean([m[c] for m in ms]))
+                    agg["acc_final_per_seed"] = [float(np.mean([x for m in ps[meth] for x in m["final_per_trial"]]))
+                                                 for ps in per_seed]
                     table[meth] = agg
                 pooled[key] = table
                 _print_table(key, table)
+                print("per-seed final accuracy: " + "; ".join(f"{m}: " + ", ".join(f"{v:.3f}" for v in d["acc_final_per_seed"])
+                                                              for m, d in table.items()))
                 print(f"(elapsed {time.time() - t_start:.0f} s)", flush=True)
     # paired differences of final accuracy on the shared trials
     diffs = {}
@@ -327,67 +449,37 @@ def main(argv=None):
                 if mine in table and peer in table:
                     diffs[f"{key} | {mine} - {peer}"] = paired_difference(table[mine]["final_per_trial"],
                                                                          table[peer]["final_per_trial"])
-    print("\n### paired differences of final accuracy (mean, 95% CI over shared test trials)\n")
+        # fitted bank against the true bank (hidden-information reference), same method, same test trials
+        sname, data, bname = key.split(" | ")
+        ref = pooled.get(f"{sname} | {data} | true")
+        if bname != "true" and ref is not None:
+            for meth in ("reset", best, "filterpy MMAE"):
+                if meth in table and meth in ref:
+                    diffs[f"{key} | {meth} - true bank {meth}"] = paired_difference(table[meth]["final_per_trial"],
+                                                                                   ref[meth]["final_per_trial"])
+    if diffs:
+        print("\n### paired differences of final accuracy (mean, 95% CI over shared test trials)\n")
     for k, v in diffs.items():
         print(f"- {k}: {v['mean']:+.4f} [{v['ci95'][0]:+.4f}, {v['ci95'][1]:+.4f}]")
     probe = {}
-    for sname, (system, sigma_w) in systems.items():
-        probe[sname] = _outlier_probe(system, sigma_w, 6 if args.quick else 60, np.random.default_rng([77, len(sname)]))
-    print("\n### outlier probe: belief of the true mode (mean; min) — before / at the 4σ outlier / next / end\n")
+    if not (args.no_probe or args.speed_only):
+        for sname, (system, sigma_w) in systems.items():
+            probe[sname] = _outlier_probe(system, sigma_w, 6 if args.quick else 60,
+                                          np.random.default_rng([77, len(sname)]))
+        print("\n### outlier probe: belief of the true mode (mean; min) — before / at the 4σ outlier / next / end\n")
     for sname, per in probe.items():
         for pol, rows in per.items():
             for meth, v in rows.items():
                 print(f"- {sname} {pol} {meth}: {v['before']:.3f} / {v['at_outlier']:.3f} "
                       f"(min {v['min_at_outlier']:.3f}) / {v['next']:.3f} / {v['end']:.3f} (min {v['min_end']:.3f})")
-    # speed on one long trajectory (no per-call overhead): 4-D mode 0, noisy observations, 8 models of the true bank
-    system, sigma_w = systems["4d-8mode"]
-    obs = _obs_noise(sigma_w[0], 4)
-    rng = np.random.default_rng(99)
-    mdl = system.bank.models[0]
-    T_long = 2000 if args.quick else 20000
-    y = [mdl.domain.sample(rng=rng)]
-    w = mdl.noise.sample(T_long, rng)
-    for t in range(T_long):
-        y.append(mdl.A @ y[-1] + mdl.b + w[t])
-    z_long = np.array(y) + obs.sample(T_long + 1, rng)
-    n8 = len(system.bank)
-    long_speed = {}
-    for name, kw in METHODS_CF:
-        for use_obs in (False, True):
-            f = cf.ContextFilter(system.bank, **kw, **(dict(obs_noise=obs) if use_obs else {}))
-            f.run(z_long[:10], 0)
-            best = np.inf
-            for _ in range(3):
-                t0 = time.perf_counter()
-                f.run(z_long, 0)
-                best = min(best, time.perf_counter() - t0)
-            long_speed[name + (" + obs_noise" if use_obs else "")] = 1e6 * best / (z_long.shape[0] * n8)
-    T_peer = 200 if args.quick else 1000
-    for kind, label in (("mmae", "filterpy MMAE"), ("imm", "filterpy IMM")):
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            t0 = time.perf_counter()
-            _run_filterpy(kind, list(system.bank.models), system.bank.priors, obs.cov, z_long[:T_peer])
-            long_speed[label] = 1e6 * (time.perf_counter() - t0) / (T_peer * n8)
-    print(f"\n### speed on one long trajectory (4-D, 8 models, {T_long + 1} noisy steps; µs per model-step)\n")
-    for k, v in long_speed.items():
-        ratio = "" if k.startswith("filterpy") else (f" — {long_speed['filterpy MMAE'] / v:,.0f}x MMAE, "
-                                                       f"{long_speed['filterpy IMM'] / v:,.0f}x IMM")
-        print(f"- {k}: {v:.4g}{ratio}")
-    results["long_speed"] = long_speed
-    # speed
-    print("\n### speed on the test trials (µs per model-step, per-call overhead included; filterpy / ctxfilter)\n")
     speed = {}
-    for key, table in pooled.items():
-        cfs = table["skip + obs_noise" if "skip + obs_noise" in table else "skip"]["us_per_model_step"]
-        cfr = table["reset"]["us_per_model_step"]
-        for peer in ("filterpy MMAE", "filterpy IMM"):
-            speed[f"{key} | {peer}"] = {"skip": table[peer]["us_per_model_step"] / cfs,
-                                        "reset": table[peer]["us_per_model_step"] / cfr}
-            print(f"- {key} | {peer}: {speed[f'{key} | {peer}']['reset']:,.0f}x (reset), "
-                  f"{speed[f'{key} | {peer}']['skip']:,.0f}x (skip)")
-    results.update(tables={k: {m: {c: v for c, v in d.items() if c != "final_per_trial"} for m, d in t.items()}
-                           for k, t in pooled.items()}, paired=diffs, outlier=probe, speed=speed)
+    if not args.no_speed:
+        for sname, (system, sigma_w) in systems.items():
+            policy = min(sigma_w)
+            speed[sname] = _speed(system, policy, sigma_w[policy], args.quick, np.random.default_rng([99, len(sname)]))
+            _print_speed(f"{sname}, policy {policy}", speed[sname])
+    results.update(tables={k: {m: {c: v for c, v in d.items()} for m, d in t.items()} for k, t in pooled.items()},
+                   paired=diffs, outlier=probe, speed=speed)
     if args.json:
         tmp = Path(args.json).with_suffix(".tmp")
         tmp.write_text(json.dumps(results, indent=1))
