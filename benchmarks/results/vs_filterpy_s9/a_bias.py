@@ -1,10 +1,14 @@
-"""Errors-in-variables check: fitted A from noisy vs exact training trials (diagnostic seeds 2000+s), 4-D."""
+"""Errors-in-variables check: A fitted from noisy vs exact training trials (diagnostic seeds [2000 + s, 8, 0]), 4-D."""
 import sys
 from pathlib import Path
+
 import numpy as np
-sys.path.insert(0, "/work/wt11/benchmarks")
-import ctxfilter as cf
-import vs_filterpy as B
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # benchmarks/
+sys.path.insert(0, str(Path(__file__).resolve().parents[3]))  # the repository
+import ctxfilter as cf  # noqa: E402
+import vs_filterpy as B  # noqa: E402
+
 system, sw = B._systems()["4d-8mode"]
 obs = B._obs_noise(0.02, 4)
 for s in range(2):
@@ -20,7 +24,9 @@ for s in range(2):
             At = system.bank.models[k].A
             rel.append(np.linalg.norm(m.A - At) / np.linalg.norm(At))
             rho.append(max(abs(np.linalg.eigvals(m.A))) / max(abs(np.linalg.eigvals(At))))
-        # distance between the two modes of a pair, for scale
-        pair = [np.linalg.norm(system.bank.models[2*j].A - system.bank.models[2*j+1].A) / np.linalg.norm(system.bank.models[2*j].A) for j in range(4)]
-        print(f"seed {s} {name}: models {len(bank)}; ||A_fit - A_true||/||A_true|| mean {np.mean(rel):.3f} max {np.max(rel):.3f}; "
-              f"spectral radius ratio fit/true mean {np.mean(rho):.3f} [{np.min(rho):.3f}, {np.max(rho):.3f}]; pair distance {np.mean(pair):.3f}", flush=True)
+        # how far apart the two modes of a pair are, for scale
+        tm = system.bank.models
+        pair = [np.linalg.norm(tm[2 * j].A - tm[2 * j + 1].A) / np.linalg.norm(tm[2 * j].A) for j in range(4)]
+        print(f"seed {s} {name}: models {len(bank)}; ||A_fit - A_true||/||A_true|| mean {np.mean(rel):.3f} "
+              f"max {np.max(rel):.3f}; spectral radius ratio fit/true mean {np.mean(rho):.3f} "
+              f"[{np.min(rho):.3f}, {np.max(rho):.3f}]; pair distance {np.mean(pair):.3f}", flush=True)
