@@ -298,7 +298,8 @@ def _speed(system, policy, sigma_w, quick, rng):
     The denominator is the number of the policy's models for every method (the models each has to score).
     ctxfilter: ``ContextFilter.run`` called once per trajectory (one filter object reused) and ``filter_batch``
     (one thread) over the same trajectories, each with ``on_empty="reset"`` and ``"skip"`` + ``obs_noise``;
-    best of 3 after a warm-up.  filterpy: MMAE and IMM over (a subset of) the same trajectories, one pass.
+    best of 3 after a warm-up.  filterpy: MMAE and IMM over (a subset of) the same trajectories, best of 3
+    (one pass varied by 2x between runs).
     All in CPU time of this process (``time.process_time``)."""
     bank = system.bank
     obs = _obs_noise(sigma_w, bank.dim)
@@ -331,7 +332,7 @@ def _speed(system, policy, sigma_w, quick, rng):
             steps = sum(z.shape[0] for z in zs)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                dt = _best_of(lambda: [_run_filterpy(kind, models, pri, obs.cov, z) for z in zs], 1)
+                dt = _best_of(lambda: [_run_filterpy(kind, models, pri, obs.cov, z) for z in zs], rounds)
             rows[f"{label} | {sname}"] = dict(us_per_model_step=1e6 * dt / (steps * n), us_per_call=1e6 * dt / len(zs),
                                               steps=steps, calls=len(zs))
     mean_len = {k: float(np.mean([z.shape[0] for z in v])) for k, v in sets.items()}
