@@ -140,6 +140,9 @@ def rng_from(seed_or_rng, name: str = "rng", owner: str = "sample") -> np.random
     if isinstance(seed_or_rng, np.random.Generator):
         return seed_or_rng
     if seed_or_rng is None or (isinstance(seed_or_rng, numbers.Integral) and not isinstance(seed_or_rng, bool)):
+        if seed_or_rng is not None and seed_or_rng < 0:
+            raise ValidationError(f"The {name!r} parameter of {owner} must be a non-negative integer seed (or a "
+                                  f"numpy.random.Generator); got {seed_or_rng!r}.")
         return np.random.default_rng(None if seed_or_rng is None else int(seed_or_rng))
     if isinstance(seed_or_rng, np.random.SeedSequence):
         return np.random.default_rng(seed_or_rng)

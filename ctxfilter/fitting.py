@@ -509,12 +509,14 @@ def fit_model(trial: Trial, *, domain: str = "hull", inflate: float = 0.05, nois
         raise ValidationError(f"The 'radius_margin' parameter of fit_model must be >= 1 (the trial must explain "
                               f"itself); got {radius_margin}.")
     min_std = V.positive_float(min_std, "min_std", "fit_model", allow_zero=True)
+    if min_std > 1e150:                              # its square enters the covariance
+        raise ValidationError(f"The 'min_std' parameter of fit_model must be at most 1e150; got {min_std!r}.")
     smoothing = V.positive_float(smoothing, "smoothing", "fit_model", allow_zero=True)
     if n_symbols is not None:
         n_symbols = V.integer(n_symbols, "n_symbols", "fit_model", minimum=1, maximum=V.MAX_SYMBOLS)
-    if domain not in ("hull", "box"):
+    if not isinstance(domain, str) or domain not in ("hull", "box"):
         raise ValidationError(f"The 'domain' parameter of fit_model must be 'hull' or 'box'; got {domain!r}.")
-    if noise not in ("ellipsoid", "box"):
+    if not isinstance(noise, str) or noise not in ("ellipsoid", "box"):
         raise ValidationError(f"The 'noise' parameter of fit_model must be 'ellipsoid' or 'box'; got {noise!r}.")
     dwell = check_buckets(dwell, "fit_model")
     if dwell is not None and trial.observations.ndim != 1:
@@ -941,7 +943,13 @@ def fit_bank(trials: TrialSet | Iterable[Trial], *, merge: bool = True, alpha: f
     (2, [(0, 1), (2,)])
     """
     owner = "fit_bank"
-    if report:
+    if trials is None or isinstance(trials, (str, bytes)) or not (isinstance(trials, TrialSet)
+                                                                 or hasattr(trials, "__iter__")):
+        raise ParameterTypeError(f"The 'trials' parameter of {owner} must be a TrialSet or a sequence of Trial objects; "
+                                 f"got {type(trials).__name__}.")
+    if V.flag(report, "report", owner):
+        folds = V.integer(folds, "folds", owner, minimum=2)
+        seed = V.integer(seed, "seed", owner, minimum=0)
         opts = dict(merge=merge, alpha=alpha, on_degenerate=on_degenerate, n_symbols=n_symbols, dwell=dwell,
                     max_segments=max_segments, split_alpha=split_alpha, fixed_point_tol=fixed_point_tol,
                     obs_noise=obs_noise, greedy=greedy, jackknife=jackknife, **fit_kwargs)
@@ -981,6 +989,10 @@ def fit_bank(trials: TrialSet | Iterable[Trial], *, merge: bool = True, alpha: f
         if not seen:
             raise DegenerateTrialError(f"{owner}: every symbol trial is entirely missing.")
         n_symbols = int(max(x.max() for x in seen)) + 1
+    if dwell is not None and n_symbols * dwell > V.MAX_SYMBOLS:
+        raise ValidationError(f"The 'n_symbols' and 'dwell' parameters of {owner}: the dwell-aware alphabet has "
+                              f"n_symbols x dwell = {n_symbols} x {dwell} = {n_symbols * dwell} composite symbols, "
+                              f"more than {V.MAX_SYMBOLS}.")
     alphabet = _seen_symbols(trials, dwell) if kinds == {1} else None
     fit_opts = dict(domain=fit_kwargs.pop("domain", "hull"), inflate=fit_kwargs.pop("inflate", 0.05),
                     noise=fit_kwargs.pop("noise", "ellipsoid"), radius_margin=fit_kwargs.pop("radius_margin", 1.5),
@@ -989,6 +1001,8 @@ def fit_bank(trials: TrialSet | Iterable[Trial], *, merge: bool = True, alpha: f
         raise ParameterTypeError(f"{owner} got unexpected keyword arguments {sorted(fit_kwargs)}.")
     for key in ("inflate", "min_std", "smoothing"):
         fit_opts[key] = V.positive_float(fit_opts[key], key, owner, allow_zero=True)
+    if fit_opts["min_std"] > 1e150:                  # its square enters the covariance
+        raise ValidationError(f"The 'min_std' parameter of {owner} must be at most 1e150; got {fit_opts['min_std']!r}.")
     fit_opts["radius_margin"] = V.positive_float(fit_opts["radius_margin"], "radius_margin", owner)
     if fit_opts["radius_margin"] < 1.0:
         raise ValidationError(f"The 'radius_margin' parameter of {owner} must be >= 1 (the trial must explain "
@@ -998,9 +1012,9 @@ def fit_bank(trials: TrialSet | Iterable[Trial], *, merge: bool = True, alpha: f
     if obs_noise is not None:
         dims = {t.observations.shape[1] for t in trials if t.observations.ndim == 2}
         obs_noise = check_obs_noise(obs_noise, dims.pop() if len(dims) == 1 else None, owner)
-    if fit_opts["domain"] not in ("hull", "box"):
+    if not isinstance(fit_opts["domain"], str) or fit_opts["domain"] not in ("hull", "box"):
         raise ValidationError(f"The 'domain' parameter of {owner} must be 'hull' or 'box'; got {fit_opts['domain']!r}.")
-    if fit_opts["noise"] not in ("ellipsoid", "box"):
+    if not isinstance(fit_opts["noise"], str) or fit_opts["noise"] not in ("ellipsoid", "box"):
         raise ValidationError(f"The 'noise' parameter of {owner} must be 'ellipsoid' or 'box'; got {fit_opts['noise']!r}.")
     order = sorted(range(len(trials)), key=lambda i: _canonical_key(trials[i]))
     # units: the trials, or with max_segments > 1 their segments, in canonical order
@@ -1233,6 +1247,7 @@ def holdout_coverage(trials: TrialSet | Iterable[Trial], *, folds: int = 5, seed
     owner = "holdout_coverage"
     trials = list(trials.trials if isinstance(trials, TrialSet) else trials)
     folds = V.integer(folds, "folds", owner, minimum=2)
+    seed = V.integer(seed, "seed", owner, minimum=0)
     labs = _labels_of(trials, labels, owner)
     labs = None if labs is None else [str(x) for x in labs]
     rng = np.random.default_rng(seed)

@@ -215,3 +215,35 @@ def test_markov_merge_test():
     bank = cf.fit_bank(trials)
     assert sorted(map(sorted, bank.sources)) == [[0, 1, 4], [2, 3]]
     assert cf.equivalence_pvalue(trials[0], trials[1]) > 1e-3 > cf.equivalence_pvalue(trials[0], trials[2])
+
+
+@pytest.mark.parametrize("kwargs, err, match", [
+    (dict(report="no"), cf.ParameterTypeError, "'report' parameter of fit_bank"),
+    (dict(report=np.array([1.0, 2.0])), cf.ParameterTypeError, "'report' parameter of fit_bank"),
+    (dict(domain=np.array([1.0, 2.0])), cf.ValidationError, "'domain' parameter of fit_bank"),
+    (dict(noise=np.array([1.0])), cf.ValidationError, "'noise' parameter of fit_bank"),
+    (dict(min_std=1e200), cf.ValidationError, "'min_std' parameter of fit_bank must be at most 1e150"),
+    (dict(report=True, seed=-1), cf.ValidationError, "'seed' parameter of fit_bank must be >= 0"),
+    (dict(report=True, seed=1.5), cf.ParameterTypeError, "'seed' parameter of fit_bank"),
+])
+def test_fit_bank_option_errors_are_clear(kwargs, err, match):
+    """Review findings: these used to be raw ValueError / OverflowError / TypeError or read by truthiness."""
+    rng = np.random.default_rng(0)
+    trials = [cf.Trial(np.cumsum(rng.normal(size=(20, 2)), axis=0) * 0.1, 0) for _ in range(3)]
+    with pytest.raises(err, match=match):
+        cf.fit_bank(trials, **kwargs)
+
+
+def test_fit_bank_input_and_alphabet_errors_are_clear():
+    for bad in (None, 5, "trials"):
+        with pytest.raises(cf.ParameterTypeError, match="'trials' parameter of fit_bank must be a TrialSet"):
+            cf.fit_bank(bad)
+    with pytest.raises(cf.ValidationError, match=r"'n_symbols' and 'dwell' parameters of fit_bank.*composite"):
+        cf.fit_bank([cf.Trial([0, 1, 0, 1], 0)], n_symbols=2 ** 30, dwell=4)
+    with pytest.raises(cf.ValidationError, match="'rng' parameter of UniformNoise.sample must be a non-negative"):
+        cf.UniformNoise([1.0]).sample(2, rng=-1)
+    trial = cf.Trial(np.cumsum(np.random.default_rng(1).normal(size=(20, 2)), axis=0), 0)
+    with pytest.raises(cf.ValidationError, match="'domain' parameter of fit_model"):
+        cf.fit_model(trial, domain=np.array([1.0, 2.0]))
+    with pytest.raises(cf.ValidationError, match="'min_std' parameter of fit_model"):
+        cf.fit_model(trial, min_std=1e200)
