@@ -989,7 +989,7 @@ def fit_bank(trials: TrialSet | Iterable[Trial], *, merge: bool = True, alpha: f
         if not seen:
             raise DegenerateTrialError(f"{owner}: every symbol trial is entirely missing.")
         n_symbols = int(max(x.max() for x in seen)) + 1
-    if dwell is not None and n_symbols * dwell > V.MAX_SYMBOLS:
+    if dwell is not None and n_symbols is not None and n_symbols * dwell > V.MAX_SYMBOLS:
         raise ValidationError(f"The 'n_symbols' and 'dwell' parameters of {owner}: the dwell-aware alphabet has "
                               f"n_symbols x dwell = {n_symbols} x {dwell} = {n_symbols * dwell} composite symbols, "
                               f"more than {V.MAX_SYMBOLS}.")
