@@ -282,9 +282,9 @@ def observations(zs, owner: str, name: str, *, dim: int | None, n_symbols: int |
     """
     if dim is not None and type(zs) is np.ndarray and zs.dtype is _F64 and zs.ndim == 2 \
             and zs.shape[1] == dim and zs.shape[0] > 0 and (fl := zs.flags).c_contiguous and fl.writeable \
-            and math.isfinite(np.add.reduce(zs.reshape(-1))):
-        # the common case, checked in one pass: a finite sum means no NaN and no inf anywhere
-        # (an overflowing sum of finite values only sends the array down the full path below)
+            and np.isfinite(zs).all():
+        # the common case, checked in one pass (a sum would be 0.4 µs cheaper, but warns when finite
+        # values overflow it or when +inf and -inf meet, and RuntimeWarnings are errors to many users)
         return zs, NO_SYMBOLS, np.zeros(zs.shape[0], dtype=np.bool_)
     if isinstance(zs, (str, bytes)):
         raise ParameterTypeError(f"The {name!r} parameter of {owner} must be an array of observations; got a string.")
@@ -332,6 +332,10 @@ def observations(zs, owner: str, name: str, *, dim: int | None, n_symbols: int |
         raise ParameterTypeError(f"{owner}: observations() needs 'dim' or 'n_symbols'.")
     S_ = int(n_symbols)
     if isinstance(zs, (list, tuple)):
+        for t, z in enumerate(zs):
+            if isinstance(z, (bool, np.bool_)):
+                raise ParameterTypeError(f"The {name!r} parameter of {owner} must hold integer symbols (None/NaN for "
+                                         f"missing); observation {t} is {z!r}, a boolean.")
         items = [np.nan if z is None else z for z in zs]
     else:
         items = zs
@@ -382,7 +386,7 @@ def stacked_observations(trajectories, dim: int):
             return None
         lengths.append(t)
     Z = np.concatenate(trajectories) if len(trajectories) > 1 else trajectories[0].copy()
-    if not math.isfinite(np.add.reduce(Z, axis=None)):
+    if not np.isfinite(Z).all():         # (not a sum: it warns on overflow and on +inf meeting -inf)
         return None
     return Z, lengths
 

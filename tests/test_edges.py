@@ -515,3 +515,22 @@ def test_bank_permuted_and_sources_checked():
             b.permuted(bad)
     with pytest.raises(cf.ParameterTypeError, match="'sources' parameter of ModelBank"):
         cf.ModelBank([m, m], sources=[[0], ["x"]])
+
+
+def test_huge_finite_observations_and_boolean_symbols():
+    """A trajectory of 1e308s is finite (its plain sum overflowed: a RuntimeWarning, an error under
+    pytest); a boolean among symbols is refused, not read as 1."""
+    b = cf.ModelBank([cf.LinearPhaseModel([[.5]], [0.], cf.UniformNoise([1.]), cf.Box([-1e308], [1e308]))])
+    res = cf.ContextFilter(b).run(np.array([[1e308], [1e308]]), 0)
+    assert len(res.contexts()) == 2
+    assert len(cf.filter_batch(b, [np.array([[1e308], [1e308]])] * 2, 0)) == 2
+    with pytest.raises(cf.ParameterTypeError, match="observation 1 is True, a boolean"):
+        cf.ContextFilter(_markov_bank()).run([0, True], 0)
+
+
+def test_inf_and_minus_inf_in_one_trajectory_is_a_clear_error():
+    b = cf.ModelBank([cf.LinearPhaseModel([[.5]], [0.], cf.UniformNoise([1.]), cf.Box([-10.], [10.]))])
+    with pytest.raises(cf.ValidationError, match="finite or NaN"):
+        cf.ContextFilter(b).run(np.array([[np.inf], [-np.inf]]), 0)
+    with pytest.raises(cf.ValidationError, match="finite or NaN"):
+        cf.filter_batch(b, [np.array([[0.0], [0.0]]), np.array([[np.inf], [-np.inf]])], 0)
