@@ -29,61 +29,13 @@ def window_run(L, D, log_prior, pmask, W, log_b, jlen, ll):
     T = D.shape[0]
     n = D.shape[1]
     run = np.zeros(n, dtype=np.int64)
+    ring = np.empty((max(W, 1), n))
+    none = np.zeros(n)                  # the transition row at t = 0 (never read there)
     for t in range(T):
-        if t > 0:
-            for k in range(n):
-                if L[t - 1, k] > -np.inf:
-                    run[k] += 1
-                else:
-                    run[k] = 0
-        jmax = min(W, t)
-        best = 0
-        for k in range(n):
-            if pmask[k] and log_prior[k] > -np.inf:
-                r = min(run[k], jmax)
-                if r > best:
-                    best = r
-        jlen[t] = best
-        mx = -np.inf
-        for k in range(n):
-            v = -np.inf
-            if pmask[k]:
-                if best > 0:
-                    if run[k] >= best:
-                        v = log_prior[k]
-                        for s in range(t - best, t):
-                            v += L[s, k]
-                elif D[t, k]:
-                    v = log_prior[k]
-            log_b[t, k] = v
-            if v > mx:
-                mx = v
-        if mx > -np.inf:
-            tot = 0.0
-            for k in range(n):
-                if log_b[t, k] > -np.inf:
-                    tot += np.exp(log_b[t, k] - mx)
-            c = mx + np.log(tot)
-            for k in range(n):
-                if log_b[t, k] > -np.inf:
-                    log_b[t, k] -= c
         if t == 0:
-            ll[t] = 0.0
+            jlen[t], ll[t] = window_step(none, D[t], log_prior, pmask, W, t, run, ring, log_b[0], log_b[t])
         else:
-            m2 = -np.inf
-            for k in range(n):
-                v = log_b[t - 1, k] + L[t - 1, k]
-                if v > m2:
-                    m2 = v
-            if m2 == -np.inf:
-                ll[t] = -np.inf
-            else:
-                tot = 0.0
-                for k in range(n):
-                    v = log_b[t - 1, k] + L[t - 1, k]
-                    if v > -np.inf:
-                        tot += np.exp(v - m2)
-                ll[t] = m2 + np.log(tot)
+            jlen[t], ll[t] = window_step(L[t - 1], D[t], log_prior, pmask, W, t, run, ring, log_b[t - 1], log_b[t])
 
 
 @njit
@@ -97,7 +49,7 @@ def window_step(Lrow, Drow, log_prior, pmask, W, t, run, ring, log_b_prev, log_b
     densities and the last ``min(W, t)`` transition rows (row ``(s - 1) % W`` holds
     transition ``s``).  ``log_b_prev`` (n,): the beliefs after the previous point;
     ``log_b`` (n,) receives the new ones.  The same operations in the same order as
-    :func:`window_run`, so the same bits.  Returns ``(jlen, ll)``.
+    :func:`window_run`, which is this step in a loop.  Returns ``(jlen, ll)``.
     """
     n = Drow.shape[0]
     if t > 0:
