@@ -34,14 +34,22 @@ def _log_chi2_cdf(x: float, d: int) -> float:
     """log F_d(x) for the chi-square distribution, accurate in both tails."""
     from scipy import special      # loaded on first use: it costs more than a third of `import ctxfilter`
 
-    p = special.gammainc(d / 2.0, x / 2.0)
+    a, y = d / 2.0, x / 2.0
+    p = special.gammainc(a, y)
     if p < 0.5:
-        if p > 0:
+        if p > 1e-280:
             return float(np.log(p))
-        from scipy import stats
-
-        return float(stats.chi2.logcdf(x, d))
-    return float(np.log1p(-special.gammaincc(d / 2.0, x / 2.0)))
+        # deep lower tail (p subnormal or 0): the series of the regularised lower incomplete gamma,
+        # P(a, y) = y^a e^{-y} / Γ(a + 1) · Σ_k y^k / ((a + 1) … (a + k)), summed in log space
+        # (here y < a + 1 by far, so the terms fall at once)
+        term, tot = 1.0, 1.0
+        for k in range(1, 200):
+            term *= y / (a + k)
+            tot += term
+            if term < 1e-17 * tot:
+                break
+        return float(a * np.log(y) - y - special.gammaln(a + 1.0) + np.log(tot)) if y > 0 else -np.inf
+    return float(np.log1p(-special.gammaincc(a, y)))
 
 
 def _log_sym_mass(a: np.ndarray) -> np.ndarray:

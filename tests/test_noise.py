@@ -143,3 +143,18 @@ def test_box_truncated_gaussian_cov_keeps_every_bit(a, std):
     want = _box_var_exact(a, h) if a < 1.0 else stats.truncnorm(-a, a, scale=std).var()
     assert got > 0
     np.testing.assert_allclose(got, want, rtol=1e-13 if a < 1.0 else 1e-11)
+
+
+@pytest.mark.parametrize("d", [1, 2, 5])
+@pytest.mark.parametrize("radius", [1e-100, 1e-30, 1e-8])
+def test_truncated_gaussian_tiny_radius_keeps_its_mass(d, radius):
+    """The deep lower tail of the chi-square CDF in log space (the mass of radius 1e-100 in d = 5 is
+    about 1e-502: it used to be refused, and the covariance of d = 2 came out exactly 0)."""
+    g = cf.TruncatedGaussian(np.eye(d), radius)
+    # small radius: the truncated normal is nearly uniform on the ball, E[w_i²] = r²/(d + 2) (1 − O(r²))
+    np.testing.assert_allclose(np.diag(g.cov), radius ** 2 / (d + 2), rtol=1e-12)
+    w = np.zeros(d)
+    # log density at 0: −log(volume of the ball of radius r) (1 + O(r²))
+    from scipy.special import gammaln
+    log_vol = d / 2 * np.log(np.pi) + d * np.log(radius) - gammaln(d / 2 + 1)
+    np.testing.assert_allclose(g.logpdf(w), -log_vol, rtol=1e-12)
