@@ -21,11 +21,14 @@ intrinsics.
 from __future__ import annotations
 
 import sys
+import threading
 
 _OPTIONS = dict(cache=True, error_model="numpy", fastmath=False, nogil=True)
 
 _pending: list[Lazy] = []          # stand-ins not made yet, in order of definition
-_loaded = False
+_loaded = False                    # numba imported: new kernels are made directly
+_ready = False                     # every stand-in made and swapped into the modules' globals
+_lock = threading.RLock()          # one thread loads; the others wait for the swap to finish
 
 
 class Lazy:
@@ -43,8 +46,12 @@ class Lazy:
         _pending.append(self)
 
     def real(self):
-        """The numba object (numba imported and every pending stand-in made, if not done yet)."""
-        if self._real is None:
+        """The numba object (numba imported and every pending stand-in made, if not done yet).
+
+        Handed out only once every stand-in has been swapped for its real object: a kernel
+        compiled earlier would see stand-ins among its callees' globals (a numba typing error
+        that numba would keep for the rest of the process)."""
+        if not _ready or self._real is None:
             load()
         return self._real
 
@@ -54,30 +61,53 @@ class Lazy:
     def __getattr__(self, name):
         return getattr(self.real(), name)
 
+    def __reduce__(self):
+        return (_resolve, (self.__module__, self.__qualname__))
+
     def __repr__(self):
         return f"<lazy numba object {self.__qualname__}{' (made)' if self._real is not None else ''}>"
 
 
 def load():
-    """Import numba and make every pending kernel (idempotent); returns the numba module."""
-    global _loaded
+    """Import numba and make every pending kernel (idempotent, thread-safe); returns the numba module."""
+    global _loaded, _ready
     import numba
-    if _loaded and not _pending:
+    if _ready and not _pending:
         return numba
-    _loaded = True
-    todo = list(_pending)
-    for lz in todo:
-        if lz._real is None:
-            lz._real = lz._make()
-    _pending.clear()
-    # every module that defined a kernel: its stand-ins (its own and imported ones) become the real objects
-    spaces = {id(g): g for g in (lz._globals for lz in todo) if g is not None}
-    spaces[id(globals())] = globals()
-    for g in spaces.values():
-        for name, value in list(g.items()):
-            if isinstance(value, Lazy) and value._real is not None:
-                g[name] = value._real
+    with _lock:
+        _loaded = True
+        todo: list[Lazy] = []
+        while _pending:                      # (a module imported meanwhile may add stand-ins)
+            batch = list(_pending)
+            del _pending[:len(batch)]
+            for lz in batch:
+                if lz._real is None:
+                    lz._real = lz._make()
+            todo.extend(batch)
+        # every module that defined a kernel, and every ctxfilter module (those that imported one
+        # by name): their stand-ins become the real objects
+        spaces = {id(g): g for g in (lz._globals for lz in todo) if g is not None}
+        spaces[id(globals())] = globals()
+        for name, mod in list(sys.modules.items()):
+            if (name == "ctxfilter" or name.startswith("ctxfilter.")) and mod is not None:
+                g = vars(mod)
+                spaces[id(g)] = g
+        for g in spaces.values():
+            for key, value in list(g.items()):
+                if isinstance(value, Lazy) and value._real is not None:
+                    g[key] = value._real
+        _ready = True
     return numba
+
+
+def _resolve(module: str, qualname: str):
+    """The object a pickled stand-in names (the real one, numba loaded)."""
+    import importlib
+    load()
+    obj = importlib.import_module(module)
+    for part in qualname.split("."):
+        obj = getattr(obj, part)
+    return obj.real() if isinstance(obj, Lazy) else obj
 
 
 def njit(*args, **kwargs):

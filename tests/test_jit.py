@@ -9,6 +9,8 @@ import subprocess
 import sys
 import textwrap
 
+import numpy as np
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
@@ -49,3 +51,43 @@ def test_a_stand_in_forwards_attributes_and_calls():
     assert twice(21) == 42
     assert callable(getattr(twice, "py_func", twice))     # a dispatcher's attribute (numba may be loaded already)
     assert (twice.py_func if isinstance(twice, _jit.Lazy) else twice.py_func)(4) == 8
+
+
+def test_first_calls_from_threads_and_no_stand_in_left():
+    """Several threads make the process's first kernel calls at once (one loads, the others wait for
+    the swap), every ctxfilter module's stand-ins are replaced (also names imported from another
+    module), and a stand-in pickles to its kernel."""
+    got = _child("""
+        import json, pickle, sys, threading
+        import numpy as np
+        import ctxfilter as cf
+        import ctxfilter._kernels as K
+        from ctxfilter._jit import Lazy
+        norm = K.normalise                                  # captured before numba is loaded
+        blob = pickle.dumps(K.run_one)
+        bank = cf.ModelBank([cf.LinearPhaseModel([[0.5]], [0.0], cf.UniformNoise([1.0]), cf.Box([-5], [5]))])
+        out, errs = [None] * 6, []
+        def work(i):
+            try:
+                if i % 2:
+                    out[i] = [sorted(s) for s in cf.ContextFilter(bank).run([[0.0], [0.2], [0.1]], 0).contexts()]
+                else:
+                    v = np.array([0.0, np.log(3.0)])
+                    norm(v, np.empty(K.work_shape(1, 2)))
+                    out[i] = v.tolist()
+            except Exception as e:
+                errs.append(repr(e))
+        ts = [threading.Thread(target=work, args=(i,)) for i in range(6)]
+        for t in ts: t.start()
+        for t in ts: t.join()
+        left = sorted(f"{n}.{k}" for n, m in list(sys.modules.items()) if n.startswith("ctxfilter")
+                      for k, v in vars(m).items() if isinstance(v, Lazy))
+        print(json.dumps({"errs": errs, "out": out, "left": left,
+                          "pickled": type(pickle.loads(blob)).__name__}))
+    """)
+    assert got["errs"] == [], got["errs"]
+    assert all(o == [[0], [0], [0]] for o in got["out"][1::2])
+    for o in got["out"][0::2]:
+        np.testing.assert_allclose(o, [np.log(0.25), np.log(0.75)], rtol=1e-15)
+    assert got["left"] == [], got["left"]
+    assert got["pickled"] == "CPUDispatcher"
