@@ -20,6 +20,7 @@ intrinsics.
 
 from __future__ import annotations
 
+import importlib
 import sys
 import threading
 
@@ -102,7 +103,6 @@ def load():
 
 def _resolve(module: str, qualname: str):
     """The object a pickled stand-in names (the real one, numba loaded)."""
-    import importlib
     load()
     obj = importlib.import_module(module)
     for part in qualname.split("."):
