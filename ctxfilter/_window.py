@@ -29,7 +29,7 @@ def window_run(L, D, log_prior, pmask, W, log_b, jlen, ll):
     T = D.shape[0]
     n = D.shape[1]
     run = np.zeros(n, dtype=np.int64)
-    ring = np.empty((max(W, 1), n))
+    ring = np.empty((max(min(W, T), 1), n))   # rows (t - 1) % W: never more than T - 1 of them
     none = np.zeros(n)                  # the transition row at t = 0 (never read there)
     for t in range(T):
         if t == 0:
@@ -128,7 +128,7 @@ class WindowState:
         self.linear = pk.kind == K.KIND_LINEAR
         self.log_prior = np.ascontiguousarray(pk.log_prior)
         self.run = np.zeros(n, dtype=np.int64)
-        self.ring = np.zeros((self.W, n))
+        self.ring = np.zeros((min(self.W, 16), n))  # grows (doubling, up to W rows) as points arrive
         self.t = -1                                  # observed points since the reset, minus one
         self.zbuf = np.zeros((2, max(pk.d, 1)))      # previous and current point (linear banks)
         self.sbuf = np.zeros(2, dtype=np.int64)      # previous and current symbol code (symbol banks)
@@ -172,7 +172,13 @@ class WindowState:
             D[0] = pk.dom[sb[1]]
             pend = sb
         run = self.run.copy()
-        ring = self.ring.copy()
+        R = self.ring.shape[0]
+        if t > 0 and t - 1 >= R and R < self.W:
+            # not wrapped yet (t - 1 < W): rows 0 … R-1 hold transitions 1 … R, in order; row t - 1 is next
+            ring = np.zeros((min(self.W, 2 * R), n))
+            ring[:R] = self.ring
+        else:
+            ring = self.ring.copy()
         log_b = np.empty(n)
         jlen, ll = window_step(L[0], D[0], self.log_prior, self.pmask, self.W, t, run, ring,
                                np.ascontiguousarray(log_b_prev), log_b)

@@ -676,7 +676,8 @@ class ContextFilter:
         self.log_likelihood = 0.0
         self._context: frozenset | None = None
         # ---- the windowed context (window=W): its own state, ctxfilter/_window.py
-        self.window = None if window is None else V.integer(window, "window", "ContextFilter", minimum=1)
+        self.window = None if window is None else V.integer(window, "window", "ContextFilter", minimum=1,
+                                                              maximum=2 ** 62)
         self._win = None
         if self.window is not None:
             if on_empty not in ("reset", "raise") or self._skipping or self.obs_noise is not None:
@@ -708,7 +709,7 @@ class ContextFilter:
         self.changed = first or bool(np.any(np.isfinite(old) != np.isfinite(log_b)))
         self.restarted = False
         self.skipped = False
-        self.log_likelihood = 0.0 if alive > 0 else -np.inf
+        self.log_likelihood = 0.0          # a reset point is not a transition (as in run and filter_batch)
 
     def _window_update(self, missing, zarr, s, z):
         self.skipped = False
@@ -1245,7 +1246,7 @@ def filter_batch(bank: ModelBank, trajectories: Sequence[ArrayLike], policies: i
         rows = {p: bank.policy_row(p) for p in policies}
     registry = registry if registry is not None else ContextRegistry()
     if window is not None:
-        window = V.integer(window, "window", owner, minimum=1)
+        window = V.integer(window, "window", owner, minimum=1, maximum=2 ** 62)
         if skipping or obs_noise is not None:
             raise ValidationError(f"The 'window' parameter of {owner} cannot be combined with on_empty='skip', carry "
                                   "or obs_noise; got a window.")

@@ -93,13 +93,14 @@ def _stream(f, zs, policy):
 
 
 @settings(max_examples=40, deadline=None)
-@given(bank=banks(), seed=st.integers(0, 2 ** 32 - 1), T=st.integers(1, 30),
-       window=st.one_of(st.integers(1, 6), st.integers(25, 40)),
+@given(bank=banks(), seed=st.integers(0, 2 ** 32 - 1), T=st.integers(1, 60),
+       window=st.one_of(st.integers(1, 6), st.integers(17, 40), st.just(10 ** 12)),
        p_missing=st.sampled_from([0.0, 0.2]))
 def test_streaming_windowed_filter_equals_filter_batch_and_brute_force(bank, seed, T, window, p_missing):
     """``ContextFilter(bank, window=W)``, fed one observation at a time, gives ``filter_batch(window=W)``'s
     sets, ids, beliefs, log-likelihoods and restarts and the brute-force reference's sets and beliefs —
-    windows longer than the trajectory, missing observations and shrunk windows (restarts) included."""
+    windows longer than the trajectory (the ring of the last W transitions grows with the points seen,
+    so W = 10**12 costs no memory), missing observations and shrunk windows (restarts) included."""
     rng = np.random.default_rng(seed)
     policy = int(rng.choice(bank.policies))
     zs = trajectory(bank, rng, T, p_missing=p_missing, p_jump=0.3, policy=policy)
@@ -113,7 +114,7 @@ def test_streaming_windowed_filter_equals_filter_batch_and_brute_force(bank, see
     # the same kernel operations in the same order: the same bits as the batch
     np.testing.assert_array_equal(np.exp(np.array([g[1] for g in got])), want.mu)
     np.testing.assert_allclose(np.exp(np.array([g[1] for g in got])), np.exp(logs), rtol=1e-9, atol=1e-12)
-    np.testing.assert_array_equal(np.array([g[2] for g in got])[1:], want.log_likelihoods[1:])
+    np.testing.assert_array_equal(np.array([g[2] for g in got]), want.log_likelihoods)   # the reset's 0 too
     assert [t for t, g in enumerate(got) if g[4]] == want.restarts.tolist()
     changed = [t for t, g in enumerate(got) if g[3] and t > 0]
     assert changed == want.change_points.tolist()
