@@ -451,6 +451,13 @@ class ModelBank:
         out[missing] = False
         return out
 
+    def __getstate__(self):
+        # the kernels' arrays are rebuilt on first use after unpickling: a pickled cache would come
+        # back writable (and could then drift from the models and priors it was built from)
+        state = dict(self.__dict__)
+        state.pop("packed", None)
+        return state
+
     # ----------------------------------------------------------------- files
     def save(self, path: str | os.PathLike[str]) -> None:
         """Write the bank to a file (see the module docstring for the format); atomic.

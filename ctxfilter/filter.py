@@ -1220,7 +1220,10 @@ def filter_batch(bank: ModelBank, trajectories: Sequence[ArrayLike], policies: i
     first = trajectories[0]
     point_ndim = 0 if bank.kind == "markov" or bank.dim == 1 else 1
     try:
-        single = first is None or np.ndim(first) <= point_ndim
+        single = first is None or np.ndim(first) < point_ndim or (
+            np.ndim(first) == point_ndim and (point_ndim == 0 or (
+                np.shape(first) == (bank.dim,)
+                and not (isinstance(first, (list, tuple)) and any(x is None for x in first)))))
     except ValueError:                  # a ragged first item (e.g. points with a None among them): not one point
         single = False
     if single:

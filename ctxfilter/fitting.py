@@ -879,7 +879,7 @@ def fit_bank(trials: TrialSet | Iterable[Trial], *, merge: bool = True, alpha: f
         power, before their groups are large enough to tell them apart.
     jackknife : bool or "policy"
         Continuous trials: grow each model's domain by at least the margin its own trials
-        need to cover each other when one is left out (:func:`jackknife_inflate`), so
+        (its segments, with ``max_segments > 1``) need to cover each other when one is left out (:func:`jackknife_inflate`), so
         held-out trials of the same mode fall inside; a model of one trial gets the
         largest such margin among the models of its policy (``inflate`` when there is
         none).  ``"policy"``: every model of a policy gets the largest such margin among

@@ -534,3 +534,18 @@ def test_inf_and_minus_inf_in_one_trajectory_is_a_clear_error():
         cf.ContextFilter(b).run(np.array([[np.inf], [-np.inf]]), 0)
     with pytest.raises(cf.ValidationError, match="finite or NaN"):
         cf.filter_batch(b, [np.array([[0.0], [0.0]]), np.array([[np.inf], [-np.inf]])], 0)
+
+
+def test_filter_batch_missing_only_trajectories_and_pickled_bank_caches():
+    """Review: a 2-D bank's trajectories of missing points only were taken for one trajectory; a
+    pickled bank's packed arrays came back writable (the cache is now rebuilt after unpickling)."""
+    import pickle
+    b = cf.ModelBank([cf.LinearPhaseModel(np.eye(2) * 0.5, [0, 0], cf.UniformNoise([1., 1.]), cf.Box([-5, -5], [5, 5]))])
+    assert [r.contexts() for r in cf.filter_batch(b, [[None], [None, None]], 0)] == \
+        [[frozenset({0})], [frozenset({0})] * 2] == \
+        [cf.ContextFilter(b).run(z, 0).contexts() for z in ([None], [None, None])]
+    with pytest.raises(cf.ValidationError, match="looks like one"):
+        cf.filter_batch(b, [[0.0, 1.0], [0.5, 0.5]], 0)
+    _ = b.packed
+    back = pickle.loads(pickle.dumps(b))
+    assert not back.packed.log_prior.flags.writeable and not back.packed.P.flags.writeable
