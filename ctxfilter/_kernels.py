@@ -799,6 +799,19 @@ def run_one(cfg, P, flags, logT, dom, log_prior, pmask, Z, Sy, missing, log_b, z
     return STATUS_OK, -1, nseg, has_prev
 
 
+@njit
+def _trajectory_views(linear, Z, Sy, mu_out, record_mu, a, b):
+    """Trajectory rows ``a:b`` of the stacked batch: its points (linear) or symbols (the other
+    array a 1-row dummy, as for a single run) and its belief rows (empty when not recorded)."""
+    if linear:
+        Zi = Z[a:b]
+        Si = Sy[0:1]
+    else:
+        Zi = Z[0:1]
+        Si = Sy[a:b]
+    return Zi, Si, (mu_out[a:b] if record_mu else mu_out[0:0])
+
+
 @njit(parallel=True)
 def run_batch(cfg, P, flags, logT, dom, log_prior, pmasks, Z, Sy, missing, offsets, traj_policy,
               log_b, zprev, sprev, words, record_mu, mu_out, seg_out, masks_out, ll_out, restart_out, status_out):
@@ -813,13 +826,7 @@ def run_batch(cfg, P, flags, logT, dom, log_prior, pmasks, Z, Sy, missing, offse
     for i in prange(N):
         a = offsets[i]
         b = offsets[i + 1]
-        if linear:
-            Zi = Z[a:b]
-            Si = Sy[0:1]
-        else:
-            Zi = Z[0:1]
-            Si = Sy[a:b]
-        mu_i = mu_out[a:b] if record_mu else mu_out[0:0]
+        Zi, Si, mu_i = _trajectory_views(linear, Z, Sy, mu_out, record_mu, a, b)
         st, at, nseg, hp = run_one(cfg, P, flags, logT, dom, log_prior, pmasks[traj_policy[i]], Zi, Si,
                                    missing[a:b], log_b[i], zprev[i], sprev[i], words[i], record_mu, mu_i,
                                    seg_out[a:b], masks_out[a:b], ll_out[a:b], restart_out[a:b])
@@ -977,13 +984,7 @@ def run_batch_skip(cfg, Pk, flags, logTk, dom, log_prior, pmasks, Z, Sy, missing
     for i in prange(N):
         a = offsets[i]
         b = offsets[i + 1]
-        if linear:
-            Zi = Z[a:b]
-            Si = Sy[0:1]
-        else:
-            Zi = Z[0:1]
-            Si = Sy[a:b]
-        mu_i = mu_out[a:b] if record_mu else mu_out[0:0]
+        Zi, Si, mu_i = _trajectory_views(linear, Z, Sy, mu_out, record_mu, a, b)
         sstate = np.zeros(N_SSTATE, dtype=np.int64)
         sstate[S_MAX] = max_skips
         st, at, nseg, hp = run_skip(cfg, Pk, flags, logTk, dom, log_prior, pmasks[traj_policy[i]], Zi, Si,
