@@ -54,7 +54,8 @@ F_NOISE_ELL = 0   # some model has an ellipsoidal noise bound
 F_NOISE_BOX = 1   # some model has a box noise bound
 F_DOM_BOX = 2     # some model has a box domain
 F_DOM_ELL = 3     # some model has an ellipsoid domain
-N_FLAGS = 4
+F_NOISE_SCALE = 4  # some model's noise scales with its predicted step (step_scale > 0)
+N_FLAGS = 5
 
 # cfg indices (the small integers every step needs, in one array: fewer arguments to unbox)
 C_KIND = 0
@@ -76,7 +77,7 @@ def layout(d: int, m: int) -> dict[str, Any]:
     off: dict[str, Any] = {}
     pos = 0
     for name, size in (("A", d * d), ("b", d), ("Linv", d * d), ("r2", 1), ("nh", d), ("logc", 1),
-                       ("lo", d), ("hi", d), ("ec", d), ("eL", d * d), ("H", m * d), ("h", m)):
+                       ("lo", d), ("hi", d), ("ec", d), ("eL", d * d), ("H", m * d), ("h", m), ("kap", 1)):
         off[name] = (pos, size)
         pos += size
     off["_rows"] = pos
@@ -98,6 +99,12 @@ def _offsets(d, m):
     oH = oeL + d * d
     oh = oH + m * d
     return oA, ob, oL, orr, onh, oc, olo, ohi, oec, oeL, oH, oh
+
+
+@njit(inline="always")
+def _kap_offset(d, m):
+    """Row of the step-scale slope ``κ`` (after every block of :func:`_offsets`)."""
+    return 3 * d * d + 5 * d + 2 + m * d + m
 
 
 # ----------------------------------------------------------------------------- stage 1
@@ -171,6 +178,37 @@ def _worse(a, b):
 
 
 @njit(inline="always")
+def _scaled_update_2d(P, m, y00, y01, y10, y11, log_b):
+    """:func:`_linear_update_2d`'s pass for a bank with step-scaled noise (``flags[F_NOISE_SCALE]``).
+
+    The residual ``w`` is divided by ``s = 1 + κ ‖A y + b − y‖`` before the bound and the
+    density, and ``2 log s`` is subtracted (the density of ``w = s u``), in
+    :func:`linear_loglik`'s order of operations.  Banks without scaled models never come
+    here (their pass is the one above, unchanged).
+    """
+    n = log_b.shape[0]
+    oA, ob, oL, orr, onh, oc, olo, ohi, oec, oeL, oH, oh = _offsets(2, m)
+    ok_ = _kap_offset(2, m)
+    for k in range(n):
+        m0 = (P[ob, k] + P[oA, k] * y00) + P[oA + 1, k] * y01
+        m1 = (P[ob + 1, k] + P[oA + 2, k] * y00) + P[oA + 3, k] * y01
+        g0 = m0 - y00
+        g1 = m1 - y01
+        sc = 1.0 + P[ok_, k] * np.sqrt(g0 * g0 + g1 * g1)
+        w0 = (y10 - m0) / sc
+        w1 = (y11 - m1) / sc
+        z0 = P[oL, k] * w0
+        z1 = P[oL + 2, k] * w0 + P[oL + 3, k] * w1
+        q = z0 * z0 + z1 * z1
+        e = _worse(_worse(_worse(P[olo, k] - y10, y10 - P[ohi, k]), _worse(P[olo + 1, k] - y11, y11 - P[ohi + 1, k])),
+                   _worse(_worse(abs(w0) - P[onh, k], abs(w1) - P[onh + 1, k]), q - P[orr, k]))
+        v = log_b[k] + ((P[oc, k] - 0.5 * q) - 2.0 * np.log(sc))
+        v = v if e <= 0.0 else -np.inf
+        v = v if v > -np.inf else -np.inf      # NaN (absurd inputs) is impossible
+        log_b[k] = v
+
+
+@njit(inline="always")
 def _linear_update_2d(P, m, flags, y0, Y, t, log_b, ok):
     """Stages 1 and 2 in one pass for the phase plane (d = 2), the common case.
 
@@ -191,7 +229,13 @@ def _linear_update_2d(P, m, flags, y0, Y, t, log_b, ok):
     y10 = Y[t, 0]
     y11 = Y[t, 1]
     after = np.int64(0)      # (not a literal: see _combine)
-    for k in range(n):
+    if flags[F_NOISE_SCALE] != 0:
+        _scaled_update_2d(P, m, y00, y01, y10, y11, log_b)
+        after = np.int64(0)
+        for k in range(n):
+            after += 1 if log_b[k] > -np.inf else 0
+    nu = 0 if flags[F_NOISE_SCALE] != 0 else n       # the unscaled pass (below) runs for unscaled banks only
+    for k in range(nu):
         w0 = y10 - ((P[ob, k] + P[oA, k] * y00) + P[oA + 1, k] * y01)
         w1 = y11 - ((P[ob + 1, k] + P[oA + 2, k] * y00) + P[oA + 3, k] * y01)
         # linear_loglik's sums start from 0.0; leaving the "0.0 +" out changes no bit of q
@@ -236,9 +280,13 @@ def linear_loglik(P, d, m, flags, y0, y1, out, work, ok):
     oA, ob, oL, orr, onh, oc, olo, ohi, oec, oeL, oH, oh = _offsets(d, m)
     nbox = flags[F_NOISE_BOX] != 0
     nell = flags[F_NOISE_ELL] != 0
+    nsc = flags[F_NOISE_SCALE] != 0
     for k in range(n):
         ok[k] = True
     _domain_into(P, d, m, flags, y1, ok)
+    if nsc:
+        for k in range(n):
+            work[d, k] = 0.0
     # residual w_i = y1_i - (b_i + sum_j A_ij y0_j), one coordinate at a time
     for i in range(d):
         for k in range(n):
@@ -247,9 +295,23 @@ def linear_loglik(P, d, m, flags, y0, y1, out, work, ok):
             yj = y0[j]
             for k in range(n):
                 work[i, k] = work[i, k] + P[oA + i * d + j, k] * yj
+        if nsc:
+            # squared length of the predicted step (A y0 + b) - y0, in row d
+            y0i = y0[i]
+            for k in range(n):
+                g = work[i, k] - y0i
+                work[d, k] = work[d, k] + g * g
         yi = y1[i]
         for k in range(n):
             work[i, k] = yi - work[i, k]
+    if nsc:
+        # step-scaled noise: u = w / s with s = 1 + kappa |step|; out[k] holds d log s until the end
+        okap = _kap_offset(d, m)
+        for k in range(n):
+            sc = 1.0 + P[okap, k] * np.sqrt(work[d, k])
+            for i in range(d):
+                work[i, k] = work[i, k] / sc
+            out[k] = d * np.log(sc)
     # q = |Linv w|^2 (Linv lower triangular; zero for uniform noise) in row d
     for k in range(n):
         work[d, k] = 0.0
@@ -265,6 +327,13 @@ def linear_loglik(P, d, m, flags, y0, y1, out, work, ok):
         for i in range(d):
             for k in range(n):
                 ok[k] = ok[k] & (abs(work[i, k]) <= P[onh + i, k])
+    if nsc:
+        for k in range(n):
+            q = work[d, k]
+            v = (P[oc, k] - 0.5 * q) - out[k]
+            good = ok[k] & (v > -np.inf) & ((not nell) | (q <= P[orr, k]))
+            out[k] = v if good else -np.inf
+        return
     for k in range(n):
         q = work[d, k]
         v = P[oc, k] - 0.5 * q

@@ -18,10 +18,16 @@ class PackedLinear(NamedTuple):
 
 
 def pack_linear(entries, d: int) -> PackedLinear:
-    """Pack ``(A, b, noise, domain)`` entries; ``domain=None`` means all of R^d."""
+    """Pack ``(A, b, noise, domain)`` or ``(A, b, noise, domain, step_scale)`` entries.
+
+    ``domain=None`` means all of R^d; ``step_scale`` (default 0) is the slope ``κ`` of
+    step-scaled noise (row ``"kap"``; ``flags[F_NOISE_SCALE]`` is set when some model has
+    ``κ > 0``, so banks without such models run the kernels' unscaled arithmetic).
+    """
+    entries = [tuple(e) if len(e) == 5 else (*e, 0.0) for e in entries]
     n = len(entries)
     m = 0
-    for _, _, _, dom in entries:
+    for _, _, _, dom, _ in entries:
         if dom is not None and dom.kind == "polytope":
             m = max(m, dom.n_facets)
     lay = K.layout(d, m)
@@ -32,9 +38,11 @@ def pack_linear(entries, d: int) -> PackedLinear:
         start, size = lay[name]
         P[start:start + size, k] = np.ravel(values)
 
-    for k, (A, b, noise, dom) in enumerate(entries):
+    for k, (A, b, noise, dom, kap) in enumerate(entries):
         put("A", k, A)
         put("b", k, b)
+        put("kap", k, kap)
+        flags[K.F_NOISE_SCALE] |= int(kap > 0.0)
         nz = noise._pack()
         put("Linv", k, nz["Linv"])
         put("r2", k, nz["r2"])

@@ -22,7 +22,10 @@ column — and ``m{k}.domain.symbols``; model metadata ``"storage": "domain-rows
 ``"n_symbols"``), so a file's size grows with the transitions, never with the alphabet;
 such a file is written as version 3.  Version 2 files (CSR rows over the whole alphabet:
 ``P.indptr``, ``P.indices``, ``P.data``, ``"storage": "sparse"``) and version 1 files (the
-dense ones) are still read.
+dense ones) are still read.  A continuous model with step-scaled noise
+(``step_scale > 0``) adds a scalar ``m{k}.step_scale``; a file with one is written as
+version 4 (older readers would drop the array and misread the model, so they refuse
+it); files without are written as before.
 
 The digest covers the metadata and every array's name, dtype, shape and bytes, so a
 truncated or edited file is refused.  A file of a newer ``version`` is refused with a message saying so.
@@ -49,7 +52,7 @@ from .models import LinearPhaseModel, MarkovModel, model_from_state
 __all__ = ["ModelBank", "FORMAT_VERSION"]
 
 FORMAT_NAME = "ctxfilter.ModelBank"
-FORMAT_VERSION = 3
+FORMAT_VERSION = 4
 
 
 class PackedBank(NamedTuple):
@@ -481,6 +484,10 @@ class ModelBank:
         # version 1 readers know dense symbol models only, version 2 readers CSR rows over the whole
         # alphabet: a file with domain-row storage is version 3
         version = 3 if any(meta.get("storage") == "domain-rows" for meta in metas) else 1
+        # a model with step-scaled noise stores ``m{k}.step_scale``, which older readers would ignore
+        # (and so misread the model): such a file is version 4
+        if any(f"m{k}.step_scale" in arrays for k in range(len(self.models))):
+            version = 4
         save_archive(path, FORMAT_NAME, version, arrays, owner="ModelBank.save", n_models=len(self), models=metas,
                      sources=None if self.sources is None else [list(s) for s in self.sources])
 

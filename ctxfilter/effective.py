@@ -322,6 +322,10 @@ def effective_model(model: LinearPhaseModel | MarkovModel, obs_noise: Noise | No
     obs_noise = check_obs_noise(obs_noise, model.dim, owner)
     if steps == 1 and obs_noise is None:
         return model
+    if model.step_scale > 0.0:
+        raise ValidationError(f"The 'model' parameter of {owner}: a model with step-scaled noise (step_scale="
+                              f"{model.step_scale!r}) has no closed-form k-step or observation-noise model; got "
+                              f"steps={steps}, obs_noise={obs_noise!r}.")
     d = model.dim
     Ak = np.linalg.matrix_power(model.A, steps)
     bk = np.zeros(d)

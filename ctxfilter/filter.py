@@ -98,6 +98,16 @@ def _skip_options(bank, on_empty, obs_noise, max_skips, carry, owner):
     skipping = on_empty == "skip" or carry > 0
     if on_empty != "skip":
         max_skips = 0
+    if bank.kind == "linear" and any(mdl.step_scale > 0.0 for mdl in bank.models):
+        # the k-step and observation-noise models of step-scaled noise have no closed form
+        # (the scale depends on the unobserved intermediate states): refused, not approximated
+        if obs_noise is not None:
+            raise ValidationError(f"The 'obs_noise' parameter of {owner} is not defined for a bank with step-scaled "
+                                  f"noise (some model has step_scale > 0); got obs_noise={obs_noise!r}.")
+        if max_skips > 0:
+            raise ValidationError(f"The 'max_skips' parameter of {owner} must be 0 for a bank with step-scaled noise "
+                                  f"(the k-step model of step-scaled noise is not defined); got max_skips={max_skips} "
+                                  f"with on_empty='skip'.")
     return obs_noise, max_skips, carry, skipping
 
 
@@ -946,7 +956,8 @@ class ContextFilter:
 
         Continuous banks: mean ``Σ mu_k (A_k y + b_k)`` and covariance
         ``Σ mu_k (C_k + m_k m_kᵀ) − m mᵀ`` with ``C_k`` the exact covariance of model
-        ``k``'s truncated noise — of the effective bank under ``obs_noise``, and of the
+        ``k``'s truncated noise (times ``s_k(y)²`` for step-scaled noise,
+        :meth:`LinearPhaseModel.noise_scale`) — of the effective bank under ``obs_noise``, and of the
         ``k``-step models after ``k - 1`` skipped outliers.  Symbol banks: the
         probability of each next symbol.
 
@@ -969,7 +980,10 @@ class ContextFilter:
         :math:`k`'s truncated noise,
 
         .. math:: \hat z = \sum_{k \in K_t} μ_t(k)\, m_k, \qquad
-                  \hat C = \sum_{k \in K_t} μ_t(k) \bigl(C_k + (m_k - \hat z)(m_k - \hat z)ᵀ\bigr).
+                  \hat C = \sum_{k \in K_t} μ_t(k) \bigl(s_k(z_t)^2 C_k + (m_k - \hat z)(m_k - \hat z)ᵀ\bigr),
+
+        with :math:`s_k(z) = 1 + κ_k \lVert m_k - z \rVert_2` the noise scale of a model
+        with step-scaled noise (``step_scale`` :math:`κ_k`; 1 without).
         """
         self._need_reset("ContextFilter.predict")
         ctx = sorted(self.context)
@@ -1003,7 +1017,10 @@ class ContextFilter:
         cov = np.zeros((self.bank.dim, self.bank.dim))
         for wk, k, mk in zip(mu, ctx, means):
             dm = mk - mean
-            cov += wk * (models[k].noise.cov + np.outer(dm, dm))
+            ck = models[k].noise.cov
+            if models[k].step_scale > 0.0:
+                ck = ck * float(models[k]._scales(y[None, :])[0]) ** 2
+            cov += wk * (ck + np.outer(dm, dm))
 
         return Prediction(mean, 0.5 * (cov + cov.T))
 

@@ -44,6 +44,28 @@ convergence.  Units merge like trials; a model's ``sources`` are the trials its 
 came from and its prior the number of its units.  ``max_segments=1`` (the default) is the
 one-model-per-trial fit above, kept unchanged for comparison.
 
+Step-scaled noise (``noise_scale="step"``)
+------------------------------------------
+The other remedy for a noise scale that changes within a trial: one model whose noise
+bound grows with its predicted step, ``w = s u`` with ``s = 1 + κ ‖(A − I) y + b‖``
+(:class:`~ctxfilter.LinearPhaseModel`'s ``step_scale``).  ``A, b`` are the least-squares
+fit as above (unweighted: the noise model changes, the mean does not); ``κ`` maximises
+the Gaussian log-likelihood of the residuals under the scaled model,
+
+.. math:: \ell(κ) = -d \sum_t \log s_t - \tfrac N2 \log|Σ_κ|
+          - \tfrac12 \sum_t u_tᵀ Σ_κ^{-1} u_t, \qquad u_t = r_t / s_t, \quad
+          Σ_κ = \tfrac1N \textstyle\sum_t u_t u_tᵀ + σ_{\min}^2 I,
+
+over ``κ ∈ {0} ∪ {10^{-3} … 10^{5}} / max ‖g_t‖`` (81 log-spaced values, then a
+golden-section refinement between the best one's neighbours; ``g_t`` the predicted
+steps; ``κ = 0`` when no value beats it), and the bound is then found as
+above from the *scaled* residuals ``u_t`` (``radius_margin ×`` their largest
+Mahalanobis radius, or per coordinate).  The equivalence test of a merge then runs on
+the rows of both groups divided by the scale ``s_t`` of the pooled fit's ``κ`` (weighted
+least squares; under the hypothesis of one model the divided residuals share one
+variance), so merging and the noise model agree.  ``noise_scale="constant"`` (the
+default) is the additive noise above, bit for bit.
+
 Attractor-respecting merges (``fixed_point_tol``)
 -------------------------------------------------
 The equivalence test compares coefficients and residual variances; two transients that
@@ -108,7 +130,7 @@ from .trials import Trial, TrialSet
 
 __all__ = ["DegenerateTrialError", "fit_model", "fit_bank", "equivalence_pvalue", "segment_trial", "fixed_point",
            "fixed_points_agree", "FitReport", "holdout_coverage", "purity", "deflate_for_obs_noise",
-           "jackknife_inflate"]
+           "jackknife_inflate", "fit_step_scale"]
 
 
 class DegenerateTrialError(ValidationError):
@@ -253,9 +275,120 @@ def _lstsq(X, Y):
     return theta, rank
 
 
+NOISE_SCALES = ("constant", "step")
+
+
+def _step_lengths(X: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """``‖(A − I) y_t + b‖`` at the design rows ``X = [y_t, 1]`` of the fit ``theta``."""
+    d = theta.shape[1]
+    g = X @ theta - X[:, :d]
+    return np.sqrt(np.sum(g * g, axis=1))
+
+
+def _scaled_loglik(R: np.ndarray, s: np.ndarray, min_std: float) -> float:
+    """Gaussian log-likelihood (up to a constant) of residuals ``R`` under ``w = s u``, ``Σ`` the ML one of ``u``."""
+    N, d = R.shape
+    U = R / s[:, None]
+    cov = U.T @ U / N + np.eye(d) * min_std ** 2
+    sign, logdet = np.linalg.slogdet(cov)
+    if not sign > 0 or not np.isfinite(logdet):
+        return -np.inf
+    quad = float(np.sum(U * np.linalg.solve(cov, U.T).T))
+    return float(-d * np.sum(np.log(s)) - 0.5 * N * logdet - 0.5 * quad)
+
+
+def fit_step_scale(residuals: ArrayLike, step_lengths: ArrayLike, *, min_std: float = 0.0) -> float:
+    r"""The step-scale slope ``κ`` of the largest Gaussian likelihood (see the module notes).
+
+    Parameters
+    ----------
+    residuals : array_like, shape (N, d)
+        The residuals ``r_t = y_{t+1} − A y_t − b`` of a fit.
+    step_lengths : array_like, shape (N,)
+        The lengths ``‖(A − I) y_t + b‖`` of its predicted steps.
+    min_std : float, default 0.0
+        Noise floor added to the covariance of the scaled residuals.
+
+    Returns
+    -------
+    float
+        ``κ >= 0`` maximising :math:`\ell(κ)` over the grid ``{0} ∪ 10^{[-3, 5]} / max ‖g_t‖``
+        (81 log-spaced values), refined by golden-section search between the best
+        value's neighbours; 0 when every step length is 0 or no value beats ``κ = 0``.
+
+    Raises
+    ------
+    ValidationError
+        If the shapes disagree, an entry is not finite or a step length is negative.
+
+    Notes
+    -----
+    With :math:`s_t = 1 + κ \lVert g_t 
+Vert`, :math:`u_t = r_t / s_t` and
+    :math:`Σ_κ = rac1N \sum_t u_t u_tᵀ + σ_{\min}^2 I`,
+
+    .. math:: \ell(κ) = -d \sum_t \log s_t - rac N2 \log\lvert Σ_κ 
+vert
+              - rac12 \sum_t u_tᵀ Σ_κ^{-1} u_t .
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from ctxfilter.fitting import fit_step_scale
+    >>> rng = np.random.default_rng(0)
+    >>> ell = rng.uniform(0.0, 10.0, 2000)
+    >>> r = (1.0 + 2.0 * ell)[:, None] * rng.normal(0.0, 0.01, (2000, 2))
+    >>> 1.6 < fit_step_scale(r, ell) < 2.5
+    True
+    """
+    owner = "fit_step_scale"
+    R = V.float_array(residuals, "residuals", owner, ndim=2)
+    ell = V.float_array(np.atleast_1d(step_lengths), "step_lengths", owner, shape=(R.shape[0],))
+    if np.any(ell < 0):
+        raise ValidationError(f"The 'step_lengths' parameter of {owner} must be non-negative; got minimum {ell.min()!r}.")
+    min_std = V.positive_float(min_std, "min_std", owner, allow_zero=True)
+    return _fit_step_scale(R, ell, min_std)
+
+
+_KAPPA_GRID = np.logspace(-3.0, 5.0, 81)      # κ · max ‖g_t‖: the largest step's scale 1.001 … 10⁵
+
+
+def _fit_step_scale(R: np.ndarray, ell: np.ndarray, min_std: float) -> float:
+    top = float(np.max(ell)) if ell.size else 0.0
+    if not top > 0.0:
+        return 0.0
+    grid = _KAPPA_GRID / top
+    lls = np.array([_scaled_loglik(R, 1.0 + kap * ell, min_std) for kap in grid])
+    base = _scaled_loglik(R, np.ones(R.shape[0]), min_std)
+    i = int(np.argmax(lls))
+    if not lls[i] > base:
+        return 0.0
+    # refine between the grid neighbours (golden-section search in log κ; the grid step is a factor 1.26)
+    lo = np.log(grid[max(i - 1, 0)])
+    hi = np.log(grid[min(i + 1, grid.size - 1)])
+    g = (np.sqrt(5.0) - 1.0) / 2.0
+
+    def f(x):
+        return _scaled_loglik(R, 1.0 + np.exp(x) * ell, min_std)
+
+    a, b = hi - g * (hi - lo), lo + g * (hi - lo)
+    fa, fb = f(a), f(b)
+    for _ in range(20):
+        if fa > fb:
+            hi, b, fb = b, a, fa
+            a = hi - g * (hi - lo)
+            fa = f(a)
+        else:
+            lo, a, fa = a, b, fb
+            b = lo + g * (hi - lo)
+            fb = f(b)
+    cands = [(lls[i], float(grid[i])), (fa, float(np.exp(a))), (fb, float(np.exp(b)))]
+    return max(cands)[1]
+
+
 def _fit_data(data: _Data, *, domain="hull", inflate=0.05, noise="ellipsoid", radius_margin=1.5,
               min_std=0.0, smoothing=0.0, label=None, where="fit_model",
-              obs_noise=None) -> LinearPhaseModel | MarkovModel:
+              obs_noise=None, noise_scale="constant") -> LinearPhaseModel | MarkovModel:
     if data.kind == "markov":
         C = data.counts
         if C.sum() == 0:
@@ -284,6 +417,11 @@ def _fit_data(data: _Data, *, domain="hull", inflate=0.05, noise="ellipsoid", ra
     A = theta[:d].T
     b = theta[d]
     R = Y - X @ theta
+    kap = 0.0
+    if noise_scale == "step":
+        kap = _fit_step_scale(R, _step_lengths(X, theta), min_std)
+        if kap > 0.0:
+            R = R / (1.0 + kap * _step_lengths(X, theta))[:, None]      # the bound from the scaled residuals
     cov = R.T @ R / N
     if min_std > 0:
         cov = cov + np.eye(d) * min_std ** 2
@@ -314,7 +452,7 @@ def _fit_data(data: _Data, *, domain="hull", inflate=0.05, noise="ellipsoid", ra
         dom = Box(lo - pad, hi + pad)
     else:
         raise ValidationError(f"The 'domain' parameter of {where} must be 'hull' or 'box'; got {domain!r}.")
-    model = LinearPhaseModel(A, b, nz, dom, policy=data.policy, label=label)
+    model = LinearPhaseModel(A, b, nz, dom, policy=data.policy, label=label, step_scale=kap)
     # the fit must explain its own data: guard against rounding at the noise boundary
     bad = ~np.isfinite(model.logpdf(X[:, :d], Y))
     if bad.any():
@@ -322,11 +460,14 @@ def _fit_data(data: _Data, *, domain="hull", inflate=0.05, noise="ellipsoid", ra
         for _ in range(60):
             nz = TruncatedGaussian(cov, nz.radius * grow) if isinstance(nz, TruncatedGaussian) else \
                 BoxTruncatedGaussian(nz.std, nz.half_width * grow)
-            model = LinearPhaseModel(A, b, nz, dom, policy=data.policy, label=label)
+            model = LinearPhaseModel(A, b, nz, dom, policy=data.policy, label=label, step_scale=kap)
             if np.all(np.isfinite(model.logpdf(X[:, :d], Y))):
                 break
             grow *= 2.0
     if obs_noise is not None:
+        if kap > 0.0:
+            raise ValidationError(f"{where}: the 'obs_noise' option is not defined for step-scaled noise "
+                                  "(noise_scale='step').")
         model = deflate_for_obs_noise(model, X[:, :d], Y, obs_noise, radius_margin)
     return model
 
@@ -425,7 +566,7 @@ def _shrink_domain(dom, obs_noise, model):
 def fit_model(trial: Trial, *, domain: str = "hull", inflate: float = 0.05, noise: str = "ellipsoid",
               radius_margin: float = 1.5, min_std: float = 0.0, smoothing: float = 0.0,
               n_symbols: int | None = None, label: str | None = None,
-              dwell: int | None = None) -> LinearPhaseModel | MarkovModel:
+              dwell: int | None = None, noise_scale: str = "constant") -> LinearPhaseModel | MarkovModel:
     r"""The maximum-likelihood model of one trial (see the module notes).
 
     Parameters
@@ -452,6 +593,11 @@ def fit_model(trial: Trial, *, domain: str = "hull", inflate: float = 0.05, nois
         ``n_symbols × dwell`` composite symbols.  ``None`` (default): the first-order chain.
     label : str, optional
         The model's label.
+    noise_scale : {"constant", "step"}
+        Continuous trials: ``"constant"`` (default), additive noise of one scale;
+        ``"step"``, noise whose scale grows with the predicted step (the model's
+        ``step_scale`` ``κ`` fitted by :func:`fit_step_scale`, the bound from the scaled
+        residuals; see the module notes).
 
     Returns
     -------
@@ -518,6 +664,7 @@ def fit_model(trial: Trial, *, domain: str = "hull", inflate: float = 0.05, nois
         raise ValidationError(f"The 'domain' parameter of fit_model must be 'hull' or 'box'; got {domain!r}.")
     if not isinstance(noise, str) or noise not in ("ellipsoid", "box"):
         raise ValidationError(f"The 'noise' parameter of fit_model must be 'ellipsoid' or 'box'; got {noise!r}.")
+    noise_scale = _noise_scale_option(noise_scale, "fit_model")
     dwell = check_buckets(dwell, "fit_model")
     if dwell is not None and trial.observations.ndim != 1:
         raise ValidationError("The 'dwell' parameter of fit_model applies to symbol trials only; got a continuous "
@@ -525,7 +672,14 @@ def fit_model(trial: Trial, *, domain: str = "hull", inflate: float = 0.05, nois
     alphabet = _seen_symbols([trial], dwell) if trial.observations.ndim == 1 else None
     _warn_outliers(trial, "fit_model")
     return _fit_data(_trial_data(trial, n_symbols, alphabet, dwell), domain=domain, inflate=inflate, noise=noise,
-                     radius_margin=radius_margin, min_std=min_std, smoothing=smoothing, label=label)
+                     radius_margin=radius_margin, min_std=min_std, smoothing=smoothing, label=label,
+                     noise_scale=noise_scale)
+
+
+def _noise_scale_option(value, owner):
+    if not isinstance(value, str) or value not in NOISE_SCALES:
+        raise ValidationError(f"The 'noise_scale' parameter of {owner} must be 'constant' or 'step'; got {value!r}.")
+    return value
 
 
 # ----------------------------------------------------------------------------- segments
@@ -717,12 +871,39 @@ def _data_fixed_point(data: _Data):
     return fixed_point(theta[:d].T, theta[d])
 
 
-def _group_pvalue(a: _Data, b: _Data, fixed_point_tol) -> float:
-    """The equivalence p-value, 0 when the fixed points disagree (``fixed_point_tol`` given)."""
+def _group_pvalue(a: _Data, b: _Data, fixed_point_tol, scaled: float | None = None) -> float:
+    """The equivalence p-value, 0 when the fixed points disagree (``fixed_point_tol`` given).
+
+    ``scaled`` (the ``min_std`` of a ``noise_scale="step"`` fit; None otherwise): the test
+    runs on the rows divided by the pooled fit's noise scale (:func:`_scaled_pair`).
+    """
     if fixed_point_tol is not None and a.kind == "linear" and \
             not fixed_points_agree(_data_fixed_point(a), _data_fixed_point(b), fixed_point_tol):
         return 0.0
+    if scaled is not None and a.kind == "linear":
+        a, b = _scaled_pair(a, b, scaled)
     return _pvalue(a, b)
+
+
+def _scaled_pair(a: _Data, b: _Data, min_std: float) -> tuple[_Data, _Data]:
+    """``a`` and ``b`` with every row ``[y_t, 1] → y_{t+1}`` divided by ``s_t = 1 + κ ‖g_t‖`` of the pooled fit.
+
+    Under the hypothesis of one step-scaled model the divided rows are a homoscedastic
+    linear regression (weighted least squares), which :func:`_pvalue` tests.
+    """
+    Xp, Yp = np.vstack([a.X, b.X]), np.vstack([a.Y, b.Y])
+    tp, rank = _lstsq(Xp, Yp)
+    if rank < Xp.shape[1]:
+        return a, b
+    ell = _step_lengths(Xp, tp)
+    kap = _fit_step_scale(Yp - Xp @ tp, ell, min_std)
+    if kap == 0.0:
+        return a, b
+    s = 1.0 + kap * ell
+    na = a.X.shape[0]
+    sa, sb = s[:na, None], s[na:, None]
+    return (_Data(a.policy, "linear", a.X / sa, a.Y / sa, a.points),
+            _Data(b.policy, "linear", b.X / sb, b.Y / sb, b.points))
 
 
 # ----------------------------------------------------------------------------- equivalence tests
@@ -902,7 +1083,9 @@ def fit_bank(trials: TrialSet | Iterable[Trial], *, merge: bool = True, alpha: f
         Seed of the report's fold assignment.
     **fit_kwargs
         Passed to the model fit (``domain``, ``inflate``, ``noise``, ``radius_margin``,
-        ``min_std``, ``smoothing``).
+        ``min_std``, ``smoothing``, ``noise_scale``; see :func:`fit_model`).  With
+        ``noise_scale="step"`` the merges test the scale-divided rows (module notes,
+        "Step-scaled noise"); it cannot be combined with ``obs_noise``.
 
     Returns
     -------
@@ -996,7 +1179,8 @@ def fit_bank(trials: TrialSet | Iterable[Trial], *, merge: bool = True, alpha: f
     alphabet = _seen_symbols(trials, dwell) if kinds == {1} else None
     fit_opts = dict(domain=fit_kwargs.pop("domain", "hull"), inflate=fit_kwargs.pop("inflate", 0.05),
                     noise=fit_kwargs.pop("noise", "ellipsoid"), radius_margin=fit_kwargs.pop("radius_margin", 1.5),
-                    min_std=fit_kwargs.pop("min_std", 0.0), smoothing=fit_kwargs.pop("smoothing", 0.0))
+                    min_std=fit_kwargs.pop("min_std", 0.0), smoothing=fit_kwargs.pop("smoothing", 0.0),
+                    noise_scale=fit_kwargs.pop("noise_scale", "constant"))
     if fit_kwargs:
         raise ParameterTypeError(f"{owner} got unexpected keyword arguments {sorted(fit_kwargs)}.")
     for key in ("inflate", "min_std", "smoothing"):
@@ -1009,6 +1193,12 @@ def fit_bank(trials: TrialSet | Iterable[Trial], *, merge: bool = True, alpha: f
                               f"itself); got {fit_opts['radius_margin']}.")
     greedy = V.flag(greedy, "greedy", owner)
     jackknife = _jackknife_mode(jackknife, owner)
+    fit_opts["noise_scale"] = _noise_scale_option(fit_opts["noise_scale"], owner)
+    scaled = fit_opts["min_std"] if fit_opts["noise_scale"] == "step" else None
+    if scaled is not None and obs_noise is not None:
+        raise ValidationError(f"The 'obs_noise' parameter of {owner} is not defined with noise_scale='step' "
+                              f"(step-scaled noise has no closed-form observation-noise model); got "
+                              f"obs_noise={obs_noise!r}.")
     if obs_noise is not None:
         dims = {t.observations.shape[1] for t in trials if t.observations.ndim == 2}
         obs_noise = check_obs_noise(obs_noise, dims.pop() if len(dims) == 1 else None, owner)
@@ -1045,7 +1235,7 @@ def fit_bank(trials: TrialSet | Iterable[Trial], *, merge: bool = True, alpha: f
             for g, pd in enumerate(pooled):
                 if pd.policy != data[i].policy:
                     continue
-                p = _group_pvalue(pd, data[i], fixed_point_tol)
+                p = _group_pvalue(pd, data[i], fixed_point_tol, scaled)
                 if p > best_p:
                     best, best_p = g, p
         if best >= 0 and best_p > alpha:
@@ -1055,7 +1245,7 @@ def fit_bank(trials: TrialSet | Iterable[Trial], *, merge: bool = True, alpha: f
             groups.append([i])
             pooled.append(data[i])
     if merge:
-        groups, pooled = _merge_pass(groups, pooled, alpha, fixed_point_tol)
+        groups, pooled = _merge_pass(groups, pooled, alpha, fixed_point_tol, scaled)
     models, priors, sources = [], [], []
     # canonical model order: by policy, then by the canonical position of the first unit
     order_g = sorted(range(len(groups)), key=lambda g: (pooled[g].policy, min(groups[g])))
@@ -1075,7 +1265,7 @@ def fit_bank(trials: TrialSet | Iterable[Trial], *, merge: bool = True, alpha: f
     return ModelBank(models, priors, sources=sources)
 
 
-def _merge_pass(groups, pooled, alpha, fixed_point_tol=None):
+def _merge_pass(groups, pooled, alpha, fixed_point_tol=None, scaled=None):
     """Merge the most compatible pair of groups while the test allows (cached p-values)."""
     n = len(groups)
     alive = list(range(n))
@@ -1083,7 +1273,7 @@ def _merge_pass(groups, pooled, alpha, fixed_point_tol=None):
     for ai, a in enumerate(alive):
         for b in alive[ai + 1:]:
             if pooled[a].policy == pooled[b].policy:
-                P[(a, b)] = _group_pvalue(pooled[a], pooled[b], fixed_point_tol)
+                P[(a, b)] = _group_pvalue(pooled[a], pooled[b], fixed_point_tol, scaled)
     while P:
         (a, b), p = max(P.items(), key=lambda kv: (kv[1], -kv[0][0], -kv[0][1]))
         if p <= alpha:
@@ -1094,7 +1284,8 @@ def _merge_pass(groups, pooled, alpha, fixed_point_tol=None):
         P = {k: v for k, v in P.items() if b not in k and a not in k}
         for c in alive:
             if c != a and pooled[c].policy == pooled[a].policy:
-                P[(min(a, c), max(a, c))] = _group_pvalue(pooled[min(a, c)], pooled[max(a, c)], fixed_point_tol)
+                P[(min(a, c), max(a, c))] = _group_pvalue(pooled[min(a, c)], pooled[max(a, c)], fixed_point_tol,
+                                                          scaled)
     return [groups[g] for g in alive], [pooled[g] for g in alive]
 
 

@@ -70,15 +70,20 @@ class LinearPhaseModel:
         The controller this model belongs to.
     label : str, optional
         A name for displays (e.g. ``"A"``).
+    step_scale : float, default 0.0
+        Slope ``κ >= 0`` of step-scaled (heteroscedastic) noise: the residual is
+        ``w = s u`` with ``u`` from ``noise`` and ``s = 1 + κ ‖(A − I) y + b‖``, the
+        noise grows with the length of the model's predicted step (see Notes).  ``0``
+        (default) is the additive noise of the paper, unchanged.
 
     Raises
     ------
     ParameterTypeError
         If ``noise`` or ``domain`` is of the wrong type, ``policy`` is not a
-        non-negative integer, or ``label`` not a string.
+        non-negative integer, ``label`` not a string, or ``step_scale`` not a number.
     ValidationError
-        If ``A``, ``b``, the noise and the domain do not share one dimension ``d``, or
-        an array is not finite.
+        If ``A``, ``b``, the noise and the domain do not share one dimension ``d``, an
+        array is not finite, or ``step_scale`` is negative or not finite.
 
     See Also
     --------
@@ -102,6 +107,22 @@ class LinearPhaseModel:
     so a transition the model cannot produce rules it out (the set-membership test of
     :class:`ContextFilter`).
 
+    With ``step_scale`` :math:`κ > 0` the noise is heteroscedastic: its scale grows with
+    the predicted step :math:`g(y) = (A - I) y + b`,
+
+    .. math:: w_t = s(y_t)\, u_t, \qquad s(y) = 1 + κ \lVert g(y) \rVert_2, \qquad
+              u_t \sim p_w,
+
+    so the transition density is the proper density
+
+    .. math:: \log p(y_{t+1} \mid y_t) = \log p_w\!\left(\frac{y_{t+1} - A y_t - b}{s(y_t)}\right)
+              - d \log s(y_t)
+
+    on :math:`y_{t+1} \in D` and :math:`(y_{t+1} - A y_t - b) / s(y_t) \in W`
+    (membership: the residual divided by the scale lies in the bound), and
+    :math:`-\infty` otherwise.  A large step gets a wide bound, a step near the fixed
+    point a narrow one: one model's bound is no longer set by its largest step alone.
+
     Examples
     --------
     >>> import numpy as np
@@ -121,7 +142,7 @@ class LinearPhaseModel:
     kind = "linear"
 
     def __init__(self, A: ArrayLike, b: ArrayLike, noise: Noise, domain: Domain, policy: int = 0,
-                 label: str | None = None) -> None:
+                 label: str | None = None, *, step_scale: float = 0.0) -> None:
         owner = "LinearPhaseModel"
         if not isinstance(noise, Noise):
             raise ParameterTypeError(f"The 'noise' parameter of {owner} must be a TruncatedGaussian, "
@@ -139,10 +160,47 @@ class LinearPhaseModel:
         self.dim = d
         self.policy = _check_policy(policy, owner)
         self.label = _check_label(label, owner)
+        self.step_scale = V.positive_float(step_scale, "step_scale", owner, allow_zero=True)
         self._packed_cache = None
 
     def _entry(self):
-        return (self.A, self.b, self.noise, self.domain)
+        return (self.A, self.b, self.noise, self.domain, self.step_scale)
+
+    def noise_scale(self, y: ArrayLike) -> float | np.ndarray:
+        r"""The noise scale :math:`s(y) = 1 + κ \lVert (A - I) y + b Vert_2` at ``y``.
+
+        Parameters
+        ----------
+        y : array_like, shape (d,) or (N, d)
+            Current observation(s).
+
+        Returns
+        -------
+        float or numpy.ndarray, shape (N,)
+            The scale (``1`` everywhere when ``step_scale`` is 0).
+
+        Raises
+        ------
+        ValidationError
+            If ``y`` is not of shape ``(d,)`` or ``(N, d)`` or not finite.
+        """
+        Y, single = V.points(y, self.dim, "LinearPhaseModel.noise_scale", "y")
+        s = self._scales(Y)
+        return float(s[0]) if single else s
+
+    def _scales(self, Y: np.ndarray) -> np.ndarray:
+        """``s(y)`` for the rows of ``Y`` (the kernels' order of operations)."""
+        if self.step_scale == 0.0:
+            return np.ones(Y.shape[0])
+        d = self.dim
+        mean = np.repeat(self.b[None, :], Y.shape[0], axis=0)
+        for j in range(d):
+            mean = mean + self.A[:, j][None, :] * Y[:, j:j + 1]
+        g = mean - Y
+        ss = np.zeros(Y.shape[0])
+        for i in range(d):
+            ss = ss + g[:, i] * g[:, i]
+        return 1.0 + self.step_scale * np.sqrt(ss)
 
     def _packed(self):
         if self._packed_cache is None:
@@ -165,7 +223,7 @@ class LinearPhaseModel:
             The copy (the arrays are shared: models are immutable).
         """
         return LinearPhaseModel(self.A, self.b, self.noise, self.domain, policy,
-                                self.label if label is ... else label)
+                                self.label if label is ... else label, step_scale=self.step_scale)
 
     def contains(self, y: ArrayLike) -> bool | np.ndarray:
         """Whether points lie in the model's domain.
@@ -264,7 +322,8 @@ class LinearPhaseModel:
         out = [y.copy()]
         noise = self.noise.sample(n_steps, rng) if n_steps else np.zeros((0, self.dim))
         for t in range(n_steps):
-            nxt = self.A @ y + self.b + noise[t]
+            scale = float(self._scales(y[None, :])[0])
+            nxt = self.A @ y + self.b + scale * noise[t]
             if stop_outside and not self.contains(nxt):
                 break
             y = nxt
@@ -277,6 +336,8 @@ class LinearPhaseModel:
         dm, da = self.domain._state()
         meta = {"kind": self.kind, "policy": self.policy, "label": self.label, "noise": nm, "domain": dm}
         arrays = {"A": self.A, "b": self.b}
+        if self.step_scale > 0.0:                 # (format version 4; unscaled models are written as before)
+            arrays["step_scale"] = np.array(self.step_scale)
         arrays.update({f"noise.{k}": v for k, v in na.items()})
         arrays.update({f"domain.{k}": v for k, v in da.items()})
         return meta, arrays
@@ -285,21 +346,26 @@ class LinearPhaseModel:
         if not isinstance(other, LinearPhaseModel):
             return NotImplemented
         return (self.policy == other.policy and self.label == other.label and np.array_equal(self.A, other.A)
-                and np.array_equal(self.b, other.b) and self.noise == other.noise and self.domain == other.domain)
+                and np.array_equal(self.b, other.b) and self.noise == other.noise and self.domain == other.domain
+                and self.step_scale == other.step_scale)
 
     def __hash__(self):
-        return hash((self.A.tobytes(), self.b.tobytes(), hash(self.noise), hash(self.domain), self.policy, self.label))
+        return hash((self.A.tobytes(), self.b.tobytes(), hash(self.noise), hash(self.domain), self.policy, self.label,
+                     self.step_scale))
 
     def __repr__(self):
+        tail = f", step_scale={self.step_scale!r}" if self.step_scale > 0.0 else ""
         return (f"LinearPhaseModel(A={self.A.tolist()}, b={self.b.tolist()}, noise={self.noise!r}, "
-                f"domain={self.domain!r}, policy={self.policy}, label={self.label!r})")
+                f"domain={self.domain!r}, policy={self.policy}, label={self.label!r}{tail})")
 
     def __str__(self):
         name = self.label or "model"
         def fmt(a):
             return np.array2string(np.asarray(a), precision=4, suppress_small=True, separator=", ")
         return (f"{name} (policy {self.policy}): y' = A y + b + w, A={' '.join(fmt(self.A).split())}, "
-                f"b={fmt(self.b)}; noise {self.noise}; domain {self.domain}")
+                f"b={fmt(self.b)}; noise {self.noise}"
+                + (f" scaled by 1 + {self.step_scale:.4g}·|step|" if self.step_scale > 0.0 else "")
+                + f"; domain {self.domain}")
 
 
 class MarkovModel:
@@ -750,7 +816,8 @@ def model_from_state(meta: dict, arrays: dict):
     if kind == "linear":
         noise = noise_from_state(meta["noise"], {k[6:]: v for k, v in arrays.items() if k.startswith("noise.")})
         domain = domain_from_state(meta["domain"], {k[7:]: v for k, v in arrays.items() if k.startswith("domain.")})
-        return LinearPhaseModel(arrays["A"], arrays["b"], noise, domain, meta["policy"], meta["label"])
+        kap = float(np.asarray(arrays["step_scale"]).reshape(())) if "step_scale" in arrays else 0.0
+        return LinearPhaseModel(arrays["A"], arrays["b"], noise, domain, meta["policy"], meta["label"], step_scale=kap)
     if kind == "markov":
         from scipy import sparse
         if meta.get("storage") in ("domain-rows", "sparse"):

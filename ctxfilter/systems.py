@@ -169,7 +169,8 @@ class PhaseSystem:
         calm = 0
         converged = False
         for t in range(T):
-            y = md.model.A @ y + md.model.b + noise[t]
+            scale = md.model.noise_scale(y) if md.model.step_scale > 0.0 else 1.0
+            y = md.model.A @ y + md.model.b + scale * noise[t]
             obs.append(y)
             calm = calm + 1 if abs(y[0] - md.equilibrium[0]) <= md.tol else 0
             if calm >= 3:

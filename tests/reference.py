@@ -75,8 +75,25 @@ def linear_residual(model, y0, y1):
     return w
 
 
+def linear_scale(model, y0) -> float:
+    """The noise scale ``1 + κ ‖A y0 + b − y0‖`` of a step-scaled model (1.0 without), in the kernels' order."""
+    if model.step_scale == 0.0:
+        return 1.0
+    ss = 0.0
+    for i in range(model.dim):
+        acc = float(model.b[i])
+        for j in range(model.dim):
+            acc = acc + float(model.A[i, j]) * float(y0[j])
+        g = acc - float(y0[i])
+        ss = ss + g * g
+    return 1.0 + model.step_scale * float(np.sqrt(ss))
+
+
 def transition_logpdf(model, y0, y1) -> float:
-    """log p(y1 | y0) under one model, checking the domain of y1 only (as the filter does)."""
+    """log p(y1 | y0) under one model, checking the domain of y1 only (as the filter does).
+
+    Step-scaled noise: ``log p_u(w / s) − d log s`` (membership: ``w / s`` in the bound).
+    """
     if isinstance(model, cf.MarkovModel):
         s0, s1 = int(y0), int(y1)
         if not (model.domain_mask[s1] and model.P[s0, s1] > 0):
@@ -84,7 +101,12 @@ def transition_logpdf(model, y0, y1) -> float:
         return float(np.log(model.P[s0, s1]))
     if not domain_contains(model.domain, y1):
         return -np.inf
-    return noise_logpdf(model.noise, linear_residual(model, y0, y1))
+    w = linear_residual(model, y0, y1)
+    if model.step_scale == 0.0:
+        return noise_logpdf(model.noise, w)
+    sc = linear_scale(model, y0)
+    lp = noise_logpdf(model.noise, [v / sc for v in w])
+    return lp - model.dim * float(np.log(sc)) if np.isfinite(lp) else -np.inf
 
 
 def in_domain(model, y) -> bool:

@@ -36,10 +36,13 @@ def random_domain(rng, d):
     return cf.Ellipsoid(c, _spd(rng, d, float(rng.uniform(0.5, 3.0))))
 
 
-def random_linear_model(rng, d, policy):
+def random_linear_model(rng, d, policy, scaled=False):
     A = rng.uniform(-0.9, 0.9, size=(d, d)) / np.sqrt(d)
     b = rng.uniform(-0.3, 0.3, size=d)
-    return cf.LinearPhaseModel(A, b, random_noise(rng, d), random_domain(rng, d), policy=policy)
+    noise, domain = random_noise(rng, d), random_domain(rng, d)
+    # scaled banks: step-scaled noise on about two models in three (the rest keep step_scale 0)
+    kap = float(rng.uniform(0.05, 3.0)) if scaled and rng.uniform() < 0.67 else 0.0
+    return cf.LinearPhaseModel(A, b, noise, domain, policy=policy, step_scale=kap)
 
 
 def random_markov_model(rng, S, policy):
@@ -63,7 +66,7 @@ def random_markov_model(rng, S, policy):
 
 
 @st.composite
-def banks(draw, kind=None, max_models=6, dim=None):
+def banks(draw, kind=None, max_models=6, dim=None, scaled=False):
     seed = draw(st.integers(0, 2 ** 32 - 1))
     rng = np.random.default_rng(seed)
     kind = kind or draw(st.sampled_from(["linear", "markov"]))
@@ -73,7 +76,7 @@ def banks(draw, kind=None, max_models=6, dim=None):
     policies[0] = 0
     if kind == "linear":
         d = dim or draw(st.integers(1, 3))
-        models = [random_linear_model(rng, d, p) for p in policies]
+        models = [random_linear_model(rng, d, p, scaled) for p in policies]
     else:
         S = draw(st.integers(2, 6))
         models = [random_markov_model(rng, S, p) for p in policies]
@@ -104,7 +107,7 @@ def trajectory(bank, rng, T, p_missing=0.1, p_jump=0.1, policy=0):
             if rng.uniform() < p_jump:
                 y = rng.uniform(lo - 0.5, hi + 0.5)
             else:
-                y = mdl.A @ y + mdl.b + mdl.noise.sample(rng=rng)
+                y = mdl.A @ y + mdl.b + mdl.noise_scale(y) * mdl.noise.sample(rng=rng)
         arr = np.array(out, dtype=float)
         miss = rng.uniform(size=T) < p_missing
         arr[miss] = np.nan
