@@ -256,7 +256,7 @@ class DwellEncoder:
         self.n_buckets = B
         self.symbol = None
         self.dwell = 0
-        self.code = None
+        self.code: int | None = None
 
     def _encode(self):
         self.code = self.symbol * self.n_buckets + min(self.dwell, self.n_buckets) - 1

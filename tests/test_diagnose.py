@@ -85,6 +85,14 @@ def test_selector_ceiling_runs_and_is_reproducible(small_setup):
     assert c.shape == (8,)
     with pytest.raises(cf.ValidationError, match="extra"):
         D.selector_ceiling("static", ctrls, bank, n_learning=1, test_seeds=seeds, extra="future")
+    # a constant schedule is documented ("float or (start, end)"): it used to fail with a TypeError
+    const = D.selector_ceiling("static", ctrls, bank, n_learning=30, test_seeds=seeds, seed=2,
+                               alpha=0.1, epsilon=0.2)
+    pair = D.selector_ceiling("static", ctrls, bank, n_learning=30, test_seeds=seeds, seed=2,
+                              alpha=(0.1, 0.1), epsilon=(0.2, 0.2))
+    np.testing.assert_array_equal(const, pair)
+    with pytest.raises(cf.CtxfilterError, match="alpha"):
+        D.selector_ceiling("static", ctrls, bank, n_learning=1, test_seeds=seeds, alpha="fast")
 
 
 def test_cross_entropy_credits_only_held_out_information():

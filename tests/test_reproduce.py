@@ -7,6 +7,7 @@ import pytest
 
 from ctxfilter.__main__ import main
 from ctxfilter.envs import ForagingParams
+from ctxfilter.errors import CtxfilterError
 from ctxfilter.experiments import summarize
 from ctxfilter.experiments.foraging import SELECTION, reproduce_foraging, spread, table
 
@@ -203,3 +204,17 @@ def test_components_and_composites_are_scored_on_the_same_worlds():
     env = OptionsWrapper(ForagingEnv("static"), ctrls, bank, choice="termination", state="observation")
     got = run_options(env, AlwaysFirst(), seeds, learn=False)
     np.testing.assert_array_equal(got, want)
+
+
+def test_constant_schedules_are_accepted_and_bad_ones_named():
+    # alpha / epsilon are documented as "float or (start, end)"; a float used to fail with a TypeError
+    # deep inside the learner set-up, after the component populations had been trained
+    with pytest.raises(CtxfilterError, match="'alpha'"):
+        reproduce_foraging("static", alpha="fast", **SMALL)
+    with pytest.raises(CtxfilterError, match="'epsilon'"):
+        reproduce_foraging("static", epsilon=(0.2, 1.5), **SMALL)
+    tiny = dict(SMALL, n_test=4, n_learning=4, eval_every=2, n_eval=2, component_episodes=20, n_calibration=4)
+    const = reproduce_foraging("static", seed=3, alpha=0.05, epsilon=0.1, diagnose=False, **tiny)
+    pair = reproduce_foraging("static", seed=3, alpha=(0.05, 0.05), epsilon=(0.1, 0.1), diagnose=False, **tiny)
+    assert const["settings"]["alpha"] == [0.05, 0.05]
+    assert const["policies"] == pair["policies"]

@@ -1753,6 +1753,8 @@ class ForagingEnv(gym.Env):
     ['eaten', 'eaten_value', 'energy', 'energy_level']
     """
 
+    observation_space: spaces.Discrete
+
     metadata = {"render_modes": ["rgb_array"], "render_fps": 8}
 
     def __init__(self, world: str | ForagingParams = "static", *, render_mode: str | None = None) -> None:

@@ -500,7 +500,7 @@ class GraspEnv(gym.Env):
         self.observation_space = spaces.Box(low=np.array([0.0, -EPS_MAX, 0.0, -EPS_MAX]),
                                             high=np.full(4, EPS_MAX), dtype=np.float64)
         self.action_space = spaces.Discrete(len(CONTROLLERS))
-        self._surface = None
+        self._surface: _Surface | None = None
         self.object = None
         self.angle = 0.0
         self.fingers = np.zeros((N_FINGERS, 2))
@@ -622,7 +622,8 @@ class GraspEnv(gym.Env):
             If ``action`` is not a controller index, or the trial has ended.
         """
         if self._done:
-            raise ValidationError("GraspEnv.step was called after the trial ended; call reset() first.")
+            raise ValidationError("GraspEnv.step was called before reset() or after the trial ended; "
+                                  "call reset() first.")
         if isinstance(action, (bool, np.bool_)) or not self.action_space.contains(action):
             a = np.asarray(action)
             if isinstance(action, (bool, np.bool_)) or not (
@@ -634,6 +635,7 @@ class GraspEnv(gym.Env):
         L = p.size
         S = CONTROLLERS[ctrl]
         surf = self._surface
+        assert surf is not None     # set by reset(); _done guards the unset state
         h = p.fd_step * L
         moves = np.zeros(len(S))
         base_P = self.points[list(S)].tolist()           # Python floats: the same IEEE arithmetic, faster

@@ -40,7 +40,7 @@ from ..errors import ValidationError
 from ..filter import ContextFilter
 from ..rl.adapters import ContextWrapper, OptionsWrapper
 from ..rl.learners import QLearning
-from ..rl.options import apply_schedule, run_options
+from ..rl.options import apply_schedule, run_options, schedule_pair
 
 __all__ = ["HIDDEN_NAMES", "hidden_feature", "selector_ceiling", "context_information", "component_disagreement",
            "filter_statistics", "MIRROR_ACTIONS"]
@@ -52,7 +52,7 @@ MIRROR_ACTIONS = {0: 0, 1: 0, 2: 2, 3: 3, 4: 4}
 
 HIDDEN_NAMES = ("no prey in range", "closest prey ahead", "closest prey to the left", "closest prey to the right")
 
-gym = require("gymnasium", "ctxfilter.experiments")
+gym: Any = require("gymnasium", "ctxfilter.experiments")
 
 
 
@@ -108,7 +108,8 @@ def _check_world(world, owner):
 
 
 def selector_ceiling(world: str | ForagingParams, controllers: Sequence[Callable], bank: ModelBank, *, n_learning: int = 3000,
-                     test_seeds: Sequence[int], seed: int = 0, gamma: float = 0.95, alpha: float | tuple[float, float] = (0.1, 0.01),
+                     test_seeds: Sequence[int] | np.ndarray, seed: int = 0, gamma: float = 0.95,
+                     alpha: float | tuple[float, float] = (0.1, 0.01),
                      epsilon: float | tuple[float, float] = (0.2, 0.0), extra: str = "hidden",
                      progress: bool = False, dwell: int = 4) -> np.ndarray:
     """Per-test-trial performance of a selector of ``controllers`` that sees more than the observation.
@@ -161,6 +162,8 @@ def selector_ceiling(world: str | ForagingParams, controllers: Sequence[Callable
         raise ValidationError(f"The 'extra' parameter of {owner} must be 'hidden', 'previous' or 'dwell'; "
                               f"got {extra!r}.")
     dwell = V.integer(dwell, "dwell", owner, minimum=1)
+    alpha = schedule_pair(alpha, "alpha", owner, allow_zero=False)
+    epsilon = schedule_pair(epsilon, "epsilon", owner)
     bank_dwell = bank.n_symbols // ForagingEnv(world).observation_space.n
     env = _WithExtra(OptionsWrapper(ForagingEnv(world), controllers, bank, choice="tick", state="observation",
                                     gamma=gamma, max_contexts=1 << 20,
@@ -232,7 +235,8 @@ def _cross_entropy(prob, test):
     return float(-np.mean([math.log2(prob(k)[h]) for k, h in test])) if test else float("nan")
 
 
-def context_information(world: str | ForagingParams, controller: Callable, bank: ModelBank, policy: int, seeds: Sequence[int], *,
+def context_information(world: str | ForagingParams, controller: Callable, bank: ModelBank, policy: int,
+                        seeds: Sequence[int] | np.ndarray, *,
                         holdout: float = 0.5,
                         dwell: int | None = None, dwell_cap: int = 8) -> dict:
     """How much the context tells about the hidden state beyond the observation, and how the filter behaves.
@@ -305,8 +309,10 @@ def context_information(world: str | ForagingParams, controller: Callable, bank:
         counter.start(int(out["observation"]))
         while not done:
             obs = int(out["observation"])
+            code = counter.code
+            assert code is not None        # set by start()
             rows.append((obs, int(out["context_id"]), hidden_feature(base, info["state"]), prev,
-                         counter.code % dwell_cap))
+                         code % dwell_cap))
             prev = (obs, prev[0])
             out, _, term, trunc, info = env.step(controller(obs))
             done = term or trunc
@@ -402,7 +408,7 @@ def filter_statistics(bank: ModelBank, policy: int, sequences: Iterable[Any], *,
             "steps": n_steps}
 
 
-def component_disagreement(world: str | ForagingParams, controllers: Sequence[Callable], seeds: Sequence[int]) -> dict:
+def component_disagreement(world: str | ForagingParams, controllers: Sequence[Callable], seeds: Sequence[int] | np.ndarray) -> dict:
     """On which share of visited steps two controllers choose different actions.
 
     Each controller runs its own trials (the reset seeds ``seeds``); every step either

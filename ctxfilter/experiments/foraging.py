@@ -52,7 +52,7 @@ from ..fitting import fit_bank
 from ..rl.adapters import OptionsWrapper
 from ..rl.foraging import train_foraging
 from ..rl.learners import QLearning
-from ..rl.options import apply_schedule, run_options
+from ..rl.options import apply_schedule, run_options, schedule_pair
 from ..sampling import sample_behavior
 from ._stats import paired_difference, summarize
 from .diagnostics import component_disagreement, context_information, selector_ceiling
@@ -104,7 +104,7 @@ def _composite(world, controllers, bank, *, choice, state, seed, n_learning, eva
 
 
 def select_components(world: str | ForagingParams, *, seed: int | np.random.SeedSequence, n_runs: int = 24, n_episodes: int = 50000,
-                      calibration_seeds: Sequence[int], progress: bool = False,
+                      calibration_seeds: Sequence[int] | np.ndarray, progress: bool = False,
                       **settings: Any) -> tuple[dict, dict]:
     """Train populations of component runs and select the components by the protocol's rule.
 
@@ -151,7 +151,8 @@ def select_components(world: str | ForagingParams, *, seed: int | np.random.Seed
         V.integer(seed, "seed", owner, minimum=0))
     children = dict(zip(("q", "qlambda"), ss.spawn(2)))
     rule = SELECTION[p.world]
-    runs, means = {}, {}
+    runs: dict[str, list] = {}
+    means: dict[str, list[float]] = {}
     for alg in dict.fromkeys(a for a, _ in rule.values()):
         runs[alg] = []
         for child in children[alg].spawn(n_runs):
@@ -161,7 +162,7 @@ def select_components(world: str | ForagingParams, *, seed: int | np.random.Seed
         means[alg] = [float(rollout_greedy(r.policy, p, seeds=calibration_seeds).performance.mean())
                       for r in runs[alg]]
     comps, chosen = {}, {}
-    taken = {alg: set() for alg in runs}
+    taken: dict[str, set] = {alg: set() for alg in runs}
     for name in SELECTION_ORDER[p.world]:
         alg, target = rule[name]
         free = [i for i in range(n_runs) if i not in taken[alg]]
@@ -277,6 +278,8 @@ def reproduce_foraging(world: str = "static", *, seed: int = 0, n_test: int = 10
     dwell = V.integer(dwell, "dwell", owner, minimum=2)
     search_every = V.integer(search_every, "search_every", owner, minimum=1)
     progress = V.flag(progress, "progress", owner, allow_none=True)
+    alpha = schedule_pair(alpha, "alpha", owner, allow_zero=False)
+    epsilon = schedule_pair(epsilon, "epsilon", owner)
     params = ForagingParams.for_world(world, preset)
     preset_name = DEFAULT_PRESET if preset is None else preset
     say = log or (lambda text: None)
@@ -330,10 +333,10 @@ def reproduce_foraging(world: str = "static", *, seed: int = 0, n_test: int = 10
     say(f"[{time.perf_counter() - t0:6.1f} s] components and oracles evaluated on {n_test} test trials")
 
     comp_name = COMPOSITE[world]
-    learn_kw = dict(seed=s_learn, gamma=gamma, alpha=alpha, epsilon=epsilon, progress=progress)
+    learn_kw: dict[str, Any] = dict(seed=s_learn, gamma=gamma, alpha=alpha, epsilon=epsilon, progress=progress)
 
     # 4. go / no-go diagnostics, before any composite is learned
-    diagnostics = {"measured_on": f"{n_calibration} calibration trials (not the test trials)"}
+    diagnostics: dict[str, Any] = {"measured_on": f"{n_calibration} calibration trials (not the test trials)"}
     diagnostics["disagreement"] = component_disagreement(params, controllers, cal_seeds)
     info = {}
     for i, cname in enumerate(names):

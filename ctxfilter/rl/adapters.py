@@ -62,7 +62,7 @@ __all__ = ["ContextWrapper", "OptionsWrapper", "CHOICE_POINTS", "STATES"]
 CHOICE_POINTS = ("tick", "context", "termination")
 STATES = ("context", "observation+context", "observation")
 
-gym = require("gymnasium", "the Gymnasium adapters (ctxfilter.rl)")
+gym: Any = require("gymnasium", "the Gymnasium adapters (ctxfilter.rl)")
 spaces = require("gymnasium.spaces", "the Gymnasium adapters (ctxfilter.rl)")
 
 

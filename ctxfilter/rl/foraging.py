@@ -164,7 +164,7 @@ def train_foraging(world: str | ForagingParams = "static", *, algorithm: str = "
     e0, e1 = schedule_pair(epsilon, "epsilon", owner)
     progress = V.flag(progress, "progress", owner, allow_none=True)
     rng = V.rng_from(seed, "seed", owner)
-    kw = dict(alpha=a0, gamma=gamma, epsilon=e0, seed=rng)
+    kw: dict[str, Any] = dict(alpha=a0, gamma=gamma, epsilon=e0, seed=rng)
     learner = (QLearning(p.n_observations, N_ACTIONS, **kw) if algorithm == "q" else
                WatkinsQLambda(p.n_observations, N_ACTIONS, lam=lam, traces=traces, **kw))
     use_traces = algorithm == "qlambda"

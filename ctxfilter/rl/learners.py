@@ -148,6 +148,13 @@ def _hyper(name: str, doc: str, *, allow_zero: bool) -> property:
 class _TabularQ:
     _owner = "QLearning"
     _traces = False
+    # set through the validating properties below (and by WatkinsQLambda for the last two)
+    _alpha: float
+    _gamma: float
+    _epsilon: float
+    _lam: float
+    _trace_kind: str
+    _E: np.ndarray | None
 
     def __init__(self, states: int | Sequence[Hashable] | None, actions: int | Sequence[Hashable], *,
                  alpha: float = 0.1, gamma: float = 0.95, epsilon: float = 0.1,
@@ -518,6 +525,7 @@ class WatkinsQLambda(_TabularQ):
 
     _owner = "WatkinsQLambda"
     _traces = True
+    _E: np.ndarray
 
     def __init__(self, states: int | Sequence[Hashable] | None, actions: int | Sequence[Hashable], *, lam: float = 0.9,
                  traces: str = "replacing", **kwargs: Any) -> None:
@@ -695,7 +703,7 @@ class GreedyPolicy:
         return (self.states == other.states and self.actions == other.actions and self.default == other.default
                 and np.array_equal(self._q, other._q))
 
-    __hash__ = None
+    __hash__ = None  # type: ignore[assignment]
 
     def __repr__(self):
         return f"GreedyPolicy(n_states={len(self._states)}, actions={self.actions!r})"

@@ -47,7 +47,7 @@ def frozen_policy(learner: Any) -> Callable[[Any], Any]:
     return learner.freeze(default=0)
 
 
-def run_options(env: Any, learner: Any, seeds: Sequence[int], *, learn: bool, actions: list | None = None,
+def run_options(env: Any, learner: Any, seeds: Sequence[int] | np.ndarray, *, learn: bool, actions: list | None = None,
                 durations: list | None = None, states: list | None = None) -> np.ndarray:
     """Episodes of an options environment with an SMDP learner; returns per-episode performance.
 
@@ -91,7 +91,7 @@ def run_options(env: Any, learner: Any, seeds: Sequence[int], *, learn: bool, ac
     """
     learn = V.flag(learn, "learn", "run_options")
     out = np.empty(len(seeds))
-    policy = None if learn else frozen_policy(learner)
+    choose = learner.act if learn else frozen_policy(learner)
     for i, s in enumerate(seeds):
         state, info = env.reset(seed=int(s))
         done = False
@@ -102,7 +102,7 @@ def run_options(env: Any, learner: Any, seeds: Sequence[int], *, learn: bool, ac
         if states is not None:
             states.append([])
         while not done:
-            a = learner.act(state) if learn else policy(state)
+            a = choose(state)
             if actions is not None:
                 actions[-1].append(a)
             if states is not None:
