@@ -251,6 +251,10 @@ def _reproduce_arguments(p: argparse.ArgumentParser) -> None:
                    help="grasp: also learn which controller to run per context (the paper's future work)")
     p.add_argument("--composite-bank", choices=["calibrated", "baseline"], default="calibrated",
                    help="grasp --composite: the calibrated bank (default) or the baseline one-model-per-trial bank")
+    p.add_argument("--noise-scale", choices=["constant", "step", "both"], default=None,
+                   help="grasp: noise model of the calibrated banks: constant (default, the paper's additive noise), "
+                        "step (step-scaled noise, fit_bank(noise_scale='step')) or both (chosen on the calibration "
+                        "trials)")
     p.add_argument("--composite-choices", type=_rules, default=None, metavar="RULES",
                    help="grasp --composite: comma-separated rules among tick, context, termination, context-window "
                         "(the windowed context as the state, its window chosen on the calibration trials; "
@@ -357,6 +361,7 @@ def _applicable(args) -> bool:
         other = "foraging"
     else:
         wrong = [flag for flag, given in (("--composite", args.composite),
+                                          ("--noise-scale", args.noise_scale is not None),
                                           ("--composite-choices", args.composite_choices is not None)) if given]
         other = "grasp"
     if wrong:
@@ -383,6 +388,7 @@ def _run_reproduce_grasp(args, say) -> int:
             f"and {n_test} test trials per controller)")
         return reproduce_grasp(seed=s, n_model_trials=n_model, n_calibration=args.n_calibration, n_test=n_test,
                                composite=args.composite, composite_bank=args.composite_bank,
+                               noise_scale=args.noise_scale or "constant",
                                **({"choices": args.composite_choices} if args.composite_choices else {}),
                                n_learning=args.n_learning or ((1500, 6000) if args.full else 1500),
                                progress=not args.no_progress, log=say)

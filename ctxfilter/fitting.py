@@ -323,13 +323,11 @@ def fit_step_scale(residuals: ArrayLike, step_lengths: ArrayLike, *, min_std: fl
 
     Notes
     -----
-    With :math:`s_t = 1 + κ \lVert g_t 
-Vert`, :math:`u_t = r_t / s_t` and
-    :math:`Σ_κ = rac1N \sum_t u_t u_tᵀ + σ_{\min}^2 I`,
+    With :math:`s_t = 1 + κ \lVert g_t \rVert`, :math:`u_t = r_t / s_t` and
+    :math:`Σ_κ = \frac1N \sum_t u_t u_tᵀ + σ_{\min}^2 I`,
 
-    .. math:: \ell(κ) = -d \sum_t \log s_t - rac N2 \log\lvert Σ_κ 
-vert
-              - rac12 \sum_t u_tᵀ Σ_κ^{-1} u_t .
+    .. math:: \ell(κ) = -d \sum_t \log s_t - \frac N2 \log\lvert Σ_κ \rvert
+              - \frac12 \sum_t u_tᵀ Σ_κ^{-1} u_t .
 
     Examples
     --------

@@ -167,7 +167,7 @@ class LinearPhaseModel:
         return (self.A, self.b, self.noise, self.domain, self.step_scale)
 
     def noise_scale(self, y: ArrayLike) -> float | np.ndarray:
-        r"""The noise scale :math:`s(y) = 1 + κ \lVert (A - I) y + b Vert_2` at ``y``.
+        r"""The noise scale :math:`s(y) = 1 + κ \lVert (A - I) y + b \rVert_2` at ``y``.
 
         Parameters
         ----------

@@ -523,7 +523,7 @@ def _lookup_cv(calib, calib_res, objects):
 
 
 def _bound(model) -> float:
-    """The largest extent of a model's noise support (ε units)."""
+    """The largest extent of a model's noise support (ε units; for step-scaled noise at scale 1, a zero step)."""
     nz = model.noise
     if hasattr(nz, "radius"):
         return float(nz.radius * np.sqrt(np.linalg.eigvalsh(nz.cov_matrix).max()))
@@ -552,6 +552,8 @@ def _catch_all(bank, policy, results) -> dict:
             "share_with_a_wide_model": sum(bool(f & wide) for f in finals) / len(finals),
             "only_member_share": sum(f == frozenset([k]) for f in finals) / len(finals),
             "bound_of_that_model": _bound(bank.models[k]), "median_bound": float(np.median(bounds)),
+            "that_model": k, "step_scale_of_that_model": float(getattr(bank.models[k], "step_scale", 0.0)),
+            "sources_of_that_model": list(bank.sources[k]) if bank.sources is not None else None,
             "largest_bound": float(np.max(bounds)), "mean_final_set_size": float(np.mean([len(f) for f in finals])),
             "empty_final_sets": sum(len(f) == 0 for f in finals) / len(finals)}
 
@@ -574,10 +576,28 @@ def _index_of(items, x):
 
 
 def _config_key(cfg, window):
-    return {"max_segments": cfg["max_segments"], "fixed_point_tol": cfg["fixed_point_tol"], "window": window}
+    return {"max_segments": cfg["max_segments"], "fixed_point_tol": cfg["fixed_point_tol"], "window": window,
+            "noise_scale": cfg.get("noise_scale", "constant")}
 
 
-def _calibrate(sets, objects, min_std, say):
+NOISE_SCALE_OPTIONS = ("constant", "step", "both")
+
+
+def _bank_grid(noise_scale):
+    """The bank configurations and which of them the calibration may choose.
+
+    ``"constant"``: ``BANK_GRID`` (today's); ``"step"``: the baseline (index 0, a reference,
+    never chosen) then ``BANK_GRID`` with step-scaled noise; ``"both"``: both grids, any."""
+    const = [dict(cfg, noise_scale="constant") for cfg in BANK_GRID]
+    step = [dict(cfg, noise_scale="step") for cfg in BANK_GRID]
+    if noise_scale == "constant":
+        return const, list(range(len(const)))
+    if noise_scale == "step":
+        return [const[0]] + step, list(range(1, len(step) + 1))
+    return const + step, list(range(len(const) + len(step)))
+
+
+def _calibrate(sets, objects, min_std, say, noise_scale="constant"):
     """Every reading's (bank configuration, window) chosen by its mean calibration accuracy over both controllers.
 
     Lookup readings are scored by two-fold cross-validation within the calibration trials;
@@ -587,7 +607,8 @@ def _calibrate(sets, objects, min_std, say):
     model_trials = list(sets["model"])
     scores = {r: [] for r in READINGS}
     banks = []
-    for cfg in BANK_GRID:
+    grid, choosable = _bank_grid(noise_scale)
+    for cfg in grid:
         bank = fit_bank(model_trials, on_degenerate="skip", min_std=min_std, **cfg)
         F = _source_fractions(bank, model_trials, objects)
         banks.append(bank)
@@ -602,6 +623,8 @@ def _calibrate(sets, objects, min_std, say):
                 g = _name_by_sources(F, res, objects, overall)
                 acc["sources"].append(_hits(g, calib, _vote(overall, overall, objects)) / len(calib))
             kind = "reset" if window is None else "window"
+            if len(banks) - 1 not in choosable:
+                continue
             for how in ("lookup", "sources"):
                 scores[f"{kind}_{how}"].append((float(np.mean(acc[how])), len(banks) - 1, window, acc[how]))
     chosen = {}
@@ -610,22 +633,22 @@ def _calibrate(sets, objects, min_std, say):
         best = max(scores[r], key=lambda v: (v[0], -v[1], -(v[2] or 0)))
         chosen[r] = {"bank": best[1], "window": best[2], "calibration_accuracy": best[0],
                      "calibration_accuracy_per_controller": dict(zip(CONTROLLER_NAMES.values(), best[3])),
-                     "config": _config_key(BANK_GRID[best[1]], best[2])}
+                     "config": _config_key(grid[best[1]], best[2])}
         say(f"calibrated {r}: {chosen[r]['config']} (calibration accuracy {best[0]:.3f})")
     # per bank, the window of the windowed lookup (for a composite over the windowed context on that bank)
     window_of = {}
-    for i in range(len(banks)):
+    for i in choosable:
         best = max((v for v in scores["window_lookup"] if v[1] == i), key=lambda v: (v[0], -v[2]))
         window_of[i] = {"window": best[2], "calibration_accuracy": best[0],
                         "calibration_accuracy_per_controller": dict(zip(CONTROLLER_NAMES.values(), best[3])),
-                        "config": _config_key(BANK_GRID[i], best[2])}
-    return chosen, banks, window_of
+                        "config": _config_key(grid[i], best[2])}
+    return chosen, banks, window_of, grid
 
 
 def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: int = 150, n_test: int = 150,
                     params=None, min_std: float = 1e-3, composite: bool = False, n_learning: int = 1500,
                     choices=("tick", "context", "termination", "context-window"), n_eval: int = 300,
-                    composite_bank: str = "calibrated",
+                    composite_bank: str = "calibrated", noise_scale: str = "constant",
                     progress: bool = True, log=None) -> dict:
     """Run the grasp experiment; returns a JSON-ready dict (see the module notes).
 
@@ -663,6 +686,12 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
         Evaluation trials of the composite.
     composite_bank : {"calibrated", "baseline"}
         The bank of the composite (see ``composite``).
+    noise_scale : {"constant", "step", "both"}
+        The noise model of the calibrated banks: ``"constant"`` (default) the additive
+        noise of the paper's fit, ``"step"`` step-scaled noise (``fit_bank(...,
+        noise_scale="step")``) on every configuration of ``BANK_GRID``, ``"both"`` either,
+        chosen per reading on the calibration trials like the rest of the grid.  The
+        baseline readings stay the paper's fit (constant noise) in every case.
     progress : bool
         Progress bars (on a terminal).
     log : callable, optional
@@ -699,6 +728,9 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
     if composite_bank not in ("calibrated", "baseline"):
         raise ValidationError(f"The 'composite_bank' parameter of {owner} must be 'calibrated' or 'baseline'; got "
                               f"{composite_bank!r}.")
+    if noise_scale not in NOISE_SCALE_OPTIONS:
+        raise ValidationError(f"The 'noise_scale' parameter of {owner} must be one of {NOISE_SCALE_OPTIONS}; got "
+                              f"{noise_scale!r}.")
     say = log or (lambda text: None)
     t0 = time.perf_counter()
     ctrls = grasp_controllers()
@@ -711,7 +743,7 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
         sets[name] = parts[0] + parts[1]
         say(f"sampled {len(sets[name])} {name} trials ({n} per controller) [{time.perf_counter() - t0:.1f} s]")
 
-    chosen, banks, window_of = _calibrate(sets, objects, min_std, say)
+    chosen, banks, window_of, grid = _calibrate(sets, objects, min_std, say, noise_scale)
     say(f"calibrated the bank and the window on the calibration trials [{time.perf_counter() - t0:.1f} s]")
     bank = banks[chosen["reset_lookup"]["bank"]]
     say(f"fitted {len(bank)} models from {len(sets['model'])} trials [{time.perf_counter() - t0:.1f} s]")
@@ -751,7 +783,7 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
         controllers[cname] = {
             "policy": p,
             "models": len(bank.indices(p)),
-            "model_segments": _units(model_tr, BANK_GRID[_index_of(banks, bank)], min_std),
+            "model_segments": _units(model_tr, grid[_index_of(banks, bank)], min_std),
             "model_trials": len(model_tr),
             "trials_fitted": int(sum(len(bank.sources[k]) for k in bank.indices(p))),
             "context_sets": graph.n_contexts(p),
@@ -777,7 +809,7 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
             else:
                 g = _name_by_sources(_source_fractions(b, model_trials, objects), t_res, objects, overall)
             h = _hits(g, test, fallback)
-            cfg = BANK_GRID[_index_of(banks, b)]
+            cfg = grid[_index_of(banks, b)]
             controllers[cname]["object_naming"][name] = {
                 "accuracy": h / len(test), "ci95": wilson_interval(h, len(test)), "n_trials": len(test),
                 "config": _config_key(cfg, window), "models": len(b.indices(p))}
@@ -798,7 +830,7 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
                                              choices=choices, progress=progress, log=log,
                                              window=comp_window["window"] if "context-window" in choices else None)
             comp["bank"] = composite_bank
-            comp["bank_config"] = _config_key(BANK_GRID[comp_index], None)
+            comp["bank_config"] = _config_key(grid[comp_index], None)
             if "context-window" in choices:
                 comp["window_calibration"] = {**comp_window, "chosen_on": "calibration trials: windowed lookup "
                                               "naming accuracy (two-fold cross-validation), on the composite's bank"}
@@ -811,11 +843,11 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
         "experiment": "grasp",
         "seed": seed,
         "settings": {"n_model_trials": n_model_trials, "n_calibration": n_calibration, "n_test": n_test,
-                     "min_std": min_std,
+                     "min_std": min_std, "noise_scale": noise_scale,
                      "params": {k: (list(v) if isinstance(v, tuple) else v)
                                 for k, v in params.__dict__.items()}},
         "n_models": len(bank),
-        "bank_config": _config_key(BANK_GRID[_index_of(banks, bank)], None),
+        "bank_config": _config_key(grid[_index_of(banks, bank)], None),
         "calibration": {r: {k: v for k, v in c.items() if k != "bank"} for r, c in chosen.items()},
         "controllers": controllers,
         "composite": comp,
