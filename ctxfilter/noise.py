@@ -13,6 +13,11 @@ in log space, at construction.
 * :class:`BoxTruncatedGaussian` — independent ``N(0, std_i²)`` truncated to
   ``|w_i| <= half_width_i``.
 * :class:`UniformNoise` — uniform on the box ``|w_i| <= half_width_i``.
+
+Each is additive noise of one scale.  Noise whose scale grows with the step (the
+residual ``w = s u`` with ``u`` from one of these and ``s = 1 + κ ‖(A − I) y + b‖``) is a
+property of the model, since ``s`` depends on where it is applied:
+:class:`~ctxfilter.LinearPhaseModel` ``(..., step_scale=κ)``.
 """
 
 from __future__ import annotations

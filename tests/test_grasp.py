@@ -496,3 +496,21 @@ def test_windowed_composite_chooses_at_windowed_context_changes(small):
             assert states == [int(res.context_ids[t]) for t in ends]
             checked += len(ends) > 1
     assert checked > 0
+
+
+def test_step_scaled_noise_on_the_bank_grid_keeps_the_baseline_and_is_refused_when_unknown():
+    from ctxfilter.experiments.grasp import BANK_GRID, _bank_grid, reproduce_grasp
+
+    grid, choosable = _bank_grid("step")
+    assert len(grid) == len(BANK_GRID) + 1 and grid[0]["noise_scale"] == "constant" and 0 not in choosable
+    assert all(cfg["noise_scale"] == "step" for cfg in grid[1:]) and choosable == list(range(1, len(grid)))
+    assert len(_bank_grid("both")[0]) == 2 * len(BANK_GRID)
+    assert [c["noise_scale"] for c in _bank_grid("constant")[0]] == ["constant"] * len(BANK_GRID)
+    with pytest.raises(cf.ValidationError, match="'noise_scale'"):
+        reproduce_grasp(seed=1, n_model_trials=6, n_calibration=20, n_test=20, noise_scale="steps", progress=False)
+    r = reproduce_grasp(seed=1, n_model_trials=6, n_calibration=20, n_test=20, noise_scale="step", progress=False)
+    assert r["bank_config"]["noise_scale"] == "step" and r["settings"]["noise_scale"] == "step"
+    for v in r["controllers"].values():
+        assert v["object_naming"]["baseline_lookup"]["config"]["noise_scale"] == "constant"
+        assert v["object_naming"]["reset_lookup"]["config"]["noise_scale"] == "step"
+        assert v["catch_all"]["reset"]["step_scale_of_that_model"] >= 0.0
