@@ -401,7 +401,8 @@ def test_reproduction_chooses_readings_on_calibration_trials_only(small):
     cal = small["calibration"]
     assert small["bank_config"] == {**cal["reset_lookup"]["config"], "window": None}
     for r, c in cal.items():
-        cfg = {k: v for k, v in c["config"].items() if k != "window"}
+        cfg = {k: v for k, v in c["config"].items() if k not in ("window", "noise_scale")}
+        assert c["config"]["noise_scale"] == "constant"          # the default run: today's noise model
         assert cfg in BANK_GRID
         assert (c["window"] is None) == r.startswith("reset") and (c["window"] is None or c["window"] in WINDOWS)
         assert c["calibration_accuracy"] == pytest.approx(np.mean(list(c["calibration_accuracy_per_controller"]
@@ -449,7 +450,7 @@ def test_composite_by_choice_json(tmp_path):
     base = reproduce_grasp(seed=2, n_model_trials=4, n_calibration=8, n_test=8, composite=True, n_learning=3,
                            n_eval=6, composite_bank="baseline", progress=False)["composite"]
     assert base["bank"] == "baseline" and base["policies"] == data["composite_by_learning"]["3"]["policies"]
-    assert base["bank_config"] == {"max_segments": 1, "fixed_point_tol": None, "window": None}
+    assert base["bank_config"] == {"max_segments": 1, "fixed_point_tol": None, "window": None, "noise_scale": "constant"}
     assert base["window_calibration"]["config"]["max_segments"] == 1
     with pytest.raises(cf.CtxfilterError, match="composite_bank"):
         reproduce_grasp(seed=2, n_model_trials=4, n_calibration=8, n_test=8, composite=True, composite_bank="x",
