@@ -860,13 +860,18 @@ def restart_carry(log_b, saved, log_prior, pmask, dom_ok, work, carry):
     if carry == 0.0:
         return restart(log_b, log_prior, pmask, dom_ok, work)
     n = log_b.shape[0]
-    tot = 0.0
+    mx = -np.inf                  # Σ_policy π in log space: priors near 1e308 must not overflow
     anyb = False
     for k in range(n):
-        if pmask[k]:
-            tot += np.exp(log_prior[k])
+        if pmask[k] and log_prior[k] > mx:
+            mx = log_prior[k]
         anyb = anyb or saved[k] > -np.inf
-    lp = np.log1p(-carry) - np.log(tot) if anyb else -np.log(tot)
+    tot = 0.0
+    for k in range(n):
+        if pmask[k]:
+            tot += np.exp(log_prior[k] - mx)
+    ltot = mx + np.log(tot)
+    lp = np.log1p(-carry) - ltot if anyb else -ltot
     lc = np.log(carry)
     for k in range(n):
         a = log_prior[k] + lp

@@ -227,7 +227,9 @@ class ReferenceSkipFilter(ReferenceFilter):
         if self.carry == 0.0 or not np.isfinite(before).any():
             return self._restart(z)
         pol = np.array([m.policy == self.policy for m in self.models])
-        prior = np.where(pol, self.priors, 0.0) / self.priors[pol].sum()
+        prior = np.where(pol, self.priors, 0.0)
+        prior = prior / prior.max()          # priors near 1e308 must not overflow the sum
+        prior = prior / prior.sum()
         w = (1.0 - self.carry) * prior + self.carry * np.exp(before)
         ok = pol & np.array([in_domain(m, z) for m in self.models]) & (w > 0)
         with np.errstate(divide="ignore"):

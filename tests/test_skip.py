@@ -200,3 +200,21 @@ def test_max_skips_is_bounded():
     with pytest.raises(cf.ValidationError, match="'max_skips' parameter of ContextFilter must be <= 64"):
         cf.ContextFilter(b, on_empty="skip", max_skips=1000)
     assert cf.filter_batch(b, [[[0.0], None, [0.1]]], 0)[0].contexts() == [frozenset({0})] * 3
+
+
+def test_carry_restart_with_priors_near_the_float_limit():
+    """Review 10 #1: the policy's prior sum overflowed to inf, so a carried restart ruled out every
+    model without belief before it (context {0} instead of {0, 1})."""
+    ms = [cf.LinearPhaseModel([[1.0]], [0.0], cf.UniformNoise([0.1]), cf.Box([-1.0], [1.0])),
+          cf.LinearPhaseModel([[1.0]], [0.5], cf.UniformNoise([0.1]), cf.Box([-1.0], [1.0]))]
+    z = np.array([[0.0], [0.0], [0.9], [0.9]])        # step 2 empties the set: a restart
+    unit = cf.ContextFilter(cf.ModelBank(ms, [1.0, 1.0]), on_empty="reset", carry=0.5).run(z, 0)
+    for kw in (dict(on_empty="reset", carry=0.5), dict(on_empty="skip", max_skips=0, carry=0.5)):
+        bank = cf.ModelBank(ms, [1e308, 1e308])
+        res = cf.ContextFilter(bank, **kw).run(z, 0)
+        assert [sorted(c) for c in res.contexts()] == [sorted(c) for c in unit.contexts()]
+        assert sorted(res.contexts()[2]) == [0, 1]
+        np.testing.assert_allclose(res.mu, unit.mu, rtol=1e-12, atol=0)
+        batch = cf.filter_batch(bank, [z], 0, **kw)[0]
+        np.testing.assert_array_equal(batch.mu, res.mu)
+        _check_against_reference(bank, z, 0, kw["on_empty"], kw.get("max_skips", 0), 0.5)
