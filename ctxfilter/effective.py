@@ -107,6 +107,21 @@ def check_obs_noise(obs_noise: Noise | None, dim: int | None, owner: str) -> Noi
     return obs_noise
 
 
+class _Overflow(ValidationError):
+    """A k-step model or residual that float64 cannot hold (an unstable ``A`` raised to a high power)."""
+
+
+def _overflow(model, steps, owner, index=None):
+    name = repr(model.label) if model.label is not None else "a model"
+    if index is not None:
+        name = f"model {index}" + (f" ({model.label!r})" if model.label is not None else "")
+    raise _Overflow(
+        f"The {steps}-step model of {name} overflows float64 in {owner}: A^k or its residual's covariance is not "
+        f"finite for some k <= {steps} (the spectral radius of A is "
+        f"{float(np.max(np.abs(np.linalg.eigvals(model.A)))):.3g}).  Use fewer 'steps' — with "
+        f"on_empty='skip' the filter needs max_skips + 1 steps, so a smaller 'max_skips'.")
+
+
 def _support(noise):
     """``("box", h)`` or ``("ellipsoid", Q)`` (support ``wᵀ Q⁻¹ w <= 1``), or ``None`` if unbounded."""
     if isinstance(noise, TruncatedGaussian):
@@ -210,18 +225,31 @@ def effective_noise(noise: Noise, A: ArrayLike, obs_noise: Noise | None = None, 
     steps = V.integer(steps, "steps", owner, minimum=1)
     if steps == 1 and obs_noise is None:
         return noise
-    terms, _ = _terms(noise, A, obs_noise, steps)
-    cov = sum(M @ C @ M.T for _, M, C in terms)
-    cov = 0.5 * (cov + cov.T)
+    with np.errstate(over="ignore", invalid="ignore"):
+        terms, _ = _terms(noise, A, obs_noise, steps)
+        cov = sum(M @ C @ M.T for _, M, C in terms)
+        cov = 0.5 * (cov + cov.T)
+        ok = all(np.isfinite(M).all() for _, M, _ in terms) and np.isfinite(cov).all()
+        if ok and _support(noise) is not None:
+            if isinstance(noise, (BoxTruncatedGaussian, UniformNoise)):
+                half = sum(_box_of(s, M) for s, M, _ in terms) * (1.0 + SLACK)
+                ok = bool(np.isfinite(half).all())
+            else:
+                Q = _sum_ellipsoids([_ellipsoid_of(s, M) for s, M, _ in terms])
+                ok = bool(np.isfinite(Q).all())
+    if not ok:
+        raise _Overflow(f"The {steps}-step residual of {owner}'s model (A^k with k up to {steps}) overflows float64; "
+                        f"use fewer 'steps'.")
     if _support(noise) is None:                       # an unbounded model noise stays unbounded
         return TruncatedGaussian(cov, np.inf)
     if isinstance(noise, (BoxTruncatedGaussian, UniformNoise)):
-        half = sum(_box_of(s, M) for s, M, _ in terms) * (1.0 + SLACK)
         return BoxTruncatedGaussian(np.sqrt(np.diag(cov)), half)
-    Q = _sum_ellipsoids([_ellipsoid_of(s, M) for s, M, _ in terms])
-    L = np.linalg.cholesky(cov)
-    Li = np.linalg.inv(L)
-    r2 = float(np.max(np.linalg.eigvalsh(Li @ Q @ Li.T)))
+    with np.errstate(over="ignore", invalid="ignore"):
+        L = np.linalg.cholesky(cov)
+        Li = np.linalg.inv(L)
+        r2 = float(np.max(np.linalg.eigvalsh(Li @ Q @ Li.T)))
+    if not np.isfinite(r2):
+        raise _Overflow(f"The {steps}-step residual of {owner}'s model overflows float64; use fewer 'steps'.")
     return TruncatedGaussian(cov, np.sqrt(r2) * (1.0 + SLACK))
 
 
@@ -323,13 +351,19 @@ def effective_model(model: LinearPhaseModel | MarkovModel, obs_noise: Noise | No
     if steps == 1 and obs_noise is None:
         return model
     d = model.dim
-    Ak = np.linalg.matrix_power(model.A, steps)
-    bk = np.zeros(d)
-    Aj = np.eye(d)
-    for _ in range(steps):
-        bk = bk + Aj @ model.b
-        Aj = model.A @ Aj
-    noise = effective_noise(model.noise, model.A, obs_noise, steps)
+    with np.errstate(over="ignore", invalid="ignore"):
+        Ak = np.linalg.matrix_power(model.A, steps)
+        bk = np.zeros(d)
+        Aj = np.eye(d)
+        for _ in range(steps):
+            bk = bk + Aj @ model.b
+            Aj = model.A @ Aj
+    if not (np.isfinite(Ak).all() and np.isfinite(bk).all()):
+        _overflow(model, steps, owner)
+    try:
+        noise = effective_noise(model.noise, model.A, obs_noise, steps)
+    except _Overflow:
+        _overflow(model, steps, owner)
     return LinearPhaseModel(Ak, bk, noise, enlarge_domain(model.domain, obs_noise), policy=model.policy,
                             label=model.label)
 
@@ -392,4 +426,10 @@ def effective_bank(bank: ModelBank, obs_noise: Noise | None = None, steps: int =
         return bank
     if bank.kind != "linear":
         raise ValidationError(f"{owner}: multi-step symbol banks are not ModelBanks (the filter forms P^k itself).")
-    return ModelBank([effective_model(m, obs_noise, steps) for m in bank.models], bank.priors, sources=bank.sources)
+    out = []
+    for i, m in enumerate(bank.models):
+        try:
+            out.append(effective_model(m, obs_noise, steps))
+        except _Overflow:
+            _overflow(m, steps, owner, index=i)
+    return ModelBank(out, bank.priors, sources=bank.sources)

@@ -122,15 +122,16 @@ def _log_matmul(A, B):
 
 
 def _markov_steps(logT, steps):
-    """``log`` of every model's ``steps``-step transition matrix, in the packed symbol codes of ``logT`` (S', S', n),
-    computed in log space (a k-step probability such as 1e-400 stays finite: it is possible)."""
-    out = np.empty_like(logT)
+    """``log`` of every model's 2-, 3-, ..., ``steps``-step transition matrices, in the packed symbol codes of
+    ``logT`` (a list of (S', S', n) arrays), computed in log space (a k-step probability such as 1e-400 stays
+    finite: it is possible).  Each power is the previous one times one step: ``steps - 1`` products per model."""
+    out = [np.empty_like(logT) for _ in range(steps - 1)]
     for k in range(logT.shape[2]):
         L = logT[:, :, k]
         acc = L
-        for _ in range(steps - 1):
+        for j in range(steps - 1):
             acc = _log_matmul(acc, L)
-        out[:, :, k] = acc
+            out[j][:, :, k] = acc
     return out
 
 
@@ -168,7 +169,7 @@ def _step_banks(bank, obs_noise, max_skips):
         pk = bank.packed
         Pk = np.ascontiguousarray(np.stack([pk.P] * steps))
         flags = np.array(pk.flags, dtype=np.int64)
-        logTk = np.ascontiguousarray(np.stack([pk.logT] + [_markov_steps(pk.logT, k) for k in range(2, steps + 1)]))
+        logTk = np.ascontiguousarray(np.stack([pk.logT] + _markov_steps(pk.logT, steps)))
     return banks, frozen(Pk), frozen(logTk), frozen(flags)    # read-only views (the kernels get writable(...))
 
 

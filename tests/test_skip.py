@@ -218,3 +218,37 @@ def test_carry_restart_with_priors_near_the_float_limit():
         batch = cf.filter_batch(bank, [z], 0, **kw)[0]
         np.testing.assert_array_equal(batch.mu, res.mu)
         _check_against_reference(bank, z, 0, kw["on_empty"], kw.get("max_skips", 0), 0.5)
+
+
+def test_skip_with_an_unstable_model_names_max_skips():
+    """Review 10 #3: A^k of an unstable model overflowed inside the k-step banks — a RuntimeWarning, then an
+    error about a 'std' the user never gave.  Now: a ValidationError naming the model and max_skips."""
+    for noise in (cf.UniformNoise([0.1]), cf.TruncatedGaussian([[0.01]], 3.0)):
+        bank = cf.ModelBank([cf.LinearPhaseModel([[1e6]], [0.0], noise, cf.Box([-1.0], [1.0])),
+                             cf.LinearPhaseModel([[0.5]], [0.0], noise, cf.Box([-1.0], [1.0]))])
+        with pytest.raises(cf.ValidationError, match=r"model 0 .*max_skips"):
+            cf.ContextFilter(bank, on_empty="skip", max_skips=64)
+        res = cf.ContextFilter(bank, on_empty="skip", max_skips=2).run(np.array([[0.1], [0.05], [0.9], [0.0125]]), 0)
+        assert [sorted(c) for c in res.contexts()] == [[0, 1], [1], [1], [1]]
+
+
+def test_markov_k_step_tables_are_the_successive_products():
+    """Review 10 #4: the k-step symbol tables were each recomputed from scratch (O(max_skips²) products);
+    each is now the previous one times one step — the same bits as the direct products."""
+    from ctxfilter import filter as F
+    rng = np.random.default_rng(3)
+    P = rng.random((6, 6, 2))
+    P[rng.random(P.shape) < 0.4] = 0.0
+    P[:, 0, :] += 1e-3
+    P /= P.sum(axis=1, keepdims=True)
+    with np.errstate(divide="ignore"):
+        logT = np.log(P)
+    powers = F._markov_steps(logT, 5)
+    assert len(powers) == 4
+    for j, got in enumerate(powers):
+        for k in range(2):
+            acc = logT[:, :, k]
+            for _ in range(j + 1):
+                acc = F._log_matmul(acc, logT[:, :, k])
+            np.testing.assert_array_equal(got[:, :, k], acc)
+    assert F._markov_steps(logT, 1) == []
