@@ -183,7 +183,11 @@ def _warn_outliers(trial: Trial, where: str) -> None:
     m = max(1, seen.shape[0] // 100)
     top = np.argsort(far)[-m:]
     rest = np.delete(dev, top, axis=0)
-    spread = float(np.std(rest))
+    with np.errstate(over="ignore", invalid="ignore"):
+        spread = float(np.std(rest))
+    if not np.isfinite(spread) and rest.size:       # observations near 1e154 or more: squares overflow
+        top_dev = float(rest.max())
+        spread = float(np.std(rest / top_dev)) * top_dev
     if not spread > 0:
         return                          # (nearly) constant apart from a few points: nothing to compare with
     for t in top[::-1]:
@@ -248,7 +252,26 @@ def _trial_data(trial: Trial, n_symbols: int | None, alphabet: np.ndarray | None
 
 # ----------------------------------------------------------------------------- fitting
 
+def _noise_free(eig, Y) -> bool:
+    """Residual covariance eigenvalues ``eig`` at rounding level, or confined to a subspace.
+
+    Relative to the largest eigenvalue and to the data's own scale (capped at 1, as before for data of
+    magnitude >= 1): a trial in micrometres is not noise-free because its residuals are 1e-8."""
+    scale2 = min(1.0, float(np.max(np.abs(Y)))) ** 2 if Y.size else 0.0
+    return not eig.min() > 1e-14 * max(scale2, eig.max())
+
+
+_COLUMN_SPREAD = 1e6      # design columns this far apart in size are scaled before the least squares
+
+
 def _lstsq(X, Y):
+    # Data far from unit scale (1e-12, 1e20) puts the constant column far from the others: lstsq loses
+    # accuracy (1e-3 at 1e-12) or drops the column below rcond ('do not span').  Such designs are solved with
+    # unit-size columns; the others as before (and so with the same bits).
+    c = np.max(np.abs(X), axis=0)
+    if np.all(c > 0) and np.all(np.isfinite(c)) and c.max() > _COLUMN_SPREAD * c.min():
+        theta, _, rank, _ = np.linalg.lstsq(X / c, Y, rcond=None)
+        return theta / c[:, None], rank
     theta, _, rank, _ = np.linalg.lstsq(X, Y, rcond=None)
     return theta, rank
 
@@ -284,11 +307,15 @@ def _fit_data(data: _Data, *, domain="hull", inflate=0.05, noise="ellipsoid", ra
     A = theta[:d].T
     b = theta[d]
     R = Y - X @ theta
-    cov = R.T @ R / N
+    with np.errstate(over="ignore", invalid="ignore"):
+        cov = R.T @ R / N
     if min_std > 0:
         cov = cov + np.eye(d) * min_std ** 2
+    if not np.isfinite(cov).all():
+        raise DegenerateTrialError(f"{where}: the residuals' covariance overflows float64 (observations up to "
+                                   f"{float(np.max(np.abs(Y))):.3g}); express the trial in smaller units.")
     eig = np.linalg.eigvalsh(0.5 * (cov + cov.T))
-    if not eig.min() > 1e-14 * max(1.0, eig.max()):
+    if _noise_free(eig, Y):
         raise DegenerateTrialError(f"{where}: the residuals are (numerically) noise-free or confined to a subspace "
                                    f"(covariance eigenvalues {eig}); pass min_std > 0 to fit a noise floor.")
     cov = 0.5 * (cov + cov.T)
@@ -540,12 +567,13 @@ def _segment_loglik(X, Y, min_std):
     if rank < k:
         return None
     R = Y - X @ theta
-    cov = R.T @ R / N + np.eye(d) * min_std ** 2
+    with np.errstate(over="ignore", invalid="ignore"):
+        cov = R.T @ R / N + np.eye(d) * min_std ** 2
     sign, logdet = np.linalg.slogdet(0.5 * (cov + cov.T))
     if sign <= 0 or not np.isfinite(logdet):
         return None
     eig = np.linalg.eigvalsh(0.5 * (cov + cov.T))
-    if not eig.min() > 1e-14 * max(1.0, eig.max()):
+    if _noise_free(eig, Y):
         return None
     return N * logdet
 

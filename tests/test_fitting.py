@@ -247,3 +247,33 @@ def test_fit_bank_input_and_alphabet_errors_are_clear():
         cf.fit_model(trial, domain=np.array([1.0, 2.0]))
     with pytest.raises(cf.ValidationError, match="'min_std' parameter of fit_model"):
         cf.fit_model(trial, min_std=1e200)
+
+
+def test_fit_is_equivariant_under_a_change_of_units():
+    """Review 10 #2: trials in small units (1e-6) were refused as 'noise-free' by an absolute threshold, and
+    at 1e-20 / 1e20 the constant column fell below lstsq's rcond ('do not span the phase space')."""
+    rng = np.random.default_rng(0)
+
+    def trial(pol):
+        y = [rng.uniform(-1, 1, 2)]
+        for _ in range(19):
+            y.append(0.5 * y[-1] + rng.normal(0, 0.05, 2))
+        return np.array(y), pol
+
+    raw = [trial(0), trial(0), trial(1)]
+    ref = cf.fit_bank([cf.Trial(y, policy=p) for y, p in raw])
+    for s in (1e-100, 1e-20, 1e-12, 1e-6, 1e-3, 1e3, 1e20, 1e150):
+        bank = cf.fit_bank([cf.Trial(y * s, policy=p) for y, p in raw])
+        assert len(bank) == len(ref)
+        for m, r in zip(bank.models, ref.models):
+            np.testing.assert_allclose(m.A, r.A, rtol=1e-7, atol=1e-9)
+            np.testing.assert_allclose(m.b / s, r.b, rtol=1e-6, atol=1e-9)
+            np.testing.assert_allclose(m.noise.cov / s ** 2, r.noise.cov, rtol=1e-6)
+    with pytest.raises(cf.DegenerateTrialError, match="smaller units"):
+        cf.fit_bank([cf.Trial(y * 1e200, policy=p) for y, p in raw])
+    with pytest.raises(cf.DegenerateTrialError, match="noise-free"):       # truly noise-free data still refused
+        A = np.array([[0.9, -0.2], [0.2, 0.9]])
+        y = [np.array([1.0, 2.0])]
+        for _ in range(19):
+            y.append(A @ y[-1] + [0.1, 0.0])
+        cf.fit_model(cf.Trial(np.array(y), policy=0))
