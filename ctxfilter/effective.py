@@ -107,19 +107,30 @@ def check_obs_noise(obs_noise: Noise | None, dim: int | None, owner: str) -> Noi
     return obs_noise
 
 
-class _Overflow(ValidationError):
-    """A k-step model or residual that float64 cannot hold (an unstable ``A`` raised to a high power)."""
+class _Overflow(Exception):
+    """Internal: a k-step model or residual that float64 cannot hold; the public functions turn it into a
+    ValidationError that names the cause."""
 
 
-def _overflow(model, steps, owner, index=None):
-    name = repr(model.label) if model.label is not None else "a model"
-    if index is not None:
-        name = f"model {index}" + (f" ({model.label!r})" if model.label is not None else "")
-    raise _Overflow(
-        f"The {steps}-step model of {name} overflows float64 in {owner}: A^k or its residual's covariance is not "
-        f"finite for some k <= {steps} (the spectral radius of A is "
-        f"{float(np.max(np.abs(np.linalg.eigvals(model.A)))):.3g}).  Use fewer 'steps' — with "
-        f"on_empty='skip' the filter needs max_skips + 1 steps, so a smaller 'max_skips'.")
+def _overflow_error(name, A, steps, obs_noise, owner):
+    causes, advice = [], []
+    if steps > 1:
+        rho = float(np.max(np.abs(np.linalg.eigvals(A))))
+        causes.append(f"A^k for k <= {steps} (the spectral radius of A is {rho:.3g})")
+        advice.append("use fewer 'steps' (with on_empty='skip' the filter needs max_skips + 1 steps, so a smaller "
+                      "'max_skips')")
+    if obs_noise is not None:
+        causes.append(f"the observation noise ({obs_noise!r})")
+        advice.append("give an 'obs_noise' of the size the data's errors can have")
+    return ValidationError(f"The {steps}-step model of {name} overflows float64 in {owner}: "
+                           + " or ".join(causes) + " makes its offset or its residual's bound infinite; "
+                           + ", or ".join(advice) + ".")
+
+
+def _name(model, index=None):
+    if index is None:
+        return repr(model.label) if model.label is not None else "the model"
+    return f"model {index}" + (f" ({model.label!r})" if model.label is not None else "")
 
 
 def _support(noise):
@@ -225,6 +236,13 @@ def effective_noise(noise: Noise, A: ArrayLike, obs_noise: Noise | None = None, 
     steps = V.integer(steps, "steps", owner, minimum=1)
     if steps == 1 and obs_noise is None:
         return noise
+    try:
+        return _effective_noise(noise, A, obs_noise, steps)
+    except _Overflow:
+        raise _overflow_error("the noise", A, steps, obs_noise, owner) from None
+
+
+def _effective_noise(noise, A, obs_noise, steps):
     with np.errstate(over="ignore", invalid="ignore"):
         terms, _ = _terms(noise, A, obs_noise, steps)
         cov = sum(M @ C @ M.T for _, M, C in terms)
@@ -238,8 +256,7 @@ def effective_noise(noise: Noise, A: ArrayLike, obs_noise: Noise | None = None, 
                 Q = _sum_ellipsoids([_ellipsoid_of(s, M) for s, M, _ in terms])
                 ok = bool(np.isfinite(Q).all())
     if not ok:
-        raise _Overflow(f"The {steps}-step residual of {owner}'s model (A^k with k up to {steps}) overflows float64; "
-                        f"use fewer 'steps'.")
+        raise _Overflow
     if _support(noise) is None:                       # an unbounded model noise stays unbounded
         return TruncatedGaussian(cov, np.inf)
     if isinstance(noise, (BoxTruncatedGaussian, UniformNoise)):
@@ -249,7 +266,7 @@ def effective_noise(noise: Noise, A: ArrayLike, obs_noise: Noise | None = None, 
         Li = np.linalg.inv(L)
         r2 = float(np.max(np.linalg.eigvalsh(Li @ Q @ Li.T)))
     if not np.isfinite(r2):
-        raise _Overflow(f"The {steps}-step residual of {owner}'s model overflows float64; use fewer 'steps'.")
+        raise _Overflow
     return TruncatedGaussian(cov, np.sqrt(r2) * (1.0 + SLACK))
 
 
@@ -350,6 +367,13 @@ def effective_model(model: LinearPhaseModel | MarkovModel, obs_noise: Noise | No
     obs_noise = check_obs_noise(obs_noise, model.dim, owner)
     if steps == 1 and obs_noise is None:
         return model
+    try:
+        return _effective_model(model, obs_noise, steps)
+    except _Overflow:
+        raise _overflow_error(_name(model), model.A, steps, obs_noise, owner) from None
+
+
+def _effective_model(model, obs_noise, steps):
     d = model.dim
     with np.errstate(over="ignore", invalid="ignore"):
         Ak = np.linalg.matrix_power(model.A, steps)
@@ -359,11 +383,8 @@ def effective_model(model: LinearPhaseModel | MarkovModel, obs_noise: Noise | No
             bk = bk + Aj @ model.b
             Aj = model.A @ Aj
     if not (np.isfinite(Ak).all() and np.isfinite(bk).all()):
-        _overflow(model, steps, owner)
-    try:
-        noise = effective_noise(model.noise, model.A, obs_noise, steps)
-    except _Overflow:
-        _overflow(model, steps, owner)
+        raise _Overflow
+    noise = _effective_noise(model.noise, model.A, obs_noise, steps)
     return LinearPhaseModel(Ak, bk, noise, enlarge_domain(model.domain, obs_noise), policy=model.policy,
                             label=model.label)
 
@@ -428,8 +449,10 @@ def effective_bank(bank: ModelBank, obs_noise: Noise | None = None, steps: int =
         raise ValidationError(f"{owner}: multi-step symbol banks are not ModelBanks (the filter forms P^k itself).")
     out = []
     for i, m in enumerate(bank.models):
-        try:
-            out.append(effective_model(m, obs_noise, steps))
-        except _Overflow:
-            _overflow(m, steps, owner, index=i)
+        if isinstance(m, LinearPhaseModel) and not (steps == 1 and obs_noise is None):
+            try:
+                m = _effective_model(m, obs_noise, steps)
+            except _Overflow:
+                raise _overflow_error(_name(m, i), m.A, steps, obs_noise, owner) from None
+        out.append(m)
     return ModelBank(out, bank.priors, sources=bank.sources)
