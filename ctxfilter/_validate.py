@@ -291,7 +291,9 @@ def observations(zs, owner: str, name: str, *, dim: int | None, n_symbols: int |
     if dim is not None:
         d = dim
         if isinstance(zs, (list, tuple)) and any(z is None for z in zs):
-            rows = [np.full(d, np.nan) if z is None else z for z in zs]
+            # a flat 1-D trajectory ([0.5, None, 0.7]) takes a scalar NaN, a list of rows a NaN row
+            flat = d == 1 and all(z is None or np.ndim(z) == 0 for z in zs)
+            rows = [(np.nan if flat else np.full(d, np.nan)) if z is None else z for z in zs]
         else:
             rows = zs
         try:

@@ -95,3 +95,14 @@ def test_errors_are_builtin_subclasses():
     assert issubclass(cf.EmptyContextError, RuntimeError)
     for e in (cf.ValidationError, cf.ParameterTypeError, cf.FileFormatError, cf.EmptyContextError):
         assert issubclass(e, cf.CtxfilterError)
+
+
+def test_flat_one_dimensional_trajectory_with_none():
+    """Review 10 #6: for a 1-D bank [0.5, None, 0.7] was refused as 'ragged' (None became a NaN row
+    among scalars); it is the flat trajectory [0.5, nan, 0.7]."""
+    bank = cf.ModelBank([cf.LinearPhaseModel([[0.9]], [0.0], cf.UniformNoise([0.2]), cf.Box([-2.0], [2.0]))])
+    want = cf.ContextFilter(bank).run(np.array([0.5, np.nan, 0.4]), 0)
+    for kw in ({}, dict(window=2), dict(on_empty="skip")):
+        got = cf.ContextFilter(bank, **kw).run([0.5, None, 0.4], 0)
+        assert got.contexts() == want.contexts()
+        assert cf.filter_batch(bank, [[0.5, None, 0.4]], 0, **kw)[0].contexts() == want.contexts()
