@@ -394,6 +394,21 @@ def deflate_for_obs_noise(model: LinearPhaseModel, Y0: np.ndarray, Y1: np.ndarra
 
     with :math:`Σ_R` the residual covariance and :math:`C_v` the observation noise's.
     """
+    owner = "deflate_for_obs_noise"
+    if not isinstance(model, LinearPhaseModel):
+        raise ParameterTypeError(f"The 'model' parameter of {owner} must be a LinearPhaseModel; "
+                                 f"got {type(model).__name__}.")
+    d = model.dim
+    checked = check_obs_noise(obs_noise, d, owner)
+    if checked is None:
+        raise ValidationError(f"The 'obs_noise' parameter of {owner} must be a bounded Noise of dimension {d}; "
+                              "got None.")
+    obs_noise = checked
+    Y0 = V.float_array(Y0, "Y0", owner, shape=(None, d))
+    Y1 = V.float_array(Y1, "Y1", owner, shape=(Y0.shape[0], d))
+    radius_margin = float(V.float_array(radius_margin, "radius_margin", owner, ndim=0))
+    if not radius_margin > 0:
+        raise ValidationError(f"The 'radius_margin' parameter of {owner} must be > 0; got {radius_margin!r}.")
     A, b, nz, dom = model.A, model.b, model.noise, model.domain
     R = Y1 - (Y0 @ A.T + b)
     Cv = obs_noise.cov
@@ -703,8 +718,13 @@ def fixed_point(A: ArrayLike, b: ArrayLike) -> np.ndarray | None:
     >>> fixed_point([[0.5]], [1.0]), fixed_point(np.eye(2), [0.0, 0.0])
     (array([2.]), None)
     """
-    A = np.atleast_2d(np.asarray(A, dtype=float))
-    b = np.atleast_1d(np.asarray(b, dtype=float))
+    owner = "fixed_point"
+    A = np.atleast_2d(V.float_array(A, "A", owner))
+    if A.ndim != 2 or A.shape[0] != A.shape[1]:
+        raise ValidationError(f"The 'A' parameter of {owner} must be a square (d, d) matrix; got shape {A.shape}.")
+    b = np.atleast_1d(V.float_array(b, "b", owner))
+    if b.shape != (A.shape[0],):
+        raise ValidationError(f"The 'b' parameter of {owner} must have shape ({A.shape[0]},); got shape {b.shape}.")
     M = np.eye(A.shape[0]) - A
     if np.linalg.svd(M, compute_uv=False).min() <= 1e-9:
         return None
@@ -732,9 +752,18 @@ def fixed_points_agree(p: ArrayLike | None, q: ArrayLike | None, tol: float) -> 
     >>> fixed_points_agree([2.0], [2.05], tol=0.1), fixed_points_agree(None, [2.0], tol=0.1)
     (True, False)
     """
+    owner = "fixed_points_agree"
+    tol = float(V.float_array(tol, "tol", owner, ndim=0))
+    if tol < 0:
+        raise ValidationError(f"The 'tol' parameter of {owner} must be >= 0; got {tol!r}.")
     if p is None or q is None:
         return p is None and q is None
-    return bool(np.linalg.norm(np.asarray(p) - np.asarray(q)) <= tol)
+    pa = V.float_array(p, "p", owner, ndim=1)
+    qa = V.float_array(q, "q", owner, ndim=1)
+    if pa.shape != qa.shape:
+        raise ValidationError(f"The 'p' and 'q' parameters of {owner} must be points of one dimension; got shapes "
+                              f"{pa.shape} and {qa.shape}.")
+    return bool(np.linalg.norm(pa - qa) <= tol)
 
 
 def _data_fixed_point(data: _Data):
@@ -833,6 +862,14 @@ def equivalence_pvalue(trial_a: Trial, trial_b: Trial, *, n_symbols: int | None 
     >>> equivalence_pvalue(trial(0.8, 0), trial(0.3, 2)) < 1e-3      # two
     True
     """
+    owner = "equivalence_pvalue"
+    for name, t in (("trial_a", trial_a), ("trial_b", trial_b)):
+        if not isinstance(t, Trial):
+            raise ParameterTypeError(f"The {name!r} parameter of {owner} must be a Trial; got {type(t).__name__}.")
+    kinds = ["symbols" if t.observations.ndim == 1 else f"{t.observations.shape[1]}-D points"
+             for t in (trial_a, trial_b)]
+    if kinds[0] != kinds[1]:
+        raise ValidationError(f"The trials of {owner} must be of one kind; got {kinds[0]} and {kinds[1]}.")
     if trial_a.policy != trial_b.policy:
         return 0.0
     S = n_symbols
@@ -1342,7 +1379,18 @@ def jackknife_inflate(point_sets: Iterable[ArrayLike], domain: str = "box") -> f
     float or None
         The margin as a fraction of the diagonal of all the points' bounding box.
     """
-    sets = [a for a in (np.asarray(p, dtype=float) for p in point_sets) if a.size]
+    owner = "jackknife_inflate"
+    if not isinstance(domain, str) or domain not in ("box", "hull"):
+        raise ValidationError(f"The 'domain' parameter of {owner} must be 'box' or 'hull'; got {domain!r}.")
+    sets: list[np.ndarray] = []
+    for j, p in enumerate(point_sets):
+        a = V.float_array(p, f"point_sets[{j}]", owner, ndim=2, allow_nan=True)
+        a = a[~np.isnan(a).any(axis=1)]                    # missing points (NaN rows) are not points
+        if a.size:
+            if sets and a.shape[1] != sets[0].shape[1]:
+                raise ValidationError(f"The 'point_sets' parameter of {owner} must hold points of one dimension; "
+                                      f"set {j} has {a.shape[1]}, the first {sets[0].shape[1]}.")
+            sets.append(a)
     if len(sets) < 2:
         return None
     allp = np.vstack(sets)

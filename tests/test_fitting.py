@@ -277,3 +277,34 @@ def test_fit_is_equivariant_under_a_change_of_units():
         for _ in range(19):
             y.append(A @ y[-1] + [0.1, 0.0])
         cf.fit_model(cf.Trial(np.array(y), policy=0))
+
+
+def test_public_fitting_helpers_check_their_input():
+    """Review 10 #7: raw numpy errors, a silent NaN and a wrong domain kind read as 'hull'."""
+    from ctxfilter.fitting import deflate_for_obs_noise, fixed_point, fixed_points_agree, jackknife_inflate
+    with pytest.raises(cf.ValidationError, match="'A'.*finite"):
+        fixed_point([[np.nan]], [1.0])
+    with pytest.raises(cf.ValidationError, match="'b'.*shape"):
+        fixed_point(0.5 * np.eye(3), [1.0, 0.0])
+    with pytest.raises(cf.ValidationError, match="square"):
+        fixed_point(np.ones((2, 3)), [1.0, 0.0])
+    np.testing.assert_allclose(fixed_point([[0.5]], [1.0]), [2.0])
+    with pytest.raises(cf.ValidationError, match="one dimension"):
+        fixed_points_agree([0, 0], [0, 0, 0], 1)
+    with pytest.raises(cf.ValidationError, match="'tol'"):
+        fixed_points_agree([0, 0], [0, 0], -1)
+    with pytest.raises(cf.ValidationError, match="'domain'"):
+        jackknife_inflate([np.zeros((3, 2)), np.ones((3, 2))], domain="ellipse")
+    # missing points (NaN rows) are not points: the same margin as without them
+    a, b = np.array([[0.0, 0.0], [1.0, 0.5], [0.2, 1.0]]), np.array([[0.5, 0.5], [1.5, 0.2], [0.1, 0.3]])
+    with_nan = np.vstack([a, [np.nan, np.nan]])
+    assert jackknife_inflate([with_nan, b]) == jackknife_inflate([a, b])
+    assert jackknife_inflate([np.full((3, 2), np.nan), b]) is None
+    m = cf.LinearPhaseModel(0.5 * np.eye(2), [0, 0], cf.UniformNoise([0.1, 0.1]), cf.Box([-1, -1], [1, 1]))
+    with pytest.raises(cf.ValidationError, match="'obs_noise'"):
+        deflate_for_obs_noise(m, np.zeros((5, 2)), np.zeros((5, 2)), None)
+    with pytest.raises(cf.ValidationError, match="'Y1'"):
+        deflate_for_obs_noise(m, np.zeros((5, 2)), np.zeros((4, 2)), cf.UniformNoise([0.1, 0.1]))
+    rng = np.random.default_rng(0)
+    with pytest.raises(cf.ValidationError, match="one kind"):
+        cf.equivalence_pvalue(cf.Trial(rng.normal(size=(30, 2)), 0), cf.Trial([0, 1, 0, 1], 0))
