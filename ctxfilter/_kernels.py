@@ -663,6 +663,15 @@ def beliefs(log_b, out):
 
 
 @njit
+def beliefs_rows(log_rows, out):
+    """``out[t] = exp(log_rows[t])`` for every row, with the exp of :func:`beliefs` (the windowed batch's
+    beliefs are then the streaming filter's, bit for bit)."""
+    work = np.empty((2, log_rows.shape[1]))
+    for t in range(log_rows.shape[0]):
+        _record_mu(log_rows[t], out, t, work)
+
+
+@njit
 def _begin(cfg, P, flags, dom, log_prior, pmask, log_b, zprev, sprev, missing, Z, s0, dom_ok, words, work, record_mu,
            mu_out, seg_out, masks_out, ll_out, restart_out):
     """The reset of a whole run (:func:`run_one`, :func:`run_skip`) and its row 0 of the outputs: (alive, has_prev)."""

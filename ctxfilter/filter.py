@@ -1379,7 +1379,7 @@ def _windowed_batch(bank, parts, policies, window, registry, return_mu):
         a = offsets[i]
         finals[i] = rows[-1]
         if return_mu:
-            mu[a:a + T] = np.exp(rows)
+            K.beliefs_rows(np.ascontiguousarray(rows), mu[a:a + T])     # the exp of the streaming filter
         ll[a + seen] = lls
         rs[a + seen] = jlen < np.minimum(window, np.arange(m))
         bits = np.isfinite(rows)

@@ -88,7 +88,7 @@ def _stream(f, zs, policy):
     out = []
     for t, z in enumerate(zs):
         f.reset(policy, z) if t == 0 else f.update(z)
-        out.append((f.context, f.log_mu.copy(), f.log_likelihood, f.changed, f.restarted, f.context_id))
+        out.append((f.context, f.log_mu.copy(), f.log_likelihood, f.changed, f.restarted, f.context_id, f.mu.copy()))
     return out
 
 
@@ -112,7 +112,8 @@ def test_streaming_windowed_filter_equals_filter_batch_and_brute_force(bank, see
     assert [g[0] for g in got] == want.contexts() == sets
     assert [g[5] for g in got] == want.context_ids.tolist()
     # the same kernel operations in the same order: the same bits as the batch
-    np.testing.assert_array_equal(np.exp(np.array([g[1] for g in got])), want.mu)
+    # (review 10 #8: the batch took numpy's exp, the streaming filter the kernels')
+    np.testing.assert_array_equal(np.array([g[6] for g in got]), want.mu)
     np.testing.assert_allclose(np.exp(np.array([g[1] for g in got])), np.exp(logs), rtol=1e-9, atol=1e-12)
     np.testing.assert_array_equal(np.array([g[2] for g in got]), want.log_likelihoods)   # the reset's 0 too
     assert [t for t, g in enumerate(got) if g[4]] == want.restarts.tolist()
