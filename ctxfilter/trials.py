@@ -29,7 +29,10 @@ class Trial:
         The controller that ran.
     annotations : dict, optional
         Performance index, reward, ground-truth labels... — kept for evaluation, never
-        shown to the filter (JSON-serialisable, to be saved).
+        shown to the filter.  Kept in the form a saved file gives back: string keys,
+        tuples and arrays as lists, NumPy scalars as Python numbers (so a loaded trial
+        equals the one saved); values JSON cannot hold are kept as given and refused
+        by :meth:`TrialSet.save`.
 
     Raises
     ------
@@ -101,7 +104,12 @@ class Trial:
             raise ValidationError(f"The 'policy' parameter of Trial must be a non-negative integer below 2**63; "
                                   f"got {self.policy!r}.")
         object.__setattr__(self, "policy", int(self.policy))
-        object.__setattr__(self, "annotations", dict(self.annotations or {}))
+        ann = dict(self.annotations or {})
+        for key in ann:
+            if not isinstance(key, str):
+                raise ParameterTypeError(f"The 'annotations' parameter of Trial must have string keys (a saved file "
+                                         f"keeps only those); got the key {key!r}.")
+        object.__setattr__(self, "annotations", {k: _json_form(v) for k, v in ann.items()})
 
     @staticmethod
     def _check_symbols(seen):
@@ -119,24 +127,35 @@ class Trial:
         return f"Trial(T={len(self)}, policy={self.policy}, annotations={self.annotations!r})"
 
 
+def _conv(v):
+    if isinstance(v, (np.bool_,)):
+        return bool(v)
+    if isinstance(v, np.integer):
+        return int(v)
+    if isinstance(v, np.floating):
+        return float(v)
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, dict):
+        return {str(k): _conv(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_conv(x) for x in v]
+    return v
+
+
+def _json_form(v):
+    """``v`` as a JSON round trip gives it back, when JSON can hold it (else ``v`` unchanged)."""
+    out = _conv(v)
+    try:
+        json.dumps(out, allow_nan=True)
+    except (TypeError, ValueError):
+        return v
+    return out
+
+
 def _jsonable(value, where: str):
     """Annotations must survive a JSON round trip (the file format has no pickle)."""
-    def conv(v):
-        if isinstance(v, (np.bool_,)):
-            return bool(v)
-        if isinstance(v, np.integer):
-            return int(v)
-        if isinstance(v, np.floating):
-            return float(v)
-        if isinstance(v, np.ndarray):
-            return v.tolist()
-        if isinstance(v, dict):
-            return {str(k): conv(x) for k, x in v.items()}
-        if isinstance(v, (list, tuple)):
-            return [conv(x) for x in v]
-        return v
-
-    out = conv(value)
+    out = _conv(value)
     try:
         json.dumps(out, allow_nan=True)
     except TypeError as exc:

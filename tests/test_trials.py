@@ -65,3 +65,22 @@ def test_trialset_save_load(tmp_path, trials):
     with pytest.raises(cf.ParameterTypeError, match="JSON"):
         cf.TrialSet([cf.Trial([0, 1], 0, {"f": object()})]).save(tmp_path / "bad.npz")
     assert not (tmp_path / "bad.npz").exists()
+
+
+def test_annotations_are_kept_in_the_form_a_file_gives_back(tmp_path):
+    from ctxfilter import ParameterTypeError, Trial, TrialSet
+    """Review 10 #10: tuples / int keys were accepted but came back as lists / str keys after a save,
+    so a loaded TrialSet differed from the saved one."""
+    t = Trial(np.zeros((3, 2)), 0, {"obj": ("cube", 2), "n": np.int64(3), "v": np.array([1.0, 2.0])})
+    assert t.annotations == {"obj": ["cube", 2], "n": 3, "v": [1.0, 2.0]}
+    assert type(t.annotations["n"]) is int
+    ts = TrialSet([t])
+    ts.save(tmp_path / "ts.npz")
+    back = TrialSet.load(tmp_path / "ts.npz")
+    assert back == ts and back[0].annotations == t.annotations
+    with pytest.raises(ParameterTypeError, match="string keys"):
+        Trial(np.zeros((3, 2)), 0, {7: "seven"})
+    odd = Trial(np.zeros((3, 2)), 0, {"f": object})          # kept as given; refused when saved
+    assert odd.annotations["f"] is object
+    with pytest.raises(ParameterTypeError, match="JSON"):
+        TrialSet([odd]).save(tmp_path / "odd.npz")
