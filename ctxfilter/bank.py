@@ -427,8 +427,8 @@ class ModelBank:
         Parameters
         ----------
         observations : array_like, shape (T, d), or (T,) of int for a symbol bank
-            The trajectory; a missing observation (NaN, or ``None`` / ``-1`` for
-            symbols) is in no domain.
+            The trajectory; a missing observation (``None`` or NaN, as for the
+            filter) is in no domain.
 
         Returns
         -------
