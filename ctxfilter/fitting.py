@@ -1352,7 +1352,8 @@ def holdout_coverage(trials: TrialSet | Iterable[Trial], *, folds: int = 5, seed
                 trans_ok += int(np.isfinite(ll[:, own]).any(axis=1).sum())
             res = flt.run(z, tr.policy)
             covered += res.restarts.size == 0
-            if maj is not None and labs is not None and res.mu is not None:
+            if maj is not None and labs is not None and res.mu is not None and res.mu[-1].max() > 0:
+                # an empty final context names nothing (argmax of its zeros would credit model 0's label)
                 right += maj[int(np.argmax(res.mu[-1]))] == labs[i]
     if scored == 0:
         raise ValidationError(f"{owner}: no held-out trial could be scored.")

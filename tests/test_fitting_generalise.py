@@ -1,5 +1,7 @@
 """Fitted banks that generalise: held-out coverage, purity, agglomerative merging, fits from noisy data."""
 
+import warnings
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -131,3 +133,23 @@ def test_jackknife_option_is_checked(trials4d):
         cf.fit_bank(trials4d[:4], jackknife="pooled")
     with pytest.raises(cf.ParameterTypeError, match="jackknife"):
         cf.fit_bank(trials4d[:4], jackknife=1)
+
+
+def test_holdout_accuracy_does_not_credit_an_empty_final_context():
+    """Review 10 #14: argmax of an all-zero final mu is model 0, whose label was credited."""
+    rng = np.random.default_rng(1)
+
+    def tr(glitch=None):
+        y = [rng.uniform(-1, 1, 2)]
+        for _ in range(30):
+            y.append(0.9 * y[-1] + rng.normal(0, 0.05, 2))
+        Y = np.array(y)
+        if glitch is not None:
+            Y[-1] = glitch            # outside every other trial's domain: the held-out final context is empty
+        return cf.Trial(Y, 0, {"lab": "a"})
+
+    trials = [tr(), tr([50.0, 50.0]), tr([-50.0, 50.0]), tr(), tr([50.0, -50.0]), tr([-50.0, -50.0])]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", cf.errors.OutlierWarning)
+        rep = cf.holdout_coverage(trials, folds=2, seed=0, labels="lab")
+    assert rep.accuracy <= rep.trial_coverage + 1e-12 and rep.accuracy < 0.5
