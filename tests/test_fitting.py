@@ -247,3 +247,64 @@ def test_fit_bank_input_and_alphabet_errors_are_clear():
         cf.fit_model(trial, domain=np.array([1.0, 2.0]))
     with pytest.raises(cf.ValidationError, match="'min_std' parameter of fit_model"):
         cf.fit_model(trial, min_std=1e200)
+
+
+def test_fit_is_equivariant_under_a_change_of_units():
+    """Review 10 #2: trials in small units (1e-6) were refused as 'noise-free' by an absolute threshold, and
+    at 1e-20 / 1e20 the constant column fell below lstsq's rcond ('do not span the phase space')."""
+    rng = np.random.default_rng(0)
+
+    def trial(pol):
+        y = [rng.uniform(-1, 1, 2)]
+        for _ in range(19):
+            y.append(0.5 * y[-1] + rng.normal(0, 0.05, 2))
+        return np.array(y), pol
+
+    raw = [trial(0), trial(0), trial(1)]
+    ref = cf.fit_bank([cf.Trial(y, policy=p) for y, p in raw])
+    for s in (1e-100, 1e-20, 1e-12, 1e-6, 1e-3, 1e3, 1e20, 1e150):
+        bank = cf.fit_bank([cf.Trial(y * s, policy=p) for y, p in raw])
+        assert len(bank) == len(ref)
+        for m, r in zip(bank.models, ref.models):
+            np.testing.assert_allclose(m.A, r.A, rtol=1e-7, atol=1e-9)
+            np.testing.assert_allclose(m.b / s, r.b, rtol=1e-6, atol=1e-9)
+            np.testing.assert_allclose(m.noise.cov / s ** 2, r.noise.cov, rtol=1e-6)
+    with pytest.raises(cf.DegenerateTrialError, match="smaller units"):
+        cf.fit_bank([cf.Trial(y * 1e200, policy=p) for y, p in raw])
+    with pytest.raises(cf.DegenerateTrialError, match="noise-free"):       # truly noise-free data still refused
+        A = np.array([[0.9, -0.2], [0.2, 0.9]])
+        y = [np.array([1.0, 2.0])]
+        for _ in range(19):
+            y.append(A @ y[-1] + [0.1, 0.0])
+        cf.fit_model(cf.Trial(np.array(y), policy=0))
+
+
+def test_public_fitting_helpers_check_their_input():
+    """Review 10 #7: raw numpy errors, a silent NaN and a wrong domain kind read as 'hull'."""
+    from ctxfilter.fitting import deflate_for_obs_noise, fixed_point, fixed_points_agree, jackknife_inflate
+    with pytest.raises(cf.ValidationError, match="'A'.*finite"):
+        fixed_point([[np.nan]], [1.0])
+    with pytest.raises(cf.ValidationError, match="'b'.*shape"):
+        fixed_point(0.5 * np.eye(3), [1.0, 0.0])
+    with pytest.raises(cf.ValidationError, match="square"):
+        fixed_point(np.ones((2, 3)), [1.0, 0.0])
+    np.testing.assert_allclose(fixed_point([[0.5]], [1.0]), [2.0])
+    with pytest.raises(cf.ValidationError, match="one dimension"):
+        fixed_points_agree([0, 0], [0, 0, 0], 1)
+    with pytest.raises(cf.ValidationError, match="'tol'"):
+        fixed_points_agree([0, 0], [0, 0], -1)
+    with pytest.raises(cf.ValidationError, match="'domain'"):
+        jackknife_inflate([np.zeros((3, 2)), np.ones((3, 2))], domain="ellipse")
+    # missing points (NaN rows) are not points: the same margin as without them
+    a, b = np.array([[0.0, 0.0], [1.0, 0.5], [0.2, 1.0]]), np.array([[0.5, 0.5], [1.5, 0.2], [0.1, 0.3]])
+    with_nan = np.vstack([a, [np.nan, np.nan]])
+    assert jackknife_inflate([with_nan, b]) == jackknife_inflate([a, b])
+    assert jackknife_inflate([np.full((3, 2), np.nan), b]) is None
+    m = cf.LinearPhaseModel(0.5 * np.eye(2), [0, 0], cf.UniformNoise([0.1, 0.1]), cf.Box([-1, -1], [1, 1]))
+    with pytest.raises(cf.ValidationError, match="'obs_noise'"):
+        deflate_for_obs_noise(m, np.zeros((5, 2)), np.zeros((5, 2)), None)
+    with pytest.raises(cf.ValidationError, match="'Y1'"):
+        deflate_for_obs_noise(m, np.zeros((5, 2)), np.zeros((4, 2)), cf.UniformNoise([0.1, 0.1]))
+    rng = np.random.default_rng(0)
+    with pytest.raises(cf.ValidationError, match="one kind"):
+        cf.equivalence_pvalue(cf.Trial(rng.normal(size=(30, 2)), 0), cf.Trial([0, 1, 0, 1], 0))
