@@ -155,14 +155,16 @@ def test_windowed_context_on_scaled_banks_matches_brute_force(data, seed, T, win
     np.testing.assert_allclose(got.mu, np.exp(logs), rtol=1e-9, atol=1e-12)
 
 
-@settings(max_examples=20, deadline=None)
-@given(data=st.data(), seed=st.integers(0, 2 ** 32 - 1), T=st.integers(2, 25))
-def test_skip_without_multi_step_models_runs_on_scaled_banks(data, seed, T):
-    """on_empty='skip' with max_skips=0 (its only form for step-scaled noise) against the reference."""
+@settings(max_examples=25, deadline=None)
+@given(data=st.data(), seed=st.integers(0, 2 ** 32 - 1), T=st.integers(2, 25),
+       opts=st.sampled_from([("skip", 0, 0.0), ("skip", 0, 0.5), ("reset", 0, 0.5)]))
+def test_skip_and_carry_without_multi_step_models_run_on_scaled_banks(data, seed, T, opts):
+    """on_empty='skip' with max_skips=0 (its only form for step-scaled noise) and restarts that carry
+    evidence, against the reference."""
     bank = data.draw(banks(kind="linear", scaled=True))
     rng = np.random.default_rng(seed)
     zs = trajectory(bank, rng, T, policy=0)
-    _check_against_reference(bank, zs, 0, "skip", 0, 0.0)
+    _check_against_reference(bank, zs, 0, *opts)
 
 
 def test_predict_scales_each_models_covariance_by_the_square_of_its_scale():
