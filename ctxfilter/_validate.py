@@ -227,6 +227,17 @@ def symbols(s, n_symbols: int, owner: str, name: str) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- observations
+def _holds_bool(seq, depth: int = 2) -> bool:
+    """A boolean among the items of a (nested) list or tuple, which ``np.asarray`` would read as 1.0 / 0.0
+    (a boolean array is refused by its dtype; inside a list it must be refused too)."""
+    for x in seq:
+        if isinstance(x, (bool, np.bool_)) or (isinstance(x, np.ndarray) and x.dtype == np.bool_):
+            return True
+        if depth > 1 and isinstance(x, (list, tuple)) and _holds_bool(x, depth - 1):
+            return True
+    return False
+
+
 def observation(z, owner: str, *, dim: int | None, n_symbols: int | None, name: str = "z"):
     """One observation for a filter step -> ``(missing, point, symbol)``.
 
@@ -242,7 +253,7 @@ def observation(z, owner: str, *, dim: int | None, n_symbols: int | None, name: 
             arr = z                                   # the common case, checked cheaply
         else:
             raw = np.asarray(z) if not isinstance(z, (str, bytes)) else None
-            if raw is None or raw.dtype.kind not in "iuf":
+            if raw is None or raw.dtype.kind not in "iuf" or (isinstance(z, (list, tuple)) and _holds_bool(z)):
                 raise ParameterTypeError(f"The {name!r} parameter of {owner} must be a length-{d} vector of real "
                                          f"numbers or None; got {z!r}.")
             arr = raw.astype(np.float64)
@@ -301,9 +312,11 @@ def observations(zs, owner: str, name: str, *, dim: int | None, n_symbols: int |
         except ValueError as exc:
             raise ValidationError(f"The {name!r} parameter of {owner} must be a (T, {d}) array: every observation "
                                   f"with {d} values; got a ragged sequence ({exc}).") from None
-        if raw.dtype.kind not in "iuf" and raw.dtype != object:
+        if (raw.dtype.kind not in "iuf" and raw.dtype != object) or (isinstance(zs, (list, tuple))
+                                                                     and _holds_bool(zs)):
+            what = f"dtype {raw.dtype}" if raw.dtype.kind not in "iuf" else "a boolean among the values"
             raise ParameterTypeError(f"The {name!r} parameter of {owner} must be a (T, {d}) array of real numbers; "
-                                     f"got dtype {raw.dtype}.")
+                                     f"got {what}.")
         try:
             Z = np.asarray(rows, dtype=np.float64)      # no copy of a float array: the kernels only read it
         except (TypeError, ValueError) as exc:

@@ -106,3 +106,22 @@ def test_flat_one_dimensional_trajectory_with_none():
         got = cf.ContextFilter(bank, **kw).run([0.5, None, 0.4], 0)
         assert got.contexts() == want.contexts()
         assert cf.filter_batch(bank, [[0.5, None, 0.4]], 0, **kw)[0].contexts() == want.contexts()
+
+
+def test_booleans_as_coordinates_are_refused_in_any_container():
+    """Review 10 #15: a bool array was refused but a bool inside a list was read as 1.0."""
+    bank = figure1().bank
+    one = cf.ModelBank([cf.LinearPhaseModel([[0.9]], [0.0], cf.UniformNoise([0.2]), cf.Box([-2.0], [2.0]))])
+    for call in (lambda: cf.ContextFilter(one).run([True, 0.5], 0),
+                 lambda: cf.ContextFilter(bank).run([[True, 0.5], [0.1, 0.2]], 0),
+                 lambda: cf.ContextFilter(bank).reset(0, [True, 0.5]),
+                 lambda: cf.filter_batch(bank, [[[True, 0.5], [0.1, 0.2]]], 0),
+                 lambda: cf.ContextFilter(bank).run([np.array([True, False]), [0.1, 0.2]], 0)):
+        with pytest.raises(cf.ParameterTypeError, match="boolean|bool|True"):
+            call()
+    f = cf.ContextFilter(bank)
+    f.reset(0, [0.5, 0.1])
+    with pytest.raises(cf.ParameterTypeError):
+        f.update([np.True_, 0.1])
+    # integers are real numbers
+    cf.ContextFilter(bank).run([[1, 0], [0.9, 0.0]], 0)
