@@ -43,9 +43,10 @@ Conventions
 
 from __future__ import annotations
 
-import functools
 import math
 import numbers
+import threading
+import weakref
 from concurrent.futures import Executor, ProcessPoolExecutor
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -150,13 +151,36 @@ def _sparse_steps(model, s: int, steps: int) -> tuple[np.ndarray, np.ndarray]:
     return keys, np.array([v[k] for k in keys.tolist()], dtype=np.float64)
 
 
-@functools.lru_cache(maxsize=16)
+# per bank (weakly: the tables go with the bank), up to _STEP_CACHE_PER_BANK (obs_noise, max_skips) entries
+_STEP_CACHE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_STEP_CACHE_PER_BANK = 8
+_STEP_LOCK = threading.Lock()
+
+
 def _step_banks(bank, obs_noise, max_skips):
     """The effective banks of 1 … max_skips + 1 steps and their stacked kernel arrays (Pk, logTk, flags).
 
-    Cached (banks and noise objects are immutable values), so repeated ``filter_batch``
-    calls do not rebuild them.
+    Cached per bank (banks and noise objects are immutable values), so repeated ``filter_batch``
+    calls do not rebuild them; the cache holds the bank weakly, so its k-step tables (8 S² n k bytes
+    for a symbol bank) are released with it.
     """
+    key = (obs_noise, max_skips)
+    with _STEP_LOCK:
+        hit = _STEP_CACHE.get(bank, {}).get(key)
+    if hit is not None:
+        banks, Pk, logTk, flags = hit
+        return [bank if b is None else b for b in banks], Pk, logTk, flags
+    banks, Pk, logTk, flags = _build_step_banks(bank, obs_noise, max_skips)
+    with _STEP_LOCK:
+        per = _STEP_CACHE.setdefault(bank, {})
+        if len(per) >= _STEP_CACHE_PER_BANK:
+            per.pop(next(iter(per)))
+        # the bank itself is kept out of its own entry (a strong reference would keep it alive)
+        per[key] = ([None if b is bank else b for b in banks], Pk, logTk, flags)
+    return banks, Pk, logTk, flags
+
+
+def _build_step_banks(bank, obs_noise, max_skips):
     steps = max_skips + 1
     if bank.kind == "linear":
         banks = [effective_bank(bank, obs_noise, k) for k in range(1, steps + 1)]

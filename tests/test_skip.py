@@ -252,3 +252,21 @@ def test_markov_k_step_tables_are_the_successive_products():
                 acc = F._log_matmul(acc, logT[:, :, k])
             np.testing.assert_array_equal(got[:, :, k], acc)
     assert F._markov_steps(logT, 1) == []
+
+
+def test_k_step_tables_are_released_with_their_bank():
+    """Review 10 #16: an lru_cache kept up to 16 banks' k-step tables alive for the life of the process."""
+    import gc
+    import weakref
+    from ctxfilter import filter as F
+    P = np.array([[0.9, 0.1, 0.0], [0.0, 0.8, 0.2], [0.3, 0.0, 0.7]])
+    bank = cf.ModelBank([cf.MarkovModel(P, [0, 1, 2]), cf.MarkovModel(P.T / P.T.sum(1, keepdims=True), [0, 1, 2])])
+    a = F._step_banks(bank, None, 3)
+    b = F._step_banks(bank, None, 3)
+    assert a[1] is b[1] and a[0][0] is bank            # cached, and the bank comes back as itself
+    res = cf.ContextFilter(bank, on_empty="skip", max_skips=3).run([0, 1, 2, 0], 0)
+    assert res.contexts()[0] == frozenset({0, 1})
+    ref = weakref.ref(bank)
+    del a, b, bank, res
+    gc.collect()
+    assert ref() is None
