@@ -3,6 +3,7 @@
 Usage (from the repository root)::
 
     python benchmarks/compile_profile.py                  # everything a first ContextFilter.run() compiles
+    python benchmarks/compile_profile.py --dim 4          # the same for a bank of dimension 4
     python benchmarks/compile_profile.py --foraging ARGS  # everything `ctxfilter reproduce foraging ARGS` compiles
 
 Runs the workload in a child process with a fresh, empty ``NUMBA_CACHE_DIR`` and numba's
@@ -36,10 +37,11 @@ what = sys.argv[1]
 if what == "first-run":
     import numpy as np
     import ctxfilter as cf
-    A = np.array([[0.9, 0.1], [-0.1, 0.9]])
-    models = [cf.LinearPhaseModel(A, [0.1 * k, 0.0], cf.TruncatedGaussian(0.01 * np.eye(2), 10.0),
-                                  cf.Box([-100, -100], [100, 100])) for k in range(8)]
-    zs = np.cumsum(0.01 * np.random.default_rng(3).standard_normal((20, 2)), axis=0)
+    dim = int(sys.argv[2])
+    A = np.array([[0.9, 0.1], [-0.1, 0.9]]) if dim == 2 else 0.9 * np.eye(dim)
+    models = [cf.LinearPhaseModel(A, [0.1 * k] + [0.0] * (dim - 1), cf.TruncatedGaussian(0.01 * np.eye(dim), 10.0),
+                                  cf.Box([-100] * dim, [100] * dim)) for k in range(8)]
+    zs = np.cumsum(0.01 * np.random.default_rng(3).standard_normal((20, dim)), axis=0)
     cf.ContextFilter(cf.ModelBank(models)).run(zs, 0)
 else:
     from ctxfilter.__main__ import main
@@ -70,12 +72,13 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--foraging", nargs=argparse.REMAINDER, default=None,
                     help="profile `ctxfilter reproduce foraging` with these arguments instead of a first run()")
+    ap.add_argument("--dim", type=int, default=2, help="dimension of the first run()'s bank (default 2, the phase plane)")
     ap.add_argument("--top", type=int, default=20)
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix="ctxfilter-compile-") as cache:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache, MPLBACKEND="Agg",
                    PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
-        what = ["first-run"] if args.foraging is None else ["foraging", *args.foraging]
+        what = ["first-run", str(args.dim)] if args.foraging is None else ["foraging", *args.foraging]
         p = subprocess.run([sys.executable, "-W", "ignore", "-c", _CHILD, *what], capture_output=True, text=True,
                            env=env, cwd=tempfile.gettempdir())
         if p.returncode != 0:

@@ -194,3 +194,30 @@ bits_of = Lazy(_make_bits_of)
 """The IEEE-754 bit pattern of a float64, as an int64 (a numba intrinsic: kernels only)."""
 float_of = Lazy(_make_float_of)
 """The float64 whose IEEE-754 bit pattern is the int64 ``i`` (a numba intrinsic: kernels only)."""
+
+
+def clone(kernel, name: str, **replace):
+    """A new dispatcher of ``kernel``'s code under the name ``name``, with some of its globals replaced.
+
+    The kernel's Python code is compiled again (with the kernel's own options, cached on disk
+    under ``name``) seeing ``replace[g]`` wherever it names the global ``g``: a kernel
+    specialised by the callees it reaches, compiled only when first called.  Numba is loaded.
+    """
+    load()
+    import types
+
+    import numba
+    real = kernel.real() if isinstance(kernel, Lazy) else kernel
+    py = real.py_func
+    space = dict(py.__globals__)
+    for key, value in replace.items():
+        if key not in space:
+            raise KeyError(f"clone: {py.__qualname__} has no global {key!r}")
+        space[key] = value.real() if isinstance(value, Lazy) else value
+    fn = types.FunctionType(py.__code__, space, name, py.__defaults__, py.__closure__)
+    fn.__qualname__ = name
+    fn.__module__ = py.__module__
+    fn.__doc__ = py.__doc__
+    opts = dict(_OPTIONS)           # (cache is not among a dispatcher's target options)
+    opts.update((k, v) for k, v in real.targetoptions.items() if k != "nopython")      # (njit sets it; passing it warns)
+    return numba.njit(**opts)(fn)

@@ -1124,7 +1124,7 @@ class ContextFilter:
                                                 return_mu, mu, seg, masks, ll, rs, sk)
             self._sstate[:] = sstate
         else:
-            st, at, nseg, has_prev = K.run_one(self._cfg, pk.P, pk.flags, pk.logT, pk.dom, pk.log_prior, pmask, Z,
+            st, at, nseg, has_prev = K.kernels_for(self._cfg[K.C_D])[0](self._cfg, pk.P, pk.flags, pk.logT, pk.dom, pk.log_prior, pmask, Z,
                                                S, missing, log_b, zprev, sprev, words, return_mu, mu, seg,
                                                masks, ll, rs)
         if st == K.STATUS_EMPTY:
@@ -1450,7 +1450,7 @@ def _run_chunk(pk, cfg, Z, S, missing, offsets, traj_policy, record_mu, n_thread
     if n_threads is not None:
         _jit.set_num_threads(min(n_threads, _jit.max_threads()))
     try:
-        K.run_batch(cfg, pk.P, pk.flags, pk.logT, pk.dom, pk.log_prior, pk.pmasks, Z, S, missing, offsets,
+        K.kernels_for(cfg[K.C_D])[1](cfg, pk.P, pk.flags, pk.logT, pk.dom, pk.log_prior, pk.pmasks, Z, S, missing, offsets,
                     traj_policy, log_b, zprev, sprev, words, record_mu, mu, seg, masks, ll, rs, status)
     finally:
         _jit.set_num_threads(old_threads)
