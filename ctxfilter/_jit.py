@@ -23,6 +23,7 @@ from __future__ import annotations
 import importlib
 import sys
 import threading
+from types import FunctionType
 
 _OPTIONS = dict(cache=True, error_model="numpy", fastmath=False, nogil=True)
 
@@ -203,10 +204,7 @@ def clone(kernel, name: str, **replace):
     under ``name``) seeing ``replace[g]`` wherever it names the global ``g``: a kernel
     specialised by the callees it reaches, compiled only when first called.  Numba is loaded.
     """
-    load()
-    import types
-
-    import numba
+    numba = load()
     real = kernel.real() if isinstance(kernel, Lazy) else kernel
     py = real.py_func
     space = dict(py.__globals__)
@@ -214,7 +212,7 @@ def clone(kernel, name: str, **replace):
         if key not in space:
             raise KeyError(f"clone: {py.__qualname__} has no global {key!r}")
         space[key] = value.real() if isinstance(value, Lazy) else value
-    fn = types.FunctionType(py.__code__, space, name, py.__defaults__, py.__closure__)
+    fn = FunctionType(py.__code__, space, name, py.__defaults__, py.__closure__)
     fn.__qualname__ = name
     fn.__module__ = py.__module__
     fn.__doc__ = py.__doc__
