@@ -367,14 +367,18 @@ def effective_model(model: LinearPhaseModel | MarkovModel, obs_noise: Noise | No
     obs_noise = check_obs_noise(obs_noise, model.dim, owner)
     if steps == 1 and obs_noise is None:
         return model
-    if model.step_scale > 0.0:
-        raise ValidationError(f"The 'model' parameter of {owner}: a model with step-scaled noise (step_scale="
-                              f"{model.step_scale!r}) has no closed-form k-step or observation-noise model; got "
-                              f"steps={steps}, obs_noise={obs_noise!r}.")
+    _refuse_scaled(model, _name(model), steps, obs_noise, owner)
     try:
         return _effective_model(model, obs_noise, steps)
     except _Overflow:
         raise _overflow_error(_name(model), model.A, steps, obs_noise, owner) from None
+
+
+def _refuse_scaled(model, name, steps, obs_noise, owner, param="model"):
+    if model.step_scale > 0.0:
+        raise ValidationError(f"The {param!r} parameter of {owner}: {name} has step-scaled noise (step_scale="
+                              f"{model.step_scale!r}), which has no closed-form k-step or observation-noise model; "
+                              f"got steps={steps}, obs_noise={obs_noise!r}.")
 
 
 def _effective_model(model, obs_noise, steps):
@@ -454,6 +458,7 @@ def effective_bank(bank: ModelBank, obs_noise: Noise | None = None, steps: int =
     out = []
     for i, m in enumerate(bank.models):
         if isinstance(m, LinearPhaseModel) and not (steps == 1 and obs_noise is None):
+            _refuse_scaled(m, _name(m, i), steps, obs_noise, owner, param="bank")
             try:
                 m = _effective_model(m, obs_noise, steps)
             except _Overflow:

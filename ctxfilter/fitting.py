@@ -540,6 +540,9 @@ def deflate_for_obs_noise(model: LinearPhaseModel, Y0: np.ndarray, Y1: np.ndarra
         raise ParameterTypeError(f"The 'model' parameter of {owner} must be a LinearPhaseModel; "
                                  f"got {type(model).__name__}.")
     d = model.dim
+    if model.step_scale > 0.0:
+        raise ValidationError(f"The 'model' parameter of {owner} has step-scaled noise (step_scale="
+                              f"{model.step_scale!r}); observation noise is not defined for it.")
     checked = check_obs_noise(obs_noise, d, owner)
     if checked is None:
         raise ValidationError(f"The 'obs_noise' parameter of {owner} must be a bounded Noise of dimension {d}; "
@@ -1226,6 +1229,10 @@ def fit_bank(trials: TrialSet | Iterable[Trial], *, merge: bool = True, alpha: f
     kinds = {t.observations.ndim for t in trials}
     if len(kinds) > 1:
         raise ValidationError(f"The 'trials' parameter of {owner} mixes continuous and symbol trials.")
+    dims = sorted({t.observations.shape[1] for t in trials if t.observations.ndim == 2})
+    if len(dims) > 1:
+        raise ValidationError(f"The 'trials' parameter of {owner} must hold trials of one dimension; got "
+                              f"dimensions {dims}.")
     if n_symbols is not None:
         n_symbols = V.integer(n_symbols, "n_symbols", owner, minimum=1, maximum=V.MAX_SYMBOLS)
     dwell = check_buckets(dwell, owner)
@@ -1259,6 +1266,9 @@ def fit_bank(trials: TrialSet | Iterable[Trial], *, merge: bool = True, alpha: f
     greedy = V.flag(greedy, "greedy", owner)
     jackknife = _jackknife_mode(jackknife, owner)
     fit_opts["noise_scale"] = _noise_scale_option(fit_opts["noise_scale"], owner)
+    if fit_opts["noise_scale"] == "step" and kinds == {1}:
+        raise ValidationError(f"The 'noise_scale' parameter of {owner} applies to continuous trials only; got "
+                              "symbol trials.")
     scaled = fit_opts["min_std"] if fit_opts["noise_scale"] == "step" else None
     if scaled is not None and obs_noise is not None:
         raise ValidationError(f"The 'obs_noise' parameter of {owner} is not defined with noise_scale='step' "

@@ -334,3 +334,29 @@ def test_sampling_follows_the_scaled_noise():
     assert str(m).count("scaled by") == 1 and "step_scale=3.0" in repr(m)
     assert m.with_policy(1).step_scale == 3.0
     assert random_domain is not None
+
+
+def test_effective_twins_and_deflation_refuse_scaled_models():
+    """Review 10 #21: effective_bank and deflate_for_obs_noise dropped step_scale silently (a constant-noise
+    twin that rules out transitions the scaled model explains); fit_bank(noise_scale='step') took symbols."""
+    from ctxfilter.fitting import deflate_for_obs_noise
+    m = cf.LinearPhaseModel(0.5 * np.eye(2), [0.0, 0.0], cf.UniformNoise([0.1, 0.1]), cf.Box([-1, -1], [1, 1]),
+                            step_scale=2.0)
+    v = cf.UniformNoise([0.01, 0.01])
+    with pytest.raises(cf.ValidationError, match="'bank'.*step-scaled"):
+        cf.effective_bank(cf.ModelBank([m]), v)
+    with pytest.raises(cf.ValidationError, match="'bank'.*step-scaled"):
+        cf.effective_bank(cf.ModelBank([m]), None, 3)
+    with pytest.raises(cf.ValidationError, match="step-scaled"):
+        deflate_for_obs_noise(m, np.zeros((5, 2)), np.zeros((5, 2)), v)
+    with pytest.raises(cf.ValidationError, match="'noise_scale'.*continuous"):
+        cf.fit_bank([cf.Trial([0, 1, 0, 1, 1, 0], 0)], noise_scale="step")
+
+
+def test_fit_bank_refuses_trials_of_two_dimensions():
+    """Review 10 #17: a raw ValueError from the merge test, or an error about 'models'/'obs_noise'."""
+    rng = np.random.default_rng(0)
+    ts = [cf.Trial(rng.normal(size=(30, 2)), 0), cf.Trial(rng.normal(size=(30, 3)), 0)]
+    for kw in ({}, dict(merge=False), dict(obs_noise=cf.UniformNoise([0.1, 0.1]))):
+        with pytest.raises(cf.ValidationError, match="one dimension"):
+            cf.fit_bank(ts, **kw)
