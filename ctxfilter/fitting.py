@@ -1229,10 +1229,10 @@ def fit_bank(trials: TrialSet | Iterable[Trial], *, merge: bool = True, alpha: f
     kinds = {t.observations.ndim for t in trials}
     if len(kinds) > 1:
         raise ValidationError(f"The 'trials' parameter of {owner} mixes continuous and symbol trials.")
-    dims = sorted({t.observations.shape[1] for t in trials if t.observations.ndim == 2})
-    if len(dims) > 1:
+    trial_dims = sorted({t.observations.shape[1] for t in trials if t.observations.ndim == 2})
+    if len(trial_dims) > 1:
         raise ValidationError(f"The 'trials' parameter of {owner} must hold trials of one dimension; got "
-                              f"dimensions {dims}.")
+                              f"dimensions {trial_dims}.")
     if n_symbols is not None:
         n_symbols = V.integer(n_symbols, "n_symbols", owner, minimum=1, maximum=V.MAX_SYMBOLS)
     dwell = check_buckets(dwell, owner)
