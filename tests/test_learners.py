@@ -385,3 +385,32 @@ def test_component_subset_matches_the_full_set():
         assert np.array_equal(full[name].policy.q_table, some[name].policy.q_table)
     with pytest.raises(cf.ValidationError, match="'names'"):
         foraging_component_policies(seed=3, n_episodes=10, names=("P9",))
+
+
+def test_public_update_kernels_check_their_input():
+    """Review 10 #18: q_update / qlambda_update wrote outside the table for a bad row (heap corruption),
+    truncated updates into int tables, and raised numba TypingErrors for lists."""
+    from ctxfilter.rl import q_update, qlambda_update
+    Q = np.zeros((2, 2))
+    Q[1] = [0.0, 2.0]
+    assert q_update(Q, 0, 1, 1.0, 0.5, 1, False, 0.1) == 2.0 and Q[0, 1] == pytest.approx(0.2)
+    bad = [((np.zeros((2, 2)), 5, 1, 1.0, 0.5, 1, False, 0.1), cf.ValidationError, "'s'"),
+           ((np.zeros((2, 2)), -1, 0, 1.0, 0.5, 0, False, 0.1), cf.ValidationError, "'s'"),
+           ((np.zeros((2, 2)), 0, 2, 1.0, 0.5, 0, False, 0.1), cf.ValidationError, "'a'"),
+           ((np.zeros((2, 2)), 0, 0, 1.0, 0.5, 2, False, 0.1), cf.ValidationError, "'s_next'"),
+           ((np.zeros((2, 2), dtype=np.int64), 0, 1, 1.0, 0.5, 1, False, 0.1), cf.ParameterTypeError, "float64"),
+           (([[0.0, 0.0]], 0, 0, 1.0, 0.5, 0, False, 0.1), cf.ParameterTypeError, "'Q'"),
+           ((np.zeros((2, 2)), 0, 0, np.nan, 0.5, 0, False, 0.1), cf.ValidationError, "'reward'"),
+           ((np.zeros((2, 2)), 0, 0, 1.0, 0.5, 0, "no", 0.1), cf.ParameterTypeError, "'done'")]
+    ro = np.zeros((2, 2))
+    ro.setflags(write=False)
+    bad.append(((ro, 0, 0, 1.0, 0.5, 0, False, 0.1), cf.ValidationError, "writable"))
+    for args, exc, match in bad:
+        with pytest.raises(exc, match=match):
+            q_update(*args)
+    E = np.zeros((2, 2))
+    Q = np.zeros((2, 2))
+    assert qlambda_update(Q, E, 0, 1, 1.0, 0.5, 1, False, 0.1, 0.9, True) == 1.0
+    np.testing.assert_allclose(E, [[0.0, 0.45], [0.0, 0.0]])
+    with pytest.raises(cf.ValidationError, match="'E'"):
+        qlambda_update(Q, np.zeros((3, 2)), 0, 1, 1.0, 0.5, 1, False, 0.1, 0.9, True)

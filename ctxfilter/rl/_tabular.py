@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from .._jit import njit
 
-__all__ = ["row_max", "q_update", "qlambda_update"]
+__all__ = ["row_max", "q_update_kernel", "qlambda_update_kernel"]
 
 
 # ----------------------------------------------------------------------------- kernels
@@ -19,47 +19,8 @@ def row_max(Q, s):
 
 
 @njit
-def q_update(Q, s, a, reward, discount, s_next, done, alpha):
-    """One-step (SMDP) Q-learning update in place (a numba kernel).
-
-    Parameters
-    ----------
-    Q : numpy.ndarray, shape (n_states, n_actions)
-        The Q-table, updated in place.
-    s, a : int
-        Row and column of the decision.
-    reward : float
-        The reward summed over the decision, discounted within it.
-    discount : float
-        ``γ^τ`` for a decision of ``τ`` primitive steps.
-    s_next : int
-        Row of the next choice point (ignored if ``done``).
-    done : bool
-        ``s_next`` is terminal (no bootstrap).
-    alpha : float
-        Step size α.
-
-    Returns
-    -------
-    float
-        The TD error ``δ = reward + discount · max_a' Q[s_next, a'] − Q[s, a]`` (no
-        bootstrap if ``done``); ``Q[s, a]`` moves by ``α δ``.
-
-    See Also
-    --------
-    QLearning : the learner built on it.
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> from ctxfilter.rl import q_update
-    >>> Q = np.zeros((2, 2))
-    >>> Q[1] = [0.0, 2.0]
-    >>> q_update(Q, 0, 1, 1.0, 0.5, 1, False, 0.1)      # δ = 1 + 0.5 · 2 − 0
-    2.0
-    >>> Q[0]
-    array([0. , 0.2])
-    """
+def q_update_kernel(Q, s, a, reward, discount, s_next, done, alpha):
+    """The one-step (SMDP) Q-learning update in place; :func:`ctxfilter.rl.q_update` checks its input."""
     target = reward
     if not done:
         target += discount * row_max(Q, s_next)
@@ -69,45 +30,8 @@ def q_update(Q, s, a, reward, discount, s_next, done, alpha):
 
 
 @njit
-def qlambda_update(Q, E, s, a, reward, discount, s_next, done, alpha, lam, replacing):
-    """Watkins Q(λ) update in place (a numba kernel).
-
-    δ is computed before any change; the trace of ``(s, a)`` is set (replacing: the
-    other actions of ``s`` are cleared) or incremented (accumulating); every entry
-    moves by ``α δ e``; traces then decay by ``discount · λ`` (cleared if ``done``).
-
-    Parameters
-    ----------
-    Q : numpy.ndarray, shape (n_states, n_actions)
-        The Q-table, updated in place.
-    E : numpy.ndarray, shape (n_states, n_actions)
-        The eligibility traces, updated in place.
-    s, a : int
-        Row and column of the decision.
-    reward : float
-        The reward summed over the decision, discounted within it.
-    discount : float
-        ``γ^τ`` for a decision of ``τ`` primitive steps.
-    s_next : int
-        Row of the next choice point (ignored if ``done``).
-    done : bool
-        ``s_next`` is terminal (no bootstrap).
-    alpha : float
-        Step size α.
-    lam : float
-        Trace decay λ.
-    replacing : bool
-        Replacing (True) or accumulating traces.
-
-    Returns
-    -------
-    float
-        The TD error δ, as for :func:`q_update`.
-
-    See Also
-    --------
-    WatkinsQLambda : the learner built on it.
-    """
+def qlambda_update_kernel(Q, E, s, a, reward, discount, s_next, done, alpha, lam, replacing):
+    """The Watkins Q(λ) update in place; :func:`ctxfilter.rl.qlambda_update` checks its input."""
     target = reward
     if not done:
         target += discount * row_max(Q, s_next)

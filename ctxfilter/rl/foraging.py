@@ -19,7 +19,7 @@ from .._progress import progress_bar
 from ..envs.foraging import (F_EATEN, F_STATUS, F_T, F_TOTAL, N_ACTIONS, S_CLEARED, S_RUNNING, S_STARVED,
                              ForagingParams, empty_state, observe_kernel, reset_kernel, step_kernel, uniform01)
 from ..errors import ValidationError
-from ._tabular import q_update, qlambda_update, row_max
+from ._tabular import q_update_kernel, qlambda_update_kernel, row_max
 from .learners import GreedyPolicy, QLearning, WatkinsQLambda
 from .options import schedule_pair
 
@@ -63,9 +63,9 @@ def _train_kernel(par, types, rng, frog, prey, Q, E, n_episodes, alpha, gamma, e
             status = frog[F_STATUS]
             done = status == S_STARVED or status == S_CLEARED
             if use_traces:
-                qlambda_update(Q, E, s, a, r, gamma, s2, done, alpha, lam, replacing)
+                qlambda_update_kernel(Q, E, s, a, r, gamma, s2, done, alpha, lam, replacing)
             else:
-                q_update(Q, s, a, r, gamma, s2, done, alpha)
+                q_update_kernel(Q, s, a, r, gamma, s2, done, alpha)
             if status != S_RUNNING:
                 break
             a2, expl = eps_greedy(Q, s2, epsilon, rng)

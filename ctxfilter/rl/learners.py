@@ -47,12 +47,152 @@ from numpy.typing import ArrayLike
 from .. import _validate as V
 from .._files import load_archive, save_archive
 from ..errors import FileFormatError, ParameterTypeError, ValidationError
-from ._tabular import q_update, qlambda_update
+from ._tabular import q_update_kernel, qlambda_update_kernel
 
 __all__ = ["QLearning", "WatkinsQLambda", "GreedyPolicy", "q_update", "qlambda_update"]
 
 POLICY_FORMAT_NAME = "ctxfilter.GreedyPolicy"
 POLICY_FORMAT_VERSION = 1
+
+
+# ----------------------------------------------------------------------------- checked kernels
+def _table(Q, name: str, owner: str, shape=None) -> np.ndarray:
+    if not isinstance(Q, np.ndarray) or Q.dtype != np.float64:
+        got = type(Q).__name__ if not isinstance(Q, np.ndarray) else f"dtype {Q.dtype}"
+        raise ParameterTypeError(f"The {name!r} parameter of {owner} must be a float64 NumPy array (updated in "
+                                 f"place); got {got}.")
+    if Q.ndim != 2 or not Q.flags.c_contiguous or not Q.flags.writeable or Q.shape[1] == 0:
+        raise ValidationError(f"The {name!r} parameter of {owner} must be a writable C-contiguous (n_states, "
+                              f"n_actions) table; got shape {Q.shape}, C-contiguous {Q.flags.c_contiguous}, "
+                              f"writable {Q.flags.writeable}.")
+    if shape is not None and Q.shape != shape:
+        raise ValidationError(f"The {name!r} parameter of {owner} must have the Q-table's shape {shape}; "
+                              f"got {Q.shape}.")
+    return Q
+
+
+def _common(Q, s, a, reward, discount, s_next, done, alpha, owner):
+    n, m = Q.shape
+    s = V.integer(s, "s", owner, minimum=0, maximum=n - 1)
+    a = V.integer(a, "a", owner, minimum=0, maximum=m - 1)
+    s_next = V.integer(s_next, "s_next", owner, minimum=0, maximum=n - 1)
+    done = V.flag(done, "done", owner)
+    vals = [float(V.float_array(x, name, owner, ndim=0)) for x, name in
+            ((reward, "reward"), (discount, "discount"), (alpha, "alpha"))]
+    return s, a, s_next, done, vals
+
+
+def q_update(Q: np.ndarray, s: int, a: int, reward: float, discount: float, s_next: int, done: bool,
+             alpha: float) -> float:
+    """One-step (SMDP) Q-learning update in place (checked, then a numba kernel).
+
+    Parameters
+    ----------
+    Q : numpy.ndarray, shape (n_states, n_actions)
+        The Q-table, updated in place.
+    s, a : int
+        Row and column of the decision.
+    reward : float
+        The reward summed over the decision, discounted within it.
+    discount : float
+        ``γ^τ`` for a decision of ``τ`` primitive steps.
+    s_next : int
+        Row of the next choice point (ignored if ``done``).
+    done : bool
+        ``s_next`` is terminal (no bootstrap).
+    alpha : float
+        Step size α.
+
+    Returns
+    -------
+    float
+        The TD error ``δ = reward + discount · max_a' Q[s_next, a'] − Q[s, a]`` (no
+        bootstrap if ``done``); ``Q[s, a]`` moves by ``α δ``.
+
+    Raises
+    ------
+    ParameterTypeError
+        If ``Q`` is not a float64 NumPy array, or a number is not a number.
+    ValidationError
+        If ``Q`` is not a writable C-contiguous 2-D table, ``s``, ``a`` or ``s_next``
+        is outside it, or a number is not finite.
+
+    See Also
+    --------
+    QLearning : the learner built on it.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from ctxfilter.rl import q_update
+    >>> Q = np.zeros((2, 2))
+    >>> Q[1] = [0.0, 2.0]
+    >>> q_update(Q, 0, 1, 1.0, 0.5, 1, False, 0.1)      # δ = 1 + 0.5 · 2 − 0
+    2.0
+    >>> Q[0]
+    array([0. , 0.2])
+    """
+    owner = "q_update"
+    Q = _table(Q, "Q", owner)
+    s, a, s_next, done, (reward, discount, alpha) = _common(Q, s, a, reward, discount, s_next, done, alpha, owner)
+    return float(q_update_kernel(Q, s, a, reward, discount, s_next, done, alpha))
+
+
+def qlambda_update(Q: np.ndarray, E: np.ndarray, s: int, a: int, reward: float, discount: float, s_next: int,
+                   done: bool, alpha: float, lam: float, replacing: bool) -> float:
+    """Watkins Q(λ) update in place (checked, then a numba kernel).
+
+    δ is computed before any change; the trace of ``(s, a)`` is set (replacing: the
+    other actions of ``s`` are cleared) or incremented (accumulating); every entry
+    moves by ``α δ e``; traces then decay by ``discount · λ`` (cleared if ``done``).
+
+    Parameters
+    ----------
+    Q : numpy.ndarray, shape (n_states, n_actions)
+        The Q-table, updated in place.
+    E : numpy.ndarray, shape (n_states, n_actions)
+        The eligibility traces, updated in place.
+    s, a : int
+        Row and column of the decision.
+    reward : float
+        The reward summed over the decision, discounted within it.
+    discount : float
+        ``γ^τ`` for a decision of ``τ`` primitive steps.
+    s_next : int
+        Row of the next choice point (ignored if ``done``).
+    done : bool
+        ``s_next`` is terminal (no bootstrap).
+    alpha : float
+        Step size α.
+    lam : float
+        Trace decay λ.
+    replacing : bool
+        Replacing (True) or accumulating traces.
+
+    Returns
+    -------
+    float
+        The TD error δ, as for :func:`q_update`.
+
+    Raises
+    ------
+    ParameterTypeError
+        If ``Q`` is not a float64 NumPy array, or a number is not a number.
+    ValidationError
+        If ``Q`` is not a writable C-contiguous 2-D table, ``s``, ``a`` or ``s_next``
+        is outside it, or a number is not finite.
+
+    See Also
+    --------
+    WatkinsQLambda : the learner built on it.
+    """
+    owner = "qlambda_update"
+    Q = _table(Q, "Q", owner)
+    E = _table(E, "E", owner, shape=Q.shape)
+    s, a, s_next, done, (reward, discount, alpha) = _common(Q, s, a, reward, discount, s_next, done, alpha, owner)
+    lam = float(V.float_array(lam, "lam", owner, ndim=0))
+    replacing = V.flag(replacing, "replacing", owner)
+    return float(qlambda_update_kernel(Q, E, s, a, reward, discount, s_next, done, alpha, lam, replacing))
 
 
 # ----------------------------------------------------------------------------- labels
@@ -384,7 +524,7 @@ class _TabularQ:
 
     def _kernel_update(self, i, j, r, disc, k, d):
         n = self.n_states
-        return q_update(self._Q[:n], i, j, r, disc, k, d, self._alpha)
+        return q_update_kernel(self._Q[:n], i, j, r, disc, k, d, self._alpha)
 
     # ------------------------------------------------------------------ freezing
     def freeze(self, default: Hashable | None = None) -> GreedyPolicy:
@@ -551,7 +691,7 @@ class WatkinsQLambda(_TabularQ):
 
     def _kernel_update(self, i, j, r, disc, k, d):
         n = self.n_states
-        return qlambda_update(self._Q[:n], self._E[:n], i, j, r, disc, k, d, self._alpha, self._lam,
+        return qlambda_update_kernel(self._Q[:n], self._E[:n], i, j, r, disc, k, d, self._alpha, self._lam,
                               self._trace_kind == "replacing")
 
     def __repr__(self):
