@@ -47,29 +47,34 @@ def reference_observation(p, state):
     L = p.arena
     fx, fy = state.frog[F.F_X], state.frog[F.F_Y]
     th = 2 * math.pi * state.frog[F.F_H] / p.n_headings
-    seen = []
+    seen, alive_d = [], []
     for k, row in enumerate(state.prey):
         if not row[F.Q_ALIVE]:
             continue
         dx = (row[0] - fx + L / 2) % L - L / 2
         dy = (row[1] - fy + L / 2) % L - L / 2
         d = math.hypot(dx, dy)
+        alive_d.append(d)
         if d <= p.perception:
             b = abs(math.atan2(-dx * math.sin(th) + dy * math.cos(th), dx * math.cos(th) + dy * math.sin(th)))
             seen.append((d, k, b))
     e = state.frog[F.F_E]
     elev = 0 if e < p.energy_max / 3 else (1 if e < 2 * p.energy_max / 3 else 2)
     if not seen:
-        return F.encode_observation(2, 1, 0, elev, 0), None
+        return F.encode_observation(2, 1, 0, elev, 0), ([], alive_d)
     d, k, b = min(seen)
     dist = 0 if d <= p.near else (1 if d <= p.mid else 2)
     zone = 0 if b <= p.centre_half_angle else 1
     ptype = int(state.prey[k, F.Q_TYPE]) if p.observe_type else 0
-    return F.encode_observation(dist, zone, int(len(seen) >= 2), elev, ptype), seen
+    return F.encode_observation(dist, zone, int(len(seen) >= 2), elev, ptype), (seen, alive_d)
 
 
-def near_boundary(p, seen, tol=1e-9):
-    if seen is None:
+def near_boundary(p, info, tol=1e-9):
+    seen, alive_d = info
+    # a prey just outside the perception radius is not seen, yet rounding may put it inside
+    if any(abs(d - p.perception) < tol for d in alive_d):
+        return True
+    if not seen:
         return False
     ds = sorted(s[0] for s in seen)
     if len(ds) >= 2 and ds[1] - ds[0] < tol:
@@ -549,3 +554,18 @@ def test_the_searching_oracle_beats_the_straight_hopping_one(preset):
     # it is the search rule: the straight-hopping oracle starves far more often
     assert (F.rollout_oracle(p, seeds=seeds, search_every=0).status == 1).sum() > \
         (F.rollout_oracle(p, seeds=seeds, search_every=5).status == 1).sum()
+
+
+def test_functional_core_checks_the_state():
+    """Review 10 #19: observe/step took any object (raw AttributeError) and a state of the other world."""
+    sd = F.initial_state("dynamic", 3)
+    ss = F.initial_state("static", 3)
+    assert F.observe("static", ss) == F.observe("static", ss._replace(frog=ss.frog.copy()))
+    with pytest.raises(cf.ValidationError, match="prey types"):
+        F.observe("static", sd)
+    with pytest.raises(cf.ValidationError, match="prey types"):
+        F.step("static", sd, 2)
+    with pytest.raises(cf.ParameterTypeError, match="ForagingState"):
+        F.observe("static", None)
+    with pytest.raises(cf.ValidationError, match="prey"):
+        F.step("static", ss._replace(prey=ss.prey[:3]), 2)

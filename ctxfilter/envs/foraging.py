@@ -1064,6 +1064,25 @@ def _wrap_array(x, L) -> np.ndarray:
     return np.where(v >= L, v - L, v)
 
 
+def _check_state(p: ForagingParams, state, owner: str) -> None:
+    """``state`` is a ForagingState of this world: its arrays' shapes and its prey types."""
+    if not isinstance(state, ForagingState):
+        raise ParameterTypeError(f"The 'state' parameter of {owner} must be a ForagingState; got "
+                                 f"{type(state).__name__}.")
+    ok = (isinstance(state.frog, np.ndarray) and state.frog.shape == (10,) and state.frog.dtype == np.float64
+          and isinstance(state.prey, np.ndarray) and state.prey.shape == (p.n_prey, 5)
+          and state.prey.dtype == np.float64 and isinstance(state.rng, np.ndarray) and state.rng.shape == (1,)
+          and state.rng.dtype == np.uint64)
+    if not ok:
+        raise ValidationError(f"The 'state' parameter of {owner} is not a state of the {p.world!r} world (frog (10,), "
+                              f"prey ({p.n_prey}, 5), rng (1,) uint64); got frog {np.shape(state.frog)}, prey "
+                              f"{np.shape(state.prey)}, rng {np.shape(state.rng)}.")
+    types = state.prey[:, Q_TYPE]
+    if not (np.all(types >= 0) and np.all(types < p.n_types) and np.all(types == np.round(types))):
+        raise ValidationError(f"The 'state' parameter of {owner} holds prey types {sorted(set(types.tolist()))}; "
+                              f"the {p.world!r} world has {p.n_types} (a state of another world?).")
+
+
 def observe(world: str | ForagingParams, state: ForagingState) -> int:
     """The observation symbol the frog receives in ``state``.
 
@@ -1079,7 +1098,9 @@ def observe(world: str | ForagingParams, state: ForagingState) -> int:
     int
         The observation symbol.
     """
-    par, types = _params(world).packed
+    p = _params(world)
+    _check_state(p, state, "observe")
+    par, types = p.packed
     return int(observe_kernel(par, types, state.frog, state.prey))
 
 
@@ -1110,6 +1131,7 @@ def step(world: str | ForagingParams, state: ForagingState, action: int) -> tupl
         If the state is not running or the action is out of range.
     """
     p = _params(world)
+    _check_state(p, state, "step")
     a = _action(action, "step")
     if int(state.frog[F_STATUS]) != S_RUNNING:
         raise ValidationError(f"The 'state' parameter of step must be a running state; got status "
