@@ -104,9 +104,11 @@ class PhaseEstimator:
         Returns
         -------
         means : numpy.ndarray, shape (T, 2)
-            The filtered (or smoothed) estimates of ``(ε, ε̇)``.
+            The filtered (or smoothed) estimates of ``(ε, ε̇)``.  Filtering, the steps
+            before the first measurement are NaN (nothing is known yet); smoothing
+            carries the first measurement back to them.
         covs : numpy.ndarray, shape (T, 2, 2)
-            Their covariances; only with ``return_cov``.
+            Their covariances (NaN where the means are); only with ``return_cov``.
 
         Raises
         ------
@@ -129,8 +131,14 @@ class PhaseEstimator:
         means, covs, _, _ = kf.batch_filter(zs)
         if smooth:
             means, covs, _, _ = kf.rts_smoother(means, covs)
-        out = np.asarray(means).reshape(-1, 2)
-        return (out, np.asarray(covs)) if return_cov else out
+        out = np.array(means).reshape(-1, 2)
+        cov = np.array(covs)
+        if not smooth and first[0] > 0:
+            # the filter uses only the past: before the first measurement it knows nothing (it was started
+            # from that measurement only so that the recursion has a state)
+            out[:first[0]] = np.nan
+            cov[:first[0]] = np.nan
+        return (out, cov) if return_cov else out
 
     def __repr__(self):
         return (f"PhaseEstimator(measurement_std={self.measurement_std}, process_var={self.process_var}, "

@@ -122,3 +122,14 @@ def test_restart_edges_do_not_lead_out_of_attractors():
     assert g.restart_edges[((0, frozenset({0})), (0, frozenset({0, 1})))] == 1
     assert g.attractors(0) == [(0, frozenset({0})), (0, frozenset())]
     assert "style=dashed" in g.to_dot()
+
+
+def test_phase_estimator_knows_nothing_before_the_first_measurement():
+    """Review 10 #20: filtering reported the first measurement (5.0) at the steps before it."""
+    from ctxfilter.phase import PhaseEstimator
+    est = PhaseEstimator(measurement_std=0.01)
+    m, c = est.estimate([np.nan, np.nan, 5.0, 4.9, 4.8], return_cov=True)
+    assert np.isnan(m[:2]).all() and np.isnan(c[:2]).all()
+    assert np.isfinite(m[2:]).all() and m[2, 0] == pytest.approx(5.0, abs=0.05)
+    s = est.estimate([np.nan, np.nan, 5.0, 4.9, 4.8], smooth=True)
+    assert np.isfinite(s).all()
