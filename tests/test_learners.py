@@ -401,7 +401,10 @@ def test_public_update_kernels_check_their_input():
            ((np.zeros((2, 2), dtype=np.int64), 0, 1, 1.0, 0.5, 1, False, 0.1), cf.ParameterTypeError, "float64"),
            (([[0.0, 0.0]], 0, 0, 1.0, 0.5, 0, False, 0.1), cf.ParameterTypeError, "'Q'"),
            ((np.zeros((2, 2)), 0, 0, np.nan, 0.5, 0, False, 0.1), cf.ValidationError, "'reward'"),
-           ((np.zeros((2, 2)), 0, 0, 1.0, 0.5, 0, "no", 0.1), cf.ParameterTypeError, "'done'")]
+           ((np.zeros((2, 2)), 0, 0, 1.0, 0.5, 0, "no", 0.1), cf.ParameterTypeError, "'done'"),
+           ((np.zeros((2, 2)), 0, 0, 1.0, 0.5, 0, False, -1.0), cf.ValidationError, "'alpha'"),
+           ((np.zeros((2, 2)), 0, 0, 1.0, 1.5, 0, False, 0.1), cf.ValidationError, "'discount'"),
+           ((np.zeros((0, 2)), 0, 0, 1.0, 0.5, 0, False, 0.1), cf.ValidationError, "at least one state")]
     ro = np.zeros((2, 2))
     ro.setflags(write=False)
     bad.append(((ro, 0, 0, 1.0, 0.5, 0, False, 0.1), cf.ValidationError, "writable"))

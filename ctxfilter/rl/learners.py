@@ -61,9 +61,9 @@ def _table(Q, name: str, owner: str, shape=None) -> np.ndarray:
         got = type(Q).__name__ if not isinstance(Q, np.ndarray) else f"dtype {Q.dtype}"
         raise ParameterTypeError(f"The {name!r} parameter of {owner} must be a float64 NumPy array (updated in "
                                  f"place); got {got}.")
-    if Q.ndim != 2 or not Q.flags.c_contiguous or not Q.flags.writeable or Q.shape[1] == 0:
+    if Q.ndim != 2 or not Q.flags.c_contiguous or not Q.flags.writeable or 0 in Q.shape:
         raise ValidationError(f"The {name!r} parameter of {owner} must be a writable C-contiguous (n_states, "
-                              f"n_actions) table; got shape {Q.shape}, C-contiguous {Q.flags.c_contiguous}, "
+                              f"n_actions) table with at least one state and one action; got shape {Q.shape}, C-contiguous {Q.flags.c_contiguous}, "
                               f"writable {Q.flags.writeable}.")
     if shape is not None and Q.shape != shape:
         raise ValidationError(f"The {name!r} parameter of {owner} must have the Q-table's shape {shape}; "
@@ -79,6 +79,10 @@ def _common(Q, s, a, reward, discount, s_next, done, alpha, owner):
     done = V.flag(done, "done", owner)
     vals = [float(V.float_array(x, name, owner, ndim=0)) for x, name in
             ((reward, "reward"), (discount, "discount"), (alpha, "alpha"))]
+    if not 0.0 <= vals[1] <= 1.0:
+        raise ValidationError(f"The 'discount' parameter of {owner} must be in [0, 1] (γ^τ); got {vals[1]!r}.")
+    if not 0.0 < vals[2] <= 1.0:
+        raise ValidationError(f"The 'alpha' parameter of {owner} must be in (0, 1]; got {vals[2]!r}.")
     return s, a, s_next, done, vals
 
 
@@ -115,7 +119,8 @@ def q_update(Q: np.ndarray, s: int, a: int, reward: float, discount: float, s_ne
         If ``Q`` is not a float64 NumPy array, or a number is not a number.
     ValidationError
         If ``Q`` is not a writable C-contiguous 2-D table, ``s``, ``a`` or ``s_next``
-        is outside it, or a number is not finite.
+        is outside it, a number is not finite, or ``alpha`` is outside ``(0, 1]`` or
+        ``discount`` (and ``lam``) outside ``[0, 1]``.
 
     See Also
     --------
@@ -180,7 +185,8 @@ def qlambda_update(Q: np.ndarray, E: np.ndarray, s: int, a: int, reward: float, 
         If ``Q`` is not a float64 NumPy array, or a number is not a number.
     ValidationError
         If ``Q`` is not a writable C-contiguous 2-D table, ``s``, ``a`` or ``s_next``
-        is outside it, or a number is not finite.
+        is outside it, a number is not finite, or ``alpha`` is outside ``(0, 1]`` or
+        ``discount`` (and ``lam``) outside ``[0, 1]``.
 
     See Also
     --------
@@ -191,6 +197,8 @@ def qlambda_update(Q: np.ndarray, E: np.ndarray, s: int, a: int, reward: float, 
     E = _table(E, "E", owner, shape=Q.shape)
     s, a, s_next, done, (reward, discount, alpha) = _common(Q, s, a, reward, discount, s_next, done, alpha, owner)
     lam = float(V.float_array(lam, "lam", owner, ndim=0))
+    if not 0.0 <= lam <= 1.0:
+        raise ValidationError(f"The 'lam' parameter of {owner} must be in [0, 1]; got {lam!r}.")
     replacing = V.flag(replacing, "replacing", owner)
     return float(qlambda_update_kernel(Q, E, s, a, reward, discount, s_next, done, alpha, lam, replacing))
 
