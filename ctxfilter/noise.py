@@ -214,8 +214,9 @@ class TruncatedGaussian(Noise):
     Raises
     ------
     ValidationError
-        If ``cov`` is not a finite symmetric positive definite matrix, ``radius`` is
-        not positive, or the truncated mass underflows.
+        If ``cov`` is not a finite symmetric positive definite matrix with eigenvalues
+        in ``[1e-300, 1e300]``, ``radius`` is not positive, or the truncated mass
+        underflows.
 
     See Also
     --------
@@ -247,7 +248,13 @@ class TruncatedGaussian(Noise):
 
     def __init__(self, cov: ArrayLike, radius: float) -> None:
         owner = "TruncatedGaussian"
-        cov_arr, L = V.spd_matrix(np.atleast_2d(cov) if np.ndim(cov) == 0 else cov, "cov", owner)
+        with np.errstate(over="ignore", invalid="ignore"):      # 1e308 entries: refused just below, by name
+            cov_arr, L = V.spd_matrix(np.atleast_2d(cov) if np.ndim(cov) == 0 else cov, "cov", owner)
+            ev = np.linalg.eigvalsh(cov_arr)
+        if ev.min() < VAR_MIN or ev.max() > VAR_MAX:
+            raise ValidationError(f"The 'cov' parameter of {owner} must have eigenvalues in [{VAR_MIN:g}, "
+                                  f"{VAR_MAX:g}] (standard deviations in [{SCALE_MIN:g}, {SCALE_MAX:g}]); got "
+                                  f"{ev.min():.3g} to {ev.max():.3g}.")
         r = V.positive_float(radius, "radius", owner, allow_inf=True)
         self.cov_matrix, self.radius, self.dim = cov_arr, r, cov_arr.shape[0]
         Linv = np.tril(np.linalg.inv(L))
@@ -298,6 +305,18 @@ class TruncatedGaussian(Noise):
         return f"N(0, Σ) truncated to Mahalanobis radius {self.radius:.4g} (d={self.dim})"
 
 
+SCALE_MIN, SCALE_MAX = 1e-150, 1e150     # noise scales whose squares (the variances) are normal float64
+VAR_MIN, VAR_MAX = 1e-300, 1e300
+
+
+def _check_scale(values: np.ndarray, name: str, owner: str, what: str = "") -> None:
+    bad = (values < SCALE_MIN) | (values > SCALE_MAX)
+    if np.any(bad):
+        raise ValidationError(f"The {name!r} parameter of {owner} must lie in [{SCALE_MIN:g}, {SCALE_MAX:g}]{what} "
+                              f"(its square, a variance, must be a normal float64); got "
+                              f"{values[bad].tolist()[:4]}.")
+
+
 def _box_var_series(a: np.ndarray) -> np.ndarray:
     """``Var / h²`` of a standard normal truncated to ``[−a, a]``, for ``a < 1``, by its power series in ``a²``
     (the terms fall factorially; 24 reach below one ulp for ``a < 1``)."""
@@ -327,8 +346,9 @@ class BoxTruncatedGaussian(Noise):
     Raises
     ------
     ValidationError
-        If ``std`` and ``half_width`` are empty, of different shapes, not positive, or
-        the truncated mass underflows.
+        If ``std`` and ``half_width`` are empty, of different shapes, outside
+        ``[1e-150, 1e150]`` (their squares must be normal floats), or the truncated mass
+        underflows.
 
     See Also
     --------
@@ -365,6 +385,8 @@ class BoxTruncatedGaussian(Noise):
             raise ValidationError(f"The 'std' parameter of {owner} must be positive; got {s}.")
         if np.any(h <= 0):
             raise ValidationError(f"The 'half_width' parameter of {owner} must be positive; got {h}.")
+        _check_scale(s, "std", owner)
+        _check_scale(h, "half_width", owner)
         self.std, self.half_width, self.dim = s, h, s.size
         a = h / s
         self._log_masses = _log_sym_mass(a)
@@ -387,9 +409,10 @@ class BoxTruncatedGaussian(Noise):
         small = a < 1.0
         var = np.empty_like(a)
         big = ~small
-        with np.errstate(under="ignore"):
+        with np.errstate(under="ignore", over="ignore"):
             phi = np.exp(-0.5 * a[big] ** 2) / np.sqrt(2 * np.pi)
-        var[big] = self.std[big] ** 2 * (1.0 - 2.0 * a[big] * phi / np.exp(self._log_masses[big]))
+            aphi = np.where(phi > 0, a[big] * phi, 0.0)      # a = 1e300: phi is 0, a φ(a) too
+        var[big] = self.std[big] ** 2 * (1.0 - 2.0 * aphi / np.exp(self._log_masses[big]))
         var[small] = self.half_width[small] ** 2 * _box_var_series(a[small])
         return np.diag(var)
 
@@ -424,7 +447,7 @@ class UniformNoise(Noise):
     Raises
     ------
     ValidationError
-        If ``half_width`` is empty, not finite or not positive.
+        If ``half_width`` is empty, not finite, or outside ``[1e-150, 1e150]``.
 
     See Also
     --------
@@ -450,6 +473,7 @@ class UniformNoise(Noise):
         h = V.float_array(np.atleast_1d(half_width), "half_width", owner, ndim=1)
         if h.size == 0 or np.any(h <= 0):
             raise ValidationError(f"The 'half_width' parameter of {owner} must be non-empty and positive; got {h}.")
+        _check_scale(h, "half_width", owner)
         self.half_width, self.dim = h, h.size
         self.log_norm = -float(np.sum(np.log(2.0 * h)))
 

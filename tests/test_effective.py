@@ -137,8 +137,9 @@ def test_true_model_never_ruled_out_under_obs_noise():
 def test_overflowing_observation_noise_is_named():
     """Review 10 #9: a huge obs_noise overflowed the residual's bound and the error blamed A^k and max_skips."""
     import ctxfilter as cf
-    bank = cf.ModelBank([cf.LinearPhaseModel([[0.5, 0.0], [0.0, 0.5]], [0.0, 0.0], cf.UniformNoise([0.1, 0.1]),
+    bank = cf.ModelBank([cf.LinearPhaseModel([[1e5, 0.0], [0.0, 1e5]], [0.0, 0.0], cf.UniformNoise([0.1, 0.1]),
                                              cf.Box([-1.0, -1.0], [1.0, 1.0]))])
+    big = cf.TruncatedGaussian(np.eye(2) * 1e300, 3.0)      # A C_v A^T overflows
     with pytest.raises(cf.ValidationError, match="observation noise") as err:
-        cf.ContextFilter(bank, obs_noise=cf.UniformNoise([1e200, 1e200]))
+        cf.ContextFilter(bank, obs_noise=big)
     assert "max_skips" not in str(err.value) and type(err.value) is cf.ValidationError

@@ -158,3 +158,22 @@ def test_truncated_gaussian_tiny_radius_keeps_its_mass(d, radius):
     from scipy.special import gammaln
     log_vol = d / 2 * np.log(np.pi) + d * np.log(radius) - gammaln(d / 2 + 1)
     np.testing.assert_allclose(g.logpdf(w), -log_vol, rtol=1e-12)
+
+
+def test_noise_scales_whose_squares_are_not_normal_floats_are_refused():
+    """Review 10 #11: UniformNoise([1e308]) had log_norm -inf (ruled out everywhere), BoxTruncatedGaussian
+    ([1e-300], [1e300]) a NaN covariance, and several raised raw RuntimeWarnings at construction."""
+    for make, name in ((lambda: cf.UniformNoise([1e308]), "half_width"),
+                       (lambda: cf.UniformNoise([1e-320]), "half_width"),
+                       (lambda: cf.BoxTruncatedGaussian([1e-300], [1e300]), "std"),
+                       (lambda: cf.BoxTruncatedGaussian([1.0], [1e200]), "half_width"),
+                       (lambda: cf.BoxTruncatedGaussian([1e-320], [1e-320]), "std"),
+                       (lambda: cf.TruncatedGaussian([[1e308]], 1e3), "cov"),
+                       (lambda: cf.TruncatedGaussian([[1e-320]], 2.0), "cov")):
+        with pytest.raises(cf.ValidationError, match=f"'{name}'"):
+            make()
+    # the edges of the range are fine, with finite constants and covariances
+    for w in (cf.UniformNoise([1e150]), cf.UniformNoise([1e-150]), cf.BoxTruncatedGaussian([1e-150], [1e150]),
+              cf.TruncatedGaussian([[1e300]], 3.0), cf.TruncatedGaussian([[1e-300]], 3.0)):
+        assert np.isfinite(w.log_norm) and np.isfinite(w.cov).all()
+    np.testing.assert_allclose(cf.BoxTruncatedGaussian([1e-150], [1e150]).cov, [[1e-300]], rtol=1e-12)

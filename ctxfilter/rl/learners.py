@@ -63,8 +63,8 @@ def _table(Q, name: str, owner: str, shape=None) -> np.ndarray:
                                  f"place); got {got}.")
     if Q.ndim != 2 or not Q.flags.c_contiguous or not Q.flags.writeable or 0 in Q.shape:
         raise ValidationError(f"The {name!r} parameter of {owner} must be a writable C-contiguous (n_states, "
-                              f"n_actions) table with at least one state and one action; got shape {Q.shape}, C-contiguous {Q.flags.c_contiguous}, "
-                              f"writable {Q.flags.writeable}.")
+                              f"n_actions) table with at least one state and one action; got shape {Q.shape}, "
+                              f"C-contiguous {Q.flags.c_contiguous}, writable {Q.flags.writeable}.")
     if shape is not None and Q.shape != shape:
         raise ValidationError(f"The {name!r} parameter of {owner} must have the Q-table's shape {shape}; "
                               f"got {Q.shape}.")
