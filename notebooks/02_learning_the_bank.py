@@ -47,9 +47,8 @@
 # text: the cells print them.
 
 # %%
-import multiprocessing
 from collections import Counter
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ThreadPoolExecutor
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -95,14 +94,16 @@ print(train[0])
 # (`ctxfilter.trial_seed`), so no trial depends on which process ran it, on how the
 # trials were chunked, or on the order in which chunks finished.  The same seed therefore
 # gives **the same `TrialSet`** in process, on a `ProcessPoolExecutor` or on a Dask
-# cluster (`client.get_executor()`).  A small check with two worker processes (started
-# with `spawn`, the start method that is safe from a multi-threaded kernel):
+# cluster (`client.get_executor()`) — the test suite checks all three.  A small check
+# here with two worker threads, chunks of 4 trials finishing in any order (a process pool
+# works the same way; run from a script, it needs the usual `if __name__ == "__main__":`
+# guard, because `spawn`ed workers re-import the script):
 
 # %%
 local = sample_behavior(system, None, 12, seed=1, progress=False)
-with ProcessPoolExecutor(max_workers=2, mp_context=multiprocessing.get_context("spawn")) as pool:
+with ThreadPoolExecutor(max_workers=2) as pool:
     pooled = sample_behavior(system, None, 12, seed=1, executor=pool, chunk_size=4, progress=False)
-print("ProcessPoolExecutor gives the identical TrialSet:", pooled == local)
+print("a pool of 2 workers gives the identical TrialSet:", pooled == local)
 
 # trials are numbered per controller: sampling in batches (first_trial=...) gives the same trials,
 # and the first 12 trials of each controller are those of the large training set
