@@ -120,6 +120,11 @@ def load_archive(path, format_name: str, version: int, *, owner: str = "load") -
     """
     path = target_path(path, owner)
     with open(path, "rb") as fh:        # OSError (missing, a folder, no permission) passes through
+        head = fh.read(4)
+        fh.seek(0)
+        if head[:2] != b"PK":                # every .npz is a zip archive
+            what = "empty" if not head else f"it starts with {head!r}, not a zip archive's b'PK'"
+            raise FileFormatError(f"{path}: not a ctxfilter file ({what}; ctxfilter saves .npz archives).")
         try:
             npz = np.load(fh, allow_pickle=False)
             if not isinstance(npz, np.lib.npyio.NpzFile):

@@ -88,8 +88,13 @@ def test_truncated_file_refused(tmp_path):
     with pytest.raises(cf.FileFormatError, match="damaged or truncated"):
         cf.ModelBank.load(tmp_path / "cut.npz")
     (tmp_path / "junk.npz").write_bytes(b"not a zip at all")
-    with pytest.raises(cf.FileFormatError):
+    with pytest.raises(cf.FileFormatError, match="not a zip archive") as err:
         cf.ModelBank.load(tmp_path / "junk.npz")
+    assert "pickle" not in str(err.value)       # review 11 #7a: numpy's advice to unpickle was passed on
+    np.save(tmp_path / "arr.npy", np.zeros(3))
+    (tmp_path / "arr.npz").write_bytes((tmp_path / "arr.npy").read_bytes())
+    with pytest.raises(cf.FileFormatError, match="not a ctxfilter file"):
+        cf.ModelBank.load(tmp_path / "arr.npz")
 
 
 def _rewrite(path, out, edit):
