@@ -47,7 +47,7 @@ def _check(bank, zs, policy, on_empty):
 
 
 @settings(max_examples=40, deadline=None)
-@given(data=st.data(), d=st.sampled_from([1, 3, 4, 6]), seed=st.integers(0, 2 ** 32 - 1), T=st.integers(1, 30),
+@given(data=st.data(), d=st.sampled_from([1, 3, 4, 5, 6]), seed=st.integers(0, 2 ** 32 - 1), T=st.integers(1, 30),
        on_empty=st.sampled_from(["reset", "keep", "raise"]))
 def test_every_dimension_matches_reference(data, d, seed, T, on_empty):
     bank = data.draw(banks(kind="linear", dim=d))
