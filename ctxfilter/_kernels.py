@@ -48,6 +48,7 @@ EMPTY_SKIP = 3    # outliers: see step_skip (its own kernels; the three above ne
 # status codes returned by the kernels
 STATUS_OK = 0
 STATUS_EMPTY = 1
+STATUS_NONFINITE = 2   # run_dense: an observation is not finite (the caller takes the general path)
 
 # flag indices (which checks the bank needs at all)
 F_NOISE_ELL = 0   # some model has an ellipsoidal noise bound
@@ -797,6 +798,69 @@ def run_one(cfg, P, flags, logT, dom, log_prior, pmask, Z, Sy, missing, log_b, z
                             restart_out)
         t += 1
     return STATUS_OK, -1, nseg, has_prev
+
+
+def dense_buffers(n, d, T):
+    """Sizes of :func:`run_dense`'s three output buffers: float64, int64, uint64 (callable from Python)."""
+    nw = (n + 63) // 64
+    return n + max(d, 1) + T, 2 * T + 1, T * nw + nw
+
+
+@njit
+def run_dense(cfg, P, flags, logT, dom, log_prior, pmask, Z, record_mu, mu_out, fbuf, ibuf, ubuf):
+    """:func:`run_one` on a phase-space trajectory with nothing missing, in one call of few arguments.
+
+    The trajectory check of :meth:`ContextFilter.run`'s common case runs here, before
+    anything is written: a value of ``Z`` that is not finite returns ``(STATUS_NONFINITE,
+    its step, 0, False, 0)`` and the caller takes the general path (whose checks give the
+    message, or read NaN rows as missing).  The outputs and state live in three buffers
+    (:func:`dense_buffers`; numba unboxes each argument, so fewer arguments cost less):
+
+    * ``fbuf``: final log beliefs ``[0, n)``, previous point ``[n, n + d)``, per-step log
+      likelihoods ``[n + d, n + d + T)``;
+    * ``ibuf``: segment index per step ``[0, T)``, the steps of the restarts ``[T, T + r)``,
+      the previous symbol ``[2T]``;
+    * ``ubuf``: segment bit masks ``[0, T nw)`` (``(T, nw)``, row-major), the final context
+      set's words ``[T nw, T nw + nw)``.
+
+    Returns (status, step where the status arose or -1, number of segments, has_prev, r).
+    """
+    T = Z.shape[0]
+    d = cfg[C_D]
+    bad = False
+    for t in range(T):
+        for i in range(d):
+            v = Z[t, i]
+            bad = bad | (not (v - v == 0.0))      # inf - inf and NaN - NaN are NaN
+        if bad:
+            return STATUS_NONFINITE, t, np.int64(0), False, np.int64(0)
+    n = log_prior.shape[0]
+    nw = (n + 63) // 64
+    dz = max(d, 1)
+    log_b = fbuf[0:n]
+    zprev = fbuf[n:n + dz]
+    ll = fbuf[n + dz:n + dz + T]
+    seg = ibuf[0:T]
+    rpos = ibuf[T:2 * T]
+    sprev = ibuf[2 * T:2 * T + 1]
+    masks = ubuf[0:T * nw].reshape((T, nw))
+    words = ubuf[T * nw:T * nw + nw]
+    for i in range(dz):
+        zprev[i] = 0.0
+    sprev[0] = 0
+    for wi in range(nw):
+        words[wi] = np.uint64(0)
+    missing = np.zeros(T, dtype=np.bool_)
+    rs = np.empty(T, dtype=np.bool_)
+    st, at, nseg, has_prev = run_one(cfg, P, flags, logT, dom, log_prior, pmask, Z, np.zeros(1, dtype=np.int64),
+                                     missing, log_b, zprev, sprev, words, record_mu, mu_out, seg, masks, ll, rs)
+    nr = np.int64(0)
+    if st == STATUS_OK:               # (after a raise the rows past the step were not written)
+        for t in range(T):
+            if rs[t]:
+                rpos[nr] = t
+                nr += 1
+    return st, at, nseg, has_prev, nr
 
 
 @njit

@@ -511,15 +511,32 @@ def _build_results(bank, registry, policies, offsets, nsegs, seg, masks, ll, res
     # Python lists from here on: indexing them is cheaper than indexing arrays, per trajectory
     off, sbase, nss, pols = offsets.tolist(), seg_base.tolist(), nsegs.tolist(), pol.tolist()
     cc, rc, seg_ids = chg_cut.tolist(), rs_cut.tolist(), seg_id.tolist()
-    final = _normalised_log(log_b)
+    # each result keeps its row of the final log beliefs and normalises it on first access
+    # (FilterResult.final_log_mu, as run() does: the same bits as _normalised_log's, and most
+    # callers never ask; rows with a model ruled out cost a Python loop of NumPy calls each)
+    rows = list(log_b)
+    new = object.__new__
     out = []
     for i in range(N):
         a, b = off[i], off[i + 1]
         sb = sbase[i]
-        sets = {k: uid_set[k] for k in seg_ids[sb:sb + nss[i]]}
-        out.append(_result(pols[i], ids_all[a:b], sets, None if mu is None else mu[a:b], chg_pos[cc[i]:cc[i + 1]],
-                           rs_pos[rc[i]:rc[i + 1]], None if mu is None else ll[a:b], totals[i], registry, final[i],
-                           _NO_SKIPS if skipped is None else sk_pos[sk_cut[i]:sk_cut[i + 1]]))
+        ns = nss[i]
+        if ns == 1:
+            k = seg_ids[sb]
+            sets = {k: uid_set[k]}
+        else:
+            sets = {k: uid_set[k] for k in seg_ids[sb:sb + ns]}
+        c0, c1 = cc[i], cc[i + 1]
+        r0, r1 = rc[i], rc[i + 1]
+        res = new(FilterResult)
+        res.__dict__.update(policy=pols[i], context_ids=ids_all[a:b], context_sets=sets,
+                            mu=None if mu is None else mu[a:b],
+                            change_points=chg_pos[c0:c1] if c1 > c0 else _NO_STEPS,
+                            restarts=rs_pos[r0:r1] if r1 > r0 else _NO_STEPS,
+                            log_likelihoods=None if mu is None else ll[a:b], log_likelihood=totals[i],
+                            registry=registry, _raw_log_b=rows[i],
+                            skipped=_NO_SKIPS if skipped is None else sk_pos[sk_cut[i]:sk_cut[i + 1]])
+        out.append(res)
     return out
 
 
@@ -669,6 +686,8 @@ class ContextFilter:
         self._words = np.zeros((n + 63) // 64, dtype=np.uint64)
         self._pmask = None
         self._unpacked: dict = {}       # mask bytes -> frozenset, for run()'s results
+        self._id_cache: tuple = (None, {})   # (registry, {(policy, mask): (id, set)}), for run()'s fast path
+        self._step_head: tuple | None = None
         self._no_mu = np.empty((0, n))  # run(return_mu=False)'s beliefs output: none (the kernel never writes it)
         self.policy: int | None = None
         self.changed = False
@@ -924,6 +943,8 @@ class ContextFilter:
             self.log_likelihood = lik
             self.restarted = restarted
             return
+        if self._step_head is None:
+            self._bind_step()
         if self._on_empty == K.EMPTY_RAISE:
             saved = (self._log_b.copy(), self._zprev.copy(), self._sprev.copy(), self._words.copy())
             st, lik, restarted, changed = K.step(*self._step_head, self._has_prev, zarr, s, *self._step_tail)
@@ -1056,6 +1077,13 @@ class ContextFilter:
             row = self.bank.policy_row(policy)
         if self._win is not None:
             return self._window_run(zs, policy, return_mu)
+        if type(zs) is np.ndarray and zs.dtype is _F64 and zs.ndim == 2 and zs.shape[1] == self._dim \
+                and zs.shape[0] > 0 and (fl := zs.flags).c_contiguous and fl.writeable and not self._skipping:
+            # the common case: a float64 (T, d) array; run_dense checks its values (finite) before it
+            # writes anything, and takes few arguments (see run_dense); anything else goes the general way
+            res = self._run_dense(zs, policy, row, return_mu)
+            if res is not None:
+                return res
         Z, S, missing = V.observations(zs, owner, "zs", dim=self._dim, n_symbols=self._n_symbols)
         if self._encode:
             S = self._pk.encode(S)
@@ -1107,6 +1135,82 @@ class ContextFilter:
         self.restarted = bool(rs[T - 1])
         self.skipped = bool(sk[T - 1]) if sk is not None else False
         self.log_likelihood = float(ll[T - 1])
+        return res
+
+    def _run_dense(self, Z, policy, row, return_mu):
+        """:meth:`run` on a checked-shape float64 trajectory through :func:`~ctxfilter._kernels.run_dense`.
+
+        Returns None (nothing changed) when a value of ``Z`` is not finite: the general
+        path then checks it.  The same result and final state as the general path, bit
+        for bit (the same kernel, :func:`~ctxfilter._kernels.run_one`, behind it).
+        """
+        T = Z.shape[0]
+        n = self._n
+        nw = self._nw
+        dz = self._zprev.shape[0]
+        pk = self._pk
+        pmask = self._pmask_rows[row]
+        fbuf = np.empty(n + dz + T)
+        ibuf = np.empty(2 * T + 1, dtype=np.int64)
+        ubuf = np.empty(T * nw + nw, dtype=np.uint64)
+        mu = np.empty((T, n)) if return_mu else self._no_mu
+        st, at, nseg, has_prev, nr = K.run_dense(self._cfg, pk.P, pk.flags, pk.logT, pk.dom, pk.log_prior, pmask, Z,
+                                                 return_mu, mu, fbuf, ibuf, ubuf)
+        if st == K.STATUS_NONFINITE:
+            return None
+        if st == K.STATUS_EMPTY:
+            raise EmptyContextError(f"Observation {at} of the trajectory ruled out every model (on_empty='raise').",
+                                    step=int(at))
+        words = ubuf[T * nw:]
+        if T == 1:
+            changed = self.policy is None or words.tobytes() != self._words.tobytes()
+        else:
+            changed = nseg > 1 and ibuf.item(T - 1) != ibuf.item(T - 2)
+        # context ids: (policy, mask) -> (id, set) cached per filter, for the registry it was filled from
+        cache = self._id_cache
+        if cache[0] is not self.registry:
+            cache = self._id_cache = (self.registry, {})
+        ids_of = cache[1]
+        keys = ubuf[:nseg].tolist() if nw == 1 else [ubuf[j * nw:(j + 1) * nw].tobytes() for j in range(nseg)]
+        sets = {}
+        ids = []
+        for j, key in enumerate(keys):
+            hit = ids_of.get((policy, key))
+            if hit is None:
+                ctx = _unpack_mask(ubuf[j * nw:(j + 1) * nw], n)
+                hit = (self.registry.id(policy, ctx), ctx)
+                if len(ids_of) < 4096:
+                    ids_of[(policy, key)] = hit
+            ids.append(hit[0])
+            sets[hit[0]] = hit[1]
+        seg = ibuf[:T]
+        if nseg == 1:
+            change_points = _NO_STEPS
+            seg.fill(ids[0])                 # the buffer's own rows: they become the ids
+            context_ids = seg
+        else:
+            change_points = seg.searchsorted(np.arange(1, nseg))   # seg steps up by one at each change
+            context_ids = np.array(ids, dtype=np.int64)[seg]
+        context_ids.setflags(write=False)
+        ll = fbuf[n + dz:]
+        log_b = fbuf[:n]
+        res = object.__new__(FilterResult)
+        res.__dict__.update(policy=policy, context_ids=context_ids, context_sets=sets, mu=mu if return_mu else None,
+                            change_points=change_points, restarts=ibuf[T:T + nr] if nr else _NO_STEPS,
+                            log_likelihoods=ll if return_mu else None,
+                            log_likelihood=float(np.add.reduceat(ll, _ZERO)[0]), registry=self.registry,
+                            _raw_log_b=log_b, skipped=_NO_SKIPS)
+        # the filter's final state: a copy of the beliefs (the result keeps its own), views of the rest
+        self._log_b, self._zprev, self._sprev, self._has_prev = log_b.copy(), fbuf[n:n + dz], ibuf[2 * T:], has_prev
+        self._words = words
+        self.policy = policy
+        self._pmask = pmask
+        self._step_head = None               # update() binds step's arguments when it next runs
+        self._context = None
+        self.changed = changed
+        self.restarted = nr > 0 and ibuf.item(T + nr - 1) == T - 1
+        self.skipped = False
+        self.log_likelihood = fbuf.item(n + dz + T - 1)
         return res
 
     def __repr__(self):

@@ -124,3 +124,79 @@ def test_packed_arrays_are_read_only_views_of_the_kernels_writable_ones(system):
         kf = kernel_arrays(far)
         assert all(getattr(kf, name).flags.writeable for name in ("P", "flags", "logT", "dom", "log_prior", "pmasks"))
         np.testing.assert_array_equal(kf.P, pk.P)
+
+
+def _result_fields(res):
+    return (res.policy, res.context_ids.tolist(), res.context_sets, None if res.mu is None else res.mu.tobytes(),
+            res.change_points.tolist(), res.restarts.tolist(),
+            None if res.log_likelihoods is None else res.log_likelihoods.tobytes(), res.log_likelihood,
+            res.final_log_mu.tobytes(), res.skipped.tolist())
+
+
+def _state(f):
+    return (f.log_mu.tobytes(), f.context, f.policy, f.changed, f.restarted, f.skipped, f.log_likelihood)
+
+
+def _wide_bank(n):
+    """``n`` continuous models (more than 64: context sets of several words), some ruled out on the way."""
+    A = np.array([[0.9, 0.1], [-0.1, 0.9]])
+    return cf.ModelBank([cf.LinearPhaseModel(A, [0.02 * k, 0.0], cf.TruncatedGaussian(0.01 * np.eye(2), 3.0 + k % 5),
+                                             cf.Box([-5, -5], [5, 5])) for k in range(n)])
+
+
+@pytest.mark.parametrize("on_empty", ["reset", "keep", "raise"])
+def test_run_dense_path_is_the_general_path_bit_for_bit(system, on_empty):
+    """run() on a float64 (T, d) array (run_dense: few arguments, values checked in the kernel, outputs in
+    three buffers, ids cached per filter) gives the general path's result and final state, and update()
+    continues from the same state; non-finite values fall back to the general path (NaN rows missing,
+    inf refused with the message), nothing changed before."""
+    rng = np.random.default_rng(11)
+    for bank, policies in ((system.bank, (0, 1)), (_wide_bank(70), (0,))):
+        fast = cf.ContextFilter(bank, on_empty=on_empty)
+        slow = cf.ContextFilter(bank, on_empty=on_empty, registry=fast.registry)
+        for i in range(40):
+            policy = policies[i % len(policies)]
+            if bank is system.bank:
+                zs = np.asarray(system.sample_trial(policy=policy, rng=int(rng.integers(1 << 30))).observations)
+                zs = zs + 0.01 * rng.standard_normal(zs.shape) * (i % 3)      # noise: restarts and empty sets
+            else:
+                zs = np.cumsum(0.05 * rng.standard_normal((int(rng.integers(1, 30)), 2)), axis=0)
+            zs = np.ascontiguousarray(zs[: int(rng.integers(1, zs.shape[0] + 1))])
+            if i % 7 == 3 and zs.shape[0] > 2:
+                zs[1] = np.nan                                                   # missing: the general path
+            for mu in (True, False):
+                try:
+                    want = slow.run(zs.tolist(), policy, return_mu=mu)          # a list: the general path
+                except cf.EmptyContextError as exc:
+                    with pytest.raises(cf.EmptyContextError, match=f"Observation {exc.step} "):
+                        fast.run(zs, policy, return_mu=mu)
+                    assert _state(fast) == _state(slow)
+                    continue
+                got = fast.run(zs, policy, return_mu=mu)
+                assert _result_fields(got) == _result_fields(want)
+                assert _state(fast) == _state(slow)
+            z = zs[-1] + 0.001
+            outcome = []
+            for f in (fast, slow):
+                try:
+                    f.update(z)
+                    outcome.append(None)
+                except cf.EmptyContextError as exc:
+                    outcome.append(str(exc))
+            assert outcome[0] == outcome[1] and _state(fast) == _state(slow)
+        bad = zs.copy()
+        bad[-1, 1] = -np.inf
+        before = _state(fast)
+        with pytest.raises(cf.ValidationError, match=f"observation {bad.shape[0] - 1} "):
+            fast.run(bad, policies[0])
+        assert _state(fast) == before
+        fast.registry = cf.ContextRegistry()                   # a new registry: the id cache starts over
+        slow.registry = fast.registry
+        assert _outcome(fast, zs, policies[0]) == _outcome(slow, zs.tolist(), policies[0])
+
+
+def _outcome(f, zs, policy):
+    try:
+        return _result_fields(f.run(zs, policy))
+    except cf.EmptyContextError as exc:
+        return str(exc)
