@@ -800,12 +800,6 @@ def run_one(cfg, P, flags, logT, dom, log_prior, pmask, Z, Sy, missing, log_b, z
     return STATUS_OK, -1, nseg, has_prev
 
 
-def dense_buffers(n, d, T):
-    """Sizes of :func:`run_dense`'s three output buffers: float64, int64, uint64 (callable from Python)."""
-    nw = (n + 63) // 64
-    return n + max(d, 1) + T, 2 * T + 1, T * nw + nw
-
-
 @njit
 def run_dense(cfg, P, flags, logT, dom, log_prior, pmask, Z, record_mu, mu_out, fbuf, ibuf, ubuf):
     """:func:`run_one` on a phase-space trajectory with nothing missing, in one call of few arguments.
@@ -814,16 +808,18 @@ def run_dense(cfg, P, flags, logT, dom, log_prior, pmask, Z, record_mu, mu_out, 
     anything is written: a value of ``Z`` that is not finite returns ``(STATUS_NONFINITE,
     its step, 0, False, 0)`` and the caller takes the general path (whose checks give the
     message, or read NaN rows as missing).  The outputs and state live in three buffers
-    (:func:`dense_buffers`; numba unboxes each argument, so fewer arguments cost less):
+    (numba unboxes each argument, so fewer arguments cost less; ``nw = ceil(n / 64)``):
 
     * ``fbuf``: final log beliefs ``[0, n)``, previous point ``[n, n + d)``, per-step log
       likelihoods ``[n + d, n + d + T)``;
     * ``ibuf``: segment index per step ``[0, T)``, the steps of the restarts ``[T, T + r)``,
-      the previous symbol ``[2T]``;
+      the change points (steps where a segment starts, ``t >= 1``) ``[2T, 2T + segments - 1)``,
+      the previous symbol ``[3T]``;
     * ``ubuf``: segment bit masks ``[0, T nw)`` (``(T, nw)``, row-major), the final context
       set's words ``[T nw, T nw + nw)``.
 
-    Returns (status, step where the status arose or -1, number of segments, has_prev, r).
+    Returns (status, step where the status arose or -1, number of segments, has_prev, r, the
+    total log likelihood — as ``np.add.reduceat`` sums the per-step values, :func:`reduceat_sum`).
     """
     T = Z.shape[0]
     d = cfg[C_D]
@@ -833,7 +829,7 @@ def run_dense(cfg, P, flags, logT, dom, log_prior, pmask, Z, record_mu, mu_out, 
             v = Z[t, i]
             bad = bad | (not (v - v == 0.0))      # inf - inf and NaN - NaN are NaN
         if bad:
-            return STATUS_NONFINITE, t, np.int64(0), False, np.int64(0)
+            return STATUS_NONFINITE, t, np.int64(0), False, np.int64(0), 0.0
     n = log_prior.shape[0]
     nw = (n + 63) // 64
     dz = max(d, 1)
@@ -842,7 +838,8 @@ def run_dense(cfg, P, flags, logT, dom, log_prior, pmask, Z, record_mu, mu_out, 
     ll = fbuf[n + dz:n + dz + T]
     seg = ibuf[0:T]
     rpos = ibuf[T:2 * T]
-    sprev = ibuf[2 * T:2 * T + 1]
+    cpos = ibuf[2 * T:3 * T]
+    sprev = ibuf[3 * T:3 * T + 1]
     masks = ubuf[0:T * nw].reshape((T, nw))
     words = ubuf[T * nw:T * nw + nw]
     for i in range(dz):
@@ -855,12 +852,66 @@ def run_dense(cfg, P, flags, logT, dom, log_prior, pmask, Z, record_mu, mu_out, 
     st, at, nseg, has_prev = run_one(cfg, P, flags, logT, dom, log_prior, pmask, Z, np.zeros(1, dtype=np.int64),
                                      missing, log_b, zprev, sprev, words, record_mu, mu_out, seg, masks, ll, rs)
     nr = np.int64(0)
+    total = 0.0
     if st == STATUS_OK:               # (after a raise the rows past the step were not written)
         for t in range(T):
             if rs[t]:
                 rpos[nr] = t
                 nr += 1
-    return st, at, nseg, has_prev, nr
+        nc = 0
+        for t in range(1, T):
+            if seg[t] != seg[t - 1]:
+                cpos[nc] = t
+                nc += 1
+        total = reduceat_sum(ll)
+    return st, at, nseg, has_prev, nr, total
+
+
+@njit
+def _pairwise_sum(a, lo, n):
+    """NumPy's pairwise summation of ``a[lo:lo + n]`` (``pairwise_sum`` in its loops), in its order."""
+    if n < 8:
+        res = -0.0                 # (as NumPy: a sum of -0.0s stays -0.0)
+        for i in range(n):
+            res += a[lo + i]
+        return res
+    if n <= 128:
+        r0 = a[lo]
+        r1 = a[lo + 1]
+        r2 = a[lo + 2]
+        r3 = a[lo + 3]
+        r4 = a[lo + 4]
+        r5 = a[lo + 5]
+        r6 = a[lo + 6]
+        r7 = a[lo + 7]
+        i = 8
+        while i < n - (n % 8):
+            r0 += a[lo + i]
+            r1 += a[lo + i + 1]
+            r2 += a[lo + i + 2]
+            r3 += a[lo + i + 3]
+            r4 += a[lo + i + 4]
+            r5 += a[lo + i + 5]
+            r6 += a[lo + i + 6]
+            r7 += a[lo + i + 7]
+            i += 8
+        res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+        while i < n:
+            res += a[lo + i]
+            i += 1
+        return res
+    n2 = n // 2
+    n2 -= n2 % 8
+    return _pairwise_sum(a, lo, n2) + _pairwise_sum(a, lo + n2, n - n2)
+
+
+@njit
+def reduceat_sum(a):
+    """``np.add.reduceat(a, [0])[0]`` bit for bit: the first entry plus the pairwise sum of the rest (``len(a) >= 1``).
+
+    (``np.add.reduce`` rounds differently: it is not what the results have always reported.)
+    """
+    return a[0] + _pairwise_sum(a, np.int64(1), a.shape[0] - 1)
 
 
 @njit

@@ -686,7 +686,7 @@ class ContextFilter:
         self._words = np.zeros((n + 63) // 64, dtype=np.uint64)
         self._pmask = None
         self._unpacked: dict = {}       # mask bytes -> frozenset, for run()'s results
-        self._id_cache: tuple = (None, {})   # (registry, {(policy, mask): (id, set)}), for run()'s fast path
+        self._id_cache: tuple = (None, {})   # (registry, {policy: {mask: (id, set)}}), for run()'s fast path
         self._step_head: tuple | None = None
         self._no_mu = np.empty((0, n))  # run(return_mu=False)'s beliefs output: none (the kernel never writes it)
         self.policy: int | None = None
@@ -1151,11 +1151,11 @@ class ContextFilter:
         pk = self._pk
         pmask = self._pmask_rows[row]
         fbuf = np.empty(n + dz + T)
-        ibuf = np.empty(2 * T + 1, dtype=np.int64)
+        ibuf = np.empty(3 * T + 1, dtype=np.int64)
         ubuf = np.empty(T * nw + nw, dtype=np.uint64)
         mu = np.empty((T, n)) if return_mu else self._no_mu
-        st, at, nseg, has_prev, nr = K.run_dense(self._cfg, pk.P, pk.flags, pk.logT, pk.dom, pk.log_prior, pmask, Z,
-                                                 return_mu, mu, fbuf, ibuf, ubuf)
+        st, at, nseg, has_prev, nr, total = K.run_dense(self._cfg, pk.P, pk.flags, pk.logT, pk.dom, pk.log_prior,
+                                                        pmask, Z, return_mu, mu, fbuf, ibuf, ubuf)
         if st == K.STATUS_NONFINITE:
             return None
         if st == K.STATUS_EMPTY:
@@ -1166,42 +1166,52 @@ class ContextFilter:
             changed = self.policy is None or words.tobytes() != self._words.tobytes()
         else:
             changed = nseg > 1 and ibuf.item(T - 1) != ibuf.item(T - 2)
-        # context ids: (policy, mask) -> (id, set) cached per filter, for the registry it was filled from
+        # context ids: mask -> (id, set) cached per filter, registry and policy
+        registry = self.registry
         cache = self._id_cache
-        if cache[0] is not self.registry:
-            cache = self._id_cache = (self.registry, {})
-        ids_of = cache[1]
+        if cache[0] is not registry:
+            cache = self._id_cache = (registry, {})
+        ids_of = cache[1].get(policy)
+        if ids_of is None:
+            ids_of = cache[1][policy] = {}
         keys = ubuf[:nseg].tolist() if nw == 1 else [ubuf[j * nw:(j + 1) * nw].tobytes() for j in range(nseg)]
-        sets = {}
-        ids = []
-        for j, key in enumerate(keys):
-            hit = ids_of.get((policy, key))
-            if hit is None:
-                ctx = _unpack_mask(ubuf[j * nw:(j + 1) * nw], n)
-                hit = (self.registry.id(policy, ctx), ctx)
-                if len(ids_of) < 4096:
-                    ids_of[(policy, key)] = hit
-            ids.append(hit[0])
-            sets[hit[0]] = hit[1]
         seg = ibuf[:T]
         if nseg == 1:
+            hit = ids_of.get(keys[0])
+            if hit is None:
+                hit = self._new_id(ids_of, keys[0], ubuf[:nw], policy)
+            sets = {hit[0]: hit[1]}
             change_points = _NO_STEPS
-            seg.fill(ids[0])                 # the buffer's own rows: they become the ids
+            seg.fill(hit[0])                 # the buffer's own rows: they become the ids
             context_ids = seg
         else:
-            change_points = seg.searchsorted(np.arange(1, nseg))   # seg steps up by one at each change
+            sets = {}
+            ids = []
+            for j, key in enumerate(keys):
+                hit = ids_of.get(key)
+                if hit is None:
+                    hit = self._new_id(ids_of, key, ubuf[j * nw:(j + 1) * nw], policy)
+                ids.append(hit[0])
+                sets[hit[0]] = hit[1]
+            change_points = ibuf[2 * T:2 * T + nseg - 1]       # the kernel's: where seg steps up
             context_ids = np.array(ids, dtype=np.int64)[seg]
         context_ids.setflags(write=False)
-        ll = fbuf[n + dz:]
         log_b = fbuf[:n]
         res = object.__new__(FilterResult)
-        res.__dict__.update(policy=policy, context_ids=context_ids, context_sets=sets, mu=mu if return_mu else None,
-                            change_points=change_points, restarts=ibuf[T:T + nr] if nr else _NO_STEPS,
-                            log_likelihoods=ll if return_mu else None,
-                            log_likelihood=float(np.add.reduceat(ll, _ZERO)[0]), registry=self.registry,
-                            _raw_log_b=log_b, skipped=_NO_SKIPS)
+        d = res.__dict__                     # (item by item: cheaper than update() with keywords)
+        d["policy"] = policy
+        d["context_ids"] = context_ids
+        d["context_sets"] = sets
+        d["mu"] = mu if return_mu else None
+        d["change_points"] = change_points
+        d["restarts"] = ibuf[T:T + nr] if nr else _NO_STEPS
+        d["log_likelihoods"] = fbuf[n + dz:] if return_mu else None
+        d["log_likelihood"] = total
+        d["registry"] = registry
+        d["_raw_log_b"] = log_b
+        d["skipped"] = _NO_SKIPS
         # the filter's final state: a copy of the beliefs (the result keeps its own), views of the rest
-        self._log_b, self._zprev, self._sprev, self._has_prev = log_b.copy(), fbuf[n:n + dz], ibuf[2 * T:], has_prev
+        self._log_b, self._zprev, self._sprev, self._has_prev = log_b.copy(), fbuf[n:n + dz], ibuf[3 * T:], has_prev
         self._words = words
         self.policy = policy
         self._pmask = pmask
@@ -1212,6 +1222,14 @@ class ContextFilter:
         self.skipped = False
         self.log_likelihood = fbuf.item(n + dz + T - 1)
         return res
+
+    def _new_id(self, ids_of, key, row, policy):
+        """Register the set of the mask ``row`` under ``policy``; cache ``(id, set)`` under ``key`` (bounded)."""
+        ctx = _unpack_mask(row, self._n)
+        hit = (self.registry.id(policy, ctx), ctx)
+        if len(ids_of) < 4096:
+            ids_of[key] = hit
+        return hit
 
     def __repr__(self):
         if self.policy is None:

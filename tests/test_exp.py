@@ -50,3 +50,20 @@ def test_normaliser_sums_in_fixed_lanes():
         assert abs(lse - want) <= 4 * np.spacing(max(abs(want), 1.0))
         assert np.array_equal(np.isfinite(a), np.isfinite(lb))
         assert abs(math.fsum(math.exp(v) for v in a if v > -np.inf) - 1.0) < 1e-14
+
+
+@given(st.lists(st.one_of(st.floats(-1e6, 1e6), st.just(0.0), st.just(-0.0), st.just(-np.inf)), min_size=1,
+                max_size=400), st.integers(0, 3))
+def test_reduceat_sum_is_numpys_reduceat_bit_for_bit(xs, scale):
+    """run()'s total log likelihood, summed in the kernel (reduceat_sum), is what np.add.reduceat gives."""
+    a = np.asarray(xs, dtype=float) * 10.0 ** (-3 * scale)
+    want = np.add.reduceat(a, np.zeros(1, dtype=np.int64))[0]
+    got = K.reduceat_sum(a)
+    assert (got == want and math.copysign(1.0, got) == math.copysign(1.0, want)) or (np.isnan(got) and np.isnan(want))
+
+
+def test_reduceat_sum_long_arrays():
+    rng = np.random.default_rng(5)
+    for n in (1, 7, 8, 9, 127, 128, 129, 8191, 8193, 100003, 1_000_001):
+        a = rng.standard_normal(n) * 10.0 ** rng.uniform(-3, 3, n)
+        assert K.reduceat_sum(a) == np.add.reduceat(a, np.zeros(1, dtype=np.int64))[0], n
