@@ -571,6 +571,45 @@ def step(cfg, P, flags, logT, dom, log_prior, pmask, log_b, zprev, sprev, has_pr
     return status, lik, restarted, changed
 
 
+# step_dense's int64 state: cfg, flags, the previous symbol, has_prev
+I_FLAGS = N_CFG
+I_SPREV = N_CFG + N_FLAGS
+I_HAS_PREV = I_SPREV + 1
+N_ISTATE = I_HAS_PREV + 1
+
+
+@njit
+def step_dense(P, logT, dom, fst, ist, bst, ust, z, s):
+    """:func:`step` with its arguments in a few buffers (``update()``'s call: numba unboxes each argument).
+
+    ``fst`` float64: priors ``[0, n)``, log beliefs ``[n, 2n)``, scratch ``ll`` ``[2n, 3n)``,
+    previous point ``[3n, 3n + dz)``, scratch ``work`` (:func:`work_shape`, row-major) after;
+    ``ist`` int64: cfg, flags, previous symbol, has_prev (``I_*``); ``bst`` bool: the
+    policy's mask ``[0, n)``, scratch ``dom_ok`` ``[n, 2n)``; ``ust``: the context set's words.
+    A point ``z`` of a phase-space bank that is not finite returns ``(STATUS_NONFINITE, 0.0,
+    False, False)`` before anything is written (the caller's general path then checks it).
+    has_prev becomes 1 unless the status is STATUS_EMPTY.  Otherwise as :func:`step`.
+    """
+    cfg = ist[0:N_CFG]
+    d = cfg[C_D]
+    if cfg[C_KIND] == KIND_LINEAR:
+        bad = False
+        for i in range(d):
+            v = z[i]
+            bad = bad | (not (v - v == 0.0))      # inf - inf and NaN - NaN are NaN
+        if bad:
+            return STATUS_NONFINITE, 0.0, False, False
+    n = bst.shape[0] // 2
+    dz = max(d, 1)
+    work = fst[3 * n + dz:3 * n + dz + (dz + 2) * n].reshape((dz + 2, n))
+    st, lik, rs, ch = step(cfg, P, ist[I_FLAGS:I_FLAGS + N_FLAGS], logT, dom, fst[0:n], bst[0:n], fst[n:2 * n],
+                           fst[3 * n:3 * n + dz], ist[I_SPREV:I_SPREV + 1], ist[I_HAS_PREV] != 0, z, s, work,
+                           fst[2 * n:3 * n], bst[n:2 * n], ust)
+    if st != STATUS_EMPTY:
+        ist[I_HAS_PREV] = 1
+    return st, lik, rs, ch
+
+
 @njit
 def settle(cfg, P, flags, dom, log_prior, pmask, log_b, has_prev, z, s, before, after, work, dom_ok, words):
     """:func:`_settle_body` as a function of its own (for the rare paths of :func:`run_one`)."""

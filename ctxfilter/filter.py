@@ -686,6 +686,7 @@ class ContextFilter:
         self._words = np.zeros((n + 63) // 64, dtype=np.uint64)
         self._pmask = None
         self._unpacked: dict = {}       # mask bytes -> frozenset, for run()'s results
+        self._plain = False             # no window, no outliers: update() and run() take the dense kernels
         self._id_cache: tuple = (None, {})   # (registry, {policy: {mask: (id, set)}}), for run()'s fast path
         self._step_head: tuple | None = None
         self._no_mu = np.empty((0, n))  # run(return_mu=False)'s beliefs output: none (the kernel never writes it)
@@ -704,6 +705,7 @@ class ContextFilter:
                                       f"no carry or obs_noise; got window={self.window} with on_empty={on_empty!r}, "
                                       f"carry={self.carry!r}, obs_noise={self.obs_noise!r}.")
             self._win = WindowState(pk, self.window)
+        self._plain = not self._skipping and self._win is None
 
     # ------------------------------------------------------------------ the windowed context
     def _window_reset(self, policy, missing, zarr, s, z):
@@ -876,7 +878,7 @@ class ContextFilter:
         self._log_b, self._zprev, self._sprev, self._has_prev, self._words = log_b, zbuf, sbuf, has_prev, words
         self.policy = policy
         self._pmask = pmask
-        self._bind_step()
+        self._step_head = None               # update() binds step's arguments when it next runs
         self._context = None
         self.changed = bool(changed) or first
         self.restarted = False
@@ -885,16 +887,62 @@ class ContextFilter:
             self._sstate[K.S_RUN] = 0
         self.log_likelihood = 0.0 if alive > 0 else -np.inf
 
-    def _bind_step(self) -> None:
-        """The arguments of :func:`step` around ``(has_prev, z, s)``, bound once per state arrays (update()'s fast call).
+    def _bind_step(self) -> tuple:
+        """:func:`~ctxfilter._kernels.step_dense`'s arguments but the observation, bound once per state (update()'s fast call).
 
-        Called wherever the state arrays are replaced (``reset``, ``run``, a raising
-        ``update``'s restore); ``step`` changes them in place.
+        The state (beliefs, previous point and symbol, context words) moves into the
+        kernel's buffers, copied, and the filter's state arrays become views of them;
+        ``step_dense`` changes them in place.  Called by ``update`` when the state was
+        replaced (``reset`` and ``run`` set ``_step_head`` to None).
         """
         pk = self._pk
-        self._step_head = (self._cfg, pk.P, pk.flags, pk.logT, pk.dom, pk.log_prior, self._pmask, self._log_b,
-                           self._zprev, self._sprev)
-        self._step_tail = (self._work, self._ll, self._dom_ok, self._words)
+        n = self._n
+        dz = self._zprev.shape[0]
+        fst = np.empty(3 * n + dz + (dz + 2) * n)
+        fst[:n] = pk.log_prior
+        fst[n:2 * n] = self._log_b
+        fst[3 * n:3 * n + dz] = self._zprev
+        ist = np.empty(K.N_ISTATE, dtype=np.int64)
+        ist[:K.N_CFG] = self._cfg
+        ist[K.I_FLAGS:K.I_FLAGS + K.N_FLAGS] = pk.flags
+        ist[K.I_SPREV] = self._sprev[0]
+        ist[K.I_HAS_PREV] = 1 if self._has_prev else 0
+        bst = np.zeros(2 * n, dtype=np.bool_)
+        bst[:n] = self._pmask
+        ust = self._words.copy()
+        self._log_b = fst[n:2 * n]
+        self._zprev = fst[3 * n:3 * n + dz]
+        self._sprev = ist[K.I_SPREV:K.I_SPREV + 1]
+        self._words = ust
+        self._step_head = (pk.P, pk.logT, pk.dom, fst, ist, bst, ust)
+        return self._step_head
+
+    def _step(self, zarr, s, z) -> int:
+        """One step of the plain filter (no window, no outliers) through ``step_dense``; returns its status."""
+        head = self._step_head
+        if head is None:
+            head = self._bind_step()
+        if self._on_empty == K.EMPTY_RAISE:
+            saved = (self._log_b.copy(), self._zprev.copy(), self._sprev.copy(), self._words.copy())
+            st, lik, restarted, changed = K.step_dense(*head, zarr, s)
+            if st == K.STATUS_EMPTY:
+                self._log_b[:] = saved[0]
+                self._zprev[:] = saved[1]
+                self._sprev[:] = saved[2]
+                self._words[:] = saved[3]
+                raise EmptyContextError(f"The observation {z!r} ruled out every model of the context set "
+                                        f"{self.bank.format_set(self.context)}.")
+        else:
+            st, lik, restarted, changed = K.step_dense(*head, zarr, s)
+        if st == K.STATUS_NONFINITE:
+            return st
+        self._has_prev = True
+        self.changed = changed
+        if changed:
+            self._context = None
+        self.log_likelihood = lik
+        self.restarted = restarted
+        return st
 
     def update(self, z: ArrayLike | None) -> None:
         """Incorporate the next observation (the recursion in the class Notes).
@@ -915,11 +963,12 @@ class ContextFilter:
         """
         if self.policy is None:
             self._need_reset("ContextFilter.update")
-        if type(z) is np.ndarray and z.dtype is _F64 and z.shape == self._zshape and z.flags.c_contiguous \
-                and all(map(math.isfinite, z.tolist())):
-            missing, zarr, s = False, z, 0       # V.observation's common case, checked inline
-        else:
-            missing, zarr, s = self._one(z, "ContextFilter.update")
+        if self._plain and type(z) is np.ndarray and z.dtype is _F64 and z.shape == self._zshape \
+                and z.flags.c_contiguous:
+            # V.observation's common case: the kernel checks the values (finite) before it writes anything
+            if self._step(z, 0, z) != K.STATUS_NONFINITE:
+                return
+        missing, zarr, s = self._one(z, "ContextFilter.update")
         if self._win is not None:
             self._window_update(missing, zarr, s, z)
             return
@@ -943,24 +992,7 @@ class ContextFilter:
             self.log_likelihood = lik
             self.restarted = restarted
             return
-        if self._step_head is None:
-            self._bind_step()
-        if self._on_empty == K.EMPTY_RAISE:
-            saved = (self._log_b.copy(), self._zprev.copy(), self._sprev.copy(), self._words.copy())
-            st, lik, restarted, changed = K.step(*self._step_head, self._has_prev, zarr, s, *self._step_tail)
-            if st == K.STATUS_EMPTY:
-                self._log_b, self._zprev, self._sprev, self._words = saved
-                self._bind_step()
-                raise EmptyContextError(f"The observation {z!r} ruled out every model of the context set "
-                                        f"{self.bank.format_set(self.context)}.")
-        else:
-            st, lik, restarted, changed = K.step(*self._step_head, self._has_prev, zarr, s, *self._step_tail)
-        self._has_prev = True
-        self.changed = changed
-        if changed:
-            self._context = None
-        self.log_likelihood = lik
-        self.restarted = restarted
+        self._step(zarr, s, z)
 
     def predict(self) -> Prediction:
         r"""Mixture prediction of the next observation from the current belief.
@@ -1129,7 +1161,7 @@ class ContextFilter:
         self._words = words
         self.policy = policy
         self._pmask = pmask
-        self._bind_step()
+        self._step_head = None               # update() binds step's arguments when it next runs
         self._context = None
         self.changed = changed
         self.restarted = bool(rs[T - 1])

@@ -200,3 +200,53 @@ def _outcome(f, zs, policy):
         return _result_fields(f.run(zs, policy))
     except cf.EmptyContextError as exc:
         return str(exc)
+
+
+@pytest.mark.parametrize("on_empty", ["reset", "keep", "raise"])
+def test_update_dense_path_is_the_general_path_bit_for_bit(system, on_empty):
+    """update() on a float64 (d,) array (step_dense: the state in the kernel's buffers, the values checked in
+    the kernel) gives what update() on a list gives, step for step — through resets, runs, missing and
+    refused observations and (under "raise") emptying ones, which leave the state as it was."""
+    rng = np.random.default_rng(12)
+    for bank, policies in ((system.bank, (0, 1)), (_wide_bank(70), (0,))):
+        fast = cf.ContextFilter(bank, on_empty=on_empty)
+        slow = cf.ContextFilter(bank, on_empty=on_empty, registry=fast.registry)
+        for i in range(12):
+            policy = policies[i % len(policies)]
+            if bank is system.bank:
+                zs = np.asarray(system.sample_trial(policy=policy, rng=int(rng.integers(1 << 30))).observations)
+                zs = zs + 0.02 * rng.standard_normal(zs.shape) * (i % 3)
+            else:
+                zs = np.cumsum(0.05 * rng.standard_normal((25, 2)), axis=0)
+            if i % 2:
+                outcomes = [_outcome(fast, zs[:3], policy), _outcome(slow, zs[:3].tolist(), policy)]
+                assert outcomes[0] == outcomes[1]
+            else:
+                for f in (fast, slow):
+                    try:
+                        f.reset(policy, zs[0])
+                    except cf.EmptyContextError:
+                        pass
+            assert _state(fast) == _state(slow)
+            for t, z in enumerate(zs[1:]):
+                z = z.copy()
+                if t % 9 == 4:
+                    z[0] = np.nan                                   # missing
+                if t % 11 == 6:
+                    z = z + 30.0                                    # rules out every model
+                got = []
+                for f, arg in ((fast, z), (slow, z.tolist())):
+                    try:
+                        f.update(arg)
+                        got.append(None)
+                    except cf.EmptyContextError as exc:
+                        got.append(str(exc).replace("array(", "").replace(")", ""))
+                assert _state(fast) == _state(slow), (i, t)
+                if on_empty == "raise":
+                    assert (got[0] is None) == (got[1] is None)
+            before = _state(fast)
+            with pytest.raises(cf.ValidationError, match="finite"):
+                fast.update(np.array([np.inf, 0.0]))
+            assert _state(fast) == before
+            np.testing.assert_array_equal(fast.mu, slow.mu)
+            assert fast.context_id == slow.context_id
