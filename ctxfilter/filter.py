@@ -375,6 +375,8 @@ FilterResult.final_log_mu = _FinalLogMu()      # type: ignore[assignment]
 
 
 _ZERO = np.zeros(1, dtype=np.int64)
+_NONFINITE = K.STATUS_NONFINITE
+_EMPTY_RAISE = K.EMPTY_RAISE
 _NO_STEPS = np.zeros(0, dtype=np.int64)     # shared by every result without change points: read-only
 _NO_STEPS.setflags(write=False)
 
@@ -966,7 +968,18 @@ class ContextFilter:
         if self._plain and type(z) is np.ndarray and z.dtype is _F64 and z.shape == self._zshape \
                 and z.flags.c_contiguous:
             # V.observation's common case: the kernel checks the values (finite) before it writes anything
-            if self._step(z, 0, z) != K.STATUS_NONFINITE:
+            head = self._step_head
+            if head is not None and self._on_empty != _EMPTY_RAISE:      # (_step's common case, inline)
+                st, lik, restarted, changed = K.step_dense(*head, z, 0)
+                if st != _NONFINITE:
+                    self._has_prev = True
+                    self.changed = changed
+                    if changed:
+                        self._context = None
+                    self.log_likelihood = lik
+                    self.restarted = restarted
+                    return
+            elif self._step(z, 0, z) != _NONFINITE:
                 return
         missing, zarr, s = self._one(z, "ContextFilter.update")
         if self._win is not None:
@@ -1242,8 +1255,9 @@ class ContextFilter:
         d["registry"] = registry
         d["_raw_log_b"] = log_b
         d["skipped"] = _NO_SKIPS
-        # the filter's final state: a copy of the beliefs (the result keeps its own), views of the rest
-        self._log_b, self._zprev, self._sprev, self._has_prev = log_b.copy(), fbuf[n:n + dz], ibuf[3 * T:], has_prev
+        # the filter's final state: views of the buffers — log_b is the result's too: nothing writes the
+        # state's arrays in place before _bind_step has copied them into step_dense's buffers (a plain filter)
+        self._log_b, self._zprev, self._sprev, self._has_prev = log_b, fbuf[n:n + dz], ibuf[3 * T:], has_prev
         self._words = words
         self.policy = policy
         self._pmask = pmask

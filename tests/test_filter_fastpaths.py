@@ -173,8 +173,15 @@ def test_run_dense_path_is_the_general_path_bit_for_bit(system, on_empty):
                     assert _state(fast) == _state(slow)
                     continue
                 got = fast.run(zs, policy, return_mu=mu)
-                assert _result_fields(got) == _result_fields(want)
                 assert _state(fast) == _state(slow)
+                if not i % 4:                  # the state moves on; the result (final_log_mu not asked for yet) does not
+                    z = zs[-1] + 0.001
+                    for f in (fast, slow):
+                        try:
+                            f.update(z)
+                        except cf.EmptyContextError:
+                            pass
+                assert _result_fields(got) == _result_fields(want)
             z = zs[-1] + 0.001
             outcome = []
             for f in (fast, slow):
