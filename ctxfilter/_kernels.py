@@ -703,6 +703,15 @@ def beliefs(log_b, out):
 
 
 @njit
+def beliefs_rows(log_rows, out):
+    """``out[t] = exp(log_rows[t])`` for every row, with the exp of :func:`beliefs` (the windowed batch's
+    beliefs are then the streaming filter's, bit for bit)."""
+    work = np.empty((2, log_rows.shape[1]))
+    for t in range(log_rows.shape[0]):
+        _record_mu(log_rows[t], out, t, work)
+
+
+@njit
 def _begin(cfg, P, flags, dom, log_prior, pmask, log_b, zprev, sprev, missing, Z, s0, dom_ok, words, work, record_mu,
            mu_out, seg_out, masks_out, ll_out, restart_out):
     """The reset of a whole run (:func:`run_one`, :func:`run_skip`) and its row 0 of the outputs: (alive, has_prev)."""
@@ -1027,13 +1036,18 @@ def restart_carry(log_b, saved, log_prior, pmask, dom_ok, work, carry):
     if carry == 0.0:
         return restart(log_b, log_prior, pmask, dom_ok, work)
     n = log_b.shape[0]
-    tot = 0.0
+    mx = -np.inf                  # Σ_policy π in log space: priors near 1e308 must not overflow
     anyb = False
     for k in range(n):
-        if pmask[k]:
-            tot += np.exp(log_prior[k])
+        if pmask[k] and log_prior[k] > mx:
+            mx = log_prior[k]
         anyb = anyb or saved[k] > -np.inf
-    lp = np.log1p(-carry) - np.log(tot) if anyb else -np.log(tot)
+    tot = 0.0
+    for k in range(n):
+        if pmask[k]:
+            tot += np.exp(log_prior[k] - mx)
+    ltot = mx + np.log(tot)
+    lp = np.log1p(-carry) - ltot if anyb else -ltot
     lc = np.log(carry)
     for k in range(n):
         a = log_prior[k] + lp

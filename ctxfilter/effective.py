@@ -107,6 +107,32 @@ def check_obs_noise(obs_noise: Noise | None, dim: int | None, owner: str) -> Noi
     return obs_noise
 
 
+class _Overflow(Exception):
+    """Internal: a k-step model or residual that float64 cannot hold; the public functions turn it into a
+    ValidationError that names the cause."""
+
+
+def _overflow_error(name, A, steps, obs_noise, owner):
+    causes, advice = [], []
+    if steps > 1:
+        rho = float(np.max(np.abs(np.linalg.eigvals(A))))
+        causes.append(f"A^k for k <= {steps} (the spectral radius of A is {rho:.3g})")
+        advice.append("use fewer 'steps' (with on_empty='skip' the filter needs max_skips + 1 steps, so a smaller "
+                      "'max_skips')")
+    if obs_noise is not None:
+        causes.append(f"the observation noise ({obs_noise!r})")
+        advice.append("give an 'obs_noise' of the size the data's errors can have")
+    return ValidationError(f"The {steps}-step model of {name} overflows float64 in {owner}: "
+                           + " or ".join(causes) + " makes its offset or its residual's bound infinite; "
+                           + ", or ".join(advice) + ".")
+
+
+def _name(model, index=None):
+    if index is None:
+        return repr(model.label) if model.label is not None else "the model"
+    return f"model {index}" + (f" ({model.label!r})" if model.label is not None else "")
+
+
 def _support(noise):
     """``("box", h)`` or ``("ellipsoid", Q)`` (support ``wᵀ Q⁻¹ w <= 1``), or ``None`` if unbounded."""
     if isinstance(noise, TruncatedGaussian):
@@ -210,18 +236,37 @@ def effective_noise(noise: Noise, A: ArrayLike, obs_noise: Noise | None = None, 
     steps = V.integer(steps, "steps", owner, minimum=1)
     if steps == 1 and obs_noise is None:
         return noise
-    terms, _ = _terms(noise, A, obs_noise, steps)
-    cov = sum(M @ C @ M.T for _, M, C in terms)
-    cov = 0.5 * (cov + cov.T)
+    try:
+        return _effective_noise(noise, A, obs_noise, steps)
+    except _Overflow:
+        raise _overflow_error("the noise", A, steps, obs_noise, owner) from None
+
+
+def _effective_noise(noise, A, obs_noise, steps):
+    with np.errstate(over="ignore", invalid="ignore"):
+        terms, _ = _terms(noise, A, obs_noise, steps)
+        cov = sum(M @ C @ M.T for _, M, C in terms)
+        cov = 0.5 * (cov + cov.T)
+        ok = all(np.isfinite(M).all() for _, M, _ in terms) and np.isfinite(cov).all()
+        if ok and _support(noise) is not None:
+            if isinstance(noise, (BoxTruncatedGaussian, UniformNoise)):
+                half = sum(_box_of(s, M) for s, M, _ in terms) * (1.0 + SLACK)
+                ok = bool(np.isfinite(half).all())
+            else:
+                Q = _sum_ellipsoids([_ellipsoid_of(s, M) for s, M, _ in terms])
+                ok = bool(np.isfinite(Q).all())
+    if not ok:
+        raise _Overflow
     if _support(noise) is None:                       # an unbounded model noise stays unbounded
         return TruncatedGaussian(cov, np.inf)
     if isinstance(noise, (BoxTruncatedGaussian, UniformNoise)):
-        half = sum(_box_of(s, M) for s, M, _ in terms) * (1.0 + SLACK)
         return BoxTruncatedGaussian(np.sqrt(np.diag(cov)), half)
-    Q = _sum_ellipsoids([_ellipsoid_of(s, M) for s, M, _ in terms])
-    L = np.linalg.cholesky(cov)
-    Li = np.linalg.inv(L)
-    r2 = float(np.max(np.linalg.eigvalsh(Li @ Q @ Li.T)))
+    with np.errstate(over="ignore", invalid="ignore"):
+        L = np.linalg.cholesky(cov)
+        Li = np.linalg.inv(L)
+        r2 = float(np.max(np.linalg.eigvalsh(Li @ Q @ Li.T)))
+    if not np.isfinite(r2):
+        raise _Overflow
     return TruncatedGaussian(cov, np.sqrt(r2) * (1.0 + SLACK))
 
 
@@ -322,14 +367,24 @@ def effective_model(model: LinearPhaseModel | MarkovModel, obs_noise: Noise | No
     obs_noise = check_obs_noise(obs_noise, model.dim, owner)
     if steps == 1 and obs_noise is None:
         return model
+    try:
+        return _effective_model(model, obs_noise, steps)
+    except _Overflow:
+        raise _overflow_error(_name(model), model.A, steps, obs_noise, owner) from None
+
+
+def _effective_model(model, obs_noise, steps):
     d = model.dim
-    Ak = np.linalg.matrix_power(model.A, steps)
-    bk = np.zeros(d)
-    Aj = np.eye(d)
-    for _ in range(steps):
-        bk = bk + Aj @ model.b
-        Aj = model.A @ Aj
-    noise = effective_noise(model.noise, model.A, obs_noise, steps)
+    with np.errstate(over="ignore", invalid="ignore"):
+        Ak = np.linalg.matrix_power(model.A, steps)
+        bk = np.zeros(d)
+        Aj = np.eye(d)
+        for _ in range(steps):
+            bk = bk + Aj @ model.b
+            Aj = model.A @ Aj
+    if not (np.isfinite(Ak).all() and np.isfinite(bk).all()):
+        raise _Overflow
+    noise = _effective_noise(model.noise, model.A, obs_noise, steps)
     return LinearPhaseModel(Ak, bk, noise, enlarge_domain(model.domain, obs_noise), policy=model.policy,
                             label=model.label)
 
@@ -392,4 +447,12 @@ def effective_bank(bank: ModelBank, obs_noise: Noise | None = None, steps: int =
         return bank
     if bank.kind != "linear":
         raise ValidationError(f"{owner}: multi-step symbol banks are not ModelBanks (the filter forms P^k itself).")
-    return ModelBank([effective_model(m, obs_noise, steps) for m in bank.models], bank.priors, sources=bank.sources)
+    out = []
+    for i, m in enumerate(bank.models):
+        if isinstance(m, LinearPhaseModel) and not (steps == 1 and obs_noise is None):
+            try:
+                m = _effective_model(m, obs_noise, steps)
+            except _Overflow:
+                raise _overflow_error(_name(m, i), m.A, steps, obs_noise, owner) from None
+        out.append(m)
+    return ModelBank(out, bank.priors, sources=bank.sources)

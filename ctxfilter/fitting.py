@@ -183,7 +183,11 @@ def _warn_outliers(trial: Trial, where: str) -> None:
     m = max(1, seen.shape[0] // 100)
     top = np.argsort(far)[-m:]
     rest = np.delete(dev, top, axis=0)
-    spread = float(np.std(rest))
+    with np.errstate(over="ignore", invalid="ignore"):
+        spread = float(np.std(rest))
+    if not np.isfinite(spread) and rest.size:       # observations near 1e154 or more: squares overflow
+        top_dev = float(rest.max())
+        spread = float(np.std(rest / top_dev)) * top_dev
     if not spread > 0:
         return                          # (nearly) constant apart from a few points: nothing to compare with
     for t in top[::-1]:
@@ -248,7 +252,26 @@ def _trial_data(trial: Trial, n_symbols: int | None, alphabet: np.ndarray | None
 
 # ----------------------------------------------------------------------------- fitting
 
+def _noise_free(eig, Y) -> bool:
+    """Residual covariance eigenvalues ``eig`` at rounding level, or confined to a subspace.
+
+    Relative to the largest eigenvalue and to the data's own scale (capped at 1, as before for data of
+    magnitude >= 1): a trial in micrometres is not noise-free because its residuals are 1e-8."""
+    scale2 = min(1.0, float(np.max(np.abs(Y)))) ** 2 if Y.size else 0.0
+    return not eig.min() > 1e-14 * max(scale2, eig.max())
+
+
+_COLUMN_SPREAD = 1e6      # design columns this far apart in size are scaled before the least squares
+
+
 def _lstsq(X, Y):
+    # Data far from unit scale (1e-12, 1e20) puts the constant column far from the others: lstsq loses
+    # accuracy (1e-3 at 1e-12) or drops the column below rcond ('do not span').  Such designs are solved with
+    # unit-size columns; the others as before (and so with the same bits).
+    c = np.max(np.abs(X), axis=0)
+    if np.all(c > 0) and np.all(np.isfinite(c)) and c.max() > _COLUMN_SPREAD * c.min():
+        theta, _, rank, _ = np.linalg.lstsq(X / c, Y, rcond=None)
+        return theta / c[:, None], rank
     theta, _, rank, _ = np.linalg.lstsq(X, Y, rcond=None)
     return theta, rank
 
@@ -284,11 +307,15 @@ def _fit_data(data: _Data, *, domain="hull", inflate=0.05, noise="ellipsoid", ra
     A = theta[:d].T
     b = theta[d]
     R = Y - X @ theta
-    cov = R.T @ R / N
+    with np.errstate(over="ignore", invalid="ignore"):
+        cov = R.T @ R / N
     if min_std > 0:
         cov = cov + np.eye(d) * min_std ** 2
+    if not np.isfinite(cov).all():
+        raise DegenerateTrialError(f"{where}: the residuals' covariance overflows float64 (observations up to "
+                                   f"{float(np.max(np.abs(Y))):.3g}); express the trial in smaller units.")
     eig = np.linalg.eigvalsh(0.5 * (cov + cov.T))
-    if not eig.min() > 1e-14 * max(1.0, eig.max()):
+    if _noise_free(eig, Y):
         raise DegenerateTrialError(f"{where}: the residuals are (numerically) noise-free or confined to a subspace "
                                    f"(covariance eigenvalues {eig}); pass min_std > 0 to fit a noise floor.")
     cov = 0.5 * (cov + cov.T)
@@ -367,6 +394,21 @@ def deflate_for_obs_noise(model: LinearPhaseModel, Y0: np.ndarray, Y1: np.ndarra
 
     with :math:`Σ_R` the residual covariance and :math:`C_v` the observation noise's.
     """
+    owner = "deflate_for_obs_noise"
+    if not isinstance(model, LinearPhaseModel):
+        raise ParameterTypeError(f"The 'model' parameter of {owner} must be a LinearPhaseModel; "
+                                 f"got {type(model).__name__}.")
+    d = model.dim
+    checked = check_obs_noise(obs_noise, d, owner)
+    if checked is None:
+        raise ValidationError(f"The 'obs_noise' parameter of {owner} must be a bounded Noise of dimension {d}; "
+                              "got None.")
+    obs_noise = checked
+    Y0 = V.float_array(Y0, "Y0", owner, shape=(None, d))
+    Y1 = V.float_array(Y1, "Y1", owner, shape=(Y0.shape[0], d))
+    radius_margin = float(V.float_array(radius_margin, "radius_margin", owner, ndim=0))
+    if not radius_margin > 0:
+        raise ValidationError(f"The 'radius_margin' parameter of {owner} must be > 0; got {radius_margin!r}.")
     A, b, nz, dom = model.A, model.b, model.noise, model.domain
     R = Y1 - (Y0 @ A.T + b)
     Cv = obs_noise.cov
@@ -540,12 +582,13 @@ def _segment_loglik(X, Y, min_std):
     if rank < k:
         return None
     R = Y - X @ theta
-    cov = R.T @ R / N + np.eye(d) * min_std ** 2
+    with np.errstate(over="ignore", invalid="ignore"):
+        cov = R.T @ R / N + np.eye(d) * min_std ** 2
     sign, logdet = np.linalg.slogdet(0.5 * (cov + cov.T))
     if sign <= 0 or not np.isfinite(logdet):
         return None
     eig = np.linalg.eigvalsh(0.5 * (cov + cov.T))
-    if not eig.min() > 1e-14 * max(1.0, eig.max()):
+    if _noise_free(eig, Y):
         return None
     return N * logdet
 
@@ -675,8 +718,13 @@ def fixed_point(A: ArrayLike, b: ArrayLike) -> np.ndarray | None:
     >>> fixed_point([[0.5]], [1.0]), fixed_point(np.eye(2), [0.0, 0.0])
     (array([2.]), None)
     """
-    A = np.atleast_2d(np.asarray(A, dtype=float))
-    b = np.atleast_1d(np.asarray(b, dtype=float))
+    owner = "fixed_point"
+    A = np.atleast_2d(V.float_array(A, "A", owner))
+    if A.ndim != 2 or A.shape[0] != A.shape[1]:
+        raise ValidationError(f"The 'A' parameter of {owner} must be a square (d, d) matrix; got shape {A.shape}.")
+    b = np.atleast_1d(V.float_array(b, "b", owner))
+    if b.shape != (A.shape[0],):
+        raise ValidationError(f"The 'b' parameter of {owner} must have shape ({A.shape[0]},); got shape {b.shape}.")
     M = np.eye(A.shape[0]) - A
     if np.linalg.svd(M, compute_uv=False).min() <= 1e-9:
         return None
@@ -704,9 +752,18 @@ def fixed_points_agree(p: ArrayLike | None, q: ArrayLike | None, tol: float) -> 
     >>> fixed_points_agree([2.0], [2.05], tol=0.1), fixed_points_agree(None, [2.0], tol=0.1)
     (True, False)
     """
+    owner = "fixed_points_agree"
+    tol = float(V.float_array(tol, "tol", owner, ndim=0))
+    if tol < 0:
+        raise ValidationError(f"The 'tol' parameter of {owner} must be >= 0; got {tol!r}.")
     if p is None or q is None:
         return p is None and q is None
-    return bool(np.linalg.norm(np.asarray(p) - np.asarray(q)) <= tol)
+    pa = V.float_array(p, "p", owner, ndim=1)
+    qa = V.float_array(q, "q", owner, ndim=1)
+    if pa.shape != qa.shape:
+        raise ValidationError(f"The 'p' and 'q' parameters of {owner} must be points of one dimension; got shapes "
+                              f"{pa.shape} and {qa.shape}.")
+    return bool(np.linalg.norm(pa - qa) <= tol)
 
 
 def _data_fixed_point(data: _Data):
@@ -805,6 +862,14 @@ def equivalence_pvalue(trial_a: Trial, trial_b: Trial, *, n_symbols: int | None 
     >>> equivalence_pvalue(trial(0.8, 0), trial(0.3, 2)) < 1e-3      # two
     True
     """
+    owner = "equivalence_pvalue"
+    for name, t in (("trial_a", trial_a), ("trial_b", trial_b)):
+        if not isinstance(t, Trial):
+            raise ParameterTypeError(f"The {name!r} parameter of {owner} must be a Trial; got {type(t).__name__}.")
+    kinds = ["symbols" if t.observations.ndim == 1 else f"{t.observations.shape[1]}-D points"
+             for t in (trial_a, trial_b)]
+    if kinds[0] != kinds[1]:
+        raise ValidationError(f"The trials of {owner} must be of one kind; got {kinds[0]} and {kinds[1]}.")
     if trial_a.policy != trial_b.policy:
         return 0.0
     S = n_symbols
@@ -1287,7 +1352,8 @@ def holdout_coverage(trials: TrialSet | Iterable[Trial], *, folds: int = 5, seed
                 trans_ok += int(np.isfinite(ll[:, own]).any(axis=1).sum())
             res = flt.run(z, tr.policy)
             covered += res.restarts.size == 0
-            if maj is not None and labs is not None and res.mu is not None:
+            if maj is not None and labs is not None and res.mu is not None and res.mu[-1].max() > 0:
+                # an empty final context names nothing (argmax of its zeros would credit model 0's label)
                 right += maj[int(np.argmax(res.mu[-1]))] == labs[i]
     if scored == 0:
         raise ValidationError(f"{owner}: no held-out trial could be scored.")
@@ -1314,7 +1380,18 @@ def jackknife_inflate(point_sets: Iterable[ArrayLike], domain: str = "box") -> f
     float or None
         The margin as a fraction of the diagonal of all the points' bounding box.
     """
-    sets = [a for a in (np.asarray(p, dtype=float) for p in point_sets) if a.size]
+    owner = "jackknife_inflate"
+    if not isinstance(domain, str) or domain not in ("box", "hull"):
+        raise ValidationError(f"The 'domain' parameter of {owner} must be 'box' or 'hull'; got {domain!r}.")
+    sets: list[np.ndarray] = []
+    for j, p in enumerate(point_sets):
+        a = V.float_array(p, f"point_sets[{j}]", owner, ndim=2, allow_nan=True)
+        a = a[~np.isnan(a).any(axis=1)]                    # missing points (NaN rows) are not points
+        if a.size:
+            if sets and a.shape[1] != sets[0].shape[1]:
+                raise ValidationError(f"The 'point_sets' parameter of {owner} must hold points of one dimension; "
+                                      f"set {j} has {a.shape[1]}, the first {sets[0].shape[1]}.")
+            sets.append(a)
     if len(sets) < 2:
         return None
     allp = np.vstack(sets)
