@@ -929,41 +929,82 @@ def run_dense(cfg, P, flags, logT, dom, log_prior, pmask, Z, record_mu, mu_out, 
 
 
 @njit
-def _pairwise_sum(a, lo, n):
-    """NumPy's pairwise summation of ``a[lo:lo + n]`` (``pairwise_sum`` in its loops), in its order."""
+def _pairwise_block(a, lo, n):
+    """NumPy's pairwise sum of ``a[lo:lo + n]`` for ``n <= 128`` (one leaf of its recursion), in its order."""
     if n < 8:
         res = -0.0                 # (as NumPy: a sum of -0.0s stays -0.0)
         for i in range(n):
             res += a[lo + i]
         return res
+    r0 = a[lo]
+    r1 = a[lo + 1]
+    r2 = a[lo + 2]
+    r3 = a[lo + 3]
+    r4 = a[lo + 4]
+    r5 = a[lo + 5]
+    r6 = a[lo + 6]
+    r7 = a[lo + 7]
+    i = 8
+    while i < n - (n % 8):
+        r0 += a[lo + i]
+        r1 += a[lo + i + 1]
+        r2 += a[lo + i + 2]
+        r3 += a[lo + i + 3]
+        r4 += a[lo + i + 4]
+        r5 += a[lo + i + 5]
+        r6 += a[lo + i + 6]
+        r7 += a[lo + i + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[lo + i]
+        i += 1
+    return res
+
+
+@njit
+def _pairwise_sum(a, lo, n):
+    """NumPy's pairwise summation of ``a[lo:lo + n]`` (``pairwise_sum`` in its loops), in its order.
+
+    NumPy recurses: halves (the left one a multiple of 8) down to blocks of at most 128,
+    then left + right at every node.  The same tree here with an explicit stack (a
+    recursive kernel costs numba ≈ 0.6 s more to compile).
+    """
     if n <= 128:
-        r0 = a[lo]
-        r1 = a[lo + 1]
-        r2 = a[lo + 2]
-        r3 = a[lo + 3]
-        r4 = a[lo + 4]
-        r5 = a[lo + 5]
-        r6 = a[lo + 6]
-        r7 = a[lo + 7]
-        i = 8
-        while i < n - (n % 8):
-            r0 += a[lo + i]
-            r1 += a[lo + i + 1]
-            r2 += a[lo + i + 2]
-            r3 += a[lo + i + 3]
-            r4 += a[lo + i + 4]
-            r5 += a[lo + i + 5]
-            r6 += a[lo + i + 6]
-            r7 += a[lo + i + 7]
-            i += 8
-        res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
-        while i < n:
-            res += a[lo + i]
-            i += 1
-        return res
-    n2 = n // 2
-    n2 -= n2 % 8
-    return _pairwise_sum(a, lo, n2) + _pairwise_sum(a, lo + n2, n - n2)
+        return _pairwise_block(a, lo, n)
+    los = np.empty(64, dtype=np.int64)      # depth <= log2(n / 128) + 1 < 64
+    ns = np.empty(64, dtype=np.int64)
+    phase = np.empty(64, dtype=np.int64)    # 1: computing the left half, 2: the right half
+    left = np.empty(64)
+    sp = 0
+    los[0] = lo
+    ns[0] = n
+    while True:
+        m = ns[sp]
+        if m > 128:                           # descend into the left half
+            h = m // 2
+            h -= h % 8
+            phase[sp] = 1
+            los[sp + 1] = los[sp]
+            ns[sp + 1] = h
+            sp += 1
+            continue
+        v = _pairwise_block(a, los[sp], m)
+        sp -= 1
+        while sp >= 0:                        # hand v up: a left half starts its right one, a right half adds
+            if phase[sp] == 1:
+                left[sp] = v
+                phase[sp] = 2
+                h = ns[sp] // 2
+                h -= h % 8
+                los[sp + 1] = los[sp] + h
+                ns[sp + 1] = ns[sp] - h
+                break
+            v = left[sp] + v
+            sp -= 1
+        if sp < 0:
+            return v
+        sp += 1
 
 
 @njit

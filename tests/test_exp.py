@@ -64,6 +64,6 @@ def test_reduceat_sum_is_numpys_reduceat_bit_for_bit(xs, scale):
 
 def test_reduceat_sum_long_arrays():
     rng = np.random.default_rng(5)
-    for n in (1, 7, 8, 9, 127, 128, 129, 8191, 8193, 100003, 1_000_001):
+    for n in (1, 7, 8, 9, 127, 128, 129, 8191, 8193, 100003, 1_000_001, *range(130, 1200, 7)):
         a = rng.standard_normal(n) * 10.0 ** rng.uniform(-3, 3, n)
         assert K.reduceat_sum(a) == np.add.reduceat(a, np.zeros(1, dtype=np.int64))[0], n
