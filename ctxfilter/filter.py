@@ -709,6 +709,9 @@ class ContextFilter:
                                       f"carry={self.carry!r}, obs_noise={self.obs_noise!r}.")
             self._win = WindowState(pk, self.window)
         self._plain = not self._skipping and self._win is None
+        # run_dense's leading arguments and the buffer sizes, bound once
+        self._dense_head = (n, self._nw, self._zprev.shape[0], (self._cfg, pk.P, pk.flags, pk.logT, pk.dom,
+                                                               pk.log_prior))
 
     # ------------------------------------------------------------------ the windowed context
     def _window_reset(self, policy, missing, zarr, s, z):
@@ -1191,17 +1194,13 @@ class ContextFilter:
         for bit (the same kernel, :func:`~ctxfilter._kernels.run_one`, behind it).
         """
         T = Z.shape[0]
-        n = self._n
-        nw = self._nw
-        dz = self._zprev.shape[0]
-        pk = self._pk
+        n, nw, dz, head = self._dense_head
         pmask = self._pmask_rows[row]
         fbuf = np.empty(n + dz + T)
         ibuf = np.empty(3 * T + 1, dtype=np.int64)
         ubuf = np.empty(T * nw + nw, dtype=np.uint64)
         mu = np.empty((T, n)) if return_mu else self._no_mu
-        st, at, nseg, has_prev, nr, total = K.run_dense(self._cfg, pk.P, pk.flags, pk.logT, pk.dom, pk.log_prior,
-                                                        pmask, Z, return_mu, mu, fbuf, ibuf, ubuf)
+        st, at, nseg, has_prev, nr, total = K.run_dense(*head, pmask, Z, return_mu, mu, fbuf, ibuf, ubuf)
         if st == K.STATUS_NONFINITE:
             return None
         if st == K.STATUS_EMPTY:
