@@ -745,20 +745,7 @@ def _record_step(t, lik, rs, ch, nseg, words, log_b, work, record_mu, mu_out, se
 @njit
 def run_one(cfg, P, flags, logT, dom, log_prior, pmask, Z, Sy, missing, log_b, zprev, sprev, words,
             record_mu, mu_out, seg_out, masks_out, ll_out, restart_out):
-    """Filter one trajectory: :func:`_run_body` (the general path's and the batch's kernel)."""
-    return _run_body(cfg, P, flags, logT, dom, log_prior, pmask, Z, Sy, missing, log_b, zprev, sprev, words,
-                     record_mu, mu_out, seg_out, masks_out, ll_out, restart_out)
-
-
-@njit(inline="always")
-def _run_body(cfg, P, flags, logT, dom, log_prior, pmask, Z, Sy, missing, log_b, zprev, sprev, words,
-              record_mu, mu_out, seg_out, masks_out, ll_out, restart_out):
     """Filter one trajectory: reset with observation 0, then update with the rest.
-
-    Inlined (numba IR) into its two kernels, :func:`run_one` and :func:`run_dense`, so that
-    neither calls the other: a kernel calling a kernel has LLVM optimise the callee's whole
-    call tree again when it links it in (measured: ≈ 3 s more of a first ``run()``'s
-    cold compile, when run_dense called run_one).
 
     Outputs (length T = len(missing)): ``seg_out[t]`` = index of the context segment
     (a new segment starts whenever the set changes), ``masks_out[j]`` = bit mask of
@@ -910,8 +897,8 @@ def run_dense(cfg, P, flags, logT, dom, log_prior, pmask, Z, record_mu, mu_out, 
         words[wi] = np.uint64(0)
     missing = np.zeros(T, dtype=np.bool_)
     rs = np.empty(T, dtype=np.bool_)
-    st, at, nseg, has_prev = _run_body(cfg, P, flags, logT, dom, log_prior, pmask, Z, np.zeros(1, dtype=np.int64),
-                                       missing, log_b, zprev, sprev, words, record_mu, mu_out, seg, masks, ll, rs)
+    st, at, nseg, has_prev = run_one(cfg, P, flags, logT, dom, log_prior, pmask, Z, np.zeros(1, dtype=np.int64),
+                                     missing, log_b, zprev, sprev, words, record_mu, mu_out, seg, masks, ll, rs)
     nr = np.int64(0)
     total = 0.0
     if st == STATUS_OK:               # (after a raise the rows past the step were not written)

@@ -377,6 +377,10 @@ FilterResult.final_log_mu = _FinalLogMu()      # type: ignore[assignment]
 
 _ZERO = np.zeros(1, dtype=np.int64)
 _NONFINITE = K.STATUS_NONFINITE
+# run()'s few-argument kernel for trajectories of at most this many model-steps: its outputs are slices of one
+# buffer, and its hot loop measured ≈ 4.5 % slower than run_one's on separate arrays (d = 2, n = 64, 20,000
+# steps; LLVM cannot tell the slices apart) — less than its ≈ 3 µs saved per call up to about this size
+_DENSE_MAX = 32768
 _EMPTY_RAISE = K.EMPTY_RAISE
 _NO_STEPS = np.zeros(0, dtype=np.int64)     # shared by every result without change points: read-only
 _NO_STEPS.setflags(write=False)
@@ -1127,7 +1131,8 @@ class ContextFilter:
         if self._win is not None:
             return self._window_run(zs, policy, return_mu)
         if type(zs) is np.ndarray and zs.dtype is _F64 and zs.ndim == 2 and zs.shape[1] == self._dim \
-                and zs.shape[0] > 0 and (fl := zs.flags).c_contiguous and fl.writeable and not self._skipping:
+                and 0 < zs.shape[0] * self._n <= _DENSE_MAX and (fl := zs.flags).c_contiguous and fl.writeable \
+                and not self._skipping:
             # the common case: a float64 (T, d) array; run_dense checks its values (finite) before it
             # writes anything, and takes few arguments (see run_dense); anything else goes the general way
             res = self._run_dense(zs, policy, row, return_mu)
