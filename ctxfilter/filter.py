@@ -1282,6 +1282,13 @@ class ContextFilter:
             ids_of[key] = hit
         return hit
 
+    def __getstate__(self):
+        # the state arrays are views of step_dense's buffers, and views do not survive pickling (or
+        # deepcopy) as views: the copy rebinds from its state arrays on its next update()
+        state = self.__dict__.copy()
+        state["_step_head"] = None
+        return state
+
     def __repr__(self):
         if self.policy is None:
             return f"ContextFilter({self.bank!r}, on_empty={self.on_empty!r}; not reset)"

@@ -257,3 +257,26 @@ def test_update_dense_path_is_the_general_path_bit_for_bit(system, on_empty):
             assert _state(fast) == before
             np.testing.assert_array_equal(fast.mu, slow.mu)
             assert fast.context_id == slow.context_id
+
+
+def test_a_pickled_or_deep_copied_filter_continues_as_the_original():
+    """The state arrays are views of update()'s kernel buffers; a copy rebinds them (no stale buffers)."""
+    import copy
+
+    bank = _wide_bank(70)                                     # beliefs that move at every step
+    zs = np.cumsum(0.05 * np.random.default_rng(8).standard_normal((30, 2)), axis=0)
+    for how in (lambda f: pickle.loads(pickle.dumps(f)), copy.deepcopy):
+        f = cf.ContextFilter(bank)
+        f.reset(0, zs[0])
+        for z in zs[1:4]:
+            f.update(z)                                       # state bound into step_dense's buffers
+        g = how(f)
+        for z in zs[4:]:
+            f.update(z)
+            g.update(z)
+            assert _state(f) == _state(g)
+        h = how(f)
+        res_f, res_h = f.run(zs[:5], 0), h.run(zs[:5], 0)
+        f.update(zs[5])
+        h.update(zs[5])
+        assert _state(f) == _state(h) and res_f.log_likelihood == res_h.log_likelihood
