@@ -569,3 +569,12 @@ def test_functional_core_checks_the_state():
         F.observe("static", None)
     with pytest.raises(cf.ValidationError, match="prey"):
         F.step("static", ss._replace(prey=ss.prey[:3]), 2)
+
+
+def test_reset_seed_is_checked_by_name():
+    """Review 11 #7c: a float seed gave gymnasium's raw error."""
+    with pytest.raises(cf.ParameterTypeError, match="'seed'.*ForagingEnv.reset"):
+        ForagingEnv().reset(seed=1.5)
+    with pytest.raises(cf.ValidationError, match="'seed'"):
+        ForagingEnv().reset(seed=-1)
+    assert ForagingEnv().reset(seed=np.int64(3))[0] == ForagingEnv().reset(seed=3)[0]

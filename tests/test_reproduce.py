@@ -218,3 +218,11 @@ def test_constant_schedules_are_accepted_and_bad_ones_named():
     pair = reproduce_foraging("static", seed=3, alpha=(0.05, 0.05), epsilon=(0.1, 0.1), diagnose=False, **tiny)
     assert const["settings"]["alpha"] == [0.05, 0.05]
     assert const["policies"] == pair["policies"]
+
+
+def test_summarize_names_itself_and_an_empty_sample_is_undefined():
+    """Review 11 #7d: the error named summarize_performance; an empty sample had std 0.0 beside a NaN mean."""
+    with pytest.raises(CtxfilterError, match="of summarize must be finite"):
+        summarize([0.1, float("nan")])
+    s = summarize([])
+    assert s["n_trials"] == 0 and all(np.isnan(v) for v in (s["mean"], s["std"], *s["ci95"]))

@@ -1812,6 +1812,8 @@ class ForagingEnv(gym.Env):
         info : dict
             See the class docstring.
         """
+        if seed is not None:      # gymnasium's own error is less clear (and it refuses NumPy integers)
+            seed = V.integer(seed, "seed", "ForagingEnv.reset", minimum=0)
         super().reset(seed=seed)
         st = self._state
         st.rng[0] = _core_seed(self.np_random)

@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 
+from .. import _validate as V
 from ..envs.foraging import summarize_performance
 from ..errors import ValidationError
 
@@ -27,7 +28,13 @@ def summarize(perf) -> dict:
     -------
     dict
         ``mean``, ``ci95`` (``[low, high]``), ``std`` (sample standard deviation) and
-        ``n_trials``; with fewer than two values the interval is the mean itself.
+        ``n_trials``; with one value the interval is the value itself (and ``std`` 0),
+        with none every statistic is NaN.
+
+    Raises
+    ------
+    ValidationError
+        If ``perf`` is not a finite 1-D sequence of numbers.
 
     Notes
     -----
@@ -40,10 +47,10 @@ def summarize(perf) -> dict:
     >>> round(s["mean"], 3), [round(v, 3) for v in s["ci95"]], s["n_trials"]
     (0.65, [0.445, 0.855], 4)
     """
-    x = np.asarray(perf, dtype=float)
-    if x.size < 2:
+    x = V.float_array(np.ravel(perf) if np.ndim(perf) == 0 else perf, "perf", "summarize", ndim=1)
+    if x.size < 2:      # no trial: every statistic is undefined (NaN); one trial: the interval is the value
         mean = float(x.mean()) if x.size else float("nan")
-        return {"mean": mean, "ci95": [mean, mean], "std": 0.0, "n_trials": int(x.size)}
+        return {"mean": mean, "ci95": [mean, mean], "std": 0.0 if x.size else float("nan"), "n_trials": int(x.size)}
     s = summarize_performance(x, 0.95)
     return {"mean": s.mean, "ci95": [s.ci_low, s.ci_high], "std": s.std, "n_trials": s.n}
 
