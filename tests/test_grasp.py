@@ -401,7 +401,8 @@ def test_reproduction_chooses_readings_on_calibration_trials_only(small):
     cal = small["calibration"]
     assert small["bank_config"] == {**cal["reset_lookup"]["config"], "window": None}
     for r, c in cal.items():
-        cfg = {k: v for k, v in c["config"].items() if k != "window"}
+        cfg = {k: v for k, v in c["config"].items() if k not in ("window", "noise_scale")}
+        assert c["config"]["noise_scale"] == "constant"          # the default run: today's noise model
         assert cfg in BANK_GRID
         assert (c["window"] is None) == r.startswith("reset") and (c["window"] is None or c["window"] in WINDOWS)
         assert c["calibration_accuracy"] == pytest.approx(np.mean(list(c["calibration_accuracy_per_controller"]
@@ -449,7 +450,7 @@ def test_composite_by_choice_json(tmp_path):
     base = reproduce_grasp(seed=2, n_model_trials=4, n_calibration=8, n_test=8, composite=True, n_learning=3,
                            n_eval=6, composite_bank="baseline", progress=False)["composite"]
     assert base["bank"] == "baseline" and base["policies"] == data["composite_by_learning"]["3"]["policies"]
-    assert base["bank_config"] == {"max_segments": 1, "fixed_point_tol": None, "window": None}
+    assert base["bank_config"] == {"max_segments": 1, "fixed_point_tol": None, "window": None, "noise_scale": "constant"}
     assert base["window_calibration"]["config"]["max_segments"] == 1
     with pytest.raises(cf.CtxfilterError, match="composite_bank"):
         reproduce_grasp(seed=2, n_model_trials=4, n_calibration=8, n_test=8, composite=True, composite_bank="x",
@@ -496,3 +497,21 @@ def test_windowed_composite_chooses_at_windowed_context_changes(small):
             assert states == [int(res.context_ids[t]) for t in ends]
             checked += len(ends) > 1
     assert checked > 0
+
+
+def test_step_scaled_noise_on_the_bank_grid_keeps_the_baseline_and_is_refused_when_unknown():
+    from ctxfilter.experiments.grasp import BANK_GRID, _bank_grid, reproduce_grasp
+
+    grid, choosable = _bank_grid("step")
+    assert len(grid) == len(BANK_GRID) + 1 and grid[0]["noise_scale"] == "constant" and 0 not in choosable
+    assert all(cfg["noise_scale"] == "step" for cfg in grid[1:]) and choosable == list(range(1, len(grid)))
+    assert len(_bank_grid("both")[0]) == 2 * len(BANK_GRID)
+    assert [c["noise_scale"] for c in _bank_grid("constant")[0]] == ["constant"] * len(BANK_GRID)
+    with pytest.raises(cf.ValidationError, match="'noise_scale'"):
+        reproduce_grasp(seed=1, n_model_trials=6, n_calibration=20, n_test=20, noise_scale="steps", progress=False)
+    r = reproduce_grasp(seed=1, n_model_trials=6, n_calibration=20, n_test=20, noise_scale="step", progress=False)
+    assert r["bank_config"]["noise_scale"] == "step" and r["settings"]["noise_scale"] == "step"
+    for v in r["controllers"].values():
+        assert v["object_naming"]["baseline_lookup"]["config"]["noise_scale"] == "constant"
+        assert v["object_naming"]["reset_lookup"]["config"]["noise_scale"] == "step"
+        assert v["catch_all"]["reset"]["step_scale_of_that_model"] >= 0.0
