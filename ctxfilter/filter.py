@@ -58,7 +58,7 @@ from . import _jit
 from . import _kernels as K
 from . import _validate as V
 from ._packing import decode_symbol, frozen, kernel_arrays, writable
-from ._window import WindowState, window_run
+from ._window import WindowState, ring_rows, window_run
 from .bank import ModelBank
 from .effective import check_obs_noise, effective_bank
 from .errors import EmptyContextError, ParameterTypeError, ValidationError
@@ -777,28 +777,33 @@ class ContextFilter:
 
     def _window_run(self, zs, policy, return_mu):
         part = V.bank_observations(self.bank, zs, "ContextFilter.run", "zs")
-        if self._on_empty == K.EMPTY_RAISE:         # checked on a registry of its own: a raise changes nothing
-            probe = _windowed_batch(self.bank, [part], [policy], self.window, ContextRegistry(), False)[0]
-            empty = [t for t, c in enumerate(probe.contexts()) if not c]
-            if empty:
-                raise EmptyContextError(f"Observation {empty[0]} of the trajectory ruled out every model "
-                                        f"(on_empty='raise', window={self.window}).", step=empty[0])
-        res = _windowed_batch(self.bank, [part], [policy], self.window, self.registry, return_mu)[0]
-        # the final state by replaying the last W + 2 observed points: the state after a point depends on
-        # the last W transitions only, and the last log-likelihood on the state one point before
+        # on_empty="raise": checked before any id is registered, so a raise changes nothing
+        raise_empty = self._on_empty == K.EMPTY_RAISE
+        state: list = []
+        res = _windowed_batch(self.bank, [part], [policy], self.window, self.registry, return_mu,
+                              raise_empty=raise_empty, state=state)[0]
+        # the final state from the kernel's own: where reset + updates would leave the filter, without a replay
         Z, S, miss = part
-        seen = np.flatnonzero(~miss).tolist()[-(self.window + 2):]
-        first = self.policy is None
-        if not seen:
-            self.reset(policy, None)
-        for j, t in enumerate(seen):
-            z = Z[t] if self.bank.kind == "linear" else S[t]
-            self.reset(policy, z) if j == 0 else self.update(z)
         T = miss.shape[0]
-        self.changed = (first or self.changed) if T == 1 else bool(res.context_ids[-1] != res.context_ids[-2])
+        first = self.policy is None
+        old = self._log_b
+        t, run, ring, zlast, slast, ll_last, final = state[0]
+        pmask = self._pmask_rows[self.bank.policy_row(policy)]
+        if t < 0:                              # no observed point: a reset with a missing observation
+            self.reset(policy, None)
+        else:
+            self._win.adopt(t, run, ring, zlast, slast, pmask)
+            self._window_state(final, True)
+            self.policy = policy
+            self._pmask = pmask
+            self.skipped = False
+        if T == 1:
+            self.changed = first or bool(np.any(np.isfinite(old) != np.isfinite(self._log_b)))
+        else:
+            self.changed = bool(res.context_ids[-1] != res.context_ids[-2])
         self.restarted = bool(res.restarts.size) and int(res.restarts[-1]) == T - 1
-        if miss[-1] or len(seen) <= 1:     # as filter_batch: 0 for a missing observation and the first one seen
-            self.log_likelihood = 0.0
+        # as filter_batch: 0 for a missing observation and the first one seen
+        self.log_likelihood = 0.0 if miss[-1] or t <= 0 else ll_last
         return res
 
     # ------------------------------------------------------------------ observation checks
@@ -1374,8 +1379,14 @@ def _run_chunk_skip(bank, obs_noise, max_skips, carry, pk, cfg, Z, S, missing, o
     return seg, masks, ll, rs, status, (mu if record_mu else None), log_b, sk
 
 
-def _windowed_batch(bank, parts, policies, window, registry, return_mu):
-    """``filter_batch(..., window=W)``: per-model log-densities, then the window kernel per trajectory."""
+def _windowed_batch(bank, parts, policies, window, registry, return_mu, raise_empty=False, state=None):
+    """``filter_batch(..., window=W)``: per-model log-densities, then the window kernel per trajectory.
+
+    ``raise_empty``: raise EmptyContextError (``step`` = the first empty row) before any id
+    is registered.  ``state``: a list that receives, per trajectory, the kernel's final
+    state ``(t, run, ring, last point, last symbol code, last log-likelihood, final log
+    beliefs)`` (``t = -1``: no observed point) — what ``ContextFilter.run`` continues from.
+    """
     pk = bank.packed          # (read-only views: the same types as the models' own calls of these kernels)
     n = len(bank)
     nw = (n + 63) // 64
@@ -1409,7 +1420,9 @@ def _windowed_batch(bank, parts, policies, window, registry, return_mu):
         lb = np.empty((m, n))
         jlen = np.empty(m, dtype=np.int64)
         lls = np.empty(m)
-        window_run(L, D, np.ascontiguousarray(pk.log_prior), pmask, window, lb, jlen, lls)
+        run = np.zeros(n, dtype=np.int64)
+        ring = np.zeros((ring_rows(window, m), 2, n))
+        window_run(L, D, np.ascontiguousarray(pk.log_prior), pmask, window, lb, jlen, lls, run, ring)
         # every row of the trajectory: the state of the last observed row (before any: all the policy's models)
         src = np.searchsorted(seen, np.arange(T), side="right") - 1
         prior_row = np.where(pmask, pk.log_prior, -np.inf)
@@ -1419,11 +1432,20 @@ def _windowed_batch(bank, parts, policies, window, registry, return_mu):
         rows = np.vstack([prior_row[None, :], lb])[src + 1]
         a = offsets[i]
         finals[i] = rows[-1]
+        bits = np.isfinite(rows)
+        if raise_empty:
+            empty = np.flatnonzero(~bits.any(axis=1))
+            if empty.size:
+                raise EmptyContextError(f"Observation {int(empty[0])} of the trajectory ruled out every model "
+                                        f"(on_empty='raise', window={window}).", step=int(empty[0]))
+        if state is not None:
+            state.append((m - 1, run, ring, Zs[-1].copy() if m and bank.kind == "linear" else None,
+                          int(Ss[-1]) if m and bank.kind != "linear" else 0, float(lls[-1]) if m else 0.0,
+                          rows[-1].copy()))
         if return_mu:
             K.beliefs_rows(np.ascontiguousarray(rows), mu[a:a + T])     # the exp of the streaming filter
         ll[a + seen] = lls
         rs[a + seen] = jlen < np.minimum(window, np.arange(m))
-        bits = np.isfinite(rows)
         change = np.ones(T, dtype=bool)
         change[1:] = np.any(bits[1:] != bits[:-1], axis=1)
         seg[a:a + T] = np.cumsum(change) - 1
