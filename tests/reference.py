@@ -360,3 +360,62 @@ def windowed_context(bank, zs, policy, window):
         logs.append(state[1])
         jlens.append(None if missing else state[2])
     return sets, np.array(logs), jlens
+
+
+_EXACT = 2 ** 1074          # every finite float64 times 2**1074 is an integer
+
+
+def _exact(x: float) -> int:
+    num, den = float(x).as_integer_ratio()
+    return num * (_EXACT // den)
+
+
+def window_run_exact(L, D, log_prior, pmask, window):
+    """The NumPy twin of ``ctxfilter._window.window_run`` with exact sums, in O(T n).
+
+    ``L`` (T-1, n) transition log-densities, ``D`` (T, n) domain membership, ``log_prior``
+    (n,), ``pmask`` (n,) the policy's models.  The window's log-density sums are exact
+    (Python integers in units of 2**-1074, per-model running sums since the start of each
+    run of finite densities; a difference of two is the window's sum), and
+    ``log_prior + sum`` is rounded once (``int / int`` is correctly rounded), so the
+    result is the correctly rounded un-normalised log belief.  Returns ``(log_b (T, n)``
+    normalised, ``v (T, n)`` un-normalised, ``jlen (T,)``, ``ll (T,))`` — the kernel's
+    outputs, for long trajectories where :func:`windowed_context` (quadratic, per-point
+    model calls) is too slow; checked against it on short ones."""
+    L = np.asarray(L, dtype=float)
+    T, n = D.shape
+    run = [0] * n
+    C = [[0] * n for _ in range(T)]          # C[t][k]: model k's exact running sum at transition t (in its run)
+    log_b = np.full((T, n), -np.inf)
+    vs = np.full((T, n), -np.inf)
+    jlen = np.zeros(T, dtype=np.int64)
+    ll = np.zeros(T)
+    for t in range(T):
+        if t > 0:
+            for k in range(n):
+                x = L[t - 1, k]
+                if x > -np.inf:
+                    C[t][k] = (C[t - 1][k] if run[k] > 0 else 0) + _exact(x)
+                    run[k] += 1
+                else:
+                    run[k] = 0
+        jmax = min(window, t)
+        alive = [k for k in range(n) if pmask[k] and log_prior[k] > -np.inf]
+        best = max([min(run[k], jmax) for k in alive], default=0)
+        v = np.full(n, -np.inf)
+        for k in range(n):
+            if not pmask[k] or log_prior[k] == -np.inf:
+                continue
+            if best > 0 and run[k] >= best:
+                w = C[t][k] - (C[t - best][k] if run[k] > best else 0)
+                v[k] = (_exact(log_prior[k]) + w) / _EXACT
+            elif best == 0 and D[t, k]:
+                v[k] = log_prior[k]
+        vs[t] = v
+        fin = np.isfinite(v)
+        log_b[t] = v - logsumexp(v[fin]) if fin.any() else v
+        jlen[t] = best
+        if t > 0:
+            u = log_b[t - 1] + L[t - 1]
+            ll[t] = logsumexp(u[np.isfinite(u)]) if np.isfinite(u).any() else -np.inf
+    return log_b, vs, jlen, ll
