@@ -362,12 +362,15 @@ def windowed_context(bank, zs, policy, window):
     return sets, np.array(logs), jlens
 
 
-_EXACT = 2 ** 1074          # every finite float64 times 2**1074 is an integer
-
-
-def _exact(x: float) -> int:
-    num, den = float(x).as_integer_ratio()
-    return num * (_EXACT // den)
+def _unit_bits(*arrays) -> int:
+    """The fewest bits ``b`` for which every finite value of ``arrays`` times ``2**b`` is an integer."""
+    bits = 0
+    for a in arrays:
+        a = np.asarray(a, dtype=float)
+        a = a[np.isfinite(a) & (a != 0)]
+        if a.size:
+            bits = max(bits, int((53 - np.frexp(a)[1]).max()))
+    return bits
 
 
 def window_run_exact(L, D, log_prior, pmask, window):
@@ -375,47 +378,57 @@ def window_run_exact(L, D, log_prior, pmask, window):
 
     ``L`` (T-1, n) transition log-densities, ``D`` (T, n) domain membership, ``log_prior``
     (n,), ``pmask`` (n,) the policy's models.  The window's log-density sums are exact
-    (Python integers in units of 2**-1074, per-model running sums since the start of each
-    run of finite densities; a difference of two is the window's sum), and
-    ``log_prior + sum`` is rounded once (``int / int`` is correctly rounded), so the
-    result is the correctly rounded un-normalised log belief.  Returns ``(log_b (T, n)``
-    normalised, ``v (T, n)`` un-normalised, ``jlen (T,)``, ``ll (T,))`` — the kernel's
-    outputs, for long trajectories where :func:`windowed_context` (quadratic, per-point
-    model calls) is too slow; checked against it on short ones."""
+    (Python integers in units of ``2**-b``, ``b`` the fewest bits that make every input an
+    integer; per-model running sums since the start of each run of finite densities, the
+    window's sum a difference of two), and ``log_prior + sum`` is rounded once (``int /
+    int`` is correctly rounded), so ``v`` is the correctly rounded un-normalised log
+    belief.  Returns ``(log_b (T, n)`` normalised, ``v (T, n)``, ``jlen (T,)``, ``ll
+    (T,))`` — the kernel's outputs, for long trajectories where :func:`windowed_context`
+    (quadratic, per-point model calls) is too slow; checked against it on short ones.
+    Keeps the last ``min(W + 1, T)`` rows of running sums."""
     L = np.asarray(L, dtype=float)
+    log_prior = np.asarray(log_prior, dtype=float)
     T, n = D.shape
+    unit = 2 ** _unit_bits(L, log_prior)
+
+    def exact(x):
+        num, den = float(x).as_integer_ratio()
+        return num * (unit // den)
+
+    R = max(min(window + 1, T), 1)
     run = [0] * n
-    C = [[0] * n for _ in range(T)]          # C[t][k]: model k's exact running sum at transition t (in its run)
-    log_b = np.full((T, n), -np.inf)
+    C = [[0] * n for _ in range(R)]          # C[s % R][k]: model k's exact running sum at transition s (in its run)
     vs = np.full((T, n), -np.inf)
     jlen = np.zeros(T, dtype=np.int64)
-    ll = np.zeros(T)
+    alive = [k for k in range(n) if pmask[k] and log_prior[k] > -np.inf]
+    lp = {k: exact(log_prior[k]) for k in alive}
     for t in range(T):
         if t > 0:
+            prev, cur = C[(t - 1) % R], C[t % R]
             for k in range(n):
                 x = L[t - 1, k]
                 if x > -np.inf:
-                    C[t][k] = (C[t - 1][k] if run[k] > 0 else 0) + _exact(x)
+                    cur[k] = (prev[k] if run[k] > 0 else 0) + exact(x)
                     run[k] += 1
                 else:
                     run[k] = 0
         jmax = min(window, t)
-        alive = [k for k in range(n) if pmask[k] and log_prior[k] > -np.inf]
         best = max([min(run[k], jmax) for k in alive], default=0)
-        v = np.full(n, -np.inf)
-        for k in range(n):
-            if not pmask[k] or log_prior[k] == -np.inf:
-                continue
+        for k in alive:
             if best > 0 and run[k] >= best:
-                w = C[t][k] - (C[t - best][k] if run[k] > best else 0)
-                v[k] = (_exact(log_prior[k]) + w) / _EXACT
+                w = C[t % R][k] - (C[(t - best) % R][k] if run[k] > best else 0)
+                vs[t, k] = (lp[k] + w) / unit
             elif best == 0 and D[t, k]:
-                v[k] = log_prior[k]
-        vs[t] = v
-        fin = np.isfinite(v)
-        log_b[t] = v - logsumexp(v[fin]) if fin.any() else v
+                vs[t, k] = log_prior[k]
         jlen[t] = best
-        if t > 0:
-            u = log_b[t - 1] + L[t - 1]
-            ll[t] = logsumexp(u[np.isfinite(u)]) if np.isfinite(u).any() else -np.inf
+    log_b = np.full((T, n), -np.inf)
+    fin = np.isfinite(vs)
+    rows = fin.any(axis=1)
+    log_b[rows] = vs[rows] - logsumexp(np.where(fin[rows], vs[rows], -np.inf), axis=1)[:, None]
+    ll = np.zeros(T)
+    if T > 1:
+        u = log_b[:-1] + L
+        ok = np.isfinite(u).any(axis=1)
+        ll[1:] = -np.inf
+        ll[1:][ok] = logsumexp(u[ok], axis=1)
     return log_b, vs, jlen, ll

@@ -249,8 +249,9 @@ def test_window_kernel_equals_its_exact_sum_twin_and_the_twin_the_brute_force_re
 
 def _long_case(T, seed):
     """A long 1-D trajectory of 4 models with runs of all lengths: two wide models that explain every
-    transition (runs of T - 1: the running sums grow to ~T), two narrow ones (one step-scaled) that
-    lose and regain the data as the regime switches; a jump now and then empties the window."""
+    transition between two jumps (runs of 0.55 T: their running sums grow to ~0.3 T), two narrow ones (one
+    step-scaled) that lose and regain the data as the regime switches every 500 points; the jumps (at 0.2 T
+    and 0.75 T, outside every domain) empty the set."""
     rng = np.random.default_rng(seed)
     models = [cf.LinearPhaseModel([[0.9]], [0.0], cf.TruncatedGaussian([[1.0]], 50.0), cf.Box([-1e3], [1e3])),
               cf.LinearPhaseModel([[0.8]], [0.1], cf.TruncatedGaussian([[2.0]], 50.0), cf.Box([-1e3], [1e3])),
@@ -263,7 +264,7 @@ def _long_case(T, seed):
         if t % 500 == 0:
             a = 0.5 if a == 0.9 else 0.9
         z[t] = a * z[t - 1] + rng.uniform(-0.05, 0.05)
-        if rng.uniform() < 1e-3:
+        if t in (T // 5, 3 * T // 4):
             z[t] = 1e4          # outside every domain: the set empties, the next point starts over
     return bank, z
 
