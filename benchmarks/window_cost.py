@@ -84,6 +84,7 @@ def measure_cost(points, T):
     bank, z = _bank_and_data(max(top, T))
     cf.filter_batch(bank, [z[:5]], 0, window=3)
     cf.ContextFilter(bank, window=3).run(z[:5], 0)
+    cf.ContextFilter(bank).run(z[:5], 0)
     f = cf.ContextFilter(bank, window=3)
     f.reset(0, z[0])
     f.update(z[1])
@@ -179,7 +180,7 @@ def main():
     points, T, Tacc = ([1000, 10000], 5000, 20000) if args.quick else ([1000, 10000, 40000], 20000, 10 ** 6)
     results = {"points": points, "T": T}
     with tempfile.TemporaryDirectory() as tmp:
-        after = _subprocess_cost(ROOT, Path(tmp) / "cache-after", points, T)
+        after = _subprocess_cost(ROOT, os.environ.get("NUMBA_CACHE_DIR", Path(tmp) / "cache-after"), points, T)
         results["after"] = after
         if not args.quick:
             _extract(args.before, Path(tmp) / "before")
