@@ -21,7 +21,7 @@ step is O(n): per-model double-double running sums in a ring of ``W + 1`` transi
    (seed 0) — every model explains every transition, so the window never shrinks and
    the ring fills.  Per-update cost at points 1e3, 1e4, 4e4: the median of 201
    consecutive ``update()`` calls from that point.  ``run()`` and ``filter_batch`` on
-   T = 20,000: best of up to 3 repeats (1 when a call takes over 2 s).  All after a
+   T = 20,000: best of up to 5 repeats (1 when a call takes over 2 s).  All after a
    warm-up that compiles the kernels.  ``time.perf_counter``; no assertion on times.
 2. **Accuracy over long runs (this checkout only).**  T = 10**6 points of the test
    suite's long case (tests/test_window.py ``_long_case``: two wide models whose runs
@@ -66,7 +66,7 @@ def _bank_and_data(T):
     return bank, z
 
 
-def _best(fn, repeats=3):
+def _best(fn, repeats=5):
     out = []
     for _ in range(repeats):
         s = time.perf_counter()
