@@ -139,6 +139,7 @@ def accuracy(T, windows=(50, 10 ** 12)):
     pmask = np.ones(n, dtype=bool)
     prefix = np.vstack([np.zeros((1, n)), np.cumsum(np.where(np.isfinite(L), L, 0.0), axis=0)])  # plain prefix sums
     out = []
+    cf.filter_batch(bank, [z[:5]], 0, window=3, return_mu=False)      # warm-up: load the kernels
     for W in windows:
         s = time.perf_counter()
         res = cf.filter_batch(bank, [z], 0, window=W, return_mu=False)[0]

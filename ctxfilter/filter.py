@@ -1424,12 +1424,15 @@ def _windowed_batch(bank, parts, policies, window, registry, return_mu, raise_em
         ring = np.zeros((ring_rows(window, m), 2, n))
         window_run(L, D, np.ascontiguousarray(pk.log_prior), pmask, window, lb, jlen, lls, run, ring)
         # every row of the trajectory: the state of the last observed row (before any: all the policy's models)
-        src = np.searchsorted(seen, np.arange(T), side="right") - 1
-        prior_row = np.where(pmask, pk.log_prior, -np.inf)
-        fin = prior_row[np.isfinite(prior_row)]
-        if fin.size:
-            prior_row = prior_row - (fin.max() + np.log(np.sum(np.exp(fin - fin.max()))))
-        rows = np.vstack([prior_row[None, :], lb])[src + 1]
+        if m == T:                          # nothing missing: the kernel's rows are the trajectory's
+            rows = lb
+        else:
+            src = np.searchsorted(seen, np.arange(T), side="right") - 1
+            prior_row = np.where(pmask, pk.log_prior, -np.inf)
+            fin = prior_row[np.isfinite(prior_row)]
+            if fin.size:
+                prior_row = prior_row - (fin.max() + np.log(np.sum(np.exp(fin - fin.max()))))
+            rows = np.vstack([prior_row[None, :], lb])[src + 1]
         a = offsets[i]
         finals[i] = rows[-1]
         bits = np.isfinite(rows)
