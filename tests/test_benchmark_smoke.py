@@ -16,3 +16,13 @@ def test_benchmark_quick_runs(tmp_path):
         assert heading in text
     assert "OK" in text                        # the worst-case checks (every model alive) held
     assert (tmp_path / "b.json").stat().st_size > 100
+
+
+def test_window_cost_benchmark_quick_runs(tmp_path):
+    """benchmarks/window_cost.py --quick: the cost table (this checkout) and the accuracy check against exact sums
+    (its own assertions: same sets and windows as the exact twin) run; no timing is asserted."""
+    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "window_cost.py"), "--quick",
+                          "--json", str(tmp_path / "w.json")], capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr
+    assert "update@" in out.stdout and "worst error" in out.stdout
+    assert (tmp_path / "w.json").stat().st_size > 100
