@@ -403,3 +403,21 @@ def test_streaming_updates_never_copy_the_ring_and_run_never_replays(monkeypatch
         f.update(z[5])
         assert len(calls) == 2 and np.array_equal(g.log_mu, f.log_mu)
         monkeypatch.undo()
+
+
+def test_a_running_sum_beyond_float64s_range_rules_the_model_out_instead_of_giving_nan():
+    """Log-densities near -1e308 per step: model 0's running sum overflows after two steps (its window's sum
+    would too, with W = 10**12); the kernel rules it out (-inf), the other model keeps a normalised belief."""
+    T, n = 6, 2
+    L = np.zeros((T - 1, n))
+    L[:, 0] = -1e308
+    L[:, 1] = -1.0
+    D = np.ones((T, n), dtype=bool)
+    lp = np.log([0.5, 0.5])
+    lb = np.empty((T, n))
+    jl = np.empty(T, dtype=np.int64)
+    ll = np.empty(T)
+    _window.window_run(L, D, lp, np.ones(n, dtype=bool), 10 ** 12, lb, jl, ll, np.zeros(n, dtype=np.int64),
+                       np.zeros((T, 2, n)))
+    assert not np.isnan(lb).any() and not np.isnan(ll).any()
+    assert np.all(lb[3:, 0] == -np.inf) and np.all(lb[1:, 1] == 0.0)
