@@ -587,7 +587,9 @@ class ContextFilter:
         instead — after each observation, the policy's models consistent with the last
         ``W`` observed transitions (the longest shorter window if none is; ``restarted``
         says so), beliefs over the same window; ids from the same registry.  ``update``,
-        ``reset`` and ``run`` give what ``filter_batch(window=W)`` gives, step for step.
+        ``reset`` and ``run`` give what ``filter_batch(window=W)`` gives, step for step;
+        a step costs O(n) whatever ``W`` and the points seen, and memory is
+        ``min(W + 1, 2 t)`` rows of n (so ``W = 10**12`` is cheap).
         ``on_empty`` ``"reset"`` (the window shrinks, down to the models whose domain
         holds the observation) or ``"raise"`` (an observation no model's domain holds
         raises and changes nothing); not with ``"keep"``, ``"skip"``, ``carry`` or
