@@ -177,6 +177,47 @@ def window_commit(t, run, ring, run_new, row):
             ring[r, 1, k] = row[1, k]
 
 
+@njit(inline="always")
+def _alive_changed(log_b_prev, log_b):
+    """Models alive in ``log_b``; does the set differ from ``log_b_prev``'s."""
+    alive = 0
+    changed = False
+    for k in range(log_b.shape[0]):
+        a = log_b[k] > -np.inf
+        alive += 1 if a else 0
+        changed = changed or (a != (log_b_prev[k] > -np.inf))
+    return alive, changed
+
+
+@njit
+def observe_linear(P, d, m, flags, zb, t, L, D, log_prior, pmask, W, run, ring, log_b_prev, log_b, run_new, row):
+    """A streaming observation of a linear bank in one call: stage 1 on the pair ``zb`` (2, d) (previous,
+    current point) into ``L`` (1, n) and ``D`` (1, n) — the kernels ``filter_batch(window=W)`` calls, on the
+    same values — then :func:`window_step`.  Returns ``(jlen, ll, models alive, set changed)``."""
+    if t > 0:
+        K.linear_loglik_pairs(P, d, m, flags, zb[0:1], zb[1:2], L)
+    K.domain_contains(P, d, m, flags, zb[1:2], D)
+    jlen, ll = window_step(L[0], D[0], log_prior, pmask, W, t, run, ring, log_b_prev, log_b, run_new, row)
+    alive, changed = _alive_changed(log_b_prev, log_b)
+    return jlen, ll, alive, changed
+
+
+@njit
+def observe_markov(logT, dom, sb, t, L, D, log_prior, pmask, W, run, ring, log_b_prev, log_b, run_new, row):
+    """:func:`observe_linear` for a symbol bank: ``sb`` (2,) the previous and current symbol codes."""
+    n = L.shape[1]
+    if t > 0:
+        K.markov_loglik_pairs(logT, sb[0:1], sb[1:2], L)
+        for k in range(n):
+            if not dom[sb[0], k]:
+                L[0, k] = -np.inf
+    for k in range(n):
+        D[0, k] = dom[sb[1], k]
+    jlen, ll = window_step(L[0], D[0], log_prior, pmask, W, t, run, ring, log_b_prev, log_b, run_new, row)
+    alive, changed = _alive_changed(log_b_prev, log_b)
+    return jlen, ll, alive, changed
+
+
 def ring_rows(W: int, points: int) -> int:
     """The ring's rows for ``points`` observed points: ``max(min(W + 1, points), 1)``."""
     return max(min(W + 1, points), 1)
@@ -229,33 +270,27 @@ class WindowState:
         return row
 
     def observe(self, z, s, log_b_prev):
-        """The beliefs after observing ``z`` (linear) or symbol code ``s``; returns ``(log_b, jlen, ll, restarted)``.
+        """The beliefs after observing ``z`` (linear) or symbol code ``s``.
 
-        Changes no state; call :meth:`commit` to make it the state."""
+        Returns ``(log_b, jlen, ll, restarted, alive, changed)``: ``alive`` the models in
+        the new set, ``changed`` whether it differs from ``log_b_prev``'s.  Changes no
+        state; call :meth:`commit` to make it the state."""
         pk = self.pk
         t = self.t + 1
-        n = self.log_prior.shape[0]
-        L, D = self.L, self.D
+        log_b = np.empty(self.log_prior.shape[0])
         if self.linear:
-            zb = np.empty_like(self.zbuf)
-            zb[0] = self.zbuf[1]
-            zb[1] = z
-            if t > 0:
-                K.linear_loglik_pairs(pk.P, pk.d, pk.m, pk.flags, zb[0:1], zb[1:2], L)
-            K.domain_contains(pk.P, pk.d, pk.m, pk.flags, zb[1:2], D)
-            pend = zb
+            pend = np.empty_like(self.zbuf)
+            pend[0] = self.zbuf[1]
+            pend[1] = z
+            jlen, ll, alive, changed = observe_linear(pk.P, pk.d, pk.m, pk.flags, pend, t, self.L, self.D, self.log_prior,
+                                      self.pmask, self.W, self.run, self.ring, log_b_prev, log_b, self._run_new,
+                                      self._row)
         else:
-            sb = np.array([self.sbuf[1], s], dtype=np.int64)
-            if t > 0:
-                K.markov_loglik_pairs(pk.logT, sb[0:1], sb[1:2], L)
-                L[0, ~pk.dom[sb[0]]] = -np.inf
-            D[0] = pk.dom[sb[1]]
-            pend = sb
-        log_b = np.empty(n)
-        jlen, ll = window_step(L[0], D[0], self.log_prior, self.pmask, self.W, t, self.run, self.ring,
-                               np.ascontiguousarray(log_b_prev), log_b, self._run_new, self._row)
+            pend = np.array([self.sbuf[1], s], dtype=np.int64)
+            jlen, ll, alive, changed = observe_markov(pk.logT, pk.dom, pend, t, self.L, self.D, self.log_prior, self.pmask, self.W,
+                                      self.run, self.ring, log_b_prev, log_b, self._run_new, self._row)
         self._pending = (t, pend)
-        return log_b, int(jlen), float(ll), bool(jlen < min(self.W, t))
+        return log_b, int(jlen), float(ll), bool(jlen < min(self.W, t)), int(alive), bool(changed)
 
     def commit(self) -> None:
         """Make the last :meth:`observe` the state: O(n), plus the ring's doubling now and then."""

@@ -733,8 +733,7 @@ class ContextFilter:
         if missing:
             log_b, alive = prior_row, 1
         else:
-            log_b, _, _, _ = win.observe(zarr, s, prior_row)
-            alive = int(np.isfinite(log_b).any())
+            log_b, _, _, _, alive, _ = win.observe(zarr, s, prior_row)
             if alive == 0 and self._on_empty == K.EMPTY_RAISE:
                 win.run, win.ring, win.t, win.pmask = saved
                 raise EmptyContextError(f"No model of policy {policy} has a domain that holds the observation {z!r}.")
@@ -755,12 +754,12 @@ class ContextFilter:
             self.log_likelihood = 0.0
             return
         win = self._win
-        log_b, _, ll, restarted = win.observe(zarr, s, self._log_b)
-        if self._on_empty == K.EMPTY_RAISE and not np.isfinite(log_b).any():
+        log_b, _, ll, restarted, alive, changed = win.observe(zarr, s, self._log_b)
+        if alive == 0 and self._on_empty == K.EMPTY_RAISE:
             raise EmptyContextError(f"No model of the policy has a domain that holds the observation {z!r} "
                                     f"(window={self.window}).")
         win.commit()
-        self.changed = bool(np.any(np.isfinite(self._log_b) != np.isfinite(log_b)))
+        self.changed = changed
         self._window_state(log_b, True)
         self.restarted = restarted
         self.log_likelihood = ll
