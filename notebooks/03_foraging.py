@@ -42,8 +42,9 @@
 # This notebook builds every piece by hand — the world (§1), the component policies
 # (§2), the model bank (§3), the filter and the context graph (§4), one composite
 # policy (§5) — and then runs the whole reproduction with `reproduce_foraging` (§6).
-# Everything runs at a **small scale** so that the notebook finishes in about a minute:
-# fewer training episodes, learning trials and test trials than the defaults.  The
+# Everything runs at a **small scale** so that the notebook finishes in about a minute
+# (once numba's compiled kernels are cached; a first run on a new machine adds about two
+# minutes of compilation): fewer training episodes, learning trials and test trials than the defaults.  The
 # numbers the cells print are what this run measured at that scale.  They are never
 # typed into the text, and the text makes no claim about which policy wins: where a
 # comparison is made, a cell computes it from the printed numbers.  The world and every

@@ -215,7 +215,7 @@ COMPONENT_SETTINGS = {
 
 def foraging_component_policies(*, seed: int | np.random.SeedSequence = 0, n_episodes: int = 50000,
                                 progress: bool | None = None, names: Sequence[str] | None = None,
-                                **settings: Any) -> dict[str, TrainingResult]:
+                                preset: str | None = None, **settings: Any) -> dict[str, TrainingResult]:
     """Train the paper's component policies.
 
     P1 (Q-learning) and P2 (Q(λ)) in the static world, P3 and P4 (Q(λ), different seeds)
@@ -234,6 +234,9 @@ def foraging_component_policies(*, seed: int | np.random.SeedSequence = 0, n_epi
         Progress bars (``None``: only when stderr is a terminal).
     names : sequence of str, optional
         A subset of ``("P1", "P2", "P3", "P4")`` to train (default: all).
+    preset : {"calibrated", "v1"}, optional
+        The worlds' preset (:meth:`~ctxfilter.envs.ForagingParams.for_world`; default
+        ``"calibrated"``; ``"v1"`` is the first reconstruction, pond side 20).
     **settings
         ``alpha``, ``gamma``, ``epsilon``, ``lam``, ``traces`` for every
         :func:`train_foraging` call.
@@ -246,7 +249,7 @@ def foraging_component_policies(*, seed: int | np.random.SeedSequence = 0, n_epi
     Raises
     ------
     ValidationError
-        If ``names`` holds an unknown name.
+        If ``names`` holds an unknown name, or ``preset`` is unknown.
     """
     if isinstance(seed, np.random.SeedSequence):
         ss = seed
@@ -262,7 +265,8 @@ def foraging_component_policies(*, seed: int | np.random.SeedSequence = 0, n_epi
     for child, (name, cfg) in zip(children, COMPONENT_SETTINGS.items()):
         if names is not None and name not in names:
             continue
-        res = train_foraging(cfg["world"], algorithm=cfg["algorithm"], n_episodes=n_episodes,
+        world = cfg["world"] if preset is None else ForagingParams.for_world(cfg["world"], preset)
+        res = train_foraging(world, algorithm=cfg["algorithm"], n_episodes=n_episodes,
                              seed=np.random.default_rng(child), progress=progress, **settings)
         res.policy.meta.update(name=name)
         out[name] = res
