@@ -241,7 +241,7 @@ def _reproduce_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", type=Path, default=None, metavar="PATH", help="also write the results as JSON")
     p.add_argument("--full", action="store_true",
                    help="paper scale: more learning trials, several seeds, and the spread across seeds")
-    p.add_argument("--seeds", type=_positive_int, default=5, metavar="K", help="seeds with --full (default: 5)")
+    p.add_argument("--seeds", type=_positive_int, default=None, metavar="K", help="seeds with --full (default: 5)")
     p.add_argument("--n-test", type=_at_least_two, default=None, metavar="N",
                    help="test trials per policy, at least 2 (default: 1000 foraging, 150 grasp)")
     p.add_argument("--n-calibration", type=_positive_int, default=None, metavar="N",
@@ -249,7 +249,7 @@ def _reproduce_arguments(p: argparse.ArgumentParser) -> None:
                         "calibration trials that select the components and carry the diagnostics (default: 500)")
     p.add_argument("--composite", action="store_true",
                    help="grasp: also learn which controller to run per context (the paper's future work)")
-    p.add_argument("--composite-bank", choices=["calibrated", "baseline"], default="calibrated",
+    p.add_argument("--composite-bank", choices=["calibrated", "baseline"], default=None,
                    help="grasp --composite: the calibrated bank (default) or the baseline one-model-per-trial bank")
     p.add_argument("--noise-scale", choices=["constant", "step", "both"], default=None,
                    help="grasp: noise model of the calibrated banks: constant (default, the paper's additive noise), "
@@ -312,7 +312,7 @@ def _run_reproduce(args, out=None) -> int:
     args.n_test = args.n_test or 1000
 
     n_learning = args.n_learning or (10000 if args.full else 3000)
-    seeds = [args.seed + i for i in range(args.seeds)] if args.full else [args.seed]
+    seeds = [args.seed + i for i in range(args.seeds or 5)] if args.full else [args.seed]
 
     def one(s):
         say(f"reproducing the foraging experiment, {args.world} world ({args.preset}), seed {s} "
@@ -368,6 +368,18 @@ def _applicable(args) -> bool:
         print(f"ctxfilter reproduce {args.experiment}: error: {', '.join(wrong)} "
               f"{'applies' if len(wrong) == 1 else 'apply'} to the {other} experiment only", file=sys.stderr)
         return False
+    # options that only mean something beside another one are usage errors without it, not silently ignored
+    needs = [("--seeds", args.seeds is not None, "--full", args.full)]
+    if args.experiment == "grasp":
+        needs += [(flag, given, "--composite", args.composite) for flag, given in (
+            ("--composite-bank", args.composite_bank is not None),
+            ("--composite-choices", args.composite_choices is not None),
+            ("--n-learning", args.n_learning is not None))]
+    lonely = [(flag, need) for flag, given, need, present in needs if given and not present]
+    if lonely:
+        print(f"ctxfilter reproduce {args.experiment}: error: " + "; ".join(f"{flag} applies with {need} only"
+                                                                           for flag, need in lonely), file=sys.stderr)
+        return False
     if args.experiment == "grasp" and args.model_trials is not None and args.model_trials < 2:
         print("ctxfilter reproduce grasp: error: --model-trials must be at least 2 (a bank needs trials to merge "
               f"and fit); got {args.model_trials}", file=sys.stderr)
@@ -378,7 +390,7 @@ def _applicable(args) -> bool:
 def _run_reproduce_grasp(args, say) -> int:
     from .experiments.grasp import grasp_spread, grasp_table, reproduce_grasp, write_grasp_figures
 
-    seeds = [args.seed + i for i in range(args.seeds)] if args.full else [args.seed]
+    seeds = [args.seed + i for i in range(args.seeds or 5)] if args.full else [args.seed]
     n_model = args.model_trials or 20
     args.n_calibration = args.n_calibration or 150
     n_test = args.n_test or 150
@@ -387,7 +399,7 @@ def _run_reproduce_grasp(args, say) -> int:
         say(f"reproducing the grasp experiment, seed {s} ({n_model} model trials, {args.n_calibration} calibration "
             f"and {n_test} test trials per controller)")
         return reproduce_grasp(seed=s, n_model_trials=n_model, n_calibration=args.n_calibration, n_test=n_test,
-                               composite=args.composite, composite_bank=args.composite_bank,
+                               composite=args.composite, composite_bank=args.composite_bank or "calibrated",
                                noise_scale=args.noise_scale or "constant",
                                **({"choices": args.composite_choices} if args.composite_choices else {}),
                                n_learning=args.n_learning or ((1500, 6000) if args.full else 1500),

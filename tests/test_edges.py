@@ -474,6 +474,19 @@ def test_cli_options_of_the_other_experiment_are_usage_errors(argv, flag, tmp_pa
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.parametrize("argv, flag, need", [(["reproduce", "grasp", "--seeds", "3"], "--seeds", "--full"),
+                                              (["reproduce", "foraging", "--seeds", "2"], "--seeds", "--full"),
+                                              (["reproduce", "grasp", "--composite-bank", "baseline"],
+                                               "--composite-bank", "--composite"),
+                                              (["reproduce", "grasp", "--n-learning", "10"], "--n-learning",
+                                               "--composite")])
+def test_cli_options_that_need_another_are_usage_errors(argv, flag, need, tmp_path, capsys):
+    """Review 11: --seeds without --full (and grasp's composite options without --composite) were ignored."""
+    code, out, err, took = _cli(argv + ["--out", tmp_path / "o"], capsys)
+    assert code == 2 and f"error: {flag} applies with {need} only" in err
+    assert not (tmp_path / "o").exists()
+
+
 @pytest.mark.parametrize("edit", ["n_symbols_huge", "n_symbols_float", "rows_float"])
 def test_crafted_domain_rows_file_is_a_format_error(tmp_path, edit):
     """Files with a valid digest but impossible contents are refused as FileFormatError (not a raw
