@@ -489,7 +489,7 @@ class MarkovModel:
         if bad.size:
             raise ValidationError(f"The rows of the 'P' parameter of {owner} must sum to 1 (or be all zero: a terminal "
                                   f"symbol) for every symbol in the domain; row {int(dom[bad[0]])} sums to "
-                                  f"{sums[bad[0]]!r}.")
+                                  f"{float(sums[bad[0]])!r}.")
         if np.all(sums == 0):
             raise ValidationError(f"The 'P' parameter of {owner} has no transition at all from the symbols of its domain.")
         leak = ~self._in_domain(cols)
