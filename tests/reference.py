@@ -360,3 +360,75 @@ def windowed_context(bank, zs, policy, window):
         logs.append(state[1])
         jlens.append(None if missing else state[2])
     return sets, np.array(logs), jlens
+
+
+def _unit_bits(*arrays) -> int:
+    """The fewest bits ``b`` for which every finite value of ``arrays`` times ``2**b`` is an integer."""
+    bits = 0
+    for a in arrays:
+        a = np.asarray(a, dtype=float)
+        a = a[np.isfinite(a) & (a != 0)]
+        if a.size:
+            bits = max(bits, int((53 - np.frexp(a)[1]).max()))
+    return bits
+
+
+def window_run_exact(L, D, log_prior, pmask, window):
+    """The NumPy twin of ``ctxfilter._window.window_run`` with exact sums, in O(T n).
+
+    ``L`` (T-1, n) transition log-densities, ``D`` (T, n) domain membership, ``log_prior``
+    (n,), ``pmask`` (n,) the policy's models.  The window's log-density sums are exact
+    (Python integers in units of ``2**-b``, ``b`` the fewest bits that make every input an
+    integer; per-model running sums since the start of each run of finite densities, the
+    window's sum a difference of two), and ``log_prior + sum`` is rounded once (``int /
+    int`` is correctly rounded), so ``v`` is the correctly rounded un-normalised log
+    belief.  Returns ``(log_b (T, n)`` normalised, ``v (T, n)``, ``jlen (T,)``, ``ll
+    (T,))`` — the kernel's outputs, for long trajectories where :func:`windowed_context`
+    (quadratic, per-point model calls) is too slow; checked against it on short ones.
+    Keeps the last ``min(W + 1, T)`` rows of running sums."""
+    L = np.asarray(L, dtype=float)
+    log_prior = np.asarray(log_prior, dtype=float)
+    T, n = D.shape
+    unit = 2 ** _unit_bits(L, log_prior)
+
+    def exact(x):
+        num, den = float(x).as_integer_ratio()
+        return num * (unit // den)
+
+    R = max(min(window + 1, T), 1)
+    run = [0] * n
+    C = [[0] * n for _ in range(R)]          # C[s % R][k]: model k's exact running sum at transition s (in its run)
+    vs = np.full((T, n), -np.inf)
+    jlen = np.zeros(T, dtype=np.int64)
+    alive = [k for k in range(n) if pmask[k] and log_prior[k] > -np.inf]
+    lp = {k: exact(log_prior[k]) for k in alive}
+    for t in range(T):
+        if t > 0:
+            prev, cur = C[(t - 1) % R], C[t % R]
+            for k in range(n):
+                x = L[t - 1, k]
+                if x > -np.inf:
+                    cur[k] = (prev[k] if run[k] > 0 else 0) + exact(x)
+                    run[k] += 1
+                else:
+                    run[k] = 0
+        jmax = min(window, t)
+        best = max([min(run[k], jmax) for k in alive], default=0)
+        for k in alive:
+            if best > 0 and run[k] >= best:
+                w = C[t % R][k] - (C[(t - best) % R][k] if run[k] > best else 0)
+                vs[t, k] = (lp[k] + w) / unit
+            elif best == 0 and D[t, k]:
+                vs[t, k] = log_prior[k]
+        jlen[t] = best
+    log_b = np.full((T, n), -np.inf)
+    fin = np.isfinite(vs)
+    rows = fin.any(axis=1)
+    log_b[rows] = vs[rows] - logsumexp(np.where(fin[rows], vs[rows], -np.inf), axis=1)[:, None]
+    ll = np.zeros(T)
+    if T > 1:
+        u = log_b[:-1] + L
+        ok = np.isfinite(u).any(axis=1)
+        ll[1:] = -np.inf
+        ll[1:][ok] = logsumexp(u[ok], axis=1)
+    return log_b, vs, jlen, ll
