@@ -50,6 +50,7 @@ EMPTY_SKIP = 3    # outliers: see step_skip (its own kernels; the three above ne
 # status codes returned by the kernels
 STATUS_OK = 0
 STATUS_EMPTY = 1
+STATUS_NONFINITE = 2   # run_dense: an observation is not finite (the caller takes the general path)
 
 # flag indices (which checks the bank needs at all)
 F_NOISE_ELL = 0   # some model has an ellipsoidal noise bound
@@ -1024,6 +1025,45 @@ def step(cfg, P, flags, logT, dom, log_prior, pmask, log_b, zprev, sprev, has_pr
     return status, lik, restarted, changed
 
 
+# step_dense's int64 state: cfg, flags, the previous symbol, has_prev
+I_FLAGS = N_CFG
+I_SPREV = N_CFG + N_FLAGS
+I_HAS_PREV = I_SPREV + 1
+N_ISTATE = I_HAS_PREV + 1
+
+
+@njit
+def step_dense(P, logT, dom, fst, ist, bst, ust, z, s):
+    """:func:`step` with its arguments in a few buffers (``update()``'s call: numba unboxes each argument).
+
+    ``fst`` float64: priors ``[0, n)``, log beliefs ``[n, 2n)``, scratch ``ll`` ``[2n, 3n)``,
+    previous point ``[3n, 3n + dz)``, scratch ``work`` (:func:`work_shape`, row-major) after;
+    ``ist`` int64: cfg, flags, previous symbol, has_prev (``I_*``); ``bst`` bool: the
+    policy's mask ``[0, n)``, scratch ``dom_ok`` ``[n, 2n)``; ``ust``: the context set's words.
+    A point ``z`` of a phase-space bank that is not finite returns ``(STATUS_NONFINITE, 0.0,
+    False, False)`` before anything is written (the caller's general path then checks it).
+    has_prev becomes 1 unless the status is STATUS_EMPTY.  Otherwise as :func:`step`.
+    """
+    cfg = ist[0:N_CFG]
+    d = cfg[C_D]
+    if cfg[C_KIND] == KIND_LINEAR:
+        bad = False
+        for i in range(d):
+            v = z[i]
+            bad = bad | (not (v - v == 0.0))      # inf - inf and NaN - NaN are NaN
+        if bad:
+            return STATUS_NONFINITE, 0.0, False, False
+    n = bst.shape[0] // 2
+    dz = max(d, 1)
+    work = fst[3 * n + dz:3 * n + dz + (dz + 2) * n].reshape((dz + 2, n))
+    st, lik, rs, ch = step(cfg, P, ist[I_FLAGS:I_FLAGS + N_FLAGS], logT, dom, fst[0:n], bst[0:n], fst[n:2 * n],
+                           fst[3 * n:3 * n + dz], ist[I_SPREV:I_SPREV + 1], ist[I_HAS_PREV] != 0, z, s, work,
+                           fst[2 * n:3 * n], bst[n:2 * n], ust)
+    if st != STATUS_EMPTY:
+        ist[I_HAS_PREV] = 1
+    return st, lik, rs, ch
+
+
 @njit
 def settle(cfg, P, flags, dom, log_prior, pmask, log_b, has_prev, z, s, before, after, work, dom_ok, words):
     """:func:`_settle_body` as a function of its own (for the rare paths of :func:`run_one`)."""
@@ -1260,6 +1300,161 @@ def run_one(cfg, P, flags, logT, dom, log_prior, pmask, Z, Sy, missing, log_b, z
                             restart_out)
         t += 1
     return STATUS_OK, -1, nseg, has_prev
+
+
+@njit
+def run_dense(cfg, P, flags, logT, dom, log_prior, pmask, Z, record_mu, mu_out, fbuf, ibuf, ubuf):
+    """:func:`run_one` on a phase-space trajectory with nothing missing, in one call of few arguments.
+
+    The trajectory check of :meth:`ContextFilter.run`'s common case runs here, before
+    anything is written: a value of ``Z`` that is not finite returns ``(STATUS_NONFINITE,
+    its step, 0, False, 0)`` and the caller takes the general path (whose checks give the
+    message, or read NaN rows as missing).  The outputs and state live in three buffers
+    (numba unboxes each argument, so fewer arguments cost less; ``nw = ceil(n / 64)``):
+
+    * ``fbuf``: final log beliefs ``[0, n)``, previous point ``[n, n + d)``, per-step log
+      likelihoods ``[n + d, n + d + T)``;
+    * ``ibuf``: segment index per step ``[0, T)``, the steps of the restarts ``[T, T + r)``,
+      the change points (steps where a segment starts, ``t >= 1``) ``[2T, 2T + segments - 1)``,
+      the previous symbol ``[3T]``;
+    * ``ubuf``: segment bit masks ``[0, T nw)`` (``(T, nw)``, row-major), the final context
+      set's words ``[T nw, T nw + nw)``.
+
+    Returns (status, step where the status arose or -1, number of segments, has_prev, r, the
+    total log likelihood — as ``np.add.reduceat`` sums the per-step values, :func:`reduceat_sum`).
+    """
+    T = Z.shape[0]
+    d = cfg[C_D]
+    bad = False
+    for t in range(T):
+        for i in range(d):
+            v = Z[t, i]
+            bad = bad | (not (v - v == 0.0))      # inf - inf and NaN - NaN are NaN
+        if bad:
+            return STATUS_NONFINITE, t, np.int64(0), False, np.int64(0), 0.0
+    n = log_prior.shape[0]
+    nw = (n + 63) // 64
+    dz = max(d, 1)
+    log_b = fbuf[0:n]
+    zprev = fbuf[n:n + dz]
+    ll = fbuf[n + dz:n + dz + T]
+    seg = ibuf[0:T]
+    rpos = ibuf[T:2 * T]
+    cpos = ibuf[2 * T:3 * T]
+    sprev = ibuf[3 * T:3 * T + 1]
+    masks = ubuf[0:T * nw].reshape((T, nw))
+    words = ubuf[T * nw:T * nw + nw]
+    for i in range(dz):
+        zprev[i] = 0.0
+    sprev[0] = 0
+    for wi in range(nw):
+        words[wi] = np.uint64(0)
+    missing = np.zeros(T, dtype=np.bool_)
+    rs = np.empty(T, dtype=np.bool_)
+    st, at, nseg, has_prev = run_one(cfg, P, flags, logT, dom, log_prior, pmask, Z, np.zeros(1, dtype=np.int64),
+                                     missing, log_b, zprev, sprev, words, record_mu, mu_out, seg, masks, ll, rs)
+    nr = np.int64(0)
+    total = 0.0
+    if st == STATUS_OK:               # (after a raise the rows past the step were not written)
+        for t in range(T):
+            if rs[t]:
+                rpos[nr] = t
+                nr += 1
+        nc = 0
+        for t in range(1, T):
+            if seg[t] != seg[t - 1]:
+                cpos[nc] = t
+                nc += 1
+        total = reduceat_sum(ll)
+    return st, at, nseg, has_prev, nr, total
+
+
+@njit
+def _pairwise_block(a, lo, n):
+    """NumPy's pairwise sum of ``a[lo:lo + n]`` for ``n <= 128`` (one leaf of its recursion), in its order."""
+    if n < 8:
+        res = -0.0                 # (as NumPy: a sum of -0.0s stays -0.0)
+        for i in range(n):
+            res += a[lo + i]
+        return res
+    r0 = a[lo]
+    r1 = a[lo + 1]
+    r2 = a[lo + 2]
+    r3 = a[lo + 3]
+    r4 = a[lo + 4]
+    r5 = a[lo + 5]
+    r6 = a[lo + 6]
+    r7 = a[lo + 7]
+    i = 8
+    while i < n - (n % 8):
+        r0 += a[lo + i]
+        r1 += a[lo + i + 1]
+        r2 += a[lo + i + 2]
+        r3 += a[lo + i + 3]
+        r4 += a[lo + i + 4]
+        r5 += a[lo + i + 5]
+        r6 += a[lo + i + 6]
+        r7 += a[lo + i + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[lo + i]
+        i += 1
+    return res
+
+
+@njit
+def _pairwise_sum(a, lo, n):
+    """NumPy's pairwise summation of ``a[lo:lo + n]`` (``pairwise_sum`` in its loops), in its order.
+
+    NumPy recurses: halves (the left one a multiple of 8) down to blocks of at most 128,
+    then left + right at every node.  The same tree here with an explicit stack (a
+    recursive kernel costs numba ≈ 0.6 s more to compile).
+    """
+    if n <= 128:
+        return _pairwise_block(a, lo, n)
+    los = np.empty(64, dtype=np.int64)      # depth <= log2(n / 128) + 1 < 64
+    ns = np.empty(64, dtype=np.int64)
+    phase = np.empty(64, dtype=np.int64)    # 1: computing the left half, 2: the right half
+    left = np.empty(64)
+    sp = 0
+    los[0] = lo
+    ns[0] = n
+    while True:
+        m = ns[sp]
+        if m > 128:                           # descend into the left half
+            h = m // 2
+            h -= h % 8
+            phase[sp] = 1
+            los[sp + 1] = los[sp]
+            ns[sp + 1] = h
+            sp += 1
+            continue
+        v = _pairwise_block(a, los[sp], m)
+        sp -= 1
+        while sp >= 0:                        # hand v up: a left half starts its right one, a right half adds
+            if phase[sp] == 1:
+                left[sp] = v
+                phase[sp] = 2
+                h = ns[sp] // 2
+                h -= h % 8
+                los[sp + 1] = los[sp] + h
+                ns[sp + 1] = ns[sp] - h
+                break
+            v = left[sp] + v
+            sp -= 1
+        if sp < 0:
+            return v
+        sp += 1
+
+
+@njit
+def reduceat_sum(a):
+    """``np.add.reduceat(a, [0])[0]`` bit for bit: the first entry plus the pairwise sum of the rest (``len(a) >= 1``).
+
+    (``np.add.reduce`` rounds differently: it is not what the results have always reported.)
+    """
+    return a[0] + _pairwise_sum(a, np.int64(1), a.shape[0] - 1)
 
 
 @njit

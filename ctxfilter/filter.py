@@ -58,7 +58,7 @@ from . import _jit
 from . import _kernels as K
 from . import _validate as V
 from ._packing import decode_symbol, frozen, kernel_arrays, writable
-from ._window import WindowState, window_run
+from ._window import WindowState, ring_rows, window_run
 from .bank import ModelBank
 from .effective import check_obs_noise, effective_bank
 from .errors import EmptyContextError, ParameterTypeError, ValidationError
@@ -410,6 +410,12 @@ FilterResult.final_log_mu = _FinalLogMu()      # type: ignore[assignment]
 
 
 _ZERO = np.zeros(1, dtype=np.int64)
+_NONFINITE = K.STATUS_NONFINITE
+# run()'s few-argument kernel for trajectories of at most this many model-steps: its outputs are slices of one
+# buffer, and its hot loop measured ≈ 4.5 % slower than run_one's on separate arrays (d = 2, n = 64, 20,000
+# steps; LLVM cannot tell the slices apart) — less than its ≈ 3 µs saved per call up to about this size
+_DENSE_MAX = 32768
+_EMPTY_RAISE = K.EMPTY_RAISE
 _NO_STEPS = np.zeros(0, dtype=np.int64)     # shared by every result without change points: read-only
 _NO_STEPS.setflags(write=False)
 
@@ -546,15 +552,32 @@ def _build_results(bank, registry, policies, offsets, nsegs, seg, masks, ll, res
     # Python lists from here on: indexing them is cheaper than indexing arrays, per trajectory
     off, sbase, nss, pols = offsets.tolist(), seg_base.tolist(), nsegs.tolist(), pol.tolist()
     cc, rc, seg_ids = chg_cut.tolist(), rs_cut.tolist(), seg_id.tolist()
-    final = _normalised_log(log_b)
+    # each result keeps its row of the final log beliefs and normalises it on first access
+    # (FilterResult.final_log_mu, as run() does: the same bits as _normalised_log's, and most
+    # callers never ask; rows with a model ruled out cost a Python loop of NumPy calls each)
+    rows = list(log_b)
+    new = object.__new__
     out = []
     for i in range(N):
         a, b = off[i], off[i + 1]
         sb = sbase[i]
-        sets = {k: uid_set[k] for k in seg_ids[sb:sb + nss[i]]}
-        out.append(_result(pols[i], ids_all[a:b], sets, None if mu is None else mu[a:b], chg_pos[cc[i]:cc[i + 1]],
-                           rs_pos[rc[i]:rc[i + 1]], None if mu is None else ll[a:b], totals[i], registry, final[i],
-                           _NO_SKIPS if skipped is None else sk_pos[sk_cut[i]:sk_cut[i + 1]]))
+        ns = nss[i]
+        if ns == 1:
+            k = seg_ids[sb]
+            sets = {k: uid_set[k]}
+        else:
+            sets = {k: uid_set[k] for k in seg_ids[sb:sb + ns]}
+        c0, c1 = cc[i], cc[i + 1]
+        r0, r1 = rc[i], rc[i + 1]
+        res = new(FilterResult)
+        res.__dict__.update(policy=pols[i], context_ids=ids_all[a:b], context_sets=sets,
+                            mu=None if mu is None else mu[a:b],
+                            change_points=chg_pos[c0:c1] if c1 > c0 else _NO_STEPS,
+                            restarts=rs_pos[r0:r1] if r1 > r0 else _NO_STEPS,
+                            log_likelihoods=None if mu is None else ll[a:b], log_likelihood=totals[i],
+                            registry=registry, _raw_log_b=rows[i],
+                            skipped=_NO_SKIPS if skipped is None else sk_pos[sk_cut[i]:sk_cut[i + 1]])
+        out.append(res)
     return out
 
 
@@ -587,7 +610,9 @@ class ContextFilter:
         instead — after each observation, the policy's models consistent with the last
         ``W`` observed transitions (the longest shorter window if none is; ``restarted``
         says so), beliefs over the same window; ids from the same registry.  ``update``,
-        ``reset`` and ``run`` give what ``filter_batch(window=W)`` gives, step for step.
+        ``reset`` and ``run`` give what ``filter_batch(window=W)`` gives, step for step;
+        a step costs O(n) whatever ``W`` and the points seen, and memory is
+        ``min(W + 1, 2 t)`` rows of n (so ``W = 10**12`` is cheap).
         ``on_empty`` ``"reset"`` (the window shrinks, down to the models whose domain
         holds the observation) or ``"raise"`` (an observation no model's domain holds
         raises and changes nothing); not with ``"keep"``, ``"skip"``, ``carry`` or
@@ -704,6 +729,9 @@ class ContextFilter:
         self._words = np.zeros((n + 63) // 64, dtype=np.uint64)
         self._pmask = None
         self._unpacked: dict = {}       # mask bytes -> frozenset, for run()'s results
+        self._plain = False             # no window, no outliers: update() and run() take the dense kernels
+        self._id_cache: tuple = (None, {})   # (registry, {policy: {mask: (id, set)}}), for run()'s fast path
+        self._step_head: tuple | None = None
         self._no_mu = np.empty((0, n))  # run(return_mu=False)'s beliefs output: none (the kernel never writes it)
         self.policy: int | None = None
         self.changed = False
@@ -720,6 +748,10 @@ class ContextFilter:
                                       f"no carry or obs_noise; got window={self.window} with on_empty={on_empty!r}, "
                                       f"carry={self.carry!r}, obs_noise={self.obs_noise!r}.")
             self._win = WindowState(pk, self.window)
+        self._plain = not self._skipping and self._win is None
+        # run_dense's leading arguments and the buffer sizes, bound once
+        self._dense_head = (n, self._nw, self._zprev.shape[0], (self._cfg, pk.P, pk.flags, pk.logT, pk.dom,
+                                                               pk.log_prior))
 
     # ------------------------------------------------------------------ the windowed context
     def _window_reset(self, policy, missing, zarr, s, z):
@@ -731,8 +763,7 @@ class ContextFilter:
         if missing:
             log_b, alive = prior_row, 1
         else:
-            log_b, _, _, _ = win.observe(zarr, s, prior_row)
-            alive = int(np.isfinite(log_b).any())
+            log_b, _, _, _, alive, _ = win.observe(zarr, s, prior_row)
             if alive == 0 and self._on_empty == K.EMPTY_RAISE:
                 win.run, win.ring, win.t, win.pmask = saved
                 raise EmptyContextError(f"No model of policy {policy} has a domain that holds the observation {z!r}.")
@@ -753,12 +784,12 @@ class ContextFilter:
             self.log_likelihood = 0.0
             return
         win = self._win
-        log_b, _, ll, restarted = win.observe(zarr, s, self._log_b)
-        if self._on_empty == K.EMPTY_RAISE and not np.isfinite(log_b).any():
+        log_b, _, ll, restarted, alive, changed = win.observe(zarr, s, self._log_b)
+        if alive == 0 and self._on_empty == K.EMPTY_RAISE:
             raise EmptyContextError(f"No model of the policy has a domain that holds the observation {z!r} "
                                     f"(window={self.window}).")
         win.commit()
-        self.changed = bool(np.any(np.isfinite(self._log_b) != np.isfinite(log_b)))
+        self.changed = changed
         self._window_state(log_b, True)
         self.restarted = restarted
         self.log_likelihood = ll
@@ -777,28 +808,33 @@ class ContextFilter:
 
     def _window_run(self, zs, policy, return_mu):
         part = V.bank_observations(self.bank, zs, "ContextFilter.run", "zs")
-        if self._on_empty == K.EMPTY_RAISE:         # checked on a registry of its own: a raise changes nothing
-            probe = _windowed_batch(self.bank, [part], [policy], self.window, ContextRegistry(), False)[0]
-            empty = [t for t, c in enumerate(probe.contexts()) if not c]
-            if empty:
-                raise EmptyContextError(f"Observation {empty[0]} of the trajectory ruled out every model "
-                                        f"(on_empty='raise', window={self.window}).", step=empty[0])
-        res = _windowed_batch(self.bank, [part], [policy], self.window, self.registry, return_mu)[0]
-        # the final state by replaying the last W + 2 observed points: the state after a point depends on
-        # the last W transitions only, and the last log-likelihood on the state one point before
+        # on_empty="raise": checked before any id is registered, so a raise changes nothing
+        raise_empty = self._on_empty == K.EMPTY_RAISE
+        state: list = []
+        res = _windowed_batch(self.bank, [part], [policy], self.window, self.registry, return_mu,
+                              raise_empty=raise_empty, state=state)[0]
+        # the final state from the kernel's own: where reset + updates would leave the filter, without a replay
         Z, S, miss = part
-        seen = np.flatnonzero(~miss).tolist()[-(self.window + 2):]
-        first = self.policy is None
-        if not seen:
-            self.reset(policy, None)
-        for j, t in enumerate(seen):
-            z = Z[t] if self.bank.kind == "linear" else S[t]
-            self.reset(policy, z) if j == 0 else self.update(z)
         T = miss.shape[0]
-        self.changed = (first or self.changed) if T == 1 else bool(res.context_ids[-1] != res.context_ids[-2])
+        first = self.policy is None
+        old = self._log_b
+        t, run, ring, zlast, slast, ll_last, final = state[0]
+        pmask = self._pmask_rows[self.bank.policy_row(policy)]
+        if t < 0:                              # no observed point: a reset with a missing observation
+            self.reset(policy, None)
+        else:
+            self._win.adopt(t, run, ring, zlast, slast, pmask)
+            self._window_state(final, True)
+            self.policy = policy
+            self._pmask = pmask
+            self.skipped = False
+        if T == 1:
+            self.changed = first or bool(np.any(np.isfinite(old) != np.isfinite(self._log_b)))
+        else:
+            self.changed = bool(res.context_ids[-1] != res.context_ids[-2])
         self.restarted = bool(res.restarts.size) and int(res.restarts[-1]) == T - 1
-        if miss[-1] or len(seen) <= 1:     # as filter_batch: 0 for a missing observation and the first one seen
-            self.log_likelihood = 0.0
+        # as filter_batch: 0 for a missing observation and the first one seen
+        self.log_likelihood = 0.0 if miss[-1] or t <= 0 else ll_last
         return res
 
     # ------------------------------------------------------------------ observation checks
@@ -892,7 +928,7 @@ class ContextFilter:
         self._log_b, self._zprev, self._sprev, self._has_prev, self._words = log_b, zbuf, sbuf, has_prev, words
         self.policy = policy
         self._pmask = pmask
-        self._bind_step()
+        self._step_head = None               # update() binds step's arguments when it next runs
         self._context = None
         self.changed = bool(changed) or first
         self.restarted = False
@@ -901,16 +937,62 @@ class ContextFilter:
             self._sstate[K.S_RUN] = 0
         self.log_likelihood = 0.0 if alive > 0 else -np.inf
 
-    def _bind_step(self) -> None:
-        """The arguments of :func:`step` around ``(has_prev, z, s)``, bound once per state arrays (update()'s fast call).
+    def _bind_step(self) -> tuple:
+        """:func:`~ctxfilter._kernels.step_dense`'s arguments but the observation, bound once per state (update()'s fast call).
 
-        Called wherever the state arrays are replaced (``reset``, ``run``, a raising
-        ``update``'s restore); ``step`` changes them in place.
+        The state (beliefs, previous point and symbol, context words) moves into the
+        kernel's buffers, copied, and the filter's state arrays become views of them;
+        ``step_dense`` changes them in place.  Called by ``update`` when the state was
+        replaced (``reset`` and ``run`` set ``_step_head`` to None).
         """
         pk = self._pk
-        self._step_head = (self._cfg, pk.P, pk.flags, pk.logT, pk.dom, pk.log_prior, self._pmask, self._log_b,
-                           self._zprev, self._sprev)
-        self._step_tail = (self._work, self._ll, self._dom_ok, self._words)
+        n = self._n
+        dz = self._zprev.shape[0]
+        fst = np.empty(3 * n + dz + (dz + 2) * n)
+        fst[:n] = pk.log_prior
+        fst[n:2 * n] = self._log_b
+        fst[3 * n:3 * n + dz] = self._zprev
+        ist = np.empty(K.N_ISTATE, dtype=np.int64)
+        ist[:K.N_CFG] = self._cfg
+        ist[K.I_FLAGS:K.I_FLAGS + K.N_FLAGS] = pk.flags
+        ist[K.I_SPREV] = self._sprev[0]
+        ist[K.I_HAS_PREV] = 1 if self._has_prev else 0
+        bst = np.zeros(2 * n, dtype=np.bool_)
+        bst[:n] = self._pmask
+        ust = self._words.copy()
+        self._log_b = fst[n:2 * n]
+        self._zprev = fst[3 * n:3 * n + dz]
+        self._sprev = ist[K.I_SPREV:K.I_SPREV + 1]
+        self._words = ust
+        self._step_head = (pk.P, pk.logT, pk.dom, fst, ist, bst, ust)
+        return self._step_head
+
+    def _step(self, zarr, s, z) -> int:
+        """One step of the plain filter (no window, no outliers) through ``step_dense``; returns its status."""
+        head = self._step_head
+        if head is None:
+            head = self._bind_step()
+        if self._on_empty == K.EMPTY_RAISE:
+            saved = (self._log_b.copy(), self._zprev.copy(), self._sprev.copy(), self._words.copy())
+            st, lik, restarted, changed = K.step_dense(*head, zarr, s)
+            if st == K.STATUS_EMPTY:
+                self._log_b[:] = saved[0]
+                self._zprev[:] = saved[1]
+                self._sprev[:] = saved[2]
+                self._words[:] = saved[3]
+                raise EmptyContextError(f"The observation {z!r} ruled out every model of the context set "
+                                        f"{self.bank.format_set(self.context)}.")
+        else:
+            st, lik, restarted, changed = K.step_dense(*head, zarr, s)
+        if st == K.STATUS_NONFINITE:
+            return st
+        self._has_prev = True
+        self.changed = changed
+        if changed:
+            self._context = None
+        self.log_likelihood = lik
+        self.restarted = restarted
+        return st
 
     def update(self, z: ArrayLike | None) -> None:
         """Incorporate the next observation (the recursion in the class Notes).
@@ -931,11 +1013,23 @@ class ContextFilter:
         """
         if self.policy is None:
             self._need_reset("ContextFilter.update")
-        if type(z) is np.ndarray and z.dtype is _F64 and z.shape == self._zshape and z.flags.c_contiguous \
-                and all(map(math.isfinite, z.tolist())):
-            missing, zarr, s = False, z, 0       # V.observation's common case, checked inline
-        else:
-            missing, zarr, s = self._one(z, "ContextFilter.update")
+        if self._plain and type(z) is np.ndarray and z.dtype is _F64 and z.shape == self._zshape \
+                and z.flags.c_contiguous:
+            # V.observation's common case: the kernel checks the values (finite) before it writes anything
+            head = self._step_head
+            if head is not None and self._on_empty != _EMPTY_RAISE:      # (_step's common case, inline)
+                st, lik, restarted, changed = K.step_dense(*head, z, 0)
+                if st != _NONFINITE:
+                    self._has_prev = True
+                    self.changed = changed
+                    if changed:
+                        self._context = None
+                    self.log_likelihood = lik
+                    self.restarted = restarted
+                    return
+            elif self._step(z, 0, z) != _NONFINITE:
+                return
+        missing, zarr, s = self._one(z, "ContextFilter.update")
         if self._win is not None:
             self._window_update(missing, zarr, s, z)
             return
@@ -959,22 +1053,7 @@ class ContextFilter:
             self.log_likelihood = lik
             self.restarted = restarted
             return
-        if self._on_empty == K.EMPTY_RAISE:
-            saved = (self._log_b.copy(), self._zprev.copy(), self._sprev.copy(), self._words.copy())
-            st, lik, restarted, changed = K.step(*self._step_head, self._has_prev, zarr, s, *self._step_tail)
-            if st == K.STATUS_EMPTY:
-                self._log_b, self._zprev, self._sprev, self._words = saved
-                self._bind_step()
-                raise EmptyContextError(f"The observation {z!r} ruled out every model of the context set "
-                                        f"{self.bank.format_set(self.context)}.")
-        else:
-            st, lik, restarted, changed = K.step(*self._step_head, self._has_prev, zarr, s, *self._step_tail)
-        self._has_prev = True
-        self.changed = changed
-        if changed:
-            self._context = None
-        self.log_likelihood = lik
-        self.restarted = restarted
+        self._step(zarr, s, z)
 
     def predict(self) -> Prediction:
         r"""Mixture prediction of the next observation from the current belief.
@@ -1098,6 +1177,14 @@ class ContextFilter:
             row = self.bank.policy_row(policy)
         if self._win is not None:
             return self._window_run(zs, policy, return_mu)
+        if type(zs) is np.ndarray and zs.dtype is _F64 and zs.ndim == 2 and zs.shape[1] == self._dim \
+                and 0 < zs.shape[0] * self._n <= _DENSE_MAX and (fl := zs.flags).c_contiguous and fl.writeable \
+                and not self._skipping:
+            # the common case: a float64 (T, d) array; run_dense checks its values (finite) before it
+            # writes anything, and takes few arguments (see run_dense); anything else goes the general way
+            res = self._run_dense(zs, policy, row, return_mu)
+            if res is not None:
+                return res
         Z, S, missing = V.observations(zs, owner, "zs", dim=self._dim, n_symbols=self._n_symbols)
         if self._encode:
             S = self._pk.encode(S)
@@ -1143,13 +1230,111 @@ class ContextFilter:
         self._words = words
         self.policy = policy
         self._pmask = pmask
-        self._bind_step()
+        self._step_head = None               # update() binds step's arguments when it next runs
         self._context = None
         self.changed = changed
         self.restarted = bool(rs[T - 1])
         self.skipped = bool(sk[T - 1]) if sk is not None else False
         self.log_likelihood = float(ll[T - 1])
         return res
+
+    def _run_dense(self, Z, policy, row, return_mu):
+        """:meth:`run` on a checked-shape float64 trajectory through :func:`~ctxfilter._kernels.run_dense`.
+
+        Returns None (nothing changed) when a value of ``Z`` is not finite: the general
+        path then checks it.  The same result and final state as the general path, bit
+        for bit (the same kernel, :func:`~ctxfilter._kernels.run_one`, behind it).
+        """
+        T = Z.shape[0]
+        n, nw, dz, head = self._dense_head
+        pmask = self._pmask_rows[row]
+        fbuf = np.empty(n + dz + T)
+        ibuf = np.empty(3 * T + 1, dtype=np.int64)
+        ubuf = np.empty(T * nw + nw, dtype=np.uint64)
+        mu = np.empty((T, n)) if return_mu else self._no_mu
+        st, at, nseg, has_prev, nr, total = K.run_dense(*head, pmask, Z, return_mu, mu, fbuf, ibuf, ubuf)
+        if st == K.STATUS_NONFINITE:
+            return None
+        if st == K.STATUS_EMPTY:
+            raise EmptyContextError(f"Observation {at} of the trajectory ruled out every model (on_empty='raise').",
+                                    step=int(at))
+        words = ubuf[T * nw:]
+        if T == 1:
+            changed = self.policy is None or words.tobytes() != self._words.tobytes()
+        else:
+            changed = nseg > 1 and ibuf.item(T - 1) != ibuf.item(T - 2)
+        # context ids: mask -> (id, set) cached per filter, registry and policy
+        registry = self.registry
+        cache = self._id_cache
+        if cache[0] is not registry:
+            cache = self._id_cache = (registry, {})
+        ids_of = cache[1].get(policy)
+        if ids_of is None:
+            ids_of = cache[1][policy] = {}
+        keys = ubuf[:nseg].tolist() if nw == 1 else [ubuf[j * nw:(j + 1) * nw].tobytes() for j in range(nseg)]
+        seg = ibuf[:T]
+        if nseg == 1:
+            hit = ids_of.get(keys[0])
+            if hit is None:
+                hit = self._new_id(ids_of, keys[0], ubuf[:nw], policy)
+            sets = {hit[0]: hit[1]}
+            change_points = _NO_STEPS
+            seg.fill(hit[0])                 # the buffer's own rows: they become the ids
+            context_ids = seg
+        else:
+            sets = {}
+            ids = []
+            for j, key in enumerate(keys):
+                hit = ids_of.get(key)
+                if hit is None:
+                    hit = self._new_id(ids_of, key, ubuf[j * nw:(j + 1) * nw], policy)
+                ids.append(hit[0])
+                sets[hit[0]] = hit[1]
+            change_points = ibuf[2 * T:2 * T + nseg - 1]       # the kernel's: where seg steps up
+            context_ids = np.array(ids, dtype=np.int64)[seg]
+        context_ids.setflags(write=False)
+        log_b = fbuf[:n]
+        res = object.__new__(FilterResult)
+        d = res.__dict__                     # (item by item: cheaper than update() with keywords)
+        d["policy"] = policy
+        d["context_ids"] = context_ids
+        d["context_sets"] = sets
+        d["mu"] = mu if return_mu else None
+        d["change_points"] = change_points
+        d["restarts"] = ibuf[T:T + nr] if nr else _NO_STEPS
+        d["log_likelihoods"] = fbuf[n + dz:] if return_mu else None
+        d["log_likelihood"] = total
+        d["registry"] = registry
+        d["_raw_log_b"] = log_b
+        d["skipped"] = _NO_SKIPS
+        # the filter's final state: views of the buffers — log_b is the result's too: nothing writes the
+        # state's arrays in place before _bind_step has copied them into step_dense's buffers (a plain filter)
+        self._log_b, self._zprev, self._sprev, self._has_prev = log_b, fbuf[n:n + dz], ibuf[3 * T:], has_prev
+        self._words = words
+        self.policy = policy
+        self._pmask = pmask
+        self._step_head = None               # update() binds step's arguments when it next runs
+        self._context = None
+        self.changed = changed
+        self.restarted = nr > 0 and ibuf.item(T + nr - 1) == T - 1
+        self.skipped = False
+        self.log_likelihood = fbuf.item(n + dz + T - 1)
+        return res
+
+    def _new_id(self, ids_of, key, row, policy):
+        """Register the set of the mask ``row`` under ``policy``; cache ``(id, set)`` under ``key`` (bounded)."""
+        ctx = _unpack_mask(row, self._n)
+        hit = (self.registry.id(policy, ctx), ctx)
+        if len(ids_of) < 4096:
+            ids_of[key] = hit
+        return hit
+
+    def __getstate__(self):
+        # the state arrays are views of step_dense's buffers, and views do not survive pickling (or
+        # deepcopy) as views: the copy rebinds from its state arrays on its next update()
+        state = self.__dict__.copy()
+        state["_step_head"] = None
+        return state
 
     def __repr__(self):
         if self.policy is None:
@@ -1374,8 +1559,14 @@ def _run_chunk_skip(bank, obs_noise, max_skips, carry, pk, cfg, Z, S, missing, o
     return seg, masks, ll, rs, status, (mu if record_mu else None), log_b, sk
 
 
-def _windowed_batch(bank, parts, policies, window, registry, return_mu):
-    """``filter_batch(..., window=W)``: per-model log-densities, then the window kernel per trajectory."""
+def _windowed_batch(bank, parts, policies, window, registry, return_mu, raise_empty=False, state=None):
+    """``filter_batch(..., window=W)``: per-model log-densities, then the window kernel per trajectory.
+
+    ``raise_empty``: raise EmptyContextError (``step`` = the first empty row) before any id
+    is registered.  ``state``: a list that receives, per trajectory, the kernel's final
+    state ``(t, run, ring, last point, last symbol code, last log-likelihood, final log
+    beliefs)`` (``t = -1``: no observed point) — what ``ContextFilter.run`` continues from.
+    """
     pk = bank.packed          # (read-only views: the same types as the models' own calls of these kernels)
     n = len(bank)
     nw = (n + 63) // 64
@@ -1409,21 +1600,35 @@ def _windowed_batch(bank, parts, policies, window, registry, return_mu):
         lb = np.empty((m, n))
         jlen = np.empty(m, dtype=np.int64)
         lls = np.empty(m)
-        window_run(L, D, np.ascontiguousarray(pk.log_prior), pmask, window, lb, jlen, lls)
+        run = np.zeros(n, dtype=np.int64)
+        ring = np.zeros((ring_rows(window, m), 2, n))
+        window_run(L, D, np.ascontiguousarray(pk.log_prior), pmask, window, lb, jlen, lls, run, ring)
         # every row of the trajectory: the state of the last observed row (before any: all the policy's models)
-        src = np.searchsorted(seen, np.arange(T), side="right") - 1
-        prior_row = np.where(pmask, pk.log_prior, -np.inf)
-        fin = prior_row[np.isfinite(prior_row)]
-        if fin.size:
-            prior_row = prior_row - (fin.max() + np.log(np.sum(np.exp(fin - fin.max()))))
-        rows = np.vstack([prior_row[None, :], lb])[src + 1]
+        if m == T:                          # nothing missing: the kernel's rows are the trajectory's
+            rows = lb
+        else:
+            src = np.searchsorted(seen, np.arange(T), side="right") - 1
+            prior_row = np.where(pmask, pk.log_prior, -np.inf)
+            fin = prior_row[np.isfinite(prior_row)]
+            if fin.size:
+                prior_row = prior_row - (fin.max() + np.log(np.sum(np.exp(fin - fin.max()))))
+            rows = np.vstack([prior_row[None, :], lb])[src + 1]
         a = offsets[i]
         finals[i] = rows[-1]
+        bits = np.isfinite(rows)
+        if raise_empty:
+            empty = np.flatnonzero(~bits.any(axis=1))
+            if empty.size:
+                raise EmptyContextError(f"Observation {int(empty[0])} of the trajectory ruled out every model "
+                                        f"(on_empty='raise', window={window}).", step=int(empty[0]))
+        if state is not None:
+            state.append((m - 1, run, ring, Zs[-1].copy() if m and bank.kind == "linear" else None,
+                          int(Ss[-1]) if m and bank.kind != "linear" else 0, float(lls[-1]) if m else 0.0,
+                          rows[-1].copy()))
         if return_mu:
             K.beliefs_rows(np.ascontiguousarray(rows), mu[a:a + T])     # the exp of the streaming filter
         ll[a + seen] = lls
         rs[a + seen] = jlen < np.minimum(window, np.arange(m))
-        bits = np.isfinite(rows)
         change = np.ones(T, dtype=bool)
         change[1:] = np.any(bits[1:] != bits[:-1], axis=1)
         seg[a:a + T] = np.cumsum(change) - 1
