@@ -1661,27 +1661,27 @@ def run_batch_skip(cfg, Pk, flags, logTk, dom, log_prior, pmasks, Z, Sy, missing
 
 # ----------------------------------------------------------------------------- kernels by dimension
 
-_BY_DIM: dict[int, tuple[Any, Any]] = {}
+_BY_DIM: dict[int, tuple[Any, Any, Any]] = {}
 _BY_DIM_LOCK = threading.Lock()
 
 
-def kernels_for(d: int) -> tuple[Any, Any]:
-    """``(run_one, run_batch)`` for a phase-space bank of dimension ``d``.
+def kernels_for(d: int) -> tuple[Any, Any, Any]:
+    """``(run_one, run_batch, run_dense)`` for a phase-space bank of dimension ``d``.
 
-    For ``d`` in :data:`FUSED_DIMS`, copies of the two compiled with that dimension's fused
+    For ``d`` in :data:`FUSED_DIMS`, copies of the three compiled with that dimension's fused
     pass (``_linear_update_d{d}``) in the hot loop, made and compiled on first use (cached
-    on disk as ``run_one_d{d}``, ``run_batch_d{d}``); otherwise (d = 2, symbol banks, d > 6)
-    the module's own.  Same arguments, same results, bit for bit.
+    on disk as ``run_one_d{d}``, ...); otherwise (d = 2, symbol banks, d > 6) the module's
+    own.  Same arguments, same results, bit for bit.
     """
     ks = _BY_DIM.get(d)
     if ks is not None:
         return ks
     if d not in FUSED_DIMS:
-        return run_one, run_batch
+        return run_one, run_batch, run_dense
     with _BY_DIM_LOCK:
         ks = _BY_DIM.get(d)
         if ks is None:
             one = clone(run_one, f"run_one_d{d}", _linear_update_nd=globals()[f"_linear_update_d{d}"])
-            ks = (one, clone(run_batch, f"run_batch_d{d}", run_one=one))
+            ks = (one, clone(run_batch, f"run_batch_d{d}", run_one=one), clone(run_dense, f"run_dense_d{d}", run_one=one))
             _BY_DIM[d] = ks
     return ks

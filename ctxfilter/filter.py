@@ -707,6 +707,7 @@ class ContextFilter:
         self._n = n
         self._nw = (n + 63) // 64
         self._dim = bank.dim if bank.kind == "linear" else None
+        self._fused = self._dim in K.FUSED_DIMS      # run()'s kernels: K.kernels_for(d) (fused hot loop)
         self._n_symbols = bank.n_symbols if bank.kind != "linear" else None
         self._encode = bank.kind != "linear" and pk.symbols is not None
         code = K.EMPTY_SKIP if self._skipping else self._on_empty
@@ -1211,9 +1212,10 @@ class ContextFilter:
                                                 return_mu, mu, seg, masks, ll, rs, sk)
             self._sstate[:] = sstate
         else:
-            st, at, nseg, has_prev = K.kernels_for(self._cfg[K.C_D])[0](self._cfg, pk.P, pk.flags, pk.logT, pk.dom, pk.log_prior, pmask, Z,
-                                               S, missing, log_b, zprev, sprev, words, return_mu, mu, seg,
-                                               masks, ll, rs)
+            kernel = K.kernels_for(self._dim)[0] if self._fused else K.run_one
+            st, at, nseg, has_prev = kernel(self._cfg, pk.P, pk.flags, pk.logT, pk.dom, pk.log_prior, pmask, Z,
+                                            S, missing, log_b, zprev, sprev, words, return_mu, mu, seg,
+                                            masks, ll, rs)
         if st == K.STATUS_EMPTY:
             raise EmptyContextError(f"Observation {at} of the trajectory ruled out every model (on_empty='raise').",
                                     step=int(at))
@@ -1252,7 +1254,8 @@ class ContextFilter:
         ibuf = np.empty(3 * T + 1, dtype=np.int64)
         ubuf = np.empty(T * nw + nw, dtype=np.uint64)
         mu = np.empty((T, n)) if return_mu else self._no_mu
-        st, at, nseg, has_prev, nr, total = K.run_dense(*head, pmask, Z, return_mu, mu, fbuf, ibuf, ubuf)
+        kernel = K.kernels_for(self._dim)[2] if self._fused else K.run_dense
+        st, at, nseg, has_prev, nr, total = kernel(*head, pmask, Z, return_mu, mu, fbuf, ibuf, ubuf)
         if st == K.STATUS_NONFINITE:
             return None
         if st == K.STATUS_EMPTY:

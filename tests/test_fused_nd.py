@@ -23,18 +23,18 @@ def test_generated_block_is_up_to_date():
 def test_kernels_by_dimension():
     # d = 2, symbol banks (C_D of a symbol bank is never in FUSED_DIMS) and d > 6: the module's kernels
     for d in (1, 2, 7):
-        assert K.kernels_for(d) == (K.run_one, K.run_batch)
-    one, batch = K.kernels_for(4)
-    assert one is not K.run_one and batch is not K.run_batch
-    assert K.kernels_for(np.int64(4)) == (one, batch)          # made once, found by a cfg entry too
-    assert one.py_func.__qualname__ == "run_one_d4" and batch.py_func.__qualname__ == "run_batch_d4"
+        assert K.kernels_for(d) == (K.run_one, K.run_batch, K.run_dense)
+    one, batch, dense = K.kernels_for(4)
+    assert one is not K.run_one and batch is not K.run_batch and dense is not K.run_dense
+    assert K.kernels_for(np.int64(4)) == (one, batch, dense)          # made once, found by a cfg entry too
+    assert [f.py_func.__qualname__ for f in (one, batch, dense)] == ["run_one_d4", "run_batch_d4", "run_dense_d4"]
     assert one.py_func.__code__ is K.run_one.py_func.__code__   # the same code, another callee
 
 
 @contextlib.contextmanager
 def _generic(d):
     """run() and filter_batch() with the module's kernels (the generic passes) at dimension ``d``."""
-    K._BY_DIM[d] = (K.run_one, K.run_batch)
+    K._BY_DIM[d] = (K.run_one, K.run_batch, K.run_dense)
     try:
         yield
     finally:
@@ -68,10 +68,10 @@ def test_fused_run_gives_the_generic_bits(data, d, seed, T, on_empty, scaled, p_
     # step-scaled banks (their own pass), missing points and models ruled out by jumps
     bank = data.draw(banks(kind="linear", dim=d, max_models=10, scaled=scaled))
     zs = trajectory(bank, np.random.default_rng(seed), T, p_missing=p_missing, p_jump=p_jump)
-    for return_mu in (True, False):
-        fused = _outputs(bank, zs, on_empty, return_mu)
+    for z, return_mu in ((zs, True), (zs, False), (list(zs), False)):     # (a list: the general path)
+        fused = _outputs(bank, z, on_empty, return_mu)
         with _generic(d):
-            generic = _outputs(bank, zs, on_empty, return_mu)
+            generic = _outputs(bank, z, on_empty, return_mu)
         _same(fused, generic)
     if on_empty != "raise":
         trajs = [zs, zs[: max(1, T // 2)], trajectory(bank, np.random.default_rng(seed + 1), T, p_missing, p_jump)]
