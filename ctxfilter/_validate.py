@@ -250,7 +250,9 @@ def observation(z, owner: str, *, dim: int | None, n_symbols: int | None, name: 
     if dim is not None:
         d = dim
         if isinstance(z, np.ndarray) and z.dtype == np.float64 and z.shape == (d,):
-            arr = z                                   # the common case, checked cheaply
+            # the common case, checked cheaply; a read-only array is another type to numba (a second
+            # compilation of every step kernel, seconds): copied, as observations() does
+            arr = z if z.flags.writeable else z.copy()
         else:
             raw = np.asarray(z) if not isinstance(z, (str, bytes)) else None
             if raw is None or raw.dtype.kind not in "iuf" or (isinstance(z, (list, tuple)) and _holds_bool(z)):

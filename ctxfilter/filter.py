@@ -1014,7 +1014,8 @@ class ContextFilter:
         if self.policy is None:
             self._need_reset("ContextFilter.update")
         if self._plain and type(z) is np.ndarray and z.dtype is _F64 and z.shape == self._zshape \
-                and z.flags.c_contiguous:
+                and (fl := z.flags).c_contiguous and fl.writeable:
+            # (a read-only array is another type to numba: it goes the general way, which copies it)
             # V.observation's common case: the kernel checks the values (finite) before it writes anything
             head = self._step_head
             if head is not None and self._on_empty != _EMPTY_RAISE:      # (_step's common case, inline)

@@ -280,3 +280,27 @@ def test_a_pickled_or_deep_copied_filter_continues_as_the_original():
         f.update(zs[5])
         h.update(zs[5])
         assert _state(f) == _state(h) and res_f.log_likelihood == res_h.log_likelihood
+
+
+def test_read_only_observations_compile_no_second_specialisation():
+    """Review 10 #22: update()/reset() with a read-only row (np.frombuffer, a memory map, a row of a
+    result) compiled every step kernel a second time — a 7 s pause the first time."""
+    from ctxfilter import _kernels as KK
+    bank = figure1().bank
+    R = np.array([[0.8, 0.0], [0.7, -0.05], [0.6, -0.08], [0.5, -0.1]])
+    for kw in ({}, dict(on_empty="skip")):           # warm-up with writable rows: every kernel these paths reach
+        f = cf.ContextFilter(bank, **kw)
+        f.reset(0, R[0].copy())
+        f.update(R[1].copy())
+        f.run(R.copy(), 0)
+    dispatchers = [getattr(KK, n) for n in dir(KK) if hasattr(getattr(KK, n), "signatures")]
+    before = [len(d.signatures) for d in dispatchers]
+    ro = R.copy()
+    ro.setflags(write=False)
+    for kw in ({}, dict(on_empty="skip")):
+        f = cf.ContextFilter(bank, **kw)
+        f.reset(0, ro[0])
+        f.update(ro[1])
+        f.update(ro[2])
+        f.run(ro, 0)
+    assert [len(d.signatures) for d in dispatchers] == before
