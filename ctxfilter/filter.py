@@ -57,6 +57,7 @@ from numpy.typing import ArrayLike
 from . import _jit
 from . import _kernels as K
 from . import _validate as V
+from ._compare import fields_equal
 from ._packing import decode_symbol, frozen, kernel_arrays, writable
 from ._window import WindowState, ring_rows, window_run
 from .bank import ModelBank
@@ -268,7 +269,7 @@ class ContextRegistry:
         return (int(key[0]), frozenset(key[1])) in self._ids
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Prediction:
     """Belief-weighted mixture prediction of the next observation (:meth:`ContextFilter.predict`).
 
@@ -286,8 +287,11 @@ class Prediction:
     mean: np.ndarray
     cov: np.ndarray | None
 
+    __eq__ = fields_equal                 # arrays compared by value (the generated __eq__ raises on them)
+    __hash__ = None  # type: ignore[assignment]
 
-@dataclass(frozen=True)
+
+@dataclass(frozen=True, eq=False, repr=False)
 class FilterResult:
     r"""Result of filtering one trajectory (:meth:`ContextFilter.run`, :func:`filter_batch`).
 
@@ -359,6 +363,17 @@ class FilterResult:
     registry: ContextRegistry | None = field(repr=False, compare=False, default=None)
     final_log_mu: np.ndarray | None = field(repr=False, compare=False, default=None)
     skipped: np.ndarray = field(default_factory=lambda: _NO_SKIPS)
+
+    __eq__ = fields_equal                 # arrays compared by value (the generated __eq__ raises on them)
+    __hash__ = None  # type: ignore[assignment]
+
+    def __repr__(self) -> str:
+        T = len(self)
+        final = sorted(self.context_sets[int(self.context_ids[-1])]) if T else []
+        shown = "{" + ", ".join(map(str, final[:8])) + (", ..." if len(final) > 8 else "") + "}"
+        return (f"FilterResult(policy={self.policy}, T={T}, n_contexts={len(set(self.context_ids.tolist()))}, "
+                f"changes={self.change_points.size}, restarts={self.restarts.size}, skipped={self.skipped.size}, "
+                f"final={shown}, log_likelihood={self.log_likelihood:.6g})")
 
     def __len__(self) -> int:
         return self.context_ids.shape[0]

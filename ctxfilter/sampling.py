@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from . import _validate as V
+from ._compare import fields_equal
 from ._progress import progress_bar
 from .bank import ModelBank
 from .filter import filter_batch
@@ -287,7 +288,7 @@ def sample_behavior(system: Any, controllers: Sequence[Any] | Mapping[int, Calla
 
 # ----------------------------------------------------------------------------- coverage
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Coverage:
     """How much of a set of trials a bank explains (the result of :func:`explained_fraction`).
 
@@ -307,6 +308,9 @@ class Coverage:
     observations: float
     per_trial: np.ndarray
     n_trials: int
+
+    __eq__ = fields_equal                 # arrays compared by value (the generated __eq__ raises on them)
+    __hash__ = None  # type: ignore[assignment]
 
 
 def explained_fraction(bank: ModelBank, trials: TrialSet | Iterable[Trial], *, n_threads: int | None = None) -> Coverage:

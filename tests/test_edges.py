@@ -562,3 +562,26 @@ def test_filter_batch_missing_only_trajectories_and_pickled_bank_caches():
     _ = b.packed
     back = pickle.loads(pickle.dumps(b))
     assert not back.packed.log_prior.flags.writeable and not back.packed.P.flags.writeable
+
+
+def test_results_compare_by_value_and_print_briefly():
+    """Review 10 #12: FilterResult / Prediction / Coverage == raised 'truth value of an array is ambiguous';
+    review 11: a result printed its whole mu array."""
+    import copy
+
+    from ctxfilter.systems import figure1
+    system = figure1()
+    trials = system.sample_trials(0, 3, rng=1)
+    runs = [cf.ContextFilter(system.bank).run(t.observations, 0) for t in trials]
+    again = cf.ContextFilter(system.bank).run(trials[0].observations, 0)
+    assert runs[0] == again and not (runs[0] != again) and runs[0] != runs[1]
+    assert runs[0] == copy.deepcopy(runs[0])
+    assert cf.filter_batch(system.bank, [trials[0].observations], 0)[0] == runs[0]
+    text = repr(runs[0])
+    assert text.startswith("FilterResult(policy=0, T=") and "log_likelihood=" in text and len(text) < 200
+    f = cf.ContextFilter(system.bank)
+    f.reset(0, trials[0].observations[0])
+    assert f.predict() == f.predict()
+    assert cf.explained_fraction(system.bank, trials) == cf.explained_fraction(system.bank, trials)
+    with pytest.raises(TypeError):
+        hash(runs[0])
