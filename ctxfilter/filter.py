@@ -64,6 +64,7 @@ from .bank import ModelBank
 from .effective import check_obs_noise, effective_bank
 from .errors import EmptyContextError, ParameterTypeError, ValidationError
 from .noise import Noise
+from .trials import Trial
 
 __all__ = ["ContextFilter", "FilterResult", "ContextRegistry", "filter_batch", "Prediction"]
 
@@ -923,6 +924,10 @@ class ContextFilter:
             Under ``on_empty="raise"``, if no model's domain holds ``z``.
         """
         owner = "ContextFilter.reset"
+        if np.ndim(policy) >= 1 and isinstance(z, (int, np.integer)) and not isinstance(z, bool):
+            raise ParameterTypeError(f"{owner} takes (policy, z) — the policy first; got an array of shape "
+                                     f"{np.shape(policy)} for 'policy' and the integer {z!r} for 'z' (note: run takes "
+                                     "(zs, policy)).")
         policy = self.bank.check_policy(policy, owner)
         missing, zarr, s = self._one(z, owner)
         if self._win is not None:
@@ -1189,6 +1194,10 @@ class ContextFilter:
             return_mu = V.flag(return_mu, "return_mu", owner)
         row = self._policy_rows.get(policy) if type(policy) is int else None
         if row is None:                          # not a plain int of the bank: the full check (and its message)
+            if isinstance(zs, (int, np.integer)) and not isinstance(zs, bool) and np.ndim(policy) >= 1:
+                raise ParameterTypeError(f"{owner} takes (zs, policy) — the trajectory first; got the integer {zs!r} "
+                                         f"for 'zs' and an array of shape {np.shape(policy)} for 'policy' (note: "
+                                         "reset takes (policy, z)).")
             policy = self.bank.check_policy(policy, owner)
             row = self.bank.policy_row(policy)
         if self._win is not None:
@@ -1359,7 +1368,8 @@ class ContextFilter:
                 f"on_empty={self.on_empty!r})")
 
 
-def filter_batch(bank: ModelBank, trajectories: Sequence[ArrayLike], policies: int | Sequence[int], *,
+def filter_batch(bank: ModelBank, trajectories: Sequence[ArrayLike] | Iterable[Trial],
+                 policies: int | Sequence[int] | None = None, *,
                  on_empty: str = "reset", return_mu: bool = True,
                  registry: ContextRegistry | None = None, n_threads: int | None = None,
                  executor: Executor | None = None, chunk_size: int | None = None,
@@ -1370,10 +1380,12 @@ def filter_batch(bank: ModelBank, trajectories: Sequence[ArrayLike], policies: i
     Parameters
     ----------
     bank : ModelBank
-    trajectories : sequence of arrays
-        Each as accepted by :meth:`ContextFilter.run`.
-    policies : int or sequence of int
-        One policy for all, or one per trajectory.
+    trajectories : sequence of arrays, or of Trial (e.g. a TrialSet)
+        Each as accepted by :meth:`ContextFilter.run`; a :class:`~ctxfilter.Trial`
+        gives its observations.
+    policies : int or sequence of int, optional
+        One policy for all, or one per trajectory; by default each Trial's own policy
+        (required for plain arrays).
     on_empty, return_mu, obs_noise, max_skips, carry : as for :class:`ContextFilter`
         (``on_empty="skip"`` and ``carry`` run locally: not with an ``executor``).
     registry : ContextRegistry, optional
@@ -1459,6 +1471,16 @@ def filter_batch(bank: ModelBank, trajectories: Sequence[ArrayLike], policies: i
     N = len(trajectories)
     if N == 0:
         return []
+    is_trial = [isinstance(z, Trial) for z in trajectories]
+    if policies is None:
+        if not all(is_trial):
+            j = is_trial.index(False)
+            raise ValidationError(f"The 'policies' parameter of {owner} is required for trajectories that are not "
+                                  f"Trials (item {j} is {type(trajectories[j]).__name__}); give one policy or one per "
+                                  "trajectory.")
+        policies = [t.policy for t in trajectories]
+    if any(is_trial):
+        trajectories = [z.observations if t else z for z, t in zip(trajectories, is_trial)]
     # one trajectory given where a list of them is expected: its items are points or symbols
     first = trajectories[0]
     point_ndim = 0 if bank.kind == "markov" or bank.dim == 1 else 1

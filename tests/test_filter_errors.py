@@ -125,3 +125,24 @@ def test_booleans_as_coordinates_are_refused_in_any_container():
         f.update([np.True_, 0.1])
     # integers are real numbers
     cf.ContextFilter(bank).run([[1, 0], [0.9, 0.0]], 0)
+
+
+def test_swapped_arguments_get_a_hint():
+    """Review 11 #5: run(zs, policy) but reset(policy, z); a swap printed the whole trajectory."""
+    bank = figure1().bank
+    Z = np.array([[0.8, 0.0], [0.7, -0.05]])
+    with pytest.raises(cf.ParameterTypeError, match=r"takes \(zs, policy\)"):
+        cf.ContextFilter(bank).run(0, Z)
+    with pytest.raises(cf.ParameterTypeError, match=r"takes \(policy, z\)"):
+        cf.ContextFilter(bank).reset(Z[0], 0)
+
+
+def test_filter_batch_takes_trials_and_their_policies():
+    """Review 11 #2: a TrialSet was taken for one trajectory ('wrap it in a list')."""
+    system = figure1()
+    ts = cf.sample_behavior(system, None, 3, seed=1, progress=False)
+    got = cf.filter_batch(system.bank, ts)
+    want = cf.filter_batch(system.bank, [t.observations for t in ts], [t.policy for t in ts])
+    assert got == want and [r.policy for r in got] == [t.policy for t in ts]
+    with pytest.raises(cf.ValidationError, match="'policies'.*required"):
+        cf.filter_batch(system.bank, [t.observations for t in ts])
