@@ -867,7 +867,10 @@ class ContextFilter:
     # ------------------------------------------------------------------ state
     @property
     def context(self) -> frozenset:
-        """Indices of the models in the context set :math:`K_t` (a frozenset of int)."""
+        """Indices of the models in the context set :math:`K_t` (a frozenset of int); refused before the
+        first reset."""
+        if self.policy is None:
+            self._need_reset("ContextFilter.context")
         if self._context is None:
             self._context = frozenset(int(k) for k in np.flatnonzero(np.isfinite(self._log_b)))
         return self._context
@@ -881,7 +884,10 @@ class ContextFilter:
 
     @property
     def mu(self) -> np.ndarray:
-        """Model probabilities :math:`μ_t`, shape ``(n,)``, exactly 0 outside the context set (read-only)."""
+        """Model probabilities :math:`μ_t`, shape ``(n,)``, exactly 0 outside the context set (read-only);
+        refused before the first reset."""
+        if self.policy is None:
+            self._need_reset("ContextFilter.mu")
         out = np.empty((1, self._log_b.shape[0]))
         K.beliefs(self._log_b, out)      # the exp that run() records, bit for bit
         out = out[0]
@@ -890,7 +896,9 @@ class ContextFilter:
 
     @property
     def log_mu(self) -> np.ndarray:
-        """Log beliefs (``-inf`` outside the context set)."""
+        """Log beliefs (``-inf`` outside the context set); refused before the first reset."""
+        if self.policy is None:
+            self._need_reset("ContextFilter.log_mu")
         out = self._log_b.copy()
         out.setflags(write=False)
         return out

@@ -146,3 +146,13 @@ def test_filter_batch_takes_trials_and_their_policies():
     assert got == want and [r.policy for r in got] == [t.policy for t in ts]
     with pytest.raises(cf.ValidationError, match="'policies'.*required"):
         cf.filter_batch(system.bank, [t.observations for t in ts])
+
+
+def test_state_before_the_first_reset_is_refused():
+    """Review 11 #14: mu read zeros (not a distribution) and context an empty set before any reset."""
+    f = cf.ContextFilter(figure1().bank)
+    for name in ("mu", "log_mu", "context", "context_id"):
+        with pytest.raises(cf.ValidationError, match="reset"):
+            getattr(f, name)
+    f.reset(0, None)                      # a reset without an observation: the policy's priors
+    assert abs(f.mu.sum() - 1.0) < 1e-12 and f.context
