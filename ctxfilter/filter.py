@@ -1452,6 +1452,16 @@ def filter_batch(bank: ModelBank, trajectories: Sequence[ArrayLike] | Iterable[T
     change nothing (the state is carried over; before the first observation: every
     model of the policy) and the window counts observed transitions.  ``log_likelihoods``
     are the one-step predictive values under the previous windowed belief.
+
+    Examples
+    --------
+    >>> from ctxfilter import filter_batch, sample_behavior
+    >>> from ctxfilter.systems import figure1
+    >>> system = figure1()
+    >>> trials = sample_behavior(system, None, 2, seed=0, progress=False)    # 2 trials per controller
+    >>> results = filter_batch(system.bank, trials)                           # each Trial's own policy
+    >>> [r.policy for r in results], [system.bank.format_set(r.contexts()[-1]) for r in results]
+    ([0, 0, 1, 1], ['{C}', '{B}', '{IV}', '{III}'])
     """
     owner = "filter_batch"
     if not isinstance(bank, ModelBank):
