@@ -57,12 +57,14 @@ from numpy.typing import ArrayLike
 from . import _jit
 from . import _kernels as K
 from . import _validate as V
+from ._compare import fields_equal
 from ._packing import decode_symbol, frozen, kernel_arrays, writable
 from ._window import WindowState, ring_rows, window_run
 from .bank import ModelBank
 from .effective import check_obs_noise, effective_bank
 from .errors import EmptyContextError, ParameterTypeError, ValidationError
 from .noise import Noise
+from .trials import Trial
 
 __all__ = ["ContextFilter", "FilterResult", "ContextRegistry", "filter_batch", "Prediction"]
 
@@ -268,7 +270,7 @@ class ContextRegistry:
         return (int(key[0]), frozenset(key[1])) in self._ids
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Prediction:
     """Belief-weighted mixture prediction of the next observation (:meth:`ContextFilter.predict`).
 
@@ -286,8 +288,11 @@ class Prediction:
     mean: np.ndarray
     cov: np.ndarray | None
 
+    __eq__ = fields_equal                 # arrays compared by value (the generated __eq__ raises on them)
+    __hash__ = None  # type: ignore[assignment]
 
-@dataclass(frozen=True)
+
+@dataclass(frozen=True, eq=False, repr=False)
 class FilterResult:
     r"""Result of filtering one trajectory (:meth:`ContextFilter.run`, :func:`filter_batch`).
 
@@ -359,6 +364,17 @@ class FilterResult:
     registry: ContextRegistry | None = field(repr=False, compare=False, default=None)
     final_log_mu: np.ndarray | None = field(repr=False, compare=False, default=None)
     skipped: np.ndarray = field(default_factory=lambda: _NO_SKIPS)
+
+    __eq__ = fields_equal                 # arrays compared by value (the generated __eq__ raises on them)
+    __hash__ = None  # type: ignore[assignment]
+
+    def __repr__(self) -> str:
+        T = len(self)
+        final = sorted(self.context_sets[int(self.context_ids[-1])]) if T else []
+        shown = "{" + ", ".join(map(str, final[:8])) + (", ..." if len(final) > 8 else "") + "}"
+        return (f"FilterResult(policy={self.policy}, T={T}, n_contexts={len(set(self.context_ids.tolist()))}, "
+                f"changes={self.change_points.size}, restarts={self.restarts.size}, skipped={self.skipped.size}, "
+                f"final={shown}, log_likelihood={self.log_likelihood:.6g})")
 
     def __len__(self) -> int:
         return self.context_ids.shape[0]
@@ -852,7 +868,10 @@ class ContextFilter:
     # ------------------------------------------------------------------ state
     @property
     def context(self) -> frozenset:
-        """Indices of the models in the context set :math:`K_t` (a frozenset of int)."""
+        """Indices of the models in the context set :math:`K_t` (a frozenset of int); refused before the
+        first reset."""
+        if self.policy is None:
+            self._need_reset("ContextFilter.context")
         if self._context is None:
             self._context = frozenset(int(k) for k in np.flatnonzero(np.isfinite(self._log_b)))
         return self._context
@@ -866,7 +885,10 @@ class ContextFilter:
 
     @property
     def mu(self) -> np.ndarray:
-        """Model probabilities :math:`μ_t`, shape ``(n,)``, exactly 0 outside the context set (read-only)."""
+        """Model probabilities :math:`μ_t`, shape ``(n,)``, exactly 0 outside the context set (read-only);
+        refused before the first reset."""
+        if self.policy is None:
+            self._need_reset("ContextFilter.mu")
         out = np.empty((1, self._log_b.shape[0]))
         K.beliefs(self._log_b, out)      # the exp that run() records, bit for bit
         out = out[0]
@@ -875,7 +897,9 @@ class ContextFilter:
 
     @property
     def log_mu(self) -> np.ndarray:
-        """Log beliefs (``-inf`` outside the context set)."""
+        """Log beliefs (``-inf`` outside the context set); refused before the first reset."""
+        if self.policy is None:
+            self._need_reset("ContextFilter.log_mu")
         out = self._log_b.copy()
         out.setflags(write=False)
         return out
@@ -909,6 +933,10 @@ class ContextFilter:
             Under ``on_empty="raise"``, if no model's domain holds ``z``.
         """
         owner = "ContextFilter.reset"
+        if np.ndim(policy) >= 1 and isinstance(z, (int, np.integer)) and not isinstance(z, bool):
+            raise ParameterTypeError(f"{owner} takes (policy, z) — the policy first; got an array of shape "
+                                     f"{np.shape(policy)} for 'policy' and the integer {z!r} for 'z' (note: run takes "
+                                     "(zs, policy)).")
         policy = self.bank.check_policy(policy, owner)
         missing, zarr, s = self._one(z, owner)
         if self._win is not None:
@@ -1015,7 +1043,8 @@ class ContextFilter:
         if self.policy is None:
             self._need_reset("ContextFilter.update")
         if self._plain and type(z) is np.ndarray and z.dtype is _F64 and z.shape == self._zshape \
-                and z.flags.c_contiguous:
+                and (fl := z.flags).c_contiguous and fl.writeable:
+            # (a read-only array is another type to numba: it goes the general way, which copies it)
             # V.observation's common case: the kernel checks the values (finite) before it writes anything
             head = self._step_head
             if head is not None and self._on_empty != _EMPTY_RAISE:      # (_step's common case, inline)
@@ -1174,6 +1203,10 @@ class ContextFilter:
             return_mu = V.flag(return_mu, "return_mu", owner)
         row = self._policy_rows.get(policy) if type(policy) is int else None
         if row is None:                          # not a plain int of the bank: the full check (and its message)
+            if isinstance(zs, (int, np.integer)) and not isinstance(zs, bool) and np.ndim(policy) >= 1:
+                raise ParameterTypeError(f"{owner} takes (zs, policy) — the trajectory first; got the integer {zs!r} "
+                                         f"for 'zs' and an array of shape {np.shape(policy)} for 'policy' (note: "
+                                         "reset takes (policy, z)).")
             policy = self.bank.check_policy(policy, owner)
             row = self.bank.policy_row(policy)
         if self._win is not None:
@@ -1346,7 +1379,8 @@ class ContextFilter:
                 f"on_empty={self.on_empty!r})")
 
 
-def filter_batch(bank: ModelBank, trajectories: Sequence[ArrayLike], policies: int | Sequence[int], *,
+def filter_batch(bank: ModelBank, trajectories: Sequence[ArrayLike] | Iterable[Trial],
+                 policies: int | Sequence[int] | None = None, *,
                  on_empty: str = "reset", return_mu: bool = True,
                  registry: ContextRegistry | None = None, n_threads: int | None = None,
                  executor: Executor | None = None, chunk_size: int | None = None,
@@ -1357,10 +1391,12 @@ def filter_batch(bank: ModelBank, trajectories: Sequence[ArrayLike], policies: i
     Parameters
     ----------
     bank : ModelBank
-    trajectories : sequence of arrays
-        Each as accepted by :meth:`ContextFilter.run`.
-    policies : int or sequence of int
-        One policy for all, or one per trajectory.
+    trajectories : sequence of arrays, or of Trial (e.g. a TrialSet)
+        Each as accepted by :meth:`ContextFilter.run`; a :class:`~ctxfilter.Trial`
+        gives its observations.
+    policies : int or sequence of int, optional
+        One policy for all, or one per trajectory; by default each Trial's own policy
+        (required for plain arrays).
     on_empty, return_mu, obs_noise, max_skips, carry : as for :class:`ContextFilter`
         (``on_empty="skip"`` and ``carry`` run locally: not with an ``executor``).
     registry : ContextRegistry, optional
@@ -1419,6 +1455,16 @@ def filter_batch(bank: ModelBank, trajectories: Sequence[ArrayLike], policies: i
     change nothing (the state is carried over; before the first observation: every
     model of the policy) and the window counts observed transitions.  ``log_likelihoods``
     are the one-step predictive values under the previous windowed belief.
+
+    Examples
+    --------
+    >>> from ctxfilter import filter_batch, sample_behavior
+    >>> from ctxfilter.systems import figure1
+    >>> system = figure1()
+    >>> trials = sample_behavior(system, None, 2, seed=0, progress=False)    # 2 trials per controller
+    >>> results = filter_batch(system.bank, trials)                           # each Trial's own policy
+    >>> [r.policy for r in results], [system.bank.format_set(r.contexts()[-1]) for r in results]
+    ([0, 0, 1, 1], ['{C}', '{B}', '{IV}', '{III}'])
     """
     owner = "filter_batch"
     if not isinstance(bank, ModelBank):
@@ -1446,6 +1492,16 @@ def filter_batch(bank: ModelBank, trajectories: Sequence[ArrayLike], policies: i
     N = len(trajectories)
     if N == 0:
         return []
+    is_trial = [isinstance(z, Trial) for z in trajectories]
+    if policies is None:
+        if not all(is_trial):
+            j = is_trial.index(False)
+            raise ValidationError(f"The 'policies' parameter of {owner} is required for trajectories that are not "
+                                  f"Trials (item {j} is {type(trajectories[j]).__name__}); give one policy or one per "
+                                  "trajectory.")
+        policies = [t.policy for t in trajectories]
+    if any(is_trial):
+        trajectories = [z.observations if t else z for z, t in zip(trajectories, is_trial)]
     # one trajectory given where a list of them is expected: its items are points or symbols
     first = trajectories[0]
     point_ndim = 0 if bank.kind == "markov" or bank.dim == 1 else 1
