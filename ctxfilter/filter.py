@@ -1245,7 +1245,7 @@ class ContextFilter:
                                                 return_mu, mu, seg, masks, ll, rs, sk)
             self._sstate[:] = sstate
         else:
-            kernel = K.kernels_for(self._dim)[0] if self._fused else K.run_one
+            kernel = K.kernels_for(self.bank.dim)[0] if self._fused else K.run_one
             st, at, nseg, has_prev = kernel(self._cfg, pk.P, pk.flags, pk.logT, pk.dom, pk.log_prior, pmask, Z,
                                             S, missing, log_b, zprev, sprev, words, return_mu, mu, seg,
                                             masks, ll, rs)
@@ -1287,7 +1287,7 @@ class ContextFilter:
         ibuf = np.empty(3 * T + 1, dtype=np.int64)
         ubuf = np.empty(T * nw + nw, dtype=np.uint64)
         mu = np.empty((T, n)) if return_mu else self._no_mu
-        kernel = K.kernels_for(self._dim)[2] if self._fused else K.run_dense
+        kernel = K.kernels_for(self.bank.dim)[2] if self._fused else K.run_dense
         st, at, nseg, has_prev, nr, total = kernel(*head, pmask, Z, return_mu, mu, fbuf, ibuf, ubuf)
         if st == K.STATUS_NONFINITE:
             return None
