@@ -298,7 +298,7 @@ def _speed(system, policy, sigma_w, quick, rng):
     The denominator is the number of the policy's models for every method (the models each has to score).
     ctxfilter: ``ContextFilter.run`` called once per trajectory (one filter object reused) and ``filter_batch``
     (one thread) over the same trajectories, each with ``on_empty="reset"`` and ``"skip"`` + ``obs_noise``;
-    best of 3 after a warm-up.  filterpy: MMAE and IMM over (a subset of) the same trajectories, best of 3
+    best of 5 after a warm-up pass over the same trajectories.  filterpy: MMAE and IMM over (a subset of) the same trajectories, best of 3
     (one pass varied by 2x between runs).
     All in CPU time of this process (``time.process_time``)."""
     bank = system.bank
@@ -310,17 +310,19 @@ def _speed(system, policy, sigma_w, quick, rng):
     T_long, n_long = (2000, 2) if quick else (20000, 5)
     longs = [_long_trajectory(bank.models[int(idx[i % n])], T_long, obs, rng) for i in range(n_long)]
     sets = {"short": short, "long": longs}
-    rounds = 1 if quick else 3
+    rounds = 1 if quick else 5
     rows = {}
     for label, kw in (("reset", dict(on_empty="reset")), ("skip + obs_noise", dict(on_empty="skip", obs_noise=obs))):
         f = cf.ContextFilter(bank, **kw)
         for sname, zs in sets.items():
             steps = sum(z.shape[0] for z in zs)
-            f.run(zs[0][:10], policy)
+            # warm-up: one whole pass (the first passes over a few hundred short trajectories measured up to
+            # 1.6x slower than the later ones: allocator and cache warm-up, not the filter)
+            [f.run(z, policy) for z in zs]
             dt = _best_of(lambda: [f.run(z, policy) for z in zs], rounds)
             rows[f"ctxfilter run() per trajectory, {label} | {sname}"] = dict(
                 us_per_model_step=1e6 * dt / (steps * n), us_per_call=1e6 * dt / len(zs), steps=steps, calls=len(zs))
-            cf.filter_batch(bank, zs[:1], policy, n_threads=1, **kw)
+            cf.filter_batch(bank, zs, policy, n_threads=1, **kw)          # warm-up: one whole call
             dt = _best_of(lambda: cf.filter_batch(bank, zs, policy, n_threads=1, **kw), rounds)
             rows[f"ctxfilter filter_batch (1 thread), {label} | {sname}"] = dict(
                 us_per_model_step=1e6 * dt / (steps * n), us_per_call=1e6 * dt / len(zs), steps=steps, calls=len(zs))
