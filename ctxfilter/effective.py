@@ -367,18 +367,19 @@ def effective_model(model: LinearPhaseModel | MarkovModel, obs_noise: Noise | No
     obs_noise = check_obs_noise(obs_noise, model.dim, owner)
     if steps == 1 and obs_noise is None:
         return model
-    _refuse_scaled(model, _name(model), steps, obs_noise, owner)
-    try:
-        return _effective_model(model, obs_noise, steps)
-    except _Overflow:
-        raise _overflow_error(_name(model), model.A, steps, obs_noise, owner) from None
+    return _effective_checked(model, obs_noise, steps, owner, _name(model), "model")
 
 
-def _refuse_scaled(model, name, steps, obs_noise, owner, param="model"):
+def _effective_checked(model, obs_noise, steps, owner, name, param):
+    """:func:`_effective_model` of a validated linear model, its refusals named after ``name`` / ``param``."""
     if model.step_scale > 0.0:
         raise ValidationError(f"The {param!r} parameter of {owner}: {name} has step-scaled noise (step_scale="
                               f"{model.step_scale!r}), which has no closed-form k-step or observation-noise model; "
                               f"got steps={steps}, obs_noise={obs_noise!r}.")
+    try:
+        return _effective_model(model, obs_noise, steps)
+    except _Overflow:
+        raise _overflow_error(name, model.A, steps, obs_noise, owner) from None
 
 
 def _effective_model(model, obs_noise, steps):
@@ -455,13 +456,6 @@ def effective_bank(bank: ModelBank, obs_noise: Noise | None = None, steps: int =
         return bank
     if bank.kind != "linear":
         raise ValidationError(f"{owner}: multi-step symbol banks are not ModelBanks (the filter forms P^k itself).")
-    out = []
-    for i, m in enumerate(bank.models):
-        if isinstance(m, LinearPhaseModel) and not (steps == 1 and obs_noise is None):
-            _refuse_scaled(m, _name(m, i), steps, obs_noise, owner, param="bank")
-            try:
-                m = _effective_model(m, obs_noise, steps)
-            except _Overflow:
-                raise _overflow_error(_name(m, i), m.A, steps, obs_noise, owner) from None
-        out.append(m)
+    # a linear bank, and steps > 1 or obs_noise: every model has an effective twin
+    out = [_effective_checked(m, obs_noise, steps, owner, _name(m, i), "bank") for i, m in enumerate(bank.models)]
     return ModelBank(out, bank.priors, sources=bank.sources)

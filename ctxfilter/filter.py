@@ -933,11 +933,14 @@ class ContextFilter:
             Under ``on_empty="raise"``, if no model's domain holds ``z``.
         """
         owner = "ContextFilter.reset"
-        if np.ndim(policy) >= 1 and isinstance(z, (int, np.integer)) and not isinstance(z, bool):
-            raise ParameterTypeError(f"{owner} takes (policy, z) — the policy first; got an array of shape "
-                                     f"{np.shape(policy)} for 'policy' and the integer {z!r} for 'z' (note: run takes "
-                                     "(zs, policy)).")
-        policy = self.bank.check_policy(policy, owner)
+        try:
+            policy = self.bank.check_policy(policy, owner)
+        except ParameterTypeError:
+            if np.ndim(policy) >= 1 and isinstance(z, (int, np.integer)) and not isinstance(z, bool):
+                raise ParameterTypeError(f"{owner} takes (policy, z) — the policy first; got an array of shape "
+                                         f"{np.shape(policy)} for 'policy' and the integer {z!r} for 'z' (note: run "
+                                         "takes (zs, policy)).") from None
+            raise
         missing, zarr, s = self._one(z, owner)
         if self._win is not None:
             self._window_reset(policy, missing, zarr, s, z)

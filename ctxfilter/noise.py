@@ -309,10 +309,10 @@ SCALE_MIN, SCALE_MAX = 1e-150, 1e150     # noise scales whose squares (the varia
 VAR_MIN, VAR_MAX = 1e-300, 1e300
 
 
-def _check_scale(values: np.ndarray, name: str, owner: str, what: str = "") -> None:
+def _check_scale(values: np.ndarray, name: str, owner: str) -> None:
     bad = (values < SCALE_MIN) | (values > SCALE_MAX)
     if np.any(bad):
-        raise ValidationError(f"The {name!r} parameter of {owner} must lie in [{SCALE_MIN:g}, {SCALE_MAX:g}]{what} "
+        raise ValidationError(f"The {name!r} parameter of {owner} must lie in [{SCALE_MIN:g}, {SCALE_MAX:g}] "
                               f"(its square, a variance, must be a normal float64); got "
                               f"{values[bad].tolist()[:4]}.")
 
