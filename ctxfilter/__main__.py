@@ -255,6 +255,10 @@ def _reproduce_arguments(p: argparse.ArgumentParser) -> None:
                    help="grasp: noise model of the calibrated banks: constant (default, the paper's additive noise), "
                         "step (step-scaled noise, fit_bank(noise_scale='step')) or both (chosen on the calibration "
                         "trials)")
+    p.add_argument("--bound", choices=["max", "quantile"], default=None,
+                   help="grasp: noise bound of the calibrated banks: max (default, the largest residual) or quantile "
+                        "(the trimmed bound, fit_bank(bound='quantile'); the quantile and the filter's on-empty rule "
+                        "chosen on the calibration trials, docs/grasp.md section 10)")
     p.add_argument("--composite-choices", type=_rules, default=None, metavar="RULES",
                    help="grasp --composite: comma-separated rules among tick, context, termination, context-window "
                         "(the windowed context as the state, its window chosen on the calibration trials; "
@@ -362,6 +366,7 @@ def _applicable(args) -> bool:
     else:
         wrong = [flag for flag, given in (("--composite", args.composite),
                                           ("--noise-scale", args.noise_scale is not None),
+                                          ("--bound", args.bound is not None),
                                           ("--composite-choices", args.composite_choices is not None)) if given]
         other = "grasp"
     if wrong:
@@ -379,6 +384,10 @@ def _applicable(args) -> bool:
     if lonely:
         print(f"ctxfilter reproduce {args.experiment}: error: " + "; ".join(f"{flag} applies with {need} only"
                                                                            for flag, need in lonely), file=sys.stderr)
+        return False
+    if args.experiment == "grasp" and args.bound == "quantile" and args.noise_scale not in (None, "constant"):
+        print("ctxfilter reproduce grasp: error: --bound quantile needs --noise-scale constant (the trimmed bound is "
+              f"not combined with step-scaled noise); got --noise-scale {args.noise_scale}", file=sys.stderr)
         return False
     if args.experiment == "grasp" and args.model_trials is not None and args.model_trials < 2:
         print("ctxfilter reproduce grasp: error: --model-trials must be at least 2 (a bank needs trials to merge "
@@ -400,7 +409,7 @@ def _run_reproduce_grasp(args, say) -> int:
             f"and {n_test} test trials per controller)")
         return reproduce_grasp(seed=s, n_model_trials=n_model, n_calibration=args.n_calibration, n_test=n_test,
                                composite=args.composite, composite_bank=args.composite_bank or "calibrated",
-                               noise_scale=args.noise_scale or "constant",
+                               noise_scale=args.noise_scale or "constant", bound=args.bound or "max",
                                **({"choices": args.composite_choices} if args.composite_choices else {}),
                                n_learning=args.n_learning or ((1500, 6000) if args.full else 1500),
                                progress=not args.no_progress, log=say)

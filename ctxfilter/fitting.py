@@ -66,6 +66,35 @@ least squares; under the hypothesis of one model the divided residuals share one
 variance), so merging and the noise model agree.  ``noise_scale="constant"`` (the
 default) is the additive noise above, bit for bit.
 
+Robust (trimmed) noise bounds (``bound="quantile"``)
+----------------------------------------------------
+The third remedy: one model per trial (or segment) as before, but a bound that no single
+step sets.  With ``bound="quantile"`` and ``bound_quantile=q`` (``0 < q <= 1``) the fit
+is *trimmed least squares* by concentration steps (Rousseeuw & Van Driessen's C-steps):
+starting from the least-squares ``θ`` and ``Σ`` of all ``N`` transitions, repeat (at
+most ``TRIM_STEPS`` times, until the inliers no longer change):
+
+1. ``ρ_t = \sqrt{r_tᵀ Σ^{-1} r_t}`` for every transition (``r_t = y_{t+1} − θᵀ[y_t, 1]``);
+2. the *inliers* ``I = {t : ρ_t <= Q_q(ρ)}`` (``Q_q`` the ``q``-quantile,
+   :func:`numpy.quantile`'s default linear interpolation);
+3. ``θ`` the least squares on ``I`` (kept when ``I``'s design is rank-deficient or has
+   fewer than ``k + d`` rows), ``Σ = R_Iᵀ R_I / |I| + σ_{\min}^2 I_d``.
+
+The bound is then ``radius_margin × Q_q(ρ)`` (radii under the final ``θ, Σ``, over all
+transitions; with ``noise="box"``, per coordinate ``radius_margin × Q_q(|r_{tj}|)``).
+About ``(1 − q) N`` of the model's own transitions lie outside its bound — the trial's
+largest steps; the filter meets them as outliers (``on_empty="skip"`` skips an
+observation that would empty the set; an observation that only *some* models reject
+removes those models — see docs/grasp.md §10 for what that means for the context set).
+The domain is the hull (or box) of all the points, unchanged.  The merge test then runs
+on each group's inlier rows (of the group's own trimmed fit): one trimmed model for both
+groups is what is tested, so one huge step neither blocks a merge (it no longer inflates
+the variance test) nor lets unrelated groups through (the Chow test keeps its power).  On
+the trimmed rows the F-tests are approximate (trimming shrinks the residual variance of
+both sides alike).  ``q = 1`` gives the present fit (every transition an inlier);
+``bound="max"`` (the default) is the present fit bit for bit.  Not combined with
+``noise_scale="step"`` or ``obs_noise``.
+
 Attractor-respecting merges (``fixed_point_tol``)
 -------------------------------------------------
 The equivalence test compares coefficients and residual variances; two transients that
@@ -130,7 +159,7 @@ from .trials import Trial, TrialSet
 
 __all__ = ["DegenerateTrialError", "fit_model", "fit_bank", "equivalence_pvalue", "segment_trial", "fixed_point",
            "fixed_points_agree", "FitReport", "holdout_coverage", "purity", "deflate_for_obs_noise",
-           "jackknife_inflate", "fit_step_scale"]
+           "jackknife_inflate", "fit_step_scale", "trimmed_fit"]
 
 
 class DegenerateTrialError(ValidationError):
@@ -407,9 +436,151 @@ def _fit_step_scale(R: np.ndarray, ell: np.ndarray, min_std: float) -> float:
     return max(cands)[1]
 
 
+BOUNDS = ("max", "quantile")
+TRIM_STEPS = 10       # concentration steps of the trimmed fit (bound="quantile") at most
+
+
+def _radii(R: np.ndarray, cov: np.ndarray) -> np.ndarray:
+    """Mahalanobis radii of the rows of ``R`` under ``cov``."""
+    L = np.linalg.cholesky(cov)
+    Z = np.linalg.solve(L, R.T)
+    return np.sqrt(np.sum(Z * Z, axis=0))
+
+
+def _cov_of(R: np.ndarray, min_std: float) -> np.ndarray:
+    d = R.shape[1]
+    with np.errstate(over="ignore", invalid="ignore"):
+        cov = R.T @ R / R.shape[0]
+    if min_std > 0:
+        cov = cov + np.eye(d) * min_std ** 2
+    return 0.5 * (cov + cov.T)
+
+
+def _trimmed(X: np.ndarray, Y: np.ndarray, theta: np.ndarray, q: float, min_std: float):
+    """Concentration steps of the trimmed fit (module notes); returns ``(theta, cov, inliers)``.
+
+    ``cov`` is None when a covariance is not positive definite (the caller reports it)."""
+    k = X.shape[1]
+    d = k - 1
+    inl = np.ones(X.shape[0], dtype=bool)
+    R = Y - X @ theta
+    cov = _cov_of(R, min_std)
+    for step in range(TRIM_STEPS):
+        if not np.isfinite(cov).all() or not np.linalg.eigvalsh(cov).min() > 0:
+            return theta, None, inl
+        rho = _radii(R, cov)
+        new = rho <= np.quantile(rho, q)
+        if step > 0 and np.array_equal(new, inl):
+            break
+        inl = new
+        if inl.sum() >= k + d:
+            t_i, rank = _lstsq(X[inl], Y[inl])
+            if rank == k:
+                theta = t_i
+        R = Y - X @ theta
+        cov = _cov_of(R[inl], min_std)
+    if not np.isfinite(cov).all() or not np.linalg.eigvalsh(cov).min() > 0:
+        return theta, None, inl
+    rho = _radii(R, cov)
+    return theta, cov, rho <= np.quantile(rho, q)
+
+
+def trimmed_fit(Y0: ArrayLike, Y1: ArrayLike, q: float, *, min_std: float = 0.0) -> tuple:
+    r"""The trimmed least-squares fit of ``y_{t+1} = A y_t + b + w`` behind ``bound="quantile"``.
+
+    Parameters
+    ----------
+    Y0, Y1 : array_like, shape (N, d)
+        The transitions' start and end points.
+    q : float
+        The quantile of the Mahalanobis radii that splits inliers from outliers, in ``(0, 1]``.
+    min_std : float, default 0.0
+        Noise floor added to the inliers' residual covariance.
+
+    Returns
+    -------
+    A : numpy.ndarray, shape (d, d)
+    b : numpy.ndarray, shape (d,)
+    cov : numpy.ndarray, shape (d, d)
+        The inliers' residual covariance plus ``min_std² I``.
+    inliers : numpy.ndarray of bool, shape (N,)
+        The transitions whose radius under ``(A, b, cov)`` is at most the ``q``-quantile.
+    radius : float
+        The ``q``-quantile of the radii (the bound before the margin).
+
+    Raises
+    ------
+    ValidationError
+        If the shapes disagree, an entry is not finite, ``q`` is not in ``(0, 1]``, the
+        design is rank-deficient or the covariance is not positive definite.
+
+    Notes
+    -----
+    Concentration steps from the least-squares fit of all transitions (see the module
+    notes): :math:`ρ_t = \sqrt{r_tᵀ Σ^{-1} r_t}`, :math:`I = \{t : ρ_t \le Q_q(ρ)\}`,
+    :math:`θ` the least squares on :math:`I`, :math:`Σ = R_Iᵀ R_I / |I| + σ_{\min}^2 I`,
+    until :math:`I` is stable (at most ``TRIM_STEPS`` times).  With ``q = 1`` it is the
+    least-squares fit and the radius the largest one.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from ctxfilter.fitting import trimmed_fit
+    >>> rng = np.random.default_rng(0)
+    >>> y0 = rng.normal(size=(200, 1))
+    >>> y1 = 0.5 * y0 + rng.normal(0.0, 0.01, (200, 1))
+    >>> y1[7] += 10.0                               # one huge step
+    >>> A, b, cov, inliers, radius = trimmed_fit(y0, y1, 0.9)
+    >>> bool(abs(A[0, 0] - 0.5) < 0.01), bool(inliers[7]), bool(np.sqrt(cov[0, 0]) < 0.02)
+    (True, False, True)
+    """
+    owner = "trimmed_fit"
+    Y0 = V.float_array(Y0, "Y0", owner, ndim=2)
+    d = Y0.shape[1]
+    Y1 = V.float_array(Y1, "Y1", owner, shape=(Y0.shape[0], d))
+    q = _bound_quantile(q, owner)
+    min_std = V.positive_float(min_std, "min_std", owner, allow_zero=True)
+    X = np.hstack([Y0, np.ones((Y0.shape[0], 1))])
+    theta, rank = _lstsq(X, Y1)
+    if rank < d + 1:
+        raise ValidationError(f"The 'Y0' parameter of {owner}: the design [Y0, 1] has rank {rank} < {d + 1}.")
+    theta, cov, inl = _trimmed(X, Y1, theta, q, min_std)
+    if cov is None:
+        raise ValidationError(f"{owner}: the inliers' residual covariance is not positive definite; pass "
+                              "min_std > 0.")
+    rho = _radii(Y1 - X @ theta, cov)
+    return theta[:d].T.copy(), theta[d].copy(), cov, inl, float(np.quantile(rho, q))
+
+
+def _bound_quantile(value, owner):
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise ParameterTypeError(f"The 'bound_quantile' parameter of {owner} must be a number in (0, 1]; got "
+                                 f"{value!r}.")
+    value = float(value)
+    if not 0.0 < value <= 1.0:
+        raise ValidationError(f"The 'bound_quantile' parameter of {owner} must be in (0, 1]; got {value!r}.")
+    return value
+
+
+def _bound_options(bound, bound_quantile, owner):
+    """Validated ``(bound, q)``: q is None with ``bound="max"``."""
+    if not isinstance(bound, str) or bound not in BOUNDS:
+        raise ValidationError(f"The 'bound' parameter of {owner} must be 'max' or 'quantile'; got {bound!r}.")
+    if bound == "max":
+        if bound_quantile is not None:
+            raise ValidationError(f"The 'bound_quantile' parameter of {owner} applies to bound='quantile'; got "
+                                  f"bound_quantile={bound_quantile!r} with bound='max'.")
+        return bound, None
+    if bound_quantile is None:
+        raise ValidationError(f"The 'bound_quantile' parameter of {owner} must be given with bound='quantile' "
+                              "(a number in (0, 1]); got None.")
+    return bound, _bound_quantile(bound_quantile, owner)
+
+
 def _fit_data(data: _Data, *, domain="hull", inflate=0.05, noise="ellipsoid", radius_margin=1.5,
               min_std=0.0, smoothing=0.0, label=None, where="fit_model",
-              obs_noise=None, noise_scale="constant") -> LinearPhaseModel | MarkovModel:
+              obs_noise=None, noise_scale="constant", bound="max",
+              bound_quantile=None) -> LinearPhaseModel | MarkovModel:
     if data.kind == "markov":
         C = data.counts
         if C.sum() == 0:
@@ -435,6 +606,12 @@ def _fit_data(data: _Data, *, domain="hull", inflate=0.05, noise="ellipsoid", ra
         raise DegenerateTrialError(f"{where}: the trial's points do not span the phase space (design rank {rank} < "
                                    f"{k}); e.g. constant or collinear observations. Sample longer or more varied "
                                    "trials.")
+    inl = None
+    if bound == "quantile":
+        with np.errstate(over="ignore", invalid="ignore"):
+            ok = bool(np.isfinite(Y - X @ theta).all())
+        if ok:
+            theta, _cov, inl = _trimmed(X, Y, theta, bound_quantile, min_std)
     A = theta[:d].T
     b = theta[d]
     R = Y - X @ theta
@@ -445,8 +622,9 @@ def _fit_data(data: _Data, *, domain="hull", inflate=0.05, noise="ellipsoid", ra
             kap = _fit_step_scale(R, ell, min_std) if np.isfinite(R).all() and np.isfinite(ell).all() else 0.0
         if kap > 0.0:
             R = R / (1.0 + kap * ell)[:, None]      # the bound from the scaled residuals
+    Rc = R if inl is None else R[inl]          # the covariance of the inliers (bound="quantile")
     with np.errstate(over="ignore", invalid="ignore"):
-        cov = R.T @ R / N
+        cov = Rc.T @ Rc / Rc.shape[0]
     if min_std > 0:
         cov = cov + np.eye(d) * min_std ** 2
     if not np.isfinite(cov).all():
@@ -458,14 +636,25 @@ def _fit_data(data: _Data, *, domain="hull", inflate=0.05, noise="ellipsoid", ra
                                    f"(covariance eigenvalues {eig}); pass min_std > 0 to fit a noise floor.")
     cov = 0.5 * (cov + cov.T)
     nz: TruncatedGaussian | BoxTruncatedGaussian
+    own = np.ones(N, dtype=bool)                # the transitions the model must explain
     if noise == "ellipsoid":
         L = np.linalg.cholesky(cov)
         Z = np.linalg.solve(L, R.T)
-        maha = float(np.sqrt(np.max(np.sum(Z * Z, axis=0))))
+        if inl is None:
+            maha = float(np.sqrt(np.max(np.sum(Z * Z, axis=0))))
+        else:
+            rho = np.sqrt(np.sum(Z * Z, axis=0))
+            maha = float(np.quantile(rho, bound_quantile))
+            own = rho <= maha
         nz = TruncatedGaussian(cov, max(maha, 1e-3) * radius_margin)
     elif noise == "box":
         std = np.sqrt(np.diag(cov))
-        half = np.maximum(np.max(np.abs(R), axis=0), 1e-3 * std) * radius_margin
+        if inl is None:
+            top = np.max(np.abs(R), axis=0)
+        else:
+            top = np.quantile(np.abs(R), bound_quantile, axis=0)
+            own = np.all(np.abs(R) <= top, axis=1)
+        half = np.maximum(top, 1e-3 * std) * radius_margin
         nz = BoxTruncatedGaussian(std, half)
     else:
         raise ValidationError(f"The 'noise' parameter of {where} must be 'ellipsoid' or 'box'; got {noise!r}.")
@@ -480,15 +669,17 @@ def _fit_data(data: _Data, *, domain="hull", inflate=0.05, noise="ellipsoid", ra
     else:
         raise ValidationError(f"The 'domain' parameter of {where} must be 'hull' or 'box'; got {domain!r}.")
     model = LinearPhaseModel(A, b, nz, dom, policy=data.policy, label=label, step_scale=kap)
-    # the fit must explain its own data: guard against rounding at the noise boundary
-    bad = ~np.isfinite(model.logpdf(X[:, :d], Y))
+    # the fit must explain its own data (with bound="quantile": the transitions within the quantile):
+    # guard against rounding at the noise boundary
+    Xo, Yo = (X, Y) if inl is None else (X[own], Y[own])
+    bad = ~np.isfinite(model.logpdf(Xo[:, :d], Yo))
     if bad.any():
         grow = 1.0 + 1e-9
         for _ in range(60):
             nz = TruncatedGaussian(cov, nz.radius * grow) if isinstance(nz, TruncatedGaussian) else \
                 BoxTruncatedGaussian(nz.std, nz.half_width * grow)
             model = LinearPhaseModel(A, b, nz, dom, policy=data.policy, label=label, step_scale=kap)
-            if np.all(np.isfinite(model.logpdf(X[:, :d], Y))):
+            if np.all(np.isfinite(model.logpdf(Xo[:, :d], Yo))):
                 break
             grow *= 2.0
     if obs_noise is not None:
@@ -611,7 +802,8 @@ def _shrink_domain(dom, obs_noise, model):
 def fit_model(trial: Trial, *, domain: str = "hull", inflate: float = 0.05, noise: str = "ellipsoid",
               radius_margin: float = 1.5, min_std: float = 0.0, smoothing: float = 0.0,
               n_symbols: int | None = None, label: str | None = None,
-              dwell: int | None = None, noise_scale: str = "constant") -> LinearPhaseModel | MarkovModel:
+              dwell: int | None = None, noise_scale: str = "constant", bound: str = "max",
+              bound_quantile: float | None = None) -> LinearPhaseModel | MarkovModel:
     r"""The maximum-likelihood model of one trial (see the module notes).
 
     Parameters
@@ -643,11 +835,21 @@ def fit_model(trial: Trial, *, domain: str = "hull", inflate: float = 0.05, nois
         ``"step"``, noise whose scale grows with the predicted step (the model's
         ``step_scale`` ``κ`` fitted by :func:`fit_step_scale`, the bound from the scaled
         residuals; see the module notes).
+    bound : {"max", "quantile"}
+        Continuous trials: ``"max"`` (default), the bound from the largest residual
+        (least squares; the trial explains itself); ``"quantile"``, the trimmed fit of
+        the module notes ("Robust (trimmed) noise bounds"): ``A, b`` and ``Σ`` from the
+        transitions within the ``bound_quantile`` of the Mahalanobis radii, the bound
+        ``radius_margin`` × that quantile, so no single step sets it.
+    bound_quantile : float, optional
+        With ``bound="quantile"`` (required there): the quantile ``q`` in ``(0, 1]``;
+        about ``(1 − q) N`` of the trial's transitions fall outside the bound.
 
     Returns
     -------
     LinearPhaseModel or MarkovModel
-        The model, of the trial's policy; it explains every transition of the trial.
+        The model, of the trial's policy; it explains every transition of the trial
+        (with ``bound="quantile"``: those within the quantile).
 
     Raises
     ------
@@ -710,6 +912,8 @@ def fit_model(trial: Trial, *, domain: str = "hull", inflate: float = 0.05, nois
     if not isinstance(noise, str) or noise not in ("ellipsoid", "box"):
         raise ValidationError(f"The 'noise' parameter of fit_model must be 'ellipsoid' or 'box'; got {noise!r}.")
     noise_scale = _noise_scale_option(noise_scale, "fit_model")
+    bound, bound_quantile = _bound_options(bound, bound_quantile, "fit_model")
+    _bound_compatible(bound, noise_scale, None, trial.observations.ndim == 1, "fit_model")
     dwell = check_buckets(dwell, "fit_model")
     if dwell is not None and trial.observations.ndim != 1:
         raise ValidationError("The 'dwell' parameter of fit_model applies to symbol trials only; got a continuous "
@@ -718,7 +922,21 @@ def fit_model(trial: Trial, *, domain: str = "hull", inflate: float = 0.05, nois
     _warn_outliers(trial, "fit_model")
     return _fit_data(_trial_data(trial, n_symbols, alphabet, dwell), domain=domain, inflate=inflate, noise=noise,
                      radius_margin=radius_margin, min_std=min_std, smoothing=smoothing, label=label,
-                     noise_scale=noise_scale)
+                     noise_scale=noise_scale, bound=bound, bound_quantile=bound_quantile)
+
+
+def _bound_compatible(bound, noise_scale, obs_noise, symbols, owner):
+    if bound != "quantile":
+        return
+    if symbols:
+        raise ValidationError(f"The 'bound' parameter of {owner}: bound='quantile' applies to continuous trials "
+                              "only; got symbol trials.")
+    if noise_scale != "constant":
+        raise ValidationError(f"The 'bound' parameter of {owner}: bound='quantile' is not combined with "
+                              f"noise_scale={noise_scale!r}; use noise_scale='constant'.")
+    if obs_noise is not None:
+        raise ValidationError(f"The 'bound' parameter of {owner}: bound='quantile' is not combined with obs_noise "
+                              f"(the deflated bound holds every residual); got obs_noise={obs_noise!r}.")
 
 
 def _noise_scale_option(value, owner):
@@ -931,18 +1149,36 @@ def _data_fixed_point(data: _Data):
     return fixed_point(theta[:d].T, theta[d])
 
 
-def _group_pvalue(a: _Data, b: _Data, fixed_point_tol, scaled: float | None = None) -> float:
+def _group_pvalue(a: _Data, b: _Data, fixed_point_tol, scaled: float | None = None, trim=None) -> float:
     """The equivalence p-value, 0 when the fixed points disagree (``fixed_point_tol`` given).
 
     ``scaled`` (the ``min_std`` of a ``noise_scale="step"`` fit; None otherwise): the test
     runs on the rows divided by the pooled fit's noise scale (:func:`_scaled_pair`).
+    ``trim`` (``(q, min_std)`` of a ``bound="quantile"`` fit; None otherwise): the test runs
+    on each group's inlier rows (:func:`_inlier_rows`).
     """
     if fixed_point_tol is not None and a.kind == "linear" and \
             not fixed_points_agree(_data_fixed_point(a), _data_fixed_point(b), fixed_point_tol):
         return 0.0
     if scaled is not None and a.kind == "linear":
         a, b = _scaled_pair(a, b, scaled)
+    if trim is not None and a.kind == "linear":
+        a, b = _inlier_rows(a, *trim), _inlier_rows(b, *trim)
     return _pvalue(a, b)
+
+
+def _inlier_rows(data: _Data, q: float, min_std: float) -> _Data:
+    """``data`` restricted to the inlier transitions of its own trimmed fit (all of them if it cannot be fitted)."""
+    theta, rank = _lstsq(data.X, data.Y)
+    if rank < data.X.shape[1]:
+        return data
+    with np.errstate(over="ignore", invalid="ignore"):
+        if not np.isfinite(data.Y - data.X @ theta).all():
+            return data
+    _, cov, inl = _trimmed(data.X, data.Y, theta, q, min_std)
+    if cov is None or inl.all():
+        return data
+    return _Data(data.policy, "linear", data.X[inl], data.Y[inl], data.points)
 
 
 def _scaled_pair(a: _Data, b: _Data, min_std: float) -> tuple[_Data, _Data]:
@@ -1151,9 +1387,12 @@ def fit_bank(trials: TrialSet | Iterable[Trial], *, merge: bool = True, alpha: f
         Seed of the report's fold assignment.
     **fit_kwargs
         Passed to the model fit (``domain``, ``inflate``, ``noise``, ``radius_margin``,
-        ``min_std``, ``smoothing``, ``noise_scale``; see :func:`fit_model`).  With
-        ``noise_scale="step"`` the merges test the scale-divided rows (module notes,
-        "Step-scaled noise"); it cannot be combined with ``obs_noise``.
+        ``min_std``, ``smoothing``, ``noise_scale``, ``bound``, ``bound_quantile``; see
+        :func:`fit_model`).  With ``noise_scale="step"`` the merges test the scale-divided
+        rows (module notes, "Step-scaled noise"); it cannot be combined with ``obs_noise``.
+        With ``bound="quantile"`` every model is the trimmed fit of its group and the merges
+        test each group's inlier rows (module notes, "Robust (trimmed) noise bounds"); not
+        with ``obs_noise`` or ``noise_scale="step"``.
 
     Returns
     -------
@@ -1252,7 +1491,8 @@ def fit_bank(trials: TrialSet | Iterable[Trial], *, merge: bool = True, alpha: f
     fit_opts = dict(domain=fit_kwargs.pop("domain", "hull"), inflate=fit_kwargs.pop("inflate", 0.05),
                     noise=fit_kwargs.pop("noise", "ellipsoid"), radius_margin=fit_kwargs.pop("radius_margin", 1.5),
                     min_std=fit_kwargs.pop("min_std", 0.0), smoothing=fit_kwargs.pop("smoothing", 0.0),
-                    noise_scale=fit_kwargs.pop("noise_scale", "constant"))
+                    noise_scale=fit_kwargs.pop("noise_scale", "constant"), bound=fit_kwargs.pop("bound", "max"),
+                    bound_quantile=fit_kwargs.pop("bound_quantile", None))
     if fit_kwargs:
         raise ParameterTypeError(f"{owner} got unexpected keyword arguments {sorted(fit_kwargs)}.")
     for key in ("inflate", "min_std", "smoothing"):
@@ -1269,6 +1509,10 @@ def fit_bank(trials: TrialSet | Iterable[Trial], *, merge: bool = True, alpha: f
     if fit_opts["noise_scale"] == "step" and kinds == {1}:
         raise ValidationError(f"The 'noise_scale' parameter of {owner} applies to continuous trials only; got "
                               "symbol trials.")
+    fit_opts["bound"], fit_opts["bound_quantile"] = _bound_options(fit_opts["bound"], fit_opts["bound_quantile"],
+                                                                   owner)
+    _bound_compatible(fit_opts["bound"], fit_opts["noise_scale"], obs_noise, kinds == {1}, owner)
+    trim = (fit_opts["bound_quantile"], fit_opts["min_std"]) if fit_opts["bound"] == "quantile" else None
     scaled = fit_opts["min_std"] if fit_opts["noise_scale"] == "step" else None
     if scaled is not None and obs_noise is not None:
         raise ValidationError(f"The 'obs_noise' parameter of {owner} is not defined with noise_scale='step' "
@@ -1310,7 +1554,7 @@ def fit_bank(trials: TrialSet | Iterable[Trial], *, merge: bool = True, alpha: f
             for g, pd in enumerate(pooled):
                 if pd.policy != data[i].policy:
                     continue
-                p = _group_pvalue(pd, data[i], fixed_point_tol, scaled)
+                p = _group_pvalue(pd, data[i], fixed_point_tol, scaled, trim)
                 if p > best_p:
                     best, best_p = g, p
         if best >= 0 and best_p > alpha:
@@ -1320,7 +1564,7 @@ def fit_bank(trials: TrialSet | Iterable[Trial], *, merge: bool = True, alpha: f
             groups.append([i])
             pooled.append(data[i])
     if merge:
-        groups, pooled = _merge_pass(groups, pooled, alpha, fixed_point_tol, scaled)
+        groups, pooled = _merge_pass(groups, pooled, alpha, fixed_point_tol, scaled, trim)
     models, priors, sources = [], [], []
     # canonical model order: by policy, then by the canonical position of the first unit
     order_g = sorted(range(len(groups)), key=lambda g: (pooled[g].policy, min(groups[g])))
@@ -1340,7 +1584,7 @@ def fit_bank(trials: TrialSet | Iterable[Trial], *, merge: bool = True, alpha: f
     return ModelBank(models, priors, sources=sources)
 
 
-def _merge_pass(groups, pooled, alpha, fixed_point_tol=None, scaled=None):
+def _merge_pass(groups, pooled, alpha, fixed_point_tol=None, scaled=None, trim=None):
     """Merge the most compatible pair of groups while the test allows (cached p-values)."""
     n = len(groups)
     alive = list(range(n))
@@ -1348,7 +1592,7 @@ def _merge_pass(groups, pooled, alpha, fixed_point_tol=None, scaled=None):
     for ai, a in enumerate(alive):
         for b in alive[ai + 1:]:
             if pooled[a].policy == pooled[b].policy:
-                P[(a, b)] = _group_pvalue(pooled[a], pooled[b], fixed_point_tol, scaled)
+                P[(a, b)] = _group_pvalue(pooled[a], pooled[b], fixed_point_tol, scaled, trim)
     while P:
         (a, b), p = max(P.items(), key=lambda kv: (kv[1], -kv[0][0], -kv[0][1]))
         if p <= alpha:
@@ -1360,7 +1604,7 @@ def _merge_pass(groups, pooled, alpha, fixed_point_tol=None, scaled=None):
         for c in alive:
             if c != a and pooled[c].policy == pooled[a].policy:
                 P[(min(a, c), max(a, c))] = _group_pvalue(pooled[min(a, c)], pooled[max(a, c)], fixed_point_tol,
-                                                          scaled)
+                                                          scaled, trim)
     return [groups[g] for g in alive], [pooled[g] for g in alive]
 
 

@@ -515,3 +515,33 @@ def test_step_scaled_noise_on_the_bank_grid_keeps_the_baseline_and_is_refused_wh
         assert v["object_naming"]["baseline_lookup"]["config"]["noise_scale"] == "constant"
         assert v["object_naming"]["reset_lookup"]["config"]["noise_scale"] == "step"
         assert v["catch_all"]["reset"]["step_scale_of_that_model"] >= 0.0
+
+
+def test_trimmed_bound_grid_chooses_quantile_and_filter_rule_on_calibration_trials_and_keeps_per_trial_correctness():
+    from ctxfilter.__main__ import main
+    from ctxfilter.experiments.grasp import BANK_GRID, BOUND_QUANTILES, ON_EMPTY_RULES, _bank_grid, reproduce_grasp
+
+    grid, choosable = _bank_grid("constant", "quantile")
+    assert len(grid) == len(BANK_GRID) * len(BOUND_QUANTILES) + 1 and 0 not in choosable
+    assert grid[0] == {**BANK_GRID[0], "noise_scale": "constant"}          # the baseline: the paper's fit
+    assert {cfg["bound_quantile"] for cfg in grid[1:]} == set(BOUND_QUANTILES)
+    with pytest.raises(cf.ValidationError, match="'bound' parameter of reproduce_grasp must be one of"):
+        reproduce_grasp(seed=1, n_model_trials=6, n_calibration=20, n_test=20, bound="median", progress=False)
+    with pytest.raises(cf.ValidationError, match="needs noise_scale='constant'"):
+        reproduce_grasp(seed=1, n_model_trials=6, n_calibration=20, n_test=20, bound="quantile", noise_scale="step",
+                        progress=False)
+    assert main(["reproduce", "grasp", "--bound", "quantile", "--noise-scale", "step", "--out", "unused"]) == 2
+    r = reproduce_grasp(seed=1, n_model_trials=6, n_calibration=20, n_test=20, bound="quantile", progress=False)
+    assert r["settings"]["bound"] == "quantile"
+    for name, c in r["calibration"].items():
+        assert c["config"]["bound"] == "quantile" and c["config"]["bound_quantile"] in BOUND_QUANTILES
+        assert c["on_empty"] in (ON_EMPTY_RULES if name.startswith("reset") else ("reset",))
+    for v in r["controllers"].values():
+        assert "bound" not in v["object_naming"]["baseline_lookup"]["config"]
+        knn = v["object_identity"]["final_point_knn"]
+        assert len(knn["correct"]) == 20 and np.mean(knn["correct"]) == knn["accuracy"]
+        for reading in v["object_naming"].values():
+            assert len(reading["correct"]) == 20 and np.mean(reading["correct"]) == pytest.approx(reading["accuracy"])
+            assert reading["filter"]["skipped_per_trial"] >= 0.0
+            if reading["config"].get("on_empty") != "skip":
+                assert reading["filter"]["skipped_per_trial"] == 0.0

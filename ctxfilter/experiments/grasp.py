@@ -131,6 +131,7 @@ def _identify(calib, calib_res, test, test_res, objects, k_nn=5):
     y = [t.annotations["object"] for t in calib]
     everyone = list(range(len(y)))
     hits = {"context": 0, "majority": 0, "final_point_knn": 0, "context_and_final_point": 0}
+    knn_correct = []
 
     def knn(rows, point):
         d = np.linalg.norm(X[rows] - point, axis=1)
@@ -142,12 +143,14 @@ def _identify(calib, calib_res, test, test_res, objects, k_nn=5):
         hits["context"] += (majority if guess is None else guess) == truth
         hits["majority"] += majority == truth
         point = _final_point(t)
-        hits["final_point_knn"] += knn(everyone, point) == truth
+        knn_correct.append(int(knn(everyone, point) == truth))
+        hits["final_point_knn"] += knn_correct[-1]
         # the nearest calibration trials *that ended in the same context* (all of them if unseen)
         hits["context_and_final_point"] += knn(rows_of.get(_context_at(r, -1), everyone), point) == truth
     n = len(test)
     out = {name: {"accuracy": h / n if n else float("nan"), "ci95": wilson_interval(h, n), "n_trials": n}
            for name, h in hits.items()}
+    out["final_point_knn"]["correct"] = knn_correct
     out["context"]["unseen_final_contexts"] = by_context.count(None)
     out["context"]["final_contexts_in_calibration"] = n_contexts
     return out
@@ -510,6 +513,20 @@ def _hits(guesses, trials, fallback):
     return sum((fallback if g is None else g) == t.annotations["object"] for g, t in zip(guesses, trials))
 
 
+def _correct(guesses, trials, fallback) -> list:
+    """Per trial, 1 where the guess (``fallback`` where None) names the trial's object, else 0 (for paired intervals)."""
+    return [int((fallback if g is None else g) == t.annotations["object"]) for g, t in zip(guesses, trials)]
+
+
+def _filter_stats(results) -> dict:
+    """Per trial on average: on-empty restarts and skipped observations; the share of trials with any of either."""
+    n = max(len(results), 1)
+    return {"restarts_per_trial": sum(len(r.restarts) for r in results) / n,
+            "skipped_per_trial": sum(len(r.skipped) for r in results) / n,
+            "trials_restarted": sum(len(r.restarts) > 0 for r in results) / n,
+            "trials_with_a_skip": sum(len(r.skipped) > 0 for r in results) / n}
+
+
 def _lookup_cv(calib, calib_res, objects):
     """Accuracy of the context-to-object lookup on the calibration trials by two-fold cross-validation."""
     folds = [list(range(0, len(calib), 2)), list(range(1, len(calib), 2))]
@@ -575,20 +592,33 @@ def _index_of(items, x):
     return next(i for i, y in enumerate(items) if y is x)
 
 
-def _config_key(cfg, window):
-    return {"max_segments": cfg["max_segments"], "fixed_point_tol": cfg["fixed_point_tol"], "window": window,
-            "noise_scale": cfg.get("noise_scale", "constant")}
+def _config_key(cfg, window, on_empty="reset"):
+    key = {"max_segments": cfg["max_segments"], "fixed_point_tol": cfg["fixed_point_tol"], "window": window,
+           "noise_scale": cfg.get("noise_scale", "constant")}
+    if cfg.get("bound", "max") != "max":
+        key.update(bound=cfg["bound"], bound_quantile=cfg["bound_quantile"], on_empty=on_empty)
+    return key
 
 
 NOISE_SCALE_OPTIONS = ("constant", "step", "both")
+BOUND_OPTIONS = ("max", "quantile")
+#: ``bound="quantile"``: the quantiles and the filter's on-empty rules the calibration chooses among (§10).
+BOUND_QUANTILES = (0.5, 0.75, 0.9)
+ON_EMPTY_RULES = ("reset", "skip")
 
 
-def _bank_grid(noise_scale):
+def _bank_grid(noise_scale, bound="max"):
     """The bank configurations and which of them the calibration may choose.
 
     ``"constant"``: ``BANK_GRID`` (today's); ``"step"``: the baseline (index 0, a reference,
-    never chosen) then ``BANK_GRID`` with step-scaled noise; ``"both"``: both grids, any."""
+    never chosen) then ``BANK_GRID`` with step-scaled noise; ``"both"``: both grids, any.
+    ``bound="quantile"`` (with constant noise): the baseline (index 0, never chosen) then
+    ``BANK_GRID`` with the trimmed bound at each of ``BOUND_QUANTILES``."""
     const = [dict(cfg, noise_scale="constant") for cfg in BANK_GRID]
+    if bound == "quantile":
+        trimmed = [dict(cfg, noise_scale="constant", bound="quantile", bound_quantile=q)
+                   for q in BOUND_QUANTILES for cfg in BANK_GRID]
+        return [const[0]] + trimmed, list(range(1, len(trimmed) + 1))
     step = [dict(cfg, noise_scale="step") for cfg in BANK_GRID]
     if noise_scale == "constant":
         return const, list(range(len(const)))
@@ -597,27 +627,30 @@ def _bank_grid(noise_scale):
     return const + step, list(range(len(const) + len(step)))
 
 
-def _calibrate(sets, objects, min_std, say, noise_scale="constant"):
+def _calibrate(sets, objects, min_std, say, noise_scale="constant", bound="max"):
     """Every reading's (bank configuration, window) chosen by its mean calibration accuracy over both controllers.
 
     Lookup readings are scored by two-fold cross-validation within the calibration trials;
-    source readings need no lookup and are scored on all of them.  Test trials are not used."""
+    source readings need no lookup and are scored on all of them.  Test trials are not used.
+    With ``bound="quantile"`` the since-reset readings also choose the filter's on-empty
+    rule among ``ON_EMPTY_RULES`` (the windowed filter restarts: ``"reset"``)."""
 
     calib_all = list(sets["calibration"])
     model_trials = list(sets["model"])
     scores = {r: [] for r in READINGS}
     banks = []
-    grid, choosable = _bank_grid(noise_scale)
+    grid, choosable = _bank_grid(noise_scale, bound)
+    rules = ON_EMPTY_RULES if bound == "quantile" else ("reset",)
     for cfg in grid:
         bank = fit_bank(model_trials, on_degenerate="skip", min_std=min_std, **cfg)
         F = _source_fractions(bank, model_trials, objects)
         banks.append(bank)
-        for window in (None,) + WINDOWS:
+        for window, on_empty in [(None, rule) for rule in rules] + [(w, "reset") for w in WINDOWS]:
             acc = {"lookup": [], "sources": []}
             for p in CONTROLLER_NAMES:
                 calib = [t for t in calib_all if t.policy == p]
                 res = filter_batch(bank, [t.observations for t in calib], p, registry=ContextRegistry(),
-                                   window=window)
+                                   window=window, **({} if on_empty == "reset" else {"on_empty": on_empty}))
                 overall = Counter(t.annotations["object"] for t in calib)
                 acc["lookup"].append(_lookup_cv(calib, res, objects))
                 g = _name_by_sources(F, res, objects, overall)
@@ -626,14 +659,16 @@ def _calibrate(sets, objects, min_std, say, noise_scale="constant"):
             if len(banks) - 1 not in choosable:
                 continue
             for how in ("lookup", "sources"):
-                scores[f"{kind}_{how}"].append((float(np.mean(acc[how])), len(banks) - 1, window, acc[how]))
+                scores[f"{kind}_{how}"].append((float(np.mean(acc[how])), len(banks) - 1, window, acc[how],
+                                                rules.index(on_empty)))
     chosen = {}
     for r in READINGS:
-        # best mean accuracy; ties to the simpler configuration (earlier in the grid, shorter window)
-        best = max(scores[r], key=lambda v: (v[0], -v[1], -(v[2] or 0)))
-        chosen[r] = {"bank": best[1], "window": best[2], "calibration_accuracy": best[0],
+        # best mean accuracy; ties to the simpler configuration (earlier in the grid, shorter window, "reset")
+        best = max(scores[r], key=lambda v: (v[0], -v[1], -(v[2] or 0), -v[4]))
+        on_empty = rules[best[4]]
+        chosen[r] = {"bank": best[1], "window": best[2], "on_empty": on_empty, "calibration_accuracy": best[0],
                      "calibration_accuracy_per_controller": dict(zip(CONTROLLER_NAMES.values(), best[3])),
-                     "config": _config_key(grid[best[1]], best[2])}
+                     "config": _config_key(grid[best[1]], best[2], on_empty)}
         say(f"calibrated {r}: {chosen[r]['config']} (calibration accuracy {best[0]:.3f})")
     # per bank, the window of the windowed lookup (for a composite over the windowed context on that bank)
     window_of = {}
@@ -648,7 +683,7 @@ def _calibrate(sets, objects, min_std, say, noise_scale="constant"):
 def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: int = 150, n_test: int = 150,
                     params=None, min_std: float = 1e-3, composite: bool = False, n_learning: int = 1500,
                     choices=("tick", "context", "termination", "context-window"), n_eval: int = 300,
-                    composite_bank: str = "calibrated", noise_scale: str = "constant",
+                    composite_bank: str = "calibrated", noise_scale: str = "constant", bound: str = "max",
                     progress: bool = True, log=None) -> dict:
     """Run the grasp experiment; returns a JSON-ready dict (see the module notes).
 
@@ -692,6 +727,13 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
         noise_scale="step")``) on every configuration of ``BANK_GRID``, ``"both"`` either,
         chosen per reading on the calibration trials like the rest of the grid.  The
         baseline readings stay the paper's fit (constant noise) in every case.
+    bound : {"max", "quantile"}
+        The noise bound of the calibrated banks: ``"max"`` (default) the largest residual;
+        ``"quantile"`` the trimmed bound (``fit_bank(..., bound="quantile",
+        bound_quantile=q)``) on every configuration of ``BANK_GRID`` at each ``q`` of
+        ``BOUND_QUANTILES``, and for the since-reset readings the filter's ``on_empty``
+        rule among ``ON_EMPTY_RULES``, all chosen per reading on the calibration trials
+        (docs/grasp.md §10); needs ``noise_scale="constant"``.
     progress : bool
         Progress bars (on a terminal).
     log : callable, optional
@@ -731,6 +773,11 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
     if noise_scale not in NOISE_SCALE_OPTIONS:
         raise ValidationError(f"The 'noise_scale' parameter of {owner} must be one of {NOISE_SCALE_OPTIONS}; got "
                               f"{noise_scale!r}.")
+    if bound not in BOUND_OPTIONS:
+        raise ValidationError(f"The 'bound' parameter of {owner} must be one of {BOUND_OPTIONS}; got {bound!r}.")
+    if bound == "quantile" and noise_scale != "constant":
+        raise ValidationError(f"The 'bound' parameter of {owner}: bound='quantile' needs noise_scale='constant'; "
+                              f"got noise_scale={noise_scale!r}.")
     say = log or (lambda text: None)
     t0 = time.perf_counter()
     ctrls = grasp_controllers()
@@ -743,31 +790,33 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
         sets[name] = parts[0] + parts[1]
         say(f"sampled {len(sets[name])} {name} trials ({n} per controller) [{time.perf_counter() - t0:.1f} s]")
 
-    chosen, banks, window_of, grid = _calibrate(sets, objects, min_std, say, noise_scale)
+    chosen, banks, window_of, grid = _calibrate(sets, objects, min_std, say, noise_scale, bound)
     say(f"calibrated the bank and the window on the calibration trials [{time.perf_counter() - t0:.1f} s]")
     bank = banks[chosen["reset_lookup"]["bank"]]
     say(f"fitted {len(bank)} models from {len(sets['model'])} trials [{time.perf_counter() - t0:.1f} s]")
     model_trials = list(sets["model"])
 
-    def filtered(b, window):
+    def filtered(b, window, on_empty="reset"):
         out = {}
         registry = ContextRegistry()            # one id space for both sets
         for name in ("calibration", "test"):
             trials = list(sets[name])
             out[name] = filter_batch(b, [t.observations for t in trials], [t.policy for t in trials],
-                                     registry=registry, window=window)
+                                     registry=registry, window=window,
+                                     **({} if on_empty == "reset" else {"on_empty": on_empty}))
         return out
 
-    res = filtered(bank, None)
+    res = filtered(bank, None, chosen["reset_lookup"]["on_empty"])
     graph = ContextGraph.from_results(res["calibration"] + res["test"], bank)
-    readings = {"baseline_lookup": (banks[0], None, "lookup"), "baseline_sources": (banks[0], None, "sources")}
+    readings = {"baseline_lookup": (banks[0], None, "lookup", "reset"),
+                "baseline_sources": (banks[0], None, "sources", "reset")}
     for r in READINGS:
-        readings[r] = (banks[chosen[r]["bank"]], chosen[r]["window"], r.split("_")[1])
+        readings[r] = (banks[chosen[r]["bank"]], chosen[r]["window"], r.split("_")[1], chosen[r]["on_empty"])
     runs = {}
-    for b, window, _ in readings.values():
-        key = (id(b), window)
+    for b, window, _, on_empty in readings.values():
+        key = (id(b), window, on_empty)
         if key not in runs:
-            runs[key] = filtered(b, window)
+            runs[key] = filtered(b, window, on_empty)
 
     controllers = {}
     for p, cname in CONTROLLER_NAMES.items():
@@ -800,22 +849,24 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
         }
         overall = Counter(t.annotations["object"] for t in calib)
         fallback = _vote(overall, overall, objects)
-        for name, (b, window, how) in readings.items():
-            rr = runs[(id(b), window)]
+        for name, (b, window, how, on_empty) in readings.items():
+            rr = runs[(id(b), window, on_empty)]
             c_res = [r for t, r in zip(sets["calibration"], rr["calibration"]) if t.policy == p]
             t_res = [r for t, r in zip(sets["test"], rr["test"]) if t.policy == p]
             if how == "lookup":
                 g, _ = _name_by_context(calib, c_res, t_res, objects, overall, -1)
             else:
                 g = _name_by_sources(_source_fractions(b, model_trials, objects), t_res, objects, overall)
-            h = _hits(g, test, fallback)
+            correct = _correct(g, test, fallback)
+            h = int(sum(correct))
             cfg = grid[_index_of(banks, b)]
             controllers[cname]["object_naming"][name] = {
                 "accuracy": h / len(test), "ci95": wilson_interval(h, len(test)), "n_trials": len(test),
-                "config": _config_key(cfg, window), "models": len(b.indices(p))}
+                "config": _config_key(cfg, window, on_empty), "models": len(b.indices(p)),
+                "correct": correct, "filter": _filter_stats(t_res)}
             if name in ("baseline_lookup", "reset_lookup", "window_lookup"):
                 controllers[cname]["catch_all"][name.split("_")[0]] = {**_catch_all(b, p, t_res),
-                                                                       "config": _config_key(cfg, window)}
+                                                                       "config": _config_key(cfg, window, on_empty)}
         say(f"{cname}: {controllers[cname]['models']} models, {controllers[cname]['context_sets']} context sets")
     comp, by_learning = None, None
     if composite:
@@ -843,7 +894,7 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
         "experiment": "grasp",
         "seed": seed,
         "settings": {"n_model_trials": n_model_trials, "n_calibration": n_calibration, "n_test": n_test,
-                     "min_std": min_std, "noise_scale": noise_scale,
+                     "min_std": min_std, "noise_scale": noise_scale, "bound": bound,
                      "params": {k: (list(v) if isinstance(v, tuple) else v)
                                 for k, v in params.__dict__.items()}},
         "n_models": len(bank),
