@@ -195,7 +195,7 @@ def _composite_checks(bank, params, owner):
 
 
 def _learn_composite(bank, params, seed, n_learning, evals, choice, gamma, alpha, epsilon, progress, log=None,
-                     desc="learning the grasp composite", window=None):
+                     desc="learning the grasp composite", window=None, on_empty="reset"):
     """Learn one composite (SMDP Q-learning over the context) and evaluate it frozen on ``evals``.
 
     ``window``: the state is the windowed context (``OptionsWrapper(window=W)``) instead of the
@@ -205,7 +205,8 @@ def _learn_composite(bank, params, seed, n_learning, evals, choice, gamma, alpha
 
     ctrls = grasp_controllers()
     env = OptionsWrapper(GraspEnv(params), [ctrls[0], ctrls[1]], bank, choice=choice, state="context", gamma=gamma,
-                         phase={0: phase_of(0), 1: phase_of(1)}, max_contexts=1 << 20, window=window)
+                         phase={0: phase_of(0), 1: phase_of(1)}, max_contexts=1 << 20, window=window,
+                         on_empty=on_empty)
     learner = QLearning(None, 2, alpha=alpha[0], gamma=gamma, epsilon=epsilon[0], seed=seed)
     train = _episode_seeds(seed, 1, n_learning)
     bar = progress_bar(n_learning, progress, desc, unit="trials", log=log)
@@ -350,7 +351,7 @@ COMPOSITE_RULES = CHOICE_POINTS + ("context-window",)
 def grasp_composite_by_choice(bank, params=None, *, seed: int = 0, n_learning: int = 1500, n_eval: int = 300,
                               choices=("tick", "context", "termination"), gamma: float = 0.99,
                               alpha=(0.2, 0.02), epsilon=(0.2, 0.0), progress: bool = True, log=None,
-                              window: int | None = None) -> dict:
+                              window: int | None = None, on_empty: str = "reset") -> dict:
     """The composite at each choice point of ``choices``, against the same references on the same trials.
 
     ``choices`` are rules of ``COMPOSITE_RULES``: ``"tick"``, ``"context"`` and
@@ -394,6 +395,9 @@ def grasp_composite_by_choice(bank, params=None, *, seed: int = 0, n_learning: i
     window : int, optional
         The window ``W`` of the ``"context-window"`` rule (the state is then
         ``ContextFilter(bank, window=W)``'s context; required with that rule).
+    on_empty : {"reset", "skip"}, default "reset"
+        The since-reset filter's on-empty rule (:class:`~ctxfilter.ContextFilter`); the
+        windowed rule always restarts.
 
     Returns
     -------
@@ -422,6 +426,9 @@ def grasp_composite_by_choice(bank, params=None, *, seed: int = 0, n_learning: i
     if "context-window" in choices and window is None:
         raise ValidationError(f"The 'window' parameter of {owner} must be a positive integer with the rule "
                               f"'context-window' in choices; got window=None.")
+    if on_empty not in ON_EMPTY_RULES:
+        raise ValidationError(f"The 'on_empty' parameter of {owner} must be one of {ON_EMPTY_RULES}; got "
+                              f"{on_empty!r}.")
     progress = V.flag(progress, "progress", owner, allow_none=True)
     evals, fixed, oracle, best_for, knn = _references(params, seed, n_eval)
     pol = {CONTROLLER_NAMES[k]: summarize(fixed[k][0]) for k in (0, 1)}
@@ -434,7 +441,8 @@ def grasp_composite_by_choice(bank, params=None, *, seed: int = 0, n_learning: i
         windowed = rule == "context-window"
         comp, switches, contexts, decisions = _learn_composite(
             bank, params, seed, n_learning, evals, "context" if windowed else rule, gamma, alpha, epsilon, progress,
-            log, desc=f"learning the grasp composite (choice={rule})", window=window if windowed else None)
+            log, desc=f"learning the grasp composite (choice={rule})", window=window if windowed else None,
+            on_empty="reset" if windowed else on_empty)
         by_choice[rule] = {"performance": summarize(comp), **_paired(comp, base, base_mean),
                            "switches_per_trial": switches, "contexts_seen_while_learning": contexts,
                            "decisions_per_trial": decisions[0], "unseen_state_decisions": decisions[1]}
@@ -445,7 +453,8 @@ def grasp_composite_by_choice(bank, params=None, *, seed: int = 0, n_learning: i
         "oracle_controller_per_object": {o: CONTROLLER_NAMES[k] for o, k in sorted(best_for.items())},
         "by_choice": by_choice,
         "settings": {"n_learning": n_learning, "n_eval": n_eval, "choices": list(choices), "gamma": gamma,
-                     "alpha": list(alpha), "epsilon": list(epsilon), "reset_knn": RESET_KNN, "window": window},
+                     "alpha": list(alpha), "epsilon": list(epsilon), "reset_knn": RESET_KNN, "window": window,
+                     "on_empty": on_empty},
     }
 
 
@@ -879,9 +888,11 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
         for n in scales:
             comp = grasp_composite_by_choice(banks[comp_index], params, seed=seed, n_learning=n, n_eval=n_eval,
                                              choices=choices, progress=progress, log=log,
-                                             window=comp_window["window"] if "context-window" in choices else None)
+                                             window=comp_window["window"] if "context-window" in choices else None,
+                                             on_empty=chosen["reset_lookup"]["on_empty"]
+                                             if composite_bank == "calibrated" else "reset")
             comp["bank"] = composite_bank
-            comp["bank_config"] = _config_key(grid[comp_index], None)
+            comp["bank_config"] = _config_key(grid[comp_index], None, comp["settings"]["on_empty"])
             if "context-window" in choices:
                 comp["window_calibration"] = {**comp_window, "chosen_on": "calibration trials: windowed lookup "
                                               "naming accuracy (two-fold cross-validation), on the composite's bank"}
