@@ -10,7 +10,9 @@
    chosen on the calibration trials (step 5) from ``BANK_GRID``: one model per trial
    (``max_segments=1``, the paper's fit and the *baseline*) or per segment of a trial
    cut where its noise scale changes (``max_segments=2, 3``), with or without the
-   fixed-point merge rule (``fixed_point_tol``); the paper reports "a few dozen
+   fixed-point merge rule (``fixed_point_tol``); with ``noise_scale="step"`` the
+   step-scaled noise and with ``bound="quantile"`` the trimmed noise bound
+   (docs/grasp.md §9, §10) on every configuration; the paper reports "a few dozen
    models" giving "tens of context sets per controller".
 3. **Context sets** — every trial of two further, disjoint sets (*calibration* and
    *test*) is filtered with the bank (:func:`~ctxfilter.filter_batch`); the table counts
