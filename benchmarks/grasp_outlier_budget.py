@@ -104,7 +104,7 @@ def run_seed(seed, say):
             per_p[p] = (calib, test, cc, tc)
         for m in BUDGETS:
             acc = []
-            for p, (calib, test, cc, tc) in per_p.items():
+            for calib, _test, cc, _tc in per_p.values():
                 acc.append(G._lookup_cv(calib, _as_results(budget_sets(cc, m)), objects))
             scores.append((float(np.mean(acc)), i, m, acc))
         kept[i] = (bank, per_p)
