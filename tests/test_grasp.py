@@ -533,6 +533,9 @@ def test_trimmed_bound_grid_chooses_quantile_and_filter_rule_on_calibration_tria
     assert main(["reproduce", "grasp", "--bound", "quantile", "--noise-scale", "step", "--out", "unused"]) == 2
     r = reproduce_grasp(seed=1, n_model_trials=6, n_calibration=20, n_test=20, bound="quantile", progress=False)
     assert r["settings"]["bound"] == "quantile"
+    from ctxfilter.experiments.grasp import grasp_composite_by_choice
+    with pytest.raises(cf.ValidationError, match="'on_empty' parameter of grasp_composite_by_choice"):
+        grasp_composite_by_choice(r["_bank"], n_learning=1, n_eval=2, on_empty="keep", progress=False)
     for name, c in r["calibration"].items():
         assert c["config"]["bound"] == "quantile" and c["config"]["bound_quantile"] in BOUND_QUANTILES
         assert c["on_empty"] in (ON_EMPTY_RULES if name.startswith("reset") else ("reset",))
