@@ -107,6 +107,10 @@ def test_bad_arguments():
     env = ForagingEnv()
     with pytest.raises(gym.error.ResetNeeded):
         env.step(0)
+    with pytest.raises(cf.ValidationError, match="before reset"):     # one error for both envs (review 11)
+        env.step(0)
+    with pytest.raises(cf.ParameterTypeError, match="'seed' parameter of ForagingEnv.reset"):
+        env.reset(seed=1.5)
     env.reset(seed=0)
     with pytest.raises(cf.ValidationError, match="'action' parameter of ForagingEnv.step must be in"):
         env.step(5)

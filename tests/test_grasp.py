@@ -182,6 +182,11 @@ def test_bad_parameters_and_actions_are_refused():
     with pytest.raises(cf.ParameterTypeError, match="params"):
         GraspEnv(params={"eta": 1})
     env = GraspEnv(objects="disc")
+    for caught in (gym.error.ResetNeeded, cf.ValidationError):      # the same error as ForagingEnv's (review 11)
+        with pytest.raises(caught, match="before reset"):
+            env.step(0)
+    with pytest.raises(cf.ParameterTypeError, match="'seed' parameter of GraspEnv.reset"):
+        env.reset(seed=1.5)
     obs, info = env.reset(seed=0)
     assert info["object"] == "disc"
     for bad in (2, -1, 0.5, "0"):

@@ -19,9 +19,10 @@ from .._optional import require
 _gym = require("gymnasium", "ctxfilter.envs")
 
 from .foraging import ForagingEnv, ForagingParams, ForagingState, PreyType  # noqa: E402
+from .errors import ResetNeededError  # noqa: E402
 from .grasp import GraspEnv, GraspParams  # noqa: E402
 
-__all__ = ["ForagingEnv", "ForagingParams", "ForagingState", "PreyType", "GraspEnv", "GraspParams"]
+__all__ = ["ForagingEnv", "ForagingParams", "ForagingState", "PreyType", "GraspEnv", "GraspParams", "ResetNeededError"]
 
 FORAGING_ID = "ctxfilter/Foraging-v0"
 

@@ -54,6 +54,7 @@ from .._files import atomic_write
 from .._jit import njit
 from .._optional import require
 from ..errors import ParameterTypeError, ValidationError
+from .errors import ResetNeededError
 
 __all__ = [
     "ACTIONS", "TURN_LEFT", "TURN_RIGHT", "HOP", "STRIKE", "REST", "BEHAVIOURS", "WORLDS",
@@ -1846,12 +1847,13 @@ class ForagingEnv(gym.Env):
         ------
         ValidationError
             If ``action`` is not in ``[0, 5)``.
-        gymnasium.error.ResetNeeded
-            Before :meth:`reset` or after the trial ended.
+        ResetNeededError
+            Before :meth:`reset` or after the trial ended (a :class:`~ctxfilter.ValidationError`
+            and a ``gymnasium.error.ResetNeeded``).
         """
         if not self._running:
-            raise gym.error.ResetNeeded("ForagingEnv.step was called before reset or after the trial ended; "
-                                        "call reset() first.")
+            raise ResetNeededError("ForagingEnv.step was called before reset or after the trial ended; "
+                                   "call reset() first.")
         if type(action) is not int:
             action = _action(action, "ForagingEnv.step")
         elif not 0 <= action < N_ACTIONS:

@@ -64,6 +64,7 @@ from .. import _validate as V
 from .._mpl import new_axes
 from .._optional import require
 from ..errors import ParameterTypeError, ValidationError
+from .errors import ResetNeededError
 
 __all__ = ["OBJECTS", "CONTROLLERS", "GraspParams", "GraspEnv", "grasp_error", "min_friction",
            "grasp_controllers", "phase_of", "plot_grasp"]
@@ -554,6 +555,8 @@ class GraspEnv(gym.Env):
         ValidationError
             If an option is unknown or invalid.
         """
+        if seed is not None:      # gymnasium's own error is less clear (and it refuses NumPy integers)
+            seed = V.integer(seed, "seed", "GraspEnv.reset", minimum=0)
         super().reset(seed=seed)
         p = self.params
         options = dict(options or {})
@@ -619,11 +622,14 @@ class GraspEnv(gym.Env):
         Raises
         ------
         ValidationError
-            If ``action`` is not a controller index, or the trial has ended.
+            If ``action`` is not a controller index.
+        ResetNeededError
+            Before :meth:`reset` or after the trial ended (a :class:`~ctxfilter.ValidationError`
+            and a ``gymnasium.error.ResetNeeded``).
         """
         if self._done:
-            raise ValidationError("GraspEnv.step was called before reset() or after the trial ended; "
-                                  "call reset() first.")
+            raise ResetNeededError("GraspEnv.step was called before reset() or after the trial ended; "
+                                   "call reset() first.")
         if isinstance(action, (bool, np.bool_)) or not self.action_space.contains(action):
             a = np.asarray(action)
             if isinstance(action, (bool, np.bool_)) or not (
