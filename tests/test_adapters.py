@@ -140,6 +140,10 @@ def test_bad_arguments(bank):
         OptionsWrapper(Line(), [left, right, left], bank)
     with pytest.raises(cf.ParameterTypeError, match="'bank'"):
         OptionsWrapper(Line(), [left, right], [1, 2])
+    for wrapper, args in ((OptionsWrapper, ([left, right], bank)), (ContextWrapper, (bank, 0))):   # review 11 #10f
+        with pytest.raises(cf.ParameterTypeError, match=f"'env' parameter of {wrapper.__name__} must be a "
+                                                        r"gymnasium.Env .*; got 'env' \(str\)"):
+            wrapper("env", *args)
     with pytest.raises(cf.ValidationError, match="'gamma'"):
         OptionsWrapper(Line(), [left, right], bank, gamma=None)
     with pytest.raises(cf.ValidationError, match="'max_option_steps'"):

@@ -206,10 +206,17 @@ def test_hashable_states_and_actions_and_growth():
         learner.update(("s", k), "wait", 0.0, 1, ("s", k + 1))
     assert learner.n_states == 43 and learner.q_values(ctx_a)[1] == pytest.approx(0.5)
     fixed = L.QLearning(["a", "b"], 2)
-    with pytest.raises(cf.ValidationError, match="Unknown state 'c'"):
+    # the message names the argument and the method (review 11 #10e)
+    with pytest.raises(cf.ValidationError, match="'s' parameter of QLearning.update must be a known state; got 'c'"):
         fixed.update("c", 0, 0.0, 1, "a")
-    with pytest.raises(cf.ValidationError, match="Unknown action 2"):
+    with pytest.raises(cf.ValidationError, match=r"'a' parameter of QLearning.update must be a known action "
+                                                 r"\(labels 0..1\); got 2"):
         fixed.update("a", 2, 0.0, 1, "b")
+    with pytest.raises(cf.ValidationError, match="'s_next' parameter of QLearning.update must be a known state"):
+        fixed.update("a", 0, 0.0, 1, "z")
+    with pytest.raises(cf.ValidationError, match=r"'s' parameter of QLearning.q_values must be a known state "
+                                                 r"\(labels 0..3\); got 7"):
+        L.QLearning(4, 2).q_values(7)
     with pytest.raises(cf.ParameterTypeError, match="hashable"):
         L.QLearning([[1], [2]], 2)
 

@@ -246,6 +246,12 @@ def _joint_space(obs_space, ctx):
         lambda obs, cid: {"observation": obs, "context_id": cid}
 
 
+def _check_env(env, owner: str) -> None:
+    if not isinstance(env, gym.Env):        # gymnasium's own TypeError does not name the parameter
+        raise ParameterTypeError(f"The 'env' parameter of {owner} must be a gymnasium.Env (e.g. gymnasium.make(...) "
+                                 f"or ctxfilter.envs.GraspEnv()); got {V.fmt(env)} ({type(env).__name__}).")
+
+
 class ContextWrapper(gym.Wrapper):
     """Adds the context of a :class:`ContextFilter` to the observations of ``env``.
 
@@ -283,7 +289,7 @@ class ContextWrapper(gym.Wrapper):
     Raises
     ------
     ParameterTypeError
-        If ``bank`` is not a ModelBank.
+        If ``env`` is not a ``gymnasium.Env`` or ``bank`` not a ModelBank.
     ValidationError
         If ``policy`` is unknown or the env's observations (through ``phase``) do not
         fit the bank.
@@ -297,6 +303,7 @@ class ContextWrapper(gym.Wrapper):
                  include_observation: bool = True,
                  max_contexts: int = 4096, on_empty: str = "reset", registry: ContextRegistry | None = None,
                  dwell: int | None = None, window: int | None = None) -> None:
+        _check_env(env, "ContextWrapper")
         super().__init__(env)
         self.tracker = _ContextTracker(bank, on_empty, registry, max_contexts, phase, "ContextWrapper", dwell, env,
                                        window)
@@ -425,7 +432,7 @@ class OptionsWrapper(gym.Wrapper):
     Raises
     ------
     ParameterTypeError
-        If ``bank`` is not a ModelBank or a controller is not callable.
+        If ``env`` is not a ``gymnasium.Env``, ``bank`` not a ModelBank or a controller not callable.
     ValidationError
         If ``choice`` or ``state`` is unknown, a controller has no policy in the bank,
         ``gamma`` is outside ``(0, 1]``, or the observations do not fit the bank.
@@ -448,6 +455,7 @@ class OptionsWrapper(gym.Wrapper):
                  gamma: float = 0.99, max_option_steps: int | None = None, phase: Callable | dict | None = None,
                  max_contexts: int = 4096, on_empty: str = "reset", registry: ContextRegistry | None = None,
                  dwell: int | None = None, window: int | None = None) -> None:
+        _check_env(env, "OptionsWrapper")
         super().__init__(env)
         if not isinstance(bank, ModelBank):
             raise ParameterTypeError(f"The 'bank' parameter of OptionsWrapper must be a ModelBank; got "

@@ -244,13 +244,14 @@ class _Labels:
     def tuple(self) -> tuple:
         return tuple(range(self.identity)) if self.identity else tuple(self.labels)
 
-    def find(self, lab, add: bool = False) -> int:
+    def find(self, lab, add: bool = False, param: str | None = None, where: str | None = None) -> int:
+        """Index of ``lab``; ``param`` / ``where`` name the argument and method in the error."""
         if type(lab) is np.ndarray:
             lab = _plain(lab)
         if self.identity:
             if isinstance(lab, (int, np.integer)) and not isinstance(lab, (bool, np.bool_)) and 0 <= lab < self.identity:
                 return int(lab)
-            raise ValidationError(f"Unknown {self.what[:-1]} {lab!r} in {self.owner}: labels are 0..{self.identity - 1}.")
+            raise ValidationError(self._unknown(lab, param, where, f"0..{self.identity - 1}"))
         try:
             return self.index[lab]
         except KeyError:
@@ -263,7 +264,13 @@ class _Labels:
             self.index[lab] = len(self.labels)
             self.labels.append(lab)
             return len(self.labels) - 1
-        raise ValidationError(f"Unknown {self.what[:-1]} {lab!r} in {self.owner}.")
+        raise ValidationError(self._unknown(lab, param, where, ""))
+
+    def _unknown(self, lab, param, where, labels) -> str:
+        if param is None:
+            return f"Unknown {self.what[:-1]} {lab!r} in {self.owner}" + (f": labels are {labels}." if labels else ".")
+        return (f"The {param!r} parameter of {where or self.owner} must be a known {self.what[:-1]}"
+                + (f" (labels {labels})" if labels else "") + f"; got {lab!r}.")
 
 
 def _plain(lab):
@@ -362,8 +369,8 @@ class _TabularQ:
         arr = V.float_array(q, "q", f"{self._owner}.set_q_table", shape=(self.n_states, len(self._actions)))
         self._Q[: self.n_states] = arr
 
-    def _row(self, s, add: bool = True) -> int:
-        i = self._states.find(s, add=add)
+    def _row(self, s, add: bool = True, param: str | None = None, where: str | None = None) -> int:
+        i = self._states.find(s, add=add, param=param, where=where)
         if i >= self._Q.shape[0]:
             cap = max(2 * self._Q.shape[0], i + 1)
             Q = np.full((cap, self._Q.shape[1]), self.initial_q)
@@ -395,7 +402,7 @@ class _TabularQ:
         """
         if self._states.growing and not self._known(s):
             return np.full(len(self._actions), self.initial_q)
-        return self._Q[self._row(s, add=False)].copy()
+        return self._Q[self._row(s, add=False, param="s", where=f"{self._owner}.q_values")].copy()
 
     def value(self, s: Hashable) -> float:
         """The state's value ``max_a Q(s, a)``.
@@ -487,9 +494,9 @@ class _TabularQ:
             raise ParameterTypeError(f"The 'done' parameter of {owner} must be a bool; got {done!r}.")
         if s_next is None and not done:
             raise ValidationError(f"The 's_next' parameter of {owner} may be None only when done=True.")
-        i = self._row(s)
-        j = self._actions.find(_plain(a))
-        k = i if s_next is None else self._row(s_next)
+        i = self._row(s, param="s", where=owner)
+        j = self._actions.find(_plain(a), param="a", where=owner)
+        k = i if s_next is None else self._row(s_next, param="s_next", where=owner)
         return i, j, float(r), float(self._gamma ** float(tau)), k, bool(done)
 
     def update(self, s: Hashable, a: Hashable, reward: float, tau: float = 1, s_next: Hashable | None = None,
