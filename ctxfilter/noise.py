@@ -248,16 +248,18 @@ class TruncatedGaussian(Noise):
 
     def __init__(self, cov: ArrayLike, radius: float) -> None:
         owner = "TruncatedGaussian"
-        with np.errstate(over="ignore", invalid="ignore"):      # 1e308 entries: refused just below, by name
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):   # 1e308 entries: refused below, by name
             cov_arr, L = V.spd_matrix(np.atleast_2d(cov) if np.ndim(cov) == 0 else cov, "cov", owner)
-            ev = np.linalg.eigvalsh(cov_arr)
-        if ev.min() < VAR_MIN or ev.max() > VAR_MAX:
+            Linv = np.tril(np.linalg.inv(L))
+            # the eigenvalues lie in [1 / ||L^-1||_F^2, trace]: only near the limits are they computed
+            inside = float(np.trace(cov_arr)) <= VAR_MAX and float(np.sum(Linv * Linv)) * VAR_MIN <= 1.0
+            ev = None if inside else np.linalg.eigvalsh(cov_arr)
+        if ev is not None and (ev.min() < VAR_MIN or ev.max() > VAR_MAX):
             raise ValidationError(f"The 'cov' parameter of {owner} must have eigenvalues in [{VAR_MIN:g}, "
                                   f"{VAR_MAX:g}] (standard deviations in [{SCALE_MIN:g}, {SCALE_MAX:g}]); got "
                                   f"{ev.min():.3g} to {ev.max():.3g}.")
         r = V.positive_float(radius, "radius", owner, allow_inf=True)
         self.cov_matrix, self.radius, self.dim = cov_arr, r, cov_arr.shape[0]
-        Linv = np.tril(np.linalg.inv(L))
         Linv.setflags(write=False)
         self._L, self._Linv = L, Linv
         d = self.dim

@@ -177,3 +177,41 @@ def test_noise_scales_whose_squares_are_not_normal_floats_are_refused():
               cf.TruncatedGaussian([[1e300]], 3.0), cf.TruncatedGaussian([[1e-300]], 3.0)):
         assert np.isfinite(w.log_norm) and np.isfinite(w.cov).all()
     np.testing.assert_allclose(cf.BoxTruncatedGaussian([1e-150], [1e150]).cov, [[1e-300]], rtol=1e-12)
+
+
+def _old_cov_decision(cov):
+    """Before the bound shortcut: Cholesky, then every eigenvalue in [1e-300, 1e300] (eigvalsh each time)."""
+    with np.errstate(all="ignore"):
+        sym = 0.5 * (cov + cov.T)
+        try:
+            L = np.linalg.cholesky(sym)
+        except np.linalg.LinAlgError:
+            return False, None
+        if not (np.all(np.diag(L) > 0) and np.all(np.isfinite(L))):
+            return False, None
+        ev = np.linalg.eigvalsh(sym)
+    return bool(ev.min() >= 1e-300 and ev.max() <= 1e300), ev
+
+
+@given(d=st.integers(1, 3), logs=st.lists(st.floats(-320.0, 320.0), min_size=3, max_size=3),
+       seed=st.integers(0, 2 ** 16))
+def test_truncated_gaussian_cov_range_decided_as_by_eigenvalues(d, logs, seed):
+    """The constructor computes eigenvalues only near the limits (trace and ||L^-1||_F bound them); it
+    accepts and refuses exactly what testing every eigenvalue does."""
+    Q = np.linalg.qr(np.random.default_rng(seed).normal(size=(d, d)))[0]
+    with np.errstate(all="ignore"):
+        cov = (Q * np.power(10.0, np.array(logs[:d]))) @ Q.T
+    if not np.all(np.isfinite(cov)):
+        return
+    ok, ev = _old_cov_decision(cov)
+    if ev is not None:       # within rounding of a limit, or of a singular matrix, either answer is right
+        near = np.abs(np.log10(np.abs(ev) + 1e-320)) - 300.0
+        if np.any(np.abs(near) < 1e-6) or not ev.min() > 1e-10 * ev.max():
+            return
+    try:
+        cf.TruncatedGaussian(cov, 3.0)
+        got = True
+    except cf.ValidationError as exc:
+        assert "'cov'" in str(exc)
+        got = False
+    assert got == ok
