@@ -424,3 +424,27 @@ def test_public_update_kernels_check_their_input():
     np.testing.assert_allclose(E, [[0.0, 0.45], [0.0, 0.0]])
     with pytest.raises(cf.ValidationError, match="'E'"):
         qlambda_update(Q, np.zeros((3, 2)), 0, 1, 1.0, 0.5, 1, False, 0.1, 0.9, True)
+    # review 12 #5: booleans as numbers, E aliasing Q, non-finite entries the update reads
+    for i, name in ((3, "reward"), (4, "discount"), (7, "alpha")):
+        args = [np.zeros((2, 2)), 0, 1, 1.0, 0.5, 1, False, 0.1]
+        args[i] = True
+        with pytest.raises(cf.ParameterTypeError, match=f"'{name}' parameter of q_update must be a real number, "
+                                                        "not a boolean"):
+            q_update(*args)
+    with pytest.raises(cf.ParameterTypeError, match="'lam'"):
+        qlambda_update(np.zeros((2, 2)), np.zeros((2, 2)), 0, 1, 1.0, 0.5, 1, False, 0.1, False, True)
+    for alias in (lambda q: q, lambda q: q.view(), lambda q: q[:, :]):
+        Q = np.zeros((2, 2))
+        Q[1] = [0.0, 2.0]
+        with pytest.raises(cf.ValidationError, match="'E' parameter of qlambda_update .* shares memory with Q"):
+            qlambda_update(Q, alias(Q), 0, 1, 1.0, 0.5, 1, False, 0.1, 0.9, True)
+        assert Q.tolist() == [[0.0, 0.0], [0.0, 2.0]]
+    for value in (np.inf, np.nan):
+        for where in ((1, 1), (0, 1)):
+            Q = np.zeros((2, 2))
+            Q[where] = value
+            with pytest.raises(cf.ValidationError, match="'Q' parameter of q_update must hold finite values"):
+                q_update(Q, 0, 1, 1.0, 0.5, 1, False, 0.1)
+    Q = np.zeros((3, 2))
+    Q[2, 0] = np.nan                    # an entry the update does not read: accepted, left alone
+    assert q_update(Q, 0, 1, 1.0, 0.5, 1, False, 0.1) == 1.0 and np.isnan(Q[2, 0])

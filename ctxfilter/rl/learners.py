@@ -77,13 +77,23 @@ def _common(Q, s, a, reward, discount, s_next, done, alpha, owner):
     a = V.integer(a, "a", owner, minimum=0, maximum=m - 1)
     s_next = V.integer(s_next, "s_next", owner, minimum=0, maximum=n - 1)
     done = V.flag(done, "done", owner)
-    vals = [float(V.float_array(x, name, owner, ndim=0)) for x, name in
-            ((reward, "reward"), (discount, "discount"), (alpha, "alpha"))]
+    vals = [_number(x, name, owner) for x, name in ((reward, "reward"), (discount, "discount"), (alpha, "alpha"))]
     if not 0.0 <= vals[1] <= 1.0:
         raise ValidationError(f"The 'discount' parameter of {owner} must be in [0, 1] (γ^τ); got {vals[1]!r}.")
     if not 0.0 < vals[2] <= 1.0:
         raise ValidationError(f"The 'alpha' parameter of {owner} must be in (0, 1]; got {vals[2]!r}.")
+    # the entries the update reads (not the whole table: O(n_actions) per call)
+    if not (np.isfinite(Q[s, a]) and np.isfinite(Q[s_next]).all()):
+        raise ValidationError(f"The 'Q' parameter of {owner} must hold finite values where the update reads them; "
+                              f"got Q[{s}, {a}] = {Q[s, a]!r} and row {s_next} = {V.fmt(Q[s_next])}.")
     return s, a, s_next, done, vals
+
+
+def _number(x, name: str, owner: str) -> float:
+    if isinstance(x, (bool, np.bool_)):        # True would be read as 1.0 (the flags refuse 1 likewise)
+        raise ParameterTypeError(f"The {name!r} parameter of {owner} must be a real number, not a boolean; "
+                                 f"got {x!r}.")
+    return float(V.float_array(x, name, owner, ndim=0))
 
 
 def q_update(Q: np.ndarray, s: int, a: int, reward: float, discount: float, s_next: int, done: bool,
@@ -116,11 +126,11 @@ def q_update(Q: np.ndarray, s: int, a: int, reward: float, discount: float, s_ne
     Raises
     ------
     ParameterTypeError
-        If ``Q`` is not a float64 NumPy array, or a number is not a number.
+        If ``Q`` is not a float64 NumPy array, or a number is not a real number (booleans included).
     ValidationError
         If ``Q`` is not a writable C-contiguous 2-D table, ``s``, ``a`` or ``s_next``
-        is outside it, a number is not finite, or ``alpha`` is outside ``(0, 1]`` or
-        ``discount`` (and ``lam``) outside ``[0, 1]``.
+        is outside it, a number (or an entry of ``Q`` the update reads) is not finite,
+        or ``alpha`` is outside ``(0, 1]`` or ``discount`` outside ``[0, 1]``.
 
     See Also
     --------
@@ -182,10 +192,11 @@ def qlambda_update(Q: np.ndarray, E: np.ndarray, s: int, a: int, reward: float, 
     Raises
     ------
     ParameterTypeError
-        If ``Q`` is not a float64 NumPy array, or a number is not a number.
+        If ``Q`` is not a float64 NumPy array, or a number is not a real number (booleans included).
     ValidationError
         If ``Q`` is not a writable C-contiguous 2-D table, ``s``, ``a`` or ``s_next``
-        is outside it, a number is not finite, or ``alpha`` is outside ``(0, 1]`` or
+        is outside it, a number (or an entry of ``Q`` the update reads) is not finite,
+        ``E`` shares memory with ``Q``, or ``alpha`` is outside ``(0, 1]`` or
         ``discount`` (and ``lam``) outside ``[0, 1]``.
 
     See Also
@@ -195,8 +206,11 @@ def qlambda_update(Q: np.ndarray, E: np.ndarray, s: int, a: int, reward: float, 
     owner = "qlambda_update"
     Q = _table(Q, "Q", owner)
     E = _table(E, "E", owner, shape=Q.shape)
+    if np.shares_memory(Q, E):
+        raise ValidationError(f"The 'E' parameter of {owner} must be a table of its own (the eligibility traces); "
+                              "got an array that shares memory with Q.")
     s, a, s_next, done, (reward, discount, alpha) = _common(Q, s, a, reward, discount, s_next, done, alpha, owner)
-    lam = float(V.float_array(lam, "lam", owner, ndim=0))
+    lam = _number(lam, "lam", owner)
     if not 0.0 <= lam <= 1.0:
         raise ValidationError(f"The 'lam' parameter of {owner} must be in [0, 1]; got {lam!r}.")
     replacing = V.flag(replacing, "replacing", owner)
