@@ -349,8 +349,8 @@ class BoxTruncatedGaussian(Noise):
     ------
     ValidationError
         If ``std`` and ``half_width`` are empty, of different shapes, outside
-        ``[1e-150, 1e150]`` (their squares must be normal floats), or the truncated mass
-        underflows.
+        ``[1e-150, 1e150]`` (their squares must be normal floats), ``half_width`` is more
+        than 1e150 standard deviations, or the truncated mass underflows.
 
     See Also
     --------
@@ -391,6 +391,9 @@ class BoxTruncatedGaussian(Noise):
         _check_scale(h, "half_width", owner)
         self.std, self.half_width, self.dim = s, h, s.size
         a = h / s
+        if np.any(a > SCALE_MAX):      # (w / std)^2 must stay finite inside the box (review 12 #4)
+            raise ValidationError(f"The 'half_width' parameter of {owner} must be at most {SCALE_MAX:g} standard "
+                                  f"deviations ('half_width' / 'std'); got {a[a > SCALE_MAX].tolist()[:4]}.")
         self._log_masses = _log_sym_mass(a)
         if not np.all(np.isfinite(self._log_masses)):
             raise ValidationError(f"The 'half_width' parameter of {owner} is too small relative to 'std': "

@@ -169,14 +169,17 @@ def test_noise_scales_whose_squares_are_not_normal_floats_are_refused():
                        (lambda: cf.BoxTruncatedGaussian([1.0], [1e200]), "half_width"),
                        (lambda: cf.BoxTruncatedGaussian([1e-320], [1e-320]), "std"),
                        (lambda: cf.TruncatedGaussian([[1e308]], 1e3), "cov"),
-                       (lambda: cf.TruncatedGaussian([[1e-320]], 2.0), "cov")):
+                       (lambda: cf.TruncatedGaussian([[1e-320]], 2.0), "cov"),
+                       (lambda: cf.BoxTruncatedGaussian([1e-80], [1e80]), "half_width")):    # review 12 #4
         with pytest.raises(cf.ValidationError, match=f"'{name}'"):
             make()
     # the edges of the range are fine, with finite constants and covariances
-    for w in (cf.UniformNoise([1e150]), cf.UniformNoise([1e-150]), cf.BoxTruncatedGaussian([1e-150], [1e150]),
+    for w in (cf.UniformNoise([1e150]), cf.UniformNoise([1e-150]), cf.BoxTruncatedGaussian([1e-75], [1e75]),
               cf.TruncatedGaussian([[1e300]], 3.0), cf.TruncatedGaussian([[1e-300]], 3.0)):
         assert np.isfinite(w.log_norm) and np.isfinite(w.cov).all()
-    np.testing.assert_allclose(cf.BoxTruncatedGaussian([1e-150], [1e150]).cov, [[1e-300]], rtol=1e-12)
+    np.testing.assert_allclose(cf.BoxTruncatedGaussian([1e-75], [1e75]).cov, [[1e-150]], rtol=1e-12)
+    box = cf.BoxTruncatedGaussian([1e-75], [1e75])
+    assert box.contains([0.5e75]) and np.isfinite(box.logpdf([0.5e75]))
 
 
 def _old_cov_decision(cov):
