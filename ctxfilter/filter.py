@@ -1156,7 +1156,12 @@ class ContextFilter:
             dm = mk - mean
             ck = models[k].noise.cov
             if models[k].step_scale > 0.0:
-                ck = ck * float(models[k]._scales(y[None, :])[0]) ** 2
+                sk = float(models[k]._scales(y[None, :])[0])
+                if not sk < 1e150:          # its square, the covariance's factor, would overflow (review 12 #2)
+                    raise ValidationError(f"ContextFilter.predict: model {k}'s noise scale at the last observation "
+                                          f"is {sk:.3g} (1 + step_scale * |predicted step|); the predicted "
+                                          "covariance is not representable in float64.")
+                ck = ck * (sk * sk)
             cov += wk * (ck + np.outer(dm, dm))
 
         return Prediction(mean, 0.5 * (cov + cov.T))

@@ -32,6 +32,8 @@ from .domains import Domain, domain_from_state
 from .errors import ParameterTypeError, ValidationError
 from .noise import Noise, noise_from_state
 
+_KAPPA_MAX = 1e150
+
 __all__ = ["LinearPhaseModel", "MarkovModel"]
 
 
@@ -83,7 +85,7 @@ class LinearPhaseModel:
         non-negative integer, ``label`` not a string, or ``step_scale`` not a number.
     ValidationError
         If ``A``, ``b``, the noise and the domain do not share one dimension ``d``, an
-        array is not finite, or ``step_scale`` is negative or not finite.
+        array is not finite, or ``step_scale`` is negative or above 1e150.
 
     See Also
     --------
@@ -161,6 +163,9 @@ class LinearPhaseModel:
         self.policy = _check_policy(policy, owner)
         self.label = _check_label(label, owner)
         self.step_scale = V.positive_float(step_scale, "step_scale", owner, allow_zero=True)
+        if self.step_scale > _KAPPA_MAX:         # s = 1 + κ|g| and its square must stay finite (review 12 #2)
+            raise ValidationError(f"The 'step_scale' parameter of {owner} must be at most {_KAPPA_MAX:g}; "
+                                  f"got {step_scale!r}.")
         self._packed_cache = None
 
     def _entry(self):

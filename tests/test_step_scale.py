@@ -180,6 +180,15 @@ def test_predict_scales_each_models_covariance_by_the_square_of_its_scale():
     np.testing.assert_allclose(pred.mean, m.mean_next(z))
     np.testing.assert_allclose(pred.cov, m.noise.cov * s ** 2, rtol=1e-12)
     assert s > 1.5
+    # review 12 #2: a scale whose square overflows is refused by name, not a raw OverflowError or a NaN
+    big = cf.LinearPhaseModel(0.5 * np.eye(2), np.zeros(2), cf.BoxTruncatedGaussian([0.1, 0.1], [0.2, 0.2]),
+                              cf.Box([-1e200, -1e200], [1e200, 1e200]), step_scale=1e150)
+    f = cf.ContextFilter(cf.ModelBank([big]))
+    y = np.array([1e6, 0.0])
+    f.reset(0, y)
+    f.update(big.mean_next(y))
+    with pytest.raises(cf.ValidationError, match="predicted covariance is not representable"):
+        f.predict()
 
 
 # ----------------------------------------------------------------------------- κ = 0: today's arithmetic
@@ -296,7 +305,7 @@ def test_scaled_merge_test_keeps_different_slopes_apart():
 def test_bad_slopes_and_options_are_refused_by_name():
     d = 2
     nz, dom = cf.UniformNoise(np.ones(d)), cf.Box(-np.ones(d), np.ones(d))
-    for bad in (-0.1, np.inf, np.nan):
+    for bad in (-0.1, np.inf, np.nan, 1e151, 1e308):        # review 12 #2: above 1e150, s^2 overflows
         with pytest.raises(cf.ValidationError, match="'step_scale'"):
             cf.LinearPhaseModel(np.eye(d), np.zeros(d), nz, dom, step_scale=bad)
     with pytest.raises(cf.ParameterTypeError, match="'step_scale'"):
