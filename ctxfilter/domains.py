@@ -125,15 +125,22 @@ class Domain(V.ArrayValue):
         if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
             raise ValidationError(f"Cannot sample uniformly from the unbounded domain {self}.")
         out = np.empty((0, self.dim))
-        tries = 0
+        drawn = 0
         while out.shape[0] < count:
             batch = max(64, 2 * (count - out.shape[0]))
             cand = rng.uniform(lo, hi, size=(batch, self.dim))
             out = np.vstack([out, cand[self.contains(cand)]])
-            tries += 1
-            if tries > 1000 and out.shape[0] == 0:
+            drawn += batch
+            if drawn > 64_000 and out.shape[0] == 0:      # the box holds (almost) none of the domain
+                thin = self._sample_thin(count, rng)
+                if thin is not None:
+                    return thin
                 raise ValidationError(f"The domain {self} has (numerically) zero volume; cannot sample it.")
         return out[:count]
+
+    def _sample_thin(self, count: int, rng: np.random.Generator) -> np.ndarray | None:
+        """Uniform points where rejection from the bounding box accepts (almost) none; None if not possible."""
+        return None
 
 
 
@@ -400,6 +407,33 @@ class Polytope(Domain):
 
     def _sample(self, count, rng):
         return self._rejection(count, rng)
+
+    def _sample_thin(self, count, rng):
+        """A polytope thin relative to its bounding box (review 12 #7): uniform points from its own
+        triangulation — a simplex chosen by volume, then flat Dirichlet weights of its corners."""
+        from scipy.spatial import Delaunay, HalfspaceIntersection, QhullError
+
+        centre = self._chebyshev()
+        if centre is None or not np.all(np.isfinite(centre)) or not self.contains(centre):
+            return None
+        try:
+            verts = HalfspaceIntersection(np.hstack([self.H, -self.h[:, None]]), centre).intersections
+            tri = Delaunay(verts)
+        except (QhullError, ValueError):
+            return None
+        corners = verts[tri.simplices]                                  # (n_simplices, d + 1, d)
+        vol = np.abs(np.linalg.det(corners[:, 1:, :] - corners[:, :1, :]))
+        if not np.isfinite(vol).all() or vol.sum() <= 0:
+            return None
+        out = np.empty((0, self.dim))
+        for _ in range(100):           # rounding can put a point on a facet's wrong side: draw again
+            k = rng.choice(len(vol), size=2 * (count - out.shape[0]) + 8, p=vol / vol.sum())
+            w = rng.dirichlet(np.ones(self.dim + 1), size=k.shape[0])
+            cand = np.einsum("nj,njd->nd", w, corners[k])
+            out = np.vstack([out, cand[self.contains(cand)]])
+            if out.shape[0] >= count:
+                return out[:count]
+        return None
 
     def __str__(self):
         rows = []

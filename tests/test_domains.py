@@ -110,3 +110,26 @@ def test_domain_bad_input():
         cf.Ellipsoid([0.0, 0.0], [[1.0, 0.0], [0.0, -1.0]])
     with pytest.raises(cf.ValidationError, match=r"shape \(2,\) or \(N, 2\)"):
         cf.Box([0, 0], [1, 1]).contains([0.5])
+
+
+def test_thin_polytope_is_sampled_uniformly_from_its_triangulation():
+    """Review 12 #7: a full-dimensional 6-D simplex thin across its bounding box (rejection accepts ~1e-7)
+    was refused as having "zero volume"; it is now sampled through its own triangulation, and the mean
+    of uniform points in a simplex is the mean of its corners."""
+    rng = np.random.default_rng(0)
+    corners = rng.normal(size=(7, 6))
+    u = np.ones(6) / np.sqrt(6.0)
+    c = corners.mean(axis=0)
+    corners = c + (corners - c) - (1 - 1e-3) * np.outer((corners - c) @ u, u)     # squeezed along (1, ..., 1)
+    poly = cf.Polytope.from_points(corners)
+    x = poly.sample(20000, rng=1)
+    assert x.shape == (20000, 6) and poly.contains(x).all()
+    se = x.std(axis=0) / np.sqrt(x.shape[0])
+    assert np.all(np.abs(x.mean(axis=0) - corners.mean(axis=0)) < 5 * se)
+    np.testing.assert_array_equal(poly.sample(50, rng=7), poly.sample(50, rng=7))     # same seed, same points
+    # a fat polytope: the triangulation's points have the moments of rejection sampling's
+    fat = cf.Polytope.from_points(np.random.default_rng(3).normal(size=(12, 2)))
+    a = fat._sample_thin(100_000, np.random.default_rng(4))
+    b = fat.sample(100_000, rng=5)
+    np.testing.assert_allclose(a.mean(axis=0), b.mean(axis=0), atol=0.01)
+    np.testing.assert_allclose(np.cov(a.T), np.cov(b.T), atol=0.01)
