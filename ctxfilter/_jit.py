@@ -20,12 +20,16 @@ intrinsics.
 
 from __future__ import annotations
 
+import hashlib
 import importlib
+import os
 import sys
 import threading
+from pathlib import Path
 from types import FunctionType
 
 _OPTIONS = dict(cache=True, error_model="numpy", fastmath=False, nogil=True)
+_ROOT = Path(__file__).resolve().parent        # the package: every kernel's cache entry is stamped with it
 
 _pending: list[Lazy] = []          # stand-ins not made yet, in order of definition
 _loaded = False                    # numba imported: new kernels are made directly
@@ -77,6 +81,8 @@ def load():
     if _ready and not _pending:
         return numba
     with _lock:
+        if not _loaded:
+            _stamp_the_cache()
         _loaded = True
         todo: list[Lazy] = []
         while _pending:                      # (a module imported meanwhile may add stand-ins)
@@ -100,6 +106,69 @@ def load():
                     g[key] = value._real
         _ready = True
     return numba
+
+
+def package_stamp(root: Path = _ROOT) -> str:
+    """SHA-256 of every ``.py`` file under ``root`` (the package: relative paths and contents, in order)."""
+    h = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        h.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
+def _stamp_the_cache() -> None:
+    """Make numba's on-disk cache of ctxfilter's kernels depend on the whole package, not one file.
+
+    numba keys a cached kernel on its own source file only, while the machine code it
+    stores holds every kernel it calls and every module constant it reads — from other
+    files too (``_window``'s streaming kernels call ``_kernels``'; ``rl.foraging``'s loop
+    calls ``envs.foraging``'s).  After a change to a callee's file (an upgrade, a merge) the
+    caller would load stale code.  Every ctxfilter kernel's cache entry is therefore stamped
+    with :func:`package_stamp` as well: any change to the package recompiles its kernels
+    once.  (A locator placed before numba's own, for files inside the package only; if
+    numba's caching internals are not as expected, its own behaviour is kept.)
+    """
+    try:
+        from numba.core import caching
+        impl = getattr(caching, "CacheImpl", None) or caching._CacheImpl  # type: ignore[attr-defined]  # older name
+        originals = list(impl._locator_classes)
+        base = caching._CacheLocator
+    except (ImportError, AttributeError):         # another numba: keep its own rule
+        return
+    if any(getattr(c, "_ctxfilter_stamped", False) for c in originals):
+        return
+    stamp = package_stamp()
+    root = str(_ROOT) + os.sep
+
+    class _PackageStampedLocator(base):           # type: ignore[misc, valid-type]
+        _ctxfilter_stamped = True
+
+        def __init__(self, inner):
+            self._inner = inner
+
+        def ensure_cache_path(self):
+            return self._inner.ensure_cache_path()
+
+        def get_cache_path(self):
+            return self._inner.get_cache_path()
+
+        def get_source_stamp(self):
+            return (self._inner.get_source_stamp(), stamp)
+
+        def get_disambiguator(self):
+            return self._inner.get_disambiguator()
+
+        @classmethod
+        def from_function(cls, py_func, py_file):
+            if not os.path.realpath(py_file).startswith(root):
+                return None
+            for other in originals:
+                inner = other.from_function(py_func, py_file)
+                if inner is not None:
+                    return cls(inner)
+            return None
+
+    impl._locator_classes = [_PackageStampedLocator, *originals]
 
 
 def _resolve(module: str, qualname: str):

@@ -91,3 +91,46 @@ def test_first_calls_from_threads_and_no_stand_in_left():
         np.testing.assert_allclose(o, [np.log(0.25), np.log(0.75)], rtol=1e-15)
     assert got["left"] == [], got["left"]
     assert got["pickled"] == "CPUDispatcher"
+
+
+def test_every_kernels_cache_entry_is_stamped_with_the_whole_package(tmp_path):
+    """Review 12 #10: numba keys a cached kernel on its own file, but the machine code it keeps holds its
+    callees from other files (_window's streaming kernels call _kernels'): after a change to _kernels.py
+    alone the windowed update() kept the old densities.  Each ctxfilter kernel's entry now carries a stamp
+    of the whole package as well."""
+    import shutil
+    from pathlib import Path
+
+    import numba
+    from numba.core import caching
+
+    from ctxfilter import _jit, _window
+
+    _jit.load()
+    impl = getattr(caching, "CacheImpl", None) or caching._CacheImpl
+    assert getattr(impl._locator_classes[0], "_ctxfilter_stamped", False)      # active with this numba
+    for kernel in (_window.observe_linear, _window.observe_markov):
+        locator = kernel._cache._impl.locator
+        own, package = locator.get_source_stamp()
+        assert package == _jit.package_stamp()
+        assert own == type(locator._inner).get_source_stamp(locator._inner)
+    # any change to any file of the package changes the stamp
+    copy = tmp_path / "ctxfilter"
+    shutil.copytree(Path(_jit.__file__).parent, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    before = _jit.package_stamp(copy)
+    assert before == _jit.package_stamp()
+    with open(copy / "_kernels.py", "a") as fh:
+        fh.write("\n# edited\n")
+    assert _jit.package_stamp(copy) != before
+    # functions outside the package keep numba's own locator
+    mod = tmp_path / "elsewhere.py"
+    mod.write_text("def f(x):\n    return x + 1\n")
+    sys.path.insert(0, str(tmp_path))
+    try:
+        import elsewhere
+        disp = numba.njit(cache=True)(elsewhere.f)
+        disp.enable_caching()
+        assert not getattr(type(disp._cache._impl.locator), "_ctxfilter_stamped", False)
+    finally:
+        sys.path.remove(str(tmp_path))
+        sys.modules.pop("elsewhere", None)
