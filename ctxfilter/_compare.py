@@ -12,19 +12,26 @@ import dataclasses
 
 import numpy as np
 
-__all__ = ["fields_equal"]
+__all__ = ["fields_equal", "values_equal"]
 
 
-def _equal(a, b) -> bool:
+def _equal(a, b, nan: bool = False) -> bool:
     if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
         if not (isinstance(a, np.ndarray) and isinstance(b, np.ndarray)):
             return False
-        return a.dtype.kind == b.dtype.kind and np.array_equal(a, b)
+        return a.dtype.kind == b.dtype.kind and np.array_equal(a, b, equal_nan=nan and a.dtype.kind in "fc")
     if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
-        return type(a) is type(b) and len(a) == len(b) and all(_equal(x, y) for x, y in zip(a, b))
+        return type(a) is type(b) and len(a) == len(b) and all(_equal(x, y, nan) for x, y in zip(a, b))
     if isinstance(a, dict) and isinstance(b, dict):
-        return a.keys() == b.keys() and all(_equal(a[k], b[k]) for k in a)
+        return a.keys() == b.keys() and all(_equal(a[k], b[k], nan) for k in a)
+    if nan and isinstance(a, float) and isinstance(b, float) and a != a and b != b:
+        return True
     return bool(a == b)
+
+
+def values_equal(a, b, *, equal_nan: bool = False) -> bool:
+    """``a == b`` for nested lists, tuples, dicts and arrays (arrays by value; NaN equal to NaN on request)."""
+    return _equal(a, b, equal_nan)
 
 
 def fields_equal(a, b) -> bool:

@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from . import _validate as V
+from ._compare import values_equal
 from ._files import load_archive, save_archive
 from .errors import FileFormatError, ParameterTypeError, ValidationError
 
@@ -242,7 +243,7 @@ class TrialSet:
         if not isinstance(other, TrialSet) or len(self) != len(other):
             return NotImplemented if not isinstance(other, TrialSet) else False
         return all(a.policy == b.policy and np.array_equal(a.observations, b.observations, equal_nan=True)
-                   and a.annotations == b.annotations for a, b in zip(self, other))
+                   and values_equal(a.annotations, b.annotations, equal_nan=True) for a, b in zip(self, other))
 
     __hash__ = None  # type: ignore[assignment]  # mutable: unhashable
 

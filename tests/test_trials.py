@@ -84,3 +84,15 @@ def test_annotations_are_kept_in_the_form_a_file_gives_back(tmp_path):
     assert odd.annotations["f"] is object
     with pytest.raises(ParameterTypeError, match="JSON"):
         TrialSet([odd]).save(tmp_path / "odd.npz")
+
+
+def test_trialset_with_nan_annotations_equals_its_loaded_copy(tmp_path):
+    """Review 12 #12: a NaN annotation (e.g. the performance of a failed trial) made the loaded set unequal."""
+    obs = np.random.default_rng(0).normal(size=(5, 2))
+    ts = cf.TrialSet([cf.Trial(obs, policy=0, annotations={"performance": float("nan"), "model": 1,
+                                                           "scores": [1.0, float("nan")]})])
+    ts.save(tmp_path / "ts.npz")
+    assert cf.TrialSet.load(tmp_path / "ts.npz") == ts
+    other = cf.TrialSet([cf.Trial(obs, policy=0, annotations={"performance": 0.5, "model": 1,
+                                                              "scores": [1.0, float("nan")]})])
+    assert other != ts
