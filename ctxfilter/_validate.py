@@ -37,13 +37,19 @@ def float_array(value, name: str, owner: str, *, ndim: int | None = None,
         raise ParameterTypeError(
             f"The {name!r} parameter of {owner} must be an array of real numbers; got the string {value!r}.")
     try:
-        arr = np.array(value, dtype=np.float64, copy=True, order="C")
+        src = value if isinstance(value, np.ndarray) else np.asarray(value)
+    except (TypeError, ValueError) as exc:       # e.g. a ragged sequence
+        raise ParameterTypeError(
+            f"The {name!r} parameter of {owner} must be an array of real numbers; got {fmt(value)} "
+            f"({type(value).__name__}).") from exc
+    if np.iscomplexobj(src):                     # refused before numpy's ComplexWarning (an error under -W error)
+        raise ParameterTypeError(f"The {name!r} parameter of {owner} must be real; got complex values.")
+    try:
+        arr = np.array(src, dtype=np.float64, copy=True, order="C")
     except (TypeError, ValueError) as exc:
         raise ParameterTypeError(
             f"The {name!r} parameter of {owner} must be an array of real numbers; got {fmt(value)} "
             f"({type(value).__name__}).") from exc
-    if np.iscomplexobj(np.asarray(value)):
-        raise ParameterTypeError(f"The {name!r} parameter of {owner} must be real; got complex values.")
     if ndim is not None and arr.ndim != ndim:
         raise ValidationError(
             f"The {name!r} parameter of {owner} must be {ndim}-dimensional; got shape {arr.shape}.")

@@ -218,3 +218,23 @@ def test_truncated_gaussian_cov_range_decided_as_by_eigenvalues(d, logs, seed):
         assert "'cov'" in str(exc)
         got = False
     assert got == ok
+
+
+def test_ragged_and_complex_parameters_are_refused_by_name():
+    """Review 12 #15/#16: ragged values raised NumPy's ValueError (an np.ndim / np.atleast_1d before the
+    check), and complex arrays a ComplexWarning before the clear error."""
+    ragged = [[0.1, 0.2], [0.3]]
+    nz, dom = cf.UniformNoise([1.0, 1.0]), cf.Box([-1.0, -1.0], [1.0, 1.0])
+    for make, name in ((lambda: cf.UniformNoise(ragged), "half_width"),
+                       (lambda: cf.BoxTruncatedGaussian(ragged, [1.0, 1.0]), "std"),
+                       (lambda: cf.BoxTruncatedGaussian([1.0, 1.0], ragged), "half_width"),
+                       (lambda: cf.TruncatedGaussian(ragged, 2.0), "cov"),
+                       (lambda: cf.LinearPhaseModel(ragged, [0.0, 0.0], nz, dom), "A"),
+                       (lambda: cf.LinearPhaseModel(np.eye(2), ragged, nz, dom), "b"),
+                       (lambda: cf.Box(np.array([1 + 1j, 0]), [2.0, 2.0]), "lo"),
+                       (lambda: cf.UniformNoise([np.complex128(1 + 1j)]), "half_width")):
+        with pytest.raises(cf.ParameterTypeError, match=f"'{name}'"):
+            make()
+    # scalars still stand for 1-D values
+    assert cf.TruncatedGaussian(0.5, 2.0).dim == 1 and cf.UniformNoise(0.5).dim == 1
+    assert cf.LinearPhaseModel(0.5, 0.1, cf.UniformNoise(1.0), cf.Box([-1.0], [1.0])).dim == 1
