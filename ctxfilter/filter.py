@@ -43,6 +43,7 @@ Conventions
 
 from __future__ import annotations
 
+import copy
 import math
 import numbers
 import threading
@@ -1379,6 +1380,13 @@ class ContextFilter:
         state = self.__dict__.copy()
         state["_step_head"] = None
         return state
+
+    def __copy__(self):
+        """An independent filter in the same state (review 12 #6: a shallow copy shared the state arrays,
+        the window's ring and the skip state, which ``update`` writes in place).  The bank, the
+        effective banks and the registry stay shared, as a copy's are expected to be."""
+        shared = [self.bank, self.effective_bank, self._pk, self.registry, *self.__dict__.get("_banks", ())]
+        return copy.deepcopy(self, {id(x): x for x in shared})
 
     def __repr__(self):
         if self.policy is None:

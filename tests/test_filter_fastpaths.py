@@ -282,6 +282,35 @@ def test_a_pickled_or_deep_copied_filter_continues_as_the_original():
         assert _state(f) == _state(h) and res_f.log_likelihood == res_h.log_likelihood
 
 
+def test_a_shallow_copy_is_independent_in_every_mode():
+    """Review 12 #6: copy.copy of a windowed, skipping or carrying filter shared the window's ring and the
+    skip state with the original (written in place by update): the copy's updates changed the original."""
+    import copy
+
+    system = figure1()
+    z = system.sample_trial(policy=0, rng=11).observations
+    other = system.sample_trial(policy=0, rng=12).observations
+    for kw in ({}, {"window": 2}, {"on_empty": "skip"}, {"carry": 0.5}):
+        f = cf.ContextFilter(system.bank, **kw)
+        f.reset(0, z[0])
+        f.update(z[1])
+        g = copy.copy(f)
+        assert g.bank is f.bank and g.registry is f.registry            # shared, as a copy's should be
+        ref_g = cf.ContextFilter(system.bank, registry=f.registry, **kw)
+        ref_g.reset(0, z[0])
+        ref_g.update(z[1])
+        for x in other[:8]:
+            g.update(x)
+            ref_g.update(x)
+            assert _state(g) == _state(ref_g), kw
+        f.update(z[2])
+        ref = cf.ContextFilter(system.bank, registry=f.registry, **kw)
+        ref.reset(0, z[0])
+        ref.update(z[1])
+        ref.update(z[2])
+        assert _state(f) == _state(ref), kw
+
+
 def test_read_only_observations_compile_no_second_specialisation():
     """Review 10 #22: update()/reset() with a read-only row (np.frombuffer, a memory map, a row of a
     result) compiled every step kernel a second time — a 7 s pause the first time."""
