@@ -194,6 +194,9 @@ class ArrayValue:
 # ----------------------------------------------------------------------------- points and symbols
 def points(w, d: int, owner: str, name: str) -> tuple[np.ndarray, bool]:
     """One point ``(d,)`` or many ``(N, d)`` -> ``((N, d) float array, single)``."""
+    if (isinstance(w, (list, tuple)) and _holds_bool(w)) or (isinstance(w, np.ndarray) and w.dtype == np.bool_):
+        # (review 12 #14: read as 1.0 / 0.0 otherwise)
+        raise ParameterTypeError(f"The {name!r} parameter of {owner} must hold numbers; got booleans.")
     arr = float_array(w, name, owner)
     if arr.ndim == 1 and arr.shape[0] == d:
         return arr[None, :], True
@@ -242,6 +245,9 @@ def _holds_bool(seq, depth: int = 2) -> bool:
         if depth > 1 and isinstance(x, (list, tuple)) and _holds_bool(x, depth - 1):
             return True
     return False
+
+
+holds_bool = _holds_bool            # (for the other modules' checks of point lists)
 
 
 def observation(z, owner: str, *, dim: int | None, n_symbols: int | None, name: str = "z"):

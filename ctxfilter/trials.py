@@ -81,7 +81,7 @@ class Trial:
         if obs.ndim not in (1, 2) or obs.shape[0] == 0:
             raise ValidationError(f"The 'observations' parameter of Trial must be a non-empty (T, d) or (T,) array; "
                                   f"got shape {obs.shape}.")
-        if obs.dtype == bool:
+        if obs.dtype == bool or (isinstance(self.observations, (list, tuple)) and V.holds_bool(self.observations)):
             raise ParameterTypeError("The 'observations' parameter of Trial must hold numbers or integer symbols; "
                                      "got booleans.")
         if np.issubdtype(obs.dtype, np.integer):

@@ -112,3 +112,17 @@ def test_markov_validation():
         cf.MarkovModel(np.eye(2), [])
     with pytest.raises(cf.ValidationError, match=r"symbol in \[0, 3\)"):
         _markov().logpdf(0, 3)
+
+
+def test_booleans_as_coordinates_are_refused_everywhere():
+    """Review 12 #14: a list holding a bool (or a bool array) was read as 1.0 / 0.0 by the models' and
+    domains' point methods and by Trial, while the filter refused it."""
+    from ctxfilter.systems import figure1
+    m = figure1().bank.models[0]
+    for call in (lambda y: m.logpdf(y, [0.5, 0.1]), m.mean_next, m.noise_scale, m.contains, m.domain.contains):
+        for y in ([True, 0.0], np.array([True, False]), [[0.1, 0.2], [np.True_, 0.0]]):
+            with pytest.raises(cf.ParameterTypeError, match="booleans"):
+                call(y)
+    with pytest.raises(cf.ParameterTypeError, match="'observations' parameter of Trial .* got booleans"):
+        cf.Trial([[True, 0.0], [0.5, 0.1], [0.4, 0.05]], policy=0)
+    assert np.isfinite(m.logpdf([1.0, 0.0], m.mean_next([1.0, 0.0])))        # numbers still pass
