@@ -37,13 +37,19 @@ def float_array(value, name: str, owner: str, *, ndim: int | None = None,
         raise ParameterTypeError(
             f"The {name!r} parameter of {owner} must be an array of real numbers; got the string {value!r}.")
     try:
-        arr = np.array(value, dtype=np.float64, copy=True, order="C")
+        src = value if isinstance(value, np.ndarray) else np.asarray(value)
+    except (TypeError, ValueError) as exc:       # e.g. a ragged sequence
+        raise ParameterTypeError(
+            f"The {name!r} parameter of {owner} must be an array of real numbers; got {fmt(value)} "
+            f"({type(value).__name__}).") from exc
+    if np.iscomplexobj(src):                     # refused before numpy's ComplexWarning (an error under -W error)
+        raise ParameterTypeError(f"The {name!r} parameter of {owner} must be real; got complex values.")
+    try:
+        arr = np.array(src, dtype=np.float64, copy=True, order="C")
     except (TypeError, ValueError) as exc:
         raise ParameterTypeError(
             f"The {name!r} parameter of {owner} must be an array of real numbers; got {fmt(value)} "
             f"({type(value).__name__}).") from exc
-    if np.iscomplexobj(np.asarray(value)):
-        raise ParameterTypeError(f"The {name!r} parameter of {owner} must be real; got complex values.")
     if ndim is not None and arr.ndim != ndim:
         raise ValidationError(
             f"The {name!r} parameter of {owner} must be {ndim}-dimensional; got shape {arr.shape}.")
@@ -188,6 +194,9 @@ class ArrayValue:
 # ----------------------------------------------------------------------------- points and symbols
 def points(w, d: int, owner: str, name: str) -> tuple[np.ndarray, bool]:
     """One point ``(d,)`` or many ``(N, d)`` -> ``((N, d) float array, single)``."""
+    if (isinstance(w, (list, tuple)) and _holds_bool(w)) or (isinstance(w, np.ndarray) and w.dtype == np.bool_):
+        # (review 12 #14: read as 1.0 / 0.0 otherwise)
+        raise ParameterTypeError(f"The {name!r} parameter of {owner} must hold numbers; got booleans.")
     arr = float_array(w, name, owner)
     if arr.ndim == 1 and arr.shape[0] == d:
         return arr[None, :], True
@@ -236,6 +245,9 @@ def _holds_bool(seq, depth: int = 2) -> bool:
         if depth > 1 and isinstance(x, (list, tuple)) and _holds_bool(x, depth - 1):
             return True
     return False
+
+
+holds_bool = _holds_bool            # (for the other modules' checks of point lists)
 
 
 def observation(z, owner: str, *, dim: int | None, n_symbols: int | None, name: str = "z"):
