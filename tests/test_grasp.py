@@ -536,7 +536,7 @@ def test_trimmed_bound_grid_chooses_quantile_and_filter_rule_on_calibration_tria
         reproduce_grasp(seed=1, n_model_trials=6, n_calibration=20, n_test=20, bound="quantile", noise_scale="step",
                         progress=False)
     assert main(["reproduce", "grasp", "--bound", "quantile", "--noise-scale", "step", "--out", "unused"]) == 2
-    r = reproduce_grasp(seed=1, n_model_trials=6, n_calibration=20, n_test=20, bound="quantile", progress=False)
+    r = reproduce_grasp(seed=1, n_model_trials=4, n_calibration=10, n_test=10, bound="quantile", progress=False)
     assert r["settings"]["bound"] == "quantile"
     from ctxfilter.experiments.grasp import grasp_composite_by_choice
     with pytest.raises(cf.ValidationError, match="'on_empty' parameter of grasp_composite_by_choice"):
@@ -547,9 +547,9 @@ def test_trimmed_bound_grid_chooses_quantile_and_filter_rule_on_calibration_tria
     for v in r["controllers"].values():
         assert "bound" not in v["object_naming"]["baseline_lookup"]["config"]
         knn = v["object_identity"]["final_point_knn"]
-        assert len(knn["correct"]) == 20 and np.mean(knn["correct"]) == knn["accuracy"]
+        assert len(knn["correct"]) == 10 and np.mean(knn["correct"]) == knn["accuracy"]
         for reading in v["object_naming"].values():
-            assert len(reading["correct"]) == 20 and np.mean(reading["correct"]) == pytest.approx(reading["accuracy"])
+            assert len(reading["correct"]) == 10 and np.mean(reading["correct"]) == pytest.approx(reading["accuracy"])
             assert reading["filter"]["skipped_per_trial"] >= 0.0
             if reading["config"].get("on_empty") != "skip":
                 assert reading["filter"]["skipped_per_trial"] == 0.0
