@@ -74,23 +74,34 @@ def main(argv=None):
                     help="profile `ctxfilter reproduce foraging` with these arguments instead of a first run()")
     ap.add_argument("--dim", type=int, default=2, help="dimension of the first run()'s bank (default 2, the phase plane)")
     ap.add_argument("--top", type=int, default=20)
+    ap.add_argument("--repeat", type=int, default=1, help="children to run, each with a fresh cache (default 1)")
     args = ap.parse_args(argv)
-    with tempfile.TemporaryDirectory(prefix="ctxfilter-compile-") as cache:
-        env = dict(os.environ, NUMBA_CACHE_DIR=cache, MPLBACKEND="Agg",
-                   PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
-        what = ["first-run", str(args.dim)] if args.foraging is None else ["foraging", *args.foraging]
-        p = subprocess.run([sys.executable, "-W", "ignore", "-c", _CHILD, *what], capture_output=True, text=True,
-                           env=env, cwd=tempfile.gettempdir())
-        if p.returncode != 0:
-            sys.stderr.write(p.stderr[-3000:])
-            return 1
-        out = json.loads(p.stdout.strip().splitlines()[-1])
-    excl = out["exclusive_wall_s"]
-    total = sum(excl.values()) or 1.0
-    print(f"compile (wall) {out['compile_wall_s']:.1f} s of the child's {out['child_wall_s']:.1f} s wall, "
-          f"{out['child_cpu_s']:.1f} s CPU; {len(excl)} functions compiled")
-    for k, v in sorted(excl.items(), key=lambda kv: -kv[1])[:args.top]:
-        print(f"{v:8.2f} s {100 * v / total:5.1f} %  {k}")
+    what = ["first-run", str(args.dim)] if args.foraging is None else ["foraging", *args.foraging]
+    runs = []
+    for _ in range(args.repeat):
+        with tempfile.TemporaryDirectory(prefix="ctxfilter-compile-") as cache:
+            env = dict(os.environ, NUMBA_CACHE_DIR=cache, MPLBACKEND="Agg",
+                       PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
+            load = os.getloadavg()[0]
+            p = subprocess.run([sys.executable, "-W", "ignore", "-c", _CHILD, *what], capture_output=True,
+                               text=True, env=env, cwd=tempfile.gettempdir())
+            if p.returncode != 0:
+                sys.stderr.write(p.stderr[-3000:])
+                return 1
+            out = json.loads(p.stdout.strip().splitlines()[-1])
+        out["load"] = load
+        runs.append(out)
+        excl = out["exclusive_wall_s"]
+        total = sum(excl.values()) or 1.0
+        print(f"compile (wall) {out['compile_wall_s']:.1f} s of the child's {out['child_wall_s']:.1f} s wall, "
+              f"{out['child_cpu_s']:.1f} s CPU; {len(excl)} functions compiled (load average {load:.1f} at the start)")
+        for k, v in sorted(excl.items(), key=lambda kv: -kv[1])[:args.top]:
+            print(f"{v:8.2f} s {100 * v / total:5.1f} %  {k}")
+    if args.repeat > 1:
+        cpu = sorted(r["child_cpu_s"] for r in runs)
+        wall = sorted(r["child_wall_s"] for r in runs)
+        print(f"{args.repeat} children: CPU {', '.join(f'{c:.1f}' for c in cpu)} s (min {cpu[0]:.1f}); "
+              f"wall {', '.join(f'{w:.1f}' for w in wall)} s (min {wall[0]:.1f})")
     return 0
 
 

@@ -212,6 +212,65 @@ def _scaled_update_2d(P, m, y00, y01, y10, y11, log_b):
 
 
 @njit(inline="always")
+def _plane_loop(P, m, y00, y01, y10, y11, log_b, nu):
+    """The phase plane's pass for models ``k < nu`` of a bank without step-scaled noise: models alive after.
+
+    Stages 1 and 2 in one loop (see :func:`_linear_update_2d`); shared by :func:`run_one` and
+    :func:`run_plane`.
+    """
+    oA, ob, oL, orr, onh, oc, olo, ohi, oec, oeL, oH, oh = _offsets(2, m)
+    after = np.int64(0)      # (not a literal: see _combine)
+    for k in range(nu):
+        w0 = y10 - ((P[ob, k] + P[oA, k] * y00) + P[oA + 1, k] * y01)
+        w1 = y11 - ((P[ob + 1, k] + P[oA + 2, k] * y00) + P[oA + 3, k] * y01)
+        # linear_loglik's sums start from 0.0; leaving the "0.0 +" out changes no bit of q
+        # (it only turns a -0.0 into +0.0, and squares are +0.0 either way)
+        z0 = P[oL, k] * w0
+        z1 = P[oL + 2, k] * w0 + P[oL + 3, k] * w1
+        q = z0 * z0 + z1 * z1
+        e = _worse(_worse(_worse(P[olo, k] - y10, y10 - P[ohi, k]), _worse(P[olo + 1, k] - y11, y11 - P[ohi + 1, k])),
+                   _worse(_worse(abs(w0) - P[onh, k], abs(w1) - P[onh + 1, k]), q - P[orr, k]))
+        # every load unconditional (a conditional one compiles to a slow masked load);
+        # a NaN q (from overflowing inputs) fails "e <= 0" like any other failed check
+        v = log_b[k] + (P[oc, k] - 0.5 * q)
+        v = v if e <= 0.0 else -np.inf
+        after += 1 if v > -np.inf else 0
+        log_b[k] = v
+    return after
+
+
+@njit(inline="always")
+def _plane_extra(P, m, flags, y10, y11, log_b, after):
+    """Polytope and ellipsoid domains of ``(y10, y11)`` after :func:`_plane_loop`: ``log_b[k] = -inf`` outside.
+
+    :func:`_domain_extra`'s tests for d = 2, operation for operation, on scalars (no row view);
+    returns the models alive (``after`` when the bank has neither kind of domain).
+    """
+    if m == 0 and flags[F_DOM_ELL] == 0:
+        return after
+    n = log_b.shape[0]
+    oA, ob, oL, orr, onh, oc, olo, ohi, oec, oeL, oH, oh = _offsets(2, m)
+    for r in range(m):
+        for k in range(n):
+            acc = 0.0
+            acc = acc + P[oH + 2 * r, k] * y10
+            acc = acc + P[oH + 2 * r + 1, k] * y11
+            v = log_b[k]
+            log_b[k] = v if acc <= P[oh + r, k] else -np.inf
+    if flags[F_DOM_ELL] != 0:
+        for k in range(n):
+            z0 = 0.0 + P[oeL, k] * (y10 - P[oec, k])
+            z1 = (0.0 + P[oeL + 2, k] * (y10 - P[oec, k])) + P[oeL + 3, k] * (y11 - P[oec + 1, k])
+            q = (0.0 + z0 * z0) + z1 * z1
+            v = log_b[k]
+            log_b[k] = v if q <= 1.0 else -np.inf
+    alive = np.int64(0)
+    for k in range(n):
+        alive += 1 if log_b[k] > -np.inf else 0
+    return alive
+
+
+@njit(inline="always")
 def _linear_update_2d(P, m, flags, y0, Y, t, log_b, ok):
     """Stages 1 and 2 in one pass for the phase plane (d = 2), the common case.
 
@@ -238,22 +297,7 @@ def _linear_update_2d(P, m, flags, y0, Y, t, log_b, ok):
         for k in range(n):
             after += 1 if log_b[k] > -np.inf else 0
     nu = 0 if flags[F_NOISE_SCALE] != 0 else n       # the unscaled pass (below) runs for unscaled banks only
-    for k in range(nu):
-        w0 = y10 - ((P[ob, k] + P[oA, k] * y00) + P[oA + 1, k] * y01)
-        w1 = y11 - ((P[ob + 1, k] + P[oA + 2, k] * y00) + P[oA + 3, k] * y01)
-        # linear_loglik's sums start from 0.0; leaving the "0.0 +" out changes no bit of q
-        # (it only turns a -0.0 into +0.0, and squares are +0.0 either way)
-        z0 = P[oL, k] * w0
-        z1 = P[oL + 2, k] * w0 + P[oL + 3, k] * w1
-        q = z0 * z0 + z1 * z1
-        e = _worse(_worse(_worse(P[olo, k] - y10, y10 - P[ohi, k]), _worse(P[olo + 1, k] - y11, y11 - P[ohi + 1, k])),
-                   _worse(_worse(abs(w0) - P[onh, k], abs(w1) - P[onh + 1, k]), q - P[orr, k]))
-        # every load unconditional (a conditional one compiles to a slow masked load);
-        # a NaN q (from overflowing inputs) fails "e <= 0" like any other failed check
-        v = log_b[k] + (P[oc, k] - 0.5 * q)
-        v = v if e <= 0.0 else -np.inf
-        after += 1 if v > -np.inf else 0
-        log_b[k] = v
+    after += _plane_loop(P, m, y00, y01, y10, y11, log_b, nu)
     if m > 0 or flags[F_DOM_ELL] != 0:
         # polytope / ellipsoid domains: a pass of their own, after (rare; keeps the loop above branch-free)
         for k in range(n):
@@ -922,11 +966,21 @@ def normalise(log_b, work):
 @njit
 def restart(log_b, log_prior, pmask, dom_ok, work):
     """``log_b`` <- priors of the models with ``pmask & dom_ok``, normalised. Returns count."""
+    return _restart_body(log_b, log_prior, pmask, dom_ok, work)
+
+
+@njit(inline="always")
+def _restart_body(log_b, log_prior, pmask, dom_ok, work):
+    """:func:`restart` (inlined where a kernel should not link one more function)."""
     n = log_b.shape[0]
+    alive = np.int64(0)
     for k in range(n):
         v = log_prior[k]
-        log_b[k] = v if pmask[k] & dom_ok[k] else -np.inf
-    alive, lse = normalise(log_b, work)
+        v = v if pmask[k] & dom_ok[k] else -np.inf
+        alive += 1 if v > -np.inf else 0
+        log_b[k] = v
+    if alive > 0:
+        finish(log_b, _max4(log_b), work)
     return alive
 
 
@@ -1367,6 +1421,143 @@ def run_dense(cfg, P, flags, logT, dom, log_prior, pmask, Z, record_mu, mu_out, 
                 nc += 1
         total = reduceat_sum(ll)
     return st, at, nseg, has_prev, nr, total
+
+
+@njit(inline="always")
+def _settle_plane(P, m, flags, on_empty, log_prior, pmask, log_b, y, before, after, work, dom_ok, words):
+    """:func:`_settle_body` for :func:`run_plane` (a phase-plane bank, an observation with a previous one)."""
+    status = STATUS_OK
+    restarted = False
+    lik = -np.inf
+    if after > 0:
+        lik = finish(log_b, _max4(log_b), work)
+    elif on_empty == EMPTY_RESET:      # emptied now, or empty already: (re)try a restart
+        domain_all(P, 2, m, flags, y, dom_ok)
+        _restart_body(log_b, log_prior, pmask, dom_ok, work)
+        restarted = True
+    elif before > 0 and on_empty == EMPTY_RAISE:
+        status = STATUS_EMPTY
+    changed = False
+    if after != before or restarted:
+        changed = mask_words(log_b, words)
+    return status, lik, restarted, changed
+
+
+@njit
+def run_plane(cfg, P, flags, log_prior, pmask, Z, record_mu, mu_out, fbuf, ibuf, ubuf, dom_ok):
+    """:func:`run_dense` for a phase-plane bank (d = 2), in one kernel that calls no other whole-run kernel.
+
+    The same results, bit for bit, with the buffers of :func:`run_dense` (``fbuf`` also holds
+    the scratch ``work`` ``(4, n)`` after the log likelihoods; ``dom_ok`` is ``(n,)`` bool
+    scratch).  A first ``run()`` on a fresh machine compiles this kernel and a few leaves
+    only: numba links every callee into its caller and optimises and generates it again.
+    """
+    T = Z.shape[0]
+    bad = False
+    for t in range(T):
+        v0 = Z[t, 0]
+        v1 = Z[t, 1]
+        bad = bad | (not (v0 - v0 == 0.0)) | (not (v1 - v1 == 0.0))      # inf - inf and NaN - NaN are NaN
+        if bad:
+            return STATUS_NONFINITE, t, np.int64(0), False, np.int64(0), 0.0
+    n = log_prior.shape[0]
+    nw = (n + 63) // 64
+    m = cfg[C_M]
+    on_empty = cfg[C_ON_EMPTY]
+    log_b = fbuf[0:n]
+    zprev = fbuf[n:n + 2]
+    ll_out = fbuf[n + 2:n + 2 + T]
+    work = fbuf[n + 2 + T:n + 2 + T + 4 * n].reshape((4, n))
+    seg_out = ibuf[0:T]
+    rpos = ibuf[T:2 * T]
+    cpos = ibuf[2 * T:3 * T]
+    ibuf[3 * T] = 0
+    masks_out = ubuf[0:T * nw].reshape((T, nw))
+    words = ubuf[T * nw:T * nw + nw]
+    for wi in range(nw):
+        words[wi] = np.uint64(0)
+    # the reset (start, _begin)
+    domain_all(P, 2, m, flags, Z[0], dom_ok)
+    alive = _restart_body(log_b, log_prior, pmask, dom_ok, work)
+    zprev[0] = Z[0, 0]
+    zprev[1] = Z[0, 1]
+    mask_words(log_b, words)
+    for wi in range(nw):
+        masks_out[0, wi] = words[wi]
+    seg_out[0] = 0
+    ll_out[0] = 0.0 if alive > 0 else -np.inf
+    if record_mu:
+        _record_mu(log_b, mu_out, np.int64(0), work)
+    if alive == 0 and on_empty == EMPTY_RAISE:
+        return STATUS_EMPTY, np.int64(0), np.int64(0), True, np.int64(0), 0.0
+    nseg = np.int64(1)
+    nr = np.int64(0)
+    lazy = not record_mu
+    t = np.int64(1)
+    while t < T:
+        alive = _count_words(words)
+        if alive > 0:
+            # run_one's hot loop (see there), nothing missing
+            acc = 0.0
+            cmp = 0.0
+            t_last = -1
+            while True:
+                if t_last >= 0 and t == T - 1:
+                    ll_out[t_last] = _close_block(log_b, work, acc, cmp)
+                    t_last = -1
+                y10 = Z[t, 0]
+                y11 = Z[t, 1]
+                after = _plane_loop(P, m, zprev[0], zprev[1], y10, y11, log_b, n)
+                after = _plane_extra(P, m, flags, y10, y11, log_b, after)
+                if after != alive:
+                    break
+                if lazy and t < T - 1:
+                    mx = _max4(log_b)
+                    for k in range(n):
+                        log_b[k] = log_b[k] - mx
+                    acc, cmp = _add_compensated(acc, cmp, mx)
+                    ll_out[t] = 0.0
+                    t_last = t
+                else:
+                    ll_out[t] = finish(log_b, _max4(log_b), work)
+                zprev[0] = Z[t, 0]
+                zprev[1] = Z[t, 1]
+                seg_out[t] = nseg - 1
+                if record_mu:
+                    _record_mu(log_b, mu_out, t, work)
+                t += 1
+                if t == T:
+                    break
+            if t_last >= 0:
+                ll_out[t_last] = _close_block(log_b, work, acc, cmp) if after == alive else acc + cmp
+            if after == alive:      # reached the end
+                continue
+        else:
+            after = np.int64(0)     # an empty set stays empty: step's update changes nothing
+        st, lik, rs, ch = _settle_plane(P, m, flags, on_empty, log_prior, pmask, log_b, Z[t], alive, after, work,
+                                        dom_ok, words)
+        zprev[0] = Z[t, 0]
+        zprev[1] = Z[t, 1]
+        if st != STATUS_OK:
+            return st, t, nseg, True, np.int64(0), 0.0
+        ll_out[t] = lik
+        if rs:
+            rpos[nr] = t
+            nr += 1
+        if ch:
+            for wi in range(nw):
+                masks_out[nseg, wi] = words[wi]
+            nseg += 1
+        seg_out[t] = nseg - 1
+        if record_mu:
+            _record_mu(log_b, mu_out, t, work)
+        t += 1
+    nc = 0
+    for t in range(1, T):
+        if seg_out[t] != seg_out[t - 1]:
+            cpos[nc] = t
+            nc += 1
+    return STATUS_OK, np.int64(-1), nseg, True, nr, reduceat_sum(ll_out)
 
 
 @njit

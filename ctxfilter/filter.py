@@ -769,6 +769,8 @@ class ContextFilter:
         # run_dense's leading arguments and the buffer sizes, bound once
         self._dense_head = (n, self._nw, self._zprev.shape[0], (self._cfg, pk.P, pk.flags, pk.logT, pk.dom,
                                                                pk.log_prior))
+        # the phase plane's whole-run kernel (run_plane: no general step, nothing missing) and its arguments
+        self._plane_head = (self._cfg, pk.P, pk.flags, pk.log_prior) if self._dim == 2 else None
 
     # ------------------------------------------------------------------ the windowed context
     def _window_reset(self, policy, missing, zarr, s, z):
@@ -1290,8 +1292,14 @@ class ContextFilter:
         ibuf = np.empty(3 * T + 1, dtype=np.int64)
         ubuf = np.empty(T * nw + nw, dtype=np.uint64)
         mu = np.empty((T, n)) if return_mu else self._no_mu
-        kernel = K.kernels_for(self.bank.dim)[2] if self._fused else K.run_dense
-        st, at, nseg, has_prev, nr, total = kernel(*head, pmask, Z, return_mu, mu, fbuf, ibuf, ubuf)
+        plane = self._plane_head
+        if plane is not None:
+            fbuf = np.empty(5 * n + dz + T)          # (and run_plane's scratch after the outputs)
+            st, at, nseg, has_prev, nr, total = K.run_plane(*plane, pmask, Z, return_mu, mu, fbuf, ibuf, ubuf,
+                                                            self._dom_ok)
+        else:
+            kernel = K.kernels_for(self.bank.dim)[2] if self._fused else K.run_dense
+            st, at, nseg, has_prev, nr, total = kernel(*head, pmask, Z, return_mu, mu, fbuf, ibuf, ubuf)
         if st == K.STATUS_NONFINITE:
             return None
         if st == K.STATUS_EMPTY:
@@ -1341,7 +1349,7 @@ class ContextFilter:
         d["mu"] = mu if return_mu else None
         d["change_points"] = change_points
         d["restarts"] = ibuf[T:T + nr] if nr else _NO_STEPS
-        d["log_likelihoods"] = fbuf[n + dz:] if return_mu else None
+        d["log_likelihoods"] = fbuf[n + dz:n + dz + T] if return_mu else None
         d["log_likelihood"] = total
         d["registry"] = registry
         d["_raw_log_b"] = log_b
