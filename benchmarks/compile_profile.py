@@ -9,8 +9,10 @@ Usage (from the repository root)::
 Runs the workload in a child process with a fresh, empty ``NUMBA_CACHE_DIR`` and numba's
 ``numba:compile`` events recorded; prints each compiled function's exclusive time (its
 own compilation, the callees it triggered subtracted) and its share, and the total.
-Event times are wall-clock (numba stamps them so); the child's CPU time is printed
-beside.  Nothing is asserted; exit status 0.
+Event times are the child's CPU time (``time.process_time``: on a shared machine steadier
+than wall-clock time, which is printed beside for the whole child; compiling is
+single-threaded).  ``--repeat N`` runs N children, each with a fresh cache, and prints
+the spread.  Nothing is asserted; exit status 0.
 """
 
 from __future__ import annotations
@@ -31,7 +33,22 @@ w0 = time.perf_counter()
 from ctxfilter import _jit
 _jit.load()
 from numba.core import event as ev
-rec = ev.RecordingListener()
+
+
+class CpuListener(ev.Listener):
+    # numba's RecordingListener, stamping events with the process's CPU time (steadier under load)
+
+    def __init__(self):
+        self.buffer = []
+
+    def on_start(self, event):
+        self.buffer.append((time.process_time(), event))
+
+    def on_end(self, event):
+        self.buffer.append((time.process_time(), event))
+
+
+rec = CpuListener()
 ev.register("numba:compile", rec)
 what = sys.argv[1]
 if what == "first-run":
@@ -63,7 +80,7 @@ for ts, e in rec.buffer:
             stack[-1][2] += dt
         else:
             top += dt
-print(json.dumps({"exclusive_wall_s": excl, "compile_wall_s": top, "child_cpu_s": time.process_time() - c0,
+print(json.dumps({"exclusive_cpu_s": excl, "compile_cpu_s": top, "child_cpu_s": time.process_time() - c0,
                   "child_wall_s": time.perf_counter() - w0}))
 """
 
@@ -91,10 +108,10 @@ def main(argv=None):
             out = json.loads(p.stdout.strip().splitlines()[-1])
         out["load"] = load
         runs.append(out)
-        excl = out["exclusive_wall_s"]
+        excl = out["exclusive_cpu_s"]
         total = sum(excl.values()) or 1.0
-        print(f"compile (wall) {out['compile_wall_s']:.1f} s of the child's {out['child_wall_s']:.1f} s wall, "
-              f"{out['child_cpu_s']:.1f} s CPU; {len(excl)} functions compiled (load average {load:.1f} at the start)")
+        print(f"compile {out['compile_cpu_s']:.1f} s CPU of the child's {out['child_cpu_s']:.1f} s CPU "
+              f"({out['child_wall_s']:.1f} s wall); {len(excl)} functions compiled (load average {load:.1f} at the start)")
         for k, v in sorted(excl.items(), key=lambda kv: -kv[1])[:args.top]:
             print(f"{v:8.2f} s {100 * v / total:5.1f} %  {k}")
     if args.repeat > 1:

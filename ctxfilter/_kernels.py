@@ -87,6 +87,12 @@ def layout(d: int, m: int) -> dict[str, Any]:
     return off
 
 
+# the rows of the phase plane's parameters (d = 2; polytope rows ``h`` at ``_P2_H + 2 m``): constants
+_P2 = layout(2, 0)
+_P2_A, _P2_B, _P2_LINV, _P2_R2, _P2_NH, _P2_LOGC, _P2_LO, _P2_HI, _P2_EC, _P2_EL, _P2_H = (
+    _P2[key][0] for key in ("A", "b", "Linv", "r2", "nh", "logc", "lo", "hi", "ec", "eL", "H"))
+
+
 @njit(inline="always")
 def _offsets(d, m):
     oA = 0
@@ -212,27 +218,39 @@ def _scaled_update_2d(P, m, y00, y01, y10, y11, log_b):
 
 
 @njit(inline="always")
-def _plane_loop(P, m, y00, y01, y10, y11, log_b, nu):
-    """The phase plane's pass for models ``k < nu`` of a bank without step-scaled noise: models alive after.
+def _plane_loop(P, y00, y01, y10, y11, log_b, nu):
+    """The phase plane's pass over models ``k < nu`` of a bank without step-scaled noise: models alive after.
 
-    Stages 1 and 2 in one loop (see :func:`_linear_update_2d`); shared by :func:`run_one` and
-    :func:`run_plane`.
+    Stages 1 and 2 in one loop (see :func:`_linear_update_2d`), shared by :func:`run_one` and
+    :func:`run_plane`.  The "largest excess" is written out as selects (``a if a > b else b``,
+    as :func:`_worse`): no call for numba to inline seven times.
     """
-    oA, ob, oL, orr, onh, oc, olo, ohi, oec, oeL, oH, oh = _offsets(2, m)
     after = np.int64(0)      # (not a literal: see _combine)
     for k in range(nu):
-        w0 = y10 - ((P[ob, k] + P[oA, k] * y00) + P[oA + 1, k] * y01)
-        w1 = y11 - ((P[ob + 1, k] + P[oA + 2, k] * y00) + P[oA + 3, k] * y01)
+        w0 = y10 - ((P[_P2_B, k] + P[_P2_A, k] * y00) + P[_P2_A + 1, k] * y01)
+        w1 = y11 - ((P[_P2_B + 1, k] + P[_P2_A + 2, k] * y00) + P[_P2_A + 3, k] * y01)
         # linear_loglik's sums start from 0.0; leaving the "0.0 +" out changes no bit of q
         # (it only turns a -0.0 into +0.0, and squares are +0.0 either way)
-        z0 = P[oL, k] * w0
-        z1 = P[oL + 2, k] * w0 + P[oL + 3, k] * w1
+        z0 = P[_P2_LINV, k] * w0
+        z1 = P[_P2_LINV + 2, k] * w0 + P[_P2_LINV + 3, k] * w1
         q = z0 * z0 + z1 * z1
-        e = _worse(_worse(_worse(P[olo, k] - y10, y10 - P[ohi, k]), _worse(P[olo + 1, k] - y11, y11 - P[ohi + 1, k])),
-                   _worse(_worse(abs(w0) - P[onh, k], abs(w1) - P[onh + 1, k]), q - P[orr, k]))
+        # max(lo - y, y - hi, |w| - h, q - r²), in _worse's order
+        a = P[_P2_LO, k] - y10
+        b = y10 - P[_P2_HI, k]
+        e1 = a if a > b else b
+        a = P[_P2_LO + 1, k] - y11
+        b = y11 - P[_P2_HI + 1, k]
+        e2 = a if a > b else b
+        e1 = e1 if e1 > e2 else e2
+        a = abs(w0) - P[_P2_NH, k]
+        b = abs(w1) - P[_P2_NH + 1, k]
+        e2 = a if a > b else b
+        a = q - P[_P2_R2, k]
+        e2 = e2 if e2 > a else a
+        e = e1 if e1 > e2 else e2
         # every load unconditional (a conditional one compiles to a slow masked load);
         # a NaN q (from overflowing inputs) fails "e <= 0" like any other failed check
-        v = log_b[k] + (P[oc, k] - 0.5 * q)
+        v = log_b[k] + (P[_P2_LOGC, k] - 0.5 * q)
         v = v if e <= 0.0 else -np.inf
         after += 1 if v > -np.inf else 0
         log_b[k] = v
@@ -249,24 +267,56 @@ def _plane_extra(P, m, flags, y10, y11, log_b, after):
     if m == 0 and flags[F_DOM_ELL] == 0:
         return after
     n = log_b.shape[0]
-    oA, ob, oL, orr, onh, oc, olo, ohi, oec, oeL, oH, oh = _offsets(2, m)
     for r in range(m):
         for k in range(n):
             acc = 0.0
-            acc = acc + P[oH + 2 * r, k] * y10
-            acc = acc + P[oH + 2 * r + 1, k] * y11
+            acc = acc + P[_P2_H + 2 * r, k] * y10
+            acc = acc + P[_P2_H + 2 * r + 1, k] * y11
             v = log_b[k]
-            log_b[k] = v if acc <= P[oh + r, k] else -np.inf
+            log_b[k] = v if acc <= P[_P2_H + 2 * m + r, k] else -np.inf
     if flags[F_DOM_ELL] != 0:
         for k in range(n):
-            z0 = 0.0 + P[oeL, k] * (y10 - P[oec, k])
-            z1 = (0.0 + P[oeL + 2, k] * (y10 - P[oec, k])) + P[oeL + 3, k] * (y11 - P[oec + 1, k])
+            z0 = 0.0 + P[_P2_EL, k] * (y10 - P[_P2_EC, k])
+            z1 = (0.0 + P[_P2_EL + 2, k] * (y10 - P[_P2_EC, k])) + P[_P2_EL + 3, k] * (y11 - P[_P2_EC + 1, k])
             q = (0.0 + z0 * z0) + z1 * z1
             v = log_b[k]
             log_b[k] = v if q <= 1.0 else -np.inf
     alive = np.int64(0)
     for k in range(n):
         alive += 1 if log_b[k] > -np.inf else 0
+    return alive
+
+
+@njit
+def _restart_plane(P, m, flags, log_prior, pmask, y10, y11, log_b, work):
+    """:func:`restart` from the models of ``pmask`` whose (closed) domain holds ``(y10, y11)``: the count.
+
+    :func:`domain_all`'s tests for d = 2 (:func:`_domain_into`'s, operation for operation, on
+    scalars), then the priors normalised.  A leaf of :func:`run_plane`: its reset and its
+    restarts on an empty set.
+    """
+    n = log_b.shape[0]
+    box = flags[F_DOM_BOX] != 0
+    ell = flags[F_DOM_ELL] != 0
+    alive = np.int64(0)
+    for k in range(n):
+        ok = (not box) | ((P[_P2_LO, k] <= y10) & (y10 <= P[_P2_HI, k]) & (P[_P2_LO + 1, k] <= y11)
+                          & (y11 <= P[_P2_HI + 1, k]))
+        for r in range(m):
+            acc = 0.0
+            acc = acc + P[_P2_H + 2 * r, k] * y10
+            acc = acc + P[_P2_H + 2 * r + 1, k] * y11
+            ok = ok & (acc <= P[_P2_H + 2 * m + r, k])
+        z0 = 0.0 + P[_P2_EL, k] * (y10 - P[_P2_EC, k])
+        z1 = (0.0 + P[_P2_EL + 2, k] * (y10 - P[_P2_EC, k])) + P[_P2_EL + 3, k] * (y11 - P[_P2_EC + 1, k])
+        q = (0.0 + z0 * z0) + z1 * z1
+        ok = ok & ((not ell) | (q <= 1.0))
+        v = log_prior[k]
+        v = v if pmask[k] & ok else -np.inf
+        alive += 1 if v > -np.inf else 0
+        log_b[k] = v
+    if alive > 0:
+        finish(log_b, _max4(log_b), work)
     return alive
 
 
@@ -297,7 +347,7 @@ def _linear_update_2d(P, m, flags, y0, Y, t, log_b, ok):
         for k in range(n):
             after += 1 if log_b[k] > -np.inf else 0
     nu = 0 if flags[F_NOISE_SCALE] != 0 else n       # the unscaled pass (below) runs for unscaled banks only
-    after += _plane_loop(P, m, y00, y01, y10, y11, log_b, nu)
+    after += _plane_loop(P, y00, y01, y10, y11, log_b, nu)
     if m > 0 or flags[F_DOM_ELL] != 0:
         # polytope / ellipsoid domains: a pass of their own, after (rare; keeps the loop above branch-free)
         for k in range(n):
@@ -1423,34 +1473,17 @@ def run_dense(cfg, P, flags, logT, dom, log_prior, pmask, Z, record_mu, mu_out, 
     return st, at, nseg, has_prev, nr, total
 
 
-@njit(inline="always")
-def _settle_plane(P, m, flags, on_empty, log_prior, pmask, log_b, y, before, after, work, dom_ok, words):
-    """:func:`_settle_body` for :func:`run_plane` (a phase-plane bank, an observation with a previous one)."""
-    status = STATUS_OK
-    restarted = False
-    lik = -np.inf
-    if after > 0:
-        lik = finish(log_b, _max4(log_b), work)
-    elif on_empty == EMPTY_RESET:      # emptied now, or empty already: (re)try a restart
-        domain_all(P, 2, m, flags, y, dom_ok)
-        _restart_body(log_b, log_prior, pmask, dom_ok, work)
-        restarted = True
-    elif before > 0 and on_empty == EMPTY_RAISE:
-        status = STATUS_EMPTY
-    changed = False
-    if after != before or restarted:
-        changed = mask_words(log_b, words)
-    return status, lik, restarted, changed
-
-
 @njit
-def run_plane(cfg, P, flags, log_prior, pmask, Z, record_mu, mu_out, fbuf, ibuf, ubuf, dom_ok):
-    """:func:`run_dense` for a phase-plane bank (d = 2), in one kernel that calls no other whole-run kernel.
+def run_plane(cfg, P, flags, log_prior, pmask, Z, record_mu, mu_out, fbuf, ibuf, ubuf):
+    """:func:`run_dense` for a phase-plane bank (d = 2) without step-scaled noise, in one kernel of few leaves.
 
-    The same results, bit for bit, with the buffers of :func:`run_dense` (``fbuf`` also holds
-    the scratch ``work`` ``(4, n)`` after the log likelihoods; ``dom_ok`` is ``(n,)`` bool
-    scratch).  A first ``run()`` on a fresh machine compiles this kernel and a few leaves
-    only: numba links every callee into its caller and optimises and generates it again.
+    The same results, bit for bit (the same arithmetic, in the same order), and the same
+    buffers but for scratch after the outputs: ``fbuf`` holds ``work`` ``(4, n)`` after the
+    log likelihoods, then ``PAIRWISE_STACK`` floats; ``ibuf`` ``3 * PAIRWISE_STACK`` ints
+    after the previous symbol.  What a first ``run()`` on a fresh machine compiles: numba
+    links every callee into its caller and optimises and generates it again, and this
+    kernel reaches no general step, no symbol path, no missing observation and no other
+    dimension — those are :func:`run_dense`'s (the caller sends every other bank there).
     """
     T = Z.shape[0]
     bad = False
@@ -1476,11 +1509,12 @@ def run_plane(cfg, P, flags, log_prior, pmask, Z, record_mu, mu_out, fbuf, ibuf,
     words = ubuf[T * nw:T * nw + nw]
     for wi in range(nw):
         words[wi] = np.uint64(0)
-    # the reset (start, _begin)
-    domain_all(P, 2, m, flags, Z[0], dom_ok)
-    alive = _restart_body(log_b, log_prior, pmask, dom_ok, work)
-    zprev[0] = Z[0, 0]
-    zprev[1] = Z[0, 1]
+    # the reset with observation 0 (start, _begin)
+    y10 = Z[0, 0]
+    y11 = Z[0, 1]
+    alive = _restart_plane(P, m, flags, log_prior, pmask, y10, y11, log_b, work)
+    x0 = y10                # the previous point (zprev, written at the end)
+    x1 = y11
     mask_words(log_b, words)
     for wi in range(nw):
         masks_out[0, wi] = words[wi]
@@ -1496,6 +1530,7 @@ def run_plane(cfg, P, flags, log_prior, pmask, Z, record_mu, mu_out, fbuf, ibuf,
     t = np.int64(1)
     while t < T:
         alive = _count_words(words)
+        after = np.int64(0)     # (an empty set stays empty: step's update changes nothing)
         if alive > 0:
             # run_one's hot loop (see there), nothing missing
             acc = 0.0
@@ -1503,25 +1538,26 @@ def run_plane(cfg, P, flags, log_prior, pmask, Z, record_mu, mu_out, fbuf, ibuf,
             t_last = -1
             while True:
                 if t_last >= 0 and t == T - 1:
-                    ll_out[t_last] = _close_block(log_b, work, acc, cmp)
+                    acc, cmp = _add_compensated(acc, cmp, finish(log_b, 0.0, work))     # (_close_block)
+                    ll_out[t_last] = acc + cmp
                     t_last = -1
                 y10 = Z[t, 0]
                 y11 = Z[t, 1]
-                after = _plane_loop(P, m, zprev[0], zprev[1], y10, y11, log_b, n)
+                after = _plane_loop(P, x0, x1, y10, y11, log_b, n)
                 after = _plane_extra(P, m, flags, y10, y11, log_b, after)
                 if after != alive:
                     break
+                mx = _max4(log_b)
                 if lazy and t < T - 1:
-                    mx = _max4(log_b)
                     for k in range(n):
                         log_b[k] = log_b[k] - mx
                     acc, cmp = _add_compensated(acc, cmp, mx)
                     ll_out[t] = 0.0
                     t_last = t
                 else:
-                    ll_out[t] = finish(log_b, _max4(log_b), work)
-                zprev[0] = Z[t, 0]
-                zprev[1] = Z[t, 1]
+                    ll_out[t] = finish(log_b, mx, work)
+                x0 = y10
+                x1 = y11
                 seg_out[t] = nseg - 1
                 if record_mu:
                     _record_mu(log_b, mu_out, t, work)
@@ -1529,22 +1565,30 @@ def run_plane(cfg, P, flags, log_prior, pmask, Z, record_mu, mu_out, fbuf, ibuf,
                 if t == T:
                     break
             if t_last >= 0:
-                ll_out[t_last] = _close_block(log_b, work, acc, cmp) if after == alive else acc + cmp
+                if after == alive:
+                    acc, cmp = _add_compensated(acc, cmp, finish(log_b, 0.0, work))     # (_close_block)
+                ll_out[t_last] = acc + cmp
             if after == alive:      # reached the end
                 continue
-        else:
-            after = np.int64(0)     # an empty set stays empty: step's update changes nothing
-        st, lik, rs, ch = _settle_plane(P, m, flags, on_empty, log_prior, pmask, log_b, Z[t], alive, after, work,
-                                        dom_ok, words)
-        zprev[0] = Z[t, 0]
-        zprev[1] = Z[t, 1]
-        if st != STATUS_OK:
-            return st, t, nseg, True, np.int64(0), 0.0
+        # the set changed at t (or was empty): settle the step as _settle_body does
+        y10 = Z[t, 0]
+        y11 = Z[t, 1]
+        rs = False
+        lik = -np.inf
+        if after > 0:
+            lik = finish(log_b, _max4(log_b), work)
+        elif on_empty == EMPTY_RESET:      # emptied now, or empty already: (re)try a restart
+            _restart_plane(P, m, flags, log_prior, pmask, y10, y11, log_b, work)
+            rs = True
+        elif alive > 0 and on_empty == EMPTY_RAISE:
+            return STATUS_EMPTY, t, nseg, True, np.int64(0), 0.0
+        x0 = y10
+        x1 = y11
         ll_out[t] = lik
         if rs:
             rpos[nr] = t
             nr += 1
-        if ch:
+        if (after != alive or rs) and mask_words(log_b, words):
             for wi in range(nw):
                 masks_out[nseg, wi] = words[wi]
             nseg += 1
@@ -1552,15 +1596,20 @@ def run_plane(cfg, P, flags, log_prior, pmask, Z, record_mu, mu_out, fbuf, ibuf,
         if record_mu:
             _record_mu(log_b, mu_out, t, work)
         t += 1
+    zprev[0] = x0
+    zprev[1] = x1
     nc = 0
     for t in range(1, T):
         if seg_out[t] != seg_out[t - 1]:
             cpos[nc] = t
             nc += 1
-    return STATUS_OK, np.int64(-1), nseg, True, nr, reduceat_sum(ll_out)
+    S = PAIRWISE_STACK
+    total = ll_out[0] + _pairwise_sum(ll_out, np.int64(1), T - 1, ibuf[3 * T + 1:3 * T + 1 + 3 * S],
+                                      fbuf[n + 2 + T + 4 * n:n + 2 + T + 4 * n + S])
+    return STATUS_OK, np.int64(-1), nseg, True, nr, total
 
 
-@njit
+@njit(inline="always")
 def _pairwise_block(a, lo, n):
     """NumPy's pairwise sum of ``a[lo:lo + n]`` for ``n <= 128`` (one leaf of its recursion), in its order."""
     if n < 8:
@@ -1594,43 +1643,43 @@ def _pairwise_block(a, lo, n):
     return res
 
 
+PAIRWISE_STACK = 64      # depth of _pairwise_sum's stack: log2(n / 128) + 1 < 64 for any array
+
+
 @njit
-def _pairwise_sum(a, lo, n):
+def _pairwise_sum(a, lo, n, istack, left):
     """NumPy's pairwise summation of ``a[lo:lo + n]`` (``pairwise_sum`` in its loops), in its order.
 
     NumPy recurses: halves (the left one a multiple of 8) down to blocks of at most 128,
     then left + right at every node.  The same tree here with an explicit stack (a
-    recursive kernel costs numba ≈ 0.6 s more to compile).
+    recursive kernel costs numba ≈ 0.6 s more to compile) in the caller's scratch:
+    ``istack`` int64 of ``3 * PAIRWISE_STACK``, ``left`` float64 of ``PAIRWISE_STACK``
+    (no allocation inside: ``np.empty`` is one more function for numba to compile).
     """
-    if n <= 128:
-        return _pairwise_block(a, lo, n)
-    los = np.empty(64, dtype=np.int64)      # depth <= log2(n / 128) + 1 < 64
-    ns = np.empty(64, dtype=np.int64)
-    phase = np.empty(64, dtype=np.int64)    # 1: computing the left half, 2: the right half
-    left = np.empty(64)
+    S = PAIRWISE_STACK
     sp = 0
-    los[0] = lo
-    ns[0] = n
+    istack[0] = lo                            # rows: first index [0, S), length [S, 2S), phase [2S, 3S)
+    istack[S] = n                             # phase 1: computing the left half, 2: the right half
     while True:
-        m = ns[sp]
+        m = istack[S + sp]
         if m > 128:                           # descend into the left half
             h = m // 2
             h -= h % 8
-            phase[sp] = 1
-            los[sp + 1] = los[sp]
-            ns[sp + 1] = h
+            istack[2 * S + sp] = 1
+            istack[sp + 1] = istack[sp]
+            istack[S + sp + 1] = h
             sp += 1
             continue
-        v = _pairwise_block(a, los[sp], m)
+        v = _pairwise_block(a, istack[sp], m)
         sp -= 1
         while sp >= 0:                        # hand v up: a left half starts its right one, a right half adds
-            if phase[sp] == 1:
+            if istack[2 * S + sp] == 1:
                 left[sp] = v
-                phase[sp] = 2
-                h = ns[sp] // 2
+                istack[2 * S + sp] = 2
+                h = istack[S + sp] // 2
                 h -= h % 8
-                los[sp + 1] = los[sp] + h
-                ns[sp + 1] = ns[sp] - h
+                istack[sp + 1] = istack[sp] + h
+                istack[S + sp + 1] = istack[S + sp] - h
                 break
             v = left[sp] + v
             sp -= 1
@@ -1645,7 +1694,8 @@ def reduceat_sum(a):
 
     (``np.add.reduce`` rounds differently: it is not what the results have always reported.)
     """
-    return a[0] + _pairwise_sum(a, np.int64(1), a.shape[0] - 1)
+    return a[0] + _pairwise_sum(a, np.int64(1), a.shape[0] - 1, np.empty(3 * PAIRWISE_STACK, dtype=np.int64),
+                                np.empty(PAIRWISE_STACK))
 
 
 @njit

@@ -431,6 +431,7 @@ _NONFINITE = K.STATUS_NONFINITE
 # buffer, and its hot loop measured ≈ 4.5 % slower than run_one's on separate arrays (d = 2, n = 64, 20,000
 # steps; LLVM cannot tell the slices apart) — less than its ≈ 3 µs saved per call up to about this size
 _DENSE_MAX = 32768
+_STACK = K.PAIRWISE_STACK
 _EMPTY_RAISE = K.EMPTY_RAISE
 _NO_STEPS = np.zeros(0, dtype=np.int64)     # shared by every result without change points: read-only
 _NO_STEPS.setflags(write=False)
@@ -770,7 +771,8 @@ class ContextFilter:
         self._dense_head = (n, self._nw, self._zprev.shape[0], (self._cfg, pk.P, pk.flags, pk.logT, pk.dom,
                                                                pk.log_prior))
         # the phase plane's whole-run kernel (run_plane: no general step, nothing missing) and its arguments
-        self._plane_head = (self._cfg, pk.P, pk.flags, pk.log_prior) if self._dim == 2 else None
+        self._plane_head = (self._cfg, pk.P, pk.flags, pk.log_prior) \
+            if self._dim == 2 and not pk.flags[K.F_NOISE_SCALE] else None
 
     # ------------------------------------------------------------------ the windowed context
     def _window_reset(self, policy, missing, zarr, s, z):
@@ -1288,16 +1290,16 @@ class ContextFilter:
         T = Z.shape[0]
         n, nw, dz, head = self._dense_head
         pmask = self._pmask_rows[row]
-        fbuf = np.empty(n + dz + T)
-        ibuf = np.empty(3 * T + 1, dtype=np.int64)
         ubuf = np.empty(T * nw + nw, dtype=np.uint64)
         mu = np.empty((T, n)) if return_mu else self._no_mu
         plane = self._plane_head
-        if plane is not None:
-            fbuf = np.empty(5 * n + dz + T)          # (and run_plane's scratch after the outputs)
-            st, at, nseg, has_prev, nr, total = K.run_plane(*plane, pmask, Z, return_mu, mu, fbuf, ibuf, ubuf,
-                                                            self._dom_ok)
+        if plane is not None:                # the phase plane: run_plane (its scratch after the outputs)
+            fbuf = np.empty(5 * n + dz + T + _STACK)
+            ibuf = np.empty(3 * T + 1 + 3 * _STACK, dtype=np.int64)
+            st, at, nseg, has_prev, nr, total = K.run_plane(*plane, pmask, Z, return_mu, mu, fbuf, ibuf, ubuf)
         else:
+            fbuf = np.empty(n + dz + T)
+            ibuf = np.empty(3 * T + 1, dtype=np.int64)
             kernel = K.kernels_for(self.bank.dim)[2] if self._fused else K.run_dense
             st, at, nseg, has_prev, nr, total = kernel(*head, pmask, Z, return_mu, mu, fbuf, ibuf, ubuf)
         if st == K.STATUS_NONFINITE:
@@ -1356,7 +1358,7 @@ class ContextFilter:
         d["skipped"] = _NO_SKIPS
         # the filter's final state: views of the buffers — log_b is the result's too: nothing writes the
         # state's arrays in place before _bind_step has copied them into step_dense's buffers (a plain filter)
-        self._log_b, self._zprev, self._sprev, self._has_prev = log_b, fbuf[n:n + dz], ibuf[3 * T:], has_prev
+        self._log_b, self._zprev, self._sprev, self._has_prev = log_b, fbuf[n:n + dz], ibuf[3 * T:3 * T + 1], has_prev
         self._words = words
         self.policy = policy
         self._pmask = pmask
