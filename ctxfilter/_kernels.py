@@ -1077,10 +1077,14 @@ def _fill_dom_ok(cfg, P, flags, dom, z, s, dom_ok):
             dom_ok[k] = dom[s, k]
 
 
-@njit
-def work_shape(d, n):
-    """Shape of the float scratch array that :func:`step` and friends need (callable from Python too)."""
+def scratch_shape(d, n):
+    """Shape of the float scratch array that :func:`step` and friends need (Python; :func:`work_shape` in kernels)."""
     return (max(d, 1) + 2, n)
+
+
+work_shape = njit(scratch_shape)
+"""Shape of the float scratch array that :func:`step` and friends need (a kernel; from Python :func:`scratch_shape`,
+which compiles nothing)."""
 
 
 # ----------------------------------------------------------------------------- one step
@@ -1646,7 +1650,7 @@ def _pairwise_block(a, lo, n):
 PAIRWISE_STACK = 64      # depth of _pairwise_sum's stack: log2(n / 128) + 1 < 64 for any array
 
 
-@njit
+@njit(inline="always")
 def _pairwise_sum(a, lo, n, istack, left):
     """NumPy's pairwise summation of ``a[lo:lo + n]`` (``pairwise_sum`` in its loops), in its order.
 

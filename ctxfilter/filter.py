@@ -431,6 +431,9 @@ _NONFINITE = K.STATUS_NONFINITE
 # buffer, and its hot loop measured ≈ 4.5 % slower than run_one's on separate arrays (d = 2, n = 64, 20,000
 # steps; LLVM cannot tell the slices apart) — less than its ≈ 3 µs saved per call up to about this size
 _DENSE_MAX = 32768
+# run_plane's buffers measured no slower than run_one's separate arrays (n = 64: 1.1-1.3x faster at
+# 500 steps; at 20,000 see benchmarks/README.md): every length goes there
+_PLANE_MAX = 2 ** 62
 _STACK = K.PAIRWISE_STACK
 _EMPTY_RAISE = K.EMPTY_RAISE
 _NO_STEPS = np.zeros(0, dtype=np.int64)     # shared by every result without change points: read-only
@@ -741,7 +744,7 @@ class ContextFilter:
         self._zshape = (bank.dim,) if bank.kind == "linear" else None
         self._sprev = np.zeros(1, dtype=np.int64)
         self._has_prev = False
-        self._work = np.empty(K.work_shape(d, n))
+        self._work = np.empty(K.scratch_shape(d, n))
         self._ll = np.empty(n)
         self._dom_ok = np.empty(n, dtype=np.bool_)
         self._words = np.zeros((n + 63) // 64, dtype=np.uint64)
@@ -773,6 +776,7 @@ class ContextFilter:
         # the phase plane's whole-run kernel (run_plane: no general step, nothing missing) and its arguments
         self._plane_head = (self._cfg, pk.P, pk.flags, pk.log_prior) \
             if self._dim == 2 and not pk.flags[K.F_NOISE_SCALE] else None
+        self._dense_max = _DENSE_MAX if self._plane_head is None else _PLANE_MAX
 
     # ------------------------------------------------------------------ the windowed context
     def _window_reset(self, policy, missing, zarr, s, z):
@@ -1219,7 +1223,7 @@ class ContextFilter:
         if self._win is not None:
             return self._window_run(zs, policy, return_mu)
         if type(zs) is np.ndarray and zs.dtype is _F64 and zs.ndim == 2 and zs.shape[1] == self._dim \
-                and 0 < zs.shape[0] * self._n <= _DENSE_MAX and (fl := zs.flags).c_contiguous and fl.writeable \
+                and 0 < zs.shape[0] * self._n <= self._dense_max and (fl := zs.flags).c_contiguous and fl.writeable \
                 and not self._skipping:
             # the common case: a float64 (T, d) array; run_dense checks its values (finite) before it
             # writes anything, and takes few arguments (see run_dense); anything else goes the general way
