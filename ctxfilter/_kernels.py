@@ -1513,29 +1513,17 @@ def run_plane(cfg, P, flags, log_prior, pmask, Z, record_mu, mu_out, fbuf, ibuf,
     words = ubuf[T * nw:T * nw + nw]
     for wi in range(nw):
         words[wi] = np.uint64(0)
-    # the reset with observation 0 (start, _begin)
-    y10 = Z[0, 0]
-    y11 = Z[0, 1]
-    alive = _restart_plane(P, m, flags, log_prior, pmask, y10, y11, log_b, work)
-    x0 = y10                # the previous point (zprev, written at the end)
-    x1 = y11
-    mask_words(log_b, words)
-    for wi in range(nw):
-        masks_out[0, wi] = words[wi]
-    seg_out[0] = 0
-    ll_out[0] = 0.0 if alive > 0 else -np.inf
-    if record_mu:
-        _record_mu(log_b, mu_out, np.int64(0), work)
-    if alive == 0 and on_empty == EMPTY_RAISE:
-        return STATUS_EMPTY, np.int64(0), np.int64(0), True, np.int64(0), 0.0
-    nseg = np.int64(1)
+    nseg = np.int64(0)
     nr = np.int64(0)
     lazy = not record_mu
-    t = np.int64(1)
+    x0 = 0.0                # the previous point (zprev, written at the end)
+    x1 = 0.0
+    t = np.int64(0)
     while t < T:
+        # t = 0: the reset (start, _begin) — the restart below, with no set before it
         alive = _count_words(words)
         after = np.int64(0)     # (an empty set stays empty: step's update changes nothing)
-        if alive > 0:
+        if alive > 0 and t > 0:
             # run_one's hot loop (see there), nothing missing
             acc = 0.0
             cmp = 0.0
@@ -1574,16 +1562,18 @@ def run_plane(cfg, P, flags, log_prior, pmask, Z, record_mu, mu_out, fbuf, ibuf,
                 ll_out[t_last] = acc + cmp
             if after == alive:      # reached the end
                 continue
-        # the set changed at t (or was empty): settle the step as _settle_body does
+        # the set changed at t, or was empty (_settle_body), or t = 0 (the reset)
         y10 = Z[t, 0]
         y11 = Z[t, 1]
         rs = False
         lik = -np.inf
         if after > 0:
             lik = finish(log_b, _max4(log_b), work)
-        elif on_empty == EMPTY_RESET:      # emptied now, or empty already: (re)try a restart
-            _restart_plane(P, m, flags, log_prior, pmask, y10, y11, log_b, work)
-            rs = True
+        elif t == 0 or on_empty == EMPTY_RESET:      # emptied now, or empty already: (re)try a restart
+            after = _restart_plane(P, m, flags, log_prior, pmask, y10, y11, log_b, work)
+            rs = t > 0
+            if t == 0:
+                lik = 0.0 if after > 0 else -np.inf
         elif alive > 0 and on_empty == EMPTY_RAISE:
             return STATUS_EMPTY, t, nseg, True, np.int64(0), 0.0
         x0 = y10
@@ -1592,13 +1582,16 @@ def run_plane(cfg, P, flags, log_prior, pmask, Z, record_mu, mu_out, fbuf, ibuf,
         if rs:
             rpos[nr] = t
             nr += 1
-        if (after != alive or rs) and mask_words(log_b, words):
+        ch = mask_words(log_b, words) if (t == 0 or after != alive or rs) else False
+        if ch or t == 0:
             for wi in range(nw):
                 masks_out[nseg, wi] = words[wi]
             nseg += 1
         seg_out[t] = nseg - 1
         if record_mu:
             _record_mu(log_b, mu_out, t, work)
+        if t == 0 and after == 0 and on_empty == EMPTY_RAISE:
+            return STATUS_EMPTY, t, nseg, True, np.int64(0), 0.0
         t += 1
     zprev[0] = x0
     zprev[1] = x1
