@@ -67,6 +67,10 @@ C_M = 2
 C_ON_EMPTY = 3
 N_CFG = 4
 
+# kernels only ever called by other kernels: no wrapper for Python callers (numba would generate and
+# compile the unboxing of every argument; a first run() compiles less), nor for C callers
+_LEAF = dict(no_cpython_wrapper=True, no_cfunc_wrapper=True)
+
 # below this, exp() is exactly 0.0 in double precision (exp(-745.14) rounds to 0):
 # skipping the call changes no bit and avoids libm's slow path for tiny results
 EXP_CUTOFF = -746.0
@@ -287,7 +291,7 @@ def _plane_extra(P, m, flags, y10, y11, log_b, after):
     return alive
 
 
-@njit
+@njit(**_LEAF)
 def _restart_plane(P, m, flags, log_prior, pmask, y10, y11, log_b, work):
     """:func:`restart` from the models of ``pmask`` whose (closed) domain holds ``(y10, y11)``: the count.
 
@@ -887,7 +891,7 @@ _SHIFTER_BITS = 0x4338000000000000       # its bit pattern: bits(t) - this = the
 EXP_FAST_MIN = -708.0                    # below, exp() is subnormal or 0: libm's job
 
 
-@njit(fastmath={"contract"})
+@njit(fastmath={"contract"}, **_LEAF)
 def _exp_parts(x):
     """For ``x`` in [-708, 709]: ``(t, q)`` with ``exp(x) = s + s q``, ``s = 2**(j/64)``, ``j`` in ``t``'s low bits.
 
@@ -985,7 +989,7 @@ def _max4(v):
 
 # ----------------------------------------------------------------------------- stage 2
 
-@njit
+@njit(**_LEAF)
 def finish(log_b, mx, work):
     """Normalise ``log_b`` in place given its largest entry ``mx`` (finite); return the log normaliser.
 
@@ -1047,7 +1051,7 @@ def _count_words(words):
     return total
 
 
-@njit
+@njit(**_LEAF)
 def mask_words(log_b, words):
     """Pack ``isfinite(log_b)`` into uint64 words; return True iff they differ from ``words``."""
     n = log_b.shape[0]
@@ -1231,7 +1235,7 @@ def start(cfg, P, flags, dom, log_prior, pmask, log_b, zprev, sprev, missing0, z
 
 # ----------------------------------------------------------------------------- whole runs
 
-@njit
+@njit(**_LEAF)
 def _record_mu(log_b, mu_out, t, work):
     _exp_prepare(log_b, 0.0, work, 0, 1)
     for k in range(log_b.shape[0]):
