@@ -24,6 +24,14 @@ into arrays given by the caller.
 
 Continuous parameters: ``P`` of shape ``(R, n)``, one row per scalar parameter
 (:func:`layout`), one column per model — so a parameter of all models is contiguous.
+
+Compile time: numba compiles every callee a kernel reaches (in any branch) when the kernel
+is first called, links each callee's code into its caller and optimises and generates the
+whole again — each level of calls costs its subtree once more.  So the phase plane's
+common case, a first ``run()``, has a kernel of its own, :func:`run_plane`, that reaches
+only its hot loop and five small leaves; the general kernels (:func:`run_one`,
+:func:`step`, the symbol path, missing observations, step-scaled noise, other dimensions)
+compile when a trajectory or a bank first needs them.
 """
 
 from __future__ import annotations
@@ -1020,21 +1028,11 @@ def normalise(log_b, work):
 @njit
 def restart(log_b, log_prior, pmask, dom_ok, work):
     """``log_b`` <- priors of the models with ``pmask & dom_ok``, normalised. Returns count."""
-    return _restart_body(log_b, log_prior, pmask, dom_ok, work)
-
-
-@njit(inline="always")
-def _restart_body(log_b, log_prior, pmask, dom_ok, work):
-    """:func:`restart` (inlined where a kernel should not link one more function)."""
     n = log_b.shape[0]
-    alive = np.int64(0)
     for k in range(n):
         v = log_prior[k]
-        v = v if pmask[k] & dom_ok[k] else -np.inf
-        alive += 1 if v > -np.inf else 0
-        log_b[k] = v
-    if alive > 0:
-        finish(log_b, _max4(log_b), work)
+        log_b[k] = v if pmask[k] & dom_ok[k] else -np.inf
+    alive, lse = normalise(log_b, work)
     return alive
 
 
