@@ -233,9 +233,11 @@ def _scaled_update_2d(P, m, y00, y01, y10, y11, log_b):
 def _plane_loop(P, y00, y01, y10, y11, log_b, nu):
     """The phase plane's pass over models ``k < nu`` of a bank without step-scaled noise: models alive after.
 
-    Stages 1 and 2 in one loop (see :func:`_linear_update_2d`), shared by :func:`run_one` and
-    :func:`run_plane`.  The "largest excess" is written out as selects (``a if a > b else b``,
-    as :func:`_worse`): no call for numba to inline seven times.
+    :func:`run_plane`'s stages 1 and 2 in one loop: :func:`_linear_update_2d`'s unscaled pass,
+    operation for operation (``tests/test_filter_plane.py`` checks the two bit for bit; that one
+    stays as it was so that :func:`run_one` compiles to the same code).  The "largest excess" is
+    written out as selects (``a if a > b else b``, as :func:`_worse`): no call for numba to
+    inline seven times.
     """
     after = np.int64(0)      # (not a literal: see _combine)
     for k in range(nu):
@@ -359,7 +361,22 @@ def _linear_update_2d(P, m, flags, y0, Y, t, log_b, ok):
         for k in range(n):
             after += 1 if log_b[k] > -np.inf else 0
     nu = 0 if flags[F_NOISE_SCALE] != 0 else n       # the unscaled pass (below) runs for unscaled banks only
-    after += _plane_loop(P, y00, y01, y10, y11, log_b, nu)
+    for k in range(nu):
+        w0 = y10 - ((P[ob, k] + P[oA, k] * y00) + P[oA + 1, k] * y01)
+        w1 = y11 - ((P[ob + 1, k] + P[oA + 2, k] * y00) + P[oA + 3, k] * y01)
+        # linear_loglik's sums start from 0.0; leaving the "0.0 +" out changes no bit of q
+        # (it only turns a -0.0 into +0.0, and squares are +0.0 either way)
+        z0 = P[oL, k] * w0
+        z1 = P[oL + 2, k] * w0 + P[oL + 3, k] * w1
+        q = z0 * z0 + z1 * z1
+        e = _worse(_worse(_worse(P[olo, k] - y10, y10 - P[ohi, k]), _worse(P[olo + 1, k] - y11, y11 - P[ohi + 1, k])),
+                   _worse(_worse(abs(w0) - P[onh, k], abs(w1) - P[onh + 1, k]), q - P[orr, k]))
+        # every load unconditional (a conditional one compiles to a slow masked load);
+        # a NaN q (from overflowing inputs) fails "e <= 0" like any other failed check
+        v = log_b[k] + (P[oc, k] - 0.5 * q)
+        v = v if e <= 0.0 else -np.inf
+        after += 1 if v > -np.inf else 0
+        log_b[k] = v
     if m > 0 or flags[F_DOM_ELL] != 0:
         # polytope / ellipsoid domains: a pass of their own, after (rare; keeps the loop above branch-free)
         for k in range(n):
