@@ -249,8 +249,19 @@ class ContextRegistry:
         -------
         int
             Its id: ids are ``0, 1, …`` in order of first appearance.
+
+        Raises
+        ------
+        ParameterTypeError
+            If ``policy`` is not an integer or ``ctx`` not an iterable.
         """
-        key = (int(policy), frozenset(ctx))
+        if type(policy) is not int:             # (the filter's own calls pass ints: no check on its path)
+            policy = V.integer(policy, "policy", "ContextRegistry.id", minimum=0)
+        try:
+            key = (policy, frozenset(ctx))
+        except TypeError:
+            raise ParameterTypeError(f"The 'ctx' parameter of ContextRegistry.id must be an iterable of model "
+                                     f"indices; got {V.fmt(ctx)} ({type(ctx).__name__}).") from None
         i = self._ids.get(key)
         if i is None:
             i = len(self._items)

@@ -232,6 +232,10 @@ def sample_behavior(system: Any, controllers: Sequence[Any] | Mapping[int, Calla
     if executor is not None and not isinstance(executor, Executor):
         raise ParameterTypeError(f"The 'executor' parameter of {owner} must be a concurrent.futures.Executor or None; "
                                  f"got {type(executor).__name__}.")
+    if controllers is not None and (isinstance(controllers, (str, bytes)) or not isinstance(controllers, Iterable)):
+        raise ParameterTypeError(f"The 'controllers' parameter of {owner} must be a sequence of policies (or of "
+                                 f"callables), a dict or None; got {V.fmt(controllers)} "
+                                 f"({type(controllers).__name__}). The number of trials is 'n_trials'.")
     if isinstance(system, PhaseSystem):
         ctrls = list(system.policies if controllers is None else controllers)
         for c in ctrls:
@@ -338,7 +342,7 @@ def explained_fraction(bank: ModelBank, trials: TrialSet | Iterable[Trial], *, n
     Raises
     ------
     ParameterTypeError
-        If ``bank`` is not a ModelBank.
+        If ``bank`` is not a ModelBank or ``trials`` does not hold Trial objects.
     ValidationError
         If there are no trials.
 
@@ -362,9 +366,16 @@ def explained_fraction(bank: ModelBank, trials: TrialSet | Iterable[Trial], *, n
     if not isinstance(bank, ModelBank):
         raise ParameterTypeError(f"The 'bank' parameter of explained_fraction must be a ModelBank; got "
                                  f"{type(bank).__name__}.")
+    if isinstance(trials, (str, bytes, np.ndarray)) or not isinstance(trials, (TrialSet, Iterable)):
+        raise ParameterTypeError(f"The 'trials' parameter of explained_fraction must be a TrialSet or an iterable of "
+                                 f"Trial objects; got {V.fmt(trials)} ({type(trials).__name__}).")
     trials = list(trials.trials if isinstance(trials, TrialSet) else trials)
     if not trials:
         raise ValidationError("The 'trials' parameter of explained_fraction must hold at least one trial.")
+    wrong = next((i for i, t in enumerate(trials) if not isinstance(t, Trial)), None)
+    if wrong is not None:
+        raise ParameterTypeError(f"The 'trials' parameter of explained_fraction must hold Trial objects (a policy "
+                                 f"and observations each); item {wrong} is {type(trials[wrong]).__name__}.")
     frac = np.zeros(len(trials))
     lengths = np.array([len(t) for t in trials], dtype=float)
     known = [i for i, t in enumerate(trials) if t.policy in bank.policies]

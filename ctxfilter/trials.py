@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -105,6 +105,9 @@ class Trial:
             raise ValidationError(f"The 'policy' parameter of Trial must be a non-negative integer below 2**63; "
                                   f"got {self.policy!r}.")
         object.__setattr__(self, "policy", int(self.policy))
+        if self.annotations is not None and not isinstance(self.annotations, Mapping):
+            raise ParameterTypeError(f"The 'annotations' parameter of Trial must be a dict (string keys); got "
+                                     f"{V.fmt(self.annotations)} ({type(self.annotations).__name__}).")
         ann = dict(self.annotations or {})
         for key in ann:
             if not isinstance(key, str):
@@ -203,6 +206,9 @@ class TrialSet:
     """
 
     def __init__(self, trials: Iterable[Trial] = ()) -> None:
+        if isinstance(trials, (str, bytes, np.ndarray)) or not isinstance(trials, Iterable):
+            raise ParameterTypeError(f"The 'trials' parameter of TrialSet must be an iterable of Trial objects; got "
+                                     f"{V.fmt(trials)} ({type(trials).__name__}).")
         trials = tuple(trials)
         for i, t in enumerate(trials):
             if not isinstance(t, Trial):

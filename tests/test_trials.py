@@ -96,3 +96,25 @@ def test_trialset_with_nan_annotations_equals_its_loaded_copy(tmp_path):
     other = cf.TrialSet([cf.Trial(obs, policy=0, annotations={"performance": 0.5, "model": 1,
                                                               "scores": [1.0, float("nan")]})])
     assert other != ts
+
+
+def test_wrong_containers_get_clear_errors():
+    """Review 12 #17: raw ValueError / TypeError / AttributeError for the wrong kind of container."""
+    from ctxfilter.systems import figure1
+    system = figure1()
+    z = system.sample_trial(policy=0, rng=1).observations
+    cases = [(lambda: cf.Trial(z, policy=0, annotations="x"), "'annotations' parameter of Trial must be a dict"),
+             (lambda: cf.Trial(z, policy=0, annotations=np.zeros(3)), "'annotations'"),
+             (lambda: cf.TrialSet(5), "'trials' parameter of TrialSet must be an iterable"),
+             (lambda: cf.TrialSet(np.array(5.0)), "'trials' parameter of TrialSet"),
+             (lambda: cf.explained_fraction(system.bank, [z]), "must hold Trial objects"),
+             (lambda: cf.explained_fraction(system.bank, "trials.npz"), "'trials' parameter of explained_fraction"),
+             (lambda: cf.sample_behavior(system, 3, seed=0, progress=False), "The number of trials is 'n_trials'"),
+             (lambda: cf.ContextRegistry().id(None, {1}), "'policy' parameter of ContextRegistry.id"),
+             (lambda: cf.ContextRegistry().id(float("nan"), {1}), "'policy'"),
+             (lambda: cf.ContextRegistry().id(0, 5), "'ctx' parameter of ContextRegistry.id")]
+    for make, match in cases:
+        with pytest.raises(cf.ParameterTypeError, match=match):
+            make()
+    reg = cf.ContextRegistry()
+    assert reg.id(np.int64(1), [2]) == 0 and reg.id(1, {2}) == 0              # NumPy integers still welcome
