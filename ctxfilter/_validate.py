@@ -250,6 +250,13 @@ def _holds_bool(seq, depth: int = 2) -> bool:
 holds_bool = _holds_bool            # (for the other modules' checks of point lists)
 
 
+def unmasked(z: np.ma.MaskedArray) -> np.ndarray:
+    """A masked array's values with NaN where masked: masked observations are missing ones (review 12 #9)."""
+    if z.dtype.kind not in "iuf":
+        return np.asarray(z)                        # refused by the caller's dtype check
+    return np.ma.filled(z.astype(np.float64), np.nan)
+
+
 def observation(z, owner: str, *, dim: int | None, n_symbols: int | None, name: str = "z"):
     """One observation for a filter step -> ``(missing, point, symbol)``.
 
@@ -259,14 +266,19 @@ def observation(z, owner: str, *, dim: int | None, n_symbols: int | None, name: 
     """
     if z is None:
         return True, None, 0
+    if isinstance(z, np.ma.MaskedArray):
+        z = unmasked(z)
     if dim is not None:
         d = dim
-        if isinstance(z, np.ndarray) and z.dtype == np.float64 and z.shape == (d,):
+        if type(z) is np.ndarray and z.dtype == np.float64 and z.shape == (d,):
             # the common case, checked cheaply; a read-only array is another type to numba (a second
             # compilation of every step kernel, seconds): copied, as observations() does
             arr = z if z.flags.writeable else z.copy()
         else:
-            raw = np.asarray(z) if not isinstance(z, (str, bytes)) else None
+            try:
+                raw = np.asarray(z) if not isinstance(z, (str, bytes)) else None
+            except ValueError:                   # a ragged sequence
+                raw = None
             if raw is None or raw.dtype.kind not in "iuf" or (isinstance(z, (list, tuple)) and _holds_bool(z)):
                 raise ParameterTypeError(f"The {name!r} parameter of {owner} must be a length-{d} vector of real "
                                          f"numbers or None; got {z!r}.")
@@ -313,6 +325,8 @@ def observations(zs, owner: str, name: str, *, dim: int | None, n_symbols: int |
         return zs, NO_SYMBOLS, np.zeros(zs.shape[0], dtype=np.bool_)
     if isinstance(zs, (str, bytes)):
         raise ParameterTypeError(f"The {name!r} parameter of {owner} must be an array of observations; got a string.")
+    if isinstance(zs, np.ma.MaskedArray):
+        zs = unmasked(zs)
     if dim is not None:
         d = dim
         if isinstance(zs, (list, tuple)) and any(z is None for z in zs):

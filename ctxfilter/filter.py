@@ -948,10 +948,10 @@ class ContextFilter:
         try:
             policy = self.bank.check_policy(policy, owner)
         except ParameterTypeError:
-            if np.ndim(policy) >= 1 and isinstance(z, (int, np.integer)) and not isinstance(z, bool):
-                raise ParameterTypeError(f"{owner} takes (policy, z) — the policy first; got an array of shape "
-                                         f"{np.shape(policy)} for 'policy' and the integer {z!r} for 'z' (note: run "
-                                         "takes (zs, policy)).") from None
+            if _is_sequence(policy) and isinstance(z, (int, np.integer)) and not isinstance(z, bool):
+                raise ParameterTypeError(f"{owner} takes (policy, z) — the policy first; got {_what(policy)} for "
+                                         f"'policy' and the integer {z!r} for 'z' (note: run takes (zs, policy)).") \
+                    from None
             raise
         missing, zarr, s = self._one(z, owner)
         if self._win is not None:
@@ -1223,10 +1223,9 @@ class ContextFilter:
             return_mu = V.flag(return_mu, "return_mu", owner)
         row = self._policy_rows.get(policy) if type(policy) is int else None
         if row is None:                          # not a plain int of the bank: the full check (and its message)
-            if isinstance(zs, (int, np.integer)) and not isinstance(zs, bool) and np.ndim(policy) >= 1:
+            if isinstance(zs, (int, np.integer)) and not isinstance(zs, bool) and _is_sequence(policy):
                 raise ParameterTypeError(f"{owner} takes (zs, policy) — the trajectory first; got the integer {zs!r} "
-                                         f"for 'zs' and an array of shape {np.shape(policy)} for 'policy' (note: "
-                                         "reset takes (policy, z)).")
+                                         f"for 'zs' and {_what(policy)} for 'policy' (note: reset takes (policy, z)).")
             policy = self.bank.check_policy(policy, owner)
             row = self.bank.policy_row(policy)
         if self._win is not None:
@@ -1404,6 +1403,18 @@ class ContextFilter:
             return f"ContextFilter({self.bank!r}, on_empty={self.on_empty!r}; not reset)"
         return (f"ContextFilter(policy={self.policy}, context={self.bank.format_set(self.context)}, "
                 f"on_empty={self.on_empty!r})")
+
+
+def _is_sequence(x) -> bool:
+    """An array or a (possibly ragged) list / tuple: what a trajectory passed for the policy looks like."""
+    return isinstance(x, (list, tuple)) or (isinstance(x, np.ndarray) and x.ndim >= 1)
+
+
+def _what(x) -> str:
+    try:
+        return f"an array of shape {np.shape(x)}"
+    except ValueError:
+        return f"a ragged {type(x).__name__} of {len(x)} items"
 
 
 def filter_batch(bank: ModelBank, trajectories: Sequence[ArrayLike] | Iterable[Trial],

@@ -135,6 +135,38 @@ def test_swapped_arguments_get_a_hint():
         cf.ContextFilter(bank).run(0, Z)
     with pytest.raises(cf.ParameterTypeError, match=r"takes \(policy, z\)"):
         cf.ContextFilter(bank).reset(Z[0], 0)
+    # review 12 #15: ragged input gave NumPy's ValueError, from the hint itself and from reset/update
+    ragged = [[0.1, 0.2], [0.3]]
+    with pytest.raises(cf.ParameterTypeError, match=r"takes \(policy, z\).*a ragged list of 2 items"):
+        cf.ContextFilter(bank).reset(ragged, 0)
+    with pytest.raises(cf.ParameterTypeError, match=r"takes \(zs, policy\).*a ragged list"):
+        cf.ContextFilter(bank).run(0, ragged)
+    f = cf.ContextFilter(bank)
+    with pytest.raises(cf.ParameterTypeError, match="'z' parameter of ContextFilter.reset"):
+        f.reset(0, ragged)
+    f.reset(0, Z[0])
+    with pytest.raises(cf.ParameterTypeError, match="'z' parameter of ContextFilter.update"):
+        f.update(ragged)
+
+
+def test_masked_observations_are_missing_ones():
+    """Review 12 #9: a masked row crashed update()/reset() with a raw TypeError, and run() used the hidden
+    values; a masked entry now reads as missing (NaN) in every path."""
+    system = figure1()
+    z = system.sample_trial(policy=0, rng=3).observations
+    m = np.ma.masked_array(z.copy(), mask=np.zeros_like(z, dtype=bool))
+    m.mask[2] = True
+    m.mask[4, 1] = True                                  # one coordinate masked: the observation is missing
+    nan = np.where(m.mask, np.nan, z)
+    want = cf.ContextFilter(system.bank).run(nan, 0)
+    assert cf.ContextFilter(system.bank).run(m, 0) == want
+    f, g = cf.ContextFilter(system.bank), cf.ContextFilter(system.bank)
+    f.reset(0, m[0])
+    g.reset(0, nan[0])
+    for t in range(1, len(z)):
+        f.update(m[t])
+        g.update(nan[t])
+        np.testing.assert_array_equal(f.log_mu, g.log_mu)
 
 
 def test_filter_batch_takes_trials_and_their_policies():
