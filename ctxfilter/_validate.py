@@ -37,13 +37,19 @@ def float_array(value, name: str, owner: str, *, ndim: int | None = None,
         raise ParameterTypeError(
             f"The {name!r} parameter of {owner} must be an array of real numbers; got the string {value!r}.")
     try:
-        arr = np.array(value, dtype=np.float64, copy=True, order="C")
+        src = value if isinstance(value, np.ndarray) else np.asarray(value)
+    except (TypeError, ValueError) as exc:       # e.g. a ragged sequence
+        raise ParameterTypeError(
+            f"The {name!r} parameter of {owner} must be an array of real numbers; got {fmt(value)} "
+            f"({type(value).__name__}).") from exc
+    if np.iscomplexobj(src):                     # refused before numpy's ComplexWarning (an error under -W error)
+        raise ParameterTypeError(f"The {name!r} parameter of {owner} must be real; got complex values.")
+    try:
+        arr = np.array(src, dtype=np.float64, copy=True, order="C")
     except (TypeError, ValueError) as exc:
         raise ParameterTypeError(
             f"The {name!r} parameter of {owner} must be an array of real numbers; got {fmt(value)} "
             f"({type(value).__name__}).") from exc
-    if np.iscomplexobj(np.asarray(value)):
-        raise ParameterTypeError(f"The {name!r} parameter of {owner} must be real; got complex values.")
     if ndim is not None and arr.ndim != ndim:
         raise ValidationError(
             f"The {name!r} parameter of {owner} must be {ndim}-dimensional; got shape {arr.shape}.")
@@ -188,6 +194,9 @@ class ArrayValue:
 # ----------------------------------------------------------------------------- points and symbols
 def points(w, d: int, owner: str, name: str) -> tuple[np.ndarray, bool]:
     """One point ``(d,)`` or many ``(N, d)`` -> ``((N, d) float array, single)``."""
+    if (isinstance(w, (list, tuple)) and _holds_bool(w)) or (isinstance(w, np.ndarray) and w.dtype == np.bool_):
+        # (review 12 #14: read as 1.0 / 0.0 otherwise)
+        raise ParameterTypeError(f"The {name!r} parameter of {owner} must hold numbers; got booleans.")
     arr = float_array(w, name, owner)
     if arr.ndim == 1 and arr.shape[0] == d:
         return arr[None, :], True
@@ -238,6 +247,16 @@ def _holds_bool(seq, depth: int = 2) -> bool:
     return False
 
 
+holds_bool = _holds_bool            # (for the other modules' checks of point lists)
+
+
+def unmasked(z: np.ma.MaskedArray) -> np.ndarray:
+    """A masked array's values with NaN where masked: masked observations are missing ones (review 12 #9)."""
+    if z.dtype.kind not in "iuf":
+        return np.asarray(z)                        # refused by the caller's dtype check
+    return np.ma.filled(z.astype(np.float64), np.nan)
+
+
 def observation(z, owner: str, *, dim: int | None, n_symbols: int | None, name: str = "z"):
     """One observation for a filter step -> ``(missing, point, symbol)``.
 
@@ -247,14 +266,19 @@ def observation(z, owner: str, *, dim: int | None, n_symbols: int | None, name: 
     """
     if z is None:
         return True, None, 0
+    if isinstance(z, np.ma.MaskedArray):
+        z = unmasked(z)
     if dim is not None:
         d = dim
-        if isinstance(z, np.ndarray) and z.dtype == np.float64 and z.shape == (d,):
+        if type(z) is np.ndarray and z.dtype == np.float64 and z.shape == (d,):
             # the common case, checked cheaply; a read-only array is another type to numba (a second
             # compilation of every step kernel, seconds): copied, as observations() does
             arr = z if z.flags.writeable else z.copy()
         else:
-            raw = np.asarray(z) if not isinstance(z, (str, bytes)) else None
+            try:
+                raw = np.asarray(z) if not isinstance(z, (str, bytes)) else None
+            except ValueError:                   # a ragged sequence
+                raw = None
             if raw is None or raw.dtype.kind not in "iuf" or (isinstance(z, (list, tuple)) and _holds_bool(z)):
                 raise ParameterTypeError(f"The {name!r} parameter of {owner} must be a length-{d} vector of real "
                                          f"numbers or None; got {z!r}.")
@@ -301,6 +325,8 @@ def observations(zs, owner: str, name: str, *, dim: int | None, n_symbols: int |
         return zs, NO_SYMBOLS, np.zeros(zs.shape[0], dtype=np.bool_)
     if isinstance(zs, (str, bytes)):
         raise ParameterTypeError(f"The {name!r} parameter of {owner} must be an array of observations; got a string.")
+    if isinstance(zs, np.ma.MaskedArray):
+        zs = unmasked(zs)
     if dim is not None:
         d = dim
         if isinstance(zs, (list, tuple)) and any(z is None for z in zs):

@@ -43,6 +43,7 @@ Conventions
 
 from __future__ import annotations
 
+import copy
 import math
 import numbers
 import threading
@@ -248,8 +249,19 @@ class ContextRegistry:
         -------
         int
             Its id: ids are ``0, 1, …`` in order of first appearance.
+
+        Raises
+        ------
+        ParameterTypeError
+            If ``policy`` is not an integer or ``ctx`` not an iterable.
         """
-        key = (int(policy), frozenset(ctx))
+        if type(policy) is not int:             # (the filter's own calls pass ints: no check on its path)
+            policy = V.integer(policy, "policy", "ContextRegistry.id", minimum=0)
+        try:
+            key = (policy, frozenset(ctx))
+        except TypeError:
+            raise ParameterTypeError(f"The 'ctx' parameter of ContextRegistry.id must be an iterable of model "
+                                     f"indices; got {V.fmt(ctx)} ({type(ctx).__name__}).") from None
         i = self._ids.get(key)
         if i is None:
             i = len(self._items)
@@ -944,10 +956,10 @@ class ContextFilter:
         try:
             policy = self.bank.check_policy(policy, owner)
         except ParameterTypeError:
-            if np.ndim(policy) >= 1 and isinstance(z, (int, np.integer)) and not isinstance(z, bool):
-                raise ParameterTypeError(f"{owner} takes (policy, z) — the policy first; got an array of shape "
-                                         f"{np.shape(policy)} for 'policy' and the integer {z!r} for 'z' (note: run "
-                                         "takes (zs, policy)).") from None
+            if _is_sequence(policy) and isinstance(z, (int, np.integer)) and not isinstance(z, bool):
+                raise ParameterTypeError(f"{owner} takes (policy, z) — the policy first; got {_what(policy)} for "
+                                         f"'policy' and the integer {z!r} for 'z' (note: run takes (zs, policy)).") \
+                    from None
             raise
         missing, zarr, s = self._one(z, owner)
         if self._win is not None:
@@ -1164,7 +1176,12 @@ class ContextFilter:
             dm = mk - mean
             ck = models[k].noise.cov
             if models[k].step_scale > 0.0:
-                ck = ck * float(models[k]._scales(y[None, :])[0]) ** 2
+                sk = float(models[k]._scales(y[None, :])[0])
+                if not sk < 1e150:          # its square, the covariance's factor, would overflow (review 12 #2)
+                    raise ValidationError(f"ContextFilter.predict: model {k}'s noise scale at the last observation "
+                                          f"is {sk:.3g} (1 + step_scale * |predicted step|); the predicted "
+                                          "covariance is not representable in float64.")
+                ck = ck * (sk * sk)
             cov += wk * (ck + np.outer(dm, dm))
 
         return Prediction(mean, 0.5 * (cov + cov.T))
@@ -1214,10 +1231,9 @@ class ContextFilter:
             return_mu = V.flag(return_mu, "return_mu", owner)
         row = self._policy_rows.get(policy) if type(policy) is int else None
         if row is None:                          # not a plain int of the bank: the full check (and its message)
-            if isinstance(zs, (int, np.integer)) and not isinstance(zs, bool) and np.ndim(policy) >= 1:
+            if isinstance(zs, (int, np.integer)) and not isinstance(zs, bool) and _is_sequence(policy):
                 raise ParameterTypeError(f"{owner} takes (zs, policy) — the trajectory first; got the integer {zs!r} "
-                                         f"for 'zs' and an array of shape {np.shape(policy)} for 'policy' (note: "
-                                         "reset takes (policy, z)).")
+                                         f"for 'zs' and {_what(policy)} for 'policy' (note: reset takes (policy, z)).")
             policy = self.bank.check_policy(policy, owner)
             row = self.bank.policy_row(policy)
         if self._win is not None:
@@ -1389,11 +1405,30 @@ class ContextFilter:
         state["_step_head"] = None
         return state
 
+    def __copy__(self):
+        """An independent filter in the same state (review 12 #6: a shallow copy shared the state arrays,
+        the window's ring and the skip state, which ``update`` writes in place).  The bank, the
+        effective banks and the registry stay shared, as a copy's are expected to be."""
+        shared = [self.bank, self.effective_bank, self._pk, self.registry, *self.__dict__.get("_banks", ())]
+        return copy.deepcopy(self, {id(x): x for x in shared})
+
     def __repr__(self):
         if self.policy is None:
             return f"ContextFilter({self.bank!r}, on_empty={self.on_empty!r}; not reset)"
         return (f"ContextFilter(policy={self.policy}, context={self.bank.format_set(self.context)}, "
                 f"on_empty={self.on_empty!r})")
+
+
+def _is_sequence(x) -> bool:
+    """An array or a (possibly ragged) list / tuple: what a trajectory passed for the policy looks like."""
+    return isinstance(x, (list, tuple)) or (isinstance(x, np.ndarray) and x.ndim >= 1)
+
+
+def _what(x) -> str:
+    try:
+        return f"an array of shape {np.shape(x)}"
+    except ValueError:
+        return f"a ragged {type(x).__name__} of {len(x)} items"
 
 
 def filter_batch(bank: ModelBank, trajectories: Sequence[ArrayLike] | Iterable[Trial],

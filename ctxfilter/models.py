@@ -32,6 +32,8 @@ from .domains import Domain, domain_from_state
 from .errors import ParameterTypeError, ValidationError
 from .noise import Noise, noise_from_state
 
+_KAPPA_MAX = 1e150
+
 __all__ = ["LinearPhaseModel", "MarkovModel"]
 
 
@@ -83,7 +85,7 @@ class LinearPhaseModel:
         non-negative integer, ``label`` not a string, or ``step_scale`` not a number.
     ValidationError
         If ``A``, ``b``, the noise and the domain do not share one dimension ``d``, an
-        array is not finite, or ``step_scale`` is negative or not finite.
+        array is not finite, or ``step_scale`` is negative or above 1e150.
 
     See Also
     --------
@@ -151,8 +153,9 @@ class LinearPhaseModel:
             raise ParameterTypeError(f"The 'domain' parameter of {owner} must be a Box, Polytope or Ellipsoid; "
                                      f"got {type(domain).__name__}.")
         d = noise.dim
-        A_arr = V.float_array(np.atleast_2d(A) if np.ndim(A) == 0 else A, "A", owner, shape=(d, d))
-        b_arr = V.float_array(np.atleast_1d(b), "b", owner, shape=(d,))
+        A0, b0 = V.float_array(A, "A", owner), V.float_array(b, "b", owner)     # (ragged input refused by name)
+        A_arr = V.float_array(A0.reshape(1, 1) if A0.ndim == 0 else A0, "A", owner, shape=(d, d))
+        b_arr = V.float_array(np.atleast_1d(b0), "b", owner, shape=(d,))
         if domain.dim != d:
             raise ValidationError(f"The 'domain' parameter of {owner} must have dimension {d} (that of the noise); "
                                   f"got dimension {domain.dim}.")
@@ -161,6 +164,9 @@ class LinearPhaseModel:
         self.policy = _check_policy(policy, owner)
         self.label = _check_label(label, owner)
         self.step_scale = V.positive_float(step_scale, "step_scale", owner, allow_zero=True)
+        if self.step_scale > _KAPPA_MAX:         # s = 1 + κ|g| and its square must stay finite (review 12 #2)
+            raise ValidationError(f"The 'step_scale' parameter of {owner} must be at most {_KAPPA_MAX:g}; "
+                                  f"got {step_scale!r}.")
         self._packed_cache = None
 
     def _entry(self):
@@ -316,7 +322,7 @@ class LinearPhaseModel:
         stop_outside = V.flag(stop_outside, "stop_outside", owner)
         rng = V.rng_from(rng, owner=owner)
         n_steps = V.integer(n_steps, "n_steps", owner, minimum=0)
-        y = V.float_array(np.atleast_1d(y0), "y0", owner, shape=(self.dim,)).copy()
+        y = V.float_array(np.atleast_1d(V.float_array(y0, "y0", owner)), "y0", owner, shape=(self.dim,)).copy()
         if not self.contains(y):
             raise ValidationError(f"The 'y0' parameter of {owner} must lie in the model's domain ({self.domain}); got {y}.")
         out = [y.copy()]

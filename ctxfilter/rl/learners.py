@@ -77,13 +77,23 @@ def _common(Q, s, a, reward, discount, s_next, done, alpha, owner):
     a = V.integer(a, "a", owner, minimum=0, maximum=m - 1)
     s_next = V.integer(s_next, "s_next", owner, minimum=0, maximum=n - 1)
     done = V.flag(done, "done", owner)
-    vals = [float(V.float_array(x, name, owner, ndim=0)) for x, name in
-            ((reward, "reward"), (discount, "discount"), (alpha, "alpha"))]
+    vals = [_number(x, name, owner) for x, name in ((reward, "reward"), (discount, "discount"), (alpha, "alpha"))]
     if not 0.0 <= vals[1] <= 1.0:
         raise ValidationError(f"The 'discount' parameter of {owner} must be in [0, 1] (γ^τ); got {vals[1]!r}.")
     if not 0.0 < vals[2] <= 1.0:
         raise ValidationError(f"The 'alpha' parameter of {owner} must be in (0, 1]; got {vals[2]!r}.")
+    # the entries the update reads (not the whole table: O(n_actions) per call)
+    if not (np.isfinite(Q[s, a]) and np.isfinite(Q[s_next]).all()):
+        raise ValidationError(f"The 'Q' parameter of {owner} must hold finite values where the update reads them; "
+                              f"got Q[{s}, {a}] = {Q[s, a]!r} and row {s_next} = {V.fmt(Q[s_next])}.")
     return s, a, s_next, done, vals
+
+
+def _number(x, name: str, owner: str) -> float:
+    if isinstance(x, (bool, np.bool_)):        # True would be read as 1.0 (the flags refuse 1 likewise)
+        raise ParameterTypeError(f"The {name!r} parameter of {owner} must be a real number, not a boolean; "
+                                 f"got {x!r}.")
+    return float(V.float_array(x, name, owner, ndim=0))
 
 
 def q_update(Q: np.ndarray, s: int, a: int, reward: float, discount: float, s_next: int, done: bool,
@@ -116,11 +126,11 @@ def q_update(Q: np.ndarray, s: int, a: int, reward: float, discount: float, s_ne
     Raises
     ------
     ParameterTypeError
-        If ``Q`` is not a float64 NumPy array, or a number is not a number.
+        If ``Q`` is not a float64 NumPy array, or a number is not a real number (booleans included).
     ValidationError
         If ``Q`` is not a writable C-contiguous 2-D table, ``s``, ``a`` or ``s_next``
-        is outside it, a number is not finite, or ``alpha`` is outside ``(0, 1]`` or
-        ``discount`` (and ``lam``) outside ``[0, 1]``.
+        is outside it, a number (or an entry of ``Q`` the update reads) is not finite,
+        or ``alpha`` is outside ``(0, 1]`` or ``discount`` outside ``[0, 1]``.
 
     See Also
     --------
@@ -182,10 +192,11 @@ def qlambda_update(Q: np.ndarray, E: np.ndarray, s: int, a: int, reward: float, 
     Raises
     ------
     ParameterTypeError
-        If ``Q`` is not a float64 NumPy array, or a number is not a number.
+        If ``Q`` is not a float64 NumPy array, or a number is not a real number (booleans included).
     ValidationError
         If ``Q`` is not a writable C-contiguous 2-D table, ``s``, ``a`` or ``s_next``
-        is outside it, a number is not finite, or ``alpha`` is outside ``(0, 1]`` or
+        is outside it, a number (or an entry of ``Q`` the update reads) is not finite,
+        ``E`` shares memory with ``Q``, or ``alpha`` is outside ``(0, 1]`` or
         ``discount`` (and ``lam``) outside ``[0, 1]``.
 
     See Also
@@ -195,8 +206,11 @@ def qlambda_update(Q: np.ndarray, E: np.ndarray, s: int, a: int, reward: float, 
     owner = "qlambda_update"
     Q = _table(Q, "Q", owner)
     E = _table(E, "E", owner, shape=Q.shape)
+    if np.shares_memory(Q, E):
+        raise ValidationError(f"The 'E' parameter of {owner} must be a table of its own (the eligibility traces); "
+                              "got an array that shares memory with Q.")
     s, a, s_next, done, (reward, discount, alpha) = _common(Q, s, a, reward, discount, s_next, done, alpha, owner)
-    lam = float(V.float_array(lam, "lam", owner, ndim=0))
+    lam = _number(lam, "lam", owner)
     if not 0.0 <= lam <= 1.0:
         raise ValidationError(f"The 'lam' parameter of {owner} must be in [0, 1]; got {lam!r}.")
     replacing = V.flag(replacing, "replacing", owner)
@@ -244,13 +258,14 @@ class _Labels:
     def tuple(self) -> tuple:
         return tuple(range(self.identity)) if self.identity else tuple(self.labels)
 
-    def find(self, lab, add: bool = False) -> int:
+    def find(self, lab, add: bool = False, param: str | None = None, where: str | None = None) -> int:
+        """Index of ``lab``; ``param`` / ``where`` name the argument and method in the error."""
         if type(lab) is np.ndarray:
             lab = _plain(lab)
         if self.identity:
             if isinstance(lab, (int, np.integer)) and not isinstance(lab, (bool, np.bool_)) and 0 <= lab < self.identity:
                 return int(lab)
-            raise ValidationError(f"Unknown {self.what[:-1]} {lab!r} in {self.owner}: labels are 0..{self.identity - 1}.")
+            raise ValidationError(self._unknown(lab, param, where, f"0..{self.identity - 1}"))
         try:
             return self.index[lab]
         except KeyError:
@@ -263,7 +278,13 @@ class _Labels:
             self.index[lab] = len(self.labels)
             self.labels.append(lab)
             return len(self.labels) - 1
-        raise ValidationError(f"Unknown {self.what[:-1]} {lab!r} in {self.owner}.")
+        raise ValidationError(self._unknown(lab, param, where, ""))
+
+    def _unknown(self, lab, param, where, labels) -> str:
+        if param is None:
+            return f"Unknown {self.what[:-1]} {lab!r} in {self.owner}" + (f": labels are {labels}." if labels else ".")
+        return (f"The {param!r} parameter of {where or self.owner} must be a known {self.what[:-1]}"
+                + (f" (labels {labels})" if labels else "") + f"; got {lab!r}.")
 
 
 def _plain(lab):
@@ -362,8 +383,8 @@ class _TabularQ:
         arr = V.float_array(q, "q", f"{self._owner}.set_q_table", shape=(self.n_states, len(self._actions)))
         self._Q[: self.n_states] = arr
 
-    def _row(self, s, add: bool = True) -> int:
-        i = self._states.find(s, add=add)
+    def _row(self, s, add: bool = True, param: str | None = None, where: str | None = None) -> int:
+        i = self._states.find(s, add=add, param=param, where=where)
         if i >= self._Q.shape[0]:
             cap = max(2 * self._Q.shape[0], i + 1)
             Q = np.full((cap, self._Q.shape[1]), self.initial_q)
@@ -395,7 +416,7 @@ class _TabularQ:
         """
         if self._states.growing and not self._known(s):
             return np.full(len(self._actions), self.initial_q)
-        return self._Q[self._row(s, add=False)].copy()
+        return self._Q[self._row(s, add=False, param="s", where=f"{self._owner}.q_values")].copy()
 
     def value(self, s: Hashable) -> float:
         """The state's value ``max_a Q(s, a)``.
@@ -487,9 +508,9 @@ class _TabularQ:
             raise ParameterTypeError(f"The 'done' parameter of {owner} must be a bool; got {done!r}.")
         if s_next is None and not done:
             raise ValidationError(f"The 's_next' parameter of {owner} may be None only when done=True.")
-        i = self._row(s)
-        j = self._actions.find(_plain(a))
-        k = i if s_next is None else self._row(s_next)
+        i = self._row(s, param="s", where=owner)
+        j = self._actions.find(_plain(a), param="a", where=owner)
+        k = i if s_next is None else self._row(s_next, param="s_next", where=owner)
         return i, j, float(r), float(self._gamma ** float(tau)), k, bool(done)
 
     def update(self, s: Hashable, a: Hashable, reward: float, tau: float = 1, s_next: Hashable | None = None,
