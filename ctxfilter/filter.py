@@ -443,8 +443,9 @@ _NONFINITE = K.STATUS_NONFINITE
 # buffer, and its hot loop measured ≈ 4.5 % slower than run_one's on separate arrays (d = 2, n = 64, 20,000
 # steps; LLVM cannot tell the slices apart) — less than its ≈ 3 µs saved per call up to about this size
 _DENSE_MAX = 32768
-# run_plane's buffers measured no slower than run_one's separate arrays (n = 64: 1.1-1.3x faster at
-# 500 steps; at 20,000 see benchmarks/README.md): every length goes there
+# run_plane (the phase plane's kernel, its outputs in the same buffers) measured no slower than run_one's
+# separate arrays: n = 64, d = 2, 20,000 steps 1.03x / 1.04x (beliefs off / on; 500 steps, against run_dense,
+# 1.23x / 1.10x; ab_inprocess, README): a plane trajectory of any length goes there
 _PLANE_MAX = 2 ** 62
 _STACK = K.PAIRWISE_STACK
 _EMPTY_RAISE = K.EMPTY_RAISE
