@@ -379,6 +379,19 @@ class FilterResult:
     def __len__(self) -> int:
         return self.context_ids.shape[0]
 
+    def __getstate__(self):
+        # a filter_batch result pickles its own fields, not the whole batch it slices them from
+        d = self.__dict__
+        batch = d.get("_batch")
+        if batch is None:
+            return d
+        state = {k: v for k, v in d.items() if k not in ("_batch", "_i")}
+        for name in _BATCH_FIELDS:
+            state[name] = getattr(self, name)
+        if "final_log_mu" not in state:
+            state["_raw_log_b"] = batch.log_b[d["_i"]]
+        return state
+
     def contexts(self) -> list[frozenset]:
         """The context set after each observation.
 
@@ -408,7 +421,8 @@ class _FinalLogMu:
 
     A non-data descriptor: a value given to ``__init__`` (or computed once) lives in the
     instance's ``__dict__`` and wins.  :meth:`ContextFilter.run` stores the raw beliefs
-    (``_raw_log_b``, a copy of its own) instead of normalising them per call; the value is
+    (``_raw_log_b``, a copy of its own) instead of normalising them per call, a
+    :func:`filter_batch` result finds them in its :class:`_Batch`; the value is
     :func:`_normalised_row` of them, the same bits as when it was computed eagerly.
     """
 
@@ -417,6 +431,8 @@ class _FinalLogMu:
             return None                      # the field's default, as the dataclass had it
         d = obj.__dict__
         raw = d.get("_raw_log_b")
+        if raw is None and "_batch" in d:    # a filter_batch result: its row of the batch's final log beliefs
+            raw = d["_batch"].log_b[d["_i"]]
         value = None if raw is None else _normalised_row(raw)
         d["final_log_mu"] = value
         return value
@@ -524,77 +540,165 @@ def _build_results(bank, registry, policies, offsets, nsegs, seg, masks, ll, res
 
     Trajectory ``i`` has rows ``offsets[i]:offsets[i+1]`` of the kernel outputs and
     ``nsegs[i]`` context segments, whose bit masks are the first ``nsegs[i]`` of its rows
-    of ``masks``.  Each distinct (policy, set) is unpacked and registered once.
-    ``run`` builds its one result through here too, so both give the same numbers.
+    of ``masks``.  Each distinct (policy, set) is unpacked and registered once, here, in
+    order of first appearance.  The results share one :class:`_Batch` of the whole-batch
+    arrays and slice their per-trajectory fields from it on first access (the same
+    values, and the same bits, as slicing them here: most callers read few fields of few
+    results, and a result of a few scalars is cheaper to build and to collect).
     """
     n = len(bank)
     N = len(policies)
     offsets = np.asarray(offsets, dtype=np.int64)
     starts = offsets[:-1]
-    lengths = np.diff(offsets)
     nsegs = np.asarray(nsegs, dtype=np.int64)
-    seg_base = np.concatenate([[0], np.cumsum(nsegs)[:-1]]).astype(np.int64)   # first segment of each trajectory
+    seg_base = np.zeros(N, dtype=np.int64)                 # first segment of each trajectory
+    np.cumsum(nsegs[:-1], out=seg_base[1:])
     traj_of_seg = np.repeat(np.arange(N), nsegs)
-    seg_rows = starts[traj_of_seg] + (np.arange(int(nsegs.sum())) - seg_base[traj_of_seg])
+    seg_rows = starts[traj_of_seg] + (np.arange(traj_of_seg.shape[0]) - seg_base[traj_of_seg])
     pol = np.asarray(policies, dtype=np.int64)
     keys = np.column_stack([pol[traj_of_seg].astype(np.uint64), masks[seg_rows]])
     keys = np.ascontiguousarray(keys).view(np.dtype((np.void, keys.shape[1] * 8))).ravel()
     uniq, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
     uid_ids = np.empty(len(uniq), dtype=np.int64)
     uid_set = {}
-    for u in np.argsort(first, kind="stable"):          # in order of first appearance: ids stay as before
-        f = first[u]
+    for u in np.argsort(first, kind="stable").tolist():   # in order of first appearance: ids stay as before
+        f = int(first[u])
         ctx = _unpack_mask(masks[seg_rows[f]], n)
-        uid_ids[u] = registry.id(int(pol[traj_of_seg[f]]), ctx)
-        uid_set[int(uid_ids[u])] = ctx
+        i = registry.id(int(pol[traj_of_seg[f]]), ctx)
+        uid_ids[u] = i
+        uid_set[i] = ctx
     seg_id = uid_ids[inverse.ravel()]
-    traj_of_row = np.repeat(np.arange(N), lengths)
-    ids_all = seg_id[seg_base[traj_of_row] + seg]
-    ids_all.setflags(write=False)
-    chg = np.zeros(seg.shape[0], dtype=bool)
-    chg[1:] = seg[1:] != seg[:-1]
-    chg[starts] = False
-    chg_pos = np.flatnonzero(chg)
-    chg_cut = np.searchsorted(chg_pos, offsets)
-    chg_pos -= starts[np.searchsorted(offsets, chg_pos, side="right") - 1]     # steps within their trajectory
-    rs_pos = np.flatnonzero(restarts)
-    rs_cut = np.searchsorted(rs_pos, offsets)
-    rs_pos -= starts[np.searchsorted(offsets, rs_pos, side="right") - 1]
-    if skipped is not None:
-        sk_pos = np.flatnonzero(skipped)
-        sk_cut = np.searchsorted(sk_pos, offsets).tolist()
-        sk_pos -= starts[np.searchsorted(offsets, sk_pos, side="right") - 1]
+    batch = _Batch(offsets, seg_base, nsegs, seg_id, uid_set, seg, mu, ll, restarts, skipped, log_b)
     totals = (np.add.reduceat(ll, starts) if N else np.zeros(0)).tolist()
-    # Python lists from here on: indexing them is cheaper than indexing arrays, per trajectory
-    off, sbase, nss, pols = offsets.tolist(), seg_base.tolist(), nsegs.tolist(), pol.tolist()
-    cc, rc, seg_ids = chg_cut.tolist(), rs_cut.tolist(), seg_id.tolist()
-    # each result keeps its row of the final log beliefs and normalises it on first access
-    # (FilterResult.final_log_mu, as run() does: the same bits as _normalised_log's, and most
-    # callers never ask; rows with a model ruled out cost a Python loop of NumPy calls each)
-    rows = list(log_b)
     new = object.__new__
     out = []
-    for i in range(N):
-        a, b = off[i], off[i + 1]
-        sb = sbase[i]
-        ns = nss[i]
-        if ns == 1:
-            k = seg_ids[sb]
-            sets = {k: uid_set[k]}
-        else:
-            sets = {k: uid_set[k] for k in seg_ids[sb:sb + ns]}
-        c0, c1 = cc[i], cc[i + 1]
-        r0, r1 = rc[i], rc[i + 1]
+    append = out.append
+    for i, (p, total) in enumerate(zip(pol.tolist(), totals)):
         res = new(FilterResult)
-        res.__dict__.update(policy=pols[i], context_ids=ids_all[a:b], context_sets=sets,
-                            mu=None if mu is None else mu[a:b],
-                            change_points=chg_pos[c0:c1] if c1 > c0 else _NO_STEPS,
-                            restarts=rs_pos[r0:r1] if r1 > r0 else _NO_STEPS,
-                            log_likelihoods=None if mu is None else ll[a:b], log_likelihood=totals[i],
-                            registry=registry, _raw_log_b=rows[i],
-                            skipped=_NO_SKIPS if skipped is None else sk_pos[sk_cut[i]:sk_cut[i + 1]])
-        out.append(res)
+        d = res.__dict__                     # the other fields: _FromBatch, on first access
+        d["policy"] = p
+        d["log_likelihood"] = total
+        d["registry"] = registry
+        d["_batch"] = batch
+        d["_i"] = i
+        append(res)
     return out
+
+
+class _Batch:
+    """The whole-batch kernel outputs behind the results of one :func:`_build_results` call.
+
+    Read-only once built: a result's field is computed from it the first time it is read
+    (:class:`_FromBatch`) and kept in the result's ``__dict__``.  The per-trajectory step
+    lists (change points, restarts, skipped steps) are found for the whole batch at the
+    first request of each; a race between threads computes equal values twice.
+    """
+
+    __slots__ = ("offsets", "seg_base", "nsegs", "seg_id", "sets", "seg", "mu", "ll", "restarts", "skipped",
+                 "log_b", "_ids", "_steps")
+
+    def __init__(self, offsets, seg_base, nsegs, seg_id, sets, seg, mu, ll, restarts, skipped, log_b):
+        self.offsets = offsets.tolist()
+        self.seg_base = seg_base.tolist()
+        self.nsegs = nsegs.tolist()
+        self.seg_id = seg_id
+        self.sets = sets
+        self.seg = seg
+        self.mu = mu
+        self.ll = ll
+        self.restarts = restarts
+        self.skipped = skipped
+        self.log_b = log_b
+        self._ids = None
+        self._steps = {}
+
+    def context_ids(self, i):
+        ids = self._ids
+        if ids is None:                      # every row's id, at once
+            traj_of_row = np.repeat(np.arange(len(self.nsegs)), np.diff(self.offsets))
+            ids = self.seg_id[np.asarray(self.seg_base, dtype=np.int64)[traj_of_row] + self.seg]
+            ids.setflags(write=False)
+            self._ids = ids
+        return ids[self.offsets[i]:self.offsets[i + 1]]
+
+    def context_sets(self, i):
+        sb, ns = self.seg_base[i], self.nsegs[i]
+        sets = self.sets
+        if ns == 1:
+            k = int(self.seg_id[sb])
+            return {k: sets[k]}
+        return {k: sets[k] for k in self.seg_id[sb:sb + ns].tolist()}
+
+    def mu_rows(self, i):
+        return None if self.mu is None else self.mu[self.offsets[i]:self.offsets[i + 1]]
+
+    def log_likelihoods(self, i):
+        return None if self.mu is None else self.ll[self.offsets[i]:self.offsets[i + 1]]
+
+    def _step_lists(self, what):
+        """``(positions within their trajectory, cut per trajectory)`` of the batch's ``what`` steps."""
+        got = self._steps.get(what)
+        if got is None:
+            offsets = np.asarray(self.offsets, dtype=np.int64)
+            starts = offsets[:-1]
+            if what == "change_points":
+                seg = self.seg
+                flags = np.zeros(seg.shape[0], dtype=bool)
+                flags[1:] = seg[1:] != seg[:-1]
+                flags[starts] = False
+            else:
+                flags = self.restarts if what == "restarts" else self.skipped
+            pos = np.flatnonzero(flags)
+            cut = np.searchsorted(pos, offsets).tolist()
+            pos -= starts[np.searchsorted(offsets, pos, side="right") - 1]     # steps within their trajectory
+            got = self._steps[what] = (pos, cut)
+        return got
+
+    def steps(self, what, i):
+        if what == "skipped" and self.skipped is None:
+            return _NO_SKIPS
+        pos, cut = self._step_lists(what)
+        c0, c1 = cut[i], cut[i + 1]
+        return pos[c0:c1] if c1 > c0 or what == "skipped" else _NO_STEPS
+
+
+_BATCH_FIELDS = {
+    "context_ids": _Batch.context_ids,
+    "context_sets": _Batch.context_sets,
+    "mu": _Batch.mu_rows,
+    "log_likelihoods": _Batch.log_likelihoods,
+    "change_points": lambda b, i: b.steps("change_points", i),
+    "restarts": lambda b, i: b.steps("restarts", i),
+    "skipped": lambda b, i: b.steps("skipped", i),
+}
+
+
+class _FromBatch:
+    """A :class:`FilterResult` field of a :func:`filter_batch` result, sliced from its :class:`_Batch` on first access.
+
+    A non-data descriptor, as :class:`_FinalLogMu`: a value in the instance's ``__dict__``
+    (given to ``__init__``, or computed once) wins.  Without one and without a batch the
+    attribute does not exist, as for the dataclass without this descriptor.
+    """
+
+    def __init__(self, name):
+        self.name = name
+        self.get = _BATCH_FIELDS[name]
+
+    def __get__(self, obj, cls=None):
+        if obj is None:
+            raise AttributeError(self.name)
+        d = obj.__dict__
+        batch = d.get("_batch")
+        if batch is None:
+            raise AttributeError(f"'FilterResult' object has no attribute {self.name!r}")
+        value = self.get(batch, d["_i"])
+        d[self.name] = value
+        return value
+
+
+for _name in _BATCH_FIELDS:
+    setattr(FilterResult, _name, _FromBatch(_name))
 
 
 # ----------------------------------------------------------------------------- the filter
