@@ -90,7 +90,7 @@ out["batch_20x8_us_per_traj"] = best(lambda: cf.filter_batch(bank8, trajs, 0, re
                                      3 if quick else 7) / len(trajs) * 1e6
 # throughput at n = 64, one core
 T = 2000 if quick else 20000
-for d in (2, 3, 4, 6):
+for d in ((2, 3, 4, 6) if sys.argv[4] == "all" else ()):
     bank = cf.ModelBank(models[d][:64])
     zs = simulate(models[d][0], T, rng)
     g = cf.ContextFilter(bank)
@@ -204,7 +204,12 @@ def main(argv=None):
                          "machine) or by wall clock")
     ap.add_argument("--json")
     ap.add_argument("--no-dask", action="store_true", help="skip the Dask row")
+    ap.add_argument("--percall-only", action="store_true",
+                    help="only the per-call figures (run 20 x 8, update n = 32, filter_batch 20 x 8): no cold "
+                         "compile, import, throughput or Dask rows")
     args = ap.parse_args(argv)
+    if args.percall_only:
+        args.cold_rounds, args.no_dask = 0, True
     trees = {"base": os.path.abspath(args.baseline), "new": os.path.abspath(args.new)}
     tmp = tempfile.mkdtemp(prefix="ctxfilter-compare-")
     caches = {k: os.path.join(tmp, f"cache-{k}") for k in trees}
@@ -231,8 +236,10 @@ def main(argv=None):
         _run(_COLD, ["all"], _env(trees[k], caches[k]))
     for r in range(args.rounds):
         for k in (("base", "new") if r % 2 == 0 else ("new", "base")):
-            add(k, _run(_CHILD, [HERE, "1" if args.quick else "0", args.clock], _env(trees[k], caches[k])))
-            add(k, {"import_s": _import_time(_env(trees[k], caches[k]))})
+            add(k, _run(_CHILD, [HERE, "1" if args.quick else "0", args.clock,
+                                 "percall" if args.percall_only else "all"], _env(trees[k], caches[k])))
+            if not args.percall_only:
+                add(k, {"import_s": _import_time(_env(trees[k], caches[k]))})
         print(f"round {r + 1}/{args.rounds} done ({time.perf_counter() - t0:.0f} s)", flush=True)
     lower_better = lambda name: not name.endswith("Msteps")   # noqa: E731
     rows = []

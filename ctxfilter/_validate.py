@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import numbers
+import operator
 
 import numpy as np
 
@@ -393,19 +394,33 @@ def stacked_observations(trajectories, dim: int):
     The common case only: every trajectory a float64 ``(T, dim)`` array with ``T >= 1`` and
     nothing missing or infinite anywhere (one pass over the stacked data).  ``None`` means
     "check them one by one" (:func:`observations` gives the messages and the missing data).
+    The per-item tests run at C speed (``map``): the exact type and the dtype (by identity)
+    of every item, then ``np.concatenate``, which refuses items of different ``ndim`` or
+    trailing shape (or 0-d ones), so that a 2-D result with ``dim`` columns means every
+    item is ``(T, dim)``; ``lengths`` (``int64``) then rules out the empty ones.
     """
-    lengths = []
-    for z in trajectories:
-        if type(z) is not np.ndarray or z.dtype is not _F64 or z.ndim != 2:
+    if set(map(type, trajectories)) != _ND_ONLY or set(map(id, map(_DTYPE, trajectories))) != _F64_ID:
+        return None
+    if len(trajectories) > 1:
+        try:
+            Z = np.concatenate(trajectories)
+        except ValueError:               # items of different ndim or trailing shape, or 0-d
             return None
-        t, d = z.shape
-        if d != dim or t == 0:
-            return None
-        lengths.append(t)
-    Z = np.concatenate(trajectories) if len(trajectories) > 1 else trajectories[0].copy()
+    else:
+        Z = trajectories[0].copy()
+    if Z.ndim != 2 or Z.shape[1] != dim:
+        return None
+    lengths = np.fromiter(map(len, trajectories), dtype=np.int64, count=len(trajectories))
+    if not lengths.all():
+        return None
     if not np.isfinite(Z).all():         # (not a sum: it warns on overflow and on +inf meeting -inf)
         return None
     return Z, lengths
+
+
+_ND_ONLY = {np.ndarray}
+_F64_ID = {id(_F64)}
+_DTYPE = operator.attrgetter("dtype")
 
 
 def bank_observations(bank, zs, owner: str, name: str):

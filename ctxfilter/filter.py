@@ -192,6 +192,22 @@ def _step_banks(bank, obs_noise, max_skips):
     return banks, Pk, logTk, flags
 
 
+_KARRAYS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _bank_kernel_arrays(bank):
+    """:func:`kernel_arrays` of ``bank.packed``, cached per bank (held weakly) while its packed arrays stay the same."""
+    pk = bank.packed
+    with _STEP_LOCK:
+        hit = _KARRAYS.get(bank)
+    if hit is not None and hit[0] is pk:
+        return hit[1]
+    karr = kernel_arrays(pk)
+    with _STEP_LOCK:
+        _KARRAYS[bank] = (pk, karr)
+    return karr
+
+
 def _build_step_banks(bank, obs_noise, max_skips):
     steps = max_skips + 1
     if bank.kind == "linear":
@@ -210,6 +226,15 @@ def _build_step_banks(bank, obs_noise, max_skips):
 
 
 def _unpack_mask(words: np.ndarray, n: int) -> frozenset:
+    """The model indices ``< n`` whose bits are set in ``words`` (little-endian ``uint64`` words)."""
+    if words.shape[0] == 1:                  # one word (n <= 64): its set bits, lowest first, in Python
+        w = int(words[0]) & ((1 << n) - 1)
+        out = []
+        while w:
+            low = w & -w
+            out.append(low.bit_length() - 1)
+            w ^= low
+        return frozenset(out)
     bits = np.unpackbits(words.astype("<u8").view(np.uint8), bitorder="little")[:n]
     return frozenset(np.flatnonzero(bits).tolist())
 
@@ -556,8 +581,7 @@ def _build_results(bank, registry, policies, offsets, nsegs, seg, masks, ll, res
     traj_of_seg = np.repeat(np.arange(N), nsegs)
     seg_rows = starts[traj_of_seg] + (np.arange(traj_of_seg.shape[0]) - seg_base[traj_of_seg])
     pol = np.asarray(policies, dtype=np.int64)
-    keys = np.column_stack([pol[traj_of_seg].astype(np.uint64), masks[seg_rows]])
-    keys = np.ascontiguousarray(keys).view(np.dtype((np.void, keys.shape[1] * 8))).ravel()
+    keys = _set_keys(pol, traj_of_seg, masks[seg_rows], n)
     uniq, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
     uid_ids = np.empty(len(uniq), dtype=np.int64)
     uid_set = {}
@@ -583,6 +607,22 @@ def _build_results(bank, registry, policies, offsets, nsegs, seg, masks, ll, res
         d["_i"] = i
         append(res)
     return out
+
+
+def _set_keys(pol, traj_of_seg, seg_masks, n):
+    """One key per segment, equal exactly when (policy, context set) is: for ``np.unique``.
+
+    A bank of fewer than 64 models whose policies' indices fit above its mask bits: one
+    ``uint64`` (``mask | policy index << n``; sorting it is several times faster than
+    sorting the void rows); otherwise the (policy, mask words) row as one void item.
+    """
+    if seg_masks.shape[1] == 1 and n < 64:
+        ps, pi = np.unique(pol, return_inverse=True)
+        words = seg_masks[:, 0]
+        if ps.shape[0] <= 1 << (64 - n) and (words.shape[0] == 0 or int(words.max()) >> n == 0):
+            return words | (pi[traj_of_seg].astype(np.uint64) << np.uint64(n))
+    keys = np.column_stack([pol[traj_of_seg].astype(np.uint64), seg_masks])
+    return np.ascontiguousarray(keys).view(np.dtype((np.void, keys.shape[1] * 8))).ravel()
 
 
 class _Batch:
@@ -1599,15 +1639,17 @@ def filter_batch(bank: ModelBank, trajectories: Sequence[ArrayLike] | Iterable[T
     N = len(trajectories)
     if N == 0:
         return []
-    is_trial = [isinstance(z, Trial) for z in trajectories]
+    # (the types first: a list of arrays, the common case, then needs no isinstance per item)
+    is_trial = [isinstance(z, Trial) for z in trajectories] \
+        if any(issubclass(t, Trial) for t in set(map(type, trajectories))) else None
     if policies is None:
-        if not all(is_trial):
-            j = is_trial.index(False)
+        if is_trial is None or not all(is_trial):
+            j = 0 if is_trial is None else is_trial.index(False)
             raise ValidationError(f"The 'policies' parameter of {owner} is required for trajectories that are not "
                                   f"Trials (item {j} is {type(trajectories[j]).__name__}); give one policy or one per "
                                   "trajectory.")
         policies = [t.policy for t in trajectories]
-    if any(is_trial):
+    if is_trial is not None:
         trajectories = [z.observations if t else z for z, t in zip(trajectories, is_trial)]
     # one trajectory given where a list of them is expected: its items are points or symbols
     first = trajectories[0]
@@ -1624,22 +1666,30 @@ def filter_batch(bank: ModelBank, trajectories: Sequence[ArrayLike] | Iterable[T
         raise ValidationError(f"The 'trajectories' parameter of {owner} must be a sequence of trajectories; got "
                               f"what looks like one {what} (item 0 is {V.fmt(first)}). Wrap one trajectory in a "
                               f"list: filter_batch(bank, [z], policy), or use ContextFilter(bank).run(z, policy).")
+    pol_arr = traj_policy = None
     if isinstance(policies, (int, numbers.Integral, np.integer)) and not isinstance(policies, bool):
-        policies = [int(policies)] * N
+        p = int(policies)                    # one policy for all: checked once, its arrays without a loop
+        bank.check_policy(p, owner)
+        policies = [p] * N
+        pol_arr = np.full(N, p, dtype=np.int64)
+        traj_policy = np.full(N, bank.policy_row(p), dtype=np.int64)
     if isinstance(policies, (bool, str, bytes, int)) or not hasattr(policies, "__iter__"):
         raise ParameterTypeError(f"The 'policies' parameter of {owner} must be a policy id or a sequence of them; "
                                  f"got {policies!r}.")
-    policies = list(policies)
-    if len(policies) != N:
-        raise ValidationError(f"The 'policies' parameter of {owner} must be one policy or one per trajectory ({N}); "
-                              f"got {len(policies)}.")
-    if all(type(p) is int for p in policies):
-        for p in set(policies):              # each distinct policy checked once
-            bank.check_policy(p, owner)
-        rows = {p: bank.policy_row(p) for p in set(policies)}
-    else:
-        policies = [bank.check_policy(p, owner) for p in policies]
-        rows = {p: bank.policy_row(p) for p in policies}
+    if pol_arr is None:
+        policies = list(policies)
+        if len(policies) != N:
+            raise ValidationError(f"The 'policies' parameter of {owner} must be one policy or one per trajectory "
+                                  f"({N}); got {len(policies)}.")
+        if all(type(p) is int for p in policies):
+            for p in set(policies):          # each distinct policy checked once
+                bank.check_policy(p, owner)
+            rows = {p: bank.policy_row(p) for p in set(policies)}
+        else:
+            policies = [bank.check_policy(p, owner) for p in policies]
+            rows = {p: bank.policy_row(p) for p in policies}
+        traj_policy = np.array([rows[p] for p in policies], dtype=np.int64)
+        pol_arr = policies
     registry = registry if registry is not None else ContextRegistry()
     if window is not None:
         window = V.integer(window, "window", owner, minimum=1, maximum=2 ** 62)
@@ -1648,7 +1698,7 @@ def filter_batch(bank: ModelBank, trajectories: Sequence[ArrayLike] | Iterable[T
                                   "or obs_noise; got a window.")
         parts = [V.bank_observations(bank, z, owner, f"trajectories[{i}]") for i, z in enumerate(trajectories)]
         return _windowed_batch(bank, parts, policies, window, registry, return_mu)
-    pk = kernel_arrays((bank if obs_noise is None else _step_banks(bank, obs_noise, 0)[0][0]).packed)
+    pk = _bank_kernel_arrays(bank if obs_noise is None else _step_banks(bank, obs_noise, 0)[0][0])
     stacked = V.stacked_observations(trajectories, bank.dim) if bank.kind == "linear" else None
     if stacked is not None:                  # the common case: every check in one pass over the stacked data
         Z, lengths = stacked
@@ -1665,8 +1715,8 @@ def filter_batch(bank: ModelBank, trajectories: Sequence[ArrayLike] | Iterable[T
             Z = np.zeros((1, 1))
             S = np.ascontiguousarray(pk.encode(np.concatenate([p[1] for p in parts])))
         missing = np.concatenate([p[2] for p in parts])
-    offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
-    traj_policy = np.array([rows[p] for p in policies], dtype=np.int64)
+    offsets = np.zeros(N + 1, dtype=np.int64)
+    np.cumsum(lengths, out=offsets[1:])
     cfg = np.array([pk.kind, pk.d, pk.m, K.EMPTY_SKIP if skipping else code], dtype=np.int64)
     if n_threads is not None:
         n_threads = V.integer(n_threads, "n_threads", owner, minimum=1)
@@ -1677,7 +1727,7 @@ def filter_batch(bank: ModelBank, trajectories: Sequence[ArrayLike] | Iterable[T
                                                                     n_threads)
     elif executor is None:
         seg, masks, ll, rs, status, mu, log_b = _run_chunk(pk, cfg, Z, S, missing, offsets, traj_policy,
-                                                           bool(return_mu), n_threads)
+                                                           bool(return_mu), n_threads, True)
     else:
         seg, masks, ll, rs, status, mu, log_b = _on_executor(executor, chunk_size, owner, pk, cfg, Z, S, missing,
                                                              offsets, traj_policy, bool(return_mu), n_threads)
@@ -1686,7 +1736,7 @@ def filter_batch(bank: ModelBank, trajectories: Sequence[ArrayLike] | Iterable[T
         i = int(bad[0])
         raise EmptyContextError(f"Observation {int(status[i, 1])} of trajectory {i} ruled out every model "
                                 "(on_empty='raise').", step=int(status[i, 1]))
-    return _build_results(bank, registry, policies, offsets, status[:, 2], seg, masks, ll, rs,
+    return _build_results(bank, registry, pol_arr, offsets, status[:, 2], seg, masks, ll, rs,
                           mu if return_mu else None, log_b, sk)
 
 
@@ -1807,15 +1857,17 @@ def _windowed_batch(bank, parts, policies, window, registry, return_mu, raise_em
     return _build_results(bank, registry, policies, offsets, nsegs, seg, masks, ll, rs, mu, finals)
 
 
-def _run_chunk(pk, cfg, Z, S, missing, offsets, traj_policy, record_mu, n_threads):
+def _run_chunk(pk, cfg, Z, S, missing, offsets, traj_policy, record_mu, n_threads, local=False):
     """The kernel on the trajectories ``offsets`` delimits; its raw outputs (one task of an executor, or all).
 
     Returns ``(seg, masks, ll, restarts, status, mu or None, final log beliefs)``.  ``pk`` holds the
     kernels' writable arrays (:func:`kernel_arrays`); in another process it may arrive
     unpickled read-only, and is then copied, so that the kernels see the types they were
-    compiled for (no second specialisation on the workers).
+    compiled for (no second specialisation on the workers).  ``local``: ``pk`` comes
+    straight from :func:`kernel_arrays` in this process (no second pass).
     """
-    pk = kernel_arrays(pk)
+    if not local:
+        pk = kernel_arrays(pk)
     log_b, zprev, sprev, words, mu, seg, masks, ll, rs, status = _batch_outputs(pk, offsets, record_mu)
     old_threads = _jit.num_threads()
     if n_threads is not None:
