@@ -413,7 +413,7 @@ class FilterResult:
         state = {k: v for k, v in d.items() if k not in ("_batch", "_i")}
         for name in _BATCH_FIELDS:
             state[name] = getattr(self, name)
-        if "final_log_mu" not in state:
+        if "final_log_mu" not in state and "_raw_log_b" not in state:
             state["_raw_log_b"] = batch.log_b[d["_i"]]
         return state
 
@@ -457,6 +457,7 @@ class _FinalLogMu:
         d = obj.__dict__
         raw = d.get("_raw_log_b")
         if raw is None and "_batch" in d:    # a filter_batch result: its row of the batch's final log beliefs
+            # (run()'s results have their _raw_log_b)
             raw = d["_batch"].log_b[d["_i"]]
         value = None if raw is None else _normalised_row(raw)
         d["final_log_mu"] = value
@@ -702,8 +703,25 @@ class _Batch:
         return pos[c0:c1] if c1 > c0 or what == "skipped" else _NO_STEPS
 
 
+def _context_ids(batch, i):
+    """``FilterResult.context_ids`` of a :func:`filter_batch` result (``i >= 0``) or of :meth:`ContextFilter.run`'s
+    few-argument path (``i = -1``: ``batch`` is ``(ibuf, T, ids)``, the kernel's buffer whose first ``T``
+    entries are the segment of each step, and the id of the one segment or the list of them)."""
+    if i >= 0:
+        return batch.context_ids(i)
+    ibuf, T, ids = batch
+    seg = ibuf[:T]
+    if type(ids) is int:
+        seg.fill(ids)                        # the buffer's own rows (the result's only): they become the ids
+        context_ids = seg
+    else:
+        context_ids = np.array(ids, dtype=np.int64)[seg]
+    context_ids.setflags(write=False)
+    return context_ids
+
+
 _BATCH_FIELDS = {
-    "context_ids": _Batch.context_ids,
+    "context_ids": _context_ids,
     "context_sets": _Batch.context_sets,
     "mu": _Batch.mu_rows,
     "log_likelihoods": _Batch.log_likelihoods,
@@ -719,6 +737,8 @@ class _FromBatch:
     A non-data descriptor, as :class:`_FinalLogMu`: a value in the instance's ``__dict__``
     (given to ``__init__``, or computed once) wins.  Without one and without a batch the
     attribute does not exist, as for the dataclass without this descriptor.
+    :meth:`ContextFilter.run`'s few-argument path leaves only ``context_ids`` to it (see
+    :func:`_context_ids`).
     """
 
     def __init__(self, name):
@@ -1455,15 +1475,13 @@ class ContextFilter:
         if ids_of is None:
             ids_of = cache[1][policy] = {}
         keys = ubuf[:nseg].tolist() if nw == 1 else [ubuf[j * nw:(j + 1) * nw].tobytes() for j in range(nseg)]
-        seg = ibuf[:T]
         if nseg == 1:
             hit = ids_of.get(keys[0])
             if hit is None:
                 hit = self._new_id(ids_of, keys[0], ubuf[:nw], policy)
             sets = {hit[0]: hit[1]}
             change_points = _NO_STEPS
-            seg.fill(hit[0])                 # the buffer's own rows: they become the ids
-            context_ids = seg
+            ids = hit[0]
         else:
             sets = {}
             ids = []
@@ -1474,13 +1492,12 @@ class ContextFilter:
                 ids.append(hit[0])
                 sets[hit[0]] = hit[1]
             change_points = ibuf[2 * T:2 * T + nseg - 1]       # the kernel's: where seg steps up
-            context_ids = np.array(ids, dtype=np.int64)[seg]
-        context_ids.setflags(write=False)
         log_b = fbuf[:n]
         res = object.__new__(FilterResult)
         d = res.__dict__                     # (item by item: cheaper than update() with keywords)
         d["policy"] = policy
-        d["context_ids"] = context_ids
+        d["_batch"] = (ibuf, T, ids)         # context_ids from the kernel's segment rows, on first access
+        d["_i"] = -1
         d["context_sets"] = sets
         d["mu"] = mu if return_mu else None
         d["change_points"] = change_points
