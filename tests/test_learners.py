@@ -206,10 +206,17 @@ def test_hashable_states_and_actions_and_growth():
         learner.update(("s", k), "wait", 0.0, 1, ("s", k + 1))
     assert learner.n_states == 43 and learner.q_values(ctx_a)[1] == pytest.approx(0.5)
     fixed = L.QLearning(["a", "b"], 2)
-    with pytest.raises(cf.ValidationError, match="Unknown state 'c'"):
+    # the message names the argument and the method (review 11 #10e)
+    with pytest.raises(cf.ValidationError, match="'s' parameter of QLearning.update must be a known state; got 'c'"):
         fixed.update("c", 0, 0.0, 1, "a")
-    with pytest.raises(cf.ValidationError, match="Unknown action 2"):
+    with pytest.raises(cf.ValidationError, match=r"'a' parameter of QLearning.update must be a known action "
+                                                 r"\(labels 0..1\); got 2"):
         fixed.update("a", 2, 0.0, 1, "b")
+    with pytest.raises(cf.ValidationError, match="'s_next' parameter of QLearning.update must be a known state"):
+        fixed.update("a", 0, 0.0, 1, "z")
+    with pytest.raises(cf.ValidationError, match=r"'s' parameter of QLearning.q_values must be a known state "
+                                                 r"\(labels 0..3\); got 7"):
+        L.QLearning(4, 2).q_values(7)
     with pytest.raises(cf.ParameterTypeError, match="hashable"):
         L.QLearning([[1], [2]], 2)
 
@@ -417,3 +424,27 @@ def test_public_update_kernels_check_their_input():
     np.testing.assert_allclose(E, [[0.0, 0.45], [0.0, 0.0]])
     with pytest.raises(cf.ValidationError, match="'E'"):
         qlambda_update(Q, np.zeros((3, 2)), 0, 1, 1.0, 0.5, 1, False, 0.1, 0.9, True)
+    # review 12 #5: booleans as numbers, E aliasing Q, non-finite entries the update reads
+    for i, name in ((3, "reward"), (4, "discount"), (7, "alpha")):
+        args = [np.zeros((2, 2)), 0, 1, 1.0, 0.5, 1, False, 0.1]
+        args[i] = True
+        with pytest.raises(cf.ParameterTypeError, match=f"'{name}' parameter of q_update must be a real number, "
+                                                        "not a boolean"):
+            q_update(*args)
+    with pytest.raises(cf.ParameterTypeError, match="'lam'"):
+        qlambda_update(np.zeros((2, 2)), np.zeros((2, 2)), 0, 1, 1.0, 0.5, 1, False, 0.1, False, True)
+    for alias in (lambda q: q, lambda q: q.view(), lambda q: q[:, :]):
+        Q = np.zeros((2, 2))
+        Q[1] = [0.0, 2.0]
+        with pytest.raises(cf.ValidationError, match="'E' parameter of qlambda_update .* shares memory with Q"):
+            qlambda_update(Q, alias(Q), 0, 1, 1.0, 0.5, 1, False, 0.1, 0.9, True)
+        assert Q.tolist() == [[0.0, 0.0], [0.0, 2.0]]
+    for value in (np.inf, np.nan):
+        for where in ((1, 1), (0, 1)):
+            Q = np.zeros((2, 2))
+            Q[where] = value
+            with pytest.raises(cf.ValidationError, match="'Q' parameter of q_update must hold finite values"):
+                q_update(Q, 0, 1, 1.0, 0.5, 1, False, 0.1)
+    Q = np.zeros((3, 2))
+    Q[2, 0] = np.nan                    # an entry the update does not read: accepted, left alone
+    assert q_update(Q, 0, 1, 1.0, 0.5, 1, False, 0.1) == 1.0 and np.isnan(Q[2, 0])
