@@ -72,6 +72,7 @@ _ON_EMPTY = {"reset": K.EMPTY_RESET, "keep": K.EMPTY_KEEP, "raise": K.EMPTY_RAIS
 _NO_SKIPS = np.zeros(0, dtype=np.int64)
 _NO_SKIPS.setflags(write=False)
 _F64 = np.dtype(np.float64)
+_NDARRAY = np.ndarray
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -1207,25 +1208,30 @@ class ContextFilter:
             Under ``on_empty="raise"``, if ``z`` rules out every model; the filter
             then stays as it was before the call.
         """
-        if self.policy is None:
-            self._need_reset("ContextFilter.update")
-        if self._plain and type(z) is np.ndarray and z.dtype is _F64 and z.shape == self._zshape \
-                and (fl := z.flags).c_contiguous and fl.writeable:
-            # (a read-only array is another type to numba: it goes the general way, which copies it)
-            # V.observation's common case: the kernel checks the values (finite) before it writes anything
-            head = self._step_head
-            if head is not None and self._on_empty != _EMPTY_RAISE:      # (_step's common case, inline)
-                st, lik, restarted, changed = K.step_dense(*head, z, 0)
-                if st != _NONFINITE:
-                    self._has_prev = True
-                    self.changed = changed
-                    if changed:
-                        self._context = None
-                    self.log_likelihood = lik
-                    self.restarted = restarted
-                    return
-            elif self._step(z, 0, z) != _NONFINITE:
+        head = self._step_head
+        if head is not None and type(z) is _NDARRAY and z.dtype is _F64 and z.shape == self._zshape \
+                and (fl := z.flags).c_contiguous and fl.writeable and self._on_empty != _EMPTY_RAISE:
+            # _step's common case, inline: step's arguments are bound (so the filter was reset, and is plain:
+            # no window, no outliers); V.observation's common case, as below
+            st, lik, restarted, changed = K.step_dense(*head, z, 0)
+            if st != _NONFINITE:
+                self._has_prev = True
+                self.changed = changed
+                if changed:
+                    self._context = None
+                self.log_likelihood = lik
+                self.restarted = restarted
                 return
+            # not finite: the general way below (a missing observation, or a bad one)
+        else:
+            if self.policy is None:
+                self._need_reset("ContextFilter.update")
+            if self._plain and type(z) is _NDARRAY and z.dtype is _F64 and z.shape == self._zshape \
+                    and (fl := z.flags).c_contiguous and fl.writeable:
+                # (a read-only array is another type to numba: it goes the general way, which copies it)
+                # V.observation's common case: the kernel checks the values (finite) before it writes anything
+                if self._step(z, 0, z) != _NONFINITE:
+                    return
         missing, zarr, s = self._one(z, "ContextFilter.update")
         if self._win is not None:
             self._window_update(missing, zarr, s, z)
