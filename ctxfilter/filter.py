@@ -597,7 +597,7 @@ def _build_results(bank, registry, policies, offsets, nsegs, seg, masks, ll, res
     batch = _Batch(offsets, seg_base, nsegs, seg_id, uid_set, seg, mu, ll, restarts, skipped, log_b)
     totals = (np.add.reduceat(ll, starts) if N else np.zeros(0)).tolist()
     new = object.__new__
-    out = []
+    out: list[FilterResult] = []
     append = out.append
     for i, (p, total) in enumerate(zip(pol.tolist(), totals)):
         res = new(FilterResult)
@@ -745,6 +745,7 @@ class _FromBatch:
     def __init__(self, name):
         self.name = name
         self.get = _BATCH_FIELDS[name]
+        self.__doc__ = None                  # not a member of its own in the API pages (the class documents it)
 
     def __get__(self, obj, cls=None):
         if obj is None:
@@ -1485,7 +1486,10 @@ class ContextFilter:
         ids_of = cache[1].get(policy)
         if ids_of is None:
             ids_of = cache[1][policy] = {}
-        keys = ubuf[:nseg].tolist() if nw == 1 else [ubuf[j * nw:(j + 1) * nw].tobytes() for j in range(nseg)]
+        if nw == 1:
+            keys = [ubuf.item(0)] if nseg == 1 else ubuf[:nseg].tolist()
+        else:
+            keys = [ubuf[j * nw:(j + 1) * nw].tobytes() for j in range(nseg)]
         if nseg == 1:
             hit = ids_of.get(keys[0])
             if hit is None:
@@ -1694,7 +1698,8 @@ def filter_batch(bank: ModelBank, trajectories: Sequence[ArrayLike] | Iterable[T
         raise ValidationError(f"The 'trajectories' parameter of {owner} must be a sequence of trajectories; got "
                               f"what looks like one {what} (item 0 is {V.fmt(first)}). Wrap one trajectory in a "
                               f"list: filter_batch(bank, [z], policy), or use ContextFilter(bank).run(z, policy).")
-    pol_arr = traj_policy = None
+    pol_arr: np.ndarray | list | None = None
+    traj_policy = None
     if isinstance(policies, (int, numbers.Integral, np.integer)) and not isinstance(policies, bool):
         p = int(policies)                    # one policy for all: checked once, its arrays without a loop
         bank.check_policy(p, owner)

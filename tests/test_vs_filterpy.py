@@ -36,7 +36,8 @@ def test_vs_filterpy_quick_runs(tmp_path):
         rows = res["speed"][sname]["rows"]
         for length in ("short", "long"):
             for path in ("ctxfilter run() per trajectory, reset", "ctxfilter run() per trajectory, skip + obs_noise",
-                         "ctxfilter filter_batch (1 thread), reset", "filterpy MMAE", "filterpy IMM"):
+                         "ctxfilter filter_batch (1 thread), reset", "ctxfilter filter_batch (1 thread), reset, fields read",
+                         "ctxfilter run() per trajectory, reset, fields read", "filterpy MMAE", "filterpy IMM"):
                 assert rows[f"{path} | {length}"]["us_per_model_step"] > 0
     assert len(table["reset"]["acc_final_per_seed"]) == 1
 
