@@ -552,9 +552,18 @@ def _normalised_log(log_b: np.ndarray) -> np.ndarray:
 
 
 def _normalised_row(row: np.ndarray) -> np.ndarray:
-    """:func:`_normalised_log` of one row (the same bits), with fewer calls when every entry is finite."""
+    """:func:`_normalised_log` of one row (the same bits), with fewer calls: its operations on this row only."""
     if not math.isfinite(np.add.reduce(row)):          # some entry -inf (or a sum that overflows)
-        return _normalised_log(row)[0]
+        fin = np.isfinite(row)
+        if fin.all():                                  # an overflowing sum: the batch's rows-at-once branch
+            return _normalised_log(row)[0]
+        out = np.full(row.shape, -np.inf)
+        if fin.any():                                  # (its row-by-row branch, on this row)
+            r = row[fin]
+            mx = r.max()
+            out[fin] = r - (mx + np.log(np.sum(np.exp(r - mx))))
+        out.setflags(write=False)
+        return out
     mx = row.max()
     out = row - (mx + np.log(np.add.reduce(np.exp(row - mx))))    # (np.sum is np.add.reduce behind a wrapper)
     out.setflags(write=False)

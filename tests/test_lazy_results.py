@@ -194,3 +194,17 @@ def test_update_fast_path_with_a_missing_observation_after_binding(system):
         assert f.log_mu.tobytes() == g.log_mu.tobytes() and f.context == g.context
     with pytest.raises(cf.ValidationError):
         f.update(np.zeros(3))
+
+
+def test_normalised_row_is_the_batch_normalisation_bit_for_bit():
+    rng = np.random.default_rng(9)
+    # (log beliefs: finite or -inf; the kernels give no +inf or NaN)
+    rows = [np.full(5, -np.inf), np.array([0.0, -np.inf, 3.0]), np.array([-745.0, -1e5, 0.5]),
+            np.array([-np.inf, 7.0]), np.array([2.0])]
+    for _ in range(300):
+        row = rng.normal(0.0, 30.0, size=int(rng.integers(1, 12)))
+        row[rng.random(row.size) < 0.3] = -np.inf
+        rows.append(row)
+    for row in rows:
+        got, want = F._normalised_row(row), F._normalised_log(row)[0]
+        assert got.tobytes() == want.tobytes() and got.shape == want.shape and not got.flags.writeable
