@@ -680,12 +680,6 @@ class _Batch:
             return {k: sets[k]}
         return {k: sets[k] for k in self.seg_id[sb:sb + ns].tolist()}
 
-    def mu_rows(self, i):
-        return None if self.mu is None else self.mu[self.offsets[i]:self.offsets[i + 1]]
-
-    def log_likelihoods(self, i):
-        return None if self.mu is None else self.ll[self.offsets[i]:self.offsets[i + 1]]
-
     def _step_lists(self, what):
         """``(positions within their trajectory, cut per trajectory)`` of the batch's ``what`` steps."""
         got = self._steps.get(what)
@@ -730,23 +724,35 @@ def _context_ids(batch, i):
     return context_ids
 
 
-_BATCH_FIELDS = {
-    "context_ids": _context_ids,
-    "context_sets": _Batch.context_sets,
-    "mu": _Batch.mu_rows,
-    "log_likelihoods": _Batch.log_likelihoods,
-    "change_points": lambda b, i: b.steps("change_points", i),
-    "restarts": lambda b, i: b.steps("restarts", i),
-    "skipped": lambda b, i: b.steps("skipped", i),
-}
+def _row_fields(batch, i):
+    """The per-step fields of result ``i``: made together (most callers read several), cheap slices."""
+    if i < 0:                                # run()'s: only context_ids was left to make
+        return {"context_ids": _context_ids(batch, i)}
+    a, e = batch.offsets[i], batch.offsets[i + 1]
+    mu = batch.mu
+    return {"context_ids": batch.context_ids(i), "context_sets": batch.context_sets(i),
+            "mu": None if mu is None else mu[a:e], "log_likelihoods": None if mu is None else batch.ll[a:e]}
+
+
+def _step_fields(batch, i):
+    """The step lists of result ``i``, made together."""
+    return {"change_points": batch.steps("change_points", i), "restarts": batch.steps("restarts", i),
+            "skipped": batch.steps("skipped", i)}
+
+
+# field -> the function that makes it and the other fields of its group, from (batch, i)
+_BATCH_FIELDS = {"context_ids": _row_fields, "context_sets": _row_fields, "mu": _row_fields,
+                 "log_likelihoods": _row_fields, "change_points": _step_fields, "restarts": _step_fields,
+                 "skipped": _step_fields}
 
 
 class _FromBatch:
     """A :class:`FilterResult` field of a :func:`filter_batch` result, sliced from its :class:`_Batch` on first access.
 
     A non-data descriptor, as :class:`_FinalLogMu`: a value in the instance's ``__dict__``
-    (given to ``__init__``, or computed once) wins.  Without one and without a batch the
-    attribute does not exist, as for the dataclass without this descriptor.
+    (given to ``__init__``, or computed once) wins.  The first access of a field makes its
+    whole group (:func:`_row_fields`, :func:`_step_fields`).  Without a value and without a
+    batch the attribute does not exist, as for the dataclass without this descriptor.
     :meth:`ContextFilter.run`'s few-argument path leaves only ``context_ids`` to it (see
     :func:`_context_ids`).
     """
@@ -763,9 +769,8 @@ class _FromBatch:
         batch = d.get("_batch")
         if batch is None:
             raise AttributeError(f"'FilterResult' object has no attribute {self.name!r}")
-        value = self.get(batch, d["_i"])
-        d[self.name] = value
-        return value
+        d.update(self.get(batch, d["_i"]))
+        return d[self.name]
 
 
 for _name in _BATCH_FIELDS:
