@@ -324,7 +324,10 @@ class FilterResult:
     r"""Result of filtering one trajectory (:meth:`ContextFilter.run`, :func:`filter_batch`).
 
     Built by the filter, not by hand; every parameter is kept as the attribute of the
-    same name.  ``len(result)`` is the number ``T`` of observations.
+    same name.  ``len(result)`` is the number ``T`` of observations.  Results of
+    :func:`filter_batch` (and ``context_ids`` of :meth:`ContextFilter.run`'s) are made on
+    first access from the kernel's outputs, as ``final_log_mu`` is: the same values, and
+    a pickled result holds its own fields.
 
     Parameters
     ----------
