@@ -63,7 +63,7 @@ from ._packing import decode_symbol, frozen, kernel_arrays, writable
 from ._window import WindowState, ring_rows, window_run
 from .bank import ModelBank
 from .effective import check_obs_noise, effective_bank
-from .errors import EmptyContextError, ParameterTypeError, ValidationError
+from .errors import CtxfilterError, EmptyContextError, ParameterTypeError, ValidationError
 from .noise import Noise
 from .trials import Trial
 
@@ -529,17 +529,6 @@ def _one_result(registry, unpacked, policy, n, nseg, seg, masks, ll, rs, mu, log
                         log_likelihoods=None if mu is None else ll,
                         log_likelihood=float(np.add.reduceat(ll, _ZERO)[0]), registry=registry, _raw_log_b=log_b,
                         skipped=_NO_SKIPS if skipped is None else skipped.nonzero()[0])
-    return res
-
-
-def _result(policy, context_ids, context_sets, mu, change_points, restarts, log_likelihoods, log_likelihood,
-            registry, final_log_mu, skipped=_NO_SKIPS) -> FilterResult:
-    """A :class:`FilterResult` from its fields, in half the time of the frozen dataclass's ``__init__``."""
-    res = object.__new__(FilterResult)
-    res.__dict__.update(policy=policy, context_ids=context_ids, context_sets=context_sets, mu=mu,
-                        change_points=change_points, restarts=restarts, log_likelihoods=log_likelihoods,
-                        log_likelihood=log_likelihood, registry=registry, final_log_mu=final_log_mu,
-                        skipped=skipped)
     return res
 
 
@@ -1593,6 +1582,12 @@ class ContextFilter:
                 f"on_empty={self.on_empty!r})")
 
 
+def _policy_item_error(exc: CtxfilterError, i: int, p, owner: str) -> CtxfilterError:
+    """``exc`` (of check_policy) restated for item ``i`` of the 'policies' parameter."""
+    why = str(exc).split("; got ")[0].replace(f"The 'policy' parameter of {owner} must be", "must be")
+    return type(exc)(f"The 'policies' parameter of {owner}: item {i} is {p!r}; a policy {why}.")
+
+
 def _is_sequence(x) -> bool:
     """An array or a (possibly ragged) list / tuple: what a trajectory passed for the policy looks like."""
     return isinstance(x, (list, tuple)) or (isinstance(x, np.ndarray) and x.ndim >= 1)
@@ -1697,11 +1692,15 @@ def filter_batch(bank: ModelBank, trajectories: Sequence[ArrayLike] | Iterable[T
         raise ParameterTypeError(f"The 'bank' parameter of {owner} must be a ModelBank; got {type(bank).__name__}.")
     code = _on_empty_code(on_empty, owner)
     return_mu = V.flag(return_mu, "return_mu", owner)
+    if registry is not None and not isinstance(registry, ContextRegistry):
+        raise ParameterTypeError(f"The 'registry' parameter of {owner} must be a ContextRegistry or None; got "
+                                 f"{type(registry).__name__}.")
     obs_noise, max_skips, carry, skipping = _skip_options(bank, on_empty, obs_noise, max_skips, carry, owner)
     if skipping and executor is not None:
         raise ValidationError(f"The 'executor' parameter of {owner} cannot be used with on_empty='skip' or carry > 0 "
                               "(those run locally); got an executor.")
-    if isinstance(trajectories, (str, bytes)) or not hasattr(trajectories, "__iter__"):
+    if isinstance(trajectories, (str, bytes)) or not hasattr(trajectories, "__iter__") \
+            or (isinstance(trajectories, np.ndarray) and trajectories.ndim == 0):
         raise ParameterTypeError(f"The 'trajectories' parameter of {owner} must be a sequence of trajectories; "
                                  f"got {V.fmt(trajectories)} ({type(trajectories).__name__}).")
     if isinstance(trajectories, np.ndarray) and trajectories.dtype != object and bank.kind == "linear" \
@@ -1740,6 +1739,11 @@ def filter_batch(bank: ModelBank, trajectories: Sequence[ArrayLike] | Iterable[T
                 and not (isinstance(first, (list, tuple)) and any(x is None for x in first)))))
     except ValueError:                  # a ragged first item (e.g. points with a None among them): not one point
         single = False
+    if single and bank.kind == "linear" and isinstance(policies, (list, tuple)) and policies \
+            and all(isinstance(z, (int, np.integer)) and not isinstance(z, bool) for z in trajectories) \
+            and all(isinstance(p, (list, tuple, np.ndarray)) for p in policies):
+        raise ParameterTypeError(f"{owner} takes (bank, trajectories, policies) — the trajectories first; got "
+                                 f"integers for 'trajectories' and arrays for 'policies'.")
     if single:
         what = "(T,) sequence of symbols" if bank.kind == "markov" else f"(T, {bank.dim}) array of points"
         raise ValidationError(f"The 'trajectories' parameter of {owner} must be a sequence of trajectories; got "
@@ -1747,13 +1751,15 @@ def filter_batch(bank: ModelBank, trajectories: Sequence[ArrayLike] | Iterable[T
                               f"list: filter_batch(bank, [z], policy), or use ContextFilter(bank).run(z, policy).")
     pol_arr: np.ndarray | list | None = None
     traj_policy = None
+    if isinstance(policies, np.ndarray) and policies.ndim == 0:
+        policies = policies[()]              # a 0-d array: its one value (a policy, or refused below)
     if isinstance(policies, (int, numbers.Integral, np.integer)) and not isinstance(policies, bool):
         p = int(policies)                    # one policy for all: checked once, its arrays without a loop
         bank.check_policy(p, owner)
         policies = [p] * N
         pol_arr = np.full(N, p, dtype=np.int64)
         traj_policy = np.full(N, bank.policy_row(p), dtype=np.int64)
-    if isinstance(policies, (bool, str, bytes, int)) or not hasattr(policies, "__iter__"):
+    if isinstance(policies, (bool, np.bool_, str, bytes, int, dict)) or not hasattr(policies, "__iter__"):
         raise ParameterTypeError(f"The 'policies' parameter of {owner} must be a policy id or a sequence of them; "
                                  f"got {policies!r}.")
     if pol_arr is None:
@@ -1763,10 +1769,19 @@ def filter_batch(bank: ModelBank, trajectories: Sequence[ArrayLike] | Iterable[T
                                   f"({N}); got {len(policies)}.")
         if all(type(p) is int for p in policies):
             for p in set(policies):          # each distinct policy checked once
-                bank.check_policy(p, owner)
+                try:
+                    bank.check_policy(p, owner)
+                except CtxfilterError as exc:
+                    raise _policy_item_error(exc, policies.index(p), p, owner) from None
             rows = {p: bank.policy_row(p) for p in set(policies)}
         else:
-            policies = [bank.check_policy(p, owner) for p in policies]
+            checked = []
+            for i, p in enumerate(policies):
+                try:
+                    checked.append(bank.check_policy(p, owner))
+                except CtxfilterError as exc:
+                    raise _policy_item_error(exc, i, p, owner) from None
+            policies = checked
             rows = {p: bank.policy_row(p) for p in policies}
         traj_policy = np.array([rows[p] for p in policies], dtype=np.int64)
         pol_arr = policies

@@ -188,3 +188,25 @@ def test_state_before_the_first_reset_is_refused():
             getattr(f, name)
     f.reset(0, None)                      # a reset without an observation: the policy's priors
     assert abs(f.mu.sum() - 1.0) < 1e-12 and f.context
+
+
+def test_filter_batch_argument_mistakes_are_named():
+    """Review 12 #8, #13, #16: swapped trajectories and policies got advice for another mistake; a 0-d
+    policy array, a 0-d trajectories array and a non-registry raised raw errors; a dict passed as policies."""
+    system = figure1()
+    bank = system.bank
+    z1, z2 = (system.sample_trial(policy=0, rng=r).observations for r in (1, 2))
+    with pytest.raises(cf.ParameterTypeError, match=r"takes \(bank, trajectories, policies\)"):
+        cf.filter_batch(bank, [0, 0], [z1, z2])
+    assert cf.filter_batch(bank, [z1, z2], np.array(0)) == cf.filter_batch(bank, [z1, z2], 0)
+    with pytest.raises(cf.ParameterTypeError, match="'trajectories'"):
+        cf.filter_batch(bank, np.array(5.0), 0)
+    with pytest.raises(cf.ParameterTypeError, match="'policies'"):
+        cf.filter_batch(bank, [z1, z2], {0: "x", 1: "y"})
+    with pytest.raises(cf.ParameterTypeError, match="'policies' parameter of filter_batch: item 1 is 0.5"):
+        cf.filter_batch(bank, [z1, z2], [0, 0.5])
+    with pytest.raises(cf.ValidationError, match="'policies' parameter of filter_batch: item 0 is 7"):
+        cf.filter_batch(bank, [z1, z2], [7, 0])
+    for bad in ({}, 0):
+        with pytest.raises(cf.ParameterTypeError, match="'registry' parameter of filter_batch"):
+            cf.filter_batch(bank, [z1], 0, registry=bad)
