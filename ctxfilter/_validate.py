@@ -342,7 +342,8 @@ def observations(zs, owner: str, name: str, *, dim: int | None, n_symbols: int |
             raise ValidationError(f"The {name!r} parameter of {owner} must be a (T, {d}) array: every observation "
                                   f"with {d} values; got a ragged sequence ({exc}).") from None
         if (raw.dtype.kind not in "iuf" and raw.dtype != object) or (isinstance(zs, (list, tuple))
-                                                                     and _holds_bool(zs)):
+                                                                     and _holds_bool(zs)) \
+                or (raw.dtype == object and _holds_bool(raw.ravel().tolist(), 1)):
             what = f"dtype {raw.dtype}" if raw.dtype.kind not in "iuf" else "a boolean among the values"
             raise ParameterTypeError(f"The {name!r} parameter of {owner} must be a (T, {d}) array of real numbers; "
                                      f"got {what}.")

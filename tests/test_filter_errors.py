@@ -210,3 +210,16 @@ def test_filter_batch_argument_mistakes_are_named():
     for bad in ({}, 0):
         with pytest.raises(cf.ParameterTypeError, match="'registry' parameter of filter_batch"):
             cf.filter_batch(bank, [z1], 0, registry=bad)
+
+
+def test_filter_batch_reads_masks_and_refuses_booleans_in_object_arrays():
+    """Review 12 #9 / #14 through filter_batch: masked rows are missing; a bool in an object array is refused."""
+    system = figure1()
+    z = system.sample_trial(policy=0, rng=3).observations
+    m = np.ma.masked_array(z.copy(), mask=np.zeros_like(z, dtype=bool))
+    m.mask[2] = True
+    want = cf.ContextFilter(system.bank).run(np.where(m.mask, np.nan, z), 0)
+    got = cf.filter_batch(system.bank, [m], 0, registry=want.registry)[0]
+    assert got == want
+    with pytest.raises(cf.ParameterTypeError, match="trajectories\\[0\\]"):
+        cf.filter_batch(system.bank, [np.array([[True, 0.0], [0.5, 0.1]], dtype=object)], 0)
