@@ -215,7 +215,8 @@ def _scaled_update_2d(P, m, y00, y01, y10, y11, log_b):
         m1 = (P[ob + 1, k] + P[oA + 2, k] * y00) + P[oA + 3, k] * y01
         g0 = m0 - y00
         g1 = m1 - y01
-        sc = 1.0 + P[ok_, k] * np.sqrt(g0 * g0 + g1 * g1)
+        kap = P[ok_, k]
+        sc = 1.0 + kap * np.sqrt(g0 * g0 + g1 * g1) if kap > 0.0 else 1.0    # (kappa = 0: 1 even if |g|^2 is inf)
         w0 = (y10 - m0) / sc
         w1 = (y11 - m1) / sc
         z0 = P[oL, k] * w0
@@ -434,7 +435,8 @@ def linear_loglik(P, d, m, flags, y0, y1, out, work, ok):
         # step-scaled noise: u = w / s with s = 1 + kappa |step|; out[k] holds d log s until the end
         okap = _kap_offset(d, m)
         for k in range(n):
-            sc = 1.0 + P[okap, k] * np.sqrt(work[d, k])
+            kap = P[okap, k]
+            sc = 1.0 + kap * np.sqrt(work[d, k]) if kap > 0.0 else 1.0     # (kappa = 0: 1 even if |g|^2 is inf)
             for i in range(d):
                 work[i, k] = work[i, k] / sc
             out[k] = d * np.log(sc)

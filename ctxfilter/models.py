@@ -204,9 +204,10 @@ class LinearPhaseModel:
             mean = mean + self.A[:, j][None, :] * Y[:, j:j + 1]
         g = mean - Y
         ss = np.zeros(Y.shape[0])
-        for i in range(d):
-            ss = ss + g[:, i] * g[:, i]
-        return 1.0 + self.step_scale * np.sqrt(ss)
+        with np.errstate(over="ignore"):        # |g|^2 beyond 1.8e308: s is inf, as in the kernels
+            for i in range(d):
+                ss = ss + g[:, i] * g[:, i]
+            return 1.0 + self.step_scale * np.sqrt(ss)
 
     def _packed(self):
         if self._packed_cache is None:

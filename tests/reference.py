@@ -85,7 +85,7 @@ def linear_scale(model, y0) -> float:
         for j in range(model.dim):
             acc = acc + float(model.A[i, j]) * float(y0[j])
         g = acc - float(y0[i])
-        ss = ss + g * g
+        ss = ss + g * g                 # (a Python float: inf past 1.3e154, no warning)
     return 1.0 + model.step_scale * float(np.sqrt(ss))
 
 

@@ -369,3 +369,24 @@ def test_fit_bank_refuses_trials_of_two_dimensions():
     for kw in ({}, dict(merge=False), dict(obs_noise=cf.UniformNoise([0.1, 0.1]))):
         with pytest.raises(cf.ValidationError, match="one dimension"):
             cf.fit_bank(ts, **kw)
+
+
+def test_a_zero_slope_model_in_a_scaled_bank_survives_a_huge_predicted_step():
+    """Review 12 #1: past |g| = 1.3e154 the squared step is inf and 1 + 0 * inf = NaN ruled a kappa = 0
+    model out in any bank holding a scaled model; it is today's model there as well.  (A scaled model's s
+    overflows there: coordinates beyond 1e154 are outside what step-scaled noise represents.)"""
+    noise, dom = cf.UniformNoise([1.0]), cf.Box([-1e200], [1e200])
+    plain = cf.LinearPhaseModel([[0.0]], [0.0], noise, dom)
+    scaled = cf.LinearPhaseModel([[0.0]], [0.0], noise, dom, step_scale=1.0)
+    Y = np.array([[1e160], [0.5]])
+    alone = cf.ModelBank([plain]).transition_loglik(Y)[0, 0]
+    mixed = cf.ModelBank([plain, scaled]).transition_loglik(Y)[0, 0]
+    assert alone == mixed == np.log(0.5)
+    for run in (lambda b: cf.ContextFilter(b, on_empty="keep").run(Y, 0),
+                lambda b: cf.filter_batch(b, [Y], 0, on_empty="keep")[0]):
+        assert 0 in run(cf.ModelBank([plain, scaled])).contexts()[-1]
+    f = cf.ContextFilter(cf.ModelBank([plain, scaled]), on_empty="keep")
+    f.reset(0, Y[0])
+    f.update(Y[1])
+    assert 0 in f.context
+    assert scaled.noise_scale(Y[0]) == np.inf           # no RuntimeWarning (an error under pytest)
