@@ -24,6 +24,14 @@ into arrays given by the caller.
 
 Continuous parameters: ``P`` of shape ``(R, n)``, one row per scalar parameter
 (:func:`layout`), one column per model — so a parameter of all models is contiguous.
+
+Compile time: numba compiles every callee a kernel reaches (in any branch) when the kernel
+is first called, links each callee's code into its caller and optimises and generates the
+whole again — each level of calls costs its subtree once more.  So the phase plane's
+common case, a first ``run()``, has a kernel of its own, :func:`run_plane`, that reaches
+only its hot loop and five small leaves; the general kernels (:func:`run_one`,
+:func:`step`, the symbol path, missing observations, step-scaled noise, other dimensions)
+compile when a trajectory or a bank first needs them.
 """
 
 from __future__ import annotations
@@ -67,6 +75,10 @@ C_M = 2
 C_ON_EMPTY = 3
 N_CFG = 4
 
+# kernels only ever called by other kernels: no wrapper for Python callers (numba would generate and
+# compile the unboxing of every argument; a first run() compiles less), nor for C callers
+_LEAF = dict(no_cpython_wrapper=True, no_cfunc_wrapper=True)
+
 # below this, exp() is exactly 0.0 in double precision (exp(-745.14) rounds to 0):
 # skipping the call changes no bit and avoids libm's slow path for tiny results
 EXP_CUTOFF = -746.0
@@ -85,6 +97,12 @@ def layout(d: int, m: int) -> dict[str, Any]:
         pos += size
     off["_rows"] = pos
     return off
+
+
+# the rows of the phase plane's parameters (d = 2; polytope rows ``h`` at ``_P2_H + 2 m``): constants
+_P2 = layout(2, 0)
+_P2_A, _P2_B, _P2_LINV, _P2_R2, _P2_NH, _P2_LOGC, _P2_LO, _P2_HI, _P2_EC, _P2_EL, _P2_H = (
+    _P2[key][0] for key in ("A", "b", "Linv", "r2", "nh", "logc", "lo", "hi", "ec", "eL", "H"))
 
 
 @njit(inline="always")
@@ -197,7 +215,8 @@ def _scaled_update_2d(P, m, y00, y01, y10, y11, log_b):
         m1 = (P[ob + 1, k] + P[oA + 2, k] * y00) + P[oA + 3, k] * y01
         g0 = m0 - y00
         g1 = m1 - y01
-        sc = 1.0 + P[ok_, k] * np.sqrt(g0 * g0 + g1 * g1)
+        kap = P[ok_, k]
+        sc = 1.0 + kap * np.sqrt(g0 * g0 + g1 * g1) if kap > 0.0 else 1.0    # (kappa = 0: 1 even if |g|^2 is inf)
         w0 = (y10 - m0) / sc
         w1 = (y11 - m1) / sc
         z0 = P[oL, k] * w0
@@ -209,6 +228,111 @@ def _scaled_update_2d(P, m, y00, y01, y10, y11, log_b):
         v = v if e <= 0.0 else -np.inf
         v = v if v > -np.inf else -np.inf      # NaN (absurd inputs) is impossible
         log_b[k] = v
+
+
+@njit(inline="always")
+def _plane_loop(P, y00, y01, y10, y11, log_b, nu):
+    """The phase plane's pass over models ``k < nu`` of a bank without step-scaled noise: models alive after.
+
+    :func:`run_plane`'s stages 1 and 2 in one loop: :func:`_linear_update_2d`'s unscaled pass,
+    operation for operation (``tests/test_filter_plane.py`` checks the two bit for bit; that one
+    stays as it was so that :func:`run_one` compiles to the same code).  The "largest excess" is
+    written out as selects (``a if a > b else b``, as :func:`_worse`): no call for numba to
+    inline seven times.
+    """
+    after = np.int64(0)      # (not a literal: see _combine)
+    for k in range(nu):
+        w0 = y10 - ((P[_P2_B, k] + P[_P2_A, k] * y00) + P[_P2_A + 1, k] * y01)
+        w1 = y11 - ((P[_P2_B + 1, k] + P[_P2_A + 2, k] * y00) + P[_P2_A + 3, k] * y01)
+        # linear_loglik's sums start from 0.0; leaving the "0.0 +" out changes no bit of q
+        # (it only turns a -0.0 into +0.0, and squares are +0.0 either way)
+        z0 = P[_P2_LINV, k] * w0
+        z1 = P[_P2_LINV + 2, k] * w0 + P[_P2_LINV + 3, k] * w1
+        q = z0 * z0 + z1 * z1
+        # max(lo - y, y - hi, |w| - h, q - r²), in _worse's order
+        a = P[_P2_LO, k] - y10
+        b = y10 - P[_P2_HI, k]
+        e1 = a if a > b else b
+        a = P[_P2_LO + 1, k] - y11
+        b = y11 - P[_P2_HI + 1, k]
+        e2 = a if a > b else b
+        e1 = e1 if e1 > e2 else e2
+        a = abs(w0) - P[_P2_NH, k]
+        b = abs(w1) - P[_P2_NH + 1, k]
+        e2 = a if a > b else b
+        a = q - P[_P2_R2, k]
+        e2 = e2 if e2 > a else a
+        e = e1 if e1 > e2 else e2
+        # every load unconditional (a conditional one compiles to a slow masked load);
+        # a NaN q (from overflowing inputs) fails "e <= 0" like any other failed check
+        v = log_b[k] + (P[_P2_LOGC, k] - 0.5 * q)
+        v = v if e <= 0.0 else -np.inf
+        after += 1 if v > -np.inf else 0
+        log_b[k] = v
+    return after
+
+
+@njit(inline="always")
+def _plane_extra(P, m, flags, y10, y11, log_b, after):
+    """Polytope and ellipsoid domains of ``(y10, y11)`` after :func:`_plane_loop`: ``log_b[k] = -inf`` outside.
+
+    :func:`_domain_extra`'s tests for d = 2, operation for operation, on scalars (no row view);
+    returns the models alive (``after`` when the bank has neither kind of domain).
+    """
+    if m == 0 and flags[F_DOM_ELL] == 0:
+        return after
+    n = log_b.shape[0]
+    for r in range(m):
+        for k in range(n):
+            acc = 0.0
+            acc = acc + P[_P2_H + 2 * r, k] * y10
+            acc = acc + P[_P2_H + 2 * r + 1, k] * y11
+            v = log_b[k]
+            log_b[k] = v if acc <= P[_P2_H + 2 * m + r, k] else -np.inf
+    if flags[F_DOM_ELL] != 0:
+        for k in range(n):
+            z0 = 0.0 + P[_P2_EL, k] * (y10 - P[_P2_EC, k])
+            z1 = (0.0 + P[_P2_EL + 2, k] * (y10 - P[_P2_EC, k])) + P[_P2_EL + 3, k] * (y11 - P[_P2_EC + 1, k])
+            q = (0.0 + z0 * z0) + z1 * z1
+            v = log_b[k]
+            log_b[k] = v if q <= 1.0 else -np.inf
+    alive = np.int64(0)
+    for k in range(n):
+        alive += 1 if log_b[k] > -np.inf else 0
+    return alive
+
+
+@njit(**_LEAF)
+def _restart_plane(P, m, flags, log_prior, pmask, y10, y11, log_b, work):
+    """:func:`restart` from the models of ``pmask`` whose (closed) domain holds ``(y10, y11)``: the count.
+
+    :func:`domain_all`'s tests for d = 2 (:func:`_domain_into`'s, operation for operation, on
+    scalars), then the priors normalised.  A leaf of :func:`run_plane`: its reset and its
+    restarts on an empty set.
+    """
+    n = log_b.shape[0]
+    box = flags[F_DOM_BOX] != 0
+    ell = flags[F_DOM_ELL] != 0
+    alive = np.int64(0)
+    for k in range(n):
+        ok = (not box) | ((P[_P2_LO, k] <= y10) & (y10 <= P[_P2_HI, k]) & (P[_P2_LO + 1, k] <= y11)
+                          & (y11 <= P[_P2_HI + 1, k]))
+        for r in range(m):
+            acc = 0.0
+            acc = acc + P[_P2_H + 2 * r, k] * y10
+            acc = acc + P[_P2_H + 2 * r + 1, k] * y11
+            ok = ok & (acc <= P[_P2_H + 2 * m + r, k])
+        z0 = 0.0 + P[_P2_EL, k] * (y10 - P[_P2_EC, k])
+        z1 = (0.0 + P[_P2_EL + 2, k] * (y10 - P[_P2_EC, k])) + P[_P2_EL + 3, k] * (y11 - P[_P2_EC + 1, k])
+        q = (0.0 + z0 * z0) + z1 * z1
+        ok = ok & ((not ell) | (q <= 1.0))
+        v = log_prior[k]
+        v = v if pmask[k] & ok else -np.inf
+        alive += 1 if v > -np.inf else 0
+        log_b[k] = v
+    if alive > 0:
+        finish(log_b, _max4(log_b), work)
+    return alive
 
 
 @njit(inline="always")
@@ -311,7 +435,8 @@ def linear_loglik(P, d, m, flags, y0, y1, out, work, ok):
         # step-scaled noise: u = w / s with s = 1 + kappa |step|; out[k] holds d log s until the end
         okap = _kap_offset(d, m)
         for k in range(n):
-            sc = 1.0 + P[okap, k] * np.sqrt(work[d, k])
+            kap = P[okap, k]
+            sc = 1.0 + kap * np.sqrt(work[d, k]) if kap > 0.0 else 1.0     # (kappa = 0: 1 even if |g|^2 is inf)
             for i in range(d):
                 work[i, k] = work[i, k] / sc
             out[k] = d * np.log(sc)
@@ -793,7 +918,7 @@ _SHIFTER_BITS = 0x4338000000000000       # its bit pattern: bits(t) - this = the
 EXP_FAST_MIN = -708.0                    # below, exp() is subnormal or 0: libm's job
 
 
-@njit(fastmath={"contract"})
+@njit(fastmath={"contract"}, **_LEAF)
 def _exp_parts(x):
     """For ``x`` in [-708, 709]: ``(t, q)`` with ``exp(x) = s + s q``, ``s = 2**(j/64)``, ``j`` in ``t``'s low bits.
 
@@ -891,7 +1016,7 @@ def _max4(v):
 
 # ----------------------------------------------------------------------------- stage 2
 
-@njit
+@njit(**_LEAF)
 def finish(log_b, mx, work):
     """Normalise ``log_b`` in place given its largest entry ``mx`` (finite); return the log normaliser.
 
@@ -943,7 +1068,7 @@ def _count_words(words):
     return total
 
 
-@njit
+@njit(**_LEAF)
 def mask_words(log_b, words):
     """Pack ``isfinite(log_b)`` into uint64 words; return True iff they differ from ``words``."""
     n = log_b.shape[0]
@@ -973,10 +1098,14 @@ def _fill_dom_ok(cfg, P, flags, dom, z, s, dom_ok):
             dom_ok[k] = dom[s, k]
 
 
-@njit
-def work_shape(d, n):
-    """Shape of the float scratch array that :func:`step` and friends need (callable from Python too)."""
+def scratch_shape(d, n):
+    """Shape of the float scratch array that :func:`step` and friends need (Python; :func:`work_shape` in kernels)."""
     return (max(d, 1) + 2, n)
+
+
+work_shape = njit(scratch_shape)
+"""Shape of the float scratch array that :func:`step` and friends need (a kernel; from Python :func:`scratch_shape`,
+which compiles nothing)."""
 
 
 # ----------------------------------------------------------------------------- one step
@@ -1123,7 +1252,7 @@ def start(cfg, P, flags, dom, log_prior, pmask, log_b, zprev, sprev, missing0, z
 
 # ----------------------------------------------------------------------------- whole runs
 
-@njit
+@njit(**_LEAF)
 def _record_mu(log_b, mu_out, t, work):
     _exp_prepare(log_b, 0.0, work, 0, 1)
     for k in range(log_b.shape[0]):
@@ -1370,6 +1499,135 @@ def run_dense(cfg, P, flags, logT, dom, log_prior, pmask, Z, record_mu, mu_out, 
 
 
 @njit
+def run_plane(cfg, P, flags, log_prior, pmask, Z, record_mu, mu_out, fbuf, ibuf, ubuf):
+    """:func:`run_dense` for a phase-plane bank (d = 2) without step-scaled noise, in one kernel of few leaves.
+
+    The same results, bit for bit (the same arithmetic, in the same order), and the same
+    buffers but for scratch after the outputs: ``fbuf`` holds ``work`` ``(4, n)`` after the
+    log likelihoods, then ``PAIRWISE_STACK`` floats; ``ibuf`` ``3 * PAIRWISE_STACK`` ints
+    after the previous symbol.  What a first ``run()`` on a fresh machine compiles: numba
+    links every callee into its caller and optimises and generates it again, and this
+    kernel reaches no general step, no symbol path, no missing observation and no other
+    dimension — those are :func:`run_dense`'s (the caller sends every other bank there).
+    """
+    T = Z.shape[0]
+    bad = False
+    for t in range(T):
+        v0 = Z[t, 0]
+        v1 = Z[t, 1]
+        bad = bad | (not (v0 - v0 == 0.0)) | (not (v1 - v1 == 0.0))      # inf - inf and NaN - NaN are NaN
+        if bad:
+            return STATUS_NONFINITE, t, np.int64(0), False, np.int64(0), 0.0
+    n = log_prior.shape[0]
+    nw = (n + 63) // 64
+    m = cfg[C_M]
+    on_empty = cfg[C_ON_EMPTY]
+    log_b = fbuf[0:n]
+    zprev = fbuf[n:n + 2]
+    ll_out = fbuf[n + 2:n + 2 + T]
+    work = fbuf[n + 2 + T:n + 2 + T + 4 * n].reshape((4, n))
+    seg_out = ibuf[0:T]
+    rpos = ibuf[T:2 * T]
+    cpos = ibuf[2 * T:3 * T]
+    ibuf[3 * T] = 0
+    masks_out = ubuf[0:T * nw].reshape((T, nw))
+    words = ubuf[T * nw:T * nw + nw]
+    for wi in range(nw):
+        words[wi] = np.uint64(0)
+    nseg = np.int64(0)
+    nr = np.int64(0)
+    lazy = not record_mu
+    x0 = 0.0                # the previous point (zprev, written at the end)
+    x1 = 0.0
+    t = np.int64(0)
+    while t < T:
+        # t = 0: the reset (start, _begin) — the restart below, with no set before it
+        alive = _count_words(words)
+        after = np.int64(0)     # (an empty set stays empty: step's update changes nothing)
+        if alive > 0 and t > 0:
+            # run_one's hot loop (see there), nothing missing
+            acc = 0.0
+            cmp = 0.0
+            t_last = -1
+            while True:
+                if t_last >= 0 and t == T - 1:
+                    acc, cmp = _add_compensated(acc, cmp, finish(log_b, 0.0, work))     # (_close_block)
+                    ll_out[t_last] = acc + cmp
+                    t_last = -1
+                y10 = Z[t, 0]
+                y11 = Z[t, 1]
+                after = _plane_loop(P, x0, x1, y10, y11, log_b, n)
+                after = _plane_extra(P, m, flags, y10, y11, log_b, after)
+                if after != alive:
+                    break
+                mx = _max4(log_b)
+                if lazy and t < T - 1:
+                    for k in range(n):
+                        log_b[k] = log_b[k] - mx
+                    acc, cmp = _add_compensated(acc, cmp, mx)
+                    ll_out[t] = 0.0
+                    t_last = t
+                else:
+                    ll_out[t] = finish(log_b, mx, work)
+                x0 = y10
+                x1 = y11
+                seg_out[t] = nseg - 1
+                if record_mu:
+                    _record_mu(log_b, mu_out, t, work)
+                t += 1
+                if t == T:
+                    break
+            if t_last >= 0:
+                if after == alive:
+                    acc, cmp = _add_compensated(acc, cmp, finish(log_b, 0.0, work))     # (_close_block)
+                ll_out[t_last] = acc + cmp
+            if after == alive:      # reached the end
+                continue
+        # the set changed at t, or was empty (_settle_body), or t = 0 (the reset)
+        y10 = Z[t, 0]
+        y11 = Z[t, 1]
+        rs = False
+        lik = -np.inf
+        if after > 0:
+            lik = finish(log_b, _max4(log_b), work)
+        elif t == 0 or on_empty == EMPTY_RESET:      # emptied now, or empty already: (re)try a restart
+            after = _restart_plane(P, m, flags, log_prior, pmask, y10, y11, log_b, work)
+            rs = t > 0
+            if t == 0:
+                lik = 0.0 if after > 0 else -np.inf
+        elif alive > 0 and on_empty == EMPTY_RAISE:
+            return STATUS_EMPTY, t, nseg, True, np.int64(0), 0.0
+        x0 = y10
+        x1 = y11
+        ll_out[t] = lik
+        if rs:
+            rpos[nr] = t
+            nr += 1
+        ch = mask_words(log_b, words) if (t == 0 or after != alive or rs) else False
+        if ch or t == 0:
+            for wi in range(nw):
+                masks_out[nseg, wi] = words[wi]
+            nseg += 1
+        seg_out[t] = nseg - 1
+        if record_mu:
+            _record_mu(log_b, mu_out, t, work)
+        if t == 0 and after == 0 and on_empty == EMPTY_RAISE:
+            return STATUS_EMPTY, t, nseg, True, np.int64(0), 0.0
+        t += 1
+    zprev[0] = x0
+    zprev[1] = x1
+    nc = 0
+    for t in range(1, T):
+        if seg_out[t] != seg_out[t - 1]:
+            cpos[nc] = t
+            nc += 1
+    S = PAIRWISE_STACK
+    total = ll_out[0] + _pairwise_sum(ll_out, np.int64(1), T - 1, ibuf[3 * T + 1:3 * T + 1 + 3 * S],
+                                      fbuf[n + 2 + T + 4 * n:n + 2 + T + 4 * n + S])
+    return STATUS_OK, np.int64(-1), nseg, True, nr, total
+
+
+@njit(inline="always")
 def _pairwise_block(a, lo, n):
     """NumPy's pairwise sum of ``a[lo:lo + n]`` for ``n <= 128`` (one leaf of its recursion), in its order."""
     if n < 8:
@@ -1403,43 +1661,43 @@ def _pairwise_block(a, lo, n):
     return res
 
 
-@njit
-def _pairwise_sum(a, lo, n):
+PAIRWISE_STACK = 64      # depth of _pairwise_sum's stack: log2(n / 128) + 1 < 64 for any array
+
+
+@njit(inline="always")
+def _pairwise_sum(a, lo, n, istack, left):
     """NumPy's pairwise summation of ``a[lo:lo + n]`` (``pairwise_sum`` in its loops), in its order.
 
     NumPy recurses: halves (the left one a multiple of 8) down to blocks of at most 128,
     then left + right at every node.  The same tree here with an explicit stack (a
-    recursive kernel costs numba ≈ 0.6 s more to compile).
+    recursive kernel costs numba ≈ 0.6 s more to compile) in the caller's scratch:
+    ``istack`` int64 of ``3 * PAIRWISE_STACK``, ``left`` float64 of ``PAIRWISE_STACK``
+    (no allocation inside: ``np.empty`` is one more function for numba to compile).
     """
-    if n <= 128:
-        return _pairwise_block(a, lo, n)
-    los = np.empty(64, dtype=np.int64)      # depth <= log2(n / 128) + 1 < 64
-    ns = np.empty(64, dtype=np.int64)
-    phase = np.empty(64, dtype=np.int64)    # 1: computing the left half, 2: the right half
-    left = np.empty(64)
+    S = PAIRWISE_STACK
     sp = 0
-    los[0] = lo
-    ns[0] = n
+    istack[0] = lo                            # rows: first index [0, S), length [S, 2S), phase [2S, 3S)
+    istack[S] = n                             # phase 1: computing the left half, 2: the right half
     while True:
-        m = ns[sp]
+        m = istack[S + sp]
         if m > 128:                           # descend into the left half
             h = m // 2
             h -= h % 8
-            phase[sp] = 1
-            los[sp + 1] = los[sp]
-            ns[sp + 1] = h
+            istack[2 * S + sp] = 1
+            istack[sp + 1] = istack[sp]
+            istack[S + sp + 1] = h
             sp += 1
             continue
-        v = _pairwise_block(a, los[sp], m)
+        v = _pairwise_block(a, istack[sp], m)
         sp -= 1
         while sp >= 0:                        # hand v up: a left half starts its right one, a right half adds
-            if phase[sp] == 1:
+            if istack[2 * S + sp] == 1:
                 left[sp] = v
-                phase[sp] = 2
-                h = ns[sp] // 2
+                istack[2 * S + sp] = 2
+                h = istack[S + sp] // 2
                 h -= h % 8
-                los[sp + 1] = los[sp] + h
-                ns[sp + 1] = ns[sp] - h
+                istack[sp + 1] = istack[sp] + h
+                istack[S + sp + 1] = istack[S + sp] - h
                 break
             v = left[sp] + v
             sp -= 1
@@ -1454,7 +1712,8 @@ def reduceat_sum(a):
 
     (``np.add.reduce`` rounds differently: it is not what the results have always reported.)
     """
-    return a[0] + _pairwise_sum(a, np.int64(1), a.shape[0] - 1)
+    return a[0] + _pairwise_sum(a, np.int64(1), a.shape[0] - 1, np.empty(3 * PAIRWISE_STACK, dtype=np.int64),
+                                np.empty(PAIRWISE_STACK))
 
 
 @njit

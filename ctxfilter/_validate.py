@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import numbers
+import operator
 
 import numpy as np
 
@@ -250,6 +251,13 @@ def _holds_bool(seq, depth: int = 2) -> bool:
 holds_bool = _holds_bool            # (for the other modules' checks of point lists)
 
 
+def unmasked(z: np.ma.MaskedArray) -> np.ndarray:
+    """A masked array's values with NaN where masked: masked observations are missing ones (review 12 #9)."""
+    if z.dtype.kind not in "iuf":
+        return np.asarray(z)                        # refused by the caller's dtype check
+    return np.ma.filled(z.astype(np.float64), np.nan)
+
+
 def observation(z, owner: str, *, dim: int | None, n_symbols: int | None, name: str = "z"):
     """One observation for a filter step -> ``(missing, point, symbol)``.
 
@@ -259,14 +267,19 @@ def observation(z, owner: str, *, dim: int | None, n_symbols: int | None, name: 
     """
     if z is None:
         return True, None, 0
+    if isinstance(z, np.ma.MaskedArray):
+        z = unmasked(z)
     if dim is not None:
         d = dim
-        if isinstance(z, np.ndarray) and z.dtype == np.float64 and z.shape == (d,):
+        if type(z) is np.ndarray and z.dtype == np.float64 and z.shape == (d,):
             # the common case, checked cheaply; a read-only array is another type to numba (a second
             # compilation of every step kernel, seconds): copied, as observations() does
             arr = z if z.flags.writeable else z.copy()
         else:
-            raw = np.asarray(z) if not isinstance(z, (str, bytes)) else None
+            try:
+                raw = np.asarray(z) if not isinstance(z, (str, bytes)) else None
+            except ValueError:                   # a ragged sequence
+                raw = None
             if raw is None or raw.dtype.kind not in "iuf" or (isinstance(z, (list, tuple)) and _holds_bool(z)):
                 raise ParameterTypeError(f"The {name!r} parameter of {owner} must be a length-{d} vector of real "
                                          f"numbers or None; got {z!r}.")
@@ -313,6 +326,8 @@ def observations(zs, owner: str, name: str, *, dim: int | None, n_symbols: int |
         return zs, NO_SYMBOLS, np.zeros(zs.shape[0], dtype=np.bool_)
     if isinstance(zs, (str, bytes)):
         raise ParameterTypeError(f"The {name!r} parameter of {owner} must be an array of observations; got a string.")
+    if isinstance(zs, np.ma.MaskedArray):
+        zs = unmasked(zs)
     if dim is not None:
         d = dim
         if isinstance(zs, (list, tuple)) and any(z is None for z in zs):
@@ -327,7 +342,8 @@ def observations(zs, owner: str, name: str, *, dim: int | None, n_symbols: int |
             raise ValidationError(f"The {name!r} parameter of {owner} must be a (T, {d}) array: every observation "
                                   f"with {d} values; got a ragged sequence ({exc}).") from None
         if (raw.dtype.kind not in "iuf" and raw.dtype != object) or (isinstance(zs, (list, tuple))
-                                                                     and _holds_bool(zs)):
+                                                                     and _holds_bool(zs)) \
+                or (raw.dtype == object and _holds_bool(raw.ravel().tolist(), 1)):
             what = f"dtype {raw.dtype}" if raw.dtype.kind not in "iuf" else "a boolean among the values"
             raise ParameterTypeError(f"The {name!r} parameter of {owner} must be a (T, {d}) array of real numbers; "
                                      f"got {what}.")
@@ -405,19 +421,33 @@ def stacked_observations(trajectories, dim: int):
     The common case only: every trajectory a float64 ``(T, dim)`` array with ``T >= 1`` and
     nothing missing or infinite anywhere (one pass over the stacked data).  ``None`` means
     "check them one by one" (:func:`observations` gives the messages and the missing data).
+    The per-item tests run at C speed (``map``): the exact type and the dtype (by identity)
+    of every item, then ``np.concatenate``, which refuses items of different ``ndim`` or
+    trailing shape (or 0-d ones), so that a 2-D result with ``dim`` columns means every
+    item is ``(T, dim)``; ``lengths`` (``int64``) then rules out the empty ones.
     """
-    lengths = []
-    for z in trajectories:
-        if type(z) is not np.ndarray or z.dtype is not _F64 or z.ndim != 2:
+    if set(map(type, trajectories)) != _ND_ONLY or set(map(id, map(_DTYPE, trajectories))) != _F64_ID:
+        return None
+    if len(trajectories) > 1:
+        try:
+            Z = np.concatenate(trajectories)
+        except ValueError:               # items of different ndim or trailing shape, or 0-d
             return None
-        t, d = z.shape
-        if d != dim or t == 0:
-            return None
-        lengths.append(t)
-    Z = np.concatenate(trajectories) if len(trajectories) > 1 else trajectories[0].copy()
+    else:
+        Z = trajectories[0].copy()
+    if Z.ndim != 2 or Z.shape[1] != dim:
+        return None
+    lengths = np.fromiter(map(len, trajectories), dtype=np.int64, count=len(trajectories))
+    if not lengths.all():
+        return None
     if not np.isfinite(Z).all():         # (not a sum: it warns on overflow and on +inf meeting -inf)
         return None
     return Z, lengths
+
+
+_ND_ONLY = {np.ndarray}
+_F64_ID = {id(_F64)}
+_DTYPE = operator.attrgetter("dtype")
 
 
 def bank_observations(bank, zs, owner: str, name: str):

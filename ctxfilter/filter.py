@@ -63,7 +63,7 @@ from ._packing import decode_symbol, frozen, kernel_arrays, writable
 from ._window import WindowState, ring_rows, window_run
 from .bank import ModelBank
 from .effective import check_obs_noise, effective_bank
-from .errors import EmptyContextError, ParameterTypeError, ValidationError
+from .errors import CtxfilterError, EmptyContextError, ParameterTypeError, ValidationError
 from .noise import Noise
 from .trials import Trial
 
@@ -73,6 +73,7 @@ _ON_EMPTY = {"reset": K.EMPTY_RESET, "keep": K.EMPTY_KEEP, "raise": K.EMPTY_RAIS
 _NO_SKIPS = np.zeros(0, dtype=np.int64)
 _NO_SKIPS.setflags(write=False)
 _F64 = np.dtype(np.float64)
+_NDARRAY = np.ndarray
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -193,6 +194,22 @@ def _step_banks(bank, obs_noise, max_skips):
     return banks, Pk, logTk, flags
 
 
+_KARRAYS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _bank_kernel_arrays(bank):
+    """:func:`kernel_arrays` of ``bank.packed``, cached per bank (held weakly) while its packed arrays stay the same."""
+    pk = bank.packed
+    with _STEP_LOCK:
+        hit = _KARRAYS.get(bank)
+    if hit is not None and hit[0] is pk:
+        return hit[1]
+    karr = kernel_arrays(pk)
+    with _STEP_LOCK:
+        _KARRAYS[bank] = (pk, karr)
+    return karr
+
+
 def _build_step_banks(bank, obs_noise, max_skips):
     steps = max_skips + 1
     if bank.kind == "linear":
@@ -211,6 +228,15 @@ def _build_step_banks(bank, obs_noise, max_skips):
 
 
 def _unpack_mask(words: np.ndarray, n: int) -> frozenset:
+    """The model indices ``< n`` whose bits are set in ``words`` (little-endian ``uint64`` words)."""
+    if words.shape[0] == 1:                  # one word (n <= 64): its set bits, lowest first, in Python
+        w = int(words[0]) & ((1 << n) - 1)
+        out = []
+        while w:
+            low = w & -w
+            out.append(low.bit_length() - 1)
+            w ^= low
+        return frozenset(out)
     bits = np.unpackbits(words.astype("<u8").view(np.uint8), bitorder="little")[:n]
     return frozenset(np.flatnonzero(bits).tolist())
 
@@ -249,8 +275,19 @@ class ContextRegistry:
         -------
         int
             Its id: ids are ``0, 1, …`` in order of first appearance.
+
+        Raises
+        ------
+        ParameterTypeError
+            If ``policy`` is not an integer or ``ctx`` not an iterable.
         """
-        key = (int(policy), frozenset(ctx))
+        if type(policy) is not int:             # (the filter's own calls pass ints: no check on its path)
+            policy = V.integer(policy, "policy", "ContextRegistry.id", minimum=0)
+        try:
+            key = (policy, frozenset(ctx))
+        except TypeError:
+            raise ParameterTypeError(f"The 'ctx' parameter of ContextRegistry.id must be an iterable of model "
+                                     f"indices; got {V.fmt(ctx)} ({type(ctx).__name__}).") from None
         i = self._ids.get(key)
         if i is None:
             i = len(self._items)
@@ -298,7 +335,10 @@ class FilterResult:
     r"""Result of filtering one trajectory (:meth:`ContextFilter.run`, :func:`filter_batch`).
 
     Built by the filter, not by hand; every parameter is kept as the attribute of the
-    same name.  ``len(result)`` is the number ``T`` of observations.
+    same name.  ``len(result)`` is the number ``T`` of observations.  Results of
+    :func:`filter_batch` (and ``context_ids`` of :meth:`ContextFilter.run`'s) are made on
+    first access from the kernel's outputs, as ``final_log_mu`` is: the same values, and
+    a pickled result holds its own fields.
 
     Parameters
     ----------
@@ -380,6 +420,19 @@ class FilterResult:
     def __len__(self) -> int:
         return self.context_ids.shape[0]
 
+    def __getstate__(self):
+        # a filter_batch result pickles its own fields, not the whole batch it slices them from
+        d = self.__dict__
+        batch = d.get("_batch")
+        if batch is None:
+            return d
+        state = {k: v for k, v in d.items() if k not in ("_batch", "_i")}
+        for name in _BATCH_FIELDS:
+            state[name] = getattr(self, name)
+        if "final_log_mu" not in state and "_raw_log_b" not in state:
+            state["_raw_log_b"] = batch.log_b[d["_i"]]
+        return state
+
     def contexts(self) -> list[frozenset]:
         """The context set after each observation.
 
@@ -409,7 +462,8 @@ class _FinalLogMu:
 
     A non-data descriptor: a value given to ``__init__`` (or computed once) lives in the
     instance's ``__dict__`` and wins.  :meth:`ContextFilter.run` stores the raw beliefs
-    (``_raw_log_b``, a copy of its own) instead of normalising them per call; the value is
+    (``_raw_log_b``, a copy of its own) instead of normalising them per call, a
+    :func:`filter_batch` result finds them in its :class:`_Batch`; the value is
     :func:`_normalised_row` of them, the same bits as when it was computed eagerly.
     """
 
@@ -418,6 +472,9 @@ class _FinalLogMu:
             return None                      # the field's default, as the dataclass had it
         d = obj.__dict__
         raw = d.get("_raw_log_b")
+        if raw is None and "_batch" in d:    # a filter_batch result: its row of the batch's final log beliefs
+            # (run()'s results have their _raw_log_b)
+            raw = d["_batch"].log_b[d["_i"]]
         value = None if raw is None else _normalised_row(raw)
         d["final_log_mu"] = value
         return value
@@ -432,6 +489,11 @@ _NONFINITE = K.STATUS_NONFINITE
 # buffer, and its hot loop measured ≈ 4.5 % slower than run_one's on separate arrays (d = 2, n = 64, 20,000
 # steps; LLVM cannot tell the slices apart) — less than its ≈ 3 µs saved per call up to about this size
 _DENSE_MAX = 32768
+# run_plane (the phase plane's kernel, its outputs in the same buffers) measured no slower than run_one's
+# separate arrays: n = 64, d = 2, 20,000 steps 1.03x / 1.04x (beliefs off / on; 500 steps, against run_dense,
+# 1.23x / 1.10x; ab_inprocess, README): a plane trajectory of any length goes there
+_PLANE_MAX = 2 ** 62
+_STACK = K.PAIRWISE_STACK
 _EMPTY_RAISE = K.EMPTY_RAISE
 _NO_STEPS = np.zeros(0, dtype=np.int64)     # shared by every result without change points: read-only
 _NO_STEPS.setflags(write=False)
@@ -475,17 +537,6 @@ def _one_result(registry, unpacked, policy, n, nseg, seg, masks, ll, rs, mu, log
     return res
 
 
-def _result(policy, context_ids, context_sets, mu, change_points, restarts, log_likelihoods, log_likelihood,
-            registry, final_log_mu, skipped=_NO_SKIPS) -> FilterResult:
-    """A :class:`FilterResult` from its fields, in half the time of the frozen dataclass's ``__init__``."""
-    res = object.__new__(FilterResult)
-    res.__dict__.update(policy=policy, context_ids=context_ids, context_sets=context_sets, mu=mu,
-                        change_points=change_points, restarts=restarts, log_likelihoods=log_likelihoods,
-                        log_likelihood=log_likelihood, registry=registry, final_log_mu=final_log_mu,
-                        skipped=skipped)
-    return res
-
-
 def _normalised_log(log_b: np.ndarray) -> np.ndarray:
     """Rows of log beliefs shifted so that each row's exp sums to 1 (``-inf`` stays ``-inf``).
 
@@ -510,9 +561,18 @@ def _normalised_log(log_b: np.ndarray) -> np.ndarray:
 
 
 def _normalised_row(row: np.ndarray) -> np.ndarray:
-    """:func:`_normalised_log` of one row (the same bits), with fewer calls when every entry is finite."""
+    """:func:`_normalised_log` of one row (the same bits), with fewer calls: its operations on this row only."""
     if not math.isfinite(np.add.reduce(row)):          # some entry -inf (or a sum that overflows)
-        return _normalised_log(row)[0]
+        fin = np.isfinite(row)
+        if fin.all():                                  # an overflowing sum: the batch's rows-at-once branch
+            return _normalised_log(row)[0]
+        out = np.full(row.shape, -np.inf)
+        if fin.any():                                  # (its row-by-row branch, on this row)
+            r = row[fin]
+            mx = r.max()
+            out[fin] = r - (mx + np.log(np.sum(np.exp(r - mx))))
+        out.setflags(write=False)
+        return out
     mx = row.max()
     out = row - (mx + np.log(np.add.reduce(np.exp(row - mx))))    # (np.sum is np.add.reduce behind a wrapper)
     out.setflags(write=False)
@@ -525,77 +585,205 @@ def _build_results(bank, registry, policies, offsets, nsegs, seg, masks, ll, res
 
     Trajectory ``i`` has rows ``offsets[i]:offsets[i+1]`` of the kernel outputs and
     ``nsegs[i]`` context segments, whose bit masks are the first ``nsegs[i]`` of its rows
-    of ``masks``.  Each distinct (policy, set) is unpacked and registered once.
-    ``run`` builds its one result through here too, so both give the same numbers.
+    of ``masks``.  Each distinct (policy, set) is unpacked and registered once, here, in
+    order of first appearance.  The results share one :class:`_Batch` of the whole-batch
+    arrays and slice their per-trajectory fields from it on first access (the same
+    values, and the same bits, as slicing them here: most callers read few fields of few
+    results, and a result of a few scalars is cheaper to build and to collect).
     """
     n = len(bank)
     N = len(policies)
     offsets = np.asarray(offsets, dtype=np.int64)
     starts = offsets[:-1]
-    lengths = np.diff(offsets)
     nsegs = np.asarray(nsegs, dtype=np.int64)
-    seg_base = np.concatenate([[0], np.cumsum(nsegs)[:-1]]).astype(np.int64)   # first segment of each trajectory
+    seg_base = np.zeros(N, dtype=np.int64)                 # first segment of each trajectory
+    np.cumsum(nsegs[:-1], out=seg_base[1:])
     traj_of_seg = np.repeat(np.arange(N), nsegs)
-    seg_rows = starts[traj_of_seg] + (np.arange(int(nsegs.sum())) - seg_base[traj_of_seg])
+    seg_rows = starts[traj_of_seg] + (np.arange(traj_of_seg.shape[0]) - seg_base[traj_of_seg])
     pol = np.asarray(policies, dtype=np.int64)
-    keys = np.column_stack([pol[traj_of_seg].astype(np.uint64), masks[seg_rows]])
-    keys = np.ascontiguousarray(keys).view(np.dtype((np.void, keys.shape[1] * 8))).ravel()
+    keys = _set_keys(pol, traj_of_seg, masks[seg_rows], n)
     uniq, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
     uid_ids = np.empty(len(uniq), dtype=np.int64)
     uid_set = {}
-    for u in np.argsort(first, kind="stable"):          # in order of first appearance: ids stay as before
-        f = first[u]
+    for u in np.argsort(first, kind="stable").tolist():   # in order of first appearance: ids stay as before
+        f = int(first[u])
         ctx = _unpack_mask(masks[seg_rows[f]], n)
-        uid_ids[u] = registry.id(int(pol[traj_of_seg[f]]), ctx)
-        uid_set[int(uid_ids[u])] = ctx
+        i = registry.id(int(pol[traj_of_seg[f]]), ctx)
+        uid_ids[u] = i
+        uid_set[i] = ctx
     seg_id = uid_ids[inverse.ravel()]
-    traj_of_row = np.repeat(np.arange(N), lengths)
-    ids_all = seg_id[seg_base[traj_of_row] + seg]
-    ids_all.setflags(write=False)
-    chg = np.zeros(seg.shape[0], dtype=bool)
-    chg[1:] = seg[1:] != seg[:-1]
-    chg[starts] = False
-    chg_pos = np.flatnonzero(chg)
-    chg_cut = np.searchsorted(chg_pos, offsets)
-    chg_pos -= starts[np.searchsorted(offsets, chg_pos, side="right") - 1]     # steps within their trajectory
-    rs_pos = np.flatnonzero(restarts)
-    rs_cut = np.searchsorted(rs_pos, offsets)
-    rs_pos -= starts[np.searchsorted(offsets, rs_pos, side="right") - 1]
-    if skipped is not None:
-        sk_pos = np.flatnonzero(skipped)
-        sk_cut = np.searchsorted(sk_pos, offsets).tolist()
-        sk_pos -= starts[np.searchsorted(offsets, sk_pos, side="right") - 1]
+    batch = _Batch(offsets, seg_base, nsegs, seg_id, uid_set, seg, mu, ll, restarts, skipped, log_b)
     totals = (np.add.reduceat(ll, starts) if N else np.zeros(0)).tolist()
-    # Python lists from here on: indexing them is cheaper than indexing arrays, per trajectory
-    off, sbase, nss, pols = offsets.tolist(), seg_base.tolist(), nsegs.tolist(), pol.tolist()
-    cc, rc, seg_ids = chg_cut.tolist(), rs_cut.tolist(), seg_id.tolist()
-    # each result keeps its row of the final log beliefs and normalises it on first access
-    # (FilterResult.final_log_mu, as run() does: the same bits as _normalised_log's, and most
-    # callers never ask; rows with a model ruled out cost a Python loop of NumPy calls each)
-    rows = list(log_b)
     new = object.__new__
-    out = []
-    for i in range(N):
-        a, b = off[i], off[i + 1]
-        sb = sbase[i]
-        ns = nss[i]
-        if ns == 1:
-            k = seg_ids[sb]
-            sets = {k: uid_set[k]}
-        else:
-            sets = {k: uid_set[k] for k in seg_ids[sb:sb + ns]}
-        c0, c1 = cc[i], cc[i + 1]
-        r0, r1 = rc[i], rc[i + 1]
+    out: list[FilterResult] = []
+    append = out.append
+    for i, (p, total) in enumerate(zip(pol.tolist(), totals)):
         res = new(FilterResult)
-        res.__dict__.update(policy=pols[i], context_ids=ids_all[a:b], context_sets=sets,
-                            mu=None if mu is None else mu[a:b],
-                            change_points=chg_pos[c0:c1] if c1 > c0 else _NO_STEPS,
-                            restarts=rs_pos[r0:r1] if r1 > r0 else _NO_STEPS,
-                            log_likelihoods=None if mu is None else ll[a:b], log_likelihood=totals[i],
-                            registry=registry, _raw_log_b=rows[i],
-                            skipped=_NO_SKIPS if skipped is None else sk_pos[sk_cut[i]:sk_cut[i + 1]])
-        out.append(res)
+        d = res.__dict__                     # the other fields: _FromBatch, on first access
+        d["policy"] = p
+        d["log_likelihood"] = total
+        d["registry"] = registry
+        d["_batch"] = batch
+        d["_i"] = i
+        append(res)
     return out
+
+
+def _set_keys(pol, traj_of_seg, seg_masks, n):
+    """One key per segment, equal exactly when (policy, context set) is: for ``np.unique``.
+
+    A bank of fewer than 64 models whose policies' indices fit above its mask bits: one
+    ``uint64`` (``mask | policy index << n``; sorting it is several times faster than
+    sorting the void rows); otherwise the (policy, mask words) row as one void item.
+    """
+    if seg_masks.shape[1] == 1 and n < 64:
+        ps, pi = np.unique(pol, return_inverse=True)
+        words = seg_masks[:, 0]
+        if ps.shape[0] <= 1 << (64 - n) and (words.shape[0] == 0 or int(words.max()) >> n == 0):
+            return words | (pi[traj_of_seg].astype(np.uint64) << np.uint64(n))
+    keys = np.column_stack([pol[traj_of_seg].astype(np.uint64), seg_masks])
+    return np.ascontiguousarray(keys).view(np.dtype((np.void, keys.shape[1] * 8))).ravel()
+
+
+class _Batch:
+    """The whole-batch kernel outputs behind the results of one :func:`_build_results` call.
+
+    Read-only once built: a result's field is computed from it the first time it is read
+    (:class:`_FromBatch`) and kept in the result's ``__dict__``.  The per-trajectory step
+    lists (change points, restarts, skipped steps) are found for the whole batch at the
+    first request of each; a race between threads computes equal values twice.
+    """
+
+    __slots__ = ("offsets", "seg_base", "nsegs", "seg_id", "sets", "seg", "mu", "ll", "restarts", "skipped",
+                 "log_b", "_ids", "_steps")
+
+    def __init__(self, offsets, seg_base, nsegs, seg_id, sets, seg, mu, ll, restarts, skipped, log_b):
+        self.offsets = offsets.tolist()
+        self.seg_base = seg_base.tolist()
+        self.nsegs = nsegs.tolist()
+        self.seg_id = seg_id
+        self.sets = sets
+        self.seg = seg
+        self.mu = mu
+        self.ll = ll
+        self.restarts = restarts
+        self.skipped = skipped
+        self.log_b = log_b
+        self._ids = None
+        self._steps = {}
+
+    def context_ids(self, i):
+        ids = self._ids
+        if ids is None:                      # every row's id, at once
+            traj_of_row = np.repeat(np.arange(len(self.nsegs)), np.diff(self.offsets))
+            ids = self.seg_id[np.asarray(self.seg_base, dtype=np.int64)[traj_of_row] + self.seg]
+            ids.setflags(write=False)
+            self._ids = ids
+        return ids[self.offsets[i]:self.offsets[i + 1]]
+
+    def context_sets(self, i):
+        sb, ns = self.seg_base[i], self.nsegs[i]
+        sets = self.sets
+        if ns == 1:
+            k = int(self.seg_id[sb])
+            return {k: sets[k]}
+        return {k: sets[k] for k in self.seg_id[sb:sb + ns].tolist()}
+
+    def _step_lists(self, what):
+        """``(positions within their trajectory, cut per trajectory)`` of the batch's ``what`` steps."""
+        got = self._steps.get(what)
+        if got is None:
+            offsets = np.asarray(self.offsets, dtype=np.int64)
+            starts = offsets[:-1]
+            if what == "change_points":
+                seg = self.seg
+                flags = np.zeros(seg.shape[0], dtype=bool)
+                flags[1:] = seg[1:] != seg[:-1]
+                flags[starts] = False
+            else:
+                flags = self.restarts if what == "restarts" else self.skipped
+            pos = np.flatnonzero(flags)
+            cut = np.searchsorted(pos, offsets).tolist()
+            pos -= starts[np.searchsorted(offsets, pos, side="right") - 1]     # steps within their trajectory
+            got = self._steps[what] = (pos, cut)
+        return got
+
+    def steps(self, what, i):
+        if what == "skipped" and self.skipped is None:
+            return _NO_SKIPS
+        pos, cut = self._step_lists(what)
+        c0, c1 = cut[i], cut[i + 1]
+        return pos[c0:c1] if c1 > c0 or what == "skipped" else _NO_STEPS
+
+
+def _context_ids(batch, i):
+    """``FilterResult.context_ids`` of a :func:`filter_batch` result (``i >= 0``) or of :meth:`ContextFilter.run`'s
+    few-argument path (``i = -1``: ``batch`` is ``(ibuf, T, ids)``, the kernel's buffer whose first ``T``
+    entries are the segment of each step, and the id of the one segment or the list of them)."""
+    if i >= 0:
+        return batch.context_ids(i)
+    ibuf, T, ids = batch
+    seg = ibuf[:T]
+    if type(ids) is int:
+        seg.fill(ids)                        # the buffer's own rows (the result's only): they become the ids
+        context_ids = seg
+    else:
+        context_ids = np.array(ids, dtype=np.int64)[seg]
+    context_ids.setflags(write=False)
+    return context_ids
+
+
+def _row_fields(batch, i):
+    """The per-step fields of result ``i``: made together (most callers read several), cheap slices."""
+    if i < 0:                                # run()'s: only context_ids was left to make
+        return {"context_ids": _context_ids(batch, i)}
+    a, e = batch.offsets[i], batch.offsets[i + 1]
+    mu = batch.mu
+    return {"context_ids": batch.context_ids(i), "context_sets": batch.context_sets(i),
+            "mu": None if mu is None else mu[a:e], "log_likelihoods": None if mu is None else batch.ll[a:e]}
+
+
+def _step_fields(batch, i):
+    """The step lists of result ``i``, made together."""
+    return {"change_points": batch.steps("change_points", i), "restarts": batch.steps("restarts", i),
+            "skipped": batch.steps("skipped", i)}
+
+
+# field -> the function that makes it and the other fields of its group, from (batch, i)
+_BATCH_FIELDS = {"context_ids": _row_fields, "context_sets": _row_fields, "mu": _row_fields,
+                 "log_likelihoods": _row_fields, "change_points": _step_fields, "restarts": _step_fields,
+                 "skipped": _step_fields}
+
+
+class _FromBatch:
+    """A :class:`FilterResult` field of a :func:`filter_batch` result, sliced from its :class:`_Batch` on first access.
+
+    A non-data descriptor, as :class:`_FinalLogMu`: a value in the instance's ``__dict__``
+    (given to ``__init__``, or computed once) wins.  The first access of a field makes its
+    whole group (:func:`_row_fields`, :func:`_step_fields`).  Without a value and without a
+    batch the attribute does not exist, as for the dataclass without this descriptor.
+    :meth:`ContextFilter.run`'s few-argument path leaves only ``context_ids`` to it (see
+    :func:`_context_ids`).
+    """
+
+    def __init__(self, name):
+        self.name = name
+        self.get = _BATCH_FIELDS[name]
+        self.__doc__ = None                  # not a member of its own in the API pages (the class documents it)
+
+    def __get__(self, obj, cls=None):
+        if obj is None:
+            raise AttributeError(self.name)
+        d = obj.__dict__
+        batch = d.get("_batch")
+        if batch is None:
+            raise AttributeError(f"'FilterResult' object has no attribute {self.name!r}")
+        d.update(self.get(batch, d["_i"]))
+        return d[self.name]
+
+
+for _name in _BATCH_FIELDS:
+    setattr(FilterResult, _name, _FromBatch(_name))
 
 
 # ----------------------------------------------------------------------------- the filter
@@ -741,7 +929,7 @@ class ContextFilter:
         self._zshape = (bank.dim,) if bank.kind == "linear" else None
         self._sprev = np.zeros(1, dtype=np.int64)
         self._has_prev = False
-        self._work = np.empty(K.work_shape(d, n))
+        self._work = np.empty(K.scratch_shape(d, n))
         self._ll = np.empty(n)
         self._dom_ok = np.empty(n, dtype=np.bool_)
         self._words = np.zeros((n + 63) // 64, dtype=np.uint64)
@@ -770,6 +958,10 @@ class ContextFilter:
         # run_dense's leading arguments and the buffer sizes, bound once
         self._dense_head = (n, self._nw, self._zprev.shape[0], (self._cfg, pk.P, pk.flags, pk.logT, pk.dom,
                                                                pk.log_prior))
+        # the phase plane's whole-run kernel (run_plane: no general step, nothing missing) and its arguments
+        self._plane_head = (self._cfg, pk.P, pk.flags, pk.log_prior) \
+            if self._dim == 2 and not pk.flags[K.F_NOISE_SCALE] else None
+        self._dense_max = _DENSE_MAX if self._plane_head is None else _PLANE_MAX
 
     # ------------------------------------------------------------------ the windowed context
     def _window_reset(self, policy, missing, zarr, s, z):
@@ -937,10 +1129,10 @@ class ContextFilter:
         try:
             policy = self.bank.check_policy(policy, owner)
         except ParameterTypeError:
-            if np.ndim(policy) >= 1 and isinstance(z, (int, np.integer)) and not isinstance(z, bool):
-                raise ParameterTypeError(f"{owner} takes (policy, z) — the policy first; got an array of shape "
-                                         f"{np.shape(policy)} for 'policy' and the integer {z!r} for 'z' (note: run "
-                                         "takes (zs, policy)).") from None
+            if _is_sequence(policy) and isinstance(z, (int, np.integer)) and not isinstance(z, bool):
+                raise ParameterTypeError(f"{owner} takes (policy, z) — the policy first; got {_what(policy)} for "
+                                         f"'policy' and the integer {z!r} for 'z' (note: run takes (zs, policy)).") \
+                    from None
             raise
         missing, zarr, s = self._one(z, owner)
         if self._win is not None:
@@ -1044,25 +1236,30 @@ class ContextFilter:
             Under ``on_empty="raise"``, if ``z`` rules out every model; the filter
             then stays as it was before the call.
         """
-        if self.policy is None:
-            self._need_reset("ContextFilter.update")
-        if self._plain and type(z) is np.ndarray and z.dtype is _F64 and z.shape == self._zshape \
-                and (fl := z.flags).c_contiguous and fl.writeable:
-            # (a read-only array is another type to numba: it goes the general way, which copies it)
-            # V.observation's common case: the kernel checks the values (finite) before it writes anything
-            head = self._step_head
-            if head is not None and self._on_empty != _EMPTY_RAISE:      # (_step's common case, inline)
-                st, lik, restarted, changed = K.step_dense(*head, z, 0)
-                if st != _NONFINITE:
-                    self._has_prev = True
-                    self.changed = changed
-                    if changed:
-                        self._context = None
-                    self.log_likelihood = lik
-                    self.restarted = restarted
-                    return
-            elif self._step(z, 0, z) != _NONFINITE:
+        head = self._step_head
+        if head is not None and type(z) is _NDARRAY and z.dtype is _F64 and z.shape == self._zshape \
+                and (fl := z.flags).c_contiguous and fl.writeable and self._on_empty != _EMPTY_RAISE:
+            # _step's common case, inline: step's arguments are bound (so the filter was reset, and is plain:
+            # no window, no outliers); V.observation's common case, as below
+            st, lik, restarted, changed = K.step_dense(*head, z, 0)
+            if st != _NONFINITE:
+                self._has_prev = True
+                self.changed = changed
+                if changed:
+                    self._context = None
+                self.log_likelihood = lik
+                self.restarted = restarted
                 return
+            # not finite: the general way below (a missing observation, or a bad one)
+        else:
+            if self.policy is None:
+                self._need_reset("ContextFilter.update")
+            if self._plain and type(z) is _NDARRAY and z.dtype is _F64 and z.shape == self._zshape \
+                    and (fl := z.flags).c_contiguous and fl.writeable:
+                # (a read-only array is another type to numba: it goes the general way, which copies it)
+                # V.observation's common case: the kernel checks the values (finite) before it writes anything
+                if self._step(z, 0, z) != _NONFINITE:
+                    return
         missing, zarr, s = self._one(z, "ContextFilter.update")
         if self._win is not None:
             self._window_update(missing, zarr, s, z)
@@ -1212,16 +1409,15 @@ class ContextFilter:
             return_mu = V.flag(return_mu, "return_mu", owner)
         row = self._policy_rows.get(policy) if type(policy) is int else None
         if row is None:                          # not a plain int of the bank: the full check (and its message)
-            if isinstance(zs, (int, np.integer)) and not isinstance(zs, bool) and np.ndim(policy) >= 1:
+            if isinstance(zs, (int, np.integer)) and not isinstance(zs, bool) and _is_sequence(policy):
                 raise ParameterTypeError(f"{owner} takes (zs, policy) — the trajectory first; got the integer {zs!r} "
-                                         f"for 'zs' and an array of shape {np.shape(policy)} for 'policy' (note: "
-                                         "reset takes (policy, z)).")
+                                         f"for 'zs' and {_what(policy)} for 'policy' (note: reset takes (policy, z)).")
             policy = self.bank.check_policy(policy, owner)
             row = self.bank.policy_row(policy)
         if self._win is not None:
             return self._window_run(zs, policy, return_mu)
         if type(zs) is np.ndarray and zs.dtype is _F64 and zs.ndim == 2 and zs.shape[1] == self._dim \
-                and 0 < zs.shape[0] * self._n <= _DENSE_MAX and (fl := zs.flags).c_contiguous and fl.writeable \
+                and 0 < zs.shape[0] * self._n <= self._dense_max and (fl := zs.flags).c_contiguous and fl.writeable \
                 and not self._skipping:
             # the common case: a float64 (T, d) array; run_dense checks its values (finite) before it
             # writes anything, and takes few arguments (see run_dense); anything else goes the general way
@@ -1292,12 +1488,18 @@ class ContextFilter:
         T = Z.shape[0]
         n, nw, dz, head = self._dense_head
         pmask = self._pmask_rows[row]
-        fbuf = np.empty(n + dz + T)
-        ibuf = np.empty(3 * T + 1, dtype=np.int64)
         ubuf = np.empty(T * nw + nw, dtype=np.uint64)
         mu = np.empty((T, n)) if return_mu else self._no_mu
-        kernel = K.kernels_for(self.bank.dim)[2] if self._fused else K.run_dense
-        st, at, nseg, has_prev, nr, total = kernel(*head, pmask, Z, return_mu, mu, fbuf, ibuf, ubuf)
+        plane = self._plane_head
+        if plane is not None:                # the phase plane: run_plane (its scratch after the outputs)
+            fbuf = np.empty(5 * n + dz + T + _STACK)
+            ibuf = np.empty(3 * T + 1 + 3 * _STACK, dtype=np.int64)
+            st, at, nseg, has_prev, nr, total = K.run_plane(*plane, pmask, Z, return_mu, mu, fbuf, ibuf, ubuf)
+        else:
+            fbuf = np.empty(n + dz + T)
+            ibuf = np.empty(3 * T + 1, dtype=np.int64)
+            kernel = K.kernels_for(self.bank.dim)[2] if self._fused else K.run_dense
+            st, at, nseg, has_prev, nr, total = kernel(*head, pmask, Z, return_mu, mu, fbuf, ibuf, ubuf)
         if st == K.STATUS_NONFINITE:
             return None
         if st == K.STATUS_EMPTY:
@@ -1316,16 +1518,17 @@ class ContextFilter:
         ids_of = cache[1].get(policy)
         if ids_of is None:
             ids_of = cache[1][policy] = {}
-        keys = ubuf[:nseg].tolist() if nw == 1 else [ubuf[j * nw:(j + 1) * nw].tobytes() for j in range(nseg)]
-        seg = ibuf[:T]
+        if nw == 1:
+            keys = [ubuf.item(0)] if nseg == 1 else ubuf[:nseg].tolist()
+        else:
+            keys = [ubuf[j * nw:(j + 1) * nw].tobytes() for j in range(nseg)]
         if nseg == 1:
             hit = ids_of.get(keys[0])
             if hit is None:
                 hit = self._new_id(ids_of, keys[0], ubuf[:nw], policy)
             sets = {hit[0]: hit[1]}
             change_points = _NO_STEPS
-            seg.fill(hit[0])                 # the buffer's own rows: they become the ids
-            context_ids = seg
+            ids = hit[0]
         else:
             sets = {}
             ids = []
@@ -1336,25 +1539,24 @@ class ContextFilter:
                 ids.append(hit[0])
                 sets[hit[0]] = hit[1]
             change_points = ibuf[2 * T:2 * T + nseg - 1]       # the kernel's: where seg steps up
-            context_ids = np.array(ids, dtype=np.int64)[seg]
-        context_ids.setflags(write=False)
         log_b = fbuf[:n]
         res = object.__new__(FilterResult)
         d = res.__dict__                     # (item by item: cheaper than update() with keywords)
         d["policy"] = policy
-        d["context_ids"] = context_ids
+        d["_batch"] = (ibuf, T, ids)         # context_ids from the kernel's segment rows, on first access
+        d["_i"] = -1
         d["context_sets"] = sets
         d["mu"] = mu if return_mu else None
         d["change_points"] = change_points
         d["restarts"] = ibuf[T:T + nr] if nr else _NO_STEPS
-        d["log_likelihoods"] = fbuf[n + dz:] if return_mu else None
+        d["log_likelihoods"] = fbuf[n + dz:n + dz + T] if return_mu else None
         d["log_likelihood"] = total
         d["registry"] = registry
         d["_raw_log_b"] = log_b
         d["skipped"] = _NO_SKIPS
         # the filter's final state: views of the buffers — log_b is the result's too: nothing writes the
         # state's arrays in place before _bind_step has copied them into step_dense's buffers (a plain filter)
-        self._log_b, self._zprev, self._sprev, self._has_prev = log_b, fbuf[n:n + dz], ibuf[3 * T:], has_prev
+        self._log_b, self._zprev, self._sprev, self._has_prev = log_b, fbuf[n:n + dz], ibuf[3 * T:3 * T + 1], has_prev
         self._words = words
         self.policy = policy
         self._pmask = pmask
@@ -1393,6 +1595,24 @@ class ContextFilter:
             return f"ContextFilter({self.bank!r}, on_empty={self.on_empty!r}; not reset)"
         return (f"ContextFilter(policy={self.policy}, context={self.bank.format_set(self.context)}, "
                 f"on_empty={self.on_empty!r})")
+
+
+def _policy_item_error(exc: CtxfilterError, i: int, p, owner: str) -> CtxfilterError:
+    """``exc`` (of check_policy) restated for item ``i`` of the 'policies' parameter."""
+    why = str(exc).split("; got ")[0].replace(f"The 'policy' parameter of {owner} must be", "must be")
+    return type(exc)(f"The 'policies' parameter of {owner}: item {i} is {p!r}; a policy {why}.")
+
+
+def _is_sequence(x) -> bool:
+    """An array or a (possibly ragged) list / tuple: what a trajectory passed for the policy looks like."""
+    return isinstance(x, (list, tuple)) or (isinstance(x, np.ndarray) and x.ndim >= 1)
+
+
+def _what(x) -> str:
+    try:
+        return f"an array of shape {np.shape(x)}"
+    except ValueError:
+        return f"a ragged {type(x).__name__} of {len(x)} items"
 
 
 def filter_batch(bank: ModelBank, trajectories: Sequence[ArrayLike] | Iterable[Trial],
@@ -1487,11 +1707,15 @@ def filter_batch(bank: ModelBank, trajectories: Sequence[ArrayLike] | Iterable[T
         raise ParameterTypeError(f"The 'bank' parameter of {owner} must be a ModelBank; got {type(bank).__name__}.")
     code = _on_empty_code(on_empty, owner)
     return_mu = V.flag(return_mu, "return_mu", owner)
+    if registry is not None and not isinstance(registry, ContextRegistry):
+        raise ParameterTypeError(f"The 'registry' parameter of {owner} must be a ContextRegistry or None; got "
+                                 f"{type(registry).__name__}.")
     obs_noise, max_skips, carry, skipping = _skip_options(bank, on_empty, obs_noise, max_skips, carry, owner)
     if skipping and executor is not None:
         raise ValidationError(f"The 'executor' parameter of {owner} cannot be used with on_empty='skip' or carry > 0 "
                               "(those run locally); got an executor.")
-    if isinstance(trajectories, (str, bytes)) or not hasattr(trajectories, "__iter__"):
+    if isinstance(trajectories, (str, bytes)) or not hasattr(trajectories, "__iter__") \
+            or (isinstance(trajectories, np.ndarray) and trajectories.ndim == 0):
         raise ParameterTypeError(f"The 'trajectories' parameter of {owner} must be a sequence of trajectories; "
                                  f"got {V.fmt(trajectories)} ({type(trajectories).__name__}).")
     if isinstance(trajectories, np.ndarray) and trajectories.dtype != object and bank.kind == "linear" \
@@ -1508,15 +1732,17 @@ def filter_batch(bank: ModelBank, trajectories: Sequence[ArrayLike] | Iterable[T
     N = len(trajectories)
     if N == 0:
         return []
-    is_trial = [isinstance(z, Trial) for z in trajectories]
+    # (the types first: a list of arrays, the common case, then needs no isinstance per item)
+    is_trial = [isinstance(z, Trial) for z in trajectories] \
+        if any(issubclass(t, Trial) for t in set(map(type, trajectories))) else None
     if policies is None:
-        if not all(is_trial):
-            j = is_trial.index(False)
+        if is_trial is None or not all(is_trial):
+            j = 0 if is_trial is None else is_trial.index(False)
             raise ValidationError(f"The 'policies' parameter of {owner} is required for trajectories that are not "
                                   f"Trials (item {j} is {type(trajectories[j]).__name__}); give one policy or one per "
                                   "trajectory.")
         policies = [t.policy for t in trajectories]
-    if any(is_trial):
+    if is_trial is not None:
         trajectories = [z.observations if t else z for z, t in zip(trajectories, is_trial)]
     # one trajectory given where a list of them is expected: its items are points or symbols
     first = trajectories[0]
@@ -1528,27 +1754,52 @@ def filter_batch(bank: ModelBank, trajectories: Sequence[ArrayLike] | Iterable[T
                 and not (isinstance(first, (list, tuple)) and any(x is None for x in first)))))
     except ValueError:                  # a ragged first item (e.g. points with a None among them): not one point
         single = False
+    if single and bank.kind == "linear" and isinstance(policies, (list, tuple)) and policies \
+            and all(isinstance(z, (int, np.integer)) and not isinstance(z, bool) for z in trajectories) \
+            and all(isinstance(p, (list, tuple, np.ndarray)) for p in policies):
+        raise ParameterTypeError(f"{owner} takes (bank, trajectories, policies) — the trajectories first; got "
+                                 f"integers for 'trajectories' and arrays for 'policies'.")
     if single:
         what = "(T,) sequence of symbols" if bank.kind == "markov" else f"(T, {bank.dim}) array of points"
         raise ValidationError(f"The 'trajectories' parameter of {owner} must be a sequence of trajectories; got "
                               f"what looks like one {what} (item 0 is {V.fmt(first)}). Wrap one trajectory in a "
                               f"list: filter_batch(bank, [z], policy), or use ContextFilter(bank).run(z, policy).")
+    pol_arr: np.ndarray | list | None = None
+    traj_policy = None
+    if isinstance(policies, np.ndarray) and policies.ndim == 0:
+        policies = policies[()]              # a 0-d array: its one value (a policy, or refused below)
     if isinstance(policies, (int, numbers.Integral, np.integer)) and not isinstance(policies, bool):
-        policies = [int(policies)] * N
-    if isinstance(policies, (bool, str, bytes, int)) or not hasattr(policies, "__iter__"):
+        p = int(policies)                    # one policy for all: checked once, its arrays without a loop
+        bank.check_policy(p, owner)
+        policies = [p] * N
+        pol_arr = np.full(N, p, dtype=np.int64)
+        traj_policy = np.full(N, bank.policy_row(p), dtype=np.int64)
+    if isinstance(policies, (bool, np.bool_, str, bytes, int, dict)) or not hasattr(policies, "__iter__"):
         raise ParameterTypeError(f"The 'policies' parameter of {owner} must be a policy id or a sequence of them; "
                                  f"got {policies!r}.")
-    policies = list(policies)
-    if len(policies) != N:
-        raise ValidationError(f"The 'policies' parameter of {owner} must be one policy or one per trajectory ({N}); "
-                              f"got {len(policies)}.")
-    if all(type(p) is int for p in policies):
-        for p in set(policies):              # each distinct policy checked once
-            bank.check_policy(p, owner)
-        rows = {p: bank.policy_row(p) for p in set(policies)}
-    else:
-        policies = [bank.check_policy(p, owner) for p in policies]
-        rows = {p: bank.policy_row(p) for p in policies}
+    if pol_arr is None:
+        policies = list(policies)
+        if len(policies) != N:
+            raise ValidationError(f"The 'policies' parameter of {owner} must be one policy or one per trajectory "
+                                  f"({N}); got {len(policies)}.")
+        if all(type(p) is int for p in policies):
+            for p in set(policies):          # each distinct policy checked once
+                try:
+                    bank.check_policy(p, owner)
+                except CtxfilterError as exc:
+                    raise _policy_item_error(exc, policies.index(p), p, owner) from None
+            rows = {p: bank.policy_row(p) for p in set(policies)}
+        else:
+            checked = []
+            for i, p in enumerate(policies):
+                try:
+                    checked.append(bank.check_policy(p, owner))
+                except CtxfilterError as exc:
+                    raise _policy_item_error(exc, i, p, owner) from None
+            policies = checked
+            rows = {p: bank.policy_row(p) for p in policies}
+        traj_policy = np.array([rows[p] for p in policies], dtype=np.int64)
+        pol_arr = policies
     registry = registry if registry is not None else ContextRegistry()
     if window is not None:
         window = V.integer(window, "window", owner, minimum=1, maximum=2 ** 62)
@@ -1557,7 +1808,7 @@ def filter_batch(bank: ModelBank, trajectories: Sequence[ArrayLike] | Iterable[T
                                   "or obs_noise; got a window.")
         parts = [V.bank_observations(bank, z, owner, f"trajectories[{i}]") for i, z in enumerate(trajectories)]
         return _windowed_batch(bank, parts, policies, window, registry, return_mu)
-    pk = kernel_arrays((bank if obs_noise is None else _step_banks(bank, obs_noise, 0)[0][0]).packed)
+    pk = _bank_kernel_arrays(bank if obs_noise is None else _step_banks(bank, obs_noise, 0)[0][0])
     stacked = V.stacked_observations(trajectories, bank.dim) if bank.kind == "linear" else None
     if stacked is not None:                  # the common case: every check in one pass over the stacked data
         Z, lengths = stacked
@@ -1574,8 +1825,8 @@ def filter_batch(bank: ModelBank, trajectories: Sequence[ArrayLike] | Iterable[T
             Z = np.zeros((1, 1))
             S = np.ascontiguousarray(pk.encode(np.concatenate([p[1] for p in parts])))
         missing = np.concatenate([p[2] for p in parts])
-    offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
-    traj_policy = np.array([rows[p] for p in policies], dtype=np.int64)
+    offsets = np.zeros(N + 1, dtype=np.int64)
+    np.cumsum(lengths, out=offsets[1:])
     cfg = np.array([pk.kind, pk.d, pk.m, K.EMPTY_SKIP if skipping else code], dtype=np.int64)
     if n_threads is not None:
         n_threads = V.integer(n_threads, "n_threads", owner, minimum=1)
@@ -1586,7 +1837,7 @@ def filter_batch(bank: ModelBank, trajectories: Sequence[ArrayLike] | Iterable[T
                                                                     n_threads)
     elif executor is None:
         seg, masks, ll, rs, status, mu, log_b = _run_chunk(pk, cfg, Z, S, missing, offsets, traj_policy,
-                                                           bool(return_mu), n_threads)
+                                                           bool(return_mu), n_threads, True)
     else:
         seg, masks, ll, rs, status, mu, log_b = _on_executor(executor, chunk_size, owner, pk, cfg, Z, S, missing,
                                                              offsets, traj_policy, bool(return_mu), n_threads)
@@ -1595,7 +1846,7 @@ def filter_batch(bank: ModelBank, trajectories: Sequence[ArrayLike] | Iterable[T
         i = int(bad[0])
         raise EmptyContextError(f"Observation {int(status[i, 1])} of trajectory {i} ruled out every model "
                                 "(on_empty='raise').", step=int(status[i, 1]))
-    return _build_results(bank, registry, policies, offsets, status[:, 2], seg, masks, ll, rs,
+    return _build_results(bank, registry, pol_arr, offsets, status[:, 2], seg, masks, ll, rs,
                           mu if return_mu else None, log_b, sk)
 
 
@@ -1716,15 +1967,17 @@ def _windowed_batch(bank, parts, policies, window, registry, return_mu, raise_em
     return _build_results(bank, registry, policies, offsets, nsegs, seg, masks, ll, rs, mu, finals)
 
 
-def _run_chunk(pk, cfg, Z, S, missing, offsets, traj_policy, record_mu, n_threads):
+def _run_chunk(pk, cfg, Z, S, missing, offsets, traj_policy, record_mu, n_threads, local=False):
     """The kernel on the trajectories ``offsets`` delimits; its raw outputs (one task of an executor, or all).
 
     Returns ``(seg, masks, ll, restarts, status, mu or None, final log beliefs)``.  ``pk`` holds the
     kernels' writable arrays (:func:`kernel_arrays`); in another process it may arrive
     unpickled read-only, and is then copied, so that the kernels see the types they were
-    compiled for (no second specialisation on the workers).
+    compiled for (no second specialisation on the workers).  ``local``: ``pk`` comes
+    straight from :func:`kernel_arrays` in this process (no second pass).
     """
-    pk = kernel_arrays(pk)
+    if not local:
+        pk = kernel_arrays(pk)
     log_b, zprev, sprev, words, mu, seg, masks, ll, rs, status = _batch_outputs(pk, offsets, record_mu)
     old_threads = _jit.num_threads()
     if n_threads is not None:

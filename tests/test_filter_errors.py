@@ -135,6 +135,38 @@ def test_swapped_arguments_get_a_hint():
         cf.ContextFilter(bank).run(0, Z)
     with pytest.raises(cf.ParameterTypeError, match=r"takes \(policy, z\)"):
         cf.ContextFilter(bank).reset(Z[0], 0)
+    # review 12 #15: ragged input gave NumPy's ValueError, from the hint itself and from reset/update
+    ragged = [[0.1, 0.2], [0.3]]
+    with pytest.raises(cf.ParameterTypeError, match=r"takes \(policy, z\).*a ragged list of 2 items"):
+        cf.ContextFilter(bank).reset(ragged, 0)
+    with pytest.raises(cf.ParameterTypeError, match=r"takes \(zs, policy\).*a ragged list"):
+        cf.ContextFilter(bank).run(0, ragged)
+    f = cf.ContextFilter(bank)
+    with pytest.raises(cf.ParameterTypeError, match="'z' parameter of ContextFilter.reset"):
+        f.reset(0, ragged)
+    f.reset(0, Z[0])
+    with pytest.raises(cf.ParameterTypeError, match="'z' parameter of ContextFilter.update"):
+        f.update(ragged)
+
+
+def test_masked_observations_are_missing_ones():
+    """Review 12 #9: a masked row crashed update()/reset() with a raw TypeError, and run() used the hidden
+    values; a masked entry now reads as missing (NaN) in every path."""
+    system = figure1()
+    z = system.sample_trial(policy=0, rng=3).observations
+    m = np.ma.masked_array(z.copy(), mask=np.zeros_like(z, dtype=bool))
+    m.mask[2] = True
+    m.mask[4, 1] = True                                  # one coordinate masked: the observation is missing
+    nan = np.where(m.mask, np.nan, z)
+    want = cf.ContextFilter(system.bank).run(nan, 0)
+    assert cf.ContextFilter(system.bank).run(m, 0) == want
+    f, g = cf.ContextFilter(system.bank), cf.ContextFilter(system.bank)
+    f.reset(0, m[0])
+    g.reset(0, nan[0])
+    for t in range(1, len(z)):
+        f.update(m[t])
+        g.update(nan[t])
+        np.testing.assert_array_equal(f.log_mu, g.log_mu)
 
 
 def test_filter_batch_takes_trials_and_their_policies():
@@ -156,3 +188,38 @@ def test_state_before_the_first_reset_is_refused():
             getattr(f, name)
     f.reset(0, None)                      # a reset without an observation: the policy's priors
     assert abs(f.mu.sum() - 1.0) < 1e-12 and f.context
+
+
+def test_filter_batch_argument_mistakes_are_named():
+    """Review 12 #8, #13, #16: swapped trajectories and policies got advice for another mistake; a 0-d
+    policy array, a 0-d trajectories array and a non-registry raised raw errors; a dict passed as policies."""
+    system = figure1()
+    bank = system.bank
+    z1, z2 = (system.sample_trial(policy=0, rng=r).observations for r in (1, 2))
+    with pytest.raises(cf.ParameterTypeError, match=r"takes \(bank, trajectories, policies\)"):
+        cf.filter_batch(bank, [0, 0], [z1, z2])
+    assert cf.filter_batch(bank, [z1, z2], np.array(0)) == cf.filter_batch(bank, [z1, z2], 0)
+    with pytest.raises(cf.ParameterTypeError, match="'trajectories'"):
+        cf.filter_batch(bank, np.array(5.0), 0)
+    with pytest.raises(cf.ParameterTypeError, match="'policies'"):
+        cf.filter_batch(bank, [z1, z2], {0: "x", 1: "y"})
+    with pytest.raises(cf.ParameterTypeError, match="'policies' parameter of filter_batch: item 1 is 0.5"):
+        cf.filter_batch(bank, [z1, z2], [0, 0.5])
+    with pytest.raises(cf.ValidationError, match="'policies' parameter of filter_batch: item 0 is 7"):
+        cf.filter_batch(bank, [z1, z2], [7, 0])
+    for bad in ({}, 0):
+        with pytest.raises(cf.ParameterTypeError, match="'registry' parameter of filter_batch"):
+            cf.filter_batch(bank, [z1], 0, registry=bad)
+
+
+def test_filter_batch_reads_masks_and_refuses_booleans_in_object_arrays():
+    """Review 12 #9 / #14 through filter_batch: masked rows are missing; a bool in an object array is refused."""
+    system = figure1()
+    z = system.sample_trial(policy=0, rng=3).observations
+    m = np.ma.masked_array(z.copy(), mask=np.zeros_like(z, dtype=bool))
+    m.mask[2] = True
+    want = cf.ContextFilter(system.bank).run(np.where(m.mask, np.nan, z), 0)
+    got = cf.filter_batch(system.bank, [m], 0, registry=want.registry)[0]
+    assert got == want
+    with pytest.raises(cf.ParameterTypeError, match="trajectories\\[0\\]"):
+        cf.filter_batch(system.bank, [np.array([[True, 0.0], [0.5, 0.1]], dtype=object)], 0)
