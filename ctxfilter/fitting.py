@@ -393,10 +393,23 @@ def fit_step_scale(residuals: ArrayLike, step_lengths: ArrayLike, *, min_std: fl
     """
     owner = "fit_step_scale"
     R = V.float_array(residuals, "residuals", owner, ndim=2)
-    ell = V.float_array(np.atleast_1d(step_lengths), "step_lengths", owner, shape=(R.shape[0],))
+    ell = V.float_array(np.atleast_1d(V.float_array(step_lengths, "step_lengths", owner)), "step_lengths", owner,
+                        shape=(R.shape[0],))
     if np.any(ell < 0):
         raise ValidationError(f"The 'step_lengths' parameter of {owner} must be non-negative; got minimum {ell.min()!r}.")
     min_std = V.positive_float(min_std, "min_std", owner, allow_zero=True)
+    if min_std > 1e150:                              # its square enters the covariance (review 12 #11)
+        raise ValidationError(f"The 'min_std' parameter of {owner} must be at most 1e150; got {min_std!r}.")
+    # the likelihood squares the residuals and divides by the largest step: both must stay normal floats
+    # (inside fit_model / fit_bank the noise range checks keep them so)
+    big = float(np.max(np.abs(R))) if R.size else 0.0
+    if big > 1e150 or (0.0 < big < 1e-150):
+        raise ValidationError(f"The 'residuals' parameter of {owner} must have entries of size in [1e-150, 1e150] "
+                              f"(or be zero); got a largest entry of {big:.3g}.")
+    top = float(np.max(ell)) if ell.size else 0.0
+    if top > 1e150 or (0.0 < top < 1e-150):
+        raise ValidationError(f"The 'step_lengths' parameter of {owner} must have its largest entry in [1e-150, "
+                              f"1e150] (or be all zero); got {top:.3g}.")
     return _fit_step_scale(R, ell, min_std)
 
 
@@ -897,6 +910,8 @@ def fit_model(trial: Trial, *, domain: str = "hull", inflate: float = 0.05, nois
     if not isinstance(trial, Trial):
         raise ParameterTypeError(f"The 'trial' parameter of fit_model must be a Trial; got {type(trial).__name__}.")
     inflate = V.positive_float(inflate, "inflate", "fit_model", allow_zero=True)
+    if inflate > 1e150:                              # (review 12 #16: the domain's corners overflowed)
+        raise ValidationError(f"The 'inflate' parameter of fit_model must be at most 1e150; got {inflate!r}.")
     radius_margin = V.positive_float(radius_margin, "radius_margin", "fit_model")
     if radius_margin < 1.0:
         raise ValidationError(f"The 'radius_margin' parameter of fit_model must be >= 1 (the trial must explain "
@@ -918,6 +933,9 @@ def fit_model(trial: Trial, *, domain: str = "hull", inflate: float = 0.05, nois
     if dwell is not None and trial.observations.ndim != 1:
         raise ValidationError("The 'dwell' parameter of fit_model applies to symbol trials only; got a continuous "
                               "trial.")
+    if noise_scale != "constant" and trial.observations.ndim == 1:       # (review 12 #3: was silently ignored)
+        raise ValidationError(f"The 'noise_scale' parameter of fit_model applies to continuous trials only; got "
+                              f"noise_scale={noise_scale!r} with a symbol trial.")
     alphabet = _seen_symbols([trial], dwell) if trial.observations.ndim == 1 else None
     _warn_outliers(trial, "fit_model")
     return _fit_data(_trial_data(trial, n_symbols, alphabet, dwell), domain=domain, inflate=inflate, noise=noise,
@@ -1434,7 +1452,8 @@ def fit_bank(trials: TrialSet | Iterable[Trial], *, merge: bool = True, alpha: f
     """
     owner = "fit_bank"
     if trials is None or isinstance(trials, (str, bytes)) or not (isinstance(trials, TrialSet)
-                                                                 or hasattr(trials, "__iter__")):
+                                                                 or hasattr(trials, "__iter__")) \
+            or (isinstance(trials, np.ndarray) and trials.ndim == 0):
         raise ParameterTypeError(f"The 'trials' parameter of {owner} must be a TrialSet or a sequence of Trial objects; "
                                  f"got {type(trials).__name__}.")
     if V.flag(report, "report", owner):
@@ -1499,6 +1518,8 @@ def fit_bank(trials: TrialSet | Iterable[Trial], *, merge: bool = True, alpha: f
         fit_opts[key] = V.positive_float(fit_opts[key], key, owner, allow_zero=True)
     if fit_opts["min_std"] > 1e150:                  # its square enters the covariance
         raise ValidationError(f"The 'min_std' parameter of {owner} must be at most 1e150; got {fit_opts['min_std']!r}.")
+    if fit_opts["inflate"] > 1e150:                  # the domain's corners would overflow
+        raise ValidationError(f"The 'inflate' parameter of {owner} must be at most 1e150; got {fit_opts['inflate']!r}.")
     fit_opts["radius_margin"] = V.positive_float(fit_opts["radius_margin"], "radius_margin", owner)
     if fit_opts["radius_margin"] < 1.0:
         raise ValidationError(f"The 'radius_margin' parameter of {owner} must be >= 1 (the trial must explain "

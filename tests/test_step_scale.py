@@ -390,3 +390,29 @@ def test_a_zero_slope_model_in_a_scaled_bank_survives_a_huge_predicted_step():
     f.update(Y[1])
     assert 0 in f.context
     assert scaled.noise_scale(Y[0]) == np.inf           # no RuntimeWarning (an error under pytest)
+
+
+def test_fit_step_scale_and_fit_model_refuse_what_they_cannot_use():
+    """Review 12 #3, #11, #16: fit_model ignored noise_scale on a symbol trial; fit_step_scale raised a raw
+    OverflowError for min_std = 1e160 and NumPy's ValueError for ragged step lengths, and gave a wrong
+    slope with RuntimeWarnings where squares leave the float range; inflate = 1e308 overflowed a domain."""
+    rng = np.random.default_rng(0)
+    ell = np.linspace(0.0, 1.0, 50)
+    R = (1.0 + 2.0 * ell)[:, None] * rng.normal(size=(50, 2))
+    with pytest.raises(cf.ValidationError, match="'noise_scale' parameter of fit_model applies to continuous"):
+        cf.fit_model(cf.Trial(np.array([0, 1, 2, 0, 1, 2, 0, 1]), policy=0), noise_scale="step")
+    with pytest.raises(cf.ValidationError, match="'min_std' parameter of fit_step_scale must be at most 1e150"):
+        fit_step_scale(R, ell, min_std=1e160)
+    with pytest.raises(cf.ParameterTypeError, match="'step_lengths'"):
+        fit_step_scale(R[:2], [[0.1, 0.2], [0.3]])
+    for args, name in (((R * 1e155, ell), "residuals"), ((R * 1e-160, ell), "residuals"),
+                       ((R, ell * 1e-320), "step_lengths"), ((R, ell * 1e160), "step_lengths")):
+        with pytest.raises(cf.ValidationError, match=f"'{name}' parameter of fit_step_scale"):
+            fit_step_scale(*args)
+    assert fit_step_scale(R, ell) > 0 and fit_step_scale(R, np.zeros(50)) == 0.0
+    trial = _simulated_trial(0, 1.0)
+    for fit in (lambda: cf.fit_model(trial, inflate=1e308), lambda: cf.fit_bank([trial], inflate=1e308)):
+        with pytest.raises(cf.ValidationError, match="'inflate'"):
+            fit()
+    with pytest.raises(cf.ParameterTypeError, match="'trials' parameter of fit_bank"):
+        cf.fit_bank(np.array(5.0))
