@@ -230,9 +230,38 @@ def _rules(text: str) -> tuple:
 #: name -> (help, add_arguments(parser), run(args) -> exit code)
 # ----------------------------------------------------------------------------- reproduce
 
+_EXPERIMENTS = {"foraging": "the frog foraging world (§4.1-4.2): components, diagnostics, composites, table",
+                "grasp": "the planar tactile grasp world (§4.3): banks, context naming, the composite"}
+#: options of one experiment only; the others apply to both (``_reproduce_options``)
+_FORAGING_ONLY = {"--world", "--diagnose", "--preset", "--component-runs", "--component-episodes"}
+_GRASP_ONLY = {"--composite", "--composite-bank", "--noise-scale", "--bound", "--composite-choices"}
+
+
+class _Options:
+    """Records ``add_argument`` calls, so that each experiment's parser gets every option (the other
+    experiment's hidden from its ``--help``, still parsed: using one gives ``_applicable``'s clear error)."""
+
+    def __init__(self):
+        self.calls: list[tuple[tuple, dict]] = []
+
+    def add_argument(self, *flags, **kwargs):
+        self.calls.append((flags, kwargs))
+
+
 def _reproduce_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("experiment", choices=["foraging", "grasp"],
-                   help="which experiment of the paper: foraging (§4.1-4.2) or grasp (§4.3)")
+    opts = _Options()
+    _reproduce_options(opts)
+    sub = p.add_subparsers(dest="experiment", metavar="EXPERIMENT", required=True)
+    for name, text in _EXPERIMENTS.items():
+        q = sub.add_parser(name, help=text, description=f"Reproduce {text}.")
+        other = _GRASP_ONLY if name == "foraging" else _FORAGING_ONLY
+        for flags, kwargs in opts.calls:
+            if other & set(flags):
+                kwargs = {**kwargs, "help": argparse.SUPPRESS}
+            q.add_argument(*flags, **kwargs)
+
+
+def _reproduce_options(p) -> None:
     p.add_argument("--world", choices=["static", "dynamic"], default=None,
                    help="foraging world (default: static); the grasp experiment has one world and refuses it")
     p.add_argument("--seed", type=_nonneg_int, default=0, help="root seed (default: 0)")

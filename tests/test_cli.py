@@ -110,3 +110,26 @@ def _clean_env():
     env.pop("DISPLAY", None)
     env.pop("WAYLAND_DISPLAY", None)
     return env
+
+
+def test_each_experiment_has_its_own_help(capsys):
+    """Review 11 #13: `reproduce foraging --help` listed the grasp options too (and the reverse)."""
+    assert main(["reproduce", "foraging", "--help"]) == 0
+    foraging = capsys.readouterr().out
+    assert main(["reproduce", "grasp", "--help"]) == 0
+    grasp = capsys.readouterr().out
+    assert main(["reproduce", "--help"]) == 0
+    both = capsys.readouterr().out
+    def listed(text):          # the options of the help's option list (not mentions in other options' texts)
+        return set(re.findall(r"^  (--[a-z-]+)", text, flags=re.M))
+
+    assert {"--world", "--preset", "--component-runs"} <= listed(foraging)
+    assert not listed(foraging) & {"--composite", "--composite-bank", "--noise-scale", "--bound"}
+    assert {"--composite", "--bound", "--noise-scale"} <= listed(grasp)
+    assert not listed(grasp) & {"--world", "--preset", "--diagnose", "--component-runs"}
+    assert {"--seed", "--full", "--n-test", "--json"} <= listed(foraging) & listed(grasp)
+    assert "foraging" in both and "grasp" in both
+    # a hidden option of the other experiment is still parsed, and refused with the clear message
+    assert main(["reproduce", "foraging", "--composite", "--no-progress"]) == 2
+    assert "--composite applies to the grasp experiment only" in capsys.readouterr().err
+    assert main(["reproduce"]) == 2 and "EXPERIMENT" in capsys.readouterr().err
