@@ -29,10 +29,12 @@ def fmt(value, limit: int = 80) -> str:
 
 
 def float_array(value, name: str, owner: str, *, ndim: int | None = None,
-                shape: tuple | None = None, finite: bool = True, allow_nan: bool = False) -> np.ndarray:
+                shape: tuple | None = None, finite: bool = True, allow_nan: bool = False,
+                scalar_ok: bool = False) -> np.ndarray:
     """Return ``value`` as a new, read-only C-contiguous float64 array, or raise.
 
-    ``shape`` may contain ``None`` for a free axis.
+    ``shape`` may contain ``None`` for a free axis.  With ``scalar_ok`` a single number
+    stands for the one-element array of the wanted dimension (``ndim``, or ``len(shape)``).
     """
     if isinstance(value, (str, bytes)):
         raise ParameterTypeError(
@@ -46,11 +48,16 @@ def float_array(value, name: str, owner: str, *, ndim: int | None = None,
     if np.iscomplexobj(src):                     # refused before numpy's ComplexWarning (an error under -W error)
         raise ParameterTypeError(f"The {name!r} parameter of {owner} must be real; got complex values.")
     try:
-        arr = np.array(src, dtype=np.float64, copy=True, order="C")
+        # a new array: the one just made from a list or tuple (not copied twice), else a copy (np.asarray
+        # of another object may share its memory)
+        arr = np.ascontiguousarray(src, dtype=np.float64) if isinstance(value, (list, tuple)) \
+            else np.array(src, dtype=np.float64, copy=True, order="C")
     except (TypeError, ValueError) as exc:
         raise ParameterTypeError(
             f"The {name!r} parameter of {owner} must be an array of real numbers; got {fmt(value)} "
             f"({type(value).__name__}).") from exc
+    if scalar_ok and arr.ndim == 0:
+        arr = arr.reshape((1,) * (ndim if ndim is not None else len(shape) if shape is not None else 1))
     if ndim is not None and arr.ndim != ndim:
         raise ValidationError(
             f"The {name!r} parameter of {owner} must be {ndim}-dimensional; got shape {arr.shape}.")
@@ -119,9 +126,10 @@ def flag(value, name: str, owner: str, *, allow_none: bool = False):
                              f"got {fmt(value)} ({type(value).__name__}).")
 
 
-def spd_matrix(value, name: str, owner: str, d: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+def spd_matrix(value, name: str, owner: str, d: int | None = None,
+               scalar_ok: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Validate a symmetric positive-definite matrix; return (matrix, cholesky factor)."""
-    arr = float_array(value, name, owner, ndim=2)
+    arr = float_array(value, name, owner, ndim=2, scalar_ok=scalar_ok)
     if arr.shape[0] != arr.shape[1] or arr.shape[0] == 0:
         raise ValidationError(f"The {name!r} parameter of {owner} must be a non-empty square matrix; "
                               f"got shape {arr.shape}.")
@@ -195,7 +203,7 @@ class ArrayValue:
 # ----------------------------------------------------------------------------- points and symbols
 def points(w, d: int, owner: str, name: str) -> tuple[np.ndarray, bool]:
     """One point ``(d,)`` or many ``(N, d)`` -> ``((N, d) float array, single)``."""
-    if (isinstance(w, (list, tuple)) and _holds_bool(w)) or (isinstance(w, np.ndarray) and w.dtype == np.bool_):
+    if (isinstance(w, (list, tuple)) and holds_bool(w)) or (isinstance(w, np.ndarray) and w.dtype == np.bool_):
         # (review 12 #14: read as 1.0 / 0.0 otherwise)
         raise ParameterTypeError(f"The {name!r} parameter of {owner} must hold numbers; got booleans.")
     arr = float_array(w, name, owner)
@@ -237,18 +245,15 @@ def symbols(s, n_symbols: int, owner: str, name: str) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- observations
-def _holds_bool(seq, depth: int = 2) -> bool:
+def holds_bool(seq, depth: int = 2) -> bool:
     """A boolean among the items of a (nested) list or tuple, which ``np.asarray`` would read as 1.0 / 0.0
     (a boolean array is refused by its dtype; inside a list it must be refused too)."""
     for x in seq:
         if isinstance(x, (bool, np.bool_)) or (isinstance(x, np.ndarray) and x.dtype == np.bool_):
             return True
-        if depth > 1 and isinstance(x, (list, tuple)) and _holds_bool(x, depth - 1):
+        if depth > 1 and isinstance(x, (list, tuple)) and holds_bool(x, depth - 1):
             return True
     return False
-
-
-holds_bool = _holds_bool            # (for the other modules' checks of point lists)
 
 
 def unmasked(z: np.ma.MaskedArray) -> np.ndarray:
@@ -280,7 +285,7 @@ def observation(z, owner: str, *, dim: int | None, n_symbols: int | None, name: 
                 raw = np.asarray(z) if not isinstance(z, (str, bytes)) else None
             except ValueError:                   # a ragged sequence
                 raw = None
-            if raw is None or raw.dtype.kind not in "iuf" or (isinstance(z, (list, tuple)) and _holds_bool(z)):
+            if raw is None or raw.dtype.kind not in "iuf" or (isinstance(z, (list, tuple)) and holds_bool(z)):
                 raise ParameterTypeError(f"The {name!r} parameter of {owner} must be a length-{d} vector of real "
                                          f"numbers or None; got {z!r}.")
             arr = raw.astype(np.float64)
@@ -342,8 +347,8 @@ def observations(zs, owner: str, name: str, *, dim: int | None, n_symbols: int |
             raise ValidationError(f"The {name!r} parameter of {owner} must be a (T, {d}) array: every observation "
                                   f"with {d} values; got a ragged sequence ({exc}).") from None
         if (raw.dtype.kind not in "iuf" and raw.dtype != object) or (isinstance(zs, (list, tuple))
-                                                                     and _holds_bool(zs)) \
-                or (raw.dtype == object and _holds_bool(raw.ravel().tolist(), 1)):
+                                                                     and holds_bool(zs)) \
+                or (raw.dtype == object and holds_bool(raw.ravel().tolist(), 1)):
             what = f"dtype {raw.dtype}" if raw.dtype.kind not in "iuf" else "a boolean among the values"
             raise ParameterTypeError(f"The {name!r} parameter of {owner} must be a (T, {d}) array of real numbers; "
                                      f"got {what}.")

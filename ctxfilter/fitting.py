@@ -393,13 +393,10 @@ def fit_step_scale(residuals: ArrayLike, step_lengths: ArrayLike, *, min_std: fl
     """
     owner = "fit_step_scale"
     R = V.float_array(residuals, "residuals", owner, ndim=2)
-    ell = V.float_array(np.atleast_1d(V.float_array(step_lengths, "step_lengths", owner)), "step_lengths", owner,
-                        shape=(R.shape[0],))
+    ell = V.float_array(step_lengths, "step_lengths", owner, shape=(R.shape[0],), scalar_ok=True)
     if np.any(ell < 0):
         raise ValidationError(f"The 'step_lengths' parameter of {owner} must be non-negative; got minimum {ell.min()!r}.")
-    min_std = V.positive_float(min_std, "min_std", owner, allow_zero=True)
-    if min_std > 1e150:                              # its square enters the covariance (review 12 #11)
-        raise ValidationError(f"The 'min_std' parameter of {owner} must be at most 1e150; got {min_std!r}.")
+    min_std = _length_option(min_std, "min_std", owner)           # (review 12 #11)
     # the likelihood squares the residuals and divides by the largest step: both must stay normal floats
     # (inside fit_model / fit_bank the noise range checks keep them so)
     big = float(np.max(np.abs(R))) if R.size else 0.0
@@ -411,6 +408,15 @@ def fit_step_scale(residuals: ArrayLike, step_lengths: ArrayLike, *, min_std: fl
         raise ValidationError(f"The 'step_lengths' parameter of {owner} must have its largest entry in [1e-150, "
                               f"1e150] (or be all zero); got {top:.3g}.")
     return _fit_step_scale(R, ell, min_std)
+
+
+def _length_option(value, name: str, owner: str) -> float:
+    """A non-negative length option (``min_std``, ``inflate``) of at most 1e150: its square (a variance, a
+    domain's corner) must stay a finite float."""
+    v = V.positive_float(value, name, owner, allow_zero=True)
+    if v > 1e150:
+        raise ValidationError(f"The {name!r} parameter of {owner} must be at most 1e150; got {value!r}.")
+    return v
 
 
 _KAPPA_GRID = np.logspace(-3.0, 5.0, 81)      # κ · max ‖g_t‖: the largest step's scale 1.001 … 10⁵
@@ -909,16 +915,12 @@ def fit_model(trial: Trial, *, domain: str = "hull", inflate: float = 0.05, nois
     """
     if not isinstance(trial, Trial):
         raise ParameterTypeError(f"The 'trial' parameter of fit_model must be a Trial; got {type(trial).__name__}.")
-    inflate = V.positive_float(inflate, "inflate", "fit_model", allow_zero=True)
-    if inflate > 1e150:                              # (review 12 #16: the domain's corners overflowed)
-        raise ValidationError(f"The 'inflate' parameter of fit_model must be at most 1e150; got {inflate!r}.")
+    inflate = _length_option(inflate, "inflate", "fit_model")     # (review 12 #16)
     radius_margin = V.positive_float(radius_margin, "radius_margin", "fit_model")
     if radius_margin < 1.0:
         raise ValidationError(f"The 'radius_margin' parameter of fit_model must be >= 1 (the trial must explain "
                               f"itself); got {radius_margin}.")
-    min_std = V.positive_float(min_std, "min_std", "fit_model", allow_zero=True)
-    if min_std > 1e150:                              # its square enters the covariance
-        raise ValidationError(f"The 'min_std' parameter of fit_model must be at most 1e150; got {min_std!r}.")
+    min_std = _length_option(min_std, "min_std", "fit_model")
     smoothing = V.positive_float(smoothing, "smoothing", "fit_model", allow_zero=True)
     if n_symbols is not None:
         n_symbols = V.integer(n_symbols, "n_symbols", "fit_model", minimum=1, maximum=V.MAX_SYMBOLS)
@@ -1514,12 +1516,9 @@ def fit_bank(trials: TrialSet | Iterable[Trial], *, merge: bool = True, alpha: f
                     bound_quantile=fit_kwargs.pop("bound_quantile", None))
     if fit_kwargs:
         raise ParameterTypeError(f"{owner} got unexpected keyword arguments {sorted(fit_kwargs)}.")
-    for key in ("inflate", "min_std", "smoothing"):
-        fit_opts[key] = V.positive_float(fit_opts[key], key, owner, allow_zero=True)
-    if fit_opts["min_std"] > 1e150:                  # its square enters the covariance
-        raise ValidationError(f"The 'min_std' parameter of {owner} must be at most 1e150; got {fit_opts['min_std']!r}.")
-    if fit_opts["inflate"] > 1e150:                  # the domain's corners would overflow
-        raise ValidationError(f"The 'inflate' parameter of {owner} must be at most 1e150; got {fit_opts['inflate']!r}.")
+    for key in ("inflate", "min_std"):
+        fit_opts[key] = _length_option(fit_opts[key], key, owner)
+    fit_opts["smoothing"] = V.positive_float(fit_opts["smoothing"], "smoothing", owner, allow_zero=True)
     fit_opts["radius_margin"] = V.positive_float(fit_opts["radius_margin"], "radius_margin", owner)
     if fit_opts["radius_margin"] < 1.0:
         raise ValidationError(f"The 'radius_margin' parameter of {owner} must be >= 1 (the trial must explain "

@@ -153,9 +153,8 @@ class LinearPhaseModel:
             raise ParameterTypeError(f"The 'domain' parameter of {owner} must be a Box, Polytope or Ellipsoid; "
                                      f"got {type(domain).__name__}.")
         d = noise.dim
-        A0, b0 = V.float_array(A, "A", owner), V.float_array(b, "b", owner)     # (ragged input refused by name)
-        A_arr = V.float_array(A0.reshape(1, 1) if A0.ndim == 0 else A0, "A", owner, shape=(d, d))
-        b_arr = V.float_array(np.atleast_1d(b0), "b", owner, shape=(d,))
+        A_arr = V.float_array(A, "A", owner, shape=(d, d), scalar_ok=True)
+        b_arr = V.float_array(b, "b", owner, shape=(d,), scalar_ok=True)
         if domain.dim != d:
             raise ValidationError(f"The 'domain' parameter of {owner} must have dimension {d} (that of the noise); "
                                   f"got dimension {domain.dim}.")
@@ -323,7 +322,7 @@ class LinearPhaseModel:
         stop_outside = V.flag(stop_outside, "stop_outside", owner)
         rng = V.rng_from(rng, owner=owner)
         n_steps = V.integer(n_steps, "n_steps", owner, minimum=0)
-        y = V.float_array(np.atleast_1d(V.float_array(y0, "y0", owner)), "y0", owner, shape=(self.dim,)).copy()
+        y = V.float_array(y0, "y0", owner, shape=(self.dim,), scalar_ok=True).copy()
         if not self.contains(y):
             raise ValidationError(f"The 'y0' parameter of {owner} must lie in the model's domain ({self.domain}); got {y}.")
         out = [y.copy()]

@@ -249,8 +249,7 @@ class TruncatedGaussian(Noise):
     def __init__(self, cov: ArrayLike, radius: float) -> None:
         owner = "TruncatedGaussian"
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):   # 1e308 entries: refused below, by name
-            c0 = V.float_array(cov, "cov", owner)
-            cov_arr, L = V.spd_matrix(c0.reshape(1, 1) if c0.ndim == 0 else c0, "cov", owner)
+            cov_arr, L = V.spd_matrix(cov, "cov", owner, scalar_ok=True)
             Linv = np.tril(np.linalg.inv(L))
             # the eigenvalues lie in [1 / ||L^-1||_F^2, trace]: only near the limits are they computed
             inside = float(np.trace(cov_arr)) <= VAR_MAX and float(np.sum(Linv * Linv)) * VAR_MIN <= 1.0
@@ -379,8 +378,8 @@ class BoxTruncatedGaussian(Noise):
 
     def __init__(self, std: ArrayLike, half_width: ArrayLike) -> None:
         owner = "BoxTruncatedGaussian"
-        s = V.float_array(np.atleast_1d(V.float_array(std, "std", owner)), "std", owner, ndim=1)
-        h = V.float_array(np.atleast_1d(V.float_array(half_width, "half_width", owner)), "half_width", owner, ndim=1)
+        s = V.float_array(std, "std", owner, ndim=1, scalar_ok=True)
+        h = V.float_array(half_width, "half_width", owner, ndim=1, scalar_ok=True)
         if s.size == 0 or s.shape != h.shape:
             raise ValidationError(f"The 'std' and 'half_width' parameters of {owner} must be non-empty and of the same "
                                   f"shape; got {s.shape} and {h.shape}.")
@@ -476,7 +475,7 @@ class UniformNoise(Noise):
 
     def __init__(self, half_width: ArrayLike) -> None:
         owner = "UniformNoise"
-        h = V.float_array(np.atleast_1d(V.float_array(half_width, "half_width", owner)), "half_width", owner, ndim=1)
+        h = V.float_array(half_width, "half_width", owner, ndim=1, scalar_ok=True)
         if h.size == 0 or np.any(h <= 0):
             raise ValidationError(f"The 'half_width' parameter of {owner} must be non-empty and positive; got {h}.")
         _check_scale(h, "half_width", owner)
