@@ -43,7 +43,7 @@ import numpy as np
 
 import threading
 
-from ._jit import bits_of, clone, float_of, njit, prange
+from ._jit import Lazy, bits_of, clone, float_of, njit, prange
 
 # kinds of bank
 KIND_LINEAR = 0
@@ -59,6 +59,7 @@ EMPTY_SKIP = 3    # outliers: see step_skip (its own kernels; the three above ne
 STATUS_OK = 0
 STATUS_EMPTY = 1
 STATUS_NONFINITE = 2   # run_dense: an observation is not finite (the caller takes the general path)
+STATUS_OTHER = 3       # step_dense: the point is not a C-contiguous, aligned (d,) array (the general path)
 
 # flag indices (which checks the bank needs at all)
 F_NOISE_ELL = 0   # some model has an ellipsoidal noise bound
@@ -1154,40 +1155,189 @@ def step(cfg, P, flags, logT, dom, log_prior, pmask, log_b, zprev, sprev, has_pr
     return status, lik, restarted, changed
 
 
-# step_dense's int64 state: cfg, flags, the previous symbol, has_prev
+# step_dense's two byte buffers (update()'s call: numba's dispatcher unboxes each argument, ≈ 0.06 µs
+# apiece, so the bank's arrays and the filter's state travel as one buffer each).  The bank's
+# (bank_bytes, one per bank): an int64 header of the shapes, then P and logT (float64) and dom (bool).
+B_P0, B_P1, B_T0, B_T1, B_T2, B_D0, B_D1 = range(7)
+N_BHEAD = 8
+# The state's (state_layout): int64 cfg, flags, the previous symbol, has_prev; then float64 priors,
+# log beliefs, scratch ll, the previous point, scratch work; then bool policy mask, scratch dom_ok;
+# then the context set's uint64 words
 I_FLAGS = N_CFG
 I_SPREV = N_CFG + N_FLAGS
 I_HAS_PREV = I_SPREV + 1
 N_ISTATE = I_HAS_PREV + 1
 
 
-@njit
-def step_dense(P, logT, dom, fst, ist, bst, ust, z, s):
-    """:func:`step` with its arguments in a few buffers (``update()``'s call: numba unboxes each argument).
+def state_layout(n, d):
+    """Byte offsets ``(float64 part, bool part, words, total)`` of step_dense's state buffer (Python and kernels)."""
+    dz = max(d, 1)
+    of = 8 * N_ISTATE
+    ob = of + 8 * (3 * n + dz + (dz + 2) * n)
+    ou = ob + (2 * n + 7) // 8 * 8
+    return of, ob, ou, ou + 8 * ((n + 63) // 64)
 
-    ``fst`` float64: priors ``[0, n)``, log beliefs ``[n, 2n)``, scratch ``ll`` ``[2n, 3n)``,
-    previous point ``[3n, 3n + dz)``, scratch ``work`` (:func:`work_shape`, row-major) after;
-    ``ist`` int64: cfg, flags, previous symbol, has_prev (``I_*``); ``bst`` bool: the
-    policy's mask ``[0, n)``, scratch ``dom_ok`` ``[n, 2n)``; ``ust``: the context set's words.
-    A point ``z`` of a phase-space bank that is not finite returns ``(STATUS_NONFINITE, 0.0,
-    False, False)`` before anything is written (the caller's general path then checks it).
-    has_prev becomes 1 unless the status is STATUS_EMPTY.  Otherwise as :func:`step`.
+
+_state_layout = njit(state_layout)
+
+_STEP_ENTRY: list = []
+
+
+def step_entry():
+    """:func:`step_dense`'s compiled entry point for ``update()``'s one signature, or the dispatcher until then.
+
+    The entry point skips the dispatcher's typing of every argument (≈ 0.1 µs a call); it
+    does not check its arguments' types, so its callers pass exactly the signature's:
+    two ``uint8`` buffers and a float64 ``(d,)`` array, each C-contiguous, aligned and
+    writable, and an int.  Numba keeps its compiled overloads in ``Dispatcher.overloads``
+    (a mapping from argument types to compile results with an ``entry_point``), an
+    internal attribute: if it is not there, or not in that shape, the dispatcher itself
+    is returned.
     """
+    if _STEP_ENTRY:
+        return _STEP_ENTRY[0]
+    disp = globals()["step_dense"]          # the dispatcher once numba is loaded (a stand-in before)
+    try:
+        from numba import types as nt
+        u8 = nt.Array(nt.uint8, 1, "C")
+        cres = disp.overloads.get((u8, u8, nt.Array(nt.float64, 1, "C"), nt.int64))
+        entry = cres.entry_point if cres is not None else None
+    except Exception:                # numba's internals moved: the dispatcher, always right
+        return disp
+    if not callable(entry):
+        return disp
+    _STEP_ENTRY.append(entry)
+    return entry
+
+
+def _make_carve():
+    from numba.core import cgutils, types
+    from numba.core.imputils import impl_ret_borrowed
+    from numba.extending import intrinsic
+    from numba.np.arrayobj import make_array, populate_array
+
+    @intrinsic
+    def carve(typingctx, buf, offset, shape, dtype):
+        """The C-contiguous array of ``dtype`` and ``shape`` (an int or a tuple of ints) at byte ``offset`` of ``buf``.
+
+        ``buf`` is a 1-D C-contiguous array (of any dtype); the result shares its memory (and
+        keeps it alive).  Nothing is checked: the caller's offsets and shapes stay inside ``buf``
+        and keep the item's alignment.  numba's ``buf[a:b].view(dtype).reshape(shape)`` does
+        the same with checks, ≈ 50 ns (measured) — a fifth of ``update()``'s step for the
+        eight arrays of :func:`step_dense`.
+        """
+        if not (isinstance(buf, types.Array) and buf.ndim == 1 and buf.layout == "C" and isinstance(offset, types.Integer)):
+            return None
+        if isinstance(shape, types.Integer):
+            ndim = 1
+        elif isinstance(shape, types.UniTuple) and isinstance(shape.dtype, types.Integer):
+            ndim = shape.count
+        else:
+            return None
+        if isinstance(dtype, types.DType):
+            elt = dtype.dtype
+        elif isinstance(dtype, types.NumberClass):
+            elt = dtype.instance_type
+        else:
+            return None
+        sig = types.Array(elt, ndim, "C")(buf, offset, shape, dtype)
+
+        def codegen(context, builder, signature, args):
+            ary = make_array(signature.args[0])(context, builder, args[0])
+            ret = make_array(signature.return_type)(context, builder)
+            if ndim == 1:
+                shapes = [context.cast(builder, args[2], signature.args[2], types.intp)]
+            else:
+                shapes = [context.cast(builder, v, signature.args[2].dtype, types.intp)
+                          for v in cgutils.unpack_tuple(builder, args[2])]
+            itemsize = context.get_abi_sizeof(context.get_data_type(signature.return_type.dtype))
+            strides = []
+            step = context.get_constant(types.intp, itemsize)
+            for extent in reversed(shapes):
+                strides.append(step)
+                step = builder.mul(step, extent)
+            strides.reverse()
+            off = context.cast(builder, args[1], signature.args[1], types.intp)
+            base = builder.bitcast(ary.data, cgutils.voidptr_t)
+            data = builder.bitcast(builder.gep(base, [off]), ret.data.type)
+            populate_array(ret, data=data, shape=shapes, strides=strides,
+                           itemsize=context.get_constant(types.intp, itemsize), meminfo=ary.meminfo,
+                           parent=ary.parent)
+            return impl_ret_borrowed(context, builder, signature.return_type, ret._getvalue())
+        return sig, codegen
+    return carve
+
+
+carve = Lazy(_make_carve)
+"""An array carved out of a ``uint8`` buffer without checks (a numba intrinsic: kernels only; see ``_make_carve``)."""
+
+
+@njit(nogil=False)          # (releasing the GIL costs ≈ 40 ns a call, a twentieth of this one)
+def step_dense(kb, sb, z, s):
+    """:func:`step` with its arguments in two byte buffers (update()'s call; see ``bank_bytes`` / ``state_layout``).
+
+    ``kb``: the bank's P, logT and dom (:func:`~ctxfilter._packing.bank_bytes`); ``sb``
+    (:func:`state_layout`): int64 cfg, flags, previous symbol, has_prev (``I_*``); float64
+    priors ``[0, n)``, log beliefs ``[n, 2n)``, scratch ``ll`` ``[2n, 3n)``, previous point
+    ``[3n, 3n + dz)``, scratch ``work`` (:func:`work_shape`, row-major) after; bool policy
+    mask ``[0, n)``, scratch ``dom_ok`` ``[n, 2n)``; the context set's uint64 words.  A point
+    ``z`` of a phase-space bank that is not finite returns ``(STATUS_NONFINITE, 0.0, False,
+    False)``, one that is not a C-contiguous, aligned ``(d,)`` array ``(STATUS_OTHER, ...)``,
+    before anything is written (the caller's general path then checks it; update()'s
+    fast call, :func:`step_entry`, checks only the type, the dtype and ``ndim``).
+    has_prev becomes 1 unless the status is STATUS_EMPTY.  Otherwise as :func:`step` — on
+    the phase plane with a non-empty set after a first observation through run_one's
+    hot-loop pass (:func:`_linear_update_2d`, the same bits as ``step``'s two stages),
+    as run_one takes it.
+    """
+    ist = carve(sb, 0, N_ISTATE, np.int64)
     cfg = ist[0:N_CFG]
     d = cfg[C_D]
-    if cfg[C_KIND] == KIND_LINEAR:
+    linear = cfg[C_KIND] == KIND_LINEAR
+    if linear:
+        if z.shape[0] != d or z.strides[0] != 8 or z.ctypes.data % 8 != 0:
+            return STATUS_OTHER, 0.0, False, False
         bad = False
         for i in range(d):
             v = z[i]
             bad = bad | (not (v - v == 0.0))      # inf - inf and NaN - NaN are NaN
         if bad:
             return STATUS_NONFINITE, 0.0, False, False
-    n = bst.shape[0] // 2
+    hd = carve(kb, 0, N_BHEAD, np.int64)
+    o = 8 * N_BHEAD
+    P = carve(kb, o, (hd[B_P0], hd[B_P1]), np.float64)
+    o += 8 * hd[B_P0] * hd[B_P1]
+    logT = carve(kb, o, (hd[B_T0], hd[B_T1], hd[B_T2]), np.float64)
+    o += 8 * hd[B_T0] * hd[B_T1] * hd[B_T2]
+    dom = carve(kb, o, (hd[B_D0], hd[B_D1]), np.bool_)
+    n = hd[B_T2]
     dz = max(d, 1)
-    work = fst[3 * n + dz:3 * n + dz + (dz + 2) * n].reshape((dz + 2, n))
-    st, lik, rs, ch = step(cfg, P, ist[I_FLAGS:I_FLAGS + N_FLAGS], logT, dom, fst[0:n], bst[0:n], fst[n:2 * n],
-                           fst[3 * n:3 * n + dz], ist[I_SPREV:I_SPREV + 1], ist[I_HAS_PREV] != 0, z, s, work,
-                           fst[2 * n:3 * n], bst[n:2 * n], ust)
+    of, ob, ou, end = _state_layout(n, d)
+    flags = carve(sb, 8 * I_FLAGS, N_FLAGS, np.int64)
+    log_prior = carve(sb, of, n, np.float64)
+    log_b = carve(sb, of + 8 * n, n, np.float64)
+    ll = carve(sb, of + 16 * n, n, np.float64)
+    zprev = carve(sb, of + 24 * n, dz, np.float64)
+    work = carve(sb, of + 8 * (3 * n + dz), (dz + 2, n), np.float64)
+    pmask = carve(sb, ob, n, np.bool_)
+    dom_ok = carve(sb, ob + n, n, np.bool_)
+    words = carve(sb, ou, (end - ou) // 8, np.uint64)
+    has_prev = ist[I_HAS_PREV] != 0
+    if linear and d == 2 and has_prev:
+        alive = _count_words(words)
+        if alive > 0:
+            after = _linear_update_2d(P, cfg[C_M], flags, zprev, carve(z, 0, (1, 2), np.float64), np.int64(0),
+                                      log_b, dom_ok)
+            if after == alive:
+                st, lik, rs, ch = STATUS_OK, finish(log_b, _max4(log_b), work), False, False
+            else:
+                st, lik, rs, ch = _settle_body(cfg, P, flags, dom, log_prior, pmask, log_b, has_prev, z, s, alive,
+                                               after, work, dom_ok, words)
+            zprev[0] = z[0]
+            zprev[1] = z[1]
+            return st, lik, rs, ch
+    st, lik, rs, ch = step(cfg, P, flags, logT, dom, log_prior, pmask, log_b, zprev,
+                           carve(sb, 8 * I_SPREV, 1, np.int64), has_prev, z, s, work, ll, dom_ok, words)
     if st != STATUS_EMPTY:
         ist[I_HAS_PREV] = 1
     return st, lik, rs, ch

@@ -111,6 +111,28 @@ def kernel_arrays(pk):
     return pk._replace(**{f: writable(getattr(pk, f)) for f in _KERNEL_FIELDS})
 
 
+def bank_bytes(P: np.ndarray, logT: np.ndarray, dom: np.ndarray) -> np.ndarray:
+    """A bank's ``P``, ``logT`` and ``dom`` in one ``uint8`` buffer: :func:`~ctxfilter._kernels.step_dense`'s bank.
+
+    An int64 header of the three shapes (``K.B_*``), then ``P`` and ``logT`` (float64) and
+    ``dom`` (bool), each row-major and starting on 8 bytes (numba's dispatcher unboxes
+    every array argument, ≈ 0.06 µs apiece: one buffer instead of three).
+    """
+    sizes = (8 * K.N_BHEAD, 8 * P.size, 8 * logT.size, (dom.size + 7) // 8 * 8)
+    buf = np.zeros(sum(sizes), dtype=np.uint8)
+    head = buf[:sizes[0]].view(np.int64)
+    head[K.B_P0:K.B_P1 + 1] = P.shape
+    head[K.B_T0:K.B_T2 + 1] = logT.shape
+    head[K.B_D0:K.B_D1 + 1] = dom.shape
+    o = sizes[0]
+    buf[o:o + sizes[1]].view(np.float64)[:] = P.ravel()
+    o += sizes[1]
+    buf[o:o + sizes[2]].view(np.float64)[:] = logT.ravel()
+    o += sizes[2]
+    buf[o:o + dom.size].view(np.bool_)[:] = dom.ravel()
+    return buf
+
+
 def pack_markov(models, n_symbols: int):
     """``(logT (U', U', n), dom (U', n), symbols)`` for Markov models over ``n_symbols`` symbols.
 

@@ -59,7 +59,7 @@ from . import _jit
 from . import _kernels as K
 from . import _validate as V
 from ._compare import fields_equal
-from ._packing import decode_symbol, frozen, kernel_arrays, writable
+from ._packing import bank_bytes, decode_symbol, frozen, kernel_arrays, writable
 from ._window import WindowState, ring_rows, window_run
 from .bank import ModelBank
 from .effective import check_obs_noise, effective_bank
@@ -208,6 +208,21 @@ def _bank_kernel_arrays(bank):
     with _STEP_LOCK:
         _KARRAYS[bank] = (pk, karr)
     return karr
+
+
+_KBYTES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _bank_bytes(bank, pk):
+    """:func:`~ctxfilter._packing.bank_bytes` of ``pk`` (``bank``'s kernel arrays), cached per bank (held weakly)."""
+    with _STEP_LOCK:
+        hit = _KBYTES.get(bank)
+    if hit is not None and hit[0] is pk.P and hit[1] is pk.logT and hit[2] is pk.dom:
+        return hit[3]
+    kb = bank_bytes(pk.P, pk.logT, pk.dom)
+    with _STEP_LOCK:
+        _KBYTES[bank] = (pk.P, pk.logT, pk.dom, kb)
+    return kb
 
 
 def _build_step_banks(bank, obs_noise, max_skips):
@@ -938,6 +953,7 @@ class ContextFilter:
         self._plain = False             # no window, no outliers: update() and run() take the dense kernels
         self._id_cache: tuple = (None, {})   # (registry, {policy: {mask: (id, set)}}), for run()'s fast path
         self._step_head: tuple | None = None
+        self._fast: tuple | None = None     # update()'s inline call: (compiled step_dense, bank bytes, state bytes)
         self._no_mu = np.empty((0, n))  # run(return_mu=False)'s beliefs output: none (the kernel never writes it)
         self.policy: int | None = None
         self.changed = False
@@ -1153,7 +1169,7 @@ class ContextFilter:
         self._log_b, self._zprev, self._sprev, self._has_prev, self._words = log_b, zbuf, sbuf, has_prev, words
         self.policy = policy
         self._pmask = pmask
-        self._step_head = None               # update() binds step's arguments when it next runs
+        self._step_head = self._fast = None  # update() binds step's arguments when it next runs
         self._context = None
         self.changed = bool(changed) or first
         self.restarted = False
@@ -1166,30 +1182,36 @@ class ContextFilter:
         """:func:`~ctxfilter._kernels.step_dense`'s arguments but the observation, bound once per state (update()'s fast call).
 
         The state (beliefs, previous point and symbol, context words) moves into the
-        kernel's buffers, copied, and the filter's state arrays become views of them;
+        kernel's state buffer, copied, and the filter's state arrays become views of it;
         ``step_dense`` changes them in place.  Called by ``update`` when the state was
-        replaced (``reset`` and ``run`` set ``_step_head`` to None).
+        replaced (``reset`` and ``run`` set ``_step_head`` to None).  Also sets ``_fast``,
+        update()'s inline call (None under ``on_empty="raise"``, which saves the state first).
         """
         pk = self._pk
         n = self._n
         dz = self._zprev.shape[0]
-        fst = np.empty(3 * n + dz + (dz + 2) * n)
-        fst[:n] = pk.log_prior
-        fst[n:2 * n] = self._log_b
-        fst[3 * n:3 * n + dz] = self._zprev
-        ist = np.empty(K.N_ISTATE, dtype=np.int64)
+        of, ob, ou, size = K.state_layout(n, pk.d)
+        sb = np.empty(size, dtype=np.uint8)
+        ist = sb[:of].view(np.int64)
         ist[:K.N_CFG] = self._cfg
         ist[K.I_FLAGS:K.I_FLAGS + K.N_FLAGS] = pk.flags
         ist[K.I_SPREV] = self._sprev[0]
         ist[K.I_HAS_PREV] = 1 if self._has_prev else 0
-        bst = np.zeros(2 * n, dtype=np.bool_)
+        fst = sb[of:ob].view(np.float64)
+        fst[:n] = pk.log_prior
+        fst[n:2 * n] = self._log_b
+        fst[3 * n:3 * n + dz] = self._zprev
+        bst = sb[ob:ob + 2 * n].view(np.bool_)
         bst[:n] = self._pmask
-        ust = self._words.copy()
+        ust = sb[ou:].view(np.uint64)
+        ust[:] = self._words
         self._log_b = fst[n:2 * n]
         self._zprev = fst[3 * n:3 * n + dz]
         self._sprev = ist[K.I_SPREV:K.I_SPREV + 1]
         self._words = ust
-        self._step_head = (pk.P, pk.logT, pk.dom, fst, ist, bst, ust)
+        self._step_head = (_bank_bytes(self.effective_bank, pk), sb)
+        self._fast = None if self._on_empty == _EMPTY_RAISE or self._zshape is None \
+            else (K.step_entry(),) + self._step_head
         return self._step_head
 
     def _step(self, zarr, s, z) -> int:
@@ -1197,6 +1219,8 @@ class ContextFilter:
         head = self._step_head
         if head is None:
             head = self._bind_step()
+        if not zarr.flags.aligned:
+            zarr = zarr.copy()               # (an unaligned array is another type to numba: a compilation)
         if self._on_empty == K.EMPTY_RAISE:
             saved = (self._log_b.copy(), self._zprev.copy(), self._sprev.copy(), self._words.copy())
             st, lik, restarted, changed = K.step_dense(*head, zarr, s)
@@ -1209,7 +1233,7 @@ class ContextFilter:
                                         f"{self.bank.format_set(self.context)}.")
         else:
             st, lik, restarted, changed = K.step_dense(*head, zarr, s)
-        if st == K.STATUS_NONFINITE:
+        if st >= K.STATUS_NONFINITE:
             return st
         self._has_prev = True
         self.changed = changed
@@ -1236,13 +1260,15 @@ class ContextFilter:
             Under ``on_empty="raise"``, if ``z`` rules out every model; the filter
             then stays as it was before the call.
         """
-        head = self._step_head
-        if head is not None and type(z) is _NDARRAY and z.dtype is _F64 and z.shape == self._zshape \
-                and (fl := z.flags).c_contiguous and fl.writeable and self._on_empty != _EMPTY_RAISE:
+        fast = self._fast
+        if fast is not None and type(z) is _NDARRAY and z.dtype is _F64 and z.ndim == 1:
             # _step's common case, inline: step's arguments are bound (so the filter was reset, and is plain:
-            # no window, no outliers); V.observation's common case, as below
-            st, lik, restarted, changed = K.step_dense(*head, z, 0)
-            if st != _NONFINITE:
+            # no window, no outliers; a phase-space bank, not under "raise").  The compiled call (fast[0],
+            # K.step_entry) trusts its arguments' types: a float64 1-D ndarray here; the kernel checks the
+            # rest (shape (d,), contiguous, aligned, finite) before it writes anything
+            fn, kb, sb = fast
+            st, lik, restarted, changed = fn(kb, sb, z, 0)
+            if st < _NONFINITE:
                 self._has_prev = True
                 self.changed = changed
                 if changed:
@@ -1250,7 +1276,8 @@ class ContextFilter:
                 self.log_likelihood = lik
                 self.restarted = restarted
                 return
-            # not finite: the general way below (a missing observation, or a bad one)
+            # not finite or not the kernel's array: the general way below (a missing observation, a bad one,
+            # a read-only or strided one)
         else:
             if self.policy is None:
                 self._need_reset("ContextFilter.update")
@@ -1258,7 +1285,7 @@ class ContextFilter:
                     and (fl := z.flags).c_contiguous and fl.writeable:
                 # (a read-only array is another type to numba: it goes the general way, which copies it)
                 # V.observation's common case: the kernel checks the values (finite) before it writes anything
-                if self._step(z, 0, z) != _NONFINITE:
+                if self._step(z, 0, z) < _NONFINITE:
                     return
         missing, zarr, s = self._one(z, "ContextFilter.update")
         if self._win is not None:
@@ -1470,7 +1497,7 @@ class ContextFilter:
         self._words = words
         self.policy = policy
         self._pmask = pmask
-        self._step_head = None               # update() binds step's arguments when it next runs
+        self._step_head = self._fast = None  # update() binds step's arguments when it next runs
         self._context = None
         self.changed = changed
         self.restarted = bool(rs[T - 1])
@@ -1560,7 +1587,7 @@ class ContextFilter:
         self._words = words
         self.policy = policy
         self._pmask = pmask
-        self._step_head = None               # update() binds step's arguments when it next runs
+        self._step_head = self._fast = None  # update() binds step's arguments when it next runs
         self._context = None
         self.changed = changed
         self.restarted = nr > 0 and ibuf.item(T + nr - 1) == T - 1
@@ -1580,7 +1607,7 @@ class ContextFilter:
         # the state arrays are views of step_dense's buffers, and views do not survive pickling (or
         # deepcopy) as views: the copy rebinds from its state arrays on its next update()
         state = self.__dict__.copy()
-        state["_step_head"] = None
+        state["_step_head"] = state["_fast"] = None
         return state
 
     def __copy__(self):
