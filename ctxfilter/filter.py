@@ -663,14 +663,16 @@ def _set_keys(pol, traj_of_seg, seg_masks, n):
 class _Batch:
     """The whole-batch kernel outputs behind the results of one :func:`_build_results` call.
 
-    Read-only once built: a result's field is computed from it the first time it is read
-    (:class:`_FromBatch`) and kept in the result's ``__dict__``.  The per-trajectory step
-    lists (change points, restarts, skipped steps) are found for the whole batch at the
-    first request of each; a race between threads computes equal values twice.
+    Read-only once built: a result's fields are taken from it the first time one of them
+    is read (:class:`_FromBatch`) and kept in the result's ``__dict__``.  The first such
+    request of any result makes every result's fields at once, in one pass over the
+    batch (:meth:`_every_result`: slices of the shared arrays and small dicts, the
+    per-step lists found for the whole batch; about a microsecond per result, a third of
+    making them one result at a time); a race between threads makes equal values twice.
     """
 
     __slots__ = ("offsets", "seg_base", "nsegs", "seg_id", "sets", "seg", "mu", "ll", "restarts", "skipped",
-                 "log_b", "_ids", "_steps")
+                 "log_b", "_ids", "_steps", "_rows")
 
     def __init__(self, offsets, seg_base, nsegs, seg_id, sets, seg, mu, ll, restarts, skipped, log_b):
         self.offsets = offsets.tolist()
@@ -686,23 +688,55 @@ class _Batch:
         self.log_b = log_b
         self._ids = None
         self._steps = {}
+        self._rows = None
 
-    def context_ids(self, i):
+    def fields(self, i):
+        """Every per-step field of result ``i`` (a dict; the whole batch's are made at the first request)."""
+        rows = self._rows
+        if rows is None:
+            rows = self._rows = self._every_result()
+        return rows[i]
+
+    def _all_ids(self):
         ids = self._ids
         if ids is None:                      # every row's id, at once
             traj_of_row = np.repeat(np.arange(len(self.nsegs)), np.diff(self.offsets))
             ids = self.seg_id[np.asarray(self.seg_base, dtype=np.int64)[traj_of_row] + self.seg]
             ids.setflags(write=False)
             self._ids = ids
-        return ids[self.offsets[i]:self.offsets[i + 1]]
+        return ids
 
-    def context_sets(self, i):
-        sb, ns = self.seg_base[i], self.nsegs[i]
+    def _every_result(self):
+        """The fields of every result, in order: one dict each (context ids, sets, beliefs, per-step
+        log-likelihoods: slices of the batch's arrays; change points, restarts, skipped steps: of the
+        batch's step lists, the shared empty array where there are none)."""
+        offs = self.offsets
+        ids = self._all_ids()
+        mu, ll = self.mu, self.ll
         sets = self.sets
-        if ns == 1:
-            k = int(self.seg_id[sb])
-            return {k: sets[k]}
-        return {k: sets[k] for k in self.seg_id[sb:sb + ns].tolist()}
+        seg_id = self.seg_id.tolist()
+        cps, ccut = self._step_lists("change_points")
+        rss, rcut = self._step_lists("restarts")
+        if self.skipped is None:
+            sks, scut = None, ccut
+        else:
+            sks, scut = self._step_lists("skipped")
+        no_steps, no_skips = _NO_STEPS, _NO_SKIPS
+        out = []
+        append = out.append
+        for a, e, sb, ns, c0, c1, r0, r1, s0, s1 in zip(offs, offs[1:], self.seg_base, self.nsegs, ccut, ccut[1:],
+                                                         rcut, rcut[1:], scut, scut[1:]):
+            if ns == 1:
+                k = seg_id[sb]
+                cs = {k: sets[k]}
+            else:
+                cs = {k: sets[k] for k in seg_id[sb:sb + ns]}
+            append({"context_ids": ids[a:e], "context_sets": cs,
+                    "mu": None if mu is None else mu[a:e], "log_likelihoods": None if mu is None else ll[a:e],
+                    "change_points": cps[c0:c1] if c1 > c0 else no_steps,
+                    "restarts": rss[r0:r1] if r1 > r0 else no_steps,
+                    "skipped": no_skips if sks is None else sks[s0:s1]})
+        return out
 
     def _step_lists(self, what):
         """``(positions within their trajectory, cut per trajectory)`` of the batch's ``what`` steps."""
@@ -723,20 +757,11 @@ class _Batch:
             got = self._steps[what] = (pos, cut)
         return got
 
-    def steps(self, what, i):
-        if what == "skipped" and self.skipped is None:
-            return _NO_SKIPS
-        pos, cut = self._step_lists(what)
-        c0, c1 = cut[i], cut[i + 1]
-        return pos[c0:c1] if c1 > c0 or what == "skipped" else _NO_STEPS
-
 
 def _context_ids(batch, i):
-    """``FilterResult.context_ids`` of a :func:`filter_batch` result (``i >= 0``) or of :meth:`ContextFilter.run`'s
-    few-argument path (``i = -1``: ``batch`` is ``(ibuf, T, ids)``, the kernel's buffer whose first ``T``
-    entries are the segment of each step, and the id of the one segment or the list of them)."""
-    if i >= 0:
-        return batch.context_ids(i)
+    """``FilterResult.context_ids`` of :meth:`ContextFilter.run`'s few-argument path: ``batch`` is ``(ibuf, T,
+    ids)``, the kernel's buffer whose first ``T`` entries are the segment of each step, and the id of the one
+    segment or the list of them."""
     ibuf, T, ids = batch
     seg = ibuf[:T]
     if type(ids) is int:
@@ -748,35 +773,26 @@ def _context_ids(batch, i):
     return context_ids
 
 
-def _row_fields(batch, i):
-    """The per-step fields of result ``i``: made together (most callers read several), cheap slices."""
-    if i < 0:                                # run()'s: only context_ids was left to make
+def _batch_fields(batch, i):
+    """The lazy fields of result ``i``: a :func:`filter_batch` result's (``i >= 0``) all together, from its
+    :class:`_Batch`; :meth:`ContextFilter.run`'s few-argument path (``i = -1``) leaves only ``context_ids``."""
+    if i < 0:
         return {"context_ids": _context_ids(batch, i)}
-    a, e = batch.offsets[i], batch.offsets[i + 1]
-    mu = batch.mu
-    return {"context_ids": batch.context_ids(i), "context_sets": batch.context_sets(i),
-            "mu": None if mu is None else mu[a:e], "log_likelihoods": None if mu is None else batch.ll[a:e]}
+    return batch.fields(i)
 
 
-def _step_fields(batch, i):
-    """The step lists of result ``i``, made together."""
-    return {"change_points": batch.steps("change_points", i), "restarts": batch.steps("restarts", i),
-            "skipped": batch.steps("skipped", i)}
-
-
-# field -> the function that makes it and the other fields of its group, from (batch, i)
-_BATCH_FIELDS = {"context_ids": _row_fields, "context_sets": _row_fields, "mu": _row_fields,
-                 "log_likelihoods": _row_fields, "change_points": _step_fields, "restarts": _step_fields,
-                 "skipped": _step_fields}
+# the fields made on first access (a dict: the order in which a pickled result holds them)
+_BATCH_FIELDS = dict.fromkeys(("context_ids", "context_sets", "mu", "log_likelihoods", "change_points", "restarts",
+                               "skipped"), _batch_fields)
 
 
 class _FromBatch:
     """A :class:`FilterResult` field of a :func:`filter_batch` result, sliced from its :class:`_Batch` on first access.
 
     A non-data descriptor, as :class:`_FinalLogMu`: a value in the instance's ``__dict__``
-    (given to ``__init__``, or computed once) wins.  The first access of a field makes its
-    whole group (:func:`_row_fields`, :func:`_step_fields`).  Without a value and without a
-    batch the attribute does not exist, as for the dataclass without this descriptor.
+    (given to ``__init__``, or computed once) wins.  The first access of one of them makes
+    them all (:func:`_batch_fields`).  Without a value and without a batch the attribute does
+    not exist, as for the dataclass without this descriptor.
     :meth:`ContextFilter.run`'s few-argument path leaves only ``context_ids`` to it (see
     :func:`_context_ids`).
     """
