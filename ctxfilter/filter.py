@@ -665,10 +665,10 @@ class _Batch:
 
     Read-only once built: a result's fields are taken from it the first time one of them
     is read (:class:`_FromBatch`) and kept in the result's ``__dict__``.  The first such
-    request of any result makes every result's fields at once, in one pass over the
-    batch (:meth:`_every_result`: slices of the shared arrays and small dicts, the
-    per-step lists found for the whole batch; about a microsecond per result, a third of
-    making them one result at a time); a race between threads makes equal values twice.
+    request of any result makes every result's fields at once, one list per field
+    (:meth:`_columns`: slices of the shared arrays and small dicts, the per-step lists
+    found for the whole batch; about a microsecond per result, a third of making them one
+    result at a time); a race between threads makes equal values twice.
     """
 
     __slots__ = ("offsets", "seg_base", "nsegs", "seg_id", "sets", "seg", "mu", "ll", "restarts", "skipped",
@@ -690,12 +690,12 @@ class _Batch:
         self._steps = {}
         self._rows = None
 
-    def fields(self, i):
-        """Every per-step field of result ``i`` (a dict; the whole batch's are made at the first request)."""
-        rows = self._rows
-        if rows is None:
-            rows = self._rows = self._every_result()
-        return rows[i]
+    def columns(self):
+        """Every result's lazy fields (:meth:`_columns`), made at the first request."""
+        cols = self._rows
+        if cols is None:
+            cols = self._rows = self._columns()
+        return cols
 
     def _all_ids(self):
         ids = self._ids
@@ -706,37 +706,45 @@ class _Batch:
             self._ids = ids
         return ids
 
-    def _every_result(self):
-        """The fields of every result, in order: one dict each (context ids, sets, beliefs, per-step
-        log-likelihoods: slices of the batch's arrays; change points, restarts, skipped steps: of the
-        batch's step lists, the shared empty array where there are none)."""
+    def _columns(self):
+        """Every result's lazy fields, one list per field in the order of ``_BATCH_FIELDS``: context ids,
+        beliefs and per-step log-likelihoods (slices of the batch's arrays, made by C loops: ``map``
+        over one list of ``slice`` objects), sets, and change points, restarts and skipped steps (slices of
+        the batch's step lists, the shared empty array where there are none)."""
         offs = self.offsets
-        ids = self._all_ids()
-        mu, ll = self.mu, self.ll
+        cuts = list(map(slice, offs, offs[1:]))
+        N = len(cuts)
+        ids = list(map(self._all_ids().__getitem__, cuts))
+        mu = self.mu
+        if mu is None:
+            mus = lls = [None] * N
+        else:
+            mus = list(map(mu.__getitem__, cuts))
+            lls = list(map(self.ll.__getitem__, cuts))
         sets = self.sets
         seg_id = self.seg_id.tolist()
-        cps, ccut = self._step_lists("change_points")
-        rss, rcut = self._step_lists("restarts")
-        if self.skipped is None:
-            sks, scut = None, ccut
-        else:
-            sks, scut = self._step_lists("skipped")
-        no_steps, no_skips = _NO_STEPS, _NO_SKIPS
-        out = []
-        append = out.append
-        for a, e, sb, ns, c0, c1, r0, r1, s0, s1 in zip(offs, offs[1:], self.seg_base, self.nsegs, ccut, ccut[1:],
-                                                         rcut, rcut[1:], scut, scut[1:]):
+        css = []
+        append = css.append
+        for sb, ns in zip(self.seg_base, self.nsegs):
             if ns == 1:
                 k = seg_id[sb]
-                cs = {k: sets[k]}
+                append({k: sets[k]})
             else:
-                cs = {k: sets[k] for k in seg_id[sb:sb + ns]}
-            append({"context_ids": ids[a:e], "context_sets": cs,
-                    "mu": None if mu is None else mu[a:e], "log_likelihoods": None if mu is None else ll[a:e],
-                    "change_points": cps[c0:c1] if c1 > c0 else no_steps,
-                    "restarts": rss[r0:r1] if r1 > r0 else no_steps,
-                    "skipped": no_skips if sks is None else sks[s0:s1]})
-        return out
+                cs = {}
+                for k in seg_id[sb:sb + ns]:      # (a loop: cheaper than a comprehension's function here)
+                    cs[k] = sets[k]
+                append(cs)
+        cps, ccut = self._step_lists("change_points")
+        rss, rcut = self._step_lists("restarts")
+        no_steps = _NO_STEPS
+        cpl = [cps[c0:c1] if c1 > c0 else no_steps for c0, c1 in zip(ccut, ccut[1:])]
+        rsl = [rss[r0:r1] if r1 > r0 else no_steps for r0, r1 in zip(rcut, rcut[1:])]
+        if self.skipped is None:
+            skl = [_NO_SKIPS] * N
+        else:
+            sks, scut = self._step_lists("skipped")
+            skl = [sks[s0:s1] for s0, s1 in zip(scut, scut[1:])]
+        return ids, css, mus, lls, cpl, rsl, skl
 
     def _step_lists(self, what):
         """``(positions within their trajectory, cut per trajectory)`` of the batch's ``what`` steps."""
@@ -773,17 +781,8 @@ def _context_ids(batch, i):
     return context_ids
 
 
-def _batch_fields(batch, i):
-    """The lazy fields of result ``i``: a :func:`filter_batch` result's (``i >= 0``) all together, from its
-    :class:`_Batch`; :meth:`ContextFilter.run`'s few-argument path (``i = -1``) leaves only ``context_ids``."""
-    if i < 0:
-        return {"context_ids": _context_ids(batch, i)}
-    return batch.fields(i)
-
-
-# the fields made on first access (a dict: the order in which a pickled result holds them)
-_BATCH_FIELDS = dict.fromkeys(("context_ids", "context_sets", "mu", "log_likelihoods", "change_points", "restarts",
-                               "skipped"), _batch_fields)
+# the fields made on first access (in the order in which a pickled result holds them)
+_BATCH_FIELDS = ("context_ids", "context_sets", "mu", "log_likelihoods", "change_points", "restarts", "skipped")
 
 
 class _FromBatch:
@@ -791,15 +790,14 @@ class _FromBatch:
 
     A non-data descriptor, as :class:`_FinalLogMu`: a value in the instance's ``__dict__``
     (given to ``__init__``, or computed once) wins.  The first access of one of them makes
-    them all (:func:`_batch_fields`).  Without a value and without a batch the attribute does
-    not exist, as for the dataclass without this descriptor.
-    :meth:`ContextFilter.run`'s few-argument path leaves only ``context_ids`` to it (see
-    :func:`_context_ids`).
+    them all (:meth:`_Batch.columns`).  Without a value and without a batch the attribute
+    does not exist, as for the dataclass without this descriptor.
+    :meth:`ContextFilter.run`'s few-argument path (``_i = -1``) leaves only ``context_ids``
+    to it (see :func:`_context_ids`).
     """
 
     def __init__(self, name):
         self.name = name
-        self.get = _BATCH_FIELDS[name]
         self.__doc__ = None                  # not a member of its own in the API pages (the class documents it)
 
     def __get__(self, obj, cls=None):
@@ -809,7 +807,19 @@ class _FromBatch:
         batch = d.get("_batch")
         if batch is None:
             raise AttributeError(f"'FilterResult' object has no attribute {self.name!r}")
-        d.update(self.get(batch, d["_i"]))
+        i = d["_i"]
+        if i < 0:
+            d["context_ids"] = _context_ids(batch, i)
+        else:
+            cols = batch._rows
+            ids, css, mus, lls, cpl, rsl, skl = cols if cols is not None else batch.columns()
+            d["context_ids"] = ids[i]
+            d["context_sets"] = css[i]
+            d["mu"] = mus[i]
+            d["log_likelihoods"] = lls[i]
+            d["change_points"] = cpl[i]
+            d["restarts"] = rsl[i]
+            d["skipped"] = skl[i]
         return d[self.name]
 
 
