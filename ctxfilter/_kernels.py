@@ -1187,9 +1187,11 @@ def step_entry():
     """:func:`step_dense`'s compiled entry point for ``update()``'s one signature, or the dispatcher until then.
 
     The entry point skips the dispatcher's typing of every argument (≈ 0.1 µs a call); it
-    does not check its arguments' types, so its callers pass exactly the signature's:
-    two ``uint8`` buffers and a float64 ``(d,)`` array, each C-contiguous, aligned and
-    writable, and an int.  Numba keeps its compiled overloads in ``Dispatcher.overloads``
+    does not check its arguments' types, so its callers pass the signature's: two ``uint8``
+    buffers (the filter's, C-contiguous, aligned, writable), an int, and a 1-D float64
+    ``ndarray`` — the kernel checks its shape, strides and alignment before it reads it,
+    and never writes it (so a read-only one is taken too, which the dispatcher would
+    compile another specialisation for).  Numba keeps its compiled overloads in ``Dispatcher.overloads``
     (a mapping from argument types to compile results with an ``entry_point``), an
     internal attribute: if it is not there, or not in that shape, the dispatcher itself
     is returned.
@@ -1286,9 +1288,10 @@ def step_dense(kb, sb, z, s):
     before anything is written (the caller's general path then checks it; update()'s
     fast call, :func:`step_entry`, checks only the type, the dtype and ``ndim``).
     has_prev becomes 1 unless the status is STATUS_EMPTY.  Otherwise as :func:`step` — on
-    the phase plane with a non-empty set after a first observation through run_one's
-    hot-loop pass (:func:`_linear_update_2d`, the same bits as ``step``'s two stages),
-    as run_one takes it.
+    the phase plane (banks of box or no domains, without step-scaled noise) with a
+    non-empty set after a first observation through run_one's hot-loop pass
+    (:func:`_linear_update_2d`'s loop: the same bits as ``step``'s two stages), as run_one
+    takes it.
     """
     ist = carve(sb, 0, N_ISTATE, np.int64)
     cfg = ist[0:N_CFG]
@@ -1323,11 +1326,30 @@ def step_dense(kb, sb, z, s):
     dom_ok = carve(sb, ob + n, n, np.bool_)
     words = carve(sb, ou, (end - ou) // 8, np.uint64)
     has_prev = ist[I_HAS_PREV] != 0
-    if linear and d == 2 and has_prev:
-        alive = _count_words(words)
+    if linear and d == 2 and has_prev and cfg[C_M] == 0 and flags[F_NOISE_SCALE] == 0 and flags[F_DOM_ELL] == 0:
+        alive = np.int64(_count_words(words))   # (np.int64: not a Literal[int], another settle specialisation)
         if alive > 0:
-            after = _linear_update_2d(P, cfg[C_M], flags, zprev, carve(z, 0, (1, 2), np.float64), np.int64(0),
-                                      log_b, dom_ok)
+            # _linear_update_2d's loop for banks without polytope or ellipsoid domains and without step-scaled
+            # noise, operation for operation (its other passes cost a first update() ≈ 2 s more to compile)
+            oA, ob, oL, orr, onh, oc, olo, ohi, oec, oeL, oH, oh = _offsets(2, 0)
+            y00 = zprev[0]
+            y01 = zprev[1]
+            y10 = z[0]
+            y11 = z[1]
+            after = np.int64(0)
+            for k in range(n):
+                w0 = y10 - ((P[ob, k] + P[oA, k] * y00) + P[oA + 1, k] * y01)
+                w1 = y11 - ((P[ob + 1, k] + P[oA + 2, k] * y00) + P[oA + 3, k] * y01)
+                z0 = P[oL, k] * w0
+                z1 = P[oL + 2, k] * w0 + P[oL + 3, k] * w1
+                q = z0 * z0 + z1 * z1
+                e = _worse(_worse(_worse(P[olo, k] - y10, y10 - P[ohi, k]),
+                                  _worse(P[olo + 1, k] - y11, y11 - P[ohi + 1, k])),
+                           _worse(_worse(abs(w0) - P[onh, k], abs(w1) - P[onh + 1, k]), q - P[orr, k]))
+                v = log_b[k] + (P[oc, k] - 0.5 * q)
+                v = v if e <= 0.0 else -np.inf
+                after += 1 if v > -np.inf else 0
+                log_b[k] = v
             if after == alive:
                 st, lik, rs, ch = STATUS_OK, finish(log_b, _max4(log_b), work), False, False
             else:

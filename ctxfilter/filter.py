@@ -1211,7 +1211,7 @@ class ContextFilter:
         kernel's state buffer, copied, and the filter's state arrays become views of it;
         ``step_dense`` changes them in place.  Called by ``update`` when the state was
         replaced (``reset`` and ``run`` set ``_step_head`` to None).  Also sets ``_fast``,
-        update()'s inline call (None under ``on_empty="raise"``, which saves the state first).
+        update()'s inline call (:meth:`_fast_entry`).
         """
         pk = self._pk
         n = self._n
@@ -1236,9 +1236,19 @@ class ContextFilter:
         self._sprev = ist[K.I_SPREV:K.I_SPREV + 1]
         self._words = ust
         self._step_head = (_bank_bytes(self.effective_bank, pk), sb)
-        self._fast = None if self._on_empty == _EMPTY_RAISE or self._zshape is None \
-            else (K.step_entry(),) + self._step_head
+        self._fast = None
+        self._fast_entry()
         return self._step_head
+
+    def _fast_entry(self) -> None:
+        """Set ``_fast`` (update()'s inline call) once step_dense's entry point exists: for a phase-space bank not under
+        ``on_empty="raise"`` (which saves the state first).  Until numba has compiled the kernel the entry
+        point does not exist, and the dispatcher would compile another specialisation for an array the inline
+        call takes (a read-only one): the general path's ``_step`` calls this again after each call."""
+        if self._on_empty != _EMPTY_RAISE and self._zshape is not None:
+            entry = K.step_entry()
+            if entry is not K.step_dense:
+                self._fast = (entry,) + self._step_head     # type: ignore[operator]
 
     def _step(self, zarr, s, z) -> int:
         """One step of the plain filter (no window, no outliers) through ``step_dense``; returns its status."""
@@ -1259,6 +1269,8 @@ class ContextFilter:
                                         f"{self.bank.format_set(self.context)}.")
         else:
             st, lik, restarted, changed = K.step_dense(*head, zarr, s)
+        if self._fast is None:
+            self._fast_entry()
         if st >= K.STATUS_NONFINITE:
             return st
         self._has_prev = True
