@@ -94,15 +94,17 @@ class Throughput:
     def time_run_n64(self, d, return_mu):
         self.f.run(self.zs, 0, return_mu=return_mu)
 
-    def track_model_steps_per_s(self, d, return_mu):
+    def track_ns_per_model_step(self, d, return_mu):
+        # (time per model-step, not throughput: asv reads a larger tracked value as a
+        # regression, so a throughput would show every gain as "PERFORMANCE DECREASED")
         import time
         best = float("inf")
         for _ in range(3):
             t = time.perf_counter()
             self.f.run(self.zs, 0, return_mu=return_mu)
             best = min(best, time.perf_counter() - t)
-        return 64 * self.zs.shape[0] / best
-    track_model_steps_per_s.unit = "model-steps/s"
+        return best / (64 * self.zs.shape[0]) * 1e9
+    track_ns_per_model_step.unit = "ns"
 
 
 _COLD = r"""
