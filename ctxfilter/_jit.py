@@ -22,11 +22,13 @@ from __future__ import annotations
 
 import hashlib
 import importlib
+import importlib.resources
 import os
 import sys
 import threading
 from pathlib import Path
 from types import FunctionType
+from typing import Any
 
 _OPTIONS = dict(cache=True, error_model="numpy", fastmath=False, nogil=True)
 _ROOT = Path(__file__).resolve().parent        # the package: every kernel's cache entry is stamped with it
@@ -108,11 +110,41 @@ def load():
     return numba
 
 
-def package_stamp(root: Path = _ROOT) -> str:
-    """SHA-256 of every ``.py`` file under ``root`` (the package: relative paths and contents, in order)."""
+def _py_files(node: Any, prefix: str = ""):
+    """``(relative path, node)`` of every regular ``.py`` file under a directory or a zip's folder, in order.
+
+    Works on anything with ``iterdir`` / ``is_dir`` / ``is_file`` / ``read_bytes``: a
+    :class:`~pathlib.Path`, or the :mod:`importlib.resources` view of a package inside a zip
+    (where globbing the file system finds nothing).  What is not a readable regular file
+    is skipped: an editor's lock file (``.#_kernels.py``, a dangling symlink, review 13 #1),
+    a symlinked folder (no loops), ``__pycache__``.
+    """
+    for child in sorted(node.iterdir(), key=lambda c: c.name):
+        if getattr(child, "is_symlink", lambda: False)() and child.is_dir():
+            continue
+        if child.is_dir():
+            if child.name != "__pycache__":
+                yield from _py_files(child, prefix + child.name + "/")
+        elif child.name.endswith(".py") and child.is_file():
+            yield prefix + child.name, child
+
+
+def package_stamp(root: Any = None) -> str:
+    """SHA-256 of every ``.py`` file of the package (relative paths and contents, in order).
+
+    ``root``: the package's folder (a path, or an :mod:`importlib.resources` traversable);
+    by default the installed package itself, wherever it lives — a folder or a zip
+    (review 13 #2: a zipped install hashed nothing before, so its stamp changed with nothing).
+    """
+    if root is None:
+        root = _ROOT if _ROOT.is_dir() else importlib.resources.files(__package__ or "ctxfilter")
     h = hashlib.sha256()
-    for path in sorted(root.rglob("*.py")):
-        h.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
+    for rel, node in _py_files(root):
+        try:
+            data = node.read_bytes()
+        except OSError:                   # vanished or unreadable since listed: not part of the package
+            continue
+        h.update(rel.encode() + b"\0" + data + b"\0")
     return h.hexdigest()
 
 

@@ -134,3 +134,31 @@ def test_every_kernels_cache_entry_is_stamped_with_the_whole_package(tmp_path):
     finally:
         sys.path.remove(str(tmp_path))
         sys.modules.pop("elsewhere", None)
+
+
+def test_the_stamp_skips_dangling_links_and_reads_a_zipped_package(tmp_path):
+    """Review 13 #1: an editor's lock file (``.#_kernels.py``, a dangling symlink) made the stamp, and so the
+    first kernel call of every process, fail with FileNotFoundError.  #2: inside a zip the stamp globbed
+    nothing (the SHA-256 of no bytes), so a zipped install kept numba's one-file rule and its stale code."""
+    import os
+    import shutil
+    import zipfile
+    from pathlib import Path
+
+    from ctxfilter import _jit
+
+    here = _jit.package_stamp()
+    copy = tmp_path / "pkg" / "ctxfilter"
+    shutil.copytree(Path(_jit.__file__).parent, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    os.symlink("user@host.1234:1700000000", copy / ".#_kernels.py")            # dangling
+    os.symlink(copy, copy / "loop")                                             # a folder loop
+    assert _jit.package_stamp(copy) == here
+    archive = tmp_path / "ctx.zip"
+    with zipfile.ZipFile(archive, "w") as zf:
+        for path in sorted(copy.rglob("*")):
+            if path.is_file() and not path.is_symlink():
+                zf.write(path, path.relative_to(copy.parent).as_posix())
+    assert _jit.package_stamp(zipfile.Path(archive, "ctxfilter/")) == here
+    with zipfile.ZipFile(archive, "a") as zf:
+        zf.writestr("ctxfilter/_kernels_extra.py", "# edited\n")
+    assert _jit.package_stamp(zipfile.Path(archive, "ctxfilter/")) != here
