@@ -82,8 +82,11 @@ most ``TRIM_STEPS`` times, until the inliers no longer change):
 
 The bound is then ``radius_margin × Q_q(ρ)`` (radii under the final ``θ, Σ``, over all
 transitions; with ``noise="box"``, per coordinate ``radius_margin × Q_q(|r_{tj}|)``).
-About ``(1 − q) N`` of the model's own transitions lie outside its bound — the trial's
-largest steps; the filter meets them as outliers (``on_empty="skip"`` skips an
+With ``noise="ellipsoid"`` about ``(1 − q) N`` of the model's own transitions lie outside
+its bound — the trial's largest steps; with ``noise="box"`` the quantile is per coordinate
+and a transition is outside when any coordinate is, so more do: up to ``d (1 − q) N``
+(about ``(1 − q^d) N`` when the coordinates' residuals are independent; at d = 3,
+q = 0.9, 27 % rather than 10 %); the filter meets them as outliers (``on_empty="skip"`` skips an
 observation that would empty the set; an observation that only *some* models reject
 removes those models — see docs/grasp.md §10 for what that means for the context set).
 The domain is the hull (or box) of all the points, unchanged.  The merge test then runs
@@ -459,9 +462,19 @@ BOUNDS = ("max", "quantile")
 TRIM_STEPS = 10       # concentration steps of the trimmed fit (bound="quantile") at most
 
 
-def _radii(R: np.ndarray, cov: np.ndarray) -> np.ndarray:
-    """Mahalanobis radii of the rows of ``R`` under ``cov``."""
-    L = np.linalg.cholesky(cov)
+def _cholesky(cov: np.ndarray) -> np.ndarray | None:
+    """The Cholesky factor of ``cov``, or None when it has none (not finite, or not positive definite in
+    floating point — which ``eigvalsh`` reporting a tiny positive eigenvalue does not rule out; review 13 #3)."""
+    if not np.isfinite(cov).all():
+        return None
+    try:
+        return np.linalg.cholesky(cov)
+    except np.linalg.LinAlgError:
+        return None
+
+
+def _radii(R: np.ndarray, L: np.ndarray) -> np.ndarray:
+    """Mahalanobis radii of the rows of ``R`` under the covariance ``L Lᵀ``."""
     Z = np.linalg.solve(L, R.T)
     return np.sqrt(np.sum(Z * Z, axis=0))
 
@@ -478,19 +491,22 @@ def _cov_of(R: np.ndarray, min_std: float) -> np.ndarray:
 def _trimmed(X: np.ndarray, Y: np.ndarray, theta: np.ndarray, q: float, min_std: float):
     """Concentration steps of the trimmed fit (module notes); returns ``(theta, cov, inliers)``.
 
-    ``cov`` is None when a covariance is not positive definite (the caller reports it)."""
+    ``theta`` and ``cov`` are the fit on ``inliers`` (when the steps did not converge within
+    ``TRIM_STEPS``, the last set fitted — not the next one, review 13 #5).  ``cov`` is None
+    when a covariance has no Cholesky factor (the caller reports it)."""
     k = X.shape[1]
     d = k - 1
     inl = np.ones(X.shape[0], dtype=bool)
     R = Y - X @ theta
     cov = _cov_of(R, min_std)
     for step in range(TRIM_STEPS):
-        if not np.isfinite(cov).all() or not np.linalg.eigvalsh(cov).min() > 0:
+        L = _cholesky(cov)
+        if L is None:
             return theta, None, inl
-        rho = _radii(R, cov)
+        rho = _radii(R, L)
         new = rho <= np.quantile(rho, q)
         if step > 0 and np.array_equal(new, inl):
-            break
+            return theta, cov, inl          # converged: the set the fit was made on, reproduced by it
         inl = new
         if inl.sum() >= k + d:
             t_i, rank = _lstsq(X[inl], Y[inl])
@@ -498,10 +514,7 @@ def _trimmed(X: np.ndarray, Y: np.ndarray, theta: np.ndarray, q: float, min_std:
                 theta = t_i
         R = Y - X @ theta
         cov = _cov_of(R[inl], min_std)
-    if not np.isfinite(cov).all() or not np.linalg.eigvalsh(cov).min() > 0:
-        return theta, None, inl
-    rho = _radii(R, cov)
-    return theta, cov, rho <= np.quantile(rho, q)
+    return theta, (cov if _cholesky(cov) is not None else None), inl
 
 
 def trimmed_fit(Y0: ArrayLike, Y1: ArrayLike, q: float, *, min_std: float = 0.0) -> tuple:
@@ -523,7 +536,10 @@ def trimmed_fit(Y0: ArrayLike, Y1: ArrayLike, q: float, *, min_std: float = 0.0)
     cov : numpy.ndarray, shape (d, d)
         The inliers' residual covariance plus ``min_std² I``.
     inliers : numpy.ndarray of bool, shape (N,)
-        The transitions whose radius under ``(A, b, cov)`` is at most the ``q``-quantile.
+        The transitions ``(A, b, cov)`` were fitted on: once the concentration steps have
+        converged, exactly those whose radius under ``(A, b, cov)`` is at most the
+        ``q``-quantile.  (Steps that have not converged within ``TRIM_STEPS`` — rare, with
+        heavy outliers — leave the last set fitted, which may differ from that one.)
     radius : float
         The ``q``-quantile of the radii (the bound before the margin).
 
@@ -557,27 +573,39 @@ def trimmed_fit(Y0: ArrayLike, Y1: ArrayLike, q: float, *, min_std: float = 0.0)
     Y0 = V.float_array(Y0, "Y0", owner, ndim=2)
     d = Y0.shape[1]
     Y1 = V.float_array(Y1, "Y1", owner, shape=(Y0.shape[0], d))
-    q = _bound_quantile(q, owner)
-    min_std = V.positive_float(min_std, "min_std", owner, allow_zero=True)
-    X = np.hstack([Y0, np.ones((Y0.shape[0], 1))])
+    q = _bound_quantile(q, owner, "q")
+    min_std = _length_option(min_std, "min_std", owner)
+    N = Y0.shape[0]
+    if N < 2 * d + 1:          # as fit_model: fewer rows interpolate, and the "radius" is rounding noise
+        raise ValidationError(f"The 'Y0' parameter of {owner}: a {d}-D fit needs at least {2 * d + 1} transitions "
+                              f"(A, b and a full-rank noise covariance); got {N}.")
+    X = np.hstack([Y0, np.ones((N, 1))])
     theta, rank = _lstsq(X, Y1)
     if rank < d + 1:
         raise ValidationError(f"The 'Y0' parameter of {owner}: the design [Y0, 1] has rank {rank} < {d + 1}.")
-    theta, cov, inl = _trimmed(X, Y1, theta, q, min_std)
+    with np.errstate(over="ignore", invalid="ignore"):
+        finite = bool(np.isfinite(Y1 - X @ theta).all())
+    theta, cov, inl = _trimmed(X, Y1, theta, q, min_std) if finite else (theta, None, None)
     if cov is None:
-        raise ValidationError(f"{owner}: the inliers' residual covariance is not positive definite; pass "
-                              "min_std > 0.")
-    rho = _radii(Y1 - X @ theta, cov)
+        with np.errstate(over="ignore", invalid="ignore"):
+            big = not finite or not np.isfinite(_cov_of(Y1 - X @ theta, 0.0)).all()
+        if big:
+            raise ValidationError(f"{owner}: the residuals' covariance overflows float64 (observations up to "
+                                  f"{float(np.max(np.abs(Y1))):.3g}); express the data in smaller units.")
+        raise ValidationError(f"{owner}: the inliers' residual covariance is not positive definite"
+                              + ("; pass min_std > 0." if min_std == 0 else f" even with min_std={min_std!r}."))
+    L = _cholesky(cov)
+    assert L is not None      # (_trimmed returns only a covariance that has one)
+    rho = _radii(Y1 - X @ theta, L)
     return theta[:d].T.copy(), theta[d].copy(), cov, inl, float(np.quantile(rho, q))
 
 
-def _bound_quantile(value, owner):
+def _bound_quantile(value, owner, name="bound_quantile"):
     if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        raise ParameterTypeError(f"The 'bound_quantile' parameter of {owner} must be a number in (0, 1]; got "
-                                 f"{value!r}.")
+        raise ParameterTypeError(f"The {name!r} parameter of {owner} must be a number in (0, 1]; got {value!r}.")
     value = float(value)
     if not 0.0 < value <= 1.0:
-        raise ValidationError(f"The 'bound_quantile' parameter of {owner} must be in (0, 1]; got {value!r}.")
+        raise ValidationError(f"The {name!r} parameter of {owner} must be in (0, 1]; got {value!r}.")
     return value
 
 
@@ -657,7 +685,10 @@ def _fit_data(data: _Data, *, domain="hull", inflate=0.05, noise="ellipsoid", ra
     nz: TruncatedGaussian | BoxTruncatedGaussian
     own = np.ones(N, dtype=bool)                # the transitions the model must explain
     if noise == "ellipsoid":
-        L = np.linalg.cholesky(cov)
+        L = _cholesky(cov)
+        if L is None:           # eigvalsh saw a tiny positive eigenvalue, Cholesky none (review 13 #3)
+            raise DegenerateTrialError(f"{where}: the residuals are (numerically) confined to a subspace (the noise "
+                                       "covariance has no Cholesky factor); pass min_std > 0 to fit a noise floor.")
         Z = np.linalg.solve(L, R.T)
         if inl is None:
             maha = float(np.sqrt(np.max(np.sum(Z * Z, axis=0))))
@@ -862,7 +893,9 @@ def fit_model(trial: Trial, *, domain: str = "hull", inflate: float = 0.05, nois
         ``radius_margin`` × that quantile, so no single step sets it.
     bound_quantile : float, optional
         With ``bound="quantile"`` (required there): the quantile ``q`` in ``(0, 1]``;
-        about ``(1 − q) N`` of the trial's transitions fall outside the bound.
+        about ``(1 − q) N`` of the trial's transitions fall outside the bound with
+        ``noise="ellipsoid"``; with ``noise="box"`` the quantile is per coordinate, so up
+        to ``d (1 − q) N`` do (module notes).
 
     Returns
     -------

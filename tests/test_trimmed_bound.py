@@ -177,9 +177,86 @@ def test_quantile_bound_refuses_symbols_and_obs_noise():
 
 def test_trimmed_fit_checks_its_input():
     y = _trial(0).observations
-    with pytest.raises(cf.ValidationError, match=r"'bound_quantile' parameter of trimmed_fit must be in \(0, 1\]"):
+    with pytest.raises(cf.ValidationError, match=r"'q' parameter of trimmed_fit must be in \(0, 1\]"):
         trimmed_fit(y[:-1], y[1:], 0.0)
     with pytest.raises(cf.ValidationError, match="Y1"):
         trimmed_fit(y[:-1], y[2:], 0.9)
     with pytest.raises(cf.ValidationError, match="rank"):
         trimmed_fit(np.ones((10, 2)), np.ones((10, 2)), 0.9)
+
+
+def _review13_case(seed):
+    """Random trimmed-fit inputs as review 13 drew them (seeds 0, 1039 and 1544 are its reproducers)."""
+    rng = np.random.default_rng(seed)
+    d = int(rng.integers(1, 4))
+    N = int(rng.choice([d + 1, d + 2, 2 * d + 1, 2 * d + 2, 10, 30, 200]))
+    q = float(rng.choice([0.01, 0.1, 0.5, 0.8, 0.9, 0.95, 0.99, 1.0, float(rng.uniform(0.01, 1))]))
+    min_std = float(rng.choice([0.0, 0.0, 1e-3, 0.1]))
+    A = rng.uniform(-0.9, 0.9, size=(d, d))
+    b = rng.uniform(-1, 1, size=d)
+    Y0 = rng.normal(size=(N, d))
+    if rng.uniform() < 0.2:
+        Y0 = np.round(Y0, 1)
+    W = rng.normal(scale=0.05, size=(N, d))
+    kind = rng.integers(4)
+    if kind == 1:
+        W[rng.uniform(size=N) < 0.1] *= 100
+    elif kind == 2 and d > 1:
+        W[:, 1] = W[:, 0]
+    elif kind == 3:
+        W = np.round(W, 2)
+    return Y0, Y0 @ A.T + b + W, q, min_std
+
+
+def test_singular_inlier_covariances_get_a_named_error_not_linalgerror():
+    """Review 13 #3: eigvalsh reported a tiny positive eigenvalue, Cholesky then failed: a raw LinAlgError from
+    trimmed_fit (collinear residuals) and from fit_model / fit_bank (a small bound_quantile, min_std = 0)."""
+    for seed in [0, 1544, *range(2000, 2400)]:
+        Y0, Y1, q, ms = _review13_case(seed)
+        try:
+            trimmed_fit(Y0, Y1, q, min_std=ms)
+        except cf.CtxfilterError:
+            pass
+        z = np.vstack([Y0[:1], Y1])
+        try:
+            cf.fit_model(cf.Trial(z, policy=0), bound="quantile", bound_quantile=q, min_std=ms)
+        except cf.CtxfilterError:
+            pass
+
+
+def test_trimmed_fit_input_errors_name_its_own_parameters():
+    """Review 13 #4."""
+    rng = np.random.default_rng(3)
+    y0 = rng.normal(size=(30, 2))
+    y1 = 0.5 * y0 + rng.normal(0.0, 0.1, (30, 2))
+    with pytest.raises(cf.ValidationError, match="'q' parameter of trimmed_fit"):
+        trimmed_fit(y0, y1, 1.5)
+    with pytest.raises(cf.ParameterTypeError, match="'q' parameter of trimmed_fit"):
+        trimmed_fit(y0, y1, "0.5")
+    with pytest.raises(cf.ValidationError, match="'min_std' parameter of trimmed_fit must be at most 1e150"):
+        trimmed_fit(y0, y1, 0.5, min_std=1e160)
+    for n in (0, 3, 4):           # fewer than 2 d + 1 = 5 transitions (an interpolating fit below)
+        with pytest.raises(cf.ValidationError, match="at least 5 transitions"):
+            trimmed_fit(y0[:n], y1[:n], 0.5)
+    trimmed_fit(y0[:5], y1[:5], 1.0)
+    with pytest.raises(cf.ValidationError, match="overflows float64"):
+        trimmed_fit(1e200 * y0, 1e200 * y1, 0.5, min_std=1.0)
+
+
+def test_unconverged_concentration_steps_return_the_set_they_fitted():
+    """Review 13 #5: out of steps, trimmed_fit returned (A, b, cov) of one inlier set and the next set as
+    'inliers'; fit_model then built its covariance from that next set (not trimmed_fit's model)."""
+    from ctxfilter import fitting as F
+
+    Y0, Y1, q, ms = _review13_case(1039)
+    z = np.vstack([Y0[:1], Y1])                     # a trial whose transitions converge only at step 24
+    Y0, Y1 = z[:-1], z[1:]
+    A, b, cov, inl, radius = trimmed_fit(Y0, Y1, q, min_std=ms)
+    X = np.hstack([Y0, np.ones((len(Y0), 1))])
+    theta = np.linalg.lstsq(X[inl], Y1[inl], rcond=None)[0]
+    np.testing.assert_allclose(np.vstack([A.T, b]), theta, rtol=0, atol=1e-12)
+    R = Y1[inl] - X[inl] @ theta
+    np.testing.assert_allclose(cov, R.T @ R / inl.sum() + ms ** 2 * np.eye(len(b)), rtol=1e-12)
+    m = cf.fit_model(cf.Trial(z, policy=0), bound="quantile", bound_quantile=q, min_std=ms)
+    np.testing.assert_array_equal(m.noise.cov_matrix, cov)
+    assert F.TRIM_STEPS == 10
