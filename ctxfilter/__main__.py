@@ -258,12 +258,14 @@ def _reproduce_arguments(p: argparse.ArgumentParser) -> None:
         for flags, kwargs in opts.calls:
             if other & set(flags):
                 kwargs = {**kwargs, "help": argparse.SUPPRESS}
+            elif isinstance(kwargs.get("help"), dict):          # a shared option, described per experiment
+                kwargs = {**kwargs, "help": kwargs["help"][name]}
             q.add_argument(*flags, **kwargs)
 
 
 def _reproduce_options(p) -> None:
     p.add_argument("--world", choices=["static", "dynamic"], default=None,
-                   help="foraging world (default: static); the grasp experiment has one world and refuses it")
+                   help="foraging world (default: static)")
     p.add_argument("--seed", type=_nonneg_int, default=0, help="root seed (default: 0)")
     p.add_argument("--out", type=Path, default=Path("ctxfilter-reproduce"), metavar="DIR",
                    help="folder for the figures (default: ./ctxfilter-reproduce)")
@@ -272,10 +274,13 @@ def _reproduce_options(p) -> None:
                    help="paper scale: more learning trials, several seeds, and the spread across seeds")
     p.add_argument("--seeds", type=_positive_int, default=None, metavar="K", help="seeds with --full (default: 5)")
     p.add_argument("--n-test", type=_at_least_two, default=None, metavar="N",
-                   help="test trials per policy, at least 2 (default: 1000 foraging, 150 grasp)")
+                   help={"foraging": "test trials per policy, at least 2 (default: 1000)",
+                         "grasp": "test trials per controller, at least 2 (default: 150)"})
     p.add_argument("--n-calibration", type=_positive_int, default=None, metavar="N",
-                   help="grasp: trials per controller that map final contexts to objects (default: 150); foraging: "
-                        "calibration trials that select the components and carry the diagnostics (default: 500)")
+                   help={"grasp": "trials per controller that map final contexts to objects and choose the "
+                                  "calibrated bank (default: 150)",
+                         "foraging": "calibration trials that select the components and carry the diagnostics "
+                                     "(default: 500)"})
     p.add_argument("--composite", action="store_true",
                    help="grasp: also learn which controller to run per context (the paper's future work)")
     p.add_argument("--composite-bank", choices=["calibrated", "baseline"], default=None,
@@ -293,11 +298,13 @@ def _reproduce_options(p) -> None:
                         "(the windowed context as the state, its window chosen on the calibration trials; "
                         "default: all four)")
     p.add_argument("--n-learning", type=_positive_int, default=None, metavar="N",
-                   help="learning trials of each composite (foraging: 3000, 10000 with --full; grasp "
-                        "--composite: 1500, 1500 and 6000 with --full)")
+                   help={"foraging": "learning trials of each composite (default: 3000, 10000 with --full)",
+                         "grasp": "with --composite: learning trials of each composite (default: 1500; 1500 and "
+                                  "6000 with --full)"})
     p.add_argument("--model-trials", type=_positive_int, default=None, metavar="N",
-                   help="trials per controller behind the bank (default: the paper's 4 static / 3 dynamic; "
-                        "grasp: 20)")
+                   help={"foraging": "trials per controller behind the bank (default: the paper's 4 static / 3 "
+                                     "dynamic)",
+                         "grasp": "trials per controller behind the bank, at least 2 (default: 20)"})
     p.add_argument("--component-episodes", type=_positive_int, default=None, metavar="N",
                    help="training episodes of each component policy (default: 50000)")
     p.add_argument("--diagnose", action="store_true",
@@ -394,6 +401,7 @@ def _applicable(args) -> bool:
         other = "foraging"
     else:
         wrong = [flag for flag, given in (("--composite", args.composite),
+                                          ("--composite-bank", args.composite_bank is not None),
                                           ("--noise-scale", args.noise_scale is not None),
                                           ("--bound", args.bound is not None),
                                           ("--composite-choices", args.composite_choices is not None)) if given]
@@ -477,6 +485,20 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _options_before_experiment(items: list[str]) -> bool:
+    """``reproduce --seed 1 grasp`` (the order before the experiments became sub-commands): a usage error with
+    the order to use, instead of argparse's "invalid choice: '1'" (review 13 #7).  True when reported."""
+    if len(items) < 2 or items[0] != "reproduce" or not items[1].startswith("-") or items[1] in ("-h", "--help"):
+        return False
+    names = [a for a in items[2:] if a in _EXPERIMENTS]
+    if not names:
+        return False
+    rest = [a for a in items[1:] if a != names[0]]
+    print(f"ctxfilter reproduce: error: options go after the experiment: ctxfilter reproduce {names[0]} "
+          f"{' '.join(rest)}", file=sys.stderr)
+    return True
+
+
 def main(argv=None) -> int:
     """Entry point; returns the exit code (0 success, 2 usage error).
 
@@ -484,8 +506,11 @@ def main(argv=None) -> int:
     path-like items are accepted.  ``--help`` / ``--version`` return 0 instead of exiting.
     """
     parser = build_parser()
+    items = sys.argv[1:] if argv is None else [os.fspath(a) for a in argv]
+    if _options_before_experiment(items):
+        return 2
     try:
-        args = parser.parse_args(None if argv is None else [os.fspath(a) for a in argv])
+        args = parser.parse_args(items)
     except SystemExit as exc:   # argparse exits on --help, --version and usage errors
         return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
     if args.command is None:

@@ -133,3 +133,14 @@ def test_each_experiment_has_its_own_help(capsys):
     assert main(["reproduce", "foraging", "--composite", "--no-progress"]) == 2
     assert "--composite applies to the grasp experiment only" in capsys.readouterr().err
     assert main(["reproduce"]) == 2 and "EXPERIMENT" in capsys.readouterr().err
+    # review 13 #6: --composite-bank on foraging was hidden from its help but silently ignored
+    assert main(["reproduce", "foraging", "--composite-bank", "baseline", "--no-progress"]) == 2
+    assert "--composite-bank applies to the grasp experiment only" in capsys.readouterr().err
+    # review 13 #7: options before the experiment (the order before the sub-commands) get the order to use
+    assert main(["reproduce", "--seed", "1", "grasp"]) == 2
+    assert "options go after the experiment: ctxfilter reproduce grasp --seed 1" in capsys.readouterr().err
+    # review 13 #8: a shared option's help describes this experiment only
+    for text, other in ((foraging, "grasp"), (grasp, "foraging")):
+        for opt in ("--n-test", "--n-calibration", "--n-learning", "--model-trials"):
+            described = text.split(f"  {opt} N")[1].split("\n  --")[0]
+            assert other not in described, (opt, described)
