@@ -510,6 +510,27 @@ _DENSE_MAX = 32768
 _PLANE_MAX = 2 ** 62
 _STACK = K.PAIRWISE_STACK
 _EMPTY_RAISE = K.EMPTY_RAISE
+# run()'s kernels called through their compiled entry points (the dispatcher's typing of every argument skipped):
+# resolved at the first call from the types of its arguments, which the callers keep fixed (their own buffers
+# and a trajectory checked to be a C-contiguous, aligned, writable float64 array); the dispatcher if numba's
+# compiled overloads are not where they are expected
+_ENTRIES: dict = {}
+
+
+def _first_call(name, args):
+    """Call kernel ``K.<name>`` through numba's dispatcher, then keep its compiled entry point for ``args``' types."""
+    disp = getattr(K, name)
+    out = disp(*args)
+    try:
+        import numba
+        cres = disp.overloads.get(tuple(numba.typeof(a) for a in args))
+        entry = cres.entry_point if cres is not None else None
+    except Exception:                # numba's internals moved: the dispatcher, always right
+        entry = None
+    _ENTRIES[name] = entry if callable(entry) else disp
+    return out
+
+
 _NO_STEPS = np.zeros(0, dtype=np.int64)     # shared by every result without change points: read-only
 _NO_STEPS.setflags(write=False)
 
@@ -1481,9 +1502,9 @@ class ContextFilter:
             row = self.bank.policy_row(policy)
         if self._win is not None:
             return self._window_run(zs, policy, return_mu)
-        if type(zs) is np.ndarray and zs.dtype is _F64 and zs.ndim == 2 and zs.shape[1] == self._dim \
-                and 0 < zs.shape[0] * self._n <= self._dense_max and (fl := zs.flags).c_contiguous and fl.writeable \
-                and not self._skipping:
+        if type(zs) is np.ndarray and zs.dtype is _F64 and len(sh := zs.shape) == 2 and sh[1] == self._dim \
+                and 0 < sh[0] * self._n <= self._dense_max and zs.flags.carray and not self._skipping:
+            # (carray: C-contiguous, aligned and writable — the one type the compiled kernels take)
             # the common case: a float64 (T, d) array; run_dense checks its values (finite) before it
             # writes anything, and takes few arguments (see run_dense); anything else goes the general way
             res = self._run_dense(zs, policy, row, return_mu)
@@ -1559,7 +1580,9 @@ class ContextFilter:
         if plane is not None:                # the phase plane: run_plane (its scratch after the outputs)
             fbuf = np.empty(5 * n + dz + T + _STACK)
             ibuf = np.empty(3 * T + 1 + 3 * _STACK, dtype=np.int64)
-            st, at, nseg, has_prev, nr, total = K.run_plane(*plane, pmask, Z, return_mu, mu, fbuf, ibuf, ubuf)
+            args = (*plane, pmask, Z, return_mu, mu, fbuf, ibuf, ubuf)
+            entry = _ENTRIES.get("run_plane")
+            st, at, nseg, has_prev, nr, total = entry(*args) if entry is not None else _first_call("run_plane", args)
         else:
             fbuf = np.empty(n + dz + T)
             ibuf = np.empty(3 * T + 1, dtype=np.int64)
@@ -1595,14 +1618,23 @@ class ContextFilter:
             change_points = _NO_STEPS
             ids = hit[0]
         else:
-            sets = {}
-            ids = []
-            for j, key in enumerate(keys):
-                hit = ids_of.get(key)
-                if hit is None:
-                    hit = self._new_id(ids_of, key, ubuf[j * nw:(j + 1) * nw], policy)
-                ids.append(hit[0])
-                sets[hit[0]] = hit[1]
+            seq = ubuf[:nseg * nw].tobytes()    # the run's masks in order: (ids, sets) cached as a single mask's
+            hit = ids_of.get(seq)
+            if hit is None:
+                sets = {}
+                ids = []
+                for j, key in enumerate(keys):
+                    one = ids_of.get(key)
+                    if one is None:
+                        one = self._new_id(ids_of, key, ubuf[j * nw:(j + 1) * nw], policy)
+                    ids.append(one[0])
+                    sets[one[0]] = one[1]
+                ids = tuple(ids)
+                if len(ids_of) < 4096:
+                    ids_of[seq] = (ids, sets)
+                sets = sets.copy()
+            else:
+                ids, sets = hit[0], hit[1].copy()
             change_points = ibuf[2 * T:2 * T + nseg - 1]       # the kernel's: where seg steps up
         log_b = fbuf[:n]
         res = object.__new__(FilterResult)

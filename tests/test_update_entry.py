@@ -220,3 +220,37 @@ def test_bank_bytes_hold_the_packed_arrays():
         np.testing.assert_array_equal(kb[o:o + 8 * pk.logT.size].view(np.float64).reshape(pk.logT.shape), pk.logT)
         o += 8 * pk.logT.size
         np.testing.assert_array_equal(kb[o:o + pk.dom.size].view(np.bool_).reshape(pk.dom.shape), pk.dom)
+
+
+def _run_fields(r):
+    return (r.policy, r.context_ids.tobytes(), list(r.context_sets.items()), r.mu.tobytes(), r.change_points.tolist(),
+            r.restarts.tolist(), r.log_likelihoods.tobytes(), r.log_likelihood, r.final_log_mu.tobytes())
+
+
+def test_run_through_the_entry_point_and_cached_mask_sequences():
+    """run()'s phase-plane kernel through its compiled entry point, and the (ids, sets) of a run's sequence of
+    context sets cached per filter: the general path's results, a fresh sets dict per result, and every
+    trajectory the compiled call must not take (read-only, unaligned, Fortran-ordered) the general way."""
+    system = figure1()
+    rng = np.random.default_rng(4)
+    trials = [t.observations + rng.normal(0.0, 0.05, t.observations.shape) for t in system.sample_trials(0, 12, rng)]
+    f = cf.ContextFilter(system.bank)
+    g = cf.ContextFilter(system.bank, registry=f.registry)
+    seen = []
+    for _ in range(2):                                     # the second pass hits the cache
+        for z in trials:
+            got, want = f.run(z, 0), g.run(z.tolist(), 0)
+            assert _run_fields(got) == _run_fields(want)
+            assert all(got.context_sets is not s for s in seen)
+            seen.append(got.context_sets)
+            assert _state(f) == _state(g)
+    seen[0].clear()                                        # a caller's change to one result's dict stays there
+    assert f.run(trials[0], 0).context_sets == seen[len(trials)]
+    z = trials[1]
+    ro = z.copy()
+    ro.setflags(write=False)
+    raw = np.zeros(z.size * 8 + 1, dtype=np.uint8)
+    unaligned = raw[1:].view(np.float64).reshape(z.shape)
+    unaligned[:] = z
+    for odd in (ro, unaligned, np.asfortranarray(z)):
+        assert _run_fields(f.run(odd, 0)) == _run_fields(g.run(z.tolist(), 0))
