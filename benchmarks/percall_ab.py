@@ -17,8 +17,8 @@ checked equal).  Cases:
   ``compare_baseline.py``;
 * issue 11's: figure 1's 300 noisy short test trials of ``vs_filterpy.py --speed-only``
   (policy 0, 5 models), through ``filter_batch`` (one thread) and ``run()`` per trial,
-  each also with every field that results used to make eagerly read (context ids and
-  sets, beliefs, log-likelihoods, change points, restarts).
+  each also with every per-step field of every result read (context ids and sets,
+  beliefs, log-likelihoods, change points, restarts, skipped steps).
 
 Prints, per case, both trees' medians over the rounds and the per-round ratio (median
 and range).  Nothing is asserted; exit status 0.
@@ -39,7 +39,7 @@ import time
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 
-READ = ("context_ids", "context_sets", "mu", "log_likelihoods", "change_points", "restarts")
+READ = ("context_ids", "context_sets", "mu", "log_likelihoods", "change_points", "restarts", "skipped")
 
 
 def _best(fn, reps, inner):

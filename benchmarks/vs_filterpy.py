@@ -298,8 +298,9 @@ def _speed(system, policy, sigma_w, quick, rng):
     The denominator is the number of the policy's models for every method (the models each has to score).
     ctxfilter: ``ContextFilter.run`` called once per trajectory (one filter object reused) and ``filter_batch``
     (one thread) over the same trajectories, each with ``on_empty="reset"`` and ``"skip"`` + ``obs_noise``
-    (and with ``"reset"`` once more with each result's ``context_ids``, ``context_sets``, ``mu``,
-    ``log_likelihoods``, ``change_points`` and ``restarts`` read: results make those on first access);
+    (and with ``"reset"`` once more with every per-step field of every result read — ``context_ids``,
+    ``context_sets``, ``mu``, ``log_likelihoods``, ``change_points``, ``restarts`` and ``skipped``: results make
+    those on first access; the "fields read" rows);
     best of 5 after a warm-up pass over the same trajectories.  filterpy: MMAE and IMM over (a subset of) the same trajectories, best of 3
     (one pass varied by 2x between runs).
     All in CPU time of this process (``time.process_time``)."""
@@ -329,14 +330,15 @@ def _speed(system, policy, sigma_w, quick, rng):
             rows[f"ctxfilter filter_batch (1 thread), {label} | {sname}"] = dict(
                 us_per_model_step=1e6 * dt / (steps * n), us_per_call=1e6 * dt / len(zs), steps=steps, calls=len(zs))
             if label == "reset":
-                # results make most fields on first access: the same calls with every result's fields that
-                # were made eagerly before (context ids and sets, beliefs, per-step log-likelihoods) read;
-                # final_log_mu (normalised on first access since issue 12) is not among them
+                # results make most fields on first access: the same calls with every per-step field of every
+                # result read (context ids and sets, beliefs, per-step log-likelihoods, change points, restarts,
+                # skipped steps: what filterpy's MMAE makes too, per-step model probabilities); final_log_mu
+                # (the final beliefs, normalised on first access since issue 12) is not among them
                 for path, call in (("run() per trajectory", lambda: [f.run(z, policy) for z in zs]),
                                    ("filter_batch (1 thread)",
                                     lambda: cf.filter_batch(bank, zs, policy, n_threads=1, **kw))):
                     dt = _best_of(lambda: [(r.context_ids, r.context_sets, r.mu, r.log_likelihoods, r.change_points,
-                                            r.restarts) for r in call()], rounds)
+                                            r.restarts, r.skipped) for r in call()], rounds)
                     rows[f"ctxfilter {path}, {label}, fields read | {sname}"] = dict(
                         us_per_model_step=1e6 * dt / (steps * n), us_per_call=1e6 * dt / len(zs), steps=steps,
                         calls=len(zs))
