@@ -53,7 +53,7 @@ def _best(fn, reps, inner):
 
 
 def _read(results):
-    return [tuple(getattr(r, f) for f in READ) for r in results]
+    return [tuple(getattr(r, f, None) for f in READ) for r in results]     # (40e04dc has no "skipped")
 
 
 def _cases(lib, np, ft, raw, data, short):
