@@ -231,50 +231,8 @@ def _scaled_update_2d(P, m, y00, y01, y10, y11, log_b):
 
 
 @njit(inline="always")
-def _plane_loop(P, y00, y01, y10, y11, log_b, nu):
-    """The phase plane's pass over models ``k < nu`` of a bank without step-scaled noise: models alive after.
-
-    :func:`run_plane`'s stages 1 and 2 in one loop: :func:`_linear_update_2d`'s unscaled pass,
-    operation for operation (``tests/test_filter_plane.py`` checks the two bit for bit; that one
-    stays as it was so that :func:`run_one` compiles to the same code).  The "largest excess" is
-    written out as selects (``a if a > b else b``, as :func:`_worse`): no call for numba to
-    inline seven times.
-    """
-    after = np.int64(0)      # (not a literal: see _combine)
-    for k in range(nu):
-        w0 = y10 - ((P[_P2_B, k] + P[_P2_A, k] * y00) + P[_P2_A + 1, k] * y01)
-        w1 = y11 - ((P[_P2_B + 1, k] + P[_P2_A + 2, k] * y00) + P[_P2_A + 3, k] * y01)
-        # linear_loglik's sums start from 0.0; leaving the "0.0 +" out changes no bit of q
-        # (it only turns a -0.0 into +0.0, and squares are +0.0 either way)
-        z0 = P[_P2_LINV, k] * w0
-        z1 = P[_P2_LINV + 2, k] * w0 + P[_P2_LINV + 3, k] * w1
-        q = z0 * z0 + z1 * z1
-        # max(lo - y, y - hi, |w| - h, q - r²), in _worse's order
-        a = P[_P2_LO, k] - y10
-        b = y10 - P[_P2_HI, k]
-        e1 = a if a > b else b
-        a = P[_P2_LO + 1, k] - y11
-        b = y11 - P[_P2_HI + 1, k]
-        e2 = a if a > b else b
-        e1 = e1 if e1 > e2 else e2
-        a = abs(w0) - P[_P2_NH, k]
-        b = abs(w1) - P[_P2_NH + 1, k]
-        e2 = a if a > b else b
-        a = q - P[_P2_R2, k]
-        e2 = e2 if e2 > a else a
-        e = e1 if e1 > e2 else e2
-        # every load unconditional (a conditional one compiles to a slow masked load);
-        # a NaN q (from overflowing inputs) fails "e <= 0" like any other failed check
-        v = log_b[k] + (P[_P2_LOGC, k] - 0.5 * q)
-        v = v if e <= 0.0 else -np.inf
-        after += 1 if v > -np.inf else 0
-        log_b[k] = v
-    return after
-
-
-@njit(inline="always")
 def _plane_extra(P, m, flags, y10, y11, log_b, after):
-    """Polytope and ellipsoid domains of ``(y10, y11)`` after :func:`_plane_loop`: ``log_b[k] = -inf`` outside.
+    """Polytope and ellipsoid domains of ``(y10, y11)`` after :func:`run_plane`'s pass: ``log_b[k] = -inf`` outside.
 
     :func:`_domain_extra`'s tests for d = 2, operation for operation, on scalars (no row view);
     returns the models alive (``after`` when the bank has neither kind of domain).
@@ -942,6 +900,19 @@ def _exp_value(t, q):
 
 
 @njit(inline="always")
+def _exp_fast(v):
+    """``exp(v)`` for ``v <= 709``, 0 below ``EXP_FAST_MIN``: :func:`_exp_prepare` then :func:`_exp_value`, bit for bit.
+
+    One scalar function for a vectorised loop: below ``EXP_FAST_MIN`` the parts are
+    garbage (``inf`` or NaN; the table index stays in range) and the select returns 0 —
+    exactly what the prepared ``q = -1`` gives there (``s - s``), without a clamp.
+    """
+    tt, q = _exp_parts(v)
+    e = _exp_value(tt, q)
+    return e if v >= EXP_FAST_MIN else 0.0
+
+
+@njit(inline="always")
 def _exp_prepare(x, shift, work, qrow, trow):
     """Parts of ``exp(x[k] - shift)`` (arguments <= 709) into ``work[trow]`` and ``work[qrow]``.
 
@@ -1556,24 +1527,111 @@ def run_plane(cfg, P, flags, log_prior, pmask, Z, record_mu, mu_out, fbuf, ibuf,
                     t_last = -1
                 y10 = Z[t, 0]
                 y11 = Z[t, 1]
-                after = _plane_loop(P, x0, x1, y10, y11, log_b, n)
-                after = _plane_extra(P, m, flags, y10, y11, log_b, after)
+                # Stages 1 and 2 in one pass over the models: _linear_update_2d's unscaled pass,
+                # operation for operation (tests/test_filter_plane.py checks the two bit for bit;
+                # that one stays as it was so that run_one compiles to the same code).  This pass,
+                # the largest entry and the normalisation are written out here rather than called:
+                # numba increfs (atomically) every array argument of an inlined call, at every step.
+                after = np.int64(0)     # (not a literal: see _combine)
+                for k in range(n):
+                    w0 = y10 - ((P[_P2_B, k] + P[_P2_A, k] * x0) + P[_P2_A + 1, k] * x1)
+                    w1 = y11 - ((P[_P2_B + 1, k] + P[_P2_A + 2, k] * x0) + P[_P2_A + 3, k] * x1)
+                    # linear_loglik's sums start from 0.0; leaving the "0.0 +" out changes no bit of q
+                    # (it only turns a -0.0 into +0.0, and squares are +0.0 either way)
+                    z0 = P[_P2_LINV, k] * w0
+                    z1 = P[_P2_LINV + 2, k] * w0 + P[_P2_LINV + 3, k] * w1
+                    q = z0 * z0 + z1 * z1
+                    # max(lo - y, y - hi, |w| - h, q - r²), in _worse's order, as selects (no call
+                    # for numba to inline seven times)
+                    a = P[_P2_LO, k] - y10
+                    b = y10 - P[_P2_HI, k]
+                    e1 = a if a > b else b
+                    a = P[_P2_LO + 1, k] - y11
+                    b = y11 - P[_P2_HI + 1, k]
+                    e2 = a if a > b else b
+                    e1 = e1 if e1 > e2 else e2
+                    a = abs(w0) - P[_P2_NH, k]
+                    b = abs(w1) - P[_P2_NH + 1, k]
+                    e2 = a if a > b else b
+                    a = q - P[_P2_R2, k]
+                    e2 = e2 if e2 > a else a
+                    e = e1 if e1 > e2 else e2
+                    # every load unconditional (a conditional one compiles to a slow masked load);
+                    # a NaN q (from overflowing inputs) fails "e <= 0" like any other failed check
+                    v = log_b[k] + (P[_P2_LOGC, k] - 0.5 * q)
+                    v = v if e <= 0.0 else -np.inf
+                    after += 1 if v > -np.inf else 0
+                    log_b[k] = v
+                if m > 0 or flags[F_DOM_ELL] != 0:
+                    after = _plane_extra(P, m, flags, y10, y11, log_b, after)
                 if after != alive:
                     break
-                mx = _max4(log_b)
+                # _max4(log_b)
+                m0 = -np.inf
+                m1 = -np.inf
+                m2 = -np.inf
+                m3 = -np.inf
+                for i in range(n >> 2):
+                    k = 4 * i
+                    a = log_b[k]
+                    b = log_b[k + 1]
+                    e1 = log_b[k + 2]
+                    e2 = log_b[k + 3]
+                    m0 = a if a > m0 else m0
+                    m1 = b if b > m1 else m1
+                    m2 = e1 if e1 > m2 else m2
+                    m3 = e2 if e2 > m3 else m3
+                for k in range(n & ~3, n):
+                    a = log_b[k]
+                    m0 = a if a > m0 else m0
+                m0 = m1 if m1 > m0 else m0
+                m2 = m3 if m3 > m2 else m2
+                mx = m2 if m2 > m0 else m0
                 if lazy and t < T - 1:
                     for k in range(n):
                         log_b[k] = log_b[k] - mx
                     acc, cmp = _add_compensated(acc, cmp, mx)
                     ll_out[t] = 0.0
                     t_last = t
+                elif record_mu:
+                    # finish(log_b, mx, work) then _record_mu(log_b, mu_out, t, work), bit for bit,
+                    # in two vectorised passes.  Pass 1 puts each exp(log_b[k] - mx) in the row of
+                    # mu_out (not in work: LLVM vectorises a loop over two arrays it cannot tell
+                    # apart only when they are separate objects, and work shares log_b's buffer),
+                    # which _sum_exp's four lanes add up.  Pass 2 normalises, stores the belief over
+                    # it and counts the subnormal ones: _exp_fixup's libm pass runs only for those.
+                    for k in range(n):
+                        mu_out[t, k] = _exp_fast(log_b[k] - mx)
+                    m0 = 0.0
+                    m1 = 0.0
+                    m2 = 0.0
+                    m3 = 0.0
+                    for i in range(n >> 2):
+                        k = 4 * i
+                        m0 += mu_out[t, k]
+                        m1 += mu_out[t, k + 1]
+                        m2 += mu_out[t, k + 2]
+                        m3 += mu_out[t, k + 3]
+                    for k in range(n & ~3, n):
+                        m0 += mu_out[t, k]
+                    lse = mx + np.log((m0 + m1) + (m2 + m3))
+                    sub = np.int64(0)
+                    for k in range(n):
+                        v = log_b[k] - lse          # -inf stays -inf
+                        log_b[k] = v
+                        mu_out[t, k] = _exp_fast(v)
+                        sub += 1 if (v < EXP_FAST_MIN) & (v >= EXP_CUTOFF) else 0
+                    if sub > 0:
+                        for k in range(n):
+                            v = log_b[k]
+                            if v < EXP_FAST_MIN and v >= EXP_CUTOFF:
+                                mu_out[t, k] = np.exp(v)
+                    ll_out[t] = lse
                 else:
                     ll_out[t] = finish(log_b, mx, work)
                 x0 = y10
                 x1 = y11
                 seg_out[t] = nseg - 1
-                if record_mu:
-                    _record_mu(log_b, mu_out, t, work)
                 t += 1
                 if t == T:
                     break

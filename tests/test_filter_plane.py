@@ -118,3 +118,23 @@ def test_plane_rows_are_the_layout(m):
     for key, row in got.items():
         assert lay[key][0] == row, key
     assert lay["h"][0] == K._P2_H + 2 * m
+
+
+def test_run_plane_subnormal_beliefs():
+    """Beliefs that pass through the subnormal range (log beliefs in [-746, -708), where libm's exp
+    replaces the fast one) and on below it to 0, while every model stays alive: run_plane's
+    normalisation with beliefs on (its own two passes and its skipped fixup) is the general path's."""
+    A = np.array([[0.9, 0.1], [-0.1, 0.9]])
+    dom = cf.Box([-50, -50], [50, 50])
+    for n in (2, 5, 9):                                 # n % 4 = 2, 1, 1: the remainder lanes too
+        bank = cf.ModelBank([cf.LinearPhaseModel(A, [0.0, 0.0], cf.TruncatedGaussian(0.01 * (1.0 + 3.0 * k) * np.eye(2),
+                                                                                     50.0), dom) for k in range(n)])
+        zs = np.empty((900, 2))
+        zs[0] = [1.0, 0.5]
+        for t in range(1, len(zs)):
+            zs[t] = A @ zs[t - 1]                       # model 0's noise-free path: model k loses log(1 + 3k) a step
+        got = _same_as_general(bank, zs, 0, "reset")[0]
+        assert got.mu is not None and len(got.context_sets) == 1          # every model alive throughout
+        tiny = np.finfo(float).tiny
+        assert np.any((got.mu > 0.0) & (got.mu < tiny))                    # subnormal beliefs were met
+        assert np.any(got.mu == 0.0)                                      # and beliefs below them
