@@ -255,6 +255,24 @@ def _make_float_of():
     return float_of
 
 
+def _make_borrowed():
+    from numba.core import cgutils, types
+    from numba.extending import intrinsic
+
+    @intrinsic
+    def borrowed(typingctx, a):
+        """A view of the array ``a`` that holds no reference to its memory (a null meminfo)."""
+        if not isinstance(a, types.Array):
+            return None
+
+        def codegen(context, builder, signature, args):
+            view = context.make_array(signature.args[0])(context, builder, value=args[0])
+            view.meminfo = cgutils.get_null_value(view.meminfo.type)
+            return view._getvalue()
+        return a(a), codegen
+    return borrowed
+
+
 prange = Lazy(_make_prange)
 """numba's ``prange`` (a stand-in until numba is loaded; only kernels use it)."""
 
@@ -264,6 +282,13 @@ bits_of = Lazy(_make_bits_of)
 """The IEEE-754 bit pattern of a float64, as an int64 (a numba intrinsic: kernels only)."""
 float_of = Lazy(_make_float_of)
 """The float64 whose IEEE-754 bit pattern is the int64 ``i`` (a numba intrinsic: kernels only)."""
+# numba increfs and decrefs (atomically: a locked instruction, which waits for every pending
+# store) each array argument of a call, inlined or not; in a loop of a few hundred cycles per
+# step that is a tenth of the time.  A view with a null meminfo makes those a test of a null
+# pointer.  Only for views of arrays that stay alive for the view's whole life (a kernel's own
+# arguments: the caller holds them), and never returned or stored.
+borrowed = Lazy(_make_borrowed)
+"""A view of an array that holds no reference to its memory (a numba intrinsic: kernels only; see above)."""
 
 
 def clone(kernel, name: str, **replace):

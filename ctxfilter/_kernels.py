@@ -29,7 +29,7 @@ Compile time: numba compiles every callee a kernel reaches (in any branch) when 
 is first called, links each callee's code into its caller and optimises and generates the
 whole again — each level of calls costs its subtree once more.  So the phase plane's
 common case, a first ``run()``, has a kernel of its own, :func:`run_plane`, that reaches
-only its hot loop and five small leaves; the general kernels (:func:`run_one`,
+only its hot loop and a few small leaves; the general kernels (:func:`run_one`,
 :func:`step`, the symbol path, missing observations, step-scaled noise, other dimensions)
 compile when a trajectory or a bank first needs them.
 """
@@ -43,7 +43,7 @@ import numpy as np
 
 import threading
 
-from ._jit import bits_of, clone, float_of, njit, prange
+from ._jit import bits_of, borrowed, clone, float_of, njit, prange
 
 # kinds of bank
 KIND_LINEAR = 0
@@ -261,7 +261,7 @@ def _plane_extra(P, m, flags, y10, y11, log_b, after):
 
 
 @njit(**_LEAF)
-def _restart_plane(P, m, flags, log_prior, pmask, y10, y11, log_b, work):
+def _restart_plane(P, m, flags, log_prior, pmask, y10, y11, log_b, scratch):
     """:func:`restart` from the models of ``pmask`` whose (closed) domain holds ``(y10, y11)``: the count.
 
     :func:`domain_all`'s tests for d = 2 (:func:`_domain_into`'s, operation for operation, on
@@ -289,7 +289,7 @@ def _restart_plane(P, m, flags, log_prior, pmask, y10, y11, log_b, work):
         alive += 1 if v > -np.inf else 0
         log_b[k] = v
     if alive > 0:
-        finish(log_b, _max4(log_b), work)
+        _normalise_rows(log_b, _max4(log_b), scratch, np.int64(0), np.bool_(False), np.bool_(True))
     return alive
 
 
@@ -1231,6 +1231,52 @@ def _record_mu(log_b, mu_out, t, work):
     _exp_fixup(log_b, 0.0, mu_out, t)
 
 
+@njit(**_LEAF)
+def _normalise_rows(log_b, mx, rows, t, record, normalise):
+    """:func:`finish` (``normalise``) then :func:`_record_mu` into ``rows[t]`` (``record``), bit for bit: the log normaliser.
+
+    :func:`run_plane`'s one normalisation, in vectorised passes with the same numbers in the
+    same order: pass 1 puts each ``exp(log_b[k] - mx)`` in ``rows[t]`` (a separate array:
+    LLVM vectorises a loop over two arrays it cannot tell apart only when they are separate
+    objects, and ``work`` shares ``log_b``'s buffer), which :func:`_sum_exp`'s four lanes add
+    up; pass 2 normalises and, with ``record``, stores each belief over the row and counts
+    the subnormal ones, so that :func:`_exp_fixup`'s libm pass runs only when one is met.
+    Without ``normalise`` only the beliefs are recorded (``log_b - 0.0`` is ``log_b``, bit for
+    bit).  ``mx`` is the largest entry (finite) when normalising.
+    """
+    n = log_b.shape[0]
+    lse = 0.0
+    if normalise:
+        for k in range(n):
+            rows[t, k] = _exp_fast(log_b[k] - mx)
+        s0 = 0.0
+        s1 = 0.0
+        s2 = 0.0
+        s3 = 0.0
+        for i in range(n >> 2):
+            k = 4 * i
+            s0 += rows[t, k]
+            s1 += rows[t, k + 1]
+            s2 += rows[t, k + 2]
+            s3 += rows[t, k + 3]
+        for k in range(n & ~3, n):
+            s0 += rows[t, k]
+        lse = mx + np.log((s0 + s1) + (s2 + s3))
+    if record:
+        sub = np.int64(0)
+        for k in range(n):
+            v = log_b[k] - lse          # -inf stays -inf
+            log_b[k] = v
+            rows[t, k] = _exp_fast(v)
+            sub += 1 if (v < EXP_FAST_MIN) & (v >= EXP_CUTOFF) else 0
+        if sub > 0:
+            _exp_fixup(log_b, 0.0, rows, t)
+    else:
+        for k in range(n):
+            log_b[k] = log_b[k] - lse
+    return lse
+
+
 @njit(inline="always")
 def _add_compensated(s, c, x):
     """Neumaier's compensated sum: ``(s, c) + x``, the total being ``s + c``."""
@@ -1480,6 +1526,8 @@ def run_plane(cfg, P, flags, log_prior, pmask, Z, record_mu, mu_out, fbuf, ibuf,
     links every callee into its caller and optimises and generates it again, and this
     kernel reaches no general step, no symbol path, no missing observation and no other
     dimension — those are :func:`run_dense`'s (the caller sends every other bank there).
+    Every normalisation (with beliefs on, every step's) is one leaf, :func:`_normalise_rows`,
+    compiled once: written out in the hot loop it ran 4 % faster but compiled 0.6 s longer.
     """
     T = Z.shape[0]
     bad = False
@@ -1496,7 +1544,12 @@ def run_plane(cfg, P, flags, log_prior, pmask, Z, record_mu, mu_out, fbuf, ibuf,
     log_b = fbuf[0:n]
     zprev = fbuf[n:n + 2]
     ll_out = fbuf[n + 2:n + 2 + T]
-    work = fbuf[n + 2 + T:n + 2 + T + 4 * n].reshape((4, n))
+    scratch = fbuf[n + 2 + T:n + 2 + T + 4 * n].reshape((4, n))     # work: _normalise_rows' row 0 without beliefs
+    yes = np.bool_(True)            # (not literals: one compilation of _normalise_rows, not one per flag pattern)
+    no = np.bool_(False)
+    row0 = np.int64(0)
+    log_b_ = borrowed(log_b)        # the hot loop's call: no atomic reference counts (views of arguments)
+    mu_ = borrowed(mu_out)
     seg_out = ibuf[0:T]
     rpos = ibuf[T:2 * T]
     cpos = ibuf[2 * T:3 * T]
@@ -1522,7 +1575,7 @@ def run_plane(cfg, P, flags, log_prior, pmask, Z, record_mu, mu_out, fbuf, ibuf,
             t_last = -1
             while True:
                 if t_last >= 0 and t == T - 1:
-                    acc, cmp = _add_compensated(acc, cmp, finish(log_b, 0.0, work))     # (_close_block)
+                    acc, cmp = _add_compensated(acc, cmp, _normalise_rows(log_b, 0.0, scratch, row0, no, yes))  # (_close_block)
                     ll_out[t_last] = acc + cmp
                     t_last = -1
                 y10 = Z[t, 0]
@@ -1594,41 +1647,9 @@ def run_plane(cfg, P, flags, log_prior, pmask, Z, record_mu, mu_out, fbuf, ibuf,
                     ll_out[t] = 0.0
                     t_last = t
                 elif record_mu:
-                    # finish(log_b, mx, work) then _record_mu(log_b, mu_out, t, work), bit for bit,
-                    # in two vectorised passes.  Pass 1 puts each exp(log_b[k] - mx) in the row of
-                    # mu_out (not in work: LLVM vectorises a loop over two arrays it cannot tell
-                    # apart only when they are separate objects, and work shares log_b's buffer),
-                    # which _sum_exp's four lanes add up.  Pass 2 normalises, stores the belief over
-                    # it and counts the subnormal ones: _exp_fixup's libm pass runs only for those.
-                    for k in range(n):
-                        mu_out[t, k] = _exp_fast(log_b[k] - mx)
-                    m0 = 0.0
-                    m1 = 0.0
-                    m2 = 0.0
-                    m3 = 0.0
-                    for i in range(n >> 2):
-                        k = 4 * i
-                        m0 += mu_out[t, k]
-                        m1 += mu_out[t, k + 1]
-                        m2 += mu_out[t, k + 2]
-                        m3 += mu_out[t, k + 3]
-                    for k in range(n & ~3, n):
-                        m0 += mu_out[t, k]
-                    lse = mx + np.log((m0 + m1) + (m2 + m3))
-                    sub = np.int64(0)
-                    for k in range(n):
-                        v = log_b[k] - lse          # -inf stays -inf
-                        log_b[k] = v
-                        mu_out[t, k] = _exp_fast(v)
-                        sub += 1 if (v < EXP_FAST_MIN) & (v >= EXP_CUTOFF) else 0
-                    if sub > 0:
-                        for k in range(n):
-                            v = log_b[k]
-                            if v < EXP_FAST_MIN and v >= EXP_CUTOFF:
-                                mu_out[t, k] = np.exp(v)
-                    ll_out[t] = lse
+                    ll_out[t] = _normalise_rows(log_b_, mx, mu_, t, yes, yes)
                 else:
-                    ll_out[t] = finish(log_b, mx, work)
+                    ll_out[t] = _normalise_rows(log_b, mx, scratch, row0, no, yes)
                 x0 = y10
                 x1 = y11
                 seg_out[t] = nseg - 1
@@ -1637,7 +1658,7 @@ def run_plane(cfg, P, flags, log_prior, pmask, Z, record_mu, mu_out, fbuf, ibuf,
                     break
             if t_last >= 0:
                 if after == alive:
-                    acc, cmp = _add_compensated(acc, cmp, finish(log_b, 0.0, work))     # (_close_block)
+                    acc, cmp = _add_compensated(acc, cmp, _normalise_rows(log_b, 0.0, scratch, row0, no, yes))  # (_close_block)
                 ll_out[t_last] = acc + cmp
             if after == alive:      # reached the end
                 continue
@@ -1647,9 +1668,9 @@ def run_plane(cfg, P, flags, log_prior, pmask, Z, record_mu, mu_out, fbuf, ibuf,
         rs = False
         lik = -np.inf
         if after > 0:
-            lik = finish(log_b, _max4(log_b), work)
+            lik = _normalise_rows(log_b, _max4(log_b), scratch, row0, no, yes)
         elif t == 0 or on_empty == EMPTY_RESET:      # emptied now, or empty already: (re)try a restart
-            after = _restart_plane(P, m, flags, log_prior, pmask, y10, y11, log_b, work)
+            after = _restart_plane(P, m, flags, log_prior, pmask, y10, y11, log_b, scratch)
             rs = t > 0
             if t == 0:
                 lik = 0.0 if after > 0 else -np.inf
@@ -1668,7 +1689,7 @@ def run_plane(cfg, P, flags, log_prior, pmask, Z, record_mu, mu_out, fbuf, ibuf,
             nseg += 1
         seg_out[t] = nseg - 1
         if record_mu:
-            _record_mu(log_b, mu_out, t, work)
+            _normalise_rows(log_b, 0.0, mu_out, t, yes, no)
         if t == 0 and after == 0 and on_empty == EMPTY_RAISE:
             return STATUS_EMPTY, t, nseg, True, np.int64(0), 0.0
         t += 1
