@@ -1582,9 +1582,10 @@ def run_plane(cfg, P, flags, log_prior, pmask, Z, record_mu, mu_out, fbuf, ibuf,
                 y11 = Z[t, 1]
                 # Stages 1 and 2 in one pass over the models: _linear_update_2d's unscaled pass,
                 # operation for operation (tests/test_filter_plane.py checks the two bit for bit;
-                # that one stays as it was so that run_one compiles to the same code).  This pass,
-                # the largest entry and the normalisation are written out here rather than called:
-                # numba increfs (atomically) every array argument of an inlined call, at every step.
+                # that one stays as it was so that run_one compiles to the same code).  This pass and
+                # the largest entry are written out here rather than called: numba increfs (atomically)
+                # every array argument of an inlined call, at every step; the normalisation's leaf gets
+                # borrowed views (_jit.borrowed) instead.
                 after = np.int64(0)     # (not a literal: see _combine)
                 for k in range(n):
                     w0 = y10 - ((P[_P2_B, k] + P[_P2_A, k] * x0) + P[_P2_A + 1, k] * x1)

@@ -6,6 +6,7 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
+from ctxfilter import _jit
 from ctxfilter import _kernels as K
 
 
@@ -67,3 +68,40 @@ def test_reduceat_sum_long_arrays():
     for n in (1, 7, 8, 9, 127, 128, 129, 8191, 8193, 100003, 1_000_001, *range(130, 1200, 7)):
         a = rng.standard_normal(n) * 10.0 ** rng.uniform(-3, 3, n)
         assert K.reduceat_sum(a) == np.add.reduceat(a, np.zeros(1, dtype=np.int64))[0], n
+
+
+@_jit.njit
+def _normalise_rows_of(log_b, rows, t, record, normalise):
+    mx = K._max4(log_b) if normalise else 0.0
+    return K._normalise_rows(log_b, mx, rows, t, record, normalise)
+
+
+@given(st.lists(st.one_of(st.floats(-800.0, 0.0), st.just(-np.inf), st.floats(-746.0, -700.0), st.just(0.0),
+                          st.just(-0.0)), min_size=1, max_size=70), st.integers(0, 2), st.floats(-30.0, 30.0))
+def test_normalise_rows_is_finish_then_record_mu_bit_for_bit(xs, t, shift):
+    """run_plane's one normalisation (_normalise_rows: two vectorised passes and a fixup pass only when a belief
+    is subnormal) is finish then _record_mu (run_one's), bit for bit, in each of its three uses; and the NumPy
+    reference (exp(log_b - logsumexp)) within rounding."""
+    lb = np.asarray(xs, dtype=float) + shift
+    if not np.any(lb > -np.inf):
+        lb[0] = shift
+    a = lb.copy()
+    lse = K.normalise(a, np.empty(K.work_shape(2, len(a))))[1]      # finish(a, _max4(a), work)
+    mu = _beliefs(a)                                                 # _record_mu
+    for record in (True, False):
+        b = lb.copy()
+        rows = np.full((3, len(b)), 7.0)
+        got = _normalise_rows_of(b, rows, t, record, True)
+        assert got == lse and b.tobytes() == a.tobytes()
+        if record:
+            assert rows[t].tobytes() == mu.tobytes()
+        assert np.all(rows[[r for r in range(3) if r != t]] == 7.0)
+    c = a.copy()                                                     # record only (normalise=False): _record_mu
+    rows = np.empty((3, len(c)))
+    assert _normalise_rows_of(c, rows, t, True, False) == 0.0
+    assert c.tobytes() == a.tobytes() and rows[t].tobytes() == mu.tobytes()
+    fin = lb[lb > -np.inf]                                           # the NumPy reference
+    ref_lse = fin.max() + math.log(math.fsum(np.exp(fin - fin.max())))
+    assert abs(lse - ref_lse) <= 8 * np.spacing(max(abs(ref_lse), 1.0))
+    ref = np.where(lb > -np.inf, np.exp(lb - ref_lse), 0.0)
+    assert np.allclose(mu, ref, rtol=1e-12, atol=1e-300)
