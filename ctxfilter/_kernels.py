@@ -289,7 +289,7 @@ def _restart_plane(P, m, flags, log_prior, pmask, y10, y11, log_b, scratch):
         alive += 1 if v > -np.inf else 0
         log_b[k] = v
     if alive > 0:
-        _normalise_rows(log_b, _max4(log_b), scratch, np.int64(0), np.bool_(False), np.bool_(True))
+        _normalise_rows(log_b, _max4(log_b), scratch, np.int64(0), np.bool_(False), np.bool_(True), np.int64(0))
     return alive
 
 
@@ -1232,7 +1232,7 @@ def _record_mu(log_b, mu_out, t, work):
 
 
 @njit(**_LEAF)
-def _normalise_rows(log_b, mx, rows, t, record, normalise):
+def _normalise_rows(log_b, mx, rows, t, record, normalise, dead):
     """:func:`finish` (``normalise``) then :func:`_record_mu` into ``rows[t]`` (``record``), bit for bit: the log normaliser.
 
     :func:`run_plane`'s one normalisation, in vectorised passes with the same numbers in the
@@ -1240,7 +1240,9 @@ def _normalise_rows(log_b, mx, rows, t, record, normalise):
     LLVM vectorises a loop over two arrays it cannot tell apart only when they are separate
     objects, and ``work`` shares ``log_b``'s buffer), which :func:`_sum_exp`'s four lanes add
     up; pass 2 normalises and, with ``record``, stores each belief over the row and counts
-    the subnormal ones, so that :func:`_exp_fixup`'s libm pass runs only when one is met.
+    the entries below ``EXP_FAST_MIN`` (the select's own comparison): :func:`_exp_fixup`'s
+    libm pass runs only when they are more than ``dead``, a lower bound on the ``-inf``
+    entries (the models ruled out; 0 when not known), i.e. when one may be subnormal.
     Without ``normalise`` only the beliefs are recorded (``log_b - 0.0`` is ``log_b``, bit for
     bit).  ``mx`` is the largest entry (finite) when normalising.
     """
@@ -1268,8 +1270,8 @@ def _normalise_rows(log_b, mx, rows, t, record, normalise):
             v = log_b[k] - lse          # -inf stays -inf
             log_b[k] = v
             rows[t, k] = _exp_fast(v)
-            sub += 1 if (v < EXP_FAST_MIN) & (v >= EXP_CUTOFF) else 0
-        if sub > 0:
+            sub += 0 if v >= EXP_FAST_MIN else 1
+        if sub > dead:
             _exp_fixup(log_b, 0.0, rows, t)
     else:
         for k in range(n):
@@ -1575,7 +1577,7 @@ def run_plane(cfg, P, flags, log_prior, pmask, Z, record_mu, mu_out, fbuf, ibuf,
             t_last = -1
             while True:
                 if t_last >= 0 and t == T - 1:
-                    acc, cmp = _add_compensated(acc, cmp, _normalise_rows(log_b, 0.0, scratch, row0, no, yes))  # (_close_block)
+                    acc, cmp = _add_compensated(acc, cmp, _normalise_rows(log_b, 0.0, scratch, row0, no, yes, row0))  # (_close_block)
                     ll_out[t_last] = acc + cmp
                     t_last = -1
                 y10 = Z[t, 0]
@@ -1648,9 +1650,9 @@ def run_plane(cfg, P, flags, log_prior, pmask, Z, record_mu, mu_out, fbuf, ibuf,
                     ll_out[t] = 0.0
                     t_last = t
                 elif record_mu:
-                    ll_out[t] = _normalise_rows(log_b_, mx, mu_, t, yes, yes)
+                    ll_out[t] = _normalise_rows(log_b_, mx, mu_, t, yes, yes, n - alive)
                 else:
-                    ll_out[t] = _normalise_rows(log_b, mx, scratch, row0, no, yes)
+                    ll_out[t] = _normalise_rows(log_b, mx, scratch, row0, no, yes, row0)
                 x0 = y10
                 x1 = y11
                 seg_out[t] = nseg - 1
@@ -1659,7 +1661,7 @@ def run_plane(cfg, P, flags, log_prior, pmask, Z, record_mu, mu_out, fbuf, ibuf,
                     break
             if t_last >= 0:
                 if after == alive:
-                    acc, cmp = _add_compensated(acc, cmp, _normalise_rows(log_b, 0.0, scratch, row0, no, yes))  # (_close_block)
+                    acc, cmp = _add_compensated(acc, cmp, _normalise_rows(log_b, 0.0, scratch, row0, no, yes, row0))  # (_close_block)
                 ll_out[t_last] = acc + cmp
             if after == alive:      # reached the end
                 continue
@@ -1669,7 +1671,7 @@ def run_plane(cfg, P, flags, log_prior, pmask, Z, record_mu, mu_out, fbuf, ibuf,
         rs = False
         lik = -np.inf
         if after > 0:
-            lik = _normalise_rows(log_b, _max4(log_b), scratch, row0, no, yes)
+            lik = _normalise_rows(log_b, _max4(log_b), scratch, row0, no, yes, row0)
         elif t == 0 or on_empty == EMPTY_RESET:      # emptied now, or empty already: (re)try a restart
             after = _restart_plane(P, m, flags, log_prior, pmask, y10, y11, log_b, scratch)
             rs = t > 0
@@ -1690,7 +1692,7 @@ def run_plane(cfg, P, flags, log_prior, pmask, Z, record_mu, mu_out, fbuf, ibuf,
             nseg += 1
         seg_out[t] = nseg - 1
         if record_mu:
-            _normalise_rows(log_b, 0.0, mu_out, t, yes, no)
+            _normalise_rows(log_b, 0.0, mu_out, t, yes, no, row0)
         if t == 0 and after == 0 and on_empty == EMPTY_RAISE:
             return STATUS_EMPTY, t, nseg, True, np.int64(0), 0.0
         t += 1

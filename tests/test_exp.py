@@ -71,16 +71,16 @@ def test_reduceat_sum_long_arrays():
 
 
 @_jit.njit
-def _normalise_rows_of(log_b, rows, t, record, normalise):
+def _normalise_rows_of(log_b, rows, t, record, normalise, dead):
     mx = K._max4(log_b) if normalise else 0.0
-    return K._normalise_rows(log_b, mx, rows, t, record, normalise)
+    return K._normalise_rows(log_b, mx, rows, t, record, normalise, dead)
 
 
 @given(st.lists(st.one_of(st.floats(-800.0, 0.0), st.just(-np.inf), st.floats(-746.0, -700.0), st.just(0.0),
                           st.just(-0.0)), min_size=1, max_size=70), st.integers(0, 2), st.floats(-30.0, 30.0))
 def test_normalise_rows_is_finish_then_record_mu_bit_for_bit(xs, t, shift):
     """run_plane's one normalisation (_normalise_rows: two vectorised passes and a fixup pass only when a belief
-    is subnormal) is finish then _record_mu (run_one's), bit for bit, in each of its three uses; and the NumPy
+    may be subnormal) is finish then _record_mu (run_one's), bit for bit, in each of its three uses; and the NumPy
     reference (exp(log_b - logsumexp)) within rounding."""
     lb = np.asarray(xs, dtype=float) + shift
     if not np.any(lb > -np.inf):
@@ -88,17 +88,18 @@ def test_normalise_rows_is_finish_then_record_mu_bit_for_bit(xs, t, shift):
     a = lb.copy()
     lse = K.normalise(a, np.empty(K.work_shape(2, len(a))))[1]      # finish(a, _max4(a), work)
     mu = _beliefs(a)                                                 # _record_mu
+    dead = int(np.sum(lb == -np.inf)) if t != 1 else 0               # the fixup's bound on ruled-out models: exact or 0
     for record in (True, False):
         b = lb.copy()
         rows = np.full((3, len(b)), 7.0)
-        got = _normalise_rows_of(b, rows, t, record, True)
+        got = _normalise_rows_of(b, rows, t, record, True, dead)
         assert got == lse and b.tobytes() == a.tobytes()
         if record:
             assert rows[t].tobytes() == mu.tobytes()
         assert np.all(rows[[r for r in range(3) if r != t]] == 7.0)
     c = a.copy()                                                     # record only (normalise=False): _record_mu
     rows = np.empty((3, len(c)))
-    assert _normalise_rows_of(c, rows, t, True, False) == 0.0
+    assert _normalise_rows_of(c, rows, t, True, False, dead) == 0.0
     assert c.tobytes() == a.tobytes() and rows[t].tobytes() == mu.tobytes()
     fin = lb[lb > -np.inf]                                           # the NumPy reference
     ref_lse = fin.max() + math.log(math.fsum(np.exp(fin - fin.max())))
