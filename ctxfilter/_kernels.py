@@ -29,7 +29,7 @@ Compile time: numba compiles every callee a kernel reaches (in any branch) when 
 is first called, links each callee's code into its caller and optimises and generates the
 whole again — each level of calls costs its subtree once more.  So the phase plane's
 common case, a first ``run()``, has a kernel of its own, :func:`run_plane`, that reaches
-only its hot loop and five small leaves; the general kernels (:func:`run_one`,
+only its hot loop and a few small leaves; the general kernels (:func:`run_one`,
 :func:`step`, the symbol path, missing observations, step-scaled noise, other dimensions)
 compile when a trajectory or a bank first needs them.
 """
@@ -43,7 +43,7 @@ import numpy as np
 
 import threading
 
-from ._jit import bits_of, clone, float_of, njit, prange
+from ._jit import bits_of, borrowed, clone, float_of, njit, prange
 
 # kinds of bank
 KIND_LINEAR = 0
@@ -231,50 +231,8 @@ def _scaled_update_2d(P, m, y00, y01, y10, y11, log_b):
 
 
 @njit(inline="always")
-def _plane_loop(P, y00, y01, y10, y11, log_b, nu):
-    """The phase plane's pass over models ``k < nu`` of a bank without step-scaled noise: models alive after.
-
-    :func:`run_plane`'s stages 1 and 2 in one loop: :func:`_linear_update_2d`'s unscaled pass,
-    operation for operation (``tests/test_filter_plane.py`` checks the two bit for bit; that one
-    stays as it was so that :func:`run_one` compiles to the same code).  The "largest excess" is
-    written out as selects (``a if a > b else b``, as :func:`_worse`): no call for numba to
-    inline seven times.
-    """
-    after = np.int64(0)      # (not a literal: see _combine)
-    for k in range(nu):
-        w0 = y10 - ((P[_P2_B, k] + P[_P2_A, k] * y00) + P[_P2_A + 1, k] * y01)
-        w1 = y11 - ((P[_P2_B + 1, k] + P[_P2_A + 2, k] * y00) + P[_P2_A + 3, k] * y01)
-        # linear_loglik's sums start from 0.0; leaving the "0.0 +" out changes no bit of q
-        # (it only turns a -0.0 into +0.0, and squares are +0.0 either way)
-        z0 = P[_P2_LINV, k] * w0
-        z1 = P[_P2_LINV + 2, k] * w0 + P[_P2_LINV + 3, k] * w1
-        q = z0 * z0 + z1 * z1
-        # max(lo - y, y - hi, |w| - h, q - r²), in _worse's order
-        a = P[_P2_LO, k] - y10
-        b = y10 - P[_P2_HI, k]
-        e1 = a if a > b else b
-        a = P[_P2_LO + 1, k] - y11
-        b = y11 - P[_P2_HI + 1, k]
-        e2 = a if a > b else b
-        e1 = e1 if e1 > e2 else e2
-        a = abs(w0) - P[_P2_NH, k]
-        b = abs(w1) - P[_P2_NH + 1, k]
-        e2 = a if a > b else b
-        a = q - P[_P2_R2, k]
-        e2 = e2 if e2 > a else a
-        e = e1 if e1 > e2 else e2
-        # every load unconditional (a conditional one compiles to a slow masked load);
-        # a NaN q (from overflowing inputs) fails "e <= 0" like any other failed check
-        v = log_b[k] + (P[_P2_LOGC, k] - 0.5 * q)
-        v = v if e <= 0.0 else -np.inf
-        after += 1 if v > -np.inf else 0
-        log_b[k] = v
-    return after
-
-
-@njit(inline="always")
 def _plane_extra(P, m, flags, y10, y11, log_b, after):
-    """Polytope and ellipsoid domains of ``(y10, y11)`` after :func:`_plane_loop`: ``log_b[k] = -inf`` outside.
+    """Polytope and ellipsoid domains of ``(y10, y11)`` after :func:`run_plane`'s pass: ``log_b[k] = -inf`` outside.
 
     :func:`_domain_extra`'s tests for d = 2, operation for operation, on scalars (no row view);
     returns the models alive (``after`` when the bank has neither kind of domain).
@@ -303,7 +261,7 @@ def _plane_extra(P, m, flags, y10, y11, log_b, after):
 
 
 @njit(**_LEAF)
-def _restart_plane(P, m, flags, log_prior, pmask, y10, y11, log_b, work):
+def _restart_plane(P, m, flags, log_prior, pmask, y10, y11, log_b, scratch):
     """:func:`restart` from the models of ``pmask`` whose (closed) domain holds ``(y10, y11)``: the count.
 
     :func:`domain_all`'s tests for d = 2 (:func:`_domain_into`'s, operation for operation, on
@@ -331,7 +289,7 @@ def _restart_plane(P, m, flags, log_prior, pmask, y10, y11, log_b, work):
         alive += 1 if v > -np.inf else 0
         log_b[k] = v
     if alive > 0:
-        finish(log_b, _max4(log_b), work)
+        _normalise_rows(log_b, _max4(log_b), scratch, np.int64(0), np.bool_(False), np.bool_(True), np.int64(0))
     return alive
 
 
@@ -942,6 +900,19 @@ def _exp_value(t, q):
 
 
 @njit(inline="always")
+def _exp_fast(v):
+    """``exp(v)`` for ``v <= 709``, 0 below ``EXP_FAST_MIN``: :func:`_exp_prepare` then :func:`_exp_value`, bit for bit.
+
+    One scalar function for a vectorised loop: below ``EXP_FAST_MIN`` the parts are
+    garbage (``inf`` or NaN; the table index stays in range) and the select returns 0 —
+    exactly what the prepared ``q = -1`` gives there (``s - s``), without a clamp.
+    """
+    tt, q = _exp_parts(v)
+    e = _exp_value(tt, q)
+    return e if v >= EXP_FAST_MIN else 0.0
+
+
+@njit(inline="always")
 def _exp_prepare(x, shift, work, qrow, trow):
     """Parts of ``exp(x[k] - shift)`` (arguments <= 709) into ``work[trow]`` and ``work[qrow]``.
 
@@ -1260,6 +1231,54 @@ def _record_mu(log_b, mu_out, t, work):
     _exp_fixup(log_b, 0.0, mu_out, t)
 
 
+@njit(**_LEAF)
+def _normalise_rows(log_b, mx, rows, t, record, normalise, dead):
+    """:func:`finish` (``normalise``) then :func:`_record_mu` into ``rows[t]`` (``record``), bit for bit: the log normaliser.
+
+    :func:`run_plane`'s one normalisation, in vectorised passes with the same numbers in the
+    same order: pass 1 puts each ``exp(log_b[k] - mx)`` in ``rows[t]`` (a separate array:
+    LLVM vectorises a loop over two arrays it cannot tell apart only when they are separate
+    objects, and ``work`` shares ``log_b``'s buffer), which :func:`_sum_exp`'s four lanes add
+    up; pass 2 normalises and, with ``record``, stores each belief over the row and counts
+    the entries below ``EXP_FAST_MIN`` (the select's own comparison): :func:`_exp_fixup`'s
+    libm pass runs only when they are more than ``dead``, a lower bound on the ``-inf``
+    entries (the models ruled out; 0 when not known), i.e. when one may be subnormal.
+    Without ``normalise`` only the beliefs are recorded (``log_b - 0.0`` is ``log_b``, bit for
+    bit).  ``mx`` is the largest entry (finite) when normalising.
+    """
+    n = log_b.shape[0]
+    lse = 0.0
+    if normalise:
+        for k in range(n):
+            rows[t, k] = _exp_fast(log_b[k] - mx)
+        s0 = 0.0
+        s1 = 0.0
+        s2 = 0.0
+        s3 = 0.0
+        for i in range(n >> 2):
+            k = 4 * i
+            s0 += rows[t, k]
+            s1 += rows[t, k + 1]
+            s2 += rows[t, k + 2]
+            s3 += rows[t, k + 3]
+        for k in range(n & ~3, n):
+            s0 += rows[t, k]
+        lse = mx + np.log((s0 + s1) + (s2 + s3))
+    if record:
+        sub = np.int64(0)
+        for k in range(n):
+            v = log_b[k] - lse          # -inf stays -inf
+            log_b[k] = v
+            rows[t, k] = _exp_fast(v)
+            sub += 0 if v >= EXP_FAST_MIN else 1
+        if sub > dead:
+            _exp_fixup(log_b, 0.0, rows, t)
+    else:
+        for k in range(n):
+            log_b[k] = log_b[k] - lse
+    return lse
+
+
 @njit(inline="always")
 def _add_compensated(s, c, x):
     """Neumaier's compensated sum: ``(s, c) + x``, the total being ``s + c``."""
@@ -1509,6 +1528,8 @@ def run_plane(cfg, P, flags, log_prior, pmask, Z, record_mu, mu_out, fbuf, ibuf,
     links every callee into its caller and optimises and generates it again, and this
     kernel reaches no general step, no symbol path, no missing observation and no other
     dimension — those are :func:`run_dense`'s (the caller sends every other bank there).
+    Every normalisation (with beliefs on, every step's) is one leaf, :func:`_normalise_rows`,
+    compiled once: written out in the hot loop it ran 4 % faster but compiled 0.6 s longer.
     """
     T = Z.shape[0]
     bad = False
@@ -1525,7 +1546,12 @@ def run_plane(cfg, P, flags, log_prior, pmask, Z, record_mu, mu_out, fbuf, ibuf,
     log_b = fbuf[0:n]
     zprev = fbuf[n:n + 2]
     ll_out = fbuf[n + 2:n + 2 + T]
-    work = fbuf[n + 2 + T:n + 2 + T + 4 * n].reshape((4, n))
+    scratch = fbuf[n + 2 + T:n + 2 + T + 4 * n].reshape((4, n))     # work: _normalise_rows' row 0 without beliefs
+    yes = np.bool_(True)            # (not literals: one compilation of _normalise_rows, not one per flag pattern)
+    no = np.bool_(False)
+    row0 = np.int64(0)
+    log_b_ = borrowed(log_b)        # the hot loop's call: no atomic reference counts (views of arguments)
+    mu_ = borrowed(mu_out)
     seg_out = ibuf[0:T]
     rpos = ibuf[T:2 * T]
     cpos = ibuf[2 * T:3 * T]
@@ -1551,35 +1577,91 @@ def run_plane(cfg, P, flags, log_prior, pmask, Z, record_mu, mu_out, fbuf, ibuf,
             t_last = -1
             while True:
                 if t_last >= 0 and t == T - 1:
-                    acc, cmp = _add_compensated(acc, cmp, finish(log_b, 0.0, work))     # (_close_block)
+                    acc, cmp = _add_compensated(acc, cmp, _normalise_rows(log_b, 0.0, scratch, row0, no, yes, row0))  # (_close_block)
                     ll_out[t_last] = acc + cmp
                     t_last = -1
                 y10 = Z[t, 0]
                 y11 = Z[t, 1]
-                after = _plane_loop(P, x0, x1, y10, y11, log_b, n)
-                after = _plane_extra(P, m, flags, y10, y11, log_b, after)
+                # Stages 1 and 2 in one pass over the models: _linear_update_2d's unscaled pass,
+                # operation for operation (tests/test_filter_plane.py checks the two bit for bit;
+                # that one stays as it was so that run_one compiles to the same code).  This pass and
+                # the largest entry are written out here rather than called: numba increfs (atomically)
+                # every array argument of an inlined call, at every step; the normalisation's leaf gets
+                # borrowed views (_jit.borrowed) instead.
+                after = np.int64(0)     # (not a literal: see _combine)
+                for k in range(n):
+                    w0 = y10 - ((P[_P2_B, k] + P[_P2_A, k] * x0) + P[_P2_A + 1, k] * x1)
+                    w1 = y11 - ((P[_P2_B + 1, k] + P[_P2_A + 2, k] * x0) + P[_P2_A + 3, k] * x1)
+                    # linear_loglik's sums start from 0.0; leaving the "0.0 +" out changes no bit of q
+                    # (it only turns a -0.0 into +0.0, and squares are +0.0 either way)
+                    z0 = P[_P2_LINV, k] * w0
+                    z1 = P[_P2_LINV + 2, k] * w0 + P[_P2_LINV + 3, k] * w1
+                    q = z0 * z0 + z1 * z1
+                    # max(lo - y, y - hi, |w| - h, q - r²), in _worse's order, as selects (no call
+                    # for numba to inline seven times)
+                    a = P[_P2_LO, k] - y10
+                    b = y10 - P[_P2_HI, k]
+                    e1 = a if a > b else b
+                    a = P[_P2_LO + 1, k] - y11
+                    b = y11 - P[_P2_HI + 1, k]
+                    e2 = a if a > b else b
+                    e1 = e1 if e1 > e2 else e2
+                    a = abs(w0) - P[_P2_NH, k]
+                    b = abs(w1) - P[_P2_NH + 1, k]
+                    e2 = a if a > b else b
+                    a = q - P[_P2_R2, k]
+                    e2 = e2 if e2 > a else a
+                    e = e1 if e1 > e2 else e2
+                    # every load unconditional (a conditional one compiles to a slow masked load);
+                    # a NaN q (from overflowing inputs) fails "e <= 0" like any other failed check
+                    v = log_b[k] + (P[_P2_LOGC, k] - 0.5 * q)
+                    v = v if e <= 0.0 else -np.inf
+                    after += 1 if v > -np.inf else 0
+                    log_b[k] = v
+                if m > 0 or flags[F_DOM_ELL] != 0:
+                    after = _plane_extra(P, m, flags, y10, y11, log_b, after)
                 if after != alive:
                     break
-                mx = _max4(log_b)
+                # _max4(log_b)
+                m0 = -np.inf
+                m1 = -np.inf
+                m2 = -np.inf
+                m3 = -np.inf
+                for i in range(n >> 2):
+                    k = 4 * i
+                    a = log_b[k]
+                    b = log_b[k + 1]
+                    e1 = log_b[k + 2]
+                    e2 = log_b[k + 3]
+                    m0 = a if a > m0 else m0
+                    m1 = b if b > m1 else m1
+                    m2 = e1 if e1 > m2 else m2
+                    m3 = e2 if e2 > m3 else m3
+                for k in range(n & ~3, n):
+                    a = log_b[k]
+                    m0 = a if a > m0 else m0
+                m0 = m1 if m1 > m0 else m0
+                m2 = m3 if m3 > m2 else m2
+                mx = m2 if m2 > m0 else m0
                 if lazy and t < T - 1:
                     for k in range(n):
                         log_b[k] = log_b[k] - mx
                     acc, cmp = _add_compensated(acc, cmp, mx)
                     ll_out[t] = 0.0
                     t_last = t
+                elif record_mu:
+                    ll_out[t] = _normalise_rows(log_b_, mx, mu_, t, yes, yes, n - alive)
                 else:
-                    ll_out[t] = finish(log_b, mx, work)
+                    ll_out[t] = _normalise_rows(log_b, mx, scratch, row0, no, yes, row0)
                 x0 = y10
                 x1 = y11
                 seg_out[t] = nseg - 1
-                if record_mu:
-                    _record_mu(log_b, mu_out, t, work)
                 t += 1
                 if t == T:
                     break
             if t_last >= 0:
                 if after == alive:
-                    acc, cmp = _add_compensated(acc, cmp, finish(log_b, 0.0, work))     # (_close_block)
+                    acc, cmp = _add_compensated(acc, cmp, _normalise_rows(log_b, 0.0, scratch, row0, no, yes, row0))  # (_close_block)
                 ll_out[t_last] = acc + cmp
             if after == alive:      # reached the end
                 continue
@@ -1589,9 +1671,9 @@ def run_plane(cfg, P, flags, log_prior, pmask, Z, record_mu, mu_out, fbuf, ibuf,
         rs = False
         lik = -np.inf
         if after > 0:
-            lik = finish(log_b, _max4(log_b), work)
+            lik = _normalise_rows(log_b, _max4(log_b), scratch, row0, no, yes, row0)
         elif t == 0 or on_empty == EMPTY_RESET:      # emptied now, or empty already: (re)try a restart
-            after = _restart_plane(P, m, flags, log_prior, pmask, y10, y11, log_b, work)
+            after = _restart_plane(P, m, flags, log_prior, pmask, y10, y11, log_b, scratch)
             rs = t > 0
             if t == 0:
                 lik = 0.0 if after > 0 else -np.inf
@@ -1610,7 +1692,7 @@ def run_plane(cfg, P, flags, log_prior, pmask, Z, record_mu, mu_out, fbuf, ibuf,
             nseg += 1
         seg_out[t] = nseg - 1
         if record_mu:
-            _record_mu(log_b, mu_out, t, work)
+            _normalise_rows(log_b, 0.0, mu_out, t, yes, no, row0)
         if t == 0 and after == 0 and on_empty == EMPTY_RAISE:
             return STATUS_EMPTY, t, nseg, True, np.int64(0), 0.0
         t += 1
