@@ -217,7 +217,7 @@ def small():
 
 
 def test_reproduction_reports_models_contexts_and_object_identity(small):
-    from ctxfilter.experiments.grasp import READINGS, grasp_table
+    from ctxfilter.experiments.grasp import POINT_READINGS, READINGS, grasp_table
 
     assert small["n_models"] == sum(c["models"] for c in small["controllers"].values())
     segments = small["bank_config"]["max_segments"]
@@ -225,7 +225,7 @@ def test_reproduction_reports_models_contexts_and_object_identity(small):
         # merging never adds models: at most one per segment, at most max_segments per trial
         assert 1 <= c["models"] <= c["model_segments"] <= 6 * segments
         assert c["context_sets"] >= 1 and c["attractors"] >= 1
-        assert set(c["object_naming"]) == {"baseline_lookup", "baseline_sources", *READINGS}
+        assert set(c["object_naming"]) == {"baseline_lookup", "baseline_sources", *READINGS, *POINT_READINGS}
         for v in c["object_naming"].values():
             assert v["n_trials"] == 20 and v["ci95"][0] <= v["accuracy"] <= v["ci95"][1]
         for v in c["catch_all"].values():
@@ -553,3 +553,92 @@ def test_trimmed_bound_grid_chooses_quantile_and_filter_rule_on_calibration_tria
             assert reading["filter"]["skipped_per_trial"] >= 0.0
             if reading["config"].get("on_empty") != "skip":
                 assert reading["filter"]["skipped_per_trial"] == 0.0
+
+
+# ----------------------------------------------------------------------------- the context with the final point (§12)
+
+def _fake_naming_data(rng, n_calib, n_test, objects, n_ctx):
+    """Trials (final point, object) and filter results (final context set) drawn at random."""
+    from types import SimpleNamespace
+
+    def trials(n):
+        return [SimpleNamespace(observations=rng.normal(size=(int(rng.integers(1, 4)), 2)),
+                                annotations={"object": objects[int(rng.integers(len(objects)))]}) for _ in range(n)]
+
+    def results(n):
+        return [SimpleNamespace(context_ids=np.array([0, 1]),
+                                context_sets=[frozenset(), frozenset([int(rng.integers(n_ctx))])]) for _ in range(n)]
+    return trials(n_calib), results(n_calib), trials(n_test), results(n_test)
+
+
+def _combined_reference(calib, calib_res, test, test_res, objects, overall, lam, k):
+    """A plain reference: products of the smoothed shares (no logarithms), the nearest by a full sort."""
+    out = []
+    for t, r in zip(test, test_res):
+        point = t.observations[-1]
+        order = sorted(range(len(calib)), key=lambda i: (float(np.sum((calib[i].observations[-1] - point) ** 2)), i))
+        near = [calib[i].annotations["object"] for i in order[:k]]
+        same = [c.annotations["object"] for c, cr in zip(calib, calib_res) if cr.context_sets[-1] == r.context_sets[-1]]
+        n = len(objects)
+        score = {o: (near.count(o) + 1) / (k + n) * ((same.count(o) + 1) / (len(same) + n)) ** lam for o in objects}
+        out.append((score, max(objects, key=lambda o: (score[o], overall[o], -objects.index(o)))))
+    return out
+
+
+@given(st.integers(0, 2 ** 32 - 1), st.sampled_from([0.0, 0.5, 1.0, 2.0]))
+def test_context_and_final_point_naming_matches_a_plain_reference(seed, lam):
+    from collections import Counter
+
+    from ctxfilter.experiments.grasp import _name_by_context_and_point
+
+    rng = np.random.default_rng(seed)
+    objects = ["square", "disc", "triangle"]
+    calib, calib_res, test, test_res = _fake_naming_data(rng, 15, 10, objects, 3)
+    overall = Counter(t.annotations["object"] for t in calib)
+    got = _name_by_context_and_point(calib, calib_res, test, test_res, objects, overall, (lam,), k_nn=5)[lam]
+    for g, (score, ref) in zip(got, _combined_reference(calib, calib_res, test, test_res, objects, overall, lam, 5)):
+        top = sorted(score.values())
+        if top[-1] - top[-2] > 1e-9 * top[-1] or top[-1] == top[-2]:       # exact ties are broken alike
+            assert g == ref
+
+
+def test_context_and_final_point_naming_at_weight_zero_is_the_final_point_5nn():
+    from collections import Counter
+
+    from ctxfilter.experiments.grasp import _name_by_context_and_point, _vote
+
+    rng = np.random.default_rng(3)
+    objects = ["square", "disc", "triangle"]
+    calib, calib_res, test, test_res = _fake_naming_data(rng, 30, 25, objects, 4)
+    overall = Counter(t.annotations["object"] for t in calib)
+    got = _name_by_context_and_point(calib, calib_res, test, test_res, objects, overall, (0.0, 1e9), k_nn=5)
+    X = np.array([t.observations[-1] for t in calib])
+    for j, t in enumerate(test):
+        near = np.argsort(np.linalg.norm(X - t.observations[-1], axis=1), kind="stable")[:5]
+        assert got[0.0][j] == _vote(Counter(calib[i].annotations["object"] for i in near), overall, objects)
+        # a huge weight: the lookup's majority wherever the final set was seen with a unique majority
+        same = Counter(c.annotations["object"] for c, cr in zip(calib, calib_res)
+                       if cr.context_sets[-1] == test_res[j].context_sets[-1])
+        top = same.most_common()
+        if top and (len(top) == 1 or top[0][1] > top[1][1]):
+            assert got[1e9][j] == top[0][0]
+
+
+def test_combined_readings_choose_their_weight_on_calibration_trials(small):
+    from ctxfilter.experiments.grasp import POINT_READINGS, POINT_WEIGHTS
+
+    cal = small["point_calibration"]
+    assert set(cal) == set(POINT_READINGS)
+    for name, c in cal.items():
+        by_w = c["calibration_accuracy_by_weight"]
+        assert c["base"] == POINT_READINGS[name] and c["weight"] in POINT_WEIGHTS
+        assert c["calibration_accuracy"] == max(by_w.values()) == by_w[str(c["weight"])]
+        # ties go to the smaller weight
+        assert all(by_w[str(w)] < c["calibration_accuracy"] for w in POINT_WEIGHTS if w < c["weight"])
+        assert c["config"] == small["calibration"][c["base"]]["config"]
+        for ctrl in small["controllers"].values():
+            v = ctrl["object_naming"][name]
+            assert v["config"] == {**c["config"], "point_weight": c["weight"], "k_nn": 5}
+            assert np.mean(v["correct"]) == pytest.approx(v["accuracy"])
+            if c["weight"] == 0.0:          # the final point's 5-NN itself
+                assert v["correct"] == ctrl["object_identity"]["final_point_knn"]["correct"]

@@ -28,7 +28,12 @@
    trials) — next to the baseline bank's readings and two references under the same
    protocol: the majority object (chance) and the 5 nearest calibration trials in the
    final phase point ``(eps, d eps)`` (what the error alone tells); also the 5 nearest
-   among the calibration trials that ended in the *same* context.  The *catch-all
+   among the calibration trials that ended in the *same* context.  Two *combined* readings
+   (``reset_point``, ``window_point``; docs/grasp.md §12) read the since-reset or windowed
+   final context together with the final point: the object maximising
+   ``log share_5NN(o) + lam * log share_context(o)`` (both shares add-one smoothed; ``lam``
+   chosen on the calibration trials among ``POINT_WEIGHTS``, ``lam = 0`` being the 5-NN
+   itself) — whether the context adds to what the final point tells.  The *catch-all
    statistic* (``catch_all``) is the largest share of final context sets that one model
    is in, with that model's noise bound.
 5. **Calibration** — each reading's bank configuration (and window) is the one with the
@@ -529,6 +534,63 @@ def _correct(guesses, trials, fallback) -> list:
     return [int((fallback if g is None else g) == t.annotations["object"]) for g, t in zip(guesses, trials)]
 
 
+#: The combined readings (docs/grasp.md §12): the final context's lookup together with the final
+#: point's 5-NN, ``name -> the lookup reading whose bank, window and filter rule it reads``.
+POINT_READINGS = {"reset_point": "reset_lookup", "window_point": "window_lookup"}
+#: The weights ``lam`` of the context's lookup against the final point's 5-NN the calibration chooses among;
+#: ``lam = 0`` is the 5-NN itself.
+POINT_WEIGHTS = (0.0, 0.25, 0.5, 1.0, 2.0, 4.0)
+POINT_KNN = 5
+
+
+def _name_by_context_and_point(calib, calib_res, test, test_res, objects, overall, weights, k_nn=POINT_KNN):
+    """Per weight ``lam`` of ``weights``, per test trial: the object maximising
+    ``log((v_o + 1) / (k + n)) + lam * log((c_o + 1) / (m + n))``.
+
+    ``v_o``: the trial's ``k_nn`` nearest calibration trials in the final phase point that probed
+    object ``o``; ``c_o``: the calibration trials that ended in the trial's final context set and
+    probed ``o`` (``m`` of them in all; an unseen set gives every object the same term); ``n``:
+    the number of objects (add-one smoothing of both shares).  Ties go to the more frequent
+    object overall, then to the first listed, as in the 5-NN; so ``lam = 0`` names what the
+    final point's ``k_nn``-NN names.  Returns ``{lam: [object per test trial]}``."""
+    X = np.array([_final_point(t) for t in calib])
+    y = [t.annotations["object"] for t in calib]
+    by_ctx = {}
+    for t, r in zip(calib, calib_res):
+        by_ctx.setdefault(_context_at(r, -1), Counter())[t.annotations["object"]] += 1
+    n_obj = len(objects)
+    out = {lam: [] for lam in weights}
+    for t, r in zip(test, test_res):
+        d = np.linalg.norm(X - _final_point(t), axis=1)
+        votes = Counter(y[i] for i in np.argsort(d, kind="stable")[:k_nn])
+        ctx = by_ctx.get(_context_at(r, -1), Counter())
+        m = sum(ctx.values())
+        knn_term = {o: np.log((votes[o] + 1.0) / (k_nn + n_obj)) for o in objects}
+        ctx_term = {o: np.log((ctx[o] + 1.0) / (m + n_obj)) for o in objects}
+        for lam in weights:
+            # rounded, so that equal count pairs tie exactly whatever the order of the float sums
+            out[lam].append(max(objects, key=lambda o: (round(float(knn_term[o] + lam * ctx_term[o]), 12),
+                                                        overall[o], -objects.index(o))))
+    return out
+
+
+def _point_cv(calib, calib_res, objects, weights) -> np.ndarray:
+    """Per weight, the accuracy of the combined reading on the calibration trials by two-fold
+    cross-validation (the halves of :func:`_lookup_cv`: lookup and nearest trials from one half,
+    scored on the other)."""
+    folds = [list(range(0, len(calib), 2)), list(range(1, len(calib), 2))]
+    hits = np.zeros(len(weights))
+    for a, b in (folds, folds[::-1]):
+        ca, cb = [calib[i] for i in a], [calib[i] for i in b]
+        if not ca or not cb:
+            continue
+        overall = Counter(t.annotations["object"] for t in ca)
+        g = _name_by_context_and_point(ca, [calib_res[i] for i in a], cb, [calib_res[i] for i in b], objects,
+                                       overall, weights)
+        hits += [_hits(g[lam], cb, None) for lam in weights]
+    return hits / len(calib)
+
+
 def _filter_stats(results) -> dict:
     """Per trial on average: on-empty restarts and skipped observations; the share of trials with any of either."""
     n = max(len(results), 1)
@@ -829,6 +891,25 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
         if key not in runs:
             runs[key] = filtered(b, window, on_empty)
 
+    # the combined readings' weight, chosen on the calibration trials alone (mean over both controllers)
+    point_cal = {}
+    for name, base in POINT_READINGS.items():
+        b, window, _, on_empty = readings[base]
+        rr = runs[(id(b), window, on_empty)]
+        per = {}
+        for p, cname in CONTROLLER_NAMES.items():
+            calib = [t for t in sets["calibration"] if t.policy == p]
+            c_res = [r for t, r in zip(sets["calibration"], rr["calibration"]) if t.policy == p]
+            per[cname] = _point_cv(calib, c_res, objects, POINT_WEIGHTS)
+        mean = np.mean(list(per.values()), axis=0)
+        i = int(np.argmax(mean))            # ties to the smaller weight (the first maximum)
+        point_cal[name] = {"base": base, "weight": POINT_WEIGHTS[i], "calibration_accuracy": float(mean[i]),
+                           "calibration_accuracy_by_weight": {str(w): float(a) for w, a in zip(POINT_WEIGHTS, mean)},
+                           "calibration_accuracy_per_controller": {c: float(v[i]) for c, v in per.items()},
+                           "k_nn": POINT_KNN, "config": chosen[base]["config"]}
+        say(f"calibrated {name}: weight {POINT_WEIGHTS[i]} of the context's lookup against the final point's "
+            f"{POINT_KNN}-NN on {base}'s bank (calibration accuracy {mean[i]:.3f}; 5-NN alone {mean[0]:.3f})")
+
     controllers = {}
     for p, cname in CONTROLLER_NAMES.items():
         model_tr = sets["model"].by_policy(p)
@@ -878,6 +959,18 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
             if name in ("baseline_lookup", "reset_lookup", "window_lookup"):
                 controllers[cname]["catch_all"][name.split("_")[0]] = {**_catch_all(b, p, t_res),
                                                                        "config": _config_key(cfg, window, on_empty)}
+        for name, pc in point_cal.items():
+            b, window, _, on_empty = readings[pc["base"]]
+            rr = runs[(id(b), window, on_empty)]
+            c_res = [r for t, r in zip(sets["calibration"], rr["calibration"]) if t.policy == p]
+            t_res = [r for t, r in zip(sets["test"], rr["test"]) if t.policy == p]
+            g = _name_by_context_and_point(calib, c_res, test, t_res, objects, overall, (pc["weight"],))
+            correct = _correct(g[pc["weight"]], test, fallback)
+            h = int(sum(correct))
+            controllers[cname]["object_naming"][name] = {
+                "accuracy": h / len(test), "ci95": wilson_interval(h, len(test)), "n_trials": len(test),
+                "config": {**pc["config"], "point_weight": pc["weight"], "k_nn": POINT_KNN},
+                "models": len(b.indices(p)), "correct": correct, "filter": _filter_stats(t_res)}
         say(f"{cname}: {controllers[cname]['models']} models, {controllers[cname]['context_sets']} context sets")
     comp, by_learning = None, None
     if composite:
@@ -913,6 +1006,7 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
         "n_models": len(bank),
         "bank_config": _config_key(grid[_index_of(banks, bank)], None),
         "calibration": {r: {k: v for k, v in c.items() if k != "bank"} for r, c in chosen.items()},
+        "point_calibration": point_cal,
         "controllers": controllers,
         "composite": comp,
         "composite_by_learning": by_learning,
