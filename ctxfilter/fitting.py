@@ -76,14 +76,21 @@ most ``TRIM_STEPS`` times, until the inliers no longer change):
 
 1. ``ρ_t = \sqrt{r_tᵀ Σ^{-1} r_t}`` for every transition (``r_t = y_{t+1} − θᵀ[y_t, 1]``);
 2. the *inliers* ``I = {t : ρ_t <= Q_q(ρ)}`` (``Q_q`` the ``q``-quantile,
-   :func:`numpy.quantile`'s default linear interpolation);
+   :func:`numpy.quantile` with ``method=quantile_method``: ``"linear"``, the default,
+   interpolates between the order statistics ``ρ_(j)`` and ``ρ_(j+1)``,
+   ``j = ⌊q (N − 1)⌋`` counted from 0; ``"lower"`` is ``ρ_(j)`` itself — the same inliers,
+   the ``j + 1`` smallest radii, either way);
 3. ``θ`` the least squares on ``I`` (kept when ``I``'s design is rank-deficient or has
    fewer than ``k + d`` rows), ``Σ = R_Iᵀ R_I / |I| + σ_{\min}^2 I_d``.
 
 The bound is then ``radius_margin × Q_q(ρ)`` (radii under the final ``θ, Σ``, over all
 transitions; with ``noise="box"``, per coordinate ``radius_margin × Q_q(|r_{tj}|)``).
-About ``(1 − q) N`` of the model's own transitions lie outside its bound — the trial's
-largest steps; the filter meets them as outliers (``on_empty="skip"`` skips an
+With ``quantile_method="lower"`` the bound is ``radius_margin ×`` an order statistic
+of the radii, never (for ``q < 1``) the largest one: with the linear rule and few
+transitions the largest radius enters the interpolation whenever ``q (N − 1) > N − 2``
+(e.g. ``q = 0.9``, ``N ≤ 10``), so one big step still widens a short trial's bound
+(docs/grasp.md §10.1); the lower rule closes that.  About ``(1 − q) N`` of the model's
+own transitions lie outside its bound — the trial's largest steps; the filter meets them as outliers (``on_empty="skip"`` skips an
 observation that would empty the set; an observation that only *some* models reject
 removes those models — see docs/grasp.md §10 for what that means for the context set).
 The domain is the hull (or box) of all the points, unchanged.  The merge test then runs
@@ -456,6 +463,8 @@ def _fit_step_scale(R: np.ndarray, ell: np.ndarray, min_std: float) -> float:
 
 
 BOUNDS = ("max", "quantile")
+#: ``bound="quantile"``: how the ``q``-quantile of the radii is read (:func:`numpy.quantile`'s ``method``).
+QUANTILE_METHODS = ("linear", "lower")
 TRIM_STEPS = 10       # concentration steps of the trimmed fit (bound="quantile") at most
 
 
@@ -475,7 +484,7 @@ def _cov_of(R: np.ndarray, min_std: float) -> np.ndarray:
     return 0.5 * (cov + cov.T)
 
 
-def _trimmed(X: np.ndarray, Y: np.ndarray, theta: np.ndarray, q: float, min_std: float):
+def _trimmed(X: np.ndarray, Y: np.ndarray, theta: np.ndarray, q: float, min_std: float, method: str = "linear"):
     """Concentration steps of the trimmed fit (module notes); returns ``(theta, cov, inliers)``.
 
     ``cov`` is None when a covariance is not positive definite (the caller reports it)."""
@@ -488,7 +497,7 @@ def _trimmed(X: np.ndarray, Y: np.ndarray, theta: np.ndarray, q: float, min_std:
         if not np.isfinite(cov).all() or not np.linalg.eigvalsh(cov).min() > 0:
             return theta, None, inl
         rho = _radii(R, cov)
-        new = rho <= np.quantile(rho, q)
+        new = rho <= np.quantile(rho, q, method=method)
         if step > 0 and np.array_equal(new, inl):
             break
         inl = new
@@ -501,10 +510,10 @@ def _trimmed(X: np.ndarray, Y: np.ndarray, theta: np.ndarray, q: float, min_std:
     if not np.isfinite(cov).all() or not np.linalg.eigvalsh(cov).min() > 0:
         return theta, None, inl
     rho = _radii(R, cov)
-    return theta, cov, rho <= np.quantile(rho, q)
+    return theta, cov, rho <= np.quantile(rho, q, method=method)
 
 
-def trimmed_fit(Y0: ArrayLike, Y1: ArrayLike, q: float, *, min_std: float = 0.0) -> tuple:
+def trimmed_fit(Y0: ArrayLike, Y1: ArrayLike, q: float, *, min_std: float = 0.0, method: str = "linear") -> tuple:
     r"""The trimmed least-squares fit of ``y_{t+1} = A y_t + b + w`` behind ``bound="quantile"``.
 
     Parameters
@@ -515,6 +524,9 @@ def trimmed_fit(Y0: ArrayLike, Y1: ArrayLike, q: float, *, min_std: float = 0.0)
         The quantile of the Mahalanobis radii that splits inliers from outliers, in ``(0, 1]``.
     min_std : float, default 0.0
         Noise floor added to the inliers' residual covariance.
+    method : {"linear", "lower"}, default "linear"
+        How the ``q``-quantile is read (:func:`numpy.quantile`'s ``method``): ``"lower"``
+        gives the order statistic ``ρ_(⌊q (N − 1)⌋)`` as the radius (the same inliers).
 
     Returns
     -------
@@ -559,16 +571,27 @@ def trimmed_fit(Y0: ArrayLike, Y1: ArrayLike, q: float, *, min_std: float = 0.0)
     Y1 = V.float_array(Y1, "Y1", owner, shape=(Y0.shape[0], d))
     q = _bound_quantile(q, owner)
     min_std = V.positive_float(min_std, "min_std", owner, allow_zero=True)
+    method = _quantile_method(method, "quantile", owner, name="method")
     X = np.hstack([Y0, np.ones((Y0.shape[0], 1))])
     theta, rank = _lstsq(X, Y1)
     if rank < d + 1:
         raise ValidationError(f"The 'Y0' parameter of {owner}: the design [Y0, 1] has rank {rank} < {d + 1}.")
-    theta, cov, inl = _trimmed(X, Y1, theta, q, min_std)
+    theta, cov, inl = _trimmed(X, Y1, theta, q, min_std, method)
     if cov is None:
         raise ValidationError(f"{owner}: the inliers' residual covariance is not positive definite; pass "
                               "min_std > 0.")
     rho = _radii(Y1 - X @ theta, cov)
-    return theta[:d].T.copy(), theta[d].copy(), cov, inl, float(np.quantile(rho, q))
+    return theta[:d].T.copy(), theta[d].copy(), cov, inl, float(np.quantile(rho, q, method=method))
+
+
+def _quantile_method(value, bound, owner, name="quantile_method"):
+    """Validated ``quantile_method``: one of ``QUANTILE_METHODS``; other than "linear" only with bound="quantile"."""
+    if not isinstance(value, str) or value not in QUANTILE_METHODS:
+        raise ValidationError(f"The {name!r} parameter of {owner} must be one of {QUANTILE_METHODS}; got {value!r}.")
+    if value != "linear" and bound != "quantile":
+        raise ValidationError(f"The {name!r} parameter of {owner} applies to bound='quantile'; got "
+                              f"{name}={value!r} with bound={bound!r}.")
+    return value
 
 
 def _bound_quantile(value, owner):
@@ -599,7 +622,7 @@ def _bound_options(bound, bound_quantile, owner):
 def _fit_data(data: _Data, *, domain="hull", inflate=0.05, noise="ellipsoid", radius_margin=1.5,
               min_std=0.0, smoothing=0.0, label=None, where="fit_model",
               obs_noise=None, noise_scale="constant", bound="max",
-              bound_quantile=None) -> LinearPhaseModel | MarkovModel:
+              bound_quantile=None, quantile_method="linear") -> LinearPhaseModel | MarkovModel:
     if data.kind == "markov":
         C = data.counts
         if C.sum() == 0:
@@ -630,7 +653,7 @@ def _fit_data(data: _Data, *, domain="hull", inflate=0.05, noise="ellipsoid", ra
         with np.errstate(over="ignore", invalid="ignore"):
             ok = bool(np.isfinite(Y - X @ theta).all())
         if ok:
-            theta, _cov, inl = _trimmed(X, Y, theta, bound_quantile, min_std)
+            theta, _cov, inl = _trimmed(X, Y, theta, bound_quantile, min_std, quantile_method)
     A = theta[:d].T
     b = theta[d]
     R = Y - X @ theta
@@ -663,7 +686,7 @@ def _fit_data(data: _Data, *, domain="hull", inflate=0.05, noise="ellipsoid", ra
             maha = float(np.sqrt(np.max(np.sum(Z * Z, axis=0))))
         else:
             rho = np.sqrt(np.sum(Z * Z, axis=0))
-            maha = float(np.quantile(rho, bound_quantile))
+            maha = float(np.quantile(rho, bound_quantile, method=quantile_method))
             own = rho <= maha
         nz = TruncatedGaussian(cov, max(maha, 1e-3) * radius_margin)
     elif noise == "box":
@@ -671,7 +694,7 @@ def _fit_data(data: _Data, *, domain="hull", inflate=0.05, noise="ellipsoid", ra
         if inl is None:
             top = np.max(np.abs(R), axis=0)
         else:
-            top = np.quantile(np.abs(R), bound_quantile, axis=0)
+            top = np.quantile(np.abs(R), bound_quantile, axis=0, method=quantile_method)
             own = np.all(np.abs(R) <= top, axis=1)
         half = np.maximum(top, 1e-3 * std) * radius_margin
         nz = BoxTruncatedGaussian(std, half)
@@ -822,7 +845,7 @@ def fit_model(trial: Trial, *, domain: str = "hull", inflate: float = 0.05, nois
               radius_margin: float = 1.5, min_std: float = 0.0, smoothing: float = 0.0,
               n_symbols: int | None = None, label: str | None = None,
               dwell: int | None = None, noise_scale: str = "constant", bound: str = "max",
-              bound_quantile: float | None = None) -> LinearPhaseModel | MarkovModel:
+              bound_quantile: float | None = None, quantile_method: str = "linear") -> LinearPhaseModel | MarkovModel:
     r"""The maximum-likelihood model of one trial (see the module notes).
 
     Parameters
@@ -863,6 +886,12 @@ def fit_model(trial: Trial, *, domain: str = "hull", inflate: float = 0.05, nois
     bound_quantile : float, optional
         With ``bound="quantile"`` (required there): the quantile ``q`` in ``(0, 1]``;
         about ``(1 − q) N`` of the trial's transitions fall outside the bound.
+    quantile_method : {"linear", "lower"}, default "linear"
+        With ``bound="quantile"``: how the ``q``-quantile of the radii is read
+        (:func:`numpy.quantile`'s ``method``).  ``"lower"``: the order statistic
+        ``ρ_(⌊q (N − 1)⌋)``, so for ``q < 1`` the largest step never enters the bound
+        (the linear rule interpolates towards it when ``q (N − 1) > N − 2``); the
+        inliers, ``A, b`` and ``Σ`` are the same under both.
 
     Returns
     -------
@@ -930,6 +959,7 @@ def fit_model(trial: Trial, *, domain: str = "hull", inflate: float = 0.05, nois
         raise ValidationError(f"The 'noise' parameter of fit_model must be 'ellipsoid' or 'box'; got {noise!r}.")
     noise_scale = _noise_scale_option(noise_scale, "fit_model")
     bound, bound_quantile = _bound_options(bound, bound_quantile, "fit_model")
+    quantile_method = _quantile_method(quantile_method, bound, "fit_model")
     _bound_compatible(bound, noise_scale, None, trial.observations.ndim == 1, "fit_model")
     dwell = check_buckets(dwell, "fit_model")
     if dwell is not None and trial.observations.ndim != 1:
@@ -942,7 +972,8 @@ def fit_model(trial: Trial, *, domain: str = "hull", inflate: float = 0.05, nois
     _warn_outliers(trial, "fit_model")
     return _fit_data(_trial_data(trial, n_symbols, alphabet, dwell), domain=domain, inflate=inflate, noise=noise,
                      radius_margin=radius_margin, min_std=min_std, smoothing=smoothing, label=label,
-                     noise_scale=noise_scale, bound=bound, bound_quantile=bound_quantile)
+                     noise_scale=noise_scale, bound=bound, bound_quantile=bound_quantile,
+                     quantile_method=quantile_method)
 
 
 def _bound_compatible(bound, noise_scale, obs_noise, symbols, owner):
@@ -1174,7 +1205,7 @@ def _group_pvalue(a: _Data, b: _Data, fixed_point_tol, scaled: float | None = No
 
     ``scaled`` (the ``min_std`` of a ``noise_scale="step"`` fit; None otherwise): the test
     runs on the rows divided by the pooled fit's noise scale (:func:`_scaled_pair`).
-    ``trim`` (``(q, min_std)`` of a ``bound="quantile"`` fit; None otherwise): the test runs
+    ``trim`` (``(q, min_std, quantile_method)`` of a ``bound="quantile"`` fit; None otherwise): the test runs
     on each group's inlier rows (:func:`_inlier_rows`).
     """
     if fixed_point_tol is not None and a.kind == "linear" and \
@@ -1187,7 +1218,7 @@ def _group_pvalue(a: _Data, b: _Data, fixed_point_tol, scaled: float | None = No
     return _pvalue(a, b)
 
 
-def _inlier_rows(data: _Data, q: float, min_std: float) -> _Data:
+def _inlier_rows(data: _Data, q: float, min_std: float, method: str = "linear") -> _Data:
     """``data`` restricted to the inlier transitions of its own trimmed fit (all of them if it cannot be fitted)."""
     theta, rank = _lstsq(data.X, data.Y)
     if rank < data.X.shape[1]:
@@ -1195,7 +1226,7 @@ def _inlier_rows(data: _Data, q: float, min_std: float) -> _Data:
     with np.errstate(over="ignore", invalid="ignore"):
         if not np.isfinite(data.Y - data.X @ theta).all():
             return data
-    _, cov, inl = _trimmed(data.X, data.Y, theta, q, min_std)
+    _, cov, inl = _trimmed(data.X, data.Y, theta, q, min_std, method)
     if cov is None or inl.all():
         return data
     return _Data(data.policy, "linear", data.X[inl], data.Y[inl], data.points)
@@ -1407,7 +1438,8 @@ def fit_bank(trials: TrialSet | Iterable[Trial], *, merge: bool = True, alpha: f
         Seed of the report's fold assignment.
     **fit_kwargs
         Passed to the model fit (``domain``, ``inflate``, ``noise``, ``radius_margin``,
-        ``min_std``, ``smoothing``, ``noise_scale``, ``bound``, ``bound_quantile``; see
+        ``min_std``, ``smoothing``, ``noise_scale``, ``bound``, ``bound_quantile``,
+        ``quantile_method``; see
         :func:`fit_model`).  With ``noise_scale="step"`` the merges test the scale-divided
         rows (module notes, "Step-scaled noise"); it cannot be combined with ``obs_noise``.
         With ``bound="quantile"`` every model is the trimmed fit of its group and the merges
@@ -1513,7 +1545,8 @@ def fit_bank(trials: TrialSet | Iterable[Trial], *, merge: bool = True, alpha: f
                     noise=fit_kwargs.pop("noise", "ellipsoid"), radius_margin=fit_kwargs.pop("radius_margin", 1.5),
                     min_std=fit_kwargs.pop("min_std", 0.0), smoothing=fit_kwargs.pop("smoothing", 0.0),
                     noise_scale=fit_kwargs.pop("noise_scale", "constant"), bound=fit_kwargs.pop("bound", "max"),
-                    bound_quantile=fit_kwargs.pop("bound_quantile", None))
+                    bound_quantile=fit_kwargs.pop("bound_quantile", None),
+                    quantile_method=fit_kwargs.pop("quantile_method", "linear"))
     if fit_kwargs:
         raise ParameterTypeError(f"{owner} got unexpected keyword arguments {sorted(fit_kwargs)}.")
     for key in ("inflate", "min_std"):
@@ -1531,8 +1564,10 @@ def fit_bank(trials: TrialSet | Iterable[Trial], *, merge: bool = True, alpha: f
                               "symbol trials.")
     fit_opts["bound"], fit_opts["bound_quantile"] = _bound_options(fit_opts["bound"], fit_opts["bound_quantile"],
                                                                    owner)
+    fit_opts["quantile_method"] = _quantile_method(fit_opts["quantile_method"], fit_opts["bound"], owner)
     _bound_compatible(fit_opts["bound"], fit_opts["noise_scale"], obs_noise, kinds == {1}, owner)
-    trim = (fit_opts["bound_quantile"], fit_opts["min_std"]) if fit_opts["bound"] == "quantile" else None
+    trim = (fit_opts["bound_quantile"], fit_opts["min_std"], fit_opts["quantile_method"]) \
+        if fit_opts["bound"] == "quantile" else None
     scaled = fit_opts["min_std"] if fit_opts["noise_scale"] == "step" else None
     if scaled is not None and obs_noise is not None:
         raise ValidationError(f"The 'obs_noise' parameter of {owner} is not defined with noise_scale='step' "

@@ -642,3 +642,25 @@ def test_combined_readings_choose_their_weight_on_calibration_trials(small):
             assert np.mean(v["correct"]) == pytest.approx(v["accuracy"])
             if c["weight"] == 0.0:          # the final point's 5-NN itself
                 assert v["correct"] == ctrl["object_identity"]["final_point_knn"]["correct"]
+
+
+def test_lower_quantile_grid_is_recorded_and_refused_without_the_trimmed_bound():
+    from ctxfilter.experiments.grasp import _bank_grid, reproduce_grasp
+
+    grid, choosable = _bank_grid("constant", "quantile", "lower")
+    assert "quantile_method" not in grid[0] and all(grid[i]["quantile_method"] == "lower" for i in choosable)
+    assert all("quantile_method" not in cfg for cfg in _bank_grid("constant", "quantile")[0])
+    with pytest.raises(cf.ValidationError, match="'quantile_method' parameter of reproduce_grasp applies to "
+                                                 "bound='quantile'"):
+        reproduce_grasp(seed=1, n_model_trials=4, n_calibration=10, n_test=10, quantile_method="lower",
+                        progress=False)
+    with pytest.raises(cf.ValidationError, match="'quantile_method' parameter of reproduce_grasp must be one of"):
+        reproduce_grasp(seed=1, n_model_trials=4, n_calibration=10, n_test=10, bound="quantile",
+                        quantile_method="midpoint", progress=False)
+    r = reproduce_grasp(seed=1, n_model_trials=4, n_calibration=10, n_test=10, bound="quantile",
+                        quantile_method="lower", progress=False)
+    assert r["settings"]["quantile_method"] == "lower"
+    for c in r["calibration"].values():
+        assert c["config"]["quantile_method"] == "lower"
+    for v in r["controllers"].values():
+        assert "quantile_method" not in v["object_naming"]["baseline_lookup"]["config"]

@@ -23,8 +23,8 @@ def _trial(seed, T=60, A=ROT, b=(0.1, -0.05), std=0.01, jump=None, at=5):
     return cf.Trial(np.array(y), policy=0)
 
 
-def _reference(Y0, Y1, q, min_std, steps=10):
-    """Plain NumPy twin of the trimmed fit: C-steps with explicit inverses."""
+def _reference(Y0, Y1, q, min_std, steps=10, method="linear"):
+    """Plain NumPy twin of the trimmed fit: C-steps with explicit inverses (``method``: how the radius is read)."""
     N, d = Y0.shape
     X = np.hstack([Y0, np.ones((N, 1))])
     theta = np.linalg.lstsq(X, Y1, rcond=None)[0]
@@ -49,7 +49,11 @@ def _reference(Y0, Y1, q, min_std, steps=10):
         R = Y1 - X @ theta
         C = cov_of(R[inl])
     rho = radii(R, C)
-    return theta[:d].T, theta[d], C, rho <= np.quantile(rho, q), float(np.quantile(rho, q))
+    if method == "lower":           # the order statistic rho_(floor(q (N - 1))), by a plain sort
+        radius = float(np.sort(rho)[int(np.floor(q * (N - 1) + 1e-12))])
+    else:
+        radius = float(np.quantile(rho, q))
+    return theta[:d].T, theta[d], C, rho <= np.quantile(rho, q), radius
 
 
 @settings(max_examples=40, deadline=None)
@@ -183,3 +187,89 @@ def test_trimmed_fit_checks_its_input():
         trimmed_fit(y[:-1], y[2:], 0.9)
     with pytest.raises(cf.ValidationError, match="rank"):
         trimmed_fit(np.ones((10, 2)), np.ones((10, 2)), 0.9)
+
+
+# ----------------------------------------------------------------------------- quantile_method="lower" (§13)
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10_000), q=st.sampled_from([0.5, 0.7, 0.8, 0.9, 0.95, 1.0]),
+       T=st.integers(6, 60), jump=st.floats(0.0, 50.0))
+def test_lower_quantile_matches_a_numpy_twin_and_keeps_the_fit(seed, q, T, jump):
+    """trimmed_fit(method="lower"): the NumPy twin's order statistic; A, b, Σ and the inliers of the linear rule."""
+    tr = _trial(seed, T=T, jump=np.array([jump, -jump]), at=1 + seed % (T - 1))
+    y = tr.observations
+    A, b, C, inl, rad = trimmed_fit(y[:-1], y[1:], q, min_std=1e-4, method="lower")
+    rA, rb, rC, rinl, rrad = _reference(y[:-1], y[1:], q, 1e-4, method="lower")
+    np.testing.assert_allclose(A, rA, rtol=1e-7, atol=1e-9)
+    np.testing.assert_allclose(C, rC, rtol=1e-7, atol=1e-14)
+    assert np.array_equal(inl, rinl)
+    assert rad == pytest.approx(rrad, rel=1e-7)
+    lA, lb, lC, linl, lrad = trimmed_fit(y[:-1], y[1:], q, min_std=1e-4)
+    assert np.array_equal(A, lA) and np.array_equal(b, lb) and np.array_equal(C, lC) and np.array_equal(inl, linl)
+    assert rad <= lrad
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 10_000), q=st.sampled_from([0.5, 0.75, 0.9]), T=st.integers(6, 40),
+       noise=st.sampled_from(["ellipsoid", "box"]))
+def test_lower_quantile_bound_of_fit_model_against_numpy(seed, q, T, noise):
+    tr = _trial(seed, T=T, jump=np.array([3.0, 2.0]), at=2)
+    y = tr.observations
+    m = cf.fit_model(tr, bound="quantile", bound_quantile=q, quantile_method="lower", min_std=1e-4, noise=noise)
+    A, b, C, inl, rad = _reference(y[:-1], y[1:], q, 1e-4, method="lower")
+    np.testing.assert_allclose(m.A, A, rtol=1e-7, atol=1e-9)
+    if noise == "ellipsoid":
+        assert m.noise.radius == pytest.approx(1.5 * max(rad, 1e-3), rel=1e-6)
+    else:
+        R = y[1:] - (y[:-1] @ A.T + b)
+        top = np.sort(np.abs(R), axis=0)[int(np.floor(q * (T - 1) + 1e-12))]
+        np.testing.assert_allclose(m.noise.half_width, 1.5 * np.maximum(top, 1e-3 * np.sqrt(np.diag(C))),
+                                   rtol=1e-6)
+        own = np.all(np.abs(R) <= top, axis=1)
+        assert np.all(np.isfinite(m.logpdf(y[:-1], y[1:])[own]))       # within the per-coordinate order statistics
+    if noise == "ellipsoid":          # its own j + 1 smallest radii (one fewer at rounding)
+        assert np.isfinite(m.logpdf(y[:-1], y[1:])).sum() >= int(np.floor(q * (T - 1)))
+
+
+def test_lower_quantile_keeps_the_largest_step_out_of_a_short_trials_bound():
+    """§10.1's case: 8 transitions, q = 0.9 — the linear rule interpolates towards the largest radius,
+    the lower rule is the second largest."""
+    tr = _trial(5, T=8, std=0.01, jump=np.array([2.0, -2.0]), at=4)
+    y = tr.observations
+    *_, rad_lin = trimmed_fit(y[:-1], y[1:], 0.9, min_std=1e-4)
+    A, b, C, inl, rad_low = trimmed_fit(y[:-1], y[1:], 0.9, min_std=1e-4, method="lower")
+    R = y[1:] - (y[:-1] @ A.T + b)
+    rho = np.sort(np.sqrt(np.einsum("ti,ij,tj->t", R, np.linalg.inv(C), R)))
+    assert rho[-1] > 2 * rho[-2]                              # one step far off the others
+    assert rad_low == pytest.approx(rho[-2], rel=1e-9)        # floor(0.9 * 7) = 6: the second largest
+    assert rad_lin == pytest.approx(rho[-2] + 0.3 * (rho[-1] - rho[-2]), rel=1e-9) and rad_lin > rad_low
+    m = cf.fit_model(tr, bound="quantile", bound_quantile=0.9, quantile_method="lower", min_std=1e-4)
+    assert not np.isfinite(m.logpdf(y[3:4], y[4:5])).all()   # the big step is outside its own model's bound
+
+
+def test_lower_quantile_bank_merges_as_the_linear_one():
+    trials = [_trial(s, T=30, jump=np.array([2.0, 2.0]) if s % 2 else None, at=3 + s) for s in range(6)]
+    a = cf.fit_bank(trials, min_std=1e-4, bound="quantile", bound_quantile=0.75)
+    b = cf.fit_bank(trials, min_std=1e-4, bound="quantile", bound_quantile=0.75, quantile_method="lower")
+    assert a.sources == b.sources
+    for ma, mb in zip(a.models, b.models):
+        assert np.array_equal(ma.A, mb.A) and mb.noise.radius <= ma.noise.radius
+
+
+@pytest.mark.parametrize("kwargs, err, match", [
+    (dict(bound="quantile", bound_quantile=0.9, quantile_method="nearest"), cf.ValidationError,
+     r"'quantile_method' parameter of fit_model must be one of \('linear', 'lower'\); got 'nearest'"),
+    (dict(bound="quantile", bound_quantile=0.9, quantile_method=1), cf.ValidationError,
+     "'quantile_method' parameter of fit_model must be one of"),
+    (dict(quantile_method="lower"), cf.ValidationError,
+     "'quantile_method' parameter of fit_model applies to bound='quantile'"),
+])
+def test_bad_quantile_method_is_clear(kwargs, err, match):
+    tr = _trial(0)
+    with pytest.raises(err, match=match):
+        cf.fit_model(tr, **kwargs)
+    with pytest.raises(err, match=match.replace("fit_model", "fit_bank")):
+        cf.fit_bank([tr], **kwargs)
+    y = tr.observations
+    with pytest.raises(cf.ValidationError, match="'method' parameter of trimmed_fit must be one of"):
+        trimmed_fit(y[:-1], y[1:], 0.9, method="higher")

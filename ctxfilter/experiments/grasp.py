@@ -72,7 +72,7 @@ from ..bank import ModelBank
 from ..envs.grasp import GraspEnv, GraspParams, grasp_controllers, phase_of
 from ..errors import ValidationError
 from ..filter import ContextRegistry, filter_batch
-from ..fitting import DegenerateTrialError, fit_bank, fit_model, segment_trial
+from ..fitting import QUANTILE_METHODS, DegenerateTrialError, fit_bank, fit_model, segment_trial
 from ..graph import ContextGraph
 from ..plotting import plot_phase_portraits
 from ..rl.adapters import CHOICE_POINTS, OptionsWrapper
@@ -670,6 +670,8 @@ def _config_key(cfg, window, on_empty="reset"):
            "noise_scale": cfg.get("noise_scale", "constant")}
     if cfg.get("bound", "max") != "max":
         key.update(bound=cfg["bound"], bound_quantile=cfg["bound_quantile"], on_empty=on_empty)
+        if cfg.get("quantile_method", "linear") != "linear":
+            key["quantile_method"] = cfg["quantile_method"]
     return key
 
 
@@ -680,16 +682,18 @@ BOUND_QUANTILES = (0.5, 0.75, 0.9)
 ON_EMPTY_RULES = ("reset", "skip")
 
 
-def _bank_grid(noise_scale, bound="max"):
+def _bank_grid(noise_scale, bound="max", quantile_method="linear"):
     """The bank configurations and which of them the calibration may choose.
 
     ``"constant"``: ``BANK_GRID`` (today's); ``"step"``: the baseline (index 0, a reference,
     never chosen) then ``BANK_GRID`` with step-scaled noise; ``"both"``: both grids, any.
     ``bound="quantile"`` (with constant noise): the baseline (index 0, never chosen) then
-    ``BANK_GRID`` with the trimmed bound at each of ``BOUND_QUANTILES``."""
+    ``BANK_GRID`` with the trimmed bound at each of ``BOUND_QUANTILES`` (its quantile read by
+    ``quantile_method``, :func:`~ctxfilter.fit_model`)."""
     const = [dict(cfg, noise_scale="constant") for cfg in BANK_GRID]
     if bound == "quantile":
-        trimmed = [dict(cfg, noise_scale="constant", bound="quantile", bound_quantile=q)
+        method = {} if quantile_method == "linear" else {"quantile_method": quantile_method}
+        trimmed = [dict(cfg, noise_scale="constant", bound="quantile", bound_quantile=q, **method)
                    for q in BOUND_QUANTILES for cfg in BANK_GRID]
         return [const[0]] + trimmed, list(range(1, len(trimmed) + 1))
     step = [dict(cfg, noise_scale="step") for cfg in BANK_GRID]
@@ -700,7 +704,7 @@ def _bank_grid(noise_scale, bound="max"):
     return const + step, list(range(len(const) + len(step)))
 
 
-def _calibrate(sets, objects, min_std, say, noise_scale="constant", bound="max"):
+def _calibrate(sets, objects, min_std, say, noise_scale="constant", bound="max", quantile_method="linear"):
     """Every reading's (bank configuration, window) chosen by its mean calibration accuracy over both controllers.
 
     Lookup readings are scored by two-fold cross-validation within the calibration trials;
@@ -712,7 +716,7 @@ def _calibrate(sets, objects, min_std, say, noise_scale="constant", bound="max")
     model_trials = list(sets["model"])
     scores = {r: [] for r in READINGS}
     banks = []
-    grid, choosable = _bank_grid(noise_scale, bound)
+    grid, choosable = _bank_grid(noise_scale, bound, quantile_method)
     rules = ON_EMPTY_RULES if bound == "quantile" else ("reset",)
     for cfg in grid:
         bank = fit_bank(model_trials, on_degenerate="skip", min_std=min_std, **cfg)
@@ -757,7 +761,7 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
                     params=None, min_std: float = 1e-3, composite: bool = False, n_learning: int = 1500,
                     choices=("tick", "context", "termination", "context-window"), n_eval: int = 300,
                     composite_bank: str = "calibrated", noise_scale: str = "constant", bound: str = "max",
-                    progress: bool = True, log=None) -> dict:
+                    quantile_method: str = "linear", progress: bool = True, log=None) -> dict:
     """Run the grasp experiment; returns a JSON-ready dict (see the module notes).
 
     Parameters
@@ -807,6 +811,10 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
         ``BOUND_QUANTILES``, and for the since-reset readings the filter's ``on_empty``
         rule among ``ON_EMPTY_RULES``, all chosen per reading on the calibration trials
         (docs/grasp.md §10); needs ``noise_scale="constant"``.
+    quantile_method : {"linear", "lower"}
+        With ``bound="quantile"``: how the trimmed banks read the quantile of the radii
+        (``fit_bank(..., quantile_method=...)``; ``"lower"``: an order statistic, never
+        the largest radius; docs/grasp.md §13).
     progress : bool
         Progress bars (on a terminal).
     log : callable, optional
@@ -851,6 +859,12 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
     if bound == "quantile" and noise_scale != "constant":
         raise ValidationError(f"The 'bound' parameter of {owner}: bound='quantile' needs noise_scale='constant'; "
                               f"got noise_scale={noise_scale!r}.")
+    if quantile_method not in QUANTILE_METHODS:
+        raise ValidationError(f"The 'quantile_method' parameter of {owner} must be one of {QUANTILE_METHODS}; got "
+                              f"{quantile_method!r}.")
+    if quantile_method != "linear" and bound != "quantile":
+        raise ValidationError(f"The 'quantile_method' parameter of {owner} applies to bound='quantile'; got "
+                              f"quantile_method={quantile_method!r} with bound={bound!r}.")
     say = log or (lambda text: None)
     t0 = time.perf_counter()
     ctrls = grasp_controllers()
@@ -863,7 +877,7 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
         sets[name] = parts[0] + parts[1]
         say(f"sampled {len(sets[name])} {name} trials ({n} per controller) [{time.perf_counter() - t0:.1f} s]")
 
-    chosen, banks, window_of, grid = _calibrate(sets, objects, min_std, say, noise_scale, bound)
+    chosen, banks, window_of, grid = _calibrate(sets, objects, min_std, say, noise_scale, bound, quantile_method)
     say(f"calibrated the bank and the window on the calibration trials [{time.perf_counter() - t0:.1f} s]")
     bank = banks[chosen["reset_lookup"]["bank"]]
     say(f"fitted {len(bank)} models from {len(sets['model'])} trials [{time.perf_counter() - t0:.1f} s]")
@@ -1001,6 +1015,7 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
         "seed": seed,
         "settings": {"n_model_trials": n_model_trials, "n_calibration": n_calibration, "n_test": n_test,
                      "min_std": min_std, "noise_scale": noise_scale, "bound": bound,
+                     "quantile_method": quantile_method,
                      "params": {k: (list(v) if isinstance(v, tuple) else v)
                                 for k, v in params.__dict__.items()}},
         "n_models": len(bank),
