@@ -465,6 +465,7 @@ def _fit_step_scale(R: np.ndarray, ell: np.ndarray, min_std: float) -> float:
 BOUNDS = ("max", "quantile")
 #: ``bound="quantile"``: how the ``q``-quantile of the radii is read (:func:`numpy.quantile`'s ``method``).
 QUANTILE_METHODS = ("linear", "lower")
+QuantileMethod = Literal["linear", "lower"]
 TRIM_STEPS = 10       # concentration steps of the trimmed fit (bound="quantile") at most
 
 
@@ -484,7 +485,8 @@ def _cov_of(R: np.ndarray, min_std: float) -> np.ndarray:
     return 0.5 * (cov + cov.T)
 
 
-def _trimmed(X: np.ndarray, Y: np.ndarray, theta: np.ndarray, q: float, min_std: float, method: str = "linear"):
+def _trimmed(X: np.ndarray, Y: np.ndarray, theta: np.ndarray, q: float, min_std: float,
+             method: QuantileMethod = "linear"):
     """Concentration steps of the trimmed fit (module notes); returns ``(theta, cov, inliers)``.
 
     ``cov`` is None when a covariance is not positive definite (the caller reports it)."""
@@ -513,7 +515,8 @@ def _trimmed(X: np.ndarray, Y: np.ndarray, theta: np.ndarray, q: float, min_std:
     return theta, cov, rho <= np.quantile(rho, q, method=method)
 
 
-def trimmed_fit(Y0: ArrayLike, Y1: ArrayLike, q: float, *, min_std: float = 0.0, method: str = "linear") -> tuple:
+def trimmed_fit(Y0: ArrayLike, Y1: ArrayLike, q: float, *, min_std: float = 0.0,
+                method: QuantileMethod = "linear") -> tuple:
     r"""The trimmed least-squares fit of ``y_{t+1} = A y_t + b + w`` behind ``bound="quantile"``.
 
     Parameters
@@ -1218,7 +1221,7 @@ def _group_pvalue(a: _Data, b: _Data, fixed_point_tol, scaled: float | None = No
     return _pvalue(a, b)
 
 
-def _inlier_rows(data: _Data, q: float, min_std: float, method: str = "linear") -> _Data:
+def _inlier_rows(data: _Data, q: float, min_std: float, method: QuantileMethod = "linear") -> _Data:
     """``data`` restricted to the inlier transitions of its own trimmed fit (all of them if it cannot be fitted)."""
     theta, rank = _lstsq(data.X, data.Y)
     if rank < data.X.shape[1]:
