@@ -28,7 +28,12 @@
    trials) — next to the baseline bank's readings and two references under the same
    protocol: the majority object (chance) and the 5 nearest calibration trials in the
    final phase point ``(eps, d eps)`` (what the error alone tells); also the 5 nearest
-   among the calibration trials that ended in the *same* context.  The *catch-all
+   among the calibration trials that ended in the *same* context.  Two *combined* readings
+   (``reset_point``, ``window_point``; docs/grasp.md §12) read the since-reset or windowed
+   final context together with the final point: the object maximising
+   ``log share_5NN(o) + lam * log share_context(o)`` (both shares add-one smoothed; ``lam``
+   chosen on the calibration trials among ``POINT_WEIGHTS``, ``lam = 0`` being the 5-NN
+   itself) — whether the context adds to what the final point tells.  The *catch-all
    statistic* (``catch_all``) is the largest share of final context sets that one model
    is in, with that model's noise bound.
 5. **Calibration** — each reading's bank configuration (and window) is the one with the
@@ -67,7 +72,7 @@ from ..bank import ModelBank
 from ..envs.grasp import GraspEnv, GraspParams, grasp_controllers, phase_of
 from ..errors import ValidationError
 from ..filter import ContextRegistry, filter_batch
-from ..fitting import DegenerateTrialError, fit_bank, fit_model, segment_trial
+from ..fitting import QUANTILE_METHODS, DegenerateTrialError, fit_bank, fit_model, segment_trial
 from ..graph import ContextGraph
 from ..plotting import plot_phase_portraits
 from ..rl.adapters import CHOICE_POINTS, OptionsWrapper
@@ -529,6 +534,63 @@ def _correct(guesses, trials, fallback) -> list:
     return [int((fallback if g is None else g) == t.annotations["object"]) for g, t in zip(guesses, trials)]
 
 
+#: The combined readings (docs/grasp.md §12): the final context's lookup together with the final
+#: point's 5-NN, ``name -> the lookup reading whose bank, window and filter rule it reads``.
+POINT_READINGS = {"reset_point": "reset_lookup", "window_point": "window_lookup"}
+#: The weights ``lam`` of the context's lookup against the final point's 5-NN the calibration chooses among;
+#: ``lam = 0`` is the 5-NN itself.
+POINT_WEIGHTS = (0.0, 0.25, 0.5, 1.0, 2.0, 4.0)
+POINT_KNN = 5
+
+
+def _name_by_context_and_point(calib, calib_res, test, test_res, objects, overall, weights, k_nn=POINT_KNN):
+    """Per weight ``lam`` of ``weights``, per test trial: the object maximising
+    ``log((v_o + 1) / (k + n)) + lam * log((c_o + 1) / (m + n))``.
+
+    ``v_o``: the trial's ``k_nn`` nearest calibration trials in the final phase point that probed
+    object ``o``; ``c_o``: the calibration trials that ended in the trial's final context set and
+    probed ``o`` (``m`` of them in all; an unseen set gives every object the same term); ``n``:
+    the number of objects (add-one smoothing of both shares).  Ties go to the more frequent
+    object overall, then to the first listed, as in the 5-NN; so ``lam = 0`` names what the
+    final point's ``k_nn``-NN names.  Returns ``{lam: [object per test trial]}``."""
+    X = np.array([_final_point(t) for t in calib])
+    y = [t.annotations["object"] for t in calib]
+    by_ctx = {}
+    for t, r in zip(calib, calib_res):
+        by_ctx.setdefault(_context_at(r, -1), Counter())[t.annotations["object"]] += 1
+    n_obj = len(objects)
+    out = {lam: [] for lam in weights}
+    for t, r in zip(test, test_res):
+        d = np.linalg.norm(X - _final_point(t), axis=1)
+        votes = Counter(y[i] for i in np.argsort(d, kind="stable")[:k_nn])
+        ctx = by_ctx.get(_context_at(r, -1), Counter())
+        m = sum(ctx.values())
+        knn_term = {o: np.log((votes[o] + 1.0) / (k_nn + n_obj)) for o in objects}
+        ctx_term = {o: np.log((ctx[o] + 1.0) / (m + n_obj)) for o in objects}
+        for lam in weights:
+            # rounded, so that equal count pairs tie exactly whatever the order of the float sums
+            out[lam].append(max(objects, key=lambda o: (round(float(knn_term[o] + lam * ctx_term[o]), 12),
+                                                        overall[o], -objects.index(o))))
+    return out
+
+
+def _point_cv(calib, calib_res, objects, weights) -> np.ndarray:
+    """Per weight, the accuracy of the combined reading on the calibration trials by two-fold
+    cross-validation (the halves of :func:`_lookup_cv`: lookup and nearest trials from one half,
+    scored on the other)."""
+    folds = [list(range(0, len(calib), 2)), list(range(1, len(calib), 2))]
+    hits = np.zeros(len(weights))
+    for a, b in (folds, folds[::-1]):
+        ca, cb = [calib[i] for i in a], [calib[i] for i in b]
+        if not ca or not cb:
+            continue
+        overall = Counter(t.annotations["object"] for t in ca)
+        g = _name_by_context_and_point(ca, [calib_res[i] for i in a], cb, [calib_res[i] for i in b], objects,
+                                       overall, weights)
+        hits += [_hits(g[lam], cb, None) for lam in weights]
+    return hits / len(calib)
+
+
 def _filter_stats(results) -> dict:
     """Per trial on average: on-empty restarts and skipped observations; the share of trials with any of either."""
     n = max(len(results), 1)
@@ -608,6 +670,8 @@ def _config_key(cfg, window, on_empty="reset"):
            "noise_scale": cfg.get("noise_scale", "constant")}
     if cfg.get("bound", "max") != "max":
         key.update(bound=cfg["bound"], bound_quantile=cfg["bound_quantile"], on_empty=on_empty)
+        if cfg.get("quantile_method", "linear") != "linear":
+            key["quantile_method"] = cfg["quantile_method"]
     return key
 
 
@@ -618,16 +682,18 @@ BOUND_QUANTILES = (0.5, 0.75, 0.9)
 ON_EMPTY_RULES = ("reset", "skip")
 
 
-def _bank_grid(noise_scale, bound="max"):
+def _bank_grid(noise_scale, bound="max", quantile_method="linear"):
     """The bank configurations and which of them the calibration may choose.
 
     ``"constant"``: ``BANK_GRID`` (today's); ``"step"``: the baseline (index 0, a reference,
     never chosen) then ``BANK_GRID`` with step-scaled noise; ``"both"``: both grids, any.
     ``bound="quantile"`` (with constant noise): the baseline (index 0, never chosen) then
-    ``BANK_GRID`` with the trimmed bound at each of ``BOUND_QUANTILES``."""
+    ``BANK_GRID`` with the trimmed bound at each of ``BOUND_QUANTILES`` (its quantile read by
+    ``quantile_method``, :func:`~ctxfilter.fit_model`)."""
     const = [dict(cfg, noise_scale="constant") for cfg in BANK_GRID]
     if bound == "quantile":
-        trimmed = [dict(cfg, noise_scale="constant", bound="quantile", bound_quantile=q)
+        method = {} if quantile_method == "linear" else {"quantile_method": quantile_method}
+        trimmed = [dict(cfg, noise_scale="constant", bound="quantile", bound_quantile=q, **method)
                    for q in BOUND_QUANTILES for cfg in BANK_GRID]
         return [const[0]] + trimmed, list(range(1, len(trimmed) + 1))
     step = [dict(cfg, noise_scale="step") for cfg in BANK_GRID]
@@ -638,7 +704,7 @@ def _bank_grid(noise_scale, bound="max"):
     return const + step, list(range(len(const) + len(step)))
 
 
-def _calibrate(sets, objects, min_std, say, noise_scale="constant", bound="max"):
+def _calibrate(sets, objects, min_std, say, noise_scale="constant", bound="max", quantile_method="linear"):
     """Every reading's (bank configuration, window) chosen by its mean calibration accuracy over both controllers.
 
     Lookup readings are scored by two-fold cross-validation within the calibration trials;
@@ -650,7 +716,7 @@ def _calibrate(sets, objects, min_std, say, noise_scale="constant", bound="max")
     model_trials = list(sets["model"])
     scores = {r: [] for r in READINGS}
     banks = []
-    grid, choosable = _bank_grid(noise_scale, bound)
+    grid, choosable = _bank_grid(noise_scale, bound, quantile_method)
     rules = ON_EMPTY_RULES if bound == "quantile" else ("reset",)
     for cfg in grid:
         bank = fit_bank(model_trials, on_degenerate="skip", min_std=min_std, **cfg)
@@ -695,7 +761,7 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
                     params=None, min_std: float = 1e-3, composite: bool = False, n_learning: int = 1500,
                     choices=("tick", "context", "termination", "context-window"), n_eval: int = 300,
                     composite_bank: str = "calibrated", noise_scale: str = "constant", bound: str = "max",
-                    progress: bool = True, log=None) -> dict:
+                    quantile_method: str = "linear", progress: bool = True, log=None) -> dict:
     """Run the grasp experiment; returns a JSON-ready dict (see the module notes).
 
     Parameters
@@ -745,6 +811,10 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
         ``BOUND_QUANTILES``, and for the since-reset readings the filter's ``on_empty``
         rule among ``ON_EMPTY_RULES``, all chosen per reading on the calibration trials
         (docs/grasp.md §10); needs ``noise_scale="constant"``.
+    quantile_method : {"linear", "lower"}
+        With ``bound="quantile"``: how the trimmed banks read the quantile of the radii
+        (``fit_bank(..., quantile_method=...)``; ``"lower"``: an order statistic, never
+        the largest radius; docs/grasp.md §13).
     progress : bool
         Progress bars (on a terminal).
     log : callable, optional
@@ -789,6 +859,12 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
     if bound == "quantile" and noise_scale != "constant":
         raise ValidationError(f"The 'bound' parameter of {owner}: bound='quantile' needs noise_scale='constant'; "
                               f"got noise_scale={noise_scale!r}.")
+    if quantile_method not in QUANTILE_METHODS:
+        raise ValidationError(f"The 'quantile_method' parameter of {owner} must be one of {QUANTILE_METHODS}; got "
+                              f"{quantile_method!r}.")
+    if quantile_method != "linear" and bound != "quantile":
+        raise ValidationError(f"The 'quantile_method' parameter of {owner} applies to bound='quantile'; got "
+                              f"quantile_method={quantile_method!r} with bound={bound!r}.")
     say = log or (lambda text: None)
     t0 = time.perf_counter()
     ctrls = grasp_controllers()
@@ -801,7 +877,7 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
         sets[name] = parts[0] + parts[1]
         say(f"sampled {len(sets[name])} {name} trials ({n} per controller) [{time.perf_counter() - t0:.1f} s]")
 
-    chosen, banks, window_of, grid = _calibrate(sets, objects, min_std, say, noise_scale, bound)
+    chosen, banks, window_of, grid = _calibrate(sets, objects, min_std, say, noise_scale, bound, quantile_method)
     say(f"calibrated the bank and the window on the calibration trials [{time.perf_counter() - t0:.1f} s]")
     bank = banks[chosen["reset_lookup"]["bank"]]
     say(f"fitted {len(bank)} models from {len(sets['model'])} trials [{time.perf_counter() - t0:.1f} s]")
@@ -828,6 +904,25 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
         key = (id(b), window, on_empty)
         if key not in runs:
             runs[key] = filtered(b, window, on_empty)
+
+    # the combined readings' weight, chosen on the calibration trials alone (mean over both controllers)
+    point_cal = {}
+    for name, base in POINT_READINGS.items():
+        b, window, _, on_empty = readings[base]
+        rr = runs[(id(b), window, on_empty)]
+        per = {}
+        for p, cname in CONTROLLER_NAMES.items():
+            calib = [t for t in sets["calibration"] if t.policy == p]
+            c_res = [r for t, r in zip(sets["calibration"], rr["calibration"]) if t.policy == p]
+            per[cname] = _point_cv(calib, c_res, objects, POINT_WEIGHTS)
+        mean = np.mean(list(per.values()), axis=0)
+        i = int(np.argmax(mean))            # ties to the smaller weight (the first maximum)
+        point_cal[name] = {"base": base, "weight": POINT_WEIGHTS[i], "calibration_accuracy": float(mean[i]),
+                           "calibration_accuracy_by_weight": {str(w): float(a) for w, a in zip(POINT_WEIGHTS, mean)},
+                           "calibration_accuracy_per_controller": {c: float(v[i]) for c, v in per.items()},
+                           "k_nn": POINT_KNN, "config": chosen[base]["config"]}
+        say(f"calibrated {name}: weight {POINT_WEIGHTS[i]} of the context's lookup against the final point's "
+            f"{POINT_KNN}-NN on {base}'s bank (calibration accuracy {mean[i]:.3f}; 5-NN alone {mean[0]:.3f})")
 
     controllers = {}
     for p, cname in CONTROLLER_NAMES.items():
@@ -878,6 +973,18 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
             if name in ("baseline_lookup", "reset_lookup", "window_lookup"):
                 controllers[cname]["catch_all"][name.split("_")[0]] = {**_catch_all(b, p, t_res),
                                                                        "config": _config_key(cfg, window, on_empty)}
+        for name, pc in point_cal.items():
+            b, window, _, on_empty = readings[pc["base"]]
+            rr = runs[(id(b), window, on_empty)]
+            c_res = [r for t, r in zip(sets["calibration"], rr["calibration"]) if t.policy == p]
+            t_res = [r for t, r in zip(sets["test"], rr["test"]) if t.policy == p]
+            g = _name_by_context_and_point(calib, c_res, test, t_res, objects, overall, (pc["weight"],))
+            correct = _correct(g[pc["weight"]], test, fallback)
+            h = int(sum(correct))
+            controllers[cname]["object_naming"][name] = {
+                "accuracy": h / len(test), "ci95": wilson_interval(h, len(test)), "n_trials": len(test),
+                "config": {**pc["config"], "point_weight": pc["weight"], "k_nn": POINT_KNN},
+                "models": len(b.indices(p)), "correct": correct, "filter": _filter_stats(t_res)}
         say(f"{cname}: {controllers[cname]['models']} models, {controllers[cname]['context_sets']} context sets")
     comp, by_learning = None, None
     if composite:
@@ -908,11 +1015,13 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
         "seed": seed,
         "settings": {"n_model_trials": n_model_trials, "n_calibration": n_calibration, "n_test": n_test,
                      "min_std": min_std, "noise_scale": noise_scale, "bound": bound,
+                     "quantile_method": quantile_method,
                      "params": {k: (list(v) if isinstance(v, tuple) else v)
                                 for k, v in params.__dict__.items()}},
         "n_models": len(bank),
         "bank_config": _config_key(grid[_index_of(banks, bank)], None),
         "calibration": {r: {k: v for k, v in c.items() if k != "bank"} for r, c in chosen.items()},
+        "point_calibration": point_cal,
         "controllers": controllers,
         "composite": comp,
         "composite_by_learning": by_learning,
