@@ -59,7 +59,7 @@ from . import _jit
 from . import _kernels as K
 from . import _validate as V
 from ._compare import fields_equal
-from ._packing import decode_symbol, frozen, kernel_arrays, writable
+from ._packing import bank_bytes, decode_symbol, frozen, kernel_arrays, writable
 from ._window import WindowState, ring_rows, window_run
 from .bank import ModelBank
 from .effective import check_obs_noise, effective_bank
@@ -208,6 +208,21 @@ def _bank_kernel_arrays(bank):
     with _STEP_LOCK:
         _KARRAYS[bank] = (pk, karr)
     return karr
+
+
+_KBYTES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _bank_bytes(bank, pk):
+    """:func:`~ctxfilter._packing.bank_bytes` of ``pk`` (``bank``'s kernel arrays), cached per bank (held weakly)."""
+    with _STEP_LOCK:
+        hit = _KBYTES.get(bank)
+    if hit is not None and hit[0] is pk.P and hit[1] is pk.logT and hit[2] is pk.dom:
+        return hit[3]
+    kb = bank_bytes(pk.P, pk.logT, pk.dom)
+    with _STEP_LOCK:
+        _KBYTES[bank] = (pk.P, pk.logT, pk.dom, kb)
+    return kb
 
 
 def _build_step_banks(bank, obs_noise, max_skips):
@@ -495,6 +510,27 @@ _DENSE_MAX = 32768
 _PLANE_MAX = 2 ** 62
 _STACK = K.PAIRWISE_STACK
 _EMPTY_RAISE = K.EMPTY_RAISE
+# run()'s kernels called through their compiled entry points (the dispatcher's typing of every argument skipped):
+# resolved at the first call from the types of its arguments, which the callers keep fixed (their own buffers
+# and a trajectory checked to be a C-contiguous, aligned, writable float64 array); the dispatcher if numba's
+# compiled overloads are not where they are expected
+_ENTRIES: dict = {}
+
+
+def _first_call(name, args):
+    """Call kernel ``K.<name>`` through numba's dispatcher, then keep its compiled entry point for ``args``' types."""
+    disp = getattr(K, name)
+    out = disp(*args)
+    try:
+        import numba
+        cres = disp.overloads.get(tuple(numba.typeof(a) for a in args))
+        entry = cres.entry_point if cres is not None else None
+    except Exception:                # numba's internals moved: the dispatcher, always right
+        entry = None
+    _ENTRIES[name] = entry if callable(entry) else disp
+    return out
+
+
 _NO_STEPS = np.zeros(0, dtype=np.int64)     # shared by every result without change points: read-only
 _NO_STEPS.setflags(write=False)
 
@@ -648,14 +684,16 @@ def _set_keys(pol, traj_of_seg, seg_masks, n):
 class _Batch:
     """The whole-batch kernel outputs behind the results of one :func:`_build_results` call.
 
-    Read-only once built: a result's field is computed from it the first time it is read
-    (:class:`_FromBatch`) and kept in the result's ``__dict__``.  The per-trajectory step
-    lists (change points, restarts, skipped steps) are found for the whole batch at the
-    first request of each; a race between threads computes equal values twice.
+    Read-only once built: a result's fields are taken from it the first time one of them
+    is read (:class:`_FromBatch`) and kept in the result's ``__dict__``.  The first such
+    request of any result makes every result's fields at once, one list per field
+    (:meth:`_columns`: slices of the shared arrays and small dicts, the per-step lists
+    found for the whole batch; about a microsecond per result, a third of making them one
+    result at a time); a race between threads makes equal values twice.
     """
 
     __slots__ = ("offsets", "seg_base", "nsegs", "seg_id", "sets", "seg", "mu", "ll", "restarts", "skipped",
-                 "log_b", "_ids", "_steps")
+                 "log_b", "_ids", "_steps", "_rows")
 
     def __init__(self, offsets, seg_base, nsegs, seg_id, sets, seg, mu, ll, restarts, skipped, log_b):
         self.offsets = offsets.tolist()
@@ -671,23 +709,63 @@ class _Batch:
         self.log_b = log_b
         self._ids = None
         self._steps = {}
+        self._rows = None
 
-    def context_ids(self, i):
+    def columns(self):
+        """Every result's lazy fields (:meth:`_columns`), made at the first request."""
+        cols = self._rows
+        if cols is None:
+            cols = self._rows = self._columns()
+        return cols
+
+    def _all_ids(self):
         ids = self._ids
         if ids is None:                      # every row's id, at once
             traj_of_row = np.repeat(np.arange(len(self.nsegs)), np.diff(self.offsets))
             ids = self.seg_id[np.asarray(self.seg_base, dtype=np.int64)[traj_of_row] + self.seg]
             ids.setflags(write=False)
             self._ids = ids
-        return ids[self.offsets[i]:self.offsets[i + 1]]
+        return ids
 
-    def context_sets(self, i):
-        sb, ns = self.seg_base[i], self.nsegs[i]
+    def _columns(self):
+        """Every result's lazy fields, one list per field in the order of ``_BATCH_FIELDS``: context ids,
+        beliefs and per-step log-likelihoods (slices of the batch's arrays, made by C loops: ``map``
+        over one list of ``slice`` objects), sets, and change points, restarts and skipped steps (slices of
+        the batch's step lists, the shared empty array where there are none)."""
+        offs = self.offsets
+        cuts = list(map(slice, offs, offs[1:]))
+        N = len(cuts)
+        ids = list(map(self._all_ids().__getitem__, cuts))
+        mu = self.mu
+        if mu is None:
+            mus = lls = [None] * N
+        else:
+            mus = list(map(mu.__getitem__, cuts))
+            lls = list(map(self.ll.__getitem__, cuts))
         sets = self.sets
-        if ns == 1:
-            k = int(self.seg_id[sb])
-            return {k: sets[k]}
-        return {k: sets[k] for k in self.seg_id[sb:sb + ns].tolist()}
+        seg_id = self.seg_id.tolist()
+        css = []
+        append = css.append
+        for sb, ns in zip(self.seg_base, self.nsegs):
+            if ns == 1:
+                k = seg_id[sb]
+                append({k: sets[k]})
+            else:
+                cs = {}
+                for k in seg_id[sb:sb + ns]:      # (a loop: cheaper than a comprehension's function here)
+                    cs[k] = sets[k]
+                append(cs)
+        cps, ccut = self._step_lists("change_points")
+        rss, rcut = self._step_lists("restarts")
+        no_steps = _NO_STEPS
+        cpl = [cps[c0:c1] if c1 > c0 else no_steps for c0, c1 in zip(ccut, ccut[1:])]
+        rsl = [rss[r0:r1] if r1 > r0 else no_steps for r0, r1 in zip(rcut, rcut[1:])]
+        if self.skipped is None:
+            skl = [_NO_SKIPS] * N
+        else:
+            sks, scut = self._step_lists("skipped")
+            skl = [sks[s0:s1] for s0, s1 in zip(scut, scut[1:])]
+        return ids, css, mus, lls, cpl, rsl, skl
 
     def _step_lists(self, what):
         """``(positions within their trajectory, cut per trajectory)`` of the batch's ``what`` steps."""
@@ -708,20 +786,11 @@ class _Batch:
             got = self._steps[what] = (pos, cut)
         return got
 
-    def steps(self, what, i):
-        if what == "skipped" and self.skipped is None:
-            return _NO_SKIPS
-        pos, cut = self._step_lists(what)
-        c0, c1 = cut[i], cut[i + 1]
-        return pos[c0:c1] if c1 > c0 or what == "skipped" else _NO_STEPS
-
 
 def _context_ids(batch, i):
-    """``FilterResult.context_ids`` of a :func:`filter_batch` result (``i >= 0``) or of :meth:`ContextFilter.run`'s
-    few-argument path (``i = -1``: ``batch`` is ``(ibuf, T, ids)``, the kernel's buffer whose first ``T``
-    entries are the segment of each step, and the id of the one segment or the list of them)."""
-    if i >= 0:
-        return batch.context_ids(i)
+    """``FilterResult.context_ids`` of :meth:`ContextFilter.run`'s few-argument path: ``batch`` is ``(ibuf, T,
+    ids)``, the kernel's buffer whose first ``T`` entries are the segment of each step, and the id of the one
+    segment or the list of them."""
     ibuf, T, ids = batch
     seg = ibuf[:T]
     if type(ids) is int:
@@ -733,42 +802,23 @@ def _context_ids(batch, i):
     return context_ids
 
 
-def _row_fields(batch, i):
-    """The per-step fields of result ``i``: made together (most callers read several), cheap slices."""
-    if i < 0:                                # run()'s: only context_ids was left to make
-        return {"context_ids": _context_ids(batch, i)}
-    a, e = batch.offsets[i], batch.offsets[i + 1]
-    mu = batch.mu
-    return {"context_ids": batch.context_ids(i), "context_sets": batch.context_sets(i),
-            "mu": None if mu is None else mu[a:e], "log_likelihoods": None if mu is None else batch.ll[a:e]}
-
-
-def _step_fields(batch, i):
-    """The step lists of result ``i``, made together."""
-    return {"change_points": batch.steps("change_points", i), "restarts": batch.steps("restarts", i),
-            "skipped": batch.steps("skipped", i)}
-
-
-# field -> the function that makes it and the other fields of its group, from (batch, i)
-_BATCH_FIELDS = {"context_ids": _row_fields, "context_sets": _row_fields, "mu": _row_fields,
-                 "log_likelihoods": _row_fields, "change_points": _step_fields, "restarts": _step_fields,
-                 "skipped": _step_fields}
+# the fields made on first access (in the order in which a pickled result holds them)
+_BATCH_FIELDS = ("context_ids", "context_sets", "mu", "log_likelihoods", "change_points", "restarts", "skipped")
 
 
 class _FromBatch:
     """A :class:`FilterResult` field of a :func:`filter_batch` result, sliced from its :class:`_Batch` on first access.
 
     A non-data descriptor, as :class:`_FinalLogMu`: a value in the instance's ``__dict__``
-    (given to ``__init__``, or computed once) wins.  The first access of a field makes its
-    whole group (:func:`_row_fields`, :func:`_step_fields`).  Without a value and without a
-    batch the attribute does not exist, as for the dataclass without this descriptor.
-    :meth:`ContextFilter.run`'s few-argument path leaves only ``context_ids`` to it (see
-    :func:`_context_ids`).
+    (given to ``__init__``, or computed once) wins.  The first access of one of them makes
+    them all (:meth:`_Batch.columns`).  Without a value and without a batch the attribute
+    does not exist, as for the dataclass without this descriptor.
+    :meth:`ContextFilter.run`'s few-argument path (``_i = -1``) leaves only ``context_ids``
+    to it (see :func:`_context_ids`).
     """
 
     def __init__(self, name):
         self.name = name
-        self.get = _BATCH_FIELDS[name]
         self.__doc__ = None                  # not a member of its own in the API pages (the class documents it)
 
     def __get__(self, obj, cls=None):
@@ -778,7 +828,19 @@ class _FromBatch:
         batch = d.get("_batch")
         if batch is None:
             raise AttributeError(f"'FilterResult' object has no attribute {self.name!r}")
-        d.update(self.get(batch, d["_i"]))
+        i = d["_i"]
+        if i < 0:
+            d["context_ids"] = _context_ids(batch, i)
+        else:
+            cols = batch._rows
+            ids, css, mus, lls, cpl, rsl, skl = cols if cols is not None else batch.columns()
+            d["context_ids"] = ids[i]
+            d["context_sets"] = css[i]
+            d["mu"] = mus[i]
+            d["log_likelihoods"] = lls[i]
+            d["change_points"] = cpl[i]
+            d["restarts"] = rsl[i]
+            d["skipped"] = skl[i]
         return d[self.name]
 
 
@@ -938,6 +1000,7 @@ class ContextFilter:
         self._plain = False             # no window, no outliers: update() and run() take the dense kernels
         self._id_cache: tuple = (None, {})   # (registry, {policy: {mask: (id, set)}}), for run()'s fast path
         self._step_head: tuple | None = None
+        self._fast: tuple | None = None     # update()'s inline call: (compiled step_dense, bank bytes, state bytes)
         self._no_mu = np.empty((0, n))  # run(return_mu=False)'s beliefs output: none (the kernel never writes it)
         self.policy: int | None = None
         self.changed = False
@@ -1153,7 +1216,7 @@ class ContextFilter:
         self._log_b, self._zprev, self._sprev, self._has_prev, self._words = log_b, zbuf, sbuf, has_prev, words
         self.policy = policy
         self._pmask = pmask
-        self._step_head = None               # update() binds step's arguments when it next runs
+        self._step_head = self._fast = None  # update() binds step's arguments when it next runs
         self._context = None
         self.changed = bool(changed) or first
         self.restarted = False
@@ -1166,37 +1229,55 @@ class ContextFilter:
         """:func:`~ctxfilter._kernels.step_dense`'s arguments but the observation, bound once per state (update()'s fast call).
 
         The state (beliefs, previous point and symbol, context words) moves into the
-        kernel's buffers, copied, and the filter's state arrays become views of them;
+        kernel's state buffer, copied, and the filter's state arrays become views of it;
         ``step_dense`` changes them in place.  Called by ``update`` when the state was
-        replaced (``reset`` and ``run`` set ``_step_head`` to None).
+        replaced (``reset`` and ``run`` set ``_step_head`` to None).  Also sets ``_fast``,
+        update()'s inline call (:meth:`_fast_entry`).
         """
         pk = self._pk
         n = self._n
         dz = self._zprev.shape[0]
-        fst = np.empty(3 * n + dz + (dz + 2) * n)
-        fst[:n] = pk.log_prior
-        fst[n:2 * n] = self._log_b
-        fst[3 * n:3 * n + dz] = self._zprev
-        ist = np.empty(K.N_ISTATE, dtype=np.int64)
+        of, ob, ou, size = K.state_layout(n, pk.d)
+        sb = np.empty(size, dtype=np.uint8)
+        ist = sb[:of].view(np.int64)
         ist[:K.N_CFG] = self._cfg
         ist[K.I_FLAGS:K.I_FLAGS + K.N_FLAGS] = pk.flags
         ist[K.I_SPREV] = self._sprev[0]
         ist[K.I_HAS_PREV] = 1 if self._has_prev else 0
-        bst = np.zeros(2 * n, dtype=np.bool_)
+        fst = sb[of:ob].view(np.float64)
+        fst[:n] = pk.log_prior
+        fst[n:2 * n] = self._log_b
+        fst[3 * n:3 * n + dz] = self._zprev
+        bst = sb[ob:ob + 2 * n].view(np.bool_)
         bst[:n] = self._pmask
-        ust = self._words.copy()
+        ust = sb[ou:].view(np.uint64)
+        ust[:] = self._words
         self._log_b = fst[n:2 * n]
         self._zprev = fst[3 * n:3 * n + dz]
         self._sprev = ist[K.I_SPREV:K.I_SPREV + 1]
         self._words = ust
-        self._step_head = (pk.P, pk.logT, pk.dom, fst, ist, bst, ust)
+        self._step_head = (_bank_bytes(self.effective_bank, pk), sb)
+        self._fast = None
+        self._fast_entry()
         return self._step_head
+
+    def _fast_entry(self) -> None:
+        """Set ``_fast`` (update()'s inline call) once step_dense's entry point exists: for a phase-space bank not under
+        ``on_empty="raise"`` (which saves the state first).  Until numba has compiled the kernel the entry
+        point does not exist, and the dispatcher would compile another specialisation for an array the inline
+        call takes (a read-only one): the general path's ``_step`` calls this again after each call."""
+        if self._on_empty != _EMPTY_RAISE and self._zshape is not None:
+            entry = K.step_entry()
+            if entry is not K.step_dense:
+                self._fast = (entry,) + self._step_head     # type: ignore[operator]
 
     def _step(self, zarr, s, z) -> int:
         """One step of the plain filter (no window, no outliers) through ``step_dense``; returns its status."""
         head = self._step_head
         if head is None:
             head = self._bind_step()
+        if not zarr.flags.aligned:
+            zarr = zarr.copy()               # (an unaligned array is another type to numba: a compilation)
         if self._on_empty == K.EMPTY_RAISE:
             saved = (self._log_b.copy(), self._zprev.copy(), self._sprev.copy(), self._words.copy())
             st, lik, restarted, changed = K.step_dense(*head, zarr, s)
@@ -1209,7 +1290,9 @@ class ContextFilter:
                                         f"{self.bank.format_set(self.context)}.")
         else:
             st, lik, restarted, changed = K.step_dense(*head, zarr, s)
-        if st == K.STATUS_NONFINITE:
+        if self._fast is None:
+            self._fast_entry()
+        if st >= K.STATUS_NONFINITE:
             return st
         self._has_prev = True
         self.changed = changed
@@ -1236,13 +1319,15 @@ class ContextFilter:
             Under ``on_empty="raise"``, if ``z`` rules out every model; the filter
             then stays as it was before the call.
         """
-        head = self._step_head
-        if head is not None and type(z) is _NDARRAY and z.dtype is _F64 and z.shape == self._zshape \
-                and (fl := z.flags).c_contiguous and fl.writeable and self._on_empty != _EMPTY_RAISE:
+        fast = self._fast
+        if fast is not None and type(z) is _NDARRAY and z.dtype is _F64 and z.ndim == 1:
             # _step's common case, inline: step's arguments are bound (so the filter was reset, and is plain:
-            # no window, no outliers); V.observation's common case, as below
-            st, lik, restarted, changed = K.step_dense(*head, z, 0)
-            if st != _NONFINITE:
+            # no window, no outliers; a phase-space bank, not under "raise").  The compiled call (fast[0],
+            # K.step_entry) trusts its arguments' types: a float64 1-D ndarray here; the kernel checks the
+            # rest (shape (d,), contiguous, aligned, finite) before it writes anything
+            fn, kb, sb = fast
+            st, lik, restarted, changed = fn(kb, sb, z, 0)
+            if st < _NONFINITE:
                 self._has_prev = True
                 self.changed = changed
                 if changed:
@@ -1250,7 +1335,8 @@ class ContextFilter:
                 self.log_likelihood = lik
                 self.restarted = restarted
                 return
-            # not finite: the general way below (a missing observation, or a bad one)
+            # not finite or not the kernel's array: the general way below (a missing observation, a bad one,
+            # a read-only or strided one)
         else:
             if self.policy is None:
                 self._need_reset("ContextFilter.update")
@@ -1258,7 +1344,7 @@ class ContextFilter:
                     and (fl := z.flags).c_contiguous and fl.writeable:
                 # (a read-only array is another type to numba: it goes the general way, which copies it)
                 # V.observation's common case: the kernel checks the values (finite) before it writes anything
-                if self._step(z, 0, z) != _NONFINITE:
+                if self._step(z, 0, z) < _NONFINITE:
                     return
         missing, zarr, s = self._one(z, "ContextFilter.update")
         if self._win is not None:
@@ -1416,9 +1502,9 @@ class ContextFilter:
             row = self.bank.policy_row(policy)
         if self._win is not None:
             return self._window_run(zs, policy, return_mu)
-        if type(zs) is np.ndarray and zs.dtype is _F64 and zs.ndim == 2 and zs.shape[1] == self._dim \
-                and 0 < zs.shape[0] * self._n <= self._dense_max and (fl := zs.flags).c_contiguous and fl.writeable \
-                and not self._skipping:
+        if type(zs) is np.ndarray and zs.dtype is _F64 and len(sh := zs.shape) == 2 and sh[1] == self._dim \
+                and 0 < sh[0] * self._n <= self._dense_max and zs.flags.carray and not self._skipping:
+            # (carray: C-contiguous, aligned and writable — the one type the compiled kernels take)
             # the common case: a float64 (T, d) array; run_dense checks its values (finite) before it
             # writes anything, and takes few arguments (see run_dense); anything else goes the general way
             res = self._run_dense(zs, policy, row, return_mu)
@@ -1470,7 +1556,7 @@ class ContextFilter:
         self._words = words
         self.policy = policy
         self._pmask = pmask
-        self._step_head = None               # update() binds step's arguments when it next runs
+        self._step_head = self._fast = None  # update() binds step's arguments when it next runs
         self._context = None
         self.changed = changed
         self.restarted = bool(rs[T - 1])
@@ -1494,7 +1580,9 @@ class ContextFilter:
         if plane is not None:                # the phase plane: run_plane (its scratch after the outputs)
             fbuf = np.empty(5 * n + dz + T + _STACK)
             ibuf = np.empty(3 * T + 1 + 3 * _STACK, dtype=np.int64)
-            st, at, nseg, has_prev, nr, total = K.run_plane(*plane, pmask, Z, return_mu, mu, fbuf, ibuf, ubuf)
+            args = (*plane, pmask, Z, return_mu, mu, fbuf, ibuf, ubuf)
+            entry = _ENTRIES.get("run_plane")
+            st, at, nseg, has_prev, nr, total = entry(*args) if entry is not None else _first_call("run_plane", args)
         else:
             fbuf = np.empty(n + dz + T)
             ibuf = np.empty(3 * T + 1, dtype=np.int64)
@@ -1530,14 +1618,23 @@ class ContextFilter:
             change_points = _NO_STEPS
             ids = hit[0]
         else:
-            sets = {}
-            ids = []
-            for j, key in enumerate(keys):
-                hit = ids_of.get(key)
-                if hit is None:
-                    hit = self._new_id(ids_of, key, ubuf[j * nw:(j + 1) * nw], policy)
-                ids.append(hit[0])
-                sets[hit[0]] = hit[1]
+            seq = ubuf[:nseg * nw].tobytes()    # the run's masks in order: (ids, sets) cached as a single mask's
+            hit = ids_of.get(seq)
+            if hit is None:
+                sets = {}
+                ids = []
+                for j, key in enumerate(keys):
+                    one = ids_of.get(key)
+                    if one is None:
+                        one = self._new_id(ids_of, key, ubuf[j * nw:(j + 1) * nw], policy)
+                    ids.append(one[0])
+                    sets[one[0]] = one[1]
+                ids = tuple(ids)
+                if len(ids_of) < 4096:
+                    ids_of[seq] = (ids, sets)
+                sets = sets.copy()
+            else:
+                ids, sets = hit[0], hit[1].copy()
             change_points = ibuf[2 * T:2 * T + nseg - 1]       # the kernel's: where seg steps up
         log_b = fbuf[:n]
         res = object.__new__(FilterResult)
@@ -1560,7 +1657,7 @@ class ContextFilter:
         self._words = words
         self.policy = policy
         self._pmask = pmask
-        self._step_head = None               # update() binds step's arguments when it next runs
+        self._step_head = self._fast = None  # update() binds step's arguments when it next runs
         self._context = None
         self.changed = changed
         self.restarted = nr > 0 and ibuf.item(T + nr - 1) == T - 1
@@ -1580,7 +1677,7 @@ class ContextFilter:
         # the state arrays are views of step_dense's buffers, and views do not survive pickling (or
         # deepcopy) as views: the copy rebinds from its state arrays on its next update()
         state = self.__dict__.copy()
-        state["_step_head"] = None
+        state["_step_head"] = state["_fast"] = None
         return state
 
     def __copy__(self):
