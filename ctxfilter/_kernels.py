@@ -1158,11 +1158,12 @@ def step_entry():
     """:func:`step_dense`'s compiled entry point for ``update()``'s one signature, or the dispatcher until then.
 
     The entry point skips the dispatcher's typing of every argument (≈ 0.1 µs a call); it
-    does not check its arguments' types, so its callers pass the signature's: two ``uint8``
-    buffers (the filter's, C-contiguous, aligned, writable), an int, and a 1-D float64
-    ``ndarray`` — the kernel checks its shape, strides and alignment before it reads it,
-    and never writes it (so a read-only one is taken too, which the dispatcher would
-    compile another specialisation for).  Numba keeps its compiled overloads in ``Dispatcher.overloads``
+    does not check its arguments' types, so its callers pass the signature's, in its order
+    ``(kb, sb, z, s)``: two ``uint8`` buffers (the bank's and the filter's state,
+    C-contiguous, aligned, writable), a 1-D float64 ``ndarray`` ``z`` and an int ``s`` —
+    the kernel checks ``z``'s shape, strides and alignment before it reads it, and never
+    writes it (so a read-only one is taken too, which the dispatcher would compile another
+    specialisation for).  Numba keeps its compiled overloads in ``Dispatcher.overloads``
     (a mapping from argument types to compile results with an ``entry_point``), an
     internal attribute: if it is not there, or not in that shape, the dispatcher itself
     is returned.

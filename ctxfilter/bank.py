@@ -255,7 +255,7 @@ class ModelBank:
         """
         return np.flatnonzero(self.policy_of == self.check_policy(policy))
 
-    def check_policy(self, policy: Any, owner: str = "ModelBank") -> int:
+    def check_policy(self, policy: Any, owner: str = "ModelBank", name: str = "policy") -> int:
         """Validate a policy against the bank.
 
         Parameters
@@ -264,6 +264,8 @@ class ModelBank:
             The policy to check.
         owner : str, default "ModelBank"
             The name of the caller, for the error message.
+        name : str, default "policy"
+            The caller's name of the parameter, for the error message.
 
         Returns
         -------
@@ -278,9 +280,9 @@ class ModelBank:
             If it is not one of the bank's policies.
         """
         if isinstance(policy, bool) or not isinstance(policy, (int, np.integer)):
-            raise ParameterTypeError(f"The 'policy' parameter of {owner} must be an integer; got {policy!r}.")
+            raise ParameterTypeError(f"The {name!r} parameter of {owner} must be an integer; got {policy!r}.")
         if int(policy) not in self._policy_row:
-            raise ValidationError(f"The 'policy' parameter of {owner} must be one of the bank's policies "
+            raise ValidationError(f"The {name!r} parameter of {owner} must be one of the bank's policies "
                                   f"{list(self.policies)}; got {policy!r}.")
         return int(policy)
 

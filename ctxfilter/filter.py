@@ -296,8 +296,11 @@ class ContextRegistry:
         ParameterTypeError
             If ``policy`` is not an integer or ``ctx`` not an iterable.
         """
-        if type(policy) is not int:             # (the filter's own calls pass ints: no check on its path)
+        if type(policy) is not int or policy < 0:       # (the filter's own calls pass ints >= 0)
             policy = V.integer(policy, "policy", "ContextRegistry.id", minimum=0)
+        if isinstance(ctx, (str, bytes)):               # an iterable, but of characters (review 13 #10)
+            raise ParameterTypeError(f"The 'ctx' parameter of ContextRegistry.id must be an iterable of model "
+                                     f"indices; got {V.fmt(ctx)} ({type(ctx).__name__}).")
         try:
             key = (policy, frozenset(ctx))
         except TypeError:
@@ -681,15 +684,21 @@ def _set_keys(pol, traj_of_seg, seg_masks, n):
     return np.ascontiguousarray(keys).view(np.dtype((np.void, keys.shape[1] * 8))).ravel()
 
 
+_BLOCK_BITS = 12
+BATCH_BLOCK = 1 << _BLOCK_BITS       # results whose lazy fields are made together (see _Batch)
+
+
 class _Batch:
     """The whole-batch kernel outputs behind the results of one :func:`_build_results` call.
 
     Read-only once built: a result's fields are taken from it the first time one of them
     is read (:class:`_FromBatch`) and kept in the result's ``__dict__``.  The first such
-    request of any result makes every result's fields at once, one list per field
-    (:meth:`_columns`: slices of the shared arrays and small dicts, the per-step lists
-    found for the whole batch; about a microsecond per result, a third of making them one
-    result at a time); a race between threads makes equal values twice.
+    request of any result makes the fields of its block of ``BATCH_BLOCK`` results at once,
+    one list per field (:meth:`_columns`: slices of the shared arrays and small dicts, the
+    per-step lists found for the whole batch; about a microsecond per result, a third of
+    making them one result at a time) — a block, not the whole batch, so that reading a
+    few results of a huge batch costs a few blocks (review 14 #4: 0.76 s and 150 MiB for
+    one field of one result of 200,000).  A race between threads makes equal values twice.
     """
 
     __slots__ = ("offsets", "seg_base", "nsegs", "seg_id", "sets", "seg", "mu", "ll", "restarts", "skipped",
@@ -709,13 +718,14 @@ class _Batch:
         self.log_b = log_b
         self._ids = None
         self._steps = {}
-        self._rows = None
+        self._rows = {}
 
-    def columns(self):
-        """Every result's lazy fields (:meth:`_columns`), made at the first request."""
-        cols = self._rows
+    def columns(self, block):
+        """The lazy fields of the results of ``block`` (:meth:`_columns`), made at the first request."""
+        cols = self._rows.get(block)
         if cols is None:
-            cols = self._rows = self._columns()
+            lo = block * BATCH_BLOCK
+            cols = self._rows[block] = self._columns(lo, min(lo + BATCH_BLOCK, len(self.nsegs)))
         return cols
 
     def _all_ids(self):
@@ -727,12 +737,12 @@ class _Batch:
             self._ids = ids
         return ids
 
-    def _columns(self):
-        """Every result's lazy fields, one list per field in the order of ``_BATCH_FIELDS``: context ids,
-        beliefs and per-step log-likelihoods (slices of the batch's arrays, made by C loops: ``map``
-        over one list of ``slice`` objects), sets, and change points, restarts and skipped steps (slices of
-        the batch's step lists, the shared empty array where there are none)."""
-        offs = self.offsets
+    def _columns(self, lo, hi):
+        """The lazy fields of results ``lo`` to ``hi - 1``, one list per field in the order of
+        ``_BATCH_FIELDS``: context ids, beliefs and per-step log-likelihoods (slices of the batch's arrays,
+        made by C loops: ``map`` over one list of ``slice`` objects), sets, and change points, restarts and
+        skipped steps (slices of the batch's step lists, the shared empty array where there are none)."""
+        offs = self.offsets[lo:hi + 1]
         cuts = list(map(slice, offs, offs[1:]))
         N = len(cuts)
         ids = list(map(self._all_ids().__getitem__, cuts))
@@ -746,7 +756,7 @@ class _Batch:
         seg_id = self.seg_id.tolist()
         css = []
         append = css.append
-        for sb, ns in zip(self.seg_base, self.nsegs):
+        for sb, ns in zip(self.seg_base[lo:hi], self.nsegs[lo:hi]):
             if ns == 1:
                 k = seg_id[sb]
                 append({k: sets[k]})
@@ -757,6 +767,8 @@ class _Batch:
                 append(cs)
         cps, ccut = self._step_lists("change_points")
         rss, rcut = self._step_lists("restarts")
+        ccut = ccut[lo:hi + 1]
+        rcut = rcut[lo:hi + 1]
         no_steps = _NO_STEPS
         cpl = [cps[c0:c1] if c1 > c0 else no_steps for c0, c1 in zip(ccut, ccut[1:])]
         rsl = [rss[r0:r1] if r1 > r0 else no_steps for r0, r1 in zip(rcut, rcut[1:])]
@@ -764,6 +776,7 @@ class _Batch:
             skl = [_NO_SKIPS] * N
         else:
             sks, scut = self._step_lists("skipped")
+            scut = scut[lo:hi + 1]
             skl = [sks[s0:s1] for s0, s1 in zip(scut, scut[1:])]
         return ids, css, mus, lls, cpl, rsl, skl
 
@@ -832,8 +845,10 @@ class _FromBatch:
         if i < 0:
             d["context_ids"] = _context_ids(batch, i)
         else:
-            cols = batch._rows
-            ids, css, mus, lls, cpl, rsl, skl = cols if cols is not None else batch.columns()
+            b = i >> _BLOCK_BITS
+            cols = batch._rows.get(b)
+            ids, css, mus, lls, cpl, rsl, skl = cols if cols is not None else batch.columns(b)
+            i -= b << _BLOCK_BITS
             d["context_ids"] = ids[i]
             d["context_sets"] = css[i]
             d["mu"] = mus[i]
@@ -1276,8 +1291,10 @@ class ContextFilter:
         head = self._step_head
         if head is None:
             head = self._bind_step()
-        if not zarr.flags.aligned:
-            zarr = zarr.copy()               # (an unaligned array is another type to numba: a compilation)
+        if not zarr.flags.aligned or zarr.strides[0] != 8:
+            # (an unaligned array is another type to numba: a compilation; and numpy calls a (1,) array of any
+            # stride C-contiguous, which the kernel refuses: review 14 #1 — a copy has the plain layout)
+            zarr = zarr.copy()
         if self._on_empty == K.EMPTY_RAISE:
             saved = (self._log_b.copy(), self._zprev.copy(), self._sprev.copy(), self._words.copy())
             st, lik, restarted, changed = K.step_dense(*head, zarr, s)
@@ -1292,6 +1309,9 @@ class ContextFilter:
             st, lik, restarted, changed = K.step_dense(*head, zarr, s)
         if self._fast is None:
             self._fast_entry()
+        if st == K.STATUS_OTHER:          # cannot happen after the copy above: never a silently ignored step
+            raise RuntimeError(f"ContextFilter.update: the kernel refused the layout of {zarr!r} "
+                               f"(strides {zarr.strides}); please report this")
         if st >= K.STATUS_NONFINITE:
             return st
         self._has_prev = True
@@ -1867,7 +1887,7 @@ def filter_batch(bank: ModelBank, trajectories: Sequence[ArrayLike] | Iterable[T
         policies = policies[()]              # a 0-d array: its one value (a policy, or refused below)
     if isinstance(policies, (int, numbers.Integral, np.integer)) and not isinstance(policies, bool):
         p = int(policies)                    # one policy for all: checked once, its arrays without a loop
-        bank.check_policy(p, owner)
+        bank.check_policy(p, owner, "policies")
         policies = [p] * N
         pol_arr = np.full(N, p, dtype=np.int64)
         traj_policy = np.full(N, bank.policy_row(p), dtype=np.int64)

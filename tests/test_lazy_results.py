@@ -208,3 +208,39 @@ def test_normalised_row_is_the_batch_normalisation_bit_for_bit():
     for row in rows:
         got, want = F._normalised_row(row), F._normalised_log(row)[0]
         assert got.tobytes() == want.tobytes() and got.shape == want.shape and not got.flags.writeable
+
+
+def test_batch_fields_are_made_per_block_and_equal_across_block_edges(system, monkeypatch):
+    """Review 14 #4: the first read of one field of one result made every result's fields (0.76 s and
+    150 MiB for one field of one result of 200,000); now only its block's (``BATCH_BLOCK`` results)."""
+    monkeypatch.setattr(F, "_BLOCK_BITS", 3)           # blocks of 8 (the descriptor and columns() agree)
+    monkeypatch.setattr(F, "BATCH_BLOCK", 8)
+    zs = _noisy(system, 0, 13, 3) + _noisy(system, 1, 12, 4)
+    policies = [0] * 13 + [1] * 12
+    reg = cf.ContextRegistry()
+    f = cf.ContextFilter(system.bank, registry=reg, on_empty="skip")
+    want = [f.run(z, p) for z, p in zip(zs, policies)]
+    got = cf.filter_batch(system.bank, zs, policies, registry=cf.ContextRegistry(), on_empty="skip")
+    batch = got[0]._batch
+    assert got[17].mu is not None                               # block 2 only
+    assert set(batch._rows) == {2}
+    assert not set(LAZY) & set(got[16].__dict__)             # made for its block, set on its own first read
+    for i in (24, 0, 7, 8, 15, 16, 23, *range(25)):
+        for name in LAZY:
+            getattr(got[i], name)
+        assert _fields(got[i]) == _fields(want[i]), i
+    assert set(batch._rows) == {0, 1, 2, 3}
+
+
+def test_review13_10_policy_and_registry_messages(system):
+    """Review 13 #10: filter_batch's one-policy-for-all named 'policy' (its parameter is 'policies');
+    ContextRegistry.id accepted a plain negative int and registered a string's characters as a set."""
+    zs = _noisy(system, 0, 2, 5)
+    with pytest.raises(cf.ValidationError, match="The 'policies' parameter of filter_batch must be one of"):
+        cf.filter_batch(system.bank, zs, 7)
+    reg = cf.ContextRegistry()
+    with pytest.raises(cf.ValidationError, match="'policy' parameter of ContextRegistry.id"):
+        reg.id(-1, [1])
+    with pytest.raises(cf.ParameterTypeError, match="'ctx' parameter of ContextRegistry.id"):
+        reg.id(0, "ab")
+    assert reg.id(0, [1]) == 0 and len(reg) == 1

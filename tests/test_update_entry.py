@@ -156,29 +156,34 @@ def test_step_entry_is_the_compiled_overload_or_the_dispatcher(monkeypatch):
     f = cf.ContextFilter(system.bank)
     zs = np.asarray(system.sample_trial(policy=0, rng=2).observations)
     f.reset(0, zs[0])
-    for z in zs[1:4]:
-        f.update(z)
+    want = []
+    for z in zs[1:]:
+        f.update(z)                      # the compiled entry point from the second call on
+        want.append(_state(f))
+    assert f._fast is not None and f._fast[0] is K.step_entry()
     entry = K.step_entry()
     assert entry is not K.step_dense and callable(entry)
+    # numba's internals not as expected: the dispatcher, and every update() through it (review 14 #2: the
+    # updates ran after the patch was undone before, so the fallback was never exercised)
     monkeypatch.setattr(K, "_STEP_ENTRY", [])
-    monkeypatch.setattr(K, "step_dense", _NoOverloads(K.step_dense))
-    assert K.step_entry() is K.step_dense                  # numba's internals not as expected: the dispatcher
+    wrapper = _NoOverloads(K.step_dense)
+    monkeypatch.setattr(K, "step_dense", wrapper)
+    assert K.step_entry() is wrapper
     g = cf.ContextFilter(system.bank)
     g.reset(0, zs[0])
-    h = cf.ContextFilter(system.bank)
-    h.reset(0, zs[0])
-    monkeypatch.undo()
-    for z in zs[1:]:
+    for z, w in zip(zs[1:], want):
         g.update(z)
-        h.update(z.tolist())
-        assert _state(g) == _state(h)
+        assert _state(g) == w
+    assert g._fast is None and wrapper.calls == len(zs) - 1
 
 
 class _NoOverloads:
     def __init__(self, disp):
         self._disp = disp
+        self.calls = 0
 
     def __call__(self, *args):
+        self.calls += 1
         return self._disp(*args)
 
 
@@ -254,3 +259,34 @@ def test_run_through_the_entry_point_and_cached_mask_sequences():
     unaligned[:] = z
     for odd in (ro, unaligned, np.asfortranarray(z)):
         assert _run_fields(f.run(odd, 0)) == _run_fields(g.run(z.tolist(), 0))
+
+
+def test_a_one_dimensional_observation_of_any_stride_is_filtered_not_dropped():
+    """Review 14 #1: numpy calls a (1,) array of any stride C-contiguous; the kernel refused a stride other
+    than 8 and the general path handed it the same array again, so update() returned having done nothing
+    (the rows of ``y[:, None]``, of a Fortran-ordered (T, 1) trajectory, ``z[::-1]``)."""
+    models = [cf.LinearPhaseModel([[0.9]], [0.1 * k], cf.TruncatedGaussian(0.01 * np.eye(1), 3.0),
+                                  cf.Box([-10.0], [10.0])) for k in range(2)]
+    bank = cf.ModelBank(models)
+    rng = np.random.default_rng(5)
+    y = np.empty(50)
+    y[0] = 0.0
+    for t in range(1, 50):
+        y[t] = 0.9 * y[t - 1] + 0.1 + 0.005 * rng.standard_normal()
+    def stream(traj):
+        f = cf.ContextFilter(bank)
+        f.reset(0, traj[0])
+        lls = []
+        for z in traj[1:]:
+            f.update(z)
+            lls.append(f.log_likelihood)
+        return f.log_mu, lls
+
+    want_mu, want_ll = stream(np.ascontiguousarray(y[:, None]).copy())
+    ran = cf.ContextFilter(bank).run(y[:, None], 0)
+    np.testing.assert_allclose(want_mu, ran.final_log_mu, rtol=1e-9, atol=1e-12)    # (run() normalises lazily)
+    np.testing.assert_array_equal(want_ll, ran.log_likelihoods[1:])
+    for traj in (y[:, None], np.asfortranarray(y[:, None]), np.repeat(y, 2)[::2, None], y[::-1, None][::-1]):
+        mu, ll = stream(traj)
+        np.testing.assert_array_equal(mu, want_mu)
+        np.testing.assert_array_equal(ll, want_ll)
