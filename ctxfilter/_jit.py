@@ -203,6 +203,23 @@ def _stamp_the_cache() -> None:
     impl._locator_classes = [_PackageStampedLocator, *originals]
 
 
+def compiled_entry(dispatcher, types: tuple):
+    """The compiled entry point of ``dispatcher`` for the argument types ``types``, or None.
+
+    Numba keeps its compiled overloads in ``Dispatcher.overloads`` (a mapping from argument
+    types to compile results with an ``entry_point``), an internal attribute: None when it
+    is not there, not in that shape, or has no overload for ``types`` — the callers then
+    keep the dispatcher, always right.  The entry point skips the dispatcher's typing of
+    every argument; it does not check their types, so a caller passes only ``types``.
+    """
+    try:
+        cres = dispatcher.overloads.get(types)
+        entry = cres.entry_point if cres is not None else None
+    except Exception:                # numba's internals moved
+        return None
+    return entry if callable(entry) else None
+
+
 def _resolve(module: str, qualname: str):
     """The object a pickled stand-in names (the real one, numba loaded)."""
     load()

@@ -43,7 +43,7 @@ import numpy as np
 
 import threading
 
-from ._jit import Lazy, bits_of, borrowed, clone, float_of, njit, prange
+from ._jit import Lazy, bits_of, borrowed, clone, compiled_entry, float_of, njit, prange
 
 # kinds of bank
 KIND_LINEAR = 0
@@ -1163,10 +1163,8 @@ def step_entry():
     C-contiguous, aligned, writable), a 1-D float64 ``ndarray`` ``z`` and an int ``s`` —
     the kernel checks ``z``'s shape, strides and alignment before it reads it, and never
     writes it (so a read-only one is taken too, which the dispatcher would compile another
-    specialisation for).  Numba keeps its compiled overloads in ``Dispatcher.overloads``
-    (a mapping from argument types to compile results with an ``entry_point``), an
-    internal attribute: if it is not there, or not in that shape, the dispatcher itself
-    is returned.
+    specialisation for).  Found by :func:`~ctxfilter._jit.compiled_entry` (numba's internal
+    ``Dispatcher.overloads``); where there is none, the dispatcher itself is returned.
     """
     if _STEP_ENTRY:
         return _STEP_ENTRY[0]
@@ -1174,11 +1172,11 @@ def step_entry():
     try:
         from numba import types as nt
         u8 = nt.Array(nt.uint8, 1, "C")
-        cres = disp.overloads.get((u8, u8, nt.Array(nt.float64, 1, "C"), nt.int64))
-        entry = cres.entry_point if cres is not None else None
+        sig = (u8, u8, nt.Array(nt.float64, 1, "C"), nt.int64)
     except Exception:                # numba's internals moved: the dispatcher, always right
         return disp
-    if not callable(entry):
+    entry = compiled_entry(disp, sig)
+    if entry is None:
         return disp
     _STEP_ENTRY.append(entry)
     return entry

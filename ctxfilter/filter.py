@@ -194,20 +194,25 @@ def _step_banks(bank, obs_noise, max_skips):
     return banks, Pk, logTk, flags
 
 
+def _per_bank(cache: weakref.WeakKeyDictionary, bank, sources: tuple, make):
+    """``make()``, cached in ``cache`` per bank (held weakly) while its ``sources`` stay the same objects."""
+    with _STEP_LOCK:
+        hit = cache.get(bank)
+    if hit is not None and all(a is b for a, b in zip(hit[0], sources)):
+        return hit[1]
+    value = make()
+    with _STEP_LOCK:
+        cache[bank] = (sources, value)
+    return value
+
+
 _KARRAYS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 def _bank_kernel_arrays(bank):
     """:func:`kernel_arrays` of ``bank.packed``, cached per bank (held weakly) while its packed arrays stay the same."""
     pk = bank.packed
-    with _STEP_LOCK:
-        hit = _KARRAYS.get(bank)
-    if hit is not None and hit[0] is pk:
-        return hit[1]
-    karr = kernel_arrays(pk)
-    with _STEP_LOCK:
-        _KARRAYS[bank] = (pk, karr)
-    return karr
+    return _per_bank(_KARRAYS, bank, (pk,), lambda: kernel_arrays(pk))
 
 
 _KBYTES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
@@ -215,14 +220,7 @@ _KBYTES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 def _bank_bytes(bank, pk):
     """:func:`~ctxfilter._packing.bank_bytes` of ``pk`` (``bank``'s kernel arrays), cached per bank (held weakly)."""
-    with _STEP_LOCK:
-        hit = _KBYTES.get(bank)
-    if hit is not None and hit[0] is pk.P and hit[1] is pk.logT and hit[2] is pk.dom:
-        return hit[3]
-    kb = bank_bytes(pk.P, pk.logT, pk.dom)
-    with _STEP_LOCK:
-        _KBYTES[bank] = (pk.P, pk.logT, pk.dom, kb)
-    return kb
+    return _per_bank(_KBYTES, bank, (pk.P, pk.logT, pk.dom), lambda: bank_bytes(pk.P, pk.logT, pk.dom))
 
 
 def _build_step_banks(bank, obs_noise, max_skips):
@@ -524,13 +522,9 @@ def _first_call(name, args):
     """Call kernel ``K.<name>`` through numba's dispatcher, then keep its compiled entry point for ``args``' types."""
     disp = getattr(K, name)
     out = disp(*args)
-    try:
-        import numba
-        cres = disp.overloads.get(tuple(numba.typeof(a) for a in args))
-        entry = cres.entry_point if cres is not None else None
-    except Exception:                # numba's internals moved: the dispatcher, always right
-        entry = None
-    _ENTRIES[name] = entry if callable(entry) else disp
+    numba = _jit.load()
+    entry = _jit.compiled_entry(disp, tuple(numba.typeof(a) for a in args))
+    _ENTRIES[name] = disp if entry is None else entry
     return out
 
 
@@ -591,12 +585,17 @@ def _normalised_log(log_b: np.ndarray) -> np.ndarray:
         mx = rows.max(axis=1)
         out[full] = rows - (mx + np.log(np.sum(np.exp(rows - mx[:, None]), axis=1)))[:, None]
     for i in np.flatnonzero(~full).tolist():
-        row, f = log_b[i], fin[i]
-        if f.any():
-            mx = row[f].max()
-            out[i, f] = row[f] - (mx + np.log(np.sum(np.exp(row[f] - mx))))
+        _normalise_finite(log_b[i], fin[i], out[i])
     out.setflags(write=False)
     return out
+
+
+def _normalise_finite(row: np.ndarray, fin: np.ndarray, out: np.ndarray) -> None:
+    """``out[fin]`` = the finite entries ``row[fin]`` shifted so that their exp sums to 1 (a row with ``-inf``)."""
+    if fin.any():
+        r = row[fin]
+        mx = r.max()
+        out[fin] = r - (mx + np.log(np.sum(np.exp(r - mx))))
 
 
 def _normalised_row(row: np.ndarray) -> np.ndarray:
@@ -606,10 +605,7 @@ def _normalised_row(row: np.ndarray) -> np.ndarray:
         if fin.all():                                  # an overflowing sum: the batch's rows-at-once branch
             return _normalised_log(row)[0]
         out = np.full(row.shape, -np.inf)
-        if fin.any():                                  # (its row-by-row branch, on this row)
-            r = row[fin]
-            mx = r.max()
-            out[fin] = r - (mx + np.log(np.sum(np.exp(r - mx))))
+        _normalise_finite(row, fin, out)               # (its row-by-row branch, on this row)
         out.setflags(write=False)
         return out
     mx = row.max()
