@@ -216,6 +216,20 @@ def _nonneg_int(text: str) -> int:
     return _int_at_least(text, 0, "a non-negative integer")
 
 
+def _unit_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        v = float("nan")
+    if not 0.0 <= v <= 1.0:
+        raise argparse.ArgumentTypeError(f"expected a number in [0, 1]; got {text!r}")
+    return v
+
+
+#: ``ctxfilter.experiments.grasp.COMPOSITE_LEARNERS`` (spelled out: building the parser imports no experiment)
+_COMPOSITE_LEARNERS = ("q", "watkins-lambda", "sarsa-lambda")
+
+
 def _rules(text: str) -> tuple:
     from .experiments.grasp import COMPOSITE_RULES
 
@@ -234,7 +248,8 @@ _EXPERIMENTS = {"foraging": "the frog foraging world (§4.1-4.2): components, di
                 "grasp": "the planar tactile grasp world (§4.3): banks, context naming, the composite"}
 #: options of one experiment only; the others apply to both (``_reproduce_options``)
 _FORAGING_ONLY = {"--world", "--diagnose", "--preset", "--component-runs", "--component-episodes"}
-_GRASP_ONLY = {"--composite", "--composite-bank", "--noise-scale", "--bound", "--composite-choices"}
+_GRASP_ONLY = {"--composite", "--composite-bank", "--noise-scale", "--bound", "--composite-choices",
+               "--composite-learner", "--composite-lambda"}
 
 
 class _Options:
@@ -297,6 +312,13 @@ def _reproduce_options(p) -> None:
                    help="grasp --composite: comma-separated rules among tick, context, termination, context-window "
                         "(the windowed context as the state, its window chosen on the calibration trials; "
                         "default: all four)")
+    p.add_argument("--composite-learner", choices=list(_COMPOSITE_LEARNERS), default=None,
+                   help="grasp --composite: the learner — q (default, one-step SMDP Q-learning), watkins-lambda "
+                        "(Watkins's Q(lambda)) or sarsa-lambda (Sarsa(lambda)), replacing traces (docs/grasp.md "
+                        "section 14)")
+    p.add_argument("--composite-lambda", type=_unit_float, default=None, metavar="LAMBDA",
+                   help="grasp --composite-learner watkins-lambda / sarsa-lambda: the traces' decay in [0, 1] "
+                        "(default: 0.9)")
     p.add_argument("--n-learning", type=_positive_int, default=None, metavar="N",
                    help={"foraging": "learning trials of each composite (default: 3000, 10000 with --full)",
                          "grasp": "with --composite: learning trials of each composite (default: 1500; 1500 and "
@@ -404,7 +426,9 @@ def _applicable(args) -> bool:
                                           ("--composite-bank", args.composite_bank is not None),
                                           ("--noise-scale", args.noise_scale is not None),
                                           ("--bound", args.bound is not None),
-                                          ("--composite-choices", args.composite_choices is not None)) if given]
+                                          ("--composite-choices", args.composite_choices is not None),
+                                          ("--composite-learner", args.composite_learner is not None),
+                                          ("--composite-lambda", args.composite_lambda is not None)) if given]
         other = "grasp"
     if wrong:
         print(f"ctxfilter reproduce {args.experiment}: error: {', '.join(wrong)} "
@@ -416,7 +440,11 @@ def _applicable(args) -> bool:
         needs += [(flag, given, "--composite", args.composite) for flag, given in (
             ("--composite-bank", args.composite_bank is not None),
             ("--composite-choices", args.composite_choices is not None),
+            ("--composite-learner", args.composite_learner is not None),
             ("--n-learning", args.n_learning is not None))]
+        needs.append(("--composite-lambda", args.composite_lambda is not None,
+                      "--composite-learner watkins-lambda or sarsa-lambda",
+                      args.composite_learner in ("watkins-lambda", "sarsa-lambda")))
     lonely = [(flag, need) for flag, given, need, present in needs if given and not present]
     if lonely:
         print(f"ctxfilter reproduce {args.experiment}: error: " + "; ".join(f"{flag} applies with {need} only"
@@ -447,6 +475,8 @@ def _run_reproduce_grasp(args, say) -> int:
         return reproduce_grasp(seed=s, n_model_trials=n_model, n_calibration=args.n_calibration, n_test=n_test,
                                composite=args.composite, composite_bank=args.composite_bank or "calibrated",
                                noise_scale=args.noise_scale or "constant", bound=args.bound or "max",
+                               composite_learner=args.composite_learner or "q",
+                               composite_lambda=0.9 if args.composite_lambda is None else args.composite_lambda,
                                **({"choices": args.composite_choices} if args.composite_choices else {}),
                                n_learning=args.n_learning or ((1500, 6000) if args.full else 1500),
                                progress=not args.no_progress, log=say)

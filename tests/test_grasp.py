@@ -462,6 +462,80 @@ def test_composite_by_choice_json(tmp_path):
                         progress=False)
 
 
+def test_composite_learner_option_writes_by_choice_json_and_keeps_the_default(tmp_path):
+    """docs/grasp.md §14: the composite's learner is an option; the default stays one-step Q-learning bit for bit."""
+    from ctxfilter._files import write_json
+    from ctxfilter.experiments.grasp import COMPOSITE_LEARNERS, grasp_composite, grasp_composite_by_choice, \
+        reproduce_grasp
+
+    kw = dict(seed=2, n_model_trials=4, n_calibration=8, n_test=8, progress=False)
+    bank = reproduce_grasp(**kw)["_bank"]
+    comp = dict(seed=2, n_learning=20, n_eval=6, choices=("context", "termination"), progress=False)
+    runs = {name: grasp_composite_by_choice(bank, **comp, **extra) for name, extra in (
+        ("default", {}), ("q", {"learner": "q"}), ("sarsa-lambda", {"learner": "sarsa-lambda", "lam": 0.9}),
+        ("watkins-lambda", {"learner": "watkins-lambda"}))}
+    got = {k: [v["performance"]["mean"], v["paired_difference"]["mean"]] for k, v in runs["default"]["by_choice"].items()}
+    # computed with the library before the learner became an option (main at 7ab97e6)
+    assert got == {"context": [0.5949928792317708, -0.13107198079427082],
+                   "termination": [0.564908447265625, -0.16115641276041662]}
+    assert runs["q"] == runs["default"] and runs["default"]["settings"]["learner"] == "q"
+    assert runs["default"]["settings"]["lam"] is None
+    for name in ("sarsa-lambda", "watkins-lambda"):
+        r = runs[name]
+        assert r["settings"]["learner"] == name and r["settings"]["lam"] == 0.9
+        assert r["policies"] == runs["q"]["policies"] and r["references"] == runs["q"]["references"]
+        # one decision per trial, ended by the terminal state: no bootstrap, so every learner makes the same update
+        assert r["by_choice"]["termination"] == runs["q"]["by_choice"]["termination"]
+    assert COMPOSITE_LEARNERS == ("q", "watkins-lambda", "sarsa-lambda")
+    r = reproduce_grasp(**kw, composite=True, n_learning=(3, 5), n_eval=6, choices=("context", "termination"),
+                        composite_bank="baseline", composite_learner="sarsa-lambda", composite_lambda=0.5)
+    path = tmp_path / "g.json"
+    write_json({k: v for k, v in r.items() if not k.startswith("_")}, path)
+    data = json.loads(path.read_text())
+    for n in ("3", "5"):
+        c = data["composite_by_learning"][n]
+        assert c["settings"]["learner"] == "sarsa-lambda" and c["settings"]["lam"] == 0.5
+        assert set(c["by_choice"]) == {"context", "termination"}
+        for v in c["by_choice"].values():
+            d = v["paired_difference"]
+            assert isinstance(v["gain"], float) and d["ci95"][0] <= d["mean"] <= d["ci95"][1]
+    single = grasp_composite(bank, seed=3, n_learning=5, n_eval=4, learner="sarsa-lambda", lam=0.0, progress=False)
+    assert single["settings"]["learner"] == "sarsa-lambda" and single["settings"]["lam"] == 0.0
+    with pytest.raises(cf.ValidationError, match="'learner' parameter of grasp_composite_by_choice"):
+        grasp_composite_by_choice(bank, n_learning=1, n_eval=2, learner="sarsa", progress=False)
+    with pytest.raises(cf.ValidationError, match="'lam' parameter of grasp_composite must be in"):
+        grasp_composite(bank, n_learning=1, n_eval=2, learner="sarsa-lambda", lam=1.5, progress=False)
+    with pytest.raises(cf.ValidationError, match="'composite_learner' parameter of reproduce_grasp"):
+        reproduce_grasp(**kw, composite=True, composite_learner=None)
+    with pytest.raises(cf.CtxfilterError, match="'composite_lambda' parameter of reproduce_grasp"):
+        reproduce_grasp(**kw, composite=True, composite_lambda=-0.1)
+
+
+def test_cli_composite_learner_options(capsys, tmp_path):
+    from ctxfilter.__main__ import _COMPOSITE_LEARNERS, main
+    from ctxfilter.experiments.grasp import COMPOSITE_LEARNERS
+
+    assert _COMPOSITE_LEARNERS == COMPOSITE_LEARNERS
+    assert main(["reproduce", "grasp", "--composite-learner", "sarsa-lambda", "--out", tmp_path]) == 2
+    assert "--composite-learner applies with --composite only" in capsys.readouterr().err
+    assert main(["reproduce", "grasp", "--composite", "--composite-lambda", "0.5", "--out", tmp_path]) == 2
+    assert "--composite-lambda applies with --composite-learner" in capsys.readouterr().err
+    assert main(["reproduce", "foraging", "--composite-learner", "q", "--out", tmp_path]) == 2
+    assert "--composite-learner applies to the grasp experiment only" in capsys.readouterr().err
+    for bad in ("1.5", "x"):
+        assert main(["reproduce", "grasp", "--composite", "--composite-learner", "sarsa-lambda", "--composite-lambda",
+                     bad, "--out", tmp_path]) == 2
+        assert "[0, 1]" in capsys.readouterr().err
+    js = tmp_path / "g.json"
+    assert main(["reproduce", "grasp", "--model-trials", "4", "--n-calibration", "8", "--n-test", "8", "--composite",
+                 "--composite-bank", "baseline", "--composite-choices", "context", "--composite-learner",
+                 "sarsa-lambda", "--n-learning", "3", "--out", tmp_path / "fig", "--json", js, "--no-progress"]) == 0
+    data = json.loads(js.read_text())
+    comp = data["composite"]
+    assert comp["settings"]["learner"] == "sarsa-lambda" and comp["settings"]["lam"] == 0.9
+    assert set(comp["by_choice"]["context"]["paired_difference"]) >= {"mean", "ci95"}
+
+
 def test_windowed_composite_chooses_at_windowed_context_changes(small):
     """OptionsWrapper(window=W, choice="context"): each option ends where the windowed context of the
     trial's phase points (filter_batch(window=W)) changes, and its state is that set's id."""

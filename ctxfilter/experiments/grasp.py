@@ -47,7 +47,9 @@ extension, ``composite=True`` learns it: SMDP Q-learning
 probes from the since-reset context alone (``state="context"``), at each of the three
 choice points (``tick``, ``context`` — at every context change, the paper's proposal —
 and ``termination`` — one choice at the reset, as the controllers never terminate
-early); switching controllers resets the filter to the new controller's models.  It is
+early); switching controllers resets the filter to the new controller's models
+(``learner="sarsa-lambda"`` / ``"watkins-lambda"``: the same with eligibility traces,
+:class:`~ctxfilter.rl.SarsaLambda` / :class:`~ctxfilter.rl.WatkinsQLambda`, docs/grasp.md §14).  It is
 compared, on the same evaluation trials (same objects, poses and finger placements),
 with each controller alone, with a reference that *knows the object* and runs the
 controller that does best on it, and with a rule that picks the controller from the 15
@@ -76,7 +78,7 @@ from ..fitting import QUANTILE_METHODS, DegenerateTrialError, fit_bank, fit_mode
 from ..graph import ContextGraph
 from ..plotting import plot_phase_portraits
 from ..rl.adapters import CHOICE_POINTS, OptionsWrapper
-from ..rl.learners import QLearning
+from ..rl.learners import QLearning, SarsaLambda, WatkinsQLambda
 from ..rl.options import apply_schedule, run_options
 from ..sampling import explained_fraction, sample_behavior
 from ._stats import summarize, wilson_interval
@@ -201,9 +203,33 @@ def _composite_checks(bank, params, owner):
     return params
 
 
+#: The composite's learners: ``"q"`` one-step SMDP Q-learning (:class:`~ctxfilter.rl.QLearning`, the
+#: default), ``"watkins-lambda"`` Watkins's Q(λ) (:class:`~ctxfilter.rl.WatkinsQLambda`) and
+#: ``"sarsa-lambda"`` Sarsa(λ) (:class:`~ctxfilter.rl.SarsaLambda`), both with replacing traces.
+COMPOSITE_LEARNERS = ("q", "watkins-lambda", "sarsa-lambda")
+
+
+def _learner_checks(learner, lam, owner, names=("learner", "lam")):
+    if not isinstance(learner, str) or learner not in COMPOSITE_LEARNERS:
+        raise ValidationError(f"The {names[0]!r} parameter of {owner} must be one of {COMPOSITE_LEARNERS}; got "
+                              f"{learner!r}.")
+    lam = V.unit_interval(lam, names[1], owner, allow_zero=True)
+    return learner, lam
+
+
+def _make_learner(kind, lam, alpha, gamma, epsilon, seed):
+    if kind == "q":
+        return QLearning(None, 2, alpha=alpha[0], gamma=gamma, epsilon=epsilon[0], seed=seed)
+    cls = WatkinsQLambda if kind == "watkins-lambda" else SarsaLambda
+    return cls(None, 2, lam=lam, alpha=alpha[0], gamma=gamma, epsilon=epsilon[0], seed=seed)
+
+
 def _learn_composite(bank, params, seed, n_learning, evals, choice, gamma, alpha, epsilon, progress, log=None,
-                     desc="learning the grasp composite", window=None, on_empty="reset"):
-    """Learn one composite (SMDP Q-learning over the context) and evaluate it frozen on ``evals``.
+                     desc="learning the grasp composite", window=None, on_empty="reset", learner="q", lam=0.9):
+    """Learn one composite (an SMDP learner over the context) and evaluate it frozen on ``evals``.
+
+    ``learner``: ``"q"`` (one-step Q-learning), ``"watkins-lambda"`` or ``"sarsa-lambda"``
+    (eligibility traces with decay ``lam``; the same seed, schedules and trials).
 
     ``window``: the state is the windowed context (``OptionsWrapper(window=W)``) instead of the
     since-reset one.  Returns (per-trial performance, switches per trial on the first 100,
@@ -214,7 +240,7 @@ def _learn_composite(bank, params, seed, n_learning, evals, choice, gamma, alpha
     env = OptionsWrapper(GraspEnv(params), [ctrls[0], ctrls[1]], bank, choice=choice, state="context", gamma=gamma,
                          phase={0: phase_of(0), 1: phase_of(1)}, max_contexts=1 << 20, window=window,
                          on_empty=on_empty)
-    learner = QLearning(None, 2, alpha=alpha[0], gamma=gamma, epsilon=epsilon[0], seed=seed)
+    learner = _make_learner(learner, lam, alpha, gamma, epsilon, seed)
     train = _episode_seeds(seed, 1, n_learning)
     bar = progress_bar(n_learning, progress, desc, unit="trials", log=log)
     try:
@@ -275,7 +301,7 @@ def _paired(x, base, base_mean):
 
 def grasp_composite(bank, params=None, *, seed: int = 0, n_learning: int = 1500, n_eval: int = 300,
                     choice: str = "context", gamma: float = 0.99, alpha=(0.2, 0.02), epsilon=(0.2, 0.0),
-                    progress: bool = True, log=None) -> dict:
+                    progress: bool = True, log=None, learner: str = "q", lam: float = 0.9) -> dict:
     """Learn which grasp controller to run per context (the paper's future work); see the module notes.
 
     Parameters
@@ -295,11 +321,18 @@ def grasp_composite(bank, params=None, *, seed: int = 0, n_learning: int = 1500,
     gamma : float, default 0.99
         Discount per primitive step.
     alpha, epsilon : float or (start, end)
-        Schedules of the SMDP Q-learner.
+        Schedules of the SMDP learner.
     progress : bool, default True
         A bar on a terminal.
     log : callable, optional
         Otherwise, ``log(text)`` receives a few progress lines.
+    learner : {"q", "watkins-lambda", "sarsa-lambda"}, default "q"
+        The learner (``COMPOSITE_LEARNERS``): one-step SMDP Q-learning
+        (:class:`~ctxfilter.rl.QLearning`), Watkins's Q(λ)
+        (:class:`~ctxfilter.rl.WatkinsQLambda`) or Sarsa(λ)
+        (:class:`~ctxfilter.rl.SarsaLambda`), replacing traces.
+    lam : float, default 0.9
+        The traces' decay λ in ``[0, 1]`` (unused by ``"q"``).
 
     Returns
     -------
@@ -328,9 +361,10 @@ def grasp_composite(bank, params=None, *, seed: int = 0, n_learning: int = 1500,
     alpha = _pair(alpha, "alpha", owner)
     epsilon = _pair(epsilon, "epsilon", owner)
     progress = V.flag(progress, "progress", owner, allow_none=True)
+    learner, lam = _learner_checks(learner, lam, owner)
     evals, fixed, oracle, best_for, _ = _references(params, seed, n_eval)
     comp, switches, contexts_learning, _ = _learn_composite(bank, params, seed, n_learning, evals, choice, gamma,
-                                                            alpha, epsilon, progress, log)
+                                                            alpha, epsilon, progress, log, learner=learner, lam=lam)
     pol = {CONTROLLER_NAMES[k]: summarize(fixed[k][0]) for k in (0, 1)}
     pol["composite"] = summarize(comp)
     pol["object-oracle"] = summarize(oracle)
@@ -346,7 +380,8 @@ def grasp_composite(bank, params=None, *, seed: int = 0, n_learning: int = 1500,
         "switches_per_trial": switches,
         "contexts_seen_while_learning": contexts_learning,
         "settings": {"n_learning": n_learning, "n_eval": n_eval, "choice": choice, "gamma": gamma,
-                     "alpha": list(alpha), "epsilon": list(epsilon)},
+                     "alpha": list(alpha), "epsilon": list(epsilon), "learner": learner,
+                     "lam": None if learner == "q" else lam},
     }
 
 
@@ -358,7 +393,8 @@ COMPOSITE_RULES = CHOICE_POINTS + ("context-window",)
 def grasp_composite_by_choice(bank, params=None, *, seed: int = 0, n_learning: int = 1500, n_eval: int = 300,
                               choices=("tick", "context", "termination"), gamma: float = 0.99,
                               alpha=(0.2, 0.02), epsilon=(0.2, 0.0), progress: bool = True, log=None,
-                              window: int | None = None, on_empty: str = "reset") -> dict:
+                              window: int | None = None, on_empty: str = "reset", learner: str = "q",
+                              lam: float = 0.9) -> dict:
     """The composite at each choice point of ``choices``, against the same references on the same trials.
 
     ``choices`` are rules of ``COMPOSITE_RULES``: ``"tick"``, ``"context"`` and
@@ -394,7 +430,7 @@ def grasp_composite_by_choice(bank, params=None, *, seed: int = 0, n_learning: i
     gamma : float, default 0.99
         Discount per primitive step.
     alpha, epsilon : float or (start, end)
-        Schedules of the SMDP Q-learner.
+        Schedules of the SMDP learner.
     progress : bool, default True
         A bar on a terminal.
     log : callable, optional
@@ -405,6 +441,10 @@ def grasp_composite_by_choice(bank, params=None, *, seed: int = 0, n_learning: i
     on_empty : {"reset", "skip"}, default "reset"
         The since-reset filter's on-empty rule (:class:`~ctxfilter.ContextFilter`); the
         windowed rule always restarts.
+    learner : {"q", "watkins-lambda", "sarsa-lambda"}, default "q"
+        The learner of every rule, as for :func:`grasp_composite`.
+    lam : float, default 0.9
+        The traces' decay λ (unused by ``"q"``).
 
     Returns
     -------
@@ -437,6 +477,7 @@ def grasp_composite_by_choice(bank, params=None, *, seed: int = 0, n_learning: i
         raise ValidationError(f"The 'on_empty' parameter of {owner} must be one of {ON_EMPTY_RULES}; got "
                               f"{on_empty!r}.")
     progress = V.flag(progress, "progress", owner, allow_none=True)
+    learner, lam = _learner_checks(learner, lam, owner)
     evals, fixed, oracle, best_for, knn = _references(params, seed, n_eval)
     pol = {CONTROLLER_NAMES[k]: summarize(fixed[k][0]) for k in (0, 1)}
     pol["object-oracle"] = summarize(oracle)
@@ -449,7 +490,7 @@ def grasp_composite_by_choice(bank, params=None, *, seed: int = 0, n_learning: i
         comp, switches, contexts, decisions = _learn_composite(
             bank, params, seed, n_learning, evals, "context" if windowed else rule, gamma, alpha, epsilon, progress,
             log, desc=f"learning the grasp composite (choice={rule})", window=window if windowed else None,
-            on_empty="reset" if windowed else on_empty)
+            on_empty="reset" if windowed else on_empty, learner=learner, lam=lam)
         by_choice[rule] = {"performance": summarize(comp), **_paired(comp, base, base_mean),
                            "switches_per_trial": switches, "contexts_seen_while_learning": contexts,
                            "decisions_per_trial": decisions[0], "unseen_state_decisions": decisions[1]}
@@ -461,7 +502,7 @@ def grasp_composite_by_choice(bank, params=None, *, seed: int = 0, n_learning: i
         "by_choice": by_choice,
         "settings": {"n_learning": n_learning, "n_eval": n_eval, "choices": list(choices), "gamma": gamma,
                      "alpha": list(alpha), "epsilon": list(epsilon), "reset_knn": RESET_KNN, "window": window,
-                     "on_empty": on_empty},
+                     "on_empty": on_empty, "learner": learner, "lam": None if learner == "q" else lam},
     }
 
 
@@ -761,7 +802,8 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
                     params=None, min_std: float = 1e-3, composite: bool = False, n_learning: int = 1500,
                     choices=("tick", "context", "termination", "context-window"), n_eval: int = 300,
                     composite_bank: str = "calibrated", noise_scale: str = "constant", bound: str = "max",
-                    quantile_method: str = "linear", progress: bool = True, log=None) -> dict:
+                    quantile_method: str = "linear", composite_learner: str = "q", composite_lambda: float = 0.9,
+                    progress: bool = True, log=None) -> dict:
     """Run the grasp experiment; returns a JSON-ready dict (see the module notes).
 
     Parameters
@@ -798,6 +840,11 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
         Evaluation trials of the composite.
     composite_bank : {"calibrated", "baseline"}
         The bank of the composite (see ``composite``).
+    composite_learner : {"q", "watkins-lambda", "sarsa-lambda"}, default "q"
+        The composite's learner (``learner`` of :func:`grasp_composite_by_choice`): one-step
+        SMDP Q-learning (the default) or eligibility traces (docs/grasp.md §14).
+    composite_lambda : float, default 0.9
+        λ of the traces' learners.
     noise_scale : {"constant", "step", "both"}
         The noise model of the calibrated banks: ``"constant"`` (default) the additive
         noise of the paper's fit, ``"step"`` step-scaled noise (``fit_bank(...,
@@ -848,6 +895,8 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
                       or len(set(choices)) != len(choices)):
         raise ValidationError(f"The 'choices' parameter of {owner} must be distinct rules of {COMPOSITE_RULES}; "
                               f"got {choices!r}.")
+    composite_learner, composite_lambda = _learner_checks(composite_learner, composite_lambda, owner,
+                                                           ("composite_learner", "composite_lambda"))
     if composite_bank not in ("calibrated", "baseline"):
         raise ValidationError(f"The 'composite_bank' parameter of {owner} must be 'calibrated' or 'baseline'; got "
                               f"{composite_bank!r}.")
@@ -997,6 +1046,7 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
         for n in scales:
             comp = grasp_composite_by_choice(banks[comp_index], params, seed=seed, n_learning=n, n_eval=n_eval,
                                              choices=choices, progress=progress, log=log,
+                                             learner=composite_learner, lam=composite_lambda,
                                              window=comp_window["window"] if "context-window" in choices else None,
                                              on_empty=chosen["reset_lookup"]["on_empty"]
                                              if composite_bank == "calibrated" else "reset")

@@ -1,7 +1,7 @@
 """The reinforcement-learning wing: tabular learners, the SMDP options loop, and the
 Gymnasium adapters that turn a context filter into a state.
 
-* :class:`QLearning`, :class:`WatkinsQLambda` (SMDP form), :class:`GreedyPolicy`
+* :class:`QLearning`, :class:`WatkinsQLambda`, :class:`SarsaLambda` (SMDP form), :class:`GreedyPolicy`
   (:mod:`ctxfilter.rl.learners`) — need only the core.
 * :func:`run_options`, :func:`apply_schedule`, :func:`frozen_policy`,
   :func:`schedule_pair` (:mod:`ctxfilter.rl.options`) — the loop every composite runs.
@@ -15,11 +15,13 @@ from __future__ import annotations
 
 import importlib
 
-from .learners import GreedyPolicy, QLearning, WatkinsQLambda, qlambda_update, q_update
+from .learners import (GreedyPolicy, QLearning, SarsaLambda, WatkinsQLambda, q_update, qlambda_update,
+                       sarsa_lambda_update)
 from .options import apply_schedule, frozen_policy, run_options, schedule_pair
 
 __all__ = [
-    "QLearning", "WatkinsQLambda", "GreedyPolicy", "q_update", "qlambda_update",
+    "QLearning", "WatkinsQLambda", "SarsaLambda", "GreedyPolicy", "q_update", "qlambda_update",
+    "sarsa_lambda_update",
     "run_options", "apply_schedule", "frozen_policy", "schedule_pair",
     "ContextWrapper", "OptionsWrapper", "CHOICE_POINTS", "STATES",
     "train_foraging", "foraging_component_policies", "TrainingResult",

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from .._jit import njit
 
-__all__ = ["row_max", "q_update_kernel", "qlambda_update_kernel"]
+__all__ = ["row_max", "q_update_kernel", "qlambda_update_kernel", "sarsa_lambda_update_kernel"]
 
 
 # ----------------------------------------------------------------------------- kernels
@@ -35,6 +35,33 @@ def qlambda_update_kernel(Q, E, s, a, reward, discount, s_next, done, alpha, lam
     target = reward
     if not done:
         target += discount * row_max(Q, s_next)
+    delta = target - Q[s, a]
+    if replacing:
+        for j in range(E.shape[1]):
+            E[s, j] = 0.0
+        E[s, a] = 1.0
+    else:
+        E[s, a] += 1.0
+    decay = 0.0 if done else discount * lam
+    step = alpha * delta
+    for i in range(Q.shape[0]):
+        for j in range(Q.shape[1]):
+            e = E[i, j]
+            if e != 0.0:
+                Q[i, j] += step * e
+                E[i, j] = e * decay
+    return delta
+
+
+@njit
+def sarsa_lambda_update_kernel(Q, E, s, a, reward, discount, s_next, a_next, done, alpha, lam, replacing):
+    """The Sarsa(λ) update in place; :func:`ctxfilter.rl.sarsa_lambda_update` checks its input.
+
+    As :func:`qlambda_update_kernel` but the target bootstraps on ``Q[s_next, a_next]``, the
+    action taken next (on-policy), not on the row's maximum."""
+    target = reward
+    if not done:
+        target += discount * Q[s_next, a_next]
     delta = target - Q[s, a]
     if replacing:
         for j in range(E.shape[1]):

@@ -1,4 +1,4 @@
-r"""Tabular Q-learning and Watkins's Q(λ), SMDP form, and frozen greedy policies.
+r"""Tabular Q-learning, Watkins's Q(λ) and Sarsa(λ), SMDP form, and frozen greedy policies.
 
 The learners work over any discrete state and action sets: give a count ``n`` (labels
 ``0 … n-1``), a sequence of hashable labels, or ``states=None`` to let the state set
@@ -18,12 +18,19 @@ Update (one decision that lasted ``τ`` primitive steps)::
   state, at :meth:`~WatkinsQLambda.end_episode`, and whenever :meth:`WatkinsQLambda.act` takes an
   exploratory action — one that is not greedy — so that no return is credited through
   a non-greedy choice (Watkins 1989; Sutton & Barto 1998, §7.6).
+* :class:`SarsaLambda` — on-policy, with the same traces, never cut: the target is
+  ``R + γ^τ · Q(s', a')`` with ``a'`` the action the learner takes next (drawn ε-greedily
+  in :meth:`~SarsaLambda.update` and returned by the next :meth:`~SarsaLambda.act` of
+  ``s'``; Rummery & Niranjan 1994; Sutton & Barto 1998, §7.5).  Over states that are not
+  Markov (context sets that alias hidden causes) its targets lean on the returns actually
+  observed rather than on the next state's maximum (Loch & Singh 1998).
 
 Exploration is ε-greedy: with probability ε a uniformly random action (it counts as
 exploratory only if it is not a greedy one), otherwise a greedy action with ties broken
 uniformly at random.  All randomness comes from a ``numpy.random.Generator``.
 
-The update rules are ``@njit`` kernels (:func:`q_update`, :func:`qlambda_update`) shared
+The update rules are ``@njit`` kernels (:func:`q_update`, :func:`qlambda_update`,
+:func:`sarsa_lambda_update`) shared
 by the Python classes and by the jitted training loop
 :func:`ctxfilter.rl.foraging.train_foraging`, which trains on the raw observations of
 :class:`~ctxfilter.envs.ForagingEnv` in seconds.
@@ -47,9 +54,10 @@ from numpy.typing import ArrayLike
 from .. import _validate as V
 from .._files import load_archive, save_archive
 from ..errors import FileFormatError, ParameterTypeError, ValidationError
-from ._tabular import q_update_kernel, qlambda_update_kernel
+from ._tabular import q_update_kernel, qlambda_update_kernel, sarsa_lambda_update_kernel
 
-__all__ = ["QLearning", "WatkinsQLambda", "GreedyPolicy", "q_update", "qlambda_update"]
+__all__ = ["QLearning", "WatkinsQLambda", "SarsaLambda", "GreedyPolicy", "q_update", "qlambda_update",
+           "sarsa_lambda_update"]
 
 POLICY_FORMAT_NAME = "ctxfilter.GreedyPolicy"
 POLICY_FORMAT_VERSION = 1
@@ -217,6 +225,78 @@ def qlambda_update(Q: np.ndarray, E: np.ndarray, s: int, a: int, reward: float, 
     return float(qlambda_update_kernel(Q, E, s, a, reward, discount, s_next, done, alpha, lam, replacing))
 
 
+def sarsa_lambda_update(Q: np.ndarray, E: np.ndarray, s: int, a: int, reward: float, discount: float, s_next: int,
+                        a_next: int, done: bool, alpha: float, lam: float, replacing: bool) -> float:
+    """Sarsa(λ) update in place (checked, then a numba kernel).
+
+    As :func:`qlambda_update`, but the target bootstraps on ``Q[s_next, a_next]`` — the
+    action taken at the next choice point — instead of the row's maximum.
+
+    Parameters
+    ----------
+    Q : numpy.ndarray, shape (n_states, n_actions)
+        The Q-table, updated in place.
+    E : numpy.ndarray, shape (n_states, n_actions)
+        The eligibility traces, updated in place.
+    s, a : int
+        Row and column of the decision.
+    reward : float
+        The reward summed over the decision, discounted within it.
+    discount : float
+        ``γ^τ`` for a decision of ``τ`` primitive steps.
+    s_next, a_next : int
+        Row and column of the next decision (ignored if ``done``).
+    done : bool
+        ``s_next`` is terminal (no bootstrap).
+    alpha : float
+        Step size α.
+    lam : float
+        Trace decay λ.
+    replacing : bool
+        Replacing (True) or accumulating traces.
+
+    Returns
+    -------
+    float
+        The TD error ``δ = reward + discount · Q[s_next, a_next] − Q[s, a]`` (no bootstrap
+        if ``done``).
+
+    Raises
+    ------
+    ParameterTypeError
+        If ``Q`` is not a float64 NumPy array, or a number is not a real number (booleans included).
+    ValidationError
+        As :func:`qlambda_update`, and if ``a_next`` is not a column of ``Q``.
+
+    See Also
+    --------
+    SarsaLambda : the learner built on it.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from ctxfilter.rl import sarsa_lambda_update
+    >>> Q, E = np.zeros((2, 2)), np.zeros((2, 2))
+    >>> Q[1] = [3.0, 2.0]
+    >>> sarsa_lambda_update(Q, E, 0, 1, 1.0, 0.5, 1, 1, False, 0.1, 0.9, True)   # δ = 1 + 0.5 · Q[1, 1]
+    2.0
+    """
+    owner = "sarsa_lambda_update"
+    Q = _table(Q, "Q", owner)
+    E = _table(E, "E", owner, shape=Q.shape)
+    if np.shares_memory(Q, E):
+        raise ValidationError(f"The 'E' parameter of {owner} must be a table of its own (the eligibility traces); "
+                              "got an array that shares memory with Q.")
+    s, a, s_next, done, (reward, discount, alpha) = _common(Q, s, a, reward, discount, s_next, done, alpha, owner)
+    a_next = V.integer(a_next, "a_next", owner, minimum=0, maximum=Q.shape[1] - 1)
+    lam = _number(lam, "lam", owner)
+    if not 0.0 <= lam <= 1.0:
+        raise ValidationError(f"The 'lam' parameter of {owner} must be in [0, 1]; got {lam!r}.")
+    replacing = V.flag(replacing, "replacing", owner)
+    return float(sarsa_lambda_update_kernel(Q, E, s, a, reward, discount, s_next, a_next, done, alpha, lam,
+                                            replacing))
+
+
 # ----------------------------------------------------------------------------- labels
 class _Labels:
     """Hashable labels <-> contiguous indices: ``range(n)``, a fixed list, or a growing list."""
@@ -317,6 +397,7 @@ def _hyper(name: str, doc: str, *, allow_zero: bool) -> property:
 class _TabularQ:
     _owner = "QLearning"
     _traces = False
+    _cuts_on_exploration = True     # Watkins: an exploratory action cuts the traces (a no-op without traces)
     # set through the validating properties below (and by WatkinsQLambda for the last two)
     _alpha: float
     _gamma: float
@@ -474,18 +555,25 @@ class _TabularQ:
             The action label (an int for ``actions=n``).
         """
         i = self._row(s)
+        if not isinstance(greedy, (bool, np.bool_)):
+            greedy = V.flag(greedy, "greedy", f"{type(self).__name__}.act")
+        a, exploratory = self._draw(i, greedy)
+        if exploratory and self._cuts_on_exploration:
+            self.cut_traces()
+        return self._label(a)
+
+    def _label(self, a: int) -> Any:
+        return self._actions.tuple()[a] if not self._actions.identity else a
+
+    def _draw(self, i: int, greedy: bool) -> tuple[int, bool]:
+        """ε-greedy column of row ``i`` and whether it is exploratory (a non-greedy action)."""
         row = self._Q[i]
         n = row.shape[0]
         best = np.flatnonzero(row == row.max())
-        if not isinstance(greedy, (bool, np.bool_)):
-            greedy = V.flag(greedy, "greedy", f"{type(self).__name__}.act")
         if not greedy and self.rng.random() < self._epsilon:
             a = int(self.rng.integers(n))
-            if row[a] < row[best[0]]:
-                self.cut_traces()
-        else:
-            a = int(best[0] if best.size == 1 else best[self.rng.integers(best.size)])
-        return self._actions.tuple()[a] if not self._actions.identity else a
+            return a, bool(row[a] < row[best[0]])
+        return int(best[0] if best.size == 1 else best[self.rng.integers(best.size)]), False
 
     def cut_traces(self) -> None:
         """Clear the eligibility traces (no-op for one-step Q-learning)."""
@@ -698,14 +786,7 @@ class WatkinsQLambda(_TabularQ):
 
     def __init__(self, states: int | Sequence[Hashable] | None, actions: int | Sequence[Hashable], *, lam: float = 0.9,
                  traces: str = "replacing", **kwargs: Any) -> None:
-        lam = V.positive_float(lam, "lam", self._owner, allow_zero=True)
-        if lam > 1:
-            raise ValidationError(f"The 'lam' parameter of {self._owner} must be in [0, 1]; got {lam!r}.")
-        if traces not in ("replacing", "accumulating"):
-            raise ValidationError(f"The 'traces' parameter of {self._owner} must be 'replacing' or 'accumulating'; "
-                                  f"got {traces!r}.")
-        self._lam = lam
-        self._trace_kind = traces
+        self._lam, self._trace_kind = _trace_settings(lam, traces, self._owner)
         super().__init__(states, actions, **kwargs)
 
     @property
@@ -725,6 +806,143 @@ class WatkinsQLambda(_TabularQ):
 
     def __repr__(self):
         return super().__repr__()[:-1] + f", lam={self._lam}, traces={self._trace_kind!r})"
+
+
+class SarsaLambda(_TabularQ):
+    r"""Sarsa(λ): on-policy eligibility traces, never cut, SMDP form.
+
+    ``lam=0`` is one-step Sarsa; ``lam=1`` with replacing traces credits each decision
+    with the discounted return that followed it (a Monte-Carlo-like target).  Tabular
+    one-step Q-learning bootstraps on ``max_a' Q(s', a')``, which is biased when the
+    states alias hidden causes (Singh, Jaakkola & Jordan 1994); Sarsa(λ) with traces is
+    the learner Loch & Singh (1998) found to work in such partially observable problems.
+
+    Parameters
+    ----------
+    states : int, sequence of hashables, or None
+        As for :class:`QLearning`.
+    actions : int or sequence of hashables
+        As for :class:`QLearning`.
+    lam : float, default 0.9
+        λ in ``[0, 1]``; it weights decisions, not primitive steps.
+    traces : {"replacing", "accumulating"}
+        How the trace of the chosen pair is set.
+    **kwargs
+        ``alpha``, ``gamma``, ``epsilon``, ``initial_q``, ``seed`` as for
+        :class:`QLearning`.
+
+    Raises
+    ------
+    ValidationError
+        If ``lam`` is outside ``[0, 1]`` or ``traces`` unknown.
+
+    See Also
+    --------
+    WatkinsQLambda : off-policy traces, cut on exploratory actions.
+    sarsa_lambda_update : the kernel.
+
+    Notes
+    -----
+    :meth:`update` ``(s, a, R, τ, s', done)`` needs the action ``a'`` taken in ``s'``: it
+    draws it ε-greedily there (the draw :meth:`act` would make) and keeps it, and the next
+    ``act(s')`` returns it, so the run is an ordinary ε-greedy run and the update
+    on-policy.  ``act(s)`` for another state, ``act(..., greedy=True)`` and
+    :meth:`end_episode` discard the kept action.  With
+    :math:`δ = R + γ^τ Q(s', a') - Q(s, a)` (no bootstrap at a terminal state), each
+    decision sets the trace of :math:`(s, a)` — :math:`e(s, \cdot) = 0,\ e(s, a) = 1`
+    (replacing) or :math:`e(s, a) \mathrel{+}= 1` (accumulating) — then
+
+    .. math:: Q \leftarrow Q + α δ\, e, \qquad e \leftarrow γ^τ λ\, e,
+
+    and :math:`e = 0` at a terminal state and at :meth:`end_episode`; exploratory actions
+    do not cut the traces (on-policy).
+
+    Examples
+    --------
+    >>> from ctxfilter.rl import SarsaLambda
+    >>> q = SarsaLambda(states=3, actions=2, lam=0.5, alpha=1.0, gamma=1.0, epsilon=0.0, seed=0)
+    >>> q.set_q_table([[0.0, 0.0], [1.0, 0.0], [0.0, 4.0]])
+    >>> q.update(0, 1, reward=0.0, s_next=1)      # a' = 0 at state 1 is drawn and kept: δ = 0 + Q[1, 0]
+    1.0
+    >>> q.act(1)
+    0
+    >>> q.update(1, 0, reward=1.0, s_next=2)      # a' = 1 at state 2: δ = 1 + Q[2, 1] − Q[1, 0]
+    4.0
+    >>> q.q_table                                  # the trace carries half of δ back to (0, 1)
+    array([[0., 3.],
+           [5., 0.],
+           [0., 4.]])
+    """
+
+    _owner = "SarsaLambda"
+    _traces = True
+    _cuts_on_exploration = False
+    _E: np.ndarray
+
+    def __init__(self, states: int | Sequence[Hashable] | None, actions: int | Sequence[Hashable], *, lam: float = 0.9,
+                 traces: str = "replacing", **kwargs: Any) -> None:
+        self._lam, self._trace_kind = _trace_settings(lam, traces, self._owner)
+        self._next: tuple[int, int] | None = None      # (row of s', column of a') drawn by update
+        super().__init__(states, actions, **kwargs)
+
+    @property
+    def lam(self) -> float:
+        """The trace decay λ."""
+        return self._lam
+
+    @property
+    def traces(self) -> np.ndarray:
+        """A copy of the eligibility traces."""
+        return self._E[: self.n_states].copy()
+
+    def act(self, s: Hashable, *, greedy: bool = False) -> Any:
+        """ε-greedy action for a state: the one :meth:`update` drew for it, if it was the last update's ``s'``.
+
+        Parameters
+        ----------
+        s : hashable
+            The state label (a growing learner adds it).
+        greedy : bool, default False
+            No exploration (ties still broken at random); discards a kept action.
+
+        Returns
+        -------
+        hashable
+            The action label (an int for ``actions=n``).
+        """
+        kept, self._next = self._next, None
+        if kept is not None and (greedy is False or greedy is np.False_) and self._row(s) == kept[0]:
+            return self._label(kept[1])
+        return super().act(s, greedy=greedy)
+
+    def end_episode(self) -> None:
+        """Call at the end of every episode (clears the traces and the kept next action)."""
+        self._next = None
+        super().end_episode()
+
+    def _kernel_update(self, i, j, r, disc, k, d):
+        n = self.n_states
+        if d:
+            a_next = 0
+            self._next = None
+        else:
+            a_next, _ = self._draw(k, False)
+            self._next = (k, a_next)
+        return sarsa_lambda_update_kernel(self._Q[:n], self._E[:n], i, j, r, disc, k, a_next, d, self._alpha,
+                                          self._lam, self._trace_kind == "replacing")
+
+    def __repr__(self):
+        return super().__repr__()[:-1] + f", lam={self._lam}, traces={self._trace_kind!r})"
+
+
+def _trace_settings(lam, traces, owner) -> tuple[float, str]:
+    lam = V.positive_float(lam, "lam", owner, allow_zero=True)
+    if lam > 1:
+        raise ValidationError(f"The 'lam' parameter of {owner} must be in [0, 1]; got {lam!r}.")
+    if traces not in ("replacing", "accumulating"):
+        raise ValidationError(f"The 'traces' parameter of {owner} must be 'replacing' or 'accumulating'; "
+                              f"got {traces!r}.")
+    return lam, traces
 
 
 # ----------------------------------------------------------------------------- frozen policy

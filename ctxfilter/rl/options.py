@@ -33,7 +33,7 @@ def frozen_policy(learner: Any) -> Callable[[Any], Any]:
 
     Parameters
     ----------
-    learner : QLearning or WatkinsQLambda
+    learner : QLearning, WatkinsQLambda or SarsaLambda
         The learner (over controller indices as actions).
 
     Returns
@@ -56,7 +56,7 @@ def run_options(env: Any, learner: Any, seeds: Sequence[int] | np.ndarray, *, le
     env : gymnasium.Env
         An options environment (e.g. :class:`~ctxfilter.rl.OptionsWrapper`): ``step``
         returns ``info["duration"]`` and, at the end, ``info["performance"]``.
-    learner : QLearning or WatkinsQLambda
+    learner : QLearning, WatkinsQLambda or SarsaLambda
         ``learn=True``: ε-greedy actions and an SMDP update after every decision, then
         ``end_episode()``.  ``learn=False``: the frozen greedy policy
         (:func:`frozen_policy`; no exploration, no randomness, the learner unchanged).
@@ -87,7 +87,8 @@ def run_options(env: Any, learner: Any, seeds: Sequence[int] | np.ndarray, *, le
     ``step`` returns its reward ``R`` (discounted within the option), its duration
     ``τ = info["duration"]`` and the next state ``s'``, and a learning run calls
     ``learner.update(s, a, R, τ, s', terminated)`` — the SMDP update of
-    :class:`QLearning`.
+    :class:`QLearning` (:class:`SarsaLambda` draws the next action ``a'`` in that
+    update, and the next ``act(s')`` returns it).
     """
     learn = V.flag(learn, "learn", "run_options")
     out = np.empty(len(seeds))
@@ -126,7 +127,7 @@ def apply_schedule(learner: Any, alpha: tuple[float, float], epsilon: tuple[floa
 
     Parameters
     ----------
-    learner : QLearning or WatkinsQLambda
+    learner : QLearning, WatkinsQLambda or SarsaLambda
         Its ``alpha`` and ``epsilon`` are set.
     alpha, epsilon : tuple of float
         ``(start, end)`` pairs (from :func:`schedule_pair`).
