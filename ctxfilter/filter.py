@@ -352,7 +352,7 @@ class FilterResult:
 
     Built by the filter, not by hand; every parameter is kept as the attribute of the
     same name.  ``len(result)`` is the number ``T`` of observations.  Results of
-    :func:`filter_batch` (and ``context_ids`` of :meth:`ContextFilter.run`'s) are made on
+    :func:`filter_batch` (and those of :meth:`ContextFilter.run`'s but ``mu``) are made on
     first access from the kernel's outputs, as ``final_log_mu`` is: the same values, and
     a pickled result holds its own fields.
 
@@ -796,11 +796,16 @@ class _Batch:
         return got
 
 
-def _context_ids(batch, i):
-    """``FilterResult.context_ids`` of :meth:`ContextFilter.run`'s few-argument path: ``batch`` is ``(ibuf, T,
-    ids)``, the kernel's buffer whose first ``T`` entries are the segment of each step, and the id of the one
-    segment or the list of them."""
-    ibuf, T, ids = batch
+def _run_fields(d, batch):
+    """The per-step fields of a :meth:`ContextFilter.run` result of the few-argument path, made on first access.
+
+    ``batch`` is ``(ibuf, fbuf, T, ids, sets, nseg, nr, llo)``: the kernel's buffers (``ibuf``: the segment of
+    each step in its first ``T`` entries, then the restart steps, then the change points; ``fbuf``: the
+    per-step log-likelihoods from ``llo``, ``-1`` with ``return_mu=False``), the id of the one segment or the
+    tuple of them, the filter's cached id -> set dict (copied here: the cache's is shared), the number of
+    segments and of restarts.  Fills ``context_ids``, ``context_sets``, ``change_points``, ``restarts`` and
+    ``log_likelihoods`` into ``d`` (``mu`` and ``skipped`` are set when the result is made)."""
+    ibuf, fbuf, T, ids, sets, nseg, nr, llo = batch
     seg = ibuf[:T]
     if type(ids) is int:
         seg.fill(ids)                        # the buffer's own rows (the result's only): they become the ids
@@ -808,7 +813,11 @@ def _context_ids(batch, i):
     else:
         context_ids = np.array(ids, dtype=np.int64)[seg]
     context_ids.setflags(write=False)
-    return context_ids
+    d["context_ids"] = context_ids
+    d["context_sets"] = sets.copy()
+    d["change_points"] = ibuf[2 * T:2 * T + nseg - 1] if nseg > 1 else _NO_STEPS
+    d["restarts"] = ibuf[T:T + nr] if nr else _NO_STEPS
+    d["log_likelihoods"] = fbuf[llo:llo + T] if llo >= 0 else None
 
 
 # the fields made on first access (in the order in which a pickled result holds them)
@@ -822,8 +831,8 @@ class _FromBatch:
     (given to ``__init__``, or computed once) wins.  The first access of one of them makes
     them all (:meth:`_Batch.columns`).  Without a value and without a batch the attribute
     does not exist, as for the dataclass without this descriptor.
-    :meth:`ContextFilter.run`'s few-argument path (``_i = -1``) leaves only ``context_ids``
-    to it (see :func:`_context_ids`).
+    :meth:`ContextFilter.run`'s few-argument path (``_i = -1``) leaves its per-step fields
+    but ``mu`` and ``skipped`` to it (see :func:`_run_fields`).
     """
 
     def __init__(self, name):
@@ -839,7 +848,7 @@ class _FromBatch:
             raise AttributeError(f"'FilterResult' object has no attribute {self.name!r}")
         i = d["_i"]
         if i < 0:
-            d["context_ids"] = _context_ids(batch, i)
+            _run_fields(d, batch)
         else:
             b = i >> _BLOCK_BITS
             cols = batch._rows.get(b)
@@ -1622,21 +1631,21 @@ class ContextFilter:
         ids_of = cache[1].get(policy)
         if ids_of is None:
             ids_of = cache[1][policy] = {}
-        if nw == 1:
-            keys = [ubuf.item(0)] if nseg == 1 else ubuf[:nseg].tolist()
-        else:
-            keys = [ubuf[j * nw:(j + 1) * nw].tobytes() for j in range(nseg)]
         if nseg == 1:
-            hit = ids_of.get(keys[0])
+            key = ubuf.item(0) if nw == 1 else ubuf[:nw].tobytes()
+            hit = ids_of.get(key)
             if hit is None:
-                hit = self._new_id(ids_of, keys[0], ubuf[:nw], policy)
-            sets = {hit[0]: hit[1]}
-            change_points = _NO_STEPS
+                hit = self._new_id(ids_of, key, ubuf[:nw], policy)
             ids = hit[0]
+            sets = {ids: hit[1]}
         else:
             seq = ubuf[:nseg * nw].tobytes()    # the run's masks in order: (ids, sets) cached as a single mask's
             hit = ids_of.get(seq)
             if hit is None:
+                if nw == 1:
+                    keys = ubuf[:nseg].tolist()
+                else:
+                    keys = [ubuf[j * nw:(j + 1) * nw].tobytes() for j in range(nseg)]
                 sets = {}
                 ids = []
                 for j, key in enumerate(keys):
@@ -1648,21 +1657,16 @@ class ContextFilter:
                 ids = tuple(ids)
                 if len(ids_of) < 4096:
                     ids_of[seq] = (ids, sets)
-                sets = sets.copy()
             else:
-                ids, sets = hit[0], hit[1].copy()
-            change_points = ibuf[2 * T:2 * T + nseg - 1]       # the kernel's: where seg steps up
+                ids, sets = hit
         log_b = fbuf[:n]
         res = object.__new__(FilterResult)
         d = res.__dict__                     # (item by item: cheaper than update() with keywords)
         d["policy"] = policy
-        d["_batch"] = (ibuf, T, ids)         # context_ids from the kernel's segment rows, on first access
+        # context ids and sets, change points, restarts, per-step log-likelihoods: on first access (_run_fields)
+        d["_batch"] = (ibuf, fbuf, T, ids, sets, nseg, nr, n + dz if return_mu else -1)
         d["_i"] = -1
-        d["context_sets"] = sets
         d["mu"] = mu if return_mu else None
-        d["change_points"] = change_points
-        d["restarts"] = ibuf[T:T + nr] if nr else _NO_STEPS
-        d["log_likelihoods"] = fbuf[n + dz:n + dz + T] if return_mu else None
         d["log_likelihood"] = total
         d["registry"] = registry
         d["_raw_log_b"] = log_b

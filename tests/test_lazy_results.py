@@ -244,3 +244,33 @@ def test_review13_10_policy_and_registry_messages(system):
     with pytest.raises(cf.ParameterTypeError, match="'ctx' parameter of ContextRegistry.id"):
         reg.id(0, "ab")
     assert reg.id(0, [1]) == 0 and len(reg) == 1
+
+
+@pytest.mark.parametrize("return_mu", [True, False])
+def test_run_fields_on_first_access_in_any_order_are_the_general_paths(system, return_mu):
+    """run()'s few-argument path leaves context ids and sets, change points, restarts and per-step
+    log-likelihoods to the first access (session 13): in any order of access, pickled before any access, and
+    after the result's context_sets was changed by its user, every field is the general path's (a Fortran-order
+    copy of the same trajectory), bit for bit."""
+    zs = _noisy(system, 0, 25, 11) + _noisy(system, 1, 25, 12)
+    policies = [0] * 25 + [1] * 25
+    reg = cf.ContextRegistry()
+    f = cf.ContextFilter(system.bank, registry=reg)
+    g = cf.ContextFilter(system.bank, registry=reg)
+    want = [g.run(np.asfortranarray(z) if z.shape[0] > 1 else z.copy(order="F"), p, return_mu=return_mu)
+            for z, p in zip(zs, policies)]
+    assert all("_batch" not in w.__dict__ for w in want)         # the general path: every field eager
+    got = [f.run(z, p, return_mu=return_mu) for z, p in zip(zs, policies)]
+    assert all("_batch" in r.__dict__ and "change_points" not in r.__dict__ for r in got)
+    rng = np.random.default_rng(5)
+    order = list(LAZY)
+    for i, (r, w) in enumerate(zip(got, want)):
+        if i % 5 == 0:
+            r = pickle.loads(pickle.dumps(r))                    # before any access
+        rng.shuffle(order)
+        for name in order:
+            assert _canon(getattr(r, name)) == _canon(getattr(w, name)), name
+        assert r == w and r.log_likelihood == w.log_likelihood
+        r.context_sets.clear()                                   # the user's own dict, not the filter's cache
+    again = [f.run(z, p, return_mu=return_mu) for z, p in zip(zs, policies)]
+    assert [_fields(r) for r in again] == [_fields(w) for w in want]
