@@ -484,8 +484,6 @@ def test_composite_learner_option_writes_by_choice_json_and_keeps_the_default(tm
         r = runs[name]
         assert r["settings"]["learner"] == name and r["settings"]["lam"] == 0.9
         assert r["policies"] == runs["q"]["policies"] and r["references"] == runs["q"]["references"]
-        # one decision per trial, ended by the terminal state: no bootstrap, so every learner makes the same update
-        assert r["by_choice"]["termination"] == runs["q"]["by_choice"]["termination"]
     assert COMPOSITE_LEARNERS == ("q", "watkins-lambda", "sarsa-lambda")
     r = reproduce_grasp(**kw, composite=True, n_learning=(3, 5), n_eval=6, choices=("context", "termination"),
                         composite_bank="baseline", composite_learner="sarsa-lambda", composite_lambda=0.5)

@@ -847,7 +847,9 @@ class SarsaLambda(_TabularQ):
     draws it ε-greedily there (the draw :meth:`act` would make) and keeps it, and the next
     ``act(s')`` returns it, so the run is an ordinary ε-greedy run and the update
     on-policy.  ``act(s)`` for another state, ``act(..., greedy=True)`` and
-    :meth:`end_episode` discard the kept action.  With
+    :meth:`end_episode` discard the kept action — so a time-limit truncation (``done=False``,
+    then :meth:`end_episode`) bootstraps on ``Q(s', a')`` for an ``a'`` that is drawn and
+    never taken, one draw of the generator more than :class:`QLearning` makes there.  With
     :math:`δ = R + γ^τ Q(s', a') - Q(s, a)` (no bootstrap at a terminal state), each
     decision sets the trace of :math:`(s, a)` — :math:`e(s, \cdot) = 0,\ e(s, a) = 1`
     (replacing) or :math:`e(s, a) \mathrel{+}= 1` (accumulating) — then
