@@ -259,6 +259,9 @@ class ContextRegistry:
 
     One registry can be shared by many filters and runs so that ids agree across them.
     ``registry[id]`` gives ``(policy, frozenset)``; ``registry.id(policy, ctx)`` the id.
+    It takes no lock: filters in several threads may share one under CPython's GIL (a new
+    id is one dict store and one list append), not on a free-threaded build without a lock
+    of the caller's around them.
 
     Examples
     --------
@@ -352,9 +355,11 @@ class FilterResult:
 
     Built by the filter, not by hand; every parameter is kept as the attribute of the
     same name.  ``len(result)`` is the number ``T`` of observations.  Results of
-    :func:`filter_batch` (and those of :meth:`ContextFilter.run`'s but ``mu``) are made on
-    first access from the kernel's outputs, as ``final_log_mu`` is: the same values, and
-    a pickled result holds its own fields.
+    :func:`filter_batch` (and, on :meth:`ContextFilter.run`'s few-argument path — a float64
+    ``(T, d)`` trajectory with nothing missing, no ``"skip"``, ``carry`` or window — every
+    per-step field but ``mu`` and ``skipped``) are made on first access from the kernel's
+    outputs, as ``final_log_mu`` is: the same values, and a pickled result holds its own
+    fields.
 
     Parameters
     ----------
@@ -959,6 +964,9 @@ class ContextFilter:
     :math:`K_t` is the set of finite log beliefs, which are kept normalised.  When
     :math:`K_t` would be empty, ``on_empty`` decides (module notes).
 
+    A filter holds one state and is not safe to use from two threads at once (one
+    filter per thread; :func:`filter_batch` for many trajectories in parallel).
+
     Examples
     --------
     >>> from ctxfilter.systems import figure1
@@ -1528,11 +1536,13 @@ class ContextFilter:
         if self._win is not None:
             return self._window_run(zs, policy, return_mu)
         if type(zs) is np.ndarray and zs.dtype is _F64 and len(sh := zs.shape) == 2 and sh[1] == self._dim \
-                and 0 < sh[0] * self._n <= self._dense_max and zs.flags.carray and not self._skipping:
-            # (carray: C-contiguous, aligned and writable — the one type the compiled kernels take)
+                and 0 < sh[0] * self._n <= self._dense_max and not self._skipping:
             # the common case: a float64 (T, d) array; run_dense checks its values (finite) before it
-            # writes anything, and takes few arguments (see run_dense); anything else goes the general way
-            res = self._run_dense(zs, policy, row, return_mu)
+            # writes anything, and takes few arguments (see run_dense); anything else goes the general way.
+            # The compiled kernels take one array type, C-contiguous, aligned and writable (carray): a
+            # read-only array (every Trial's observations), a Fortran-ordered or an unaligned one is copied
+            # into one (review 15 #1: read-only trials went the general way, 2.8-3.1x slower per call)
+            res = self._run_dense(zs if zs.flags.carray else zs.copy(), policy, row, return_mu)
             if res is not None:
                 return res
         Z, S, missing = V.observations(zs, owner, "zs", dim=self._dim, n_symbols=self._n_symbols)
@@ -1635,7 +1645,7 @@ class ContextFilter:
             key = ubuf.item(0) if nw == 1 else ubuf[:nw].tobytes()
             hit = ids_of.get(key)
             if hit is None:
-                hit = self._new_id(ids_of, key, ubuf[:nw], policy)
+                hit = self._new_id(registry, ids_of, key, ubuf[:nw], policy)
             ids = hit[0]
             sets = {ids: hit[1]}
         else:
@@ -1651,7 +1661,7 @@ class ContextFilter:
                 for j, key in enumerate(keys):
                     one = ids_of.get(key)
                     if one is None:
-                        one = self._new_id(ids_of, key, ubuf[j * nw:(j + 1) * nw], policy)
+                        one = self._new_id(registry, ids_of, key, ubuf[j * nw:(j + 1) * nw], policy)
                     ids.append(one[0])
                     sets[one[0]] = one[1]
                 ids = tuple(ids)
@@ -1685,10 +1695,11 @@ class ContextFilter:
         self.log_likelihood = fbuf.item(n + dz + T - 1)
         return res
 
-    def _new_id(self, ids_of, key, row, policy):
-        """Register the set of the mask ``row`` under ``policy``; cache ``(id, set)`` under ``key`` (bounded)."""
+    def _new_id(self, registry, ids_of, key, row, policy):
+        """Register the set of the mask ``row`` under ``policy`` in ``registry`` (the one the cache ``ids_of``
+        belongs to: review 15 #4); cache ``(id, set)`` under ``key`` (bounded)."""
         ctx = _unpack_mask(row, self._n)
-        hit = (self.registry.id(policy, ctx), ctx)
+        hit = (registry.id(policy, ctx), ctx)
         if len(ids_of) < 4096:
             ids_of[key] = hit
         return hit

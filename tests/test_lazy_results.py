@@ -250,15 +250,14 @@ def test_review13_10_policy_and_registry_messages(system):
 def test_run_fields_on_first_access_in_any_order_are_the_general_paths(system, return_mu):
     """run()'s few-argument path leaves context ids and sets, change points, restarts and per-step
     log-likelihoods to the first access (session 13): in any order of access, pickled before any access, and
-    after the result's context_sets was changed by its user, every field is the general path's (a Fortran-order
-    copy of the same trajectory), bit for bit."""
+    after the result's context_sets was changed by its user, every field is the general path's (a
+    list of the same trajectory), bit for bit."""
     zs = _noisy(system, 0, 25, 11) + _noisy(system, 1, 25, 12)
     policies = [0] * 25 + [1] * 25
     reg = cf.ContextRegistry()
     f = cf.ContextFilter(system.bank, registry=reg)
     g = cf.ContextFilter(system.bank, registry=reg)
-    want = [g.run(np.asfortranarray(z) if z.shape[0] > 1 else z.copy(order="F"), p, return_mu=return_mu)
-            for z, p in zip(zs, policies)]
+    want = [g.run(z.tolist(), p, return_mu=return_mu) for z, p in zip(zs, policies)]
     assert all("_batch" not in w.__dict__ for w in want)         # the general path: every field eager
     got = [f.run(z, p, return_mu=return_mu) for z, p in zip(zs, policies)]
     assert all("_batch" in r.__dict__ and "change_points" not in r.__dict__ for r in got)
@@ -274,3 +273,48 @@ def test_run_fields_on_first_access_in_any_order_are_the_general_paths(system, r
         r.context_sets.clear()                                   # the user's own dict, not the filter's cache
     again = [f.run(z, p, return_mu=return_mu) for z, p in zip(zs, policies)]
     assert [_fields(r) for r in again] == [_fields(w) for w in want]
+
+
+def test_review15_1_read_only_fortran_and_unaligned_trajectories_take_the_few_argument_path(system):
+    """Review 15 #1: run() took its few-argument path only for writable C-contiguous arrays, so every
+    ``Trial.observations`` (read-only) went the general way, 2.8-3.1x slower per call.  Such arrays are
+    copied into one; the results are the general path's, and the caller's array is not touched."""
+    trials = system.sample_trials(0, 8, np.random.default_rng(21))
+    assert not trials[0].observations.flags.writeable
+    f = cf.ContextFilter(system.bank)
+    g = cf.ContextFilter(system.bank, registry=f.registry)
+    for t in trials:
+        z = t.observations
+        raw = np.zeros(z.size * 8 + 1, dtype=np.uint8)
+        unaligned = raw[1:].view(np.float64).reshape(z.shape)
+        unaligned[:] = z
+        want = g.run(z.tolist(), 0)
+        for variant in (z, np.asfortranarray(z), unaligned):
+            before = np.array(variant)
+            res = f.run(variant, 0)
+            assert "_batch" in res.__dict__                      # the few-argument path
+            assert _fields(res) == _fields(want)
+            np.testing.assert_array_equal(variant, before)
+    bad = trials[1].observations.copy()
+    bad[3] = np.nan                                              # a missing row: still the general path's answer
+    bad.setflags(write=False)
+    assert _fields(f.run(bad, 0)) == _fields(g.run(bad.tolist(), 0))
+
+
+def test_review15_4_new_ids_go_to_the_registry_the_cache_belongs_to(system, monkeypatch):
+    """Review 15 #4: _run_dense keyed its id cache and the result on the registry it read once, but
+    registered new sets through ``self.registry`` read again; both are now the one it read."""
+    f = cf.ContextFilter(system.bank)
+    first = f.registry
+    other = cf.ContextRegistry()
+    real = F.ContextFilter._new_id
+
+    def swapping(self, registry, *args):
+        self.registry = other                                    # another thread reassigns it mid-run
+        return real(self, registry, *args)
+
+    monkeypatch.setattr(F.ContextFilter, "_new_id", swapping)
+    z = np.array(system.sample_trials(0, 1, np.random.default_rng(3))[0].observations)
+    res = f.run(z, 0)
+    assert res.registry is first and len(other) == 0
+    assert all(first[i] == (0, s) for i, s in res.context_sets.items())
