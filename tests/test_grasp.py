@@ -509,6 +509,35 @@ def test_composite_learner_option_writes_by_choice_json_and_keeps_the_default(tm
         reproduce_grasp(**kw, composite=True, composite_lambda=-0.1)
 
 
+def test_composite_counts_rarely_visited_states_without_changing_the_run():
+    """docs/grasp.md §15: rare_state_decisions / median_learning_visits / decision_states_while_learning."""
+    from ctxfilter.experiments.grasp import RARE_VISITS, grasp_composite_by_choice, reproduce_grasp
+
+    bank = reproduce_grasp(seed=2, n_model_trials=4, n_calibration=8, n_test=8, progress=False)["_bank"]
+    comp = dict(seed=2, n_eval=6, choices=("context", "termination"), progress=False)
+    r = grasp_composite_by_choice(bank, n_learning=20, **comp)
+    # the counts leave the run as it was (values of main at 7ab97e6, as in the learner test)
+    got = {k: [v["performance"]["mean"], v["paired_difference"]["mean"]] for k, v in r["by_choice"].items()}
+    assert got == {"context": [0.5949928792317708, -0.13107198079427082],
+                   "termination": [0.564908447265625, -0.16115641276041662]}
+    assert RARE_VISITS == 10 and r["settings"]["rare_visits"] == RARE_VISITS
+    for v in r["by_choice"].values():
+        assert v["unseen_state_decisions"] <= v["rare_state_decisions"] <= 1.0
+        assert 1 <= v["decision_states_while_learning"] <= v["contexts_seen_while_learning"]
+    # termination: one decision per learning trial, so 20 trials make at most 20 decision states and
+    # no state holds more than 20 visits; with 3 learning trials every state is rare
+    t = r["by_choice"]["termination"]
+    assert t["decision_states_while_learning"] <= 20 and t["median_learning_visits"] <= 20
+    few = grasp_composite_by_choice(bank, n_learning=3, **comp)
+    for v in few["by_choice"].values():
+        assert v["rare_state_decisions"] == 1.0 and v["median_learning_visits"] <= 3
+    assert few["by_choice"]["termination"]["decision_states_while_learning"] <= 3
+    # many learning trials on one state space: some evaluation decisions are no longer rare
+    many = grasp_composite_by_choice(bank, n_learning=200, seed=2, n_eval=6, choices=("termination",),
+                                     progress=False)["by_choice"]["termination"]
+    assert many["rare_state_decisions"] < 1.0 and many["median_learning_visits"] >= 1
+
+
 def test_cli_composite_learner_options(capsys, tmp_path):
     from ctxfilter.__main__ import _COMPOSITE_LEARNERS, main
     from ctxfilter.experiments.grasp import COMPOSITE_LEARNERS

@@ -234,7 +234,11 @@ def _learn_composite(bank, params, seed, n_learning, evals, choice, gamma, alpha
     ``window``: the state is the windowed context (``OptionsWrapper(window=W)``) instead of the
     since-reset one.  Returns (per-trial performance, switches per trial on the first 100,
     contexts met while learning, (decisions per evaluation trial, share of the evaluation decisions
-    made in a state never met while learning — there the frozen policy runs controller 0))."""
+    made in a state never met while learning — there the frozen policy runs controller 0 —, share
+    of the evaluation decisions made in a state with fewer than ``RARE_VISITS`` learning decisions
+    (never met included), median number of learning decisions in the state of an evaluation
+    decision, states with at least one learning decision)).  Counting the learning decisions
+    changes nothing that is learned or evaluated."""
 
     ctrls = grasp_controllers()
     env = OptionsWrapper(GraspEnv(params), [ctrls[0], ctrls[1]], bank, choice=choice, state="context", gamma=gamma,
@@ -243,10 +247,13 @@ def _learn_composite(bank, params, seed, n_learning, evals, choice, gamma, alpha
     learner = _make_learner(learner, lam, alpha, gamma, epsilon, seed)
     train = _episode_seeds(seed, 1, n_learning)
     bar = progress_bar(n_learning, progress, desc, unit="trials", log=log)
+    visits: Counter = Counter()             # learning decisions per state
     try:
         for j in range(n_learning):
             apply_schedule(learner, alpha, epsilon, j, n_learning)
-            run_options(env, learner, train[j:j + 1], learn=True)
+            learned_at: list = []
+            run_options(env, learner, train[j:j + 1], learn=True, states=learned_at)
+            visits.update(s for ep in learned_at for s in ep)
             bar.update(1)
     finally:
         bar.close()
@@ -256,10 +263,18 @@ def _learn_composite(bank, params, seed, n_learning, evals, choice, gamma, alpha
     known = set(learner.states)
     decisions_at = [s for ep in at for s in ep]
     unseen = sum(s not in known for s in decisions_at) / max(len(decisions_at), 1)
+    met = [visits.get(s, 0) for s in decisions_at]
+    rare = sum(v < RARE_VISITS for v in met) / max(len(met), 1)
+    median_visits = float(np.median(met)) if met else 0.0
     watched = min(100, len(evals))          # switches are counted on the first 100 evaluation trials
     switches = sum(sum(a != b for a, b in zip(ep, ep[1:])) for ep in chosen[:watched])
     decisions = float(np.mean([len(ep) for ep in chosen]))      # decisions per evaluation trial
-    return comp, switches / watched, contexts_learning, (decisions, unseen)
+    return comp, switches / watched, contexts_learning, (decisions, unseen, rare, median_visits, len(visits))
+
+
+#: A state is *rarely visited* when fewer than this many learning decisions were made in it
+#: (``rare_state_decisions`` of :func:`grasp_composite_by_choice`; docs/grasp.md §15).
+RARE_VISITS = 10
 
 
 RESET_KNN = 15
@@ -409,9 +424,14 @@ def grasp_composite_by_choice(bank, params=None, *, seed: int = 0, n_learning: i
     the composite's ``performance``, ``gain``, ``paired_difference`` ``{mean, ci95, …}``
     (per-trial difference against the best controller on the shared evaluation trials),
     ``gain_ci_above``, ``switches_per_trial``, ``contexts_seen_while_learning``,
-    ``decisions_per_trial`` (on the evaluation trials) and ``unseen_state_decisions`` (the
+    ``decisions_per_trial`` (on the evaluation trials), ``unseen_state_decisions`` (the
     share of evaluation decisions made in a state never met while learning, where the
-    frozen policy runs controller 0, the 2-contact one).
+    frozen policy runs controller 0, the 2-contact one), ``rare_state_decisions`` (the
+    share of evaluation decisions made in a state in which fewer than ``RARE_VISITS`` = 10
+    learning decisions were made, never-met states included), ``median_learning_visits``
+    (the median, over the evaluation decisions, of the learning decisions made in their
+    state) and ``decision_states_while_learning`` (the states with at least one learning
+    decision; ``contexts_seen_while_learning`` counts every context the filter met).
 
     Parameters
     ----------
@@ -493,7 +513,9 @@ def grasp_composite_by_choice(bank, params=None, *, seed: int = 0, n_learning: i
             on_empty="reset" if windowed else on_empty, learner=learner, lam=lam)
         by_choice[rule] = {"performance": summarize(comp), **_paired(comp, base, base_mean),
                            "switches_per_trial": switches, "contexts_seen_while_learning": contexts,
-                           "decisions_per_trial": decisions[0], "unseen_state_decisions": decisions[1]}
+                           "decisions_per_trial": decisions[0], "unseen_state_decisions": decisions[1],
+                           "rare_state_decisions": decisions[2], "median_learning_visits": decisions[3],
+                           "decision_states_while_learning": decisions[4]}
     return {
         "policies": pol, "best_controller": CONTROLLER_NAMES[best_k],
         "references": {"object-oracle": _paired(oracle, base, base_mean),
@@ -502,7 +524,8 @@ def grasp_composite_by_choice(bank, params=None, *, seed: int = 0, n_learning: i
         "by_choice": by_choice,
         "settings": {"n_learning": n_learning, "n_eval": n_eval, "choices": list(choices), "gamma": gamma,
                      "alpha": list(alpha), "epsilon": list(epsilon), "reset_knn": RESET_KNN, "window": window,
-                     "on_empty": on_empty, "learner": learner, "lam": None if learner == "q" else lam},
+                     "on_empty": on_empty, "learner": learner, "lam": None if learner == "q" else lam,
+                     "rare_visits": RARE_VISITS},
     }
 
 
