@@ -1,0 +1,97 @@
+"""The learning-curve table of docs/grasp.md §15.1, and its determinism checks.
+
+    python benchmarks/grasp_curve_summary.py CURVE.json OLD.json [CURVE.json OLD.json ...]
+
+Each CURVE.json is a run of ``benchmarks/grasp_learning_curve.py`` (one learner); OLD.json the
+earlier run of the same learner at 1,500 / 6,000 learning trials (§7.4 for Q-learning, §14.1 for
+Sarsa(λ)).  Checks, per seed: every controller's and reference's performance equals the old run's,
+and each rule's composite at the scales both runs have is bit for bit the old one (every key the old
+run wrote).  Then, per rule and scale: per-seed gains and paired 95 % intervals against the best
+controller, mean ± sd, seeds above 0, states met while learning, rare-state share (evaluation
+decisions in states with fewer than 10 learning decisions), median learning visits, decisions and
+switches per evaluation trial; and the references.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+
+import numpy as np
+
+
+def _runs(path):
+    with open(path, encoding="utf-8") as fh:
+        data = json.load(fh)
+    return {r["seed"]: r for r in data["runs"]}
+
+
+def _check(new, old):
+    ok_pol, ok_comp, n_cmp = True, True, 0
+    for s in sorted(set(new) & set(old)):
+        for n, a in new[s]["composite_by_learning"].items():
+            b = old[s]["composite_by_learning"].get(n)
+            if b is None:
+                continue
+            for k in b["policies"]:
+                if a["policies"][k] != b["policies"][k]:
+                    ok_pol = False
+                    print(f"  DIFFERENT policy: seed {s}, {n}, {k}: {a['policies'][k]['mean']} vs "
+                          f"{b['policies'][k]['mean']}")
+            ok_pol &= a["references"] == b["references"] and a["best_controller"] == b["best_controller"]
+            for rule, v in a["by_choice"].items():
+                w = b["by_choice"].get(rule)
+                if w is None:
+                    continue
+                n_cmp += 1
+                same = all(v[k] == w[k] for k in w)
+                ok_comp &= same
+                if not same:
+                    print(f"  DIFFERENT composite: seed {s}, {n}, {rule}: gain {v['gain']} vs {w['gain']}")
+    return ok_pol, ok_comp, n_cmp
+
+
+def _ci(v):
+    d = v["paired_difference"]
+    return f"{d['mean']:+.3f} [{d['ci95'][0]:+.3f}, {d['ci95'][1]:+.3f}]"
+
+
+def main(args):
+    for new_path, old_path in zip(args[::2], args[1::2]):
+        new, old = _runs(new_path), _runs(old_path)
+        seeds = sorted(new)
+        learner = new[seeds[0]]["composite"]["settings"]["learner"]
+        print(f"== {new_path} (learner {learner}; seeds {seeds}) against {old_path}")
+        ok_pol, ok_comp, n_cmp = _check(new, old)
+        print(f"  determinism: controllers and references identical on every seed and scale: {ok_pol}; "
+              f"composite rows at the shared scales identical ({n_cmp} seed-rule-scale rows): {ok_comp}")
+        scales = list(new[seeds[0]]["composite_by_learning"])
+        c0 = new[seeds[0]]["composite_by_learning"][scales[0]]
+        print(f"  best controller per seed {[new[s]['composite_by_learning'][scales[0]]['best_controller'] for s in seeds]}"
+              "; " + "; ".join(f"{k} " + ", ".join(f"{new[s]['composite_by_learning'][scales[0]]['policies'][k]['mean']:.3f}"
+                                                  for s in seeds) for k in c0["policies"]))
+        for ref in c0["references"]:
+            vs = [new[s]["composite_by_learning"][scales[0]]["references"][ref] for s in seeds]
+            g = [100 * v["gain"] for v in vs]
+            print(f"  reference {ref}: {np.mean(g):+.1f} ± {np.std(g, ddof=1):.1f} % {[round(x, 1) for x in g]}; "
+                  f"above 0 on {sum(v['gain_ci_above'] for v in vs)}/{len(vs)}")
+        for rule in c0["by_choice"]:
+            for n in scales:
+                vs = [new[s]["composite_by_learning"][n]["by_choice"].get(rule) for s in seeds]
+                if any(v is None for v in vs):
+                    continue
+                g = [100 * v["gain"] for v in vs]
+                print(f"  {rule:<11} {n:>6}: gain {np.mean(g):+.1f} ± {np.std(g, ddof=1):.1f} % "
+                      f"{[round(x, 1) for x in g]}; above 0 on {sum(v['gain_ci_above'] for v in vs)}/{len(vs)}")
+                print(f"      paired per seed: {'; '.join(_ci(v) for v in vs)}")
+                print(f"      states met {[v['contexts_seen_while_learning'] for v in vs]}; decision states "
+                      f"{[v.get('decision_states_while_learning') for v in vs]}; rare-state share "
+                      f"{[round(v['rare_state_decisions'], 3) if 'rare_state_decisions' in v else None for v in vs]}; "
+                      f"median visits {[v.get('median_learning_visits') for v in vs]}; unseen "
+                      f"{[round(v['unseen_state_decisions'], 4) for v in vs]}; decisions/trial "
+                      f"{[round(v['decisions_per_trial'], 2) for v in vs]}; switches/trial "
+                      f"{[round(v['switches_per_trial'], 2) for v in vs]}")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
