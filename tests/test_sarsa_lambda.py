@@ -1,5 +1,5 @@
 """Sarsa(λ) (SMDP form): the kernel against a plain NumPy twin (hypothesis), the kept next action,
-traces that are never cut, the ε-greedy draws of an ordinary run, convergence on a tiny MDP, and
+traces not cut on exploratory actions (and what a revisit does to replacing ones), the ε-greedy draws of an ordinary run, convergence on a tiny MDP, and
 the checks of its input."""
 
 import numpy as np
@@ -191,3 +191,52 @@ def test_validation():
     with pytest.raises(cf.ParameterTypeError, match="'replacing' parameter of sarsa_lambda_update"):
         sarsa_lambda_update(Q, E, 0, 0, 1.0, 0.5, 1, 0, False, 0.1, 0.9, "yes")
     assert Q.tolist() == [[0.0, 0.0], [0.0, 0.0]] and not E.any()
+
+
+def test_review16_1_a_revisit_with_another_action_clears_replacing_traces_not_accumulating_ones():
+    """Review 16 #1: replacing traces clear the traces of a revisited state's other actions, so λ = 1 is the
+    Monte-Carlo target only without such revisits; accumulating traces keep the trace of the first decision.
+    One state, two actions, taken 0 then 1 then 0, α small so Q hardly moves within the episode: the first
+    pair's change is α × (its every-visit Monte-Carlo errors) with accumulating traces, and misses the
+    return after the second visit with replacing ones."""
+    g, alpha = 1.0, 1e-4
+    rewards = [1.0, 2.0, 8.0]
+    moves = [(0, 0), (0, 1), (0, 0)]
+
+    def episode(kind):
+        q = L.SarsaLambda(1, 2, alpha=alpha, gamma=g, lam=1.0, epsilon=0.0, traces=kind, seed=0)
+        for k, ((s, a), r) in enumerate(zip(moves, rewards)):
+            done = k == len(moves) - 1
+            q.update(s, a, r, 1, s, done, a_next=None if done else moves[k + 1][1])
+        return q.q_table
+
+    acc, rep = episode("accumulating"), episode("replacing")
+    # every-visit Monte-Carlo errors of (0, 0): returns 11 (first visit) and 8 (third), Q = 0 before
+    assert acc[0, 0] == pytest.approx(alpha * (11.0 + 8.0), rel=1e-3)
+    assert rep[0, 0] == pytest.approx(alpha * (1.0 + 8.0), rel=1e-3)   # the trace cleared at the revisit
+    assert rep[0, 1] == pytest.approx(alpha * 2.0, rel=1e-3)           # ... and (0, 1)'s at the third visit
+
+
+def test_review16_2_non_finite_or_negative_traces_are_refused_naming_E():
+    for fn, extra in ((sarsa_lambda_update, (1, 0)), (cf.rl.qlambda_update, (1,))):
+        for bad in (np.nan, np.inf, -0.5):
+            Q, E = np.zeros((2, 2)), np.zeros((2, 2))
+            E[1, 0] = bad
+            args = (Q, E, 0, 0, 1.0, 0.5, *extra, False, 0.1, 0.9, True)
+            with pytest.raises(cf.ValidationError, match=r"'E' parameter of \w+ must hold finite, non-negative"):
+                fn(*args)
+            assert not Q.any()
+
+
+def test_review16_3_update_takes_the_action_already_chosen_in_s_next():
+    """Review 16 #3: with ``act(s')`` called before ``update`` (the textbook order) the update drew a second
+    action to bootstrap on; ``a_next=`` gives it the one taken, and nothing is kept for the next act."""
+    q = L.SarsaLambda(3, 2, alpha=1.0, gamma=1.0, lam=0.0, epsilon=0.0, seed=0)
+    q.set_q_table([[0.0, 0.0], [1.0, 5.0], [0.0, 0.0]])
+    assert q.update(0, 0, 0.0, 1, 1, False, a_next=0) == 1.0          # bootstraps on Q[1, 0], not the greedy 5
+    assert q._next is None
+    assert q.act(1) == 1                                              # a fresh greedy draw
+    with pytest.raises(cf.ValidationError, match="'a_next' parameter of SarsaLambda.update"):
+        q.update(0, 0, 0.0, 1, 1, False, a_next=7)
+    assert q.update(0, 0, 0.0, 1, 1, False) == 5.0 - 1.0              # without it: drawn (greedy 1) and kept
+    assert q.act(1) == 1 and q._next is None

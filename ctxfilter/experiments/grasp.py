@@ -1056,8 +1056,11 @@ def reproduce_grasp(*, seed: int = 0, n_model_trials: int = 20, n_calibration: i
                 comp["window_calibration"] = {**comp_window, "chosen_on": "calibration trials: windowed lookup "
                                               "naming accuracy (two-fold cross-validation), on the composite's bank"}
             by_learning[str(n)] = comp
+            # the learner named unless it is the default one-step Q-learning (review 16 #4: logs of different
+            # learners read the same)
+            who = "" if composite_learner == "q" else f", learner={composite_learner} (lambda {comp['settings']['lam']})"
             for rule, v in comp["by_choice"].items():
-                say(f"composite ({n} learning trials), choice={rule}: {v['performance']['mean']:.3f} (best "
+                say(f"composite ({n} learning trials{who}), choice={rule}: {v['performance']['mean']:.3f} (best "
                     f"controller {comp['best_controller']} {comp['policies'][comp['best_controller']]['mean']:.3f}, "
                     f"gain {100 * v['gain']:+.1f}%) [{time.perf_counter() - t0:.1f} s]")
     return {
@@ -1133,8 +1136,10 @@ def grasp_table(result: dict) -> str:
         for name, v in comp["references"].items():
             d = v["paired_difference"]
             parts.append(f"{name} {100 * v['gain']:+.1f}% (paired [{d['ci95'][0]:+.3f}, {d['ci95'][1]:+.3f}])")
-        rows.append(f"extension — which controller per context ({n} learning trials, {comp['settings']['n_eval']} "
-                    f"evaluation trials; gains against {best}): " + "; ".join(parts))
+        learner = comp["settings"].get("learner", "q")
+        who = "" if learner == "q" else f", learner {learner} (lambda {comp['settings']['lam']})"
+        rows.append(f"extension — which controller per context ({n} learning trials{who}, "
+                    f"{comp['settings']['n_eval']} evaluation trials; gains against {best}): " + "; ".join(parts))
     rows.append("performance per object: " + "; ".join(
         f"{name} " + ", ".join(f"{o} {v['mean']:.2f}" for o, v in c["performance_per_object"].items())
         for name, c in result["controllers"].items()))

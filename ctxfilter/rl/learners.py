@@ -64,6 +64,20 @@ POLICY_FORMAT_VERSION = 1
 
 
 # ----------------------------------------------------------------------------- checked kernels
+def _traces_table(E, Q, owner: str) -> np.ndarray:
+    """``E`` checked as the eligibility traces of ``Q``: a table of its own, of ``Q``'s shape, finite and
+    non-negative (review 16 #2: a NaN or infinite trace wrote NaN / inf into ``Q``)."""
+    E = _table(E, "E", owner, shape=Q.shape)
+    if np.shares_memory(Q, E):
+        raise ValidationError(f"The 'E' parameter of {owner} must be a table of its own (the eligibility traces); "
+                              "got an array that shares memory with Q.")
+    if not np.isfinite(E).all() or (E < 0).any():
+        bad = E[~np.isfinite(E) | (E < 0)].flat[0]
+        raise ValidationError(f"The 'E' parameter of {owner} must hold finite, non-negative eligibility traces; "
+                              f"got {bad!r}.")
+    return E
+
+
 def _table(Q, name: str, owner: str, shape=None) -> np.ndarray:
     if not isinstance(Q, np.ndarray) or Q.dtype != np.float64:
         got = type(Q).__name__ if not isinstance(Q, np.ndarray) else f"dtype {Q.dtype}"
@@ -190,7 +204,9 @@ def qlambda_update(Q: np.ndarray, E: np.ndarray, s: int, a: int, reward: float, 
     lam : float
         Trace decay λ.
     replacing : bool
-        Replacing (True) or accumulating traces.
+        Replacing traces (True: the decision clears the traces of the state's other
+        actions and sets its own to 1, as Singh & Sutton (1996) propose for control) or
+        accumulating ones (its own trace grows by 1).
 
     Returns
     -------
@@ -204,7 +220,8 @@ def qlambda_update(Q: np.ndarray, E: np.ndarray, s: int, a: int, reward: float, 
     ValidationError
         If ``Q`` is not a writable C-contiguous 2-D table, ``s``, ``a`` or ``s_next``
         is outside it, a number (or an entry of ``Q`` the update reads) is not finite,
-        ``E`` shares memory with ``Q``, or ``alpha`` is outside ``(0, 1]`` or
+        ``E`` shares memory with ``Q`` or holds a negative or non-finite trace, or
+        ``alpha`` is outside ``(0, 1]`` or
         ``discount`` (and ``lam``) outside ``[0, 1]``.
 
     See Also
@@ -213,10 +230,7 @@ def qlambda_update(Q: np.ndarray, E: np.ndarray, s: int, a: int, reward: float, 
     """
     owner = "qlambda_update"
     Q = _table(Q, "Q", owner)
-    E = _table(E, "E", owner, shape=Q.shape)
-    if np.shares_memory(Q, E):
-        raise ValidationError(f"The 'E' parameter of {owner} must be a table of its own (the eligibility traces); "
-                              "got an array that shares memory with Q.")
+    E = _traces_table(E, Q, owner)
     s, a, s_next, done, (reward, discount, alpha) = _common(Q, s, a, reward, discount, s_next, done, alpha, owner)
     lam = _number(lam, "lam", owner)
     if not 0.0 <= lam <= 1.0:
@@ -245,7 +259,8 @@ def sarsa_lambda_update(Q: np.ndarray, E: np.ndarray, s: int, a: int, reward: fl
     discount : float
         ``γ^τ`` for a decision of ``τ`` primitive steps.
     s_next, a_next : int
-        Row and column of the next decision (ignored if ``done``).
+        Row and column of the next decision (not used if ``done``, but still a row and a
+        column of ``Q``).
     done : bool
         ``s_next`` is terminal (no bootstrap).
     alpha : float
@@ -253,7 +268,9 @@ def sarsa_lambda_update(Q: np.ndarray, E: np.ndarray, s: int, a: int, reward: fl
     lam : float
         Trace decay λ.
     replacing : bool
-        Replacing (True) or accumulating traces.
+        Replacing traces (True: the decision clears the traces of the state's other
+        actions and sets its own to 1, as Singh & Sutton (1996) propose for control) or
+        accumulating ones (its own trace grows by 1).
 
     Returns
     -------
@@ -283,10 +300,7 @@ def sarsa_lambda_update(Q: np.ndarray, E: np.ndarray, s: int, a: int, reward: fl
     """
     owner = "sarsa_lambda_update"
     Q = _table(Q, "Q", owner)
-    E = _table(E, "E", owner, shape=Q.shape)
-    if np.shares_memory(Q, E):
-        raise ValidationError(f"The 'E' parameter of {owner} must be a table of its own (the eligibility traces); "
-                              "got an array that shares memory with Q.")
+    E = _traces_table(E, Q, owner)
     s, a, s_next, done, (reward, discount, alpha) = _common(Q, s, a, reward, discount, s_next, done, alpha, owner)
     a_next = V.integer(a_next, "a_next", owner, minimum=0, maximum=Q.shape[1] - 1)
     lam = _number(lam, "lam", owner)
@@ -740,7 +754,8 @@ class WatkinsQLambda(_TabularQ):
     lam : float, default 0.9
         λ in ``[0, 1]``; it weights decisions, not primitive steps.
     traces : {"replacing", "accumulating"}
-        How the trace of the chosen pair is set.
+        How the trace of the chosen pair is set: replacing (the state's other actions'
+        traces cleared, its own set to 1; Singh & Sutton 1996) or accumulating (+1).
     **kwargs
         ``alpha``, ``gamma``, ``epsilon``, ``initial_q``, ``seed`` as for
         :class:`QLearning`.
@@ -809,10 +824,15 @@ class WatkinsQLambda(_TabularQ):
 
 
 class SarsaLambda(_TabularQ):
-    r"""Sarsa(λ): on-policy eligibility traces, never cut, SMDP form.
+    r"""Sarsa(λ): on-policy eligibility traces, not cut on exploratory actions, SMDP form.
 
-    ``lam=0`` is one-step Sarsa; ``lam=1`` with replacing traces credits each decision
-    with the discounted return that followed it (a Monte-Carlo-like target).  Tabular
+    ``lam=0`` is one-step Sarsa.  With ``lam=1`` and ``traces="accumulating"`` the
+    updates of an episode add up to the every-visit Monte-Carlo error of each decision
+    (while ``Q`` changes little within the episode); with replacing traces (the default)
+    a decision clears the traces of its state's other actions, so ``lam=1`` is
+    Monte-Carlo-like only in episodes that never come back to a state to take another
+    action there (review 16 #1: with ``alpha=1`` one state revisited this way ends at 51
+    where the return was 11).  Tabular
     one-step Q-learning bootstraps on ``max_a' Q(s', a')``, which is biased when the
     states alias hidden causes (Singh, Jaakkola & Jordan 1994); Sarsa(λ) with traces is
     the learner Loch & Singh (1998) found to work in such partially observable problems.
@@ -826,7 +846,8 @@ class SarsaLambda(_TabularQ):
     lam : float, default 0.9
         λ in ``[0, 1]``; it weights decisions, not primitive steps.
     traces : {"replacing", "accumulating"}
-        How the trace of the chosen pair is set.
+        How the trace of the chosen pair is set: replacing (the state's other actions'
+        traces cleared, its own set to 1; Singh & Sutton 1996) or accumulating (+1).
     **kwargs
         ``alpha``, ``gamma``, ``epsilon``, ``initial_q``, ``seed`` as for
         :class:`QLearning`.
@@ -843,10 +864,13 @@ class SarsaLambda(_TabularQ):
 
     Notes
     -----
-    :meth:`update` ``(s, a, R, τ, s', done)`` needs the action ``a'`` taken in ``s'``: it
-    draws it ε-greedily there (the draw :meth:`act` would make) and keeps it, and the next
-    ``act(s')`` returns it, so the run is an ordinary ε-greedy run and the update
-    on-policy.  ``act(s)`` for another state, ``act(..., greedy=True)`` and
+    :meth:`update` ``(s, a, R, τ, s', done)`` needs the action ``a'`` taken in ``s'``.
+    Call order: ``update`` first, then ``act(s')`` — ``update`` draws ``a'`` ε-greedily
+    (the draw :meth:`act` would make) and keeps it, and the next ``act(s')`` returns it,
+    so the run is an ordinary ε-greedy run and the update on-policy
+    (:func:`~ctxfilter.rl.run_options` calls them so).  A caller that picks ``a'`` first
+    (``act(s')``, then ``update``) passes it as ``update(..., a_next=a')``: the update
+    bootstraps on it and keeps nothing.  ``act(s)`` for another state, ``act(..., greedy=True)`` and
     :meth:`end_episode` discard the kept action — so a time-limit truncation (``done=False``,
     then :meth:`end_episode`) bootstraps on ``Q(s', a')`` for an ``a'`` that is drawn and
     never taken, one draw of the generator more than :class:`QLearning` makes there.  With
@@ -856,8 +880,11 @@ class SarsaLambda(_TabularQ):
 
     .. math:: Q \leftarrow Q + α δ\, e, \qquad e \leftarrow γ^τ λ\, e,
 
-    and :math:`e = 0` at a terminal state and at :meth:`end_episode`; exploratory actions
-    do not cut the traces (on-policy).
+    and :math:`e = 0` at a terminal state and at :meth:`end_episode`.  Exploratory actions
+    do not cut the traces (on-policy); with replacing traces a decision in a state clears
+    the traces of that state's other actions, whichever action it takes (in the grasp
+    composite 11 % of the updates under ``choice="tick"`` cleared a live trace, 1 % under
+    ``"context"``: review 16 #1).
 
     Examples
     --------
@@ -885,6 +912,7 @@ class SarsaLambda(_TabularQ):
                  traces: str = "replacing", **kwargs: Any) -> None:
         self._lam, self._trace_kind = _trace_settings(lam, traces, self._owner)
         self._next: tuple[int, int] | None = None      # (row of s', column of a') drawn by update
+        self._given: int | None = None                 # column of update(a_next=...) during that update
         super().__init__(states, actions, **kwargs)
 
     @property
@@ -922,10 +950,46 @@ class SarsaLambda(_TabularQ):
         self._next = None
         super().end_episode()
 
+    def update(self, s: Hashable, a: Hashable, reward: float, tau: float = 1, s_next: Hashable | None = None,
+               done: bool = False, *, a_next: Hashable | None = None) -> float:
+        """Learn from one decision; returns the TD error δ (see the Notes for the call order).
+
+        Parameters
+        ----------
+        s, a, reward, tau, s_next, done
+            As for :meth:`QLearning.update`.
+        a_next : hashable, optional
+            The action already chosen in ``s_next`` (``act(s_next)`` called before
+            ``update``): the update bootstraps on it and keeps no action for the next
+            :meth:`act`.  By default ``update`` draws it and the next ``act(s_next)``
+            returns it.  Not used if ``done``.
+
+        Returns
+        -------
+        float
+            The TD error ``δ = R + γ^τ Q(s', a') − Q(s, a)`` (no bootstrap if ``done``).
+
+        Raises
+        ------
+        ValidationError
+            As :meth:`QLearning.update`, and if ``a_next`` is not one of the actions.
+        """
+        given = None
+        if a_next is not None:
+            given = self._actions.find(_plain(a_next), param="a_next", where=f"{self._owner}.update")
+        self._given = given
+        try:
+            return super().update(s, a, reward, tau, s_next, done)
+        finally:
+            self._given = None
+
     def _kernel_update(self, i, j, r, disc, k, d):
         n = self.n_states
         if d:
             a_next = 0
+            self._next = None
+        elif self._given is not None:
+            a_next = self._given
             self._next = None
         else:
             a_next, _ = self._draw(k, False)
