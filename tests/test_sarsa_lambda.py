@@ -1,6 +1,6 @@
 """Sarsa(λ) (SMDP form): the kernel against a plain NumPy twin (hypothesis), the kept next action,
-traces not cut on exploratory actions (and what a revisit does to replacing ones), the ε-greedy draws of an ordinary run, convergence on a tiny MDP, and
-the checks of its input."""
+traces not cut on exploratory actions (and what a revisit does to replacing ones), the ε-greedy
+draws of an ordinary run, convergence on a tiny MDP, and the checks of its input."""
 
 import numpy as np
 import pytest
