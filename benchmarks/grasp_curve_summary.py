@@ -1,6 +1,10 @@
 """The learning-curve table of docs/grasp.md §15.1, and its determinism checks.
 
     python benchmarks/grasp_curve_summary.py CURVE.json OLD.json [CURVE.json OLD.json ...]
+    python benchmarks/grasp_curve_summary.py --markdown CURVE.json [CURVE.json ...]
+
+``--markdown``: the rows of §15.1's table (learner × rule × learning trials) and the per-seed
+paired intervals, from the curve runs alone.
 
 Each CURVE.json is a run of ``benchmarks/grasp_learning_curve.py`` (one learner); OLD.json the
 earlier run of the same learner at 1,500 / 6,000 learning trials (§7.4 for Q-learning, §14.1 for
@@ -93,5 +97,50 @@ def main(args):
                       f"{[round(v['switches_per_trial'], 2) for v in vs]}")
 
 
+def _rng(xs, fmt="{:.0f}"):
+    return f"{fmt.format(min(xs))}–{fmt.format(max(xs))}"
+
+
+def markdown(paths):
+    rows, notes = [], []
+    for path in paths:
+        runs = _runs(path)
+        seeds = sorted(runs)
+        learner = runs[seeds[0]]["composite"]["settings"]["learner"]
+        name = {"q": "Q", "sarsa-lambda": "Sarsa(λ)"}[learner]
+        scales = list(runs[seeds[0]]["composite_by_learning"])
+        for rule in runs[seeds[0]]["composite"]["by_choice"]:
+            for n in scales:
+                vs = [runs[s]["composite_by_learning"][n]["by_choice"].get(rule) for s in seeds]
+                if any(v is None for v in vs):
+                    continue
+                g = [100 * v["gain"] for v in vs]
+                perf = [v["performance"]["mean"] for v in vs]
+                rows.append(
+                    f"| {name} | {rule} | {int(n):,} | {np.mean(perf):.3f} ± {np.std(perf, ddof=1):.3f} | "
+                    f"{np.mean(g):+.1f} ± {np.std(g, ddof=1):.1f} % | {sum(v['gain_ci_above'] for v in vs)}/{len(vs)} | "
+                    f"{', '.join(f'{x:+.1f}' for x in g)} | "
+                    f"{_rng([v['contexts_seen_while_learning'] for v in vs])} | "
+                    f"{_rng([v['decision_states_while_learning'] for v in vs])} | "
+                    f"{_rng([100 * v['rare_state_decisions'] for v in vs], '{:.1f}')} % | "
+                    f"{_rng([v['median_learning_visits'] for v in vs])} | "
+                    f"{_rng([v['decisions_per_trial'] for v in vs], '{:.1f}')} | "
+                    f"{_rng([v['switches_per_trial'] for v in vs], '{:.2f}')} |")
+                notes.append(f"* {name}, {rule}, {int(n):,}: " + "; ".join(
+                    f"{v['paired_difference']['mean']:+.4f} [{v['paired_difference']['ci95'][0]:+.4f}, "
+                    f"{v['paired_difference']['ci95'][1]:+.4f}]" for v in vs) + f" (mean gain {np.mean(g):+.2f} %)")
+    print("| learner | rule | learning trials | performance | gain vs best controller | seeds with paired 95 % "
+          "interval above 0 | per-seed gains (%) | context states met while learning | decision states | "
+          "rare-state share of evaluation decisions | median learning visits | decisions per evaluation trial | "
+          "switches per evaluation trial |")
+    print("|---" * 13 + "|")
+    print("\n".join(rows))
+    print()
+    print("\n".join(notes))
+
+
 if __name__ == "__main__":
-    main(sys.argv[1:])
+    if sys.argv[1:2] == ["--markdown"]:
+        markdown(sys.argv[2:])
+    else:
+        main(sys.argv[1:])
