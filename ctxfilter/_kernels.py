@@ -2153,22 +2153,276 @@ def run_skip(cfg, Pk, flags, logTk, dom, log_prior, pmask, Z, Sy, missing, log_b
 def run_batch_skip(cfg, Pk, flags, logTk, dom, log_prior, pmasks, Z, Sy, missing, offsets, traj_policy, log_b, zprev,
                    sprev, words, carry, max_skips, record_mu, mu_out, seg_out, masks_out, ll_out, restart_out,
                    skip_out, status_out):
-    """:func:`run_skip` on every trajectory, in parallel (as :func:`run_batch`)."""
+    """:func:`run_skip` on every trajectory, in parallel (as :func:`run_batch`); a phase-space trajectory with nothing
+    missing through :func:`_skip_dense_core` (the same results, bit for bit)."""
     N = offsets.shape[0] - 1
     linear = cfg[C_KIND] == KIND_LINEAR
     for i in prange(N):
         a = offsets[i]
         b = offsets[i + 1]
         Zi, Si, mu_i = _trajectory_views(linear, Z, Sy, mu_out, record_mu, a, b)
-        sstate = np.zeros(N_SSTATE, dtype=np.int64)
-        sstate[S_MAX] = max_skips
-        st, at, nseg, hp = run_skip(cfg, Pk, flags, logTk, dom, log_prior, pmasks[traj_policy[i]], Zi, Si,
-                                    missing[a:b], log_b[i], zprev[i], sprev[i], words[i], sstate, carry, record_mu,
-                                    mu_i, seg_out[a:b], masks_out[a:b], ll_out[a:b], restart_out[a:b], skip_out[a:b])
+        gaps = False
+        for t in range(a, b):
+            gaps = gaps | missing[t]
+        if linear and not gaps and b > a:
+            # the fast path (_skip_dense_core: the same results, bit for bit)
+            n = log_prior.shape[0]
+            dz = zprev.shape[1]
+            fs = np.empty((dz + 4) * n)
+            ok = np.empty(n, dtype=np.bool_)
+            nseg, run = _skip_dense_core(cfg, Pk, flags, dom, log_prior, pmasks[traj_policy[i]], Zi, carry, max_skips,
+                                         record_mu, mu_i, log_b[i], zprev[i], words[i], seg_out[a:b], masks_out[a:b],
+                                         ll_out[a:b], restart_out[a:b], skip_out[a:b], fs[0:n],
+                                         fs[2 * n:].reshape((dz + 2, n)), fs[n:2 * n], ok)
+            st, at, hp = STATUS_OK, np.int64(-1), True
+        else:
+            sstate = np.zeros(N_SSTATE, dtype=np.int64)
+            sstate[S_MAX] = max_skips
+            st, at, nseg, hp = run_skip(cfg, Pk, flags, logTk, dom, log_prior, pmasks[traj_policy[i]], Zi, Si,
+                                        missing[a:b], log_b[i], zprev[i], sprev[i], words[i], sstate, carry, record_mu,
+                                        mu_i, seg_out[a:b], masks_out[a:b], ll_out[a:b], restart_out[a:b],
+                                        skip_out[a:b])
         status_out[i, 0] = st
         status_out[i, 1] = at
         status_out[i, 2] = nseg
         status_out[i, 3] = 1 if hp else 0
+
+
+# ----------------------------------------------------------------------------- outliers, the fast path
+#
+# run_skip's results for a phase-space trajectory with nothing missing, bit for bit, in a loop of
+# its own: the beliefs live in two buffers (a step writes its candidate into the other one, and the
+# two swap when it leaves the set non-empty, so a skipped observation costs no save and restore),
+# the update is the fused pass of run_one's hot loop for the (run + 1)-step models
+# (_linear_update_2d's arithmetic written out for d = 2, the fused pass of kernels_for's copies for
+# d = 3 ... 6, linear_loglik + _combine otherwise: each the same bits as step's two stages), and the
+# normalisation is run_plane's leaf (_normalise_rows: finish then _record_mu, bit for bit).
+
+@njit
+def _skip_dense_core(cfg, Pk, flags, dom, log_prior, pmask, Z, carry, max_skips, record_mu, mu_out, log_b, zprev,
+                     words, seg_out, masks_out, ll_out, restart_out, skip_out, other, work, ll, dom_ok):
+    """:func:`run_skip` on a phase-space trajectory ``Z`` with nothing missing (finite: the caller checked), bit for bit.
+
+    The outputs are :func:`run_skip`'s (``restart_out`` / ``skip_out`` bool per step); ``log_b``
+    receives the final log beliefs, ``zprev`` the last accepted point, ``words`` the final
+    context set.  ``other`` ``(n,)``, ``work`` (:func:`work_shape`), ``ll`` ``(n,)`` and ``dom_ok``
+    ``(n,)`` are scratch.  Returns (number of segments, observations skipped in a row at the end).
+    """
+    T = Z.shape[0]
+    n = log_prior.shape[0]
+    d = cfg[C_D]
+    m = cfg[C_M]
+    nw = words.shape[0]
+    d2 = d == 2 and flags[F_NOISE_SCALE] == 0        # the written-out pass (step-scaled noise: _linear_update_2d)
+    extra = m > 0 or flags[F_DOM_ELL] != 0
+    yes = np.bool_(True)            # (not literals: one compilation of _normalise_rows, not one per flag pattern)
+    no = np.bool_(False)
+    row0 = np.int64(0)
+    # t = 0: the reset (_begin, start)
+    P0 = Pk[0]
+    domain_all(P0, d, m, flags, Z[0], dom_ok)
+    alive = restart(log_b, log_prior, pmask, dom_ok, work)
+    for i in range(d):
+        zprev[i] = Z[0, i]
+    for wi in range(nw):
+        words[wi] = np.uint64(0)
+    mask_words(log_b, words)
+    for wi in range(nw):
+        masks_out[0, wi] = words[wi]
+    seg_out[0] = 0
+    ll_out[0] = 0.0 if alive > 0 else -np.inf
+    restart_out[0] = False
+    skip_out[0] = False
+    if record_mu:
+        _normalise_rows(log_b, 0.0, mu_out, row0, yes, no, row0)
+    nseg = np.int64(1)
+    run = np.int64(0)
+    P = P0
+    cur = log_b
+    nxt = other
+    flip = False                    # cur is other (the final beliefs to copy into log_b)
+    y10 = 0.0
+    y11 = 0.0
+    x0 = zprev[0]
+    x1 = zprev[1] if d2 else 0.0
+    for t in range(1, T):
+        # the candidate: nxt = cur + log p_(run+1)(Z[t] | zprev), dead models too (step's stages 1 and 2)
+        if d2:
+            y10 = Z[t, 0]
+            y11 = Z[t, 1]
+            after = np.int64(0)
+            for k in range(n):
+                w0 = y10 - ((P[_P2_B, k] + P[_P2_A, k] * x0) + P[_P2_A + 1, k] * x1)
+                w1 = y11 - ((P[_P2_B + 1, k] + P[_P2_A + 2, k] * x0) + P[_P2_A + 3, k] * x1)
+                z0 = P[_P2_LINV, k] * w0
+                z1 = P[_P2_LINV + 2, k] * w0 + P[_P2_LINV + 3, k] * w1
+                q = z0 * z0 + z1 * z1
+                a = P[_P2_LO, k] - y10
+                b = y10 - P[_P2_HI, k]
+                e1 = a if a > b else b
+                a = P[_P2_LO + 1, k] - y11
+                b = y11 - P[_P2_HI + 1, k]
+                e2 = a if a > b else b
+                e1 = e1 if e1 > e2 else e2
+                a = abs(w0) - P[_P2_NH, k]
+                b = abs(w1) - P[_P2_NH + 1, k]
+                e2 = a if a > b else b
+                a = q - P[_P2_R2, k]
+                e2 = e2 if e2 > a else a
+                e = e1 if e1 > e2 else e2
+                v = cur[k] + (P[_P2_LOGC, k] - 0.5 * q)
+                v = v if e <= 0.0 else -np.inf
+                after += 1 if v > -np.inf else 0
+                nxt[k] = v
+            if extra:
+                after = _plane_extra(P, m, flags, y10, y11, nxt, after)
+        else:
+            for k in range(n):
+                nxt[k] = cur[k]
+            if d == 2:
+                after = _linear_update_2d(P, m, flags, zprev, Z, t, nxt, dom_ok)
+            else:
+                after = _linear_update_nd(P, d, m, flags, zprev, Z[t], nxt, ll, work, dom_ok)
+        rs = False
+        sk = False
+        if after > 0:
+            # accepted (step_skip's first branch: step's _settle_body, then the filter moves on)
+            if record_mu:
+                lik = _normalise_rows(nxt, _max4(nxt), mu_out, t, yes, yes, n - after)
+            else:
+                lik = _normalise_rows(nxt, _max4(nxt), work, row0, no, yes, row0)
+            ch = mask_words(nxt, words) if after != alive else False
+            tmp = cur
+            cur = nxt
+            nxt = tmp
+            flip = not flip
+            alive = after
+            if run != 0:
+                run = np.int64(0)
+                P = P0
+            if d2:
+                x0 = y10
+                x1 = y11
+            else:
+                for i in range(d):
+                    zprev[i] = Z[t, i]
+        elif alive > 0 and run < max_skips:
+            # an outlier: the set, the beliefs and the previous point stay; the next transition spans one step more
+            run += 1
+            P = Pk[run]
+            lik = -np.inf
+            ch = False
+            sk = True
+            if record_mu:
+                _normalise_rows(cur, 0.0, mu_out, t, yes, no, row0)
+        else:
+            # the restart (after max_skips outliers in a row, or from an empty set): restart_carry from the beliefs before
+            domain_all(P0, d, m, flags, Z[t], dom_ok)
+            alive = restart_carry(nxt, cur, log_prior, pmask, dom_ok, work, carry)
+            tmp = cur
+            cur = nxt
+            nxt = tmp
+            flip = not flip
+            ch = mask_words(cur, words)
+            run = np.int64(0)
+            P = P0
+            lik = -np.inf
+            rs = True
+            if d2:
+                x0 = Z[t, 0]
+                x1 = Z[t, 1]
+            else:
+                for i in range(d):
+                    zprev[i] = Z[t, i]
+            if record_mu:
+                _normalise_rows(cur, 0.0, mu_out, t, yes, no, row0)
+        ll_out[t] = lik
+        restart_out[t] = rs
+        skip_out[t] = sk
+        if ch:
+            for wi in range(nw):
+                masks_out[nseg, wi] = words[wi]
+            nseg += 1
+        seg_out[t] = nseg - 1
+    if d2:
+        zprev[0] = x0
+        zprev[1] = x1
+    if flip:
+        for k in range(n):
+            log_b[k] = cur[k]
+    return nseg, run
+
+
+@njit
+def run_skip_dense(cfg, Pk, flags, dom, log_prior, pmask, Z, carry, max_skips, record_mu, mu_out, fbuf, ibuf, ubuf):
+    """:func:`run_skip` on a phase-space trajectory with nothing missing, in one call of few arguments (``run()``).
+
+    As :func:`run_dense`: a value of ``Z`` that is not finite returns ``(STATUS_NONFINITE, its
+    step, ...)`` before anything is written (the caller takes the general path).  Buffers
+    (``dz = max(d, 1)``, ``nw = ceil(n / 64)``, ``S = PAIRWISE_STACK``):
+
+    * ``fbuf``: final log beliefs ``[0, n)``, the last accepted point ``[n, n + dz)``, per-step
+      log likelihoods ``[n + dz, n + dz + T)``, then scratch: ``(dz + 4) n + S`` floats;
+    * ``ibuf``: segment index per step ``[0, T)``, the steps of the restarts ``[T, T + r)``,
+      the change points ``[2T, 2T + segments - 1)``, the previous symbol ``[3T]`` (0), the
+      skipped steps ``[3T + 1, 3T + 1 + s)``, then ``3 S`` ints of scratch;
+    * ``ubuf``: segment bit masks ``[0, T nw)`` (``(T, nw)``, row-major), the final context
+      set's words ``[T nw, T nw + nw)``.
+
+    Returns (status, step or -1, number of segments, has_prev, r, total log likelihood (as
+    :func:`reduceat_sum`), s, observations skipped in a row at the end).
+    """
+    T = Z.shape[0]
+    d = cfg[C_D]
+    bad = False
+    for t in range(T):
+        for i in range(d):
+            v = Z[t, i]
+            bad = bad | (not (v - v == 0.0))      # inf - inf and NaN - NaN are NaN
+        if bad:
+            return STATUS_NONFINITE, t, np.int64(0), False, np.int64(0), 0.0, np.int64(0), np.int64(0)
+    n = log_prior.shape[0]
+    nw = (n + 63) // 64
+    dz = max(d, 1)
+    S = PAIRWISE_STACK
+    log_b = fbuf[0:n]
+    zprev = fbuf[n:n + dz]
+    ll_out = fbuf[n + dz:n + dz + T]
+    o = n + dz + T
+    other = fbuf[o:o + n]
+    ll = fbuf[o + n:o + 2 * n]
+    work = fbuf[o + 2 * n:o + 2 * n + (dz + 2) * n].reshape((dz + 2, n))
+    fstack = fbuf[o + 2 * n + (dz + 2) * n:o + 2 * n + (dz + 2) * n + S]
+    seg_out = ibuf[0:T]
+    rpos = ibuf[T:2 * T]
+    cpos = ibuf[2 * T:3 * T]
+    ibuf[3 * T] = 0
+    spos = ibuf[3 * T + 1:4 * T + 1]
+    istack = ibuf[4 * T + 1:4 * T + 1 + 3 * S]
+    masks_out = ubuf[0:T * nw].reshape((T, nw))
+    words = ubuf[T * nw:T * nw + nw]
+    flags_ = np.empty(2 * T + n, dtype=np.bool_)        # restart and skip flags per step, then dom_ok
+    rs = flags_[0:T]
+    sk = flags_[T:2 * T]
+    dom_ok = flags_[2 * T:2 * T + n]
+    nseg, run = _skip_dense_core(cfg, Pk, flags, dom, log_prior, pmask, Z, carry, max_skips, record_mu, mu_out,
+                                 log_b, zprev, words, seg_out, masks_out, ll_out, rs, sk, other, work, ll, dom_ok)
+    nr = np.int64(0)
+    ns = np.int64(0)
+    for t in range(T):
+        if rs[t]:
+            rpos[nr] = t
+            nr += 1
+        if sk[t]:
+            spos[ns] = t
+            ns += 1
+    nc = 0
+    for t in range(1, T):
+        if seg_out[t] != seg_out[t - 1]:
+            cpos[nc] = t
+            nc += 1
+    total = ll_out[0] + _pairwise_sum(ll_out, np.int64(1), T - 1, istack, fstack)
+    return STATUS_OK, np.int64(-1), nseg, True, nr, total, ns, run
 
 
 # ----------------------------------------------------------------------------- kernels by dimension
@@ -2196,4 +2450,29 @@ def kernels_for(d: int) -> tuple[Any, Any, Any]:
             one = clone(run_one, f"run_one_d{d}", _linear_update_nd=globals()[f"_linear_update_d{d}"])
             ks = (one, clone(run_batch, f"run_batch_d{d}", run_one=one), clone(run_dense, f"run_dense_d{d}", run_one=one))
             _BY_DIM[d] = ks
+    return ks
+
+
+_SKIP_BY_DIM: dict[int, tuple[Any, Any]] = {}
+
+
+def skip_kernels_for(d: int) -> tuple[Any, Any]:
+    """``(run_skip_dense, run_batch_skip)`` for a phase-space bank of dimension ``d`` (as :func:`kernels_for`).
+
+    For ``d`` in :data:`FUSED_DIMS`, copies whose :func:`_skip_dense_core` has that dimension's
+    fused pass, compiled on first use (cached on disk as ``run_skip_dense_d{d}``, ...); otherwise
+    the module's own.  Same arguments, same results, bit for bit.
+    """
+    ks = _SKIP_BY_DIM.get(d)
+    if ks is not None:
+        return ks
+    if d not in FUSED_DIMS:
+        return run_skip_dense, run_batch_skip
+    with _BY_DIM_LOCK:
+        ks = _SKIP_BY_DIM.get(d)
+        if ks is None:
+            core = clone(_skip_dense_core, f"_skip_dense_core_d{d}", _linear_update_nd=globals()[f"_linear_update_d{d}"])
+            ks = (clone(run_skip_dense, f"run_skip_dense_d{d}", _skip_dense_core=core),
+                  clone(run_batch_skip, f"run_batch_skip_d{d}", _skip_dense_core=core))
+            _SKIP_BY_DIM[d] = ks
     return ks

@@ -510,6 +510,8 @@ _DENSE_MAX = 32768
 # 1.23x / 1.10x; ab_inprocess, README): a plane trajectory of any length goes there
 _PLANE_MAX = 2 ** 62
 _STACK = K.PAIRWISE_STACK
+# run_skip_dense's compiled copies by dimension (K.skip_kernels_for), by the name _first_call keeps their entry under
+_SKIP_DENSE_NAMES = {d: f"run_skip_dense_d{d}" for d in K.FUSED_DIMS}
 _EMPTY_RAISE = K.EMPTY_RAISE
 # run()'s kernels called through their compiled entry points (the dispatcher's typing of every argument skipped):
 # resolved at the first call from the types of its arguments, which the callers keep fixed (their own buffers
@@ -518,9 +520,10 @@ _EMPTY_RAISE = K.EMPTY_RAISE
 _ENTRIES: dict = {}
 
 
-def _first_call(name, args):
-    """Call kernel ``K.<name>`` through numba's dispatcher, then keep its compiled entry point for ``args``' types."""
-    disp = getattr(K, name)
+def _first_call(name, args, disp=None):
+    """Call kernel ``K.<name>`` (or ``disp``) through numba's dispatcher, then keep its compiled entry point for
+    ``args``' types under ``name``."""
+    disp = getattr(K, name) if disp is None else disp
     out = disp(*args)
     numba = _jit.load()
     entry = _jit.compiled_entry(disp, tuple(numba.typeof(a) for a in args))
@@ -1036,6 +1039,11 @@ class ContextFilter:
         self._plane_head = (self._cfg, pk.P, pk.flags, pk.log_prior) \
             if self._dim == 2 and not pk.flags[K.F_NOISE_SCALE] else None
         self._dense_max = _DENSE_MAX if self._plane_head is None else _PLANE_MAX
+        # on_empty="skip" / carry: run()'s few-argument kernel (K.run_skip_dense; phase-space banks, any length)
+        self._skip_head = None
+        if self._skipping and self._dim is not None:
+            self._skip_head = (self._cfg, self._Pk, self._flags, pk.dom, pk.log_prior)
+            self._dense_max = _PLANE_MAX
 
     # ------------------------------------------------------------------ the windowed context
     def _window_reset(self, policy, missing, zarr, s, z):
@@ -1519,11 +1527,12 @@ class ContextFilter:
         if self._win is not None:
             return self._window_run(zs, policy, return_mu)
         if type(zs) is np.ndarray and zs.dtype is _F64 and len(sh := zs.shape) == 2 and sh[1] == self._dim \
-                and 0 < sh[0] * self._n <= self._dense_max and zs.flags.carray and not self._skipping:
+                and 0 < sh[0] * self._n <= self._dense_max and zs.flags.carray:
             # (carray: C-contiguous, aligned and writable — the one type the compiled kernels take)
             # the common case: a float64 (T, d) array; run_dense checks its values (finite) before it
             # writes anything, and takes few arguments (see run_dense); anything else goes the general way
-            res = self._run_dense(zs, policy, row, return_mu)
+            res = self._run_dense(zs, policy, row, return_mu) if self._skip_head is None \
+                else self._run_skip_dense(zs, policy, row, return_mu)
             if res is not None:
                 return res
         Z, S, missing = V.observations(zs, owner, "zs", dim=self._dim, n_symbols=self._n_symbols)
@@ -1680,6 +1689,101 @@ class ContextFilter:
         self.skipped = False
         self.log_likelihood = fbuf.item(n + dz + T - 1)
         return res
+
+    def _run_skip_dense(self, Z, policy, row, return_mu):
+        """:meth:`run` under ``on_empty="skip"`` / ``carry`` through :func:`~ctxfilter._kernels.run_skip_dense`.
+
+        Returns None (nothing changed) when a value of ``Z`` is not finite (the general path then
+        checks it, and reads NaN rows as missing).  The same result and final state as the
+        general path (:func:`~ctxfilter._kernels.run_skip`), bit for bit.
+        """
+        T = Z.shape[0]
+        n, nw, dz = self._n, self._nw, self._zprev.shape[0]
+        pmask = self._pmask_rows[row]
+        fbuf = np.empty((dz + 5) * n + dz + T + _STACK)
+        ibuf = np.empty(4 * T + 1 + 3 * _STACK, dtype=np.int64)
+        ubuf = np.empty(T * nw + nw, dtype=np.uint64)
+        mu = np.empty((T, n)) if return_mu else self._no_mu
+        args = (*self._skip_head, pmask, Z, float(self.carry), int(self.max_skips), return_mu, mu, fbuf, ibuf, ubuf)
+        name = _SKIP_DENSE_NAMES.get(self._dim, "run_skip_dense")
+        entry = _ENTRIES.get(name)
+        st, at, nseg, has_prev, nr, total, ns, run = entry(*args) if entry is not None \
+            else _first_call(name, args, K.skip_kernels_for(self._dim)[0])
+        if st == K.STATUS_NONFINITE:
+            return None
+        words = ubuf[T * nw:]
+        if T == 1:
+            changed = self.policy is None or words.tobytes() != self._words.tobytes()
+        else:
+            changed = nseg > 1 and ibuf.item(T - 1) != ibuf.item(T - 2)
+        ids, sets, change_points = self._dense_ids(ubuf, ibuf, T, nseg, policy)
+        log_b = fbuf[:n]
+        res = object.__new__(FilterResult)
+        d = res.__dict__
+        d["policy"] = policy
+        d["_batch"] = (ibuf, T, ids)         # context_ids from the kernel's segment rows, on first access
+        d["_i"] = -1
+        d["context_sets"] = sets
+        d["mu"] = mu if return_mu else None
+        d["change_points"] = change_points
+        d["restarts"] = ibuf[T:T + nr] if nr else _NO_STEPS
+        d["log_likelihoods"] = fbuf[n + dz:n + dz + T] if return_mu else None
+        d["log_likelihood"] = total
+        d["registry"] = self.registry
+        d["_raw_log_b"] = log_b
+        d["skipped"] = ibuf[3 * T + 1:3 * T + 1 + ns] if ns else _NO_SKIPS
+        # the filter's final state: its own arrays (update()'s step_skip writes them in place)
+        self._log_b, self._zprev, self._sprev, self._has_prev = log_b.copy(), fbuf[n:n + dz].copy(), \
+            np.zeros(1, dtype=np.int64), has_prev
+        self._words = words.copy()
+        self._sstate[K.S_RUN] = run
+        self.policy = policy
+        self._pmask = pmask
+        self._step_head = self._fast = None
+        self._context = None
+        self.changed = changed
+        self.restarted = nr > 0 and ibuf.item(T + nr - 1) == T - 1
+        self.skipped = ns > 0 and ibuf.item(3 * T + ns) == T - 1
+        self.log_likelihood = fbuf.item(n + dz + T - 1)
+        return res
+
+    def _dense_ids(self, ubuf, ibuf, T, nseg, policy):
+        """The context ids, sets and change points of a few-argument kernel's run (:meth:`_run_dense`'s, as there)."""
+        nw = self._nw
+        registry = self.registry
+        cache = self._id_cache
+        if cache[0] is not registry:
+            cache = self._id_cache = (registry, {})
+        ids_of = cache[1].get(policy)
+        if ids_of is None:
+            ids_of = cache[1][policy] = {}
+        if nw == 1:
+            keys = [ubuf.item(0)] if nseg == 1 else ubuf[:nseg].tolist()
+        else:
+            keys = [ubuf[j * nw:(j + 1) * nw].tobytes() for j in range(nseg)]
+        if nseg == 1:
+            hit = ids_of.get(keys[0])
+            if hit is None:
+                hit = self._new_id(ids_of, keys[0], ubuf[:nw], policy)
+            return hit[0], {hit[0]: hit[1]}, _NO_STEPS
+        seq = ubuf[:nseg * nw].tobytes()        # the run's masks in order: (ids, sets) cached as a single mask's
+        hit = ids_of.get(seq)
+        if hit is None:
+            sets = {}
+            ids = []
+            for j, key in enumerate(keys):
+                one = ids_of.get(key)
+                if one is None:
+                    one = self._new_id(ids_of, key, ubuf[j * nw:(j + 1) * nw], policy)
+                ids.append(one[0])
+                sets[one[0]] = one[1]
+            ids = tuple(ids)
+            if len(ids_of) < 4096:
+                ids_of[seq] = (ids, sets)
+            sets = sets.copy()
+        else:
+            ids, sets = hit[0], hit[1].copy()
+        return ids, sets, ibuf[2 * T:2 * T + nseg - 1]
 
     def _new_id(self, ids_of, key, row, policy):
         """Register the set of the mask ``row`` under ``policy``; cache ``(id, set)`` under ``key`` (bounded)."""
@@ -1991,8 +2095,9 @@ def _run_chunk_skip(bank, obs_noise, max_skips, carry, pk, cfg, Z, S, missing, o
     if n_threads is not None:
         _jit.set_num_threads(min(n_threads, _jit.max_threads()))
     try:
-        K.run_batch_skip(cfg, Pk, flags, logTk, pk.dom, pk.log_prior, pk.pmasks, Z, S, missing, offsets, traj_policy,
-                         log_b, zprev, sprev, words, carry, max_skips, record_mu, mu, seg, masks, ll, rs, sk, status)
+        K.skip_kernels_for(int(cfg[K.C_D]))[1](cfg, Pk, flags, logTk, pk.dom, pk.log_prior, pk.pmasks, Z, S, missing,
+                                               offsets, traj_policy, log_b, zprev, sprev, words, carry, max_skips,
+                                               record_mu, mu, seg, masks, ll, rs, sk, status)
     finally:
         _jit.set_num_threads(old_threads)
     return seg, masks, ll, rs, status, (mu if record_mu else None), log_b, sk
