@@ -2198,7 +2198,7 @@ def run_batch_skip(cfg, Pk, flags, logTk, dom, log_prior, pmasks, Z, Sy, missing
 # d = 3 ... 6, linear_loglik + _combine otherwise: each the same bits as step's two stages), and the
 # normalisation is run_plane's leaf (_normalise_rows: finish then _record_mu, bit for bit).
 
-@njit
+@njit(inline="always")          # (in its callers: no call of two dozen array arguments, each reference-counted)
 def _skip_dense_core(cfg, Pk, flags, dom, log_prior, pmask, Z, carry, max_skips, record_mu, mu_out, log_b, zprev,
                      words, seg_out, masks_out, ll_out, restart_out, skip_out, other, work, ll, dom_ok):
     """:func:`run_skip` on a phase-space trajectory ``Z`` with nothing missing (finite: the caller checked), bit for bit.
@@ -2237,9 +2237,10 @@ def _skip_dense_core(cfg, Pk, flags, dom, log_prior, pmask, Z, carry, max_skips,
         _normalise_rows(log_b, 0.0, mu_out, row0, yes, no, row0)
     nseg = np.int64(1)
     run = np.int64(0)
-    P = P0
-    cur = log_b
-    nxt = other
+    P = borrowed(P0)                # the loop's arrays: no atomic reference counts (views of arguments, see run_plane)
+    cur = borrowed(log_b)
+    nxt = borrowed(other)
+    mu_ = borrowed(mu_out)
     flip = False                    # cur is other (the final beliefs to copy into log_b)
     y10 = 0.0
     y11 = 0.0
@@ -2288,7 +2289,7 @@ def _skip_dense_core(cfg, Pk, flags, dom, log_prior, pmask, Z, carry, max_skips,
         if after > 0:
             # accepted (step_skip's first branch: step's _settle_body, then the filter moves on)
             if record_mu:
-                lik = _normalise_rows(nxt, _max4(nxt), mu_out, t, yes, yes, n - after)
+                lik = _normalise_rows(nxt, _max4(nxt), mu_, t, yes, yes, n - after)
             else:
                 lik = _normalise_rows(nxt, _max4(nxt), work, row0, no, yes, row0)
             ch = mask_words(nxt, words) if after != alive else False
@@ -2299,7 +2300,7 @@ def _skip_dense_core(cfg, Pk, flags, dom, log_prior, pmask, Z, carry, max_skips,
             alive = after
             if run != 0:
                 run = np.int64(0)
-                P = P0
+                P = borrowed(P0)
             if d2:
                 x0 = y10
                 x1 = y11
@@ -2309,12 +2310,12 @@ def _skip_dense_core(cfg, Pk, flags, dom, log_prior, pmask, Z, carry, max_skips,
         elif alive > 0 and run < max_skips:
             # an outlier: the set, the beliefs and the previous point stay; the next transition spans one step more
             run += 1
-            P = Pk[run]
+            P = borrowed(Pk[run])
             lik = -np.inf
             ch = False
             sk = True
             if record_mu:
-                _normalise_rows(cur, 0.0, mu_out, t, yes, no, row0)
+                _normalise_rows(cur, 0.0, mu_, t, yes, no, row0)
         else:
             # the restart (after max_skips outliers in a row, or from an empty set): restart_carry from the beliefs before
             domain_all(P0, d, m, flags, Z[t], dom_ok)
@@ -2325,7 +2326,7 @@ def _skip_dense_core(cfg, Pk, flags, dom, log_prior, pmask, Z, carry, max_skips,
             flip = not flip
             ch = mask_words(cur, words)
             run = np.int64(0)
-            P = P0
+            P = borrowed(P0)
             lik = -np.inf
             rs = True
             if d2:
@@ -2335,7 +2336,7 @@ def _skip_dense_core(cfg, Pk, flags, dom, log_prior, pmask, Z, carry, max_skips,
                 for i in range(d):
                     zprev[i] = Z[t, i]
             if record_mu:
-                _normalise_rows(cur, 0.0, mu_out, t, yes, no, row0)
+                _normalise_rows(cur, 0.0, mu_, t, yes, no, row0)
         ll_out[t] = lik
         restart_out[t] = rs
         skip_out[t] = sk
@@ -2362,10 +2363,12 @@ def run_skip_dense(cfg, Pk, flags, dom, log_prior, pmask, Z, carry, max_skips, r
     (``dz = max(d, 1)``, ``nw = ceil(n / 64)``, ``S = PAIRWISE_STACK``):
 
     * ``fbuf``: final log beliefs ``[0, n)``, the last accepted point ``[n, n + dz)``, per-step
-      log likelihoods ``[n + dz, n + dz + T)``, then scratch: ``(dz + 4) n + S`` floats;
+      log likelihoods ``[n + dz, n + dz + T)``, then ``(dz + 4) n + S`` floats of scratch, then the
+      final log beliefs once more (the filter's state: ``n``);
     * ``ibuf``: segment index per step ``[0, T)``, the steps of the restarts ``[T, T + r)``,
       the change points ``[2T, 2T + segments - 1)``, the previous symbol ``[3T]`` (0), the
-      skipped steps ``[3T + 1, 3T + 1 + s)``, then ``3 S`` ints of scratch;
+      skipped steps ``[3T + 1, 3T + 1 + s)``, then ``3 S`` ints and ``2 T + n`` bytes of scratch
+      (``ceil((2 T + n) / 8)`` ints);
     * ``ubuf``: segment bit masks ``[0, T nw)`` (``(T, nw)``, row-major), the final context
       set's words ``[T nw, T nw + nw)``.
 
@@ -2401,10 +2404,10 @@ def run_skip_dense(cfg, Pk, flags, dom, log_prior, pmask, Z, carry, max_skips, r
     istack = ibuf[4 * T + 1:4 * T + 1 + 3 * S]
     masks_out = ubuf[0:T * nw].reshape((T, nw))
     words = ubuf[T * nw:T * nw + nw]
-    flags_ = np.empty(2 * T + n, dtype=np.bool_)        # restart and skip flags per step, then dom_ok
-    rs = flags_[0:T]
-    sk = flags_[T:2 * T]
-    dom_ok = flags_[2 * T:2 * T + n]
+    ob = 8 * (4 * T + 1 + 3 * S)                         # restart and skip flags per step, then dom_ok (bool)
+    rs = carve(ibuf, ob, T, np.bool_)
+    sk = carve(ibuf, ob + T, T, np.bool_)
+    dom_ok = carve(ibuf, ob + 2 * T, n, np.bool_)
     nseg, run = _skip_dense_core(cfg, Pk, flags, dom, log_prior, pmask, Z, carry, max_skips, record_mu, mu_out,
                                  log_b, zprev, words, seg_out, masks_out, ll_out, rs, sk, other, work, ll, dom_ok)
     nr = np.int64(0)
@@ -2422,6 +2425,9 @@ def run_skip_dense(cfg, Pk, flags, dom, log_prior, pmask, Z, carry, max_skips, r
             cpos[nc] = t
             nc += 1
     total = ll_out[0] + _pairwise_sum(ll_out, np.int64(1), T - 1, istack, fstack)
+    o += 2 * n + (dz + 2) * n + S
+    for k in range(n):
+        fbuf[o + k] = log_b[k]                           # the filter's own copy of the final beliefs
     return STATUS_OK, np.int64(-1), nseg, True, nr, total, ns, run
 
 

@@ -1041,8 +1041,11 @@ class ContextFilter:
         self._dense_max = _DENSE_MAX if self._plane_head is None else _PLANE_MAX
         # on_empty="skip" / carry: run()'s few-argument kernel (K.run_skip_dense; phase-space banks, any length)
         self._skip_head = None
+        self._skip_entry = None         # its compiled entry point (_first_call), once called
         if self._skipping and self._dim is not None:
-            self._skip_head = (self._cfg, self._Pk, self._flags, pk.dom, pk.log_prior)
+            self._skip_head = (n, self._nw, self._zprev.shape[0], (self._cfg, self._Pk, self._flags, pk.dom,
+                                                                   pk.log_prior), float(self.carry),
+                               int(self.max_skips))
             self._dense_max = _PLANE_MAX
 
     # ------------------------------------------------------------------ the windowed context
@@ -1698,17 +1701,22 @@ class ContextFilter:
         general path (:func:`~ctxfilter._kernels.run_skip`), bit for bit.
         """
         T = Z.shape[0]
-        n, nw, dz = self._n, self._nw, self._zprev.shape[0]
+        n, nw, dz, head, carry, max_skips = self._skip_head
         pmask = self._pmask_rows[row]
-        fbuf = np.empty((dz + 5) * n + dz + T + _STACK)
-        ibuf = np.empty(4 * T + 1 + 3 * _STACK, dtype=np.int64)
+        fbuf = np.empty((dz + 6) * n + dz + T + _STACK)
+        ibuf = np.empty(4 * T + 1 + 3 * _STACK + (2 * T + n + 7) // 8, dtype=np.int64)
         ubuf = np.empty(T * nw + nw, dtype=np.uint64)
         mu = np.empty((T, n)) if return_mu else self._no_mu
-        args = (*self._skip_head, pmask, Z, float(self.carry), int(self.max_skips), return_mu, mu, fbuf, ibuf, ubuf)
-        name = _SKIP_DENSE_NAMES.get(self._dim, "run_skip_dense")
-        entry = _ENTRIES.get(name)
-        st, at, nseg, has_prev, nr, total, ns, run = entry(*args) if entry is not None \
-            else _first_call(name, args, K.skip_kernels_for(self._dim)[0])
+        entry = self._skip_entry
+        if entry is not None:
+            st, at, nseg, has_prev, nr, total, ns, run = entry(*head, pmask, Z, carry, max_skips, return_mu, mu, fbuf,
+                                                               ibuf, ubuf)
+        else:
+            name = _SKIP_DENSE_NAMES.get(self._dim, "run_skip_dense")
+            st, at, nseg, has_prev, nr, total, ns, run = _first_call(
+                name, (*head, pmask, Z, carry, max_skips, return_mu, mu, fbuf, ibuf, ubuf),
+                K.skip_kernels_for(self._dim)[0])
+            self._skip_entry = _ENTRIES[name]
         if st == K.STATUS_NONFINITE:
             return None
         words = ubuf[T * nw:]
@@ -1732,10 +1740,12 @@ class ContextFilter:
         d["registry"] = self.registry
         d["_raw_log_b"] = log_b
         d["skipped"] = ibuf[3 * T + 1:3 * T + 1 + ns] if ns else _NO_SKIPS
-        # the filter's final state: its own arrays (update()'s step_skip writes them in place)
-        self._log_b, self._zprev, self._sprev, self._has_prev = log_b.copy(), fbuf[n:n + dz].copy(), \
-            np.zeros(1, dtype=np.int64), has_prev
-        self._words = words.copy()
+        # the filter's final state: parts of the buffers no result field shows (update()'s step_skip writes them in
+        # place): the kernel's second copy of the final beliefs, the last accepted point, the symbol, the words
+        o = (dz + 5) * n + dz + T + _STACK
+        self._log_b, self._zprev, self._sprev, self._has_prev = fbuf[o:o + n], fbuf[n:n + dz], \
+            ibuf[3 * T:3 * T + 1], has_prev
+        self._words = words
         self._sstate[K.S_RUN] = run
         self.policy = policy
         self._pmask = pmask
@@ -1798,6 +1808,8 @@ class ContextFilter:
         # deepcopy) as views: the copy rebinds from its state arrays on its next update()
         state = self.__dict__.copy()
         state["_step_head"] = state["_fast"] = None
+        if "_skip_entry" in state:
+            state["_skip_entry"] = None      # (a compiled entry point: found again at the next run())
         return state
 
     def __copy__(self):
