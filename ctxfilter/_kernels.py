@@ -2170,7 +2170,7 @@ def run_batch_skip(cfg, Pk, flags, logTk, dom, log_prior, pmasks, Z, Sy, missing
             dz = zprev.shape[1]
             fs = np.empty((dz + 4) * n)
             ok = np.empty(n, dtype=np.bool_)
-            nseg, run = _skip_dense_core(cfg, Pk, flags, dom, log_prior, pmasks[traj_policy[i]], Zi, carry, max_skips,
+            nseg, run = _skip_dense_core(cfg, Pk, flags, log_prior, pmasks[traj_policy[i]], Zi, carry, max_skips,
                                          record_mu, mu_i, log_b[i], zprev[i], words[i], seg_out[a:b], masks_out[a:b],
                                          ll_out[a:b], restart_out[a:b], skip_out[a:b], fs[0:n],
                                          fs[2 * n:].reshape((dz + 2, n)), fs[n:2 * n], ok)
@@ -2199,7 +2199,7 @@ def run_batch_skip(cfg, Pk, flags, logTk, dom, log_prior, pmasks, Z, Sy, missing
 # normalisation is run_plane's leaf (_normalise_rows: finish then _record_mu, bit for bit).
 
 @njit(inline="always")          # (in its callers: no call of two dozen array arguments, each reference-counted)
-def _skip_dense_core(cfg, Pk, flags, dom, log_prior, pmask, Z, carry, max_skips, record_mu, mu_out, log_b, zprev,
+def _skip_dense_core(cfg, Pk, flags, log_prior, pmask, Z, carry, max_skips, record_mu, mu_out, log_b, zprev,
                      words, seg_out, masks_out, ll_out, restart_out, skip_out, other, work, ll, dom_ok):
     """:func:`run_skip` on a phase-space trajectory ``Z`` with nothing missing (finite: the caller checked), bit for bit.
 
@@ -2355,8 +2355,11 @@ def _skip_dense_core(cfg, Pk, flags, dom, log_prior, pmask, Z, carry, max_skips,
 
 
 @njit
-def run_skip_dense(cfg, Pk, flags, dom, log_prior, pmask, Z, carry, max_skips, record_mu, mu_out, fbuf, ibuf, ubuf):
+def run_skip_dense(icfg, fcfg, Pk, pmask, Z, record_mu, mu_out, fbuf, ibuf, ubuf):
     """:func:`run_skip` on a phase-space trajectory with nothing missing, in one call of few arguments (``run()``).
+
+    ``icfg``: int64 ``cfg`` (``N_CFG``), ``flags`` (``N_FLAGS``), then ``max_skips``; ``fcfg``: float64
+    ``carry``, then the log priors (``n``).
 
     As :func:`run_dense`: a value of ``Z`` that is not finite returns ``(STATUS_NONFINITE, its
     step, ...)`` before anything is written (the caller takes the general path).  Buffers
@@ -2376,6 +2379,11 @@ def run_skip_dense(cfg, Pk, flags, dom, log_prior, pmask, Z, carry, max_skips, r
     :func:`reduceat_sum`), s, observations skipped in a row at the end).
     """
     T = Z.shape[0]
+    cfg = icfg[0:N_CFG]
+    flags = icfg[N_CFG:N_CFG + N_FLAGS]
+    max_skips = icfg[N_CFG + N_FLAGS]
+    carry = fcfg[0]
+    log_prior = fcfg[1:]
     d = cfg[C_D]
     bad = False
     for t in range(T):
@@ -2408,7 +2416,7 @@ def run_skip_dense(cfg, Pk, flags, dom, log_prior, pmask, Z, carry, max_skips, r
     rs = carve(ibuf, ob, T, np.bool_)
     sk = carve(ibuf, ob + T, T, np.bool_)
     dom_ok = carve(ibuf, ob + 2 * T, n, np.bool_)
-    nseg, run = _skip_dense_core(cfg, Pk, flags, dom, log_prior, pmask, Z, carry, max_skips, record_mu, mu_out,
+    nseg, run = _skip_dense_core(cfg, Pk, flags, log_prior, pmask, Z, carry, max_skips, record_mu, mu_out,
                                  log_b, zprev, words, seg_out, masks_out, ll_out, rs, sk, other, work, ll, dom_ok)
     nr = np.int64(0)
     ns = np.int64(0)

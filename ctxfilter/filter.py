@@ -1052,9 +1052,10 @@ class ContextFilter:
         self._skip_head = None
         self._skip_entry = None         # its compiled entry point (_first_call), once called
         if self._skipping and self._dim is not None:
-            self._skip_head = (n, self._nw, self._zprev.shape[0], (self._cfg, self._Pk, self._flags, pk.dom,
-                                                                   pk.log_prior), float(self.carry),
-                               int(self.max_skips))
+            icfg = np.concatenate([self._cfg, self._flags, [self.max_skips]]).astype(np.int64)
+            fcfg = np.concatenate([[float(self.carry)], pk.log_prior]).astype(np.float64)
+            self._skip_head = (n, self._nw, self._zprev.shape[0], icfg, fcfg, self._Pk)
+            self._skip_sprev = np.zeros(1, dtype=np.int64)    # (a phase-space bank's previous symbol: always 0)
             self._dense_max = _PLANE_MAX
 
     # ------------------------------------------------------------------ the windowed context
@@ -1705,7 +1706,7 @@ class ContextFilter:
         general path (:func:`~ctxfilter._kernels.run_skip`), bit for bit.
         """
         T = Z.shape[0]
-        n, nw, dz, head, carry, max_skips = self._skip_head
+        n, nw, dz, icfg, fcfg, Pk = self._skip_head
         pmask = self._pmask_rows[row]
         fbuf = np.empty((dz + 6) * n + dz + T + _STACK)
         ibuf = np.empty(4 * T + 1 + 3 * _STACK + (2 * T + n + 7) // 8, dtype=np.int64)
@@ -1713,12 +1714,11 @@ class ContextFilter:
         mu = np.empty((T, n)) if return_mu else self._no_mu
         entry = self._skip_entry
         if entry is not None:
-            st, at, nseg, has_prev, nr, total, ns, run = entry(*head, pmask, Z, carry, max_skips, return_mu, mu, fbuf,
-                                                               ibuf, ubuf)
+            st, at, nseg, has_prev, nr, total, ns, run = entry(icfg, fcfg, Pk, pmask, Z, return_mu, mu, fbuf, ibuf, ubuf)
         else:
             name = _SKIP_DENSE_NAMES.get(self._dim, "run_skip_dense")
             st, at, nseg, has_prev, nr, total, ns, run = _first_call(
-                name, (*head, pmask, Z, carry, max_skips, return_mu, mu, fbuf, ibuf, ubuf),
+                name, (icfg, fcfg, Pk, pmask, Z, return_mu, mu, fbuf, ibuf, ubuf),
                 K.skip_kernels_for(self._dim)[0])
             self._skip_entry = _ENTRIES[name]
         if st == K.STATUS_NONFINITE:
@@ -1728,27 +1728,24 @@ class ContextFilter:
             changed = self.policy is None or words.tobytes() != self._words.tobytes()
         else:
             changed = nseg > 1 and ibuf.item(T - 1) != ibuf.item(T - 2)
-        ids, sets, change_points = self._dense_ids(ubuf, ibuf, T, nseg, policy)
+        ids, sets = self._dense_ids(ubuf, nseg, policy)
         log_b = fbuf[:n]
         res = object.__new__(FilterResult)
         d = res.__dict__
         d["policy"] = policy
-        d["_batch"] = (ibuf, T, ids)         # context_ids from the kernel's segment rows, on first access
+        # context ids and sets, change points, restarts, per-step log-likelihoods: on first access (_run_fields)
+        d["_batch"] = (ibuf, fbuf, T, ids, sets, nseg, nr, n + dz if return_mu else -1)
         d["_i"] = -1
-        d["context_sets"] = sets
         d["mu"] = mu if return_mu else None
-        d["change_points"] = change_points
-        d["restarts"] = ibuf[T:T + nr] if nr else _NO_STEPS
-        d["log_likelihoods"] = fbuf[n + dz:n + dz + T] if return_mu else None
         d["log_likelihood"] = total
         d["registry"] = self.registry
         d["_raw_log_b"] = log_b
         d["skipped"] = ibuf[3 * T + 1:3 * T + 1 + ns] if ns else _NO_SKIPS
         # the filter's final state: parts of the buffers no result field shows (update()'s step_skip writes them in
-        # place): the kernel's second copy of the final beliefs, the last accepted point, the symbol, the words
+        # place): the kernel's second copy of the final beliefs, the last accepted point, the words
         o = (dz + 5) * n + dz + T + _STACK
-        self._log_b, self._zprev, self._sprev, self._has_prev = fbuf[o:o + n], fbuf[n:n + dz], \
-            ibuf[3 * T:3 * T + 1], has_prev
+        self._log_b, self._zprev, self._sprev, self._has_prev = fbuf[o:o + n], fbuf[n:n + dz], self._skip_sprev, \
+            has_prev
         self._words = words
         self._sstate[K.S_RUN] = run
         self.policy = policy
@@ -1761,8 +1758,9 @@ class ContextFilter:
         self.log_likelihood = fbuf.item(n + dz + T - 1)
         return res
 
-    def _dense_ids(self, ubuf, ibuf, T, nseg, policy):
-        """The context ids, sets and change points of a few-argument kernel's run (:meth:`_run_dense`'s, as there)."""
+    def _dense_ids(self, ubuf, nseg, policy):
+        """The context ids (one int, or a tuple per segment) and the cached id -> set dict (shared: copied on
+        access) of a few-argument kernel's run: :meth:`_run_dense`'s lookup, as there."""
         nw = self._nw
         registry = self.registry
         cache = self._id_cache
@@ -1771,33 +1769,29 @@ class ContextFilter:
         ids_of = cache[1].get(policy)
         if ids_of is None:
             ids_of = cache[1][policy] = {}
-        if nw == 1:
-            keys = [ubuf.item(0)] if nseg == 1 else ubuf[:nseg].tolist()
-        else:
-            keys = [ubuf[j * nw:(j + 1) * nw].tobytes() for j in range(nseg)]
         if nseg == 1:
-            hit = ids_of.get(keys[0])
+            key = ubuf.item(0) if nw == 1 else ubuf[:nw].tobytes()
+            hit = ids_of.get(key)
             if hit is None:
-                hit = self._new_id(ids_of, keys[0], ubuf[:nw], policy)
-            return hit[0], {hit[0]: hit[1]}, _NO_STEPS
+                hit = self._new_id(ids_of, key, ubuf[:nw], policy)
+            return hit[0], {hit[0]: hit[1]}
         seq = ubuf[:nseg * nw].tobytes()        # the run's masks in order: (ids, sets) cached as a single mask's
         hit = ids_of.get(seq)
-        if hit is None:
-            sets = {}
-            ids = []
-            for j, key in enumerate(keys):
-                one = ids_of.get(key)
-                if one is None:
-                    one = self._new_id(ids_of, key, ubuf[j * nw:(j + 1) * nw], policy)
-                ids.append(one[0])
-                sets[one[0]] = one[1]
-            ids = tuple(ids)
-            if len(ids_of) < 4096:
-                ids_of[seq] = (ids, sets)
-            sets = sets.copy()
-        else:
-            ids, sets = hit[0], hit[1].copy()
-        return ids, sets, ibuf[2 * T:2 * T + nseg - 1]
+        if hit is not None:
+            return hit
+        keys = ubuf[:nseg].tolist() if nw == 1 else [ubuf[j * nw:(j + 1) * nw].tobytes() for j in range(nseg)]
+        sets = {}
+        ids = []
+        for j, key in enumerate(keys):
+            one = ids_of.get(key)
+            if one is None:
+                one = self._new_id(ids_of, key, ubuf[j * nw:(j + 1) * nw], policy)
+            ids.append(one[0])
+            sets[one[0]] = one[1]
+        out = (tuple(ids), sets)
+        if len(ids_of) < 4096:
+            ids_of[seq] = out
+        return out
 
     def _new_id(self, ids_of, key, row, policy):
         """Register the set of the mask ``row`` under ``policy``; cache ``(id, set)`` under ``key`` (bounded)."""
