@@ -18,7 +18,8 @@ checked equal).  Cases:
 * issue 11's: figure 1's 300 noisy short test trials of ``vs_filterpy.py --speed-only``
   (policy 0, 5 models), through ``filter_batch`` (one thread) and ``run()`` per trial,
   each also with every per-step field of every result read (context ids and sets,
-  beliefs, log-likelihoods, change points, restarts, skipped steps).
+  beliefs, log-likelihoods, change points, restarts, skipped steps), and both with
+  ``on_empty="skip"`` + the benchmark's ``obs_noise``.
 
 Prints, per case, both trees' medians over the rounds and the per-round ratio (median
 and range).  Nothing is asserted; exit status 0.
@@ -56,7 +57,7 @@ def _read(results):
     return [tuple(getattr(r, f, None) for f in READ) for r in results]     # (40e04dc has no "skipped")
 
 
-def _cases(lib, np, ft, raw, data, short):
+def _cases(lib, np, ft, raw, data, short, obs_args):
     """name -> (callable, per what it is divided by, inner repeats, result for the equality check)."""
     As, bs, covs = raw
     box = lib.Box(np.full(2, -ft.BOX_HALF), np.full(2, ft.BOX_HALF))
@@ -75,6 +76,9 @@ def _cases(lib, np, ft, raw, data, short):
 
     fig = lib.systems.figure1().bank
     g = lib.ContextFilter(fig)
+    std, bound = obs_args
+    skip = dict(on_empty="skip", obs_noise=lib.BoxTruncatedGaussian(std, bound))     # (each tree's own noise class)
+    gs = lib.ContextFilter(fig, **skip)
     return {
         "run 20x8, beliefs on (us per call)": (lambda: f.run(z20, 0), 1, 2000, lambda: f.run(z20, 0)),
         "run 20x8, beliefs off (us per call)": (lambda: f.run(z20, 0, return_mu=False), 1, 2000,
@@ -92,6 +96,11 @@ def _cases(lib, np, ft, raw, data, short):
             lambda: [g.run(z, 0) for z in short], len(short), 1, lambda: [g.run(z, 0) for z in short]),
         "figure 1 short, run() per trial + fields read": (
             lambda: _read([g.run(z, 0) for z in short]), len(short), 1, None),
+        "figure 1 short, skip + obs_noise, run() per trial": (
+            lambda: [gs.run(z, 0) for z in short], len(short), 1, lambda: [gs.run(z, 0) for z in short]),
+        "figure 1 short, skip + obs_noise, filter_batch": (
+            lambda: lib.filter_batch(fig, short, 0, n_threads=1, **skip), len(short), 1,
+            lambda: lib.filter_batch(fig, short, 0, n_threads=1, **skip)),
     }
 
 
@@ -136,7 +145,9 @@ def main(argv=None):
         obs = vf._obs_noise(sw[0], system.bank.dim)
         _, _, short = vf._trials(system, 0, 300, np.random.default_rng([99, len("figure1")]), obs)
         data = (z20, zl, trajs)
-        cases = {"this": _cases(new, np, ft, raw, data, short), "other": _cases(old, np, ft, raw, data, short)}
+        obs_args = (obs.std, obs.half_width)
+        cases = {"this": _cases(new, np, ft, raw, data, short, obs_args),
+                 "other": _cases(old, np, ft, raw, data, short, obs_args)}
         for name, (fn, _per, _inner, check) in cases["this"].items():
             fn()
             cases["other"][name][0]()

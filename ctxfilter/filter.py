@@ -1495,9 +1495,11 @@ class ContextFilter:
         ``on_empty="raise"`` an emptying observation raises :class:`EmptyContextError`
         (with ``.step``) and the filter stays as it was before the call.
 
-        With ``on_empty="skip"`` (or ``carry > 0``) a kernel of its own runs every step
-        the general way (no fused phase-plane loop, no lazy normalisation), and
-        ``result.skipped`` lists the outliers.
+        With ``on_empty="skip"`` (or ``carry > 0``) kernels of their own run (a phase-space
+        trajectory with nothing missing: the fused update of the ``(j + 1)``-step models and
+        double-buffered beliefs; the rest step by step the general way; the same results,
+        bit for bit — and no lazy normalisation either way), and ``result.skipped`` lists
+        the outliers.
 
         ``return_mu=False`` is the fast path for context sets: no beliefs per step
         (``result.mu`` and ``result.log_likelihoods`` are None), and the kernel skips the
