@@ -64,9 +64,7 @@ def _filters(bank, opts, obs_noise, **kw):
 
 
 def _general(f, zs, policy, return_mu):
-    ro = zs.copy()
-    ro.setflags(write=False)         # a read-only trajectory: the general path (V.observations, run_skip)
-    return f.run(ro, policy, return_mu=return_mu)
+    return f.run(zs.tolist(), policy, return_mu=return_mu)     # a list: the general path (V.observations, run_skip)
 
 
 def _same_as_general(bank, zs, policy, opts, obs_noise=None):
@@ -216,7 +214,8 @@ def test_filter_batch_is_the_general_path(bank, seed, n_traj, opts, return_mu, p
 
 
 def test_nan_rows_and_symbol_banks_take_the_general_path():
-    """A trajectory with a missing row, a list, a read-only array: run_skip; a symbol bank: its own kernel."""
+    """A trajectory with a missing row (or given as a list): run_skip; a read-only one: copied, the fast path; a symbol
+    bank: its own kernel."""
     system = figure1()
     bank = system.bank
     rng = np.random.default_rng(5)
@@ -227,6 +226,12 @@ def test_nan_rows_and_symbol_banks_take_the_general_path():
     want = _general(b, zs, 0, True)
     assert _fields(a.run(zs, 0)) == _fields(want) and _fields(a.run(zs.tolist(), 0)) == _fields(want)
     assert 6 in want.skipped.tolist()
+    zs[3] = zs[2] + 0.001
+    want = _general(b, zs, 0, True)
+    ro = zs.copy()
+    ro.setflags(write=False)
+    for z in (ro, np.asfortranarray(zs), zs):
+        assert _fields(a.run(z, 0)) == _fields(want)
     sym = cf.ModelBank([cf.MarkovModel(np.array([[0.9, 0.1], [0.2, 0.8]]), [0, 1], policy=0)])
     f = cf.ContextFilter(sym, on_empty="skip")
     assert f._skip_head is None
