@@ -2376,7 +2376,8 @@ def run_skip_dense(icfg, fcfg, Pk, pmask, Z, record_mu, mu_out, fbuf, ibuf, ubuf
       set's words ``[T nw, T nw + nw)``.
 
     Returns (status, step or -1, number of segments, has_prev, r, total log likelihood (as
-    :func:`reduceat_sum`), s, observations skipped in a row at the end).
+    :func:`reduceat_sum`), s, observations skipped in a row at the end, and of the last step: the set
+    changed (``T > 1``), a restart, a skip, its log likelihood).
     """
     T = Z.shape[0]
     cfg = icfg[0:N_CFG]
@@ -2391,7 +2392,8 @@ def run_skip_dense(icfg, fcfg, Pk, pmask, Z, record_mu, mu_out, fbuf, ibuf, ubuf
             v = Z[t, i]
             bad = bad | (not (v - v == 0.0))      # inf - inf and NaN - NaN are NaN
         if bad:
-            return STATUS_NONFINITE, t, np.int64(0), False, np.int64(0), 0.0, np.int64(0), np.int64(0)
+            return (STATUS_NONFINITE, t, np.int64(0), False, np.int64(0), 0.0, np.int64(0), np.int64(0), False, False,
+                    False, 0.0)
     n = log_prior.shape[0]
     nw = (n + 63) // 64
     dz = max(d, 1)
@@ -2436,7 +2438,8 @@ def run_skip_dense(icfg, fcfg, Pk, pmask, Z, record_mu, mu_out, fbuf, ibuf, ubuf
     o += 2 * n + (dz + 2) * n + S
     for k in range(n):
         fbuf[o + k] = log_b[k]                           # the filter's own copy of the final beliefs
-    return STATUS_OK, np.int64(-1), nseg, True, nr, total, ns, run
+    changed = T > 1 and seg_out[T - 1] != seg_out[T - 2]
+    return STATUS_OK, np.int64(-1), nseg, True, nr, total, ns, run, changed, rs[T - 1], sk[T - 1], ll_out[T - 1]
 
 
 # ----------------------------------------------------------------------------- kernels by dimension

@@ -1728,10 +1728,11 @@ class ContextFilter:
         mu = np.empty((T, n)) if return_mu else self._no_mu
         entry = self._skip_entry
         if entry is not None:
-            st, at, nseg, has_prev, nr, total, ns, run = entry(icfg, fcfg, Pk, pmask, Z, return_mu, mu, fbuf, ibuf, ubuf)
+            st, at, nseg, has_prev, nr, total, ns, run, changed, restarted, skipped, lik = entry(
+                icfg, fcfg, Pk, pmask, Z, return_mu, mu, fbuf, ibuf, ubuf)
         else:
             name = _SKIP_DENSE_NAMES.get(self._dim, "run_skip_dense")
-            st, at, nseg, has_prev, nr, total, ns, run = _first_call(
+            st, at, nseg, has_prev, nr, total, ns, run, changed, restarted, skipped, lik = _first_call(
                 name, (icfg, fcfg, Pk, pmask, Z, return_mu, mu, fbuf, ibuf, ubuf),
                 K.skip_kernels_for(self._dim)[0])
             self._skip_entry = _ENTRIES[name]
@@ -1740,8 +1741,6 @@ class ContextFilter:
         words = ubuf[T * nw:]
         if T == 1:
             changed = self.policy is None or words.tobytes() != self._words.tobytes()
-        else:
-            changed = nseg > 1 and ibuf.item(T - 1) != ibuf.item(T - 2)
         registry = self.registry
         ids, sets = self._dense_ids(registry, ubuf, nseg, policy)
         log_b = fbuf[:n]
@@ -1764,13 +1763,12 @@ class ContextFilter:
         self._words = words
         self._sstate[K.S_RUN] = run
         self.policy = policy
-        self._pmask = pmask
-        self._step_head = self._fast = None
+        self._pmask = pmask                  # (_step_head, _fast: None for good in an outlier filter)
         self._context = None
         self.changed = changed
-        self.restarted = nr > 0 and ibuf.item(T + nr - 1) == T - 1
-        self.skipped = ns > 0 and ibuf.item(3 * T + ns) == T - 1
-        self.log_likelihood = fbuf.item(n + dz + T - 1)
+        self.restarted = restarted
+        self.skipped = skipped
+        self.log_likelihood = lik
         return res
 
     def _dense_ids(self, registry, ubuf, nseg, policy):

@@ -131,9 +131,14 @@ def _raw_kernels(flt, zs, row, return_mu):
     dense = K.skip_kernels_for(flt._dim)[0]
     icfg = np.concatenate([flt._cfg, flt._flags, [flt.max_skips]]).astype(np.int64)
     fcfg = np.concatenate([[float(flt.carry)], pk.log_prior])
-    st_, at, nseg, hp, nr, total, ns, run = dense(icfg, fcfg, flt._Pk, pmask, zs, return_mu, mu, fbuf, ibuf, ubuf)
+    st_, at, nseg, hp, nr, total, ns, run, changed, rs_last, sk_last, ll_last = dense(icfg, fcfg, flt._Pk, pmask, zs,
+                                                                                      return_mu, mu, fbuf, ibuf, ubuf)
     o = (dz + 5) * n + dz + T + S
     assert fbuf[o:o + n].tobytes() == fbuf[:n].tobytes()        # the filter's copy of the final beliefs
+    seg = ibuf[:T]
+    assert changed == (T > 1 and seg[-1] != seg[-2])
+    assert (rs_last, sk_last) == (nr > 0 and ibuf[T + nr - 1] == T - 1, ns > 0 and ibuf[3 * T + ns] == T - 1)
+    assert np.float64(ll_last).tobytes() == fbuf[n + dz + T - 1:n + dz + T].tobytes()
     got = dict(status=st_, nseg=nseg, has_prev=hp, run=run, log_b=fbuf[:n].tobytes(), zprev=fbuf[n:n + dz].tobytes(),
                ll=fbuf[n + dz:n + dz + T].tobytes(), seg=ibuf[:T].tolist(), restarts=ibuf[T:T + nr].tolist(),
                skipped=ibuf[3 * T + 1:3 * T + 1 + ns].tolist(), masks=ubuf[:nseg * nw].tobytes(),
