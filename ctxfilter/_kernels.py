@@ -2153,40 +2153,22 @@ def run_skip(cfg, Pk, flags, logTk, dom, log_prior, pmask, Z, Sy, missing, log_b
 def run_batch_skip(cfg, Pk, flags, logTk, dom, log_prior, pmasks, Z, Sy, missing, offsets, traj_policy, log_b, zprev,
                    sprev, words, carry, max_skips, record_mu, mu_out, seg_out, masks_out, ll_out, restart_out,
                    skip_out, status_out):
-    """:func:`run_skip` on every trajectory, in parallel (as :func:`run_batch`); a phase-space trajectory with nothing
-    missing through :func:`_skip_dense_core` (the same results, bit for bit)."""
+    """:func:`run_skip` on every trajectory, in parallel (as :func:`run_batch`)."""
     N = offsets.shape[0] - 1
     linear = cfg[C_KIND] == KIND_LINEAR
     for i in prange(N):
         a = offsets[i]
         b = offsets[i + 1]
         Zi, Si, mu_i = _trajectory_views(linear, Z, Sy, mu_out, record_mu, a, b)
-        gaps = False
-        for t in range(a, b):
-            gaps = gaps | missing[t]
-        if linear and not gaps and b > a:
-            # the fast path (_skip_dense_core: the same results, bit for bit)
-            n = log_prior.shape[0]
-            dz = zprev.shape[1]
-            fs = np.empty((dz + 4) * n)
-            ok = np.empty(n, dtype=np.bool_)
-            nseg, run = _skip_dense_core(cfg, Pk, flags, log_prior, pmasks[traj_policy[i]], Zi, carry, max_skips,
-                                         record_mu, mu_i, log_b[i], zprev[i], words[i], seg_out[a:b], masks_out[a:b],
-                                         ll_out[a:b], restart_out[a:b], skip_out[a:b], fs[0:n],
-                                         fs[2 * n:].reshape((dz + 2, n)), fs[n:2 * n], ok)
-            st, at, hp = STATUS_OK, np.int64(-1), True
-        else:
-            sstate = np.zeros(N_SSTATE, dtype=np.int64)
-            sstate[S_MAX] = max_skips
-            st, at, nseg, hp = run_skip(cfg, Pk, flags, logTk, dom, log_prior, pmasks[traj_policy[i]], Zi, Si,
-                                        missing[a:b], log_b[i], zprev[i], sprev[i], words[i], sstate, carry, record_mu,
-                                        mu_i, seg_out[a:b], masks_out[a:b], ll_out[a:b], restart_out[a:b],
-                                        skip_out[a:b])
+        sstate = np.zeros(N_SSTATE, dtype=np.int64)
+        sstate[S_MAX] = max_skips
+        st, at, nseg, hp = run_skip(cfg, Pk, flags, logTk, dom, log_prior, pmasks[traj_policy[i]], Zi, Si,
+                                    missing[a:b], log_b[i], zprev[i], sprev[i], words[i], sstate, carry, record_mu,
+                                    mu_i, seg_out[a:b], masks_out[a:b], ll_out[a:b], restart_out[a:b], skip_out[a:b])
         status_out[i, 0] = st
         status_out[i, 1] = at
         status_out[i, 2] = nseg
         status_out[i, 3] = 1 if hp else 0
-
 
 # ----------------------------------------------------------------------------- outliers, the fast path
 #
@@ -2197,6 +2179,28 @@ def run_batch_skip(cfg, Pk, flags, logTk, dom, log_prior, pmasks, Z, Sy, missing
 # (_linear_update_2d's arithmetic written out for d = 2, the fused pass of kernels_for's copies for
 # d = 3 ... 6, linear_loglik + _combine otherwise: each the same bits as step's two stages), and the
 # normalisation is run_plane's leaf (_normalise_rows: finish then _record_mu, bit for bit).
+
+@njit(inline="always")
+def _skip_update_general(P, d, m, flags, zprev, Z, t, cur, nxt, ll, work, dom_ok):
+    """:func:`_skip_dense_core`'s candidate ``nxt = cur + log p(Z[t] | zprev)`` but for the unscaled phase plane: models alive.
+
+    Step-scaled noise at d = 2: :func:`_linear_update_2d`; other dimensions: :func:`_linear_update_nd`
+    (in :func:`skip_kernels_for`'s copies, the dimension's fused pass).
+    """
+    n = cur.shape[0]
+    for k in range(n):
+        nxt[k] = cur[k]
+    if d == 2:
+        return _linear_update_2d(P, m, flags, zprev, Z, t, nxt, dom_ok)
+    return _linear_update_nd(P, d, m, flags, zprev, Z[t], nxt, ll, work, dom_ok)
+
+
+@njit(inline="always")
+def _skip_update_none(P, d, m, flags, zprev, Z, t, cur, nxt, ll, work, dom_ok):
+    """:func:`_skip_update_general` in the phase-plane copies of the skip kernels (never reached there: they take
+    unscaled d = 2 banks only), so that those compile none of the general passes."""
+    return np.int64(0)
+
 
 @njit(inline="always")          # (in its callers: no call of two dozen array arguments, each reference-counted)
 def _skip_dense_core(cfg, Pk, flags, log_prior, pmask, Z, carry, max_skips, record_mu, mu_out, log_b, zprev,
@@ -2278,12 +2282,7 @@ def _skip_dense_core(cfg, Pk, flags, log_prior, pmask, Z, carry, max_skips, reco
             if extra:
                 after = _plane_extra(P, m, flags, y10, y11, nxt, after)
         else:
-            for k in range(n):
-                nxt[k] = cur[k]
-            if d == 2:
-                after = _linear_update_2d(P, m, flags, zprev, Z, t, nxt, dom_ok)
-            else:
-                after = _linear_update_nd(P, d, m, flags, zprev, Z[t], nxt, ll, work, dom_ok)
+            after = _skip_update_general(P, d, m, flags, zprev, Z, t, cur, nxt, ll, work, dom_ok)
         rs = False
         sk = False
         if after > 0:
@@ -2470,26 +2469,74 @@ def kernels_for(d: int) -> tuple[Any, Any, Any]:
     return ks
 
 
-_SKIP_BY_DIM: dict[int, tuple[Any, Any]] = {}
+@njit(**_LEAF)
+def _skip_dense_one(cfg, Pk, flags, log_prior, pmask, Z, carry, max_skips, record_mu, mu_out, log_b, zprev, words,
+                    seg_out, masks_out, ll_out, restart_out, skip_out, other, work, ll, dom_ok):
+    """:func:`_skip_dense_core` as a function of its own: :func:`run_batch_skip_dense`'s call (inlined into a parallel
+    loop, the core cost a first batch twice the compile time: ≈ 11 s against ≈ 5 s)."""
+    return _skip_dense_core(cfg, Pk, flags, log_prior, pmask, Z, carry, max_skips, record_mu, mu_out, log_b, zprev,
+                            words, seg_out, masks_out, ll_out, restart_out, skip_out, other, work, ll, dom_ok)
 
 
-def skip_kernels_for(d: int) -> tuple[Any, Any]:
-    """``(run_skip_dense, run_batch_skip)`` for a phase-space bank of dimension ``d`` (as :func:`kernels_for`).
+@njit(parallel=True)
+def run_batch_skip_dense(cfg, Pk, flags, log_prior, pmasks, Z, offsets, traj_policy, log_b, zprev, words, carry,
+                         max_skips, record_mu, mu_out, seg_out, masks_out, ll_out, restart_out, skip_out, status_out):
+    """:func:`run_batch_skip` for phase-space trajectories with nothing missing: :func:`_skip_dense_core` on each.
 
-    For ``d`` in :data:`FUSED_DIMS`, copies whose :func:`_skip_dense_core` has that dimension's
-    fused pass, compiled on first use (cached on disk as ``run_skip_dense_d{d}``, ...); otherwise
-    the module's own.  Same arguments, same results, bit for bit.
+    The same arguments but ``dom``, ``logTk``, the symbols, ``missing`` and ``sprev`` (a phase-space
+    batch with nothing missing has no use for them); the same results, bit for bit.
     """
-    ks = _SKIP_BY_DIM.get(d)
+    N = offsets.shape[0] - 1
+    n = log_prior.shape[0]
+    dz = zprev.shape[1]
+    for i in prange(N):
+        a = offsets[i]
+        b = offsets[i + 1]
+        fs = np.empty((dz + 4) * n)
+        ok = np.empty(n, dtype=np.bool_)
+        nseg, run = _skip_dense_one(cfg, Pk, flags, log_prior, pmasks[traj_policy[i]], Z[a:b], carry, max_skips,
+                                    record_mu, mu_out[a:b] if record_mu else mu_out[0:0], log_b[i], zprev[i],
+                                    words[i], seg_out[a:b], masks_out[a:b], ll_out[a:b], restart_out[a:b],
+                                    skip_out[a:b], fs[0:n], fs[2 * n:].reshape((dz + 2, n)), fs[n:2 * n], ok)
+        status_out[i, 0] = STATUS_OK
+        status_out[i, 1] = -1
+        status_out[i, 2] = nseg
+        status_out[i, 3] = 1
+
+
+_SKIP_BY_DIM: dict[tuple[int, bool], tuple[Any, Any]] = {}
+
+
+def skip_kernels_for(d: int, plane: bool = False) -> tuple[Any, Any]:
+    """``(run_skip_dense, run_batch_skip_dense)`` for a phase-space bank of dimension ``d`` (as :func:`kernels_for`).
+
+    ``plane`` (d = 2 without step-scaled noise, the common case): copies whose core has only the
+    written-out phase-plane pass (``run_skip_plane``, ``run_batch_skip_plane``: a first run
+    compiles none of the general passes); for ``d`` in :data:`FUSED_DIMS`, copies with that
+    dimension's fused pass (``run_skip_dense_d{d}``, ...); each made and compiled on first use,
+    cached on disk under its name.  Otherwise the module's own.  Same arguments, same results,
+    bit for bit.
+    """
+    key = (d, plane)
+    ks = _SKIP_BY_DIM.get(key)
     if ks is not None:
         return ks
-    if d not in FUSED_DIMS:
-        return run_skip_dense, run_batch_skip
+    if not plane and d not in FUSED_DIMS:
+        return run_skip_dense, run_batch_skip_dense
     with _BY_DIM_LOCK:
-        ks = _SKIP_BY_DIM.get(d)
+        ks = _SKIP_BY_DIM.get(key)
         if ks is None:
-            core = clone(_skip_dense_core, f"_skip_dense_core_d{d}", _linear_update_nd=globals()[f"_linear_update_d{d}"])
-            ks = (clone(run_skip_dense, f"run_skip_dense_d{d}", _skip_dense_core=core),
-                  clone(run_batch_skip, f"run_batch_skip_d{d}", _skip_dense_core=core))
-            _SKIP_BY_DIM[d] = ks
+            if plane:
+                tag = "plane"
+                upd = _skip_update_none
+            else:
+                tag = f"d{d}"
+                upd = clone(_skip_update_general, f"_skip_update_general_d{d}",
+                            _linear_update_nd=globals()[f"_linear_update_d{d}"])
+            core = clone(_skip_dense_core, f"_skip_dense_core_{tag}", _skip_update_general=upd)
+            one = clone(_skip_dense_one, f"_skip_dense_one_{tag}", _skip_dense_core=core)
+            ks = (clone(run_skip_dense, f"run_skip_{'plane' if plane else 'dense_' + tag}", _skip_dense_core=core),
+                  clone(run_batch_skip_dense, f"run_batch_skip_{'plane' if plane else 'dense_' + tag}",
+                        _skip_dense_one=one))
+            _SKIP_BY_DIM[key] = ks
     return ks

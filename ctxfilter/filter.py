@@ -515,8 +515,8 @@ _DENSE_MAX = 32768
 # 1.23x / 1.10x; ab_inprocess, README): a plane trajectory of any length goes there
 _PLANE_MAX = 2 ** 62
 _STACK = K.PAIRWISE_STACK
-# run_skip_dense's compiled copies by dimension (K.skip_kernels_for), by the name _first_call keeps their entry under
-_SKIP_DENSE_NAMES = {d: f"run_skip_dense_d{d}" for d in K.FUSED_DIMS}
+# run_skip_dense's compiled copies (K.skip_kernels_for), by the name _first_call keeps their entry under
+_SKIP_DENSE_NAMES = {**{(d, False): f"run_skip_dense_d{d}" for d in K.FUSED_DIMS}, (2, True): "run_skip_plane"}
 _EMPTY_RAISE = K.EMPTY_RAISE
 # run()'s kernels called through their compiled entry points (the dispatcher's typing of every argument skipped):
 # resolved at the first call from the types of its arguments, which the callers keep fixed (their own buffers
@@ -1063,6 +1063,7 @@ class ContextFilter:
             icfg = np.concatenate([self._cfg, self._flags, [self.max_skips]]).astype(np.int64)
             fcfg = np.concatenate([[float(self.carry)], pk.log_prior]).astype(np.float64)
             self._skip_head = (n, self._nw, self._zprev.shape[0], icfg, fcfg, self._Pk)
+            self._skip_kind = (self._dim, self._dim == 2 and not self._flags[K.F_NOISE_SCALE])   # skip_kernels_for's
             self._skip_sprev = np.zeros(1, dtype=np.int64)    # (a phase-space bank's previous symbol: always 0)
             self._dense_max = _PLANE_MAX
 
@@ -1731,10 +1732,10 @@ class ContextFilter:
             st, at, nseg, has_prev, nr, total, ns, run, changed, restarted, skipped, lik = entry(
                 icfg, fcfg, Pk, pmask, Z, return_mu, mu, fbuf, ibuf, ubuf)
         else:
-            name = _SKIP_DENSE_NAMES.get(self._dim, "run_skip_dense")
+            name = _SKIP_DENSE_NAMES.get(self._skip_kind, "run_skip_dense")
             st, at, nseg, has_prev, nr, total, ns, run, changed, restarted, skipped, lik = _first_call(
                 name, (icfg, fcfg, Pk, pmask, Z, return_mu, mu, fbuf, ibuf, ubuf),
-                K.skip_kernels_for(self._dim)[0])
+                K.skip_kernels_for(*self._skip_kind)[0])
             self._skip_entry = _ENTRIES[name]
         if st == K.STATUS_NONFINITE:
             return None
@@ -2118,9 +2119,16 @@ def _run_chunk_skip(bank, obs_noise, max_skips, carry, pk, cfg, Z, S, missing, o
     if n_threads is not None:
         _jit.set_num_threads(min(n_threads, _jit.max_threads()))
     try:
-        K.skip_kernels_for(int(cfg[K.C_D]))[1](cfg, Pk, flags, logTk, pk.dom, pk.log_prior, pk.pmasks, Z, S, missing,
-                                               offsets, traj_policy, log_b, zprev, sprev, words, carry, max_skips,
-                                               record_mu, mu, seg, masks, ll, rs, sk, status)
+        if pk.kind == K.KIND_LINEAR and not missing.any():
+            # phase-space trajectories with nothing missing: run_batch_skip_dense (the fast core, the same results)
+            d = int(pk.d)
+            kernel = K.skip_kernels_for(d, d == 2 and not flags[K.F_NOISE_SCALE])[1]
+            kernel(cfg, Pk, flags, pk.log_prior, pk.pmasks, Z, offsets, traj_policy, log_b, zprev, words, carry,
+                   max_skips, record_mu, mu, seg, masks, ll, rs, sk, status)
+        else:
+            K.run_batch_skip(cfg, Pk, flags, logTk, pk.dom, pk.log_prior, pk.pmasks, Z, S, missing, offsets,
+                             traj_policy, log_b, zprev, sprev, words, carry, max_skips, record_mu, mu, seg, masks, ll,
+                             rs, sk, status)
     finally:
         _jit.set_num_threads(old_threads)
     return seg, masks, ll, rs, status, (mu if record_mu else None), log_b, sk

@@ -128,7 +128,7 @@ def _raw_kernels(flt, zs, row, return_mu):
     ibuf = np.full(4 * T + 1 + 3 * S + (2 * T + n + 7) // 8, -7, dtype=np.int64)
     ubuf = np.zeros(T * nw + nw, dtype=np.uint64)
     mu = np.full((T, n), np.nan) if return_mu else np.empty((0, n))
-    dense = K.skip_kernels_for(flt._dim)[0]
+    dense = K.skip_kernels_for(*flt._skip_kind)[0]
     icfg = np.concatenate([flt._cfg, flt._flags, [flt.max_skips]]).astype(np.int64)
     fcfg = np.concatenate([[float(flt.carry)], pk.log_prior])
     st_, at, nseg, hp, nr, total, ns, run, changed, rs_last, sk_last, ll_last = dense(icfg, fcfg, flt._Pk, pmask, zs,
