@@ -2196,6 +2196,19 @@ def _skip_update_general(P, d, m, flags, zprev, Z, t, cur, nxt, ll, work, dom_ok
 
 
 @njit(inline="always")
+def _skip_reset(P0, d, m, flags, log_prior, pmask, Z, log_b, dom_ok, work):
+    """:func:`_skip_dense_core`'s reset with ``Z[0]`` (:func:`start`): the models alive."""
+    domain_all(P0, d, m, flags, Z[0], dom_ok)
+    return restart(log_b, log_prior, pmask, dom_ok, work)
+
+
+@njit(inline="always")
+def _skip_reset_plane(P0, d, m, flags, log_prior, pmask, Z, log_b, dom_ok, work):
+    """:func:`_skip_reset` in the phase-plane copies: run_plane's reset (:func:`_restart_plane`, the same bits)."""
+    return _restart_plane(P0, m, flags, log_prior, pmask, Z[0, 0], Z[0, 1], log_b, work)
+
+
+@njit(inline="always")
 def _skip_update_none(P, d, m, flags, zprev, Z, t, cur, nxt, ll, work, dom_ok):
     """:func:`_skip_update_general` in the phase-plane copies of the skip kernels (never reached there: they take
     unscaled d = 2 banks only), so that those compile none of the general passes."""
@@ -2224,8 +2237,7 @@ def _skip_dense_core(cfg, Pk, flags, log_prior, pmask, Z, carry, max_skips, reco
     row0 = np.int64(0)
     # t = 0: the reset (_begin, start)
     P0 = Pk[0]
-    domain_all(P0, d, m, flags, Z[0], dom_ok)
-    alive = restart(log_b, log_prior, pmask, dom_ok, work)
+    alive = _skip_reset(P0, d, m, flags, log_prior, pmask, Z, log_b, dom_ok, work)
     for i in range(d):
         zprev[i] = Z[0, i]
     for wi in range(nw):
@@ -2533,7 +2545,8 @@ def skip_kernels_for(d: int, plane: bool = False) -> tuple[Any, Any]:
                 tag = f"d{d}"
                 upd = clone(_skip_update_general, f"_skip_update_general_d{d}",
                             _linear_update_nd=globals()[f"_linear_update_d{d}"])
-            core = clone(_skip_dense_core, f"_skip_dense_core_{tag}", _skip_update_general=upd)
+            core = clone(_skip_dense_core, f"_skip_dense_core_{tag}", _skip_update_general=upd,
+                         _skip_reset=_skip_reset_plane if plane else _skip_reset)
             one = clone(_skip_dense_one, f"_skip_dense_one_{tag}", _skip_dense_core=core)
             ks = (clone(run_skip_dense, f"run_skip_{'plane' if plane else 'dense_' + tag}", _skip_dense_core=core),
                   clone(run_batch_skip_dense, f"run_batch_skip_{'plane' if plane else 'dense_' + tag}",

@@ -1743,7 +1743,18 @@ class ContextFilter:
         if T == 1:
             changed = self.policy is None or words.tobytes() != self._words.tobytes()
         registry = self.registry
-        ids, sets = self._dense_ids(registry, ubuf, nseg, policy)
+        cache = self._id_cache
+        ids_of = cache[1].get(policy) if cache[0] is registry else None
+        hit = None
+        if ids_of is not None:           # _dense_ids' common case, inline: a cached set, or sequence of sets
+            hit = ids_of.get((ubuf.item(0) if nw == 1 else ubuf[:nw].tobytes()) if nseg == 1
+                             else ubuf[:nseg * nw].tobytes())
+        if hit is None:
+            ids, sets = self._dense_ids(registry, ubuf, nseg, policy)
+        elif nseg == 1:
+            ids, sets = hit[0], {hit[0]: hit[1]}
+        else:
+            ids, sets = hit
         log_b = fbuf[:n]
         res = object.__new__(FilterResult)
         d = res.__dict__
