@@ -51,6 +51,7 @@ import weakref
 from concurrent.futures import Executor, ProcessPoolExecutor
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -878,6 +879,24 @@ for _name in _BATCH_FIELDS:
 
 # ----------------------------------------------------------------------------- the filter
 
+class _Fixed:
+    """A :class:`ContextFilter` option fixed at construction: read-only (the kernels' tables, the effective
+    banks and the skip state are built from it; setting it raised nothing and left them out of step — with
+    ``max_skips`` raised, the kernels read past the step banks built for it)."""
+
+    def __init__(self, name):
+        self.name = name
+
+    def __get__(self, obj, cls=None):
+        if obj is None:
+            return self
+        return obj._fixed[self.name]
+
+    def __set__(self, obj, value):
+        raise AttributeError(f"ContextFilter.{self.name} is fixed when the filter is made (its kernels' tables are "
+                             f"built from it); make a new ContextFilter(..., {self.name}={value!r}) instead.")
+
+
 class ContextFilter:
     r"""Set-membership and Bayes-belief filter over a :class:`ModelBank` (filterpy-style).
 
@@ -919,6 +938,9 @@ class ContextFilter:
         The bank given.
     effective_bank : ModelBank
         The bank the kernels run on (``bank`` itself without ``obs_noise``).
+    on_empty, obs_noise, max_skips, carry, window
+        The options given (``max_skips`` 0 unless ``on_empty="skip"``); read-only: a
+        filter with other options is a new ``ContextFilter``.
     registry : ContextRegistry
         Where the context ids come from.
     policy : int or None
@@ -983,19 +1005,27 @@ class ContextFilter:
     True
     """
 
+    # the options fixed at construction (review of session 13: mutating max_skips / carry went unnoticed)
+    on_empty = _Fixed("on_empty")
+    obs_noise = _Fixed("obs_noise")
+    max_skips = _Fixed("max_skips")
+    carry = _Fixed("carry")
+    window = _Fixed("window")
+
     def __init__(self, bank: ModelBank, on_empty: str = "reset", registry: ContextRegistry | None = None, *,
                  obs_noise: Noise | None = None, max_skips: int = 2, carry: float = 0.0,
                  window: int | None = None) -> None:
         if not isinstance(bank, ModelBank):
             raise ParameterTypeError(f"The 'bank' parameter of ContextFilter must be a ModelBank; got {type(bank).__name__}.")
         self.bank = bank
-        self.on_empty = on_empty
         self._on_empty = _on_empty_code(on_empty, "ContextFilter")
+        self._fixed: dict[str, Any] = {"on_empty": on_empty}
         if registry is not None and not isinstance(registry, ContextRegistry):
             raise ParameterTypeError("The 'registry' parameter of ContextFilter must be a ContextRegistry or None.")
         self.registry = registry if registry is not None else ContextRegistry()
-        self.obs_noise, self.max_skips, self.carry, self._skipping = _skip_options(
-            bank, on_empty, obs_noise, max_skips, carry, "ContextFilter")
+        obs_noise, max_skips, carry, self._skipping = _skip_options(bank, on_empty, obs_noise, max_skips, carry,
+                                                                   "ContextFilter")
+        self._fixed.update(obs_noise=obs_noise, max_skips=max_skips, carry=carry)
         self.effective_bank = effective_bank(bank, self.obs_noise)
         n = len(bank)
         pk = kernel_arrays(self.effective_bank.packed)
@@ -1039,7 +1069,7 @@ class ContextFilter:
         self.log_likelihood = 0.0
         self._context: frozenset | None = None
         # ---- the windowed context (window=W): its own state, ctxfilter/_window.py
-        self.window = None if window is None else V.integer(window, "window", "ContextFilter", minimum=1,
+        self._fixed["window"] = None if window is None else V.integer(window, "window", "ContextFilter", minimum=1,
                                                               maximum=2 ** 62)
         self._win = None
         if self.window is not None:

@@ -11,6 +11,8 @@ restarts carrying evidence, empty sets); and agree with the NumPy reference twin
 mix the two paths in one batch.
 """
 
+import copy
+
 import numpy as np
 import pytest
 from hypothesis import assume, given
@@ -263,3 +265,19 @@ def test_benchmark_systems_with_observation_noise(make):
             skipped += res.skipped.size
             restarted += res.restarts.size
     assert skipped > 0 and restarted > 0           # both rare paths were taken
+
+
+def test_filter_options_are_read_only_after_construction():
+    """Session 13 merge review: the skip fast path reads carry / max_skips from its tables built at
+    construction, and raising max_skips on a made filter let the general kernel index past its step banks;
+    the options are read-only, with a message that says what to do."""
+    bank = figure1().bank
+    f = cf.ContextFilter(bank, on_empty="skip", max_skips=1, carry=0.3)
+    assert (f.on_empty, f.max_skips, f.carry, f.obs_noise, f.window) == ("skip", 1, 0.3, None, None)
+    for name, value in (("max_skips", 5), ("carry", 0.9), ("on_empty", "keep"), ("obs_noise", None), ("window", 2)):
+        with pytest.raises(AttributeError, match=rf"ContextFilter.{name} is fixed .* ContextFilter\(\.\.\., {name}="):
+            setattr(f, name, value)
+    assert (f.max_skips, f.carry) == (1, 0.3)
+    g = copy.deepcopy(f)
+    assert (g.on_empty, g.max_skips, g.carry) == ("skip", 1, 0.3)
+    assert cf.ContextFilter(bank).max_skips == 0
