@@ -106,7 +106,7 @@ def test_run_plane_serves_the_plane_only():
     assert cf.ContextFilter(plain)._plane_head is not None
     assert cf.ContextFilter(scaled)._plane_head is None
     assert cf.ContextFilter(cube)._plane_head is None
-    assert cf.ContextFilter(plain, on_empty="skip")._skipping        # (run() takes run_skip before any dense kernel)
+    assert cf.ContextFilter(plain, on_empty="skip")._skipping        # (run() takes the skip kernels, not run_plane)
 
 
 @pytest.mark.parametrize("m", [0, 1, 3])
