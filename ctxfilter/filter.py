@@ -51,6 +51,7 @@ import weakref
 from concurrent.futures import Executor, ProcessPoolExecutor
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -515,6 +516,8 @@ _DENSE_MAX = 32768
 # 1.23x / 1.10x; ab_inprocess, README): a plane trajectory of any length goes there
 _PLANE_MAX = 2 ** 62
 _STACK = K.PAIRWISE_STACK
+# run_skip_dense's compiled copies (K.skip_kernels_for), by the name _first_call keeps their entry under
+_SKIP_DENSE_NAMES = {**{(d, False): f"run_skip_dense_d{d}" for d in K.FUSED_DIMS}, (2, True): "run_skip_plane"}
 _EMPTY_RAISE = K.EMPTY_RAISE
 # run()'s kernels called through their compiled entry points (the dispatcher's typing of every argument skipped):
 # resolved at the first call from the types of its arguments, which the callers keep fixed (their own buffers
@@ -523,9 +526,10 @@ _EMPTY_RAISE = K.EMPTY_RAISE
 _ENTRIES: dict = {}
 
 
-def _first_call(name, args):
-    """Call kernel ``K.<name>`` through numba's dispatcher, then keep its compiled entry point for ``args``' types."""
-    disp = getattr(K, name)
+def _first_call(name, args, disp=None):
+    """Call kernel ``K.<name>`` (or ``disp``) through numba's dispatcher, then keep its compiled entry point for
+    ``args``' types under ``name``."""
+    disp = getattr(K, name) if disp is None else disp
     out = disp(*args)
     numba = _jit.load()
     entry = _jit.compiled_entry(disp, tuple(numba.typeof(a) for a in args))
@@ -875,6 +879,24 @@ for _name in _BATCH_FIELDS:
 
 # ----------------------------------------------------------------------------- the filter
 
+class _Fixed:
+    """A :class:`ContextFilter` option fixed at construction: read-only (the kernels' tables, the effective
+    banks and the skip state are built from it; setting it raised nothing and left them out of step — with
+    ``max_skips`` raised, the kernels read past the step banks built for it)."""
+
+    def __init__(self, name):
+        self.name = name
+
+    def __get__(self, obj, cls=None):
+        if obj is None:
+            return self
+        return obj._fixed[self.name]
+
+    def __set__(self, obj, value):
+        raise AttributeError(f"ContextFilter.{self.name} is fixed when the filter is made (its kernels' tables are "
+                             f"built from it); make a new ContextFilter(..., {self.name}={value!r}) instead.")
+
+
 class ContextFilter:
     r"""Set-membership and Bayes-belief filter over a :class:`ModelBank` (filterpy-style).
 
@@ -916,6 +938,9 @@ class ContextFilter:
         The bank given.
     effective_bank : ModelBank
         The bank the kernels run on (``bank`` itself without ``obs_noise``).
+    on_empty, obs_noise, max_skips, carry, window
+        The options given (``max_skips`` 0 unless ``on_empty="skip"``); read-only: a
+        filter with other options is a new ``ContextFilter``.
     registry : ContextRegistry
         Where the context ids come from.
     policy : int or None
@@ -980,19 +1005,27 @@ class ContextFilter:
     True
     """
 
+    # the options fixed at construction (review of session 13: mutating max_skips / carry went unnoticed)
+    on_empty = _Fixed("on_empty")
+    obs_noise = _Fixed("obs_noise")
+    max_skips = _Fixed("max_skips")
+    carry = _Fixed("carry")
+    window = _Fixed("window")
+
     def __init__(self, bank: ModelBank, on_empty: str = "reset", registry: ContextRegistry | None = None, *,
                  obs_noise: Noise | None = None, max_skips: int = 2, carry: float = 0.0,
                  window: int | None = None) -> None:
         if not isinstance(bank, ModelBank):
             raise ParameterTypeError(f"The 'bank' parameter of ContextFilter must be a ModelBank; got {type(bank).__name__}.")
         self.bank = bank
-        self.on_empty = on_empty
         self._on_empty = _on_empty_code(on_empty, "ContextFilter")
+        self._fixed: dict[str, Any] = {"on_empty": on_empty}
         if registry is not None and not isinstance(registry, ContextRegistry):
             raise ParameterTypeError("The 'registry' parameter of ContextFilter must be a ContextRegistry or None.")
         self.registry = registry if registry is not None else ContextRegistry()
-        self.obs_noise, self.max_skips, self.carry, self._skipping = _skip_options(
-            bank, on_empty, obs_noise, max_skips, carry, "ContextFilter")
+        obs_noise, max_skips, carry, self._skipping = _skip_options(bank, on_empty, obs_noise, max_skips, carry,
+                                                                   "ContextFilter")
+        self._fixed.update(obs_noise=obs_noise, max_skips=max_skips, carry=carry)
         self.effective_bank = effective_bank(bank, self.obs_noise)
         n = len(bank)
         pk = kernel_arrays(self.effective_bank.packed)
@@ -1036,7 +1069,7 @@ class ContextFilter:
         self.log_likelihood = 0.0
         self._context: frozenset | None = None
         # ---- the windowed context (window=W): its own state, ctxfilter/_window.py
-        self.window = None if window is None else V.integer(window, "window", "ContextFilter", minimum=1,
+        self._fixed["window"] = None if window is None else V.integer(window, "window", "ContextFilter", minimum=1,
                                                               maximum=2 ** 62)
         self._win = None
         if self.window is not None:
@@ -1053,6 +1086,16 @@ class ContextFilter:
         self._plane_head = (self._cfg, pk.P, pk.flags, pk.log_prior) \
             if self._dim == 2 and not pk.flags[K.F_NOISE_SCALE] else None
         self._dense_max = _DENSE_MAX if self._plane_head is None else _PLANE_MAX
+        # on_empty="skip" / carry: run()'s few-argument kernel (K.run_skip_dense; phase-space banks, any length)
+        self._skip_head = None
+        self._skip_entry = None         # its compiled entry point (_first_call), once called
+        if self._skipping and self._dim is not None:
+            icfg = np.concatenate([self._cfg, self._flags, [self.max_skips]]).astype(np.int64)
+            fcfg = np.concatenate([[float(self.carry)], pk.log_prior]).astype(np.float64)
+            self._skip_head = (n, self._nw, self._zprev.shape[0], icfg, fcfg, self._Pk)
+            self._skip_kind = (self._dim, self._dim == 2 and not self._flags[K.F_NOISE_SCALE])   # skip_kernels_for's
+            self._skip_sprev = np.zeros(1, dtype=np.int64)    # (a phase-space bank's previous symbol: always 0)
+            self._dense_max = _PLANE_MAX
 
     # ------------------------------------------------------------------ the windowed context
     def _window_reset(self, policy, missing, zarr, s, z):
@@ -1491,9 +1534,11 @@ class ContextFilter:
         ``on_empty="raise"`` an emptying observation raises :class:`EmptyContextError`
         (with ``.step``) and the filter stays as it was before the call.
 
-        With ``on_empty="skip"`` (or ``carry > 0``) a kernel of its own runs every step
-        the general way (no fused phase-plane loop, no lazy normalisation), and
-        ``result.skipped`` lists the outliers.
+        With ``on_empty="skip"`` (or ``carry > 0``) kernels of their own run (a phase-space
+        trajectory with nothing missing: the fused update of the ``(j + 1)``-step models and
+        double-buffered beliefs; the rest step by step the general way; the same results,
+        bit for bit — and no lazy normalisation either way), and ``result.skipped`` lists
+        the outliers.
 
         ``return_mu=False`` is the fast path for context sets: no beliefs per step
         (``result.mu`` and ``result.log_likelihoods`` are None), and the kernel skips the
@@ -1536,13 +1581,16 @@ class ContextFilter:
         if self._win is not None:
             return self._window_run(zs, policy, return_mu)
         if type(zs) is np.ndarray and zs.dtype is _F64 and len(sh := zs.shape) == 2 and sh[1] == self._dim \
-                and 0 < sh[0] * self._n <= self._dense_max and not self._skipping:
+                and 0 < sh[0] * self._n <= self._dense_max:
             # the common case: a float64 (T, d) array; run_dense checks its values (finite) before it
             # writes anything, and takes few arguments (see run_dense); anything else goes the general way.
             # The compiled kernels take one array type, C-contiguous, aligned and writable (carray): a
             # read-only array (every Trial's observations), a Fortran-ordered or an unaligned one is copied
             # into one (review 15 #1: read-only trials went the general way, 2.8-3.1x slower per call)
-            res = self._run_dense(zs if zs.flags.carray else zs.copy(), policy, row, return_mu)
+            # on_empty="skip" / carry: run_skip_dense (_run_skip_dense), the same way
+            Zc = zs if zs.flags.carray else zs.copy()
+            res = self._run_dense(Zc, policy, row, return_mu) if self._skip_head is None \
+                else self._run_skip_dense(Zc, policy, row, return_mu)
             if res is not None:
                 return res
         Z, S, missing = V.observations(zs, owner, "zs", dim=self._dim, n_symbols=self._n_symbols)
@@ -1695,6 +1743,110 @@ class ContextFilter:
         self.log_likelihood = fbuf.item(n + dz + T - 1)
         return res
 
+    def _run_skip_dense(self, Z, policy, row, return_mu):
+        """:meth:`run` under ``on_empty="skip"`` / ``carry`` through :func:`~ctxfilter._kernels.run_skip_dense`.
+
+        Returns None (nothing changed) when a value of ``Z`` is not finite (the general path then
+        checks it, and reads NaN rows as missing).  The same result and final state as the
+        general path (:func:`~ctxfilter._kernels.run_skip`), bit for bit.
+        """
+        T = Z.shape[0]
+        n, nw, dz, icfg, fcfg, Pk = self._skip_head
+        pmask = self._pmask_rows[row]
+        fbuf = np.empty((dz + 6) * n + dz + T + _STACK)
+        ibuf = np.empty(4 * T + 1 + 3 * _STACK + (2 * T + n + 7) // 8, dtype=np.int64)
+        ubuf = np.empty(T * nw + nw, dtype=np.uint64)
+        mu = np.empty((T, n)) if return_mu else self._no_mu
+        entry = self._skip_entry
+        if entry is not None:
+            st, at, nseg, has_prev, nr, total, ns, run, changed, restarted, skipped, lik = entry(
+                icfg, fcfg, Pk, pmask, Z, return_mu, mu, fbuf, ibuf, ubuf)
+        else:
+            name = _SKIP_DENSE_NAMES.get(self._skip_kind, "run_skip_dense")
+            st, at, nseg, has_prev, nr, total, ns, run, changed, restarted, skipped, lik = _first_call(
+                name, (icfg, fcfg, Pk, pmask, Z, return_mu, mu, fbuf, ibuf, ubuf),
+                K.skip_kernels_for(*self._skip_kind)[0])
+            self._skip_entry = _ENTRIES[name]
+        if st == K.STATUS_NONFINITE:
+            return None
+        words = ubuf[T * nw:]
+        if T == 1:
+            changed = self.policy is None or words.tobytes() != self._words.tobytes()
+        registry = self.registry
+        cache = self._id_cache
+        ids_of = cache[1].get(policy) if cache[0] is registry else None
+        hit = None
+        if ids_of is not None:           # _dense_ids' common case, inline: a cached set, or sequence of sets
+            hit = ids_of.get((ubuf.item(0) if nw == 1 else ubuf[:nw].tobytes()) if nseg == 1
+                             else ubuf[:nseg * nw].tobytes())
+        if hit is None:
+            ids, sets = self._dense_ids(registry, ubuf, nseg, policy)
+        elif nseg == 1:
+            ids, sets = hit[0], {hit[0]: hit[1]}
+        else:
+            ids, sets = hit
+        log_b = fbuf[:n]
+        res = object.__new__(FilterResult)
+        d = res.__dict__
+        d["policy"] = policy
+        # context ids and sets, change points, restarts, per-step log-likelihoods: on first access (_run_fields)
+        d["_batch"] = (ibuf, fbuf, T, ids, sets, nseg, nr, n + dz if return_mu else -1)
+        d["_i"] = -1
+        d["mu"] = mu if return_mu else None
+        d["log_likelihood"] = total
+        d["registry"] = registry
+        d["_raw_log_b"] = log_b
+        d["skipped"] = ibuf[3 * T + 1:3 * T + 1 + ns] if ns else _NO_SKIPS
+        # the filter's final state: parts of the buffers no result field shows (update()'s step_skip writes them in
+        # place): the kernel's second copy of the final beliefs, the last accepted point, the words
+        o = (dz + 5) * n + dz + T + _STACK
+        self._log_b, self._zprev, self._sprev, self._has_prev = fbuf[o:o + n], fbuf[n:n + dz], self._skip_sprev, \
+            has_prev
+        self._words = words
+        self._sstate[K.S_RUN] = run
+        self.policy = policy
+        self._pmask = pmask                  # (_step_head, _fast: None for good in an outlier filter)
+        self._context = None
+        self.changed = changed
+        self.restarted = restarted
+        self.skipped = skipped
+        self.log_likelihood = lik
+        return res
+
+    def _dense_ids(self, registry, ubuf, nseg, policy):
+        """The context ids (one int, or a tuple per segment) and the cached id -> set dict (shared: copied on
+        access) of a few-argument kernel's run, ids of ``registry``: :meth:`_run_dense`'s lookup, as there."""
+        nw = self._nw
+        cache = self._id_cache
+        if cache[0] is not registry:
+            cache = self._id_cache = (registry, {})
+        ids_of = cache[1].get(policy)
+        if ids_of is None:
+            ids_of = cache[1][policy] = {}
+        if nseg == 1:
+            key = ubuf.item(0) if nw == 1 else ubuf[:nw].tobytes()
+            hit = ids_of.get(key)
+            if hit is None:
+                hit = self._new_id(registry, ids_of, key, ubuf[:nw], policy)
+            return hit[0], {hit[0]: hit[1]}
+        seq = ubuf[:nseg * nw].tobytes()        # the run's masks in order: (ids, sets) cached as a single mask's
+        hit = ids_of.get(seq)
+        if hit is not None:
+            return hit
+        keys = ubuf[:nseg].tolist() if nw == 1 else [ubuf[j * nw:(j + 1) * nw].tobytes() for j in range(nseg)]
+        sets = {}
+        ids = []
+        for j, key in enumerate(keys):
+            one = ids_of.get(key)
+            if one is None:
+                one = self._new_id(registry, ids_of, key, ubuf[j * nw:(j + 1) * nw], policy)
+            ids.append(one[0])
+            sets[one[0]] = one[1]
+        out = (tuple(ids), sets)
+        if len(ids_of) < 4096:
+            ids_of[seq] = out
+        return out
+
     def _new_id(self, registry, ids_of, key, row, policy):
         """Register the set of the mask ``row`` under ``policy`` in ``registry`` (the one the cache ``ids_of``
         belongs to: review 15 #4); cache ``(id, set)`` under ``key`` (bounded)."""
@@ -1709,6 +1861,8 @@ class ContextFilter:
         # deepcopy) as views: the copy rebinds from its state arrays on its next update()
         state = self.__dict__.copy()
         state["_step_head"] = state["_fast"] = None
+        if "_skip_entry" in state:
+            state["_skip_entry"] = None      # (a compiled entry point: found again at the next run())
         return state
 
     def __copy__(self):
@@ -2006,8 +2160,16 @@ def _run_chunk_skip(bank, obs_noise, max_skips, carry, pk, cfg, Z, S, missing, o
     if n_threads is not None:
         _jit.set_num_threads(min(n_threads, _jit.max_threads()))
     try:
-        K.run_batch_skip(cfg, Pk, flags, logTk, pk.dom, pk.log_prior, pk.pmasks, Z, S, missing, offsets, traj_policy,
-                         log_b, zprev, sprev, words, carry, max_skips, record_mu, mu, seg, masks, ll, rs, sk, status)
+        if pk.kind == K.KIND_LINEAR and not missing.any():
+            # phase-space trajectories with nothing missing: run_batch_skip_dense (the fast core, the same results)
+            d = int(pk.d)
+            kernel = K.skip_kernels_for(d, d == 2 and not flags[K.F_NOISE_SCALE])[1]
+            kernel(cfg, Pk, flags, pk.log_prior, pk.pmasks, Z, offsets, traj_policy, log_b, zprev, words, carry,
+                   max_skips, record_mu, mu, seg, masks, ll, rs, sk, status)
+        else:
+            K.run_batch_skip(cfg, Pk, flags, logTk, pk.dom, pk.log_prior, pk.pmasks, Z, S, missing, offsets,
+                             traj_policy, log_b, zprev, sprev, words, carry, max_skips, record_mu, mu, seg, masks, ll,
+                             rs, sk, status)
     finally:
         _jit.set_num_threads(old_threads)
     return seg, masks, ll, rs, status, (mu if record_mu else None), log_b, sk
