@@ -528,13 +528,16 @@ _ENTRIES: dict = {}
 
 def _first_call(name, args, disp=None):
     """Call kernel ``K.<name>`` (or ``disp``) through numba's dispatcher, then keep its compiled entry point for
-    ``args``' types under ``name``."""
+    ``args``' types under ``name``.  Returns ``(the call's result, that entry point)``: a caller keeping the entry
+    takes it from here, not back from ``_ENTRIES``, where another thread's first call may have put its own
+    (review 17 #3)."""
     disp = getattr(K, name) if disp is None else disp
     out = disp(*args)
     numba = _jit.load()
     entry = _jit.compiled_entry(disp, tuple(numba.typeof(a) for a in args))
-    _ENTRIES[name] = disp if entry is None else entry
-    return out
+    entry = disp if entry is None else entry
+    _ENTRIES[name] = entry
+    return out, entry
 
 
 _NO_STEPS = np.zeros(0, dtype=np.int64)     # shared by every result without change points: read-only
@@ -1665,7 +1668,7 @@ class ContextFilter:
             ibuf = np.empty(3 * T + 1 + 3 * _STACK, dtype=np.int64)
             args = (*plane, pmask, Z, return_mu, mu, fbuf, ibuf, ubuf)
             entry = _ENTRIES.get("run_plane")
-            st, at, nseg, has_prev, nr, total = entry(*args) if entry is not None else _first_call("run_plane", args)
+            st, at, nseg, has_prev, nr, total = entry(*args) if entry is not None else _first_call("run_plane", args)[0]
         else:
             fbuf = np.empty(n + dz + T)
             ibuf = np.empty(3 * T + 1, dtype=np.int64)
@@ -1763,10 +1766,9 @@ class ContextFilter:
                 icfg, fcfg, Pk, pmask, Z, return_mu, mu, fbuf, ibuf, ubuf)
         else:
             name = _SKIP_DENSE_NAMES.get(self._skip_kind, "run_skip_dense")
-            st, at, nseg, has_prev, nr, total, ns, run, changed, restarted, skipped, lik = _first_call(
-                name, (icfg, fcfg, Pk, pmask, Z, return_mu, mu, fbuf, ibuf, ubuf),
-                K.skip_kernels_for(*self._skip_kind)[0])
-            self._skip_entry = _ENTRIES[name]
+            out, self._skip_entry = _first_call(name, (icfg, fcfg, Pk, pmask, Z, return_mu, mu, fbuf, ibuf, ubuf),
+                                                K.skip_kernels_for(*self._skip_kind)[0])
+            st, at, nseg, has_prev, nr, total, ns, run, changed, restarted, skipped, lik = out
         if st == K.STATUS_NONFINITE:
             return None
         words = ubuf[T * nw:]

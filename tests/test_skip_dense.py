@@ -18,7 +18,7 @@ import pytest
 from hypothesis import assume, given
 from hypothesis import strategies as st
 from reference import ReferenceSkipFilter
-from strategies import banks, trajectory
+from strategies import banks, random_linear_model, trajectory
 
 import ctxfilter as cf
 from ctxfilter import _kernels as K
@@ -281,3 +281,65 @@ def test_filter_options_are_read_only_after_construction():
     g = copy.deepcopy(f)
     assert (g.on_empty, g.max_skips, g.carry) == ("skip", 1, 0.3)
     assert cf.ContextFilter(bank).max_skips == 0
+
+
+def _safe_same(bank, zs, policy, opts, obs):
+    """_same_as_general outside hypothesis: False for an option set the filter refuses."""
+    try:
+        _filters(bank, opts, obs)
+    except Exception as e:                                   # (assume(False) outside @given, or a refusal)
+        if isinstance(e, AssertionError):
+            raise
+        return False
+    _same_as_general(bank, zs, policy, opts, obs)
+    return True
+
+
+@pytest.mark.parametrize("d,n", [(5, 8), (6, 8), (2, 66), (3, 66)])
+def test_review17_2_fused_copies_multiword_masks_and_ellipsoid_obs_noise(d, n):
+    """Review 17 #2: the d = 5 / 6 fused copies, banks of >= 64 models (masks of several words) and ellipsoid
+    observation noise (outer-ellipsoid effective models) against the general path."""
+    rng = np.random.default_rng(100 + d * n)
+    bank = cf.ModelBank([random_linear_model(rng, d, k % 2) for k in range(n)])
+    ran = 0
+    for obs in (None, cf.TruncatedGaussian(4e-4 * np.eye(d), 3.0), cf.UniformNoise(np.full(d, 0.05))):
+        for opts in (("skip", 2, 0.0), ("skip", 1, 0.5), ("reset", 0, 0.5)):
+            zs = _with_outliers(bank, rng, 40, 0, 0.3)
+            ran += _safe_same(bank, zs, 0, opts, obs)
+    assert ran >= 6
+
+
+def test_review17_2_filter_batch_with_two_threads_and_beliefs_through_the_subnormal_band():
+    """Review 17 #2: filter_batch's parallel loop with two threads, and 2,500-step runs whose recorded
+    beliefs pass through the subnormal band (log mu in [-745, -708]), with skips and restarts between."""
+    d = 2
+    A = 0.7 * np.eye(d)
+    dom = cf.Box(np.full(d, -8.0), np.full(d, 8.0))
+    noise = cf.TruncatedGaussian(0.04 * np.eye(d), 6.0 * np.sqrt(d) + 2.0)
+    bank = cf.ModelBank([cf.LinearPhaseModel(A, np.full(d, 0.25 * k), noise, dom, policy=0) for k in range(3)])
+    rng = np.random.default_rng(7)
+    trajs = []
+    for T in (2500, 2500, 30, 1):
+        Z = np.empty((T, d))
+        y = np.zeros(d)
+        for t in range(T):
+            Z[t] = y
+            y = A @ y + rng.uniform(-0.5, 0.5, size=d)
+        if T > 2:
+            Z[1] = 50.0
+        for t in range(300, T, 350):
+            Z[t:t + (1 + (t // 350) % 2)] = 60.0
+        trajs.append(Z)
+    subnormal = 0
+    for opts, obs in ((("skip", 2, 0.0), None), (("skip", 1, 0.3), cf.TruncatedGaussian(1e-4 * np.eye(d), 2.0)),
+                      (("reset", 0, 0.4), None)):
+        on_empty, max_skips, carry = opts
+        general = _filters(bank, opts, obs)[0]
+        batch = cf.filter_batch(bank, trajs, 0, registry=general.registry, on_empty=on_empty, max_skips=max_skips,
+                                carry=carry, obs_noise=obs, n_threads=2)
+        for z, got in zip(trajs, batch):
+            want = _general(general, z, 0, True)
+            assert _fields(got) == _fields(want)
+            subnormal += int(((want.mu > 0) & (want.mu < 2.3e-308)).sum())
+        _same_as_general(bank, trajs[0], 0, opts, obs)
+    assert subnormal > 0                                     # the band was reached
