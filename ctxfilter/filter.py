@@ -1686,40 +1686,7 @@ class ContextFilter:
             changed = nseg > 1 and ibuf.item(T - 1) != ibuf.item(T - 2)
         # context ids: mask -> (id, set) cached per filter, registry and policy
         registry = self.registry
-        cache = self._id_cache
-        if cache[0] is not registry:
-            cache = self._id_cache = (registry, {})
-        ids_of = cache[1].get(policy)
-        if ids_of is None:
-            ids_of = cache[1][policy] = {}
-        if nseg == 1:
-            key = ubuf.item(0) if nw == 1 else ubuf[:nw].tobytes()
-            hit = ids_of.get(key)
-            if hit is None:
-                hit = self._new_id(registry, ids_of, key, ubuf[:nw], policy)
-            ids = hit[0]
-            sets = {ids: hit[1]}
-        else:
-            seq = ubuf[:nseg * nw].tobytes()    # the run's masks in order: (ids, sets) cached as a single mask's
-            hit = ids_of.get(seq)
-            if hit is None:
-                if nw == 1:
-                    keys = ubuf[:nseg].tolist()
-                else:
-                    keys = [ubuf[j * nw:(j + 1) * nw].tobytes() for j in range(nseg)]
-                sets = {}
-                ids = []
-                for j, key in enumerate(keys):
-                    one = ids_of.get(key)
-                    if one is None:
-                        one = self._new_id(registry, ids_of, key, ubuf[j * nw:(j + 1) * nw], policy)
-                    ids.append(one[0])
-                    sets[one[0]] = one[1]
-                ids = tuple(ids)
-                if len(ids_of) < 4096:
-                    ids_of[seq] = (ids, sets)
-            else:
-                ids, sets = hit
+        ids, sets = self._dense_ids(registry, ubuf, nseg, policy)
         log_b = fbuf[:n]
         res = object.__new__(FilterResult)
         d = res.__dict__                     # (item by item: cheaper than update() with keywords)
@@ -1817,7 +1784,7 @@ class ContextFilter:
 
     def _dense_ids(self, registry, ubuf, nseg, policy):
         """The context ids (one int, or a tuple per segment) and the cached id -> set dict (shared: copied on
-        access) of a few-argument kernel's run, ids of ``registry``: :meth:`_run_dense`'s lookup, as there."""
+        access) of a few-argument kernel's run (:meth:`_run_dense`, :meth:`_run_skip_dense`), ids of ``registry``."""
         nw = self._nw
         cache = self._id_cache
         if cache[0] is not registry:

@@ -30,12 +30,10 @@ def q_update_kernel(Q, s, a, reward, discount, s_next, done, alpha):
 
 
 @njit
-def qlambda_update_kernel(Q, E, s, a, reward, discount, s_next, done, alpha, lam, replacing):
-    """The Watkins Q(λ) update in place; :func:`ctxfilter.rl.qlambda_update` checks its input."""
-    target = reward
-    if not done:
-        target += discount * row_max(Q, s_next)
-    delta = target - Q[s, a]
+def _traced_step(Q, E, s, a, delta, discount, done, alpha, lam, replacing):
+    """The trace half of both λ updates, given the TD error ``delta``: mark ``(s, a)`` (replacing: its state's
+    other traces cleared, its own set to 1; accumulating: +1), ``Q += alpha delta E``, ``E *= discount lam``
+    (0 at a terminal state).  Returns ``delta``."""
     if replacing:
         for j in range(E.shape[1]):
             E[s, j] = 0.0
@@ -54,6 +52,15 @@ def qlambda_update_kernel(Q, E, s, a, reward, discount, s_next, done, alpha, lam
 
 
 @njit
+def qlambda_update_kernel(Q, E, s, a, reward, discount, s_next, done, alpha, lam, replacing):
+    """The Watkins Q(λ) update in place; :func:`ctxfilter.rl.qlambda_update` checks its input."""
+    target = reward
+    if not done:
+        target += discount * row_max(Q, s_next)
+    return _traced_step(Q, E, s, a, target - Q[s, a], discount, done, alpha, lam, replacing)
+
+
+@njit
 def sarsa_lambda_update_kernel(Q, E, s, a, reward, discount, s_next, a_next, done, alpha, lam, replacing):
     """The Sarsa(λ) update in place; :func:`ctxfilter.rl.sarsa_lambda_update` checks its input.
 
@@ -62,19 +69,4 @@ def sarsa_lambda_update_kernel(Q, E, s, a, reward, discount, s_next, a_next, don
     target = reward
     if not done:
         target += discount * Q[s_next, a_next]
-    delta = target - Q[s, a]
-    if replacing:
-        for j in range(E.shape[1]):
-            E[s, j] = 0.0
-        E[s, a] = 1.0
-    else:
-        E[s, a] += 1.0
-    decay = 0.0 if done else discount * lam
-    step = alpha * delta
-    for i in range(Q.shape[0]):
-        for j in range(Q.shape[1]):
-            e = E[i, j]
-            if e != 0.0:
-                Q[i, j] += step * e
-                E[i, j] = e * decay
-    return delta
+    return _traced_step(Q, E, s, a, target - Q[s, a], discount, done, alpha, lam, replacing)

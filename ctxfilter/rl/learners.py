@@ -740,7 +740,32 @@ class QLearning(_TabularQ):
     _owner = "QLearning"
 
 
-class WatkinsQLambda(_TabularQ):
+class _TracedQ(_TabularQ):
+    """What the two learners with eligibility traces share: ``lam``, ``traces`` and their checks."""
+
+    _traces = True
+    _E: np.ndarray
+
+    def __init__(self, states: int | Sequence[Hashable] | None, actions: int | Sequence[Hashable], *, lam: float = 0.9,
+                 traces: str = "replacing", **kwargs: Any) -> None:
+        self._lam, self._trace_kind = _trace_settings(lam, traces, self._owner)
+        super().__init__(states, actions, **kwargs)
+
+    @property
+    def lam(self) -> float:
+        """The trace decay λ."""
+        return self._lam
+
+    @property
+    def traces(self) -> np.ndarray:
+        """A copy of the eligibility traces."""
+        return self._E[: self.n_states].copy()
+
+    def __repr__(self):
+        return super().__repr__()[:-1] + f", lam={self._lam}, traces={self._trace_kind!r})"
+
+
+class WatkinsQLambda(_TracedQ):
     r"""Watkins's Q(λ) with eligibility traces cut on exploratory actions, SMDP form.
 
     ``lam=0`` is one-step Q-learning.
@@ -796,34 +821,14 @@ class WatkinsQLambda(_TabularQ):
     """
 
     _owner = "WatkinsQLambda"
-    _traces = True
-    _E: np.ndarray
-
-    def __init__(self, states: int | Sequence[Hashable] | None, actions: int | Sequence[Hashable], *, lam: float = 0.9,
-                 traces: str = "replacing", **kwargs: Any) -> None:
-        self._lam, self._trace_kind = _trace_settings(lam, traces, self._owner)
-        super().__init__(states, actions, **kwargs)
-
-    @property
-    def lam(self) -> float:
-        """The trace decay λ."""
-        return self._lam
-
-    @property
-    def traces(self) -> np.ndarray:
-        """A copy of the eligibility traces."""
-        return self._E[: self.n_states].copy()
 
     def _kernel_update(self, i, j, r, disc, k, d):
         n = self.n_states
         return qlambda_update_kernel(self._Q[:n], self._E[:n], i, j, r, disc, k, d, self._alpha, self._lam,
                               self._trace_kind == "replacing")
 
-    def __repr__(self):
-        return super().__repr__()[:-1] + f", lam={self._lam}, traces={self._trace_kind!r})"
 
-
-class SarsaLambda(_TabularQ):
+class SarsaLambda(_TracedQ):
     r"""Sarsa(λ): on-policy eligibility traces, not cut on exploratory actions, SMDP form.
 
     ``lam=0`` is one-step Sarsa.  With ``lam=1`` and ``traces="accumulating"`` the
@@ -904,26 +909,13 @@ class SarsaLambda(_TabularQ):
     """
 
     _owner = "SarsaLambda"
-    _traces = True
     _cuts_on_exploration = False
-    _E: np.ndarray
 
     def __init__(self, states: int | Sequence[Hashable] | None, actions: int | Sequence[Hashable], *, lam: float = 0.9,
                  traces: str = "replacing", **kwargs: Any) -> None:
-        self._lam, self._trace_kind = _trace_settings(lam, traces, self._owner)
         self._next: tuple[int, int] | None = None      # (row of s', column of a') drawn by update
         self._given: int | None = None                 # column of update(a_next=...) during that update
-        super().__init__(states, actions, **kwargs)
-
-    @property
-    def lam(self) -> float:
-        """The trace decay λ."""
-        return self._lam
-
-    @property
-    def traces(self) -> np.ndarray:
-        """A copy of the eligibility traces."""
-        return self._E[: self.n_states].copy()
+        super().__init__(states, actions, lam=lam, traces=traces, **kwargs)
 
     def act(self, s: Hashable, *, greedy: bool = False) -> Any:
         """ε-greedy action for a state: the one :meth:`update` drew for it, if it was the last update's ``s'``.
@@ -996,9 +988,6 @@ class SarsaLambda(_TabularQ):
             self._next = (k, a_next)
         return sarsa_lambda_update_kernel(self._Q[:n], self._E[:n], i, j, r, disc, k, a_next, d, self._alpha,
                                           self._lam, self._trace_kind == "replacing")
-
-    def __repr__(self):
-        return super().__repr__()[:-1] + f", lam={self._lam}, traces={self._trace_kind!r})"
 
 
 def _trace_settings(lam, traces, owner) -> tuple[float, str]:
