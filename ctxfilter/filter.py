@@ -1685,20 +1685,9 @@ class ContextFilter:
         else:
             changed = nseg > 1 and ibuf.item(T - 1) != ibuf.item(T - 2)
         # context ids: mask -> (id, set) cached per filter, registry and policy
-        registry = self.registry
-        ids, sets = self._dense_ids(registry, ubuf, nseg, policy)
         log_b = fbuf[:n]
-        res = object.__new__(FilterResult)
-        d = res.__dict__                     # (item by item: cheaper than update() with keywords)
-        d["policy"] = policy
-        # context ids and sets, change points, restarts, per-step log-likelihoods: on first access (_run_fields)
-        d["_batch"] = (ibuf, fbuf, T, ids, sets, nseg, nr, n + dz if return_mu else -1)
-        d["_i"] = -1
-        d["mu"] = mu if return_mu else None
-        d["log_likelihood"] = total
-        d["registry"] = registry
-        d["_raw_log_b"] = log_b
-        d["skipped"] = _NO_SKIPS
+        res = self._lazy_result(policy, ubuf, ibuf, fbuf, T, nseg, nr, n + dz if return_mu else -1, mu, total,
+                                log_b, _NO_SKIPS)
         # the filter's final state: views of the buffers — log_b is the result's too: nothing writes the
         # state's arrays in place before _bind_step has copied them into step_dense's buffers (a plain filter)
         self._log_b, self._zprev, self._sprev, self._has_prev = log_b, fbuf[n:n + dz], ibuf[3 * T:3 * T + 1], has_prev
@@ -1741,31 +1730,8 @@ class ContextFilter:
         words = ubuf[T * nw:]
         if T == 1:
             changed = self.policy is None or words.tobytes() != self._words.tobytes()
-        registry = self.registry
-        cache = self._id_cache
-        ids_of = cache[1].get(policy) if cache[0] is registry else None
-        hit = None
-        if ids_of is not None:           # _dense_ids' common case, inline: a cached set, or sequence of sets
-            hit = ids_of.get((ubuf.item(0) if nw == 1 else ubuf[:nw].tobytes()) if nseg == 1
-                             else ubuf[:nseg * nw].tobytes())
-        if hit is None:
-            ids, sets = self._dense_ids(registry, ubuf, nseg, policy)
-        elif nseg == 1:
-            ids, sets = hit[0], {hit[0]: hit[1]}
-        else:
-            ids, sets = hit
-        log_b = fbuf[:n]
-        res = object.__new__(FilterResult)
-        d = res.__dict__
-        d["policy"] = policy
-        # context ids and sets, change points, restarts, per-step log-likelihoods: on first access (_run_fields)
-        d["_batch"] = (ibuf, fbuf, T, ids, sets, nseg, nr, n + dz if return_mu else -1)
-        d["_i"] = -1
-        d["mu"] = mu if return_mu else None
-        d["log_likelihood"] = total
-        d["registry"] = registry
-        d["_raw_log_b"] = log_b
-        d["skipped"] = ibuf[3 * T + 1:3 * T + 1 + ns] if ns else _NO_SKIPS
+        res = self._lazy_result(policy, ubuf, ibuf, fbuf, T, nseg, nr, n + dz if return_mu else -1, mu, total,
+                                fbuf[:n], ibuf[3 * T + 1:3 * T + 1 + ns] if ns else _NO_SKIPS)
         # the filter's final state: parts of the buffers no result field shows (update()'s step_skip writes them in
         # place): the kernel's second copy of the final beliefs, the last accepted point, the words
         o = (dz + 5) * n + dz + T + _STACK
@@ -1780,6 +1746,25 @@ class ContextFilter:
         self.restarted = restarted
         self.skipped = skipped
         self.log_likelihood = lik
+        return res
+
+    def _lazy_result(self, policy, ubuf, ibuf, fbuf, T, nseg, nr, llo, mu, total, log_b, skipped):
+        """The :class:`FilterResult` of a few-argument kernel's run (:meth:`_run_dense`, :meth:`_run_skip_dense`):
+        its context ids registered now (ids of ``self.registry``, :meth:`_dense_ids`), its per-step fields but
+        ``mu`` and ``skipped`` made on first access from the kernel's buffers (:func:`_run_fields`; ``llo``: where
+        the per-step log-likelihoods start in ``fbuf``, -1 without them)."""
+        registry = self.registry
+        ids, sets = self._dense_ids(registry, ubuf, nseg, policy)
+        res = object.__new__(FilterResult)
+        d = res.__dict__                     # (item by item: cheaper than update() with keywords)
+        d["policy"] = policy
+        d["_batch"] = (ibuf, fbuf, T, ids, sets, nseg, nr, llo)
+        d["_i"] = -1
+        d["mu"] = None if llo < 0 else mu
+        d["log_likelihood"] = total
+        d["registry"] = registry
+        d["_raw_log_b"] = log_b
+        d["skipped"] = skipped
         return res
 
     def _dense_ids(self, registry, ubuf, nseg, policy):
