@@ -538,6 +538,51 @@ def test_composite_counts_rarely_visited_states_without_changing_the_run():
     assert many["rare_state_decisions"] < 1.0 and many["median_learning_visits"] >= 1
 
 
+def test_composite_keeps_per_trial_performance_for_paired_comparisons(tmp_path):
+    """docs/grasp.md §16: per_trial holds every policy's and rule's evaluation-trial values; it changes nothing."""
+    from ctxfilter._files import write_json
+    from ctxfilter.experiments import paired_difference, summarize
+    from ctxfilter.experiments.grasp import grasp_composite_by_choice, reproduce_grasp
+
+    bank = reproduce_grasp(seed=2, n_model_trials=4, n_calibration=8, n_test=8, progress=False)["_bank"]
+    r = grasp_composite_by_choice(bank, seed=2, n_learning=20, n_eval=6, choices=("context", "termination"),
+                                  progress=False)
+    # the run is the one pinned before the field existed (main at 7ab97e6, as in the learner test)
+    got = {k: [v["performance"]["mean"], v["paired_difference"]["mean"]] for k, v in r["by_choice"].items()}
+    assert got == {"context": [0.5949928792317708, -0.13107198079427082],
+                   "termination": [0.564908447265625, -0.16115641276041662]}
+    pt = r["per_trial"]
+    assert set(pt) == {"policies", "by_choice"}
+    assert set(pt["policies"]) == set(r["policies"]) and set(pt["by_choice"]) == set(r["by_choice"])
+    # every summary is the summary of the stored values, bit for bit
+    for name, xs in pt["policies"].items():
+        assert len(xs) == 6 and all(isinstance(x, float) for x in xs)
+        assert summarize(xs) == r["policies"][name]
+    best = pt["policies"][r["best_controller"]]
+    for rule, xs in pt["by_choice"].items():
+        v = r["by_choice"][rule]
+        assert summarize(xs) == v["performance"]
+        assert summarize(np.subtract(xs, best)) == v["paired_difference"]
+    for name, v in r["references"].items():
+        assert summarize(np.subtract(pt["policies"][name], best)) == v["paired_difference"]
+    # a rule against another rule, or against a reference, on the shared trials
+    d = paired_difference(pt["by_choice"]["context"], pt["by_choice"]["termination"])
+    assert d["mean"] == pytest.approx(r["by_choice"]["context"]["performance"]["mean"]
+                                      - r["by_choice"]["termination"]["performance"]["mean"], abs=1e-12)
+    # one key added beside the earlier ones (the values above are pinned from before it existed);
+    # it is written to the JSON and survives the round trip exactly
+    assert set(r) == {"policies", "best_controller", "references", "oracle_controller_per_object", "by_choice",
+                      "per_trial", "settings"}
+    full = reproduce_grasp(seed=2, n_model_trials=4, n_calibration=8, n_test=8, composite=True, n_learning=(3,),
+                           n_eval=6, choices=("context",), composite_bank="baseline", progress=False)
+    path = tmp_path / "g.json"
+    write_json({k: v for k, v in full.items() if not k.startswith("_")}, path)
+    data = json.loads(path.read_text())
+    c = data["composite_by_learning"]["3"]
+    assert c["per_trial"] == full["composite_by_learning"]["3"]["per_trial"]
+    assert summarize(c["per_trial"]["by_choice"]["context"]) == c["by_choice"]["context"]["performance"]
+
+
 def test_cli_composite_learner_options(capsys, tmp_path):
     from ctxfilter.__main__ import _COMPOSITE_LEARNERS, main
     from ctxfilter.experiments.grasp import COMPOSITE_LEARNERS

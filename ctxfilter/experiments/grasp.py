@@ -432,6 +432,11 @@ def grasp_composite_by_choice(bank, params=None, *, seed: int = 0, n_learning: i
     (the median, over the evaluation decisions, of the learning decisions made in their
     state) and ``decision_states_while_learning`` (the states with at least one learning
     decision; ``contexts_seen_while_learning`` counts every context the filter met).
+    ``per_trial`` keeps the performance of each policy (``per_trial["policies"][name]``,
+    the names of ``policies``) and of each rule's composite (``per_trial["by_choice"][rule]``)
+    on every evaluation trial, in the order of the shared evaluation trials, so that any two
+    of them can be compared paired afterwards (``paired_difference(a, b)``; docs/grasp.md
+    §16).  It is a copy of the values the summaries above are taken from; it changes none.
 
     Parameters
     ----------
@@ -505,6 +510,9 @@ def grasp_composite_by_choice(bank, params=None, *, seed: int = 0, n_learning: i
     best_k = max((0, 1), key=lambda k: (pol[CONTROLLER_NAMES[k]]["mean"], -k))
     base, base_mean = fixed[best_k][0], pol[CONTROLLER_NAMES[best_k]]["mean"]
     by_choice = {}
+    per_trial = {"policies": {**{CONTROLLER_NAMES[k]: fixed[k][0].tolist() for k in (0, 1)},
+                              "object-oracle": oracle.tolist(), f"reset-{RESET_KNN}nn": knn.tolist()},
+                 "by_choice": {}}
     for rule in choices:
         windowed = rule == "context-window"
         comp, switches, contexts, decisions = _learn_composite(
@@ -516,12 +524,14 @@ def grasp_composite_by_choice(bank, params=None, *, seed: int = 0, n_learning: i
                            "decisions_per_trial": decisions[0], "unseen_state_decisions": decisions[1],
                            "rare_state_decisions": decisions[2], "median_learning_visits": decisions[3],
                            "decision_states_while_learning": decisions[4]}
+        per_trial["by_choice"][rule] = np.asarray(comp, dtype=float).tolist()
     return {
         "policies": pol, "best_controller": CONTROLLER_NAMES[best_k],
         "references": {"object-oracle": _paired(oracle, base, base_mean),
                        f"reset-{RESET_KNN}nn": _paired(knn, base, base_mean)},
         "oracle_controller_per_object": {o: CONTROLLER_NAMES[k] for o, k in sorted(best_for.items())},
         "by_choice": by_choice,
+        "per_trial": per_trial,
         "settings": {"n_learning": n_learning, "n_eval": n_eval, "choices": list(choices), "gamma": gamma,
                      "alpha": list(alpha), "epsilon": list(epsilon), "reset_knn": RESET_KNN, "window": window,
                      "on_empty": on_empty, "learner": learner, "lam": None if learner == "q" else lam,
