@@ -9,9 +9,10 @@ paired intervals, from the curve runs alone.
     python benchmarks/grasp_curve_summary.py --paired CURVE.json [CURVE.json ...]
 
 ``--paired`` (docs/grasp.md §16): from the per-evaluation-trial values the runs keep
-(``composite_by_learning[n]["per_trial"]``), per scale and seed, the paired 95 % interval of
-``context − reset-15nn`` and ``context − termination`` (same learner, same 300 shared evaluation
-trials), and how many seeds have it above 0, containing 0 and below 0.
+(``composite_by_learning[n]["per_trial"]``), per learner, scale and seed, the paired 95 % interval
+of ``context − reset-15nn`` and ``context − termination`` (same learner, same 300 shared evaluation
+trials; the two rules may come from different runs, whose controllers' per-trial values are checked
+to be identical), and how many seeds have it above 0, containing 0 and below 0.
 
 Each CURVE.json is a run of ``benchmarks/grasp_learning_curve.py`` (one learner); OLD.json the
 earlier run of the same learner at 1,500 / 6,000 learning trials (§7.4 for Q-learning, §14.1 for
@@ -149,38 +150,45 @@ def markdown(paths):
 PAIRS = (("context", "reset-15nn"), ("context", "termination"))
 
 
-def _values(comp, name):
-    pt = comp["per_trial"]
+def _values(pt, name):
     return pt["by_choice"][name] if name in pt["by_choice"] else pt["policies"][name]
 
 
 def paired(paths):
+    """Pairs rules of the same learner and scale across the given runs (one rule may come from one run,
+    the other from another: the evaluation trials are the same, checked here trial by trial)."""
     from ctxfilter.experiments import paired_difference
 
+    groups = {}                     # (learner, scale) -> seed -> {"policies": ..., "by_choice": ..., "base": ...}
+    same = True
     for path in paths:
         runs = _runs(path)
-        seeds = sorted(runs)
-        learner = runs[seeds[0]]["composite"]["settings"]["learner"]
-        name = {"q": "Q", "sarsa-lambda": "Sarsa(λ)"}[learner]
-        for n in runs[seeds[0]]["composite_by_learning"]:
-            comps = [runs[s]["composite_by_learning"][n] for s in seeds]
-            if any("per_trial" not in c for c in comps):
-                print(f"* {path} {n}: no per_trial field; skipped")
-                continue
-            for a, b in PAIRS:
-                if any(x not in c["per_trial"]["by_choice"] and x not in c["per_trial"]["policies"]
-                       for c in comps for x in (a, b)):
+        for s, r in runs.items():
+            for n, c in r["composite_by_learning"].items():
+                if "per_trial" not in c:
+                    print(f"* {path} {n}: no per_trial field; skipped")
                     continue
-                ds = [paired_difference(_values(c, a), _values(c, b)) for c in comps]
-                base = [c["policies"][c["best_controller"]]["mean"] for c in comps]
-                pts = [100 * d["mean"] / m for d, m in zip(ds, base)]     # points of the best controller's mean
-                above = sum(d["ci95"][0] > 0 for d in ds)
-                below = sum(d["ci95"][1] < 0 for d in ds)
-                print(f"* {name}, {a} − {b}, {int(n):,}: " + "; ".join(
-                    f"{d['mean']:+.4f} [{d['ci95'][0]:+.4f}, {d['ci95'][1]:+.4f}]" for d in ds)
-                    + f" — in points of the best controller's mean {', '.join(f'{x:+.1f}' for x in pts)} "
-                    f"(mean {np.mean(pts):+.2f}); interval above 0 on {above}/{len(ds)}, containing 0 on "
-                    f"{len(ds) - above - below}/{len(ds)}, below 0 on {below}/{len(ds)} (seeds {seeds})")
+                g = groups.setdefault((c["settings"]["learner"], n), {}).setdefault(
+                    s, {"policies": c["per_trial"]["policies"], "by_choice": {},
+                        "base": c["policies"][c["best_controller"]]["mean"]})
+                same &= g["policies"] == c["per_trial"]["policies"]
+                g["by_choice"].update(c["per_trial"]["by_choice"])
+    print(f"per-trial values of every controller and reference identical across the runs, per seed: {same}")
+    for (learner, n), by_seed in groups.items():
+        name = {"q": "Q", "sarsa-lambda": "Sarsa(λ)"}[learner]
+        seeds = sorted(by_seed)
+        for a, b in PAIRS:
+            if any(x not in g["by_choice"] and x not in g["policies"] for g in by_seed.values() for x in (a, b)):
+                continue
+            ds = [paired_difference(_values(by_seed[s], a), _values(by_seed[s], b)) for s in seeds]
+            pts = [100 * d["mean"] / by_seed[s]["base"] for d, s in zip(ds, seeds)]   # points of the best controller
+            above = sum(d["ci95"][0] > 0 for d in ds)
+            below = sum(d["ci95"][1] < 0 for d in ds)
+            print(f"* {name}, {a} − {b}, {int(n):,}: " + "; ".join(
+                f"{d['mean']:+.4f} [{d['ci95'][0]:+.4f}, {d['ci95'][1]:+.4f}]" for d in ds)
+                + f" — in points of the best controller's mean {', '.join(f'{x:+.1f}' for x in pts)} "
+                f"(mean {np.mean(pts):+.2f}); interval above 0 on {above}/{len(ds)}, containing 0 on "
+                f"{len(ds) - above - below}/{len(ds)}, below 0 on {below}/{len(ds)} (seeds {seeds})")
 
 
 if __name__ == "__main__":
