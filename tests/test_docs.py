@@ -58,7 +58,8 @@ def test_every_public_name_has_an_api_entry():
     assert not missing, "not in the site's object inventory: " + ", ".join(missing)
 
 
-@pytest.mark.parametrize("page", ["01_context_filter", "02_learning_the_bank", "03_foraging", "04_grasp"])
+@pytest.mark.parametrize("page", ["01_context_filter", "02_learning_the_bank", "03_foraging", "04_grasp",
+                                  "05_measured_data"])
 def test_tutorial_pages_show_their_figures(page):
     html = (Path(HTML) / "tutorials" / f"{page}.html").read_text(encoding="utf-8")
     images = re.findall(r"<img[^>]+src=\"[^\"]+\.(?:png|svg)\"", html)
