@@ -44,6 +44,7 @@
 # text: the cells print them.
 
 # %%
+import textwrap
 import warnings
 from collections import Counter
 
@@ -80,8 +81,9 @@ for k in (0, 5):
     print(f"model {bank.labels[k]}: noise {bank[k].noise}, exact std {np.sqrt(np.diag(bank[k].noise.cov))}")
 
 # %% [markdown]
-# How often does a transition of the *true* model fall outside its own noise bound once it
-# is measured?  `ModelBank.transition_loglik` gives every model's log-density of every
+# How often does the *true* model rule out one of its own transitions once it is measured
+# (a residual outside its noise bound, or a point outside its domain)?
+# `ModelBank.transition_loglik` gives every model's log-density of every
 # transition (`-inf`: impossible).  Over many trials, the share of transitions that the
 # true model itself rules out:
 
@@ -96,14 +98,15 @@ for p in bank.policies:
         exact_out += np.isneginf(bank.transition_loglik(t.observations)[:, k]).sum()
         noisy_out += np.isneginf(bank.transition_loglik(z)[:, k]).sum()
         n_tr += len(t) - 1
-    print(f"policy {p}: {n_tr} transitions; ruled out by the true model: exact data {exact_out / n_tr:.2%}, "
-          f"measured {noisy_out / n_tr:.2%}")
+    print(f"policy {p}, {n_tr} transitions: the true model rules out {exact_out / n_tr:.2%} of them exact, "
+          f"{noisy_out / n_tr:.2%} measured")
 
 # %% [markdown]
 # On exact data the true model never rules itself out; on measured data it does, now and
-# then — and one such transition empties the context set (the true model was the last
-# one in it) and, under the default `on_empty="reset"`, restarts the filter from the
-# priors of the models whose domain holds the current point.
+# then.  Each time, the true model leaves the context set: the set goes on with wrong
+# models only, or — when the true model was the last one in it, as it is after the first
+# few steps — it empties and, under the default `on_empty="reset"`, the filter restarts
+# from the priors of the models whose domain holds the current point.
 #
 # One trajectory makes it visible.  From 30 seeded trials of controller 0 we take the one
 # on which the exact filter restarts most often — a bad case, chosen to show the effect
@@ -124,9 +127,9 @@ print(f"trial {pick}: mode {trial.annotations['mode']}, {len(trial)} observation
 
 on_exact = exact_filter.run(trial.observations, 0)
 on_measured = exact_filter.run(z, 0)
-for name, r in (("exact filter, exact data   ", on_exact), ("exact filter, measured data", on_measured)):
-    print(f"{name}: restarts at steps {r.restarts.tolist()}, final set {bank.format_set(r.contexts()[-1])}, "
-          f"final belief of {bank.labels[k_true]} {r.mu[-1, k_true]:.3f}")
+for name, r in (("exact data", on_exact), ("measured data", on_measured)):
+    print(f"exact filter, {name:<13}: restarts at steps {str(r.restarts.tolist()):<15} final set "
+          f"{bank.format_set(r.contexts()[-1])}, belief of {bank.labels[k_true]} {r.mu[-1, k_true]:.3f}")
 
 
 # %%
@@ -162,7 +165,7 @@ trajectory_figure([("exact data", on_exact, "-"), ("measured data", on_measured,
                   'the exact filter (on_empty="reset") on exact and on measured data')
 
 # %% [markdown]
-# On exact data the set shrinks once and stays on the true model.  On measured data each
+# On exact data the set shrinks to the true model and stays there.  On measured data each
 # restart sends the belief of the true model back to its prior among the models whose
 # domain holds the current point; until the next few transitions rule the others out
 # again, the filter's answer is a guess.  Keeping the empty set instead
@@ -183,7 +186,7 @@ for bad in (TruncatedGaussian(cov=SV ** 2 * np.eye(2), radius=np.inf),      # un
     try:
         ContextFilter(bank, obs_noise=bad)
     except CtxfilterError as exc:                        # ValidationError / ParameterTypeError
-        print(type(exc).__name__ + ":", exc)
+        print(textwrap.fill(f"{type(exc).__name__}: {exc}", 88, subsequent_indent="    "))
 
 # %% [markdown]
 # The filter then runs its unchanged kernels on the **effective bank**
@@ -210,21 +213,23 @@ for bad in (TruncatedGaussian(cov=SV ** 2 * np.eye(2), radius=np.inf),      # un
 eff = effective_bank(bank, V)
 A_m, A_eff = bank[0], eff[0]
 h_w, h_v = A_m.noise.half_width, V.half_width
-print("model A:", A_m.noise, "->", A_eff.noise)
-print("  bound h_w + h_v + |A| h_v =", h_w + h_v + np.abs(A_m.A) @ h_v, "| effective bound", A_eff.noise.half_width)
 C = A_m.noise.cov + V.cov + A_m.A @ V.cov @ A_m.A.T
-print("  std of C_w + C_v + A C_v A^T =", np.sqrt(np.diag(C)), "| effective std (before truncation)",
-      A_eff.noise.std)
+print("model A, noise    ", A_m.noise)
+print("       effective  ", A_eff.noise)
+print("  h_w + h_v + |A| h_v    ", h_w + h_v + np.abs(A_m.A) @ h_v)
+print("  sqrt diag(C_w + C_v + A C_v A^T)", np.sqrt(np.diag(C)), "= effective std", A_eff.noise.std)
 print("  domain", A_m.domain, "->", A_eff.domain)
 I_m, I_eff = bank[5], eff[5]
-print("model I:", I_m.noise, "->", I_eff.noise)
-print("  domain", I_m.domain, "->", I_eff.domain)
+print("model I, noise    ", I_m.noise)
+print("       effective  ", I_eff.noise)
+print("  domain", I_m.domain)
+print("      ->", I_eff.domain)
 print("the filter runs on these models:",
       all(a == b for a, b in zip(ContextFilter(bank, obs_noise=V).effective_bank.models, eff.models)))
 
 # %% [markdown]
 # What the context set means now: the models that no **single** transition test has ruled
-# out.  The true model is never ruled out; the set is a superset of the models consistent
+# out.  The true model is never ruled out by noise within the declared bounds; the set is a superset of the models consistent
 # with the whole sequence (consecutive residuals share $v_t$, and the set test does not
 # use that), and the wider bounds keep wrong models in the set a little longer — the
 # belief has to tell them apart.  The same trajectory:
@@ -232,11 +237,12 @@ print("the filter runs on these models:",
 # %%
 noisy_filter = ContextFilter(bank, obs_noise=V)
 with_obs = noisy_filter.run(z, 0)
-print(f"obs_noise=V on measured data: restarts {with_obs.restarts.tolist()}, final set "
-      f"{bank.format_set(with_obs.contexts()[-1])}, final belief of {bank.labels[k_true]} {with_obs.mu[-1, k_true]:.3f}")
-trajectory_figure([("exact filter, exact data", on_exact, "-"), ("exact filter, measured", on_measured, "--"),
-                   ("obs_noise=V, measured", with_obs, ":")],
-                  "the same trial filtered with obs_noise=V")
+print(f"obs_noise=V, measured data: restarts at steps {with_obs.restarts.tolist()}, final set "
+      f"{bank.format_set(with_obs.contexts()[-1])}, belief of {bank.labels[k_true]} {with_obs.mu[-1, k_true]:.3f}")
+for name, r in (("exact filter, exact data", on_exact), ("exact filter, measured", on_measured),
+                ("obs_noise=V, measured", with_obs)):
+    print(f"  {name:<25} |K_t| = {set_sizes(r).tolist()}")
+print(f"  obs_noise=V, measured: belief of {bank.labels[k_true]} = {with_obs.mu[:, k_true].round(3).tolist()}")
 
 fig, axes = plt.subplots(1, 2, figsize=(13, 3.6), layout="constrained")
 plot_beliefs(on_measured, bank, ax=axes[0], title="exact filter on measured data (restarts in red)")
@@ -282,8 +288,8 @@ variants = {"reset + obs_noise": dict(on_empty="reset", obs_noise=V),
             "skip + obs_noise": dict(on_empty="skip", obs_noise=V)}
 outlier_runs = {name: ContextFilter(bank, **kw).run(zo, 0) for name, kw in variants.items()}
 for name, r in outlier_runs.items():
-    print(f"{name:<30} restarts {str(r.restarts.tolist()):<9} skipped {str(r.skipped.tolist()):<6} "
-          f"belief of A at steps 19..23: {r.mu[GLITCH - 1:GLITCH + 4, k_out].round(3)}, at the end "
+    print(f"{name:<29} restarts {str(r.restarts.tolist()):<9} skipped {str(r.skipped.tolist()):<5}")
+    print(f"    belief of A at steps 19..23 {r.mu[GLITCH - 1:GLITCH + 4, k_out].round(3)}, at the end "
           f"{r.mu[-1, k_out]:.3f}")
 same_sets = outlier_runs["reset + obs_noise"].contexts() == outlier_runs["reset + obs_noise, carry=0.5"].contexts()
 print("carry changes the context sets:", not same_sets)
@@ -293,7 +299,7 @@ fig, axes = plt.subplots(1, 2, figsize=(13, 3.8), layout="constrained")
 t_ = np.arange(len(zo))
 axes[0].plot(t_, y[:, 0], "-", color="0.6", lw=1.5, label=r"$\varepsilon$ (phase point)")
 axes[0].plot(t_, zo[:, 0], ".", color="k", ms=5, label=r"measured $\varepsilon$")
-axes[0].annotate("glitch", (GLITCH, zo[GLITCH, 0]), xytext=(GLITCH - 8, zo[GLITCH, 0] + 0.05),
+axes[0].annotate("glitch", (GLITCH, zo[GLITCH, 0]), xytext=(GLITCH + 3, zo[GLITCH, 0] - 0.03),
                  arrowprops=dict(arrowstyle="->"), fontsize=9)
 axes[0].set(xlabel="step t", ylabel=r"$\varepsilon$", title="model A, one glitch at step 20")
 for (name, r), style in zip(outlier_runs.items(), ("--", "-.", "-")):
@@ -308,18 +314,20 @@ for ax in axes:
 # Under `"reset"` the glitch empties the set, the restart lands on the models whose domain
 # holds the glitch point, and the next observation — back on the trajectory — empties it
 # again: two restarts and a belief that needs several transitions to recover.  `"skip"`
-# never leaves the true model.  `carry` keeps part of the belief only when there is one to
-# keep: the second restart starts from the set the first one made, not from the evidence
-# before the glitch.  And a glitch that lands outside *every* domain empties the set at
-# the restart itself, so there is nothing left to carry:
+# never leaves the true model.  `carry=0.5` keeps half of the belief at each restart: the
+# first mixes the priors with the evidence before the glitch, the second with what the
+# first one left — the same context sets as `"reset"`, better beliefs inside them.  It can
+# carry only what there is: a glitch that lands outside *every* domain empties the set at
+# the restart itself (the restart is retried at the next observation, from beliefs that
+# are all 0), and then `carry` changes nothing:
 
 # %%
 zo2 = y + V.sample(len(y), np.random.default_rng(9))
 zo2[GLITCH, 1] += 0.1                        # ε̇ above every domain of controller 0
 for name in ("reset + obs_noise", "reset + obs_noise, carry=0.5", "skip + obs_noise"):
     r = ContextFilter(bank, **variants[name]).run(zo2, 0)
-    print(f"{name:<30} set at step 20: {bank.format_set(r.contexts()[GLITCH]):<4} belief of A at steps 19..23: "
-          f"{r.mu[GLITCH - 1:GLITCH + 4, k_out].round(3)}")
+    print(f"{name:<29} set at step 20 {bank.format_set(r.contexts()[GLITCH]):<4} "
+          f"belief of A at 19..23 {r.mu[GLITCH - 1:GLITCH + 4, k_out].round(3)}")
 
 # %% [markdown]
 # **`max_skips`.**  Bursts of 1, 2 and 3 glitches in a row, step by step with
@@ -337,12 +345,17 @@ for burst in (1, 2, 3):
         f.update(zb[t])
         if f.skipped or f.restarted:
             events.append(f"{t}:{'skipped' if f.skipped else 'restarted'}")
-    print(f"burst of {burst}: {', '.join(events):<45} final belief of A {f.mu[k_out]:.3f}")
+    print(f"burst of {burst}: {', '.join(events):<46} belief of A at the end {f.mu[k_out]:.3f}")
 
 # %% [markdown]
+# In the burst of 3 the observation after the restart, back on the trajectory, is skipped
+# in its turn: the filter restarted *at a glitch point*, and seen from there the true
+# trajectory is the outlier — until `max_skips` runs out again or the transitions from the
+# glitch point fit.
+#
 # One caution: `"skip"` without `obs_noise` treats ordinary measurement noise as outliers
 # too (any transition outside the exact bounds), and on exact data with a *fitted* bank an
-# emptying observation is usually a misfit of the model rather than a glitch — the README's
+# emptying observation is often a misfit of the model rather than a glitch — the README's
 # filterpy section measures `"skip"` losing accuracy there.  `"reset"` stays the default.
 #
 # ## 4. Fitting a bank from noisy trials
@@ -376,7 +389,8 @@ print(train)
 naive = fit_bank(train, on_degenerate="skip")
 fitted, report = fit_bank(train, on_degenerate="skip", obs_noise=V, greedy=False, jackknife="policy",
                           report=True, labels="mode")
-print("naive fit:", naive, "| with obs_noise:", fitted)
+print("naive fit:      ", naive)
+print("with obs_noise: ", fitted)
 
 
 def majority_modes(b):
@@ -391,13 +405,17 @@ def std(noise):
 
 naive_of = dict(zip(majority_modes(naive), naive.models))      # one model per mode in both banks here
 eff_fitted = effective_bank(fitted, V)
-print(f"\n{'mode':>4} {'trials':>6} | {'naive fit':>13} | {'with obs_noise: Gaussian std':>28} {'radius':>6} "
-      f"{'exact std':>13} | {'true':>13} || {'effective std: fitted':>21} {'true':>13}")
+print("\nprocess noise w: exact std per coordinate (and the fitted Gaussian's parameters)")
+print(f"{'mode':>4} {'trials':>6} {'naive fit':>14} {'Gaussian std':>14} {'radius':>6} {'exact std':>14} {'true':>14}")
 for k, (mdl, mode) in enumerate(zip(fitted.models, majority_modes(fitted))):
     gauss = "/".join(f"{x:.4f}" for x in np.sqrt(np.diag(mdl.noise.cov_matrix)))
-    print(f"{bank.labels[mode]:>4} {len(fitted.sources[k]):>6} | {std(naive_of[mode].noise):>13} | {gauss:>28} "
-          f"{mdl.noise.radius:>6.2f} {std(mdl.noise):>13} | {std(bank[mode].noise):>13} || "
-          f"{std(eff_fitted[k].noise):>21} {std(eff[mode].noise):>13}")
+    print(f"{bank.labels[mode]:>4} {len(fitted.sources[k]):>6} {std(naive_of[mode].noise):>14} {gauss:>14} "
+          f"{mdl.noise.radius:>6.2f} {std(mdl.noise):>14} {std(bank[mode].noise):>14}")
+print(f"{'':>11} {'':>14} {'(with obs_noise ------------------------)':>36}")
+print("\nthe residual the filter scores, w + v' - A v: exact std of the effective noise")
+print(f"{'mode':>4} {'fitted bank':>14} {'true bank':>14}")
+for k, mode in enumerate(majority_modes(fitted)):
+    print(f"{bank.labels[mode]:>4} {std(eff_fitted[k].noise):>14} {std(eff[mode].noise):>14}")
 
 # %% [markdown]
 # Read the columns from the left.  The naive fit's noise holds the observation noise (its
@@ -429,11 +447,12 @@ for k, (mdl, mode) in enumerate(zip(fitted.models, majority_modes(fitted))):
 
 # %%
 _, naive_report = fit_bank(train, on_degenerate="skip", report=True, labels="mode")
-print(f"{'':<24}{'defaults':>10}{'obs_noise, greedy=False, jackknife=policy':>44}")
+print(f"{'':<21}{'defaults':>17}{'issue-11 options':>19}")
 for field in ("start_coverage", "transition_coverage", "trial_coverage", "accuracy"):
-    print(f"{field:<24}{getattr(naive_report, field):>10.3f}{getattr(report, field):>44.3f}")
-print(f"{'models per fold':<24}{str(naive_report.n_models):>10}{str(report.n_models):>44}")
-print("purity of the fitted bank's models:", report.purity)
+    print(f"{field:<21}{getattr(naive_report, field):>17.3f}{getattr(report, field):>19.3f}")
+print(f"{'models per fold':<21}{str(naive_report.n_models):>17}{str(report.n_models):>19}")
+print("purity of the final bank's models:", report.purity)
+print("(issue-11 options: obs_noise=V, greedy=False, jackknife='policy')")
 
 # %% [markdown]
 # ## 5. Accuracy over many trials, against filterpy
@@ -506,59 +525,62 @@ def right_per_step(beliefs, steps=range(1, 11)):
 
 
 identity, fitted_modes = list(range(len(bank))), majority_modes(fitted)
-cases = {}                                            # name -> (final per trial, per step per trial, extra)
+cases = {}                        # bank · method -> (final right per trial, right per step and trial, restarted, skipped)
 for name, b, modes_, kw, data in (
-        ("true bank · reset · exact data (reference)", bank, identity, {}, exact_zs),
-        ("true bank · reset", bank, identity, {}, zs),
-        ("true bank · keep", bank, identity, dict(on_empty="keep"), zs),
-        ("true bank · skip", bank, identity, dict(on_empty="skip"), zs),
-        ("true bank · reset + obs_noise", bank, identity, dict(obs_noise=V), zs),
-        ("true bank · skip + obs_noise", bank, identity, dict(on_empty="skip", obs_noise=V), zs),
-        ("fitted bank · reset + obs_noise", fitted, fitted_modes, dict(obs_noise=V), zs),
-        ("fitted bank · skip + obs_noise", fitted, fitted_modes, dict(on_empty="skip", obs_noise=V), zs)):
+        ("true · reset · exact data (reference)", bank, identity, {}, exact_zs),
+        ("true · reset", bank, identity, {}, zs),
+        ("true · keep", bank, identity, dict(on_empty="keep"), zs),
+        ("true · skip", bank, identity, dict(on_empty="skip"), zs),
+        ("true · reset + obs_noise", bank, identity, dict(obs_noise=V), zs),
+        ("true · skip + obs_noise", bank, identity, dict(on_empty="skip", obs_noise=V), zs),
+        ("fitted · reset + obs_noise", fitted, fitted_modes, dict(obs_noise=V), zs),
+        ("fitted · skip + obs_noise", fitted, fitted_modes, dict(on_empty="skip", obs_noise=V), zs)):
     res = filter_batch(b, data, policies, **kw)
-    extra = f"{sum(r.restarts.size > 0 for r in res)} trials restarted, {sum(r.skipped.size for r in res)} skipped"
-    cases[name] = (*right_per_step([mode_beliefs(r.mu, modes_) for r in res]), extra)
+    cases[name] = (*right_per_step([mode_beliefs(r.mu, modes_) for r in res]),
+                   sum(r.restarts.size > 0 for r in res), sum(r.skipped.size for r in res))
 with warnings.catch_warnings():
     warnings.simplefilter("ignore", RuntimeWarning)     # filterpy's likelihoods can underflow on a wrong model
     for kind in ("MMAE", "IMM"):
         B = [kalman_beliefs(kind, bank, p, z) for p, z in zip(policies, zs)]
-        cases[f"true bank · filterpy {kind}"] = (*right_per_step(B), "")
+        cases[f"true · filterpy {kind}"] = (*right_per_step(B), None, None)
     B = [mode_beliefs(kalman_beliefs("MMAE", fitted, p, z), fitted_modes) for p, z in zip(policies, zs)]
-    cases["fitted bank · filterpy MMAE"] = (*right_per_step(B), "")
+    cases["fitted · filterpy MMAE"] = (*right_per_step(B), None, None)
 
-print(f"{len(test)} test trials, measured through V\n")
-print(f"{'accuracy':<44}{'step 1':>7}{'step 2':>7}{'step 5':>7}{'final':>7}")
-for name, (final, at, extra) in cases.items():
-    print(f"{name:<44}{np.nanmean(at[:, 0]):>7.3f}{np.nanmean(at[:, 1]):>7.3f}{np.nanmean(at[:, 4]):>7.3f}"
-          f"{final.mean():>7.3f}   {extra}")
+print(f"{len(test)} test trials, measured through V; accuracy after observation 1, 2, 5 and at the end;")
+print("trials with a restart, skipped observations\n")
+print(f"{'bank · method':<37}{'1':>6}{'2':>6}{'5':>6}{'final':>7}{'restarted':>10}{'skipped':>8}")
+for name, (final, at, n_restarted, n_skipped) in cases.items():
+    counts = "" if n_restarted is None else f"{n_restarted:>10}{n_skipped:>8}"
+    print(f"{name:<37}{np.nanmean(at[:, 0]):>6.3f}{np.nanmean(at[:, 1]):>6.3f}{np.nanmean(at[:, 4]):>6.3f}"
+          f"{final.mean():>7.3f}{counts}")
 
 # %% [markdown]
 # Where do two methods disagree?  Counted trial by trial on the shared test trials, after
 # observation 5 and at the end:
 
 # %%
-pairs = [("true bank · skip + obs_noise", "true bank · filterpy MMAE"),
-         ("true bank · reset", "true bank · skip + obs_noise"),
-         ("fitted bank · skip + obs_noise", "fitted bank · filterpy MMAE")]
+pairs = [("true · skip + obs_noise", "true · filterpy MMAE"),
+         ("true · reset", "true · skip + obs_noise"),
+         ("fitted · skip + obs_noise", "fitted · filterpy MMAE")]
 for a, b_ in pairs:
-    print(f"{a}  vs  {b_}")
+    print(f"(1) {a}  vs  (2) {b_}")
     for when, fa, fb in (("step 5", cases[a][1][:, 4], cases[b_][1][:, 4]), ("final", cases[a][0], cases[b_][0])):
         keep = ~np.isnan(fa)
         fa, fb = fa[keep].astype(bool), fb[keep].astype(bool)
-        print(f"  {when:<6}: only the first right {np.sum(fa & ~fb):>2}, only the second right {np.sum(~fa & fb):>2}, "
-              f"both wrong {np.sum(~fa & ~fb):>2} (of {fa.size})")
+        print(f"    {when:<6}  only (1) right {np.sum(fa & ~fb):>2}, only (2) right {np.sum(~fa & fb):>2}, "
+              f"both wrong {np.sum(~fa & ~fb):>2}  (of {fa.size})")
 
 # %%
 fig, ax = plt.subplots(figsize=(9, 4.2), layout="constrained")
 steps = np.arange(1, 11)
-shown = ["true bank · reset · exact data (reference)", "true bank · reset", "true bank · reset + obs_noise",
-         "true bank · skip + obs_noise", "true bank · filterpy MMAE", "true bank · filterpy IMM",
-         "fitted bank · skip + obs_noise", "fitted bank · filterpy MMAE"]
-styles = ["k-", "C3--", "C0-", "C2-", "C1:", "C4:", "C2-.", "C1-."]
-for name, style in zip(shown, styles):
-    ax.plot(steps, np.nanmean(cases[name][1], axis=0), style, marker="o", ms=3, label=name)
-ax.set(xlabel="observations since the reset", ylabel="accuracy", xticks=steps,
+shown = ["true · reset · exact data (reference)", "true · reset", "true · reset + obs_noise",
+         "true · skip + obs_noise", "true · filterpy MMAE", "true · filterpy IMM",
+         "fitted · skip + obs_noise", "fitted · filterpy MMAE"]
+styles = [dict(color="k"), dict(color="C3", ls="--"), dict(color="C0", lw=5, alpha=0.35), dict(color="C2"),
+          dict(color="C1", ls=":"), dict(color="C4", ls=":"), dict(color="C2", ls="-."), dict(color="C1", ls="-.")]
+for name, style in zip(shown, styles):          # reset + obs_noise: the wide pale line (under skip + obs_noise)
+    ax.plot(steps, np.nanmean(cases[name][1], axis=0), marker="o", ms=3, label=name, **style)
+ax.set(xlabel="observation s since the reset (over the trials longer than s)", ylabel="accuracy", xticks=steps,
        title="mode identification on measured data: accuracy after each observation")
 ax.legend(fontsize=8, loc="lower right");
 
@@ -571,7 +593,10 @@ ax.legend(fontsize=8, loc="lower right");
 # `skip` alone keeps the evidence but skips ordinary noise as outliers; with `obs_noise`
 # the true model is never ruled out, and the table puts the result beside the Kalman
 # banks, which are given the same observation noise (its covariance, not its bound) and
-# the same models.
+# the same models.  The fitted bank, from 40 noisy trials per controller, restarts on a few
+# test trials: its domains and bounds come from the training trials alone, and a test
+# trial can leave them.  filterpy's MMAE on the same fitted models has no domains and no
+# bounds, so it has nothing to restart from.
 #
 # ## 6. Where to read more
 #
