@@ -76,9 +76,11 @@ bank = system.bank
 SV = 0.0075                                               # std of the observation noise per coordinate
 V = BoxTruncatedGaussian(std=[SV, SV], half_width=[3 * SV, 3 * SV])
 print(bank)
-print("observation noise V:", V, "| exact std", np.sqrt(np.diag(V.cov)))
+print("observation noise V:", V)
+print("    exact std", np.sqrt(np.diag(V.cov)))
 for k in (0, 5):
-    print(f"model {bank.labels[k]}: noise {bank[k].noise}, exact std {np.sqrt(np.diag(bank[k].noise.cov))}")
+    print(f"model {bank.labels[k]}'s noise: {bank[k].noise}")
+    print("    exact std", np.sqrt(np.diag(bank[k].noise.cov)))
 
 # %% [markdown]
 # How often does the *true* model rule out one of its own transitions once it is measured
@@ -98,8 +100,8 @@ for p in bank.policies:
         exact_out += np.isneginf(bank.transition_loglik(t.observations)[:, k]).sum()
         noisy_out += np.isneginf(bank.transition_loglik(z)[:, k]).sum()
         n_tr += len(t) - 1
-    print(f"policy {p}, {n_tr} transitions: the true model rules out {exact_out / n_tr:.2%} of them exact, "
-          f"{noisy_out / n_tr:.2%} measured")
+    print(f"policy {p}: of {n_tr} transitions, the true model rules out")
+    print(f"    {exact_out / n_tr:.2%} on exact data, {noisy_out / n_tr:.2%} measured")
 
 # %% [markdown]
 # On exact data the true model never rules itself out; on measured data it does, now and
@@ -128,8 +130,8 @@ print(f"trial {pick}: mode {trial.annotations['mode']}, {len(trial)} observation
 on_exact = exact_filter.run(trial.observations, 0)
 on_measured = exact_filter.run(z, 0)
 for name, r in (("exact data", on_exact), ("measured data", on_measured)):
-    print(f"exact filter, {name:<13}: restarts at steps {str(r.restarts.tolist()):<15} final set "
-          f"{bank.format_set(r.contexts()[-1])}, belief of {bank.labels[k_true]} {r.mu[-1, k_true]:.3f}")
+    print(f"exact filter, {name:<13}: restarts at steps {r.restarts.tolist()}")
+    print(f"    final set {bank.format_set(r.contexts()[-1])}, belief of {bank.labels[k_true]} {r.mu[-1, k_true]:.3f}")
 
 
 # %%
@@ -186,7 +188,7 @@ for bad in (TruncatedGaussian(cov=SV ** 2 * np.eye(2), radius=np.inf),      # un
     try:
         ContextFilter(bank, obs_noise=bad)
     except CtxfilterError as exc:                        # ValidationError / ParameterTypeError
-        print(textwrap.fill(f"{type(exc).__name__}: {exc}", 88, subsequent_indent="    "))
+        print(textwrap.fill(f"{type(exc).__name__}: {exc}", 72, subsequent_indent="    "))
 
 # %% [markdown]
 # The filter then runs its unchanged kernels on the **effective bank**
@@ -217,8 +219,10 @@ C = A_m.noise.cov + V.cov + A_m.A @ V.cov @ A_m.A.T
 print("model A, noise    ", A_m.noise)
 print("       effective  ", A_eff.noise)
 print("  h_w + h_v + |A| h_v    ", h_w + h_v + np.abs(A_m.A) @ h_v)
-print("  sqrt diag(C_w + C_v + A C_v A^T)", np.sqrt(np.diag(C)), "= effective std", A_eff.noise.std)
-print("  domain", A_m.domain, "->", A_eff.domain)
+print("  sqrt diag(C_w + C_v + A C_v A^T)", np.sqrt(np.diag(C)))
+print("  effective std                   ", A_eff.noise.std)
+print("  domain", A_m.domain)
+print("      ->", A_eff.domain)
 I_m, I_eff = bank[5], eff[5]
 print("model I, noise    ", I_m.noise)
 print("       effective  ", I_eff.noise)
@@ -237,12 +241,14 @@ print("the filter runs on these models:",
 # %%
 noisy_filter = ContextFilter(bank, obs_noise=V)
 with_obs = noisy_filter.run(z, 0)
-print(f"obs_noise=V, measured data: restarts at steps {with_obs.restarts.tolist()}, final set "
-      f"{bank.format_set(with_obs.contexts()[-1])}, belief of {bank.labels[k_true]} {with_obs.mu[-1, k_true]:.3f}")
+print(f"obs_noise=V, measured data: restarts at steps {with_obs.restarts.tolist()}")
+print(f"    final set {bank.format_set(with_obs.contexts()[-1])}, belief of {bank.labels[k_true]} "
+      f"{with_obs.mu[-1, k_true]:.3f}")
 for name, r in (("exact filter, exact data", on_exact), ("exact filter, measured", on_measured),
                 ("obs_noise=V, measured", with_obs)):
     print(f"  {name:<25} |K_t| = {set_sizes(r).tolist()}")
-print(f"  obs_noise=V, measured: belief of {bank.labels[k_true]} = {with_obs.mu[:, k_true].round(3).tolist()}")
+print(f"  obs_noise=V, measured: smallest belief of {bank.labels[k_true]} after step 0: "
+      f"{with_obs.mu[1:, k_true].min():.3f}")
 
 fig, axes = plt.subplots(1, 2, figsize=(13, 3.6), layout="constrained")
 plot_beliefs(on_measured, bank, ax=axes[0], title="exact filter on measured data (restarts in red)")
@@ -289,7 +295,7 @@ variants = {"reset + obs_noise": dict(on_empty="reset", obs_noise=V),
 outlier_runs = {name: ContextFilter(bank, **kw).run(zo, 0) for name, kw in variants.items()}
 for name, r in outlier_runs.items():
     print(f"{name:<29} restarts {str(r.restarts.tolist()):<9} skipped {str(r.skipped.tolist()):<5}")
-    print(f"    belief of A at steps 19..23 {r.mu[GLITCH - 1:GLITCH + 4, k_out].round(3)}, at the end "
+    print(f"    belief of A at steps 19..23 {r.mu[GLITCH - 1:GLITCH + 4, k_out].round(3)}, end "
           f"{r.mu[-1, k_out]:.3f}")
 same_sets = outlier_runs["reset + obs_noise"].contexts() == outlier_runs["reset + obs_noise, carry=0.5"].contexts()
 print("carry changes the context sets:", not same_sets)
@@ -326,8 +332,8 @@ zo2 = y + V.sample(len(y), np.random.default_rng(9))
 zo2[GLITCH, 1] += 0.1                        # ε̇ above every domain of controller 0
 for name in ("reset + obs_noise", "reset + obs_noise, carry=0.5", "skip + obs_noise"):
     r = ContextFilter(bank, **variants[name]).run(zo2, 0)
-    print(f"{name:<29} set at step 20 {bank.format_set(r.contexts()[GLITCH]):<4} "
-          f"belief of A at 19..23 {r.mu[GLITCH - 1:GLITCH + 4, k_out].round(3)}")
+    print(f"{name:<29} set at step 20: {bank.format_set(r.contexts()[GLITCH])}")
+    print(f"    belief of A at steps 19..23 {r.mu[GLITCH - 1:GLITCH + 4, k_out].round(3)}")
 
 # %% [markdown]
 # **`max_skips`.**  Bursts of 1, 2 and 3 glitches in a row, step by step with
@@ -344,8 +350,9 @@ for burst in (1, 2, 3):
     for t in range(1, len(zb)):
         f.update(zb[t])
         if f.skipped or f.restarted:
-            events.append(f"{t}:{'skipped' if f.skipped else 'restarted'}")
-    print(f"burst of {burst}: {', '.join(events):<46} belief of A at the end {f.mu[k_out]:.3f}")
+            events.append(f"{t} {'skipped' if f.skipped else 'restarted'}")
+    print(f"burst of {burst}: belief of A at the end {f.mu[k_out]:.3f}")
+    print(f"    steps {', '.join(events)}")
 
 # %% [markdown]
 # In the burst of 3 the observation after the restart, back on the trajectory, is skipped
@@ -398,24 +405,25 @@ def majority_modes(b):
     return [Counter(train[i].annotations["model"] for i in src).most_common(1)[0][0] for src in b.sources]
 
 
-def std(noise):
-    """The exact std per coordinate of a (truncated) noise, as text."""
-    return "/".join(f"{x:.4f}" for x in np.sqrt(np.diag(noise.cov)))
+def std(noise, cov=None):
+    """The exact std per coordinate of a (truncated) noise (or of cov), in units of 1e-3, as text."""
+    return "/".join(f"{1e3 * x:.1f}" for x in np.sqrt(np.diag(noise.cov if cov is None else cov)))
 
 
 naive_of = dict(zip(majority_modes(naive), naive.models))      # one model per mode in both banks here
 eff_fitted = effective_bank(fitted, V)
-print("\nprocess noise w: exact std per coordinate (and the fitted Gaussian's parameters)")
-print(f"{'mode':>4} {'trials':>6} {'naive fit':>14} {'Gaussian std':>14} {'radius':>6} {'exact std':>14} {'true':>14}")
+print("\nprocess noise w, std per coordinate x 1000 (exact: of the truncated noise)")
+print(f"{'':>11} {'naive fit':>10}   {'----- with obs_noise=V -----':>28} {'true':>10}")
+print(f"{'mode':>4} {'trials':>6} {'exact':>10}   {'Gaussian':>10} {'radius':>6} {'exact':>10} {'exact':>10}")
 for k, (mdl, mode) in enumerate(zip(fitted.models, majority_modes(fitted))):
-    gauss = "/".join(f"{x:.4f}" for x in np.sqrt(np.diag(mdl.noise.cov_matrix)))
-    print(f"{bank.labels[mode]:>4} {len(fitted.sources[k]):>6} {std(naive_of[mode].noise):>14} {gauss:>14} "
-          f"{mdl.noise.radius:>6.2f} {std(mdl.noise):>14} {std(bank[mode].noise):>14}")
-print(f"{'':>11} {'':>14} {'(with obs_noise ------------------------)':>36}")
-print("\nthe residual the filter scores, w + v' - A v: exact std of the effective noise")
-print(f"{'mode':>4} {'fitted bank':>14} {'true bank':>14}")
+    print(f"{bank.labels[mode]:>4} {len(fitted.sources[k]):>6} {std(naive_of[mode].noise):>10}   "
+          f"{std(mdl.noise, mdl.noise.cov_matrix):>10} {mdl.noise.radius:>6.2f} {std(mdl.noise):>10} "
+          f"{std(bank[mode].noise):>10}")
+print("\nthe residual the filter scores, w + v' - A v:")
+print("exact std x 1000 of the effective noise")
+print(f"{'mode':>4} {'fitted bank':>12} {'true bank':>12}")
 for k, mode in enumerate(majority_modes(fitted)):
-    print(f"{bank.labels[mode]:>4} {std(eff_fitted[k].noise):>14} {std(eff[mode].noise):>14}")
+    print(f"{bank.labels[mode]:>4} {std(eff_fitted[k].noise):>12} {std(eff[mode].noise):>12}")
 
 # %% [markdown]
 # Read the columns from the left.  The naive fit's noise holds the observation noise (its
@@ -451,7 +459,7 @@ print(f"{'':<21}{'defaults':>17}{'issue-11 options':>19}")
 for field in ("start_coverage", "transition_coverage", "trial_coverage", "accuracy"):
     print(f"{field:<21}{getattr(naive_report, field):>17.3f}{getattr(report, field):>19.3f}")
 print(f"{'models per fold':<21}{str(naive_report.n_models):>17}{str(report.n_models):>19}")
-print("purity of the final bank's models:", report.purity)
+print("purity per model:", " ".join(f"{x:.2f}" for x in report.purity))
 print("(issue-11 options: obs_noise=V, greedy=False, jackknife='policy')")
 
 # %% [markdown]
@@ -498,6 +506,11 @@ def kalman_beliefs(kind, b, policy, zs, stay=0.999):
     return out
 
 
+# %% [markdown]
+# The test data, and the score: beliefs over models are summed into beliefs over the true
+# modes (a fitted model counts for the mode most of its training trials came from).
+
+# %%
 rng = np.random.default_rng(12)
 test = system.sample_trials(0, 100, rng) + system.sample_trials(1, 100, rng)
 exact_zs = [t.observations for t in test]
@@ -524,10 +537,11 @@ def right_per_step(beliefs, steps=range(1, 11)):
     return np.array(final), np.array(at, dtype=float)
 
 
+# %%
 identity, fitted_modes = list(range(len(bank))), majority_modes(fitted)
 cases = {}                        # bank · method -> (final right per trial, right per step and trial, restarted, skipped)
 for name, b, modes_, kw, data in (
-        ("true · reset · exact data (reference)", bank, identity, {}, exact_zs),
+        ("true · reset · exact (reference)", bank, identity, {}, exact_zs),
         ("true · reset", bank, identity, {}, zs),
         ("true · keep", bank, identity, dict(on_empty="keep"), zs),
         ("true · skip", bank, identity, dict(on_empty="skip"), zs),
@@ -546,13 +560,13 @@ with warnings.catch_warnings():
     B = [mode_beliefs(kalman_beliefs("MMAE", fitted, p, z), fitted_modes) for p, z in zip(policies, zs)]
     cases["fitted · filterpy MMAE"] = (*right_per_step(B), None, None)
 
-print(f"{len(test)} test trials, measured through V; accuracy after observation 1, 2, 5 and at the end;")
-print("trials with a restart, skipped observations\n")
-print(f"{'bank · method':<37}{'1':>6}{'2':>6}{'5':>6}{'final':>7}{'restarted':>10}{'skipped':>8}")
+print(f"{len(test)} test trials, measured through V: accuracy after observation 1, 2, 5")
+print("and at the end; trials with a restart; skipped observations\n")
+print(f"{'bank · method':<33}{'1':>6}{'2':>6}{'5':>6}{'end':>6}{'restarts':>9}{'skips':>6}")
 for name, (final, at, n_restarted, n_skipped) in cases.items():
-    counts = "" if n_restarted is None else f"{n_restarted:>10}{n_skipped:>8}"
-    print(f"{name:<37}{np.nanmean(at[:, 0]):>6.3f}{np.nanmean(at[:, 1]):>6.3f}{np.nanmean(at[:, 4]):>6.3f}"
-          f"{final.mean():>7.3f}{counts}")
+    counts = "" if n_restarted is None else f"{n_restarted:>9}{n_skipped:>6}"
+    print(f"{name:<33}{np.nanmean(at[:, 0]):>6.3f}{np.nanmean(at[:, 1]):>6.3f}{np.nanmean(at[:, 4]):>6.3f}"
+          f"{final.mean():>6.3f}{counts}")
 
 # %% [markdown]
 # Where do two methods disagree?  Counted trial by trial on the shared test trials, after
@@ -573,7 +587,7 @@ for a, b_ in pairs:
 # %%
 fig, ax = plt.subplots(figsize=(9, 4.2), layout="constrained")
 steps = np.arange(1, 11)
-shown = ["true · reset · exact data (reference)", "true · reset", "true · reset + obs_noise",
+shown = ["true · reset · exact (reference)", "true · reset", "true · reset + obs_noise",
          "true · skip + obs_noise", "true · filterpy MMAE", "true · filterpy IMM",
          "fitted · skip + obs_noise", "fitted · filterpy MMAE"]
 styles = [dict(color="k"), dict(color="C3", ls="--"), dict(color="C0", lw=5, alpha=0.35), dict(color="C2"),
