@@ -413,12 +413,12 @@ def std(noise, cov=None):
 naive_of = dict(zip(majority_modes(naive), naive.models))      # one model per mode in both banks here
 eff_fitted = effective_bank(fitted, V)
 print("\nprocess noise w, std per coordinate x 1000 (exact: of the truncated noise)")
-print(f"{'':>11} {'naive fit':>10}   {'----- with obs_noise=V -----':>28} {'true':>10}")
-print(f"{'mode':>4} {'trials':>6} {'exact':>10}   {'Gaussian':>10} {'radius':>6} {'exact':>10} {'exact':>10}")
+print(f"{'':>11} {'naive fit':>9}  {'--- with obs_noise=V ---':>26} {'true':>9}")
+print(f"{'mode':>4} {'trials':>6} {'exact':>9}  {'Gaussian':>9} {'radius':>6} {'exact':>9} {'exact':>9}")
 for k, (mdl, mode) in enumerate(zip(fitted.models, majority_modes(fitted))):
-    print(f"{bank.labels[mode]:>4} {len(fitted.sources[k]):>6} {std(naive_of[mode].noise):>10}   "
-          f"{std(mdl.noise, mdl.noise.cov_matrix):>10} {mdl.noise.radius:>6.2f} {std(mdl.noise):>10} "
-          f"{std(bank[mode].noise):>10}")
+    print(f"{bank.labels[mode]:>4} {len(fitted.sources[k]):>6} {std(naive_of[mode].noise):>9}  "
+          f"{std(mdl.noise, mdl.noise.cov_matrix):>9} {mdl.noise.radius:>6.2f} {std(mdl.noise):>9} "
+          f"{std(bank[mode].noise):>9}")
 print("\nthe residual the filter scores, w + v' - A v:")
 print("exact std x 1000 of the effective noise")
 print(f"{'mode':>4} {'fitted bank':>12} {'true bank':>12}")
@@ -468,7 +468,9 @@ print("(issue-11 options: obs_noise=V, greedy=False, jackknife='policy')")
 # 100 test trials per controller with their own seed, measured through $V$.  A trial counts
 # as identified at step $s$ when the true mode holds the largest belief after observation
 # $s$ and that belief is positive (the criterion of `benchmarks/vs_filterpy.py`); accuracy
-# at step 5 is over the trials longer than 5 observations.
+# at step 5 is over the trials longer than 5 observations.  The first row, the exact filter
+# on the *exact* phase points of the same trials, is the reference: what the data would
+# allow without the sensor.
 #
 # The peers: filterpy's `MMAEFilterBank` and `IMMEstimator` (stay probability 0.999), one
 # `KalmanFilter` per model of the trial's controller with $F = A$, $B = b$ (input $u = 1$),
@@ -541,7 +543,7 @@ def right_per_step(beliefs, steps=range(1, 11)):
 identity, fitted_modes = list(range(len(bank))), majority_modes(fitted)
 cases = {}                        # bank · method -> (final right per trial, right per step and trial, restarted, skipped)
 for name, b, modes_, kw, data in (
-        ("true · reset · exact (reference)", bank, identity, {}, exact_zs),
+        ("true · reset · exact data", bank, identity, {}, exact_zs),
         ("true · reset", bank, identity, {}, zs),
         ("true · keep", bank, identity, dict(on_empty="keep"), zs),
         ("true · skip", bank, identity, dict(on_empty="skip"), zs),
@@ -562,10 +564,10 @@ with warnings.catch_warnings():
 
 print(f"{len(test)} test trials, measured through V: accuracy after observation 1, 2, 5")
 print("and at the end; trials with a restart; skipped observations\n")
-print(f"{'bank · method':<33}{'1':>6}{'2':>6}{'5':>6}{'end':>6}{'restarts':>9}{'skips':>6}")
+print(f"{'bank · method':<27}{'1':>6}{'2':>6}{'5':>6}{'end':>6}{'restarts':>9}{'skips':>6}")
 for name, (final, at, n_restarted, n_skipped) in cases.items():
     counts = "" if n_restarted is None else f"{n_restarted:>9}{n_skipped:>6}"
-    print(f"{name:<33}{np.nanmean(at[:, 0]):>6.3f}{np.nanmean(at[:, 1]):>6.3f}{np.nanmean(at[:, 4]):>6.3f}"
+    print(f"{name:<27}{np.nanmean(at[:, 0]):>6.3f}{np.nanmean(at[:, 1]):>6.3f}{np.nanmean(at[:, 4]):>6.3f}"
           f"{final.mean():>6.3f}{counts}")
 
 # %% [markdown]
@@ -587,7 +589,7 @@ for a, b_ in pairs:
 # %%
 fig, ax = plt.subplots(figsize=(9, 4.2), layout="constrained")
 steps = np.arange(1, 11)
-shown = ["true · reset · exact (reference)", "true · reset", "true · reset + obs_noise",
+shown = ["true · reset · exact data", "true · reset", "true · reset + obs_noise",
          "true · skip + obs_noise", "true · filterpy MMAE", "true · filterpy IMM",
          "fitted · skip + obs_noise", "fitted · filterpy MMAE"]
 styles = [dict(color="k"), dict(color="C3", ls="--"), dict(color="C0", lw=5, alpha=0.35), dict(color="C2"),
