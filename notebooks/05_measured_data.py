@@ -562,12 +562,12 @@ with warnings.catch_warnings():
     B = [mode_beliefs(kalman_beliefs("MMAE", fitted, p, z), fitted_modes) for p, z in zip(policies, zs)]
     cases["fitted · filterpy MMAE"] = (*right_per_step(B), None, None)
 
-print(f"{len(test)} test trials, measured through V: accuracy after observation 1, 2, 5")
-print("and at the end; trials with a restart; skipped observations\n")
-print(f"{'bank · method':<27}{'1':>6}{'2':>6}{'5':>6}{'end':>6}{'restarts':>9}{'skips':>6}")
+print(f"{len(test)} test trials, measured through V: accuracy after observation 1")
+print("and 5 and at the end; trials with a restart; skipped observations\n")
+print(f"{'bank · method':<27}{'1':>6}{'5':>6}{'end':>6}{'restarts':>9}{'skips':>6}")
 for name, (final, at, n_restarted, n_skipped) in cases.items():
     counts = "" if n_restarted is None else f"{n_restarted:>9}{n_skipped:>6}"
-    print(f"{name:<27}{np.nanmean(at[:, 0]):>6.3f}{np.nanmean(at[:, 1]):>6.3f}{np.nanmean(at[:, 4]):>6.3f}"
+    print(f"{name:<27}{np.nanmean(at[:, 0]):>6.3f}{np.nanmean(at[:, 4]):>6.3f}"
           f"{final.mean():>6.3f}{counts}")
 
 # %% [markdown]

@@ -91,6 +91,13 @@ def test_notebook_executes(script, tmp_path, monkeypatch):
                        for out in c.get("outputs", []) if out.output_type == "stream")
         assert "K={slow, fast, plateau}" in text      # the step-by-step run starts with every model
         assert "identical filter results: True" in text
+    if script.stem == "05_measured_data":
+        # the trajectory, the beliefs with and without obs_noise, the glitch, the accuracy curves
+        assert n_images >= 4, f"expected at least 4 figures, got {n_images}"
+        text = "".join(out.get("text", "") for c in nb.cells if c.cell_type == "code"
+                       for out in c.get("outputs", []) if out.output_type == "stream")
+        assert "the filter runs on these models: True" in text      # ContextFilter(obs_noise=V) == effective_bank
+        assert "carry changes the context sets: False" in text      # carry changes beliefs only
 
 
 @pytest.mark.parametrize("script", SCRIPTS, ids=_ids(SCRIPTS))
