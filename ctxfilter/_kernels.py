@@ -1694,7 +1694,7 @@ def run_plane(cfg, P, flags, log_prior, pmask, Z, record_mu, mu_out, fbuf, ibuf,
 
     The same results, bit for bit (the same arithmetic, in the same order), and the same
     buffers but for scratch after the outputs: ``fbuf`` holds ``work`` ``(4, n)`` after the
-    log likelihoods, then ``PAIRWISE_STACK`` floats; ``ibuf`` ``3 * PAIRWISE_STACK`` ints
+    log likelihoods, then ``S = pairwise_stack(T)`` floats; ``ibuf`` ``3 S`` ints
     after the previous symbol.  What a first ``run()`` on a fresh machine compiles: numba
     links every callee into its caller and optimises and generates it again, and this
     kernel reaches no general step, no symbol path, no missing observation and no other
@@ -1874,7 +1874,7 @@ def run_plane(cfg, P, flags, log_prior, pmask, Z, record_mu, mu_out, fbuf, ibuf,
         if seg_out[t] != seg_out[t - 1]:
             cpos[nc] = t
             nc += 1
-    S = PAIRWISE_STACK
+    S = pairwise_stack(T)
     total = ll_out[0] + _pairwise_sum(ll_out, np.int64(1), T - 1, ibuf[3 * T + 1:3 * T + 1 + 3 * S],
                                       fbuf[n + 2 + T + 4 * n:n + 2 + T + 4 * n + S])
     return STATUS_OK, np.int64(-1), nseg, True, nr, total
@@ -1918,6 +1918,26 @@ PAIRWISE_STACK = 64      # depth of _pairwise_sum's stack: log2(n / 128) + 1 < 6
 
 
 @njit(inline="always")
+def pairwise_stack(m):
+    """A stack depth enough for :func:`_pairwise_sum` of ``m`` entries: ``m.bit_length() + 4``.
+
+    The few-argument kernels (:func:`run_plane`, :func:`run_skip_dense`) size their summation
+    scratch by this, not by ``PAIRWISE_STACK``, so that the buffers a result keeps hold little
+    scratch (review 15 #3).  Why it is enough: a node of ``m > 128`` entries splits into
+    ``h = m // 2 - (m // 2) % 8`` and ``m - h <= m / 2 + 8``, so the ``k``-th level holds at most
+    ``m / 2**k + 16`` and descends only while that exceeds 128: at most ``log2(m / 112)`` levels
+    below the root, fewer than ``m.bit_length() - 5``, and the stack needs one row more than the
+    deepest level.  (The caller, in Python, computes ``T.bit_length() + 4``, the same number:
+    tests/test_kernels.py checks the two.)
+    """
+    s = 4
+    while m > 0:
+        m >>= 1
+        s += 1
+    return s
+
+
+@njit(inline="always")
 def _pairwise_sum(a, lo, n, istack, left):
     """NumPy's pairwise summation of ``a[lo:lo + n]`` (``pairwise_sum`` in its loops), in its order.
 
@@ -1925,9 +1945,10 @@ def _pairwise_sum(a, lo, n, istack, left):
     then left + right at every node.  The same tree here with an explicit stack (a
     recursive kernel costs numba ≈ 0.6 s more to compile) in the caller's scratch:
     ``istack`` int64 of ``3 * PAIRWISE_STACK``, ``left`` float64 of ``PAIRWISE_STACK``
-    (no allocation inside: ``np.empty`` is one more function for numba to compile).
+    (no allocation inside: ``np.empty`` is one more function for numba to compile) — or of
+    ``3 * S`` and ``S`` for a smaller ``S`` that is enough for ``n`` (:func:`pairwise_stack`).
     """
-    S = PAIRWISE_STACK
+    S = left.shape[0]
     sp = 0
     istack[0] = lo                            # rows: first index [0, S), length [S, 2S), phase [2S, 3S)
     istack[S] = n                             # phase 1: computing the left half, 2: the right half
@@ -2374,7 +2395,7 @@ def run_skip_dense(icfg, fcfg, Pk, pmask, Z, record_mu, mu_out, fbuf, ibuf, ubuf
 
     As :func:`run_dense`: a value of ``Z`` that is not finite returns ``(STATUS_NONFINITE, its
     step, ...)`` before anything is written (the caller takes the general path).  Buffers
-    (``dz = max(d, 1)``, ``nw = ceil(n / 64)``, ``S = PAIRWISE_STACK``):
+    (``dz = max(d, 1)``, ``nw = ceil(n / 64)``, ``S = pairwise_stack(T)``):
 
     * ``fbuf``: final log beliefs ``[0, n)``, the last accepted point ``[n, n + dz)``, per-step
       log likelihoods ``[n + dz, n + dz + T)``, then ``(dz + 4) n + S`` floats of scratch, then the
@@ -2408,7 +2429,7 @@ def run_skip_dense(icfg, fcfg, Pk, pmask, Z, record_mu, mu_out, fbuf, ibuf, ubuf
     n = log_prior.shape[0]
     nw = (n + 63) // 64
     dz = max(d, 1)
-    S = PAIRWISE_STACK
+    S = pairwise_stack(T)
     log_b = fbuf[0:n]
     zprev = fbuf[n:n + dz]
     ll_out = fbuf[n + dz:n + dz + T]

@@ -515,7 +515,6 @@ _DENSE_MAX = 32768
 # separate arrays: n = 64, d = 2, 20,000 steps 1.03x / 1.04x (beliefs off / on; 500 steps, against run_dense,
 # 1.23x / 1.10x; ab_inprocess, README): a plane trajectory of any length goes there
 _PLANE_MAX = 2 ** 62
-_STACK = K.PAIRWISE_STACK
 # run_skip_dense's compiled copies (K.skip_kernels_for), by the name _first_call keeps their entry under
 _SKIP_DENSE_NAMES = {**{(d, False): f"run_skip_dense_d{d}" for d in K.FUSED_DIMS}, (2, True): "run_skip_plane"}
 _EMPTY_RAISE = K.EMPTY_RAISE
@@ -773,20 +772,17 @@ class _Batch:
                 for k in seg_id[sb:sb + ns]:      # (a loop: cheaper than a comprehension's function here)
                     cs[k] = sets[k]
                 append(cs)
-        cps, ccut = self._step_lists("change_points")
-        rss, rcut = self._step_lists("restarts")
-        ccut = ccut[lo:hi + 1]
-        rcut = rcut[lo:hi + 1]
-        no_steps = _NO_STEPS
-        cpl = [cps[c0:c1] if c1 > c0 else no_steps for c0, c1 in zip(ccut, ccut[1:])]
-        rsl = [rss[r0:r1] if r1 > r0 else no_steps for r0, r1 in zip(rcut, rcut[1:])]
-        if self.skipped is None:
-            skl = [_NO_SKIPS] * N
-        else:
-            sks, scut = self._step_lists("skipped")
-            scut = scut[lo:hi + 1]
-            skl = [sks[s0:s1] for s0, s1 in zip(scut, scut[1:])]
+        cpl = self._step_slices("change_points", lo, hi)
+        rsl = self._step_slices("restarts", lo, hi)
+        skl = [_NO_SKIPS] * N if self.skipped is None else self._step_slices("skipped", lo, hi)
         return ids, css, mus, lls, cpl, rsl, skl
+
+    def _step_slices(self, what, lo, hi):
+        """Results ``lo`` to ``hi - 1``'s slices of the batch's ``what`` steps (read-only views; a C loop, as the
+        other columns: ``map`` over ``slice`` objects)."""
+        steps, cut = self._step_lists(what)
+        cut = cut[lo:hi + 1]
+        return list(map(steps.__getitem__, map(slice, cut, cut[1:])))
 
     def _step_lists(self, what):
         """``(positions within their trajectory, cut per trajectory)`` of the batch's ``what`` steps."""
@@ -804,6 +800,7 @@ class _Batch:
             pos = np.flatnonzero(flags)
             cut = np.searchsorted(pos, offsets).tolist()
             pos -= starts[np.searchsorted(offsets, pos, side="right") - 1]     # steps within their trajectory
+            pos.setflags(write=False)        # (the results' fields are views of it, as their other fields)
             got = self._steps[what] = (pos, cut)
         return got
 
@@ -814,7 +811,7 @@ def _run_fields(d, batch):
     ``batch`` is ``(ibuf, fbuf, T, ids, sets, nseg, nr, llo)``: the kernel's buffers (``ibuf``: the segment of
     each step in its first ``T`` entries, then the restart steps, then the change points; ``fbuf``: the
     per-step log-likelihoods from ``llo``, ``-1`` with ``return_mu=False``), the id of the one segment or the
-    tuple of them, the filter's cached id -> set dict (copied here: the cache's is shared), the number of
+    array of them, the filter's cached id -> set dict (copied here: the cache's is shared), the number of
     segments and of restarts.  Fills ``context_ids``, ``context_sets``, ``change_points``, ``restarts`` and
     ``log_likelihoods`` into ``d`` (``mu`` and ``skipped`` are set when the result is made)."""
     ibuf, fbuf, T, ids, sets, nseg, nr, llo = batch
@@ -823,7 +820,7 @@ def _run_fields(d, batch):
         seg.fill(ids)                        # the buffer's own rows (the result's only): they become the ids
         context_ids = seg
     else:
-        context_ids = np.array(ids, dtype=np.int64)[seg]
+        context_ids = ids[seg]               # (ids: the cached segment -> id array of this mask sequence)
     context_ids.setflags(write=False)
     d["context_ids"] = context_ids
     d["context_sets"] = sets.copy()
@@ -1664,8 +1661,9 @@ class ContextFilter:
         mu = np.empty((T, n)) if return_mu else self._no_mu
         plane = self._plane_head
         if plane is not None:                # the phase plane: run_plane (its scratch after the outputs)
-            fbuf = np.empty(5 * n + dz + T + _STACK)
-            ibuf = np.empty(3 * T + 1 + 3 * _STACK, dtype=np.int64)
+            S = T.bit_length() + 4           # K.pairwise_stack(T): the summation's scratch, sized for T
+            fbuf = np.empty(5 * n + dz + T + S)
+            ibuf = np.empty(3 * T + 1 + 3 * S, dtype=np.int64)
             args = (*plane, pmask, Z, return_mu, mu, fbuf, ibuf, ubuf)
             entry = _ENTRIES.get("run_plane")
             st, at, nseg, has_prev, nr, total = entry(*args) if entry is not None else _first_call("run_plane", args)[0]
@@ -1712,8 +1710,9 @@ class ContextFilter:
         T = Z.shape[0]
         n, nw, dz, icfg, fcfg, Pk = self._skip_head
         pmask = self._pmask_rows[row]
-        fbuf = np.empty((dz + 6) * n + dz + T + _STACK)
-        ibuf = np.empty(4 * T + 1 + 3 * _STACK + (2 * T + n + 7) // 8, dtype=np.int64)
+        S = T.bit_length() + 4               # K.pairwise_stack(T)
+        fbuf = np.empty((dz + 6) * n + dz + T + S)
+        ibuf = np.empty(4 * T + 1 + 3 * S + (2 * T + n + 7) // 8, dtype=np.int64)
         ubuf = np.empty(T * nw + nw, dtype=np.uint64)
         mu = np.empty((T, n)) if return_mu else self._no_mu
         entry = self._skip_entry
@@ -1734,7 +1733,7 @@ class ContextFilter:
                                 fbuf[:n], ibuf[3 * T + 1:3 * T + 1 + ns] if ns else _NO_SKIPS)
         # the filter's final state: parts of the buffers no result field shows (update()'s step_skip writes them in
         # place): the kernel's second copy of the final beliefs, the last accepted point, the words
-        o = (dz + 5) * n + dz + T + _STACK
+        o = (dz + 5) * n + dz + T + S
         self._log_b, self._zprev, self._sprev, self._has_prev = fbuf[o:o + n], fbuf[n:n + dz], self._skip_sprev, \
             has_prev
         self._words = words
@@ -1768,7 +1767,7 @@ class ContextFilter:
         return res
 
     def _dense_ids(self, registry, ubuf, nseg, policy):
-        """The context ids (one int, or a tuple per segment) and the cached id -> set dict (shared: copied on
+        """The context ids (one int, or a read-only int64 array of one per segment) and the cached id -> set dict (shared: copied on
         access) of a few-argument kernel's run (:meth:`_run_dense`, :meth:`_run_skip_dense`), ids of ``registry``."""
         nw = self._nw
         cache = self._id_cache
@@ -1796,7 +1795,9 @@ class ContextFilter:
                 one = self._new_id(registry, ids_of, key, ubuf[j * nw:(j + 1) * nw], policy)
             ids.append(one[0])
             sets[one[0]] = one[1]
-        out = (tuple(ids), sets)
+        ids = np.array(ids, dtype=np.int64)   # (read-only: shared by every result of this sequence)
+        ids.setflags(write=False)
+        out = (ids, sets)
         if len(ids_of) < 4096:
             ids_of[seq] = out
         return out

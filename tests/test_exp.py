@@ -1,5 +1,6 @@
 """The kernels' own exp (used for beliefs and the Bayes normaliser) against libm."""
 
+import functools
 import math
 
 import numpy as np
@@ -68,6 +69,54 @@ def test_reduceat_sum_long_arrays():
     for n in (1, 7, 8, 9, 127, 128, 129, 8191, 8193, 100003, 1_000_001, *range(130, 1200, 7)):
         a = rng.standard_normal(n) * 10.0 ** rng.uniform(-3, 3, n)
         assert K.reduceat_sum(a) == np.add.reduceat(a, np.zeros(1, dtype=np.int64))[0], n
+
+
+@_jit.njit
+def _pairwise_small_stack(a):
+    """_pairwise_sum as run_plane / run_skip_dense call it: on scratch of ``pairwise_stack(len(a) + 1)`` rows,
+    guarded by a sentinel row after each (a write past the stack shows in it)."""
+    m = a.shape[0] + 1
+    S = K.pairwise_stack(m)
+    istack = np.full(3 * S + 1, -7, dtype=np.int64)
+    left = np.full(S + 1, 0.25)
+    # _pairwise_sum's rows are [0, S), [S, 2S), [2S, 3S): istack[3S] and left[S] are past them
+    got = a[0] + K._pairwise_sum(a, np.int64(1), a.shape[0] - 1, istack[:3 * S], left[:S])
+    return got, istack[3 * S] == -7 and left[S] == 0.25
+
+
+@functools.cache
+def _deepest_level(m):
+    """The deepest stack row _pairwise_sum reaches for m entries (its split rule, written out in Python)."""
+    if m <= 128:
+        return 0
+    h = m // 2
+    h -= h % 8
+    return 1 + max(_deepest_level(h), _deepest_level(m - h))
+
+
+@given(st.integers(1, 10 ** 12))
+def test_pairwise_stack_is_enough_and_what_run_allocates(m):
+    """Review 15 #3: run()'s few-argument kernels size the summation's stack by pairwise_stack(T), not 64 rows.
+    It is enough for any length (deeper than the deepest row the split reaches) and is what run() computes
+    (``T.bit_length() + 4``) to size the buffers."""
+    assert K.pairwise_stack(m) == m.bit_length() + 4
+    if m < 10 ** 7:
+        assert _deepest_level(m) < K.pairwise_stack(m)
+    else:                         # the split's sizes at a level differ by at most 8: the largest path bounds it
+        k, big = 0, m
+        while big > 128:
+            h = big // 2
+            big, k = big - (h - h % 8), k + 1
+        assert k < K.pairwise_stack(m)
+
+
+def test_pairwise_sum_on_the_small_stack_is_numpys_bit_for_bit():
+    rng = np.random.default_rng(11)
+    for n in (2, 8, 9, 128, 129, 130, 257, 1000, 4097, 65537, 300001, *range(131, 2000, 37)):
+        a = rng.standard_normal(n) * 10.0 ** rng.uniform(-3, 3, n)
+        got, clean = _pairwise_small_stack(a)
+        assert clean, n
+        assert got == np.add.reduceat(a, np.zeros(1, dtype=np.int64))[0], n
 
 
 @_jit.njit

@@ -125,7 +125,7 @@ def _raw_kernels(flt, zs, row, return_mu):
     T, n, nw, dz = zs.shape[0], flt._n, flt._nw, flt._zprev.shape[0]
     pk = flt._pk
     pmask = pk.pmasks[row]
-    S = K.PAIRWISE_STACK
+    S = K.pairwise_stack(T)
     fbuf = np.full((dz + 6) * n + dz + T + S, np.nan)
     ibuf = np.full(4 * T + 1 + 3 * S + (2 * T + n + 7) // 8, -7, dtype=np.int64)
     ubuf = np.zeros(T * nw + nw, dtype=np.uint64)
