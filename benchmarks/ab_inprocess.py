@@ -18,17 +18,18 @@ directory in use) both packages' kernels.  Nothing is asserted; exit status 0.
 from __future__ import annotations
 
 import argparse
-import gc
 import importlib.util
 import os
 import shutil
 import statistics
 import sys
 import tempfile
-import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
+sys.path.insert(0, HERE)
+
+from _timing import best_time  # noqa: E402  (benchmarks/_timing.py)
 
 
 def _load_throughput(lib, tag):
@@ -43,19 +44,6 @@ def _load_throughput(lib, tag):
         if saved is not None:
             sys.modules["ctxfilter"] = saved
     return mod
-
-
-def _best(fn, reps):
-    b = float("inf")
-    gc.disable()
-    try:
-        for _ in range(reps):
-            t = time.process_time()
-            fn()
-            b = min(b, time.process_time() - t)
-    finally:
-        gc.enable()
-    return b
 
 
 def main(argv=None):
@@ -91,8 +79,8 @@ def main(argv=None):
         for _ in range(args.rounds):
             for k, (a, b, zs) in cases.items():
                 mu = k[1]
-                rates[k][0].append(64 * T / _best(lambda: a.run(zs, 0, return_mu=mu), 3) / 1e6)
-                rates[k][1].append(64 * T / _best(lambda: b.run(zs, 0, return_mu=mu), 3) / 1e6)
+                rates[k][0].append(64 * T / best_time(lambda: a.run(zs, 0, return_mu=mu), 3, gc_off=True) / 1e6)
+                rates[k][1].append(64 * T / best_time(lambda: b.run(zs, 0, return_mu=mu), 3, gc_off=True) / 1e6)
         print(f"this tree vs {args.other} (n = 64, {T} steps, {args.rounds} interleaved rounds; M model-steps/s)")
         for (d, mu), (x, y) in rates.items():
             r = [p / q for p, q in zip(x, y)]

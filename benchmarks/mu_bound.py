@@ -28,7 +28,6 @@ import json
 import os
 import statistics
 import sys
-import time
 
 import numpy as np
 
@@ -39,6 +38,7 @@ import ctxfilter as cf  # noqa: E402
 from ctxfilter import _jit  # noqa: E402
 from ctxfilter import _kernels as K  # noqa: E402
 from filter_throughput import check_all_alive, master_models, simulate  # noqa: E402
+from _timing import best_time  # noqa: E402
 
 
 def _loops():
@@ -75,13 +75,6 @@ def _loops():
     return normalise, exp_only, refill
 
 
-def _best(fn, reps=5):
-    b = float("inf")
-    for _ in range(reps):
-        t = time.process_time()
-        fn()
-        b = min(b, time.process_time() - t)
-    return b
 
 
 def main(argv=None):
@@ -117,7 +110,7 @@ def main(argv=None):
     got = {k: [] for k in cases}
     for _ in range(args.rounds):
         for k, fn in cases.items():
-            got[k].append(_best(fn) / T * 1e9)
+            got[k].append(best_time(fn, 5) / T * 1e9)
     print(f"d = 2, n = 64, T = {T}: ns per step (64 model-steps), median of {args.rounds} rounds (each the best of 5)")
     med = {k: statistics.median(v) for k, v in got.items()}
     for k, v in got.items():

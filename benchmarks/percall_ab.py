@@ -35,22 +35,14 @@ import shutil
 import statistics
 import sys
 import tempfile
-import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
+sys.path.insert(0, HERE)
+
+from _timing import best_time  # noqa: E402  (benchmarks/_timing.py)
 
 READ = ("context_ids", "context_sets", "mu", "log_likelihoods", "change_points", "restarts", "skipped")
-
-
-def _best(fn, reps, inner):
-    b = float("inf")
-    for _ in range(reps):
-        t = time.process_time()
-        for _ in range(inner):
-            fn()
-        b = min(b, (time.process_time() - t) / inner)
-    return b
 
 
 def _read(results):
@@ -162,7 +154,7 @@ def main(argv=None):
                 for who in order:
                     fn, per, inner, _ = cases[who][name]
                     gc.collect()
-                    rec[name][0 if who == "this" else 1].append(_best(fn, 3, inner) / per * 1e6)
+                    rec[name][0 if who == "this" else 1].append(best_time(fn, 3, inner=inner) / per * 1e6)
             print(f"round {r + 1}/{args.rounds} done", flush=True)
         rows = []
         for name, (x, y) in rec.items():

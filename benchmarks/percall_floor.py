@@ -31,11 +31,9 @@ in ``vs_filterpy.py``.  Prints a table; nothing is asserted.
 from __future__ import annotations
 
 import argparse
-import gc
 import json
 import os
 import sys
-import time
 import warnings
 
 import numpy as np
@@ -47,17 +45,9 @@ import ctxfilter as cf  # noqa: E402
 from ctxfilter import filter as F  # noqa: E402  (the run() internals this floor is measured against)
 
 import vs_filterpy as vf  # noqa: E402
+from _timing import best_time  # noqa: E402
 
 
-def _best(fn, rounds):
-    fn()
-    best = float("inf")
-    for _ in range(rounds):
-        gc.collect()
-        t = time.process_time()
-        fn()
-        best = min(best, time.process_time() - t)
-    return best
 
 
 def main(argv=None):
@@ -157,7 +147,7 @@ def main(argv=None):
         "filter_batch (1 thread)": lambda: cf.filter_batch(bank, short, 0, n_threads=1),
         "filter_batch, every field read": lambda: read(cf.filter_batch(bank, short, 0, n_threads=1)),
     }
-    got = {k: 1e6 * _best(fn, args.rounds) / len(short) for k, fn in rows.items()}
+    got = {k: 1e6 * best_time(fn, args.rounds, warm=True, collect=True) / len(short) for k, fn in rows.items()}
     mmae = None
     if args.mmae:
         models = [bank.models[j] for j in bank.indices(0)]
@@ -165,7 +155,7 @@ def main(argv=None):
         peer = short[:60]
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            dt = _best(lambda: [vf._run_filterpy("mmae", models, pri, obs.cov, z) for z in peer], 3)
+            dt = best_time(lambda: [vf._run_filterpy("mmae", models, pri, obs.cov, z) for z in peer], 3, warm=True, collect=True)
         mmae = 1e6 * dt / (sum(z.shape[0] for z in peer) * n_pol)
     per_call_steps = steps * n_pol / len(short)
     print(f"figure 1, policy 0: {len(short)} short trials, mean {steps / len(short):.1f} observations, "

@@ -56,6 +56,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import ctxfilter as cf  # noqa: E402
 from ctxfilter.experiments._stats import paired_difference  # noqa: E402
 from ctxfilter.systems import figure1, switched4d  # noqa: E402
+from _timing import best_time  # noqa: E402  (benchmarks/_timing.py: CPU time of this process, best round)
 
 STEPS = (1, 2, 5, 10)
 STAY = 0.999
@@ -273,14 +274,6 @@ def _print_table(title, res):
 
 # ----------------------------------------------------------------------------- speed
 
-def _best_of(fn, rounds):
-    """Best of ``rounds`` calls, in CPU time of this process (the machine is shared: wall time is not ours)."""
-    best = np.inf
-    for _ in range(rounds):
-        t0 = time.process_time()
-        fn()
-        best = min(best, time.process_time() - t0)
-    return best
 
 
 def _long_trajectory(model, T, obs, rng):
@@ -322,11 +315,11 @@ def _speed(system, policy, sigma_w, quick, rng):
             # warm-up: one whole pass (the first passes over a few hundred short trajectories measured up to
             # 1.6x slower than the later ones: allocator and cache warm-up, not the filter)
             [f.run(z, policy) for z in zs]
-            dt = _best_of(lambda: [f.run(z, policy) for z in zs], rounds)
+            dt = best_time(lambda: [f.run(z, policy) for z in zs], rounds)
             rows[f"ctxfilter run() per trajectory, {label} | {sname}"] = dict(
                 us_per_model_step=1e6 * dt / (steps * n), us_per_call=1e6 * dt / len(zs), steps=steps, calls=len(zs))
             cf.filter_batch(bank, zs, policy, n_threads=1, **kw)          # warm-up: one whole call
-            dt = _best_of(lambda: cf.filter_batch(bank, zs, policy, n_threads=1, **kw), rounds)
+            dt = best_time(lambda: cf.filter_batch(bank, zs, policy, n_threads=1, **kw), rounds)
             rows[f"ctxfilter filter_batch (1 thread), {label} | {sname}"] = dict(
                 us_per_model_step=1e6 * dt / (steps * n), us_per_call=1e6 * dt / len(zs), steps=steps, calls=len(zs))
             if label == "reset":
@@ -337,7 +330,7 @@ def _speed(system, policy, sigma_w, quick, rng):
                 for path, call in (("run() per trajectory", lambda: [f.run(z, policy) for z in zs]),
                                    ("filter_batch (1 thread)",
                                     lambda: cf.filter_batch(bank, zs, policy, n_threads=1, **kw))):
-                    dt = _best_of(lambda: [(r.context_ids, r.context_sets, r.mu, r.log_likelihoods, r.change_points,
+                    dt = best_time(lambda: [(r.context_ids, r.context_sets, r.mu, r.log_likelihoods, r.change_points,
                                             r.restarts, r.skipped) for r in call()], rounds)
                     rows[f"ctxfilter {path}, {label}, fields read | {sname}"] = dict(
                         us_per_model_step=1e6 * dt / (steps * n), us_per_call=1e6 * dt / len(zs), steps=steps,
@@ -350,7 +343,7 @@ def _speed(system, policy, sigma_w, quick, rng):
             steps = sum(z.shape[0] for z in zs)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                dt = _best_of(lambda: [_run_filterpy(kind, models, pri, obs.cov, z) for z in zs], rounds)
+                dt = best_time(lambda: [_run_filterpy(kind, models, pri, obs.cov, z) for z in zs], rounds)
             rows[f"{label} | {sname}"] = dict(us_per_model_step=1e6 * dt / (steps * n), us_per_call=1e6 * dt / len(zs),
                                               steps=steps, calls=len(zs))
     mean_len = {k: float(np.mean([z.shape[0] for z in v])) for k, v in sets.items()}

@@ -48,8 +48,10 @@ from io import BytesIO
 from pathlib import Path
 
 import numpy as np
+from _timing import best_time  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
+_WALL = dict(clock=time.perf_counter, budget=2.0)     # wall time, best of 5 (fewer once a round takes 2 s)
 BEFORE = "dcd70c4"
 WINDOWS = (10, 1000, 10 ** 12)
 EPS = np.finfo(float).eps
@@ -66,15 +68,6 @@ def _bank_and_data(T):
     return bank, z
 
 
-def _best(fn, repeats=5):
-    out = []
-    for _ in range(repeats):
-        s = time.perf_counter()
-        fn()
-        out.append(time.perf_counter() - s)
-        if out[-1] > 2.0:
-            break
-    return min(out)
 
 
 def measure_cost(points, T):
@@ -106,10 +99,10 @@ def measure_cost(points, T):
                 t += 1
             per[str(p)] = 1e6 * statistics.median(ts)
         zs = z[:T]
-        run = _best(lambda: cf.ContextFilter(bank, window=W).run(zs, 0))
-        batch = _best(lambda: cf.filter_batch(bank, [zs], 0, window=W))
+        run = best_time(lambda: cf.ContextFilter(bank, window=W).run(zs, 0), 5, **_WALL)
+        batch = best_time(lambda: cf.filter_batch(bank, [zs], 0, window=W), 5, **_WALL)
         rows.append({"W": W, "update_us": per, "run_s": run, "batch_s": batch})
-    since = _best(lambda: cf.ContextFilter(bank).run(z[:T], 0))
+    since = best_time(lambda: cf.ContextFilter(bank).run(z[:T], 0), 5, **_WALL)
     return {"rows": rows, "since_reset_run_s": since, "T": T}
 
 
