@@ -10,9 +10,12 @@ time, best of ``--rounds`` passes after a warm-up pass, garbage collector on:
 
 1. ``kernel, buffers reused``: the compiled phase-plane kernel alone (its entry point, as
    ``run()`` calls it), on buffers allocated once — the filter's arithmetic and the call;
-2. ``kernel + its buffers``: the same with the four buffers of a call allocated per call;
+2. ``kernel + its buffers``: the same with the four buffers of a call allocated per call
+   (and freed: the allocator hands the same memory back), and ``kept``: every call's
+   buffers kept until the pass ends, as a caller keeping the results keeps them (new
+   memory every call: what kept results cost beyond the arithmetic);
 3. ``+ a bare result``: and a result object holding what ``run()``'s result holds at
-   first (policy, beliefs, total log-likelihood, final log beliefs);
+   first (policy, beliefs, total log-likelihood, final log beliefs), results kept;
 4. ``+ its fields as views``: and the per-step fields every reader takes (context ids
    through a segment -> id array, the sets dict copied, change points, restarts and
    log-likelihoods as views), read once — the least Python a result with every field
@@ -104,6 +107,9 @@ def main(argv=None):
         for z in short:
             one(z)
 
+    def kernel_alloc_kept():
+        return [one(z) for z in short]
+
     def bare(z):
         T, mu, fbuf, ibuf, nseg, nr, total = one(z)
         res = object.__new__(FR)
@@ -140,6 +146,7 @@ def main(argv=None):
     rows = {
         "kernel, buffers reused": kernel_reused,
         "kernel + its buffers": kernel_alloc,
+        "kernel + its buffers, kept": kernel_alloc_kept,
         "+ a bare result": results,
         "+ its fields as views": results_fields,
         "run()": lambda: [f.run(z, 0) for z in short],
