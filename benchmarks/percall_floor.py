@@ -25,7 +25,9 @@ time, best of ``--rounds`` passes after a warm-up pass, garbage collector on:
 
 Rows 1-4 are not the library: they leave out what ``run()`` must also do (the policy and
 array checks, the context-id cache and registry, the filter's final state for a later
-``update()``, the flags ``changed`` / ``restarted``); they give the floor under it.  With
+``update()``, the flags ``changed`` / ``restarted``); row 4 is the floor under row 6
+(``run()`` with every field read), row 3 the floor under row 5.  On a loaded machine rows
+move by tens of per cent between passes: compare rows of one quiet run only.  With
 ``--mmae`` filterpy's MMAE is timed on 60 of the trials in the same process (best of 3) and
 every row is also given as × MMAE per model-step (the policy's 5 models on both sides), as
 in ``vs_filterpy.py``.  Prints a table; nothing is asserted.
@@ -77,15 +79,15 @@ def main(argv=None):
     T_max = max(z.shape[0] for z in short)
     # the kernel writes T rows / entries of buffers sized for T (its scratch after them, sized by T, as run()'s):
     # the reused ones are cut to each trajectory's size
-    S = T_max.bit_length() + 4
+    S = F._stack_rows(T_max)                 # (the stack rows run() allocates; the kernel checks them)
     fixed = (np.empty((T_max, n)), np.empty(5 * n + dz + T_max + S), np.empty(3 * T_max + 1 + 3 * S, dtype=np.int64),
              np.empty(T_max * nw + nw, dtype=np.uint64))
     cut = []
     for z in short:
         T = z.shape[0]
-        s = T.bit_length() + 4
+        s = F._stack_rows(T)
         cut.append((z, fixed[0][:T], fixed[1][:5 * n + dz + T + s], fixed[2][:3 * T + 1 + 3 * s], fixed[3][:T * nw + nw]))
-    ids_of = np.arange(64, dtype=np.int64)
+    ids_of = np.arange(T_max, dtype=np.int64)   # (a segment per observation at most)
     sets = {i: frozenset([i]) for i in range(4)}
     FR = F.FilterResult
 
@@ -97,7 +99,7 @@ def main(argv=None):
         T = z.shape[0]
         ubuf = np.empty(T * nw + nw, dtype=np.uint64)
         mu = np.empty((T, n))
-        s = T.bit_length() + 4
+        s = F._stack_rows(T)
         fbuf = np.empty(5 * n + dz + T + s)
         ibuf = np.empty(3 * T + 1 + 3 * s, dtype=np.int64)
         st, at, nseg, has_prev, nr, total = entry(*plane, pmask, z, True, mu, fbuf, ibuf, ubuf)
@@ -162,7 +164,8 @@ def main(argv=None):
         peer = short[:60]
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            dt = best_time(lambda: [vf._run_filterpy("mmae", models, pri, obs.cov, z) for z in peer], 3, warm=True, collect=True)
+            dt = best_time(lambda: [vf._run_filterpy("mmae", models, pri, obs.cov, z) for z in peer], 5, warm=True,
+                           collect=True)                 # (best of 5, as vs_filterpy.py)
         mmae = 1e6 * dt / (sum(z.shape[0] for z in peer) * n_pol)
     per_call_steps = steps * n_pol / len(short)
     print(f"figure 1, policy 0: {len(short)} short trials, mean {steps / len(short):.1f} observations, "
@@ -176,10 +179,12 @@ def main(argv=None):
     if mmae:
         print(f"\nfilterpy MMAE: {mmae:.1f} µs per model-step; 1,000× needs {per_call_steps * mmae / 1000:.2f} µs "
               "per trajectory")
-    if args.json:
-        with open(args.json, "w", encoding="utf-8") as fh:
+    if args.json:                            # written whole or not at all
+        tmp = args.json + ".tmp"
+        with open(tmp, "w", encoding="utf-8") as fh:
             json.dump({"us_per_trajectory": got, "model_steps_per_trajectory": per_call_steps,
                        "mmae_us_per_model_step": mmae}, fh, indent=1)
+        os.replace(tmp, args.json)
 
 
 if __name__ == "__main__":

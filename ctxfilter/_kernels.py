@@ -1694,8 +1694,10 @@ def run_plane(cfg, P, flags, log_prior, pmask, Z, record_mu, mu_out, fbuf, ibuf,
 
     The same results, bit for bit (the same arithmetic, in the same order), and the same
     buffers but for scratch after the outputs: ``fbuf`` holds ``work`` ``(4, n)`` after the
-    log likelihoods, then ``S = pairwise_stack(T)`` floats; ``ibuf`` ``3 S`` ints
-    after the previous symbol.  What a first ``run()`` on a fresh machine compiles: numba
+    log likelihoods, then ``S`` floats; ``ibuf`` ``3 S`` ints
+    after the previous symbol — ``S`` the pairwise sum's stack rows, read from ``ibuf``'s length
+    (``ContextFilter`` allocates :func:`pairwise_stack` ``(T)``); a buffer shorter than this layout
+    raises ``ValueError`` before anything is written.  What a first ``run()`` on a fresh machine compiles: numba
     links every callee into its caller and optimises and generates it again, and this
     kernel reaches no general step, no symbol path, no missing observation and no other
     dimension — those are :func:`run_dense`'s (the caller sends every other bank there).
@@ -1712,6 +1714,12 @@ def run_plane(cfg, P, flags, log_prior, pmask, Z, record_mu, mu_out, fbuf, ibuf,
             return STATUS_NONFINITE, t, np.int64(0), False, np.int64(0), 0.0
     n = log_prior.shape[0]
     nw = (n + 63) // 64
+    # the summation's stack rows: what the caller allocated (ibuf's tail), checked before anything is written
+    # (numba checks no bounds: a buffer the layout does not fit would be written past, review 18 #1)
+    S = (ibuf.shape[0] - 3 * T - 1) // 3
+    if S < pairwise_stack(T) or fbuf.shape[0] < 5 * n + 2 + T + S or ubuf.shape[0] < T * nw + nw or \
+            (record_mu and (mu_out.shape[0] < T or mu_out.shape[1] != n)):
+        raise ValueError("run_plane: a buffer is smaller than its layout (see the docstring)")
     m = cfg[C_M]
     on_empty = cfg[C_ON_EMPTY]
     log_b = fbuf[0:n]
@@ -1874,7 +1882,6 @@ def run_plane(cfg, P, flags, log_prior, pmask, Z, record_mu, mu_out, fbuf, ibuf,
         if seg_out[t] != seg_out[t - 1]:
             cpos[nc] = t
             nc += 1
-    S = pairwise_stack(T)
     total = ll_out[0] + _pairwise_sum(ll_out, np.int64(1), T - 1, ibuf[3 * T + 1:3 * T + 1 + 3 * S],
                                       fbuf[n + 2 + T + 4 * n:n + 2 + T + 4 * n + S])
     return STATUS_OK, np.int64(-1), nseg, True, nr, total
@@ -1921,14 +1928,15 @@ PAIRWISE_STACK = 64      # depth of _pairwise_sum's stack: log2(n / 128) + 1 < 6
 def pairwise_stack(m):
     """A stack depth enough for :func:`_pairwise_sum` of ``m`` entries: ``m.bit_length() + 4``.
 
-    The few-argument kernels (:func:`run_plane`, :func:`run_skip_dense`) size their summation
-    scratch by this, not by ``PAIRWISE_STACK``, so that the buffers a result keeps hold little
-    scratch (review 15 #3).  Why it is enough: a node of ``m > 128`` entries splits into
-    ``h = m // 2 - (m // 2) % 8`` and ``m - h <= m / 2 + 8``, so the ``k``-th level holds at most
-    ``m / 2**k + 16`` and descends only while that exceeds 128: at most ``log2(m / 112)`` levels
-    below the root, fewer than ``m.bit_length() - 5``, and the stack needs one row more than the
-    deepest level.  (The caller, in Python, computes ``T.bit_length() + 4``, the same number:
-    tests/test_kernels.py checks the two.)
+    The few-argument kernels (:func:`run_plane`, :func:`run_skip_dense`) take scratch of this
+    many rows, not ``PAIRWISE_STACK``, so that the buffers a result keeps hold little scratch
+    (review 15 #3).  Why it is enough: a node of ``m > 128`` entries splits into
+    ``h = m // 2 - (m // 2) % 8`` and ``m - h <= m / 2 + 8``, so a node at depth ``k`` holds at
+    most ``m / 2**k + 16`` entries; a node at depth ``k`` exists only if its parent, at depth
+    ``k - 1``, held more than 128, so the deepest ``k`` has ``m / 2**(k - 1) > 112``: ``k <
+    log2(m / 112) + 1 < m.bit_length() - 4``, and the stack needs ``k + 1`` rows.  (The caller,
+    in Python, computes ``T.bit_length() + 4`` — ``filter._stack_rows`` — the same number:
+    tests/test_exp.py checks the two, and the kernels check what they were given.)
     """
     s = 4
     while m > 0:
@@ -2395,7 +2403,9 @@ def run_skip_dense(icfg, fcfg, Pk, pmask, Z, record_mu, mu_out, fbuf, ibuf, ubuf
 
     As :func:`run_dense`: a value of ``Z`` that is not finite returns ``(STATUS_NONFINITE, its
     step, ...)`` before anything is written (the caller takes the general path).  Buffers
-    (``dz = max(d, 1)``, ``nw = ceil(n / 64)``, ``S = pairwise_stack(T)``):
+    (``dz = max(d, 1)``, ``nw = ceil(n / 64)``, ``S`` the pairwise sum's stack rows, read from ``fbuf``'s
+    length — ``ContextFilter`` allocates :func:`pairwise_stack` ``(T)``; a buffer shorter than this layout
+    raises ``ValueError`` before anything is written):
 
     * ``fbuf``: final log beliefs ``[0, n)``, the last accepted point ``[n, n + dz)``, per-step
       log likelihoods ``[n + dz, n + dz + T)``, then ``(dz + 4) n + S`` floats of scratch, then the
@@ -2429,7 +2439,12 @@ def run_skip_dense(icfg, fcfg, Pk, pmask, Z, record_mu, mu_out, fbuf, ibuf, ubuf
     n = log_prior.shape[0]
     nw = (n + 63) // 64
     dz = max(d, 1)
-    S = pairwise_stack(T)
+    # the summation's stack rows: what the caller allocated (fbuf's length), checked before anything is written
+    # (numba checks no bounds, review 18 #1)
+    S = fbuf.shape[0] - ((dz + 6) * n + dz + T)
+    if S < pairwise_stack(T) or ibuf.shape[0] < 4 * T + 1 + 3 * S + (2 * T + n + 7) // 8 or \
+            ubuf.shape[0] < T * nw + nw or (record_mu and (mu_out.shape[0] < T or mu_out.shape[1] != n)):
+        raise ValueError("run_skip_dense: a buffer is smaller than its layout (see the docstring)")
     log_b = fbuf[0:n]
     zprev = fbuf[n:n + dz]
     ll_out = fbuf[n + dz:n + dz + T]

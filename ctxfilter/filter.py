@@ -515,6 +515,12 @@ _DENSE_MAX = 32768
 # separate arrays: n = 64, d = 2, 20,000 steps 1.03x / 1.04x (beliefs off / on; 500 steps, against run_dense,
 # 1.23x / 1.10x; ab_inprocess, README): a plane trajectory of any length goes there
 _PLANE_MAX = 2 ** 62
+def _stack_rows(T):
+    """``K.pairwise_stack(T)`` (the pairwise sum's stack rows the few-argument kernels take for ``T`` steps)
+    without a compiled call: what :meth:`ContextFilter._run_dense` / ``_run_skip_dense`` allocate."""
+    return T.bit_length() + 4
+
+
 # run_skip_dense's compiled copies (K.skip_kernels_for), by the name _first_call keeps their entry under
 _SKIP_DENSE_NAMES = {**{(d, False): f"run_skip_dense_d{d}" for d in K.FUSED_DIMS}, (2, True): "run_skip_plane"}
 _EMPTY_RAISE = K.EMPTY_RAISE
@@ -748,7 +754,7 @@ class _Batch:
         """The lazy fields of results ``lo`` to ``hi - 1``, one list per field in the order of
         ``_BATCH_FIELDS``: context ids, beliefs and per-step log-likelihoods (slices of the batch's arrays,
         made by C loops: ``map`` over one list of ``slice`` objects), sets, and change points, restarts and
-        skipped steps (slices of the batch's step lists, the shared empty array where there are none)."""
+        skipped steps (slices of the batch's step lists; the shared empty array for skipped steps without "skip")."""
         offs = self.offsets[lo:hi + 1]
         cuts = list(map(slice, offs, offs[1:]))
         N = len(cuts)
@@ -778,8 +784,8 @@ class _Batch:
         return ids, css, mus, lls, cpl, rsl, skl
 
     def _step_slices(self, what, lo, hi):
-        """Results ``lo`` to ``hi - 1``'s slices of the batch's ``what`` steps (read-only views; a C loop, as the
-        other columns: ``map`` over ``slice`` objects)."""
+        """Results ``lo`` to ``hi - 1``'s slices of the batch's ``what`` steps (views, writable as a result's
+        other per-step arrays but ``context_ids``; a C loop, as the other columns: ``map`` over ``slice`` objects)."""
         steps, cut = self._step_lists(what)
         cut = cut[lo:hi + 1]
         return list(map(steps.__getitem__, map(slice, cut, cut[1:])))
@@ -800,7 +806,6 @@ class _Batch:
             pos = np.flatnonzero(flags)
             cut = np.searchsorted(pos, offsets).tolist()
             pos -= starts[np.searchsorted(offsets, pos, side="right") - 1]     # steps within their trajectory
-            pos.setflags(write=False)        # (the results' fields are views of it, as their other fields)
             got = self._steps[what] = (pos, cut)
         return got
 
@@ -1661,7 +1666,7 @@ class ContextFilter:
         mu = np.empty((T, n)) if return_mu else self._no_mu
         plane = self._plane_head
         if plane is not None:                # the phase plane: run_plane (its scratch after the outputs)
-            S = T.bit_length() + 4           # K.pairwise_stack(T): the summation's scratch, sized for T
+            S = _stack_rows(T)
             fbuf = np.empty(5 * n + dz + T + S)
             ibuf = np.empty(3 * T + 1 + 3 * S, dtype=np.int64)
             args = (*plane, pmask, Z, return_mu, mu, fbuf, ibuf, ubuf)
@@ -1710,7 +1715,7 @@ class ContextFilter:
         T = Z.shape[0]
         n, nw, dz, icfg, fcfg, Pk = self._skip_head
         pmask = self._pmask_rows[row]
-        S = T.bit_length() + 4               # K.pairwise_stack(T)
+        S = _stack_rows(T)
         fbuf = np.empty((dz + 6) * n + dz + T + S)
         ibuf = np.empty(4 * T + 1 + 3 * S + (2 * T + n + 7) // 8, dtype=np.int64)
         ubuf = np.empty(T * nw + nw, dtype=np.uint64)

@@ -4,11 +4,13 @@ import functools
 import math
 
 import numpy as np
+import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from ctxfilter import _jit
+from ctxfilter import ContextFilter, _jit
 from ctxfilter import _kernels as K
+from ctxfilter.filter import _stack_rows
 
 
 def _beliefs(x):
@@ -72,16 +74,13 @@ def test_reduceat_sum_long_arrays():
 
 
 @_jit.njit
-def _pairwise_small_stack(a):
-    """_pairwise_sum as run_plane / run_skip_dense call it: on scratch of ``pairwise_stack(len(a) + 1)`` rows,
-    guarded by a sentinel row after each (a write past the stack shows in it)."""
-    m = a.shape[0] + 1
-    S = K.pairwise_stack(m)
-    istack = np.full(3 * S + 1, -7, dtype=np.int64)
-    left = np.full(S + 1, 0.25)
-    # _pairwise_sum's rows are [0, S), [S, 2S), [2S, 3S): istack[3S] and left[S] are past them
-    got = a[0] + K._pairwise_sum(a, np.int64(1), a.shape[0] - 1, istack[:3 * S], left[:S])
-    return got, istack[3 * S] == -7 and left[S] == 0.25
+def _pairwise_on(a, S):
+    """_pairwise_sum of ``a`` as run_plane / run_skip_dense call it: on scratch of exactly ``3 S`` and ``S`` entries,
+    filled with sentinels first (returned, to see which rows it wrote)."""
+    istack = np.full(3 * S, -7, dtype=np.int64)
+    left = np.full(S, 0.25)
+    got = a[0] + K._pairwise_sum(a, np.int64(1), a.shape[0] - 1, istack, left)
+    return got, istack, left
 
 
 @functools.cache
@@ -97,9 +96,9 @@ def _deepest_level(m):
 @given(st.integers(1, 10 ** 12))
 def test_pairwise_stack_is_enough_and_what_run_allocates(m):
     """Review 15 #3: run()'s few-argument kernels size the summation's stack by pairwise_stack(T), not 64 rows.
-    It is enough for any length (deeper than the deepest row the split reaches) and is what run() computes
-    (``T.bit_length() + 4``) to size the buffers."""
-    assert K.pairwise_stack(m) == m.bit_length() + 4
+    It is enough for any length (deeper than the deepest row the split reaches) and is what run() allocates
+    (``filter._stack_rows``, review 18 #1)."""
+    assert K.pairwise_stack(m) == m.bit_length() + 4 == _stack_rows(m)
     if m < 10 ** 7:
         assert _deepest_level(m) < K.pairwise_stack(m)
     else:                         # the split's sizes at a level differ by at most 8: the largest path bounds it
@@ -111,12 +110,52 @@ def test_pairwise_stack_is_enough_and_what_run_allocates(m):
 
 
 def test_pairwise_sum_on_the_small_stack_is_numpys_bit_for_bit():
+    """On exactly the scratch the kernels give it: NumPy's sum bit for bit, and no row written past the deepest
+    level the split reaches (review 18 #3: a stack one row short loses blocks at lengths such as 300 and 700
+    without writing past the scratch — the rows written are what shows it)."""
     rng = np.random.default_rng(11)
-    for n in (2, 8, 9, 128, 129, 130, 257, 1000, 4097, 65537, 300001, *range(131, 2000, 37)):
+    for n in (2, 8, 9, 128, 129, 130, 257, 300, 501, 700, 982, 1000, 1019, 1944, 1981, 4097, 65537, 300001,
+              *range(131, 2000, 37)):
         a = rng.standard_normal(n) * 10.0 ** rng.uniform(-3, 3, n)
-        got, clean = _pairwise_small_stack(a)
-        assert clean, n
+        S = _stack_rows(n + 1)               # (run() sums T - 1 = n per-step values of a T = n + 1 trajectory)
+        got, istack, left = _pairwise_on(a, S)
         assert got == np.add.reduceat(a, np.zeros(1, dtype=np.int64))[0], n
+        deepest = _deepest_level(n - 1)
+        assert deepest < S
+        rows = istack.reshape(3, S)
+        assert np.all(rows[:, deepest + 1:] == -7) and np.all(left[deepest + 1:] == 0.25), n
+        if deepest:
+            assert np.any(rows[1, deepest] != -7), n       # the deepest row is reached: the count is exact
+
+
+def test_few_argument_kernels_refuse_buffers_short_of_their_layout():
+    """Review 18 #1: run_plane and run_skip_dense read the stack rows from the buffers they are given and refuse
+    (ValueError, before writing) buffers one row short of pairwise_stack(T) — numba checks no bounds."""
+    from ctxfilter.systems import figure1
+
+    bank = figure1().bank
+    flt = ContextFilter(bank)
+    Z = np.ascontiguousarray(figure1().sample_trial(policy=0, rng=3).observations)
+    T = Z.shape[0]
+    n, nw, dz, _ = flt._dense_head
+    pmask = flt._pmask_rows[flt._policy_rows[0]]
+    S = _stack_rows(T)
+    run_plane = K.run_plane
+    for short_f, short_i in ((0, 3), (1, 0)):
+        fbuf = np.full(5 * n + dz + T + S - short_f, np.nan)
+        ibuf = np.full(3 * T + 1 + 3 * S - short_i, -1, dtype=np.int64)
+        with pytest.raises(ValueError, match="smaller than its layout"):
+            run_plane(*flt._plane_head, pmask, Z, True, np.empty((T, n)), fbuf, ibuf, np.empty(T * nw + nw, np.uint64))
+        assert np.all(np.isnan(fbuf)) and np.all(ibuf == -1)
+    sk = ContextFilter(bank, on_empty="skip")
+    _, nw2, dz2, icfg, fcfg, Pk = sk._skip_head
+    dense = K.skip_kernels_for(*sk._skip_kind)[0]
+    for short_f, short_i in ((1, 0), (0, 1)):
+        fbuf = np.full((dz2 + 6) * n + dz2 + T + S - short_f, np.nan)
+        ibuf = np.full(4 * T + 1 + 3 * S + (2 * T + n + 7) // 8 - short_i, -1, dtype=np.int64)
+        with pytest.raises(ValueError, match="smaller than its layout"):
+            dense(icfg, fcfg, Pk, pmask, Z, True, np.empty((T, n)), fbuf, ibuf, np.empty(T * nw2 + nw2, np.uint64))
+        assert np.all(np.isnan(fbuf)) and np.all(ibuf == -1)
 
 
 @_jit.njit
