@@ -515,6 +515,8 @@ _DENSE_MAX = 32768
 # separate arrays: n = 64, d = 2, 20,000 steps 1.03x / 1.04x (beliefs off / on; 500 steps, against run_dense,
 # 1.23x / 1.10x; ab_inprocess, README): a plane trajectory of any length goes there
 _PLANE_MAX = 2 ** 62
+
+
 def _stack_rows(T):
     """``K.pairwise_stack(T)`` (the pairwise sum's stack rows the few-argument kernels take for ``T`` steps)
     without a compiled call: what :meth:`ContextFilter._run_dense` / ``_run_skip_dense`` allocate."""

@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 from hypothesis import assume, given
 from hypothesis import strategies as st
-from reference import ReferenceSkipFilter
 from strategies import banks, random_linear_model, trajectory
+from test_skip import _check_against_reference
 
 import ctxfilter as cf
 from ctxfilter import _kernels as K
@@ -184,19 +184,8 @@ def test_fast_path_against_the_reference_twin(bank, seed, T, opts):
     rng = np.random.default_rng(seed)
     policy = int(rng.choice(bank.policies))
     zs = _with_outliers(bank, rng, T, policy, 0.4)
-    ref = ReferenceSkipFilter(bank, *opts)
-    sets, mus, lls, rs, sk = ref.run(list(zs), policy)
-    flt = _filters(bank, opts, None)[0]
-    res = flt.run(zs, policy)
-    assert res.contexts() == sets
-    assert np.array_equal(res.mu == 0, mus == 0)
-    np.testing.assert_allclose(res.mu, mus, rtol=1e-9, atol=1e-300)
-    np.testing.assert_array_equal(np.isfinite(res.log_likelihoods), np.isfinite(lls))
-    fin = np.isfinite(lls)
-    np.testing.assert_allclose(res.log_likelihoods[fin], lls[fin], rtol=1e-9, atol=1e-9)
-    np.testing.assert_array_equal(res.restarts, np.flatnonzero(rs))
-    np.testing.assert_array_equal(res.skipped, np.flatnonzero(sk))
-    assert flt.skipped == bool(sk[-1]) and flt.restarted == bool(rs[-1])
+    _filters(bank, opts, None)           # (a bank the options refuse is not a case: assume(False))
+    _check_against_reference(bank, zs, policy, *opts)     # test_skip's comparison (a float64 array: the fast path)
 
 
 @given(bank=banks(kind="linear"), seed=st.integers(0, 2 ** 32 - 1), n_traj=st.integers(1, 6), opts=OPTIONS,
